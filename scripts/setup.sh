@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# One-time (idempotent) set-up for a fresh machine: Debian packages, a virtualenv in .venv with the
+# pinned Python dependencies of requirements.txt, and the package itself in editable mode.
+# Called by `make demo` and `make test`; re-running it is cheap (a stamp file skips pip).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+# GL for offscreen MuJoCo (EGL and OSMesa), espeak-ng + sox for test speech, PortAudio for the mic.
+DEB_PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 espeak-ng sox libportaudio2)
+
+missing=()
+for p in "${DEB_PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null; then
+    echo "[setup] installing Debian packages: ${missing[*]}"
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}" >/dev/null
+  else
+    echo "[setup] missing Debian packages: ${missing[*]}" >&2
+    echo "[setup] install them with:  sudo apt-get install -y ${missing[*]}" >&2
+    exit 1
+  fi
+fi
+
+PY=${PYTHON:-python3.11}
+if ! command -v "$PY" >/dev/null; then
+  echo "[setup] Python 3.11 not found (looked for '$PY'). Install python3.11 or set PYTHON=/path/to/python3.11" >&2
+  exit 1
+fi
+if [ ! -x .venv/bin/python ]; then
+  echo "[setup] creating virtualenv .venv"
+  "$PY" -m venv .venv
+fi
+
+stamp=.venv/.assistron-setup
+want=$(cat requirements.txt pyproject.toml scripts/setup.sh | sha256sum | cut -d' ' -f1)
+if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+  echo "[setup] installing pinned Python dependencies (first run takes a few minutes)"
+  .venv/bin/python -m pip install -q --disable-pip-version-check -r requirements.txt
+  .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
+  echo "$want" > "$stamp"
+fi
