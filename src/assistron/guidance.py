@@ -1,0 +1,246 @@
+"""Posterior guidance: fold the user's command into the VLA's flow-matching denoising.
+
+Paper Sec. 4 and Appendix "Derivation of the Flow Matching Guidance". The user's command is a
+measurement ``u ~ N(a1, Sigma_u)`` of the intended chunk ``a1``. Adding
+
+    g(a_t, u) = sigma_t^2 d ln(alpha_t/sigma_t)/dt * grad_{a_t} ln p(u | a_t)      (Eq. guidance)
+
+to the VLA's velocity turns samples of the prior ``p(a1)`` into samples of ``p(a1 | u)``. With
+``p(a1 | a_t) ~ N(a1_hat, r_t^2 I)`` this becomes (Eq. guidance2)
+
+    g = w(t) * (u - a1_hat)^T (r_t^2 I + Sigma_u)^{-1} d a1_hat / d a_t,
+    w(t) = (1 - t) / t,   r_t^2 = (1 - t)^2 / ((1 - t)^2 + t^2),
+
+and the paper drops the Jacobian (``d a1_hat / d a_t ~ I``, Eq. guidance3/guidance4).
+
+Conventions (``docs/guidance.md`` has the measurements behind them):
+
+* ``sigma_u`` is the diagonal of ``Sigma_u``, i.e. a *variance* per chunk element, in the
+  policy's normalized action space. ``sigma_u = inf`` means "not measured" and gives exactly
+  zero guidance there (gripper, pi0.5's padded dims 8..31, unmeasured steps).
+* ``prior_std`` is the per-dimension scale ``s`` of the action prior used in ``r_t^2``:
+  ``r_t^2 = s^2 (1-t)^2 / ((1-t)^2 + s^2 t^2)`` -- the exact posterior variance of ``a1``
+  given ``a_t`` under a Gaussian prior of std ``s``. ``s = 1`` is the paper's assumption.
+* ``w(t) = (1-t)/t`` diverges at ``t -> 0`` and its integral over [0, 1] is infinite, so with
+  the identity Jacobian the result depends on the step count and on a clamp. ``max_weight``
+  bounds it: ``w = min((1-t)/t, max_weight)``; the clamp is the only deviation from the formula.
+  The default 5.0 is the clamp of the authors' code; at the default 10 Euler steps it keeps
+  every guidance step contractive (``dt * w / (r_t^2 + Sigma_u) <= 0.5`` for ``t <= 0.5``).
+* ``jacobian="vjp"`` computes the exact vector-Jacobian product ``J^T r`` through autograd
+  (beyond the paper). With the right ``prior_std`` it is the exact conditional velocity of a
+  Gaussian prior, and Euler samples converge to the exact posterior as ``num_steps`` grows.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import torch
+from torch import Tensor
+
+from assistron.flow import Velocity, check_time, one_step_estimate, sample
+
+Jacobian = Literal["identity", "vjp"]
+
+DEFAULT_MAX_WEIGHT = 5.0
+"""Default clamp of the guidance weight ``(1-t)/t`` (the authors' value; see module doc)."""
+
+
+def guidance_weight(t: float, max_weight: float = DEFAULT_MAX_WEIGHT) -> float:
+    """``w(t) = sigma_t^2 d ln(alpha_t/sigma_t)/dt = (1-t)/t``, clamped at ``max_weight``."""
+    t = check_time(t)
+    if not max_weight > 0:  # rejects NaN and non-positive values
+        raise ValueError(f"max_weight must be positive (or inf); got {max_weight}")
+    if t == 0.0:
+        if math.isinf(max_weight):
+            raise ValueError(
+                "the guidance weight (1-t)/t is infinite at t=0; pass a finite max_weight"
+            )
+        return float(max_weight)
+    return min((1.0 - t) / t, float(max_weight))
+
+
+def resolve_max_weight(jacobian: Jacobian, max_weight: float | None) -> float:
+    """The clamp in force: an explicit ``max_weight``, else the default of the method.
+
+    ``identity``: :data:`DEFAULT_MAX_WEIGHT`. ``vjp``: no clamp (``inf``). With the exact
+    Jacobian the product ``w(t) J`` stays finite as ``t -> 0`` (it tends to the prior covariance)
+    while ``J -> 0``; a VJP cannot form that limit at ``t = 0`` itself, so there the unclamped
+    VJP guidance contributes nothing -- the first Euler step is unguided, an ``O(1/num_steps)``
+    error that vanishes as the step count grows. A clamp would instead bias every step with
+    ``(1-t)/t > max_weight``, i.e. a fixed interval near ``t = 0``, whatever the step count.
+    """
+    if max_weight is not None:
+        return float(max_weight)
+    return DEFAULT_MAX_WEIGHT if jacobian == "identity" else math.inf
+
+
+def posterior_variance(t: float, prior_std: float | Tensor = 1.0) -> float | Tensor:
+    """``r_t^2 = s^2 (1-t)^2 / ((1-t)^2 + s^2 t^2)``: Var[a1 | a_t] for a N(., s^2) prior.
+
+    With ``s = 1`` this is the paper's ``(1-t)^2 / ((1-t)^2 + t^2)`` (Eq. guidance3).
+    """
+    t = check_time(t)
+    s2 = prior_std * prior_std
+    return s2 * (1.0 - t) ** 2 / ((1.0 - t) ** 2 + s2 * t**2)
+
+
+def _as_like(x: float | Tensor, ref: Tensor, name: str, allow_scalar: bool) -> Tensor:
+    """``x`` as a tensor on ``ref``'s dtype/device, shape-checked against ``ref``."""
+    tensor = torch.as_tensor(x, dtype=ref.dtype, device=ref.device)
+    if tensor.ndim == 0 and allow_scalar:
+        return tensor
+    if tensor.shape != ref.shape and tensor.shape != ref.shape[1:]:
+        raise ValueError(
+            f"{name} has shape {tuple(tensor.shape)} but the action chunk has shape "
+            f"{tuple(ref.shape)}; pass one value per chunk element "
+            f"(a batch of chunks may share one {name} of shape {tuple(ref.shape[1:])})"
+        )
+    return tensor
+
+
+def _check_measurement(chunk: Tensor, u: Tensor, sigma_u: float | Tensor) -> tuple[Tensor, Tensor]:
+    """Validate ``u`` and ``sigma_u`` against the chunk; return them as tensors."""
+    if not isinstance(chunk, Tensor):
+        raise ValueError(f"the action chunk must be a torch.Tensor; got {type(chunk).__name__}")
+    u = _as_like(u, chunk, "u", allow_scalar=False)
+    if torch.isnan(u).any() or torch.isinf(u).any():
+        raise ValueError(
+            "u contains NaN or Inf; mark unmeasured elements with sigma_u = inf and give u any "
+            "finite value (e.g. 0) there"
+        )
+    sigma = _as_like(sigma_u, chunk, "sigma_u", allow_scalar=True)
+    if torch.isnan(sigma).any():
+        raise ValueError("sigma_u contains NaN; use inf for 'not measured'")
+    if (sigma < 0).any():
+        raise ValueError("sigma_u must be >= 0 (it is the variance of the measurement u)")
+    return u, sigma
+
+
+def _residual(
+    a1_hat: Tensor, u: Tensor, sigma: Tensor, t: float, prior_std: float | Tensor
+) -> Tensor:
+    """``(r_t^2 I + Sigma_u)^{-1} (u - a1_hat)``, exactly 0 where ``sigma_u = inf``."""
+    r2 = torch.as_tensor(posterior_variance(t, prior_std), dtype=a1_hat.dtype)
+    denom = r2 + sigma
+    measured = torch.isfinite(sigma) & (denom > 0)
+    safe = torch.where(measured, denom, torch.ones_like(denom))
+    return torch.where(measured, (u - a1_hat) / safe, torch.zeros_like(a1_hat))
+
+
+def posterior_guidance(
+    a1_hat: Tensor,
+    u: Tensor,
+    t: float,
+    sigma_u: float | Tensor,
+    max_weight: float = DEFAULT_MAX_WEIGHT,
+    prior_std: float | Tensor = 1.0,
+) -> Tensor:
+    """Guidance term of paper Eq. (guidance3), elementwise with diagonal ``Sigma_u``.
+
+    ``g = min((1-t)/t, max_weight) * (u - a1_hat) / (r_t^2 + sigma_u)`` where ``sigma_u`` is
+    the measurement variance per element (``inf`` = not measured -> 0). At ``t = 1`` the weight
+    is 0 and so is ``g``. ``u`` and ``sigma_u`` have the chunk's shape (or, for a batch of
+    chunks, the shape of one chunk); ``sigma_u`` may also be a scalar.
+    """
+    t = check_time(t)
+    u, sigma = _check_measurement(a1_hat, u, sigma_u)
+    w = guidance_weight(t, max_weight)
+    if w == 0.0:
+        return torch.zeros_like(a1_hat)
+    return w * _residual(a1_hat, u, sigma, t, prior_std)
+
+
+def guided_velocity(
+    velocity: Velocity,
+    u: Tensor,
+    sigma_u: float | Tensor,
+    jacobian: Jacobian = "identity",
+    max_weight: float | None = None,
+    prior_std: float | Tensor = 1.0,
+) -> Velocity:
+    """Wrap ``velocity(a_t, t)`` as ``v + g`` (paper Sec. 4), usable in any denoising loop.
+
+    ``jacobian="identity"`` is the paper's Eq. (guidance3). ``jacobian="vjp"`` keeps the
+    Jacobian of Eq. (guidance2): ``g = w(t) * J^T (r_t^2 + Sigma_u)^{-1} (u - a1_hat)`` with
+    ``J = d a1_hat / d a_t``, computed as one vector-Jacobian product through autograd (one extra
+    backward pass of the velocity network per step). ``max_weight=None`` picks the method's
+    default clamp (:func:`resolve_max_weight`).
+    """
+    if jacobian not in ("identity", "vjp"):
+        raise ValueError(f"jacobian must be 'identity' or 'vjp'; got {jacobian!r}")
+    clamp = resolve_max_weight(jacobian, max_weight)
+    guidance_weight(0.5, clamp)  # validate the clamp once, up front
+
+    def guided(a_t: Tensor, t: float) -> Tensor:
+        t = check_time(t)
+        u_t, sigma = _check_measurement(a_t, u, sigma_u)
+        if jacobian == "vjp" and t == 0.0 and math.isinf(clamp):
+            return velocity(a_t, t)  # see resolve_max_weight: w J -> finite, J -> 0
+        w = guidance_weight(t, clamp)
+        if jacobian == "identity":
+            v = velocity(a_t, t)
+            if w == 0.0:
+                return v
+            a1_hat = one_step_estimate(a_t, v, t)
+            return v + w * _residual(a1_hat, u_t, sigma, t, prior_std)
+        with torch.enable_grad():
+            a = a_t.detach().requires_grad_(True)
+            v = velocity(a, t)
+            if w == 0.0:
+                return v.detach()
+            a1_hat = one_step_estimate(a, v, t)
+            residual = _residual(a1_hat.detach(), u_t, sigma, t, prior_std)
+            (vjp,) = torch.autograd.grad(a1_hat, a, grad_outputs=residual)
+        return v.detach() + w * vjp
+
+    return guided
+
+
+def guided_sample(
+    velocity: Velocity,
+    noise: Tensor,
+    u: Tensor,
+    sigma_u: float | Tensor,
+    num_steps: int = 10,
+    jacobian: Jacobian = "identity",
+    max_weight: float | None = None,
+    prior_std: float | Tensor = 1.0,
+) -> Tensor:
+    """Sample the posterior ``p(a1 | u)`` by Euler-integrating ``v + g`` from noise (Sec. 4).
+
+    With ``sigma_u = inf`` everywhere this reproduces :func:`assistron.flow.sample` bit for bit.
+    """
+    _check_measurement(noise, u, sigma_u)
+    field = guided_velocity(velocity, u, sigma_u, jacobian, max_weight, prior_std)
+    return sample(field, noise, num_steps=num_steps)
+
+
+def chunk_sigma_u(
+    horizon: int,
+    action_dim: int,
+    variance: float | Tensor,
+    measured_dims: int | slice | Tensor = 7,
+    measured_steps: int | None = None,
+) -> Tensor:
+    """Diagonal ``Sigma_u`` for an ``(horizon, action_dim)`` chunk.
+
+    ``variance`` (scalar or one value per measured dim) on the measured dims of the first
+    ``measured_steps`` steps (all steps by default: the paper repeats ``u`` over H), ``inf``
+    elsewhere -- e.g. the gripper (dim 7) and pi0.5's padded dims 8..31.
+    """
+    if horizon < 1 or action_dim < 1:
+        raise ValueError(f"horizon and action_dim must be >= 1; got {horizon}, {action_dim}")
+    sigma = torch.full((horizon, action_dim), math.inf)
+    if isinstance(measured_dims, int):
+        dims: slice | Tensor = slice(0, measured_dims)
+    else:
+        dims = measured_dims
+    steps = slice(0, horizon if measured_steps is None else measured_steps)
+    block = sigma[steps, dims]
+    values = torch.as_tensor(variance, dtype=sigma.dtype).expand_as(block)
+    if torch.isnan(values).any() or (values < 0).any():
+        raise ValueError(f"variance must be >= 0 and not NaN; got {variance}")
+    sigma[steps, dims] = values
+    return sigma
