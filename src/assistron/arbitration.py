@@ -1,0 +1,362 @@
+"""Arbitration between the VLA and the user: Algorithm 1 of the paper as a state machine.
+
+The system policy is ``pi_sys = (1 - I_int) pi_vla + I_int pi_shared`` (paper Eq. assistron) with
+
+* ``I_int = I_ia or I_user``                                  (Eq. intervention_logic)
+* ``I_ia  = (p_it > tau_it) and (|Δã_grip| > eps)``           (Eq. auto_trigger)
+* ``Δã_grip = ã_grip^cache - q_grip``                          (Algorithm 1)
+* ``I_user = (u != 0)``; a gripper-button press also counts as user activity.
+
+Modes (logged every step): ``AUTO`` (query ``pi_vla``), ``ASSIST`` (run ``pi_shared`` with the
+user's command), ``VOICE`` (push-to-talk held: hold still, record speech, then swap the prompt),
+``STOP`` (e-stop, latched until :meth:`Arbiter.reset`). Priority: STOP > VOICE > ASSIST > AUTO.
+
+Gripper authority. The VLA never actuates the gripper. Each VLA chunk's last-step gripper value
+is cached (``ã_grip^cache = ã_last,grip``) and only used to detect the VLA's *intent*; the
+executed gripper command is the user's (buttons: A grasp -> 1.0, B release -> 0.0) in ASSIST and
+a *hold* otherwise. By default the hold is the last gripper command issued (initialised from
+``q_grip``), not the measured ``q_grip`` that Algorithm 1 writes (``ã_grip <- q_grip``): when a
+position-controlled gripper is closing, or is closed on an object, the measured position lags or
+stops short of the target, and commanding it would stop the closing motion or slacken the grasp.
+``ArbitrationConfig(gripper_hold="state")`` gives the literal behaviour.
+
+Cache refresh (literal Algorithm 1). The cache is written only in the else-branch, i.e. only by
+chunks of ``pi_vla`` queried in AUTO. A ``vla_grip_intent`` passed on a step that follows a
+non-AUTO step is ignored (the chunk then came from ``pi_shared``, or from nowhere). Consequences:
+
+1. The intent that triggered a hand-over is frozen during ASSIST; the VLA cannot cancel it by
+   changing its mind. ASSIST ends only when the user closes the discrepancy with the gripper
+   buttons (grasp/release done), or when ``p_it`` falls to ``tau_it`` or below, and the user idles.
+2. Return to AUTO needs ``u == 0`` and (``|Δ| <= eps`` *or* ``p_it <= tau_it``). The paper's prose
+   asks for all three (``|Δ| <= eps``, ``u == 0``, ``p_it <= tau_it``); that is sufficient, but the
+   formula already returns control as soon as the grasp is complete and the user idles, even while
+   ``p_it`` is still high -- the behaviour of the drawer demo ("the VLA instantly regains
+   authority"). We implement the formula.
+3. A grasp the VLA did not intend (manual grasp during reaching, cache still 0) leaves
+   ``|Δ| > eps``; while ``p_it > tau_it`` the system then stays in ASSIST even with the user idle,
+   because the cache cannot refresh outside AUTO. It leaves ASSIST once ``p_it`` drops.
+4. After ASSIST the first AUTO step still uses the old cache until the next VLA chunk arrives.
+
+Gripper convention: ``0`` open .. ``1`` closed (DROID). With binary intents and states a full
+flip gives ``|Δ| ~ 1``; ``eps = 0.5`` is the threshold with the largest symmetric margin: it fires
+for a flip even when intent or state are off by up to 0.5 (soft VLA outputs, partial closure) and
+ignores noise below 0.5. Caveat: a gripper closed on a *wide* object reports a closedness that
+may stay below 0.5 (e.g. a 65 mm avocado in an 85 mm Robotiq: ~0.24); then ``|Δ|`` never closes
+by the gripper alone and control returns only when ``p_it`` drops. Callers with such objects
+should pass a grasp-aware ``q_grip`` (e.g. 1.0 when the gripper reports an object).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+__all__ = [
+    "Arbiter",
+    "ArbitrationConfig",
+    "ArbitrationDecision",
+    "ArbitrationInputs",
+    "Mode",
+    "intervention_indicator",
+    "user_is_active",
+]
+
+
+class Mode(enum.Enum):
+    """Control mode, logged every step."""
+
+    AUTO = "auto"
+    ASSIST = "assist"
+    VOICE = "voice"
+    STOP = "stop"
+
+
+@dataclass(frozen=True)
+class ArbitrationConfig:
+    """Thresholds of Eq. auto_trigger and policy switches.
+
+    ``tau_it``: interaction-probability threshold (paper: 0.5). ``eps``: gripper discrepancy
+    threshold on the 0..1 scale (see module docstring for why 0.5). ``gripper_hold``: what the
+    gripper executes outside ASSIST: ``"last_command"`` (default) or ``"state"`` (literal
+    ``ã_grip <- q_grip``). ``voice_timeout_steps``: after the talk button is released, how many
+    steps to wait (holding still) for the transcript before resuming with the old prompt.
+    """
+
+    tau_it: float = 0.5
+    eps: float = 0.5
+    gripper_hold: Literal["last_command", "state"] = "last_command"
+    voice_timeout_steps: int = 45  # 3 s at 15 Hz
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.tau_it) and 0.0 <= self.tau_it < 1.0):
+            raise ValueError(f"tau_it must be in [0, 1), got {self.tau_it}")
+        if not (math.isfinite(self.eps) and 0.0 <= self.eps < 1.0):
+            raise ValueError(f"eps must be in [0, 1), got {self.eps}")
+        if self.gripper_hold not in ("last_command", "state"):
+            raise ValueError(
+                f"gripper_hold must be 'last_command' or 'state', got {self.gripper_hold!r}"
+            )
+        if self.voice_timeout_steps < 0:
+            raise ValueError(f"voice_timeout_steps must be >= 0, got {self.voice_timeout_steps}")
+
+
+def user_is_active(user_command: np.ndarray | None, user_gripper: float | None = None) -> bool:
+    """``I_user = I(u != 0)``; a gripper-button press (``user_gripper`` not None) also counts."""
+    if user_gripper is not None:
+        return True
+    if user_command is None:
+        return False
+    return bool(np.any(np.asarray(user_command) != 0))
+
+
+def intervention_indicator(
+    p_it: float,
+    cached_grip: float,
+    q_grip: float,
+    user_active: bool,
+    tau_it: float = 0.5,
+    eps: float = 0.5,
+) -> tuple[bool, bool, bool]:
+    """Return ``(I_ia, I_user, I_int)`` of Eq. auto_trigger and Eq. intervention_logic."""
+    delta = cached_grip - q_grip
+    i_ia = bool(p_it > tau_it and abs(delta) > eps)
+    i_user = bool(user_active)
+    return i_ia, i_user, i_ia or i_user
+
+
+def _finite_float(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
+        raise ValueError(f"{name} must be a real number, got {type(value).__name__}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value}")
+    return value
+
+
+@dataclass(frozen=True)
+class ArbitrationInputs:
+    """Signals of one control step.
+
+    ``p_it``: detector confidence in [0, 1]. ``q_grip``: measured gripper state (0 open .. 1
+    closed). ``user_command``: the user's continuous command ``u`` (twist or joint velocity), or
+    None. ``user_gripper``: a button event this step (A -> 1.0, B -> 0.0) or None. ``talk_button``:
+    push-to-talk held. ``estop``: e-stop pressed (latches). ``vla_grip_intent``: last-step gripper
+    value of a new ``pi_vla`` chunk produced since the previous step, or None. ``transcript``: the
+    transcription of the last recording, when it becomes available.
+    """
+
+    p_it: float
+    q_grip: float
+    user_command: np.ndarray | None = None
+    user_gripper: float | None = None
+    talk_button: bool = False
+    estop: bool = False
+    vla_grip_intent: float | None = None
+    transcript: str | None = None
+
+    def __post_init__(self) -> None:
+        p_it = _finite_float("p_it", self.p_it)
+        if not 0.0 <= p_it <= 1.0:
+            raise ValueError(f"p_it must be in [0, 1], got {p_it}")
+        _finite_float("q_grip", self.q_grip)
+        if self.user_command is not None:
+            u = np.asarray(self.user_command)
+            if u.dtype.kind not in "fiu" or u.ndim != 1:
+                raise ValueError(
+                    f"user_command must be a 1-D real array, got dtype {u.dtype} shape {u.shape}"
+                )
+            if not np.all(np.isfinite(u)):
+                raise ValueError("user_command must be finite")
+        if self.user_gripper is not None and _finite_float(
+            "user_gripper", self.user_gripper
+        ) not in (0.0, 1.0):
+            raise ValueError(f"user_gripper must be None, 0.0 or 1.0, got {self.user_gripper}")
+        if self.vla_grip_intent is not None:
+            _finite_float("vla_grip_intent", self.vla_grip_intent)
+        if self.transcript is not None and not isinstance(self.transcript, str):
+            raise ValueError(f"transcript must be a str or None, got {type(self.transcript)}")
+
+
+@dataclass(frozen=True)
+class ArbitrationDecision:
+    """What to execute this step. ``query_vla`` (AUTO), ``use_shared`` (ASSIST) and ``hold``
+    (VOICE/STOP: zero velocity) are mutually exclusive; ``gripper_command`` is always set."""
+
+    mode: Mode
+    i_ia: bool
+    i_user: bool
+    i_int: bool
+    delta_grip: float
+    cached_grip: float
+    gripper_command: float
+    query_vla: bool
+    use_shared: bool
+    hold: bool
+    record_audio: bool
+    prompt: str
+    prompt_changed: bool
+    reason: str
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable view for per-step episode logs."""
+        return {
+            "mode": self.mode.value,
+            "i_ia": self.i_ia,
+            "i_user": self.i_user,
+            "i_int": self.i_int,
+            "delta_grip": self.delta_grip,
+            "cached_grip": self.cached_grip,
+            "gripper_command": self.gripper_command,
+            "query_vla": self.query_vla,
+            "use_shared": self.use_shared,
+            "hold": self.hold,
+            "record_audio": self.record_audio,
+            "prompt": self.prompt,
+            "prompt_changed": self.prompt_changed,
+            "reason": self.reason,
+        }
+
+
+class Arbiter:
+    """Stateful wrapper around :func:`intervention_indicator` (Algorithm 1, one call per step).
+
+    State: the cached VLA gripper intent (initially 0, as in InitializeSharedState), the held
+    gripper command, the prompt in force, the e-stop latch and the voice-recording phase.
+    """
+
+    def __init__(self, config: ArbitrationConfig | None = None, prompt: str = "") -> None:
+        self.config = config or ArbitrationConfig()
+        self.prompt = prompt
+        self.cached_grip = 0.0
+        self.mode = Mode.AUTO
+        self._held_grip: float | None = None
+        # Did the previous decision query pi_vla? The loop starts in AUTO, so a chunk produced
+        # before the first step is pi_vla's.
+        self._queried_vla = True
+        self._estop = False
+        self._awaiting_transcript = False
+        self._voice_wait = 0
+
+    @property
+    def estopped(self) -> bool:
+        return self._estop
+
+    def reset(self) -> None:
+        """Clear the e-stop latch (deliberate operator action). The cache and prompt are kept;
+        a chunk arriving on the first step after the reset predates the stop and is ignored."""
+        self._estop = False
+        self._awaiting_transcript = False
+        self._voice_wait = 0
+        self._queried_vla = False
+        self.mode = Mode.AUTO
+
+    def _decide(
+        self,
+        mode: Mode,
+        ind: tuple[bool, bool, bool],
+        delta: float,
+        grip: float,
+        reason: str,
+        record_audio: bool = False,
+        prompt_changed: bool = False,
+    ) -> ArbitrationDecision:
+        self.mode = mode
+        self._held_grip = grip
+        self._queried_vla = mode is Mode.AUTO
+        return ArbitrationDecision(
+            mode=mode,
+            i_ia=ind[0],
+            i_user=ind[1],
+            i_int=ind[2],
+            delta_grip=delta,
+            cached_grip=self.cached_grip,
+            gripper_command=grip,
+            query_vla=mode is Mode.AUTO,
+            use_shared=mode is Mode.ASSIST,
+            hold=mode in (Mode.VOICE, Mode.STOP),
+            record_audio=record_audio,
+            prompt=self.prompt,
+            prompt_changed=prompt_changed,
+            reason=reason,
+        )
+
+    def step(self, s: ArbitrationInputs) -> ArbitrationDecision:
+        """One iteration of Algorithm 1's loop, plus VOICE and STOP."""
+        cfg = self.config
+        notes: list[str] = []
+        if self._held_grip is None:
+            self._held_grip = float(s.q_grip)
+        hold_grip = self._held_grip if cfg.gripper_hold == "last_command" else float(s.q_grip)
+
+        # Cache refresh: only chunks of pi_vla queried in AUTO (the else-branch of Algorithm 1).
+        if s.vla_grip_intent is not None:
+            if self._queried_vla:
+                self.cached_grip = float(s.vla_grip_intent)
+            else:
+                notes.append(f"VLA intent ignored (previous mode {self.mode.value})")
+
+        delta = self.cached_grip - float(s.q_grip)
+        active = user_is_active(s.user_command, s.user_gripper)
+        ind = intervention_indicator(
+            s.p_it, self.cached_grip, s.q_grip, active, cfg.tau_it, cfg.eps
+        )
+
+        def why(text: str) -> str:
+            return "; ".join([text, *notes])
+
+        if s.estop:
+            self._estop = True
+        if self._estop:
+            self._awaiting_transcript = False
+            return self._decide(Mode.STOP, ind, delta, hold_grip, why("e-stop latched"))
+
+        if s.talk_button:
+            self._awaiting_transcript = True
+            self._voice_wait = 0
+            return self._decide(
+                Mode.VOICE, ind, delta, hold_grip, why("push-to-talk held: recording"), True
+            )
+
+        prompt_changed = False
+        if self._awaiting_transcript:
+            if s.transcript is None:
+                self._voice_wait += 1
+                if self._voice_wait <= cfg.voice_timeout_steps:
+                    return self._decide(
+                        Mode.VOICE, ind, delta, hold_grip, why("awaiting transcript")
+                    )
+                self._awaiting_transcript = False
+                notes.append("transcript timed out: prompt unchanged")
+            else:
+                self._awaiting_transcript = False
+                text = s.transcript.strip()
+                if text:
+                    prompt_changed = text != self.prompt
+                    self.prompt = text
+                    notes.append(f"prompt set to {text!r}")
+                else:
+                    notes.append("empty transcript: prompt unchanged")
+
+        i_ia, i_user, i_int = ind
+        if i_int:
+            grip = hold_grip if s.user_gripper is None else float(s.user_gripper)
+            causes = []
+            if i_user:
+                causes.append("user active")
+            if i_ia:
+                causes.append(
+                    f"interaction: p_it {s.p_it:.2f} > {cfg.tau_it:g} and "
+                    f"|Δgrip| {abs(delta):.2f} > {cfg.eps:g}"
+                )
+            return self._decide(
+                Mode.ASSIST, ind, delta, grip, why(" and ".join(causes)), False, prompt_changed
+            )
+        if s.p_it > cfg.tau_it:
+            text = f"p_it {s.p_it:.2f} > {cfg.tau_it:g} but |Δgrip| {abs(delta):.2f} <= {cfg.eps:g}"
+        else:
+            text = f"no intervention: p_it {s.p_it:.2f} <= {cfg.tau_it:g}, user idle"
+        return self._decide(Mode.AUTO, ind, delta, hold_grip, why(text), False, prompt_changed)
