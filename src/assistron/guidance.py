@@ -24,16 +24,20 @@ Conventions (``docs/guidance.md`` has the measurements behind them):
 * ``w(t) = (1-t)/t`` diverges at ``t -> 0`` and its integral over [0, 1] is infinite, so with
   the identity Jacobian the result depends on the step count and on a clamp. ``max_weight``
   bounds it: ``w = min((1-t)/t, max_weight)``; the clamp is the only deviation from the formula.
-  The default 5.0 is the clamp of the authors' code; at the default 10 Euler steps it keeps
-  every guidance step contractive (``dt * w / (r_t^2 + Sigma_u) <= 0.5`` for ``t <= 0.5``).
+  The identity default 5.0 is the clamp of the authors' code; at the default 10 Euler steps it
+  keeps every guidance step contractive: the gain ``dt * w / (r_t^2 + Sigma_u)`` is at most
+  0.51 for t <= 0.8 and 0.91 at t = 0.9, even with ``Sigma_u = 0`` (without the clamp the
+  first step would be infinite).
 * ``jacobian="vjp"`` computes the exact vector-Jacobian product ``J^T r`` through autograd
   (beyond the paper). With the right ``prior_std`` it is the exact conditional velocity of a
-  Gaussian prior, and Euler samples converge to the exact posterior as ``num_steps`` grows.
+  Gaussian prior, and Euler samples converge to the exact posterior as ``num_steps`` grows. Its
+  default is no clamp (see :func:`resolve_max_weight` for why, and for the ``t = 0`` step).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Literal
 
 import torch
@@ -86,47 +90,69 @@ def posterior_variance(t: float, prior_std: float | Tensor = 1.0) -> float | Ten
     return s2 * (1.0 - t) ** 2 / ((1.0 - t) ** 2 + s2 * t**2)
 
 
-def _as_like(x: float | Tensor, ref: Tensor, name: str, allow_scalar: bool) -> Tensor:
-    """``x`` as a tensor on ``ref``'s dtype/device, shape-checked against ``ref``."""
-    tensor = torch.as_tensor(x, dtype=ref.dtype, device=ref.device)
-    if tensor.ndim == 0 and allow_scalar:
-        return tensor
-    if tensor.shape != ref.shape and tensor.shape != ref.shape[1:]:
-        raise ValueError(
-            f"{name} has shape {tuple(tensor.shape)} but the action chunk has shape "
-            f"{tuple(ref.shape)}; pass one value per chunk element "
-            f"(a batch of chunks may share one {name} of shape {tuple(ref.shape[1:])})"
-        )
-    return tensor
+@dataclass(frozen=True)
+class Measurement:
+    """The user's measurement ``u ~ N(a1, diag(sigma_u))``, validated once (paper Sec. 4).
 
+    ``measured`` marks elements with a finite variance; ``safe_sigma`` has ``inf`` replaced by
+    1 so the per-step arithmetic never touches an infinity (the result is masked to 0 there).
+    Building it once per chunk keeps the per-step cost of guidance to a few elementwise ops.
+    """
 
-def _check_measurement(chunk: Tensor, u: Tensor, sigma_u: float | Tensor) -> tuple[Tensor, Tensor]:
-    """Validate ``u`` and ``sigma_u`` against the chunk; return them as tensors."""
-    if not isinstance(chunk, Tensor):
-        raise ValueError(f"the action chunk must be a torch.Tensor; got {type(chunk).__name__}")
-    u = _as_like(u, chunk, "u", allow_scalar=False)
-    if torch.isnan(u).any() or torch.isinf(u).any():
-        raise ValueError(
-            "u contains NaN or Inf; mark unmeasured elements with sigma_u = inf and give u any "
-            "finite value (e.g. 0) there"
-        )
-    sigma = _as_like(sigma_u, chunk, "sigma_u", allow_scalar=True)
-    if torch.isnan(sigma).any():
-        raise ValueError("sigma_u contains NaN; use inf for 'not measured'")
-    if (sigma < 0).any():
-        raise ValueError("sigma_u must be >= 0 (it is the variance of the measurement u)")
-    return u, sigma
+    u: Tensor
+    sigma: Tensor
+    measured: Tensor
+    safe_sigma: Tensor
 
+    @classmethod
+    def make(cls, u: Tensor, sigma_u: float | Tensor) -> Measurement:
+        """Validate ``u`` (finite) and ``sigma_u`` (>= 0, not NaN; ``inf`` = not measured)."""
+        if not isinstance(u, Tensor):
+            u = torch.as_tensor(u)
+        if not torch.is_floating_point(u):
+            u = u.to(torch.get_default_dtype())
+        if u.ndim == 0:
+            raise ValueError("u must have the shape of the action chunk; got a scalar")
+        if not torch.isfinite(u).all():
+            raise ValueError(
+                "u contains NaN or Inf; mark unmeasured elements with sigma_u = inf and give u "
+                "any finite value (e.g. 0) there"
+            )
+        sigma = torch.as_tensor(sigma_u, dtype=u.dtype, device=u.device)
+        if sigma.ndim != 0 and sigma.shape != u.shape:
+            raise ValueError(
+                f"sigma_u has shape {tuple(sigma.shape)} but u has shape {tuple(u.shape)}; "
+                "pass one variance per chunk element, or a scalar"
+            )
+        if torch.isnan(sigma).any():
+            raise ValueError("sigma_u contains NaN; use inf for 'not measured'")
+        if (sigma < 0).any():
+            raise ValueError("sigma_u must be >= 0 (it is the variance of the measurement u)")
+        sigma = sigma.expand_as(u)
+        measured = torch.isfinite(sigma)
+        safe = torch.where(measured, sigma, torch.ones_like(sigma))
+        return cls(u, sigma, measured, safe)
 
-def _residual(
-    a1_hat: Tensor, u: Tensor, sigma: Tensor, t: float, prior_std: float | Tensor
-) -> Tensor:
-    """``(r_t^2 I + Sigma_u)^{-1} (u - a1_hat)``, exactly 0 where ``sigma_u = inf``."""
-    r2 = torch.as_tensor(posterior_variance(t, prior_std), dtype=a1_hat.dtype)
-    denom = r2 + sigma
-    measured = torch.isfinite(sigma) & (denom > 0)
-    safe = torch.where(measured, denom, torch.ones_like(denom))
-    return torch.where(measured, (u - a1_hat) / safe, torch.zeros_like(a1_hat))
+    def check_chunk(self, chunk: Tensor) -> None:
+        """Raise unless ``chunk`` has ``u``'s shape, or is a batch of such chunks."""
+        if not isinstance(chunk, Tensor):
+            raise ValueError(f"the action chunk must be a torch.Tensor; got {type(chunk).__name__}")
+        shape = tuple(self.u.shape)
+        if tuple(chunk.shape) != shape and tuple(chunk.shape[1:]) != shape:
+            raise ValueError(
+                f"u has shape {shape} but the action chunk has shape {tuple(chunk.shape)}; "
+                f"pass one value per chunk element (a batch of chunks may share one u of shape "
+                f"{tuple(chunk.shape[1:])})"
+            )
+
+    def residual(self, a1_hat: Tensor, t: float, prior_std: float | Tensor = 1.0) -> Tensor:
+        """``(r_t^2 I + Sigma_u)^{-1} (u - a1_hat)``, exactly 0 where ``sigma_u = inf``."""
+        r2 = posterior_variance(t, prior_std)
+        denom = self.safe_sigma + r2
+        # r_t^2 + Sigma_u = 0 only at t = 1 with an exact measurement, where w(1) = 0 anyway
+        ok = self.measured & (denom > 0)
+        denom = torch.where(ok, denom, torch.ones_like(denom))
+        return torch.where(ok, (self.u - a1_hat) / denom, torch.zeros_like(a1_hat))
 
 
 def posterior_guidance(
@@ -145,17 +171,20 @@ def posterior_guidance(
     chunks, the shape of one chunk); ``sigma_u`` may also be a scalar.
     """
     t = check_time(t)
-    u, sigma = _check_measurement(a1_hat, u, sigma_u)
+    if not isinstance(a1_hat, Tensor):
+        raise ValueError(f"a1_hat must be a torch.Tensor; got {type(a1_hat).__name__}")
+    m = Measurement.make(torch.as_tensor(u, dtype=a1_hat.dtype, device=a1_hat.device), sigma_u)
+    m.check_chunk(a1_hat)
     w = guidance_weight(t, max_weight)
     if w == 0.0:
         return torch.zeros_like(a1_hat)
-    return w * _residual(a1_hat, u, sigma, t, prior_std)
+    return w * m.residual(a1_hat, t, prior_std)
 
 
 def guided_velocity(
     velocity: Velocity,
-    u: Tensor,
-    sigma_u: float | Tensor,
+    u: Tensor | Measurement,
+    sigma_u: float | Tensor | None = None,
     jacobian: Jacobian = "identity",
     max_weight: float | None = None,
     prior_std: float | Tensor = 1.0,
@@ -166,16 +195,22 @@ def guided_velocity(
     Jacobian of Eq. (guidance2): ``g = w(t) * J^T (r_t^2 + Sigma_u)^{-1} (u - a1_hat)`` with
     ``J = d a1_hat / d a_t``, computed as one vector-Jacobian product through autograd (one extra
     backward pass of the velocity network per step). ``max_weight=None`` picks the method's
-    default clamp (:func:`resolve_max_weight`).
+    default clamp (:func:`resolve_max_weight`). ``u`` may be a prepared :class:`Measurement`.
     """
     if jacobian not in ("identity", "vjp"):
         raise ValueError(f"jacobian must be 'identity' or 'vjp'; got {jacobian!r}")
     clamp = resolve_max_weight(jacobian, max_weight)
     guidance_weight(0.5, clamp)  # validate the clamp once, up front
+    if isinstance(u, Measurement):
+        m = u
+    else:
+        if sigma_u is None:
+            raise ValueError("sigma_u is required (use inf for 'not measured')")
+        m = Measurement.make(u, sigma_u)
 
     def guided(a_t: Tensor, t: float) -> Tensor:
         t = check_time(t)
-        u_t, sigma = _check_measurement(a_t, u, sigma_u)
+        m.check_chunk(a_t)
         if jacobian == "vjp" and t == 0.0 and math.isinf(clamp):
             return velocity(a_t, t)  # see resolve_max_weight: w J -> finite, J -> 0
         w = guidance_weight(t, clamp)
@@ -183,15 +218,14 @@ def guided_velocity(
             v = velocity(a_t, t)
             if w == 0.0:
                 return v
-            a1_hat = one_step_estimate(a_t, v, t)
-            return v + w * _residual(a1_hat, u_t, sigma, t, prior_std)
+            return v + w * m.residual(one_step_estimate(a_t, v, t), t, prior_std)
         with torch.enable_grad():
             a = a_t.detach().requires_grad_(True)
             v = velocity(a, t)
             if w == 0.0:
                 return v.detach()
             a1_hat = one_step_estimate(a, v, t)
-            residual = _residual(a1_hat.detach(), u_t, sigma, t, prior_std)
+            residual = m.residual(a1_hat.detach(), t, prior_std)
             (vjp,) = torch.autograd.grad(a1_hat, a, grad_outputs=residual)
         return v.detach() + w * vjp
 
@@ -212,8 +246,11 @@ def guided_sample(
 
     With ``sigma_u = inf`` everywhere this reproduces :func:`assistron.flow.sample` bit for bit.
     """
-    _check_measurement(noise, u, sigma_u)
-    field = guided_velocity(velocity, u, sigma_u, jacobian, max_weight, prior_std)
+    if not isinstance(noise, Tensor):
+        raise ValueError(f"noise must be a torch.Tensor; got {type(noise).__name__}")
+    m = Measurement.make(torch.as_tensor(u, dtype=noise.dtype, device=noise.device), sigma_u)
+    m.check_chunk(noise)
+    field = guided_velocity(velocity, m, None, jacobian, max_weight, prior_std)
     return sample(field, noise, num_steps=num_steps)
 
 

@@ -1,0 +1,123 @@
+"""``assistron demo``: the project's main job, runnable on a fresh machine with ``make demo``.
+
+Today it runs the guidance demo: on a bimodal action prior (two ways to do the task) with a
+user command near one mode, it compares the paper's posterior guidance against the exact
+posterior and the baselines, and writes a figure, a markdown report and JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+DEFAULT_OUT = Path("outputs/demo")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``demo`` command."""
+    p = sub.add_parser("demo", help="run the main demo (guidance on a bimodal prior)")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder")
+    p.add_argument("--samples", type=int, default=3000, help="samples per method")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.samples < 100:
+        raise ValueError("--samples must be at least 100 for the shares to mean anything")
+    report = guidance_demo(args.out, num_samples=args.samples, seed=args.seed)
+    print(report["markdown"])
+    print(
+        f"wrote {report['figure']}, {args.out / 'guidance_demo.md'}, "
+        f"{args.out / 'guidance_demo.json'}"
+    )
+    return 0
+
+
+def guidance_demo(out_dir: Path, num_samples: int = 3000, seed: int = 0) -> dict:
+    """Run every method on the bimodal prior; write ``guidance_bimodal.png`` + report."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import torch
+
+    from assistron.experiments.fidelity import (
+        MethodConfig,
+        fidelity,
+        mode_shares,
+        run_methods,
+    )
+    from assistron.flow import sample
+    from assistron.priors import bimodal_prior
+
+    torch.manual_seed(seed)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    component_std, sigma_u = 0.35, 0.5
+    prior = bimodal_prior(separation=2.0, std=component_std)
+    u = torch.tensor([1.6, 0.3], dtype=torch.float64)
+    gen = torch.Generator().manual_seed(seed)
+    noise = torch.randn(num_samples, 2, dtype=torch.float64, generator=gen)
+    post = prior.posterior(u, sigma_u)
+    panels = {
+        "VLA prior (unguided)": sample(prior.velocity, noise, 10),
+        "exact posterior p(a|u)": post.sample(num_samples, generator=gen),
+    }
+    names = {
+        "identity": "posterior guidance (paper, J=I)",
+        "vjp": "posterior guidance (exact VJP)",
+        "linear": "linear blending (alpha=0.5)",
+        "diffusion": "diffusion assistance (gamma=0.5)",
+    }
+    config = MethodConfig(prior_std=component_std, linear_alpha=0.5)
+    runs = run_methods(prior, u, sigma_u, noise, config)
+    panels.update({names[k]: v for k, v in runs.items()})
+
+    rows = []
+    for title, x in panels.items():
+        row = {"method": title, **mode_shares(x), **fidelity(x, post)}
+        rows.append(row)
+
+    fig, axes = plt.subplots(2, 3, figsize=(13, 8), sharex=True, sharey=True)
+    for ax, (title, x), row in zip(axes.flat, panels.items(), rows, strict=True):
+        ax.scatter(x[:, 0], x[:, 1], s=3, alpha=0.35, color="tab:blue", rasterized=True)
+        ax.scatter([u[0]], [u[1]], marker="*", s=250, color="tab:red", label="user command u")
+        ax.axvspan(-1, 1, color="0.9", zorder=-1)
+        ax.set_title(
+            f"{title}\nin user's mode {row['right_mode']:.0%}, between modes {row['between']:.0%}",
+            fontsize=10,
+        )
+        ax.set_xlim(-3.5, 3.5)
+        ax.set_ylim(-2.5, 2.5)
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(loc="lower left", fontsize=8)
+    fig.suptitle(
+        "Bimodal action prior (modes at a0 = -2 and +2), user command near the right mode, "
+        f"Sigma_u = {sigma_u}\nshaded: between the modes (what neither mode would do)",
+        fontsize=11,
+    )
+    fig.tight_layout()
+    figure = out_dir / "guidance_bimodal.png"
+    fig.savefig(figure, dpi=110)
+    plt.close(fig)
+
+    lines = [
+        "# Guidance demo: bimodal prior",
+        "",
+        f"{num_samples} samples per method, 10 Euler steps, Sigma_u = {sigma_u}, "
+        f"u = ({u[0]:.1f}, {u[1]:.1f}), seed {seed}.",
+        "",
+        "| method | in user's mode | between modes | mean error / post. std | std ratio |",
+        "|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['method']} | {r['right_mode']:.1%} | {r['between']:.1%} | "
+            f"{r['mean_err_over_std']:.2f} | {r['std_ratio']:.2f} |"
+        )
+    markdown = "\n".join(lines) + "\n"
+    (out_dir / "guidance_demo.md").write_text(markdown)
+    (out_dir / "guidance_demo.json").write_text(json.dumps({"rows": rows}, indent=2))
+    return {"figure": figure, "rows": rows, "markdown": markdown}
