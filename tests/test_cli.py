@@ -7,7 +7,6 @@ import pytest
 
 from assistron import cli
 
-
 EXPECTED_COMMANDS = {"demo"}
 
 
