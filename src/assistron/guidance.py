@@ -103,6 +103,7 @@ class Measurement:
     sigma: Tensor
     measured: Tensor
     safe_sigma: Tensor
+    measured_f: Tensor
 
     @classmethod
     def make(cls, u: Tensor, sigma_u: float | Tensor) -> Measurement:
@@ -131,7 +132,7 @@ class Measurement:
         sigma = sigma.expand_as(u)
         measured = torch.isfinite(sigma)
         safe = torch.where(measured, sigma, torch.ones_like(sigma))
-        return cls(u, sigma, measured, safe)
+        return cls(u, sigma, measured, safe, measured.to(u.dtype))
 
     def check_chunk(self, chunk: Tensor) -> None:
         """Raise unless ``chunk`` has ``u``'s shape, or is a batch of such chunks."""
@@ -146,13 +147,15 @@ class Measurement:
             )
 
     def residual(self, a1_hat: Tensor, t: float, prior_std: float | Tensor = 1.0) -> Tensor:
-        """``(r_t^2 I + Sigma_u)^{-1} (u - a1_hat)``, exactly 0 where ``sigma_u = inf``."""
-        r2 = posterior_variance(t, prior_std)
-        denom = self.safe_sigma + r2
-        # r_t^2 + Sigma_u = 0 only at t = 1 with an exact measurement, where w(1) = 0 anyway
-        ok = self.measured & (denom > 0)
-        denom = torch.where(ok, denom, torch.ones_like(denom))
-        return torch.where(ok, (self.u - a1_hat) / denom, torch.zeros_like(a1_hat))
+        """``(r_t^2 I + Sigma_u)^{-1} (u - a1_hat)``, exactly 0 where ``sigma_u = inf``.
+
+        Written as ``(u - a1_hat) * mask / (Sigma_u + r_t^2)`` with ``inf`` pre-replaced, so a
+        step costs a handful of elementwise ops (``benchmarks/guidance.py`` times it).
+        """
+        if t >= 1.0:  # r_t^2 = 0: the formula is 0/0 for exact measurements; w(1) = 0 anyway
+            return torch.zeros_like(a1_hat)
+        gain = self.measured_f / (self.safe_sigma + posterior_variance(t, prior_std))
+        return (self.u - a1_hat) * gain
 
 
 def posterior_guidance(
@@ -218,7 +221,8 @@ def guided_velocity(
             v = velocity(a_t, t)
             if w == 0.0:
                 return v
-            return v + w * m.residual(one_step_estimate(a_t, v, t), t, prior_std)
+            a1_hat = torch.add(a_t, v, alpha=1.0 - t)  # one_step_estimate, fused
+            return torch.add(v, m.residual(a1_hat, t, prior_std), alpha=w)
         with torch.enable_grad():
             a = a_t.detach().requires_grad_(True)
             v = velocity(a, t)

@@ -1,0 +1,162 @@
+"""The joystick measurement ``u`` and its variance ``Sigma_u`` for posterior guidance.
+
+Paper Sec. 4: ``u in R^{H x D}`` is the joint velocity from IK of the user's twist, repeated
+``H`` times, with likelihood ``N(a_1, Sigma_u)``, ``Sigma_u`` diagonal. DESIGN.md: guidance acts
+in the policy's *normalized* action space, so ``u`` is normalized with the policy's action
+statistics and ``Sigma_u`` is divided by the square of the per-dim scale; dims that are not
+measured (the gripper unless the user pressed A/B, pi0.5's padded latent dims 8..31) get
+``Sigma_u = +inf``, which makes the guidance exactly zero there. ``u`` is 0 (finite) in those
+dims so that ``(u - a1_hat) / (r_t^2 + inf)`` is 0, never NaN.
+
+A zero joint velocity means the user is idle (``I_user = 0`` in Algorithm 1):
+:func:`user_measurement` then returns ``None``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+
+ARM_DIMS = 7
+GRIPPER_DIM = 7
+
+
+class ActionNormalizer(Protocol):
+    """What :func:`user_measurement` needs from a policy's action normalizer.
+
+    ``normalize(x) = (x - offset) / scale`` per dim (affine), ``scale`` the per-dim divisor
+    (physical units per normalized unit), so a physical variance ``s2`` becomes ``s2 / scale^2``.
+    """
+
+    scale: Any
+
+    def normalize(self, actions: torch.Tensor) -> torch.Tensor: ...
+
+
+@dataclass(frozen=True, eq=False)
+class AffineNormalizer:
+    """``normalize(x) = (x - offset) / scale`` per action dim.
+
+    The policies' quantile normalization (openpi / LeRobot) maps q01 -> -1 and q99 -> +1, i.e.
+    ``offset = (q01 + q99) / 2`` and ``scale = (q99 - q01) / 2``: use :meth:`from_quantiles`.
+    """
+
+    offset: torch.Tensor
+    scale: torch.Tensor
+
+    def __post_init__(self) -> None:
+        off = torch.as_tensor(self.offset, dtype=torch.float64)
+        sc = torch.as_tensor(self.scale, dtype=torch.float64)
+        if off.shape != sc.shape or off.ndim != 1:
+            raise ValueError(f"offset {tuple(off.shape)} and scale {tuple(sc.shape)}: same 1-D")
+        if not torch.all(torch.isfinite(sc) & (sc > 0)):
+            raise ValueError("scale must be positive and finite")
+        object.__setattr__(self, "offset", off)
+        object.__setattr__(self, "scale", sc)
+
+    @classmethod
+    def from_quantiles(cls, q01: Sequence[float], q99: Sequence[float]) -> AffineNormalizer:
+        """Quantile normalization: q01 -> -1, q99 -> +1."""
+        lo = torch.as_tensor(q01, dtype=torch.float64)
+        hi = torch.as_tensor(q99, dtype=torch.float64)
+        return cls((lo + hi) / 2, (hi - lo) / 2)
+
+    @classmethod
+    def identity(cls, dim: int) -> AffineNormalizer:
+        """No normalization (offset 0, scale 1)."""
+        return cls(torch.zeros(dim), torch.ones(dim))
+
+    def normalize(self, actions: torch.Tensor) -> torch.Tensor:
+        """Physical -> normalized, broadcasting over leading dims."""
+        x = torch.as_tensor(actions)
+        return (x - self.offset.to(x)) / self.scale.to(x)
+
+    def unnormalize(self, actions: torch.Tensor) -> torch.Tensor:
+        """Normalized -> physical."""
+        x = torch.as_tensor(actions)
+        return x * self.scale.to(x) + self.offset.to(x)
+
+
+def user_measurement(
+    qd: np.ndarray | torch.Tensor,
+    horizon: int = 15,
+    action_dim: int = 32,
+    normalizer: ActionNormalizer | None = None,
+    sigma_u_var: float | Sequence[float] | np.ndarray = 0.05,
+    gripper_measured: bool = False,
+    gripper_value: float | None = None,
+    gripper_var: float = 0.01,
+    dtype: torch.dtype = torch.float32,
+) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """``(u, Sigma_u)``, both ``(horizon, action_dim)`` in normalized space; ``None`` if idle.
+
+    ``qd``: the IK joint velocity (7,) in rad/s. ``sigma_u_var``: measurement variance in
+    physical units, (rad/s)^2, scalar or one per joint. If ``gripper_measured`` (the user
+    pressed A/B), dim 7 is measured with ``gripper_value`` (0 open .. 1 closed) and variance
+    ``gripper_var``; otherwise it is unmeasured (``inf``). ``normalizer``: any object with
+    ``normalize`` and per-dim ``scale`` (see :class:`ActionNormalizer`); it is applied to the
+    first ``len(scale)`` dims, dims past that are padding (unmeasured). ``None``: identity.
+    """
+    q = torch.as_tensor(np.asarray(qd, dtype=np.float64) if not torch.is_tensor(qd) else qd)
+    q = q.to(torch.float64).reshape(-1)
+    if q.shape != (ARM_DIMS,):
+        raise ValueError(f"qd must have {ARM_DIMS} joint velocities, got shape {tuple(q.shape)}")
+    if not torch.all(torch.isfinite(q)):
+        raise ValueError("qd must be finite")
+    if horizon < 1:
+        raise ValueError("horizon must be >= 1")
+    n_meas = ARM_DIMS + int(gripper_measured)
+    if action_dim < max(n_meas, ARM_DIMS + 1):
+        raise ValueError(f"action_dim must be >= {ARM_DIMS + 1} (7 joints + gripper)")
+    if gripper_measured and gripper_value is None:
+        raise ValueError("gripper_measured=True needs gripper_value")
+    if not torch.any(q != 0):
+        return None
+
+    var = torch.as_tensor(np.asarray(sigma_u_var, dtype=np.float64))
+    if var.numel() not in (1, ARM_DIMS):
+        raise ValueError(f"sigma_u_var must be a scalar or {ARM_DIMS} values, got {var.numel()}")
+    var = torch.broadcast_to(var.reshape(-1), (ARM_DIMS,)).clone()
+    if gripper_measured:
+        var = torch.cat([var, torch.tensor([float(gripper_var)], dtype=torch.float64)])
+    if not torch.all(torch.isfinite(var) & (var > 0)):
+        raise ValueError("measurement variances must be positive and finite")
+
+    phys = torch.zeros(action_dim, dtype=torch.float64)
+    phys[:ARM_DIMS] = q
+    if gripper_measured:
+        phys[GRIPPER_DIM] = float(gripper_value)  # type: ignore[arg-type]
+
+    if normalizer is None:
+        scale = torch.ones(action_dim, dtype=torch.float64)
+        norm = phys.clone()
+    else:
+        scale = torch.as_tensor(np.asarray(normalizer.scale, dtype=np.float64)).reshape(-1)
+        k = int(scale.numel())
+        if k < n_meas:
+            raise ValueError(f"normalizer has {k} dims, need >= {n_meas} measured dims")
+        k = min(k, action_dim)
+        scale = scale[:k]
+        norm = torch.zeros(action_dim, dtype=torch.float64)
+        norm[:k] = torch.as_tensor(normalizer.normalize(phys[:k]), dtype=torch.float64)
+    s = scale[:n_meas]
+    if not torch.all(torch.isfinite(s) & (s > 0)):
+        raise ValueError("normalizer scale must be positive and finite on the measured dims")
+
+    u = torch.zeros(action_dim, dtype=torch.float64)
+    u[:n_meas] = norm[:n_meas]
+    sigma = torch.full((action_dim,), float("inf"), dtype=torch.float64)
+    sigma[:n_meas] = var / s**2
+    return (
+        u.to(dtype).expand(horizon, action_dim).clone(),
+        sigma.to(dtype).expand(horizon, action_dim).clone(),
+    )
+
+
+def is_idle(twist: np.ndarray) -> bool:
+    """``I_user = 0``: the (deadzoned) twist is exactly zero."""
+    return not bool(np.any(np.asarray(twist) != 0))
