@@ -91,12 +91,23 @@ def clamp_sweep(num_samples: int, steps_list, clamps) -> list[dict]:
         num_samples, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(1)
     )
     rows = []
-    for clamp in clamps:
-        for steps in steps_list:
-            x = guidance.guided_sample(prior.velocity, noise, u, sigma, steps, max_weight=clamp)
-            row = {"max_weight": clamp, "num_steps": steps, "sigma_u": sigma}
-            row.update(fidelity(x, post))
-            rows.append(row)
+    std = prior.std()
+    for jacobian, clamp_list in (("identity", clamps), ("vjp", (5.0, None))):
+        for clamp in clamp_list:
+            for steps in steps_list:
+                x = guidance.guided_sample(
+                    prior.velocity,
+                    noise,
+                    u,
+                    sigma,
+                    steps,
+                    jacobian,
+                    clamp,
+                    prior_std=(std if jacobian == "vjp" else 1.0),
+                )
+                row = {"jacobian": jacobian, "max_weight": "none" if clamp is None else clamp}
+                row.update({"num_steps": steps, "sigma_u": sigma, **fidelity(x, post)})
+                rows.append(row)
     return rows
 
 
@@ -202,9 +213,9 @@ def main(argv: list[str] | None = None) -> int:
     keys = ["prior", "sigma_u", "num_steps", "method", "mean_err_over_std", "std_ratio"]
     print_table("Posterior fidelity (mean error in posterior stds; std ratio)", rows, keys)
     print_table(
-        "Identity clamp sweep (gaussian_narrow, sigma_u=0.1)",
+        "Clamp sweep (gaussian_narrow, sigma_u=0.1)",
         sweep,
-        ["max_weight", "num_steps", "mean_err_over_std", "std_ratio"],
+        ["jacobian", "max_weight", "num_steps", "mean_err_over_std", "std_ratio"],
     )
     print_table(
         f"Cost of one guided step on {args.threads} CPU threads ({cpu_name()})",
