@@ -72,13 +72,24 @@ def test_idle_returns_none() -> None:
 
 
 def test_duck_typed_normalizer() -> None:
-    class Stats:  # any object with `scale` and `normalize`
-        scale = np.full(32, 2.0)
+    class Stats:  # any object with `scale` (gain) and `normalize`
+        scale = np.full(32, 0.5)
 
         def normalize(self, actions: torch.Tensor) -> torch.Tensor:
-            return actions / 2.0
+            return actions * 0.5
 
     u, sig = user_measurement(QD, normalizer=Stats(), sigma_u_var=0.04)  # type: ignore[misc]
+    np.testing.assert_allclose(u[0, :7].numpy(), QD / 2, rtol=1e-6)
+    np.testing.assert_allclose(sig[0, :7].numpy(), 0.01, rtol=1e-6)
+
+
+def test_embedded_policy_stats_are_a_valid_normalizer() -> None:
+    from assistron.policies.embedded.processor import QuantileStats
+
+    q01 = torch.tensor([-2.0] * 7 + [0.0])
+    q99 = torch.tensor([2.0] * 7 + [1.0])
+    stats = QuantileStats(q01, q99, torch.zeros(8), torch.ones(8))
+    u, sig = user_measurement(QD, normalizer=stats, sigma_u_var=0.04)  # type: ignore[misc]
     np.testing.assert_allclose(u[0, :7].numpy(), QD / 2, rtol=1e-6)
     np.testing.assert_allclose(sig[0, :7].numpy(), 0.01, rtol=1e-6)
     assert torch.all(torch.isinf(sig[:, 7:]))

@@ -3,7 +3,7 @@
 Paper Sec. 4: ``u in R^{H x D}`` is the joint velocity from IK of the user's twist, repeated
 ``H`` times, with likelihood ``N(a_1, Sigma_u)``, ``Sigma_u`` diagonal. DESIGN.md: guidance acts
 in the policy's *normalized* action space, so ``u`` is normalized with the policy's action
-statistics and ``Sigma_u`` is divided by the square of the per-dim scale; dims that are not
+statistics and ``Sigma_u`` is multiplied by the square of the per-dim scale; dims that are not
 measured (the gripper unless the user pressed A/B, pi0.5's padded latent dims 8..31) get
 ``Sigma_u = +inf``, which makes the guidance exactly zero there. ``u`` is 0 (finite) in those
 dims so that ``(u - a1_hat) / (r_t^2 + inf)`` is 0, never NaN.
@@ -28,8 +28,9 @@ GRIPPER_DIM = 7
 class ActionNormalizer(Protocol):
     """What :func:`user_measurement` needs from a policy's action normalizer.
 
-    ``normalize(x) = (x - offset) / scale`` per dim (affine), ``scale`` the per-dim divisor
-    (physical units per normalized unit), so a physical variance ``s2`` becomes ``s2 / scale^2``.
+    ``normalize`` is affine per dim and ``scale = d normalize(x) / dx`` is its per-dim gain
+    (normalized units per physical unit), so a physical variance ``s2`` becomes
+    ``s2 * scale^2``. This is the convention of the embedded policy's ``QuantileStats``.
     """
 
     scale: Any
@@ -39,24 +40,31 @@ class ActionNormalizer(Protocol):
 
 @dataclass(frozen=True, eq=False)
 class AffineNormalizer:
-    """``normalize(x) = (x - offset) / scale`` per action dim.
+    """``normalize(x) = (x - offset) / half_range`` per action dim; ``scale = 1 / half_range``.
 
     The policies' quantile normalization (openpi / LeRobot) maps q01 -> -1 and q99 -> +1, i.e.
-    ``offset = (q01 + q99) / 2`` and ``scale = (q99 - q01) / 2``: use :meth:`from_quantiles`.
+    ``offset = (q01 + q99) / 2`` and ``half_range = (q99 - q01) / 2``: use :meth:`from_quantiles`.
     """
 
     offset: torch.Tensor
-    scale: torch.Tensor
+    half_range: torch.Tensor
 
     def __post_init__(self) -> None:
         off = torch.as_tensor(self.offset, dtype=torch.float64)
-        sc = torch.as_tensor(self.scale, dtype=torch.float64)
-        if off.shape != sc.shape or off.ndim != 1:
-            raise ValueError(f"offset {tuple(off.shape)} and scale {tuple(sc.shape)}: same 1-D")
-        if not torch.all(torch.isfinite(sc) & (sc > 0)):
-            raise ValueError("scale must be positive and finite")
+        hr = torch.as_tensor(self.half_range, dtype=torch.float64)
+        if off.shape != hr.shape or off.ndim != 1:
+            raise ValueError(
+                f"offset {tuple(off.shape)} and half_range {tuple(hr.shape)}: same 1-D shape"
+            )
+        if not torch.all(torch.isfinite(hr) & (hr > 0)):
+            raise ValueError("half_range must be positive and finite")
         object.__setattr__(self, "offset", off)
-        object.__setattr__(self, "scale", sc)
+        object.__setattr__(self, "half_range", hr)
+
+    @property
+    def scale(self) -> torch.Tensor:
+        """Gain ``d normalize(x) / dx = 1 / half_range`` per dim."""
+        return 1.0 / self.half_range
 
     @classmethod
     def from_quantiles(cls, q01: Sequence[float], q99: Sequence[float]) -> AffineNormalizer:
@@ -67,18 +75,18 @@ class AffineNormalizer:
 
     @classmethod
     def identity(cls, dim: int) -> AffineNormalizer:
-        """No normalization (offset 0, scale 1)."""
+        """No normalization (offset 0, half range 1)."""
         return cls(torch.zeros(dim), torch.ones(dim))
 
     def normalize(self, actions: torch.Tensor) -> torch.Tensor:
         """Physical -> normalized, broadcasting over leading dims."""
         x = torch.as_tensor(actions)
-        return (x - self.offset.to(x)) / self.scale.to(x)
+        return (x - self.offset.to(x)) / self.half_range.to(x)
 
     def unnormalize(self, actions: torch.Tensor) -> torch.Tensor:
         """Normalized -> physical."""
         x = torch.as_tensor(actions)
-        return x * self.scale.to(x) + self.offset.to(x)
+        return x * self.half_range.to(x) + self.offset.to(x)
 
 
 def user_measurement(
@@ -150,7 +158,7 @@ def user_measurement(
     u = torch.zeros(action_dim, dtype=torch.float64)
     u[:n_meas] = norm[:n_meas]
     sigma = torch.full((action_dim,), float("inf"), dtype=torch.float64)
-    sigma[:n_meas] = var / s**2
+    sigma[:n_meas] = var * s**2
     return (
         u.to(dtype).expand(horizon, action_dim).clone(),
         sigma.to(dtype).expand(horizon, action_dim).clone(),
