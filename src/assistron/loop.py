@@ -69,7 +69,11 @@ class Detector(Protocol):
 class UserInterface(Protocol):
     """A person or a simulated user: a twist, gripper buttons, push-to-talk, and speech."""
 
-    def read(self, observation: Mapping[str, Any], now: float) -> UserInput: ...
+    def read(
+        self, observation: Mapping[str, Any], now: float, mode: str | None = None
+    ) -> UserInput:
+        """This tick's input; ``mode`` is what the screen shows (last tick's mode)."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -301,7 +305,7 @@ class SharedAutonomyLoop:
         q_grip = float(np.asarray(obs["gripper_position"]).reshape(-1)[0])
         q = np.asarray(obs["joint_position"], dtype=np.float64).reshape(-1)
         try:
-            user = self.user.read(obs, now)
+            user = self.user.read(obs, now, self.records[-1].mode if self.records else None)
         except Exception as exc:  # a device failure must stop the arm, not crash the run
             user = UserInput(estop=True, message=f"user input failed: {exc}")
         if user.message:
@@ -339,7 +343,7 @@ class SharedAutonomyLoop:
             replanned=replanned,
             violations=[v.message for v in safe.violations],
             events=events,
-            success=dict(self.info.get("subtask_success", {})),
+            success=dict(self.info.get("success", {})),
         )
         self.records.append(record)
         self.done = bool(terminated or truncated)

@@ -1,0 +1,443 @@
+"""User-study questionnaires (paper Appendix "User Study Questionnaires", analysis of Sec. 5.1).
+
+Instruments (every answer an integer on a 7-point scale, 1..7):
+
+* ``satisfaction`` -- items ``Q1``..``Q7`` (1 = strongly disagree .. 7 = strongly agree; higher
+  is better): Q1 quick, Q2 did what I wanted, Q3 reuse, Q4 easy to use, Q5 trust, Q6 low
+  workload, Q7 safe.
+* ``nasa_tlx`` -- items ``mental``, ``physical``, ``temporal``, ``performance``, ``effort``,
+  ``frustration`` (1 = low .. 7 = high; ``performance`` runs 1 = perfect .. 7 = failure, so lower
+  is better for every TLX item).
+
+CSV schema (long format, one answer per row; see ``docs/surveys.md``)::
+
+    # lines starting with '#' are comments; blank lines are skipped
+    participant,method,instrument,item,score
+    P01,Direct,satisfaction,Q1,5
+    P01,Direct,nasa_tlx,mental,4
+
+Extra columns are ignored. ``method`` must be one of the study's methods (default ``Direct``,
+``VLA``, ``Assistron``). Loading collects every problem (missing columns, unknown method /
+instrument / item, non-integer or out-of-range score, duplicate (participant, method,
+instrument, item)) and raises one :class:`SurveyError` naming each offending line and its fix.
+
+Analysis (the paper's procedure): per item, Kruskal-Wallis across methods, then Wilcoxon
+signed-rank for every pair of methods with Benjamini-Hochberg over that item's pairs.
+``example_survey.csv`` in ``assistron/experiments/data`` is *synthetic* (see
+:func:`synthetic_survey`), not the paper's data.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
+from numpy.typing import NDArray
+
+from assistron.experiments import stats
+from assistron.experiments.figures import METHOD_COLORS, default_path, significance_brackets
+
+COLUMNS: tuple[str, ...] = ("participant", "method", "instrument", "item", "score")
+DEFAULT_METHODS: tuple[str, ...] = ("Direct", "VLA", "Assistron")
+SCALE: tuple[int, int] = (1, 7)
+SATISFACTION_ITEMS: dict[str, str] = {
+    "Q1": "Quick",
+    "Q2": "Wanted",
+    "Q3": "Reuse",
+    "Q4": "Easy to use",
+    "Q5": "Trust",
+    "Q6": "Low workload",
+    "Q7": "Safe",
+}
+NASA_TLX_ITEMS: dict[str, str] = {
+    "mental": "Mental",
+    "physical": "Physical",
+    "temporal": "Temporal",
+    "performance": "Performance",
+    "effort": "Effort",
+    "frustration": "Frustration",
+}
+INSTRUMENTS: dict[str, dict[str, str]] = {
+    "satisfaction": SATISFACTION_ITEMS,
+    "nasa_tlx": NASA_TLX_ITEMS,
+}
+HIGHER_IS_BETTER: dict[str, bool] = {"satisfaction": True, "nasa_tlx": False}
+EXAMPLE_CSV = Path(__file__).with_name("data") / "example_survey.csv"
+
+
+class SurveyError(ValueError):
+    """Invalid survey file; the message lists each offending line and how to fix it."""
+
+
+@dataclass(frozen=True)
+class Response:
+    """One answer; ``line`` is its 1-based line number in the source file (0 if synthetic)."""
+
+    participant: str
+    method: str
+    instrument: str
+    item: str
+    score: int
+    line: int = 0
+
+
+@dataclass(frozen=True)
+class SurveyData:
+    """All answers of a study and the methods it compares (in display order)."""
+
+    responses: tuple[Response, ...]
+    methods: tuple[str, ...] = DEFAULT_METHODS
+
+
+@dataclass(frozen=True)
+class SurveyAnalysis:
+    """Tidy table (one row per item and pair), markdown, and the per-item comparisons."""
+
+    table: list[dict[str, Any]]
+    markdown: str
+    comparisons: dict[tuple[str, str], stats.Comparison]
+
+
+# ----------------------------------------------------------------------------- loading
+
+
+def _row_errors(
+    lineno: int, row: dict[str, str], methods: Sequence[str]
+) -> tuple[list[str], Response | None]:
+    errs: list[str] = []
+    where = f"line {lineno}"
+    for col in COLUMNS:
+        if not row.get(col, "").strip():
+            errs.append(f"{where}: empty '{col}'; fill it in")
+    if errs:
+        return errs, None
+    part, method = row["participant"].strip(), row["method"].strip()
+    inst, item, raw = row["instrument"].strip(), row["item"].strip(), row["score"].strip()
+    if method not in methods:
+        hint = [m for m in methods if m.lower() == method.lower()]
+        fix = f"did you mean {hint[0]!r}?" if hint else f"use one of {list(methods)}"
+        errs.append(f"{where}: unknown method {method!r}; {fix}")
+    if inst not in INSTRUMENTS:
+        errs.append(f"{where}: unknown instrument {inst!r}; use one of {list(INSTRUMENTS)}")
+    elif item not in INSTRUMENTS[inst]:
+        errs.append(f"{where}: unknown {inst} item {item!r}; use one of {list(INSTRUMENTS[inst])}")
+    score = None
+    try:
+        score = int(raw)
+    except ValueError:
+        errs.append(
+            f"{where}: non-integer answer {raw!r}; answers are whole numbers {SCALE[0]}..{SCALE[1]}"
+        )
+    if score is not None and not SCALE[0] <= score <= SCALE[1]:
+        errs.append(f"{where}: answer {score} out of range; use {SCALE[0]}..{SCALE[1]}")
+        score = None
+    if errs or score is None:
+        return errs, None
+    return [], Response(part, method, inst, item, score, lineno)
+
+
+def parse_survey_csv(
+    text: str, methods: Sequence[str] = DEFAULT_METHODS, source: str = "<string>"
+) -> SurveyData:
+    """Parse and validate long-format survey CSV text (schema in the module docstring)."""
+    numbered = [
+        (i, ln)
+        for i, ln in enumerate(text.splitlines(), 1)
+        if ln.strip() and not ln.lstrip().startswith("#")
+    ]
+    if not numbered:
+        raise SurveyError(f"{source}: no header line; expected {','.join(COLUMNS)}")
+    reader = csv.reader(io.StringIO("\n".join(ln for _, ln in numbered)))
+    rows = list(reader)
+    header = [h.strip() for h in rows[0]]
+    missing = [c for c in COLUMNS if c not in header]
+    if missing:
+        raise SurveyError(
+            f"{source} line {numbered[0][0]}: missing column(s) {missing}; the header must "
+            f"contain {','.join(COLUMNS)} (got {','.join(header)})"
+        )
+    errors: list[str] = []
+    out: list[Response] = []
+    seen: dict[tuple[str, str, str, str], int] = {}
+    for (lineno, _), values in zip(numbered[1:], rows[1:], strict=True):
+        if len(values) != len(header):
+            errors.append(f"line {lineno}: {len(values)} fields, header has {len(header)}")
+            continue
+        errs, resp = _row_errors(lineno, dict(zip(header, values, strict=True)), methods)
+        errors.extend(errs)
+        if resp is None:
+            continue
+        key = (resp.participant, resp.method, resp.instrument, resp.item)
+        if key in seen:
+            errors.append(
+                f"line {lineno}: duplicate answer for participant {key[0]!r}, method {key[1]!r},"
+                f" {key[2]} item {key[3]!r} (first on line {seen[key]}); keep only one"
+            )
+            continue
+        seen[key] = lineno
+        out.append(resp)
+    if errors:
+        shown = errors[:25]
+        more = f"\n  ... and {len(errors) - 25} more" if len(errors) > 25 else ""
+        raise SurveyError(f"{source}: {len(errors)} problem(s):\n  " + "\n  ".join(shown) + more)
+    return SurveyData(tuple(out), tuple(methods))
+
+
+def load_survey(path: str | Path, methods: Sequence[str] = DEFAULT_METHODS) -> SurveyData:
+    """Load and validate a long-format survey CSV file (see the module docstring)."""
+    p = Path(path)
+    return parse_survey_csv(p.read_text(encoding="utf-8"), methods, source=str(p))
+
+
+def write_survey_csv(data: SurveyData, path: str | Path, comment: str = "") -> Path:
+    """Write ``data`` in the long schema; ``comment`` lines are prefixed with ``#``."""
+    p = Path(path)
+    buf = io.StringIO()
+    for ln in comment.splitlines():
+        buf.write(f"# {ln}\n" if ln else "#\n")
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(COLUMNS)
+    for r in data.responses:
+        w.writerow((r.participant, r.method, r.instrument, r.item, r.score))
+    p.write_text(buf.getvalue(), encoding="utf-8")
+    return p
+
+
+# ----------------------------------------------------------------------------- synthetic data
+
+# Synthetic means per (method, item), shaped after the qualitative findings of Sec. 5.1.
+_SYN_MEANS: dict[str, dict[str, float]] = {
+    "Direct": dict(
+        Q1=4.3,
+        Q2=6.0,
+        Q3=4.6,
+        Q4=4.2,
+        Q5=6.1,
+        Q6=3.6,
+        Q7=5.8,
+        mental=4.8,
+        physical=4.6,
+        temporal=3.6,
+        performance=2.2,
+        effort=4.6,
+        frustration=2.6,
+    ),
+    "VLA": dict(
+        Q1=2.0,
+        Q2=2.2,
+        Q3=2.4,
+        Q4=3.0,
+        Q5=2.6,
+        Q6=3.4,
+        Q7=3.6,
+        mental=3.6,
+        physical=1.7,
+        temporal=3.2,
+        performance=5.6,
+        effort=3.9,
+        frustration=5.3,
+    ),
+    "Assistron": dict(
+        Q1=5.5,
+        Q2=5.1,
+        Q3=5.7,
+        Q4=5.6,
+        Q5=5.2,
+        Q6=5.4,
+        Q7=5.5,
+        mental=3.0,
+        physical=2.8,
+        temporal=3.0,
+        performance=2.6,
+        effort=3.4,
+        frustration=2.4,
+    ),
+}
+
+
+def synthetic_survey(
+    n_participants: int = 17, seed: int = 0, methods: Sequence[str] = DEFAULT_METHODS
+) -> SurveyData:
+    """Synthetic answers (participant offset + method/item mean + noise, rounded, clipped)."""
+    unknown = [m for m in methods if m not in _SYN_MEANS]
+    if unknown:
+        raise ValueError(f"no synthetic means for methods {unknown}; use {list(_SYN_MEANS)}")
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n_participants):
+        pid = f"P{i + 1:02d}"
+        offset = rng.normal(0.0, 0.5)
+        for m in methods:
+            for inst, items in INSTRUMENTS.items():
+                sign = 1.0 if HIGHER_IS_BETTER[inst] else -1.0
+                for item in items:
+                    x = _SYN_MEANS[m][item] + sign * offset + rng.normal(0.0, 0.8)
+                    out.append(Response(pid, m, inst, item, int(np.clip(np.rint(x), *SCALE))))
+    return SurveyData(tuple(out), tuple(methods))
+
+
+# ----------------------------------------------------------------------------- analysis
+
+
+def paired_scores(
+    data: SurveyData, instrument: str, item: str, drop_incomplete: bool = False
+) -> tuple[list[str], dict[str, NDArray[np.float64]]]:
+    """Participants and ``{method: scores}`` aligned by participant for one item."""
+    cells: dict[str, dict[str, int]] = {}
+    for r in data.responses:
+        if r.instrument == instrument and r.item == item:
+            cells.setdefault(r.participant, {})[r.method] = r.score
+    missing = {
+        p: [m for m in data.methods if m not in got]
+        for p, got in cells.items()
+        if any(m not in got for m in data.methods)
+    }
+    if missing and not drop_incomplete:
+        desc = "; ".join(f"{p}: {ms}" for p, ms in sorted(missing.items()))
+        raise ValueError(
+            f"{instrument} item {item!r}: participants without an answer for every method "
+            f"({desc}); add the answers or pass drop_incomplete=True"
+        )
+    parts = sorted(p for p in cells if p not in missing)
+    return parts, {m: np.array([cells[p][m] for p in parts], dtype=float) for m in data.methods}
+
+
+def analyze_survey(
+    data: SurveyData,
+    instruments: Sequence[str] = ("satisfaction", "nasa_tlx"),
+    correction: str = "fdr_bh",
+    alpha: float = 0.05,
+    omnibus: str = "kruskal",
+    zero_method: str = "wilcox",
+    drop_incomplete: bool = False,
+) -> SurveyAnalysis:
+    """Per item: Kruskal-Wallis across methods, then pairwise Wilcoxon + BH (Sec. 5.1).
+
+    The correction runs over the pairs of one item (the post-hoc family of that item's test).
+    Items with no answers in ``data`` are skipped.
+    """
+    table: list[dict[str, Any]] = []
+    comps: dict[tuple[str, str], stats.Comparison] = {}
+    md: list[str] = []
+    for inst in instruments:
+        if inst not in INSTRUMENTS:
+            raise ValueError(f"unknown instrument {inst!r}; use one of {list(INSTRUMENTS)}")
+        md.append(f"### {inst}\n")
+        for item, label in INSTRUMENTS[inst].items():
+            if not any(r.instrument == inst and r.item == item for r in data.responses):
+                continue
+            _, groups = paired_scores(data, inst, item, drop_incomplete)
+            comp = stats.compare_methods(
+                groups,
+                posthoc="wilcoxon",
+                correction=correction,
+                alpha=alpha,
+                omnibus=omnibus,  # type: ignore[arg-type]
+                metric=f"{item} {label}" if item.startswith("Q") else label,
+                zero_method=zero_method,
+            )
+            comps[(inst, item)] = comp
+            md.append(comp.markdown)
+            for row in comp.table:
+                table.append(
+                    dict(
+                        instrument=inst,
+                        item=item,
+                        label=label,
+                        higher_is_better=HIGHER_IS_BETTER[inst],
+                        **row,
+                    )
+                )
+    return SurveyAnalysis(table, "\n".join(md), comps)
+
+
+# ----------------------------------------------------------------------------- plots
+
+
+def plot_survey(
+    data: SurveyData,
+    instrument: str,
+    path: str | Path | None = None,
+    analysis: SurveyAnalysis | None = None,
+    title: str | None = None,
+    alpha: float = 0.05,
+) -> Path:
+    """Grouped box plots per item (methods side by side) with BH-significant brackets (PNG)."""
+    if instrument not in INSTRUMENTS:
+        raise ValueError(f"unknown instrument {instrument!r}; use one of {list(INSTRUMENTS)}")
+    items = [
+        (it, lab)
+        for it, lab in INSTRUMENTS[instrument].items()
+        if any(r.instrument == instrument and r.item == it for r in data.responses)
+    ]
+    if not items:
+        raise ValueError(f"no {instrument} answers in the data")
+    if analysis is None:
+        analysis = analyze_survey(data, (instrument,), alpha=alpha, drop_incomplete=True)
+    out = default_path(path, f"survey_{instrument}.png")
+    methods = data.methods
+    k = len(methods)
+    width = 0.8 / k
+    fig = Figure(figsize=(max(7.0, 1.45 * len(items) + 1.5), 4.6), layout="constrained")
+    ax = fig.add_subplot()
+    for j, m in enumerate(methods):
+        pos = [i + (j - (k - 1) / 2) * width for i in range(len(items))]
+        vals = [paired_scores(data, instrument, it, True)[1][m] for it, _ in items]
+        color = METHOD_COLORS.get(m, f"C{j}")
+        ax.boxplot(
+            vals,
+            positions=pos,
+            widths=width * 0.85,
+            patch_artist=True,
+            boxprops=dict(facecolor=color, alpha=0.55, edgecolor=color),
+            medianprops=dict(color="black"),
+            whiskerprops=dict(color=color),
+            capprops=dict(color=color),
+            flierprops=dict(markeredgecolor=color, markersize=3),
+        )
+        ax.plot(
+            pos, [float(np.mean(v)) for v in vals], "D", color=color, mec="black", ms=4, zorder=3
+        )
+    top = SCALE[1] + 0.4
+    for i, (it, _) in enumerate(items):
+        comp = analysis.comparisons.get((instrument, it))
+        if comp is None:
+            continue
+        xs = {m: i + (j - (k - 1) / 2) * width for j, m in enumerate(methods)}
+        significance_brackets(ax, xs, comp.pairs, y=top, step=0.45, alpha=alpha, fontsize=8)
+    ax.set_xticks(range(len(items)))
+    ticks = {"performance": "Performance\n(1 = perfect)"}
+    ax.set_xticklabels(
+        [f"{it}\n{lab}" if it.startswith("Q") else ticks.get(it, lab) for it, lab in items]
+    )
+    ax.set_ylim(0.5, top + 0.45 * k + 0.3)
+    ax.set_yticks(range(SCALE[0], SCALE[1] + 1))
+    better = "higher is better" if HIGHER_IS_BETTER[instrument] else "lower is better"
+    name = "User satisfaction" if instrument == "satisfaction" else "NASA-TLX"
+    ax.set_ylabel(f"score (1..7, {better})")
+    ax.set_title(
+        title or f"{name}: Wilcoxon signed-rank + BH (* p<.05, ** p<.01, *** p<.001)", fontsize=10
+    )
+    handles = [
+        Patch(facecolor=METHOD_COLORS.get(m, f"C{j}"), alpha=0.55) for j, m in enumerate(methods)
+    ]
+    handles.append(Line2D([], [], marker="D", color="grey", mec="black", ls="", ms=4))
+    ax.legend(
+        handles,
+        [*methods, "mean"],
+        loc="upper left",
+        bbox_to_anchor=(1.0, 1.0),
+        fontsize=8,
+        frameon=False,
+    )
+    ax.grid(axis="y", alpha=0.3)
+    fig.savefig(out, dpi=130)
+    return out
