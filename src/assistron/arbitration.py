@@ -245,6 +245,16 @@ class Arbiter:
     def estopped(self) -> bool:
         return self._estop
 
+    def cache_after(self, vla_grip_intent: float | None) -> float:
+        """The cached gripper intent :meth:`step` will use if given ``vla_grip_intent``.
+
+        Lets a caller skip the detector when ``|cache - q_grip| <= eps`` (then ``I_ia = 0``
+        whatever ``p_it`` is).
+        """
+        if vla_grip_intent is not None and self._queried_vla:
+            return float(vla_grip_intent)
+        return self.cached_grip
+
     def reset(self) -> None:
         """Clear the e-stop latch (deliberate operator action). The cache and prompt are kept;
         a chunk arriving on the first step after the reset predates the stop and is ignored."""

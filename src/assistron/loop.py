@@ -107,6 +107,9 @@ class LoopConfig:
     gamma: float = 0.5
     control_hz: float = 15.0
     seed: int = 0
+    # run the detector every tick (for the p_it log and plots) or only when it can matter:
+    # I_ia needs |cached VLA gripper - q_grip| > eps, so otherwise p_it is not needed
+    detector_every_step: bool = True
     arbitration: ArbitrationConfig = field(default_factory=ArbitrationConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
 
@@ -225,7 +228,9 @@ class SharedAutonomyLoop:
     ) -> None:
         self.config = config or LoopConfig()
         cfg = self.config
-        needs_policy = cfg.method in ("assistron", "vla")
+        needs_policy = cfg.method in ("assistron", "vla") and not (
+            cfg.assist_only and cfg.blending == "direct"
+        )
         if needs_policy and policy is None:
             raise ValueError(f"method {cfg.method!r} needs a policy (pass --policy CHECKPOINT)")
         if cfg.method == "assistron" and detector is None and not cfg.assist_only:
@@ -237,6 +242,7 @@ class SharedAutonomyLoop:
         self.ik = ik
         self.normalizer = normalizer
         self.horizon, self.action_dim = horizon, action_dim
+        self.initial_prompt = prompt
         self.arbiter = Arbiter(cfg.arbitration, prompt=prompt)
         self.safety = SafetyFilter(cfg.safety, fk=tcp_fn)
         self.qpos_fn = qpos_fn or (lambda: np.asarray(env.unwrapped.data.qpos))
@@ -253,6 +259,8 @@ class SharedAutonomyLoop:
         self.obs: dict[str, Any] | None = None
         self.info: dict[str, Any] = {}
         self.done = False
+        self.keep_chunks = False  # record every ASSIST chunk (smoothness analysis)
+        self.chunks: list[np.ndarray] = []
 
     # ------------------------------------------------------------------ running
     def reset(self, seed: int | None = None, options: dict | None = None) -> dict[str, Any]:
@@ -260,11 +268,13 @@ class SharedAutonomyLoop:
         self.obs, self.info = self.env.reset(seed=seed, options=options)
         self.records.clear()
         self.events.clear()
+        self.chunks.clear()
         self._chunk, self._idx, self._chunk_mode, self._pending_intent = None, 0, None, None
         self._qd_prev = np.zeros(7)
         self._gripper_cmd = float(np.asarray(self.obs["gripper_position"]).reshape(-1)[0])
         self._time = 0.0
-        self.arbiter.reset()
+        self.arbiter = Arbiter(self.config.arbitration, prompt=self.initial_prompt)
+        self.safety = SafetyFilter(self.config.safety, fk=self.safety.fk)
         return self.obs
 
     @property
@@ -302,7 +312,10 @@ class SharedAutonomyLoop:
             raise RuntimeError("call reset() before step()")
         cfg, obs, events = self.config, self.obs, []
         now = self._time
-        q_grip = float(np.asarray(obs["gripper_position"]).reshape(-1)[0])
+        # Gripper *state* for Algorithm 1 is the executed gripper command, binarized (as the
+        # authors' code does): a grasp on a wide object (the avocado) stops the fingers at
+        # ~0.25 "closed", so the measured opening would never close the discrepancy.
+        q_grip = 1.0 if self._gripper_cmd >= 0.5 else 0.0
         q = np.asarray(obs["joint_position"], dtype=np.float64).reshape(-1)
         try:
             user = self.user.read(obs, now, self.records[-1].mode if self.records else None)
@@ -326,6 +339,7 @@ class SharedAutonomyLoop:
             if v.kind in ("nonfinite", "stale", "estop", "workspace"):
                 self._event(f"safety: {v.message}", events)
         executed = np.asarray(safe.command, dtype=np.float64)
+        self._gripper_cmd = float(executed[7])
         self.obs, _, terminated, truncated, self.info = self.env.step(executed.astype(np.float32))
         self._qd_prev = executed[:7].copy()
         self._time += self.dt
@@ -362,10 +376,17 @@ class SharedAutonomyLoop:
     def _arbitrated(self, obs, q_grip: float, qd_user, user: UserInput, events: list[str]):
         cfg = self.config
         gripper_open = q_grip < 0.5
-        if self.detector is not None and cfg.method == "assistron":
+        cache = self.arbiter.cache_after(self._pending_intent)
+        can_trigger = abs(cache - q_grip) > cfg.arbitration.eps
+        if (
+            self.detector is not None
+            and cfg.method == "assistron"
+            and (can_trigger or cfg.detector_every_step)
+        ):
             p_it = float(self.detector.predict(np.asarray(obs["wrist_image"]), gripper_open))
+            p_log = p_it
         else:
-            p_it = 0.0
+            p_it, p_log = 0.0, float("nan")  # not evaluated: cannot change I_ia this tick
         if cfg.method == "vla":  # voice only: the user never takes the joystick
             qd_user, user_gripper = None, None
         else:
@@ -398,6 +419,8 @@ class SharedAutonomyLoop:
                     self._pending_intent = float(self._chunk[-1, 7])
                 if cfg.method == "vla":
                     gripper = float(np.clip(step[7], 0.0, 1.0))  # full authority (baseline)
+            elif d.use_shared and qd_user is not None and cfg.blending == "direct":
+                qd = qd_user  # pi_shared = the user's command: no VLA in the loop
             elif d.use_shared and qd_user is not None:
                 meas = self._measurement(qd_user)
                 replanned = self._ensure_chunk(Mode.ASSIST, obs, meas, cfg.assist_replan_steps)
@@ -410,7 +433,7 @@ class SharedAutonomyLoop:
             self._chunk = None
             qd = np.zeros(7)
         action = np.concatenate([qd, [gripper]])
-        return action, d.mode.value, d.reason, replanned, p_it, d.i_ia, d.i_user
+        return action, d.mode.value, d.reason, replanned, p_log, d.i_ia, d.i_user
 
     def _ensure_chunk(self, mode: Mode, obs, measurement, every: int) -> bool:
         """Re-plan when there is no chunk, the mode changed, or ``every`` steps ran."""
@@ -419,6 +442,8 @@ class SharedAutonomyLoop:
         assert self.planner is not None
         self._chunk = self.planner.plan(obs, self.prompt, measurement)
         self._chunk_mode, self._idx = mode, 0
+        if self.keep_chunks and mode is Mode.ASSIST:
+            self.chunks.append(self._chunk[:, :7].copy())
         return True
 
     def run(self, max_steps: int, progress: bool = False) -> list[StepRecord]:

@@ -1,0 +1,350 @@
+"""One simulated episode of a paper experiment, end to end, and resumable sweeps of them.
+
+An :class:`EpisodeSpec` names the method (Sec. 5.1: ``direct`` joystick, ``vla`` voice only,
+``assistron``; Sec. 5.2: ``assist_only`` with a blending), the simulated user and the scene
+seed. :func:`run_episode` builds the MuJoCo table, the IK, the policy and detector (when the
+method needs them), the simulated user and the :class:`~assistron.loop.SharedAutonomyLoop`,
+runs it to success or the 7-minute cut, and returns an :class:`EpisodeResult`.
+:func:`run_sweep` runs many, in parallel worker processes of the standard library
+(``concurrent.futures``), writing each result atomically as soon as it is done so a killed
+sweep continues where it stopped.
+
+Moving a sweep to a cluster: each episode is a pure function of its spec and the checkpoint
+files, so the same :func:`run_episode` maps onto ``ray.remote`` tasks (or any batch queue) one
+spec per task; only :func:`run_sweep`'s executor changes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from assistron.users.simulated import UserProfile
+
+TIME_LIMIT_S = 420.0  # the paper's 7-minute cut
+PACKAGE = Path(__file__).resolve().parents[1]
+DEFAULT_POLICY = PACKAGE / "policies" / "checkpoints" / "embedded.pt"
+DEFAULT_DETECTOR = PACKAGE / "detector" / "weights" / "detector.pt"
+SCENE_METHODS = ("direct", "vla", "assistron")
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """What to run: method, user, scene seed, sub-tasks and (for the ablation) the blending."""
+
+    method: str
+    user: UserProfile
+    seed: int
+    subtasks: tuple[str, ...] = ()
+    blending: str = "posterior"
+    time_limit_s: float = TIME_LIMIT_S
+    initial_prompt: str = ""
+
+    @property
+    def key(self) -> str:
+        """File-name key, unique within a sweep."""
+        tag = f"{self.method}-{self.blending}" if self.method == "assist_only" else self.method
+        return f"{tag}__{self.user.name}__seed{self.seed}"
+
+
+@dataclass
+class EpisodeResult:
+    """Outcome of one episode (all times in seconds of simulated time)."""
+
+    key: str
+    method: str
+    blending: str
+    user: str
+    seed: int
+    subtasks: list[str]
+    success: dict[str, bool]
+    partial_success: float
+    completed: bool
+    completion_time: float
+    timed_out: bool
+    joystick_share: float
+    voice_share: float
+    mode_share: dict[str, float]
+    trajectory_length: float
+    termination_reason: str | None
+    events: list[str] = field(default_factory=list)
+    timeline: dict[str, list] = field(default_factory=dict)
+    chunks: list[list[list[float]]] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Models:
+    """Paths of the trained models an experiment uses (None: the method does not need one)."""
+
+    policy: Path | None = None
+    detector: Path | None = None
+
+    @classmethod
+    def resolve(cls, policy: Path | None = None, detector: Path | None = None) -> Models:
+        """Explicit paths, else the shipped defaults (``None`` where none is shipped)."""
+
+        def pick(given: Path | None, default: Path, what: str, hint: str) -> Path | None:
+            if given is not None:
+                if not Path(given).is_file():
+                    raise FileNotFoundError(f"{what} {given} not found; {hint}")
+                return Path(given)
+            return default if default.is_file() else None
+
+        return cls(
+            pick(policy, DEFAULT_POLICY, "policy checkpoint", "train one with "
+                 "`assistron policy train`"),
+            pick(detector, DEFAULT_DETECTOR, "detector weights", "train them with "
+                 "`assistron detector train`"),
+        )  # fmt: skip
+
+
+_CACHE: dict[tuple[str, str], Any] = {}
+
+
+def _load_policy(path: Path):
+    key = ("policy", str(path))
+    if key not in _CACHE:
+        from assistron.policies.embedded.policy import EmbeddedPolicy
+
+        _CACHE[key] = EmbeddedPolicy.load(path).eval_mode()
+    return _CACHE[key]
+
+
+def _load_detector(path: Path):
+    key = ("detector", str(path))
+    if key not in _CACHE:
+        from assistron.detector.model import InteractionDetector
+
+        _CACHE[key] = InteractionDetector.load(path)
+    return _CACHE[key]
+
+
+def build_loop(spec: EpisodeSpec, models: Models, keep_chunks: bool = False):
+    """The env, simulated user and loop for ``spec`` (cameras only where a model needs them)."""
+    from assistron.loop import LoopConfig, SharedAutonomyLoop
+    from assistron.sim import scene as S
+    from assistron.sim.env import EnvConfig, SceneRecoveryEnv
+    from assistron.teleop.ik import IKConfig, TwistIK
+    from assistron.users.simulated import SimulatedUser
+
+    method = spec.method
+    if method not in (*SCENE_METHODS, "assist_only"):
+        raise ValueError(
+            f"unknown method {method!r}; choose from {(*SCENE_METHODS, 'assist_only')}"
+        )
+    needs_policy = method in ("vla", "assistron") or (
+        method == "assist_only" and spec.blending != "direct"
+    )
+    if needs_policy and method == "assist_only" and not spec.initial_prompt:
+        raise ValueError("the assist-only ablation needs an initial prompt for the VLA")
+    needs_detector = method == "assistron"
+    if needs_policy and models.policy is None:
+        raise ValueError(
+            f"method {method!r} needs a policy checkpoint: pass --policy PATH "
+            "(train one with `assistron policy train`)"
+        )
+    if needs_detector and models.detector is None:
+        raise ValueError(
+            "method 'assistron' needs an interaction detector: pass --detector PATH "
+            "(train one with `assistron detector train`)"
+        )
+    policy = _load_policy(models.policy) if needs_policy else None
+    detector = _load_detector(models.detector) if needs_detector else None
+    cams = needs_policy or needs_detector
+    env = SceneRecoveryEnv(
+        EnvConfig(render_exterior=cams, render_wrist=cams, max_episode_seconds=spec.time_limit_s)
+    )
+    ik = TwistIK(env.model, S.ARM_JOINTS, IKConfig(site=S.TCP_SITE), method="dls")
+    user_method = "assist_only" if method == "assist_only" else method
+    user = SimulatedUser(
+        env, spec.user, method=user_method, subtasks=spec.subtasks or None, seed=spec.seed
+    )
+    loop_method = "assistron" if method == "assist_only" else method
+    config = LoopConfig(
+        method=loop_method,
+        blending=spec.blending,
+        assist_only=method == "assist_only",
+        seed=spec.seed,
+        detector_every_step=False,
+    )
+    normalizer = policy.processor.action_stats if policy is not None else None
+    loop = SharedAutonomyLoop(
+        env, policy, detector, user, ik, normalizer=normalizer, config=config,
+        prompt=spec.initial_prompt,
+    )  # fmt: skip
+    loop.keep_chunks = keep_chunks
+    return env, user, loop
+
+
+def run_episode(spec: EpisodeSpec, models: Models, keep_chunks: bool = False) -> EpisodeResult:
+    """Run one episode to success, the user giving up, or the time limit."""
+    env, user, loop = build_loop(spec, models, keep_chunks)
+    loop.reset(seed=spec.seed)
+    site = env.model.site("tcp").id
+    last_tcp = env.data.site_xpos[site].copy()
+    path = 0.0
+    max_steps = round(spec.time_limit_s * loop.config.control_hz)
+    targets = spec.subtasks or tuple(loop.info.get("success", {}).keys())
+    joystick = voice = 0
+    modes: dict[str, int] = {}
+    timeline: dict[str, list] = {"t": [], "mode": [], "prompt": [], "p_it": []}
+    completion = None
+    for _ in range(max_steps):
+        rec = loop.step()
+        tcp = env.data.site_xpos[site]
+        path += float(np.linalg.norm(tcp - last_tcp))
+        last_tcp = tcp.copy()
+        modes[rec.mode] = modes.get(rec.mode, 0) + 1
+        if rec.mode == "voice":
+            voice += 1
+        elif rec.i_user:
+            joystick += 1
+        if len(timeline["t"]) < 20000:
+            timeline["t"].append(round(rec.t, 3))
+            timeline["mode"].append(rec.mode)
+            timeline["prompt"].append(rec.prompt)
+            timeline["p_it"].append(None if np.isnan(rec.p_it) else round(rec.p_it, 3))
+        success = loop.info.get("success", {})
+        if targets and all(success.get(k, False) for k in targets):
+            completion = rec.t + loop.dt
+            break
+        if loop.done or user.subtask is None:
+            break
+    steps = max(1, len(loop.records))
+    success = {k: bool(v) for k, v in loop.info.get("success", {}).items()}
+    scored = {k: success.get(k, False) for k in targets} if targets else success
+    completed = completion is not None
+    return EpisodeResult(
+        key=spec.key,
+        method=spec.method,
+        blending=spec.blending,
+        user=spec.user.name,
+        seed=spec.seed,
+        subtasks=list(targets),
+        success=scored,
+        partial_success=sum(scored.values()) / max(1, len(scored)),
+        completed=completed,
+        completion_time=float(completion) if completed else float(spec.time_limit_s),
+        timed_out=not completed and steps >= max_steps,
+        joystick_share=joystick / steps,
+        voice_share=voice / steps,
+        mode_share={k: v / steps for k, v in sorted(modes.items())},
+        trajectory_length=path,
+        termination_reason=loop.info.get("termination_reason"),
+        events=list(loop.events[:50]),
+        timeline=timeline,
+        chunks=[c.tolist() for c in getattr(loop, "chunks", [])] if keep_chunks else [],
+    )
+
+
+def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
+    """Write JSON to ``path`` through a temporary file and ``os.replace`` (crash-safe)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(payload, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def load_results(out_dir: Path) -> list[dict[str, Any]]:
+    """Every finished episode result under ``out_dir/episodes``."""
+    folder = Path(out_dir) / "episodes"
+    return [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))]
+
+
+def _worker(spec: EpisodeSpec, models: Models, keep_chunks: bool, threads: int, out: str):
+    import torch
+
+    torch.set_num_threads(threads)
+    result = run_episode(spec, models, keep_chunks)
+    write_json_atomic(Path(out) / "episodes" / f"{spec.key}.json", result.to_dict())
+    return spec.key
+
+
+def run_sweep(
+    specs: Sequence[EpisodeSpec],
+    models: Models,
+    out_dir: Path,
+    workers: int = 1,
+    keep_chunks: bool = False,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """Run every spec whose result is not on disk yet; return all results of ``out_dir``."""
+    out_dir = Path(out_dir)
+    done = {p.stem for p in (out_dir / "episodes").glob("*.json")}
+    todo = [s for s in specs if s.key not in done]
+    keys = [s.key for s in specs]
+    if len(set(keys)) != len(keys):
+        raise ValueError("duplicate episode specs in the sweep (same method, user and seed)")
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(specs), initial=len(specs) - len(todo), desc="episodes", unit="ep")
+    cores = os.cpu_count() or 1
+    workers = max(1, min(workers, len(todo) or 1))
+    threads = max(1, cores // workers)
+    try:
+        if workers == 1:
+            for spec in todo:
+                _worker(spec, models, keep_chunks, threads, str(out_dir))
+                if bar:
+                    bar.update(1)
+        else:
+            import multiprocessing as mp
+
+            ctx = mp.get_context("spawn")
+            with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+                futures = [
+                    pool.submit(_worker, s, models, keep_chunks, threads, str(out_dir))
+                    for s in todo
+                ]
+                for fut in as_completed(futures):
+                    fut.result()
+                    if bar:
+                        bar.update(1)
+    finally:
+        if bar:
+            bar.close()
+    wanted = set(keys)
+    return [r for r in load_results(out_dir) if r["key"] in wanted]
+
+
+def specs_for(
+    methods: Iterable[str],
+    users: Sequence[UserProfile],
+    seed: int = 0,
+    subtasks: tuple[str, ...] = (),
+    blendings: Iterable[str] = ("posterior",),
+    repeats: int = 1,
+    time_limit_s: float = TIME_LIMIT_S,
+    initial_prompt: str = "",
+) -> list[EpisodeSpec]:
+    """The cross product methods x users (x blendings for ``assist_only``) x repeats.
+
+    User ``i`` sees scene seed ``seed + i`` (its repeats ``seed + i + 1000 r``), the same
+    scene under every method, as the paper's participants saw the same table.
+    """
+    out = []
+    for r in range(repeats):
+        for i, user in enumerate(users):
+            s = seed + i + 1000 * r
+            for method in methods:
+                for b in blendings if method == "assist_only" else ("posterior",):
+                    out.append(
+                        EpisodeSpec(method, user, s, subtasks, b, time_limit_s, initial_prompt)
+                    )
+    return out
