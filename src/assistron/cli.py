@@ -12,7 +12,13 @@ import importlib
 import sys
 
 # command group -> module exposing ``register(subparsers)``
-COMMAND_MODULES: tuple[str, ...] = ("assistron.demo",)
+COMMAND_MODULES: tuple[str, ...] = (
+    "assistron.demo",
+    "assistron.experiments.cli",
+    "assistron.voice.cli",
+    "assistron.detector.cli",
+    "assistron.policies.cli",
+)
 
 
 class UserError(Exception):

@@ -123,7 +123,9 @@ def markdown(summary: dict[str, Any], title: str = "Scene recovery (simulated us
         lines += ["Success per sub-task:", "", "| method | " + " | ".join(names) + " |",
                   "|---|" + "---|" * len(names)]  # fmt: skip
         for m, r in rates.items():
-            lines.append(f"| {LABELS.get(m, m)} | " + " | ".join(f"{r[k]:.0%}" for k in names))
+            lines.append(
+                f"| {LABELS.get(m, m)} | " + " | ".join(f"{r[k]:.0%}" for k in names) + " |"
+            )
         lines.append("")
     tests = summary.get("tests", {})
     for key in ("completion_time", "partial_success"):

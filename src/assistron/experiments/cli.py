@@ -1,0 +1,130 @@
+"""``assistron experiment ...``: the paper's experiments with simulated users, and surveys."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
+    p.add_argument("--users", type=int, default=users, help=f"simulated users (default {users})")
+    p.add_argument("--profile", default=None,
+                   help="use one profile (expert, novice, impaired) for every user instead of "
+                        "the seeded population")  # fmt: skip
+    p.add_argument("--seed", type=int, default=0, help="first scene seed (user i gets seed+i)")
+    p.add_argument("--workers", type=int, default=2, help="parallel worker processes")
+    p.add_argument("--out", type=Path, default=Path(out), help="output folder (resumable)")
+    p.add_argument("--policy", type=Path, default=None, help="embedded-policy checkpoint")
+    p.add_argument("--detector", type=Path, default=None, help="interaction-detector weights")
+    p.add_argument("--time-limit", type=float, default=420.0, help="seconds (paper: 420)")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``experiment`` command group."""
+    p = sub.add_parser("experiment", help="paper experiments with simulated users")
+    s = p.add_subparsers(dest="experiment", metavar="EXPERIMENT", required=True)
+
+    sr = s.add_parser("scene-recovery", help="Sec. 5.1: Direct joystick vs VLA vs Assistron")
+    _common(sr, "outputs/scene_recovery", 17)
+    sr.add_argument("--methods", default="direct,vla,assistron")
+    sr.add_argument("--subtasks", default="", help="comma-separated subset (default: all five)")
+    sr.set_defaults(func=_scene_recovery)
+
+    bl = s.add_parser("blending", help="Sec. 5.2: Direct / Linear / Posterior / Diffusion")
+    _common(bl, "outputs/blending", 17)
+    bl.add_argument("--repeats", type=int, default=2, help="runs per user and method (paper 2)")
+    bl.add_argument("--blendings", default="direct,linear,posterior,diffusion")
+    bl.set_defaults(func=_blending)
+
+    sm = s.add_parser("smoothness", help="Appendix: smoothness table from a blending run")
+    sm.add_argument("--from", dest="source", type=Path, default=Path("outputs/blending"),
+                    help="folder of a finished `assistron experiment blending` run")  # fmt: skip
+    sm.set_defaults(func=_smoothness)
+
+    sv = s.add_parser("survey", help="NASA-TLX + satisfaction survey statistics from CSV")
+    sv.add_argument("csv", type=Path, help="survey CSV (schema: docs/surveys.md)")
+    sv.add_argument("--out", type=Path, default=Path("outputs/survey"))
+    sv.set_defaults(func=_survey)
+
+
+def _users(args: argparse.Namespace):
+    from assistron.users.simulated import population, profile
+
+    if args.users < 1:
+        raise ValueError("--users must be >= 1")
+    if args.profile:
+        base = profile(args.profile)
+        from dataclasses import replace
+
+        return [replace(base, name=f"{base.name}{i:02d}") for i in range(args.users)]
+    return population(args.users, seed=args.seed)
+
+
+def _split(text: str, allowed: tuple[str, ...], what: str) -> tuple[str, ...]:
+    items = tuple(x.strip() for x in text.split(",") if x.strip())
+    bad = [x for x in items if x not in allowed]
+    if bad:
+        raise ValueError(f"unknown {what} {bad}; choose from {', '.join(allowed)}")
+    return items
+
+
+def _scene_recovery(args: argparse.Namespace) -> int:
+    from assistron.experiments import scene_recovery
+    from assistron.experiments.harness import SCENE_METHODS, Models, run_sweep, specs_for
+    from assistron.sim.tasks import SUBTASKS
+
+    methods = _split(args.methods, SCENE_METHODS, "method")
+    subtasks = _split(args.subtasks, SUBTASKS, "sub-task") if args.subtasks else ()
+    models = Models.resolve(args.policy, args.detector)
+    specs = specs_for(methods, _users(args), args.seed, subtasks, time_limit_s=args.time_limit)
+    results = run_sweep(specs, models, args.out, workers=args.workers)
+    rep = scene_recovery.report(results, args.out)
+    print(rep["markdown"])
+    print(f"wrote {args.out}/scene_recovery.md, .json and figures")
+    return 0
+
+
+def _blending(args: argparse.Namespace) -> int:
+    from assistron.experiments import ablation
+    from assistron.experiments.harness import Models, run_sweep, specs_for
+
+    blendings = _split(args.blendings, ablation.BLENDINGS, "blending")
+    models = Models.resolve(args.policy, args.detector)
+    specs = specs_for(
+        ["assist_only"], _users(args), args.seed, ablation.SUBTASKS, blendings,
+        repeats=args.repeats, time_limit_s=args.time_limit, initial_prompt=ablation.PROMPT,
+    )  # fmt: skip
+    results = run_sweep(specs, models, args.out, workers=args.workers, keep_chunks=True)
+    rep = ablation.report(results, args.out)
+    print(rep["markdown"])
+    return 0
+
+
+def _smoothness(args: argparse.Namespace) -> int:
+    from assistron.experiments import ablation
+    from assistron.experiments.harness import load_results
+
+    results = load_results(args.source)
+    if not results:
+        raise FileNotFoundError(
+            f"no episodes under {args.source}/episodes; run `assistron experiment blending` first"
+        )
+    smooth = ablation.smoothness(results)
+    if "error" in smooth:
+        raise ValueError(smooth["error"])
+    print(smooth["markdown"])
+    return 0
+
+
+def _survey(args: argparse.Namespace) -> int:
+    from assistron.experiments import surveys
+
+    data = surveys.load_survey(args.csv)
+    analysis = surveys.analyze_survey(data)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "survey.md").write_text(analysis.markdown)
+    for instrument in ("satisfaction", "nasa_tlx"):
+        surveys.plot_survey(data, instrument, args.out / f"{instrument}.png", analysis=analysis)
+    print(analysis.markdown)
+    print(f"wrote {args.out}/survey.md and figures")
+    return 0
