@@ -14,6 +14,7 @@ import sys
 # command group -> module exposing ``register(subparsers)``
 COMMAND_MODULES: tuple[str, ...] = (
     "assistron.demo",
+    "assistron.run",
     "assistron.experiments.cli",
     "assistron.voice.cli",
     "assistron.detector.cli",
