@@ -1,0 +1,79 @@
+"""assistron.experiments.harness / scene_recovery / ablation: sweeps, resume, reports."""
+
+import json
+
+import pytest
+
+from assistron.experiments import ablation, scene_recovery
+from assistron.experiments.harness import EpisodeSpec, Models, run_sweep, specs_for
+from assistron.users.simulated import profile
+
+
+def test_specs_pair_every_user_with_the_same_scene_under_every_method():
+    users = [profile("expert"), profile("novice")]
+    specs = specs_for(["direct", "vla"], users, seed=10, repeats=2)
+    assert len(specs) == 8
+    for user in users:
+        seeds = {(s.method, s.seed) for s in specs if s.user == user}
+        assert {seed for m, seed in seeds if m == "direct"} == {
+            seed for m, seed in seeds if m == "vla"
+        }
+    blend = specs_for(["assist_only"], users[:1], blendings=("linear", "posterior"))
+    assert [s.blending for s in blend] == ["linear", "posterior"]
+
+
+def test_sweep_writes_each_episode_and_resumes(tmp_path):
+    users = [profile("expert"), profile("novice")]
+    specs = specs_for(["direct"], users, seed=0, subtasks=("open_drawer",), time_limit_s=40)
+    results = run_sweep(specs, Models(), tmp_path, workers=1, progress=False)
+    assert len(results) == 2 and all(r["success"]["open_drawer"] for r in results)
+    files = sorted((tmp_path / "episodes").glob("*.json"))
+    stamps = [f.stat().st_mtime_ns for f in files]
+    again = run_sweep(specs, Models(), tmp_path, workers=1, progress=False)
+    assert [f.stat().st_mtime_ns for f in files] == stamps  # nothing re-run
+    assert sorted(r["key"] for r in again) == sorted(r["key"] for r in results)
+
+    rep = scene_recovery.report(results, tmp_path)
+    summary = json.loads((tmp_path / "scene_recovery.json").read_text())["summary"]
+    direct = summary["methods"]["direct"]
+    assert direct["n"] == 2 and direct["partial_success_mean"] == 1.0
+    assert (tmp_path / "objective_results.png").stat().st_size > 10_000
+    assert "| Direct joystick | 2 | 100.0% (96.3%)" in rep["markdown"]
+
+
+def test_paper_statistics_on_synthetic_results():
+    rows = []
+    for i, (d, a) in enumerate([(300, 250), (200, 190), (400, 300), (350, 290), (250, 240)]):
+        for method, t in (("direct", d), ("assistron", a)):
+            rows.append({
+                "method": method, "user": f"u{i}", "seed": i, "completion_time": t,
+                "partial_success": 1.0, "joystick_share": 0.5, "voice_share": 0.1,
+                "timed_out": False, "success": {"open_drawer": True},
+            })  # fmt: skip
+    s = scene_recovery.summarize(rows)
+    pr = s["tests"]["pearson_direct_time_vs_improvement"]
+    assert pr["n"] == 5 and pr["r"] > 0.9  # slower Direct users gain more, by construction
+    assert "markdown" in s["tests"]["completion_time"]
+
+
+def test_blending_summary_and_smoothness_need_chunks():
+    rows = [
+        {"blending": b, "completion_time": t, "trajectory_length": L, "partial_success": 1.0,
+         "chunks": [], "key": f"{b}{t}"}
+        for b, ts in (("direct", (50, 60, 55)), ("posterior", (40, 42, 45)))
+        for t, L in zip(ts, (1.0, 1.2, 1.1), strict=True)
+    ]  # fmt: skip
+    s = ablation.summarize(rows)
+    assert s["blendings"]["posterior"]["completion_time_median"] == 42
+    assert "markdown" in s["tests"]["completion_time"]
+    assert "error" in ablation.smoothness(rows)
+
+
+def test_methods_that_need_models_say_how_to_get_them(tmp_path):
+    spec = EpisodeSpec("assistron", profile("expert"), 0, ("open_drawer",))
+    with pytest.raises(ValueError, match="assistron policy train"):
+        run_sweep([spec], Models(), tmp_path, progress=False)
+    with pytest.raises(FileNotFoundError, match="not found"):
+        Models.resolve(policy=tmp_path / "missing.pt")
+    with pytest.raises(ValueError, match="duplicate"):
+        run_sweep([spec, spec], Models(), tmp_path, progress=False)

@@ -1,0 +1,151 @@
+"""assistron.loop: Algorithm 1 wired to the MuJoCo table, a policy, a detector and a device."""
+
+import numpy as np
+import pytest
+import torch
+
+from assistron.loop import LoopConfig, SharedAutonomyLoop
+from assistron.priors import gaussian_prior
+from assistron.run import PersonInput
+from assistron.sim import scene as S
+from assistron.sim.env import EnvConfig, SceneRecoveryEnv
+from assistron.teleop.devices import ScriptedTeleop
+from assistron.teleop.ik import IKConfig, TwistIK
+from assistron.teleop.mapping import axes_from_controls
+
+
+class GaussianChunkPolicy:
+    """A flow policy whose prior is a closed-form Gaussian over (15, 32) chunks.
+
+    Executed dims are the first 8 in robot units (identity normalization); ``grip`` is the
+    gripper value the chunks carry, i.e. the VLA's gripper intent.
+    """
+
+    def __init__(self, grip: float = 1.0, nan: bool = False) -> None:
+        mean = torch.zeros(15, 32, dtype=torch.float64)
+        mean[:, 7] = grip
+        self.prior = gaussian_prior(mean, 0.05, shape=(15, 32))
+        self.nan = nan
+
+    def encode(self, observation, prompt=None):
+        assert observation["wrist_image"].shape == (224, 224, 3)
+        return prompt
+
+    def velocity_fn(self, features):
+        def velocity(a, t):
+            v = self.prior.velocity(a, t)
+            return v * float("nan") if self.nan else v
+
+        return velocity
+
+    def sample_noise(self, batch=None, generator=None):
+        return torch.randn(15, 32, dtype=torch.float64, generator=generator)
+
+    def unnormalize(self, chunk):
+        return chunk[..., :8]
+
+
+class ConstantDetector:
+    """p_it fixed above the threshold: the robot is always near an interaction."""
+
+    def __init__(self, p: float = 0.9) -> None:
+        self.p, self.calls = p, 0
+
+    def predict(self, wrist_image, gripper_open):
+        self.calls += 1
+        return self.p
+
+
+def frame(**controls):
+    return axes_from_controls(**controls)
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = SceneRecoveryEnv(EnvConfig(render_exterior=False, render_wrist=False))
+    yield e
+    e.close()
+
+
+def make_loop(env, frames, policy=None, detector=None, method="assistron", **kw):
+    ik = TwistIK(env.model, S.ARM_JOINTS, IKConfig(site=S.TCP_SITE), method="dls")
+    device = ScriptedTeleop(frames, on_end=kw.pop("on_end", "idle"))
+    cfg = LoopConfig(method=method, **kw)
+    loop = SharedAutonomyLoop(env, policy, detector, PersonInput(device), ik, config=cfg,
+                              prompt="open the drawer")  # fmt: skip
+    loop.reset(seed=0)
+    return loop
+
+
+def test_handover_at_predicted_grasp_and_return_after_user_grasps(env):
+    idle = frame()
+    press_a = frame(pressed=("a",))
+    frames = [idle] * 4 + [press_a] * 8 + [idle] * 6
+    loop = make_loop(env, frames, GaussianChunkPolicy(grip=1.0), ConstantDetector(0.9))
+    modes = [loop.step().mode for _ in range(len(frames))]
+    # tick 0 plans a chunk whose gripper intent (1.0) differs from the open gripper: with
+    # p_it > 0.5 the next tick hands over (I_ia); the user grasps, the discrepancy closes, AUTO
+    assert modes[0] == "auto" and modes[1] == "assist"
+    assert "assist" in modes[4:12] and modes[-1] == "auto"
+    idle_assist = [r for r in loop.records[1:4] if r.mode == "assist"]
+    assert idle_assist and all(np.all(np.array(r.executed[:7]) == 0) for r in idle_assist)
+    assert loop.records[-1].executed[7] == 1.0  # the user's grasp holds
+    assert float(loop.obs["gripper_position"][0]) > 0.3
+
+
+def test_vla_never_actuates_the_gripper_in_assistron(env):
+    loop = make_loop(env, [frame()] * 10, GaussianChunkPolicy(grip=1.0), ConstantDetector(0.1))
+    recs = [loop.step() for _ in range(10)]
+    assert all(r.mode == "auto" for r in recs)  # p_it low: no handover
+    assert all(r.executed[7] == 0.0 for r in recs)  # the intent is cached, never executed
+
+
+def test_vla_baseline_has_full_authority_over_the_gripper(env):
+    loop = make_loop(env, [frame()] * 3, GaussianChunkPolicy(grip=1.0), None, method="vla")
+    recs = [loop.step() for _ in range(3)]
+    assert all(abs(r.executed[7] - 1.0) < 0.2 for r in recs)
+
+
+def test_nan_policy_holds_the_arm_and_says_why(env):
+    loop = make_loop(env, [frame()] * 3, GaussianChunkPolicy(nan=True), ConstantDetector(0.1))
+    rec = loop.step()
+    assert np.all(np.array(rec.executed[:7]) == 0)
+    assert any("NaN" in e for e in rec.events)
+
+
+def test_direct_joystick_moves_the_tcp_along_the_stick(env):
+    frames = [frame(left=(0.0, 1.0))] * 15  # left stick up = +x in the base frame
+    loop = make_loop(env, frames, method="direct")
+    site = env.model.site(S.TCP_SITE).id
+    start = env.data.site_xpos[site].copy()
+    for _ in frames:
+        loop.step()
+    moved = env.data.site_xpos[site] - start
+    assert moved[0] > 0.05 and abs(moved[1]) < 0.02 and abs(moved[2]) < 0.02
+
+
+def test_disconnected_device_stops_the_arm_and_latches(env):
+    frames = [frame(left=(0.0, 1.0))] * 3
+    loop = make_loop(env, frames, GaussianChunkPolicy(), ConstantDetector(0.1),
+                     on_end="disconnect")  # fmt: skip
+    recs = [loop.step() for _ in range(6)]
+    assert recs[3].mode == "stop" and recs[-1].mode == "stop"
+    assert all(np.all(np.array(r.executed[:7]) == 0) for r in recs[3:])
+    assert any("arm stopped" in e for e in recs[3].events)
+
+
+def test_detector_runs_only_when_it_can_trigger(env):
+    det = ConstantDetector(0.1)
+    loop = make_loop(env, [frame()] * 10, GaussianChunkPolicy(grip=0.0), det,
+                     detector_every_step=False)  # fmt: skip
+    for _ in range(10):
+        loop.step()
+    assert det.calls == 0  # intent 0 == open gripper: I_ia = 0 whatever p_it is
+    assert all(np.isnan(r.p_it) for r in loop.records)
+
+
+def test_bad_config_is_rejected():
+    with pytest.raises(ValueError, match="unknown method"):
+        LoopConfig(method="teleport")
+    with pytest.raises(ValueError, match="sigma_u_var"):
+        LoopConfig(sigma_u_var=0.0)
