@@ -1,0 +1,29 @@
+"""MuJoCo scene-recovery world (paper Sec. 5.1 and Appendix "Setup").
+
+Importing this package sets ``MUJOCO_GL=egl`` (unless already set; import it before ``mujoco``)
+and registers the Gymnasium id ``assistron/SceneRecovery-v0``.
+
+Modules:
+    ``scene``          MJCF of the table: Franka (gymnasium-robotics), drawer, box, cups, objects
+    ``env``            :class:`~assistron.sim.env.SceneRecoveryEnv` / ``EnvConfig`` (Gymnasium API)
+    ``tasks``          the five sub-task predicates, prompts, partial success, finger contacts
+    ``randomization``  seeded initial scenes, the goal scene, domain-randomization knobs
+    ``expert``         privileged scripted expert (differential IK at the ``tcp`` site)
+    ``recording``      LeRobot-v3-style episode writer/reader
+    ``cli``            ``assistron sim render | expert | eval-expert``
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import gymnasium as gym
+
+ENV_ID = "assistron/SceneRecovery-v0"
+
+if ENV_ID not in gym.registry:
+    gym.register(id=ENV_ID, entry_point="assistron.sim.env:SceneRecoveryEnv")
+
+__all__ = ["ENV_ID"]

@@ -1,0 +1,297 @@
+"""Gymnasium environment of the scene-recovery table (id ``assistron/SceneRecovery-v0``).
+
+Observation (``dict``):
+    ``exterior_image``, ``wrist_image``: (H, W, 3) uint8 from the cameras ``exterior`` and
+        ``wrist`` (224x224 by default). A camera switched off in :class:`EnvConfig` yields zeros.
+    ``joint_position``: (7,) float32 arm joint angles (rad).
+    ``gripper_position``: (1,) float32, 0 open .. 1 closed (measured from the fingers).
+    ``object_poses``: (N, 7) float32, PRIVILEGED (for scripted experts / simulated users only,
+        never for a policy): rows in :data:`OBJECT_POSE_NAMES` order, each ``x y z qw qx qy qz``
+        in the world frame; the last row is the drawer handle (its quaternion is the drawer's).
+Action: (8,) = 7 joint velocities (rad/s, DROID convention) + 1 gripper position target
+    (0 open .. 1 closed), applied for one 15 Hz control period with physics substeps inside.
+Reward: increment of partial success, so an episode's return is its final partial success.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from assistron.sim import scene as S
+from assistron.sim import tasks as T
+from assistron.sim.randomization import Layout, RandomizationConfig, goal_layout, sample_layout
+
+OBJECT_POSE_NAMES: tuple[str, ...] = (*S.OBJECT_NAMES, "drawer_handle")
+
+
+@dataclass
+class EnvConfig:
+    """Environment settings. Cameras off give zero images (and much faster steps)."""
+
+    image_size: int = 224
+    render_exterior: bool = True
+    render_wrist: bool = True
+    seed: int | None = None
+    max_episode_seconds: float = 420.0  # paper: a run is cut at 7 minutes
+    scene: S.SceneConfig = field(default_factory=S.SceneConfig)
+    randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
+    tasks: T.TaskConfig = field(default_factory=T.TaskConfig)
+    terminate_on_success: bool = True
+    warnings_end_episode: bool = True  # a MuJoCo warning (bad qacc, full buffers) ends it
+
+
+class SceneRecoveryEnv(gym.Env):
+    """Franka on the paper's table; see the module docstring for the spaces."""
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 15}
+
+    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None, **kw):
+        self.config = config or EnvConfig(**kw)
+        if self.config.image_size < 16:
+            raise ValueError("EnvConfig.image_size must be >= 16 pixels")
+        self.render_mode = render_mode
+        self.model = S.build_model(self.config.scene)
+        self.data = mujoco.MjData(self.model)
+        self.n_substeps = self.config.scene.substeps
+        self.control_dt = 1.0 / self.config.scene.control_hz
+        self.max_steps = round(self.config.max_episode_seconds / self.control_dt)
+        m = self.model
+        self._arm_qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in S.ARM_JOINTS])
+        self._arm_vadr = np.array([m.jnt_dofadr[m.joint(j).id] for j in S.ARM_JOINTS])
+        self._finger_qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in S.FINGER_JOINTS])
+        self._drawer_qadr = int(m.jnt_qposadr[m.joint(S.DRAWER_JOINT).id])
+        self._q_low = m.jnt_range[[m.joint(j).id for j in S.ARM_JOINTS], 0].copy()
+        self._q_high = m.jnt_range[[m.joint(j).id for j in S.ARM_JOINTS], 1].copy()
+        self._v_max = S.JOINT_VELOCITY_LIMITS.copy()
+        self._free_qadr = {
+            n: int(m.jnt_qposadr[m.joint(f"{n}_free").id])
+            for n in (*S.OBJECT_NAMES, *S.DISTRACTOR_NAMES)
+        }
+        self._base_rgba = m.geom_rgba.copy()
+        self._base_light_diffuse = m.light_diffuse.copy()
+        self._base_light_dir = m.light_dir.copy()
+        self._base_cam_pos = m.cam_pos.copy()
+        self._base_body_pos = m.body_pos.copy()
+        self._renderer: mujoco.Renderer | None = None
+        self._big_renderer: mujoco.Renderer | None = None
+        n = self.config.image_size
+        img = spaces.Box(0, 255, (n, n, 3), np.uint8)
+        self.observation_space = spaces.Dict({
+            "exterior_image": img,
+            "wrist_image": img,
+            "joint_position": spaces.Box(
+                self._q_low.astype(np.float32), self._q_high.astype(np.float32), dtype=np.float32
+            ),
+            "gripper_position": spaces.Box(0.0, 1.0, (1,), np.float32),
+            "object_poses": spaces.Box(-np.inf, np.inf, (len(OBJECT_POSE_NAMES), 7), np.float32),
+        })
+        low = np.concatenate([-self._v_max, [0.0]]).astype(np.float32)
+        high = np.concatenate([self._v_max, [1.0]]).astype(np.float32)
+        self.action_space = spaces.Box(low, high, dtype=np.float32)
+        self.layout: Layout | None = None
+        self._steps = 0
+        self._success = dict.fromkeys(T.SUBTASKS, False)
+        self._gripper_closed = False
+        self._contacts: tuple[str, ...] = ()
+        if self.config.seed is not None:
+            self.reset(seed=self.config.seed)
+
+    # ----------------------------------------------------------------------------- scene set-up
+    def apply_layout(self, layout: Layout) -> None:
+        """Put the simulator in ``layout`` (objects, fixtures, appearance, arm), then forward."""
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        m.body_pos[:] = self._base_body_pos
+        for name, (x, y) in layout.fixture_xy.items():
+            m.body_pos[m.body(name).id, :2] = (x, y)
+        for name, (pos, quat) in layout.object_poses.items():
+            a = self._free_qadr[name]
+            d.qpos[a : a + 3] = pos
+            d.qpos[a + 3 : a + 7] = np.asarray(quat) / np.linalg.norm(quat)
+        d.qpos[self._drawer_qadr] = layout.drawer_opening
+        q = np.clip(layout.arm_qpos, self._q_low + 1e-3, self._q_high - 1e-3)
+        d.qpos[self._arm_qadr] = q
+        d.act[:7] = q  # intvelocity actuators integrate from the current joint angles
+        d.qpos[self._finger_qadr] = S.FINGER_TRAVEL * (1.0 - layout.gripper)
+        d.ctrl[:] = 0.0
+        d.ctrl[7:9] = layout.gripper
+        m.geom_rgba[:] = self._base_rgba
+        for geom, delta in layout.rgba_offsets.items():
+            gid = m.geom(geom).id
+            m.geom_rgba[gid] = np.clip(self._base_rgba[gid] + delta, 0.0, 1.0)
+        m.light_diffuse[:] = np.clip(self._base_light_diffuse * layout.light_scale, 0, 1)
+        ldir = self._base_light_dir + layout.light_dir_offset
+        m.light_dir[:] = ldir / np.linalg.norm(ldir, axis=1, keepdims=True)
+        m.cam_pos[:] = self._base_cam_pos
+        m.cam_pos[m.camera(S.EXTERIOR_CAMERA).id] += layout.camera_offset
+        mujoco.mj_forward(m, d)
+        self.layout = layout
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """New episode. ``options``: ``layout`` (a :class:`Layout`) or ``goal=True``."""
+        super().reset(seed=seed)
+        options = options or {}
+        if "layout" in options:
+            layout = options["layout"]
+        elif options.get("goal"):
+            layout = goal_layout(self.config.scene)
+        else:
+            if seed is None:
+                seed = int(self.np_random.integers(0, 2**31 - 1))
+            layout = sample_layout(seed, self.config.randomization, self.config.scene)
+        self.apply_layout(layout)
+        self._steps = 0
+        self._success = T.evaluate(self.model, self.data, self.config.tasks)
+        self._gripper_closed = layout.gripper > 0.5
+        self._contacts = T.finger_contacts(self.model, self.data)
+        return self._obs(), self._info(None, (), (), None)
+
+    # ------------------------------------------------------------------------------ stepping
+    def validate_action(self, action: Any) -> np.ndarray:
+        """Shape/finite check; raises ``ValueError`` before any physics is run."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (8,):
+            raise ValueError(
+                "action must have shape (8,) = 7 joint velocities + 1 gripper target, "
+                f"got {a.shape}"
+            )
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action contains NaN or Inf: {a}; reject it upstream (safety.py)")
+        return a
+
+    def step(self, action):
+        a = self.validate_action(action)
+        m, d = self.model, self.data
+        q = d.qpos[self._arm_qadr]
+        v = np.clip(a[:7], -self._v_max, self._v_max)
+        # Joint position limits: never command a velocity that leaves the range in one period.
+        v = np.clip(v, (self._q_low - q) / self.control_dt, (self._q_high - q) / self.control_dt)
+        g = float(np.clip(a[7], 0.0, 1.0))
+        d.ctrl[:7] = v
+        d.ctrl[7:9] = g
+        state = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
+        mujoco.mj_getState(m, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        warn_before = int(sum(w.number for w in d.warning))
+        mujoco.mj_step(m, d, self.n_substeps)
+        self._steps += 1
+        reason = None
+        warn_after = int(sum(w.number for w in d.warning))
+        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+            reason = "physics_nan"
+        elif self.config.warnings_end_episode and warn_after > warn_before:
+            reason = "physics_warning"
+        if reason is not None:
+            # Restore the last good state so the returned observation is finite.
+            mujoco.mj_setState(m, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+            mujoco.mj_forward(m, d)
+        prev = sum(self._success.values())
+        self._success = T.evaluate(m, d, self.config.tasks)
+        reward = 0.2 * (sum(self._success.values()) - prev)
+        closed = g > 0.5
+        grip_event = None
+        if closed != self._gripper_closed:
+            grip_event = "open->closed" if closed else "closed->open"
+        self._gripper_closed = closed
+        contacts = T.finger_contacts(m, d)
+        started = tuple(c for c in contacts if c not in self._contacts)
+        ended = tuple(c for c in self._contacts if c not in contacts)
+        self._contacts = contacts
+        terminated = reason is not None or (
+            self.config.terminate_on_success and all(self._success.values())
+        )
+        if reason is None and all(self._success.values()):
+            reason = "success" if self.config.terminate_on_success else None
+        truncated = self._steps >= self.max_steps and not terminated
+        if truncated:
+            reason = "time_limit"
+        return self._obs(), reward, terminated, truncated, self._info(
+            grip_event, started, ended, reason
+        )
+
+    # --------------------------------------------------------------------------- observation
+    def _renderer_for(self, size: tuple[int, int]) -> mujoco.Renderer:
+        if size == (self.config.image_size, self.config.image_size):
+            if self._renderer is None:
+                self._renderer = mujoco.Renderer(self.model, *size)
+            return self._renderer
+        big = self._big_renderer
+        if big is None or (big.height, big.width) != size:
+            if self._big_renderer is not None:
+                self._big_renderer.close()
+            self._big_renderer = mujoco.Renderer(self.model, *size)
+        return self._big_renderer
+
+    def render_camera(self, camera: str, height: int | None = None, width: int | None = None):
+        """RGB image (uint8) of a named camera (``exterior``, ``wrist``, ``overview``)."""
+        n = self.config.image_size
+        r = self._renderer_for((height or n, width or n))
+        r.update_scene(self.data, camera=camera)
+        return r.render().copy()
+
+    def object_poses(self) -> np.ndarray:
+        """Privileged (N, 7) world poses, rows in :data:`OBJECT_POSE_NAMES` order."""
+        m, d = self.model, self.data
+        out = np.zeros((len(OBJECT_POSE_NAMES), 7), np.float32)
+        for k, name in enumerate(S.OBJECT_NAMES):
+            bid = m.body(name).id
+            out[k, :3], out[k, 3:] = d.xpos[bid], d.xquat[bid]
+        sid = m.site("handle").id
+        out[-1, :3] = d.site_xpos[sid]
+        out[-1, 3:] = d.xquat[m.body("drawer").id]
+        return out
+
+    def object_pose_dict(self) -> dict[str, np.ndarray]:
+        """Privileged poses by name (``x y z qw qx qy qz``), same content as ``object_poses``."""
+        return dict(zip(OBJECT_POSE_NAMES, self.object_poses(), strict=True))
+
+    def gripper_position(self) -> float:
+        """Measured gripper closure, 0 open .. 1 closed."""
+        opening = self.data.qpos[self._finger_qadr].mean() / S.FINGER_TRAVEL
+        return float(np.clip(1.0 - opening, 0.0, 1.0))
+
+    def _obs(self) -> dict[str, np.ndarray]:
+        n = self.config.image_size
+        zero = np.zeros((n, n, 3), np.uint8)
+        ext = self.render_camera(S.EXTERIOR_CAMERA) if self.config.render_exterior else zero
+        wri = self.render_camera(S.WRIST_CAMERA) if self.config.render_wrist else zero.copy()
+        return {
+            "exterior_image": ext,
+            "wrist_image": wri,
+            "joint_position": self.data.qpos[self._arm_qadr].astype(np.float32),
+            "gripper_position": np.array([self.gripper_position()], np.float32),
+            "object_poses": self.object_poses(),
+        }
+
+    def _info(self, grip_event, started, ended, reason) -> dict[str, Any]:
+        return {
+            "success": dict(self._success),
+            "partial_success": T.partial_success(self._success),
+            "gripper_event": grip_event,
+            "finger_contacts": self._contacts,
+            "contact_started": tuple(started),
+            "contact_ended": tuple(ended),
+            "drawer_opening": float(self.data.qpos[self._drawer_qadr]),
+            "sim_time": self._steps * self.control_dt,
+            "termination_reason": reason,
+        }
+
+    def render(self):
+        if self.render_mode == "rgb_array":
+            return self.render_camera(S.EXTERIOR_CAMERA)
+        return None
+
+    def close(self) -> None:
+        for r in (self._renderer, self._big_renderer):
+            if r is not None:
+                r.close()
+        self._renderer = self._big_renderer = None

@@ -1,0 +1,483 @@
+"""Scripted expert: solves each sub-task from privileged object poses.
+
+Joint velocities come from damped-least-squares differential IK on MuJoCo's Jacobian at the
+``tcp`` site (6-D pose servo + null-space pull toward the home posture), emitted in the
+environment's action layout (7 joint velocities + gripper target, DROID convention).
+
+Usage (the generator reads the env state each time it is advanced, so step the env in between)::
+
+    for step in solve(env, "open_drawer"):
+        obs, reward, terminated, truncated, info = env.step(step.action)
+
+Every :class:`ExpertStep` carries its ``phase`` (approach, descend, grasp, lift, transport,
+insert, release, retreat, pull) and ``interaction`` (True in contact-rich phases), useful as labels
+for the interaction detector (paper Sec. 3).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from assistron.sim import scene as S
+from assistron.sim import tasks as T
+
+INTERACTION_PHASES = frozenset({"descend", "grasp", "insert", "release", "pull"})
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    """Gains and limits of the scripted expert."""
+
+    max_speed: float = 0.25  # m/s, TCP linear speed cap
+    slow_speed: float = 0.08  # m/s near contact
+    max_rot_speed: float = 1.2  # rad/s
+    pos_gain: float = 4.0  # 1/s
+    rot_gain: float = 3.0  # 1/s
+    damping: float = 0.05  # DLS damping lambda
+    null_gain: float = 0.5
+    pos_tol: float = 0.006
+    rot_tol: float = 0.06
+    hover: float = 0.12  # approach height above the grasp point
+    carry_z: float = 0.22  # transport height of the TCP
+    grasp_z_min: float = 0.034  # lowest TCP height (fingertips just above the table)
+    grip_steps: int = 10  # control steps to close / open the gripper
+    phase_timeout: int = 120  # control steps before a motion phase gives up
+    upright_pitch: float = 0.95  # rad (54 deg): tilt of long objects before insertion
+    insert_clearance: float = 0.035  # height of a long object's lower end above the cup floor
+    limit_margin: float = 0.25  # rad: joints closer than this to a limit are pushed away
+
+
+class ObjectAbsent(Exception):
+    """The sub-task's object is not on the table (domain randomization removed it)."""
+
+
+@dataclass
+class ExpertStep:
+    """One control step of the expert."""
+
+    action: np.ndarray  # (8,) joint velocities + gripper target
+    subtask: str
+    phase: str
+    interaction: bool
+
+
+def _rot_z(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+#: Top-down TCP orientation: tcp x = world x, tcp y (finger travel) = -world y, approach = -z.
+R_DOWN = np.diag([1.0, -1.0, -1.0])
+
+
+def top_down(yaw: float) -> np.ndarray:
+    """Top-down grasp orientation with the finger-travel axis rotated by ``yaw``."""
+    return _rot_z(yaw) @ R_DOWN
+
+
+def _wrap_half_turn(yaw: float) -> float:
+    """Equivalent grasp yaw (mod pi) closest to 0: parallel-jaw grasps are symmetric."""
+    return (yaw + math.pi / 2) % math.pi - math.pi / 2
+
+
+def _up_by(dz: float) -> np.ndarray:
+    """World offset of ``dz`` metres upward."""
+    return np.array([0.0, 0.0, dz])
+
+
+def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation matrix of ``angle`` about unit ``axis`` (Rodrigues)."""
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * (k @ k)
+
+
+def _yaw_of(quat: np.ndarray) -> float:
+    w, x, y, z = quat
+    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def _rot_err(target: np.ndarray, current: np.ndarray) -> np.ndarray:
+    """Rotation vector (world frame) taking ``current`` to ``target``."""
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, (target @ current.T).ravel())
+    if q[0] < 0:
+        q = -q
+    angle = 2 * math.atan2(np.linalg.norm(q[1:]), q[0])
+    n = np.linalg.norm(q[1:])
+    return np.zeros(3) if n < 1e-9 else q[1:] / n * angle
+
+
+class DiffIK:
+    """Damped least-squares differential IK at the ``tcp`` site."""
+
+    def __init__(self, env, cfg: ExpertConfig):
+        self.env, self.cfg = env, cfg
+        m = env.model
+        self.site = m.site(S.TCP_SITE).id
+        self.dofs = np.array([m.jnt_dofadr[m.joint(j).id] for j in S.ARM_JOINTS])
+        self.qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in S.ARM_JOINTS])
+        self._jp = np.zeros((3, m.nv))
+        self._jr = np.zeros((3, m.nv))
+        self.posture = S.HOME_QPOS.copy()  # null-space reference
+        self._scratch = mujoco.MjData(m)
+
+    def solve_pose(self, p_target: np.ndarray, r_target: np.ndarray, seed: np.ndarray):
+        """Joint configuration reaching the pose within the joint limits (bounded least squares).
+
+        Runs on a scratch ``MjData``; the env's state is untouched. Returns (q, residual).
+        """
+        from scipy.optimize import least_squares
+
+        m, sd = self.env.model, self._scratch
+        sd.qpos[:] = self.env.data.qpos
+        lo = self.env._q_low + 0.5 * self.cfg.limit_margin
+        hi = self.env._q_high - 0.5 * self.cfg.limit_margin
+
+        def residual(q):
+            sd.qpos[self.qadr] = q
+            mujoco.mj_kinematics(m, sd)
+            r = sd.site_xmat[self.site].reshape(3, 3)
+            return np.concatenate([
+                sd.site_xpos[self.site] - p_target, 0.2 * _rot_err(r_target, r),
+                0.01 * (q - seed),
+            ])
+
+        res = least_squares(residual, np.clip(seed, lo, hi), bounds=(lo, hi), max_nfev=200)
+        return res.x, float(np.max(np.abs(res.fun[:6])))
+
+    def tcp(self) -> tuple[np.ndarray, np.ndarray]:
+        d = self.env.data
+        return d.site_xpos[self.site].copy(), d.site_xmat[self.site].reshape(3, 3).copy()
+
+    def velocity(self, p_target: np.ndarray, r_target: np.ndarray, speed: float) -> tuple:
+        """Joint velocities toward the target pose; also returns (pos error, rot error)."""
+        m, d, c = self.env.model, self.env.data, self.cfg
+        p, r = self.tcp()
+        ep = p_target - p
+        er = _rot_err(r_target, r)
+        v = c.pos_gain * ep
+        nv = np.linalg.norm(v)
+        if nv > speed:
+            v *= speed / nv
+        w = c.rot_gain * er
+        nw = np.linalg.norm(w)
+        if nw > c.max_rot_speed:
+            w *= c.max_rot_speed / nw
+        mujoco.mj_jacSite(m, d, self._jp, self._jr, self.site)
+        jac = np.vstack([self._jp[:, self.dofs], self._jr[:, self.dofs]])
+        jjt = jac @ jac.T + (c.damping**2) * np.eye(6)
+        dq = jac.T @ np.linalg.solve(jjt, np.concatenate([v, w]))
+        q = d.qpos[self.qadr]
+        null = np.eye(7) - np.linalg.pinv(jac) @ jac
+        lo, hi = self.env._q_low + c.limit_margin, self.env._q_high - c.limit_margin
+        push = np.where(q < lo, lo - q, 0.0) + np.where(q > hi, hi - q, 0.0)
+        dq += null @ (c.null_gain * (self.posture - q) + 4.0 * push)
+        scale = np.max(np.abs(dq) / (0.9 * S.JOINT_VELOCITY_LIMITS))
+        if scale > 1.0:
+            dq /= scale
+        return dq, float(np.linalg.norm(ep)), float(np.linalg.norm(er))
+
+
+class Expert:
+    """Phase machine shared by all sub-tasks."""
+
+    def __init__(self, env, cfg: ExpertConfig | None = None):
+        self.env = getattr(env, "unwrapped", env)  # gym.make wrappers: read the base env
+        self.cfg = cfg or ExpertConfig()
+        self.ik = DiffIK(self.env, self.cfg)
+        self.gripper = 0.0
+        self.grasp_yaw = 0.0
+
+    # ------------------------------------------------------------------ primitives
+    def move(
+        self, subtask: str, phase: str, target, rot: np.ndarray, speed: float | None = None,
+        tol: float | None = None, timeout: int | None = None,
+    ) -> Iterator[ExpertStep]:
+        """Servo the TCP to ``target`` (array or callable giving one), orientation ``rot``."""
+        c = self.cfg
+        speed = c.max_speed if speed is None else speed
+        tol = c.pos_tol if tol is None else tol
+        for _ in range(timeout or c.phase_timeout):
+            p_t = target() if callable(target) else target
+            dq, ep, er = self.ik.velocity(np.asarray(p_t, float), rot, speed)
+            if ep < tol and er < c.rot_tol:
+                return
+            yield self._step(dq, subtask, phase)
+
+    def move_joints(self, subtask: str, phase: str, q_goal: np.ndarray, speed: float = 0.8,
+                    tol: float = 0.02, timeout: int | None = None) -> Iterator[ExpertStep]:
+        """Joint-space move (used for large re-orientations the Cartesian servo handles badly)."""
+        for _ in range(timeout or self.cfg.phase_timeout):
+            err = q_goal - self.env.data.qpos[self.ik.qadr]
+            if np.max(np.abs(err)) < tol:
+                return
+            dq = 3.0 * err
+            scale = np.max(np.abs(dq)) / speed
+            if scale > 1.0:
+                dq /= scale
+            yield self._step(dq, subtask, phase)
+
+    def hold_gripper_joint(self, subtask: str, phase: str, value: float, q: np.ndarray):
+        """Hold joint configuration ``q`` while the gripper moves to ``value``."""
+        self.gripper = value
+        for _ in range(self.cfg.grip_steps):
+            err = q - self.env.data.qpos[self.ik.qadr]
+            yield self._step(3.0 * err, subtask, phase)
+
+    def hold_gripper(self, subtask: str, phase: str, value: float, rot: np.ndarray):
+        """Hold the TCP still while the gripper moves to ``value``."""
+        p, _ = self.ik.tcp()
+        self.gripper = value
+        for _ in range(self.cfg.grip_steps):
+            dq, _, _ = self.ik.velocity(p, rot, self.cfg.slow_speed)
+            yield self._step(dq, subtask, phase)
+
+    def _step(self, dq: np.ndarray, subtask: str, phase: str) -> ExpertStep:
+        a = np.concatenate([dq, [self.gripper]]).astype(np.float32)
+        return ExpertStep(a, subtask, phase, phase in INTERACTION_PHASES)
+
+    def best_yaw(self, yaw: float) -> float:
+        """Among the equivalent grasp yaws ``yaw + k*pi``, the one keeping joint 7 mid-range.
+
+        For a top-down TCP a world-z rotation by ``d`` is a joint-7 rotation by ``-d``.
+        """
+        _, r = self.ik.tcp()
+        current = math.atan2(r[1, 0], r[0, 0])
+        q7 = float(self.env.data.qpos[self.ik.qadr][6])
+        best = None
+        for k in (-2, -1, 0, 1, 2):
+            cand = yaw + k * math.pi
+            d = (cand - current + math.pi) % (2 * math.pi) - math.pi
+            score = abs(q7 - d)
+            if best is None or score < best[0]:
+                best = (score, current + d)
+        return best[1]
+
+    def _pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        m, d = self.env.model, self.env.data
+        bid = m.body(name).id
+        return d.xpos[bid].copy(), d.xquat[bid].copy()
+
+    def _up(self, subtask: str, phase: str, rot: np.ndarray, z: float | None = None):
+        p, _ = self.ik.tcp()
+        target = np.array([p[0], p[1], self.cfg.carry_z if z is None else z])
+        yield from self.move(subtask, phase, target, rot)
+
+    # --------------------------------------------------------------------- sub-tasks
+    def open_drawer(self, subtask: str = "open_drawer", opening: float = 0.16):
+        """Grasp the handle from above (fingers straddling the bar) and pull along the slide."""
+        m, d, c = self.env.model, self.env.data, self.cfg
+        hid = m.site("handle").id
+        rot = top_down(0.0)  # finger travel along world y, on either side of the vertical bar
+        handle = d.site_xpos[hid].copy()
+        self.gripper = 0.0
+        yield from self.move(subtask, "approach", handle + _up_by(c.hover), rot)
+        self.gripper = 0.0
+        yield from self.move(subtask, "descend", lambda: d.site_xpos[hid] + _up_by(0.005), rot,
+                             speed=c.slow_speed, tol=0.004)
+        yield from self.hold_gripper(subtask, "grasp", 1.0, rot)
+        start = d.site_xpos[hid].copy()
+        goal = start - np.array([opening - T.drawer_opening(m, d), 0.0, 0.0])
+        yield from self.move(subtask, "pull", goal, rot, speed=0.1, tol=0.008, timeout=150)
+        yield from self.hold_gripper(subtask, "release", 0.0, rot)
+        p, _ = self.ik.tcp()
+        yield from self.move(subtask, "retreat", p + np.array([-0.04, 0.0, 0.12]), rot)
+
+    def pick(self, subtask: str, name: str, yaw: float, offset: np.ndarray | None = None):
+        """Approach, descend, grasp and lift ``name`` with a top-down grasp of angle ``yaw``."""
+        c = self.cfg
+        yaw = self.best_yaw(yaw)
+        self.grasp_yaw = yaw
+        rot = top_down(yaw)
+        pos, _ = self._pose(name)
+        if pos[2] < -0.1:  # absent from this scene (parked off the table): nothing to do
+            raise ObjectAbsent(name)
+        g = pos + (np.zeros(3) if offset is None else offset)
+        g[2] = max(g[2], c.grasp_z_min)
+        self.gripper = 0.0
+        yield from self.move(subtask, "approach", g + _up_by(c.hover), rot)
+        yield from self.move(subtask, "descend", g, rot, speed=c.slow_speed, tol=0.004)
+        yield from self.hold_gripper(subtask, "grasp", 1.0, rot)
+        yield from self.move(subtask, "lift", g + _up_by(c.carry_z - g[2]), rot, speed=0.15)
+
+    def place(self, subtask: str, target: np.ndarray, rot: np.ndarray, release_z: float):
+        """Transport above ``target``, lower to ``release_z``, release and retreat upward."""
+        c = self.cfg
+        above = np.array([target[0], target[1], c.carry_z])
+        yield from self.move(subtask, "transport", above, rot, timeout=200)
+        yield from self.move(subtask, "insert", [target[0], target[1], release_z], rot,
+                             speed=c.slow_speed, tol=0.005)
+        yield from self.hold_gripper(subtask, "release", 0.0, rot)
+        yield from self._up(subtask, "retreat", rot)
+
+    def grape_in_drawer(self, subtask: str = "grape_in_drawer"):
+        m, d = self.env.model, self.env.data
+        if T.drawer_opening(m, d) < 0.13:
+            yield from self.open_drawer(subtask)
+        # finger travel along x keeps the hand's width away from the (open) drawer's side wall
+        yield from self.pick(subtask, "grape", math.pi / 2)
+        front = d.xpos[m.body("drawer").id]
+        cab = d.xpos[m.body("cabinet").id]
+        exposed = (front[0] + S.DRAWER_WALL, cab[0] - S.CAB_DEPTH / 2)  # open part of the drawer
+        target = np.array([0.5 * sum(exposed), cab[1], 0.0])
+        yield from self.place(subtask, target, top_down(self.grasp_yaw), release_z=0.09)
+
+    def avocado_in_box(self, subtask: str = "avocado_in_box"):
+        _, quat = self._pose("avocado")
+        yaw = _wrap_half_turn(_yaw_of(quat))  # close across the short (body y) axis
+        yield from self.pick(subtask, "avocado", yaw)
+        box = self._pose("box")[0]
+        yield from self.place(subtask, box, top_down(self.grasp_yaw), release_z=0.12)
+
+    def insert_upright(
+        self, subtask: str, name: str, cup: str, grip_offset: float, below: float,
+        half_length: float,
+    ):
+        """Grasp a long object off-centre, turn it upright over ``cup`` and lower it in.
+
+        Top-down grasp across the long axis, lift, yaw so the short end points away from the
+        robot, pitch the hand by 90 degrees about the finger-travel axis (the short end goes up,
+        the approach axis points outward), then descend into the cup and release.
+        """
+        c = self.cfg
+        _, quat = self._pose(name)
+        psi = _yaw_of(quat)
+        axis = np.array([-math.sin(psi), math.cos(psi), 0.0])  # long axis (body y)
+        yaw0 = self.best_yaw(psi + math.pi / 2)  # close across the long axis
+        x0 = top_down(yaw0)[:, 0]
+        cup_pos = self._pose(cup)[0]
+        u = np.array([cup_pos[0], cup_pos[1], 0.0])
+        u /= np.linalg.norm(u)  # outward (away from the robot base) at the cup
+        _, r_now = self.ik.tcp()
+        d0 = yaw0 - math.atan2(r_now[1, 0], r_now[0, 0])
+        q7_grasp = float(self.env.data.qpos[self.ik.qadr][6]) - d0
+        best = None
+        for sgn in (1.0, -1.0):  # grasp offset toward +axis or -axis: that end stays short/up
+            s = 1.0 if x0 @ (sgn * axis) > 0 else -1.0
+            yaw1 = math.atan2(s * u[1], s * u[0])
+            delta = (yaw1 - yaw0 + math.pi) % (2 * math.pi) - math.pi
+            score = abs(q7_grasp - delta)  # keep joint 7 mid-range through the turn
+            if best is None or score < best[0]:
+                best = (score, delta, sgn)
+        _, delta, sgn = best
+        s_end = 1.0 if x0 @ (sgn * axis) > 0 else -1.0  # short end along +-tcp x
+        yaw1 = yaw0 + delta
+        r1 = top_down(yaw1)
+        # pitch about the finger-travel axis, signed so that the approach axis tilts outward
+        theta = c.upright_pitch * float(np.sign(np.cross(r1[:, 1], r1[:, 2]) @ u) or 1.0)
+        r_final = _axis_angle(r1[:, 1], theta) @ r1
+        x_f = s_end * r_final[:, 0]  # object axis toward its short end (tilted up)
+        yield from self.pick(subtask, name, yaw0, offset=sgn * grip_offset * axis)
+        p, _ = self.ik.tcp()
+        yield from self.move(subtask, "transport", [p[0], p[1], c.carry_z], r1, speed=0.15,
+                             timeout=150)
+        pre = cup_pos - 0.08 * u
+        yield from self.move(subtask, "transport", [pre[0], pre[1], 0.28], r1, timeout=200)
+        # The tilted hand works near joint 6's limit, where the Cartesian servo drifts: go through
+        # limit-respecting IK waypoints in joint space instead.
+        tcp_xy = cup_pos[:2] + (below - half_length) * x_f[:2]  # object's middle over the cup
+        release_z = 0.008 + c.insert_clearance + below * x_f[2]
+        seed = self.env.data.qpos[self.ik.qadr].copy()
+        seed[5] += abs(theta)  # the outward pitch is mostly joint 6
+        waypoints = [("transport", np.array([pre[0], pre[1], 0.28]))]
+        for z in np.linspace(0.26, release_z, 4):
+            phase = "transport" if z == 0.26 else "insert"
+            waypoints.append((phase, np.array([tcp_xy[0], tcp_xy[1], z])))
+        qs = []
+        for phase, point in waypoints:
+            q_goal, res = self.ik.solve_pose(point, r_final, seed)
+            self.last_ik_residual = max(getattr(self, "last_ik_residual", 0.0), res)
+            qs.append(q_goal)
+            seed = q_goal
+            yield from self.move_joints(subtask, phase, q_goal, speed=0.6 if phase == "insert"
+                                        else 0.8, timeout=150)
+        yield from self.hold_gripper_joint(subtask, "release", 0.0, qs[-1])
+        for q_goal in reversed(qs[:-1]):
+            yield from self.move_joints(subtask, "retreat", q_goal, timeout=100)
+        yield from self.move(subtask, "retreat", [pre[0] - 0.1, pre[1], 0.3], r1, timeout=150)
+
+    def marker_in_red_cup(self, subtask: str = "marker_in_red_cup"):
+        sc = self.env.config.scene
+        off = 0.035
+        half = sc.marker_half_length + sc.marker_radius
+        yield from self.insert_upright(subtask, "marker", "red_cup", off, below=half + off,
+                                       half_length=half)
+
+    def toothpaste_in_blue_cup(self, subtask: str = "toothpaste_in_blue_cup"):
+        sc = self.env.config.scene
+        off = 0.04
+        half = sc.toothpaste_half[0]
+        yield from self.insert_upright(subtask, "toothpaste", "blue_cup", off, below=half + off,
+                                       half_length=half)
+
+    def home(self, subtask: str = "home"):
+        """Return to a neutral pose above the table centre."""
+        yield from self.move(subtask, "retreat", np.array([0.45, 0.0, 0.35]), top_down(0.0))
+
+
+def solve(env, subtask: str, cfg: ExpertConfig | None = None) -> Iterator[ExpertStep]:
+    """Expert actions for one sub-task from the env's current state (step the env in between)."""
+    if subtask not in T.SUBTASKS:
+        raise ValueError(f"unknown sub-task {subtask!r}; choose one of {', '.join(T.SUBTASKS)}")
+    expert = Expert(env, cfg)
+    try:
+        yield from getattr(expert, subtask)()
+    except ObjectAbsent:
+        return  # no actions: the predicate stays False, as it would for a person
+
+
+def solve_all(
+    env, subtasks: tuple[str, ...] = T.SUBTASKS, cfg: ExpertConfig | None = None
+) -> Iterator[ExpertStep]:
+    """The whole scene-recovery sequence (the paper's order), one sub-task after another."""
+    for name in subtasks:
+        if name not in T.SUBTASKS:
+            raise ValueError(f"unknown sub-task {name!r}; choose one of {', '.join(T.SUBTASKS)}")
+    expert = Expert(env, cfg)
+    for name in subtasks:
+        try:
+            yield from getattr(expert, name)()
+        except ObjectAbsent:
+            continue
+
+
+@dataclass
+class RolloutResult:
+    """Outcome of running the expert in an env."""
+
+    success: dict[str, bool]
+    steps: int
+    termination_reason: str | None
+    phases: list[str]
+
+
+def rollout(env, subtasks: tuple[str, ...], seed: int | None = None,
+            cfg: ExpertConfig | None = None, settle_steps: int = 8) -> RolloutResult:
+    """Reset with ``seed``, run the expert on ``subtasks`` and report the final predicates."""
+    _, info = env.reset(seed=seed)
+    phases: list[str] = []
+    reason = None
+    steps = 0
+    done = False
+    for step in solve_all(env, subtasks, cfg):
+        _, _, term, trunc, info = env.step(step.action)
+        phases.append(step.phase)
+        steps += 1
+        if term or trunc:
+            reason, done = info["termination_reason"], True
+            break
+    if not done:
+        hold = np.concatenate([np.zeros(7), [0.0]])
+        for _ in range(settle_steps):
+            _, _, term, trunc, info = env.step(hold)
+            steps += 1
+            if term or trunc:
+                reason = info["termination_reason"]
+                break
+    return RolloutResult(dict(info["success"]), steps, reason, phases)

@@ -1,0 +1,73 @@
+"""Scripted expert: short rollouts (the 50-seed measurement lives in benchmarks/sim.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from assistron.sim import expert as E
+
+
+def test_expert_opens_drawer(blind_env):
+    result = E.rollout(blind_env, ("open_drawer",), seed=11)
+    assert result.success["open_drawer"]
+    assert result.termination_reason is None
+    assert {"approach", "descend", "grasp", "pull", "release", "retreat"} <= set(result.phases)
+    assert result.steps < 400
+
+
+def test_expert_avocado_into_box_with_contact_events(blind_env):
+    blind_env.reset(seed=4)
+    touched, events = set(), []
+    steps = list()
+    for step in E.solve(blind_env, "avocado_in_box"):
+        _, _, term, trunc, info = blind_env.step(step.action)
+        steps.append(step)
+        touched.update(info["contact_started"])
+        if info["gripper_event"]:
+            events.append(info["gripper_event"])
+        assert not (term or trunc)
+    for _ in range(8):
+        _, _, _, _, info = blind_env.step(np.zeros(8))
+    assert info["success"]["avocado_in_box"]
+    assert "avocado" in touched
+    assert events[:2] == ["open->closed", "closed->open"]
+    inter = {s.phase for s in steps if s.interaction}
+    assert "grasp" in inter and "approach" not in inter
+    assert all(s.action.shape == (8,) and np.isfinite(s.action).all() for s in steps)
+
+
+def test_unknown_subtask_rejected(blind_env):
+    blind_env.reset(seed=0)
+    with pytest.raises(ValueError, match="open_drawer"):
+        next(E.solve(blind_env, "make_coffee"))
+
+
+def test_top_down_orientation():
+    r = E.top_down(0.3)
+    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(r[:, 2], [0, 0, -1], atol=1e-12)
+    np.testing.assert_allclose(E._rot_err(r, r), 0.0, atol=1e-9)
+    rz = E._axis_angle(np.array([0, 0, 1.0]), 0.5)
+    np.testing.assert_allclose(E._rot_err(rz @ r, r), [0, 0, 0.5], atol=1e-9)
+
+
+def test_expert_skips_absent_object(blind_env):
+    from assistron.sim.randomization import parked_pose, sample_layout
+
+    layout = sample_layout(0)
+    layout.object_poses["marker"] = parked_pose("marker")
+    blind_env.reset(options={"layout": layout})
+    assert list(E.solve(blind_env, "marker_in_red_cup")) == []
+
+
+def test_expert_works_through_gym_make_wrappers():
+    import gymnasium as gym
+
+    from assistron.sim import ENV_ID
+    from assistron.sim.env import EnvConfig
+
+    env = gym.make(ENV_ID, config=EnvConfig(render_exterior=False, render_wrist=False))
+    result = E.rollout(env, ("open_drawer",), seed=2)
+    assert result.success["open_drawer"]
+    env.close()

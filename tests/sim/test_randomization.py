@@ -1,0 +1,57 @@
+"""Seeded scenes, the goal scene and the domain-randomization knobs."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from assistron.sim import scene as S
+from assistron.sim.randomization import (
+    DEFAULT_OBJECT_XY_YAW,
+    RandomizationConfig,
+    goal_layout,
+    sample_layout,
+)
+
+
+def _poses(layout):
+    return np.concatenate([np.concatenate(layout.object_poses[n]) for n in S.OBJECT_NAMES])
+
+
+def test_deterministic_per_seed():
+    np.testing.assert_array_equal(_poses(sample_layout(5)), _poses(sample_layout(5)))
+    assert not np.allclose(_poses(sample_layout(5)), _poses(sample_layout(6)))
+
+
+def test_default_is_paper_layout_with_small_noise():
+    cfg = RandomizationConfig()
+    for seed in range(20):
+        layout = sample_layout(seed, cfg)
+        assert layout.present == S.OBJECT_NAMES
+        for name, (x, y, _) in DEFAULT_OBJECT_XY_YAW.items():
+            pos = layout.object_poses[name][0]
+            assert abs(pos[0] - x) <= cfg.position_noise + 1e-9
+            assert abs(pos[1] - y) <= cfg.position_noise + 1e-9
+        assert layout.fixture_xy == S.SceneConfig().fixture_pos
+
+
+def test_domain_randomization_varies_scene(blind_env):
+    cfg = RandomizationConfig.domain_randomized()
+    layouts = [sample_layout(s, cfg) for s in range(30)]
+    assert any(len(lay.present) < len(S.OBJECT_NAMES) for lay in layouts)  # object subsets
+    on_table = [sum(lay.object_poses[d][0][2] > 0 for d in S.DISTRACTOR_NAMES) for lay in layouts]
+    assert max(on_table) >= 1
+    assert len({lay.fixture_xy["box"] for lay in layouts}) > 1
+    blind_env.apply_layout(layouts[0])
+    m = blind_env.model
+    gid = m.geom("avocado").id
+    assert not np.allclose(m.geom_rgba[gid], blind_env._base_rgba[gid])
+    cam = m.cam_pos[m.camera(S.EXTERIOR_CAMERA).id]
+    assert not np.allclose(cam, blind_env._base_cam_pos[m.camera(S.EXTERIOR_CAMERA).id])
+    blind_env.apply_layout(sample_layout(0))  # back to the default appearance
+    np.testing.assert_array_equal(m.geom_rgba, blind_env._base_rgba)
+
+
+def test_goal_layout_is_fixed():
+    a, b = goal_layout(), goal_layout()
+    np.testing.assert_array_equal(_poses(a), _poses(b))
+    assert a.drawer_opening > 0.1

@@ -1,0 +1,92 @@
+"""Predicates checked on hand-placed scenes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from assistron.sim import tasks as T
+from assistron.sim.randomization import goal_layout, sample_layout, yaw_quat
+
+
+def _place(env, layout, **moves):
+    for name, pos in moves.items():
+        layout.object_poses[name] = (np.asarray(pos, float), yaw_quat(0.0))
+    env.apply_layout(layout)
+    return T.evaluate(env.model, env.data)
+
+
+def test_goal_scene_satisfies_everything(blind_env):
+    blind_env.reset(options={"goal": True})
+    success = T.evaluate(blind_env.model, blind_env.data)
+    assert all(success.values())
+    assert T.partial_success(success) == pytest.approx(1.0)
+
+
+def test_initial_scene_satisfies_nothing(blind_env):
+    for seed in range(3):
+        _, info = blind_env.reset(seed=seed)
+        assert not any(info["success"].values())
+        assert info["partial_success"] == 0.0
+
+
+def test_drawer_threshold(blind_env):
+    layout = sample_layout(0)
+    layout.drawer_opening = 0.05
+    assert not _place(blind_env, layout)["open_drawer"]
+    layout.drawer_opening = 0.15
+    s = _place(blind_env, layout)
+    assert s["open_drawer"] and T.partial_success(s) == pytest.approx(0.2)
+
+
+def test_avocado_in_and_next_to_box(blind_env):
+    layout = sample_layout(0)
+    box = np.array(layout.fixture_xy["box"])
+    assert _place(blind_env, layout, avocado=[*box, 0.04])["avocado_in_box"]
+    assert not _place(blind_env, layout, avocado=[box[0], box[1] + 0.15, 0.035])["avocado_in_box"]
+    assert not _place(blind_env, layout, avocado=[*box, 0.20])["avocado_in_box"]  # above the rim
+
+
+@pytest.mark.parametrize(("obj", "cup", "name"), [
+    ("marker", "red_cup", "marker_in_red_cup"),
+    ("toothpaste", "blue_cup", "toothpaste_in_blue_cup"),
+])
+def test_object_in_cup(blind_env, obj, cup, name):
+    layout = sample_layout(0)
+    c = np.array(layout.fixture_xy[cup])
+    assert _place(blind_env, layout, **{obj: [*c, 0.06]})[name]
+    assert not _place(blind_env, layout, **{obj: [*c, 0.25]})[name]  # hovering above the rim
+    other = "blue_cup" if cup == "red_cup" else "red_cup"
+    o = np.array(layout.fixture_xy[other])
+    assert not _place(blind_env, layout, **{obj: [*o, 0.06]})[name]  # the wrong cup
+
+
+def test_grape_inside_drawer_volume_only(blind_env):
+    goal = goal_layout()
+    blind_env.apply_layout(goal)
+    assert T.grape_in_drawer(blind_env.model, blind_env.data)
+    gx, gy, _ = goal.object_poses["grape"][0]
+    goal.object_poses["grape"] = (np.array([gx, gy, 0.25]), yaw_quat(0))
+    blind_env.apply_layout(goal)
+    assert not T.grape_in_drawer(blind_env.model, blind_env.data)
+    goal.object_poses["grape"] = (np.array([gx - 0.2, gy, 0.011]), yaw_quat(0))
+    blind_env.apply_layout(goal)
+    assert not T.grape_in_drawer(blind_env.model, blind_env.data)
+
+
+def test_prompts_cover_every_subtask():
+    assert set(T.PROMPTS) == set(T.SUBTASKS) == set(T.PREDICATES)
+    assert T.PROMPTS["open_drawer"] == "open the drawer"
+    assert len(T.SUBTASKS) == 5
+
+
+def test_geometry_read_from_model(blind_env):
+    from assistron.sim.scene import SceneConfig
+
+    sc = SceneConfig()
+    inner, height = T.box_geometry(blind_env.model)
+    assert inner == pytest.approx(sc.box_inner_half, abs=1e-6)
+    assert height == pytest.approx(sc.box_height, abs=1e-6)
+    radius, cup_h = T.cup_geometry(blind_env.model, "red_cup")
+    assert radius == pytest.approx(sc.cup_inner_radius, abs=1e-6)
+    assert cup_h == pytest.approx(sc.cup_height, abs=1e-6)
