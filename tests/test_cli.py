@@ -22,7 +22,7 @@ def test_help_lists_every_command_group(capsys):
 
 
 def test_demo_writes_figure_and_report(tmp_path, capsys):
-    assert cli.main(["demo", "--out", str(tmp_path), "--samples", "400"]) == 0
+    assert cli.main(["demo", "--out", str(tmp_path), "--samples", "400", "--skip-scene"]) == 0
     assert (tmp_path / "guidance_bimodal.png").stat().st_size > 10_000
     rows = {
         r["method"]: r for r in json.loads((tmp_path / "guidance_demo.json").read_text())["rows"]

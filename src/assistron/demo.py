@@ -1,8 +1,13 @@
 """``assistron demo``: the project's main job, runnable on a fresh machine with ``make demo``.
 
-Today it runs the guidance demo: on a bimodal action prior (two ways to do the task) with a
-user command near one mode, it compares the paper's posterior guidance against the exact
-posterior and the baselines, and writes a figure, a markdown report and JSON.
+1. A short scene-recovery comparison (paper Sec. 5.1) in simulation: a few simulated users
+   (expert, novice, impaired) each work the MuJoCo table with the Direct joystick, the VLA
+   alone (voice only) and Assistron, on the first sub-tasks, with the embedded default policy
+   and interaction detector shipped in the package. Report: markdown + JSON + figures.
+2. The guidance demo: on a bimodal action prior (two ways to do the task) with a user command
+   near one mode, posterior guidance against the exact posterior and the baselines.
+
+``assistron experiment scene-recovery`` runs the full version (17 users, all five sub-tasks).
 """
 
 from __future__ import annotations
@@ -12,27 +17,73 @@ import json
 from pathlib import Path
 
 DEFAULT_OUT = Path("outputs/demo")
+DEMO_SUBTASKS = ("open_drawer", "grape_in_drawer")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``demo`` command."""
-    p = sub.add_parser("demo", help="run the main demo (guidance on a bimodal prior)")
+    p = sub.add_parser("demo", help="run the main demo (short scene recovery + guidance)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder")
-    p.add_argument("--samples", type=int, default=3000, help="samples per method")
+    p.add_argument("--samples", type=int, default=3000, help="guidance demo: samples/method")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--users", default="expert,novice,impaired", help="profiles, one user each")
+    p.add_argument("--subtasks", default=",".join(DEMO_SUBTASKS))
+    p.add_argument("--time-limit", type=float, default=150.0, help="seconds per episode")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--policy", type=Path, default=None, help="embedded-policy checkpoint")
+    p.add_argument("--detector", type=Path, default=None, help="interaction-detector weights")
+    p.add_argument("--skip-scene", action="store_true", help="only the guidance demo")
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
     if args.samples < 100:
         raise ValueError("--samples must be at least 100 for the shares to mean anything")
+    if not args.skip_scene:
+        scene_recovery_demo(args)
     report = guidance_demo(args.out, num_samples=args.samples, seed=args.seed)
     print(report["markdown"])
-    print(
-        f"wrote {report['figure']}, {args.out / 'guidance_demo.md'}, "
-        f"{args.out / 'guidance_demo.json'}"
-    )
+    print(f"wrote {report['figure']}, {args.out / 'guidance_demo.md'}, "
+          f"{args.out / 'guidance_demo.json'}")  # fmt: skip
     return 0
+
+
+def scene_recovery_demo(args: argparse.Namespace) -> dict:
+    """The short scene-recovery comparison; methods without shipped models are skipped, loudly."""
+    from dataclasses import replace
+
+    from assistron.experiments import scene_recovery
+    from assistron.experiments.harness import Models, run_sweep, specs_for
+    from assistron.sim.tasks import SUBTASKS
+    from assistron.users.simulated import profile
+
+    subtasks = tuple(x for x in args.subtasks.split(",") if x)
+    unknown = set(subtasks) - set(SUBTASKS)
+    if unknown:
+        raise ValueError(f"unknown sub-tasks {sorted(unknown)}; choose from {SUBTASKS}")
+    users = [replace(profile(n.strip()), name=f"{n.strip()}") for n in args.users.split(",")]
+    models = Models.resolve(args.policy, args.detector)
+    methods = ["direct"]
+    if models.policy is not None:
+        methods.append("vla")
+        if models.detector is not None:
+            methods.append("assistron")
+    missing = {"vla", "assistron"} - set(methods)
+    if missing:
+        print(f"assistron demo: no shipped {'policy' if 'vla' in missing else 'detector'}; "
+              f"skipping {sorted(missing)} (train with `assistron policy train` / "
+              "`assistron detector train`, or pass --policy / --detector)")  # fmt: skip
+    out = Path(args.out) / "scene_recovery"
+    specs = specs_for(methods, users, args.seed, subtasks, time_limit_s=args.time_limit)
+    results = run_sweep(specs, models, out, workers=args.workers)
+    rep = scene_recovery.report(
+        results, out, title=f"Scene recovery demo: {len(users)} simulated users, "
+        f"sub-tasks {', '.join(subtasks)}, {args.time_limit:.0f} s cut",
+    )  # fmt: skip
+    print(rep["markdown"])
+    print(f"wrote {out}/scene_recovery.md, scene_recovery.json, " + ", ".join(
+        Path(f).name for f in rep["figures"].values()))  # fmt: skip
+    return rep
 
 
 def guidance_demo(out_dir: Path, num_samples: int = 3000, seed: int = 0) -> dict:
