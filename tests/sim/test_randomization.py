@@ -55,3 +55,18 @@ def test_goal_layout_is_fixed():
     a, b = goal_layout(), goal_layout()
     np.testing.assert_array_equal(_poses(a), _poses(b))
     assert a.drawer_opening > 0.1
+
+
+def test_domain_randomization_keeps_drawer_path_clear():
+    from assistron.sim.randomization import FOOTPRINT, drawer_sweep
+
+    cfg = RandomizationConfig.domain_randomized()
+    for seed in range(40):
+        layout = sample_layout(seed, cfg)
+        x0, x1, y0, y1 = drawer_sweep(layout.fixture_xy["cabinet"], S.SceneConfig().drawer_travel)
+        for name, (pos, _) in layout.object_poses.items():
+            if pos[2] < 0:  # parked off the table
+                continue
+            r = FOOTPRINT[name]
+            inside = x0 - r < pos[0] < x1 + r and y0 - r < pos[1] < y1 + r
+            assert not inside, (seed, name, pos)

@@ -259,6 +259,32 @@ class Expert:
                 best = (score, current + d)
         return best[1]
 
+    def clearest_yaw(
+        self, name: str, candidates: tuple[float, ...], good_enough: float = 0.02
+    ) -> float:
+        """First grasp yaw (in preference order) whose fingertips clear the other objects by
+        ``good_enough`` metres; else the one with the most clearance."""
+        from assistron.sim.randomization import FOOTPRINT
+
+        pos, _ = self._pose(name)
+        others = []
+        for other in (*S.OBJECT_NAMES, *S.DISTRACTOR_NAMES):
+            p, _ = self._pose(other)
+            if other != name and p[2] > -0.1 and p[2] < 0.15:  # on the table, not in a cup
+                others.append((p[:2], FOOTPRINT[other]))
+        best = None
+        for yaw in candidates:
+            closing = top_down(yaw)[:, 1][:2]
+            tips = (pos[:2] + 0.055 * closing, pos[:2] - 0.055 * closing)
+            clear = min(
+                (np.linalg.norm(t - p) - r for t in tips for p, r in others), default=1.0
+            )
+            if clear >= good_enough:
+                return yaw
+            if best is None or clear > best[0] + 1e-3:
+                best = (clear, yaw)
+        return best[1]
+
     def _pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         m, d = self.env.model, self.env.data
         bid = m.body(name).id
@@ -320,8 +346,15 @@ class Expert:
         m, d = self.env.model, self.env.data
         if T.drawer_opening(m, d) < 0.13:
             yield from self.open_drawer(subtask)
-        # finger travel along x keeps the hand's width away from the (open) drawer's side wall
-        yield from self.pick(subtask, "grape", math.pi / 2)
+        # finger travel along x keeps the hand's width away from the (open) drawer's side wall;
+        # turn it where that brings a fingertip onto a neighbouring object
+        grape, _ = self._pose("grape")
+        cab = self._pose("cabinet")[0]
+        options = (math.pi / 2, math.pi / 3, 2 * math.pi / 3)
+        if abs(grape[1] - cab[1]) > S.CAB_WIDTH / 2 + 0.15:  # hand width clear of the drawer
+            options = (*options, 0.0)
+        yaw = self.clearest_yaw("grape", options)
+        yield from self.pick(subtask, "grape", yaw)
         front = d.xpos[m.body("drawer").id]
         cab = d.xpos[m.body("cabinet").id]
         exposed = (front[0] + S.DRAWER_WALL, cab[0] - S.CAB_DEPTH / 2)  # open part of the drawer

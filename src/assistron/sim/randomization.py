@@ -106,11 +106,31 @@ def parked_pose(name: str) -> tuple[np.ndarray, np.ndarray]:
     """Off-table parking spot (on the floor) for absent objects and unused distractors."""
     names = S.OBJECT_NAMES + S.DISTRACTOR_NAMES
     k = names.index(name)
-    return np.array([-1.0 - 0.15 * k, 1.6, -0.70]), np.array([1.0, 0.0, 0.0, 0.0])
+    return np.array([-2.5 - 0.15 * k, 2.6, -0.70]), np.array([1.0, 0.0, 0.0, 0.0])
 
 
-def _free(xy: np.ndarray, r: float, placed: list[tuple[np.ndarray, float]]) -> bool:
+def _free(
+    xy: np.ndarray, r: float, placed: list[tuple[np.ndarray, float]],
+    keep_out: tuple[float, float, float, float] | None = None,
+) -> bool:
+    """No overlap with placed footprints nor with the ``keep_out`` box (x0, x1, y0, y1)."""
+    if keep_out is not None:
+        x0, x1, y0, y1 = keep_out
+        dx = max(x0 - xy[0], 0.0, xy[0] - x1)
+        dy = max(y0 - xy[1], 0.0, xy[1] - y1)
+        if math.hypot(dx, dy) < r:
+            return False
     return all(np.linalg.norm(xy - p) > r + q for p, q in placed)
+
+
+def drawer_sweep(
+    cabinet_xy: tuple[float, float], travel: float
+) -> tuple[float, float, float, float]:
+    """Table area (x0, x1, y0, y1) swept by the drawer when it is pulled out (kept clear)."""
+    cx, cy = cabinet_xy
+    front = cx - S.CAB_DEPTH / 2
+    half = S.CAB_WIDTH / 2 + 0.01
+    return front - travel - S.HANDLE_STANDOFF - 0.02, front, cy - half, cy + half
 
 
 def sample_layout(
@@ -129,6 +149,7 @@ def sample_layout(
         placed.append((xy, FOOTPRINT[name]))
     poses: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     present = []
+    sweep = drawer_sweep(fixture_xy["cabinet"], sc.drawer_travel)
     for name in S.OBJECT_NAMES:
         keep = cfg.object_keep_prob >= 1.0 or rng.uniform() < cfg.object_keep_prob
         if not keep:
@@ -141,7 +162,7 @@ def sample_layout(
                 xy = np.array([rng.uniform(xa, xb), rng.uniform(ya, yb)])
             else:
                 xy = np.array([x0, y0]) + rng.uniform(-cfg.position_noise, cfg.position_noise, 2)
-            if _free(xy, FOOTPRINT[name], placed) or not cfg.shuffle_objects:
+            if _free(xy, FOOTPRINT[name], placed, sweep) or not cfg.shuffle_objects:
                 break
         placed.append((xy, FOOTPRINT[name]))
         yaw = yaw0 + rng.uniform(-cfg.yaw_noise, cfg.yaw_noise)
@@ -155,7 +176,7 @@ def sample_layout(
         (xa, xb), (ya, yb) = DR_TABLE_REGION
         for _ in range(200):
             xy = np.array([rng.uniform(xa, xb + 0.1), rng.uniform(ya - 0.1, yb + 0.1)])
-            if _free(xy, FOOTPRINT[name], placed):
+            if _free(xy, FOOTPRINT[name], placed, sweep):
                 break
         placed.append((xy, FOOTPRINT[name]))
         poses[name] = (

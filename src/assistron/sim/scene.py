@@ -288,7 +288,7 @@ def _objects(cfg: SceneConfig) -> str:
     shapes = (("box", "0.025 0.025 0.025"), ("cylinder", "0.025 0.04"), ("sphere", "0.03"))
     for k, (kind, size) in enumerate(shapes):
         objs.append(
-            f'<body name="distractor{k}" pos="{-0.6 - 0.15 * k} 0.9 -0.70">'
+            f'<body name="distractor{k}" pos="{-2.0 - 0.15 * k} 2.6 -0.70">'
             f'<freejoint name="distractor{k}_free"/><geom name="distractor{k}" type="{kind}" '
             f'size="{size}" mass="0.08" rgba="0.8 0.6 0.2 1" class="object"/></body>'
         )
