@@ -7,7 +7,7 @@ import pytest
 
 from assistron import cli
 
-EXPECTED_COMMANDS = {"demo"}
+EXPECTED_COMMANDS = {"demo", "run", "sim", "experiment", "voice", "detector", "policy"}
 
 
 def test_help_lists_every_command_group(capsys):

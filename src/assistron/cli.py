@@ -15,6 +15,7 @@ import sys
 COMMAND_MODULES: tuple[str, ...] = (
     "assistron.demo",
     "assistron.run",
+    "assistron.sim.cli",
     "assistron.experiments.cli",
     "assistron.voice.cli",
     "assistron.detector.cli",
