@@ -32,7 +32,7 @@ from assistron.users.simulated import UserProfile
 TIME_LIMIT_S = 420.0  # the paper's 7-minute cut
 PACKAGE = Path(__file__).resolve().parents[1]
 DEFAULT_POLICY = PACKAGE / "policies" / "checkpoints" / "embedded.pt"
-DEFAULT_DETECTOR = PACKAGE / "detector" / "weights" / "detector.pt"
+DEFAULT_DETECTOR = PACKAGE / "detector" / "weights" / "dual_96.pt"
 SCENE_METHODS = ("direct", "vla", "assistron")
 
 
