@@ -71,3 +71,23 @@ def test_expert_works_through_gym_make_wrappers():
     result = E.rollout(env, ("open_drawer",), seed=2)
     assert result.success["open_drawer"]
     env.close()
+
+
+def test_perturbed_expert_hesitates_aborts_and_still_solves_the_drawer():
+    import numpy as np
+
+    from assistron.sim.env import EnvConfig, SceneRecoveryEnv
+    from assistron.sim.expert import PerturbConfig, perturbed, solve
+
+    env = SceneRecoveryEnv(EnvConfig(render_exterior=False, render_wrist=False))
+    env.reset(seed=3)
+    cfg = PerturbConfig(hesitation_prob=0.05, abort_prob=1.0)
+    phases, info = [], {}
+    for step in perturbed(solve(env, "open_drawer"), cfg, np.random.default_rng(0)):
+        _, _, term, trunc, info = env.step(step.action)
+        phases.append(step.phase)
+        if term or trunc:
+            break
+    assert "abort" in phases and "hesitate" in phases
+    assert phases.index("abort") < phases.index("grasp")  # the near-miss comes before contact
+    assert info["success"]["open_drawer"]

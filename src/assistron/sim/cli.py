@@ -31,6 +31,9 @@ def register(subparsers) -> None:
     e.add_argument("--size", type=int, default=224)
     e.add_argument("--domain-randomization", action="store_true")
     e.add_argument("--keep-failures", action="store_true", help="also save failed episodes")
+    e.add_argument("--perturb", action="store_true",
+                   help="inject action noise, hesitations and aborted approaches (near-miss "
+                        "negatives for the interaction detector)")
     e.add_argument("--sequence", action="store_true",
                    help="chain the sub-tasks in one scene (one episode per sub-task, the next "
                         "starting where the previous ended) instead of a fresh scene each")
@@ -94,7 +97,7 @@ def _expert(args: argparse.Namespace) -> int:
 
     from assistron.sim import recording as R
     from assistron.sim.env import EnvConfig, SceneRecoveryEnv
-    from assistron.sim.expert import solve
+    from assistron.sim.expert import PerturbConfig, perturbed, solve
     from assistron.sim.tasks import PROMPTS
 
     if args.episodes < 1:
@@ -115,7 +118,10 @@ def _expert(args: argparse.Namespace) -> int:
     def record(subtask: str, obs: dict, info: dict, seed: int, writer) -> tuple:
         """Run the expert on one sub-task, adding frames; save or discard the episode."""
         done = False
-        for step in solve(env, subtask):
+        steps = solve(env, subtask)
+        if args.perturb:
+            steps = perturbed(steps, PerturbConfig(), np.random.default_rng(seed))
+        for step in steps:
             state = np.concatenate([obs["joint_position"], obs["gripper_position"]])
             writer.add_frame({
                 R.EXTERIOR_KEY: obs["exterior_image"],

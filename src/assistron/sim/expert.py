@@ -17,6 +17,7 @@ for the interaction detector (paper Sec. 3).
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -514,3 +515,47 @@ def rollout(env, subtasks: tuple[str, ...], seed: int | None = None,
                 reason = info["termination_reason"]
                 break
     return RolloutResult(dict(info["success"]), steps, reason, phases)
+
+
+@dataclass(frozen=True)
+class PerturbConfig:
+    """Imperfections injected into expert demonstrations (near-miss data for the detector).
+
+    ``action_noise``: std of Gaussian noise on the joint velocities (rad/s). ``hesitation_prob``:
+    per-step chance, while approaching / descending / transporting, of holding still for
+    ``hesitation_steps`` ticks. ``abort_prob``: per-episode chance of one aborted approach: in the
+    descend phase the arm backs off along its last ``abort_steps`` moves, then the expert (which
+    servos from the current state) approaches again. Aborts and hesitations carry
+    ``interaction=False`` and no gripper change, so the frames near the object are negatives.
+    """
+
+    action_noise: float = 0.08
+    hesitation_prob: float = 0.01
+    hesitation_steps: tuple[int, int] = (5, 20)
+    abort_prob: float = 0.5
+    abort_steps: int = 12
+
+
+def perturbed(
+    steps: Iterator[ExpertStep], cfg: PerturbConfig, rng: np.random.Generator
+) -> Iterator[ExpertStep]:
+    """Wrap an expert step stream with noise, hesitations and one aborted approach."""
+    history: deque[np.ndarray] = deque(maxlen=max(1, cfg.abort_steps))
+    will_abort = rng.random() < cfg.abort_prob
+    for step in steps:
+        if step.phase in ("approach", "descend", "transport") and (
+            rng.random() < cfg.hesitation_prob
+        ):
+            hold = np.concatenate([np.zeros(7), step.action[7:]]).astype(np.float32)
+            for _ in range(int(rng.integers(*cfg.hesitation_steps))):
+                yield ExpertStep(hold, step.subtask, "hesitate", False)
+        if will_abort and step.phase == "descend" and len(history) == history.maxlen:
+            will_abort = False
+            for a in reversed(history):
+                back = np.concatenate([-a[:7], a[7:]]).astype(np.float32)
+                yield ExpertStep(back, step.subtask, "abort", False)
+            history.clear()
+        noisy = step.action.copy()
+        noisy[:7] += rng.normal(0.0, cfg.action_noise, 7).astype(np.float32)
+        history.append(noisy)
+        yield ExpertStep(noisy, step.subtask, step.phase, step.interaction)
