@@ -1,0 +1,125 @@
+"""Configuration of the embedded flow-matching policy (the default stand-in for pi0.5)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any, Literal
+
+PadMode = Literal["zeros", "latent"]
+
+CHECKPOINT_FORMAT = "assistron.policies.embedded"
+CHECKPOINT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class ActionLayout:
+    """DROID / pi0.5 action layout (DESIGN.md "Actions").
+
+    ``horizon`` steps at ``fps`` Hz, ``action_dim`` model dims of which the first
+    ``executed_dims`` are sent to the robot (7 joint velocities rad/s + gripper 0 open..1 closed).
+    """
+
+    horizon: int = 15
+    action_dim: int = 32
+    executed_dims: int = 8
+    fps: float = 15.0
+
+    def __post_init__(self) -> None:
+        if self.horizon < 1 or self.executed_dims < 1 or self.action_dim < self.executed_dims:
+            raise ValueError(
+                f"invalid action layout {self}: need horizon >= 1 and "
+                "1 <= executed_dims <= action_dim"
+            )
+
+
+@dataclass(frozen=True)
+class EmbeddedPolicyConfig:
+    """Hyper-parameters of :class:`~assistron.policies.embedded.model.EmbeddedFlowModel`.
+
+    Prefix (cached once per observation, like pi0's KV cache): two camera images downscaled to
+    ``image_size`` and encoded by a small conv trunk into ``(image_size/16)^2`` tokens each, one
+    state token and one instruction token (all-MiniLM-L6-v2 embedding). Action expert: a
+    ``depth``-layer transformer of width ``width`` over the ``horizon`` action tokens, with
+    adaLN-zero time/global conditioning and attention to [prefix; action] tokens (pi0's
+    blockwise-causal mask: the prefix never attends to actions).
+
+    ``pad_mode`` sets the training target of the padded dims ``executed_dims..action_dim``:
+    ``"zeros"`` as openpi pads DROID actions, or ``"latent"``: a fixed random orthonormal
+    mixing of the executed dims (seeded by ``latent_seed``), a structured latent coupled with the
+    executed dims as the paper describes pi0.5's extra dims (Appendix "Discussion on Diffusion
+    Assistance").
+    """
+
+    layout: ActionLayout = field(default_factory=ActionLayout)
+    state_dim: int = 8
+    image_size: int = 64
+    cameras: tuple[str, ...] = ("exterior", "wrist")
+    vision_channels: tuple[int, ...] = (16, 32, 48, 96)
+    text_dim: int = 384
+    width: int = 128
+    depth: int = 4
+    heads: int = 4
+    mlp_ratio: float = 2.0
+    time_embed_dim: int = 128
+    pad_mode: PadMode = "zeros"
+    latent_seed: int = 0
+    min_period: float = 4e-3
+    max_period: float = 4.0
+
+    def __post_init__(self) -> None:
+        if self.image_size % 16 != 0 or self.image_size < 32:
+            raise ValueError(
+                f"image_size must be a multiple of 16 and >= 32; got {self.image_size}"
+            )
+        if len(self.vision_channels) != 4:
+            raise ValueError("vision_channels must list the 4 stride-2 stages of the conv trunk")
+        if self.width % self.heads != 0:
+            raise ValueError(f"width {self.width} must be divisible by heads {self.heads}")
+        if self.pad_mode not in ("zeros", "latent"):
+            raise ValueError(f"pad_mode must be 'zeros' or 'latent'; got {self.pad_mode!r}")
+        if not self.cameras:
+            raise ValueError("at least one camera is needed")
+
+    @property
+    def tokens_per_camera(self) -> int:
+        """Vision tokens per camera: the trunk downsamples by 16."""
+        return (self.image_size // 16) ** 2
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-python form for checkpoints."""
+        d = asdict(self)
+        d["cameras"] = list(self.cameras)
+        d["vision_channels"] = list(self.vision_channels)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> EmbeddedPolicyConfig:
+        """Inverse of :meth:`to_dict`; unknown keys raise ValueError."""
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(
+                f"unknown policy config keys {sorted(unknown)}: the checkpoint was written by a "
+                "newer assistron; upgrade assistron or re-train the checkpoint"
+            )
+        d = dict(d)
+        if "layout" in d and isinstance(d["layout"], dict):
+            d["layout"] = ActionLayout(**d["layout"])
+        for key in ("cameras", "vision_channels"):
+            if key in d:
+                d[key] = tuple(d[key])
+        return cls(**d)
+
+
+def tiny_config(**overrides: Any) -> EmbeddedPolicyConfig:
+    """A very small configuration for tests and smoke runs (32x32 images, width 32, depth 1)."""
+    base: dict[str, Any] = {
+        "image_size": 32,
+        "vision_channels": (8, 8, 16, 16),
+        "width": 32,
+        "depth": 1,
+        "heads": 2,
+        "time_embed_dim": 32,
+    }
+    base.update(overrides)
+    return EmbeddedPolicyConfig(**base)
