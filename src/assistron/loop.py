@@ -102,7 +102,10 @@ class LoopConfig:
     num_steps: int = 10
     jacobian: Jacobian = "identity"
     max_weight: float | None = None
-    sigma_u_var: float = 0.05  # (rad/s)^2 per joint, physical units; Sigma_u of the paper
+    # Sigma_u of the paper, (rad/s)^2 per joint in physical units. The authors' code has none (full
+    # trust in u); 0.005 (std 0.07 rad/s, about the jitter of a held stick through IK) keeps a
+    # Bayesian blend while letting the user move a confident VLA prior (docs/design-notes.md).
+    sigma_u_var: float = 0.005
     linear_alpha: float = 0.5
     gamma: float = 0.5
     control_hz: float = 15.0

@@ -36,6 +36,12 @@ import numpy as np
 from assistron.loop import UserInput
 from assistron.teleop.mapping import DEFAULT_MAP, GamepadMap, axes_from_controls, twist_from_axes
 
+HUMAN_GRASP_TOL = 0.012
+"""Distance (m) to the grasp point at which a simulated user presses A."""
+
+MIN_DEFLECTION = 0.3
+"""Smallest stick deflection (fraction of the user's range) a simulated user bothers with."""
+
 GRIP_PRESS_S = 0.7
 """How long a simulated user holds A / B (the gripper needs ~0.5 s to close)."""
 
@@ -88,6 +94,8 @@ class UserProfile:
     speak_s: float = 2.0  # push-to-talk hold per prompt
     prompt_style: int = 0  # which paraphrase the user tends to say
     gain: float = 1.0  # proportional gain on the intent (1 = follow the expert's twist)
+    give_up_s: float = 120.0  # time spent on one sub-task before moving on to the next
+    reprompt_s: float = 40.0  # voice-only: repeat the instruction after this long
 
     def __post_init__(self) -> None:
         for name in (
@@ -158,6 +166,26 @@ def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
     return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * (k @ k)
 
 
+def _push_through(
+    twist: np.ndarray, gmap: GamepadMap, user: UserProfile, stuck_s: float = 0.0
+) -> np.ndarray:
+    """People do not creep: a wanted motion gets at least a comfortable stick deflection.
+
+    The expert's proportional servo asks for millimetres per second near a target; a person
+    pushes the stick to a usable speed (a third of what they dare), and pushes harder the longer
+    the robot does not get there (``stuck_s`` in the same phase: full deflection after 6 s).
+    This is also what moves a confident VLA prior under posterior blending: the user insists.
+    """
+    out = np.array(twist, dtype=float)
+    level = min(1.0, MIN_DEFLECTION * (1.0 + stuck_s / 2.5))
+    for part, top in ((slice(0, 3), gmap.max_linear_speed), (slice(3, 6), gmap.max_angular_speed)):
+        n = float(np.linalg.norm(out[part]))
+        floor = level * user.speed_fraction * top
+        if 1e-6 < n < floor:
+            out[part] *= floor / n
+    return out
+
+
 def _cartesian_expert(E: Any) -> type:
     """The scripted expert, thinking in TCP poses only (as a person on a gamepad does).
 
@@ -173,6 +201,25 @@ def _cartesian_expert(E: Any) -> type:
             sd.qpos[self.ik.qadr] = q
             mujoco.mj_kinematics(m, sd)
             return sd.site_xpos[self.ik.site].copy(), sd.site_xmat[self.ik.site].reshape(3, 3)
+
+        def move(self, subtask, phase, target, rot, speed=None, tol=None, timeout=None):
+            """A person does not climb back to a hover way-point the robot already passed:
+            an approach is done once the TCP is above the target (within 4 cm sideways),
+            lower than the way-point and roughly oriented."""
+            if phase == "descend":  # "close enough to grasp" for a person, not 4 mm
+                tol = max(tol or 0.0, HUMAN_GRASP_TOL)
+            inner = super().move(subtask, phase, target, rot, speed, tol, timeout)
+            if phase != "approach":
+                yield from inner
+                return
+            for step in inner:
+                p, r = self.ik.tcp()
+                goal = np.asarray(target() if callable(target) else target, float)
+                side = float(np.linalg.norm(p[:2] - goal[:2]))
+                err = float(np.linalg.norm(E._rot_err(rot, r)))
+                if side < 0.04 and p[2] < goal[2] and err < 3 * self.cfg.rot_tol:
+                    return
+                yield step
 
         def move_joints(self, subtask, phase, q_goal, speed=0.8, tol=0.02, timeout=None):
             p, r = self._fk(np.asarray(q_goal, float))
@@ -236,6 +283,8 @@ class SimulatedUser:
         self._retries = 0
         self._speak_until = -1.0
         self._spoken_for = -1
+        self._spoke_at = 0.0
+        self._task_start: float | None = None
         self._pending_transcript: str | None = None
         self._last_grip_intent = 0.0
         self._press: tuple[float, str] | None = None
@@ -243,6 +292,9 @@ class SimulatedUser:
         self.talk_steps = 0
         self.phase = "start"
         self._tap = [0.0, 0.0]
+        self._in_handover = False
+        self._drove_last = False
+        self._phase_since = 0.0
         self._new_intent()
 
     # ----------------------------------------------------------------- intent
@@ -266,12 +318,19 @@ class SimulatedUser:
         self._gen = getattr(self._expert, name)() if name else None
 
     def _intent(self) -> tuple[np.ndarray, float, str]:
-        """The expert's twist at the TCP, gripper and phase for this tick."""
-        while self._gen is not None:
+        """The expert's twist at the TCP, gripper and phase for this tick.
+
+        When the expert's plan for the sub-task runs out without success (the robot or the
+        user fumbled), the user starts the sub-task over; giving up is decided in :meth:`read`.
+        """
+        for _ in range(2):
+            if self._gen is None:
+                break
             try:
                 step = next(self._gen)
             except StopIteration:
-                self._advance(done_trying=True)
+                self._retries += 1
+                self._new_intent()
                 continue
             m, d = self.env.model, self.env.data
             mujoco.mj_jacSite(m, d, self._jp, self._jr, self._site)
@@ -279,15 +338,27 @@ class SimulatedUser:
             return jac @ np.asarray(step.action[:7], float), float(step.action[7]), step.phase
         return np.zeros(6), self._last_grip_intent, "done"
 
-    def _advance(self, done_trying: bool = False) -> None:
-        name = self.subtask
-        ok = bool(name and self._T.PREDICATES[name](self.env.model, self.env.data))
-        if ok or self._retries >= self.max_retries:
-            self._task_i += 1
-            self._retries = 0
-        elif done_trying:
-            self._retries += 1
+    def _next_subtask(self, now: float) -> None:
+        self._task_i += 1
+        self._retries = 0
+        self._task_start = now
         self._new_intent()
+
+    def _progress(self, now: float) -> None:
+        """Move on when the sub-task is done, or give up on it (time budget, retries)."""
+        name = self.subtask
+        if name is None:
+            return
+        if self._T.PREDICATES[name](self.env.model, self.env.data):
+            self._next_subtask(now)
+            return
+        if self._task_start is None:
+            self._task_start = now
+        over_budget = now - self._task_start > self.user.give_up_s
+        # a voice-only user cannot drive, so the expert's plan running out says nothing
+        out_of_tries = self.method != "vla" and self._retries > self.max_retries
+        if over_budget or out_of_tries:
+            self._next_subtask(now)
 
     # ------------------------------------------------------------------ acting
     def _humanize(self, twist: np.ndarray) -> np.ndarray:
@@ -379,18 +450,21 @@ class SimulatedUser:
         self, observation: Mapping[str, Any], now: float, mode: str | None = None
     ) -> UserInput:
         """The user's input for this tick (the loop's :class:`UserInterface`)."""
+        self._progress(now)
         name = self.subtask
-        if name is not None and self._T.PREDICATES[name](self.env.model, self.env.data):
-            self._advance()
-            name = self.subtask
-        intent, grip_intent, self.phase = self._intent()
-        twist = self._humanize(intent)
+        intent, grip_intent, phase = self._intent()
+        if phase != self.phase:
+            self.phase, self._phase_since = phase, now
+        stuck = now - self._phase_since if self._drove_last else 0.0
+        twist = self._humanize(_push_through(intent, self.gmap, self.user, stuck))
 
         # --- voice: a new sub-task gets a spoken prompt (not for the joystick-only baseline)
         talk, transcript = False, None
         if self.method in ("assistron", "vla") and name is not None:
-            if self._spoken_for != self._task_i:
+            stale = now - self._spoke_at > self.user.reprompt_s  # no progress: say it again
+            if self._spoken_for != self._task_i or (stale and self.method == "vla"):
                 self._spoken_for = self._task_i
+                self._spoke_at = now
                 self._speak_until = now + self.user.speak_s
                 phrases = PARAPHRASES[name]
                 text = phrases[self.user.prompt_style % len(phrases)]
@@ -416,6 +490,7 @@ class SimulatedUser:
                 grip = self._press[1]
             else:
                 self._press = None
+                self._in_handover = False  # the grasp / release the system asked for is done
 
         if self._press is not None:  # wait for the gripper before moving on (a person would)
             twist = np.zeros(6)
@@ -426,11 +501,18 @@ class SimulatedUser:
         elif self.method in ("direct", "assist_only"):
             drive = True
         else:
-            handover = mode == "assist"
+            # A handover is the system switching to ASSIST while the user was idle; it lasts
+            # until the user's grasp / release. (Driving keeps the mode in ASSIST by itself, so
+            # "the mode is assist" alone is no reason to keep driving.)
+            if mode != "assist":
+                self._in_handover = False
+            elif not self._drove_last:
+                self._in_handover = True
             wrong = self._robot_wrong(intent, now)
             if wrong:
                 self._active_until = now + self.user.correct_s
-            drive = handover or wrong or now < self._active_until or grip is not None
+            drive = self._in_handover or wrong or now < self._active_until or grip is not None
+        self._drove_last = drive
         if not drive:
             return UserInput(transcript=transcript)
         out = self._controls(twist, grip, False)
