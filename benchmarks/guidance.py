@@ -15,7 +15,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import statistics
 import sys
 import time
@@ -26,20 +25,11 @@ from torch import nn
 
 from assistron import guidance
 from assistron.experiments.fidelity import MethodConfig, fidelity, mode_shares, run_methods
+from assistron.machine import cpu_name
 from assistron.priors import bimodal_prior, gaussian_prior
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPONENT_STD = 0.35
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def priors():

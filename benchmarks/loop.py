@@ -24,10 +24,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))
+from assistron.machine import cpu_name
 
-from guidance import cpu_name  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def timeit(fn, reps: int, warmup: int = 3) -> dict:

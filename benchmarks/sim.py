@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -26,6 +25,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
 
+from assistron.machine import cpu_name
 from assistron.sim.env import EnvConfig, SceneRecoveryEnv
 from assistron.sim.expert import rollout
 from assistron.sim.tasks import SUBTASKS
@@ -33,15 +33,6 @@ from assistron.sim.tasks import SUBTASKS
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def cpu_name() -> str:
-    """CPU model from /proc/cpuinfo (or the platform string)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def steps_per_second(exterior: bool, wrist: bool, steps: int, size: int = 224) -> float:

@@ -22,6 +22,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from assistron.machine import cpu_name
 from assistron.voice import models as asr_models
 from assistron.voice import tts
 from assistron.voice.asr import Transcriber
@@ -73,15 +74,6 @@ def utterances() -> list[Utterance]:
     return out
 
 
-def cpu_name() -> str:
-    """CPU model name from /proc/cpuinfo (Linux), else ``platform.processor()``."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.lower().startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def _version(dist: str) -> str | None:
