@@ -167,10 +167,12 @@ def report(results: Sequence[dict[str, Any]], out_dir: Path, title: str | None =
     example = next((r for r in results if r["method"] == "assistron" and r["timeline"]["t"]), None)
     if example is not None:
         tl = example["timeline"]
+        # experiments run the detector only when it can trigger: a trace with gaps is no trace
         p_it = [np.nan if v is None else v for v in tl["p_it"]]
+        p_it = p_it if np.all(np.isfinite(p_it)) else None
         figs["mode_timeline"] = str(
             figures.plot_mode_timeline(
-                tl["t"], tl["mode"], tl["prompt"], p_it=p_it if np.isfinite(p_it).any() else None,
+                tl["t"], tl["mode"], tl["prompt"], p_it=p_it,
                 path=out_dir / "mode_timeline.png",
                 title=f"Assistron, {example['user']} (seed {example['seed']}): mode and prompt",
             )
