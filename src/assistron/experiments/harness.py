@@ -304,23 +304,53 @@ def run_sweep(
                 if bar:
                     bar.update(1)
         else:
-            import multiprocessing as mp
-
-            ctx = mp.get_context("spawn")
-            with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-                futures = [
-                    pool.submit(_worker, s, models, keep_chunks, threads, str(out_dir))
-                    for s in todo
-                ]
-                for fut in as_completed(futures):
-                    fut.result()
-                    if bar:
-                        bar.update(1)
+            _parallel(todo, models, keep_chunks, threads, out_dir, workers, bar)
     finally:
         if bar:
             bar.close()
     wanted = set(keys)
     return [r for r in load_results(out_dir) if r["key"] in wanted]
+
+
+def _parallel(todo, models, keep_chunks, threads, out_dir: Path, workers: int, bar) -> None:
+    """Run specs in worker processes; survive a worker that dies (segfault, OOM kill).
+
+    A crashed worker breaks the whole pool, and the pool cannot say which episode killed it.
+    The specs not finished yet then run one per fresh single-worker pool, so a crash is
+    attributed exactly: that episode is recorded in ``failures.json`` (and missing from the
+    results) instead of stopping the sweep.
+    """
+    import multiprocessing as mp
+    from concurrent.futures.process import BrokenProcessPool
+
+    ctx = mp.get_context("spawn")
+
+    def run(batch: list[EpisodeSpec], n: int) -> set[str]:
+        done: set[str] = set()
+        with ProcessPoolExecutor(n, mp_context=ctx) as pool:
+            futures = {
+                pool.submit(_worker, s, models, keep_chunks, threads, str(out_dir)): s
+                for s in batch
+            }
+            for fut in as_completed(futures):
+                try:
+                    fut.result()
+                except BrokenProcessPool:
+                    continue
+                done.add(futures[fut].key)
+                if bar:
+                    bar.update(1)
+        return done
+
+    finished = run(list(todo), workers)
+    failures = {}
+    for spec in [s for s in todo if s.key not in finished]:
+        if not run([spec], 1):
+            failures[spec.key] = "the worker process died while running this episode"
+    if failures:
+        write_json_atomic(out_dir / "failures.json", failures)
+        print(f"assistron: {len(failures)} episode(s) crashed their worker; see "
+              f"{out_dir / 'failures.json'}")  # fmt: skip
 
 
 def specs_for(
