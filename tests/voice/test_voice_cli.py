@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from assistron.cli import UserError
-from assistron.voice import capture, models, tts
+from assistron.voice import capture
 from assistron.voice.cli import register
 from assistron.voice.errors import AsrModelNotFoundError, NoInputDeviceError
 
@@ -47,17 +47,12 @@ def test_record_without_microphone(monkeypatch: pytest.MonkeyPatch) -> None:
         run(["voice", "record", "--once"])
 
 
-@pytest.mark.skipif(not models.available_packaged_models(), reason="no Whisper weights")
 def test_models_lists_installed(capsys: pytest.CaptureFixture[str]) -> None:
     assert run(["voice", "models"]) == 0
     out = capsys.readouterr().out
     assert any(line.split()[1] == "ok" for line in out.splitlines())
 
 
-@pytest.mark.skipif(
-    not (tts.tts_available() and "tiny.en" in models.available_packaged_models()),
-    reason="needs espeak-ng, sox and tiny.en weights",
-)
 def test_say_then_transcribe_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     wav = tmp_path / "cmd.wav"
     silent = tmp_path / "silence.wav"

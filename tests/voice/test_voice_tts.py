@@ -11,10 +11,7 @@ from assistron.voice import tts
 from assistron.voice.capture import read_wav
 from assistron.voice.errors import TtsUnavailableError
 
-needs_tts = pytest.mark.skipif(not tts.tts_available(), reason="espeak-ng/sox not installed")
 
-
-@needs_tts
 def test_synthesize_gives_16k_mono_speech(tmp_path: Path) -> None:
     path = tts.synthesize_to_wav("open the drawer", tmp_path / "s.wav")
     audio = read_wav(path)
@@ -24,7 +21,6 @@ def test_synthesize_gives_16k_mono_speech(tmp_path: Path) -> None:
     assert np.sqrt(np.mean(audio**2)) > 0.01  # there is sound
 
 
-@needs_tts
 def test_voices_differ_in_speed() -> None:
     slow = tts.synthesize("put the grape in the drawer", tts.TtsVoice("s", "en-us", 120))
     fast = tts.synthesize("put the grape in the drawer", tts.TtsVoice("f", "en-us", 220))
