@@ -210,16 +210,14 @@ class VirtualPad:
         libs = glob.glob(
             os.path.join(os.path.dirname(pygame.__file__), os.pardir, "pygame.libs", "libSDL2-*")
         )
-        if not libs:
-            pytest.skip("pygame's bundled SDL2 library not found")
+        assert libs, "pygame's bundled SDL2 library not found (pinned pygame wheels ship it)"
         sdl = self.sdl = ctypes.CDLL(libs[0])
         sdl.SDL_JoystickOpen.restype = ctypes.c_void_p
         sdl.SDL_JoystickClose.argtypes = [ctypes.c_void_p]
         sdl.SDL_JoystickSetVirtualAxis.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int16]
         sdl.SDL_JoystickSetVirtualButton.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_uint8]
         self.index = sdl.SDL_JoystickAttachVirtual(1, 6, 11, 0)  # 1 = GAMECONTROLLER type
-        if self.index < 0:
-            pytest.skip("SDL virtual joysticks unavailable")
+        assert self.index >= 0, "SDL virtual joysticks unavailable in pygame's SDL2"
         self.handle = sdl.SDL_JoystickOpen(self.index)
         self.attached = True
         self.set(axes=neutral_frame()[0])
