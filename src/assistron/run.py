@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -141,13 +142,16 @@ def _run(args: argparse.Namespace) -> int:
     print(f"assistron: {args.method} on seed {args.seed}; prompt {args.prompt!r}; "
           f"log {log_path}; Ctrl-C to stop")  # fmt: skip
     last_mode = None
+    writer = _episode_writer(args.out / "dataset")
     try:
         with log_path.open("w") as log:
             for _ in range(round(args.seconds * cfg.control_hz)):
                 t0 = time.perf_counter()
+                obs = loop.obs
                 rec = loop.step()
                 log.write(json.dumps(rec.to_dict()) + "\n")
                 log.flush()
+                writer.add_frame(_frame(obs, rec))
                 for e in rec.events:
                     print(f"[{rec.t:6.1f}s] {e}")
                 if rec.mode != last_mode:
@@ -164,14 +168,54 @@ def _run(args: argparse.Namespace) -> int:
     finally:
         if viewer is not None:
             viewer.close()
+        if writer.num_buffered_frames:
+            index = writer.save_episode(
+                task=args.prompt, extras={"seed": args.seed, "method": args.method,
+                                          "final_prompt": loop.prompt,
+                                          "success": loop.info.get("success", {})},
+            )  # fmt: skip
+            print(f"assistron: episode {index} saved to {args.out / 'dataset'}")
+        writer.close()
     recs = loop.records
     if recs:
+        p_it = [r.p_it for r in recs]
         fig = figures.plot_mode_timeline(
             [r.t for r in recs], [r.mode for r in recs], [r.prompt for r in recs],
-            p_it=[r.p_it for r in recs], path=args.out / f"mode_timeline_seed{args.seed}.png",
+            p_it=p_it if all(math.isfinite(p) for p in p_it) else None,
+            path=args.out / f"mode_timeline_seed{args.seed}.png",
         )  # fmt: skip
         print(f"success: {loop.info.get('success')}; wrote {log_path} and {fig}")
     return 0
+
+
+def _episode_writer(root: Path):
+    """LeRobotDataset-layout writer for the run, with the loop's p_it and prompt per frame."""
+    from assistron.sim import recording as R
+
+    extras = {
+        "p_it": R.Feature("float32", (1,)),  # -1: the detector was not evaluated this tick
+        "prompt": R.Feature("string", (1,), default=""),
+    }
+    return R.EpisodeWriter(root, fps=15, features=R.default_features(extras=extras))
+
+
+def _frame(obs: Mapping[str, Any], rec: Any) -> dict[str, Any]:
+    import numpy as np
+
+    from assistron.sim import recording as R
+
+    state = np.concatenate([obs["joint_position"], obs["gripper_position"]]).astype(np.float32)
+    p_it = rec.p_it if np.isfinite(rec.p_it) else -1.0
+    return {
+        R.EXTERIOR_KEY: obs["exterior_image"],
+        R.WRIST_KEY: obs["wrist_image"],
+        "observation.state": state,
+        "action": np.asarray(rec.executed, dtype=np.float32),
+        "gripper_state": np.asarray(obs["gripper_position"], dtype=np.float32),
+        "control_mode": rec.mode.upper() if rec.mode.upper() in R.CONTROL_MODES else "EXPERT",
+        "p_it": np.float32(p_it),
+        "prompt": rec.prompt,
+    }
 
 
 def _viewer(env: Any, mode: str):
