@@ -39,8 +39,8 @@ from assistron.teleop.mapping import DEFAULT_MAP, GamepadMap, axes_from_controls
 HUMAN_GRASP_TOL = 0.012
 """Distance (m) to the grasp point at which a simulated user presses A."""
 
-MIN_DEFLECTION = 0.3
-"""Smallest stick deflection (fraction of the user's range) a simulated user bothers with."""
+PUSH_RAMP_S = 3.0
+"""Seconds of a robot not following before a simulated user pushes the stick fully."""
 
 GRIP_PRESS_S = 0.7
 """How long a simulated user holds A / B (the gripper needs ~0.5 s to close)."""
@@ -169,15 +169,17 @@ def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
 def _push_through(
     twist: np.ndarray, gmap: GamepadMap, user: UserProfile, stuck_s: float = 0.0
 ) -> np.ndarray:
-    """People do not creep: a wanted motion gets at least a comfortable stick deflection.
+    """A person pushes the stick harder when the robot does not follow it.
 
-    The expert's proportional servo asks for millimetres per second near a target; a person
-    pushes the stick to a usable speed (a third of what they dare), and pushes harder the longer
-    the robot does not get there (``stuck_s`` in the same phase: full deflection after 6 s).
-    This is also what moves a confident VLA prior under posterior blending: the user insists.
+    ``stuck_s`` is how long the robot has moved at less than half the commanded speed (as
+    under posterior blending, when a confident VLA prior resists the command). The wanted
+    motion then gets a floor on its stick deflection that grows from nothing to full
+    deflection over ``PUSH_RAMP_S``; a robot that follows (Direct joystick) gets none.
     """
     out = np.array(twist, dtype=float)
-    level = min(1.0, MIN_DEFLECTION * (1.0 + stuck_s / 2.5))
+    level = min(1.0, stuck_s / PUSH_RAMP_S)
+    if level <= 0.0:
+        return out
     for part, top in ((slice(0, 3), gmap.max_linear_speed), (slice(3, 6), gmap.max_angular_speed)):
         n = float(np.linalg.norm(out[part]))
         floor = level * user.speed_fraction * top
@@ -294,7 +296,8 @@ class SimulatedUser:
         self._tap = [0.0, 0.0]
         self._in_handover = False
         self._drove_last = False
-        self._phase_since = 0.0
+        self._stuck_s = 0.0
+        self._last_cmd = np.zeros(6)
         self._new_intent()
 
     # ----------------------------------------------------------------- intent
@@ -426,6 +429,20 @@ class SimulatedUser:
         out_twist, gripper, talk_held = twist_from_axes(axes, buttons, g)
         return UserInput(twist=out_twist, gripper=gripper, talk=talk_held)
 
+    def _tcp_velocity(self) -> np.ndarray:
+        m, d = self.env.model, self.env.data
+        mujoco.mj_jacSite(m, d, self._jp, self._jr, self._site)
+        return self._jp[:, self._dofs] @ d.qvel[self._dofs]
+
+    def _update_stuck(self) -> None:
+        """Accumulate time during which the robot moves at < half the user's commanded speed."""
+        cmd = float(np.linalg.norm(self._last_cmd[:3]))
+        moving = float(np.linalg.norm(self._tcp_velocity()))
+        if cmd > 0.005 and moving < 0.5 * cmd:
+            self._stuck_s += self.dt
+        else:
+            self._stuck_s = max(0.0, self._stuck_s - 2 * self.dt)
+
     def _robot_wrong(self, intent: np.ndarray, now: float) -> bool:
         """Has the robot moved away from the intent (or stalled) for longer than patience?"""
         m, d = self.env.model, self.env.data
@@ -452,11 +469,9 @@ class SimulatedUser:
         """The user's input for this tick (the loop's :class:`UserInterface`)."""
         self._progress(now)
         name = self.subtask
-        intent, grip_intent, phase = self._intent()
-        if phase != self.phase:
-            self.phase, self._phase_since = phase, now
-        stuck = now - self._phase_since if self._drove_last else 0.0
-        twist = self._humanize(_push_through(intent, self.gmap, self.user, stuck))
+        intent, grip_intent, self.phase = self._intent()
+        self._update_stuck()
+        twist = self._humanize(_push_through(intent, self.gmap, self.user, self._stuck_s))
 
         # --- voice: a new sub-task gets a spoken prompt (not for the joystick-only baseline)
         talk, transcript = False, None
@@ -514,8 +529,10 @@ class SimulatedUser:
             drive = self._in_handover or wrong or now < self._active_until or grip is not None
         self._drove_last = drive
         if not drive:
+            self._last_cmd = np.zeros(6)
             return UserInput(transcript=transcript)
         out = self._controls(twist, grip, False)
+        self._last_cmd = np.asarray(out.twist, dtype=float)
         if np.any(out.twist != 0) or out.gripper is not None:
             self.active_steps += 1
         return replace(out, transcript=transcript)
