@@ -360,6 +360,8 @@ def plot_mode_timeline(
     order of first use. ``gripper_events``: times, or ``(time, "close"|"open")`` pairs.
     """
     t = _check_times(times, ("modes", modes), ("prompts", prompts))
+    # the loop logs Mode values ("auto", "assist", ...); the figure labels them as the paper
+    modes = [m.capitalize() if m.capitalize() in MODE_COLORS else m for m in modes]
     prompt_ids: dict[str, int] = {}
     for pr in prompts:
         if pr and pr not in prompt_ids:
