@@ -17,7 +17,7 @@ import json
 from pathlib import Path
 
 DEFAULT_OUT = Path("outputs/demo")
-DEMO_SUBTASKS = ("open_drawer", "grape_in_drawer")
+DEMO_SUBTASKS = ("open_drawer",)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -28,7 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--users", default="expert,novice,impaired", help="profiles, one user each")
     p.add_argument("--subtasks", default=",".join(DEMO_SUBTASKS))
-    p.add_argument("--time-limit", type=float, default=120.0, help="seconds per episode")
+    p.add_argument("--time-limit", type=float, default=60.0, help="seconds per episode")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--policy", type=Path, default=None, help="embedded-policy checkpoint")
     p.add_argument("--detector", type=Path, default=None, help="interaction-detector weights")
