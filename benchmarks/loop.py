@@ -166,6 +166,7 @@ def main(argv: list[str] | None = None) -> int:
             "torch_threads": args.threads,
             "logical_cpus": os.cpu_count(),
             "torch": torch.__version__,
+            "load_average_1min_at_end": os.getloadavg()[0],
         },
         "models": {
             "policy": str(models.policy) if models.policy else "default architecture, untrained",
