@@ -25,11 +25,11 @@ def test_specs_pair_every_user_with_the_same_scene_under_every_method():
 def test_sweep_writes_each_episode_and_resumes(tmp_path):
     users = [profile("expert"), profile("novice")]
     specs = specs_for(["direct"], users, seed=0, subtasks=("open_drawer",), time_limit_s=40)
-    results = run_sweep(specs, Models(), tmp_path, workers=1, progress=False)
+    results = run_sweep(specs, Models(), tmp_path, workers=1, progress=False, in_process=True)
     assert len(results) == 2 and all(r["success"]["open_drawer"] for r in results)
     files = sorted((tmp_path / "episodes").glob("*.json"))
     stamps = [f.stat().st_mtime_ns for f in files]
-    again = run_sweep(specs, Models(), tmp_path, workers=1, progress=False)
+    again = run_sweep(specs, Models(), tmp_path, workers=1, progress=False, in_process=True)
     assert [f.stat().st_mtime_ns for f in files] == stamps  # nothing re-run
     assert sorted(r["key"] for r in again) == sorted(r["key"] for r in results)
 
@@ -72,8 +72,8 @@ def test_blending_summary_and_smoothness_need_chunks():
 def test_methods_that_need_models_say_how_to_get_them(tmp_path):
     spec = EpisodeSpec("assistron", profile("expert"), 0, ("open_drawer",))
     with pytest.raises(ValueError, match="assistron policy train"):
-        run_sweep([spec], Models(), tmp_path, progress=False)
+        run_sweep([spec], Models(), tmp_path, progress=False, in_process=True)
     with pytest.raises(FileNotFoundError, match="not found"):
         Models.resolve(policy=tmp_path / "missing.pt")
     with pytest.raises(ValueError, match="duplicate"):
-        run_sweep([spec, spec], Models(), tmp_path, progress=False)
+        run_sweep([spec, spec], Models(), tmp_path, progress=False, in_process=True)

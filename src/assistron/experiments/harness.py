@@ -281,8 +281,14 @@ def run_sweep(
     workers: int = 1,
     keep_chunks: bool = False,
     progress: bool = True,
+    in_process: bool = False,
 ) -> list[dict[str, Any]]:
-    """Run every spec whose result is not on disk yet; return all results of ``out_dir``."""
+    """Run every spec whose result is not on disk yet; return all results of ``out_dir``.
+
+    Episodes run in worker processes, so one that crashes (we have seen a segfault inside a
+    native library) is recorded in ``failures.json`` and the sweep goes on; ``in_process``
+    runs them in this process instead (faster start-up, for tests and debugging).
+    """
     out_dir = Path(out_dir)
     done = {p.stem for p in (out_dir / "episodes").glob("*.json")}
     todo = [s for s in specs if s.key not in done]
@@ -298,7 +304,7 @@ def run_sweep(
     workers = max(1, min(workers, len(todo) or 1))
     threads = max(1, cores // workers)
     try:
-        if workers == 1:
+        if in_process:
             for spec in todo:
                 _worker(spec, models, keep_chunks, threads, str(out_dir))
                 if bar:
