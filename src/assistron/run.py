@@ -168,6 +168,7 @@ def _run(args: argparse.Namespace) -> int:
     finally:
         if viewer is not None:
             viewer.close()
+        env.close()  # release the offscreen GL renderers deterministically
         if writer.num_buffered_frames:
             index = writer.save_episode(
                 task=args.prompt, extras={"seed": args.seed, "method": args.method,

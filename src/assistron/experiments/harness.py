@@ -188,8 +188,19 @@ def build_loop(spec: EpisodeSpec, models: Models, keep_chunks: bool = False):
 
 
 def run_episode(spec: EpisodeSpec, models: Models, keep_chunks: bool = False) -> EpisodeResult:
-    """Run one episode to success, the user giving up, or the time limit."""
+    """Run one episode to success, the user giving up, or the time limit.
+
+    The env (and its offscreen GL renderers) is closed explicitly at the end: a worker that ran
+    several episodes and left renderers to the garbage collector crashed in libc.
+    """
     env, user, loop = build_loop(spec, models, keep_chunks)
+    try:
+        return _run_loop(spec, env, user, loop)
+    finally:
+        env.close()
+
+
+def _run_loop(spec: EpisodeSpec, env: Any, user: Any, loop: Any) -> EpisodeResult:
     loop.reset(seed=spec.seed)
     site = env.model.site("tcp").id
     last_tcp = env.data.site_xpos[site].copy()
@@ -244,7 +255,7 @@ def run_episode(spec: EpisodeSpec, models: Models, keep_chunks: bool = False) ->
         termination_reason=loop.info.get("termination_reason"),
         events=list(loop.events[:50]),
         timeline=timeline,
-        chunks=[c.tolist() for c in getattr(loop, "chunks", [])] if keep_chunks else [],
+        chunks=[c.tolist() for c in loop.chunks] if loop.keep_chunks else [],
     )
 
 
