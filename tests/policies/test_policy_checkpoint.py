@@ -78,8 +78,8 @@ def test_inconsistent_or_newer_checkpoint(policy, tmp_path):
         EmbeddedPolicy.load(tmp_path / "bad.pt")
 
 
-@pytest.mark.skipif(not DEFAULT_CHECKPOINT.exists(), reason="no shipped checkpoint")
 def test_shipped_checkpoint_loads_and_samples(text_encoder):
+    assert DEFAULT_CHECKPOINT.exists(), "the package ships its default checkpoint"
     import numpy as np
 
     policy = EmbeddedPolicy.load(text_encoder=text_encoder)

@@ -192,7 +192,7 @@ def test_data_parquet_schema_matches_upstream(tmp_path: Path) -> None:
     assert row[f"videos/{WRIST_KEY}/from_timestamp"] == 0.0
     assert row[f"videos/{WRIST_KEY}/to_timestamp"] == pytest.approx(episode_length(0) / 15)
     assert len(row["stats/action/q99"]) == 8
-    pd = pytest.importorskip("pandas")
+    import pandas as pd  # installed with statsmodels (pinned)
     tasks = pd.read_parquet(root / "meta/tasks.parquet")  # upstream reads it this way
     assert list(tasks.index) == ["open the drawer 0"]
     assert int(tasks.loc["open the drawer 0", "task_index"]) == 0
@@ -549,8 +549,7 @@ def test_video_keys_turn_image_features_into_videos(tmp_path: Path) -> None:
 def test_other_encoders(tmp_path: Path, codec: str) -> None:
     import av
 
-    if codec not in av.codecs_available:
-        pytest.skip(f"{codec} not in PyAV's ffmpeg")
+    assert codec in av.codecs_available, f"{codec} missing from the pinned PyAV's ffmpeg"
     cfg = VideoConfig(codec=codec, crf=30, threads=1)
     frames = [make_frame(0, t)[EXTERIOR_KEY] for t in range(6)]
     with EpisodeWriter(
