@@ -430,25 +430,22 @@ class SimulatedUser:
         return UserInput(twist=out_twist, gripper=gripper, talk=talk_held)
 
     def _tcp_velocity(self) -> np.ndarray:
+        """Linear velocity (m/s) of the TCP now, as a person sees the robot move."""
         m, d = self.env.model, self.env.data
         mujoco.mj_jacSite(m, d, self._jp, self._jr, self._site)
         return self._jp[:, self._dofs] @ d.qvel[self._dofs]
 
-    def _update_stuck(self) -> None:
+    def _update_stuck(self, robot_v: np.ndarray) -> None:
         """Accumulate time during which the robot moves at < half the user's commanded speed."""
         cmd = float(np.linalg.norm(self._last_cmd[:3]))
-        moving = float(np.linalg.norm(self._tcp_velocity()))
+        moving = float(np.linalg.norm(robot_v))
         if cmd > 0.005 and moving < 0.5 * cmd:
             self._stuck_s += self.dt
         else:
             self._stuck_s = max(0.0, self._stuck_s - 2 * self.dt)
 
-    def _robot_wrong(self, intent: np.ndarray, now: float) -> bool:
+    def _robot_wrong(self, intent: np.ndarray, now: float, robot_v: np.ndarray) -> bool:
         """Has the robot moved away from the intent (or stalled) for longer than patience?"""
-        m, d = self.env.model, self.env.data
-        mujoco.mj_jacSite(m, d, self._jp, self._jr, self._site)
-        qd = d.qvel[self._dofs]
-        robot_v = self._jp[:, self._dofs] @ qd
         want = intent[:3]
         speed = float(np.linalg.norm(want))
         if speed < 0.01:  # nothing to do in translation: judge orientation only by stalling
@@ -470,7 +467,8 @@ class SimulatedUser:
         self._progress(now)
         name = self.subtask
         intent, grip_intent, self.phase = self._intent()
-        self._update_stuck()
+        robot_v = self._tcp_velocity()
+        self._update_stuck(robot_v)
         twist = self._humanize(_push_through(intent, self.gmap, self.user, self._stuck_s))
 
         # --- voice: a new sub-task gets a spoken prompt (not for the joystick-only baseline)
@@ -523,7 +521,7 @@ class SimulatedUser:
                 self._in_handover = False
             elif not self._drove_last:
                 self._in_handover = True
-            wrong = self._robot_wrong(intent, now)
+            wrong = self._robot_wrong(intent, now, robot_v)
             if wrong:
                 self._active_until = now + self.user.correct_s
             drive = self._in_handover or wrong or now < self._active_until or grip is not None
