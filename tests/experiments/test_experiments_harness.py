@@ -77,3 +77,16 @@ def test_methods_that_need_models_say_how_to_get_them(tmp_path):
         Models.resolve(policy=tmp_path / "missing.pt")
     with pytest.raises(ValueError, match="duplicate"):
         run_sweep([spec, spec], Models(), tmp_path, progress=False, in_process=True)
+
+
+def test_run_users_takes_the_first_users_of_the_full_population():
+    from assistron import cli
+    from assistron.experiments.cli import _users
+    from assistron.users.simulated import population
+
+    parser = cli.build_parser()
+    args = parser.parse_args(["experiment", "scene-recovery", "--users", "17", "--run-users", "5"])
+    assert [u for u in _users(args)] == population(17, seed=0)[:5]  # not population(5)
+    args = parser.parse_args(["experiment", "scene-recovery", "--users", "4", "--run-users", "9"])
+    with pytest.raises(ValueError, match="--run-users must lie in 1..4"):
+        _users(args)

@@ -70,3 +70,24 @@ def test_domain_randomization_keeps_drawer_path_clear():
             r = FOOTPRINT[name]
             inside = x0 - r < pos[0] < x1 + r and y0 - r < pos[1] < y1 + r
             assert not inside, (seed, name, pos)
+
+
+def test_broad_preset_keeps_objects_near_home_without_overlaps():
+    from assistron.sim.randomization import FOOTPRINT
+
+    cfg = RandomizationConfig.broad()
+    subsets, overlaps = set(), 0
+    for seed in range(40):
+        layout = sample_layout(seed, cfg)
+        subsets.add(layout.present)
+        for name in layout.present:
+            x0, y0, _ = DEFAULT_OBJECT_XY_YAW[name]
+            pos = layout.object_poses[name][0]
+            assert abs(pos[0] - x0) <= cfg.position_noise + 1e-9
+            assert abs(pos[1] - y0) <= cfg.position_noise + 1e-9
+        for i, a in enumerate(layout.present):
+            for b in layout.present[i + 1 :]:
+                d = np.linalg.norm(layout.object_poses[a][0][:2] - layout.object_poses[b][0][:2])
+                overlaps += d <= FOOTPRINT[a] + FOOTPRINT[b]
+    assert overlaps == 0  # resample_overlaps redraws colliding nominal positions
+    assert len(subsets) > 1  # object subsets vary

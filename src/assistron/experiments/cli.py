@@ -11,6 +11,9 @@ def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
     p.add_argument("--profile", default=None,
                    help="use one profile (expert, novice, impaired) for every user instead of "
                         "the seeded population")  # fmt: skip
+    p.add_argument("--run-users", type=int, default=None, metavar="K",
+                   help="run only the first K users of the --users population now (the same "
+                        "users as in the full run; rerun without it to add the rest)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="first scene seed (user i gets seed+i)")
     p.add_argument("--workers", type=int, default=2, help="parallel worker processes")
     p.add_argument("--out", type=Path, default=Path(out), help="output folder (resumable)")
@@ -52,12 +55,15 @@ def _users(args: argparse.Namespace):
 
     if args.users < 1:
         raise ValueError("--users must be >= 1")
+    k = args.users if args.run_users is None else args.run_users
+    if not 1 <= k <= args.users:
+        raise ValueError(f"--run-users must lie in 1..{args.users} (the --users population)")
     if args.profile:
         base = profile(args.profile)
         from dataclasses import replace
 
-        return [replace(base, name=f"{base.name}{i:02d}") for i in range(args.users)]
-    return population(args.users, seed=args.seed)
+        return [replace(base, name=f"{base.name}{i:02d}") for i in range(k)]
+    return population(args.users, seed=args.seed)[:k]
 
 
 def _split(text: str, allowed: tuple[str, ...], what: str) -> tuple[str, ...]:

@@ -48,10 +48,30 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="scene seeds (default 1000-1039; evaluation uses 0-19)",
     )
     rec.add_argument("--subtasks", nargs="+", default=None, help="sub-tasks (default: all five)")
+    rec.add_argument(
+        "--randomization",
+        choices=("default", "broad", "dr", "mixed"),
+        default="default",
+        help="scene distribution: the paper's table, broad (layout/objects/distractors/light/"
+        "camera), dr (wide preset), or mixed (every third seed dr, others broad)",
+    )
+    rec.add_argument(
+        "--dart-noise",
+        type=float,
+        default=0.0,
+        help="DART recovery data: std (rad/s) of noise on the executed joint velocities; "
+        "the clean expert action is the label (default 0)",
+    )
     rec.set_defaults(func=_record)
 
     tr = sub.add_parser("train", help="train on recorded demonstrations (resumable)")
-    tr.add_argument("--data", type=Path, required=True, help="recording root (LeRobot-v3 layout)")
+    tr.add_argument(
+        "--data",
+        type=Path,
+        nargs="+",
+        required=True,
+        help="recording root(s) (LeRobot-v3 layout); several are concatenated",
+    )
     tr.add_argument(
         "--out",
         type=Path,
@@ -136,7 +156,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _record(args: argparse.Namespace) -> int:
     from assistron.policies.demos import record_expert_demos
 
-    result = record_expert_demos(args.out, args.seeds, args.subtasks)
+    result = record_expert_demos(
+        args.out,
+        args.seeds,
+        args.subtasks,
+        randomization=args.randomization,
+        dart_noise=args.dart_noise,
+        noise_seed=args.seeds[0],
+    )
     print(json.dumps(result, indent=2))
     return 0
 
@@ -154,13 +181,15 @@ def _train(args: argparse.Namespace) -> int:
     pcfg = EmbeddedPolicyConfig(
         image_size=args.image_size, width=args.width, depth=args.depth, pad_mode=args.pad_mode
     )
-    episodes = read_episodes(
-        args.data,
-        pcfg.cameras,
-        image_size=pcfg.image_size,
-        max_episodes=args.max_episodes,
-        tasks=args.tasks,
-    )
+    episodes = []
+    for root in args.data:
+        episodes += read_episodes(
+            root,
+            pcfg.cameras,
+            image_size=pcfg.image_size,
+            max_episodes=args.max_episodes,
+            tasks=args.tasks,
+        )
     tcfg = TrainConfig(
         steps=args.steps,
         batch_size=args.batch_size,

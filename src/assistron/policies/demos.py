@@ -5,15 +5,30 @@ object poses) through the whole scene-recovery sequence for each seed and saves 
 as its own episode with its canonical prompt, in the LeRobot-v3-like layout of
 :mod:`assistron.sim.recording`. Frame ``k`` pairs the observation *before* step ``k`` with the
 action applied at step ``k``. Only sub-tasks the expert actually completed are kept.
+
+Two options broaden the data beyond the paper's table, as a generalist VLA's training set is
+broad:
+
+* ``randomization`` picks the scene distribution per seed: ``"default"`` (the paper's table),
+  ``"broad"`` (:meth:`RandomizationConfig.broad`: layout noise, object subsets, distractors,
+  lighting, colours, camera jitter), ``"dr"`` (the wide preset, objects shuffled anywhere) or
+  ``"mixed"`` (every third seed ``"dr"``, the others ``"broad"``).
+* ``dart_noise`` (rad/s) is DART-style recovery data (Laskey et al., CoRL 2017): the env
+  executes the expert's joint velocities plus Gaussian noise while the *clean* expert action is
+  recorded as the label; the expert servos from the state it finds, so the demonstrations show
+  how to come back to the nominal path from small deviations, the states a learned policy drifts
+  into in closed loop.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from assistron.sim.randomization import RandomizationConfig
 
 
 def record_expert_demos(
@@ -22,48 +37,65 @@ def record_expert_demos(
     subtasks: Sequence[str] | None = None,
     progress: bool = True,
     image_size: int = 224,
+    randomization: str = "default",
+    dart_noise: float = 0.0,
+    noise_seed: int = 0,
 ) -> dict[str, Any]:
-    """Record expert episodes for ``seeds`` into ``root`` (appends); returns counts per sub-task."""
+    """Record expert episodes for ``seeds`` into ``root`` (appends); returns counts per sub-task.
+
+    ``randomization``: ``default`` | ``broad`` | ``dr`` | ``mixed`` (see the module docstring).
+    ``dart_noise``: std (rad/s) of the noise added to executed joint velocities (labels clean).
+    """
     import gymnasium as gym
     from tqdm import tqdm
 
     import assistron.sim  # registers the env id
     from assistron.sim import tasks as T
     from assistron.sim.env import EnvConfig
-    from assistron.sim.expert import Expert
+    from assistron.sim.expert import Expert, ObjectAbsent
     from assistron.sim.recording import EpisodeWriter, default_features
 
     names = tuple(subtasks) if subtasks is not None else T.SUBTASKS
+    unknown = [n for n in names if n not in T.SUBTASKS]
+    if unknown:
+        raise ValueError(f"unknown sub-task(s) {unknown}; choose from {', '.join(T.SUBTASKS)}")
+    if dart_noise < 0 or not np.isfinite(dart_noise):
+        raise ValueError(f"dart_noise must be a finite value >= 0 rad/s, got {dart_noise}")
+    scenes_for = scene_distribution(randomization)
     env = gym.make(assistron.sim.ENV_ID, config=EnvConfig(image_size=image_size)).unwrapped
+    rng = np.random.default_rng(noise_seed)
     shape = (image_size, image_size, 3)
     counts: dict[str, int] = dict.fromkeys(names, 0)
     failed: dict[str, int] = dict.fromkeys(names, 0)
+    absent: dict[str, int] = dict.fromkeys(names, 0)
     with EpisodeWriter(root, fps=15, features=default_features(shape)) as writer:
         for seed in tqdm(list(seeds), desc="expert demos", disable=not progress):
+            kind = scenes_for(int(seed))
+            env.config.randomization = SCENE_DISTRIBUTIONS[kind]()
             obs, info = env.reset(seed=int(seed))
             expert = Expert(env)
             stop = False
             for name in names:
-                for step in getattr(expert, name)():
-                    writer.add_frame(
-                        {
-                            "observation.images.exterior": obs["exterior_image"],
-                            "observation.images.wrist": obs["wrist_image"],
-                            "observation.state": np.concatenate(
-                                [obs["joint_position"], obs["gripper_position"]]
-                            ).astype(np.float32),
-                            "action": np.asarray(step.action, np.float32),
-                            "gripper_state": obs["gripper_position"].astype(np.float32),
-                            "control_mode": "EXPERT",
-                        }
-                    )
-                    obs, _, term, trunc, info = env.step(step.action)
-                    if term or trunc:
-                        stop = info["termination_reason"] != "success"
-                        break
+                try:
+                    for step in getattr(expert, name)():
+                        writer.add_frame(_frame(obs, step.action))
+                        executed = step.action
+                        if dart_noise > 0:
+                            executed = step.action.copy()
+                            executed[:7] += rng.normal(0.0, dart_noise, 7).astype(np.float32)
+                        obs, _, term, trunc, info = env.step(executed)
+                        if term or trunc:
+                            stop = info["termination_reason"] != "success"
+                            break
+                except ObjectAbsent:  # domain randomization left this object out
+                    writer.discard_episode()
+                    absent[name] += 1
+                    continue
                 if info["success"].get(name, False) and writer.num_buffered_frames > 0:
                     writer.save_episode(
-                        T.PROMPTS[name], extras={"seed": int(seed), "subtask": name}
+                        T.PROMPTS[name],
+                        extras={"seed": int(seed), "subtask": name, "scenes": kind,
+                                "dart_noise": float(dart_noise)},
                     )
                     counts[name] += 1
                 else:
@@ -72,4 +104,37 @@ def record_expert_demos(
                 if stop:
                     break
     env.close()
-    return {"saved": counts, "failed": failed, "root": str(root)}
+    return {"saved": counts, "failed": failed, "absent": absent, "root": str(root),
+            "randomization": randomization, "dart_noise": float(dart_noise)}
+
+
+def _frame(obs: dict[str, np.ndarray], action: np.ndarray) -> dict[str, Any]:
+    """One recorded frame: the observation before the step and the (clean) expert action."""
+    return {
+        "observation.images.exterior": obs["exterior_image"],
+        "observation.images.wrist": obs["wrist_image"],
+        "observation.state": np.concatenate(
+            [obs["joint_position"], obs["gripper_position"]]
+        ).astype(np.float32),
+        "action": np.asarray(action, np.float32),
+        "gripper_state": obs["gripper_position"].astype(np.float32),
+        "control_mode": "EXPERT",
+    }
+
+
+#: Scene distributions by name (``randomization`` argument).
+SCENE_DISTRIBUTIONS: dict[str, Callable[[], RandomizationConfig]] = {
+    "default": RandomizationConfig,
+    "broad": RandomizationConfig.broad,
+    "dr": RandomizationConfig.domain_randomized,
+}
+
+
+def scene_distribution(randomization: str) -> Callable[[int], str]:
+    """Map a seed to the scene-distribution name used for it (``mixed``: every third ``dr``)."""
+    if randomization == "mixed":
+        return lambda seed: "dr" if seed % 3 == 0 else "broad"
+    if randomization not in SCENE_DISTRIBUTIONS:
+        choices = ", ".join([*SCENE_DISTRIBUTIONS, "mixed"])
+        raise ValueError(f"unknown randomization {randomization!r}; choose one of {choices}")
+    return lambda seed: randomization

@@ -47,6 +47,18 @@ class RandomizationConfig:
     camera_jitter: float = 0.0  # metres of exterior-camera position jitter (and 10x in mrad)
     initial_drawer_open: tuple[float, float] = (0.0, 0.0)  # uniform opening range (m)
     arm_noise: float = 0.02  # uniform +- rad on the home joint configuration
+    resample_overlaps: bool = False  # redraw noisy nominal positions that overlap (shuffle does)
+
+    @classmethod
+    def broad(cls) -> RandomizationConfig:
+        """Around the paper's table: wider layout noise, object subsets, distractors, lighting,
+        colours, camera jitter and a varied start pose, objects near their usual places."""
+        return cls(
+            position_noise=0.05, yaw_noise=0.8, fixture_noise=0.02, shuffle_objects=False,
+            object_keep_prob=0.9, max_distractors=3, light_jitter=0.3, color_jitter=0.15,
+            camera_jitter=0.02, initial_drawer_open=(0.0, 0.03), arm_noise=0.1,
+            resample_overlaps=True,
+        )
 
     @classmethod
     def domain_randomized(cls) -> RandomizationConfig:
@@ -162,7 +174,8 @@ def sample_layout(
                 xy = np.array([rng.uniform(xa, xb), rng.uniform(ya, yb)])
             else:
                 xy = np.array([x0, y0]) + rng.uniform(-cfg.position_noise, cfg.position_noise, 2)
-            if _free(xy, FOOTPRINT[name], placed, sweep) or not cfg.shuffle_objects:
+            retry = cfg.shuffle_objects or cfg.resample_overlaps
+            if _free(xy, FOOTPRINT[name], placed, sweep) or not retry:
                 break
         placed.append((xy, FOOTPRINT[name]))
         yaw = yaw0 + rng.uniform(-cfg.yaw_noise, cfg.yaw_noise)

@@ -134,35 +134,61 @@ def user_measurement(
     if not torch.all(torch.isfinite(var) & (var > 0)):
         raise ValueError("measurement variances must be positive and finite")
 
-    phys = torch.zeros(action_dim, dtype=torch.float64)
+    phys = torch.zeros(n_meas, dtype=torch.float64)
     phys[:ARM_DIMS] = q
     if gripper_measured:
         phys[GRIPPER_DIM] = float(gripper_value)  # type: ignore[arg-type]
-
-    if normalizer is None:
-        scale = torch.ones(action_dim, dtype=torch.float64)
-        norm = phys.clone()
-    else:
-        scale = torch.as_tensor(np.asarray(normalizer.scale, dtype=np.float64)).reshape(-1)
-        k = int(scale.numel())
-        if k < n_meas:
-            raise ValueError(f"normalizer has {k} dims, need >= {n_meas} measured dims")
-        k = min(k, action_dim)
-        scale = scale[:k]
-        norm = torch.zeros(action_dim, dtype=torch.float64)
-        norm[:k] = torch.as_tensor(normalizer.normalize(phys[:k]), dtype=torch.float64)
-    s = scale[:n_meas]
-    if not torch.all(torch.isfinite(s) & (s > 0)):
-        raise ValueError("normalizer scale must be positive and finite on the measured dims")
-
-    u = torch.zeros(action_dim, dtype=torch.float64)
-    u[:n_meas] = norm[:n_meas]
-    sigma = torch.full((action_dim,), float("inf"), dtype=torch.float64)
-    sigma[:n_meas] = var * s**2
+    u, sigma = normalized_measurement(phys, var, normalizer, action_dim)
     return (
         u.to(dtype).expand(horizon, action_dim).clone(),
         sigma.to(dtype).expand(horizon, action_dim).clone(),
     )
+
+
+def normalized_measurement(
+    u: torch.Tensor,
+    var: torch.Tensor,
+    normalizer: ActionNormalizer | None,
+    action_dim: int,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Physical measurement -> the policy's normalized chunk space (DESIGN.md "Guidance").
+
+    ``u`` and ``var``: ``(..., k)`` command (robot units) and variance ((robot units)^2) on the
+    first ``k`` action dims; ``var = inf`` marks a dim as unmeasured. Returns ``(u_n, sigma_n)``
+    of shape ``(..., action_dim)`` (float64): ``u_n = normalize(u)`` and
+    ``sigma_n = var * scale^2`` on measured dims, ``u_n = 0`` and ``sigma_n = inf`` on unmeasured
+    and padded dims, so guidance is exactly zero there (never NaN). Shared by
+    :func:`user_measurement` (the loop) and the embedded policy's processor.
+    """
+    u = torch.as_tensor(u, dtype=torch.float64)
+    var = torch.broadcast_to(torch.as_tensor(var, dtype=torch.float64), u.shape)
+    k = u.shape[-1]
+    if k > action_dim:
+        raise ValueError(f"measurement has {k} dims, more than the action_dim {action_dim}")
+    measured = torch.isfinite(var)
+    if torch.any(var[measured] <= 0):
+        raise ValueError("measurement variances must be positive (inf = unmeasured)")
+    if normalizer is None:
+        scale = torch.ones(k, dtype=torch.float64)
+        norm = u
+    else:
+        scale = torch.as_tensor(np.asarray(normalizer.scale, dtype=np.float64)).reshape(-1)
+        if scale.numel() < k:
+            raise ValueError(f"normalizer has {scale.numel()} dims, need >= {k} measured dims")
+        scale = scale[:k]
+        full = torch.as_tensor(np.asarray(normalizer.scale)).reshape(-1).numel()
+        padded = torch.zeros((*u.shape[:-1], full), dtype=torch.float64)
+        padded[..., :k] = u
+        norm = torch.as_tensor(normalizer.normalize(padded), dtype=torch.float64)[..., :k]
+    on = measured.any(dim=tuple(range(measured.ndim - 1))) if measured.ndim > 1 else measured
+    if not torch.all(torch.isfinite(scale[on]) & (scale[on] > 0)):
+        raise ValueError("normalizer scale must be positive and finite on the measured dims")
+    shape = (*u.shape[:-1], action_dim)
+    u_n = torch.zeros(shape, dtype=torch.float64)
+    u_n[..., :k] = torch.where(measured, norm, torch.zeros_like(norm))
+    sigma_n = torch.full(shape, float("inf"), dtype=torch.float64)
+    sigma_n[..., :k] = torch.where(measured, var * scale**2, torch.full_like(var, float("inf")))
+    return u_n, sigma_n
 
 
 def is_idle(twist: np.ndarray) -> bool:

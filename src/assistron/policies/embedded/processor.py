@@ -9,7 +9,6 @@ command ``u`` and its variance ``Sigma_u`` (in rad/s, (rad/s)^2) into it; padded
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -19,6 +18,7 @@ import torch
 from torch import Tensor
 
 from assistron.policies.embedded.config import ActionLayout, EmbeddedPolicyConfig
+from assistron.teleop.measurement import normalized_measurement
 
 MIN_RANGE = 1e-3
 """Smallest q99 - q01 used: a (near-)constant dim is scaled as if its range were this."""
@@ -185,11 +185,8 @@ class EmbeddedProcessor:
         s = s.expand(h, e) if s.ndim <= 1 else s
         if s.shape != (h, e):
             raise ValueError(f"sigma_u must be scalar, ({e},) or ({h}, {e}); got {tuple(s.shape)}")
-        u_n = torch.zeros(h, d)
-        u_n[:, :e] = self.normalize(u_t)
-        sigma_n = torch.full((h, d), math.inf)
-        sigma_n[:, :e] = s * self.action_stats.scale**2
-        return u_n, sigma_n
+        u_n, sigma_n = normalized_measurement(u_t, s, self.action_stats, d)
+        return u_n.float(), sigma_n.float()
 
     # ------------------------------------------------------------ observations
     def preprocess_images(self, image: Any, name: str) -> Tensor:
