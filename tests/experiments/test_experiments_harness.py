@@ -90,3 +90,22 @@ def test_run_users_takes_the_first_users_of_the_full_population():
     args = parser.parse_args(["experiment", "scene-recovery", "--users", "4", "--run-users", "9"])
     with pytest.raises(ValueError, match="--run-users must lie in 1..4"):
         _users(args)
+
+
+def test_sigma_u_of_a_spec_reaches_the_loop():
+    from assistron.experiments.harness import build_loop
+    from assistron.loop import LoopConfig
+
+    (spec,) = specs_for(["direct"], [profile("expert")], subtasks=("open_drawer",),
+                        sigma_u_var=0.001)  # fmt: skip
+    env, _, loop = build_loop(spec, Models())
+    try:
+        assert loop.config.sigma_u_var == 0.001
+    finally:
+        env.close()
+    (default,) = specs_for(["direct"], [profile("expert")], subtasks=("open_drawer",))
+    env, _, loop = build_loop(default, Models())
+    try:
+        assert loop.config.sigma_u_var == LoopConfig().sigma_u_var
+    finally:
+        env.close()

@@ -20,6 +20,9 @@ def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
     p.add_argument("--policy", type=Path, default=None, help="embedded-policy checkpoint")
     p.add_argument("--detector", type=Path, default=None, help="interaction-detector weights")
     p.add_argument("--time-limit", type=float, default=420.0, help="seconds (paper: 420)")
+    p.add_argument("--sigma-u", type=float, default=None, metavar="VAR",
+                   help="Sigma_u of posterior guidance, (rad/s)^2 (default: LoopConfig's 0.005); "
+                        "write a variant to its own --out folder")  # fmt: skip
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -82,7 +85,10 @@ def _scene_recovery(args: argparse.Namespace) -> int:
     methods = _split(args.methods, SCENE_METHODS, "method")
     subtasks = _split(args.subtasks, SUBTASKS, "sub-task") if args.subtasks else ()
     models = Models.resolve(args.policy, args.detector)
-    specs = specs_for(methods, _users(args), args.seed, subtasks, time_limit_s=args.time_limit)
+    specs = specs_for(
+        methods, _users(args), args.seed, subtasks, time_limit_s=args.time_limit,
+        sigma_u_var=args.sigma_u,
+    )  # fmt: skip
     results = run_sweep(specs, models, args.out, workers=args.workers)
     rep = scene_recovery.report(results, args.out)
     print(rep["markdown"])
@@ -99,6 +105,7 @@ def _blending(args: argparse.Namespace) -> int:
     specs = specs_for(
         ["assist_only"], _users(args), args.seed, ablation.SUBTASKS, blendings,
         repeats=args.repeats, time_limit_s=args.time_limit, initial_prompt=ablation.PROMPT,
+        sigma_u_var=args.sigma_u,
     )  # fmt: skip
     results = run_sweep(specs, models, args.out, workers=args.workers, keep_chunks=True)
     rep = ablation.report(results, args.out)

@@ -47,6 +47,7 @@ class EpisodeSpec:
     blending: str = "posterior"
     time_limit_s: float = TIME_LIMIT_S
     initial_prompt: str = ""
+    sigma_u_var: float | None = None  # None: LoopConfig's default Sigma_u
 
     @property
     def key(self) -> str:
@@ -171,12 +172,14 @@ def build_loop(spec: EpisodeSpec, models: Models, keep_chunks: bool = False):
         env, spec.user, method=user_method, subtasks=spec.subtasks or None, seed=spec.seed
     )
     loop_method = "assistron" if method == "assist_only" else method
+    sigma = {} if spec.sigma_u_var is None else {"sigma_u_var": float(spec.sigma_u_var)}
     config = LoopConfig(
         method=loop_method,
         blending=spec.blending,
         assist_only=method == "assist_only",
         seed=spec.seed,
         detector_every_step=False,
+        **sigma,
     )
     normalizer = policy.processor.action_stats if policy is not None else None
     loop = SharedAutonomyLoop(
@@ -379,6 +382,7 @@ def specs_for(
     repeats: int = 1,
     time_limit_s: float = TIME_LIMIT_S,
     initial_prompt: str = "",
+    sigma_u_var: float | None = None,
 ) -> list[EpisodeSpec]:
     """The cross product methods x users (x blendings for ``assist_only``) x repeats.
 
@@ -391,7 +395,8 @@ def specs_for(
             s = seed + i + 1000 * r
             for method in methods:
                 for b in blendings if method == "assist_only" else ("posterior",):
-                    out.append(
-                        EpisodeSpec(method, user, s, subtasks, b, time_limit_s, initial_prompt)
+                    spec = EpisodeSpec(
+                        method, user, s, subtasks, b, time_limit_s, initial_prompt, sigma_u_var
                     )
+                    out.append(spec)
     return out
