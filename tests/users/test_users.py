@@ -62,3 +62,28 @@ def test_voice_user_speaks_each_new_subtask_in_its_own_words():
     transcripts = [u.transcript for u in inputs if u.transcript]
     assert transcripts == [PARAPHRASES["avocado_in_box"][profile("novice").prompt_style]]
     assert all(not np.any(u.twist) for u in inputs)  # voice only: never the joystick
+
+
+def test_user_moves_on_when_the_object_fell_off_the_table():
+    import mujoco
+
+    from assistron.sim.env import EnvConfig, SceneRecoveryEnv
+    from assistron.sim.randomization import parked_pose
+    from assistron.users.simulated import SimulatedUser
+
+    env = SceneRecoveryEnv(EnvConfig(render_exterior=False, render_wrist=False))
+    env.reset(seed=0)
+    pos, quat = parked_pose("marker")  # as if knocked to the floor
+    a = env._free_qadr["marker"]
+    env.data.qpos[a : a + 3], env.data.qpos[a + 3 : a + 7] = pos, quat
+    mujoco.mj_forward(env.model, env.data)
+    user = SimulatedUser(
+        env, profile("expert"), method="direct",
+        subtasks=("marker_in_red_cup", "toothpaste_in_blue_cup"),
+    )  # fmt: skip
+    obs = env._obs()
+    for k in range(5):
+        out = user.read(obs, k / 15.0)  # no exception: the lost object is not a device fault
+        assert not out.estop
+    assert user.subtask == "toothpaste_in_blue_cup"
+    env.close()

@@ -298,6 +298,7 @@ class SimulatedUser:
         self._drove_last = False
         self._stuck_s = 0.0
         self._last_cmd = np.zeros(6)
+        self._skip_lost = False
         self._new_intent()
 
     # ----------------------------------------------------------------- intent
@@ -335,6 +336,12 @@ class SimulatedUser:
                 self._retries += 1
                 self._new_intent()
                 continue
+            except self._E.ObjectAbsent:
+                # the object is off the table (knocked to the floor): a person gives this
+                # sub-task up and goes on with the next one; it is not a device failure
+                self._skip_lost = True
+                self._gen = None
+                break
             m, d = self.env.model, self.env.data
             mujoco.mj_jacSite(m, d, self._jp, self._jr, self._site)
             jac = np.vstack([self._jp[:, self._dofs], self._jr[:, self._dofs]])
@@ -353,6 +360,10 @@ class SimulatedUser:
         if name is None:
             return
         if self._T.PREDICATES[name](self.env.model, self.env.data):
+            self._next_subtask(now)
+            return
+        if self._skip_lost:  # the sub-task's object fell off the table
+            self._skip_lost = False
             self._next_subtask(now)
             return
         if self._task_start is None:
