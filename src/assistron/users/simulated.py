@@ -188,6 +188,39 @@ def _push_through(
     return out
 
 
+DESCEND_ALIGN_M = 0.015
+"""Sideways error (m) above which a person stops going down near the grasp point."""
+
+DESCEND_CLEARANCE_M = 0.04
+"""Height above the grasp point (m) below which a person only descends when lined up."""
+
+
+def _descend_like_a_person(expert: Any, step: Any, tcp: np.ndarray, goal: np.ndarray) -> Any:
+    """Adjust one descent step as a person at a gamepad would.
+
+    Within ``DESCEND_CLEARANCE_M`` above the grasp point, a sideways error above
+    ``DESCEND_ALIGN_M`` stops the downward motion (and, lower than half the clearance, lifts
+    the hand back up) while the sideways correction goes on; the scripted expert's straight-line
+    descent instead lands the fingers on the handle or the cabinet top whenever heading noise
+    has pushed the hand a few centimetres off, and then pushes into it for good.
+    """
+    side = float(np.linalg.norm(tcp[:2] - goal[:2]))
+    height = float(tcp[2] - goal[2])
+    if side <= DESCEND_ALIGN_M or height >= DESCEND_CLEARANCE_M:
+        return step
+    m, d = expert.env.model, expert.env.data
+    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    mujoco.mj_jacSite(m, d, jp, jr, expert.ik.site)
+    jac = np.vstack([jp[:, expert.ik.dofs], jr[:, expert.ik.dofs]])
+    twist = jac @ np.asarray(step.action[:7], float)
+    lift = 0.03 if height < DESCEND_CLEARANCE_M / 2 else 0.0
+    twist[2] = max(twist[2], lift)
+    # back to joint space through the same damped least squares the expert uses
+    dq = jac.T @ np.linalg.solve(jac @ jac.T + 1e-4 * np.eye(6), twist)
+    action = np.concatenate([dq, np.asarray(step.action[7:], float)]).astype(np.float32)
+    return replace(step, action=action)
+
+
 def _cartesian_expert(E: Any) -> type:
     """The scripted expert, thinking in TCP poses only (as a person on a gamepad does).
 
@@ -207,10 +240,18 @@ def _cartesian_expert(E: Any) -> type:
         def move(self, subtask, phase, target, rot, speed=None, tol=None, timeout=None):
             """A person does not climb back to a hover way-point the robot already passed:
             an approach is done once the TCP is above the target (within 4 cm sideways),
-            lower than the way-point and roughly oriented."""
+            lower than the way-point and roughly oriented. In a descent a person lines up
+            above the grasp point before going the last centimetres down, and backs up when
+            the fingers sit on something (see :func:`_descend_like_a_person`)."""
             if phase == "descend":  # "close enough to grasp" for a person, not 4 mm
                 tol = max(tol or 0.0, HUMAN_GRASP_TOL)
             inner = super().move(subtask, phase, target, rot, speed, tol, timeout)
+            if phase == "descend":
+                for step in inner:
+                    goal = np.asarray(target() if callable(target) else target, float)
+                    p, _ = self.ik.tcp()
+                    yield _descend_like_a_person(self, step, p, goal)
+                return
             if phase != "approach":
                 yield from inner
                 return
