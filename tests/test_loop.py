@@ -144,6 +144,17 @@ def test_detector_runs_only_when_it_can_trigger(env):
     assert all(np.isnan(r.p_it) for r in loop.records)
 
 
+def test_detector_is_skipped_while_the_user_decides_the_mode(env):
+    """I_user = 1 sets I_int = 1 whatever p_it is: no detector call while the user drives."""
+    det = ConstantDetector(0.9)
+    frames = [frame(left=(0.0, 1.0))] * 6 + [frame()] * 4
+    loop = make_loop(env, frames, GaussianChunkPolicy(grip=1.0), det, detector_every_step=False)
+    recs = [loop.step() for _ in range(len(frames))]
+    driving = [r for r in recs[:6] if r.i_user]
+    assert driving and all(r.mode == "assist" and np.isnan(r.p_it) for r in driving)
+    assert det.calls >= 1 and all(not np.isnan(r.p_it) for r in recs[7:] if r.mode == "assist")
+
+
 def test_bad_config_is_rejected():
     with pytest.raises(ValueError, match="unknown method"):
         LoopConfig(method="teleport")

@@ -32,7 +32,13 @@ import numpy as np
 import torch
 
 from assistron import blending as blend
-from assistron.arbitration import Arbiter, ArbitrationConfig, ArbitrationInputs, Mode
+from assistron.arbitration import (
+    Arbiter,
+    ArbitrationConfig,
+    ArbitrationInputs,
+    Mode,
+    user_is_active,
+)
 from assistron.flow import sample
 from assistron.guidance import Jacobian, guided_sample
 from assistron.safety import SafetyConfig, SafetyFilter
@@ -381,10 +387,15 @@ class SharedAutonomyLoop:
         gripper_open = q_grip < 0.5
         cache = self.arbiter.cache_after(self._pending_intent)
         can_trigger = abs(cache - q_grip) > cfg.arbitration.eps
+        # p_it matters only through I_ia, and only when nothing else decides the mode: an
+        # active user (I_user = 1 gives I_int = 1 whatever I_ia is), push-to-talk or an e-stop
+        user_decides = user.talk or user.estop or (
+            cfg.method != "vla" and user_is_active(qd_user, user.gripper)
+        )
         if (
             self.detector is not None
             and cfg.method == "assistron"
-            and (can_trigger or cfg.detector_every_step)
+            and ((can_trigger and not user_decides) or cfg.detector_every_step)
         ):
             p_it = float(self.detector.predict(np.asarray(obs["wrist_image"]), gripper_open))
             p_log = p_it
