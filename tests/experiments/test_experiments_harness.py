@@ -86,9 +86,9 @@ def test_run_users_takes_the_first_users_of_the_full_population():
 
     parser = cli.build_parser()
     args = parser.parse_args(["experiment", "scene-recovery", "--users", "17", "--run-users", "5"])
-    assert [u for u in _users(args)] == population(17, seed=0)[:5]  # not population(5)
+    assert _users(args) == population(17, seed=0)[:5]  # not population(5)
     args = parser.parse_args(["experiment", "scene-recovery", "--users", "4", "--run-users", "9"])
-    with pytest.raises(ValueError, match="--run-users must lie in 1..4"):
+    with pytest.raises(ValueError, match=r"--run-users must lie in 1\.\.4"):
         _users(args)
 
 
