@@ -17,10 +17,16 @@ import sys
 from pathlib import Path
 
 from assistron.experiments import ablation, scene_recovery
-from assistron.experiments.harness import load_results
+from assistron.experiments.harness import DEFAULT_DETECTOR, DEFAULT_POLICY, load_results
 from assistron.machine import cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def _sha256(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -28,8 +34,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scene", type=Path, default=ROOT / "outputs/experiments/scene_recovery")
     p.add_argument("--blending", type=Path, default=ROOT / "outputs/experiments/blending")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/experiments.json")
+    p.add_argument("--protocol", default="", help="one line on users, seeds, cut (kept in JSON)")
     args = p.parse_args(argv)
     out: dict = {"hardware": {"cpu": cpu_name(), "logical_cpus": os.cpu_count()}}
+    if args.protocol:
+        out["protocol"] = args.protocol
+    out["models"] = {
+        name: {"path": str(path.relative_to(ROOT)), "sha256": _sha256(path)}
+        for name, path in (("policy", DEFAULT_POLICY), ("detector", DEFAULT_DETECTOR))
+        if path.is_file()
+    }
     scene = load_results(args.scene)
     if scene:
         rep = scene_recovery.report(scene, args.scene)
