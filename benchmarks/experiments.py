@@ -16,8 +16,15 @@ import os
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from assistron.experiments import ablation, scene_recovery
-from assistron.experiments.harness import DEFAULT_DETECTOR, DEFAULT_POLICY, load_results
+from assistron.experiments.harness import (
+    DEFAULT_DETECTOR,
+    DEFAULT_POLICY,
+    common_users,
+    load_results,
+)
 from assistron.machine import cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,6 +34,24 @@ def _sha256(path: Path) -> str:
     import hashlib
 
     return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _all_users(results: list[dict], kept: list[dict], group: str) -> dict:
+    """Per-group means over every user that ran it (for groups with more users than kept)."""
+    out: dict = {}
+    for g in sorted({r[group] for r in results}):
+        rows = [r for r in results if r[group] == g]
+        if len(rows) > sum(r[group] == g for r in kept):
+            out[g] = {
+                "n": len(rows),
+                "completion_time_mean": float(np.mean([r["completion_time"] for r in rows])),
+                "partial_success_mean": float(np.mean([r["partial_success"] for r in rows])),
+                "success_rate_per_subtask": {
+                    k: float(np.mean([r["success"].get(k, False) for r in rows]))
+                    for k in rows[0]["success"]
+                },
+            }
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -44,15 +69,19 @@ def main(argv: list[str] | None = None) -> int:
         for name, path in (("policy", DEFAULT_POLICY), ("detector", DEFAULT_DETECTOR))
         if path.is_file()
     }
-    scene = load_results(args.scene)
+    scene_all = load_results(args.scene)
+    scene = common_users(scene_all, "method")
     if scene:
         rep = scene_recovery.report(scene, args.scene)
         out["scene_recovery"] = {"summary": rep["summary"], "n_episodes": len(scene)}
+        out["scene_recovery_all_users"] = _all_users(scene_all, scene, "method")
         print(rep["markdown"])
-    blend = load_results(args.blending)
+    blend_all = load_results(args.blending)
+    blend = common_users(blend_all, "blending")
     if blend:
         rep = ablation.report(blend, args.blending)
         out["blending"] = {"summary": rep["summary"], "n_episodes": len(blend)}
+        out["blending_all_users"] = _all_users(blend_all, blend, "blending")
         out["smoothness"] = rep["smoothness"]
         print(rep["markdown"])
     if len(out) == 1:

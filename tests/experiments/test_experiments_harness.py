@@ -109,3 +109,17 @@ def test_sigma_u_of_a_spec_reaches_the_loop():
         assert loop.config.sigma_u_var == LoopConfig().sigma_u_var
     finally:
         env.close()
+
+
+def test_common_users_keeps_only_users_that_ran_every_method():
+    from assistron.experiments.harness import common_users
+
+    counts = (("direct", 5), ("vla", 2), ("assistron", 3))
+    rows = [
+        {"method": m, "user": f"user{i:02d}", "seed": 100 + i} for m, n in counts for i in range(n)
+    ]
+    kept = common_users(rows, "method")
+    assert {(r["method"], r["user"]) for r in kept} == {
+        (m, u) for m in ("direct", "vla", "assistron") for u in ("user00", "user01")
+    }
+    assert common_users([], "method") == []

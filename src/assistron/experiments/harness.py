@@ -279,6 +279,21 @@ def load_results(out_dir: Path) -> list[dict[str, Any]]:
     return [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))]
 
 
+def common_users(results: Sequence[dict[str, Any]], group: str) -> list[dict[str, Any]]:
+    """Only the (user, seed) pairs that ran under every ``group`` value (method / blending).
+
+    A sweep grown with ``--run-users`` may hold more users for a cheap method (Direct) than for
+    the others; comparing means over different users would confound method and user skill.
+    """
+    groups: dict[str, set[tuple[str, int]]] = {}
+    for r in results:
+        groups.setdefault(r[group], set()).add((r["user"], r["seed"]))
+    if not groups:
+        return []
+    both = set.intersection(*groups.values())
+    return [r for r in results if (r["user"], r["seed"]) in both]
+
+
 def _worker(spec: EpisodeSpec, models: Models, keep_chunks: bool, threads: int, out: str):
     import torch
 
