@@ -54,6 +54,14 @@ def test_paper_statistics_on_synthetic_results():
     pr = s["tests"]["pearson_direct_time_vs_improvement"]
     assert pr["n"] == 5 and pr["r"] > 0.9  # slower Direct users gain more, by construction
     assert "markdown" in s["tests"]["completion_time"]
+    # every Assistron run at the cut: improvement = Direct - 420 would give r = 1 -- not reported
+    for r in rows:
+        if r["method"] == "assistron":
+            r["completion_time"] = 420.0
+    s = scene_recovery.summarize(rows)
+    pr = s["tests"]["pearson_direct_time_vs_improvement"]
+    assert pr["r"] is None and "not computed" in pr["note"]
+    assert "not computed" in scene_recovery.markdown(s)
 
 
 def test_blending_summary_and_smoothness_need_chunks():

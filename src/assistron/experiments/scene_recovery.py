@@ -87,10 +87,17 @@ def _tests(by_method: dict[str, list[dict]], methods: list[str]) -> dict[str, An
         paired, order = _paired(by_method, ["direct", "assistron"], "completion_time")
         direct, ours = paired["direct"], paired["assistron"]
         improvement = direct - ours
-        if len(order) >= 3 and np.std(direct) > 0 and np.std(improvement) > 0:
+        if len(order) >= 3 and np.std(direct) > 0 and np.std(ours) > 0:
             p = stats.pearson(direct, improvement)
             out["pearson_direct_time_vs_improvement"] = {
                 "r": p.r, "p": p.pvalue, "n": p.n, "paper": {"r": 0.762, "p": 0.001}
+            }  # fmt: skip
+        elif len(order) >= 3:
+            # improvement = direct - constant would correlate perfectly with direct: no evidence
+            out["pearson_direct_time_vs_improvement"] = {
+                "r": None, "p": None, "n": len(order), "paper": {"r": 0.762, "p": 0.001},
+                "note": "not computed: every Assistron time is the same (e.g. all hit the cut), "
+                        "so the improvement is Direct time minus a constant",
             }  # fmt: skip
     return out
 
@@ -133,7 +140,10 @@ def markdown(summary: dict[str, Any], title: str = "Scene recovery (simulated us
             lines += [f"**{key}** (Kruskal-Wallis, then Wilcoxon signed-rank with BH):", "",
                       tests[key]["markdown"], ""]  # fmt: skip
     pr = tests.get("pearson_direct_time_vs_improvement")
-    if pr:
+    if pr and pr.get("r") is None:
+        lines.append(f"Pearson r between Direct-joystick time and Assistron's improvement: "
+                     f"{pr['note']} (n = {pr['n']}; paper: r = 0.762, p = 0.001).")  # fmt: skip
+    elif pr:
         lines.append(
             f"Pearson r between Direct-joystick time and Assistron's improvement: "
             f"r = {pr['r']:.3f}, p = {pr['p']:.3g}, n = {pr['n']} (paper: r = 0.762, p = 0.001)."
