@@ -54,12 +54,52 @@ def _all_users(results: list[dict], kept: list[dict], group: str) -> dict:
     return out
 
 
+def _variant(rows: list[dict], base: list[dict]) -> dict:
+    """Per-method means of a variant run and a paired Wilcoxon against the base run."""
+    from scipy.stats import wilcoxon
+
+    out: dict = {"methods": {}}
+    for m in sorted({r["method"] for r in rows}):
+        mine = {(r["user"], r["seed"]): r for r in rows if r["method"] == m}
+        ref = {(r["user"], r["seed"]): r for r in base if r["method"] == m}
+        users = sorted(set(mine) & set(ref))
+        a = [ref[u]["partial_success"] for u in users]
+        b = [mine[u]["partial_success"] for u in users]
+        entry = {
+            "n": len(users),
+            "users": [u for u, _ in users],
+            "partial_success_base": a,
+            "partial_success_variant": b,
+            "partial_success_mean_base": float(np.mean(a)) if a else None,
+            "partial_success_mean_variant": float(np.mean(b)) if b else None,
+            "completion_time_mean_variant": float(
+                np.mean([mine[u]["completion_time"] for u in users])
+            )
+            if users
+            else None,
+            "joystick_share_mean_variant": float(
+                np.mean([mine[u]["joystick_share"] for u in users])
+            )
+            if users
+            else None,
+        }
+        if len(users) >= 2 and any(x != y for x, y in zip(a, b, strict=True)):
+            w = wilcoxon(a, b)
+            entry["wilcoxon_partial_success"] = {"statistic": float(w.statistic),
+                                                 "p": float(w.pvalue)}  # fmt: skip
+        out["methods"][m] = entry
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scene", type=Path, default=ROOT / "outputs/experiments/scene_recovery")
     p.add_argument("--blending", type=Path, default=ROOT / "outputs/experiments/blending")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/experiments.json")
     p.add_argument("--protocol", default="", help="one line on users, seeds, cut (kept in JSON)")
+    p.add_argument("--variant", action="append", default=[], metavar="LABEL=DIR",
+                   help="a scene-recovery variant run (e.g. --sigma-u) to compare per user with "
+                        "the same method in --scene (paired Wilcoxon)")  # fmt: skip
     args = p.parse_args(argv)
     out: dict = {"hardware": {"cpu": cpu_name(), "logical_cpus": os.cpu_count()}}
     if args.protocol:
@@ -76,6 +116,10 @@ def main(argv: list[str] | None = None) -> int:
         out["scene_recovery"] = {"summary": rep["summary"], "n_episodes": len(scene)}
         out["scene_recovery_all_users"] = _all_users(scene_all, scene, "method")
         print(rep["markdown"])
+    for spec in args.variant:
+        label, _, folder = spec.partition("=")
+        out.setdefault("variants", {})[label] = _variant(load_results(Path(folder)), scene_all)
+        print(f"{label}: {json.dumps(out['variants'][label]['methods'])}")
     blend_all = load_results(args.blending)
     blend = common_users(blend_all, "blending")
     if blend:
