@@ -138,6 +138,8 @@ def main(argv: list[str] | None = None) -> int:
     for label, user_twist, every in (
         ("auto (VLA, 8-step open loop, detector every tick)", np.zeros(6), True),
         ("assist (posterior guidance, re-plan every 2 ticks)", twist * 0.3, True),
+        ("auto (detector only when it can change the mode)", np.zeros(6), False),
+        ("assist (detector only when it can change the mode)", twist * 0.3, False),
     ):
         env.reset(seed=1)
         loop = SharedAutonomyLoop(
