@@ -128,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
         out["blending_all_users"] = _all_users(blend_all, blend, "blending")
         out["smoothness"] = rep["smoothness"]
         print(rep["markdown"])
-    if len(out) == 1:
+    if not scene and not blend:
         print("no finished episodes found; run `assistron experiment ...` first", file=sys.stderr)
         return 1
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -172,15 +172,14 @@ def normalized_measurement(
         scale = torch.ones(k, dtype=torch.float64)
         norm = u
     else:
-        scale = torch.as_tensor(np.asarray(normalizer.scale, dtype=np.float64)).reshape(-1)
-        if scale.numel() < k:
-            raise ValueError(f"normalizer has {scale.numel()} dims, need >= {k} measured dims")
-        scale = scale[:k]
-        full = torch.as_tensor(np.asarray(normalizer.scale)).reshape(-1).numel()
-        padded = torch.zeros((*u.shape[:-1], full), dtype=torch.float64)
+        every = torch.as_tensor(np.asarray(normalizer.scale, dtype=np.float64)).reshape(-1)
+        if every.numel() < k:
+            raise ValueError(f"normalizer has {every.numel()} dims, need >= {k} measured dims")
+        scale = every[:k]
+        padded = torch.zeros((*u.shape[:-1], every.numel()), dtype=torch.float64)
         padded[..., :k] = u
         norm = torch.as_tensor(normalizer.normalize(padded), dtype=torch.float64)[..., :k]
-    on = measured.any(dim=tuple(range(measured.ndim - 1))) if measured.ndim > 1 else measured
+    on = measured.reshape(-1, k).any(dim=0)  # dims measured at any step of the horizon
     if not torch.all(torch.isfinite(scale[on]) & (scale[on] > 0)):
         raise ValueError("normalizer scale must be positive and finite on the measured dims")
     shape = (*u.shape[:-1], action_dim)
