@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     from assistron.sim import scene as S
     from assistron.sim.env import EnvConfig, SceneRecoveryEnv
     from assistron.teleop.ik import IKConfig, TwistIK
-    from assistron.teleop.measurement import user_measurement
+    from assistron.measurement import user_measurement
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=2)

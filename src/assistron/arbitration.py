@@ -48,12 +48,13 @@ should pass a grasp-aware ``q_grip`` (e.g. 1.0 when the gripper reports an objec
 
 from __future__ import annotations
 
-import enum
 import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
+
+from assistron.interfaces import Mode
 
 __all__ = [
     "Arbiter",
@@ -64,15 +65,6 @@ __all__ = [
     "intervention_indicator",
     "user_is_active",
 ]
-
-
-class Mode(enum.Enum):
-    """Control mode, logged every step."""
-
-    AUTO = "auto"
-    ASSIST = "assist"
-    VOICE = "voice"
-    STOP = "stop"
 
 
 @dataclass(frozen=True)
@@ -114,16 +106,18 @@ def user_is_active(user_command: np.ndarray | None, user_gripper: float | None =
 
 
 def intervention_indicator(
-    p_it: float,
+    p_it: float | None,
     cached_grip: float,
     q_grip: float,
     user_active: bool,
     tau_it: float = 0.5,
     eps: float = 0.5,
 ) -> tuple[bool, bool, bool]:
-    """Return ``(I_ia, I_user, I_int)`` of Eq. auto_trigger and Eq. intervention_logic."""
+    """Return ``(I_ia, I_user, I_int)`` of Eq. auto_trigger and Eq. intervention_logic.
+
+    ``p_it = None`` (not evaluated) gives ``I_ia = 0``."""
     delta = cached_grip - q_grip
-    i_ia = bool(p_it > tau_it and abs(delta) > eps)
+    i_ia = bool(p_it is not None and p_it > tau_it and abs(delta) > eps)
     i_user = bool(user_active)
     return i_ia, i_user, i_ia or i_user
 
@@ -141,7 +135,8 @@ def _finite_float(name: str, value: Any) -> float:
 class ArbitrationInputs:
     """Signals of one control step.
 
-    ``p_it``: detector confidence in [0, 1]. ``q_grip``: measured gripper state (0 open .. 1
+    ``p_it``: detector confidence in [0, 1], or None when it was not evaluated this step (the
+    loop skips the detector when it cannot change the mode; ``I_ia = 0`` then). ``q_grip``: measured gripper state (0 open .. 1
     closed). ``user_command``: the user's continuous command ``u`` (twist or joint velocity), or
     None. ``user_gripper``: a button event this step (A -> 1.0, B -> 0.0) or None. ``talk_button``:
     push-to-talk held. ``estop``: e-stop pressed (latches). ``vla_grip_intent``: last-step gripper
@@ -149,7 +144,7 @@ class ArbitrationInputs:
     transcription of the last recording, when it becomes available.
     """
 
-    p_it: float
+    p_it: float | None
     q_grip: float
     user_command: np.ndarray | None = None
     user_gripper: float | None = None
@@ -159,9 +154,10 @@ class ArbitrationInputs:
     transcript: str | None = None
 
     def __post_init__(self) -> None:
-        p_it = _finite_float("p_it", self.p_it)
-        if not 0.0 <= p_it <= 1.0:
-            raise ValueError(f"p_it must be in [0, 1], got {p_it}")
+        if self.p_it is not None:
+            p_it = _finite_float("p_it", self.p_it)
+            if not 0.0 <= p_it <= 1.0:
+                raise ValueError(f"p_it must be in [0, 1] (or None: not evaluated), got {p_it}")
         _finite_float("q_grip", self.q_grip)
         if self.user_command is not None:
             u = np.asarray(self.user_command)
@@ -365,8 +361,16 @@ class Arbiter:
             return self._decide(
                 Mode.ASSIST, ind, delta, grip, why(" and ".join(causes)), False, prompt_changed
             )
-        if s.p_it > cfg.tau_it:
-            text = f"p_it {s.p_it:.2f} > {cfg.tau_it:g} but |Δgrip| {abs(delta):.2f} <= {cfg.eps:g}"
-        else:
-            text = f"no intervention: p_it {s.p_it:.2f} <= {cfg.tau_it:g}, user idle"
-        return self._decide(Mode.AUTO, ind, delta, hold_grip, why(text), False, prompt_changed)
+        return self._decide(
+            Mode.AUTO, ind, delta, hold_grip, why(_auto_reason(s.p_it, delta, cfg)), False,
+            prompt_changed,
+        )
+
+
+def _auto_reason(p_it: float | None, delta: float, cfg: ArbitrationConfig) -> str:
+    """Why the step stays in AUTO, quoting only values that were computed."""
+    if p_it is None:
+        return f"no intervention: user idle, |Δgrip| {abs(delta):.2f} (p_it not evaluated)"
+    if p_it > cfg.tau_it:
+        return f"p_it {p_it:.2f} > {cfg.tau_it:g} but |Δgrip| {abs(delta):.2f} <= {cfg.eps:g}"
+    return f"no intervention: p_it {p_it:.2f} <= {cfg.tau_it:g}, user idle"

@@ -15,24 +15,12 @@ external policies call them and nothing else.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Protocol, runtime_checkable
 
 import torch
 from torch import Tensor
 
 Velocity = Callable[[Tensor, float], Tensor]
 """A velocity field in the paper's convention: ``velocity(a_t, t) -> d a_t / dt``."""
-
-
-@runtime_checkable
-class FlowPolicy(Protocol):
-    """Anything that exposes a velocity over an action chunk (paper Sec. 4).
-
-    ``velocity(a_t, t)`` must be a pure function of ``a_t`` for fixed cached observation
-    features, and differentiable in ``a_t`` if ``jacobian="vjp"`` guidance is used.
-    """
-
-    def velocity(self, a_t: Tensor, t: float) -> Tensor: ...
 
 
 def check_time(t: float | Tensor, name: str = "t") -> float:

@@ -54,7 +54,7 @@ def test_joint_velocity_tracking(blind_env):
 
 def test_joint_limits_enforced(blind_env):
     blind_env.reset(seed=0)
-    high = blind_env._q_high
+    high = blind_env.q_high
     a = np.concatenate([S.JOINT_VELOCITY_LIMITS * 10, [0.0]])  # also beyond velocity limits
     prev = blind_env.data.qpos[blind_env._arm_qadr].copy()
     for _ in range(60):

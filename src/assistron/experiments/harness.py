@@ -2,9 +2,9 @@
 
 An :class:`EpisodeSpec` names the method (Sec. 5.1: ``direct`` joystick, ``vla`` voice only,
 ``assistron``; Sec. 5.2: ``assist_only`` with a blending), the simulated user and the scene
-seed. :func:`run_episode` builds the MuJoCo table, the IK, the policy and detector (when the
-method needs them), the simulated user and the :class:`~assistron.loop.SharedAutonomyLoop`,
-runs it to success or the 7-minute cut, and returns an :class:`EpisodeResult`.
+seed. :func:`run_episode` builds the system with :func:`assistron.system.build_system` (the
+MuJoCo table, the IK, the policy and detector when the method needs them, the simulated user,
+the loop), runs it to success or the 7-minute cut, and returns an :class:`EpisodeResult`.
 :func:`run_sweep` runs many, in parallel worker processes of the standard library
 (``concurrent.futures``), writing each result atomically as soon as it is done so a killed
 sweep continues where it stopped.
@@ -27,13 +27,14 @@ from typing import Any
 
 import numpy as np
 
-from assistron.users.simulated import UserProfile
+from assistron.errors import ConfigError
+from assistron.interfaces import Mode
+from assistron.loop import LoopConfig
+from assistron.methods import SCENE_METHODS, get_method
+from assistron.system import Models, System, SystemConfig, build_system
+from assistron.users.profiles import UserProfile
 
 TIME_LIMIT_S = 420.0  # the paper's 7-minute cut
-PACKAGE = Path(__file__).resolve().parents[1]
-DEFAULT_POLICY = PACKAGE / "policies" / "checkpoints" / "embedded.pt"
-DEFAULT_DETECTOR = PACKAGE / "detector" / "weights" / "dual_96.pt"
-SCENE_METHODS = ("direct", "vla", "assistron")
 
 
 @dataclass(frozen=True)
@@ -49,10 +50,13 @@ class EpisodeSpec:
     initial_prompt: str = ""
     sigma_u_var: float | None = None  # None: LoopConfig's default Sigma_u
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "method", get_method(self.method).name)
+
     @property
     def key(self) -> str:
         """File-name key, unique within a sweep."""
-        tag = f"{self.method}-{self.blending}" if self.method == "assist_only" else self.method
+        tag = f"{self.method}-{self.blending}" if get_method(self.method).assist_only else self.method
         return f"{tag}__{self.user.name}__seed{self.seed}"
 
 
@@ -84,123 +88,46 @@ class EpisodeResult:
         return asdict(self)
 
 
-@dataclass(frozen=True)
-class Models:
-    """Paths of the trained models an experiment uses (None: the method does not need one)."""
-
-    policy: Path | None = None
-    detector: Path | None = None
-
-    @classmethod
-    def resolve(cls, policy: Path | None = None, detector: Path | None = None) -> Models:
-        """Explicit paths, else the shipped defaults (``None`` where none is shipped)."""
-
-        def pick(given: Path | None, default: Path, what: str, hint: str) -> Path | None:
-            if given is not None:
-                if not Path(given).is_file():
-                    raise FileNotFoundError(f"{what} {given} not found; {hint}")
-                return Path(given)
-            return default if default.is_file() else None
-
-        return cls(
-            pick(policy, DEFAULT_POLICY, "policy checkpoint", "train one with "
-                 "`assistron policy train`"),
-            pick(detector, DEFAULT_DETECTOR, "detector weights", "train them with "
-                 "`assistron detector train`"),
-        )  # fmt: skip
+def system_config(spec: EpisodeSpec, models: Models, keep_chunks: bool = False) -> SystemConfig:
+    """The system an episode runs: cameras only where a model needs them, the detector only
+    when it can change the mode (``detector_every_step=False``)."""
+    method = get_method(spec.method)
+    sigma = {} if spec.sigma_u_var is None else {"sigma_u_var": float(spec.sigma_u_var)}
+    loop = LoopConfig(
+        method=method.name, blending=spec.blending, seed=spec.seed, detector_every_step=False,
+        **sigma,
+    )  # fmt: skip
+    config = SystemConfig(loop=loop, models=models, time_limit_s=spec.time_limit_s,
+                          prompt=spec.initial_prompt)  # fmt: skip
+    if config.needs_policy and method.assist_only and not spec.initial_prompt:
+        raise ConfigError("the assist-only ablation needs an initial prompt for the VLA")
+    return config
 
 
-_CACHE: dict[tuple[str, str], Any] = {}
-
-
-def _load_policy(path: Path):
-    key = ("policy", str(path))
-    if key not in _CACHE:
-        from assistron.policies.embedded.policy import EmbeddedPolicy
-
-        _CACHE[key] = EmbeddedPolicy.load(path).eval_mode()
-    return _CACHE[key]
-
-
-def _load_detector(path: Path):
-    key = ("detector", str(path))
-    if key not in _CACHE:
-        from assistron.detector.model import InteractionDetector
-
-        _CACHE[key] = InteractionDetector.load(path)
-    return _CACHE[key]
-
-
-def build_loop(spec: EpisodeSpec, models: Models, keep_chunks: bool = False):
-    """The env, simulated user and loop for ``spec`` (cameras only where a model needs them)."""
-    from assistron.loop import LoopConfig, SharedAutonomyLoop
-    from assistron.sim import scene as S
-    from assistron.sim.env import EnvConfig, SceneRecoveryEnv
-    from assistron.teleop.ik import IKConfig, TwistIK
+def build_episode(spec: EpisodeSpec, models: Models, keep_chunks: bool = False) -> System:
+    """The env, simulated user and loop for ``spec`` (see :func:`system_config`)."""
     from assistron.users.simulated import SimulatedUser
 
-    method = spec.method
-    if method not in (*SCENE_METHODS, "assist_only"):
-        raise ValueError(
-            f"unknown method {method!r}; choose from {(*SCENE_METHODS, 'assist_only')}"
+    def user(env: Any) -> SimulatedUser:
+        return SimulatedUser(
+            env, spec.user, method=spec.method, subtasks=spec.subtasks or None, seed=spec.seed
         )
-    needs_policy = method in ("vla", "assistron") or (
-        method == "assist_only" and spec.blending != "direct"
-    )
-    if needs_policy and method == "assist_only" and not spec.initial_prompt:
-        raise ValueError("the assist-only ablation needs an initial prompt for the VLA")
-    needs_detector = method == "assistron"
-    if needs_policy and models.policy is None:
-        raise ValueError(
-            f"method {method!r} needs a policy checkpoint: pass --policy PATH "
-            "(train one with `assistron policy train`)"
-        )
-    if needs_detector and models.detector is None:
-        raise ValueError(
-            "method 'assistron' needs an interaction detector: pass --detector PATH "
-            "(train one with `assistron detector train`)"
-        )
-    policy = _load_policy(models.policy) if needs_policy else None
-    detector = _load_detector(models.detector) if needs_detector else None
-    cams = needs_policy or needs_detector
-    env = SceneRecoveryEnv(
-        EnvConfig(render_exterior=cams, render_wrist=cams, max_episode_seconds=spec.time_limit_s)
-    )
-    ik = TwistIK(env.model, S.ARM_JOINTS, IKConfig(site=S.TCP_SITE), method="dls")
-    user_method = "assist_only" if method == "assist_only" else method
-    user = SimulatedUser(
-        env, spec.user, method=user_method, subtasks=spec.subtasks or None, seed=spec.seed
-    )
-    loop_method = "assistron" if method == "assist_only" else method
-    sigma = {} if spec.sigma_u_var is None else {"sigma_u_var": float(spec.sigma_u_var)}
-    config = LoopConfig(
-        method=loop_method,
-        blending=spec.blending,
-        assist_only=method == "assist_only",
-        seed=spec.seed,
-        detector_every_step=False,
-        **sigma,
-    )
-    normalizer = policy.processor.action_stats if policy is not None else None
-    loop = SharedAutonomyLoop(
-        env, policy, detector, user, ik, normalizer=normalizer, config=config,
-        prompt=spec.initial_prompt,
-    )  # fmt: skip
-    loop.keep_chunks = keep_chunks
-    return env, user, loop
+
+    system = build_system(system_config(spec, models), user)
+    system.loop.keep_chunks = keep_chunks
+    return system
 
 
 def run_episode(spec: EpisodeSpec, models: Models, keep_chunks: bool = False) -> EpisodeResult:
     """Run one episode to success, the user giving up, or the time limit.
 
-    The env (and its offscreen GL renderers) is closed explicitly at the end: a worker that ran
-    several episodes and left renderers to the garbage collector crashed in libc.
+    The env (and its offscreen GL renderers) is closed explicitly at the end.
     """
-    env, user, loop = build_loop(spec, models, keep_chunks)
+    system = build_episode(spec, models, keep_chunks)
     try:
-        return _run_loop(spec, env, user, loop)
+        return _run_loop(spec, system.env, system.user, system.loop)
     finally:
-        env.close()
+        system.close()
 
 
 def _run_loop(spec: EpisodeSpec, env: Any, user: Any, loop: Any) -> EpisodeResult:
@@ -219,16 +146,17 @@ def _run_loop(spec: EpisodeSpec, env: Any, user: Any, loop: Any) -> EpisodeResul
         tcp = env.data.site_xpos[site]
         path += float(np.linalg.norm(tcp - last_tcp))
         last_tcp = tcp.copy()
-        modes[rec.mode] = modes.get(rec.mode, 0) + 1
-        if rec.mode == "voice":
+        mode = rec.mode.value
+        modes[mode] = modes.get(mode, 0) + 1
+        if rec.mode is Mode.VOICE:
             voice += 1
         elif rec.i_user:
             joystick += 1
         if len(timeline["t"]) < 20000:
             timeline["t"].append(round(rec.t, 3))
-            timeline["mode"].append(rec.mode)
+            timeline["mode"].append(mode)
             timeline["prompt"].append(rec.prompt)
-            timeline["p_it"].append(None if np.isnan(rec.p_it) else round(rec.p_it, 3))
+            timeline["p_it"].append(None if rec.p_it is None else round(rec.p_it, 3))
         success = loop.info.get("success", {})
         if targets and all(success.get(k, False) for k in targets):
             completion = rec.t + loop.dt
@@ -399,7 +327,7 @@ def specs_for(
     initial_prompt: str = "",
     sigma_u_var: float | None = None,
 ) -> list[EpisodeSpec]:
-    """The cross product methods x users (x blendings for ``assist_only``) x repeats.
+    """The cross product methods x users (x blendings for assist-only methods) x repeats.
 
     User ``i`` sees scene seed ``seed + i`` (its repeats ``seed + i + 1000 r``), the same
     scene under every method, as the paper's participants saw the same table.
@@ -409,7 +337,7 @@ def specs_for(
         for i, user in enumerate(users):
             s = seed + i + 1000 * r
             for method in methods:
-                for b in blendings if method == "assist_only" else ("posterior",):
+                for b in blendings if get_method(method).assist_only else ("posterior",):
                     spec = EpisodeSpec(
                         method, user, s, subtasks, b, time_limit_s, initial_prompt, sigma_u_var
                     )

@@ -191,8 +191,3 @@ def report(results: Sequence[dict[str, Any]], out_dir: Path, title: str | None =
     (out_dir / "scene_recovery.md").write_text(md)
     write_json_atomic(out_dir / "scene_recovery.json", {"summary": summary, "figures": figs})
     return {"summary": summary, "markdown": md, "figures": figs}
-
-
-def load_summary(path: Path) -> dict[str, Any]:
-    """Read a ``scene_recovery.json`` written by :func:`report`."""
-    return json.loads(Path(path).read_text())["summary"]

@@ -100,7 +100,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tr.add_argument(
         "--paraphrases",
         action="store_true",
-        help="augment prompts with assistron.policies.prompts.TRAIN_PARAPHRASES",
+        help="augment prompts with each sub-task's train_phrases (assistron.sim.subtasks)",
     )
     tr.add_argument(
         "--init-from",
@@ -217,18 +217,16 @@ def _eval(args: argparse.Namespace) -> int:
 
     from assistron.policies.embedded.policy import EmbeddedPolicy
     from assistron.policies.evaluate import EvalConfig, evaluate_policy, write_report
-    from assistron.sim import tasks as T
+    from assistron.sim import subtasks as ST
 
     torch.set_num_threads(args.threads)
     policy = EmbeddedPolicy.load(args.checkpoint)
     subtasks = args.subtasks
     if subtasks is None:
-        by_prompt = {v: k for k, v in T.PROMPTS.items()}
-        trained = [by_prompt[t] for t in policy.metadata.get("tasks", []) if t in by_prompt]
-        subtasks = [s for s in T.SUBTASKS if s in trained] or list(T.SUBTASKS)
-    unknown = [s for s in subtasks if s not in T.SUBTASKS]
-    if unknown:
-        raise ValueError(f"unknown sub-tasks {unknown}; choose from {', '.join(T.SUBTASKS)}")
+        trained = {ST.by_prompt(t) for t in policy.metadata.get("tasks", [])} - {None}
+        subtasks = [s.name for s in trained] or list(ST.subtask_names())
+        subtasks = [s for s in ST.subtask_names() if s in subtasks]
+    ST.check_names(subtasks)
     cfg = EvalConfig(
         seeds=args.seeds,
         subtasks=tuple(subtasks),

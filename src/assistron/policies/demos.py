@@ -50,15 +50,12 @@ def record_expert_demos(
     from tqdm import tqdm
 
     import assistron.sim  # registers the env id
-    from assistron.sim import tasks as T
+    from assistron.sim import subtasks as ST
     from assistron.sim.env import EnvConfig
     from assistron.sim.expert import Expert, ObjectAbsent
     from assistron.sim.recording import EpisodeWriter, default_features
 
-    names = tuple(subtasks) if subtasks is not None else T.SUBTASKS
-    unknown = [n for n in names if n not in T.SUBTASKS]
-    if unknown:
-        raise ValueError(f"unknown sub-task(s) {unknown}; choose from {', '.join(T.SUBTASKS)}")
+    names = ST.check_names(subtasks) if subtasks is not None else ST.subtask_names()
     if dart_noise < 0 or not np.isfinite(dart_noise):
         raise ValueError(f"dart_noise must be a finite value >= 0 rad/s, got {dart_noise}")
     scenes_for = scene_distribution(randomization)
@@ -77,7 +74,7 @@ def record_expert_demos(
             stop = False
             for name in names:
                 try:
-                    for step in getattr(expert, name)():
+                    for step in ST.get_subtask(name).routine(expert, name):
                         writer.add_frame(_frame(obs, step.action))
                         executed = step.action
                         if dart_noise > 0:
@@ -93,7 +90,7 @@ def record_expert_demos(
                     continue
                 if info["success"].get(name, False) and writer.num_buffered_frames > 0:
                     writer.save_episode(
-                        T.PROMPTS[name],
+                        ST.get_subtask(name).prompt,
                         extras={"seed": int(seed), "subtask": name, "scenes": kind,
                                 "dart_noise": float(dart_noise)},
                     )

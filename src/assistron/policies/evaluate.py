@@ -157,15 +157,6 @@ def with_images(env: Any, obs: dict[str, Any]) -> dict[str, Any]:
     )
 
 
-def _object_point(env: Any, subtask: str) -> np.ndarray:
-    from assistron.sim import tasks as T
-
-    m, d = env.model, env.data
-    if subtask == "open_drawer":
-        return d.site_xpos[m.site("handle").id].copy()
-    return d.xpos[m.body(T.SUBTASK_OBJECT[subtask]).id].copy()
-
-
 def _tcp(env: Any) -> np.ndarray:
     from assistron.sim import scene as S
 
@@ -189,10 +180,11 @@ def run_subtask(
     (the demonstrations end with a retreat; the sequence protocol lets the policy finish it
     before the next prompt). Success is the predicate at the end.
     """
-    from assistron.sim import tasks as T
+    from assistron.sim.subtasks import get_subtask
 
-    prompt = prompt or T.PROMPTS[subtask]
-    target = T.SUBTASK_OBJECT[subtask]
+    spec = get_subtask(subtask)
+    prompt = prompt or spec.prompt
+    target = spec.object
     controller.reset()
     min_dist, grasped, touched, steps, reason, done = np.inf, False, False, 0, None, False
     info: dict[str, Any] = {"success": {subtask: False}}
@@ -203,7 +195,7 @@ def run_subtask(
         action = controller.act(obs, prompt)
         obs, _, term, trunc, info = env.step(action)
         steps += 1
-        min_dist = min(min_dist, float(np.linalg.norm(_tcp(env) - _object_point(env, subtask))))
+        min_dist = min(min_dist, float(np.linalg.norm(_tcp(env) - spec.reach_point(env.model, env.data))))
         if any(target in c for c in info["finger_contacts"]):
             touched = True
             grasped = grasped or bool(action[7] > 0.5)
@@ -240,11 +232,12 @@ def _expert_prefix(
 ) -> tuple[dict[str, Any], bool]:
     """Run the scripted expert on ``subtasks`` (evaluation set-up); returns (obs, all solved)."""
     from assistron.sim.expert import Expert
+    from assistron.sim.subtasks import get_subtask
 
     expert = Expert(env)
     info: dict[str, Any] = {"success": {}}
     for name in subtasks:
-        for step in getattr(expert, name)():
+        for step in get_subtask(name).routine(expert, name):
             obs, _, term, trunc, info = env.step(step.action)
             if term or trunc:
                 return obs, False
@@ -264,11 +257,11 @@ def evaluate_policy(
     from tqdm import tqdm
 
     import assistron.sim
-    from assistron.sim import tasks as T
+    from assistron.sim import subtasks as ST
 
     cfg = config or EvalConfig()
-    names = tuple(cfg.subtasks) if cfg.subtasks is not None else T.SUBTASKS
-    order = T.SUBTASKS
+    order = ST.subtask_names()
+    names = ST.check_names(cfg.subtasks) if cfg.subtasks is not None else order
     if env_factory is None:
         from assistron.sim.env import EnvConfig
 
@@ -283,12 +276,10 @@ def evaluate_policy(
     outcomes: dict[str, list[SubtaskOutcome]] = {n: [] for n in names}
 
     def prompt_for(subtask: str, seed: int) -> str:
+        spec = ST.get_subtask(subtask)
         if not cfg.paraphrases:
-            return T.PROMPTS[subtask]
-        from assistron.users.simulated import PARAPHRASES
-
-        options = PARAPHRASES.get(subtask) or (T.PROMPTS[subtask],)
-        return options[seed % len(options)]
+            return spec.prompt
+        return spec.user_phrases[seed % len(spec.user_phrases)]
 
     if cfg.per_subtask:
         jobs = [(s, n) for s in cfg.seeds for n in names]
@@ -332,8 +323,8 @@ def evaluate_policy(
                 completed[name] += int(o.success)
                 if done:
                     break
-            final = T.evaluate(env.model, env.data, env.config.tasks)
-            partial.append(T.partial_success(final))
+            final = ST.evaluate(env.model, env.data, env.config.tasks)
+            partial.append(ST.partial_success(final))
         n = len(cfg.seeds)
         report.sequence = {
             "seeds": n,
@@ -345,9 +336,9 @@ def evaluate_policy(
     report.meta = {
         "seeds": [int(s) for s in cfg.seeds],
         "subtasks": list(names),
-        "prompts": "simulated users' paraphrases (assistron.users.simulated.PARAPHRASES, seed % 4)"
+        "prompts": "simulated users' own words (SubTask.user_phrases, seed % 4)"
         if cfg.paraphrases
-        else {n: T.PROMPTS[n] for n in names},
+        else {n: ST.get_subtask(n).prompt for n in names},
         "config": {
             k: (list(v) if isinstance(v, (range, tuple)) else v) for k, v in asdict(cfg).items()
         },

@@ -45,7 +45,7 @@ class TrainConfig:
     seed: int = 0
     num_threads: int = 2
     max_minutes: float | None = None  # wall-clock budget of this call: save and stop when spent
-    paraphrases: bool = False  # augment prompts with policies.prompts.TRAIN_PARAPHRASES
+    paraphrases: bool = False  # augment prompts with each SubTask.train_phrases
     init_from: str | None = None  # fine-tune: start from this checkpoint's weights and stats
 
 
@@ -155,7 +155,9 @@ def train(
     embed = text_embed or policy.embed_prompts
 
     train_eps, val_eps = split_episodes(list(episodes), tcfg.val_fraction, tcfg.seed)
-    from assistron.policies.prompts import TRAIN_PARAPHRASES
+    from assistron.sim.subtasks import get_subtask, subtask_names
+
+    train_phrases = {get_subtask(n).prompt: get_subtask(n).train_phrases for n in subtask_names()}
 
     keep_stats = state is not None or tcfg.init_from is not None
     train_data = ChunkDataset(
@@ -163,7 +165,7 @@ def train(
         cfg,
         embed,
         processor=policy.processor if keep_stats else None,
-        paraphrases=TRAIN_PARAPHRASES if tcfg.paraphrases else None,
+        paraphrases=train_phrases if tcfg.paraphrases else None,
     )
     policy.processor = train_data.processor
     policy.metadata.update(

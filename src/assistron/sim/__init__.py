@@ -6,9 +6,11 @@ and registers the Gymnasium id ``assistron/SceneRecovery-v0``.
 Modules:
     ``scene``          MJCF of the table: Franka (gymnasium-robotics), drawer, box, cups, objects
     ``env``            :class:`~assistron.sim.env.SceneRecoveryEnv` / ``EnvConfig`` (Gymnasium API)
-    ``tasks``          the five sub-task predicates, prompts, partial success, finger contacts
+    ``subtasks``       the sub-task registry: prompt, phrases, object, predicate, expert routine
+    ``tasks``          the sub-tasks' geometric predicates, finger contacts
     ``randomization``  seeded initial scenes, the goal scene, domain-randomization knobs
     ``expert``         privileged scripted expert (differential IK at the ``tcp`` site)
+    ``gl``             load order of triton and offscreen OpenGL (a segfault otherwise)
     ``recording``      LeRobot-v3-style episode writer/reader
     ``cli``            ``assistron sim render | expert | eval-expert``
 """

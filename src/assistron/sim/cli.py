@@ -46,15 +46,14 @@ def register(subparsers) -> None:
 
 
 def _parse_subtasks(text: str) -> tuple[str, ...]:
-    from assistron.sim.tasks import SUBTASKS
+    from assistron.sim.subtasks import check_names, subtask_names
 
     if text == "all":
-        return SUBTASKS
+        return subtask_names()
     names = tuple(s.strip() for s in text.split(",") if s.strip())
-    bad = [n for n in names if n not in SUBTASKS]
-    if bad or not names:
-        raise ValueError(f"unknown sub-task(s) {bad or text!r}; use 'all' or any of {SUBTASKS}")
-    return names
+    if not names:
+        raise ValueError(f"no sub-task in {text!r}; use 'all' or any of {subtask_names()}")
+    return check_names(names)
 
 
 def _randomization(dr: bool):
@@ -98,7 +97,7 @@ def _expert(args: argparse.Namespace) -> int:
     from assistron.sim import recording as R
     from assistron.sim.env import EnvConfig, SceneRecoveryEnv
     from assistron.sim.expert import PerturbConfig, perturbed, solve
-    from assistron.sim.tasks import PROMPTS
+    from assistron.sim.subtasks import get_subtask
 
     if args.episodes < 1:
         raise ValueError("--episodes must be >= 1")
@@ -140,7 +139,7 @@ def _expert(args: argparse.Namespace) -> int:
                 break
         ok = bool(info["success"][subtask])
         if writer.num_buffered_frames and (ok or args.keep_failures):
-            writer.save_episode(task=PROMPTS[subtask],
+            writer.save_episode(task=get_subtask(subtask).prompt,
                                 extras={"seed": seed, "subtask": subtask, "success": ok})
             saved = 1
         else:

@@ -28,7 +28,9 @@ import numpy as np
 from gymnasium import spaces
 
 from assistron.sim import scene as S
+from assistron.sim import subtasks as ST
 from assistron.sim import tasks as T
+from assistron.sim.gl import before_gl_context
 from assistron.sim.randomization import Layout, RandomizationConfig, goal_layout, sample_layout
 
 OBJECT_POSE_NAMES: tuple[str, ...] = (*S.OBJECT_NAMES, "drawer_handle")
@@ -70,8 +72,9 @@ class SceneRecoveryEnv(gym.Env):
         self._arm_vadr = np.array([m.jnt_dofadr[m.joint(j).id] for j in S.ARM_JOINTS])
         self._finger_qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in S.FINGER_JOINTS])
         self._drawer_qadr = int(m.jnt_qposadr[m.joint(S.DRAWER_JOINT).id])
-        self._q_low = m.jnt_range[[m.joint(j).id for j in S.ARM_JOINTS], 0].copy()
-        self._q_high = m.jnt_range[[m.joint(j).id for j in S.ARM_JOINTS], 1].copy()
+        #: arm joint position limits (rad) of the model, lower and upper
+        self.q_low = m.jnt_range[[m.joint(j).id for j in S.ARM_JOINTS], 0].copy()
+        self.q_high = m.jnt_range[[m.joint(j).id for j in S.ARM_JOINTS], 1].copy()
         self._v_max = S.JOINT_VELOCITY_LIMITS.copy()
         self._free_qadr = {
             n: int(m.jnt_qposadr[m.joint(f"{n}_free").id])
@@ -90,7 +93,7 @@ class SceneRecoveryEnv(gym.Env):
             "exterior_image": img,
             "wrist_image": img,
             "joint_position": spaces.Box(
-                self._q_low.astype(np.float32), self._q_high.astype(np.float32), dtype=np.float32
+                self.q_low.astype(np.float32), self.q_high.astype(np.float32), dtype=np.float32
             ),
             "gripper_position": spaces.Box(0.0, 1.0, (1,), np.float32),
             "object_poses": spaces.Box(-np.inf, np.inf, (len(OBJECT_POSE_NAMES), 7), np.float32),
@@ -100,7 +103,7 @@ class SceneRecoveryEnv(gym.Env):
         self.action_space = spaces.Box(low, high, dtype=np.float32)
         self.layout: Layout | None = None
         self._steps = 0
-        self._success = dict.fromkeys(T.SUBTASKS, False)
+        self._success = dict.fromkeys(ST.subtask_names(), False)
         self._gripper_closed = False
         self._contacts: tuple[str, ...] = ()
         if self.config.seed is not None:
@@ -119,7 +122,7 @@ class SceneRecoveryEnv(gym.Env):
             d.qpos[a : a + 3] = pos
             d.qpos[a + 3 : a + 7] = np.asarray(quat) / np.linalg.norm(quat)
         d.qpos[self._drawer_qadr] = layout.drawer_opening
-        q = np.clip(layout.arm_qpos, self._q_low + 1e-3, self._q_high - 1e-3)
+        q = np.clip(layout.arm_qpos, self.q_low + 1e-3, self.q_high - 1e-3)
         d.qpos[self._arm_qadr] = q
         d.act[:7] = q  # intvelocity actuators integrate from the current joint angles
         d.qpos[self._finger_qadr] = S.FINGER_TRAVEL * (1.0 - layout.gripper)
@@ -151,7 +154,7 @@ class SceneRecoveryEnv(gym.Env):
             layout = sample_layout(seed, self.config.randomization, self.config.scene)
         self.apply_layout(layout)
         self._steps = 0
-        self._success = T.evaluate(self.model, self.data, self.config.tasks)
+        self._success = ST.evaluate(self.model, self.data, self.config.tasks)
         self._gripper_closed = layout.gripper > 0.5
         self._contacts = T.finger_contacts(self.model, self.data)
         return self._obs(), self._info(None, (), (), None)
@@ -175,7 +178,7 @@ class SceneRecoveryEnv(gym.Env):
         q = d.qpos[self._arm_qadr]
         v = np.clip(a[:7], -self._v_max, self._v_max)
         # Joint position limits: never command a velocity that leaves the range in one period.
-        v = np.clip(v, (self._q_low - q) / self.control_dt, (self._q_high - q) / self.control_dt)
+        v = np.clip(v, (self.q_low - q) / self.control_dt, (self.q_high - q) / self.control_dt)
         g = float(np.clip(a[7], 0.0, 1.0))
         d.ctrl[:7] = v
         d.ctrl[7:9] = g
@@ -195,7 +198,7 @@ class SceneRecoveryEnv(gym.Env):
             mujoco.mj_setState(m, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)
             mujoco.mj_forward(m, d)
         prev = sum(self._success.values())
-        self._success = T.evaluate(m, d, self.config.tasks)
+        self._success = ST.evaluate(m, d, self.config.tasks)
         reward = 0.2 * (sum(self._success.values()) - prev)
         closed = g > 0.5
         grip_event = None
@@ -220,6 +223,7 @@ class SceneRecoveryEnv(gym.Env):
 
     # --------------------------------------------------------------------------- observation
     def _renderer_for(self, size: tuple[int, int]) -> mujoco.Renderer:
+        before_gl_context()
         if size == (self.config.image_size, self.config.image_size):
             if self._renderer is None:
                 self._renderer = mujoco.Renderer(self.model, *size)
@@ -275,7 +279,7 @@ class SceneRecoveryEnv(gym.Env):
     def _info(self, grip_event, started, ended, reason) -> dict[str, Any]:
         return {
             "success": dict(self._success),
-            "partial_success": T.partial_success(self._success),
+            "partial_success": ST.partial_success(self._success),
             "gripper_event": grip_event,
             "finger_contacts": self._contacts,
             "contact_started": tuple(started),

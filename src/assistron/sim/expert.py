@@ -24,8 +24,18 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from assistron.kinematics import (
+    axis_angle,
+    dls,
+    joint_dofs,
+    rotation_error,
+    site_jacobian,
+    top_down,
+    up_by,
+    yaw_of_quat,
+)
 from assistron.sim import scene as S
-from assistron.sim import tasks as T
+from assistron.sim.subtasks import get_subtask, subtask_names
 
 INTERACTION_PHASES = frozenset({"descend", "grasp", "insert", "release", "pull"})
 
@@ -67,53 +77,6 @@ class ExpertStep:
     interaction: bool
 
 
-def _rot_z(yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-#: Top-down TCP orientation: tcp x = world x, tcp y (finger travel) = -world y, approach = -z.
-R_DOWN = np.diag([1.0, -1.0, -1.0])
-
-
-def top_down(yaw: float) -> np.ndarray:
-    """Top-down grasp orientation with the finger-travel axis rotated by ``yaw``."""
-    return _rot_z(yaw) @ R_DOWN
-
-
-def _wrap_half_turn(yaw: float) -> float:
-    """Equivalent grasp yaw (mod pi) closest to 0: parallel-jaw grasps are symmetric."""
-    return (yaw + math.pi / 2) % math.pi - math.pi / 2
-
-
-def _up_by(dz: float) -> np.ndarray:
-    """World offset of ``dz`` metres upward."""
-    return np.array([0.0, 0.0, dz])
-
-
-def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rotation matrix of ``angle`` about unit ``axis`` (Rodrigues)."""
-    a = np.asarray(axis, float) / np.linalg.norm(axis)
-    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * (k @ k)
-
-
-def _yaw_of(quat: np.ndarray) -> float:
-    w, x, y, z = quat
-    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-
-
-def _rot_err(target: np.ndarray, current: np.ndarray) -> np.ndarray:
-    """Rotation vector (world frame) taking ``current`` to ``target``."""
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, (target @ current.T).ravel())
-    if q[0] < 0:
-        q = -q
-    angle = 2 * math.atan2(np.linalg.norm(q[1:]), q[0])
-    n = np.linalg.norm(q[1:])
-    return np.zeros(3) if n < 1e-9 else q[1:] / n * angle
-
-
 class DiffIK:
     """Damped least-squares differential IK at the ``tcp`` site."""
 
@@ -121,10 +84,8 @@ class DiffIK:
         self.env, self.cfg = env, cfg
         m = env.model
         self.site = m.site(S.TCP_SITE).id
-        self.dofs = np.array([m.jnt_dofadr[m.joint(j).id] for j in S.ARM_JOINTS])
+        self.dofs = joint_dofs(m, S.ARM_JOINTS)
         self.qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in S.ARM_JOINTS])
-        self._jp = np.zeros((3, m.nv))
-        self._jr = np.zeros((3, m.nv))
         self.posture = S.HOME_QPOS.copy()  # null-space reference
         self._scratch = mujoco.MjData(m)
 
@@ -137,20 +98,32 @@ class DiffIK:
 
         m, sd = self.env.model, self._scratch
         sd.qpos[:] = self.env.data.qpos
-        lo = self.env._q_low + 0.5 * self.cfg.limit_margin
-        hi = self.env._q_high - 0.5 * self.cfg.limit_margin
+        lo = self.env.q_low + 0.5 * self.cfg.limit_margin
+        hi = self.env.q_high - 0.5 * self.cfg.limit_margin
 
         def residual(q):
             sd.qpos[self.qadr] = q
             mujoco.mj_kinematics(m, sd)
             r = sd.site_xmat[self.site].reshape(3, 3)
             return np.concatenate([
-                sd.site_xpos[self.site] - p_target, 0.2 * _rot_err(r_target, r),
+                sd.site_xpos[self.site] - p_target, 0.2 * rotation_error(r_target, r),
                 0.01 * (q - seed),
             ])
 
         res = least_squares(residual, np.clip(seed, lo, hi), bounds=(lo, hi), max_nfev=200)
         return res.x, float(np.max(np.abs(res.fun[:6])))
+
+    def jacobian(self) -> np.ndarray:
+        """(6, 7) world-aligned TCP Jacobian at the env's current state."""
+        return site_jacobian(self.env.model, self.env.data, self.site, self.dofs)
+
+    def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """TCP position and orientation at arm configuration ``q`` (the env is untouched)."""
+        m, sd = self.env.model, self._scratch
+        sd.qpos[:] = self.env.data.qpos
+        sd.qpos[self.qadr] = q
+        mujoco.mj_kinematics(m, sd)
+        return sd.site_xpos[self.site].copy(), sd.site_xmat[self.site].reshape(3, 3)
 
     def tcp(self) -> tuple[np.ndarray, np.ndarray]:
         d = self.env.data
@@ -158,10 +131,10 @@ class DiffIK:
 
     def velocity(self, p_target: np.ndarray, r_target: np.ndarray, speed: float) -> tuple:
         """Joint velocities toward the target pose; also returns (pos error, rot error)."""
-        m, d, c = self.env.model, self.env.data, self.cfg
+        d, c = self.env.data, self.cfg
         p, r = self.tcp()
         ep = p_target - p
-        er = _rot_err(r_target, r)
+        er = rotation_error(r_target, r)
         v = c.pos_gain * ep
         nv = np.linalg.norm(v)
         if nv > speed:
@@ -170,13 +143,11 @@ class DiffIK:
         nw = np.linalg.norm(w)
         if nw > c.max_rot_speed:
             w *= c.max_rot_speed / nw
-        mujoco.mj_jacSite(m, d, self._jp, self._jr, self.site)
-        jac = np.vstack([self._jp[:, self.dofs], self._jr[:, self.dofs]])
-        jjt = jac @ jac.T + (c.damping**2) * np.eye(6)
-        dq = jac.T @ np.linalg.solve(jjt, np.concatenate([v, w]))
+        jac = self.jacobian()
+        dq = dls(jac, np.concatenate([v, w]), c.damping**2)
         q = d.qpos[self.qadr]
         null = np.eye(7) - np.linalg.pinv(jac) @ jac
-        lo, hi = self.env._q_low + c.limit_margin, self.env._q_high - c.limit_margin
+        lo, hi = self.env.q_low + c.limit_margin, self.env.q_high - c.limit_margin
         push = np.where(q < lo, lo - q, 0.0) + np.where(q > hi, hi - q, 0.0)
         dq += null @ (c.null_gain * (self.posture - q) + 4.0 * push)
         scale = np.max(np.abs(dq) / (0.9 * S.JOINT_VELOCITY_LIMITS))
@@ -265,14 +236,12 @@ class Expert:
     ) -> float:
         """First grasp yaw (in preference order) whose fingertips clear the other objects by
         ``good_enough`` metres; else the one with the most clearance."""
-        from assistron.sim.randomization import FOOTPRINT
-
-        pos, _ = self._pose(name)
+        pos, _ = self.pose(name)
         others = []
         for other in (*S.OBJECT_NAMES, *S.DISTRACTOR_NAMES):
-            p, _ = self._pose(other)
+            p, _ = self.pose(other)
             if other != name and p[2] > -0.1 and p[2] < 0.15:  # on the table, not in a cup
-                others.append((p[:2], FOOTPRINT[other]))
+                others.append((p[:2], S.FOOTPRINT[other]))
         best = None
         for yaw in candidates:
             closing = top_down(yaw)[:, 1][:2]
@@ -286,7 +255,7 @@ class Expert:
                 best = (clear, yaw)
         return best[1]
 
-    def _pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+    def pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         m, d = self.env.model, self.env.data
         bid = m.body(name).id
         return d.xpos[bid].copy(), d.xquat[bid].copy()
@@ -296,42 +265,22 @@ class Expert:
         target = np.array([p[0], p[1], self.cfg.carry_z if z is None else z])
         yield from self.move(subtask, phase, target, rot)
 
-    # --------------------------------------------------------------------- sub-tasks
-    def open_drawer(self, subtask: str = "open_drawer", opening: float = 0.16):
-        """Grasp the handle from above (fingers straddling the bar) and pull along the slide."""
-        m, d, c = self.env.model, self.env.data, self.cfg
-        hid = m.site("handle").id
-        rot = top_down(0.0)  # finger travel along world y, on either side of the vertical bar
-        handle = d.site_xpos[hid].copy()
-        self.gripper = 0.0
-        yield from self.move(subtask, "approach", handle + _up_by(c.hover), rot)
-        self.gripper = 0.0
-        yield from self.move(subtask, "descend", lambda: d.site_xpos[hid] + _up_by(0.005), rot,
-                             speed=c.slow_speed, tol=0.004)
-        yield from self.hold_gripper(subtask, "grasp", 1.0, rot)
-        start = d.site_xpos[hid].copy()
-        goal = start - np.array([opening - T.drawer_opening(m, d), 0.0, 0.0])
-        yield from self.move(subtask, "pull", goal, rot, speed=0.1, tol=0.008, timeout=150)
-        yield from self.hold_gripper(subtask, "release", 0.0, rot)
-        p, _ = self.ik.tcp()
-        yield from self.move(subtask, "retreat", p + np.array([-0.04, 0.0, 0.12]), rot)
-
     def pick(self, subtask: str, name: str, yaw: float, offset: np.ndarray | None = None):
         """Approach, descend, grasp and lift ``name`` with a top-down grasp of angle ``yaw``."""
         c = self.cfg
         yaw = self.best_yaw(yaw)
         self.grasp_yaw = yaw
         rot = top_down(yaw)
-        pos, _ = self._pose(name)
+        pos, _ = self.pose(name)
         if pos[2] < -0.1:  # absent from this scene (parked off the table): nothing to do
             raise ObjectAbsent(name)
         g = pos + (np.zeros(3) if offset is None else offset)
         g[2] = max(g[2], c.grasp_z_min)
         self.gripper = 0.0
-        yield from self.move(subtask, "approach", g + _up_by(c.hover), rot)
+        yield from self.move(subtask, "approach", g + up_by(c.hover), rot)
         yield from self.move(subtask, "descend", g, rot, speed=c.slow_speed, tol=0.004)
         yield from self.hold_gripper(subtask, "grasp", 1.0, rot)
-        yield from self.move(subtask, "lift", g + _up_by(c.carry_z - g[2]), rot, speed=0.15)
+        yield from self.move(subtask, "lift", g + up_by(c.carry_z - g[2]), rot, speed=0.15)
 
     def place(self, subtask: str, target: np.ndarray, rot: np.ndarray, release_z: float):
         """Transport above ``target``, lower to ``release_z``, release and retreat upward."""
@@ -342,32 +291,6 @@ class Expert:
                              speed=c.slow_speed, tol=0.005)
         yield from self.hold_gripper(subtask, "release", 0.0, rot)
         yield from self._up(subtask, "retreat", rot)
-
-    def grape_in_drawer(self, subtask: str = "grape_in_drawer"):
-        m, d = self.env.model, self.env.data
-        if T.drawer_opening(m, d) < 0.13:
-            yield from self.open_drawer(subtask)
-        # finger travel along x keeps the hand's width away from the (open) drawer's side wall;
-        # turn it where that brings a fingertip onto a neighbouring object
-        grape, _ = self._pose("grape")
-        cab = self._pose("cabinet")[0]
-        options = (math.pi / 2, math.pi / 3, 2 * math.pi / 3)
-        if abs(grape[1] - cab[1]) > S.CAB_WIDTH / 2 + 0.15:  # hand width clear of the drawer
-            options = (*options, 0.0)
-        yaw = self.clearest_yaw("grape", options)
-        yield from self.pick(subtask, "grape", yaw)
-        front = d.xpos[m.body("drawer").id]
-        cab = d.xpos[m.body("cabinet").id]
-        exposed = (front[0] + S.DRAWER_WALL, cab[0] - S.CAB_DEPTH / 2)  # open part of the drawer
-        target = np.array([0.5 * sum(exposed), cab[1], 0.0])
-        yield from self.place(subtask, target, top_down(self.grasp_yaw), release_z=0.09)
-
-    def avocado_in_box(self, subtask: str = "avocado_in_box"):
-        _, quat = self._pose("avocado")
-        yaw = _wrap_half_turn(_yaw_of(quat))  # close across the short (body y) axis
-        yield from self.pick(subtask, "avocado", yaw)
-        box = self._pose("box")[0]
-        yield from self.place(subtask, box, top_down(self.grasp_yaw), release_z=0.12)
 
     def insert_upright(
         self, subtask: str, name: str, cup: str, grip_offset: float, below: float,
@@ -380,12 +303,12 @@ class Expert:
         the approach axis points outward), then descend into the cup and release.
         """
         c = self.cfg
-        _, quat = self._pose(name)
-        psi = _yaw_of(quat)
+        _, quat = self.pose(name)
+        psi = yaw_of_quat(quat)
         axis = np.array([-math.sin(psi), math.cos(psi), 0.0])  # long axis (body y)
         yaw0 = self.best_yaw(psi + math.pi / 2)  # close across the long axis
         x0 = top_down(yaw0)[:, 0]
-        cup_pos = self._pose(cup)[0]
+        cup_pos = self.pose(cup)[0]
         u = np.array([cup_pos[0], cup_pos[1], 0.0])
         u /= np.linalg.norm(u)  # outward (away from the robot base) at the cup
         _, r_now = self.ik.tcp()
@@ -405,7 +328,7 @@ class Expert:
         r1 = top_down(yaw1)
         # pitch about the finger-travel axis, signed so that the approach axis tilts outward
         theta = c.upright_pitch * float(np.sign(np.cross(r1[:, 1], r1[:, 2]) @ u) or 1.0)
-        r_final = _axis_angle(r1[:, 1], theta) @ r1
+        r_final = axis_angle(r1[:, 1], theta) @ r1
         x_f = s_end * r_final[:, 0]  # object axis toward its short end (tilted up)
         yield from self.pick(subtask, name, yaw0, offset=sgn * grip_offset * axis)
         p, _ = self.ik.tcp()
@@ -436,20 +359,6 @@ class Expert:
             yield from self.move_joints(subtask, "retreat", q_goal, timeout=100)
         yield from self.move(subtask, "retreat", [pre[0] - 0.1, pre[1], 0.3], r1, timeout=150)
 
-    def marker_in_red_cup(self, subtask: str = "marker_in_red_cup"):
-        sc = self.env.config.scene
-        off = 0.035
-        half = sc.marker_half_length + sc.marker_radius
-        yield from self.insert_upright(subtask, "marker", "red_cup", off, below=half + off,
-                                       half_length=half)
-
-    def toothpaste_in_blue_cup(self, subtask: str = "toothpaste_in_blue_cup"):
-        sc = self.env.config.scene
-        off = 0.04
-        half = sc.toothpaste_half[0]
-        yield from self.insert_upright(subtask, "toothpaste", "blue_cup", off, below=half + off,
-                                       half_length=half)
-
     def home(self, subtask: str = "home"):
         """Return to a neutral pose above the table centre."""
         yield from self.move(subtask, "retreat", np.array([0.45, 0.0, 0.35]), top_down(0.0))
@@ -457,26 +366,23 @@ class Expert:
 
 def solve(env, subtask: str, cfg: ExpertConfig | None = None) -> Iterator[ExpertStep]:
     """Expert actions for one sub-task from the env's current state (step the env in between)."""
-    if subtask not in T.SUBTASKS:
-        raise ValueError(f"unknown sub-task {subtask!r}; choose one of {', '.join(T.SUBTASKS)}")
-    expert = Expert(env, cfg)
+    routine = get_subtask(subtask).routine  # unknown names raise ValueError listing the known
     try:
-        yield from getattr(expert, subtask)()
+        yield from routine(Expert(env, cfg), subtask)
     except ObjectAbsent:
         return  # no actions: the predicate stays False, as it would for a person
 
 
 def solve_all(
-    env, subtasks: tuple[str, ...] = T.SUBTASKS, cfg: ExpertConfig | None = None
+    env, subtasks: tuple[str, ...] | None = None, cfg: ExpertConfig | None = None
 ) -> Iterator[ExpertStep]:
     """The whole scene-recovery sequence (the paper's order), one sub-task after another."""
-    for name in subtasks:
-        if name not in T.SUBTASKS:
-            raise ValueError(f"unknown sub-task {name!r}; choose one of {', '.join(T.SUBTASKS)}")
+    names = subtask_names() if subtasks is None else tuple(subtasks)
+    routines = [(name, get_subtask(name).routine) for name in names]
     expert = Expert(env, cfg)
-    for name in subtasks:
+    for name, routine in routines:
         try:
-            yield from getattr(expert, name)()
+            yield from routine(expert, name)
         except ObjectAbsent:
             continue
 

@@ -22,12 +22,6 @@ DEFAULT_OBJECT_XY_YAW: dict[str, tuple[float, float, float]] = {
     "marker": (0.55, -0.02, 0.0),
     "toothpaste": (0.35, -0.01, 0.0),
 }
-#: Footprint radius of each object / fixture used for non-overlap sampling (metres).
-FOOTPRINT: dict[str, float] = {
-    "grape": 0.02, "avocado": 0.05, "marker": 0.07, "toothpaste": 0.08,
-    "distractor0": 0.04, "distractor1": 0.04, "distractor2": 0.04,
-    "cabinet": 0.21, "box": 0.13, "red_cup": 0.06, "blue_cup": 0.06,
-}
 #: Region (x range, y range) where objects may be put under domain randomization.
 DR_TABLE_REGION: tuple[tuple[float, float], tuple[float, float]] = ((0.32, 0.62), (-0.22, 0.22))
 
@@ -91,18 +85,6 @@ def yaw_quat(yaw: float) -> np.ndarray:
     return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
 
 
-def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of two (w, x, y, z) quaternions."""
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([
-        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-    ])
-
-
 def resting_height(name: str, sc: S.SceneConfig) -> float:
     """Height of an object's centre when it lies on the table."""
     return {
@@ -158,7 +140,7 @@ def sample_layout(
         base = np.array(sc.fixture_pos[name], float)
         xy = base + rng.uniform(-cfg.fixture_noise, cfg.fixture_noise, 2)
         fixture_xy[name] = (float(xy[0]), float(xy[1]))
-        placed.append((xy, FOOTPRINT[name]))
+        placed.append((xy, S.FOOTPRINT[name]))
     poses: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     present = []
     sweep = drawer_sweep(fixture_xy["cabinet"], sc.drawer_travel)
@@ -175,9 +157,9 @@ def sample_layout(
             else:
                 xy = np.array([x0, y0]) + rng.uniform(-cfg.position_noise, cfg.position_noise, 2)
             retry = cfg.shuffle_objects or cfg.resample_overlaps
-            if _free(xy, FOOTPRINT[name], placed, sweep) or not retry:
+            if _free(xy, S.FOOTPRINT[name], placed, sweep) or not retry:
                 break
-        placed.append((xy, FOOTPRINT[name]))
+        placed.append((xy, S.FOOTPRINT[name]))
         yaw = yaw0 + rng.uniform(-cfg.yaw_noise, cfg.yaw_noise)
         poses[name] = (np.array([xy[0], xy[1], resting_height(name, sc) + 0.001]), yaw_quat(yaw))
         present.append(name)
@@ -189,9 +171,9 @@ def sample_layout(
         (xa, xb), (ya, yb) = DR_TABLE_REGION
         for _ in range(200):
             xy = np.array([rng.uniform(xa, xb + 0.1), rng.uniform(ya - 0.1, yb + 0.1)])
-            if _free(xy, FOOTPRINT[name], placed, sweep):
+            if _free(xy, S.FOOTPRINT[name], placed, sweep):
                 break
-        placed.append((xy, FOOTPRINT[name]))
+        placed.append((xy, S.FOOTPRINT[name]))
         poses[name] = (
             np.array([xy[0], xy[1], resting_height(name, sc) + 0.001]),
             yaw_quat(rng.uniform(-math.pi, math.pi)),

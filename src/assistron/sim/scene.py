@@ -24,6 +24,13 @@ import numpy as np
 OBJECT_NAMES: tuple[str, ...] = ("grape", "avocado", "marker", "toothpaste")
 #: Names of the free distractor bodies (parked off the table unless domain randomization uses them).
 DISTRACTOR_NAMES: tuple[str, ...] = ("distractor0", "distractor1", "distractor2")
+#: Footprint radius (m) of each object and fixture on the table: for non-overlapping scene
+#: sampling (:mod:`assistron.sim.randomization`) and the expert's grasp clearance.
+FOOTPRINT: dict[str, float] = {
+    "grape": 0.02, "avocado": 0.05, "marker": 0.07, "toothpaste": 0.08,
+    "distractor0": 0.04, "distractor1": 0.04, "distractor2": 0.04,
+    "cabinet": 0.21, "box": 0.13, "red_cup": 0.06, "blue_cup": 0.06,
+}  # fmt: skip
 #: Fixed (welded) receptacles whose pose can still be randomized through ``model.body_pos``.
 FIXTURE_NAMES: tuple[str, ...] = ("cabinet", "box", "red_cup", "blue_cup")
 #: Arm joint names (7) in actuator order.

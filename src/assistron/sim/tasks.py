@@ -1,42 +1,17 @@
-"""The five scene-recovery sub-tasks (paper Sec. 5.1) as geometric predicates.
+"""Geometric success predicates of the scene-recovery sub-tasks (paper Sec. 5.1).
 
-Partial success is 20% per satisfied sub-task. Each predicate reads only the MuJoCo state, so it
-can be checked on a hand-placed scene as well as during an episode.
+Each predicate ``(model, data, cfg)`` reads only the MuJoCo state, so it can be checked on a
+hand-placed scene as well as during an episode. The sub-tasks themselves (prompt, object,
+expert routine, ...) are registered in :mod:`assistron.sim.subtasks`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from assistron.sim import scene as S
-
-SUBTASKS: tuple[str, ...] = (
-    "open_drawer",
-    "grape_in_drawer",
-    "avocado_in_box",
-    "marker_in_red_cup",
-    "toothpaste_in_blue_cup",
-)
-#: Canonical English prompt of each sub-task (the users' own words come from ``assistron.users``).
-PROMPTS: dict[str, str] = {
-    "open_drawer": "open the drawer",
-    "grape_in_drawer": "put the grape in the drawer",
-    "avocado_in_box": "put the avocado in the box",
-    "marker_in_red_cup": "put the marker pen in the red cup",
-    "toothpaste_in_blue_cup": "put the toothpaste in the blue cup",
-}
-#: Object manipulated by each sub-task (the drawer task manipulates the handle).
-SUBTASK_OBJECT: dict[str, str] = {
-    "open_drawer": "drawer",
-    "grape_in_drawer": "grape",
-    "avocado_in_box": "avocado",
-    "marker_in_red_cup": "marker",
-    "toothpaste_in_blue_cup": "toothpaste",
-}
-
 
 @dataclass(frozen=True)
 class TaskConfig:
@@ -112,25 +87,6 @@ def marker_in_red_cup(model, data, cfg: TaskConfig = TaskConfig()) -> bool:
 def toothpaste_in_blue_cup(model, data, cfg: TaskConfig = TaskConfig()) -> bool:
     """Toothpaste tube inserted in the blue cup."""
     return in_cup(model, data, "toothpaste", "blue_cup", cfg)
-
-
-PREDICATES: dict[str, Callable[..., bool]] = {
-    "open_drawer": open_drawer,
-    "grape_in_drawer": grape_in_drawer,
-    "avocado_in_box": avocado_in_box,
-    "marker_in_red_cup": marker_in_red_cup,
-    "toothpaste_in_blue_cup": toothpaste_in_blue_cup,
-}
-
-
-def evaluate(model, data, cfg: TaskConfig = TaskConfig()) -> dict[str, bool]:
-    """Success of every sub-task on the current state."""
-    return {name: bool(PREDICATES[name](model, data, cfg)) for name in SUBTASKS}
-
-
-def partial_success(success: dict[str, bool]) -> float:
-    """Paper's partial success: 0.2 per satisfied sub-task."""
-    return 0.2 * sum(bool(success[name]) for name in SUBTASKS)
 
 
 def finger_contacts(model, data) -> tuple[str, ...]:

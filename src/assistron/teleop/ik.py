@@ -31,6 +31,8 @@ import mink
 import mujoco
 import numpy as np
 
+from assistron.kinematics import dls, site_jacobian
+
 Method = Literal["mink", "dls"]
 _log = logging.getLogger(__name__)
 
@@ -65,18 +67,6 @@ class IKConfig:
             raise ValueError("dt must be positive")
         if not self.damping >= 0.0:
             raise ValueError("damping must be >= 0")
-
-
-def site_jacobian(
-    model: mujoco.MjModel, data: mujoco.MjData, site_id: int, dof_ids: np.ndarray
-) -> np.ndarray:
-    """World-aligned (6, n) site Jacobian ``[jacp; jacr]`` restricted to ``dof_ids``.
-
-    Needs ``mj_kinematics`` and ``mj_comPos`` to have run on ``data``.
-    """
-    jac = np.zeros((6, model.nv))
-    mujoco.mj_jacSite(model, data, jac[:3], jac[3:], site_id)
-    return jac[:, dof_ids]
 
 
 class TwistIK:
@@ -214,9 +204,7 @@ class TwistIK:
         if self.config.frame == "tcp":
             r = self._data.site_xmat[self.site_id].reshape(3, 3)
             xi = np.concatenate([r @ xi[:3], r @ xi[3:]])
-        jjt = jac @ jac.T
-        jjt.flat[::7] += self.config.damping
-        qd = jac.T @ np.linalg.solve(jjt, xi)
+        qd = dls(jac, xi, self.config.damping)
         over = np.max(np.abs(qd) / self.velocity_limits)
         return qd / over if over > 1.0 else qd
 

@@ -32,7 +32,7 @@ _EXPORTS: dict[str, str] = {
     "resolve_asr_model": "models",
     "VoiceCommand": "pipeline",
     "VoicePipeline": "pipeline",
-    "SUBTASK_PROMPTS": "prompts",
+    "task_prompts": "prompts",
     "MatcherConfig": "prompts",
     "PromptMatch": "prompts",
     "PromptMatcher": "prompts",

@@ -23,14 +23,14 @@ from difflib import SequenceMatcher
 from functools import lru_cache
 from itertools import pairwise
 
-#: The five scene-recovery sub-tasks and their canonical VLA prompts (paper Sec. 5).
-SUBTASK_PROMPTS: dict[str, str] = {
-    "open_drawer": "open the drawer",
-    "grape_in_drawer": "put the grape in the drawer",
-    "avocado_in_box": "put the avocado in the box",
-    "marker_in_red_cup": "put the marker pen in the red cup",
-    "toothpaste_in_blue_cup": "put the toothpaste in the blue cup",
-}
+def task_prompts() -> dict[str, str]:
+    """The registered sub-tasks' canonical prompts (:mod:`assistron.sim.subtasks`): the
+    default vocabulary of matching. Read when a matcher is built, so a sub-task registered
+    later is known too."""
+    from assistron.sim.subtasks import prompts
+
+    return prompts()
+
 
 _ONES = (
     "zero one two three four five six seven eight nine ten eleven twelve thirteen fourteen "
@@ -169,7 +169,7 @@ class PromptMatcher:
     def __init__(
         self, prompts: Mapping[str, str] | None = None, config: MatcherConfig | None = None
     ) -> None:
-        self.prompts = dict(SUBTASK_PROMPTS if prompts is None else prompts)
+        self.prompts = dict(task_prompts() if prompts is None else prompts)
         if not self.prompts:
             raise ValueError("PromptMatcher needs at least one known prompt")
         self.config = config or MatcherConfig()
@@ -246,7 +246,7 @@ def vocabulary_prompt(prompts: Mapping[str, str] | None = None) -> str:
     dictating whole sentences, so paraphrases still come through as spoken.
     """
     phrases: list[str] = []
-    for text in (SUBTASK_PROMPTS if prompts is None else prompts).values():
+    for text in (task_prompts() if prompts is None else prompts).values():
         run: list[str] = []
         for w in [*normalize(text).split(), ""]:
             if w and w not in STOPWORDS:
@@ -258,14 +258,6 @@ def vocabulary_prompt(prompts: Mapping[str, str] | None = None) -> str:
     if not phrases:
         return ""
     return (", ".join(phrases) + ".").capitalize()
-
-
-def match_prompt(text: str, prompts: Mapping[str, str] | None = None) -> PromptMatch:
-    """One-shot :meth:`PromptMatcher.match` (builds the matcher each call)."""
-    return PromptMatcher(prompts).match(text)
-
-
-# --------------------------------------------------------------------------- word error rate
 
 
 @dataclass(frozen=True)

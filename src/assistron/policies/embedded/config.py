@@ -5,31 +5,12 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Literal
 
+from assistron.interfaces import ActionLayout
+
 PadMode = Literal["zeros", "latent"]
 
 CHECKPOINT_FORMAT = "assistron.policies.embedded"
 CHECKPOINT_VERSION = 1
-
-
-@dataclass(frozen=True)
-class ActionLayout:
-    """DROID / pi0.5 action layout (DESIGN.md "Actions").
-
-    ``horizon`` steps at ``fps`` Hz, ``action_dim`` model dims of which the first
-    ``executed_dims`` are sent to the robot (7 joint velocities rad/s + gripper 0 open..1 closed).
-    """
-
-    horizon: int = 15
-    action_dim: int = 32
-    executed_dims: int = 8
-    fps: float = 15.0
-
-    def __post_init__(self) -> None:
-        if self.horizon < 1 or self.executed_dims < 1 or self.action_dim < self.executed_dims:
-            raise ValueError(
-                f"invalid action layout {self}: need horizon >= 1 and "
-                "1 <= executed_dims <= action_dim"
-            )
 
 
 @dataclass(frozen=True)

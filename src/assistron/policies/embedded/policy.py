@@ -21,7 +21,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from assistron.errors import MissingFileError
 from assistron.flow import sample
+from assistron.policies.base import FlowChunkPolicy
+from assistron.policies.registry import register_backend
 from assistron.policies.embedded.config import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_VERSION,
@@ -29,7 +32,7 @@ from assistron.policies.embedded.config import (
     EmbeddedPolicyConfig,
 )
 from assistron.policies.embedded.model import EmbeddedFlowModel, ObsFeatures
-from assistron.policies.embedded.processor import EmbeddedProcessor
+from assistron.policies.embedded.processor import EmbeddedProcessor, QuantileStats
 from assistron.policies.embedded.text import TEXT_ENCODER_NAME, TextEncoder, shared_text_encoder
 
 DROID_LAYOUT = ActionLayout()
@@ -44,8 +47,12 @@ _TRAIN_HINT = (
 )
 
 
-class EmbeddedPolicy:
+class EmbeddedPolicy(FlowChunkPolicy):
     """Small language+vision flow-matching action-chunk policy, the default stand-in for pi0.5.
+
+    A :class:`~assistron.interfaces.ChunkPolicy` (``plan``, ``layout``) through
+    :class:`~assistron.policies.base.FlowChunkPolicy`; the user's command is normalized with the
+    checkpoint's own action statistics.
 
     Args:
         config: network/layout configuration.
@@ -68,6 +75,11 @@ class EmbeddedPolicy:
         self.model = model or EmbeddedFlowModel(config)
         self._text_encoder = text_encoder
         self.metadata: dict[str, Any] = {}
+
+    @property
+    def measurement_normalizer(self) -> QuantileStats:
+        """The action statistics that map the user's command into the chunk space."""
+        return self.processor.action_stats
 
     # ------------------------------------------------------------------ text
     @property
@@ -305,3 +317,12 @@ def policy_from_checkpoint(
     policy = EmbeddedPolicy(config, processor, model, text_encoder)
     policy.metadata = dict(ckpt.get("metadata") or {})
     return policy
+
+
+@register_backend("embedded")
+def load_backend(target: str | None = None, **options: Any) -> EmbeddedPolicy:
+    """``embedded[:PATH]``: a checkpoint (default: the shipped one), ready for inference."""
+    if target is None and not DEFAULT_CHECKPOINT.is_file():
+        raise MissingFileError(f"no embedded-policy checkpoint shipped at {DEFAULT_CHECKPOINT}: "
+                               f"{_TRAIN_HINT}")  # fmt: skip
+    return EmbeddedPolicy.load(target, **options)

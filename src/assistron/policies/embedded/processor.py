@@ -18,7 +18,7 @@ import torch
 from torch import Tensor
 
 from assistron.policies.embedded.config import ActionLayout, EmbeddedPolicyConfig
-from assistron.teleop.measurement import normalized_measurement
+from assistron.measurement import normalized_measurement
 
 MIN_RANGE = 1e-3
 """Smallest q99 - q01 used: a (near-)constant dim is scaled as if its range were this."""
@@ -220,11 +220,6 @@ class EmbeddedProcessor:
                 x, size=(size, size), mode="bilinear", antialias=True, align_corners=False
             )
         return x * 2.0 - 1.0
-
-    def resize_uint8(self, image: Any, name: str = "image") -> Tensor:
-        """Frames (.., H, W, 3) uint8 -> (.., 3, s, s) uint8 at the model resolution (datasets)."""
-        x = self.preprocess_images(image, name)
-        return ((x + 1.0) * 127.5).round().clamp(0, 255).to(torch.uint8)
 
     def state_from_observation(self, observation: Mapping[str, Any]) -> Tensor:
         """(B, 8) raw state from ``joint_position`` (7) + ``gripper_position`` (1), or ``state``."""

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from assistron.teleop.measurement import AffineNormalizer, is_idle, user_measurement
+from assistron.measurement import AffineNormalizer, is_idle, user_measurement
 
 QD = np.array([0.1, -0.2, 0.05, 0.3, 0.0, -0.1, 0.2])
 

@@ -193,3 +193,45 @@ def normalized_measurement(
 def is_idle(twist: np.ndarray) -> bool:
     """``I_user = 0``: the (deadzoned) twist is exactly zero."""
     return not bool(np.any(np.asarray(twist) != 0))
+
+
+def guidance_measurement(
+    guidance: Any,
+    horizon: int,
+    action_dim: int,
+    normalizer: ActionNormalizer | None,
+    dtype: torch.dtype = torch.float32,
+) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """``(u_n, sigma_n)`` of an :class:`assistron.interfaces.Guidance` for a policy's layout.
+
+    A (7,) ``qd`` is repeated over the horizon exactly as :func:`user_measurement` does; an
+    (H, 7) ``qd`` gives one measurement per chunk step. ``None`` when the command is all zeros
+    (the user is idle: ``I_user = 0``, plain unguided inference).
+    """
+    qd = np.asarray(guidance.qd, dtype=np.float64)
+    grip = guidance.gripper
+    if qd.ndim == 1:
+        return user_measurement(
+            qd, horizon, action_dim, normalizer, guidance.variance, grip is not None, grip,
+            guidance.gripper_variance, dtype,
+        )  # fmt: skip
+    if qd.shape != (horizon, ARM_DIMS):
+        raise ValueError(
+            f"a per-step measurement must have shape ({horizon}, {ARM_DIMS}) for this policy's "
+            f"horizon; got {qd.shape}"
+        )
+    if not np.any(qd != 0):
+        return None
+    var = np.broadcast_to(np.asarray(guidance.variance, dtype=np.float64).reshape(-1), (ARM_DIMS,))
+    n = ARM_DIMS + int(grip is not None)
+    phys = np.zeros((horizon, n))
+    phys[:, :ARM_DIMS] = qd
+    variances = np.empty((horizon, n))
+    variances[:, :ARM_DIMS] = var
+    if grip is not None:
+        phys[:, GRIPPER_DIM] = grip
+        variances[:, GRIPPER_DIM] = guidance.gripper_variance
+    u, sigma = normalized_measurement(
+        torch.as_tensor(phys), torch.as_tensor(variances), normalizer, action_dim
+    )
+    return u.to(dtype), sigma.to(dtype)

@@ -1,0 +1,20 @@
+"""Ways to fuse the user's command with the VLA's chunk (paper Sec. 5.2), one file each.
+
+``make_blender(name, **params)`` builds a registered :class:`Blender`; ``BLENDERS`` lists them.
+Adding one is a new module with a class decorated by :func:`register_blender` and an import
+line below (``docs/architecture.md``, "Add a blender").
+"""
+
+from assistron.blenders.base import (
+    BLENDERS,
+    Blender,
+    blender_names,
+    get_blender,
+    make_blender,
+    register_blender,
+)
+
+# Registration happens at import: one line per built-in blender.
+from assistron.blenders import direct, diffusion, linear, posterior  # noqa: E402, F401, I001
+
+__all__ = ["BLENDERS", "Blender", "blender_names", "get_blender", "make_blender", "register_blender"]

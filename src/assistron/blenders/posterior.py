@@ -1,0 +1,37 @@
+"""Posterior blending: Assistron's guided denoising (paper Sec. 4, Eq. guidance3)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+from torch import Tensor
+
+from assistron.blenders.base import register_blender
+from assistron.flow import Velocity
+from assistron.guidance import Jacobian, guided_sample, resolve_max_weight
+
+
+@register_blender
+@dataclass(frozen=True)
+class Posterior:
+    """``v + g`` with the posterior guidance term; ``jacobian`` identity (paper) or exact VJP."""
+
+    name: ClassVar[str] = "posterior"
+    label: ClassVar[str] = "Posterior"
+    uses_policy: ClassVar[bool] = True
+    jacobian: Jacobian = "identity"
+    max_weight: float | None = None
+    prior_std: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.jacobian not in ("identity", "vjp"):
+            raise ValueError(f"jacobian must be 'identity' or 'vjp'; got {self.jacobian!r}")
+        resolve_max_weight(self.jacobian, self.max_weight)
+
+    def fuse(
+        self, velocity: Velocity, noise: Tensor, u: Tensor, sigma: Tensor, num_steps: int
+    ) -> Tensor:
+        return guided_sample(
+            velocity, noise, u, sigma, num_steps, self.jacobian, self.max_weight, self.prior_std
+        )

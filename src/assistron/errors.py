@@ -1,0 +1,29 @@
+"""Exceptions shared across Assistron, at the bottom of the import graph.
+
+Only :class:`UserError` (and its subclasses) is a *user* mistake: the CLI prints its message and
+exits with status 2, without a traceback. Every other exception is a bug or a fault and keeps its
+traceback (``assistron.cli.main``).
+"""
+
+from __future__ import annotations
+
+
+class UserError(Exception):
+    """A mistake the user can fix (a bad flag, a missing file, a wrong checkpoint); the message
+    names the fix. The CLI prints it without a traceback and exits with status 2."""
+
+
+class ConfigError(UserError, ValueError):
+    """An invalid configuration value (also a ``ValueError`` for callers that catch those)."""
+
+
+class MissingFileError(UserError, FileNotFoundError):
+    """A file or folder the user named (or a shipped default) does not exist."""
+
+
+class PolicyOutputError(RuntimeError):
+    """A policy returned NaN/Inf or a chunk of the wrong shape: the loop holds the arm still."""
+
+
+class PolicyUnavailableError(RuntimeError):
+    """A (remote) policy could not answer in time: the loop holds the arm still and retries."""

@@ -1,0 +1,86 @@
+"""What every in-process flow-matching backend shares: :meth:`FlowChunkPolicy.plan`.
+
+A backend that exposes its velocity field in the paper's time convention (``encode``,
+``velocity_fn``, ``sample_noise``, ``unnormalize`` and a ``measurement_normalizer``) gets the
+:class:`~assistron.interfaces.ChunkPolicy` call by inheriting this mixin: the user's command is
+normalized with the backend's own statistics (padded dims unmeasured), fused by the requested
+blender (:mod:`assistron.blenders`), and the chunk is checked before it leaves.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+import torch
+
+from assistron.blenders import make_blender
+from assistron.errors import PolicyOutputError
+from assistron.flow import sample
+from assistron.interfaces import ActionLayout, ChunkRequest
+from assistron.measurement import ActionNormalizer, guidance_measurement
+
+
+class FlowChunkPolicy:
+    """Mixin: ``plan(request)`` from a velocity field. Subclasses set ``layout`` and provide the
+    four methods below plus ``measurement_normalizer`` (gain convention of
+    :class:`assistron.measurement.ActionNormalizer`, ``None`` = identity)."""
+
+    layout: ActionLayout
+    measurement_normalizer: ActionNormalizer | None = None
+
+    def encode(self, observation: Mapping[str, Any], prompt: str | None = None) -> Any:
+        raise NotImplementedError
+
+    def velocity_fn(self, features: Any) -> Callable[[torch.Tensor, float], torch.Tensor]:
+        raise NotImplementedError
+
+    def sample_noise(
+        self, batch: int | None = None, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
+        raise NotImplementedError
+
+    def unnormalize(self, chunk: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def normalized_guidance(self, request: ChunkRequest) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """``(u_n, sigma_n)`` of the request's guidance in this policy's chunk space, or None."""
+        if request.guidance is None:
+            return None
+        lay = self.layout
+        return guidance_measurement(
+            request.guidance, lay.horizon, lay.action_dim, self.measurement_normalizer
+        )
+
+    def plan(self, request: ChunkRequest) -> np.ndarray:
+        """Executed actions ``(horizon, executed_dims)`` in robot units (see ``ChunkPolicy``)."""
+        features = self.encode(request.observation, request.prompt)
+        velocity = self.velocity_fn(features)
+        noise = request.noise
+        if noise is None:
+            noise = self.sample_noise(generator=request.generator)
+        measurement = self.normalized_guidance(request)
+        if measurement is None:
+            with torch.no_grad():
+                chunk = sample(velocity, noise, request.num_steps)
+        else:
+            g = request.guidance
+            blender = make_blender(g.blender, g.params)  # type: ignore[union-attr]
+            u, sigma = measurement
+            chunk = blender.fuse(velocity, noise, u.to(noise), sigma.to(noise), request.num_steps)
+        actions = self.unnormalize(chunk.detach()).cpu().numpy().astype(np.float64)
+        return check_actions(actions, self.layout)
+
+
+def check_actions(actions: np.ndarray, layout: ActionLayout) -> np.ndarray:
+    """``actions`` if it is a finite ``(horizon, executed_dims)`` chunk, else PolicyOutputError."""
+    want = (layout.horizon, layout.executed_dims)
+    if actions.shape != want:
+        raise PolicyOutputError(
+            f"policy chunk has shape {actions.shape}; expected {want} executed actions "
+            "(horizon x [7 joint velocities + gripper])"
+        )
+    if not np.all(np.isfinite(actions)):
+        raise PolicyOutputError("policy returned NaN/Inf actions; holding the arm still")
+    return actions

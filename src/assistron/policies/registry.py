@@ -1,0 +1,98 @@
+"""Policy backends: one name each, built from a spec string by :func:`make_policy`.
+
+A spec says which backend and what to load::
+
+    embedded                  the shipped embedded stand-in (src/assistron/policies/checkpoints)
+    embedded:PATH | PATH.pt   an embedded-policy checkpoint
+    lerobot:PATH_OR_HUB_ID    a LeRobot flow-matching policy (pi0.5, pi0, SmolVLA, ...) with
+                              posterior guidance inside its denoising loop
+    ws://HOST:PORT            a remote `assistron serve` (or any openpi-protocol) server
+
+Backends register a loader with :func:`register_backend` (like LeRobot's ``register_subclass``
++ ``make_policy``). The built-in ones are imported only when used, so the embedded default
+never pays for importing lerobot.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from assistron.errors import ConfigError
+from assistron.interfaces import ChunkPolicy
+
+Loader = Callable[..., ChunkPolicy]
+"""``loader(target, **options) -> ChunkPolicy``; ``target`` is the part after ``backend:``."""
+
+_LOADERS: dict[str, Loader] = {}
+_BUILTIN: dict[str, str] = {
+    "embedded": "assistron.policies.embedded.policy",
+    "lerobot": "assistron.policies.lerobot",
+    "remote": "assistron.serving.client",
+}
+
+
+def register_backend(name: str) -> Callable[[Loader], Loader]:
+    """Decorator: register ``loader`` as backend ``name``."""
+
+    def deco(loader: Loader) -> Loader:
+        if name in _LOADERS and _LOADERS[name] is not loader:
+            raise ValueError(f"a policy backend named {name!r} is already registered")
+        _LOADERS[name] = loader
+        return loader
+
+    return deco
+
+
+def backend_names() -> tuple[str, ...]:
+    """Every known backend (registered or built in)."""
+    return tuple(dict.fromkeys([*_BUILTIN, *_LOADERS]))
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """A parsed spec: ``backend`` and ``target`` (a path, hub id or URL; None = default)."""
+
+    backend: str
+    target: str | None = None
+
+    def __str__(self) -> str:
+        if self.backend == "remote":
+            return str(self.target)
+        return self.backend if self.target is None else f"{self.backend}:{self.target}"
+
+
+def parse_policy(spec: str | Path | PolicySpec | None) -> PolicySpec:
+    """Parse a spec (see the module docstring); a bare path means an embedded checkpoint."""
+    if isinstance(spec, PolicySpec):
+        return spec
+    if spec is None or str(spec).strip() in ("", "embedded"):
+        return PolicySpec("embedded")
+    text = str(spec).strip()
+    if text.startswith(("ws://", "wss://")):
+        return PolicySpec("remote", text)
+    head, sep, rest = text.partition(":")
+    if sep and head in backend_names():
+        return PolicySpec(head, rest or None)
+    if sep and len(head) > 1 and not Path(text).exists():
+        raise ConfigError(
+            f"unknown policy backend {head!r} in {text!r}; use one of "
+            f"{', '.join(backend_names())} (e.g. embedded:PATH, lerobot:PATH_OR_ID, ws://HOST:PORT)"
+        )
+    return PolicySpec("embedded", text)
+
+
+def make_policy(spec: str | Path | PolicySpec | None = None, **options: Any) -> ChunkPolicy:
+    """The policy a spec names, ready for inference (eval mode, frozen weights)."""
+    parsed = parse_policy(spec)
+    if parsed.backend not in _LOADERS:
+        module = _BUILTIN.get(parsed.backend)
+        if module is None:
+            raise ConfigError(
+                f"unknown policy backend {parsed.backend!r}; use one of {', '.join(backend_names())}"
+            )
+        importlib.import_module(module)  # registers its loader
+    return _LOADERS[parsed.backend](parsed.target, **options)

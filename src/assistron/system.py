@@ -1,0 +1,211 @@
+"""The system builder: one place that assembles Assistron for every entry point.
+
+``assistron run`` (a person), the experiment harness (simulated users), the demo and the policy
+server all build what they need here::
+
+    system = build_system(SystemConfig(loop=LoopConfig(method="assistron")), user=make_user)
+    system.loop.reset(seed=0)
+    record = system.loop.step()
+    system.close()
+
+Choosing the policy backend (:func:`assistron.policies.registry.make_policy` spec), the
+detector weights, the IK solver or the device is one field of :class:`SystemConfig` (one CLI
+flag). The policy owns its chunk layout and normalization; nothing here assumes 15 x 32.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from assistron.errors import ConfigError, MissingFileError
+from assistron.interfaces import ChunkPolicy, Detector, UserInterface
+from assistron.loop import LoopConfig, SharedAutonomyLoop
+from assistron.methods import get_method
+
+PACKAGE = Path(__file__).resolve().parent
+DEFAULT_POLICY = PACKAGE / "policies" / "checkpoints" / "embedded.pt"
+DEFAULT_DETECTOR = PACKAGE / "detector" / "weights" / "dual_96.pt"
+IK_SOLVERS: tuple[str, ...] = ("dls", "mink")
+
+
+@dataclass(frozen=True)
+class Models:
+    """Which trained models a system loads: a policy spec (``embedded[:PATH]``,
+    ``lerobot:PATH_OR_ID``, ``ws://HOST:PORT``; see :mod:`assistron.policies.registry`) and the
+    detector's weights file. ``None``: the shipped default."""
+
+    policy: str | None = None
+    detector: str | None = None
+
+    @classmethod
+    def resolve(cls, policy: str | Path | None = None, detector: str | Path | None = None) -> Models:
+        """Check that local files exist now (errors name the fix), before any worker starts."""
+        from assistron.policies.registry import parse_policy
+
+        spec = parse_policy(policy)
+        if spec.backend == "embedded" and spec.target is not None:
+            if not Path(spec.target).exists():
+                raise MissingFileError(
+                    f"policy checkpoint {spec.target} not found; train one with "
+                    "`assistron policy train` or pass --policy embedded (the shipped one)"
+                )
+        if detector is not None and not Path(detector).is_file():
+            raise MissingFileError(
+                f"detector weights {detector} not found; train them with `assistron detector train`"
+            )
+        return cls(None if policy is None else str(spec), None if detector is None else str(detector))
+
+
+_CACHE: dict[tuple[str, str], Any] = {}
+
+
+def load_policy(spec: str | None) -> ChunkPolicy:
+    """The policy ``spec`` names (cached per process; remote policies are not cached)."""
+    from assistron.policies.registry import make_policy, parse_policy
+
+    parsed = parse_policy(spec)
+    if parsed.backend == "remote":
+        return make_policy(parsed)
+    key = ("policy", str(parsed))
+    if key not in _CACHE:
+        _CACHE[key] = make_policy(parsed)
+    return _CACHE[key]
+
+
+def load_detector(path: str | Path | None) -> Detector:
+    """The interaction detector (shipped weights when ``path`` is None), cached per process."""
+    from assistron.detector.model import InteractionDetector
+
+    p = Path(path) if path is not None else DEFAULT_DETECTOR
+    if not p.is_file():
+        raise MissingFileError(
+            f"no interaction-detector weights at {p}: train them with `assistron detector "
+            "train` or pass --detector PATH"
+        )
+    key = ("detector", str(p))
+    if key not in _CACHE:
+        _CACHE[key] = InteractionDetector.load(p)
+    return _CACHE[key]
+
+
+@dataclass(frozen=True)
+class SystemConfig:
+    """Everything that picks the parts of a system.
+
+    ``render``: render the cameras (None: only when a model needs them). ``workspace_fk``:
+    give the safety filter forward kinematics of the robot model so its workspace box acts.
+    """
+
+    loop: LoopConfig = field(default_factory=LoopConfig)
+    models: Models = field(default_factory=Models)
+    ik: Literal["dls", "mink"] = "dls"
+    render: bool | None = None
+    time_limit_s: float = 420.0
+    prompt: str = ""
+    image_size: int = 224
+    workspace_fk: bool = False
+
+    def __post_init__(self) -> None:
+        if self.ik not in IK_SOLVERS:
+            raise ConfigError(f"unknown IK solver {self.ik!r}; choose from {', '.join(IK_SOLVERS)}")
+        if not self.time_limit_s > 0:
+            raise ConfigError("time_limit_s must be positive (seconds of simulated time)")
+
+    @property
+    def needs_policy(self) -> bool:
+        from assistron.blenders import get_blender
+
+        method = get_method(self.loop.method)
+        return method.needs_policy(get_blender(self.loop.blending).uses_policy)
+
+    @property
+    def needs_detector(self) -> bool:
+        return get_method(self.loop.method).detector
+
+
+@dataclass
+class System:
+    """An assembled system: robot (env), models, IK, user, the loop that joins them."""
+
+    config: SystemConfig
+    env: Any
+    policy: ChunkPolicy | None
+    detector: Detector | None
+    ik: Any
+    user: UserInterface
+    loop: SharedAutonomyLoop
+
+    def close(self) -> None:
+        """Release the env's offscreen GL renderers and the user's device (idempotent)."""
+        self.env.close()
+        close = getattr(self.user, "close", None)
+        if close is not None:
+            close()
+
+
+def build_ik(env: Any, solver: str = "dls") -> Any:
+    """Twist -> joint velocity at the TCP of the scene's Franka (``dls`` or ``mink``)."""
+    from assistron.sim import scene as S
+    from assistron.teleop.ik import IKConfig, TwistIK
+
+    return TwistIK(env.model, S.ARM_JOINTS, IKConfig(site=S.TCP_SITE), method=solver)
+
+
+def build_env(config: SystemConfig) -> Any:
+    """The MuJoCo table, with cameras where the method's models (or the caller) need them."""
+    from assistron.sim.env import EnvConfig, SceneRecoveryEnv
+
+    cams = config.render
+    if cams is None:
+        cams = config.needs_policy or config.needs_detector
+    return SceneRecoveryEnv(
+        EnvConfig(
+            render_exterior=cams, render_wrist=cams, image_size=config.image_size,
+            max_episode_seconds=config.time_limit_s,
+        )
+    )  # fmt: skip
+
+
+def build_system(config: SystemConfig, user: Callable[[Any], UserInterface]) -> System:
+    """Assemble policy, detector, env, IK, safety and loop; ``user(env)`` makes the user (a
+    :class:`~assistron.teleop.person.PersonInput` or a simulated user)."""
+    policy = load_policy(config.models.policy) if config.needs_policy else None
+    detector = load_detector(config.models.detector) if config.needs_detector else None
+    env = build_env(config)
+    try:
+        ik = build_ik(env, config.ik)
+        person = user(env)
+        tcp_fn = tcp_position_fn(env) if config.workspace_fk else None
+        loop = SharedAutonomyLoop(
+            env, policy, detector, person, ik, config=config.loop, prompt=config.prompt,
+            tcp_fn=tcp_fn,
+        )  # fmt: skip
+    except BaseException:
+        env.close()
+        raise
+    return System(config, env, policy, detector, ik, person, loop)
+
+
+def tcp_position_fn(env: Any) -> Callable[[Any], Any]:
+    """Forward kinematics ``q (7,) -> TCP position (3,)`` of the robot model, on a scratch
+    ``MjData`` (the simulation is untouched), for the safety filter's workspace box."""
+    import mujoco
+    import numpy as np
+
+    from assistron.sim import scene as S
+
+    model = env.model
+    scratch = mujoco.MjData(model)
+    qadr = np.array([model.jnt_qposadr[model.joint(j).id] for j in S.ARM_JOINTS])
+    site = model.site(S.TCP_SITE).id
+
+    def fk(q: Any) -> Any:
+        scratch.qpos[:] = env.data.qpos
+        scratch.qpos[qadr] = q
+        mujoco.mj_kinematics(model, scratch)
+        return scratch.site_xpos[site].copy()
+
+    return fk

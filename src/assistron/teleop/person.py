@@ -1,0 +1,66 @@
+"""A person at a teleop device and a push-to-talk microphone, as the loop's ``UserInterface``.
+
+:func:`make_device` builds the device a flag names (``gamepad``, ``keyboard``, ``terminal``);
+:class:`PersonInput` reads it every tick and, when a recorder and a voice pipeline are given,
+turns a finished utterance into a prompt.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from assistron.errors import ConfigError
+from assistron.interfaces import Mode, UserInput
+
+DEVICES: tuple[str, ...] = ("gamepad", "keyboard", "terminal")
+
+
+class PersonInput:
+    """A person at a teleop device (+ push-to-talk microphone): the loop's ``UserInterface``."""
+
+    def __init__(self, device: Any, voice: Any = None, recorder: Any = None) -> None:
+        self.device, self.voice, self.recorder = device, voice, recorder
+
+    def read(self, observation: Mapping[str, Any], now: float, mode: Mode | None = None):
+        from assistron.teleop.devices import DeviceDisconnected, read_command
+
+        try:
+            cmd = read_command(self.device)
+        except DeviceDisconnected as exc:
+            return UserInput(estop=True, message=f"{exc}: arm stopped (e-stop latched)")
+        transcript, message = None, None
+        if self.recorder is not None:
+            audio = self.recorder.update(cmd.talk)
+            if audio is not None:
+                heard = self.voice.hear(audio)
+                if heard.prompt is None:
+                    message = heard.message
+                else:
+                    transcript = heard.prompt
+                    message = f"heard: {heard.transcript.text!r} -> prompt {heard.prompt!r}"
+        return UserInput(cmd.twist, cmd.gripper, cmd.talk, transcript, False, message)
+
+    def close(self) -> None:
+        """Release the device."""
+        close = getattr(self.device, "close", None)
+        if close is not None:
+            close()
+
+
+def make_device(name: str, gamepad_map: Path | None = None) -> Any:
+    """The teleop device called ``name`` (see :data:`DEVICES`), with an optional TOML remap."""
+    from assistron.teleop import devices
+    from assistron.teleop.mapping import DEFAULT_MAP, load_gamepad_map
+
+    if name not in DEVICES:
+        raise ConfigError(f"unknown device {name!r}; choose from {', '.join(DEVICES)}")
+    gmap = load_gamepad_map(gamepad_map) if gamepad_map else None
+    if name == "gamepad":
+        try:
+            return devices.Gamepad(gmap=gmap)
+        except devices.GamepadNotFound as exc:
+            raise ConfigError(f"{exc} (or run with --device keyboard / terminal)") from exc
+    backend = "pygame" if name == "keyboard" else "terminal"
+    return devices.KeyboardTeleop(gmap=gmap or DEFAULT_MAP, backend=backend)

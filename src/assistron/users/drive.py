@@ -1,0 +1,115 @@
+"""The simulated person's decisions: when to wait, take over, press a button, speak, give up.
+
+Each rule is a small pure function of what the person can see (the robot's hand velocity, the
+mode on the screen, the clock) and a little remembered state; :class:`SimulatedUser` applies
+them once per tick. Which rules apply depends on the method's ``user_drives``
+(:mod:`assistron.methods`): never (voice only), always (the joystick baselines) or when needed
+(shared autonomy: take the stick when the robot goes wrong, stalls or hands over).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from assistron.interfaces import Mode
+
+GRIP_PRESS_S = 0.7
+"""How long a simulated user holds A / B (the gripper needs ~0.5 s to close)."""
+
+STUCK_COMMAND_MPS = 0.005
+"""Commanded hand speed (m/s) below which the person is not judging the robot's response."""
+
+
+def stuck_time(stuck_s: float, commanded: np.ndarray, robot_v: np.ndarray, dt: float) -> float:
+    """Time the robot has moved at < half the person's commanded speed: grows by ``dt`` while
+    it lags, shrinks twice as fast while it follows (the input of ``push_through``)."""
+    cmd = float(np.linalg.norm(commanded[:3]))
+    moving = float(np.linalg.norm(robot_v))
+    if cmd > STUCK_COMMAND_MPS and moving < 0.5 * cmd:
+        return stuck_s + dt
+    return max(0.0, stuck_s - 2 * dt)
+
+
+def moving_wrong(intent: np.ndarray, robot_v: np.ndarray) -> bool:
+    """Does the hand go the wrong way (cos < 0.3 to the intent) or much too slowly (< 20%)?
+
+    With nothing to do in translation (< 1 cm/s wanted) the person judges nothing."""
+    want = intent[:3]
+    speed = float(np.linalg.norm(want))
+    if speed < 0.01:
+        return False
+    cos = float(robot_v @ want) / (speed * (np.linalg.norm(robot_v) + 1e-9))
+    return cos < 0.3 or np.linalg.norm(robot_v) < 0.2 * speed
+
+
+def patience_over(
+    bad: bool, bad_since: float | None, now: float, patience_s: float
+) -> tuple[bool, float | None]:
+    """Has the robot been wrong for ``patience_s`` without a break? Returns (over, bad_since)."""
+    if not bad:
+        return False, None
+    since = now if bad_since is None else bad_since
+    return now - since >= patience_s, since
+
+
+def in_handover(was: bool, mode: Mode | str | None, drove_last: bool) -> bool:
+    """A handover is the system switching to ASSIST while the person was idle; it lasts until
+    the grasp / release it asked for (or until the mode leaves ASSIST). Driving keeps the mode
+    in ASSIST by itself, so ASSIST alone is no reason to keep driving."""
+    if mode != Mode.ASSIST:
+        return False
+    return True if not drove_last else was
+
+
+def gives_up(
+    elapsed_s: float, give_up_s: float, retries: int, max_retries: int, can_drive: bool
+) -> bool:
+    """Move on to the next sub-task: over the time budget, or out of tries (a person who
+    drives; a voice-only person's plan running out says nothing)."""
+    return elapsed_s > give_up_s or (can_drive and retries > max_retries)
+
+
+def prompt_due(
+    spoken_for: int, task_index: int, since_spoken_s: float, reprompt_s: float, repeats: bool
+) -> bool:
+    """Say the instruction: a new sub-task started, or (voice-only users, who have no other
+    way to act) no progress for ``reprompt_s``."""
+    return spoken_for != task_index or (repeats and since_spoken_s > reprompt_s)
+
+
+@dataclass
+class ButtonPress:
+    """A pending gripper press: A (grasp) or B (release) from ``at`` for ``GRIP_PRESS_S``."""
+
+    at: float
+    button: str
+
+
+def schedule_press(
+    pending: ButtonPress | None, changed_to: float | None, now: float, delay_s: float
+) -> ButtonPress | None:
+    """A change of the wanted gripper schedules a press after the reaction delay."""
+    if changed_to is None:
+        return pending
+    return ButtonPress(now + delay_s, "a" if changed_to > 0.5 else "b")
+
+
+def press_state(press: ButtonPress | None, now: float, holds: bool) -> tuple[str | None, bool]:
+    """(button held now, press finished). A person holds the button ``GRIP_PRESS_S`` (a wide
+    object stops the fingers early, so the opening is no signal of "done"); a voice-only
+    person (``holds`` False) has no buttons, the press just lapses."""
+    if press is None or now < press.at:
+        return None, False
+    if now < press.at + GRIP_PRESS_S and holds:
+        return press.button, False
+    return None, True
+
+
+def takes_over(
+    handover: bool, wrong: bool, now: float, active_until: float, pressing: bool
+) -> bool:
+    """Shared autonomy: the person drives during a handover, when the robot went wrong, for
+    the rest of an intervention (``active_until``), and while pressing a gripper button."""
+    return handover or wrong or now < active_until or pressing

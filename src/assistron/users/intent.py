@@ -1,0 +1,159 @@
+"""Intent: where a simulated person wants the hand to go, tick by tick.
+
+The person knows the goal scene (privileged object poses, as a person sees the table and the
+goal image) and plans like the scripted expert of :mod:`assistron.sim.expert`, but in TCP poses
+only, as one thinks at a gamepad (:class:`CartesianExpert`). Each tick :meth:`ExpertIntent.next`
+returns the TCP twist the plan commands (``J(q) dq``), the gripper it wants and the phase.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from assistron.kinematics import dls, rotation_error, site_jacobian
+from assistron.sim import expert as E
+from assistron.sim.subtasks import get_subtask
+
+HUMAN_GRASP_TOL = 0.012
+"""Distance (m) to the grasp point at which a simulated user presses A."""
+
+DESCEND_ALIGN_M = 0.015
+"""Sideways error (m) above which a person stops going down near the grasp point."""
+
+DESCEND_CLEARANCE_M = 0.04
+"""Height above the grasp point (m) below which a person only descends when lined up."""
+
+
+@dataclass(frozen=True)
+class Intent:
+    """This tick's wish: a base-frame TCP twist (6,), the gripper (0 open .. 1 closed), the
+    phase of the plan ("done" when there is nothing left to do)."""
+
+    twist: np.ndarray
+    gripper: float
+    phase: str
+
+
+def descend_like_a_person(expert: Any, step: Any, tcp: np.ndarray, goal: np.ndarray) -> Any:
+    """Adjust one descent step as a person at a gamepad would.
+
+    Within ``DESCEND_CLEARANCE_M`` above the grasp point, a sideways error above
+    ``DESCEND_ALIGN_M`` stops the downward motion (and, lower than half the clearance, lifts
+    the hand back up) while the sideways correction goes on; the scripted expert's straight-line
+    descent instead lands the fingers on the handle or the cabinet top whenever heading noise
+    has pushed the hand a few centimetres off, and then pushes into it for good.
+    """
+    side = float(np.linalg.norm(tcp[:2] - goal[:2]))
+    height = float(tcp[2] - goal[2])
+    if side <= DESCEND_ALIGN_M or height >= DESCEND_CLEARANCE_M:
+        return step
+    jac = expert.ik.jacobian()
+    twist = jac @ np.asarray(step.action[:7], float)
+    lift = 0.03 if height < DESCEND_CLEARANCE_M / 2 else 0.0
+    twist[2] = max(twist[2], lift)
+    dq = dls(jac, twist, 1e-4)  # back to joint space (damped least squares)
+    action = np.concatenate([dq, np.asarray(step.action[7:], float)]).astype(np.float32)
+    return replace(step, action=action)
+
+
+class CartesianExpert(E.Expert):
+    """The scripted expert, thinking in TCP poses only (as a person on a gamepad does).
+
+    The expert's joint-space moves (used for the upright insertions) become Cartesian moves to
+    the same TCP pose: a gamepad user cannot pick one of the arm's redundant configurations,
+    so waiting for a joint-space tolerance would never end.
+    """
+
+    def move(self, subtask, phase, target, rot, speed=None, tol=None, timeout=None):
+        """A person does not climb back to a hover way-point the robot already passed:
+        an approach is done once the TCP is above the target (within 4 cm sideways),
+        lower than the way-point and roughly oriented. In a descent a person lines up
+        above the grasp point before going the last centimetres down, and backs up when
+        the fingers sit on something (see :func:`descend_like_a_person`)."""
+        if phase == "descend":  # "close enough to grasp" for a person, not 4 mm
+            tol = max(tol or 0.0, HUMAN_GRASP_TOL)
+        inner = super().move(subtask, phase, target, rot, speed, tol, timeout)
+        if phase == "descend":
+            for step in inner:
+                goal = np.asarray(target() if callable(target) else target, float)
+                p, _ = self.ik.tcp()
+                yield descend_like_a_person(self, step, p, goal)
+            return
+        if phase != "approach":
+            yield from inner
+            return
+        for step in inner:
+            p, r = self.ik.tcp()
+            goal = np.asarray(target() if callable(target) else target, float)
+            side = float(np.linalg.norm(p[:2] - goal[:2]))
+            err = float(np.linalg.norm(rotation_error(rot, r)))
+            if side < 0.04 and p[2] < goal[2] and err < 3 * self.cfg.rot_tol:
+                return
+            yield step
+
+    def move_joints(self, subtask, phase, q_goal, speed=0.8, tol=0.02, timeout=None):
+        p, r = self.ik.fk(np.asarray(q_goal, float))
+        yield from self.move(subtask, phase, p, r.copy(), speed=0.12, tol=0.01)
+
+    def hold_gripper_joint(self, subtask, phase, value, q):
+        _, r = self.ik.fk(np.asarray(q, float))
+        yield from self.hold_gripper(subtask, phase, value, r.copy())
+
+
+def person_expert_config(reaction_delay_s: float, lag_tau_s: float) -> E.ExpertConfig:
+    """The expert's gains for a person: loose way-points, and a gentler loop the slower they
+    react (``gain * (delay + lag) <= 0.8`` keeps the delayed servo from oscillating)."""
+    gain = min(4.0, 0.8 / max(reaction_delay_s + lag_tau_s, 1e-3))
+    return E.ExpertConfig(
+        phase_timeout=100000, pos_tol=0.015, rot_tol=0.12, pos_gain=gain, rot_gain=min(3.0, gain)
+    )
+
+
+class ExpertIntent:
+    """The person's plan for one sub-task at a time (see the module docstring).
+
+    When the plan for the sub-task runs out without success (the robot or the user fumbled),
+    the person starts it over (``retries`` counts that); an object knocked off the table sets
+    ``lost`` (a person gives that sub-task up, see :mod:`assistron.users.drive`).
+    """
+
+    def __init__(self, env: Any, config: E.ExpertConfig, site: int, dofs: np.ndarray) -> None:
+        self.env, self.config, self.site, self.dofs = env, config, site, dofs
+        self.retries = 0
+        self.lost = False
+        self.subtask: str | None = None
+        self._gen: Iterator[Any] | None = None
+
+    def start(self, subtask: str | None, reset_retries: bool = True) -> None:
+        """Plan ``subtask`` from the current state (None: nothing left to do)."""
+        if reset_retries:
+            self.retries = 0
+        self.subtask = subtask
+        self._gen = None
+        if subtask is not None:
+            routine = get_subtask(subtask).routine
+            self._gen = routine(CartesianExpert(self.env, self.config), subtask)
+
+    def next(self, last_gripper: float) -> Intent:
+        """This tick's intent; ``last_gripper`` is kept when there is nothing to do."""
+        for _ in range(2):
+            if self._gen is None:
+                break
+            try:
+                step = next(self._gen)
+            except StopIteration:
+                self.retries += 1
+                self.start(self.subtask, reset_retries=False)
+                continue
+            except E.ObjectAbsent:
+                self.lost = True
+                self._gen = None
+                break
+            jac = site_jacobian(self.env.model, self.env.data, self.site, self.dofs)
+            return Intent(jac @ np.asarray(step.action[:7], float), float(step.action[7]),
+                          step.phase)  # fmt: skip
+        return Intent(np.zeros(6), last_gripper, "done")
