@@ -4,28 +4,33 @@ import numpy as np
 import pytest
 import torch
 
+from assistron.interfaces import ActionLayout, ChunkPolicy, Mode
 from assistron.loop import LoopConfig, SharedAutonomyLoop
+from assistron.policies.base import FlowChunkPolicy
 from assistron.priors import gaussian_prior
-from assistron.run import PersonInput
 from assistron.sim import scene as S
 from assistron.sim.env import EnvConfig, SceneRecoveryEnv
 from assistron.teleop.devices import ScriptedTeleop
 from assistron.teleop.ik import IKConfig, TwistIK
 from assistron.teleop.mapping import axes_from_controls
+from assistron.teleop.person import PersonInput
 
 
-class GaussianChunkPolicy:
-    """A flow policy whose prior is a closed-form Gaussian over (15, 32) chunks.
+class GaussianChunkPolicy(FlowChunkPolicy):
+    """A flow policy whose prior is a closed-form Gaussian over (H, D) chunks (15 x 32 like
+    DROID by default; 50 x 32 like LeRobot's pi0.5 with ``horizon=50``).
 
     Executed dims are the first 8 in robot units (identity normalization); ``grip`` is the
     gripper value the chunks carry, i.e. the VLA's gripper intent.
     """
 
-    def __init__(self, grip: float = 1.0, nan: bool = False) -> None:
-        mean = torch.zeros(15, 32, dtype=torch.float64)
+    def __init__(self, grip: float = 1.0, nan: bool = False, horizon: int = 15) -> None:
+        self.layout = ActionLayout(horizon=horizon, action_dim=32)
+        mean = torch.zeros(horizon, 32, dtype=torch.float64)
         mean[:, 7] = grip
-        self.prior = gaussian_prior(mean, 0.05, shape=(15, 32))
+        self.prior = gaussian_prior(mean, 0.05, shape=(horizon, 32))
         self.nan = nan
+        self.requests = []
 
     def encode(self, observation, prompt=None):
         assert observation["wrist_image"].shape == (224, 224, 3)
@@ -39,7 +44,11 @@ class GaussianChunkPolicy:
         return velocity
 
     def sample_noise(self, batch=None, generator=None):
-        return torch.randn(15, 32, dtype=torch.float64, generator=generator)
+        return torch.randn(self.layout.horizon, 32, dtype=torch.float64, generator=generator)
+
+    def plan(self, request):
+        self.requests.append(request)
+        return super().plan(request)
 
     def unnormalize(self, chunk):
         return chunk[..., :8]
@@ -141,7 +150,9 @@ def test_detector_runs_only_when_it_can_trigger(env):
     for _ in range(10):
         loop.step()
     assert det.calls == 0  # intent 0 == open gripper: I_ia = 0 whatever p_it is
-    assert all(np.isnan(r.p_it) for r in loop.records)
+    assert all(r.p_it is None for r in loop.records)
+    # the log says p_it was not evaluated instead of quoting a value never computed
+    assert all("p_it not evaluated" in r.reason for r in loop.records if r.mode is Mode.AUTO)
 
 
 def test_detector_is_skipped_while_the_user_decides_the_mode(env):
@@ -151,8 +162,8 @@ def test_detector_is_skipped_while_the_user_decides_the_mode(env):
     loop = make_loop(env, frames, GaussianChunkPolicy(grip=1.0), det, detector_every_step=False)
     recs = [loop.step() for _ in range(len(frames))]
     driving = [r for r in recs[:6] if r.i_user]
-    assert driving and all(r.mode == "assist" and np.isnan(r.p_it) for r in driving)
-    assert det.calls >= 1 and all(not np.isnan(r.p_it) for r in recs[7:] if r.mode == "assist")
+    assert driving and all(r.mode is Mode.ASSIST and r.p_it is None for r in driving)
+    assert det.calls >= 1 and all(r.p_it is not None for r in recs[7:] if r.mode == "assist")
 
 
 def test_bad_config_is_rejected():
@@ -160,3 +171,27 @@ def test_bad_config_is_rejected():
         LoopConfig(method="teleport")
     with pytest.raises(ValueError, match="sigma_u_var"):
         LoopConfig(sigma_u_var=0.0)
+
+
+def test_a_50_step_chunk_runs_through_auto_and_assist(env):
+    """The loop takes the chunk layout from the policy: pi0.5's 50 x 32 works unchanged."""
+    policy = GaussianChunkPolicy(grip=0.0, horizon=50)
+    assert isinstance(policy, ChunkPolicy)
+    frames = [frame()] * 12 + [frame(left=(0.0, 1.0))] * 6
+    loop = make_loop(env, frames, policy, ConstantDetector(0.1), open_loop_steps=10)
+    recs = [loop.step() for _ in range(len(frames))]
+    auto = [r for r in recs if r.mode is Mode.AUTO]
+    assist = [r for r in recs if r.mode is Mode.ASSIST]
+    assert len(auto) == 12 and len(assist) == 6
+    assert [r.replanned for r in auto] == [i % 10 == 0 for i in range(12)]  # 10 open-loop steps
+    assert sum(r.replanned for r in assist) == 3  # guided re-plan every 2 ticks
+    guided = [q.guidance for q in policy.requests if q.guidance is not None]
+    assert len(guided) == 3 and all(g.qd.shape == (7,) for g in guided)
+    assert all(np.all(np.isfinite(r.executed)) for r in recs)
+    moving = [r for r in assist if np.any(np.array(r.executed[:7]) != 0)]
+    assert moving  # the guided chunk moves the arm
+
+
+def test_open_loop_steps_beyond_the_horizon_name_the_fix(env):
+    with pytest.raises(ValueError, match="exceeds the policy's chunk horizon 4"):
+        make_loop(env, [frame()], GaussianChunkPolicy(horizon=4), ConstantDetector(0.1))

@@ -24,9 +24,10 @@ def test_run_logs_every_tick_saves_the_episode_and_the_timeline(tmp_path, monkey
     assert (tmp_path / "mode_timeline_seed0.png").stat().st_size > 5_000
 
 
-def test_run_without_models_names_the_fix(tmp_path, monkeypatch):
-    from assistron.experiments import harness
+def test_run_without_models_names_the_fix(tmp_path, monkeypatch, capsys):
+    from assistron.policies.embedded import policy
 
-    monkeypatch.setattr(harness, "DEFAULT_POLICY", tmp_path / "none.pt")
+    monkeypatch.setattr(policy, "DEFAULT_CHECKPOINT", tmp_path / "none.pt")
     code = cli.main(["run", "--method", "vla", "--no-voice", "--out", str(tmp_path)])
-    assert code == 2
+    assert code == 2  # a user error (exit 2, no traceback), naming the fix
+    assert "assistron policy train" in capsys.readouterr().err

@@ -136,11 +136,12 @@ class ArbitrationInputs:
     """Signals of one control step.
 
     ``p_it``: detector confidence in [0, 1], or None when it was not evaluated this step (the
-    loop skips the detector when it cannot change the mode; ``I_ia = 0`` then). ``q_grip``: measured gripper state (0 open .. 1
-    closed). ``user_command``: the user's continuous command ``u`` (twist or joint velocity), or
-    None. ``user_gripper``: a button event this step (A -> 1.0, B -> 0.0) or None. ``talk_button``:
-    push-to-talk held. ``estop``: e-stop pressed (latches). ``vla_grip_intent``: last-step gripper
-    value of a new ``pi_vla`` chunk produced since the previous step, or None. ``transcript``: the
+    loop skips the detector when it cannot change the mode; ``I_ia = 0`` then). ``q_grip``:
+    measured gripper state (0 open .. 1 closed). ``user_command``: the user's continuous
+    command ``u`` (twist or joint velocity), or None. ``user_gripper``: a button event this step
+    (A -> 1.0, B -> 0.0) or None. ``talk_button``: push-to-talk held. ``estop``: e-stop pressed
+    (latches). ``vla_grip_intent``: last-step gripper value of a new ``pi_vla`` chunk produced
+    since the previous step, or None. ``transcript``: the
     transcription of the last recording, when it becomes available.
     """
 
@@ -362,7 +363,12 @@ class Arbiter:
                 Mode.ASSIST, ind, delta, grip, why(" and ".join(causes)), False, prompt_changed
             )
         return self._decide(
-            Mode.AUTO, ind, delta, hold_grip, why(_auto_reason(s.p_it, delta, cfg)), False,
+            Mode.AUTO,
+            ind,
+            delta,
+            hold_grip,
+            why(_auto_reason(s.p_it, delta, cfg)),
+            False,
             prompt_changed,
         )
 

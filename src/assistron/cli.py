@@ -3,13 +3,20 @@
 Each command group lives in its own module, which exposes ``register(subparsers)`` and keeps
 heavy imports (torch, mujoco) inside its handlers so that ``assistron --help`` stays fast.
 A handler is stored as ``func`` on the parsed namespace and returns an exit code.
+
+Errors: a :class:`assistron.errors.UserError` (bad flag, missing file, wrong checkpoint; its
+message names the fix) prints one line and exits with status 2. Anything else is a bug or a
+fault and keeps its traceback.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
+
+from assistron.errors import UserError
 
 # command group -> module exposing ``register(subparsers)``
 COMMAND_MODULES: tuple[str, ...] = (
@@ -20,11 +27,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "assistron.voice.cli",
     "assistron.detector.cli",
     "assistron.policies.cli",
+    "assistron.serving.cli",
 )
-
-
-class UserError(Exception):
-    """A mistake the user can fix (bad config, missing file); printed without a traceback."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -46,9 +50,10 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 2
+    logging.basicConfig(level=logging.INFO, format="assistron: %(message)s", stream=sys.stderr)
     try:
         return int(args.func(args) or 0)
-    except (UserError, FileNotFoundError, ValueError) as exc:
+    except UserError as exc:  # a mistake the user can fix: the message names the fix
         print(f"assistron: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -16,6 +16,8 @@ import argparse
 import json
 from pathlib import Path
 
+from assistron.errors import ConfigError
+
 DEFAULT_OUT = Path("outputs/demo")
 DEMO_SUBTASKS = ("open_drawer",)
 
@@ -30,7 +32,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--subtasks", default=",".join(DEMO_SUBTASKS))
     p.add_argument("--time-limit", type=float, default=60.0, help="seconds per episode")
     p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--policy", type=Path, default=None, help="embedded-policy checkpoint")
+    p.add_argument("--policy", default=None,
+                   help="policy spec: embedded[:PATH], lerobot:PATH_OR_ID, ws://HOST:PORT "
+                        "(default: the shipped embedded policy)")  # fmt: skip
     p.add_argument("--detector", type=Path, default=None, help="interaction-detector weights")
     p.add_argument("--skip-scene", action="store_true", help="only the guidance demo")
     p.set_defaults(func=_run)
@@ -38,7 +42,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     if args.samples < 100:
-        raise ValueError("--samples must be at least 100 for the shares to mean anything")
+        raise ConfigError("--samples must be at least 100 for the shares to mean anything")
     if not args.skip_scene:
         scene_recovery_demo(args)
     report = guidance_demo(args.out, num_samples=args.samples, seed=args.seed)
@@ -53,26 +57,15 @@ def scene_recovery_demo(args: argparse.Namespace) -> dict:
     from dataclasses import replace
 
     from assistron.experiments import scene_recovery
-    from assistron.experiments.harness import Models, run_sweep, specs_for
-    from assistron.sim.tasks import SUBTASKS
-    from assistron.users.simulated import profile
+    from assistron.experiments.harness import run_sweep, specs_for
+    from assistron.sim.subtasks import check_names
+    from assistron.system import Models
+    from assistron.users.profiles import profile
 
-    subtasks = tuple(x for x in args.subtasks.split(",") if x)
-    unknown = set(subtasks) - set(SUBTASKS)
-    if unknown:
-        raise ValueError(f"unknown sub-tasks {sorted(unknown)}; choose from {SUBTASKS}")
+    subtasks = check_names(x for x in args.subtasks.split(",") if x)
     users = [replace(profile(n.strip()), name=f"{n.strip()}") for n in args.users.split(",")]
     models = Models.resolve(args.policy, args.detector)
-    methods = ["direct"]
-    if models.policy is not None:
-        methods.append("vla")
-        if models.detector is not None:
-            methods.append("assistron")
-    missing = {"vla", "assistron"} - set(methods)
-    if missing:
-        print(f"assistron demo: no shipped {'policy' if 'vla' in missing else 'detector'}; "
-              f"skipping {sorted(missing)} (train with `assistron policy train` / "
-              "`assistron detector train`, or pass --policy / --detector)")  # fmt: skip
+    methods = ["direct", "vla", "assistron"]
     out = Path(args.out) / "scene_recovery"
     specs = specs_for(methods, users, args.seed, subtasks, time_limit_s=args.time_limit)
     results = run_sweep(specs, models, out, workers=args.workers)

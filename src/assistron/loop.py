@@ -39,7 +39,7 @@ from assistron.arbitration import (
     user_is_active,
 )
 from assistron.blenders import make_blender
-from assistron.errors import PolicyOutputError
+from assistron.errors import PolicyOutputError, PolicyUnavailableError
 from assistron.interfaces import (
     ChunkPolicy,
     ChunkRequest,
@@ -52,7 +52,7 @@ from assistron.interfaces import (
 from assistron.methods import Method, get_method
 from assistron.safety import SafetyConfig, SafetyFilter
 
-__all__ = ["LoopConfig", "SharedAutonomyLoop", "StepRecord", "TickDecision"]
+__all__ = ["LoopConfig", "PlanEvent", "SharedAutonomyLoop", "StepRecord", "TickDecision"]
 
 
 @dataclass
@@ -112,6 +112,22 @@ class TickDecision:
     i_user: bool = False
 
 
+@dataclass(frozen=True)
+class PlanEvent:
+    """A chunk the loop just planned, for viewers and analysis (``SharedAutonomyLoop.on_plan``).
+
+    ``chunk``: executed actions (H, 8) in robot units. ``guidance``: the user's command it was
+    fused with (None in AUTO). ``unguided``: the VLA's own chunk from the same noise, when the
+    loop was asked to compute it (``explain_plans``; it costs one more denoising)."""
+
+    t: float
+    mode: Mode
+    prompt: str
+    chunk: np.ndarray
+    guidance: Guidance | None
+    unguided: np.ndarray | None = None
+
+
 @dataclass
 class StepRecord:
     """One control tick of the log (also the row of the per-step JSON log)."""
@@ -166,7 +182,9 @@ class SharedAutonomyLoop:
         if self.method.needs_policy(self.blender.uses_policy) and policy is None:
             raise ValueError(f"method {cfg.method!r} needs a policy (pass --policy ...)")
         if self.method.detector and detector is None:
-            raise ValueError(f"method {cfg.method!r} needs an interaction detector (--detector PATH)")
+            raise ValueError(
+                f"method {cfg.method!r} needs an interaction detector (--detector PATH)"
+            )
         if policy is not None and cfg.open_loop_steps > policy.layout.horizon:
             raise ValueError(
                 f"open_loop_steps {cfg.open_loop_steps} exceeds the policy's chunk horizon "
@@ -184,6 +202,8 @@ class SharedAutonomyLoop:
         self.events: list[str] = []
         self.keep_chunks = False  # record every ASSIST chunk (smoothness analysis)
         self.chunks: list[np.ndarray] = []
+        self.on_plan: Callable[[PlanEvent], None] | None = None  # e.g. a Rerun logger
+        self.explain_plans = False  # also plan the unguided chunk of every guided one
         self.obs: dict[str, Any] | None = None
         self.info: dict[str, Any] = {}
         self.done = False
@@ -309,8 +329,10 @@ class SharedAutonomyLoop:
             return None
         cache = self.arbiter.cache_after(self._pending_intent)
         can_trigger = abs(cache - q_grip) > self.config.arbitration.eps
-        user_decides = user.talk or user.estop or (
-            self.method.joystick and user_is_active(qd_user, user.gripper)
+        user_decides = (
+            user.talk
+            or user.estop
+            or (self.method.joystick and user_is_active(qd_user, user.gripper))
         )
         if not ((can_trigger and not user_decides) or self.config.detector_every_step):
             return None
@@ -341,7 +363,7 @@ class SharedAutonomyLoop:
             self._event(f"new prompt: {d.prompt!r}", events)
         try:
             qd, gripper, replanned = self._act(d, obs, qd_user)
-        except PolicyOutputError as exc:
+        except (PolicyOutputError, PolicyUnavailableError) as exc:  # hold still, keep going
             self._event(str(exc), events)
             self._chunk = None
             qd, gripper, replanned = np.zeros(7), d.gripper_command, False
@@ -382,14 +404,31 @@ class SharedAutonomyLoop:
             return False
         assert self.policy is not None
         t0 = time.perf_counter()
-        self._chunk = self.policy.plan(
-            ChunkRequest(obs, self.prompt, guidance, self.config.num_steps, generator=self.generator)
+        noise = None
+        if self.explain_plans and guidance is not None:  # same noise for both chunks
+            lay = self.policy.layout
+            noise = torch.randn((lay.horizon, lay.action_dim), generator=self.generator)
+        request = ChunkRequest(
+            obs, self.prompt, guidance, self.config.num_steps, noise=noise, generator=self.generator
         )
+        self._chunk = self.policy.plan(request)
         self.plan_latency_s = time.perf_counter() - t0
         self._chunk_mode, self._idx = mode, 0
         if self.keep_chunks and mode is Mode.ASSIST:
             self.chunks.append(self._chunk[:, :7].copy())
+        if self.on_plan is not None:
+            self._notify_plan(request, mode)
         return True
+
+    def _notify_plan(self, request: ChunkRequest, mode: Mode) -> None:
+        unguided = None
+        if request.noise is not None:
+            plain = ChunkRequest(request.observation, request.prompt, None, request.num_steps,
+                                 noise=request.noise)  # fmt: skip
+            unguided = self.policy.plan(plain)  # type: ignore[union-attr]
+        event = PlanEvent(self._time, mode, request.prompt, self._chunk.copy(),
+                          request.guidance, unguided)  # fmt: skip
+        self.on_plan(event)  # type: ignore[misc]
 
     def run(self, max_steps: int, progress: bool = False) -> list[StepRecord]:
         """Step until the episode ends or ``max_steps`` ticks (with a tqdm bar if asked)."""

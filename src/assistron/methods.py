@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from assistron.errors import ConfigError
+
 Drive = Literal["never", "always", "when_needed"]
 
 
@@ -86,7 +88,7 @@ def get_method(name: str | Method) -> Method:
     for m in METHODS.values():
         if key in (m.name, m.label.lower()):
             return m
-    raise ValueError(f"unknown method {name!r}; choose from {', '.join(METHODS)}")
+    raise ConfigError(f"unknown method {name!r}; choose from {', '.join(METHODS)}")
 
 
 def method_names(methods: tuple[str, ...] | None = None) -> tuple[str, ...]:

@@ -41,7 +41,9 @@ class Models:
     detector: str | None = None
 
     @classmethod
-    def resolve(cls, policy: str | Path | None = None, detector: str | Path | None = None) -> Models:
+    def resolve(
+        cls, policy: str | Path | None = None, detector: str | Path | None = None
+    ) -> Models:
         """Check that local files exist now (errors name the fix), before any worker starts."""
         from assistron.policies.registry import parse_policy
 
@@ -56,7 +58,9 @@ class Models:
             raise MissingFileError(
                 f"detector weights {detector} not found; train them with `assistron detector train`"
             )
-        return cls(None if policy is None else str(spec), None if detector is None else str(detector))
+        return cls(
+            None if policy is None else str(spec), None if detector is None else str(detector)
+        )
 
 
 _CACHE: dict[tuple[str, str], Any] = {}

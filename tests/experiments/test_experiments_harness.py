@@ -5,8 +5,9 @@ import json
 import pytest
 
 from assistron.experiments import ablation, scene_recovery
-from assistron.experiments.harness import EpisodeSpec, Models, run_sweep, specs_for
-from assistron.users.simulated import profile
+from assistron.experiments.harness import EpisodeSpec, run_sweep, specs_for
+from assistron.system import Models
+from assistron.users.profiles import profile
 
 
 def test_specs_pair_every_user_with_the_same_scene_under_every_method():
@@ -79,8 +80,9 @@ def test_blending_summary_and_smoothness_need_chunks():
 
 def test_methods_that_need_models_say_how_to_get_them(tmp_path):
     spec = EpisodeSpec("assistron", profile("expert"), 0, ("open_drawer",))
-    with pytest.raises(ValueError, match="assistron policy train"):
-        run_sweep([spec], Models(), tmp_path, progress=False, in_process=True)
+    missing = Models(policy=str(tmp_path / "missing.pt"))
+    with pytest.raises(FileNotFoundError, match="assistron policy train"):
+        run_sweep([spec], missing, tmp_path, progress=False, in_process=True)
     with pytest.raises(FileNotFoundError, match="not found"):
         Models.resolve(policy=tmp_path / "missing.pt")
     with pytest.raises(ValueError, match="duplicate"):
@@ -90,7 +92,7 @@ def test_methods_that_need_models_say_how_to_get_them(tmp_path):
 def test_run_users_takes_the_first_users_of_the_full_population():
     from assistron import cli
     from assistron.experiments.cli import _users
-    from assistron.users.simulated import population
+    from assistron.users.profiles import population
 
     parser = cli.build_parser()
     args = parser.parse_args(["experiment", "scene-recovery", "--users", "17", "--run-users", "5"])
@@ -101,22 +103,14 @@ def test_run_users_takes_the_first_users_of_the_full_population():
 
 
 def test_sigma_u_of_a_spec_reaches_the_loop():
-    from assistron.experiments.harness import build_loop
+    from assistron.experiments.harness import system_config
     from assistron.loop import LoopConfig
 
     (spec,) = specs_for(["direct"], [profile("expert")], subtasks=("open_drawer",),
                         sigma_u_var=0.001)  # fmt: skip
-    env, _, loop = build_loop(spec, Models())
-    try:
-        assert loop.config.sigma_u_var == 0.001
-    finally:
-        env.close()
+    assert system_config(spec, Models()).loop.sigma_u_var == 0.001
     (default,) = specs_for(["direct"], [profile("expert")], subtasks=("open_drawer",))
-    env, _, loop = build_loop(default, Models())
-    try:
-        assert loop.config.sigma_u_var == LoopConfig().sigma_u_var
-    finally:
-        env.close()
+    assert system_config(default, Models()).loop.sigma_u_var == LoopConfig().sigma_u_var
 
 
 def test_common_users_keeps_only_users_that_ran_every_method():

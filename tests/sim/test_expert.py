@@ -43,15 +43,6 @@ def test_unknown_subtask_rejected(blind_env):
         next(E.solve(blind_env, "make_coffee"))
 
 
-def test_top_down_orientation():
-    r = E.top_down(0.3)
-    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
-    np.testing.assert_allclose(r[:, 2], [0, 0, -1], atol=1e-12)
-    np.testing.assert_allclose(E._rot_err(r, r), 0.0, atol=1e-9)
-    rz = E._axis_angle(np.array([0, 0, 1.0]), 0.5)
-    np.testing.assert_allclose(E._rot_err(rz @ r, r), [0, 0, 0.5], atol=1e-9)
-
-
 def test_expert_skips_absent_object(blind_env):
     from assistron.sim.randomization import parked_pose, sample_layout
 

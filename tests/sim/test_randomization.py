@@ -58,7 +58,8 @@ def test_goal_layout_is_fixed():
 
 
 def test_domain_randomization_keeps_drawer_path_clear():
-    from assistron.sim.randomization import FOOTPRINT, drawer_sweep
+    from assistron.sim.randomization import drawer_sweep
+    from assistron.sim.scene import FOOTPRINT
 
     cfg = RandomizationConfig.domain_randomized()
     for seed in range(40):
@@ -73,7 +74,7 @@ def test_domain_randomization_keeps_drawer_path_clear():
 
 
 def test_broad_preset_keeps_objects_near_home_without_overlaps():
-    from assistron.sim.randomization import FOOTPRINT
+    from assistron.sim.scene import FOOTPRINT
 
     cfg = RandomizationConfig.broad()
     subsets, overlaps = set(), 0

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from assistron.sim import subtasks as ST
 from assistron.sim import tasks as T
 from assistron.sim.randomization import goal_layout, sample_layout, yaw_quat
 
@@ -13,14 +14,14 @@ def _place(env, layout, **moves):
     for name, pos in moves.items():
         layout.object_poses[name] = (np.asarray(pos, float), yaw_quat(0.0))
     env.apply_layout(layout)
-    return T.evaluate(env.model, env.data)
+    return ST.evaluate(env.model, env.data)
 
 
 def test_goal_scene_satisfies_everything(blind_env):
     blind_env.reset(options={"goal": True})
-    success = T.evaluate(blind_env.model, blind_env.data)
+    success = ST.evaluate(blind_env.model, blind_env.data)
     assert all(success.values())
-    assert T.partial_success(success) == pytest.approx(1.0)
+    assert ST.partial_success(success) == pytest.approx(1.0)
 
 
 def test_initial_scene_satisfies_nothing(blind_env):
@@ -36,7 +37,7 @@ def test_drawer_threshold(blind_env):
     assert not _place(blind_env, layout)["open_drawer"]
     layout.drawer_opening = 0.15
     s = _place(blind_env, layout)
-    assert s["open_drawer"] and T.partial_success(s) == pytest.approx(0.2)
+    assert s["open_drawer"] and ST.partial_success(s) == pytest.approx(0.2)
 
 
 def test_avocado_in_and_next_to_box(blind_env):
@@ -74,10 +75,17 @@ def test_grape_inside_drawer_volume_only(blind_env):
     assert not T.grape_in_drawer(blind_env.model, blind_env.data)
 
 
-def test_prompts_cover_every_subtask():
-    assert set(T.PROMPTS) == set(T.SUBTASKS) == set(T.PREDICATES)
-    assert T.PROMPTS["open_drawer"] == "open the drawer"
-    assert len(T.SUBTASKS) == 5
+def test_the_registry_holds_the_papers_five_subtasks():
+    assert ST.subtask_names() == ST.PAPER_SUBTASKS == (
+        "open_drawer", "grape_in_drawer", "avocado_in_box", "marker_in_red_cup",
+        "toothpaste_in_blue_cup",
+    )  # fmt: skip
+    assert ST.prompts()["open_drawer"] == "open the drawer"
+    for name in ST.subtask_names():
+        s = ST.get_subtask(name)
+        assert s.prompt in s.user_phrases and s.prompt not in s.train_phrases
+        assert not set(s.user_phrases) & set(s.train_phrases)  # users' words stay held out
+        assert ST.by_prompt(s.prompt) is s
 
 
 def test_geometry_read_from_model(blind_env):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from assistron.users.simulated import PROFILES, UserProfile, population, profile
+from assistron.users.profiles import PROFILES, UserProfile, population, profile
 
 
 def test_population_is_seeded_and_spans_the_profiles():
@@ -26,7 +26,8 @@ def test_unknown_profile_and_bad_parameters_are_clear_errors():
 
 @pytest.mark.parametrize("name", ["expert", "novice"])
 def test_simulated_user_opens_the_drawer_with_the_joystick(name):
-    from assistron.experiments.harness import EpisodeSpec, Models, run_episode
+    from assistron.experiments.harness import EpisodeSpec, run_episode
+    from assistron.system import Models
 
     result = run_episode(EpisodeSpec("direct", profile(name), 0, ("open_drawer",), time_limit_s=60),
                          Models())  # fmt: skip
@@ -37,7 +38,8 @@ def test_simulated_user_opens_the_drawer_with_the_joystick(name):
 
 
 def test_slower_users_take_longer():
-    from assistron.experiments.harness import EpisodeSpec, Models, run_episode
+    from assistron.experiments.harness import EpisodeSpec, run_episode
+    from assistron.system import Models
 
     times = [
         run_episode(
@@ -50,7 +52,8 @@ def test_slower_users_take_longer():
 
 def test_voice_user_speaks_each_new_subtask_in_its_own_words():
     from assistron.sim.env import EnvConfig, SceneRecoveryEnv
-    from assistron.users.simulated import PARAPHRASES, SimulatedUser
+    from assistron.sim.subtasks import get_subtask
+    from assistron.users.simulated import SimulatedUser
 
     env = SceneRecoveryEnv(EnvConfig(render_exterior=False, render_wrist=False))
     env.reset(seed=0)
@@ -60,7 +63,8 @@ def test_voice_user_speaks_each_new_subtask_in_its_own_words():
     talking = [u.talk for u in inputs]
     assert talking[0] and not talking[-1]
     transcripts = [u.transcript for u in inputs if u.transcript]
-    assert transcripts == [PARAPHRASES["avocado_in_box"][profile("novice").prompt_style]]
+    phrases = get_subtask("avocado_in_box").user_phrases
+    assert transcripts == [phrases[profile("novice").prompt_style]]
     assert all(not np.any(u.twist) for u in inputs)  # voice only: never the joystick
 
 

@@ -11,7 +11,7 @@ from assistron.voice import models, tts
 from assistron.voice.asr import Transcriber, load_audio
 from assistron.voice.errors import HEARD_NOTHING, AudioReadError, NoSpeechError
 from assistron.voice.pipeline import VoicePipeline
-from assistron.voice.prompts import SUBTASK_PROMPTS, corpus_wer
+from assistron.voice.prompts import corpus_wer, task_prompts
 
 INSTALLED = models.available_packaged_models()
 # `make test` installs espeak-ng, sox and the packaged Whisper weights: a missing one is a
@@ -27,7 +27,7 @@ def transcriber() -> Transcriber:
 def _each_prompt(transcriber: Transcriber) -> None:
     pipe = VoicePipeline(transcriber)
     refs, hyps = [], []
-    for key, prompt in SUBTASK_PROMPTS.items():
+    for key, prompt in task_prompts().items():
         cmd = pipe.hear(tts.synthesize(prompt, tts.DEFAULT_VOICE))
         assert not cmd.heard_nothing
         assert cmd.match is not None and cmd.match.subtask == key, cmd.transcript.text
@@ -88,7 +88,7 @@ def test_all_voices_with_vocabulary_bias(model: str) -> None:
     assert model in INSTALLED, f"{model} weights missing: run `make setup`"
     pipe = VoicePipeline(Transcriber(model, cpu_threads=2))
     hits, refs, hyps = 0, [], []
-    for key, prompt in SUBTASK_PROMPTS.items():
+    for key, prompt in task_prompts().items():
         for voice in tts.TEST_VOICES:
             cmd = pipe.hear(tts.synthesize(prompt, voice))
             hits += cmd.match is not None and cmd.match.subtask == key

@@ -7,12 +7,12 @@ import math
 import pytest
 
 from assistron.voice.prompts import (
-    SUBTASK_PROMPTS,
     MatcherConfig,
     PromptMatcher,
     corpus_wer,
     normalize,
     number_to_words,
+    task_prompts,
     vocabulary_prompt,
     word_error_rate,
     word_errors,
@@ -42,7 +42,7 @@ def test_number_to_words() -> None:
 
 
 def test_canonical_prompts_match_themselves(matcher: PromptMatcher) -> None:
-    for key, prompt in SUBTASK_PROMPTS.items():
+    for key, prompt in task_prompts().items():
         m = matcher.match(prompt.upper() + ".")
         assert m.matched and m.subtask == key and m.prompt == prompt
         assert m.score == pytest.approx(1.0)
@@ -72,7 +72,7 @@ def test_noisy_and_paraphrased_transcripts_match(
 ) -> None:
     m = matcher.match(text)
     assert m.subtask == key, m.scores
-    assert m.prompt == SUBTASK_PROMPTS[key]
+    assert m.prompt == task_prompts()[key]
     assert m.score >= matcher.config.threshold and m.margin >= matcher.config.margin
 
 
@@ -162,5 +162,5 @@ def test_echo_of_the_vocabulary_hint_is_detected() -> None:
 
     hint = vocabulary_prompt()
     assert echoes_prompt("Open, drawer, put, grape, avocado, box, marker pen, red cup.", hint)
-    for prompt in SUBTASK_PROMPTS.values():
+    for prompt in task_prompts().values():
         assert not echoes_prompt(prompt, hint)

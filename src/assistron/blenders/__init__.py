@@ -5,6 +5,8 @@ Adding one is a new module with a class decorated by :func:`register_blender` an
 line below (``docs/architecture.md``, "Add a blender").
 """
 
+# Registration happens at import: one line per built-in blender.
+from assistron.blenders import diffusion, direct, linear, posterior  # noqa: F401
 from assistron.blenders.base import (
     BLENDERS,
     Blender,
@@ -14,7 +16,11 @@ from assistron.blenders.base import (
     register_blender,
 )
 
-# Registration happens at import: one line per built-in blender.
-from assistron.blenders import direct, diffusion, linear, posterior  # noqa: E402, F401, I001
-
-__all__ = ["BLENDERS", "Blender", "blender_names", "get_blender", "make_blender", "register_blender"]
+__all__ = [
+    "BLENDERS",
+    "Blender",
+    "blender_names",
+    "get_blender",
+    "make_blender",
+    "register_blender",
+]

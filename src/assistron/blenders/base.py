@@ -7,6 +7,7 @@ from typing import Any, ClassVar, Protocol
 
 from torch import Tensor
 
+from assistron.errors import ConfigError
 from assistron.flow import Velocity
 
 
@@ -51,7 +52,7 @@ def get_blender(name: str) -> type:
     """The registered class for ``name``; an unknown name raises ValueError listing the known."""
     key = str(name).strip().lower()
     if key not in BLENDERS:
-        raise ValueError(f"unknown blending {name!r}; choose from {', '.join(BLENDERS)}")
+        raise ConfigError(f"unknown blending {name!r}; choose from {', '.join(BLENDERS)}")
     return BLENDERS[key]
 
 
@@ -61,4 +62,6 @@ def make_blender(name: str, params: Mapping[str, Any] | None = None) -> Blender:
     try:
         return cls(**dict(params or {}))
     except TypeError as exc:
-        raise ValueError(f"bad parameters {dict(params or {})} for blending {name!r}: {exc}") from exc
+        raise ConfigError(
+            f"bad parameters {dict(params or {})} for blending {name!r}: {exc}"
+        ) from exc

@@ -16,15 +16,19 @@ from typing import Any
 
 import numpy as np
 
+from assistron.blenders import get_blender
 from assistron.experiments import stats
 from assistron.experiments.harness import write_json_atomic
 
 BLENDINGS = ("direct", "linear", "posterior", "diffusion")
-LABELS = {"direct": "Direct", "linear": "Linear", "posterior": "Posterior",
-          "diffusion": "Diffusion"}  # fmt: skip
+"""The paper's order of the blendings (each a registered :mod:`assistron.blenders` name)."""
 PROMPT = "open the drawer, and put the grape in the drawer"
 SUBTASKS = ("grape_in_drawer",)
 PAPER_SMOOTHNESS = {"vel_rms": 1.4, "acc_rms": 4.1, "jerk_rms": 6.7, "jump": 2.9}
+
+
+def _label(blending: str) -> str:
+    return get_blender(blending).label
 
 
 def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -47,7 +51,7 @@ def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
         }
     if len(order) >= 2:
         for key in ("completion_time", "trajectory_length"):
-            data = {LABELS[b]: groups[b][key] for b in order}
+            data = {_label(b): groups[b][key] for b in order}
             try:
                 cmp = stats.compare_methods(data, posthoc="mannwhitney", metric=key)
                 summary["tests"][key] = {"table": cmp.table, "markdown": cmp.markdown}
@@ -91,7 +95,7 @@ def report(results: Sequence[dict[str, Any]], out_dir: Path, n_exec: int | None 
     figs = {}
     if len(summary["blendings"]) >= 2:
         data = {
-            LABELS[b]: {k: s["per_episode"][k] for k in ("completion_time", "trajectory_length")}
+            _label(b): {k: s["per_episode"][k] for k in ("completion_time", "trajectory_length")}
             for b, s in summary["blendings"].items()
         }
         figs["blending"] = str(figures.plot_blending(data, path=out_dir / "blending.png"))
@@ -101,7 +105,7 @@ def report(results: Sequence[dict[str, Any]], out_dir: Path, n_exec: int | None 
              "(mean / median) | success |", "|---|---|---|---|---|"]  # fmt: skip
     for b, s in summary["blendings"].items():
         lines.append(
-            f"| {LABELS[b]} | {s['n']} | {s['completion_time_mean']:.1f} / "
+            f"| {_label(b)} | {s['n']} | {s['completion_time_mean']:.1f} / "
             f"{s['completion_time_median']:.1f} | {s['trajectory_length_mean']:.2f} / "
             f"{s['trajectory_length_median']:.2f} | {s['partial_success_mean']:.0%} |"
         )

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from assistron.errors import ConfigError, MissingFileError
+
 
 def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
     p.add_argument("--users", type=int, default=users, help=f"simulated users (default {users})")
@@ -17,7 +19,9 @@ def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
     p.add_argument("--seed", type=int, default=0, help="first scene seed (user i gets seed+i)")
     p.add_argument("--workers", type=int, default=2, help="parallel worker processes")
     p.add_argument("--out", type=Path, default=Path(out), help="output folder (resumable)")
-    p.add_argument("--policy", type=Path, default=None, help="embedded-policy checkpoint")
+    p.add_argument("--policy", default=None,
+                   help="policy spec: embedded[:PATH], lerobot:PATH_OR_ID, ws://HOST:PORT "
+                        "(default: the shipped embedded policy)")  # fmt: skip
     p.add_argument("--detector", type=Path, default=None, help="interaction-detector weights")
     p.add_argument("--time-limit", type=float, default=420.0, help="seconds (paper: 420)")
     p.add_argument("--sigma-u", type=float, default=None, metavar="VAR",
@@ -54,13 +58,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _users(args: argparse.Namespace):
-    from assistron.users.simulated import population, profile
+    from assistron.users.profiles import population, profile
 
     if args.users < 1:
-        raise ValueError("--users must be >= 1")
+        raise ConfigError("--users must be >= 1")
     k = args.users if args.run_users is None else args.run_users
     if not 1 <= k <= args.users:
-        raise ValueError(f"--run-users must lie in 1..{args.users} (the --users population)")
+        raise ConfigError(f"--run-users must lie in 1..{args.users} (the --users population)")
     if args.profile:
         base = profile(args.profile)
         from dataclasses import replace
@@ -69,21 +73,22 @@ def _users(args: argparse.Namespace):
     return population(args.users, seed=args.seed)[:k]
 
 
-def _split(text: str, allowed: tuple[str, ...], what: str) -> tuple[str, ...]:
-    items = tuple(x.strip() for x in text.split(",") if x.strip())
-    bad = [x for x in items if x not in allowed]
-    if bad:
-        raise ValueError(f"unknown {what} {bad}; choose from {', '.join(allowed)}")
-    return items
+def _items(text: str) -> tuple[str, ...]:
+    return tuple(x.strip() for x in text.split(",") if x.strip())
 
 
 def _scene_recovery(args: argparse.Namespace) -> int:
     from assistron.experiments import scene_recovery
-    from assistron.experiments.harness import SCENE_METHODS, Models, run_sweep, specs_for
-    from assistron.sim.tasks import SUBTASKS
+    from assistron.experiments.harness import run_sweep, specs_for
+    from assistron.methods import SCENE_METHODS, get_method
+    from assistron.sim.subtasks import check_names
+    from assistron.system import Models
 
-    methods = _split(args.methods, SCENE_METHODS, "method")
-    subtasks = _split(args.subtasks, SUBTASKS, "sub-task") if args.subtasks else ()
+    methods = tuple(get_method(m).name for m in _items(args.methods))
+    bad = [m for m in methods if m not in SCENE_METHODS]
+    if bad:
+        raise ConfigError(f"scene recovery compares {', '.join(SCENE_METHODS)}; got {bad}")
+    subtasks = check_names(_items(args.subtasks)) if args.subtasks else ()
     models = Models.resolve(args.policy, args.detector)
     specs = specs_for(
         methods, _users(args), args.seed, subtasks, time_limit_s=args.time_limit,
@@ -97,10 +102,12 @@ def _scene_recovery(args: argparse.Namespace) -> int:
 
 
 def _blending(args: argparse.Namespace) -> int:
+    from assistron.blenders import get_blender
     from assistron.experiments import ablation
-    from assistron.experiments.harness import Models, run_sweep, specs_for
+    from assistron.experiments.harness import run_sweep, specs_for
+    from assistron.system import Models
 
-    blendings = _split(args.blendings, ablation.BLENDINGS, "blending")
+    blendings = tuple(get_blender(b).name for b in _items(args.blendings))
     models = Models.resolve(args.policy, args.detector)
     specs = specs_for(
         ["assist_only"], _users(args), args.seed, ablation.SUBTASKS, blendings,
@@ -119,12 +126,12 @@ def _smoothness(args: argparse.Namespace) -> int:
 
     results = load_results(args.source)
     if not results:
-        raise FileNotFoundError(
+        raise MissingFileError(
             f"no episodes under {args.source}/episodes; run `assistron experiment blending` first"
         )
     smooth = ablation.smoothness(results)
     if "error" in smooth:
-        raise ValueError(smooth["error"])
+        raise ConfigError(smooth["error"])
     print(smooth["markdown"])
     return 0
 

@@ -30,7 +30,7 @@ import numpy as np
 from assistron.errors import ConfigError
 from assistron.interfaces import Mode
 from assistron.loop import LoopConfig
-from assistron.methods import SCENE_METHODS, get_method
+from assistron.methods import get_method
 from assistron.system import Models, System, SystemConfig, build_system
 from assistron.users.profiles import UserProfile
 
@@ -56,7 +56,9 @@ class EpisodeSpec:
     @property
     def key(self) -> str:
         """File-name key, unique within a sweep."""
-        tag = f"{self.method}-{self.blending}" if get_method(self.method).assist_only else self.method
+        tag = (
+            f"{self.method}-{self.blending}" if get_method(self.method).assist_only else self.method
+        )
         return f"{tag}__{self.user.name}__seed{self.seed}"
 
 

@@ -9,7 +9,6 @@ Wilcoxon signed-rank with Benjamini-Hochberg (every user runs every method, as i
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -17,7 +16,8 @@ from typing import Any
 import numpy as np
 
 from assistron.experiments import stats
-from assistron.experiments.harness import SCENE_METHODS, write_json_atomic
+from assistron.experiments.harness import write_json_atomic
+from assistron.methods import SCENE_METHODS, get_method
 
 PAPER = {
     "direct": {"partial_success": 0.963, "completion_time": 305.9},
@@ -25,7 +25,6 @@ PAPER = {
     "assistron": {"partial_success": 0.913, "completion_time": 324.5, "active_share": 0.565,
                   "joystick_share": 0.417, "voice_share": 0.148},
 }  # fmt: skip
-LABELS = {"direct": "Direct joystick", "vla": "VLA", "assistron": "Assistron"}
 
 
 def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -122,7 +121,9 @@ def markdown(summary: dict[str, Any], title: str = "Scene recovery (simulated us
         )
         if m == "assistron":
             act += " (56.5% = 41.7% + 14.8%)"
-        lines.append(f"| {LABELS.get(m, m)} | {s['n']} | {ps} | {ct} | {act} | {s['timed_out']} |")
+        lines.append(
+            f"| {get_method(m).label} | {s['n']} | {ps} | {ct} | {act} | {s['timed_out']} |"
+        )
     lines.append("")
     rates = {m: s["success_rate_per_subtask"] for m, s in summary["methods"].items()}
     if rates:
@@ -131,7 +132,7 @@ def markdown(summary: dict[str, Any], title: str = "Scene recovery (simulated us
                   "|---|" + "---|" * len(names)]  # fmt: skip
         for m, r in rates.items():
             lines.append(
-                f"| {LABELS.get(m, m)} | " + " | ".join(f"{r[k]:.0%}" for k in names) + " |"
+                f"| {get_method(m).label} | " + " | ".join(f"{r[k]:.0%}" for k in names) + " |"
             )
         lines.append("")
     tests = summary.get("tests", {})
@@ -159,7 +160,7 @@ def report(results: Sequence[dict[str, Any]], out_dir: Path, title: str | None =
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = summarize(results)
     per_method = {
-        LABELS.get(m, m): {
+        get_method(m).label: {
             "completion_time": np.array(s["per_user"]["completion_time"]),
             "partial_success": np.array(s["per_user"]["partial_success"]),
             "active_share": {

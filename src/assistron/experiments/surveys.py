@@ -16,7 +16,10 @@ CSV schema (long format, one answer per row; see ``docs/surveys.md``)::
     P01,Direct,satisfaction,Q1,5
     P01,Direct,nasa_tlx,mental,4
 
-Extra columns are ignored. ``method`` must be one of the study's methods (default ``Direct``,
+Extra columns are ignored; a column named twice is an error. The file is UTF-8 (a leading
+byte-order mark, as spreadsheet programs write it, is allowed); lines end in ``\n``, ``\r\n``
+or ``\r``, and a quoted field cannot span lines. ``score`` is written in ASCII digits.
+``method`` must be one of the study's methods (default ``Direct``,
 ``VLA``, ``Assistron``). Loading collects every problem (missing columns, unknown method /
 instrument / item, non-integer or out-of-range score, duplicate (participant, method,
 instrument, item)) and raises one :class:`SurveyError` naming each offending line and its fix.
@@ -31,6 +34,7 @@ from __future__ import annotations
 
 import csv
 import io
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,6 +46,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from numpy.typing import NDArray
 
+from assistron.errors import ConfigError, MissingFileError
 from assistron.experiments import stats
 from assistron.experiments.figures import METHOD_COLORS, default_path, significance_brackets
 
@@ -73,8 +78,15 @@ HIGHER_IS_BETTER: dict[str, bool] = {"satisfaction": True, "nasa_tlx": False}
 EXAMPLE_CSV = Path(__file__).with_name("data") / "example_survey.csv"
 
 
-class SurveyError(ValueError):
-    """Invalid survey file; the message lists each offending line and how to fix it."""
+class SurveyError(ConfigError):
+    """Invalid survey file; the message lists each offending line and how to fix it.
+
+    A :class:`~assistron.errors.ConfigError` (so also a ``ValueError``): the CLI prints it
+    without a traceback."""
+
+
+_SCORE_RE = re.compile(r"[+-]?[0-9]{1,32}")
+_LINE_BREAK = re.compile(r"\r\n|\r|\n")
 
 
 @dataclass(frozen=True)
@@ -130,9 +142,9 @@ def _row_errors(
     elif item not in INSTRUMENTS[inst]:
         errs.append(f"{where}: unknown {inst} item {item!r}; use one of {list(INSTRUMENTS[inst])}")
     score = None
-    try:
+    if _SCORE_RE.fullmatch(raw):  # ASCII digits only: int() would also take '0_5' or '\u0665'
         score = int(raw)
-    except ValueError:
+    else:
         errs.append(
             f"{where}: non-integer answer {raw!r}; answers are whole numbers {SCALE[0]}..{SCALE[1]}"
         )
@@ -147,27 +159,52 @@ def _row_errors(
 def parse_survey_csv(
     text: str, methods: Sequence[str] = DEFAULT_METHODS, source: str = "<string>"
 ) -> SurveyData:
-    """Parse and validate long-format survey CSV text (schema in the module docstring)."""
+    """Parse and validate long-format survey CSV text (schema in the module docstring).
+
+    Raises:
+        SurveyError: listing every offending line (1-based, as an editor counts them).
+    """
+    text = text.removeprefix("\ufeff")
+    # Only \n, \r\n and \r end a line (str.splitlines would also split on \v, \f, \x1c..,
+    # \u2028 and shift every line number after them). Each line is one CSV record.
     numbered = [
         (i, ln)
-        for i, ln in enumerate(text.splitlines(), 1)
+        for i, ln in enumerate(_LINE_BREAK.split(text), 1)
         if ln.strip() and not ln.lstrip().startswith("#")
     ]
     if not numbered:
         raise SurveyError(f"{source}: no header line; expected {','.join(COLUMNS)}")
-    reader = csv.reader(io.StringIO("\n".join(ln for _, ln in numbered)))
-    rows = list(reader)
-    header = [h.strip() for h in rows[0]]
+    errors: list[str] = []
+    rows: list[tuple[int, list[str]]] = []
+    for lineno, ln in numbered:
+        try:
+            rows.append((lineno, next(csv.reader([ln], strict=True))))
+        except csv.Error as exc:
+            errors.append(
+                f"line {lineno}: not a valid CSV record ({exc}); check the quotes (a quoted "
+                "field must end on the same line) and the field's length"
+            )
+    if not rows or rows[0][0] != numbered[0][0]:
+        raise SurveyError(
+            f"{source}: the header line is not valid CSV:\n  "
+            + (errors[0] if errors else "no header")
+        )
+    header = [h.strip() for h in rows[0][1]]
     missing = [c for c in COLUMNS if c not in header]
     if missing:
         raise SurveyError(
             f"{source} line {numbered[0][0]}: missing column(s) {missing}; the header must "
             f"contain {','.join(COLUMNS)} (got {','.join(header)})"
         )
-    errors: list[str] = []
+    twice = sorted({h for h in header if header.count(h) > 1 and h})
+    if twice:
+        raise SurveyError(
+            f"{source} line {numbered[0][0]}: column(s) {twice} appear more than once in the "
+            "header; keep one of each"
+        )
     out: list[Response] = []
     seen: dict[tuple[str, str, str, str], int] = {}
-    for (lineno, _), values in zip(numbered[1:], rows[1:], strict=True):
+    for lineno, values in rows[1:]:
         if len(values) != len(header):
             errors.append(f"line {lineno}: {len(values)} fields, header has {len(header)}")
             continue
@@ -192,9 +229,28 @@ def parse_survey_csv(
 
 
 def load_survey(path: str | Path, methods: Sequence[str] = DEFAULT_METHODS) -> SurveyData:
-    """Load and validate a long-format survey CSV file (see the module docstring)."""
+    """Load and validate a long-format survey CSV file (see the module docstring).
+
+    Raises:
+        MissingFileError: no file at ``path``.
+        SurveyError: the file is unreadable, not UTF-8, or not a valid survey.
+    """
     p = Path(path)
-    return parse_survey_csv(p.read_text(encoding="utf-8"), methods, source=str(p))
+    if not p.exists():
+        raise MissingFileError(f"no survey file at {p}; pass the path of a CSV ({EXAMPLE_CSV})")
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise SurveyError(f"{p}: cannot read the survey file ({exc.strerror or exc})") from exc
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise SurveyError(
+            f"{p} line {line}: not UTF-8 text (byte {raw[exc.start]:#04x}); save the file as "
+            "CSV UTF-8"
+        ) from exc
+    return parse_survey_csv(text, methods, source=str(p))
 
 
 def write_survey_csv(data: SurveyData, path: str | Path, comment: str = "") -> Path:

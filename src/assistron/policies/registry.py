@@ -91,8 +91,7 @@ def make_policy(spec: str | Path | PolicySpec | None = None, **options: Any) -> 
     if parsed.backend not in _LOADERS:
         module = _BUILTIN.get(parsed.backend)
         if module is None:
-            raise ConfigError(
-                f"unknown policy backend {parsed.backend!r}; use one of {', '.join(backend_names())}"
-            )
+            known = ", ".join(backend_names())
+            raise ConfigError(f"unknown policy backend {parsed.backend!r}; use one of {known}")
         importlib.import_module(module)  # registers its loader
     return _LOADERS[parsed.backend](parsed.target, **options)

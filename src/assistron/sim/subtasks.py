@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from assistron.errors import ConfigError
 from assistron.kinematics import top_down, up_by, wrap_half_turn, yaw_of_quat
 from assistron.sim import scene as S
 from assistron.sim import tasks as T
@@ -93,7 +94,7 @@ def subtask_names() -> tuple[str, ...]:
 def get_subtask(name: str) -> SubTask:
     """The sub-task ``name``; an unknown name raises ValueError listing the known ones."""
     if name not in _REGISTRY:
-        raise ValueError(f"unknown sub-task {name!r}; choose from {', '.join(_REGISTRY)}")
+        raise ConfigError(f"unknown sub-task {name!r}; choose from {', '.join(_REGISTRY)}")
     return _REGISTRY[name]
 
 
@@ -102,7 +103,7 @@ def check_names(names: Any, what: str = "sub-task") -> tuple[str, ...]:
     names = tuple(names)
     bad = [n for n in names if n not in _REGISTRY]
     if bad:
-        raise ValueError(f"unknown {what}(s) {bad}; choose from {', '.join(_REGISTRY)}")
+        raise ConfigError(f"unknown {what}(s) {bad}; choose from {', '.join(_REGISTRY)}")
     return names
 
 

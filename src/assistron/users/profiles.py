@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from assistron.errors import ConfigError
+
 
 @dataclass(frozen=True)
 class UserProfile:
@@ -68,7 +70,7 @@ PROFILES: dict[str, UserProfile] = {
 def profile(name: str) -> UserProfile:
     """A named profile; unknown names raise ValueError listing the known ones."""
     if name not in PROFILES:
-        raise ValueError(f"unknown user profile {name!r}; choose from {', '.join(PROFILES)}")
+        raise ConfigError(f"unknown user profile {name!r}; choose from {', '.join(PROFILES)}")
     return PROFILES[name]
 
 
@@ -79,7 +81,7 @@ def population(n: int = 17, seed: int = 0) -> list[UserProfile]:
     uniformly, plus per-user jitter; ``both_sticks`` for the most skilled third.
     """
     if n < 1:
-        raise ValueError("population size must be >= 1")
+        raise ConfigError("population size must be >= 1")
     rng = np.random.default_rng(seed)
     lo, hi = PROFILES["expert"], PROFILES["impaired"]
     users = []

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from assistron.cli import UserError
+from assistron.errors import UserError
 
 HEARD_NOTHING = "heard nothing, hold X and speak again"
 

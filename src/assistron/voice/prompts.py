@@ -23,6 +23,7 @@ from difflib import SequenceMatcher
 from functools import lru_cache
 from itertools import pairwise
 
+
 def task_prompts() -> dict[str, str]:
     """The registered sub-tasks' canonical prompts (:mod:`assistron.sim.subtasks`): the
     default vocabulary of matching. Read when a matcher is built, so a sub-task registered

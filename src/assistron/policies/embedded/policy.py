@@ -11,8 +11,12 @@ This is the object the rest of Assistron talks to (paper Sec. 4: the VLA prior
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import os
+import re
 import tempfile
+import zipfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -21,10 +25,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from assistron.errors import MissingFileError
+from assistron.errors import ConfigError, MissingFileError
 from assistron.flow import sample
 from assistron.policies.base import FlowChunkPolicy
-from assistron.policies.registry import register_backend
 from assistron.policies.embedded.config import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_VERSION,
@@ -33,7 +36,13 @@ from assistron.policies.embedded.config import (
 )
 from assistron.policies.embedded.model import EmbeddedFlowModel, ObsFeatures
 from assistron.policies.embedded.processor import EmbeddedProcessor, QuantileStats
-from assistron.policies.embedded.text import TEXT_ENCODER_NAME, TextEncoder, shared_text_encoder
+from assistron.policies.embedded.text import (
+    TEXT_EMBED_DIM,
+    TEXT_ENCODER_NAME,
+    TextEncoder,
+    shared_text_encoder,
+)
+from assistron.policies.registry import register_backend
 
 DROID_LAYOUT = ActionLayout()
 """The layout Assistron executes: H=15 at 15 Hz, 32 model dims, first 8 executed."""
@@ -232,6 +241,12 @@ class EmbeddedPolicy(FlowChunkPolicy):
         checkpoint of another layout is refused. ``None`` accepts any layout.
         """
         ckpt = load_checkpoint(path if path is not None else DEFAULT_CHECKPOINT, expected_layout)
+        name = ckpt.get("text_encoder") or TEXT_ENCODER_NAME
+        if text_encoder is None and name != TEXT_ENCODER_NAME:
+            raise ConfigError(
+                f"{path} was trained with the instruction encoder {name!r}, but the built-in one "
+                f"is {TEXT_ENCODER_NAME!r}: pass text_encoder=<that encoder> or re-train"
+            )
         policy = policy_from_checkpoint(ckpt, text_encoder)
         return policy.eval_mode()
 
@@ -255,44 +270,54 @@ def save_checkpoint(path: str | Path, ckpt: Mapping[str, Any]) -> Path:
 def load_checkpoint(
     path: str | Path, expected_layout: ActionLayout | None = DROID_LAYOUT
 ) -> dict[str, Any]:
-    """Read and validate an embedded-policy checkpoint (dict); errors name the fix."""
+    """Read and validate an embedded-policy checkpoint (dict); errors name the fix.
+
+    The file is read with ``torch.load(weights_only=True)``: only tensors and plain containers
+    are unpickled, never code (a file holding other Python objects is refused). A zip-format file
+    (what ``torch.save`` writes) must pass its CRC32 checks, so a flipped bit is an error rather
+    than a silently different weight. Every part of the dict is checked (types, shapes against
+    the config, finiteness of weights and statistics, sizes within :data:`_CONFIG_LIMITS`)
+    before anything of the config's size is allocated.
+
+    Raises:
+        MissingFileError: no file at ``path`` (nor ``path/last.pt``).
+        ConfigError: anything wrong with the file's bytes or contents (also a ``ValueError``).
+    """
     path = Path(path)
     if path.is_dir():
         path = path / "last.pt"
     if not path.is_file():
-        raise FileNotFoundError(f"no embedded-policy checkpoint at {path}: {_TRAIN_HINT}")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        raise ValueError(
-            f"{path} is not a readable checkpoint (corrupt or truncated: {type(exc).__name__}); "
-            f"delete it and {_TRAIN_HINT}"
-        ) from exc
+        raise MissingFileError(f"no embedded-policy checkpoint at {path}: {_TRAIN_HINT}")
+    ckpt = read_torch_file(path, f"delete it and {_TRAIN_HINT}")
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(
+        raise ConfigError(
             f"{path} is not an embedded-policy checkpoint (format "
             f"{ckpt.get('format') if isinstance(ckpt, dict) else type(ckpt).__name__!r}); "
             f"{_TRAIN_HINT}"
         )
     version = ckpt.get("version")
-    if not isinstance(version, int) or version > CHECKPOINT_VERSION:
-        raise ValueError(
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        raise ConfigError(f"{path} has an invalid checkpoint version {version!r}; {_TRAIN_HINT}")
+    if version > CHECKPOINT_VERSION:
+        raise ConfigError(
             f"{path} has checkpoint version {version}, this assistron reads up to "
             f"{CHECKPOINT_VERSION}: upgrade assistron or re-train"
         )
     for key in ("config", "action_layout", "processor", "model"):
         if key not in ckpt:
-            raise ValueError(f"{path} lacks '{key}' (incomplete checkpoint); {_TRAIN_HINT}")
+            raise ConfigError(f"{path} lacks '{key}' (incomplete checkpoint); {_TRAIN_HINT}")
+    config = _check_contents(ckpt, str(path))
     if expected_layout is not None:
-        got = ckpt["action_layout"]
+        lay = config.layout
         want = {
             "horizon": expected_layout.horizon,
             "action_dim": expected_layout.action_dim,
             "executed_dims": expected_layout.executed_dims,
         }
-        have = {k: got.get(k) for k in want}
+        have = {"horizon": lay.horizon, "action_dim": lay.action_dim,
+                "executed_dims": lay.executed_dims}  # fmt: skip
         if have != want:
-            raise ValueError(
+            raise ConfigError(
                 f"{path} was trained for action layout {have} but {want} is expected "
                 "(DROID: horizon 15, 32 dims, 8 executed); re-train with the matching layout "
                 "or pass expected_layout=ActionLayout(...) / None"
@@ -300,17 +325,208 @@ def load_checkpoint(
     return ckpt
 
 
+_CONFIG_LIMITS: dict[str, int] = {
+    "state_dim": 1024, "image_size": 1024, "text_dim": 4096, "width": 8192, "depth": 64,
+    "heads": 256, "time_embed_dim": 8192, "vision_channels": 4096, "cameras": 16,
+    "horizon": 1024, "action_dim": 1024,
+}  # fmt: skip
+"""Largest sizes a checkpoint's config may declare (far above anything trained here): larger
+ones are refused before a network of that size is built (a crafted file must not exhaust
+memory or time)."""
+
+_UNSUPPORTED_GLOBAL = re.compile(r"GLOBAL ([\w.]+)")
+
+
+def read_torch_file(path: Path, fix: str) -> Any:
+    """``torch.load(path, weights_only=True)`` on CPU; every failure is a :class:`ConfigError`.
+
+    Zip-format files (``torch.save``'s format) are first checked entry by entry: stored, not
+    compressed (``torch.save`` never compresses), and each CRC32 right. ``fix`` ends the
+    messages (what to do about a bad file).
+    """
+    problem = _zip_problem(path)
+    if problem is not None:
+        raise ConfigError(f"{path} is not a readable checkpoint (corrupt: {problem}); {fix}")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        found = _UNSUPPORTED_GLOBAL.search(str(exc))
+        if found:
+            raise ConfigError(
+                f"{path} holds pickled Python objects ({found.group(1)}), not only tensors: "
+                "refused, since loading it could run code from the file (assistron loads "
+                "checkpoints with weights_only=True and never runs code from a file; do not "
+                f"load it with weights_only=False unless you trust its source); {fix}"
+            ) from exc
+        raise ConfigError(
+            f"{path} is not a readable checkpoint (corrupt or truncated: {type(exc).__name__}); "
+            f"{fix}"
+        ) from exc
+
+
+def _zip_problem(path: Path) -> str | None:
+    """What is wrong with the zip container at ``path`` (None: fine or not a zip file)."""
+    try:
+        if not zipfile.is_zipfile(path):
+            return None  # the legacy (pre-1.6) format or not a torch file: torch.load decides
+        with zipfile.ZipFile(path) as z:
+            for info in z.infolist():
+                if info.compress_type != zipfile.ZIP_STORED:
+                    return f"entry {info.filename!r} is compressed, torch.save never compresses"
+            bad = z.testzip()
+    except Exception as exc:  # a malformed container: whatever zipfile raises, it is corrupt
+        return f"{type(exc).__name__}: {exc}"
+    return None if bad is None else f"CRC32 mismatch in {bad!r}"
+
+
+def _as_tensor(value: Any, where: str, source: str) -> Tensor:
+    if not isinstance(value, Tensor):
+        raise ConfigError(f"{source}: {where} must be a tensor, got {type(value).__name__}")
+    if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+        raise ConfigError(f"{source}: {where} contains NaN or Inf; the checkpoint is corrupt")
+    return value
+
+
+def _check_stats(d: Any, dim: int, where: str, source: str) -> None:
+    if not isinstance(d, Mapping):
+        raise ConfigError(f"{source}: processor {where} must be a dict of q01/q99/mean/std")
+    t = {}
+    for k in ("q01", "q99", "mean", "std"):
+        if k not in d:
+            raise ConfigError(f"{source}: processor {where} lacks {k!r}")
+        t[k] = _as_tensor(d[k], f"processor {where}.{k}", source)
+        if not t[k].is_floating_point() or tuple(t[k].shape) != (dim,):
+            raise ConfigError(
+                f"{source}: processor {where}.{k} must be a float tensor of shape ({dim},); "
+                f"got {t[k].dtype} {tuple(t[k].shape)}"
+            )
+    if bool((t["q99"] < t["q01"]).any()):
+        raise ConfigError(f"{source}: processor {where} has q99 < q01; the statistics are corrupt")
+
+
+def _check_config(raw: Any, source: str) -> EmbeddedPolicyConfig:
+    if not isinstance(raw, Mapping) or not all(isinstance(k, str) for k in raw):
+        raise ConfigError(f"{source}: 'config' must be a dict of named values; {_TRAIN_HINT}")
+    raw = dict(raw)
+    layout = raw.get("layout", {})
+    if not isinstance(layout, Mapping):
+        raise ConfigError(f"{source}: config.layout must be a dict; {_TRAIN_HINT}")
+    defaults = {f.name: f.default for f in dataclasses.fields(EmbeddedPolicyConfig)}
+    values = {k: v for k, v in raw.items() if k != "layout"}
+    values.update({k: layout[k] for k in ("horizon", "action_dim", "executed_dims") if k in layout})
+    for key, value in values.items():
+        want = defaults.get(key, dataclasses.MISSING)
+        items = value if key in ("cameras", "vision_channels") else [value]
+        if key in ("cameras", "vision_channels") and not isinstance(value, list | tuple):
+            raise ConfigError(f"{source}: config.{key} must be a list, got {value!r}")
+        for v in items:
+            bad = None
+            if key == "cameras" or key == "pad_mode":
+                bad = None if isinstance(v, str) else "a string"
+            elif key in _CONFIG_LIMITS or key == "latent_seed":
+                top = _CONFIG_LIMITS.get(key, 2**63 - 1)
+                low = 0 if key == "latent_seed" else 1
+                ok = isinstance(v, int) and not isinstance(v, bool) and low <= v <= top
+                bad = None if ok else f"an integer in {low}..{top}"
+            elif isinstance(want, float):
+                ok = isinstance(v, int | float) and not isinstance(v, bool)
+                ok = ok and math.isfinite(v) and 0.0 < v <= 1e6
+                bad = None if ok else "a positive finite number"
+            if bad is not None:
+                raise ConfigError(f"{source}: config.{key} = {v!r} must be {bad}; {_TRAIN_HINT}")
+    if "cameras" in values and len(values["cameras"]) > _CONFIG_LIMITS["cameras"]:
+        raise ConfigError(f"{source}: config.cameras lists more than 16 cameras")
+    try:
+        return EmbeddedPolicyConfig.from_dict(raw)
+    except (TypeError, ValueError, KeyError, OverflowError) as exc:
+        raise ConfigError(f"{source}: invalid policy config ({exc}); {_TRAIN_HINT}") from exc
+
+
+def _check_contents(ckpt: Mapping[str, Any], source: str) -> EmbeddedPolicyConfig:
+    """Validate every part of a checkpoint dict against its config; return the config."""
+    config = _check_config(ckpt["config"], source)
+    got = ckpt["action_layout"]
+    if not isinstance(got, Mapping):
+        raise ConfigError(f"{source}: 'action_layout' must be a dict; {_TRAIN_HINT}")
+    have = {k: got.get(k) for k in ("horizon", "action_dim", "executed_dims", "fps")}
+    if have != config.layout.to_dict():
+        raise ConfigError(
+            f"{source}: action_layout {have} differs from the config's layout "
+            f"{config.layout.to_dict()}; the file is inconsistent: {_TRAIN_HINT}"
+        )
+    name = ckpt.get("text_encoder")
+    if name is not None and not isinstance(name, str):
+        raise ConfigError(f"{source}: 'text_encoder' must be a model name (a string)")
+    if (name or TEXT_ENCODER_NAME) == TEXT_ENCODER_NAME and config.text_dim != TEXT_EMBED_DIM:
+        raise ConfigError(
+            f"{source}: config.text_dim is {config.text_dim} but {TEXT_ENCODER_NAME} embeds in "
+            f"{TEXT_EMBED_DIM} dims; the file is inconsistent: {_TRAIN_HINT}"
+        )
+    for key in ("metadata", "train_state"):
+        if ckpt.get(key) is not None and not isinstance(ckpt[key], Mapping):
+            raise ConfigError(f"{source}: '{key}' must be a dict or None")
+    proc = ckpt["processor"]
+    if not isinstance(proc, Mapping):
+        raise ConfigError(f"{source}: 'processor' must be a dict; {_TRAIN_HINT}")
+    _check_stats(proc.get("action_stats"), config.layout.executed_dims, "action_stats", source)
+    _check_stats(proc.get("state_stats"), config.state_dim, "state_stats", source)
+    hw = proc.get("image_hw")
+    if hw is not None and not (
+        isinstance(hw, list | tuple)
+        and len(hw) == 2
+        and all(isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 16384 for v in hw)
+    ):
+        raise ConfigError(f"{source}: processor image_hw must be [height, width], got {hw!r}")
+    if proc.get("latent") is not None:
+        lay = config.layout
+        lat = _as_tensor(proc["latent"], "processor latent", source)
+        shape = (lay.executed_dims, lay.action_dim - lay.executed_dims)
+        if tuple(lat.shape) != shape or not lat.is_floating_point():
+            raise ConfigError(
+                f"{source}: processor latent must be a float tensor of shape {shape}; got "
+                f"{tuple(lat.shape)}"
+            )
+    weights = ckpt["model"]
+    if not isinstance(weights, Mapping):
+        raise ConfigError(f"{source}: 'model' must be a state_dict; {_TRAIN_HINT}")
+    with torch.device("meta"):  # shapes of the config's network, without allocating it
+        ref = {k: tuple(v.shape) for k, v in EmbeddedFlowModel(config).state_dict().items()}
+    missing = [k for k in ref if k not in weights]
+    extra = [k for k in weights if k not in ref]
+    if missing or extra:
+        what = f"missing {missing[0]!r}" if missing else f"unexpected {extra[0]!r}"
+        raise ConfigError(
+            f"{source}: checkpoint weights do not match its config ({len(missing)} missing, "
+            f"{len(extra)} unexpected keys, e.g. {what}); the file is inconsistent: {_TRAIN_HINT}"
+        )
+    for k, shape in ref.items():
+        t = _as_tensor(weights[k], f"weight {k!r}", source)
+        if tuple(t.shape) != shape or not t.is_floating_point():
+            raise ConfigError(
+                f"{source}: checkpoint weights do not match its config ({k} is {t.dtype} "
+                f"{tuple(t.shape)}, the config needs float {shape}); the file is inconsistent: "
+                f"{_TRAIN_HINT}"
+            )
+    return config
+
+
 def policy_from_checkpoint(
     ckpt: Mapping[str, Any], text_encoder: TextEncoder | None = None
 ) -> EmbeddedPolicy:
     """Rebuild an :class:`EmbeddedPolicy` from a validated checkpoint dict."""
     config = EmbeddedPolicyConfig.from_dict(ckpt["config"])
-    processor = EmbeddedProcessor.from_state_dict(config, ckpt["processor"])
+    try:
+        processor = EmbeddedProcessor.from_state_dict(config, ckpt["processor"])
+    except (TypeError, ValueError, KeyError, RuntimeError) as exc:
+        raise ConfigError(
+            f"checkpoint processor does not match its config ({exc}); the file is inconsistent: "
+            f"{_TRAIN_HINT}"
+        ) from exc
     model = EmbeddedFlowModel(config)
     try:
         model.load_state_dict(ckpt["model"], strict=True)
     except RuntimeError as exc:
-        raise ValueError(
+        raise ConfigError(
             f"checkpoint weights do not match its config ({str(exc).splitlines()[0]}); "
             f"the file is inconsistent: {_TRAIN_HINT}"
         ) from exc
@@ -322,7 +538,7 @@ def policy_from_checkpoint(
 @register_backend("embedded")
 def load_backend(target: str | None = None, **options: Any) -> EmbeddedPolicy:
     """``embedded[:PATH]``: a checkpoint (default: the shipped one), ready for inference."""
-    if target is None and not DEFAULT_CHECKPOINT.is_file():
-        raise MissingFileError(f"no embedded-policy checkpoint shipped at {DEFAULT_CHECKPOINT}: "
-                               f"{_TRAIN_HINT}")  # fmt: skip
-    return EmbeddedPolicy.load(target, **options)
+    path = Path(target) if target is not None else DEFAULT_CHECKPOINT
+    if not (path.is_file() or (path / "last.pt").is_file()):
+        raise MissingFileError(f"no embedded-policy checkpoint at {path}: {_TRAIN_HINT}")
+    return EmbeddedPolicy.load(path, **options)
