@@ -1,11 +1,11 @@
 """Record the behaviour fixture with the pre-refactor API (wave 1). Kept for provenance only."""
 
-import triton  # noqa: F401  (load before any EGL context: see assistron.sim.gl)
 import json
 import sys
 from pathlib import Path
 
 import torch
+import triton  # noqa: F401  (load before any EGL context: see assistron.sim.gl)
 
 from assistron.experiments.harness import EpisodeSpec, Models, build_loop
 from assistron.users.simulated import population
@@ -34,14 +34,28 @@ def main(out: Path) -> None:
         rows = []
         for _ in range(ticks):
             rec = loop.step()
-            rows.append({"executed": rec.executed, "mode": rec.mode, "p_it": rec.p_it,
-                         "replanned": rec.replanned})
+            rows.append(
+                {
+                    "executed": rec.executed,
+                    "mode": rec.mode,
+                    "p_it": rec.p_it,
+                    "replanned": rec.replanned,
+                }
+            )
             if loop.done:
                 break
-        cases.append({"method": method, "blending": blending, "ticks": ticks,
-                      "subtasks": list(subtasks), "prompt": prompt, "rows": rows,
-                      "success": dict(loop.info.get("success", {})),
-                      "qpos": env.data.qpos.tolist()})
+        cases.append(
+            {
+                "method": method,
+                "blending": blending,
+                "ticks": ticks,
+                "subtasks": list(subtasks),
+                "prompt": prompt,
+                "rows": rows,
+                "success": dict(loop.info.get("success", {})),
+                "qpos": env.data.qpos.tolist(),
+            }
+        )
         env.close()
         modes = {m: sum(r["mode"] == m for r in rows) for m in ("auto", "assist", "voice", "stop")}
         print(method, blending, len(rows), modes, cases[-1]["success"], file=sys.stderr)

@@ -21,8 +21,13 @@ def test_registered_and_observation_layout():
     assert obs["object_poses"].shape == (len(OBJECT_POSE_NAMES), 7)
     assert env.observation_space.contains(obs)
     assert env.action_space.shape == (8,)
-    assert set(info["success"]) == {"open_drawer", "grape_in_drawer", "avocado_in_box",
-                                    "marker_in_red_cup", "toothpaste_in_blue_cup"}
+    assert set(info["success"]) == {
+        "open_drawer",
+        "grape_in_drawer",
+        "avocado_in_box",
+        "marker_in_red_cup",
+        "toothpaste_in_blue_cup",
+    }
     env.close()
 
 
@@ -31,8 +36,9 @@ def test_cameras_off_give_zero_images(blind_env):
     assert not obs["exterior_image"].any() and not obs["wrist_image"].any()
 
 
-@pytest.mark.parametrize("bad", [np.zeros(7), np.zeros((2, 8)), [0.0] * 9,
-                                 [np.nan] + [0.0] * 7, [0.0] * 7 + [np.inf]])
+@pytest.mark.parametrize(
+    "bad", [np.zeros(7), np.zeros((2, 8)), [0.0] * 9, [np.nan] + [0.0] * 7, [0.0] * 7 + [np.inf]]
+)
 def test_bad_action_raises_before_physics(blind_env, bad):
     blind_env.reset(seed=0)
     t0 = blind_env.data.time
@@ -90,8 +96,9 @@ def test_physics_blow_up_terminates_without_crash(blind_env):
 
 
 def test_time_limit_truncates():
-    env = SceneRecoveryEnv(EnvConfig(render_exterior=False, render_wrist=False,
-                                     max_episode_seconds=1.0))
+    env = SceneRecoveryEnv(
+        EnvConfig(render_exterior=False, render_wrist=False, max_episode_seconds=1.0)
+    )
     env.reset(seed=0)
     for k in range(15):
         _, _, terminated, truncated, info = env.step(np.zeros(8))
@@ -119,8 +126,11 @@ def test_same_seed_same_trajectory():
 def test_object_poses_match_bodies(blind_env):
     obs, _ = blind_env.reset(seed=3)
     for k, name in enumerate(S.OBJECT_NAMES):
-        np.testing.assert_allclose(obs["object_poses"][k, :3],
-                                   blind_env.data.xpos[blind_env.model.body(name).id], atol=1e-6)
+        np.testing.assert_allclose(
+            obs["object_poses"][k, :3],
+            blind_env.data.xpos[blind_env.model.body(name).id],
+            atol=1e-6,
+        )
     handle = blind_env.data.site_xpos[blind_env.model.site("handle").id]
     np.testing.assert_allclose(obs["object_poses"][-1, :3], handle, atol=1e-6)
 

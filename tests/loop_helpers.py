@@ -1,0 +1,80 @@
+"""Shared test doubles for loop-level tests: a closed-form Gaussian chunk policy, a constant
+detector, scripted gamepad frames and a loop on the MuJoCo table (imported by tests through
+``tests/conftest.py``, which puts this folder on ``sys.path``)."""
+
+import torch
+
+from assistron.interfaces import ActionLayout
+from assistron.loop import LoopConfig, SharedAutonomyLoop
+from assistron.policies.base import FlowChunkPolicy
+from assistron.priors import gaussian_prior
+from assistron.sim import scene as S
+from assistron.teleop.devices import ScriptedTeleop
+from assistron.teleop.ik import IKConfig, TwistIK
+from assistron.teleop.mapping import axes_from_controls
+from assistron.teleop.person import PersonInput
+
+
+class GaussianChunkPolicy(FlowChunkPolicy):
+    """A flow policy whose prior is a closed-form Gaussian over (H, D) chunks (15 x 32 like
+    DROID by default; 50 x 32 like LeRobot's pi0.5 with ``horizon=50``).
+
+    Executed dims are the first 8 in robot units (identity normalization); ``grip`` is the
+    gripper value the chunks carry, i.e. the VLA's gripper intent.
+    """
+
+    def __init__(self, grip: float = 1.0, nan: bool = False, horizon: int = 15) -> None:
+        self.layout = ActionLayout(horizon=horizon, action_dim=32)
+        mean = torch.zeros(horizon, 32, dtype=torch.float64)
+        mean[:, 7] = grip
+        self.prior = gaussian_prior(mean, 0.05, shape=(horizon, 32))
+        self.nan = nan
+        self.requests = []
+
+    def encode(self, observation, prompt=None):
+        assert observation["wrist_image"].shape == (224, 224, 3)
+        return prompt
+
+    def velocity_fn(self, features):
+        def velocity(a, t):
+            v = self.prior.velocity(a, t)
+            return v * float("nan") if self.nan else v
+
+        return velocity
+
+    def sample_noise(self, batch=None, generator=None):
+        return torch.randn(self.layout.horizon, 32, dtype=torch.float64, generator=generator)
+
+    def plan(self, request):
+        self.requests.append(request)
+        return super().plan(request)
+
+    def unnormalize(self, chunk):
+        return chunk[..., :8]
+
+
+class ConstantDetector:
+    """p_it fixed above the threshold: the robot is always near an interaction."""
+
+    def __init__(self, p: float = 0.9) -> None:
+        self.p, self.calls = p, 0
+
+    def predict(self, wrist_image, gripper_open):
+        self.calls += 1
+        return self.p
+
+
+def frame(**controls):
+    return axes_from_controls(**controls)
+
+
+def make_loop(env, frames, policy=None, detector=None, method="assistron", **kw):
+    ik = TwistIK(env.model, S.ARM_JOINTS, IKConfig(site=S.TCP_SITE), method="dls")
+    device = ScriptedTeleop(frames, on_end=kw.pop("on_end", "idle"))
+    cfg = LoopConfig(method=method, **kw)
+    loop = SharedAutonomyLoop(env, policy, detector, PersonInput(device), ik, config=cfg,
+                              prompt="open the drawer")  # fmt: skip
+    loop.reset(seed=0)
+    return loop
+
+

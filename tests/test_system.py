@@ -1,0 +1,70 @@
+"""assistron.system: one builder for every entry point; choosing a part is one field."""
+
+import pytest
+
+from assistron.loop import LoopConfig
+from assistron.policies.registry import PolicySpec, parse_policy
+from assistron.system import Models, SystemConfig, build_system, load_policy
+
+
+def _user(env):
+    from assistron.teleop.devices import ScriptedTeleop
+    from assistron.teleop.person import PersonInput
+
+    return PersonInput(ScriptedTeleop([]))
+
+
+@pytest.mark.parametrize(
+    ("method", "policy", "detector", "cams"),
+    [("direct", False, False, False), ("vla", True, False, True), ("assistron", True, True, True)],
+)
+def test_the_builder_loads_only_what_the_method_needs(method, policy, detector, cams):
+    system = build_system(SystemConfig(loop=LoopConfig(method=method)), _user)
+    try:
+        assert (system.policy is not None) == policy
+        assert (system.detector is not None) == detector
+        assert system.env.config.render_wrist == cams and system.ik.method == "dls"
+        assert system.loop.policy is system.policy and system.loop.user is system.user
+    finally:
+        system.close()
+
+
+def test_ik_and_rendering_are_one_field_each():
+    cfg = SystemConfig(loop=LoopConfig(method="direct"), ik="mink", render=True)
+    system = build_system(cfg, _user)
+    try:
+        assert system.ik.method == "mink" and system.env.config.render_exterior
+    finally:
+        system.close()
+    with pytest.raises(ValueError, match="unknown IK solver 'qp'"):
+        SystemConfig(ik="qp")
+
+
+def test_policy_specs_and_the_process_cache(tmp_path):
+    assert parse_policy(None) == PolicySpec("embedded")
+    assert parse_policy("lerobot:some/id") == PolicySpec("lerobot", "some/id")
+    assert parse_policy("ws://gpu:8000") == PolicySpec("remote", "ws://gpu:8000")
+    assert parse_policy(str(tmp_path / "x.pt")) == PolicySpec("embedded", str(tmp_path / "x.pt"))
+    with pytest.raises(ValueError, match="unknown policy backend 'tf'"):
+        parse_policy("tf:model")
+    assert load_policy(None) is load_policy("embedded")  # loaded once per process
+    with pytest.raises(FileNotFoundError, match="assistron policy train"):
+        load_policy(str(tmp_path / "missing.pt"))
+    with pytest.raises(FileNotFoundError, match="not found"):
+        Models.resolve(detector=tmp_path / "missing.pt")
+
+
+def test_registering_a_backend_makes_it_a_spec():
+    from assistron.policies import registry
+
+    calls = []
+
+    @registry.register_backend("echo")
+    def load(target, **options):
+        calls.append(target)
+        return load_policy("embedded")
+
+    try:
+        assert registry.make_policy("echo:abc").layout.horizon == 15 and calls == ["abc"]
+    finally:
+        registry._LOADERS.pop("echo")

@@ -1,0 +1,188 @@
+"""Each part of the simulated user on its own: humanizer, gamepad encoder, drive policy, intent.
+
+These are the behaviour rules that decide every experimental result; each is a pure function
+(or a small state machine) tested here without running an episode.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from assistron.interfaces import Mode
+from assistron.teleop.mapping import DEFAULT_MAP, twist_from_axes
+from assistron.users import drive as D
+from assistron.users import gamepad as G
+from assistron.users import humanizer as H
+
+# ----------------------------------------------------------------------------- humanizer
+
+
+def test_push_through_ramps_the_floor_over_the_push_ramp():
+    twist = np.array([0.01, 0, 0, 0, 0, 0.0])
+    assert np.array_equal(H.push_through(twist, 0.2, 1.0, 0.8, 0.0), twist)  # robot follows
+    half = H.push_through(twist, 0.2, 1.0, 0.8, H.PUSH_RAMP_S / 2)
+    assert math.isclose(np.linalg.norm(half[:3]), 0.5 * 0.8 * 0.2)
+    full = H.push_through(twist, 0.2, 1.0, 0.8, 10 * H.PUSH_RAMP_S)
+    assert math.isclose(np.linalg.norm(full[:3]), 0.8 * 0.2) and full[1] == 0  # same direction
+    fast = np.array([0.3, 0, 0, 0, 0, 0.0])
+    assert np.array_equal(H.push_through(fast, 0.2, 1.0, 0.8, 10.0), fast)  # never slows down
+
+
+def test_heading_noise_is_a_persistent_rotation():
+    h = H.next_heading(np.zeros(3), np.array([1.0, 0, 0]))
+    assert np.allclose(h, [0.05, 0, 0])
+    assert np.allclose(H.next_heading(h, np.zeros(3)), [0.0475, 0, 0])
+    rot = H.heading_rotation(np.array([0, 0, math.pi / 2]))
+    assert np.allclose(rot @ [1, 0, 0], [0, 1, 0])
+    assert np.array_equal(H.heading_rotation(np.zeros(3)), np.eye(3))
+    tw = H.rotate_twist(rot, np.array([1.0, 0, 0, 1.0, 0, 0]), gain=0.5)
+    assert np.allclose(tw, [0, 0.5, 0, 0, 0.5, 0])
+
+
+def test_reaction_delay_and_lag():
+    assert H.lag_alpha(1 / 15, 0.0) == 1.0
+    assert math.isclose(H.lag_alpha(1 / 15, 0.25), 1 - math.exp(-(1 / 15) / 0.25))
+    hz = H.Humanizer(3, 0.0, 0.0, 1.0, 1 / 15, np.random.default_rng(0))
+    intents = [np.array([0.1 * k, 0, 0, 0, 0, 0.0]) for k in range(8)]
+    out = [hz.step(x)[0] for x in intents]
+    # the stick plays the intent of 3 ticks earlier (the line starts with the first intent)
+    assert np.allclose(out, [0.1 * max(0, k - 3) for k in range(8)])
+
+
+# ------------------------------------------------------------------------ gamepad encoder
+
+
+def test_deflection_caps_at_the_users_speed_fraction():
+    assert np.allclose(G.deflection(np.array([0.1, 0, 0]), 0.2, 0.8), [0.5, 0, 0])
+    assert np.allclose(G.deflection(np.array([1.0, 0, 0]), 0.2, 0.8), [0.8, 0, 0])
+
+
+def test_one_stick_keeps_the_larger_motion():
+    v, w = np.array([0.5, 0, 0]), np.array([0, 0.2, 0])
+    assert np.array_equal(G.one_stick(v, w)[1], np.zeros(3))
+    assert np.array_equal(G.one_stick(0.1 * v, w)[0], np.zeros(3))
+
+
+def test_bumper_taps_average_to_the_wanted_speed():
+    acc, presses = 0.0, 0
+    for _ in range(100):
+        down, acc = G.tap(acc, 0.3)
+        presses += down
+    assert presses in (29, 30, 31)  # sigma-delta: 30% of the ticks at full speed
+    assert G.tap(0.4, 0.0) == (False, 0.0)  # not wanting up resets the accumulator
+
+
+def test_deadzones_are_pushed_past_so_the_pad_reports_the_wanted_deflection():
+    x, y = G.past_deadzone(0.3, 0.0, 0.2)
+    assert math.isclose(x, 0.2 + 0.3 * 0.8) and y == 0.0
+    assert G.past_deadzone(0.0, 0.0, 0.2) == (0.0, 0.0)
+    assert G.past_trigger_deadzone(0.0, 0.1) == 0.0
+    assert math.isclose(G.past_trigger_deadzone(0.5, 0.1), 0.1 + 0.5 * 0.9)
+
+
+def test_encoder_output_is_what_the_pad_map_reads_back():
+    enc = G.GamepadEncoder(DEFAULT_MAP, speed_fraction=1.0, both_sticks=True)
+    want = np.array([0.5, -0.3, 0.0, 0, 0, 0]) * DEFAULT_MAP.max_linear_speed
+    out = enc.encode(want, "a", talk=False)
+    assert np.allclose(out.twist[:2], want[:2], atol=1e-6) and out.gripper == 1.0
+    talk = enc.encode(np.zeros(6), None, talk=True)
+    assert talk.talk and not np.any(talk.twist)
+    assert twist_from_axes((0.0,) * 6, (0,) * 11, DEFAULT_MAP)[1] is None  # idle pad
+
+
+# ---------------------------------------------------------------------------- drive policy
+
+
+def test_stuck_time_grows_while_the_robot_lags_and_decays_twice_as_fast():
+    cmd, dt = np.array([0.1, 0, 0, 0, 0, 0]), 0.1
+    s = D.stuck_time(0.0, cmd, np.array([0.01, 0, 0]), dt)
+    assert math.isclose(s, 0.1)
+    assert math.isclose(D.stuck_time(s, cmd, np.array([0.09, 0, 0]), dt), 0.0)
+    assert D.stuck_time(0.5, np.zeros(6), np.zeros(3), dt) == pytest.approx(0.3)  # no command
+
+
+def test_moving_wrong_judges_direction_and_speed():
+    want = np.array([0.1, 0, 0, 0, 0, 0])
+    assert not D.moving_wrong(want, np.array([0.08, 0.01, 0]))
+    assert D.moving_wrong(want, np.array([0.0, 0.1, 0]))  # sideways
+    assert D.moving_wrong(want, np.array([0.01, 0, 0]))  # far too slow
+    assert not D.moving_wrong(np.zeros(6), np.array([0, 0.3, 0]))  # nothing to judge
+
+
+def test_patience_needs_an_unbroken_stretch():
+    over, since = D.patience_over(True, None, 1.0, 2.0)
+    assert (over, since) == (False, 1.0)
+    assert D.patience_over(True, since, 3.0, 2.0) == (True, 1.0)
+    assert D.patience_over(False, since, 3.0, 2.0) == (False, None)
+
+
+def test_handover_starts_when_assist_comes_while_idle_and_ends_with_the_mode():
+    assert D.in_handover(False, Mode.ASSIST, drove_last=False)
+    assert not D.in_handover(False, Mode.ASSIST, drove_last=True)  # the user caused ASSIST
+    assert D.in_handover(True, "assist", drove_last=True)  # keeps going
+    assert not D.in_handover(True, Mode.AUTO, drove_last=True)
+
+
+def test_giving_up_and_prompting():
+    assert D.gives_up(130.0, 120.0, 0, 2, can_drive=True)
+    assert D.gives_up(10.0, 120.0, 3, 2, can_drive=True)
+    assert not D.gives_up(10.0, 120.0, 3, 2, can_drive=False)  # voice only: no retries
+    assert D.prompt_due(0, 1, 0.0, 40.0, repeats=False)  # a new sub-task
+    assert not D.prompt_due(1, 1, 50.0, 40.0, repeats=False)
+    assert D.prompt_due(1, 1, 50.0, 40.0, repeats=True)  # voice-only users say it again
+
+
+def test_gripper_press_waits_for_the_reaction_delay_and_holds():
+    press = D.schedule_press(None, 1.0, now=1.0, delay_s=0.4)
+    assert press == D.ButtonPress(1.4, "a")
+    assert D.schedule_press(press, None, 2.0, 0.4) is press
+    assert D.press_state(press, 1.2, holds=True) == (None, False)
+    assert D.press_state(press, 1.5, holds=True) == ("a", False)
+    assert D.press_state(press, 1.4 + D.GRIP_PRESS_S + 0.01, holds=True) == (None, True)
+    assert D.press_state(press, 1.5, holds=False) == (None, True)  # no buttons: lapses
+
+
+def test_takes_over_for_any_reason():
+    assert not D.takes_over(False, False, 5.0, 4.0, False)
+    assert D.takes_over(True, False, 5.0, 4.0, False)
+    assert D.takes_over(False, True, 5.0, 4.0, False)
+    assert D.takes_over(False, False, 5.0, 6.0, False)  # intervention still running
+    assert D.takes_over(False, False, 5.0, 4.0, True)  # pressing a button
+
+
+# ---------------------------------------------------------------------------------- intent
+
+
+def test_intent_follows_the_expert_plan_and_restarts_it(blind_env_users):
+    from assistron.kinematics import joint_dofs
+    from assistron.sim import scene as S
+    from assistron.users.intent import ExpertIntent, person_expert_config
+
+    env = blind_env_users
+    env.reset(seed=0)
+    m = env.model
+    intent = ExpertIntent(env, person_expert_config(0.4, 0.25), m.site(S.TCP_SITE).id,
+                          joint_dofs(m, S.ARM_JOINTS))  # fmt: skip
+    intent.start("open_drawer")
+    first = intent.next(0.0)
+    assert first.phase == "approach" and np.linalg.norm(first.twist[:3]) > 0
+    intent.start(None)
+    assert intent.next(0.7).phase == "done" and intent.next(0.7).gripper == 0.7
+
+
+def test_person_config_keeps_the_delayed_servo_stable():
+    from assistron.users.intent import person_expert_config
+
+    slow = person_expert_config(0.9, 0.6)
+    assert slow.pos_gain * (0.9 + 0.6) == pytest.approx(0.8)
+    assert person_expert_config(0.0, 0.0).pos_gain == 4.0  # capped
+
+
+@pytest.fixture(scope="module")
+def blind_env_users():
+    from assistron.sim.env import EnvConfig, SceneRecoveryEnv
+
+    env = SceneRecoveryEnv(EnvConfig(render_exterior=False, render_wrist=False))
+    yield env
+    env.close()
