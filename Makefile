@@ -13,6 +13,7 @@ demo: setup
 
 test: setup
 	$(VENV)/ruff check src tests benchmarks
+	$(VENV)/lint-imports
 	$(VENV)/python -m pytest
 
 test-slow: setup
@@ -21,6 +22,7 @@ test-slow: setup
 lint: setup
 	$(VENV)/ruff check src tests benchmarks
 	$(VENV)/ruff format --check src tests benchmarks
+	$(VENV)/lint-imports
 
 bench: setup
 	$(VENV)/python benchmarks/guidance.py

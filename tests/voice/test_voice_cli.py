@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from assistron.cli import UserError
+from assistron.errors import UserError
 from assistron.voice import capture
 from assistron.voice.cli import register
 from assistron.voice.errors import AsrModelNotFoundError, NoInputDeviceError
