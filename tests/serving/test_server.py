@@ -15,6 +15,9 @@ from websockets.exceptions import ConnectionClosed, InvalidStatus
 from assistron.interfaces import ChunkRequest, Guidance
 from assistron.serving.server import PolicyServer, ServeConfig, ServerThread
 
+# openpi_client 0.1.2 calls websockets' connect() outside a `with` block (its own code)
+pytestmark = pytest.mark.filterwarnings("ignore:connect\\(\\) must be used:DeprecationWarning")
+
 
 def openpi(server, **kw) -> WebsocketClientPolicy:
     return WebsocketClientPolicy("127.0.0.1", server.port, **kw)

@@ -1,0 +1,294 @@
+"""``ws://HOST:PORT``: a :class:`~assistron.interfaces.ChunkPolicy` on a remote policy server.
+
+:class:`RemotePolicy` speaks openpi's websocket protocol to ``assistron serve`` (guidance,
+initial noise and Euler steps ride in the ``assistron/...`` request keys) or to a plain openpi
+server (unguided only). It connects on first use; the layout comes from the server's metadata.
+
+A slow server (no reply within ``timeout_s``), a dead one or a dropped connection raises
+:class:`~assistron.errors.PolicyUnavailableError` -- the loop holds the arm still and carries
+on -- and the next call reconnects, after a short backoff (0.2 s doubling to 2 s) so that a
+dead server does not stall every control tick. The backoff resets on the first good reply.
+
+Spec: ``ws://HOST:PORT[?timeout=SECONDS]``; the API key comes from the ``api_key`` option or
+the ``ASSISTRON_API_KEY`` environment variable (never the URL, which ends up in logs).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+from typing import Any
+from urllib.parse import parse_qsl, urlsplit, urlunsplit
+
+import numpy as np
+import torch
+from websockets.exceptions import ConnectionClosed, InvalidStatus, WebSocketException
+from websockets.protocol import State
+from websockets.sync.client import ClientConnection, connect
+
+from assistron.errors import ConfigError, PolicyOutputError, PolicyUnavailableError
+from assistron.interfaces import ActionLayout, ChunkRequest
+from assistron.policies.base import check_actions
+from assistron.policies.registry import register_backend
+from assistron.serving import protocol as P
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_TIMEOUT_S = 1.0
+MIN_BACKOFF_S = 0.2
+MAX_BACKOFF_S = 2.0
+API_KEY_ENV = "ASSISTRON_API_KEY"
+
+
+class RemoteRequestError(PolicyOutputError):
+    """The server refused a request (bad request) or failed on it (its traceback's last line)."""
+
+
+class RemotePolicy:
+    """A policy served over openpi's websocket protocol (see the module docstring).
+
+    Not thread-safe: one control loop per instance.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        timeout_s: float | None = None,
+        api_key: str | None = None,
+        max_message_mb: float = 16.0,
+    ) -> None:
+        self.url, query_timeout = parse_url(url)
+        timeout = timeout_s if timeout_s is not None else query_timeout
+        self.timeout_s = DEFAULT_TIMEOUT_S if timeout is None else float(timeout)
+        if not (math.isfinite(self.timeout_s) and self.timeout_s > 0):
+            raise ConfigError(f"the remote policy timeout must be > 0 seconds; got {timeout}")
+        self.api_key = api_key if api_key is not None else os.environ.get(API_KEY_ENV) or None
+        self.max_message_bytes = int(max_message_mb * 2**20)
+        self._ws: ClientConnection | None = None
+        self._metadata: dict[str, Any] | None = None
+        self._layout: ActionLayout | None = None
+        self._retry_at = 0.0
+        self._backoff = MIN_BACKOFF_S
+        self._last_error = ""
+
+    def __repr__(self) -> str:
+        return f"RemotePolicy({self.url!r}, timeout_s={self.timeout_s})"
+
+    # ------------------------------------------------------------------ metadata
+    @property
+    def layout(self) -> ActionLayout:
+        """The served policy's layout (connects on first access)."""
+        if self._layout is None:
+            self._connection(time.monotonic() + self.timeout_s)
+        assert self._layout is not None
+        return self._layout
+
+    @property
+    def metadata(self) -> dict[str, Any]:
+        """What the server sent on connect (connects on first access)."""
+        if self._metadata is None:
+            self._connection(time.monotonic() + self.timeout_s)
+        assert self._metadata is not None
+        return self._metadata
+
+    @property
+    def is_assistron(self) -> bool:
+        """True for ``assistron serve`` (guidance, noise); False for a plain openpi server."""
+        return self.metadata.get("server") == "assistron"
+
+    # ------------------------------------------------------------------ inference
+    def plan(self, request: ChunkRequest) -> np.ndarray:
+        """``(horizon, executed_dims)`` float64 actions from the server, within ``timeout_s``."""
+        deadline = time.monotonic() + self.timeout_s
+        ws = self._connection(deadline)
+        message = P.packb(self._encode(request))
+        reply = self._round_trip(ws, message, deadline)
+        actions = self._decode(reply)
+        self._backoff = MIN_BACKOFF_S
+        return actions
+
+    def _encode(self, request: ChunkRequest) -> dict[str, Any]:
+        msg = P.encode_observation(request.observation, request.prompt)
+        if not self.is_assistron:
+            if request.guidance is not None:
+                raise RemoteRequestError(
+                    f"{self.url} is a plain openpi server and cannot apply the user's command; "
+                    "serve the policy with `assistron serve` for shared autonomy"
+                )
+            return msg
+        msg[P.NUM_STEPS] = int(request.num_steps)
+        noise = request.noise
+        if noise is None and request.generator is not None:
+            lay = self.layout
+            noise = torch.randn((lay.horizon, lay.action_dim), generator=request.generator)
+        if noise is not None:
+            msg[P.NOISE] = np.asarray(torch.as_tensor(noise).detach().cpu(), dtype=np.float32)
+        if request.guidance is not None:
+            msg.update(P.encode_guidance(request.guidance))
+        return msg
+
+    def _round_trip(self, ws: ClientConnection, message: bytes, deadline: float) -> Any:
+        try:
+            ws.send(message)
+            reply = ws.recv(timeout=deadline - time.monotonic())
+        except TimeoutError:
+            self._fail(f"no reply within {self.timeout_s:g} s (server slow or hung)")
+        except (ConnectionClosed, OSError) as exc:
+            self._fail(f"connection lost ({exc})")
+        if isinstance(reply, str):
+            self._drop()
+            raise RemoteRequestError(f"policy server {self.url}: {_error_summary(reply)}")
+        return reply
+
+    def _decode(self, reply: bytes) -> np.ndarray:
+        try:
+            obj = P.unpackb(reply)
+        except P.RequestError as exc:
+            raise PolicyOutputError(f"policy server {self.url} sent an unreadable reply") from exc
+        actions = obj.get("actions") if isinstance(obj, dict) else None
+        if not isinstance(actions, np.ndarray) or actions.dtype.kind not in "fiu":
+            raise PolicyOutputError(
+                f"policy server {self.url} replied without a numeric 'actions' array"
+            )
+        return check_actions(actions.astype(np.float64), self.layout)
+
+    # ------------------------------------------------------------------ connection
+    def _connection(self, deadline: float) -> ClientConnection:
+        if self._ws is not None and self._ws.state is State.OPEN:
+            return self._ws
+        self._drop()  # closed by the server since the last call: reconnect at once
+        now = time.monotonic()
+        if now < self._retry_at:
+            raise PolicyUnavailableError(
+                f"policy server {self.url} unavailable ({self._last_error}); holding still, "
+                f"next try in {self._retry_at - now:.1f} s"
+            )
+        self._ws = self._open(deadline)
+        return self._ws
+
+    def _open(self, deadline: float) -> ClientConnection:
+        key = self.api_key
+        headers = {"Authorization": f"Api-Key {key}"} if key else None
+        try:
+            ws = connect(
+                self.url, compression=None, max_size=self.max_message_bytes, proxy=None,
+                additional_headers=headers, open_timeout=max(deadline - time.monotonic(), 0.01),
+                close_timeout=0.2, legacy=True,
+            )  # fmt: skip
+        except InvalidStatus as exc:
+            self._fail(_status_message(exc))
+        except (TimeoutError, OSError, WebSocketException) as exc:
+            self._fail(f"cannot connect: {exc or type(exc).__name__}")
+        try:
+            self._accept_metadata(P.unpackb(ws.recv(timeout=deadline - time.monotonic())))
+        except (TimeoutError, ConnectionClosed, OSError, P.RequestError) as exc:
+            ws.close()
+            self._fail(f"no metadata after connecting ({exc or type(exc).__name__})")
+        except BaseException:
+            ws.close()
+            raise
+        logger.info("connected to policy server %s (%s)", self.url, self._metadata.get("policy"))
+        return ws
+
+    def _accept_metadata(self, metadata: Any) -> None:
+        if not isinstance(metadata, dict):
+            raise P.RequestError("the server's metadata is not a dict")
+        layout = _layout_from(metadata)
+        if self._layout is not None and layout != self._layout:
+            raise PolicyOutputError(
+                f"policy server {self.url} now serves layout {layout}, not {self._layout} as "
+                "when this run started; restart the run"
+            )
+        self._metadata, self._layout = metadata, layout
+
+    def _fail(self, reason: str) -> None:
+        """Drop the connection, back off, and raise PolicyUnavailableError."""
+        self._drop()
+        self._last_error = reason
+        self._retry_at = time.monotonic() + self._backoff
+        self._backoff = min(2 * self._backoff, MAX_BACKOFF_S)
+        logger.warning("policy server %s: %s", self.url, reason)
+        raise PolicyUnavailableError(f"policy server {self.url}: {reason}; holding still")
+
+    def _drop(self) -> None:
+        ws, self._ws = self._ws, None
+        if ws is not None:
+            ws.close()
+
+    def close(self) -> None:
+        """Close the connection (a later call reconnects)."""
+        self._drop()
+
+    def __enter__(self) -> RemotePolicy:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def parse_url(url: str) -> tuple[str, float | None]:
+    """``ws://HOST:PORT[/PATH][?timeout=S]`` -> (URL without the query, timeout or None)."""
+    parts = urlsplit(str(url))
+    if parts.scheme not in ("ws", "wss") or not parts.hostname:
+        raise ConfigError(f"a remote policy spec is ws://HOST:PORT or wss://HOST:PORT; got {url!r}")
+    try:
+        parts.port  # noqa: B018  (raises on a bad port)
+        query = dict(parse_qsl(parts.query, strict_parsing=bool(parts.query)))
+    except ValueError as exc:
+        raise ConfigError(f"bad remote policy URL {url!r}: {exc}") from exc
+    unknown = sorted(set(query) - {"timeout"})
+    if unknown:
+        raise ConfigError(f"unknown option {unknown[0]!r} in {url!r}; the only one is ?timeout=S")
+    timeout = None
+    if "timeout" in query:
+        try:
+            timeout = float(query["timeout"])
+        except ValueError as exc:
+            raise ConfigError(f"?timeout= must be seconds (e.g. 0.5); got {url!r}") from exc
+    return urlunsplit((parts.scheme, parts.netloc, parts.path, "", "")), timeout
+
+
+def _layout_from(metadata: dict[str, Any]) -> ActionLayout:
+    """The metadata's layout; a plain openpi server (no layout) serves DROID's 15 x 8 chunks."""
+    if metadata.get("server") != "assistron":
+        return ActionLayout()
+    try:
+        return ActionLayout(**metadata["layout"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise P.RequestError(f"bad layout in the server's metadata ({exc})") from exc
+
+
+def _status_message(exc: InvalidStatus) -> str:
+    code = exc.response.status_code
+    if code == 401:
+        return (
+            f"refused the API key (HTTP 401); pass the server's key with {API_KEY_ENV}=KEY "
+            "or api_key="
+        )
+    return f"refused the connection (HTTP {code})"
+
+
+def _error_summary(text: str) -> str:
+    """A server's error frame in one line: a bad request as is, a traceback's last line."""
+    lines = [line for line in text.strip().splitlines() if line.strip()]
+    if not lines:
+        return "error frame without text"
+    if text.startswith("bad request"):
+        return lines[0]
+    logger.warning("policy server error:\n%s", text)
+    return f"server error: {lines[-1]}"
+
+
+@register_backend("remote")
+def load_backend(target: str | None = None, **options: Any) -> RemotePolicy:
+    """``ws://HOST:PORT[?timeout=S]``: options ``timeout_s``, ``api_key``, ``max_message_mb``."""
+    if target is None:
+        raise ConfigError("a remote policy needs a URL: --policy ws://HOST:PORT")
+    unknown = sorted(set(options) - {"timeout_s", "api_key", "max_message_mb"})
+    if unknown:
+        raise ConfigError(
+            f"unknown remote policy option {unknown[0]!r}; use timeout_s, api_key, max_message_mb"
+        )
+    return RemotePolicy(target, **options)
