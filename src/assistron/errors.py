@@ -17,6 +17,10 @@ class ConfigError(UserError, ValueError):
     """An invalid configuration value (also a ``ValueError`` for callers that catch those)."""
 
 
+class DataError(UserError, ValueError):
+    """A file or recording the user gave has the wrong content (shape, dtype, fps, keys)."""
+
+
 class MissingFileError(UserError, FileNotFoundError):
     """A file or folder the user named (or a shipped default) does not exist."""
 

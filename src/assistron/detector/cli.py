@@ -10,6 +10,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from assistron.errors import ConfigError, MissingFileError
+
 
 def register(subparsers: Any) -> None:
     """Add the ``detector`` command group to the top-level parser's subparsers."""
@@ -71,7 +73,7 @@ def register(subparsers: Any) -> None:
 
 def _source(args: argparse.Namespace) -> str:
     if args.episodes is None and args.synthetic is None:
-        raise ValueError("give the data: --episodes ROOT (a recording) or --synthetic N")
+        raise ConfigError("give the data: --episodes ROOT (a recording) or --synthetic N")
     if args.synthetic is not None:
         return f"synthetic:{args.synthetic}"
     return str(Path(args.episodes).resolve())
@@ -86,11 +88,11 @@ def _load_episodes(
         from assistron.detector.synthetic import make_synthetic_episodes
 
         if args.synthetic < 2:
-            raise ValueError("--synthetic needs at least 2 episodes (train and test)")
+            raise ConfigError("--synthetic needs at least 2 episodes (train and test)")
         eps = make_synthetic_episodes(args.synthetic, seed=10_000)
         if indices is not None:
             if max(indices) >= len(eps):
-                raise ValueError(f"{source} has no episode {max(indices)}; use --split all")
+                raise ConfigError(f"{source} has no episode {max(indices)}; use --split all")
             eps = [eps[i] for i in indices]
         return eps, source
     from assistron.detector.data import load_recorded_episodes
@@ -99,7 +101,7 @@ def _load_episodes(
     if indices is not None and Path(args.episodes).exists():
         n = EpisodeReader(args.episodes).num_episodes
         if max(indices) >= n:
-            raise ValueError(
+            raise ConfigError(
                 f"{source} has {n} episodes but the stored test split needs {max(indices) + 1}; "
                 "was the recording changed? use --split all"
             )
@@ -119,7 +121,7 @@ def episode_groups(episodes: list, key: str | None) -> list | None:
         return None
     missing = [i for i, e in enumerate(episodes) if key not in e.get("extras", {})]
     if missing:
-        raise ValueError(
+        raise ConfigError(
             f"--group-by {key}: episode {missing[0]} has no extra {key!r}; leave --group-by out"
         )
     return [e["extras"][key] for e in episodes]
@@ -143,7 +145,7 @@ def train_handler(args: argparse.Namespace) -> int:
     from assistron.detector.train import TrainConfig, train_detector
 
     if args.weights is not None and not Path(args.weights).is_file():
-        raise FileNotFoundError(
+        raise MissingFileError(
             f"--weights {args.weights} does not exist; pass a local torchvision resnet18 "
             "ImageNet state_dict or leave --weights out (random init)"
         )
@@ -207,13 +209,13 @@ def eval_handler(args: argparse.Namespace) -> int:
     if args.split == "test":
         split = det.config.meta.get("split")
         if not split:
-            raise ValueError(
+            raise ConfigError(
                 f"{args.detector} stores no train/test split; evaluate with --split all on "
                 "episodes it was not trained on"
             )
         source = _source(args)
         if split.get("source") != source:
-            raise ValueError(
+            raise ConfigError(
                 f"{args.detector} was trained on {split.get('source')!r}, not {source!r}; pass "
                 "the same --episodes / --synthetic, or --split all for other episodes"
             )

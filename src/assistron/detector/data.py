@@ -24,6 +24,7 @@ import torch
 from torch.utils.data import Dataset
 
 from assistron.detector.labels import LabelConfig, label_episode
+from assistron.errors import DataError
 
 Subset = Literal["all", "close", "open"]
 
@@ -48,7 +49,7 @@ def validate_episode(episode: Mapping[str, Any], name: str = "episode") -> dict[
     """Check an episode against the protocol and return it with numpy arrays."""
     for key in ("wrist", "gripper", "fps"):
         if key not in episode:
-            raise ValueError(
+            raise DataError(
                 f"{name} has no '{key}' (keys: {sorted(episode)}); pass dicts with 'wrist', "
                 "'gripper', 'fps' or adapt recordings with assistron.detector.data.from_recording"
             )
@@ -56,27 +57,27 @@ def validate_episode(episode: Mapping[str, Any], name: str = "episode") -> dict[
     gripper = np.asarray(episode["gripper"], dtype=np.float64).reshape(-1)
     fps = float(episode["fps"])
     if wrist.ndim != 4 or wrist.shape[-1] != 3:
-        raise ValueError(f"{name}: wrist frames must have shape (T, H, W, 3); got {wrist.shape}")
+        raise DataError(f"{name}: wrist frames must have shape (T, H, W, 3); got {wrist.shape}")
     if wrist.dtype != np.uint8:
-        raise ValueError(
+        raise DataError(
             f"{name}: wrist frames must be uint8 (0..255); got {wrist.dtype} "
             "(convert with (x * 255).round().astype(np.uint8))"
         )
     if wrist.shape[0] == 0:
-        raise ValueError(f"{name} has no frames")
+        raise DataError(f"{name} has no frames")
     if gripper.shape[0] != wrist.shape[0]:
-        raise ValueError(
+        raise DataError(
             f"{name}: {wrist.shape[0]} wrist frames but {gripper.shape[0]} gripper values"
         )
     if not np.all(np.isfinite(gripper)):
-        raise ValueError(f"{name}: gripper contains NaN/Inf")
+        raise DataError(f"{name}: gripper contains NaN/Inf")
     if gripper.min() < -0.05 or gripper.max() > 1.05:
-        raise ValueError(
+        raise DataError(
             f"{name}: gripper positions must lie in [0, 1] (0 open, 1 closed); got range "
             f"[{gripper.min():.3g}, {gripper.max():.3g}] (normalize by the gripper's max opening)"
         )
     if not np.isfinite(fps) or fps <= 0:
-        raise ValueError(f"{name}: fps must be positive; got {fps}")
+        raise DataError(f"{name}: fps must be positive; got {fps}")
     return {"wrist": wrist, "gripper": np.clip(gripper, 0.0, 1.0), "fps": fps}
 
 
@@ -89,7 +90,7 @@ def _as_mapping(record: Any) -> tuple[Mapping[str, Any], float | None]:
     if isinstance(record, Mapping):
         fps = record.get("fps")
         return record, None if fps is None else float(fps)
-    raise ValueError(
+    raise DataError(
         f"expected a recorded episode (mapping or assistron.sim.recording.Episode); got "
         f"{type(record).__name__}"
     )
@@ -112,7 +113,7 @@ def from_recording(
         if len(cands) == 1:
             wrist = rec[cands[0]]
     if wrist is None:
-        raise ValueError(
+        raise DataError(
             f"recording has no wrist images (keys: {sorted(rec)}); expected one of {WRIST_KEYS}"
         )
     wrist = np.asarray(wrist)
@@ -122,14 +123,14 @@ def from_recording(
         wrist = (wrist * 255.0).round().astype(np.uint8)
     if gripper_key is not None:
         if gripper_key not in rec:
-            raise ValueError(f"recording has no {gripper_key!r} (keys: {sorted(rec)})")
+            raise DataError(f"recording has no {gripper_key!r} (keys: {sorted(rec)})")
         gripper = rec[gripper_key]
     else:
         gripper = next((rec[k] for k in GRIPPER_KEYS if k in rec), None)
         if gripper is None and "observation.state" in rec:
             gripper = np.asarray(rec["observation.state"])[..., -1]
     if gripper is None:
-        raise ValueError(
+        raise DataError(
             f"recording has no gripper state (keys: {sorted(rec)}); expected one of "
             f"{GRIPPER_KEYS} or 'observation.state' with the gripper as last dim"
         )
@@ -138,7 +139,7 @@ def from_recording(
         gripper = gripper[..., -1] if gripper.shape[-1] > 1 else gripper.reshape(-1)
     rate = fps if fps is not None else rec_fps
     if rate is None:
-        raise ValueError("recording has no 'fps'; pass fps=... (the recording's frame rate)")
+        raise DataError("recording has no 'fps'; pass fps=... (the recording's frame rate)")
     ep = validate_episode({"wrist": wrist, "gripper": gripper, "fps": float(rate)}, "recording")
     if image_size is not None and ep["wrist"].shape[1:3] != (image_size, image_size):
         ep["wrist"] = resize_frames(ep["wrist"], image_size).permute(0, 2, 3, 1).numpy()
@@ -164,7 +165,7 @@ def load_recorded_episodes(
     try:
         from assistron.sim.recording import EpisodeReader
     except ImportError as exc:  # pragma: no cover - depends on the sim package
-        raise ValueError(
+        raise DataError(
             "assistron.sim.recording is not available; pass episodes as dicts with 'wrist', "
             "'gripper', 'fps' instead"
         ) from exc
@@ -173,17 +174,17 @@ def load_recorded_episodes(
     reader = EpisodeReader(root)
     n = reader.num_episodes
     if n == 0:
-        raise ValueError(f"{root} holds no committed episodes; record some first")
+        raise DataError(f"{root} holds no committed episodes; record some first")
     idx = list(range(n)) if indices is None else [int(i) for i in indices]
     feats = set(reader.features)
     wrist = [k for k in WRIST_KEYS if k in feats][:1]
     if not wrist:
-        raise ValueError(f"{root} has no wrist camera feature (features: {sorted(feats)})")
+        raise DataError(f"{root} has no wrist camera feature (features: {sorted(feats)})")
     grip = [gripper_key] if gripper_key else [k for k in GRIPPER_KEYS if k in feats][:1]
     if not grip:
         grip = ["observation.state"]
     if grip[0] not in feats:
-        raise ValueError(f"{root} has no feature {grip[0]!r} (features: {sorted(feats)})")
+        raise DataError(f"{root} has no feature {grip[0]!r} (features: {sorted(feats)})")
     eps = []
     for i in tqdm(idx, desc="loading episodes", disable=not progress):
         rec = reader.load_episode(i, keys=wrist + grip)
@@ -261,14 +262,14 @@ class WristFrameDataset(Dataset):
         frame_stride: int = 1,
     ) -> None:
         if frame_stride < 1:
-            raise ValueError(f"frame_stride must be >= 1; got {frame_stride}")
+            raise DataError(f"frame_stride must be >= 1; got {frame_stride}")
         if subset not in ("all", "close", "open"):
-            raise ValueError(f"subset must be 'all', 'close' or 'open'; got {subset!r}")
+            raise DataError(f"subset must be 'all', 'close' or 'open'; got {subset!r}")
         if len(episodes) == 0:
-            raise ValueError("no episodes given: record or generate episodes first")
+            raise DataError("no episodes given: record or generate episodes first")
         ids = list(range(len(episodes))) if episode_ids is None else list(episode_ids)
         if len(ids) != len(episodes):
-            raise ValueError("episode_ids must have one id per episode")
+            raise DataError("episode_ids must have one id per episode")
         imgs, labels, open_, anti, ep_of, frame_of = [], [], [], [], [], []
         for eid, raw in zip(ids, episodes, strict=True):
             ep = validate_episode(raw, f"episode {eid}")
@@ -290,7 +291,7 @@ class WristFrameDataset(Dataset):
             ep_of.append(np.full(sel.size, eid))
             frame_of.append(sel)
         if not imgs:
-            raise ValueError(
+            raise DataError(
                 f"dataset is empty (subset={subset!r}): the episodes have no frames with the "
                 "gripper " + ("open" if subset == "close" else "closed")
             )
@@ -333,7 +334,7 @@ class WristFrameDataset(Dataset):
         pos = int(self.labels.sum())
         if pos == 0 or pos == len(self):
             what = "no positive" if pos == 0 else "no negative"
-            raise ValueError(
+            raise DataError(
                 f"dataset (subset={self.subset!r}, {len(self)} frames) has {what} frames: "
                 "positives are frames within 2 s before a gripper change, so record episodes "
                 "that grasp and release (and that also move without interacting)"

@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from assistron.errors import DataError
+
 # values of EpisodeLabels.anticipates
 NONE, CLOSE, OPEN = 0, 1, 2
 TRANSITION_NAMES: dict[int, str] = {NONE: "none", CLOSE: "close", OPEN: "open"}
@@ -37,11 +39,11 @@ class LabelConfig:
 
     def __post_init__(self) -> None:
         if self.window_s <= 0:
-            raise ValueError(f"window_s must be > 0 seconds; got {self.window_s}")
+            raise DataError(f"window_s must be > 0 seconds; got {self.window_s}")
         if not 0.0 < self.threshold < 1.0:
-            raise ValueError(f"threshold must lie in (0, 1); got {self.threshold}")
+            raise DataError(f"threshold must lie in (0, 1); got {self.threshold}")
         if not 0.0 <= self.hysteresis < 2 * min(self.threshold, 1 - self.threshold):
-            raise ValueError(
+            raise DataError(
                 f"hysteresis must lie in [0, {2 * min(self.threshold, 1 - self.threshold)}); "
                 f"got {self.hysteresis}"
             )
@@ -75,7 +77,7 @@ class EpisodeLabels:
 def window_frames(fps: float, window_s: float = 2.0) -> int:
     """Number of frames in a window of ``window_s`` seconds at ``fps`` (15 fps, 2 s -> 30)."""
     if not np.isfinite(fps) or fps <= 0:
-        raise ValueError(f"fps must be a positive number; got {fps!r} (set the episode's fps)")
+        raise DataError(f"fps must be a positive number; got {fps!r} (set the episode's fps)")
     return max(1, round(window_s * fps))
 
 
@@ -84,11 +86,11 @@ def gripper_states(gripper: np.ndarray, config: LabelConfig | None = None) -> np
     cfg = config or LabelConfig()
     g = np.asarray(gripper, dtype=np.float64)
     if g.ndim != 1:
-        raise ValueError(f"gripper must be a 1-D array of positions (T,); got shape {g.shape}")
+        raise DataError(f"gripper must be a 1-D array of positions (T,); got shape {g.shape}")
     if g.size == 0:
-        raise ValueError("gripper is empty: an episode needs at least one frame")
+        raise DataError("gripper is empty: an episode needs at least one frame")
     if not np.all(np.isfinite(g)):
-        raise ValueError("gripper contains NaN/Inf: clean the recording before labelling")
+        raise DataError("gripper contains NaN/Inf: clean the recording before labelling")
     hi = cfg.threshold + cfg.hysteresis / 2
     lo = cfg.threshold - cfg.hysteresis / 2
     out = np.empty(g.size, dtype=bool)
@@ -137,19 +139,19 @@ def split_episodes(
         list(range(episode_ids)) if isinstance(episode_ids, int) else [int(i) for i in episode_ids]
     )
     if len(set(ids)) != len(ids):
-        raise ValueError("episode ids must be unique")
+        raise DataError("episode ids must be unique")
     if not 0.0 < test_fraction < 1.0:
-        raise ValueError(f"test_fraction must lie in (0, 1); got {test_fraction}")
+        raise DataError(f"test_fraction must lie in (0, 1); got {test_fraction}")
     if len(ids) < 2:
-        raise ValueError(
+        raise DataError(
             f"need at least 2 episodes to split by episode; got {len(ids)} (record more episodes)"
         )
     keys = list(ids) if groups is None else list(groups)
     if len(keys) != len(ids):
-        raise ValueError(f"groups must have one entry per episode ({len(ids)}); got {len(keys)}")
+        raise DataError(f"groups must have one entry per episode ({len(ids)}); got {len(keys)}")
     uniq = sorted(set(keys), key=str)
     if len(uniq) < 2:
-        raise ValueError("all episodes are in one group: cannot split by group")
+        raise DataError("all episodes are in one group: cannot split by group")
     rng = np.random.default_rng(seed)
     perm = [uniq[i] for i in rng.permutation(len(uniq))]
     n_test = min(len(uniq) - 1, max(1, round(test_fraction * len(uniq))))

@@ -9,6 +9,8 @@ import argparse
 import json
 from pathlib import Path
 
+from assistron.errors import ConfigError
+
 DEFAULT_RESULTS = Path("benchmarks/results/policy.json")
 
 
@@ -176,7 +178,7 @@ def _train(args: argparse.Namespace) -> int:
     from assistron.policies.train import TrainConfig, train
 
     if args.steps < 1 or args.batch_size < 1:
-        raise ValueError("--steps and --batch-size must be >= 1")
+        raise ConfigError("--steps and --batch-size must be >= 1")
     torch.set_num_threads(args.threads)
     pcfg = EmbeddedPolicyConfig(
         image_size=args.image_size, width=args.width, depth=args.depth, pad_mode=args.pad_mode

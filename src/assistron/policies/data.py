@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from assistron.errors import DataError
 from assistron.policies.embedded.config import EmbeddedPolicyConfig
 from assistron.policies.embedded.processor import EmbeddedProcessor, QuantileStats
 
@@ -41,9 +42,9 @@ class Episode:
     def __post_init__(self) -> None:
         t = len(self.action)
         if t == 0:
-            raise ValueError(f"episode for task {self.task!r} has no frames")
+            raise DataError(f"episode for task {self.task!r} has no frames")
         if self.state.shape[0] != t or any(v.shape[0] != t for v in self.images.values()):
-            raise ValueError(
+            raise DataError(
                 f"episode for task {self.task!r}: cameras, state and action lengths differ "
                 f"({ {k: v.shape[0] for k, v in self.images.items()} }, {self.state.shape[0]}, {t})"
             )
@@ -82,7 +83,7 @@ def episode_from_mapping(
     if isinstance(task, (list, tuple, np.ndarray)):
         task = str(task[0])
     if not task:
-        raise ValueError("episode has no 'task' prompt; record the instruction per episode")
+        raise DataError("episode has no 'task' prompt; record the instruction per episode")
     return Episode(images, state, action, str(task))
 
 
@@ -150,7 +151,7 @@ def read_episodes(
             break
     if not out:
         which = f" for tasks {list(tasks)}" if tasks else ""
-        raise ValueError(f"{root} holds no episodes{which}; record demonstrations first")
+        raise DataError(f"{root} holds no episodes{which}; record demonstrations first")
     return out
 
 
@@ -227,16 +228,16 @@ class ChunkDataset:
     ) -> None:
         eps = list(episodes)
         if not eps:
-            raise ValueError("no episodes to train on: record demonstrations first")
+            raise DataError("no episodes to train on: record demonstrations first")
         hw = {e.source_hw or tuple(e.images[c].shape[1:3]) for e in eps for c in config.cameras}
         if len(hw) != 1:
-            raise ValueError(f"episodes mix camera resolutions {sorted(hw)}; record one size")
+            raise DataError(f"episodes mix camera resolutions {sorted(hw)}; record one size")
         image_hw = hw.pop()
         horizon = config.layout.horizon
         actions = np.concatenate([e.action for e in eps]).astype(np.float32)
         states = np.concatenate([e.state for e in eps]).astype(np.float32)
         if actions.shape[1] != config.layout.executed_dims or states.shape[1] != config.state_dim:
-            raise ValueError(
+            raise DataError(
                 f"episodes have {actions.shape[1]}-d actions and {states.shape[1]}-d states; "
                 f"the policy expects {config.layout.executed_dims} and {config.state_dim}"
             )

@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from assistron.errors import ConfigError
+
 
 def register(subparsers) -> None:
     """Add the ``sim`` command group to the top-level ``assistron`` parser."""
@@ -18,25 +20,37 @@ def register(subparsers) -> None:
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--out", type=Path, required=True, help="output directory")
     r.add_argument("--size", type=int, default=224, help="camera image size (square)")
-    r.add_argument("--domain-randomization", action="store_true",
-                   help="sample the initial scene with the wide domain-randomization preset")
+    r.add_argument(
+        "--domain-randomization",
+        action="store_true",
+        help="sample the initial scene with the wide domain-randomization preset",
+    )
     r.set_defaults(func=_render)
 
     e = sub.add_parser("expert", help="record scripted-expert demonstrations (LeRobot v3 layout)")
     e.add_argument("--episodes", type=int, default=10)
     e.add_argument("--out", type=Path, required=True, help="dataset root directory")
     e.add_argument("--seed", type=int, default=0, help="first seed; episode k uses seed+k")
-    e.add_argument("--subtasks", default="all",
-                   help="comma-separated sub-task ids, or 'all' (one episode per sub-task each)")
+    e.add_argument(
+        "--subtasks",
+        default="all",
+        help="comma-separated sub-task ids, or 'all' (one episode per sub-task each)",
+    )
     e.add_argument("--size", type=int, default=224)
     e.add_argument("--domain-randomization", action="store_true")
     e.add_argument("--keep-failures", action="store_true", help="also save failed episodes")
-    e.add_argument("--perturb", action="store_true",
-                   help="inject action noise, hesitations and aborted approaches (near-miss "
-                        "negatives for the interaction detector)")
-    e.add_argument("--sequence", action="store_true",
-                   help="chain the sub-tasks in one scene (one episode per sub-task, the next "
-                        "starting where the previous ended) instead of a fresh scene each")
+    e.add_argument(
+        "--perturb",
+        action="store_true",
+        help="inject action noise, hesitations and aborted approaches (near-miss "
+        "negatives for the interaction detector)",
+    )
+    e.add_argument(
+        "--sequence",
+        action="store_true",
+        help="chain the sub-tasks in one scene (one episode per sub-task, the next "
+        "starting where the previous ended) instead of a fresh scene each",
+    )
     e.set_defaults(func=_expert)
 
     v = sub.add_parser("eval-expert", help="expert success per sub-task over seeds (no cameras)")
@@ -52,7 +66,7 @@ def _parse_subtasks(text: str) -> tuple[str, ...]:
         return subtask_names()
     names = tuple(s.strip() for s in text.split(",") if s.strip())
     if not names:
-        raise ValueError(f"no sub-task in {text!r}; use 'all' or any of {subtask_names()}")
+        raise ConfigError(f"no sub-task in {text!r}; use 'all' or any of {subtask_names()}")
     return check_names(names)
 
 
@@ -68,11 +82,12 @@ def _render(args: argparse.Namespace) -> int:
     from assistron.sim.env import EnvConfig, SceneRecoveryEnv
 
     if args.size < 16:
-        raise ValueError("--size must be >= 16 pixels")
+        raise ConfigError("--size must be >= 16 pixels")
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    env = SceneRecoveryEnv(EnvConfig(image_size=args.size,
-                                     randomization=_randomization(args.domain_randomization)))
+    env = SceneRecoveryEnv(
+        EnvConfig(image_size=args.size, randomization=_randomization(args.domain_randomization))
+    )
     written = []
     for name, options in (("initial", None), ("goal", {"goal": True})):
         obs, _ = env.reset(seed=args.seed, options=options)
@@ -100,18 +115,22 @@ def _expert(args: argparse.Namespace) -> int:
     from assistron.sim.subtasks import get_subtask
 
     if args.episodes < 1:
-        raise ValueError("--episodes must be >= 1")
+        raise ConfigError("--episodes must be >= 1")
     if args.size % 2:
-        raise ValueError("--size must be even (H.264 / yuv420p video)")
+        raise ConfigError("--size must be even (H.264 / yuv420p video)")
     subtasks = _parse_subtasks(args.subtasks)
     shape = (args.size, args.size, 3)
-    features = R.default_features(shape, extras={
-        "phase": R.Feature("string", (1,), default=""),
-        "interaction": R.Feature("bool", (1,), default=False),
-        "subtask_success": R.Feature("bool", (1,), default=False),
-    })
-    env = SceneRecoveryEnv(EnvConfig(image_size=args.size,
-                                     randomization=_randomization(args.domain_randomization)))
+    features = R.default_features(
+        shape,
+        extras={
+            "phase": R.Feature("string", (1,), default=""),
+            "interaction": R.Feature("bool", (1,), default=False),
+            "subtask_success": R.Feature("bool", (1,), default=False),
+        },
+    )
+    env = SceneRecoveryEnv(
+        EnvConfig(image_size=args.size, randomization=_randomization(args.domain_randomization))
+    )
     expert_mode = R.CONTROL_MODES.index("EXPERT")
 
     def record(subtask: str, obs: dict, info: dict, seed: int, writer) -> tuple:
@@ -122,25 +141,29 @@ def _expert(args: argparse.Namespace) -> int:
             steps = perturbed(steps, PerturbConfig(), np.random.default_rng(seed))
         for step in steps:
             state = np.concatenate([obs["joint_position"], obs["gripper_position"]])
-            writer.add_frame({
-                R.EXTERIOR_KEY: obs["exterior_image"],
-                R.WRIST_KEY: obs["wrist_image"],
-                "observation.state": state.astype(np.float32),
-                "action": step.action,
-                "gripper_state": obs["gripper_position"],
-                "control_mode": expert_mode,
-                "phase": step.phase,
-                "interaction": step.interaction,
-                "subtask_success": bool(info["success"][subtask]),
-            })
+            writer.add_frame(
+                {
+                    R.EXTERIOR_KEY: obs["exterior_image"],
+                    R.WRIST_KEY: obs["wrist_image"],
+                    "observation.state": state.astype(np.float32),
+                    "action": step.action,
+                    "gripper_state": obs["gripper_position"],
+                    "control_mode": expert_mode,
+                    "phase": step.phase,
+                    "interaction": step.interaction,
+                    "subtask_success": bool(info["success"][subtask]),
+                }
+            )
             obs, _, term, trunc, info = env.step(step.action)
             if term or trunc:
                 done = True
                 break
         ok = bool(info["success"][subtask])
         if writer.num_buffered_frames and (ok or args.keep_failures):
-            writer.save_episode(task=get_subtask(subtask).prompt,
-                                extras={"seed": seed, "subtask": subtask, "success": ok})
+            writer.save_episode(
+                task=get_subtask(subtask).prompt,
+                extras={"seed": seed, "subtask": subtask, "success": ok},
+            )
             saved = 1
         else:
             writer.discard_episode()
@@ -177,7 +200,7 @@ def _eval_expert(args: argparse.Namespace) -> int:
     from assistron.sim.expert import rollout
 
     if args.seeds < 1:
-        raise ValueError("--seeds must be >= 1")
+        raise ConfigError("--seeds must be >= 1")
     subtasks = _parse_subtasks(args.subtasks)
     env = SceneRecoveryEnv(EnvConfig(render_exterior=False, render_wrist=False))
     print(f"{'sub-task':<24} success")
