@@ -20,12 +20,11 @@ import numpy as np
 
 from assistron.experiments import ablation, scene_recovery
 from assistron.experiments.harness import (
-    DEFAULT_DETECTOR,
-    DEFAULT_POLICY,
     common_users,
     load_results,
 )
 from assistron.machine import cpu_name
+from assistron.system import DEFAULT_DETECTOR, DEFAULT_POLICY
 
 ROOT = Path(__file__).resolve().parents[1]
 

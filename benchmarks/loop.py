@@ -46,36 +46,29 @@ def timeit(fn, reps: int, warmup: int = 3) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from assistron.detector.model import InteractionDetector
-    from assistron.experiments.harness import Models
     from assistron.flow import sample
     from assistron.guidance import Measurement, guided_sample
-    from assistron.loop import LoopConfig, SharedAutonomyLoop, UserInput
-    from assistron.policies.embedded.config import EmbeddedPolicyConfig
-    from assistron.policies.embedded.policy import EmbeddedPolicy
+    from assistron.interfaces import UserInput
+    from assistron.loop import LoopConfig, SharedAutonomyLoop
+    from assistron.measurement import user_measurement
     from assistron.safety import SafetyFilter
     from assistron.sim import scene as S
     from assistron.sim.env import EnvConfig, SceneRecoveryEnv
+    from assistron.system import load_detector, load_policy
     from assistron.teleop.ik import IKConfig, TwistIK
-    from assistron.measurement import user_measurement
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--reps", type=int, default=60)
     parser.add_argument("--steps", type=int, default=300, help="loop ticks per mode")
-    parser.add_argument("--policy", type=Path, default=None)
+    parser.add_argument("--policy", default=None, help="policy spec (default: shipped)")
     parser.add_argument("--detector", type=Path, default=None)
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/loop.json")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
 
-    models = Models.resolve(args.policy, args.detector)
-    if models.policy:
-        policy = EmbeddedPolicy.load(models.policy).eval_mode()
-    else:
-        policy = EmbeddedPolicy(EmbeddedPolicyConfig()).eval_mode()
-    detector = InteractionDetector.load(models.detector) if models.detector else None
-    detector = detector or InteractionDetector()
+    policy = load_policy(args.policy)
+    detector = load_detector(args.detector)
     env = SceneRecoveryEnv(EnvConfig())
     obs, _ = env.reset(seed=0)
     prompt = "put the grape in the drawer"
@@ -143,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     ):
         env.reset(seed=1)
         loop = SharedAutonomyLoop(
-            env, policy, detector, Still(user_twist), ik_mink, policy.processor.action_stats,
+            env, policy, detector, Still(user_twist), ik_mink,
             LoopConfig(detector_every_step=every), prompt=prompt,
         )  # fmt: skip
         loop.reset(seed=1)
@@ -171,10 +164,8 @@ def main(argv: list[str] | None = None) -> int:
             "load_average_1min_at_end": os.getloadavg()[0],
         },
         "models": {
-            "policy": str(models.policy) if models.policy else "default architecture, untrained",
-            "detector": str(models.detector)
-            if models.detector
-            else "default architecture, untrained",
+            "policy": args.policy or "embedded (shipped)",
+            "detector": str(args.detector or "shipped"),
             "policy_params": sum(p.numel() for p in policy.model.parameters()),
         },
         "components": comp,

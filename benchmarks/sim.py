@@ -28,7 +28,7 @@ import numpy as np
 from assistron.machine import cpu_name
 from assistron.sim.env import EnvConfig, SceneRecoveryEnv
 from assistron.sim.expert import rollout
-from assistron.sim.tasks import SUBTASKS
+from assistron.sim.subtasks import PAPER_SUBTASKS as SUBTASKS
 
 ROOT = Path(__file__).resolve().parents[1]
 

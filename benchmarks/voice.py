@@ -27,9 +27,9 @@ from assistron.voice import models as asr_models
 from assistron.voice import tts
 from assistron.voice.asr import Transcriber
 from assistron.voice.prompts import (
-    SUBTASK_PROMPTS,
     PromptMatcher,
     corpus_wer,
+    task_prompts,
     vocabulary_prompt,
     word_errors,
 )
@@ -68,7 +68,7 @@ OUT_OF_SET: tuple[str, ...] = (
 
 def utterances() -> list[Utterance]:
     """5 canonical prompts, 10 paraphrases, 3 commands outside the known set."""
-    out = [Utterance(p, k, "canonical") for k, p in SUBTASK_PROMPTS.items()]
+    out = [Utterance(p, k, "canonical") for k, p in task_prompts().items()]
     out += [Utterance(t, k, "paraphrase") for k, ts in PARAPHRASES.items() for t in ts]
     out += [Utterance(t, None, "out_of_set") for t in OUT_OF_SET]
     return out
