@@ -39,7 +39,7 @@ class EvalConfig:
     seeds: Sequence[int] = tuple(range(20))
     subtasks: Sequence[str] | None = None  # default: all five, in the paper's order
     max_subtask_seconds: float = 20.0
-    replan_steps: int = 8  # execute 8 of the 15 steps, then re-plan (DESIGN.md "Actions")
+    replan_steps: int = 8  # execute 8 of the 15 steps, then re-plan (docs/architecture.md, "Actions")
     num_steps: int = 10  # Euler steps per chunk
     approach_radius: float = 0.03
     settle_seconds: float = 2.0  # sequence: same prompt this long after the predicate holds
@@ -195,7 +195,9 @@ def run_subtask(
         action = controller.act(obs, prompt)
         obs, _, term, trunc, info = env.step(action)
         steps += 1
-        min_dist = min(min_dist, float(np.linalg.norm(_tcp(env) - spec.reach_point(env.model, env.data))))
+        min_dist = min(
+            min_dist, float(np.linalg.norm(_tcp(env) - spec.reach_point(env.model, env.data)))
+        )
         if any(target in c for c in info["finger_contacts"]):
             touched = True
             grasped = grasped or bool(action[7] > 0.5)

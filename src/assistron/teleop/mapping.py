@@ -41,8 +41,10 @@ from typing import Any
 
 import numpy as np
 
+from assistron.errors import ConfigError, MissingFileError
+
 GRIPPER_CLOSE = 1.0
-"""Gripper command for "A" (grasp): DROID convention, 0 open .. 1 closed (DESIGN.md)."""
+"""Gripper command for "A" (grasp): DROID convention, 0 open .. 1 closed (docs/architecture.md)."""
 GRIPPER_OPEN = 0.0
 """Gripper command for "B" (release)."""
 
@@ -53,10 +55,16 @@ SIGNED_AXES = ("left_x", "left_y", "right_x", "right_y")
 # Largest index accepted from a config file. SDL reports at most a few dozen axes/buttons on
 # real pads; larger values are almost certainly typos.
 MAX_INDEX = 63
+# Largest speed limits accepted from a config file (m/s, rad/s): no arm moves its tool faster,
+# and far larger values overflow the twist arithmetic (a full stick would give a zero twist).
+MAX_SPEED_LIMIT = 10.0
 
 
-class GamepadMapError(ValueError):
-    """A gamepad map (or its TOML file) is invalid: unknown key, bad index, bad value."""
+class GamepadMapError(ConfigError):
+    """A gamepad map (or its TOML file) is invalid: unknown key, bad index, bad value.
+
+    A :class:`~assistron.errors.ConfigError` (so also a ``ValueError``): the CLI prints it
+    without a traceback."""
 
 
 @dataclass(frozen=True)
@@ -104,7 +112,9 @@ class GamepadMap:
     to 1 at full deflection); ``trigger_deadzone`` is the same on the 0..1 trigger travel.
     ``trigger_rest``/``trigger_full`` are the raw readings of a released/fully pressed trigger.
     The linear (angular) part of the twist is clipped to ``max_linear_speed`` m/s
-    (``max_angular_speed`` rad/s) in Euclidean norm.
+    (``max_angular_speed`` rad/s) in Euclidean norm; both must lie in
+    (0, :data:`MAX_SPEED_LIMIT`]. Every value must be finite (NaN/inf are rejected, never
+    clamped), and ``trigger_full - trigger_rest`` must be finite and non-zero.
     """
 
     name: str = "Xbox 360 Controller"
@@ -143,12 +153,18 @@ class GamepadMap:
                 raise GamepadMapError(f"{n} must be in [0, 1), got {v}")
         for n in ("max_linear_speed", "max_angular_speed"):
             v = getattr(self, n)
-            if not (math.isfinite(v) and v > 0.0):
-                raise GamepadMapError(f"{n} must be a positive finite number, got {v}")
+            if not (math.isfinite(v) and 0.0 < v <= MAX_SPEED_LIMIT):
+                raise GamepadMapError(
+                    f"{n} must be a positive finite number <= {MAX_SPEED_LIMIT}, got {v}"
+                )
+        span = self.trigger_full - self.trigger_rest
         if not (math.isfinite(self.trigger_rest) and math.isfinite(self.trigger_full)) or (
-            self.trigger_rest == self.trigger_full
+            span == 0.0 or not math.isfinite(span)
         ):
-            raise GamepadMapError("trigger_rest and trigger_full must be finite and differ")
+            raise GamepadMapError(
+                "trigger_rest and trigger_full must be finite and differ by a finite amount, got "
+                f"{self.trigger_rest} and {self.trigger_full}"
+            )
         if not math.isfinite(self.view_yaw_deg):
             raise GamepadMapError("view_yaw_deg must be finite")
 
@@ -218,7 +234,10 @@ def gamepad_map_from_dict(cfg: Mapping[str, Any], base: GamepadMap = DEFAULT_MAP
         elif isinstance(value, bool) or not isinstance(value, int | float):
             raise GamepadMapError(f"{key} must be a number, got {value!r}")
         else:
-            top[key] = float(value)
+            try:
+                top[key] = float(value)
+            except OverflowError as exc:  # TOML integers may have any number of digits
+                raise GamepadMapError(f"{key} = {value}: number too large") from exc
     return replace(base, **top, **sections)
 
 
@@ -235,13 +254,32 @@ def _as_sign(v: Any, where: str) -> float:
 
 
 def load_gamepad_map(path: str | Path, base: GamepadMap = DEFAULT_MAP) -> GamepadMap:
-    """Load a gamepad map from a TOML file (``tomllib``), overriding ``base``."""
+    """Load a gamepad map from a TOML file (``tomllib``), overriding ``base``.
+
+    Raises:
+        MissingFileError: no file at ``path``.
+        GamepadMapError: the file is unreadable, not UTF-8, not TOML, or not a valid map; the
+            message names the file and the problem.
+    """
     p = Path(path)
+    if not p.exists():
+        raise MissingFileError(
+            f"no gamepad map at {p}; copy {default_map_path()} and edit it, or omit the option"
+        )
     try:
         with p.open("rb") as fh:
             cfg = tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise GamepadMapError(f"{p}: invalid TOML: {exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise GamepadMapError(
+            f"{p}: not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset {exc.start}); "
+            "save the map as UTF-8 TOML"
+        ) from exc
+    except RecursionError as exc:
+        raise GamepadMapError(f"{p}: invalid TOML: arrays/tables nested too deeply") from exc
+    except OSError as exc:
+        raise GamepadMapError(f"{p}: cannot read the gamepad map ({exc.strerror or exc})") from exc
     try:
         return gamepad_map_from_dict(cfg, base)
     except GamepadMapError as exc:
