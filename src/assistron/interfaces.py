@@ -40,6 +40,7 @@ __all__ = [
 ARM_DOF = 7
 """Joint velocities at the front of every executed action (DROID); the gripper follows."""
 
+
 class Mode(enum.StrEnum):
     """Control mode of Algorithm 1 (a ``str``: ``Mode.ASSIST == "assist"``, JSON-friendly)."""
 
@@ -190,6 +191,8 @@ class UserInput:
 class UserInterface(Protocol):
     """A person or a simulated user: a twist, gripper buttons, push-to-talk, and speech."""
 
-    def read(self, observation: Mapping[str, Any], now: float, mode: Mode | None = None) -> UserInput:
+    def read(
+        self, observation: Mapping[str, Any], now: float, mode: Mode | None = None
+    ) -> UserInput:
         """This tick's input; ``mode`` is what the screen shows (last tick's mode)."""
         ...

@@ -48,7 +48,7 @@ def test_a_new_subtask_runs_through_env_expert_voice_evaluation_and_a_user(blind
     with ST.registered(GRAPE_IN_BOX):
         # the env reports it, the scripted expert solves it
         result = rollout(blind_env, ("grape_in_box",), seed=3)
-        assert "grape_in_box" in result.success and result.success["grape_in_box"]
+        assert result.success.get("grape_in_box")
         # voice matching knows its prompt (and no other sub-task grabbed it)
         assert PromptMatcher().match("drop the grape into the box please").subtask == "grape_in_box"
         # a simulated person drives it with the Direct joystick; the harness scores it

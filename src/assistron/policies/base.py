@@ -44,7 +44,9 @@ class FlowChunkPolicy:
     def unnormalize(self, chunk: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
 
-    def normalized_guidance(self, request: ChunkRequest) -> tuple[torch.Tensor, torch.Tensor] | None:
+    def normalized_guidance(
+        self, request: ChunkRequest
+    ) -> tuple[torch.Tensor, torch.Tensor] | None:
         """``(u_n, sigma_n)`` of the request's guidance in this policy's chunk space, or None."""
         if request.guidance is None:
             return None

@@ -91,8 +91,12 @@ def record_expert_demos(
                 if info["success"].get(name, False) and writer.num_buffered_frames > 0:
                     writer.save_episode(
                         ST.get_subtask(name).prompt,
-                        extras={"seed": int(seed), "subtask": name, "scenes": kind,
-                                "dart_noise": float(dart_noise)},
+                        extras={
+                            "seed": int(seed),
+                            "subtask": name,
+                            "scenes": kind,
+                            "dart_noise": float(dart_noise),
+                        },
                     )
                     counts[name] += 1
                 else:
@@ -101,8 +105,14 @@ def record_expert_demos(
                 if stop:
                     break
     env.close()
-    return {"saved": counts, "failed": failed, "absent": absent, "root": str(root),
-            "randomization": randomization, "dart_noise": float(dart_noise)}
+    return {
+        "saved": counts,
+        "failed": failed,
+        "absent": absent,
+        "root": str(root),
+        "randomization": randomization,
+        "dart_noise": float(dart_noise),
+    }
 
 
 def _frame(obs: dict[str, np.ndarray], action: np.ndarray) -> dict[str, Any]:

@@ -89,15 +89,19 @@ class SceneRecoveryEnv(gym.Env):
         self._big_renderer: mujoco.Renderer | None = None
         n = self.config.image_size
         img = spaces.Box(0, 255, (n, n, 3), np.uint8)
-        self.observation_space = spaces.Dict({
-            "exterior_image": img,
-            "wrist_image": img,
-            "joint_position": spaces.Box(
-                self.q_low.astype(np.float32), self.q_high.astype(np.float32), dtype=np.float32
-            ),
-            "gripper_position": spaces.Box(0.0, 1.0, (1,), np.float32),
-            "object_poses": spaces.Box(-np.inf, np.inf, (len(OBJECT_POSE_NAMES), 7), np.float32),
-        })
+        self.observation_space = spaces.Dict(
+            {
+                "exterior_image": img,
+                "wrist_image": img,
+                "joint_position": spaces.Box(
+                    self.q_low.astype(np.float32), self.q_high.astype(np.float32), dtype=np.float32
+                ),
+                "gripper_position": spaces.Box(0.0, 1.0, (1,), np.float32),
+                "object_poses": spaces.Box(
+                    -np.inf, np.inf, (len(OBJECT_POSE_NAMES), 7), np.float32
+                ),
+            }
+        )
         low = np.concatenate([-self._v_max, [0.0]]).astype(np.float32)
         high = np.concatenate([self._v_max, [1.0]]).astype(np.float32)
         self.action_space = spaces.Box(low, high, dtype=np.float32)
@@ -217,8 +221,12 @@ class SceneRecoveryEnv(gym.Env):
         truncated = self._steps >= self.max_steps and not terminated
         if truncated:
             reason = "time_limit"
-        return self._obs(), reward, terminated, truncated, self._info(
-            grip_event, started, ended, reason
+        return (
+            self._obs(),
+            reward,
+            terminated,
+            truncated,
+            self._info(grip_event, started, ended, reason),
         )
 
     # --------------------------------------------------------------------------- observation

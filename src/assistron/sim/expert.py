@@ -105,10 +105,13 @@ class DiffIK:
             sd.qpos[self.qadr] = q
             mujoco.mj_kinematics(m, sd)
             r = sd.site_xmat[self.site].reshape(3, 3)
-            return np.concatenate([
-                sd.site_xpos[self.site] - p_target, 0.2 * rotation_error(r_target, r),
-                0.01 * (q - seed),
-            ])
+            return np.concatenate(
+                [
+                    sd.site_xpos[self.site] - p_target,
+                    0.2 * rotation_error(r_target, r),
+                    0.01 * (q - seed),
+                ]
+            )
 
         res = least_squares(residual, np.clip(seed, lo, hi), bounds=(lo, hi), max_nfev=200)
         return res.x, float(np.max(np.abs(res.fun[:6])))
@@ -168,8 +171,14 @@ class Expert:
 
     # ------------------------------------------------------------------ primitives
     def move(
-        self, subtask: str, phase: str, target, rot: np.ndarray, speed: float | None = None,
-        tol: float | None = None, timeout: int | None = None,
+        self,
+        subtask: str,
+        phase: str,
+        target,
+        rot: np.ndarray,
+        speed: float | None = None,
+        tol: float | None = None,
+        timeout: int | None = None,
     ) -> Iterator[ExpertStep]:
         """Servo the TCP to ``target`` (array or callable giving one), orientation ``rot``."""
         c = self.cfg
@@ -182,8 +191,15 @@ class Expert:
                 return
             yield self._step(dq, subtask, phase)
 
-    def move_joints(self, subtask: str, phase: str, q_goal: np.ndarray, speed: float = 0.8,
-                    tol: float = 0.02, timeout: int | None = None) -> Iterator[ExpertStep]:
+    def move_joints(
+        self,
+        subtask: str,
+        phase: str,
+        q_goal: np.ndarray,
+        speed: float = 0.8,
+        tol: float = 0.02,
+        timeout: int | None = None,
+    ) -> Iterator[ExpertStep]:
         """Joint-space move (used for large re-orientations the Cartesian servo handles badly)."""
         for _ in range(timeout or self.cfg.phase_timeout):
             err = q_goal - self.env.data.qpos[self.ik.qadr]
@@ -246,9 +262,7 @@ class Expert:
         for yaw in candidates:
             closing = top_down(yaw)[:, 1][:2]
             tips = (pos[:2] + 0.055 * closing, pos[:2] - 0.055 * closing)
-            clear = min(
-                (np.linalg.norm(t - p) - r for t in tips for p, r in others), default=1.0
-            )
+            clear = min((np.linalg.norm(t - p) - r for t in tips for p, r in others), default=1.0)
             if clear >= good_enough:
                 return yaw
             if best is None or clear > best[0] + 1e-3:
@@ -287,13 +301,19 @@ class Expert:
         c = self.cfg
         above = np.array([target[0], target[1], c.carry_z])
         yield from self.move(subtask, "transport", above, rot, timeout=200)
-        yield from self.move(subtask, "insert", [target[0], target[1], release_z], rot,
-                             speed=c.slow_speed, tol=0.005)
+        yield from self.move(
+            subtask, "insert", [target[0], target[1], release_z], rot, speed=c.slow_speed, tol=0.005
+        )
         yield from self.hold_gripper(subtask, "release", 0.0, rot)
         yield from self._up(subtask, "retreat", rot)
 
     def insert_upright(
-        self, subtask: str, name: str, cup: str, grip_offset: float, below: float,
+        self,
+        subtask: str,
+        name: str,
+        cup: str,
+        grip_offset: float,
+        below: float,
         half_length: float,
     ):
         """Grasp a long object off-centre, turn it upright over ``cup`` and lower it in.
@@ -332,8 +352,9 @@ class Expert:
         x_f = s_end * r_final[:, 0]  # object axis toward its short end (tilted up)
         yield from self.pick(subtask, name, yaw0, offset=sgn * grip_offset * axis)
         p, _ = self.ik.tcp()
-        yield from self.move(subtask, "transport", [p[0], p[1], c.carry_z], r1, speed=0.15,
-                             timeout=150)
+        yield from self.move(
+            subtask, "transport", [p[0], p[1], c.carry_z], r1, speed=0.15, timeout=150
+        )
         pre = cup_pos - 0.08 * u
         yield from self.move(subtask, "transport", [pre[0], pre[1], 0.28], r1, timeout=200)
         # The tilted hand works near joint 6's limit, where the Cartesian servo drifts: go through
@@ -352,8 +373,9 @@ class Expert:
             self.last_ik_residual = max(getattr(self, "last_ik_residual", 0.0), res)
             qs.append(q_goal)
             seed = q_goal
-            yield from self.move_joints(subtask, phase, q_goal, speed=0.6 if phase == "insert"
-                                        else 0.8, timeout=150)
+            yield from self.move_joints(
+                subtask, phase, q_goal, speed=0.6 if phase == "insert" else 0.8, timeout=150
+            )
         yield from self.hold_gripper_joint(subtask, "release", 0.0, qs[-1])
         for q_goal in reversed(qs[:-1]):
             yield from self.move_joints(subtask, "retreat", q_goal, timeout=100)
@@ -397,8 +419,13 @@ class RolloutResult:
     phases: list[str]
 
 
-def rollout(env, subtasks: tuple[str, ...], seed: int | None = None,
-            cfg: ExpertConfig | None = None, settle_steps: int = 8) -> RolloutResult:
+def rollout(
+    env,
+    subtasks: tuple[str, ...],
+    seed: int | None = None,
+    cfg: ExpertConfig | None = None,
+    settle_steps: int = 8,
+) -> RolloutResult:
     """Reset with ``seed``, run the expert on ``subtasks`` and report the final predicates."""
     _, info = env.reset(seed=seed)
     phases: list[str] = []

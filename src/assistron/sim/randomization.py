@@ -48,9 +48,17 @@ class RandomizationConfig:
         """Around the paper's table: wider layout noise, object subsets, distractors, lighting,
         colours, camera jitter and a varied start pose, objects near their usual places."""
         return cls(
-            position_noise=0.05, yaw_noise=0.8, fixture_noise=0.02, shuffle_objects=False,
-            object_keep_prob=0.9, max_distractors=3, light_jitter=0.3, color_jitter=0.15,
-            camera_jitter=0.02, initial_drawer_open=(0.0, 0.03), arm_noise=0.1,
+            position_noise=0.05,
+            yaw_noise=0.8,
+            fixture_noise=0.02,
+            shuffle_objects=False,
+            object_keep_prob=0.9,
+            max_distractors=3,
+            light_jitter=0.3,
+            color_jitter=0.15,
+            camera_jitter=0.02,
+            initial_drawer_open=(0.0, 0.03),
+            arm_noise=0.1,
             resample_overlaps=True,
         )
 
@@ -58,9 +66,17 @@ class RandomizationConfig:
     def domain_randomized(cls) -> RandomizationConfig:
         """A wide preset for training generalist policies on many scenes."""
         return cls(
-            position_noise=0.03, yaw_noise=math.pi, fixture_noise=0.04, shuffle_objects=True,
-            object_keep_prob=0.85, max_distractors=3, light_jitter=0.3, color_jitter=0.15,
-            camera_jitter=0.03, initial_drawer_open=(0.0, 0.05), arm_noise=0.1,
+            position_noise=0.03,
+            yaw_noise=math.pi,
+            fixture_noise=0.04,
+            shuffle_objects=True,
+            object_keep_prob=0.85,
+            max_distractors=3,
+            light_jitter=0.3,
+            color_jitter=0.15,
+            camera_jitter=0.03,
+            initial_drawer_open=(0.0, 0.05),
+            arm_noise=0.1,
         )
 
 
@@ -92,7 +108,9 @@ def resting_height(name: str, sc: S.SceneConfig) -> float:
         "avocado": sc.avocado_half[2],
         "marker": sc.marker_radius,
         "toothpaste": sc.toothpaste_half[2],
-        "distractor0": 0.025, "distractor1": 0.04, "distractor2": 0.03,
+        "distractor0": 0.025,
+        "distractor1": 0.04,
+        "distractor2": 0.03,
     }[name]
 
 
@@ -104,7 +122,9 @@ def parked_pose(name: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _free(
-    xy: np.ndarray, r: float, placed: list[tuple[np.ndarray, float]],
+    xy: np.ndarray,
+    r: float,
+    placed: list[tuple[np.ndarray, float]],
     keep_out: tuple[float, float, float, float] | None = None,
 ) -> bool:
     """No overlap with placed footprints nor with the ``keep_out`` box (x0, x1, y0, y1)."""

@@ -160,7 +160,7 @@ def _arm_chain(cfg: SceneConfig) -> str:
             f'\n<geom name="{side}_pad" type="box" size="0.0095 0.006 0.031" '
             f'pos="0 {sign * 0.006} 0.059"/>'
         )
-        text = text[: j] + pad + text[j:]
+        text = text[:j] + pad + text[j:]
     anchor = "<site name='end_effector'"
     text = text.replace(anchor, extra + anchor + ' group="4" rgba="0 0 0 0"')
     return text
@@ -264,9 +264,7 @@ def _cabinet(cfg: SceneConfig) -> str:
         + "\n".join(dr)
         + "\n</body>"
     )
-    return (
-        f'<body name="cabinet" pos="{x} {y} 0">\n' + "\n".join(cab) + "\n" + drawer + "\n</body>"
-    )
+    return f'<body name="cabinet" pos="{x} {y} 0">\n' + "\n".join(cab) + "\n" + drawer + "\n</body>"
 
 
 def _objects(cfg: SceneConfig) -> str:
@@ -331,9 +329,7 @@ def build_mjcf(cfg: SceneConfig | None = None) -> str:
     if cfg.render_meshes not in ("collision", "visual"):
         raise ValueError("SceneConfig.render_meshes must be 'collision' or 'visual'")
     mesh_lines = [
-        line.strip()
-        for line in assets_xml.splitlines()
-        if line.strip().startswith("<mesh ")
+        line.strip() for line in assets_xml.splitlines() if line.strip().startswith("<mesh ")
     ]
     if cfg.render_meshes == "collision":
         mesh_lines = [ln.replace('file="visual/', 'file="collision/') for ln in mesh_lines]

@@ -13,6 +13,7 @@ import numpy as np
 
 from assistron.sim import scene as S
 
+
 @dataclass(frozen=True)
 class TaskConfig:
     """Thresholds of the predicates (metres)."""
