@@ -17,6 +17,7 @@ spec per task; only :func:`run_sweep`'s executor changes.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import tempfile
 from collections.abc import Iterable, Sequence
@@ -34,6 +35,7 @@ from assistron.methods import get_method
 from assistron.system import Models, System, SystemConfig, build_system
 from assistron.users.profiles import UserProfile
 
+_log = logging.getLogger(__name__)
 TIME_LIMIT_S = 420.0  # the paper's 7-minute cut
 
 
@@ -314,8 +316,8 @@ def _parallel(todo, models, keep_chunks, threads, out_dir: Path, workers: int, b
             failures[spec.key] = "the worker process died while running this episode"
     if failures:
         write_json_atomic(out_dir / "failures.json", failures)
-        print(f"assistron: {len(failures)} episode(s) crashed their worker; see "
-              f"{out_dir / 'failures.json'}")  # fmt: skip
+        _log.warning("%d episode(s) crashed their worker; see %s", len(failures),
+                     out_dir / "failures.json")  # fmt: skip
 
 
 def specs_for(
