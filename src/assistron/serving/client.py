@@ -72,6 +72,8 @@ class RemotePolicy:
         self._retry_at = 0.0
         self._backoff = MIN_BACKOFF_S
         self._last_error = ""
+        self.last_server_timing: dict[str, Any] | None = None
+        """The last reply's ``server_timing`` (``infer_ms``: inference time on the server)."""
 
     def __repr__(self) -> str:
         return f"RemotePolicy({self.url!r}, timeout_s={self.timeout_s})"
@@ -148,6 +150,8 @@ class RemotePolicy:
         except P.RequestError as exc:
             raise PolicyOutputError(f"policy server {self.url} sent an unreadable reply") from exc
         actions = obj.get("actions") if isinstance(obj, dict) else None
+        timing = obj.get("server_timing") if isinstance(obj, dict) else None
+        self.last_server_timing = timing if isinstance(timing, dict) else None
         if not isinstance(actions, np.ndarray) or actions.dtype.kind not in "fiu":
             raise PolicyOutputError(
                 f"policy server {self.url} replied without a numeric 'actions' array"
