@@ -123,6 +123,7 @@ def test_round_trip_layout_and_content(tmp_path: Path) -> None:
         "data/chunk-000/file-000.parquet",
         "data/chunk-000/file-001.parquet",
         "meta/.writer.lock",
+        "meta/assistron.json",
         "meta/episodes/chunk-000/file-000.parquet",
         "meta/episodes/chunk-000/file-001.parquet",
         "meta/info.json",
@@ -153,7 +154,9 @@ def test_round_trip_layout_and_content(tmp_path: Path) -> None:
     assert feats["control_mode"]["categories"] == list(CONTROL_MODES)
     for key in ("timestamp", "frame_index", "episode_index", "index", "task_index"):
         assert key in feats
-    assert info["assistron"]["files_per_episode"] == 1
+    assert "assistron" not in info  # lerobot's DatasetInfo warns about unknown top-level keys
+    marker = json.loads((root / "meta/assistron.json").read_text())
+    assert marker["files_per_episode"] == 1 and marker["first_verified_episode"] == 0
     # the video really is H.264 with one frame per step
     import av
 
@@ -562,4 +565,6 @@ def test_other_encoders(tmp_path: Path, codec: str) -> None:
     video = reader.load_episode(0)["cam"]
     assert video.shape == (6, 224, 224, 3)
     assert np.abs(video.astype(float) - np.stack(frames)).mean() < 4.0
-    assert reader.info["assistron"]["video_codec"] == codec
+    assert reader.marker["video"]["codec"] == codec
+    names = {"libx264": "h264", "libsvtav1": "av1", "mpeg4": "mpeg4"}
+    assert reader.info["features"]["cam"]["info"]["video.codec"] == names[codec]

@@ -1,8 +1,12 @@
-"""Episode recording in a LeRobotDataset v3 compatible layout (pyarrow + PyAV, no ``lerobot``).
+"""Episode recording in the LeRobotDataset v3 layout (pyarrow + PyAV; read by ``lerobot``).
 
-``lerobot`` >= 0.5 needs Python 3.12; ``lerobot`` 0.4.x and the standalone ``lerobot-dataset``
-0.4.4 install on 3.11 but pin ``av<16`` (lerobot also ``torch<2.11``), so this module writes and
-reads the v3 layout itself. The standalone ``LeRobotDataset`` 0.4.4 reads what it writes.
+The writer is our own (it does not import ``lerobot``, which takes ~8 s to import): lerobot
+0.7.1's ``LeRobotDataset.create`` / ``add_frame`` / ``save_episode`` keeps its data and
+episode-metadata parquet files open across episodes and writes ``info.json`` in place, so a
+killed recorder loses every episode of the session (measured in
+``benchmarks/results/lerobot_dataset.json``; see ``docs/recording.md``). What it writes is checked
+by lerobot's own ``LeRobotDataset`` in ``tests/sim/test_lerobot_dataset.py``, and
+:class:`EpisodeReader` also reads datasets that lerobot wrote (several episodes per file).
 
 Layout under ``root`` (``E`` = episode index, ``c = E // chunks_size``, ``f = E % chunks_size``,
 formatted ``{:03d}`` exactly as upstream's templates)::
@@ -11,10 +15,11 @@ formatted ``{:03d}`` exactly as upstream's templates)::
     meta/stats.json                    per-feature mean/std/min/max/count/q01/q10/q50/q90/q99
     meta/tasks.parquet                 task (pandas index) -> task_index
     meta/episodes/chunk-c/file-f.parquet   one row: episode E's index/length/offsets/stats/extras
+    meta/assistron.json                this layout's version, video settings, integrity anchor
     data/chunk-c/file-f.parquet        episode E's frames (non-video features + index columns)
     videos/<video_key>/chunk-c/file-f.mp4  episode E's frames of one camera (H.264, yuv420p)
 
-Deviations from upstream v3 (also recorded under ``info["assistron"]``):
+Deviations from upstream v3:
 
 * One episode per data / video / episode-metadata file: upstream packs several episodes into a
   file until ``data_files_size_in_mb`` / ``video_files_size_in_mb``. The path templates and
@@ -22,9 +27,10 @@ Deviations from upstream v3 (also recorded under ``info["assistron"]``):
   ``videos/<key>/from_timestamp`` is 0.
 * Default codec is libx264 (upstream: libsvtav1), GOP 15 frames (upstream: 2), CRF 23.
 * ``control_mode`` is an int64 code; its labels are in the feature's ``categories`` (extra key).
-* Per-episode ``extras`` (any JSON object) are a JSON string column ``extras`` of the episode
-  row, which also has ``task_index`` and, for exact image stats, ``assistron/histogram/<key>``
-  (3 x 256 counts); its ``stats/<key>/<stat>`` columns are flattened float lists.
+* Extra columns in the episode row: ``task_index``, ``extras`` (a JSON object string), exact
+  image histograms ``assistron/histogram/<key>`` (3 x 256 counts) and SHA-256 digests
+  ``assistron/sha256/...`` of the row itself, its data file, its videos and the ``stats.json``
+  written with it.
 * Stats of numeric features are exact over the whole dataset (upstream averages per-episode
   quantiles); image stats come from exact per-channel 256-bin histograms of every frame (upstream
   samples frames). Image stats are scaled to [0, 1] with shape (3, 1, 1) as upstream. The
@@ -37,14 +43,25 @@ them and writes the data and episode-row files under temp names (fsynced), repla
 ``tasks.parquet`` if the task is new, then moves each file in place with ``os.replace``; the
 episode's ``meta/episodes`` file is moved last and is the commit marker. ``info.json`` and
 ``stats.json`` are then replaced atomically. Readers list only committed episode files, so a
-recorder killed at any point leaves every completed episode readable; a reopened writer deletes
-stale temp files, overwrites orphans and repairs ``info.json``. One writer per dataset (flock).
+recorder killed at any point leaves every completed episode readable (by this reader and by
+lerobot's); a reopened writer deletes stale temp files and orphans and repairs ``info.json``,
+``stats.json`` and ``tasks.parquet``. One writer per dataset (flock).
+
+Integrity: :class:`EpisodeReader` raises :class:`RecordingError` (a ``ValueError`` naming the
+file and the fix) for a truncated, corrupted or inconsistent file; it never returns altered
+data for a dataset this writer made: ``meta/assistron.json`` (self-hashed) pins the static part
+of ``info.json`` and the first episode whose row carries digests, and every digest is checked
+before a file's content is used. Datasets written by others (or by layout 1 of this module) get
+the structural checks only.
 """
 
 from __future__ import annotations
 
 import fcntl
+import hashlib
+import io
 import json
+import logging
 import os
 import warnings
 from collections.abc import Iterable, Iterator, Mapping
@@ -58,8 +75,10 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+logger = logging.getLogger(__name__)
+
 CODEBASE_VERSION = "v3.0"
-LAYOUT_VERSION = 1
+LAYOUT_VERSION = 2
 CHUNKS_SIZE = 1000
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
@@ -67,13 +86,20 @@ EPISODES_PATH = "meta/episodes/chunk-{chunk_index:03d}/file-{file_index:03d}.par
 INFO_PATH = "meta/info.json"
 STATS_PATH = "meta/stats.json"
 TASKS_PATH = "meta/tasks.parquet"
+MARKER_PATH = "meta/assistron.json"
 LOCK_PATH = "meta/.writer.lock"
 QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
 CONTROL_MODES = ("AUTO", "ASSIST", "VOICE", "STOP", "EXPERT")
 EXTERIOR_KEY = "observation.images.exterior"
 WRIST_KEY = "observation.images.wrist"
 INDEX_KEYS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
+#: info.json keys that change with every saved episode; the rest is fixed at creation
+DYNAMIC_INFO_KEYS = ("total_episodes", "total_frames", "total_tasks", "splits")
 _HIST_PREFIX = "assistron/histogram/"
+_SHA_PREFIX = "assistron/sha256/"
+ROW_SHA = _SHA_PREFIX + "row"
+DATA_SHA = _SHA_PREFIX + "data"
+STATS_SHA = _SHA_PREFIX + "stats"
 _CODEC_NAMES = {"libx264": "h264", "libx265": "hevc", "libsvtav1": "av1", "libaom-av1": "av1"}
 _NUMERIC = {"float32", "float64", "int32", "int64", "bool"}
 _ARROW = {
@@ -84,10 +110,30 @@ _ARROW = {
     "bool": pa.bool_(),
     "string": pa.string(),
 }
+_FIX = "re-record the episode, or restore the file from a copy"
+
+
+class RecordingError(ValueError):
+    """A recording on disk is truncated, corrupted or inconsistent; the message names the file
+    and what to do. Raised by :class:`EpisodeReader` (and by :class:`EpisodeWriter` when it
+    reopens such a dataset) instead of returning altered data."""
+
+
+def video_sha_key(video_key: str) -> str:
+    """Episode-row column holding the SHA-256 of ``video_key``'s video file."""
+    return f"{_SHA_PREFIX}videos/{video_key}"
 
 
 def _tmp_name(path: Path) -> Path:
     return path.with_name(f"{path.name}.tmp-{os.getpid()}")
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _canonical(obj: Any) -> bytes:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
 
 
 @dataclass(frozen=True)
@@ -110,6 +156,8 @@ class Feature:
                 raise ValueError(f"video feature needs shape (H, W, 3), got {self.shape}")
             if self.shape[0] % 2 or self.shape[1] % 2:
                 raise ValueError(f"video height/width must be even (yuv420p), got {self.shape}")
+            if min(self.shape[:2]) < 2:
+                raise ValueError(f"video height/width must be >= 2, got {self.shape}")
         elif self.dtype == "string":
             if self.shape != (1,):
                 raise ValueError("string features must have shape (1,)")
@@ -155,6 +203,10 @@ class VideoConfig:
     gop: int = 15
     threads: int = 0  # 0 = encoder default (auto)
 
+    def stored(self) -> dict[str, Any]:
+        """The settings that define the files (kept in ``meta/assistron.json``)."""
+        return {"codec": self.codec, "pix_fmt": self.pix_fmt, "crf": self.crf, "gop": self.gop}
+
 
 JOINT_NAMES = [f"joint_{i}" for i in range(1, 8)]
 
@@ -199,6 +251,14 @@ def _arrow_type(ft: Feature) -> pa.DataType:
     return base if ft.shape == (1,) else pa.list_(base, ft.shape[0])
 
 
+def _hf_feature(ft: Feature) -> dict[str, Any]:
+    """The ``datasets`` feature JSON upstream stores in the data files' schema metadata."""
+    value = {"dtype": ft.dtype, "_type": "Value"}
+    if ft.shape == (1,):
+        return value
+    return {"feature": value, "length": ft.shape[0], "_type": "List"}
+
+
 def _chunk_file(ep: int, chunks_size: int) -> dict[str, int]:
     return {"chunk_index": ep // chunks_size, "file_index": ep % chunks_size}
 
@@ -226,17 +286,19 @@ def _atomic_write_bytes(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
-def _atomic_write_json(path: Path, obj: Any) -> None:
-    _atomic_write_bytes(path, json.dumps(obj, indent=4, ensure_ascii=False).encode())
+def _json_bytes(obj: Any) -> bytes:
+    return json.dumps(obj, indent=4, ensure_ascii=False).encode()
 
 
-def _write_parquet(path: Path, table: pa.Table) -> None:
-    """Write ``table`` to ``path``'s temp name, fsync; caller does the ``os.replace``."""
+def _write_parquet(path: Path, table: pa.Table) -> str:
+    """Write ``table`` to ``path``'s temp name, fsync; returns its SHA-256. The caller does the
+    ``os.replace``."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _tmp_name(path)
-    pq.write_table(table, tmp, compression="snappy")
-    with open(tmp, "rb+") as fh:
-        os.fsync(fh.fileno())
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink, compression="snappy")
+    data = sink.getvalue().to_pybytes()
+    _fsync_write(_tmp_name(path), data)
+    return _sha256(data)
 
 
 def _atomic_write_parquet(path: Path, table: pa.Table) -> None:
@@ -322,6 +384,13 @@ def _jsonable(stats: Mapping[str, Mapping[str, np.ndarray]]) -> dict[str, dict[s
     return {k: {s: np.asarray(v).tolist() for s, v in d.items()} for k, d in stats.items()}
 
 
+def _row_stat(stat: str, value: np.ndarray) -> list[Any]:
+    """An episode-row stats cell as upstream stores it: nested lists, ``count`` as int64."""
+    if stat == "count":
+        return [int(v) for v in np.asarray(value).ravel()]
+    return np.asarray(value, dtype=np.float64).tolist()
+
+
 # ----------------------------------------------------------------------------------- video
 
 
@@ -356,12 +425,15 @@ class _VideoEncoder:
         for c in range(3):
             self.hist[c] += np.bincount(img[..., c].ravel(), minlength=256)
 
-    def finish(self) -> None:
+    def finish(self) -> str:
+        """Flush and close; returns the file's SHA-256."""
         for packet in self.stream.encode(None):
             self.container.mux(packet)
         self.container.close()
         with open(self.path, "rb+") as fh:
+            data = fh.read()
             os.fsync(fh.fileno())
+        return _sha256(data)
 
     def abort(self) -> None:
         try:
@@ -371,18 +443,36 @@ class _VideoEncoder:
         self.path.unlink(missing_ok=True)
 
 
-def _iter_video(path: Path) -> Iterator[np.ndarray]:
-    with av.open(str(path)) as container:
-        stream = container.streams.video[0]
-        for frame in container.decode(stream):
-            yield frame.to_ndarray(format="rgb24")
+def _iter_video_bytes(
+    data: bytes, source: str, window: tuple[float, float] | None = None, fps: int = 1
+) -> Iterator[np.ndarray]:
+    """Decode RGB frames from an mp4 in memory; ``window`` = (from_s, to_s) keeps that segment.
+
+    Raises RecordingError naming ``source`` when the file does not decode."""
+    try:
+        with av.open(io.BytesIO(data)) as container:
+            stream = container.streams.video[0]
+            for i, frame in enumerate(container.decode(stream)):
+                if window is not None:
+                    t = frame.time if frame.time is not None else i / fps
+                    half = 0.5 / fps
+                    if t < window[0] - half:
+                        continue
+                    if t >= window[1] - half:
+                        break
+                yield frame.to_ndarray(format="rgb24")
+    except RecordingError:
+        raise
+    except Exception as exc:  # PyAV raises FFmpegError subclasses, IndexError (no stream), ...
+        raise RecordingError(f"{source}: video does not decode ({exc}); {_FIX}") from exc
 
 
 def decode_video(path: str | Path) -> np.ndarray:
     """Decode a whole video file to a (T, H, W, 3) uint8 array."""
-    frames = list(_iter_video(Path(path)))
+    path = Path(path)
+    frames = list(_iter_video_bytes(_read_bytes(path), str(path)))
     if not frames:
-        raise ValueError(f"no frames decoded from {path}")
+        raise RecordingError(f"no frames decoded from {path}; {_FIX}")
     return np.stack(frames)
 
 
@@ -391,7 +481,9 @@ def decode_video(path: str | Path) -> np.ndarray:
 
 @dataclass(frozen=True)
 class EpisodeInfo:
-    """Metadata of one committed episode."""
+    """Metadata of one committed episode. ``sha256``: digests of its files (``"data"`` and the
+    video keys) when the row carries them; ``video_window``: (from_s, to_s) of the episode in
+    each video file (upstream packs several episodes into one file)."""
 
     index: int
     task: str
@@ -403,78 +495,348 @@ class EpisodeInfo:
     video_paths: dict[str, str]
     extras: dict[str, Any]
     stats: dict[str, dict[str, np.ndarray]] = field(default_factory=dict, repr=False)
+    sha256: dict[str, str] = field(default_factory=dict, repr=False)
+    video_window: dict[str, tuple[float, float]] = field(default_factory=dict, repr=False)
+    stats_sha256: str | None = field(default=None, repr=False)
+
+
+def _read_bytes(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except FileNotFoundError as exc:
+        raise RecordingError(f"{path} is missing; {_FIX}") from exc
+    except OSError as exc:
+        raise RecordingError(f"{path} cannot be read ({exc}); {_FIX}") from exc
+
+
+def _check_sha(data: bytes, want: str | None, path: Path) -> None:
+    if want is not None and _sha256(data) != want:
+        raise RecordingError(
+            f"{path} is corrupted or truncated (its SHA-256 differs from the one recorded in its "
+            f"episode row); {_FIX}"
+        )
+
+
+def _load_json(path: Path) -> Any:
+    data = _read_bytes(path)
+    try:
+        return json.loads(data.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise RecordingError(f"{path} is not valid JSON ({exc}); {_FIX}") from exc
+
+
+def _static_info(info: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in info.items() if k not in DYNAMIC_INFO_KEYS}
 
 
 def _read_info(root: Path) -> dict[str, Any]:
-    with open(root / INFO_PATH, encoding="utf-8") as fh:
-        info = json.load(fh)
+    info = _load_json(root / INFO_PATH)
+    if not isinstance(info, dict):
+        raise RecordingError(f"{root / INFO_PATH} is not a JSON object; {_FIX}")
     if info.get("codebase_version") != CODEBASE_VERSION:
-        raise ValueError(f"{root}: codebase_version {info.get('codebase_version')!r} != v3.0")
+        raise RecordingError(
+            f"{root}: codebase_version {info.get('codebase_version')!r} != v3.0; convert it with "
+            "lerobot's convert_dataset_v21_to_v30 or record it again"
+        )
     return info
 
 
-def _read_episode_rows(root: Path, features: Mapping[str, Feature]) -> list[EpisodeInfo]:
-    """All committed episodes (their ``meta/episodes`` files), sorted by index."""
+def _parse_features(info: Mapping[str, Any], root: Path) -> dict[str, Feature]:
+    try:
+        fps = info["fps"]
+        if isinstance(fps, bool) or not isinstance(fps, int) or fps < 1:
+            raise ValueError(f"fps {fps!r} is not a positive integer")
+        return {str(k): Feature.from_json(v) for k, v in info["features"].items()}
+    except Exception as exc:  # KeyError, TypeError, ValueError from a malformed info.json
+        raise RecordingError(f"{root / INFO_PATH}: malformed ({exc!r}); {_FIX}") from exc
+
+
+def _read_marker(root: Path, info: Mapping[str, Any] | None) -> dict[str, Any] | None:
+    """``meta/assistron.json`` (None for datasets written by others / layout 1), self-checked,
+    and ``info``'s static part checked against it."""
+    path = root / MARKER_PATH
+    if not path.exists():
+        return None
+    marker = _load_json(path)
+    ok = isinstance(marker, dict) and isinstance(marker.get("sha256"), str)
+    body = {k: v for k, v in marker.items() if k != "sha256"} if ok else {}
+    if not ok or _sha256(_canonical(body)) != marker["sha256"]:
+        raise RecordingError(f"{path} is corrupted (self-check failed); {_FIX}")
+    first = marker.get("first_verified_episode")
+    if not isinstance(first, int) or first < 0 or not isinstance(marker.get("video"), dict):
+        raise RecordingError(f"{path}: malformed; {_FIX}")
+    if info is not None and _sha256(_canonical(_static_info(info))) != marker.get("info_sha256"):
+        raise RecordingError(
+            f"{root / INFO_PATH} is corrupted: its fixed part (fps, features, paths) differs from "
+            f"the digest in {MARKER_PATH}; {_FIX}"
+        )
+    return marker
+
+
+def _parse_parquet(data: bytes, path: Path, columns: list[str] | None = None) -> pa.Table:
+    try:
+        return pq.read_table(pa.BufferReader(data), columns=columns)
+    except Exception as exc:  # ArrowInvalid, OSError, ... from a damaged file
+        raise RecordingError(f"{path} is not a readable parquet file ({exc}); {_FIX}") from exc
+
+
+def _row_digest(row: Mapping[str, Any]) -> str:
+    return _sha256(_canonical({k: v for k, v in row.items() if k != ROW_SHA}))
+
+
+def _as_int(row: Mapping[str, Any], key: str) -> int:
+    v = row[key]
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise TypeError(f"{key} is {type(v).__name__}, not int")
+    return v
+
+
+def _parse_row(
+    row: dict[str, Any], video_keys: list[str], verified: bool, path: Path
+) -> EpisodeInfo:
+    """One ``meta/episodes`` row -> EpisodeInfo (RecordingError when damaged or inconsistent)."""
+    if verified:
+        want = row.get(ROW_SHA)
+        if not isinstance(want, str) or _row_digest(row) != want:
+            raise RecordingError(f"{path}: episode row is corrupted (digest mismatch); {_FIX}")
+    try:
+        stats: dict[str, dict[str, np.ndarray]] = {}
+        for col, val in row.items():
+            if col.startswith("stats/") and val is not None:
+                key, stat = col[len("stats/") :].rsplit("/", 1)
+                stats.setdefault(key, {})[stat] = np.asarray(val, dtype=np.float64)
+            elif col.startswith(_HIST_PREFIX) and val is not None:
+                key = col[len(_HIST_PREFIX) :]
+                stats.setdefault(key, {})["histogram"] = np.asarray(val, np.int64).reshape(3, 256)
+        tasks = row["tasks"]
+        if not isinstance(tasks, list) or not tasks or not all(isinstance(t, str) for t in tasks):
+            raise TypeError(f"tasks is {tasks!r}, not a list of strings")
+        length, start, stop = (
+            _as_int(row, k) for k in ("length", "dataset_from_index", "dataset_to_index")
+        )
+        if length < 1 or stop - start != length or start < 0:
+            raise ValueError(f"length {length} != dataset_to_index - dataset_from_index")
+        windows, paths = {}, {}
+        for k in video_keys:
+            lo = float(row[f"videos/{k}/from_timestamp"])
+            hi = float(row[f"videos/{k}/to_timestamp"])
+            if not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo < hi):
+                raise ValueError(f"video window of {k!r} is [{lo}, {hi})")
+            windows[k] = (lo, hi)
+            paths[k] = VIDEO_PATH.format(
+                video_key=k,
+                chunk_index=_as_int(row, f"videos/{k}/chunk_index"),
+                file_index=_as_int(row, f"videos/{k}/file_index"),
+            )
+        extras = json.loads(row["extras"]) if row.get("extras") else {}
+        if not isinstance(extras, dict):
+            raise TypeError("extras is not a JSON object")
+        sha = {}
+        if verified:
+            sha["data"] = row[DATA_SHA]
+            sha.update({k: row[video_sha_key(k)] for k in video_keys})
+            if not all(isinstance(v, str) for v in sha.values()):
+                raise TypeError("digest columns are not strings")
+        task_index = row.get("task_index")
+        return EpisodeInfo(
+            index=_as_int(row, "episode_index"),
+            task=tasks[0],
+            task_index=-1 if task_index is None else _as_int(row, "task_index"),
+            length=length,
+            from_index=start,
+            to_index=stop,
+            data_path=DATA_PATH.format(
+                chunk_index=_as_int(row, "data/chunk_index"),
+                file_index=_as_int(row, "data/file_index"),
+            ),
+            video_paths=paths,
+            extras=extras,
+            stats=stats,
+            sha256=sha,
+            video_window=windows,
+            stats_sha256=row.get(STATS_SHA) if verified else None,
+        )
+    except RecordingError:
+        raise
+    except Exception as exc:  # KeyError, TypeError, ValueError from a malformed row
+        raise RecordingError(f"{path}: malformed episode row ({exc!r}); {_FIX}") from exc
+
+
+def _read_episode_rows(
+    root: Path, features: Mapping[str, Feature], marker: Mapping[str, Any] | None
+) -> list[EpisodeInfo]:
+    """All committed episodes (their ``meta/episodes`` files), sorted and checked."""
     eps: list[EpisodeInfo] = []
     video_keys = [k for k, f in features.items() if f.dtype == "video"]
+    first_verified = None if marker is None else int(marker["first_verified_episode"])
     for path in sorted((root / "meta" / "episodes").glob("chunk-*/file-*.parquet")):
-        for row in pq.read_table(path).to_pylist():
-            stats: dict[str, dict[str, np.ndarray]] = {}
-            for col, val in row.items():
-                if col.startswith("stats/") and val is not None:
-                    key, stat = col[len("stats/") :].rsplit("/", 1)
-                    stats.setdefault(key, {})[stat] = np.asarray(val)
-                elif col.startswith(_HIST_PREFIX):
-                    key = col[len(_HIST_PREFIX) :]
-                    stats.setdefault(key, {})["histogram"] = np.asarray(val).reshape(3, 256)
-            eps.append(
-                EpisodeInfo(
-                    index=int(row["episode_index"]),
-                    task=row["tasks"][0],
-                    task_index=int(row["task_index"]),
-                    length=int(row["length"]),
-                    from_index=int(row["dataset_from_index"]),
-                    to_index=int(row["dataset_to_index"]),
-                    data_path=DATA_PATH.format(
-                        chunk_index=row["data/chunk_index"], file_index=row["data/file_index"]
-                    ),
-                    video_paths={
-                        k: VIDEO_PATH.format(
-                            video_key=k,
-                            chunk_index=row[f"videos/{k}/chunk_index"],
-                            file_index=row[f"videos/{k}/file_index"],
-                        )
-                        for k in video_keys
-                    },
-                    extras=json.loads(row["extras"]) if row.get("extras") else {},
-                    stats=stats,
-                )
-            )
+        table = _parse_parquet(_read_bytes(path), path)
+        try:
+            rows = table.to_pylist()
+        except Exception as exc:
+            raise RecordingError(f"{path}: rows do not decode ({exc}); {_FIX}") from exc
+        if not rows:
+            raise RecordingError(f"{path} holds no episode row; {_FIX}")
+        for row in rows:
+            index = row.get("episode_index")
+            verified = (
+                first_verified is not None and isinstance(index, int) and index >= first_verified
+            ) or ROW_SHA in row
+            eps.append(_parse_row(row, video_keys, verified, path))
     eps.sort(key=lambda e: e.index)
+    end = 0
     for i, ep in enumerate(eps):
         if ep.index != i:
-            raise ValueError(f"{root}: episode indices are not contiguous at {i} ({ep.index})")
+            raise RecordingError(
+                f"{root}: episode indices are not contiguous at {i} (found {ep.index}); {_FIX}"
+            )
+        if ep.from_index != end:
+            raise RecordingError(
+                f"{root}: episode {i} starts at frame {ep.from_index}, expected {end}; {_FIX}"
+            )
+        end = ep.to_index
+    if first_verified is not None and len(eps) > first_verified:
+        unverified = [e.index for e in eps[first_verified:] if not e.sha256]
+        if unverified:
+            raise RecordingError(
+                f"{root}: the rows of episode(s) {unverified} lack their digests "
+                f"(corrupted column names); {_FIX}"
+            )
     return eps
+
+
+def _tasks_from_rows(eps: list[EpisodeInfo]) -> list[str] | None:
+    """Tasks by task_index from the (checked) episode rows; None when they cannot say."""
+    by_index: dict[int, str] = {}
+    for ep in eps:
+        if ep.task_index < 0:
+            return None
+        if by_index.setdefault(ep.task_index, ep.task) != ep.task:
+            raise RecordingError(
+                f"episode {ep.index}: task_index {ep.task_index} names two tasks; {_FIX}"
+            )
+    if sorted(by_index) != list(range(len(by_index))):
+        return None
+    return [by_index[i] for i in range(len(by_index))]
 
 
 def _read_tasks(root: Path) -> list[str]:
     path = root / TASKS_PATH
     if not path.exists():
         return []
-    table = pq.read_table(path)
-    order = np.argsort(table.column("task_index").to_numpy())
-    tasks = table.column("task").to_pylist()
-    return [tasks[i] for i in order]
+    table = _parse_parquet(_read_bytes(path), path)
+    try:
+        order = np.argsort(table.column("task_index").to_numpy())
+        tasks = table.column("task").to_pylist()
+        return [str(tasks[i]) for i in order]
+    except Exception as exc:
+        raise RecordingError(f"{path}: malformed task table ({exc!r}); {_FIX}") from exc
+
+
+def _resolve_tasks(root: Path, eps: list[EpisodeInfo]) -> tuple[list[str], list[EpisodeInfo]]:
+    """The task list and the episodes with task_index filled in (upstream rows lack it)."""
+    tasks = _tasks_from_rows(eps)
+    if tasks is not None:
+        return tasks, eps
+    tasks = _read_tasks(root)
+    out = []
+    for ep in eps:
+        if ep.task not in tasks:
+            raise RecordingError(
+                f"{root / TASKS_PATH} does not list episode {ep.index}'s task {ep.task!r}; {_FIX}"
+            )
+        if ep.task_index < 0:
+            ep = EpisodeInfo(**{**ep.__dict__, "task_index": tasks.index(ep.task)})
+        out.append(ep)
+    return tasks, out
+
+
+def _type_ok(actual: pa.DataType, ft: Feature) -> bool:
+    want = _arrow_type(ft)
+    if actual == want:
+        return True
+    if ft.dtype == "string":
+        return actual in (pa.string(), pa.large_string())
+    if ft.shape != (1,) and (pa.types.is_list(actual) or pa.types.is_large_list(actual)):
+        return actual.value_type == _ARROW[ft.dtype]
+    return False
 
 
 def _column_to_numpy(col: pa.ChunkedArray, ft: Feature) -> np.ndarray:
     if ft.dtype == "string":
-        return np.asarray(col.to_pylist(), dtype=object)
+        return np.asarray([str(v) for v in col.to_pylist()], dtype=object)
     arr = col.combine_chunks()
     if ft.shape == (1,):
         return arr.to_numpy(zero_copy_only=False).astype(ft.dtype, copy=False)
+    if pa.types.is_list(arr.type) or pa.types.is_large_list(arr.type):
+        lengths = arr.value_lengths().to_numpy(zero_copy_only=False)
+        if len(lengths) and (lengths != ft.shape[0]).any():
+            raise ValueError(f"list lengths differ from the feature's shape {ft.shape}")
     flat = arr.flatten().to_numpy(zero_copy_only=False).astype(ft.dtype, copy=False)
     return flat.reshape(len(arr), ft.shape[0])
+
+
+def _load_columns(
+    root: Path, ep: EpisodeInfo, features: Mapping[str, Feature], keys: list[str], fps: int
+) -> dict[str, np.ndarray]:
+    """Episode ``ep``'s non-video columns ``keys`` (plus frame_index), checked."""
+    path = root / ep.data_path
+    data = _read_bytes(path)
+    _check_sha(data, ep.sha256.get("data"), path)
+    wanted = sorted(set(keys) | {"frame_index", "episode_index"}, key=list(features).index)
+    try:
+        file_schema = pq.read_schema(pa.BufferReader(data))
+    except Exception as exc:
+        raise RecordingError(f"{path} is not a readable parquet file ({exc}); {_FIX}") from exc
+    for k in wanted:
+        if k not in file_schema.names:
+            raise RecordingError(f"{path} has no column {k!r}; {_FIX}")
+        if not _type_ok(file_schema.field(k).type, features[k]):
+            raise RecordingError(
+                f"{path}: column {k!r} is {file_schema.field(k).type}, expected "
+                f"{_arrow_type(features[k])}; {_FIX}"
+            )
+    table = _parse_parquet(data, path, columns=wanted)
+    try:
+        ep_col = table.column("episode_index").to_numpy()
+        if not (ep_col == ep.index).all():  # upstream: several episodes per file
+            table = table.filter(pa.array(ep_col == ep.index))
+        out = {k: _column_to_numpy(table.column(k), features[k]) for k in wanted}
+    except Exception as exc:
+        raise RecordingError(f"{path}: columns do not decode ({exc!r}); {_FIX}") from exc
+    n = len(out["frame_index"])
+    if n != ep.length:
+        raise RecordingError(
+            f"{path}: episode {ep.index} has {n} rows, its episode row says {ep.length}; {_FIX}"
+        )
+    if not np.array_equal(out["frame_index"], np.arange(n)):
+        raise RecordingError(f"{path}: frame_index of episode {ep.index} is not 0..{n - 1}")
+    if "index" in out and not np.array_equal(out["index"], np.arange(ep.from_index, ep.to_index)):
+        raise RecordingError(f"{path}: index of episode {ep.index} differs from its episode row")
+    if "timestamp" in out and np.abs(out["timestamp"] - np.arange(n) / fps).max() > 1e-3:
+        raise RecordingError(f"{path}: timestamps of episode {ep.index} are not frame_index / fps")
+    return {k: v for k, v in out.items() if k in keys or k == "frame_index"}
+
+
+def _video_frames(root: Path, ep: EpisodeInfo, key: str, fps: int) -> Iterator[np.ndarray]:
+    path = root / ep.video_paths[key]
+    data = _read_bytes(path)
+    _check_sha(data, ep.sha256.get(key), path)
+    window = ep.video_window.get(key)
+    if window is not None and window[0] == 0 and ep.sha256:
+        window = None  # one episode per file (this writer): every frame is the episode's
+    return _iter_video_bytes(data, str(path), window, fps)
+
+
+def _load_video(root: Path, ep: EpisodeInfo, key: str, feature: Feature, fps: int) -> np.ndarray:
+    frames = list(_video_frames(root, ep, key, fps))
+    path = ep.video_paths[key]
+    if len(frames) != ep.length:
+        raise RecordingError(f"{root / path}: {len(frames)} frames != {ep.length}; {_FIX}")
+    video = np.stack(frames)
+    if video.shape[1:] != feature.shape:
+        raise RecordingError(f"{root / path}: frames are {video.shape[1:]}, not {feature.shape}")
+    return video
 
 
 # ----------------------------------------------------------------------------------- writer
@@ -484,7 +846,8 @@ class EpisodeWriter:
     """Record episodes frame by frame into a LeRobotDataset v3 style directory.
 
     Reopening an existing dataset appends (numbering continues); ``fps`` and ``features`` must
-    then match what is stored (``features=None`` takes the stored ones).
+    then match what is stored (``features=None`` takes the stored ones), and the stored video
+    settings are kept (``video`` must then agree on codec, pixel format, CRF and GOP).
     """
 
     def __init__(
@@ -497,7 +860,6 @@ class EpisodeWriter:
         video: VideoConfig | None = None,
     ) -> None:
         self.root = Path(root)
-        self.video_config = video or VideoConfig()
         (self.root / "meta").mkdir(parents=True, exist_ok=True)
         self._lock_fh = open(self.root / LOCK_PATH, "a+")  # held until close()
         try:
@@ -506,6 +868,15 @@ class EpisodeWriter:
             self._lock_fh.close()
             raise RuntimeError(f"{self.root} is already open by another EpisodeWriter") from None
         self._closed = False
+        try:
+            self._open(fps, features, video_keys, robot_type, video)
+        except BaseException:
+            fcntl.flock(self._lock_fh, fcntl.LOCK_UN)
+            self._lock_fh.close()
+            self._closed = True
+            raise
+
+    def _open(self, fps, features, video_keys, robot_type, video) -> None:
         feats = dict(features) if features is not None else None
         if feats is not None and video_keys is not None:
             for k in video_keys:
@@ -516,10 +887,13 @@ class EpisodeWriter:
         for k, f in (feats or {}).items():
             if f.dtype == "image":
                 raise ValueError(f"image feature {k!r} must be stored as video (video_keys)")
+        self._stored_info: dict[str, Any] | None = None
+        marker = None
         if (self.root / INFO_PATH).exists():
             info = _read_info(self.root)
+            marker = _read_marker(self.root, info)
             stored = {
-                k: Feature.from_json(v) for k, v in info["features"].items() if k not in INDEX_KEYS
+                k: v for k, v in _parse_features(info, self.root).items() if k not in INDEX_KEYS
             }
             if int(info["fps"]) != fps:
                 raise ValueError(f"fps {fps} != stored fps {info['fps']} in {self.root}")
@@ -528,10 +902,27 @@ class EpisodeWriter:
             feats = stored
             self.robot_type = info.get("robot_type")
             self.chunks_size = int(info.get("chunks_size", CHUNKS_SIZE))
+            if marker is not None:
+                self._stored_info = _static_info(info)
+                kept = VideoConfig(**marker["video"])
+                if video is not None and video.stored() != kept.stored():
+                    raise ValueError(
+                        f"video settings {video.stored()} differ from those stored in "
+                        f"{self.root / MARKER_PATH} ({kept.stored()}); pass video=None"
+                    )
+                video = video or kept
+            elif video is None and isinstance(info.get("assistron"), dict):  # layout 1
+                old = info["assistron"]
+                video = VideoConfig(
+                    codec=old.get("video_codec", "libx264"),
+                    crf=int(old.get("video_crf", 23)),
+                    gop=int(old.get("video_gop", 15)),
+                )
         else:
             feats = feats if feats is not None else default_features()
             self.robot_type = robot_type
             self.chunks_size = CHUNKS_SIZE
+        self.video_config = video or VideoConfig()
         for k in feats:
             if k in INDEX_KEYS:
                 raise ValueError(f"feature key {k!r} is reserved")
@@ -541,24 +932,42 @@ class EpisodeWriter:
         if video_keys is not None and set(video_keys) != set(self.video_keys):
             raise ValueError(f"video_keys {sorted(video_keys)} != video features {self.video_keys}")
         self._cleanup_temp_files()
-        self.tasks = _read_tasks(self.root)
-        self._episodes = _read_episode_rows(self.root, feats)
+        self._episodes = _read_episode_rows(self.root, feats, marker)
+        for ep in self._episodes:
+            if any("histogram" not in ep.stats.get(k, {}) for k in self.video_keys):
+                raise RecordingError(
+                    f"{self.root} was not written by EpisodeWriter (episode {ep.index} has no "
+                    "exact image histograms): append with lerobot's LeRobotDataset.resume, or "
+                    "record into a new root"
+                )
+        self._remove_orphans()
+        tasks = _tasks_from_rows(self._episodes)
+        self.tasks = tasks if tasks is not None else _read_tasks(self.root)
         self._history: dict[str, list[np.ndarray]] = {k: [] for k in self._numeric_keys()}
         self._hist: dict[str, np.ndarray] = {
             k: np.zeros((3, 256), np.int64) for k in self.video_keys
         }
         for ep in self._episodes:
-            table = pq.read_table(self.root / ep.data_path, columns=list(self._history))
+            cols = _load_columns(self.root, ep, self._all_features, list(self._history), self.fps)
             for k in self._history:
-                self._history[k].append(_column_to_numpy(table.column(k), self._all_features[k]))
+                self._history[k].append(cols[k])
             for k in self.video_keys:
                 self._hist[k] += ep.stats[k]["histogram"]
         self._buffer: dict[str, list[Any]] = {}
         self._encoders: dict[str, _VideoEncoder] = {}
         self._num_frames = 0
-        self._write_info()  # creates or repairs (a crash may have left it one episode behind)
+        # creates or repairs (a crash may have left info/stats one episode behind, or an
+        # unreferenced task in tasks.parquet)
+        self._write_info()
+        if marker is None:
+            self._write_marker(first_verified=len(self._episodes))
         if self._episodes:
-            self._write_stats()
+            _atomic_write_bytes(self.root / STATS_PATH, self._stats_bytes())
+        if self._read_tasks_quietly() != self.tasks:
+            if self.tasks:
+                _atomic_write_parquet(self.root / TASKS_PATH, _tasks_table(self.tasks))
+            else:
+                (self.root / TASKS_PATH).unlink(missing_ok=True)
 
     # --------------------------------------------------------------------------- properties
     @property
@@ -642,8 +1051,7 @@ class EpisodeWriter:
         task_index = self.tasks.index(task) if not new_task else len(self.tasks)
 
         # 1. finish videos (temp names), build the data table
-        for enc in self._encoders.values():
-            enc.finish()
+        video_sha = {k: enc.finish() for k, enc in self._encoders.items()}
         cols: dict[str, np.ndarray] = {}
         for k in self._buffer:
             ft = self.features[k]
@@ -658,14 +1066,17 @@ class EpisodeWriter:
         cols["index"] = np.arange(start, start + n, dtype=np.int64)
         cols["task_index"] = np.full(n, task_index, dtype=np.int64)
         data_path = self.root / DATA_PATH.format(**loc)
-        _write_parquet(data_path, self._data_table(cols))
+        data_sha = _write_parquet(data_path, self._data_table(cols))
 
-        # 2. episode stats and metadata row
+        # 2. episode stats, the dataset's new stats.json, the episode row (with digests)
         ep_stats: dict[str, dict[str, np.ndarray]] = {}
         for k in self._numeric_keys():
             ep_stats[k] = _numeric_stats(cols[k].reshape(n, -1))
         for k, enc in self._encoders.items():
             ep_stats[k] = _histogram_stats(enc.hist, n)
+        history = {k: [*v, cols[k]] for k, v in self._history.items()}
+        hist = {k: h + self._encoders[k].hist for k, h in self._hist.items()}
+        stats_bytes = self._stats_bytes(history, hist, start + n)
         row: dict[str, Any] = {
             "episode_index": ep,
             "tasks": [task],
@@ -685,10 +1096,15 @@ class EpisodeWriter:
         row["meta/episodes/file_index"] = loc["file_index"]
         for k, st in ep_stats.items():
             for s, v in st.items():
-                row[f"stats/{k}/{s}"] = np.asarray(v, dtype=np.float64).ravel().tolist()
+                row[f"stats/{k}/{s}"] = _row_stat(s, v)
         for k, enc in self._encoders.items():
             row[_HIST_PREFIX + k] = enc.hist.ravel().tolist()
         row["extras"] = extras_json
+        row[DATA_SHA] = data_sha
+        for k, sha in video_sha.items():
+            row[video_sha_key(k)] = sha
+        row[STATS_SHA] = _sha256(stats_bytes)
+        row[ROW_SHA] = _row_digest(row)
         ep_path = self.root / EPISODES_PATH.format(**loc)
         _write_parquet(ep_path, pa.Table.from_pylist([row]))
 
@@ -706,10 +1122,8 @@ class EpisodeWriter:
 
         if new_task:
             self.tasks.append(task)
-        for k in self._history:
-            self._history[k].append(cols[k])
-        for k, enc in self._encoders.items():
-            self._hist[k] += enc.hist
+        self._history = history
+        self._hist = hist
         self._episodes.append(
             EpisodeInfo(
                 index=ep,
@@ -722,13 +1136,16 @@ class EpisodeWriter:
                 video_paths={k: VIDEO_PATH.format(video_key=k, **loc) for k in self.video_keys},
                 extras=json.loads(extras_json),
                 stats=ep_stats,
+                sha256={"data": data_sha, **video_sha},
+                video_window={k: (0.0, n / self.fps) for k in self.video_keys},
+                stats_sha256=row[STATS_SHA],
             )
         )
         self._encoders = {}
         self._buffer = {}
         self._num_frames = 0
         self._write_info()
-        self._write_stats()
+        _atomic_write_bytes(self.root / STATS_PATH, stats_bytes)
         return ep
 
     def close(self) -> None:
@@ -757,7 +1174,7 @@ class EpisodeWriter:
             raise RuntimeError("EpisodeWriter is closed")
 
     def _data_table(self, cols: Mapping[str, np.ndarray]) -> pa.Table:
-        arrays, fields = [], []
+        arrays, fields, hf = [], [], {}
         for k, ft in self._all_features.items():
             if ft.dtype == "video":
                 continue
@@ -772,62 +1189,119 @@ class EpisodeWriter:
                 arr = pa.FixedSizeListArray.from_arrays(flat, ft.shape[0])
             arrays.append(arr)
             fields.append(pa.field(k, typ))
-        return pa.Table.from_arrays(arrays, schema=pa.schema(fields))
+            hf[k] = _hf_feature(ft)
+        meta = {b"huggingface": json.dumps({"info": {"features": hf}}).encode()}
+        return pa.Table.from_arrays(arrays, schema=pa.schema(fields, metadata=meta))
+
+    def _video_info(self, ft: Feature) -> dict[str, Any]:
+        """The ``info`` block lerobot 0.7 writes for a video feature."""
+        cfg = self.video_config
+        return {
+            "video.height": ft.shape[0],
+            "video.width": ft.shape[1],
+            "video.codec": _CODEC_NAMES.get(cfg.codec, cfg.codec),
+            "video.pix_fmt": cfg.pix_fmt,
+            "video.fps": self.fps,
+            "video.channels": 3,
+            "has_audio": False,
+            "video.g": cfg.gop,
+            "video.crf": cfg.crf,
+            "video.preset": None,
+            "video.fast_decode": 0,
+            "video.video_backend": "pyav",
+            "video.extra_options": {},
+            "is_depth_map": False,
+        }
 
     def _write_info(self) -> None:
-        feats: dict[str, Any] = {}
-        for k, ft in self._all_features.items():
-            d = ft.to_json()
-            if ft.dtype == "video":
-                d["info"] = {
-                    "video.height": ft.shape[0],
-                    "video.width": ft.shape[1],
-                    "video.codec": _CODEC_NAMES.get(
-                        self.video_config.codec, self.video_config.codec
-                    ),
-                    "video.pix_fmt": self.video_config.pix_fmt,
-                    "video.is_depth_map": False,
-                    "video.fps": self.fps,
-                    "video.channels": 3,
-                    "has_audio": False,
-                }
-            feats[k] = d
         n = len(self._episodes)
-        info = {
-            "codebase_version": CODEBASE_VERSION,
-            "robot_type": self.robot_type,
+        if self._stored_info is not None:  # fixed at creation; verified against the marker
+            static = dict(self._stored_info)
+        else:
+            feats: dict[str, Any] = {}
+            for k, ft in self._all_features.items():
+                d = ft.to_json()
+                if ft.dtype == "video":
+                    d["info"] = self._video_info(ft)
+                feats[k] = d
+            static = {
+                "codebase_version": CODEBASE_VERSION,
+                "robot_type": self.robot_type,
+                "chunks_size": self.chunks_size,
+                "data_files_size_in_mb": 100,
+                "video_files_size_in_mb": 200,
+                "fps": self.fps,
+                "data_path": DATA_PATH,
+                "video_path": VIDEO_PATH if self.video_keys else None,
+                "features": feats,
+            }
+        dynamic = {
             "total_episodes": n,
             "total_frames": self.total_frames,
             "total_tasks": len(self.tasks),
-            "chunks_size": self.chunks_size,
-            "data_files_size_in_mb": 100,
-            "video_files_size_in_mb": 200,
-            "fps": self.fps,
             "splits": {"train": f"0:{n}"} if n else {},
-            "data_path": DATA_PATH,
-            "video_path": VIDEO_PATH if self.video_keys else None,
-            "features": feats,
-            "assistron": {
-                "layout_version": LAYOUT_VERSION,
-                "files_per_episode": 1,
-                "file_index": "chunk_index = episode // chunks_size, "
-                "file_index = episode % chunks_size; one episode per data/video/meta file",
-                "video_codec": self.video_config.codec,
-                "video_crf": self.video_config.crf,
-                "video_gop": self.video_config.gop,
-            },
         }
-        _atomic_write_json(self.root / INFO_PATH, info)
+        order = ("codebase_version", "robot_type", *DYNAMIC_INFO_KEYS[:3], "chunks_size")
+        info = {k: (dynamic | static)[k] for k in order}
+        info.update({k: v for k, v in (dynamic | static).items() if k not in info})
+        _atomic_write_bytes(self.root / INFO_PATH, _json_bytes(info))
+        self._stored_info = _static_info(info)
 
-    def _write_stats(self) -> None:
+    def _write_marker(self, first_verified: int) -> None:
+        body = {
+            "layout_version": LAYOUT_VERSION,
+            "writer": "assistron.sim.recording.EpisodeWriter",
+            "files_per_episode": 1,
+            "file_index": "chunk_index = episode // chunks_size, "
+            "file_index = episode % chunks_size; one episode per data/video/meta file",
+            "first_verified_episode": first_verified,
+            "video": self.video_config.stored(),
+            "info_sha256": _sha256(_canonical(self._stored_info)),
+        }
+        marker = {**body, "sha256": _sha256(_canonical(body))}
+        _atomic_write_bytes(self.root / MARKER_PATH, _json_bytes(marker))
+
+    def _stats_bytes(
+        self,
+        history: Mapping[str, list[np.ndarray]] | None = None,
+        hist: Mapping[str, np.ndarray] | None = None,
+        total: int | None = None,
+    ) -> bytes:
+        history = self._history if history is None else history
+        hist = self._hist if hist is None else hist
+        total = self.total_frames if total is None else total
         stats: dict[str, dict[str, np.ndarray]] = {}
         for k in self._all_features:
-            if k in self._history:
-                x = np.concatenate(self._history[k])
+            if k in history:
+                x = np.concatenate(history[k])
                 stats[k] = _numeric_stats(x.reshape(len(x), -1))
-            elif k in self._hist:
-                stats[k] = _histogram_stats(self._hist[k], self.total_frames)
-        _atomic_write_json(self.root / STATS_PATH, _jsonable(stats))
+            elif k in hist:
+                stats[k] = _histogram_stats(hist[k], total)
+        return _json_bytes(_jsonable(stats))
+
+    def _read_tasks_quietly(self) -> list[str] | None:
+        try:
+            return _read_tasks(self.root)
+        except RecordingError:
+            return None
+
+    def _remove_orphans(self) -> None:
+        """Delete files of episodes that were never committed (a crash inside save_episode)."""
+        n = len(self._episodes)
+        keep = {self.root / e.data_path for e in self._episodes}
+        for e in self._episodes:
+            keep.update(self.root / p for p in e.video_paths.values())
+        pats = [(self.root / "data").glob("chunk-*/file-*.parquet")]
+        pats += [(self.root / "videos").glob("*/chunk-*/file-*.mp4")]
+        for group in pats:
+            for p in group:
+                try:
+                    ep = int(p.parent.name[6:]) * self.chunks_size + int(p.stem[5:])
+                except ValueError:
+                    continue
+                if p not in keep and ep >= n:
+                    logger.info("removing %s: left by a recorder stopped while saving", p)
+                    p.unlink(missing_ok=True)
 
     def _cleanup_temp_files(self) -> None:
         for sub in ("meta", "data", "videos"):
@@ -900,23 +1374,63 @@ class Episode:
 
 
 class EpisodeReader:
-    """Read a dataset written by :class:`EpisodeWriter`; sees committed episodes only."""
+    """Read a LeRobotDataset v3 directory (ours or lerobot's); sees committed episodes only.
+
+    Raises FileNotFoundError when ``root`` holds no ``meta/info.json`` and
+    :class:`RecordingError` (a ValueError naming the file and the fix) when a file is truncated,
+    corrupted or inconsistent -- at construction for the metadata, in :meth:`load_episode` /
+    :meth:`iter_frames` for an episode's data and videos, on first access of :attr:`stats`.
+    """
 
     def __init__(self, root: str | Path) -> None:
         self.root = Path(root)
         if not (self.root / INFO_PATH).exists():
-            raise FileNotFoundError(f"{self.root / INFO_PATH} not found")
+            raise FileNotFoundError(
+                f"{self.root / INFO_PATH} not found: no recording at {self.root} (record one "
+                "with `assistron sim expert` or `assistron policy record`)"
+            )
         self.info = _read_info(self.root)
+        self.marker = _read_marker(self.root, self.info)
+        self.features = _parse_features(self.info, self.root)
         self.fps = int(self.info["fps"])
-        self.features = {k: Feature.from_json(v) for k, v in self.info["features"].items()}
+        missing = [k for k in ("frame_index", "episode_index") if k not in self.features]
+        if missing:
+            raise RecordingError(f"{self.root / INFO_PATH}: features lack {missing}; {_FIX}")
         self.video_keys = [k for k, f in self.features.items() if f.dtype == "video"]
-        self.tasks = _read_tasks(self.root)
-        self.episodes: list[EpisodeInfo] = _read_episode_rows(self.root, self.features)
-        self.stats: dict[str, dict[str, np.ndarray]] = {}
-        if (self.root / STATS_PATH).exists():
-            with open(self.root / STATS_PATH, encoding="utf-8") as fh:
-                raw = json.load(fh)
-            self.stats = {k: {s: np.asarray(v) for s, v in d.items()} for k, d in raw.items()}
+        episodes = _read_episode_rows(self.root, self.features, self.marker)
+        self.tasks, self.episodes = _resolve_tasks(self.root, episodes)
+        self._stats: dict[str, dict[str, np.ndarray]] | None = None
+
+    @property
+    def stats(self) -> dict[str, dict[str, np.ndarray]]:
+        """``meta/stats.json`` as arrays (checked against the last episode row's digest)."""
+        if self._stats is None:
+            self._stats = self._read_stats()
+        return self._stats
+
+    def _read_stats(self) -> dict[str, dict[str, np.ndarray]]:
+        path = self.root / STATS_PATH
+        if not self.episodes or not path.exists():
+            return {}
+        data = _read_bytes(path)
+        want = self.episodes[-1].stats_sha256
+        if want is not None and _sha256(data) != want:
+            raise RecordingError(
+                f"{path} does not match the committed episodes (the recorder stopped while "
+                "saving, or the file is corrupted): open the dataset once with "
+                "EpisodeWriter(root) to rebuild it"
+            )
+        try:
+            raw = json.loads(data.decode("utf-8"))
+            return {
+                str(k): {str(s): np.asarray(v, dtype=np.float64) for s, v in d.items()}
+                for k, d in raw.items()
+            }
+        except Exception as exc:
+            raise RecordingError(
+                f"{path} is not valid stats JSON ({exc!r}): open the dataset once with "
+                "EpisodeWriter(root) to rebuild it"
+            ) from exc
 
     @property
     def num_episodes(self) -> int:
@@ -941,18 +1455,11 @@ class EpisodeReader:
             raise IndexError(f"episode {index} not in 0..{self.num_episodes - 1}")
         ep = self.episodes[index]
         keys = self._keys(keys)
-        cols = sorted(
-            {k for k in keys if k not in self.video_keys} | {"frame_index"},
-            key=list(self.features).index,
-        )
-        table = pq.read_table(self.root / ep.data_path, columns=cols)
-        frames = {k: _column_to_numpy(table.column(k), self.features[k]) for k in cols}
+        cols = [k for k in keys if k not in self.video_keys]
+        frames = _load_columns(self.root, ep, self.features, cols, self.fps)
         for k in keys:
             if k in self.video_keys:
-                video = decode_video(self.root / ep.video_paths[k])
-                if len(video) != ep.length:
-                    raise ValueError(f"{ep.video_paths[k]}: {len(video)} frames != {ep.length}")
-                frames[k] = video
+                frames[k] = _load_video(self.root, ep, k, self.features[k], self.fps)
         return Episode(
             index=ep.index, task=ep.task, fps=self.fps, frames=frames, extras=dict(ep.extras)
         )
@@ -962,25 +1469,30 @@ class EpisodeReader:
     ) -> Iterator[dict[str, Any]]:
         """Yield frames (dicts incl. index columns and ``task``), streaming video decode."""
         keys = self._keys(keys)
-        extra = [k for k in INDEX_KEYS if k not in keys]
+        extra = [k for k in INDEX_KEYS if k not in keys and k in self.features]
         for i in range(self.num_episodes) if episodes is None else episodes:
             ep = self.episodes[i]
-            cols = [
-                k for k in self.features if (k in keys or k in extra) and k not in self.video_keys
-            ]
-            table = pq.read_table(self.root / ep.data_path, columns=cols)
-            data = {k: _column_to_numpy(table.column(k), self.features[k]) for k in cols}
-            videos = {
-                k: _iter_video(self.root / ep.video_paths[k]) for k in keys if k in self.video_keys
-            }
-            for t in range(ep.length):
-                frame: dict[str, Any] = {k: v[t] for k, v in data.items()}
-                for k, it in videos.items():
-                    frame[k] = next(it)
-                frame["task"] = ep.task
-                yield frame
-            for it in videos.values():
-                it.close()
+            cols = [k for k in self.features if (k in keys or k in extra)]
+            cols = [k for k in cols if k not in self.video_keys]
+            data = _load_columns(self.root, ep, self.features, cols, self.fps)
+            videos = {k: _video_frames(self.root, ep, k, self.fps) for k in keys
+                      if k in self.video_keys}  # fmt: skip
+            try:
+                for t in range(ep.length):
+                    frame: dict[str, Any] = {k: v[t] for k, v in data.items()}
+                    for k, it in videos.items():
+                        img = next(it, None)
+                        if img is None or img.shape != self.features[k].shape:
+                            raise RecordingError(
+                                f"{self.root / ep.video_paths[k]}: frame {t} is missing or has "
+                                f"the wrong shape; {_FIX}"
+                            )
+                        frame[k] = img
+                    frame["task"] = ep.task
+                    yield frame
+            finally:
+                for it in videos.values():
+                    it.close()
 
     def decode_category(self, key: str, codes: Iterable[int] | np.ndarray) -> list[str]:
         """Map int codes of a categorical feature (e.g. ``control_mode``) to labels."""
