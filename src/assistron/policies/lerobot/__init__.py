@@ -1,0 +1,145 @@
+"""LeRobot backend: ``--policy lerobot:PATH_OR_HUB_ID`` (pi0.5 first; pi0 and SmolVLA too).
+
+The paper's posterior guidance runs inside LeRobot's own denoising loop through its RTC hook
+(:mod:`.seam`), so every LeRobot policy built on ``euler_integrate`` gets Bayesian shared
+autonomy without a fork. :class:`LeRobotFlowPolicy` is the
+:class:`~assistron.interfaces.ChunkPolicy`; :func:`load_backend` builds it from a checkpoint
+(``docs/lerobot.md``). ``tiny_pi05`` / ``tiny_smolvla`` (:mod:`.tiny`) are random, tiny models
+for tests and benchmarks only.
+
+lerobot is imported only when a policy is loaded or built, never at import of this package.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+from assistron.errors import ConfigError, MissingFileError
+from assistron.policies.lerobot.policy import LeRobotFlowPolicy, ObservationMap
+from assistron.policies.lerobot.seam import PosteriorDenoiser, capture_velocity, lerobot_seam
+from assistron.policies.lerobot.tiny import random_pi05, tiny_pi05, tiny_smolvla
+from assistron.policies.registry import register_backend
+
+__all__ = [
+    "SEAM_POLICIES",
+    "LeRobotFlowPolicy",
+    "ObservationMap",
+    "PosteriorDenoiser",
+    "capture_velocity",
+    "lerobot_seam",
+    "load_backend",
+    "load_lerobot_policy",
+    "random_pi05",
+    "tiny_pi05",
+    "tiny_smolvla",
+]
+
+logger = logging.getLogger(__name__)
+
+SEAM_POLICIES: tuple[str, ...] = ("pi05", "pi0", "smolvla")
+"""LeRobot policy types whose denoising loop goes through the RTC hook Assistron guides
+(tested here with tiny random models: pi05 and smolvla)."""
+
+_HUB_HINT = (
+    "download it where there is network (`hf download {id} --local-dir DIR`) and pass "
+    "--policy lerobot:DIR; set HF_HUB_OFFLINE=1 to fail fast instead of retrying"
+)
+
+
+@register_backend("lerobot")
+def load_backend(target: str | None, **options: Any) -> LeRobotFlowPolicy:
+    """``lerobot:PATH_OR_HUB_ID`` -> :class:`LeRobotFlowPolicy` (options: see
+    :func:`load_lerobot_policy`)."""
+    if not target:
+        raise ConfigError(
+            "the lerobot backend needs a checkpoint: --policy lerobot:PATH_OR_HUB_ID "
+            "(a folder with config.json and model.safetensors, or a hub id)"
+        )
+    return load_lerobot_policy(target, **options)
+
+
+def load_lerobot_policy(
+    target: str | Path,
+    device: str | None = None,
+    features: ObservationMap | None = None,
+    fps: float = 15.0,
+) -> LeRobotFlowPolicy:
+    """A LeRobot checkpoint (local folder or hub id) with its own pre/post processors.
+
+    ``device``: "cuda", "cpu", ... (default: cuda when available). ``features``: how the
+    observation and the executed dims map onto the checkpoint (default: DROID names).
+    """
+    source = _resolve(str(target))
+    cfg = _read_config(source)
+    if cfg.type not in SEAM_POLICIES:
+        raise ConfigError(
+            f"{source} is a LeRobot {cfg.type!r} policy; the lerobot backend guides the "
+            f"flow-matching policies {', '.join(SEAM_POLICIES)} (their denoising loop has the "
+            "RTC hook): pass one of those"
+        )
+    import torch
+
+    cfg.device = device or ("cuda" if torch.cuda.is_available() else "cpu")
+    policy, pre, post = _load(source, cfg)
+    logger.info("loaded LeRobot %s from %s on %s", cfg.type, source, cfg.device)
+    return LeRobotFlowPolicy(policy, pre, post, features=features, fps=fps)
+
+
+def _resolve(target: str) -> str:
+    """A local folder (checked) or a hub id (left to the hub)."""
+    path = Path(target).expanduser()
+    if path.exists():
+        if not (path / "config.json").is_file():
+            raise MissingFileError(
+                f"{path} has no config.json: point --policy lerobot:PATH at a LeRobot "
+                "checkpoint folder (e.g. outputs/train/.../checkpoints/last/pretrained_model)"
+            )
+        return str(path)
+    if target.startswith(("/", ".", "~")) or target.count("/") != 1:
+        raise MissingFileError(
+            f"no LeRobot checkpoint at {target}: pass an existing folder or a hub id like "
+            "lerobot/pi05_base"
+        )
+    return target
+
+
+def _read_config(source: str) -> Any:
+    from lerobot.configs.policies import PreTrainedConfig
+
+    try:
+        return PreTrainedConfig.from_pretrained(source)
+    except OSError as exc:  # huggingface_hub's not-found / offline errors are OSErrors
+        raise ConfigError(
+            f"could not read the LeRobot config of {source!r} ({exc}); "
+            + _HUB_HINT.format(id=source)
+        ) from exc
+
+
+def _load(source: str, cfg: Any) -> tuple[Any, Any, Any]:
+    """Weights, then the checkpoint's processors (normalization stats, tokenizer)."""
+    from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+    try:
+        policy = get_policy_class(cfg.type).from_pretrained(source, config=cfg)
+        pre, post = make_pre_post_processors(
+            cfg,
+            pretrained_path=source,
+            preprocessor_overrides={"device_processor": {"device": str(cfg.device)}},
+        )
+    except ImportError as exc:
+        raise ConfigError(
+            f"loading a LeRobot {cfg.type} policy needs an optional dependency ({exc}); "
+            f"install it with `pip install 'lerobot[{_extra(cfg.type)}]'`"
+        ) from exc
+    except OSError as exc:
+        raise ConfigError(
+            f"a file of {source!r} or of its tokenizer/backbone could not be fetched ({exc}); "
+            + _HUB_HINT.format(id=source)
+        ) from exc
+    return policy, pre, post
+
+
+def _extra(policy_type: str) -> str:
+    return "smolvla" if policy_type == "smolvla" else "pi"

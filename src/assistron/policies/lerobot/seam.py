@@ -1,0 +1,230 @@
+"""The seam into LeRobot's denoising loop: its real-time-chunking (RTC) hook.
+
+LeRobot's flow-matching policies (pi0, pi0.5, SmolVLA, ...) integrate with the shared
+``lerobot.policies.common.flow_matching.euler_integrate``. When RTC is enabled, every Euler
+step asks ``rtc_processor.denoise_step(x_t=..., time=..., original_denoise_step_partial=...)``
+for its velocity, where ``original_denoise_step_partial(x)`` is the policy's own velocity at
+that step's time. That call is where Assistron's posterior guidance goes: a stand-in for
+lerobot's ``RTCProcessor`` converts the velocity to the paper's time convention
+(:mod:`assistron.flow`), adds the guidance term (:func:`assistron.guidance.guided_velocity`)
+and converts back. LeRobot's loop, network and caches stay untouched, and RTC's own prefix
+guidance never runs (there is no previous chunk; a caller that passes one is refused).
+
+The same hook also hands out the velocity field itself (:func:`capture_velocity`), for the
+blenders that run their own sampler (linear, diffusion) and for tests.
+
+Nothing here imports lerobot at module import; :func:`lerobot_seam` imports its ``RTCConfig``
+when it runs.
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from assistron.flow import Velocity, velocity_from_openpi, velocity_to_openpi
+from assistron.guidance import Jacobian, Measurement, guided_velocity
+
+Partial = Callable[..., Tensor]
+"""lerobot's ``original_denoise_step_partial``: ``x_t -> v_theirs`` at one step's time."""
+
+
+class _SeamProcessor:
+    """What ``euler_integrate`` and the policies need from an RTC processor besides
+    ``denoise_step``: a config (pi0.5 reads ``rtc_config.mode``) and no debug tracking."""
+
+    rtc_config: Any = None
+
+    def is_debug_enabled(self) -> bool:
+        return False
+
+    def track(self, *args: Any, **kwargs: Any) -> None:
+        return None
+
+
+def _refuse_prefix(prev_chunk_left_over: Tensor | None) -> None:
+    if prev_chunk_left_over is not None:
+        raise ValueError(
+            "Assistron's guidance replaces LeRobot's RTC prefix guidance: call "
+            "predict_action_chunk without prev_chunk_left_over while it is installed"
+        )
+
+
+class PosteriorDenoiser(_SeamProcessor):
+    """Posterior guidance (paper Sec. 4) as lerobot's RTC ``denoise_step``.
+
+    ``measurement``: the user's ``u`` and ``Sigma_u`` in the policy's normalized chunk space,
+    shape ``(chunk_size, max_action_dim)`` (``inf`` = unmeasured, e.g. padded dims). The rest
+    are the parameters of :func:`assistron.guidance.guided_velocity`.
+    """
+
+    def __init__(
+        self,
+        measurement: Measurement,
+        jacobian: Jacobian = "identity",
+        max_weight: float | None = None,
+        prior_std: float = 1.0,
+    ) -> None:
+        self.measurement = measurement
+        self._partial: Partial | None = None
+        paper = velocity_from_openpi(self._their_velocity)
+        guided = guided_velocity(paper, measurement, None, jacobian, max_weight, prior_std)
+        self._guided_theirs = velocity_to_openpi(guided)
+
+    def _their_velocity(self, x: Tensor, s: float) -> Tensor:
+        # the partial is bound to this step's time s; it takes only x
+        assert self._partial is not None
+        return self._partial(x)
+
+    def denoise_step(
+        self,
+        x_t: Tensor,
+        prev_chunk_left_over: Tensor | None,
+        inference_delay: int | None,
+        time: float | Tensor,
+        original_denoise_step_partial: Partial,
+        execution_horizon: int | None = None,
+    ) -> Tensor:
+        """The guided velocity in lerobot's convention (``time``: 1 = noise, 0 = actions)."""
+        _refuse_prefix(prev_chunk_left_over)
+        self._partial = original_denoise_step_partial
+        try:
+            return self._guided_theirs(x_t, float(time))
+        finally:
+            self._partial = None
+
+
+class _Captured(Exception):
+    """Raised by :class:`_Capture` to stop the loop once the velocity field is in hand."""
+
+
+class _Capture(_SeamProcessor):
+    """Keeps the first step's ``original_denoise_step_partial`` and stops the loop."""
+
+    partial: Partial | None = None
+    time: float = float("nan")
+
+    def denoise_step(
+        self,
+        x_t: Tensor,
+        prev_chunk_left_over: Tensor | None,
+        inference_delay: int | None,
+        time: float | Tensor,
+        original_denoise_step_partial: Partial,
+        execution_horizon: int | None = None,
+    ) -> Tensor:
+        _refuse_prefix(prev_chunk_left_over)
+        self.partial, self.time = original_denoise_step_partial, float(time)
+        raise _Captured
+
+
+def steps_attribute(config: Any) -> str:
+    """The config field holding the Euler step count (pi0/pi0.5 vs SmolVLA naming)."""
+    for name in ("num_inference_steps", "num_steps"):
+        if hasattr(config, name):
+            return name
+    raise ValueError(
+        f"{type(config).__name__} has neither num_inference_steps nor num_steps; this LeRobot "
+        "policy does not use the flow-matching loop Assistron guides"
+    )
+
+
+def _configs(policy: Any) -> list[Any]:
+    """The policy's config and its model's (the same object in lerobot, checked anyway)."""
+    configs = [policy.config]
+    inner = getattr(policy.model, "config", None)
+    if inner is not None and inner is not policy.config:
+        configs.append(inner)
+    return configs
+
+
+@contextmanager
+def lerobot_seam(policy: Any, processor: _SeamProcessor | None, num_steps: int) -> Iterator[None]:
+    """Within the block, ``policy`` denoises in ``num_steps`` Euler steps and, if ``processor``
+    is given, asks it for every step's velocity (RTC enabled, mode "guided"). Everything is
+    restored on exit. Not thread-safe: one call at a time per policy."""
+    configs = _configs(policy)
+    attr = steps_attribute(policy.config)
+    saved = [(c, c.rtc_config, getattr(c, attr)) for c in configs]
+    saved_processors = (policy.rtc_processor, policy.model.rtc_processor)
+    rtc = None
+    if processor is not None:
+        from lerobot.policies.rtc.configuration_rtc import RTCConfig
+
+        rtc = RTCConfig(enabled=True, mode="guided")
+        processor.rtc_config = rtc
+    try:
+        for c in configs:
+            setattr(c, attr, int(num_steps))
+            c.rtc_config = rtc
+        if processor is not None:
+            policy.rtc_processor = policy.model.rtc_processor = processor
+        yield
+    finally:
+        for c, rtc_config, steps in saved:
+            c.rtc_config = rtc_config
+            setattr(c, attr, steps)
+        policy.rtc_processor, policy.model.rtc_processor = saved_processors
+
+
+def capture_velocity(policy: Any, batch: dict[str, Any], noise: Tensor) -> Velocity:
+    """The policy's velocity field for one preprocessed ``batch``, in the paper's convention.
+
+    Runs ``predict_action_chunk`` until its first Euler step (the observation prefix is encoded
+    and cached once) and keeps lerobot's step function. The returned ``velocity(a, t)`` takes
+    ``a`` of shape ``(chunk_size, max_action_dim)`` or ``(1, chunk_size, max_action_dim)`` and
+    any paper time ``t``; it is differentiable in ``a`` when grad is enabled.
+    """
+    capture = _Capture()
+    with lerobot_seam(policy, capture, policy_steps(policy)):
+        try:
+            policy.predict_action_chunk(dict(batch), noise=noise)
+        except _Captured:
+            pass
+    partial = capture.partial
+    if partial is None:
+        raise RuntimeError(
+            f"{type(policy).__name__}.predict_action_chunk never reached LeRobot's RTC hook; "
+            "this policy cannot be guided through the seam"
+        )
+    _check_partial(partial, capture.time)
+    return velocity_from_openpi(_timed(partial))
+
+
+def policy_steps(policy: Any) -> int:
+    """The policy's configured Euler step count."""
+    return int(getattr(policy.config, steps_attribute(policy.config)))
+
+
+def _check_partial(partial: Partial, time: float) -> None:
+    """The step function must accept a time override, in lerobot's noise-at-one convention."""
+    param = inspect.signature(partial).parameters.get("current_timestep")
+    if param is None or not isinstance(param.default, Tensor):
+        raise RuntimeError(
+            "this lerobot version's euler_integrate step function takes no current_timestep; "
+            "only posterior guidance (inside the loop) is available, not linear/diffusion"
+        )
+    if not torch.allclose(param.default.float().cpu(), torch.tensor(time)):
+        raise RuntimeError(
+            "the policy's loop does not run in lerobot's noise-at-one time convention "
+            f"(step time {param.default.flatten()[0].item()} vs RTC time {time}); its velocity "
+            "field cannot be exported"
+        )
+
+
+def _timed(partial: Partial) -> Velocity:
+    """``v_theirs(x, s)``: the step function evaluated at lerobot time ``s``."""
+
+    def v_theirs(x: Tensor, s: float) -> Tensor:
+        single = x.ndim == 2
+        xb = x[None] if single else x
+        ts = torch.full((xb.shape[0],), float(s), dtype=torch.float32, device=xb.device)
+        v = partial(xb, current_timestep=ts)
+        return v[0] if single else v
+
+    return v_theirs
