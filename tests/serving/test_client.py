@@ -87,6 +87,7 @@ class SlowPolicy:
 
 def test_slow_server_times_out_then_recovers(policy, obs, helpers):
     srv = PolicyServer(SlowPolicy(policy, 1.0), ServeConfig(port=0), spec="slow")
+    want = policy.plan(request(obs, 1))
     with ServerThread(srv) as thread:
         remote = RemotePolicy(thread.url, timeout_s=0.3)
         t0 = time.monotonic()
@@ -94,7 +95,6 @@ def test_slow_server_times_out_then_recovers(policy, obs, helpers):
             remote.plan(request(obs, 1))
         assert 0.25 < time.monotonic() - t0 < 0.6
         time.sleep(1.0)  # the slow call ends; the backoff (0.2 s) is over
-        want = policy.plan(request(obs, 1))
         np.testing.assert_array_equal(remote.plan(request(obs, 1)), want)  # reconnected
         remote.close()
 

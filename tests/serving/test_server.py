@@ -151,6 +151,7 @@ def _bad_messages(obs, helpers):
         ("not msgpack", b"\xc1\xc1garbage", "not valid msgpack"),
         ("text frame", "hello", "text frame"),
         ("not a dict", msgpack_numpy.packb([1, 2, 3]), "must be a dict"),
+        ("huge list", msgpack_numpy.packb({"x": list(range(5000))}), "max_array_len"),
         ("missing key", pack(**{img: _DROP}), img),
         ("wrong joints", pack(**{"observation/joint_position": np.zeros(6)}), "shape (7,)"),
         ("NaN joints", pack(**{"observation/joint_position": np.full(7, np.nan)}), "NaN"),
@@ -184,6 +185,7 @@ _DROP = object()
 def test_every_malformed_request_is_refused_by_name_and_the_server_keeps_serving(
     server, policy, obs, helpers
 ):
+    bystander = openpi(server)  # connected all along: it must not notice the refusals
     for case, frame, words in _bad_messages(obs, helpers):
         with wsc.connect(server.url, compression=None, max_size=None) as ws:
             ws.recv(timeout=5)  # metadata
@@ -195,8 +197,9 @@ def test_every_malformed_request_is_refused_by_name_and_the_server_keeps_serving
                 ws.recv(timeout=5)
             assert closed.value.rcvd.code == 1008, case
     expected = helpers.local_plan(policy, obs, 5)
-    actions = openpi(server).infer(_valid(obs, helpers))["actions"]
-    np.testing.assert_array_equal(actions.astype(np.float64), expected)
+    for client in (bystander, openpi(server)):  # the old connection and a new one
+        actions = client.infer(_valid(obs, helpers))["actions"]
+        np.testing.assert_array_equal(actions.astype(np.float64), expected)
 
 
 def test_openpi_client_sees_the_reason_of_a_refusal(server, obs):

@@ -58,6 +58,8 @@ MAX_NUM_STEPS = 100
 MAX_PROMPT_CHARS = 1000
 MAX_PARAMS = 16
 MAX_NDIM = 8
+MAX_CONTAINER = 4096
+"""Most entries of one msgpack list or map (arrays travel as bytes, so requests need few)."""
 _DTYPES = {
     np.dtype(t).str: np.dtype(t)
     for t in ("?", "u1", "i1", "<u2", "<i2", "<u4", "<i4", "<u8", "<i8", "<f2", "<f4", "<f8")
@@ -138,7 +140,10 @@ def _object_hook(obj: dict) -> Any:
 def unpackb(data: bytes) -> Any:
     """Decode one msgpack message; anything malformed raises :class:`RequestError`."""
     try:
-        return msgpack.unpackb(data, object_hook=_object_hook, raw=False, strict_map_key=False)
+        return msgpack.unpackb(
+            data, object_hook=_object_hook, raw=False, strict_map_key=False,
+            max_array_len=MAX_CONTAINER, max_map_len=MAX_CONTAINER,
+        )  # fmt: skip
     except RequestError:
         raise
     except Exception as exc:  # msgpack raises many kinds (ExtraData, FormatError, ValueError...)

@@ -166,12 +166,11 @@ class PolicyServer:
         while True:
             message = await ws.recv()
             start = time.perf_counter()
-            try:
-                request = P.parse_request(message, self.layout, self.config.image_size)
+            try:  # decoding off the event loop too: a hostile 4 MB message can take a second
+                request = await loop.run_in_executor(None, self._parse, message)
+                reply = await loop.run_in_executor(self._executor, self.infer, request)
             except P.RequestError as exc:
                 return await self._refuse(ws, exc)
-            try:
-                reply = await loop.run_in_executor(self._executor, self.infer, request)
             except Exception:
                 logger.exception("inference failed for %s", ws.remote_address)
                 return await self._internal_error(ws, traceback.format_exc())
@@ -179,6 +178,9 @@ class PolicyServer:
                 reply["server_timing"]["prev_total_ms"] = prev_total_ms
             await ws.send(P.packb(reply))
             prev_total_ms = 1e3 * (time.perf_counter() - start)
+
+    def _parse(self, message: Any) -> P.ServeRequest:
+        return P.parse_request(message, self.layout, self.config.image_size)
 
     async def _refuse(self, ws: ServerConnection, exc: P.RequestError) -> None:
         logger.warning("bad request from %s: %s", ws.remote_address, exc)
@@ -276,6 +278,8 @@ class ServerThread:
 
     def stop(self, timeout_s: float = 10.0) -> None:
         """Close every connection (1001 going away) and the listening socket."""
+        if self._thread.ident is None:  # never started
+            return
         if self._loop is not None and self._stop is not None and self._thread.is_alive():
             self._loop.call_soon_threadsafe(self._stop.set)
         self._thread.join(timeout_s)
