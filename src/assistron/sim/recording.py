@@ -705,7 +705,7 @@ def _read_episode_rows(
     return eps
 
 
-def _tasks_from_rows(eps: list[EpisodeInfo]) -> list[str] | None:
+def _tasks_from_rows(root: Path, eps: list[EpisodeInfo]) -> list[str] | None:
     """Tasks by task_index from the (checked) episode rows; None when they cannot say."""
     by_index: dict[int, str] = {}
     for ep in eps:
@@ -713,7 +713,7 @@ def _tasks_from_rows(eps: list[EpisodeInfo]) -> list[str] | None:
             return None
         if by_index.setdefault(ep.task_index, ep.task) != ep.task:
             raise RecordingError(
-                f"episode {ep.index}: task_index {ep.task_index} names two tasks; {_FIX}"
+                f"{root}: task_index {ep.task_index} of episode {ep.index} names two tasks; {_FIX}"
             )
     if sorted(by_index) != list(range(len(by_index))):
         return None
@@ -735,7 +735,7 @@ def _read_tasks(root: Path) -> list[str]:
 
 def _resolve_tasks(root: Path, eps: list[EpisodeInfo]) -> tuple[list[str], list[EpisodeInfo]]:
     """The task list and the episodes with task_index filled in (upstream rows lack it)."""
-    tasks = _tasks_from_rows(eps)
+    tasks = _tasks_from_rows(root, eps)
     if tasks is not None:
         return tasks, eps
     tasks = _read_tasks(root)
@@ -941,7 +941,7 @@ class EpisodeWriter:
                     "record into a new root"
                 )
         self._remove_orphans()
-        tasks = _tasks_from_rows(self._episodes)
+        tasks = _tasks_from_rows(self.root, self._episodes)
         self.tasks = tasks if tasks is not None else _read_tasks(self.root)
         self._history: dict[str, list[np.ndarray]] = {k: [] for k in self._numeric_keys()}
         self._hist: dict[str, np.ndarray] = {
