@@ -82,16 +82,68 @@ def wait_healthy(port: int, timeout_s: float = 120.0) -> None:
 
 
 def start_server(policy: str, threads: int) -> tuple[subprocess.Popen, str]:
+    """`assistron serve --policy POLICY` (or, for ``policy=None``, a zero-work server)."""
     port = free_port()
-    cmd = [sys.executable, "-m", "assistron.cli", "serve", "--policy", policy,
+    cmd = [sys.executable, "-m", "assistron.cli", "serve", "--policy", str(policy),
            "--port", str(port), "--threads", str(threads)]  # fmt: skip
+    if policy is None:
+        cmd = [sys.executable, __file__, "--zero-work-server", str(port)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     wait_healthy(port)
     return proc, f"ws://127.0.0.1:{port}"
 
 
+class ZeroWorkPolicy:
+    """Answers every chunk with zeros at once: what is left is the protocol's own cost."""
+
+    def __init__(self) -> None:
+        from assistron.interfaces import ActionLayout
+
+        self.layout = ActionLayout()
+
+    def plan(self, request) -> np.ndarray:
+        return np.zeros((self.layout.horizon, self.layout.executed_dims))
+
+
+def serve_zero_work(port: int) -> int:
+    import asyncio
+
+    from assistron.serving.server import PolicyServer, ServeConfig
+
+    asyncio.run(PolicyServer(ZeroWorkPolicy(), ServeConfig(port=port), "zero-work").serve())
+    return 0
+
+
+def protocol_only(n: int) -> dict:
+    """RemotePolicy round trips to a zero-work server: in a subprocess (as deployed) and in a
+    thread of this process (no second process to wake up)."""
+    from assistron.serving.client import RemotePolicy
+    from assistron.serving.server import PolicyServer, ServeConfig, ServerThread
+
+    def run(url: str) -> dict:
+        remote, times = RemotePolicy(url, timeout_s=30.0), []
+        for i in range(-10, n):
+            req = request(i)
+            t0 = time.perf_counter()
+            remote.plan(req)
+            if i >= 0:
+                times.append(time.perf_counter() - t0)
+        remote.close()
+        return percentiles(times)
+
+    proc, url = start_server(None, 1)
+    try:
+        out = {"subprocess": run(url)}
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    with ServerThread(PolicyServer(ZeroWorkPolicy(), ServeConfig(port=0))) as thread:
+        out["same_process_thread"] = run(thread.url)
+    return out
+
+
 def openpi_call(url: str):
-    """(message builder, ``infer`` of openpi's own client), or None if it is not installed."""
+    """A timed call of openpi's own client, or None if it is not installed."""
     try:
         from openpi_client.websocket_client_policy import WebsocketClientPolicy
     except ImportError:
@@ -100,39 +152,53 @@ def openpi_call(url: str):
 
     client = WebsocketClientPolicy(url)
 
-    def message(seed: int) -> dict:
+    def call(seed: int) -> tuple[float, float]:
         req = request(seed)
         msg = P.encode_observation(req.observation, PROMPT)
         msg[P.NOISE] = torch.randn((15, 32), generator=req.generator).numpy()
-        return msg
+        t0 = time.perf_counter()
+        reply = client.infer(msg)
+        return time.perf_counter() - t0, reply["server_timing"]["infer_ms"] * 1e-3
 
-    return message, lambda msg: client.infer(msg)["server_timing"]["infer_ms"]
+    return call
 
 
-def latency(local, remote, url: str, n: int) -> dict:
-    """Interleaved in-process / RemotePolicy / openpi_client round trips (after a warm-up)."""
-    paths = {"in_process": local.plan, "remote_policy": remote.plan}
+def timed_paths(local, remote, url: str) -> dict:
+    """name -> call(seed) -> (round trip s, server-side inference s or None)."""
+
+    def in_process(seed: int) -> tuple[float, None]:
+        req = request(seed)
+        t0 = time.perf_counter()
+        local.plan(req)
+        return time.perf_counter() - t0, None
+
+    def remote_policy(seed: int) -> tuple[float, float]:
+        req = request(seed)
+        t0 = time.perf_counter()
+        remote.plan(req)
+        return time.perf_counter() - t0, remote.last_server_timing["infer_ms"] * 1e-3
+
+    paths = {"in_process": in_process, "remote_policy": remote_policy}
     openpi = openpi_call(url)
-    times: dict[str, list[float]] = {
-        k: [] for k in [*paths, "openpi_client"] if openpi or k in paths
-    }
-    infer: dict[str, list[float]] = {k: [] for k in times if k != "in_process"}
+    if openpi is not None:
+        paths["openpi_client"] = openpi
+    return paths
+
+
+def latency(paths: dict, n: int) -> dict:
+    """``n`` timed calls of every path (after 10 warm-up rounds), interleaved, the order
+    rotated every round so that no path always follows another."""
+    names = list(paths)
+    times: dict[str, list[float]] = {k: [] for k in names}
+    infer: dict[str, list[float]] = {k: [] for k in names if k != "in_process"}
     for i in range(-10, n):
-        for name, fn in paths.items():
-            req = request(i)
-            t0 = time.perf_counter()
-            fn(req)
+        k = i % len(names)
+        for name in names[k:] + names[:k]:
+            elapsed, server = paths[name](i)
             if i >= 0:
-                times[name].append(time.perf_counter() - t0)
-                if name == "remote_policy":
-                    infer[name].append(remote.last_server_timing["infer_ms"] * 1e-3)
-        if openpi is not None:
-            msg = openpi[0](i)
-            t0 = time.perf_counter()
-            infer_ms = openpi[1](msg)
-            if i >= 0:
-                times["openpi_client"].append(time.perf_counter() - t0)
-                infer["openpi_client"].append(infer_ms * 1e-3)
+                times[name].append(elapsed)
+                if server is not None:
+                    infer[name].append(server)
     out = {name: percentiles(t) for name, t in times.items()}
     out["server_side_inference"] = percentiles(infer["remote_policy"])
     return {"latency": out, "paired": times, "server_infer": infer}
@@ -230,6 +296,8 @@ def print_table(result: dict) -> None:
             f"round trip - server inference p50 "
             f"{v['round_trip_minus_server_inference_p50_ms']:.2f} ms"
         )
+    for name, v in result["protocol_only_round_trip_ms"].items():
+        print(f"  zero-work server, {name:20s} p50 {v['p50_ms']:.2f} ms, p99 {v['p99_ms']:.2f} ms")
     print(
         f"  target p50 overhead <= {TARGET_OVERHEAD_MS} ms: "
         f"{'met' if result['target']['met'] else 'NOT met'}"
@@ -250,7 +318,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=8.0, help="per throughput setting")
     parser.add_argument("--clients", default="1,4,8")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/serve.json")
+    parser.add_argument("--zero-work-server", type=int, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.zero_work_server is not None:
+        return serve_zero_work(args.zero_work_server)
     torch.set_num_threads(args.threads)
     from assistron.policies.registry import make_policy
     from assistron.serving.client import RemotePolicy
@@ -260,13 +331,14 @@ def main(argv: list[str] | None = None) -> int:
     proc, url = start_server(args.policy, args.threads)
     try:
         remote = RemotePolicy(url, timeout_s=30.0)
-        lat = latency(local, remote, url, args.requests)
+        lat = latency(timed_paths(local, remote, url), args.requests)
         clients = [int(c) for c in args.clients.split(",")]
         rows = [throughput(url, c, args.seconds) for c in clients]
         remote.close()
     finally:
         proc.terminate()
         proc.wait(10)
+    protocol = protocol_only(args.requests)
     over = overhead(lat["paired"], lat["server_infer"])
     result = {
         "hardware": {"cpu": cpu_name(), "cores": os.cpu_count(),
@@ -279,6 +351,7 @@ def main(argv: list[str] | None = None) -> int:
         "payload_bytes": payload_bytes(),
         "latency_ms": lat["latency"],
         "overhead_ms": over,
+        "protocol_only_round_trip_ms": protocol,
         "target": target(over),
         "throughput": rows,
     }  # fmt: skip

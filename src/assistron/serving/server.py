@@ -166,9 +166,8 @@ class PolicyServer:
         while True:
             message = await ws.recv()
             start = time.perf_counter()
-            try:  # decoding off the event loop too: a hostile 4 MB message can take a second
-                request = await loop.run_in_executor(None, self._parse, message)
-                reply = await loop.run_in_executor(self._executor, self.infer, request)
+            try:  # decoding too runs off the event loop (a hostile 4 MB message takes a second)
+                reply = await loop.run_in_executor(self._executor, self._reply, message)
             except P.RequestError as exc:
                 return await self._refuse(ws, exc)
             except Exception:
@@ -179,8 +178,9 @@ class PolicyServer:
             await ws.send(P.packb(reply))
             prev_total_ms = 1e3 * (time.perf_counter() - start)
 
-    def _parse(self, message: Any) -> P.ServeRequest:
-        return P.parse_request(message, self.layout, self.config.image_size)
+    def _reply(self, message: Any) -> dict[str, Any]:
+        """Validate and answer one message (on the inference thread: one hop per request)."""
+        return self.infer(P.parse_request(message, self.layout, self.config.image_size))
 
     async def _refuse(self, ws: ServerConnection, exc: P.RequestError) -> None:
         logger.warning("bad request from %s: %s", ws.remote_address, exc)
