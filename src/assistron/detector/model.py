@@ -12,14 +12,19 @@ used while the gripper is open, an open-detector used while it is closed) or one
 from __future__ import annotations
 
 import functools
+import math
+import re
+import zipfile
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 import torch
 from torch import nn
+
+from assistron.errors import ConfigError, MissingFileError
 
 IMAGENET_MEAN: tuple[float, float, float] = (0.485, 0.456, 0.406)
 IMAGENET_STD: tuple[float, float, float] = (0.229, 0.224, 0.225)
@@ -93,6 +98,108 @@ def _resnet18_shapes() -> dict[str, tuple[int, ...]]:
     return {k: tuple(v.shape) for k, v in InteractionNet().backbone.state_dict().items()}
 
 
+_UNSUPPORTED_GLOBAL = re.compile(r"GLOBAL ([\w.]+)")
+MAX_IMAGE_SIZE = 1024
+"""Largest ``image_size`` a detector file may declare (the paper uses 224)."""
+
+
+def _read_weights(path: Path, fix: str) -> Any:
+    """``torch.load(path, weights_only=True)`` on CPU; every failure is a :class:`ConfigError`.
+
+    Only tensors and plain containers are unpickled, never code: a file holding other Python
+    objects is refused. A zip-format file (``torch.save``'s) must have stored, uncompressed
+    entries with correct CRC32s, so a flipped bit is an error, not a silently different weight.
+    """
+    problem = None
+    try:
+        if zipfile.is_zipfile(path):
+            with zipfile.ZipFile(path) as z:
+                packed = [i.filename for i in z.infolist() if i.compress_type != zipfile.ZIP_STORED]
+                bad = None if packed else z.testzip()
+            if packed:
+                problem = f"entry {packed[0]!r} is compressed, torch.save never compresses"
+            elif bad is not None:
+                problem = f"CRC32 mismatch in {bad!r}"
+    except Exception as exc:  # a malformed container: whatever zipfile raises, it is corrupt
+        problem = f"{type(exc).__name__}: {exc}"
+    if problem is not None:
+        raise ConfigError(f"{path} is not a readable weights file (corrupt: {problem}); {fix}")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        found = _UNSUPPORTED_GLOBAL.search(str(exc))
+        if found:
+            raise ConfigError(
+                f"{path} holds pickled Python objects ({found.group(1)}), not only tensors: "
+                "refused, since loading it could run code from the file (assistron loads "
+                "weights with weights_only=True and never runs code from a file; do not load "
+                f"it with weights_only=False unless you trust its source); {fix}"
+            ) from exc
+        raise ConfigError(
+            f"{path} is not a readable weights file (corrupt or truncated: "
+            f"{type(exc).__name__}); {fix}"
+        ) from exc
+
+
+def _check_tensors(state: Any, source: str) -> dict[str, torch.Tensor]:
+    """``state`` as a dict of named, dense, finite tensors (ConfigError otherwise)."""
+    if not isinstance(state, Mapping):
+        raise ConfigError(f"{source}: expected a ResNet-18 state_dict; got {type(state).__name__}")
+    out = {}
+    for k, v in state.items():
+        if not isinstance(k, str):
+            raise ConfigError(f"{source}: state_dict keys must be strings; got {k!r}")
+        if not isinstance(v, torch.Tensor) or v.layout != torch.strided:
+            raise ConfigError(f"{source}: {k!r} is a {type(v).__name__}, not a dense tensor")
+        if v.is_floating_point() and not bool(torch.isfinite(v).all()):
+            raise ConfigError(f"{source}: {k!r} contains NaN or Inf; the weights are corrupt")
+        out[k] = v
+    return out
+
+
+def _config_from_file(raw: Any, source: str) -> DetectorConfig:
+    """A :class:`DetectorConfig` from a detector file's ``config`` dict, every value checked."""
+    if not isinstance(raw, Mapping):
+        raise ConfigError(f"{source}: 'config' must be a dict; got {type(raw).__name__}")
+    known = {f.name for f in fields(DetectorConfig)}
+    unknown = [k for k in raw if k not in known]
+    if unknown:
+        raise ConfigError(
+            f"{source}: unknown detector config keys {unknown!r}; written by a newer assistron? "
+            "upgrade assistron or re-train"
+        )
+    cfg = dict(raw)
+    version = cfg.get("version", 0)
+    if isinstance(version, bool) or not isinstance(version, int) or version < 0:
+        raise ConfigError(f"{source}: invalid format version {version!r}")
+    if version > FORMAT_VERSION:
+        raise ConfigError(
+            f"{source} has format version {version} > {FORMAT_VERSION}; upgrade assistron"
+        )
+    size = cfg.get("image_size", DetectorConfig.image_size)
+    if isinstance(size, bool) or not isinstance(size, int) or not 8 <= size <= MAX_IMAGE_SIZE:
+        raise ConfigError(f"{source}: image_size must be an integer in 8..{MAX_IMAGE_SIZE}")
+    for key, positive in (("mean", False), ("std", True)):
+        v = cfg.get(key, IMAGENET_MEAN if key == "mean" else IMAGENET_STD)
+        ok = isinstance(v, list | tuple) and len(v) == 3
+        ok = ok and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
+        ok = ok and all(math.isfinite(x) and (x > 0 or not positive) for x in v)
+        if not ok:
+            need = "positive finite" if positive else "finite"
+            raise ConfigError(f"{source}: {key} must be 3 {need} numbers; got {v!r}")
+        cfg[key] = tuple(float(x) for x in v)
+    variant = cfg.get("variant", "dual")
+    if not isinstance(variant, str) or variant not in ("dual", "unified"):
+        raise ConfigError(f"{source}: variant must be 'dual' or 'unified'; got {variant!r}")
+    classes = cfg.get("num_classes", 2)
+    if type(classes) is not int or classes != 2:
+        raise ConfigError(f"{source}: num_classes must be 2; got {classes!r}")
+    if not isinstance(cfg.get("meta", {}), Mapping):
+        raise ConfigError(f"{source}: meta must be a dict")
+    cfg["version"] = FORMAT_VERSION
+    return DetectorConfig(**cfg)
+
+
 def _check_resnet18(state: Mapping[str, torch.Tensor], fc_out: int | None, source: str) -> None:
     ref = _resnet18_shapes()
     fc = state.get("fc.weight")
@@ -102,21 +209,25 @@ def _check_resnet18(state: Mapping[str, torch.Tensor], fc_out: int | None, sourc
     wrong = [
         k for k in ref if not k.startswith("fc.") and k in state and tuple(state[k].shape) != ref[k]
     ]
-    bad_fc = want_fc is not None and fc_shape != want_fc
+    bias = state.get("fc.bias")
+    bad_fc = want_fc is not None and (
+        fc_shape != want_fc or bias is None or tuple(bias.shape) != (fc_out,)
+    )
     extra = [k for k in state if k not in ref and not k.endswith("num_batches_tracked")]
     if missing or wrong or bad_fc or extra:
         detail = []
         if extra:
             detail.append(f"{len(extra)} unexpected keys (e.g. {extra[0]!r})")
         if bad_fc:
-            detail.append(f"fc.weight of shape {fc_shape}")
+            b = None if bias is None else tuple(bias.shape)
+            detail.append(f"fc.weight of shape {fc_shape} and fc.bias of shape {b}")
         if missing:
             detail.append(f"{len(missing)} missing keys (e.g. {missing[0]!r})")
         if wrong:
             k = wrong[0]
             detail.append(f"{k} of shape {tuple(state[k].shape)} (want {ref[k]})")
-        fc_txt = "any fc" if fc_out is None else f"fc of shape ({fc_out}, 512)"
-        raise ValueError(
+        fc_txt = "any fc" if fc_out is None else f"fc of shape ({fc_out}, 512) + ({fc_out},)"
+        raise ConfigError(
             f"{source}: expected a ResNet-18 state_dict with {fc_txt}; got "
             + "; ".join(detail)
             + " (is this a torchvision resnet18 file?)"
@@ -126,6 +237,8 @@ def _check_resnet18(state: Mapping[str, torch.Tensor], fc_out: int | None, sourc
 def _strip_prefixes(state: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     out = {}
     for k, v in state.items():
+        if not isinstance(k, str):
+            raise ConfigError(f"state_dict keys must be strings; got {k!r}")
         for p in ("module.", "backbone.", "model."):
             if k.startswith(p):
                 k = k[len(p) :]
@@ -139,15 +252,14 @@ def load_imagenet_weights(model: InteractionNet, path: str | Path) -> Interactio
     downloaded."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(
+        raise MissingFileError(
             f"no weights file at {path}; pass a local torchvision resnet18 state_dict (.pth)"
         )
-    state = torch.load(path, map_location="cpu", weights_only=True)
+    fix = "pass a torchvision resnet18 state_dict saved with torch.save"
+    state = _read_weights(path, fix)
     if isinstance(state, Mapping) and "state_dict" in state:
         state = state["state_dict"]
-    if not isinstance(state, Mapping):
-        raise ValueError(f"{path}: expected a ResNet-18 state_dict; got {type(state).__name__}")
-    state = _strip_prefixes(state)
+    state = _strip_prefixes(_check_tensors(state, str(path)))
     _check_resnet18(state, None, str(path))
     body = {k: v for k, v in state.items() if not k.startswith("fc.")}
     model.backbone.load_state_dict(body, strict=False)
@@ -155,11 +267,21 @@ def load_imagenet_weights(model: InteractionNet, path: str | Path) -> Interactio
 
 
 def load_net_state(model: InteractionNet, state: Mapping[str, torch.Tensor], source: str) -> None:
-    """Load a 2-class detector state_dict (fp16 or fp32) with a clear error on mismatch."""
-    state = _strip_prefixes(state)
+    """Load a 2-class detector state_dict (fp16 or fp32) with a clear error on mismatch.
+
+    Raises:
+        ConfigError: not a dict of dense finite tensors of the ResNet-18 shapes (a ValueError).
+    """
+    state = _strip_prefixes(_check_tensors(state, source))
     _check_resnet18(state, 2, source)
     ref = model.backbone.state_dict()
-    model.backbone.load_state_dict({k: v.to(ref[k].dtype) for k, v in state.items()})
+    for k, v in state.items():
+        if ref[k].is_floating_point() and not v.is_floating_point():
+            raise ConfigError(f"{source}: {k!r} is {v.dtype}, a weight must be a float tensor")
+    try:
+        model.backbone.load_state_dict({k: v.to(ref[k].dtype) for k, v in state.items()})
+    except RuntimeError as exc:  # defensive: _check_resnet18 should have caught it
+        raise ConfigError(f"{source}: {str(exc).splitlines()[0]}") from exc
 
 
 def _to_batch(images: np.ndarray | torch.Tensor) -> torch.Tensor:
@@ -263,32 +385,44 @@ class InteractionDetector:
 
     @classmethod
     def load(cls, path: str | Path) -> InteractionDetector:
-        """Load a file written by :meth:`save`."""
+        """Load a file written by :meth:`save`.
+
+        Read with ``torch.load(weights_only=True)`` (never runs code from the file); the config
+        and every net are checked (shapes, finiteness) before use.
+
+        Raises:
+            MissingFileError: no file at ``path``.
+            ConfigError: a corrupt, truncated, foreign or inconsistent file (a ValueError).
+        """
         path = Path(path)
         if not path.is_file():
-            raise FileNotFoundError(
+            raise MissingFileError(
                 f"no detector file at {path}; train one with `assistron detector train`"
             )
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-        if not isinstance(blob, Mapping) or blob.get("format") != "assistron.detector":
-            raise ValueError(
+        fix = "re-train it with `assistron detector train` or use the shipped weights"
+        blob = _read_weights(path, fix)
+        fmt = blob.get("format") if isinstance(blob, Mapping) else None
+        if not isinstance(fmt, str) or fmt != "assistron.detector":
+            raise ConfigError(
                 f"{path} is not an assistron detector file (written by InteractionDetector.save); "
                 "for ImageNet backbone weights use --weights / load_imagenet_weights"
             )
-        cfg = dict(blob["config"])
-        if int(cfg.get("version", 0)) > FORMAT_VERSION:
-            raise ValueError(
-                f"{path} has format version {cfg['version']} > {FORMAT_VERSION}; upgrade assistron"
-            )
-        cfg["mean"] = tuple(cfg["mean"])
-        cfg["std"] = tuple(cfg["std"])
-        cfg["version"] = FORMAT_VERSION
-        config = DetectorConfig(**cfg)
+        for key in ("config", "nets"):
+            if key not in blob:
+                raise ConfigError(f"{path} lacks {key!r} (incomplete detector file); {fix}")
+        config = _config_from_file(blob["config"], str(path))
+        nets = blob["nets"]
+        if not isinstance(nets, Mapping):
+            raise ConfigError(f"{path}: 'nets' must be a dict of state_dicts; {fix}")
+        names = ("close", "open") if config.variant == "dual" else ("unified",)
+        for n in names:
+            if n not in nets:
+                raise ConfigError(f"{path}: missing net {n!r} for a {config.variant} detector")
+            _check_resnet18(_strip_prefixes(_check_tensors(nets[n], f"{path} [{n}]")), 2,
+                            f"{path} [{n}]")  # fmt: skip
         det = cls(config)
         for n in det.net_names():
-            if n not in blob["nets"]:
-                raise ValueError(f"{path}: missing net {n!r} for a {config.variant} detector")
-            load_net_state(det.nets[n], blob["nets"][n], f"{path} [{n}]")
+            load_net_state(det.nets[n], nets[n], f"{path} [{n}]")
         return det
 
 
@@ -300,7 +434,7 @@ def load_shipped_detector(path: str | Path | None = None) -> InteractionDetector
     ``assistron.sim``; see ``benchmarks/results/detector.json``), or the file at ``path``."""
     p = Path(path) if path is not None else SHIPPED_WEIGHTS
     if not p.is_file():
-        raise FileNotFoundError(
+        raise MissingFileError(
             f"no detector weights at {p}; train them with `assistron detector train "
             "--episodes ROOT --out PATH` (or `python benchmarks/detector.py --save-dual PATH`)"
         )

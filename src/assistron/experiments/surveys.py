@@ -254,15 +254,28 @@ def load_survey(path: str | Path, methods: Sequence[str] = DEFAULT_METHODS) -> S
 
 
 def write_survey_csv(data: SurveyData, path: str | Path, comment: str = "") -> Path:
-    """Write ``data`` in the long schema; ``comment`` lines are prefixed with ``#``."""
+    """Write ``data`` in the long schema; ``comment`` lines are prefixed with ``#``.
+
+    What :func:`load_survey` reads back is exactly ``data``: a row whose participant starts
+    with ``#`` is quoted (unquoted it would read as a comment and be lost), and a field with a
+    line break or surrounding whitespace, which could not be read back, is a ``ValueError``.
+    """
     p = Path(path)
     buf = io.StringIO()
     for ln in comment.splitlines():
         buf.write(f"# {ln}\n" if ln else "#\n")
     w = csv.writer(buf, lineterminator="\n")
+    quoted = csv.writer(buf, lineterminator="\n", quoting=csv.QUOTE_ALL)
     w.writerow(COLUMNS)
     for r in data.responses:
-        w.writerow((r.participant, r.method, r.instrument, r.item, r.score))
+        row = (r.participant, r.method, r.instrument, r.item, r.score)
+        for v in row[:4]:
+            if _LINE_BREAK.search(v) or v != v.strip():
+                raise ValueError(
+                    f"survey field {v!r} has a line break or surrounding whitespace and could "
+                    "not be read back; clean it first"
+                )
+        (quoted if r.participant.startswith("#") else w).writerow(row)
     p.write_text(buf.getvalue(), encoding="utf-8")
     return p
 

@@ -289,11 +289,11 @@ def load_checkpoint(
     if not path.is_file():
         raise MissingFileError(f"no embedded-policy checkpoint at {path}: {_TRAIN_HINT}")
     ckpt = read_torch_file(path, f"delete it and {_TRAIN_HINT}")
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+    fmt = ckpt.get("format") if isinstance(ckpt, dict) else None
+    if not isinstance(fmt, str) or fmt != CHECKPOINT_FORMAT:
+        shown = repr(fmt)[:60] if isinstance(ckpt, dict) else type(ckpt).__name__
         raise ConfigError(
-            f"{path} is not an embedded-policy checkpoint (format "
-            f"{ckpt.get('format') if isinstance(ckpt, dict) else type(ckpt).__name__!r}); "
-            f"{_TRAIN_HINT}"
+            f"{path} is not an embedded-policy checkpoint (format {shown}); {_TRAIN_HINT}"
         )
     version = ckpt.get("version")
     if isinstance(version, bool) or not isinstance(version, int) or version < 1:
@@ -380,8 +380,9 @@ def _zip_problem(path: Path) -> str | None:
 
 
 def _as_tensor(value: Any, where: str, source: str) -> Tensor:
-    if not isinstance(value, Tensor):
-        raise ConfigError(f"{source}: {where} must be a tensor, got {type(value).__name__}")
+    if not isinstance(value, Tensor) or value.layout != torch.strided:
+        what = type(value).__name__ if not isinstance(value, Tensor) else str(value.layout)
+        raise ConfigError(f"{source}: {where} must be a dense tensor, got {what}")
     if value.is_floating_point() and not bool(torch.isfinite(value).all()):
         raise ConfigError(f"{source}: {where} contains NaN or Inf; the checkpoint is corrupt")
     return value
@@ -434,8 +435,9 @@ def _check_config(raw: Any, source: str) -> EmbeddedPolicyConfig:
                 bad = None if ok else "a positive finite number"
             if bad is not None:
                 raise ConfigError(f"{source}: config.{key} = {v!r} must be {bad}; {_TRAIN_HINT}")
-    if "cameras" in values and len(values["cameras"]) > _CONFIG_LIMITS["cameras"]:
-        raise ConfigError(f"{source}: config.cameras lists more than 16 cameras")
+    cams = list(values.get("cameras", ()))
+    if len(cams) > _CONFIG_LIMITS["cameras"] or len(set(cams)) != len(cams) or "" in cams:
+        raise ConfigError(f"{source}: config.cameras must be up to 16 distinct names, got {cams}")
     try:
         return EmbeddedPolicyConfig.from_dict(raw)
     except (TypeError, ValueError, KeyError, OverflowError) as exc:
@@ -449,7 +451,9 @@ def _check_contents(ckpt: Mapping[str, Any], source: str) -> EmbeddedPolicyConfi
     if not isinstance(got, Mapping):
         raise ConfigError(f"{source}: 'action_layout' must be a dict; {_TRAIN_HINT}")
     have = {k: got.get(k) for k in ("horizon", "action_dim", "executed_dims", "fps")}
-    if have != config.layout.to_dict():
+    want = config.layout.to_dict()
+    plain = all(type(v) in (int, float) for v in have.values())  # no tensors compared to ints
+    if not plain or have != want:
         raise ConfigError(
             f"{source}: action_layout {have} differs from the config's layout "
             f"{config.layout.to_dict()}; the file is inconsistent: {_TRAIN_HINT}"
