@@ -101,6 +101,9 @@ class TickDecision:
     """What the method decided this tick, before safety: the command and why.
 
     ``p_it`` is None when the detector was not evaluated (it could not change the mode).
+    ``fresh``: the command's producer (the device, the policy) delivered this tick; only then
+    does the safety watchdog get a heartbeat, so a stalled producer stops the arm within
+    ``SafetyConfig.watchdog_periods`` control periods.
     """
 
     action: np.ndarray
@@ -110,6 +113,7 @@ class TickDecision:
     p_it: float | None = None
     i_ia: bool = False
     i_user: bool = False
+    fresh: bool = True
 
 
 @dataclass(frozen=True)
@@ -239,12 +243,24 @@ class SharedAutonomyLoop:
         events.append(message)
         self.events.append(f"t={self._time:.2f}s: {message}")
 
-    def _read_user(self, obs: Mapping[str, Any], now: float) -> UserInput:
+    def _read_user(self, obs: Mapping[str, Any], now: float) -> tuple[UserInput, bool]:
+        """The user's input and whether the device delivered (a failure latches the e-stop)."""
         last = self.records[-1].mode if self.records else None
         try:
-            return self.user.read(obs, now, last)
+            return self.user.read(obs, now, last), True
         except Exception as exc:  # a device failure must stop the arm, not crash the run
-            return UserInput(estop=True, message=f"user input failed: {exc}")
+            return UserInput(estop=True, message=f"user input failed: {exc}"), False
+
+    def _estop_latch(self, user: UserInput, events: list[str]) -> None:
+        """One latched e-stop for every method, at the safety layer: set by the e-stop button or
+        a device failure, cleared only by the person's explicit reset (``UserInput.reset``)."""
+        if user.reset and (self.safety.estopped or self.arbiter.estopped) and not user.estop:
+            self.safety.reset()
+            self.arbiter.reset()
+            self._event("e-stop cleared by the person (reset)", events)
+        if user.estop and not self.safety.estopped:
+            self.safety.estop(user.message or "e-stop pressed")
+            self._event("e-stop latched: press reset to resume", events)
 
     def _user_qd(self, twist: np.ndarray, events: list[str]) -> np.ndarray | None:
         if not np.any(twist != 0):
@@ -265,16 +281,41 @@ class SharedAutonomyLoop:
         # ~0.25 "closed", so the measured opening would never close the discrepancy.
         q_grip = 1.0 if self._gripper_cmd >= 0.5 else 0.0
         q = np.asarray(obs["joint_position"], dtype=np.float64).reshape(-1)
-        user = self._read_user(obs, now)
+        user, delivered = self._read_user(obs, now)
         if user.message:
             self._event(user.message, events)
+        self._estop_latch(user, events)
         qd_user = self._user_qd(np.asarray(user.twist, dtype=np.float64), events)
         if self.method.arbitrated:
             tick = self._arbitrated(obs, q_grip, qd_user, user, events)
         else:
-            tick = self._direct(qd_user, user)
-        self.safety.heartbeat(now)
+            tick = self._direct(qd_user, user, delivered)
+        if tick.fresh:
+            self.safety.heartbeat(now)
         safe = self.safety.filter(tick.action, q, self._qd_prev, now)
+        return self._actuate(now, tick, qd_user, safe, events)
+
+    def coast(self, periods: int, why: str) -> list[StepRecord]:
+        """Step the robot ``periods`` control periods with no new command, as the robot side
+        does while the loop is late: the last command passes the safety filter without a
+        heartbeat, so the watchdog stops the arm after ``watchdog_periods`` (a stand-in for a
+        real robot's own watchdog; :class:`assistron.realtime.RealtimeRunner` calls it)."""
+        out = []
+        for _ in range(periods):
+            if self.done or self.obs is None:
+                break
+            now, events = self._time, [f"robot side: {why}, no fresh command"]
+            q = np.asarray(self.obs["joint_position"], dtype=np.float64).reshape(-1)
+            last = np.concatenate([self._qd_prev, [self._gripper_cmd]])
+            safe = self.safety.filter(last, q, self._qd_prev, now)
+            mode = self.records[-1].mode if self.records else Mode.AUTO
+            tick = TickDecision(last, mode, f"robot side holds ({why})", fresh=False)
+            out.append(self._actuate(now, tick, None, safe, events))
+            self._chunk = None  # the chunk's schedule is gone: re-plan from the new state
+        return out
+
+    def _actuate(self, now, tick: TickDecision, qd_user, safe, events) -> StepRecord:
+        """Send the filtered command to the robot and log the tick."""
         for v in safe.violations:
             if v.kind in ("nonfinite", "stale", "estop", "workspace"):
                 self._event(f"safety: {v.message}", events)
@@ -309,14 +350,18 @@ class SharedAutonomyLoop:
         )
 
     # ------------------------------------------------------------------ methods
-    def _direct(self, qd_user: np.ndarray | None, user: UserInput) -> TickDecision:
+    def _direct(self, qd_user: np.ndarray | None, user: UserInput, delivered: bool) -> TickDecision:
         """No arbitration: the user's IK command and buttons go straight to the robot."""
+        if self.safety.estopped:
+            action = np.concatenate([np.zeros(7), [self._gripper_cmd]])
+            return TickDecision(action, Mode.STOP, "e-stop latched", fresh=delivered)
         if user.gripper is not None:
             self._gripper_cmd = float(user.gripper)
         qd = np.zeros(7) if qd_user is None else qd_user
-        mode = Mode.STOP if user.estop else Mode.ASSIST
         action = np.concatenate([qd, [self._gripper_cmd]])
-        return TickDecision(action, mode, "direct joystick", i_user=qd_user is not None)
+        return TickDecision(
+            action, Mode.ASSIST, "direct joystick", i_user=qd_user is not None, fresh=delivered
+        )
 
     def _p_it(self, obs, q_grip: float, qd_user, user: UserInput) -> float | None:
         """``p_it`` when it can change the mode (or always, if configured), else None.
@@ -361,14 +406,15 @@ class SharedAutonomyLoop:
         if d.prompt_changed:
             self._chunk = None
             self._event(f"new prompt: {d.prompt!r}", events)
+        fresh = True
         try:
             qd, gripper, replanned = self._act(d, obs, qd_user)
         except (PolicyOutputError, PolicyUnavailableError) as exc:  # hold still, keep going
             self._event(str(exc), events)
             self._chunk = None
-            qd, gripper, replanned = np.zeros(7), d.gripper_command, False
+            qd, gripper, replanned, fresh = np.zeros(7), d.gripper_command, False, False
         action = np.concatenate([qd, [gripper]])
-        return TickDecision(action, d.mode, d.reason, replanned, p_it, d.i_ia, d.i_user)
+        return TickDecision(action, d.mode, d.reason, replanned, p_it, d.i_ia, d.i_user, fresh)
 
     def _act(self, d: ArbitrationDecision, obs, qd_user) -> tuple[np.ndarray, float, bool]:
         """Joint velocity, gripper command and whether a chunk was planned, for decision ``d``."""

@@ -13,7 +13,6 @@ import argparse
 import json
 import logging
 import os
-import time
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -51,6 +50,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--open-loop-steps", type=int, default=8, help="chunk steps before re-plan")
     p.add_argument("--viewer", choices=("auto", "on", "off"), default="auto")
     p.add_argument("--fast", action="store_true", help="do not pace to real time")
+    p.add_argument("--no-record", action="store_true",
+                   help="no LeRobot dataset (cameras render only when a model needs them)")
+    p.add_argument("--log-p-it", action="store_true",
+                   help="run the detector every tick to log p_it (default: only when it can "
+                        "change the mode, which keeps real time on a loaded machine)")
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch threads (1: fastest beside other work on a small machine)")
     p.add_argument("--out", type=Path, default=Path("outputs/run"), help="output folder")
     p.set_defaults(func=_run)
 
@@ -84,17 +90,21 @@ def system_config(args: argparse.Namespace) -> Any:
     from assistron.loop import LoopConfig
     from assistron.system import Models, SystemConfig
 
-    loop = LoopConfig(method=args.method, open_loop_steps=args.open_loop_steps, seed=args.seed)
+    loop = LoopConfig(method=args.method, open_loop_steps=args.open_loop_steps, seed=args.seed,
+                      detector_every_step=args.log_p_it)  # fmt: skip
     return SystemConfig(
-        loop=loop, models=Models.resolve(args.policy, args.detector), ik=args.ik, render=True,
-        time_limit_s=args.seconds, prompt=args.prompt,
+        loop=loop, models=Models.resolve(args.policy, args.detector), ik=args.ik,
+        render=None if args.no_record else True, time_limit_s=args.seconds, prompt=args.prompt,
     )  # fmt: skip
 
 
 def _run(args: argparse.Namespace) -> int:
+    import torch
+
     from assistron.system import build_system
     from assistron.teleop.person import PersonInput
 
+    torch.set_num_threads(max(1, args.threads))
     config = system_config(args)
     voice, recorder = _voice(args)
     system = build_system(config, lambda env: PersonInput(_device(args), voice, recorder))
@@ -103,7 +113,7 @@ def _run(args: argparse.Namespace) -> int:
     system.loop.reset(seed=args.seed)
     _log.info("%s on seed %d; prompt %r; log %s; Ctrl-C to stop", args.method, args.seed,
               args.prompt, log_path)  # fmt: skip
-    writer = _episode_writer(args.out / "dataset")
+    writer = None if args.no_record else _episode_writer(args.out / "dataset")
     viewer = _viewer(system.env, args.viewer)
     try:
         _drive(system, args, log_path, writer, viewer)
@@ -119,30 +129,37 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _drive(system: Any, args: argparse.Namespace, log_path: Path, writer: Any, viewer: Any) -> None:
-    """The control loop at 15 Hz (unless ``--fast``), logging every tick as it happens."""
-    loop, last_mode = system.loop, None
+    """The control loop paced to 15 Hz (unless ``--fast``; :class:`RealtimeRunner` counts
+    missed deadlines and stands in for the robot side when a tick overruns), logging every
+    tick as it happens."""
+    from assistron.realtime import RealtimeRunner
+
+    loop = system.loop
+    runner = RealtimeRunner(loop, fast=args.fast)
+    last_mode = None
     with log_path.open("w") as log:
-        for _ in range(round(args.seconds * loop.config.control_hz)):
-            t0 = time.perf_counter()
+        ticks = round(args.seconds * loop.config.control_hz)
+        while len(loop.records) < ticks and not loop.done:
             obs = loop.obs
-            rec = loop.step()
-            log.write(json.dumps(rec.to_dict()) + "\n")
+            frame = _frame_images(obs) if writer is not None else None  # before the env steps
+            for rec in runner.tick():
+                log.write(json.dumps(rec.to_dict()) + "\n")
+                if writer is not None:  # robot-side periods of a stall repeat this observation
+                    writer.add_frame(_frame(obs, frame, rec))
+                for e in rec.events:
+                    _log.info("[%6.1fs] %s", rec.t, e)
+                if rec.mode != last_mode:
+                    _log.info("[%6.1fs] mode %s: %s", rec.t, rec.mode.value.upper(), rec.reason)
+                    last_mode = rec.mode
             log.flush()
-            writer.add_frame(_frame(obs, rec))
-            for e in rec.events:
-                _log.info("[%6.1fs] %s", rec.t, e)
-            if rec.mode != last_mode:
-                _log.info("[%6.1fs] mode %s: %s", rec.t, rec.mode.value.upper(), rec.reason)
-                last_mode = rec.mode
             if viewer is not None:
                 viewer.sync()
-            if loop.done:
-                break
-            if not args.fast:
-                time.sleep(max(0.0, loop.dt - (time.perf_counter() - t0)))
+    _log.info("real time: %s", runner.stats.summary())
 
 
 def _save_episode(writer: Any, loop: Any, args: argparse.Namespace) -> None:
+    if writer is None:
+        return
     if writer.num_buffered_frames:
         extras = {"seed": args.seed, "method": args.method, "final_prompt": loop.prompt,
                   "success": loop.info.get("success", {})}  # fmt: skip
@@ -177,7 +194,12 @@ def _episode_writer(root: Path) -> Any:
     return R.EpisodeWriter(root, fps=15, features=R.default_features(extras=extras))
 
 
-def _frame(obs: Mapping[str, Any], rec: Any) -> dict[str, Any]:
+def _frame_images(obs: Mapping[str, Any]) -> dict[str, Any]:
+    """Both camera frames of ``obs`` (rendered now, before the env steps on)."""
+    return {"exterior": obs["exterior_image"], "wrist": obs["wrist_image"]}
+
+
+def _frame(obs: Mapping[str, Any], images: dict[str, Any], rec: Any) -> dict[str, Any]:
     import numpy as np
 
     from assistron.sim import recording as R
@@ -185,8 +207,8 @@ def _frame(obs: Mapping[str, Any], rec: Any) -> dict[str, Any]:
     state = np.concatenate([obs["joint_position"], obs["gripper_position"]]).astype(np.float32)
     mode = rec.mode.value.upper()
     return {
-        R.EXTERIOR_KEY: obs["exterior_image"],
-        R.WRIST_KEY: obs["wrist_image"],
+        R.EXTERIOR_KEY: images["exterior"],
+        R.WRIST_KEY: images["wrist"],
         "observation.state": state,
         "action": np.asarray(rec.executed, dtype=np.float32),
         "gripper_state": np.asarray(obs["gripper_position"], dtype=np.float32),

@@ -110,7 +110,7 @@ class SystemConfig:
     time_limit_s: float = 420.0
     prompt: str = ""
     image_size: int = 224
-    workspace_fk: bool = False
+    workspace_fk: bool = True
 
     def __post_init__(self) -> None:
         if self.ik not in IK_SOLVERS:
@@ -159,7 +159,8 @@ def build_ik(env: Any, solver: str = "dls") -> Any:
 
 
 def build_env(config: SystemConfig) -> Any:
-    """The MuJoCo table, with cameras where the method's models (or the caller) need them."""
+    """The MuJoCo table, with cameras where the method's models (or the caller) need them,
+    rendered only on the ticks that read them (``EnvConfig.lazy_images``)."""
     from assistron.sim.env import EnvConfig, SceneRecoveryEnv
 
     cams = config.render
@@ -168,7 +169,7 @@ def build_env(config: SystemConfig) -> Any:
     return SceneRecoveryEnv(
         EnvConfig(
             render_exterior=cams, render_wrist=cams, image_size=config.image_size,
-            max_episode_seconds=config.time_limit_s,
+            max_episode_seconds=config.time_limit_s, lazy_images=True,
         )
     )  # fmt: skip
 

@@ -19,6 +19,7 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -50,6 +51,41 @@ class EnvConfig:
     tasks: T.TaskConfig = field(default_factory=T.TaskConfig)
     terminate_on_success: bool = True
     warnings_end_episode: bool = True  # a MuJoCo warning (bad qacc, full buffers) ends it
+    # render a camera only when its image is read (LazyObservation): the loop reads images only
+    # on the ticks that plan a chunk or run the detector, so most ticks render nothing
+    lazy_images: bool = False
+
+
+class LazyObservation(Mapping):
+    """An observation whose camera images are rendered on first access.
+
+    Reading an image after the env has stepped (or reset) again raises: the scene it would show
+    is gone. Read what you need (e.g. for recording) before the next ``step``.
+    """
+
+    def __init__(self, values: dict[str, Any], images: dict[str, Any], fresh: Any) -> None:
+        self._values, self._images, self._fresh = values, images, fresh
+
+    def __getitem__(self, key: str) -> Any:
+        if key in self._values:
+            return self._values[key]
+        if key not in self._images:
+            raise KeyError(key)
+        if not self._fresh():
+            raise RuntimeError(
+                f"observation image {key!r} read after the env stepped: read images before the "
+                "next step (or use EnvConfig(lazy_images=False))"
+            )
+        image = self._images.pop(key)()
+        self._values[key] = image
+        return image
+
+    def __iter__(self):
+        yield from self._values
+        yield from self._images
+
+    def __len__(self) -> int:
+        return len(self._values) + len(self._images)
 
 
 class SceneRecoveryEnv(gym.Env):
@@ -107,6 +143,7 @@ class SceneRecoveryEnv(gym.Env):
         self.action_space = spaces.Box(low, high, dtype=np.float32)
         self.layout: Layout | None = None
         self._steps = 0
+        self._generation = 0  # bumped by every observation (stale lazy images refuse to render)
         self._success = dict.fromkeys(ST.subtask_names(), False)
         self._gripper_closed = False
         self._contacts: tuple[str, ...] = ()
@@ -271,18 +308,29 @@ class SceneRecoveryEnv(gym.Env):
         opening = self.data.qpos[self._finger_qadr].mean() / S.FINGER_TRAVEL
         return float(np.clip(1.0 - opening, 0.0, 1.0))
 
-    def _obs(self) -> dict[str, np.ndarray]:
-        n = self.config.image_size
-        zero = np.zeros((n, n, 3), np.uint8)
-        ext = self.render_camera(S.EXTERIOR_CAMERA) if self.config.render_exterior else zero
-        wri = self.render_camera(S.WRIST_CAMERA) if self.config.render_wrist else zero.copy()
-        return {
-            "exterior_image": ext,
-            "wrist_image": wri,
+    def _obs(self) -> dict[str, np.ndarray] | LazyObservation:
+        self._generation += 1
+        values: dict[str, Any] = {
             "joint_position": self.data.qpos[self._arm_qadr].astype(np.float32),
             "gripper_position": np.array([self.gripper_position()], np.float32),
             "object_poses": self.object_poses(),
         }
+        n, cfg = self.config.image_size, self.config
+        cams = {"exterior_image": (S.EXTERIOR_CAMERA, cfg.render_exterior),
+                "wrist_image": (S.WRIST_CAMERA, cfg.render_wrist)}  # fmt: skip
+        if not cfg.lazy_images:
+            for key, (camera, on) in cams.items():
+                values[key] = self.render_camera(camera) if on else np.zeros((n, n, 3), np.uint8)
+            return {"exterior_image": values.pop("exterior_image"),
+                    "wrist_image": values.pop("wrist_image"), **values}  # fmt: skip
+        images = {}
+        for key, (camera, on) in cams.items():
+            if on:
+                images[key] = lambda camera=camera: self.render_camera(camera)
+            else:
+                values[key] = np.zeros((n, n, 3), np.uint8)
+        generation = self._generation
+        return LazyObservation(values, images, lambda: generation == self._generation)
 
     def _info(self, grip_event, started, ended, reason) -> dict[str, Any]:
         return {

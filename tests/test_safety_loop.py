@@ -1,0 +1,135 @@
+"""The safety layer acting through the real loop: watchdog, latched e-stop, workspace box.
+
+Each test drives the MuJoCo table through ``SharedAutonomyLoop`` (and, for timing,
+``RealtimeRunner`` with an injected clock) and checks what reached the robot.
+"""
+
+import numpy as np
+import pytest
+
+from assistron.errors import PolicyUnavailableError
+from assistron.interfaces import Mode, UserInput
+from assistron.loop import LoopConfig, SharedAutonomyLoop
+from assistron.realtime import RealtimeRunner
+from assistron.safety import SafetyConfig
+from assistron.sim import scene as S
+from assistron.sim.env import EnvConfig, SceneRecoveryEnv
+from assistron.system import build_ik, tcp_position_fn
+from loop_helpers import ConstantDetector, GaussianChunkPolicy
+
+FORWARD = np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.0])
+
+
+class Script:
+    """A user that replays a list of inputs (or exceptions), then idles."""
+
+    def __init__(self, inputs):
+        self.inputs = list(inputs)
+
+    def read(self, observation, now, mode=None):
+        item = self.inputs.pop(0) if self.inputs else UserInput()
+        if isinstance(item, Exception):
+            raise item
+        return item
+
+
+class FakeClock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+    def sleep(self, dt):
+        self.t += dt
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = SceneRecoveryEnv(EnvConfig(render_exterior=False, render_wrist=False))
+    yield e
+    e.close()
+
+
+def make(env, user, policy=None, detector=None, method="assistron", **cfg):
+    loop = SharedAutonomyLoop(env, policy, detector, user, build_ik(env),
+                              LoopConfig(method=method, **cfg), prompt="open the drawer",
+                              tcp_fn=tcp_position_fn(env))  # fmt: skip
+    loop.reset(seed=0)
+    return loop
+
+
+def joint_speed(rec):
+    return float(np.max(np.abs(rec.executed[:7])))
+
+
+def test_a_stalled_policy_stops_the_arm_within_two_control_periods(env):
+    clock = FakeClock()
+
+    class Stalls(GaussianChunkPolicy):
+        def plan(self, request):
+            if len(self.requests) == 2:  # the third chunk takes half a second
+                clock.t += 0.5
+            return super().plan(request)
+
+    loop = make(env, Script([]), Stalls(grip=0.0), ConstantDetector(0.1))
+    runner = RealtimeRunner(loop, clock=clock, sleep=clock.sleep)
+    records = []
+    while len(records) < 40:
+        records += runner.tick()
+    stall = next(i for i, r in enumerate(records) if "robot side" in r.reason)
+    coast = [r for r in records[stall:] if "robot side" in r.reason]
+    assert len(coast) == 6  # 0.5 s = 7.5 periods: the late tick itself + 6 whole periods
+    assert [joint_speed(r) > 0 for r in coast[:3]] == [True, True, False]  # 2 periods, then 0
+    assert all(joint_speed(r) == 0 for r in coast[2:])
+    assert any("stale command" in e for r in coast for e in r.events)
+    assert runner.stats.missed == 1 and runner.stats.coasted == 6
+    assert records[stall + 6].mode is Mode.AUTO and records[stall + 6].replanned  # re-plans
+
+
+def test_an_unavailable_policy_holds_the_arm_at_once_and_recovers(env):
+    class Flaky(GaussianChunkPolicy):
+        def plan(self, request):
+            if 1 <= len(self.requests) <= 3:
+                self.requests.append(request)
+                raise PolicyUnavailableError("policy server ws://gpu:8000 did not answer in 1.0 s")
+            return super().plan(request)
+
+    loop = make(env, Script([]), Flaky(grip=0.0), ConstantDetector(0.1), open_loop_steps=2)
+    recs = [loop.step() for _ in range(12)]
+    failed = [r for r in recs if any("did not answer" in e for e in r.events)]
+    assert failed and all(joint_speed(r) == 0 for r in failed)  # still on the failing tick
+    assert joint_speed(recs[-1]) > 0  # served again: it moves again
+    # the watchdog saw no fresh command while the policy was down
+    assert any("stale command" in v for r in recs for v in r.violations)
+
+
+@pytest.mark.parametrize("method", ["direct", "assistron"])
+def test_a_device_that_fails_once_latches_the_estop_until_the_person_resets(env, method):
+    drive = UserInput(twist=FORWARD)
+    inputs = [drive] * 3 + [RuntimeError("USB unplugged")] + [drive] * 5
+    inputs += [UserInput(reset=True)] + [drive] * 4
+    kw = {} if method == "direct" else {"policy": GaussianChunkPolicy(grip=0.0),
+                                        "detector": ConstantDetector(0.1)}  # fmt: skip
+    loop = make(env, Script(inputs), method=method, **kw)
+    recs = [loop.step() for _ in range(len(inputs))]
+    assert all(joint_speed(r) > 0 for r in recs[:3])
+    stopped = recs[3:9]
+    assert all(r.mode is Mode.STOP and joint_speed(r) == 0 for r in stopped)  # latched
+    assert any("user input failed: USB unplugged" in e for e in recs[3].events)
+    assert any("cleared by the person" in e for e in recs[9].events)
+    assert all(joint_speed(r) > 0 for r in recs[10:])  # moves again only after the reset
+
+
+def test_a_command_that_leaves_the_workspace_box_is_stopped(env):
+    env.reset(seed=0)
+    tcp = env.data.site_xpos[env.model.site(S.TCP_SITE).id].copy()
+    upper = (tcp[0] + 0.03, 0.7, 1.0)
+    safety = SafetyConfig(workspace_upper=upper)
+    loop = make(env, Script([UserInput(twist=FORWARD)] * 30), method="direct", safety=safety)
+    recs = [loop.step() for _ in range(30)]
+    x = env.data.site_xpos[env.model.site(S.TCP_SITE).id][0]
+    assert x <= upper[0] + 0.005  # the arm stopped at the box face
+    blocked = [r for r in recs if any("outside workspace box" in v for v in r.violations)]
+    assert blocked and all(joint_speed(r) == 0 for r in blocked)
+    assert joint_speed(recs[0]) > 0  # inside the box the command passed
