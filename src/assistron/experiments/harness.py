@@ -243,12 +243,16 @@ def run_sweep(
     keep_chunks: bool = False,
     progress: bool = True,
     in_process: bool = False,
+    threads: int = 1,
 ) -> list[dict[str, Any]]:
     """Run every spec whose result is not on disk yet; return all results of ``out_dir``.
 
     Episodes run in worker processes, so one that crashes (we have seen a segfault inside a
     native library) is recorded in ``failures.json`` and the sweep goes on; ``in_process``
     runs them in this process instead (faster start-up, for tests and debugging).
+    ``threads``: torch threads per worker. 1 by default: on a small or busy machine several
+    threads per process are often several times slower than one (measured on 2 cores: a
+    2-thread worker beside one other process ran about 10x slower than expected).
     """
     out_dir = Path(out_dir)
     done = {p.stem for p in (out_dir / "episodes").glob("*.json")}
@@ -261,9 +265,8 @@ def run_sweep(
         from tqdm import tqdm
 
         bar = tqdm(total=len(specs), initial=len(specs) - len(todo), desc="episodes", unit="ep")
-    cores = os.cpu_count() or 1
     workers = max(1, min(workers, len(todo) or 1))
-    threads = max(1, cores // workers)
+    threads = max(1, int(threads))
     try:
         if in_process:
             for spec in todo:
