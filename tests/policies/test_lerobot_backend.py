@@ -215,6 +215,8 @@ def test_missing_observation_keys_and_cameras_name_the_fix(pi05):
     del obs["wrist_image"]
     with pytest.raises(ValueError, match="wrist_image"):
         plan(pi05, obs=obs)
+    with pytest.raises(ValueError, match=r"state has 8 dims .* give 9"):
+        plan(pi05, obs={**observation(), "gripper_position": np.array([0.2, 0.3], np.float32)})
     with pytest.raises(ConfigError, match="ObservationMap"):
         top = ObservationMap(cameras={"exterior_image": "observation.images.top"})
         LeRobotFlowPolicy(pi05.policy, pi05.preprocessor, pi05.postprocessor, top)

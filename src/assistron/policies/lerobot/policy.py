@@ -144,6 +144,7 @@ class LeRobotFlowPolicy(FlowChunkPolicy):
         state = cfg.input_features.get(self.features.state_key)
         if state is None:
             raise ConfigError(f"the checkpoint has no state feature {self.features.state_key!r}")
+        self.state_dim = int(state.shape[0])
         out_dim = cfg.output_features[ACTION_KEY].shape[0]
         if max(self.features.action_indices) >= out_dim:
             raise ConfigError(
@@ -176,6 +177,12 @@ class LeRobotFlowPolicy(FlowChunkPolicy):
         if prompt is None:
             prompt = observation.get("prompt", observation.get("task", ""))
         frame = self.features.frame(observation)
+        got = frame[self.features.state_key].shape[0]
+        if got != self.state_dim:
+            raise ValueError(
+                f"the checkpoint's state has {self.state_dim} dims but {list(self.features.state)} "
+                f"give {got}; map the state with ObservationMap(state=...)"
+            )
         batch = prepare_observation_for_inference(frame, self.device, str(prompt))
         return self.preprocessor(batch)
 
