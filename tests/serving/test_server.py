@@ -240,3 +240,12 @@ def test_unexpected_exception_sends_the_traceback_and_closes_1011(policy, obs):
                 with pytest.raises(ConnectionClosed) as closed:
                     ws.recv(timeout=5)
                 assert closed.value.rcvd.code == 1011
+
+
+def test_serve_command_on_a_busy_port_exits_2_naming_the_fix(server, capsys):
+    from assistron.cli import main
+
+    code = main(["serve", "--port", str(server.port), "--no-warmup", "--threads", "1"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert f"cannot listen on 127.0.0.1:{server.port}" in err and "--port" in err
