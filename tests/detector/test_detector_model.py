@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
+import pickle
+import shlex
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +21,7 @@ from assistron.detector.model import (
     load_imagenet_weights,
     load_net_state,
 )
+from assistron.errors import ConfigError, MissingFileError
 
 
 def constant_net(p_positive: float, size: int = 32) -> InteractionNet:
@@ -152,3 +158,84 @@ def test_shipped_detector_or_clear_error(tmp_path: Path) -> None:
         det = load_shipped_detector()
         p = det.predict(np.zeros((224, 224, 3), np.uint8), gripper_open=True)
         assert 0.0 <= p <= 1.0 and det.config.variant == "dual"
+
+
+# --------------------------------------------------------------- untrusted files (never run code)
+
+
+class _Payload:
+    """Pickles as ``os.system("touch marker")``: runs when an unsafe loader unpickles it."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return os.system, (f"touch {shlex.quote(str(self.marker))}",)
+
+
+@pytest.mark.parametrize("container", ["torch-zip", "torch-legacy", "pickle"])
+def test_malicious_weights_never_run_code(tmp_path: Path, container: str) -> None:
+    marker = tmp_path / "pwned"
+    path = tmp_path / "evil.pt"
+    blob = {"format": "assistron.detector", "config": {}, "nets": {"close": _Payload(marker)}}
+    if container == "torch-zip":
+        torch.save(blob, path)
+    elif container == "torch-legacy":
+        torch.save(blob, path, _use_new_zipfile_serialization=False)
+    else:
+        path.write_bytes(pickle.dumps(blob))
+    for load in (InteractionDetector.load, lambda p: load_imagenet_weights(InteractionNet(32), p)):
+        with pytest.raises(ConfigError, match=r"pickled Python objects \(posix.system") as exc:
+            load(path)
+        assert "never runs code" in str(exc.value) and str(path) in str(exc.value)
+    assert not marker.exists()
+    with contextlib.suppress(Exception):  # the payload is live: an unsafe loader runs it
+        if container == "pickle":
+            pickle.loads(path.read_bytes())
+        else:
+            torch.load(path, weights_only=False)
+    assert marker.exists()
+
+
+def test_corrupt_or_inconsistent_detector_files(tmp_path: Path) -> None:
+    """Found by tests/fuzz/test_fuzz_checkpoint.py: each was a raw torch/KeyError/TypeError or
+    a detector with NaN weights / std 0 (NaN p_it)."""
+    det = InteractionDetector(DetectorConfig(image_size=32, variant="unified"))
+    path = det.save(tmp_path / "d.pt")
+    raw = path.read_bytes()
+    (tmp_path / "cut.pt").write_bytes(raw[: len(raw) // 3])
+    with pytest.raises(ConfigError, match="not a readable weights file"):
+        InteractionDetector.load(tmp_path / "cut.pt")
+    with zipfile.ZipFile(path) as z:  # flip one bit of the largest tensor
+        info = max(z.infolist(), key=lambda i: i.file_size)
+    head = info.header_offset
+    start = head + 30 + int.from_bytes(raw[head + 26 : head + 28], "little")
+    start += int.from_bytes(raw[head + 28 : head + 30], "little")
+    flipped = bytearray(raw)
+    flipped[start + 100] ^= 0x04
+    (tmp_path / "flip.pt").write_bytes(bytes(flipped))
+    with pytest.raises(ConfigError, match="CRC32 mismatch"):
+        InteractionDetector.load(tmp_path / "flip.pt")
+    blob = torch.load(path, weights_only=True)
+    edits = {
+        "std": (lambda b: b["config"].__setitem__("std", [0.2, 0.0, 0.2]), "std must be 3"),
+        "size": (lambda b: b["config"].__setitem__("image_size", 10**6), "image_size must be"),
+        "key": (lambda b: b["config"].__setitem__("dropout", 0.1), "unknown detector config"),
+        "noconf": (lambda b: b.pop("config"), "lacks 'config'"),
+        "nets": (lambda b: b.__setitem__("nets", [1, 2]), "'nets' must be a dict"),
+        "nan": (lambda b: b["nets"]["unified"]["fc.bias"].fill_(float("nan")), "NaN or Inf"),
+        "bias": (lambda b: b["nets"]["unified"].pop("fc.bias"), r"fc.bias of shape None"),
+        "int": (
+            lambda b: b["nets"]["unified"].__setitem__("fc.bias", torch.zeros(2, dtype=int)),
+            "must be a float tensor",
+        ),
+    }
+    for name, (edit, match) in edits.items():
+        b = torch.load(path, weights_only=True)
+        edit(b)
+        torch.save(b, tmp_path / f"{name}.pt")
+        with pytest.raises(ConfigError, match=match):
+            InteractionDetector.load(tmp_path / f"{name}.pt")
+    assert InteractionDetector.load(path).config.variant == blob["config"]["variant"]
+    with pytest.raises(MissingFileError):
+        InteractionDetector.load(tmp_path / "none.pt")

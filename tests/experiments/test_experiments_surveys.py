@@ -123,3 +123,31 @@ def test_plots(tmp_path):
         assert img.shape[0] > 400 and img.shape[1] > 900 and img[..., :3].std() > 0.05
     with pytest.raises(ValueError, match="unknown instrument"):
         sv.plot_survey(data, "sus", tmp_path / "x.png")
+
+
+def test_reader_fixes_found_by_fuzzing(tmp_path):
+    """tests/fuzz/test_fuzz_survey_csv.py found these: each escaped as another exception, lost
+    data, or shifted line numbers."""
+    from assistron.errors import MissingFileError, UserError
+
+    # a '#' participant was written unquoted and read back as a comment (the answer was lost)
+    data = sv.SurveyData((sv.Response("#7", "VLA", "nasa_tlx", "effort", 3),))
+    back = sv.load_survey(sv.write_survey_csv(data, tmp_path / "hash.csv"))
+    assert [(r.participant, r.score) for r in back.responses] == [("#7", 3)]
+    with pytest.raises(ValueError, match="line break"):
+        bad = sv.SurveyData((sv.Response("P\n1", "VLA", "nasa_tlx", "effort", 3),))
+        sv.write_survey_csv(bad, tmp_path / "nl.csv")
+    # a quoted field across lines: zip(strict=True) ValueError before, now a line error
+    with pytest.raises(sv.SurveyError, match=r"line 2: not a valid CSV record"):
+        sv.parse_survey_csv(HEADER + 'P1,"VLA\n",satisfaction,Q1,5\n')
+    # \x0b / \u2028 are not line ends for an editor (str.splitlines treats them as such)
+    with pytest.raises(sv.SurveyError, match=r"line 2: 9 fields") as exc:
+        sv.parse_survey_csv(HEADER + "P1,VLA,satisfaction,Q1,5\u2028P2,VLA,satisfaction,Q1,5\n")
+    assert "line 3" not in str(exc.value)
+    with pytest.raises(sv.SurveyError, match=r"appear more than once"):
+        sv.parse_survey_csv(
+            "participant,method,instrument,item,score,item\nP1,VLA,nasa_tlx,x,3,Q1\n"
+        )
+    with pytest.raises(MissingFileError, match="no survey file"):
+        sv.load_survey(tmp_path / "none.csv")
+    assert issubclass(sv.SurveyError, UserError) and issubclass(sv.SurveyError, ValueError)

@@ -356,7 +356,9 @@ def test_policy_findings(tmp_path: Path, policy_file) -> None:
     orig.write_bytes(raw)
     with zipfile.ZipFile(orig) as z:
         info = max(z.infolist(), key=lambda i: i.file_size)  # the largest tensor's storage
-    start = info.header_offset + 30 + len(info.filename.encode()) + len(info.extra)
+    head = info.header_offset  # local header: name and extra lengths at bytes 26..30
+    start = head + 30 + int.from_bytes(raw[head + 26 : head + 28], "little")
+    start += int.from_bytes(raw[head + 28 : head + 30], "little")
     flipped = bytearray(raw)
     flipped[start + info.file_size // 2] ^= 0x10
     (tmp_path / "flip.pt").write_bytes(bytes(flipped))

@@ -2,9 +2,17 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
+import pickle
+import shlex
+import zipfile
+from pathlib import Path
+
 import pytest
 import torch
 
+from assistron.errors import ConfigError, MissingFileError, UserError
 from assistron.policies.embedded import (
     DEFAULT_CHECKPOINT,
     ActionLayout,
@@ -94,3 +102,111 @@ def test_shipped_checkpoint_loads_and_samples(text_encoder):
     actions = policy.unnormalize(policy.sample_actions(obs, prompt="open the drawer"))
     assert actions.shape == (15, 8) and torch.isfinite(actions).all()
     assert actions[:, :7].abs().max() < 3.0  # within the Franka's joint-velocity limits
+
+
+# --------------------------------------------------------------- untrusted files (never run code)
+
+
+class _Payload:
+    """Pickles as a call that creates ``marker`` when unpickled by an unsafe loader."""
+
+    def __init__(self, how: str, marker: Path) -> None:
+        self.how, self.marker = how, marker
+
+    def __reduce__(self):
+        if self.how == "os.system":
+            return os.system, (f"touch {shlex.quote(str(self.marker))}",)
+        if self.how == "exec":
+            return exec, (f"open({str(self.marker)!r}, 'w').close()",)
+        return open, (str(self.marker), "w")  # builtins.open creates the file
+
+
+def _write_payload(path: Path, how: str, container: str, marker: Path) -> None:
+    evil = _Payload(how, marker)
+    if container == "torch-zip":  # a checkpoint-looking dict with the payload inside
+        torch.save({"format": "assistron.policies.embedded", "version": 1, "x": evil}, path)
+    elif container == "torch-legacy":
+        torch.save({"model": evil}, path, _use_new_zipfile_serialization=False)
+    else:  # a bare pickle named .pt
+        path.write_bytes(pickle.dumps(evil))
+
+
+@pytest.mark.parametrize("container", ["torch-zip", "torch-legacy", "pickle"])
+@pytest.mark.parametrize("how", ["os.system", "exec", "open"])
+def test_malicious_checkpoint_never_runs_code(tmp_path: Path, how: str, container: str) -> None:
+    marker = tmp_path / "pwned"
+    path = tmp_path / "evil.pt"
+    _write_payload(path, how, container, marker)
+    with pytest.raises(ConfigError, match="pickled Python objects") as exc:
+        EmbeddedPolicy.load(path)
+    assert "never runs code" in str(exc.value) and str(path) in str(exc.value)
+    with pytest.raises(ConfigError, match="pickled Python objects"):
+        load_checkpoint(path, expected_layout=None)
+    assert not marker.exists()
+    # the payload is live: an unsafe loader does run it (so the refusal above is what saved us)
+    if container == "pickle":
+        with contextlib.suppress(Exception):
+            pickle.loads(path.read_bytes())
+    else:
+        with contextlib.suppress(Exception):
+            torch.load(path, weights_only=False)
+    assert marker.exists()
+
+
+def test_load_errors_are_user_errors(policy, tmp_path: Path) -> None:
+    """The CLI prints UserErrors without a traceback; these were bare ValueError/FileNotFound."""
+    with pytest.raises(MissingFileError, match="assistron policy train"):
+        load_checkpoint(tmp_path / "nope.pt")
+    path = policy.save(tmp_path / "p.pt")
+    path.write_bytes(path.read_bytes()[:1000])
+    with pytest.raises(ConfigError, match="corrupt"):
+        load_checkpoint(path)
+    assert issubclass(ConfigError, UserError) and issubclass(ConfigError, ValueError)
+
+
+def test_bit_flip_in_weights_is_caught(policy, tmp_path: Path) -> None:
+    """torch.load does not check the zip CRC32s; the loader does."""
+    path = policy.save(tmp_path / "p.pt")
+    with zipfile.ZipFile(path) as z:
+        info = max(z.infolist(), key=lambda i: i.file_size)
+    data = bytearray(path.read_bytes())
+    head = info.header_offset  # local header: name and extra lengths at bytes 26..30
+    start = head + 30 + int.from_bytes(data[head + 26 : head + 28], "little")
+    start += int.from_bytes(data[head + 28 : head + 30], "little")
+    data[start + 5] ^= 0x01
+    path.write_bytes(bytes(data))
+    with pytest.raises(ConfigError, match=r"CRC32 mismatch in '.*data/\d+'"):
+        load_checkpoint(path)
+
+
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        (lambda c: c["model"]["action_out.weight"].fill_(float("nan")), "NaN or Inf"),
+        (lambda c: c["processor"]["state_stats"]["q99"].fill_(-5.0), "q99 < q01"),
+        (lambda c: c.__setitem__("action_layout", "15x32"), "'action_layout' must be a dict"),
+        (lambda c: c["config"]["layout"].__setitem__("horizon", 10), "differs from the config"),
+        (lambda c: c["config"].__setitem__("width", 2**40), r"config.width = .* must be"),
+        (lambda c: c["config"].__setitem__("max_period", float("inf")), "positive finite"),
+        (lambda c: c["processor"].__setitem__("latent", torch.zeros(3)), "latent must be"),
+        (lambda c: c.__setitem__("metadata", "notes"), "'metadata' must be a dict"),
+        (lambda c: c["model"].pop("action_in.bias"), "1 missing"),
+    ],
+)
+def test_inconsistent_contents_are_clear_errors(policy, tmp_path: Path, edit, match) -> None:
+    """Found by tests/fuzz/test_fuzz_checkpoint.py: each loaded silently wrong or crashed."""
+    ckpt = policy.checkpoint_dict()
+    edit(ckpt)
+    torch.save(ckpt, tmp_path / "x.pt")
+    with pytest.raises(ConfigError, match=match):
+        EmbeddedPolicy.load(tmp_path / "x.pt")
+
+
+def test_foreign_text_encoder_needs_an_explicit_encoder(policy, tmp_path: Path) -> None:
+    ckpt = policy.checkpoint_dict()
+    ckpt["text_encoder"] = "bert-base-uncased"
+    torch.save(ckpt, tmp_path / "bert.pt")
+    with pytest.raises(ConfigError, match="pass text_encoder="):
+        EmbeddedPolicy.load(tmp_path / "bert.pt")
+    loaded = EmbeddedPolicy.load(tmp_path / "bert.pt", text_encoder=policy.text_encoder)
+    assert loaded.config == policy.config

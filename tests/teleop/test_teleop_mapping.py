@@ -235,3 +235,30 @@ def test_duplicate_indices_rejected() -> None:
     with pytest.raises(GamepadMapError, match="used buttons share"):
         gamepad_map_from_dict({"buttons": {"a": 1}})
     gamepad_map_from_dict({"buttons": {"y": 0}})  # Y is unused: may alias
+
+
+def test_map_file_fixes_found_by_fuzzing(tmp_path: Path) -> None:
+    """tests/fuzz/test_fuzz_gamepad_map.py found these: other exceptions escaped, or a map
+    loaded whose full stick gave a zero twist (speed overflow) or NaN (trigger span overflow)."""
+    from assistron.errors import MissingFileError, UserError
+
+    p = tmp_path / "pad.toml"
+    p.write_text("max_angular_speed = 1e200\n")
+    with pytest.raises(GamepadMapError, match="max_angular_speed must be a positive finite"):
+        load_gamepad_map(p)
+    p.write_text("trigger_rest = -1e308\ntrigger_full = 1e308\n")
+    with pytest.raises(GamepadMapError, match="differ by a finite amount"):
+        load_gamepad_map(p)
+    p.write_bytes(b"name = '\xe9'\n")  # latin-1, not UTF-8: was a UnicodeDecodeError
+    with pytest.raises(GamepadMapError, match="not UTF-8"):
+        load_gamepad_map(p)
+    p.write_text("view_yaw_deg = 1" + "0" * 320 + "\n")  # was an OverflowError
+    with pytest.raises(GamepadMapError, match="number too large"):
+        load_gamepad_map(p)
+    with pytest.raises(MissingFileError, match="no gamepad map"):
+        load_gamepad_map(tmp_path / "none.toml")
+    with pytest.raises(GamepadMapError, match="cannot read"):
+        load_gamepad_map(tmp_path)  # a folder
+    assert issubclass(GamepadMapError, UserError) and issubclass(GamepadMapError, ValueError)
+    p.write_text("max_linear_speed = 10.0\n")  # the documented upper bound is accepted
+    assert load_gamepad_map(p).max_linear_speed == 10.0

@@ -12,7 +12,9 @@ used while the gripper is open, an open-detector used while it is closed) or one
 from __future__ import annotations
 
 import functools
+import io
 import math
+import pickletools
 import re
 import zipfile
 from collections.abc import Mapping
@@ -128,9 +130,11 @@ def _read_weights(path: Path, fix: str) -> Any:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
         found = _UNSUPPORTED_GLOBAL.search(str(exc))
-        if found:
+        objects = [found.group(1)] if found else _pickled_globals(path)
+        if objects:
             raise ConfigError(
-                f"{path} holds pickled Python objects ({found.group(1)}), not only tensors: "
+                f"{path} holds pickled Python objects ({', '.join(objects[:3])}), not only "
+                "tensors: "
                 "refused, since loading it could run code from the file (assistron loads "
                 "weights with weights_only=True and never runs code from a file; do not load "
                 f"it with weights_only=False unless you trust its source); {fix}"
@@ -139,6 +143,35 @@ def _read_weights(path: Path, fix: str) -> Any:
             f"{path} is not a readable weights file (corrupt or truncated: "
             f"{type(exc).__name__}); {fix}"
         ) from exc
+
+
+def _pickled_globals(path: Path) -> list[str]:
+    """Names of the Python callables/classes a torch or pickle file would import (read with
+    :mod:`pickletools`, which never executes anything); torch's and ``collections``' are left
+    out. Best effort: ``[]`` when the file cannot be scanned."""
+    found: list[str] = []
+    try:
+        if zipfile.is_zipfile(path):
+            with zipfile.ZipFile(path) as z:
+                names = [n for n in z.namelist() if n.endswith("data.pkl")]
+                stream = io.BytesIO(z.read(names[0]) if names else b"")
+        else:
+            with path.open("rb") as fh:
+                stream = io.BytesIO(fh.read(1 << 24))
+        for _ in range(4):  # the legacy format is several pickles in a row
+            strings: list[str] = []
+            for op, arg, _pos in pickletools.genops(stream):
+                if isinstance(arg, str):
+                    strings.append(arg)
+                if op.name in ("GLOBAL", "INST"):
+                    found.append(str(arg).replace(" ", "."))
+                elif op.name == "STACK_GLOBAL" and len(strings) >= 2:
+                    found.append(f"{strings[-2]}.{strings[-1]}")
+            if stream.tell() >= len(stream.getbuffer()):
+                break
+    except Exception:  # a corrupt stream: report what was found so far
+        pass
+    return [g for g in found if not g.startswith(("torch.", "collections.", "_codecs."))]
 
 
 def _check_tensors(state: Any, source: str) -> dict[str, torch.Tensor]:
@@ -220,13 +253,13 @@ def _check_resnet18(state: Mapping[str, torch.Tensor], fc_out: int | None, sourc
             detail.append(f"{len(extra)} unexpected keys (e.g. {extra[0]!r})")
         if bad_fc:
             b = None if bias is None else tuple(bias.shape)
-            detail.append(f"fc.weight of shape {fc_shape} and fc.bias of shape {b}")
+            detail.append(f"fc.weight of shape {fc_shape}, fc.bias of shape {b}")
         if missing:
             detail.append(f"{len(missing)} missing keys (e.g. {missing[0]!r})")
         if wrong:
             k = wrong[0]
             detail.append(f"{k} of shape {tuple(state[k].shape)} (want {ref[k]})")
-        fc_txt = "any fc" if fc_out is None else f"fc of shape ({fc_out}, 512) + ({fc_out},)"
+        fc_txt = "any fc" if fc_out is None else f"fc of shape ({fc_out}, 512)"
         raise ConfigError(
             f"{source}: expected a ResNet-18 state_dict with {fc_txt}; got "
             + "; ".join(detail)

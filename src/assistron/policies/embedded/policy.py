@@ -12,8 +12,10 @@ This is the object the rest of Assistron talks to (paper Sec. 4: the VLA prior
 from __future__ import annotations
 
 import dataclasses
+import io
 import math
 import os
+import pickletools
 import re
 import tempfile
 import zipfile
@@ -351,9 +353,11 @@ def read_torch_file(path: Path, fix: str) -> Any:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
         found = _UNSUPPORTED_GLOBAL.search(str(exc))
-        if found:
+        objects = [found.group(1)] if found else _pickled_globals(path)
+        if objects:
             raise ConfigError(
-                f"{path} holds pickled Python objects ({found.group(1)}), not only tensors: "
+                f"{path} holds pickled Python objects ({', '.join(objects[:3])}), not only "
+                "tensors: "
                 "refused, since loading it could run code from the file (assistron loads "
                 "checkpoints with weights_only=True and never runs code from a file; do not "
                 f"load it with weights_only=False unless you trust its source); {fix}"
@@ -362,6 +366,35 @@ def read_torch_file(path: Path, fix: str) -> Any:
             f"{path} is not a readable checkpoint (corrupt or truncated: {type(exc).__name__}); "
             f"{fix}"
         ) from exc
+
+
+def _pickled_globals(path: Path) -> list[str]:
+    """Names of the Python callables/classes a torch or pickle file would import (read with
+    :mod:`pickletools`, which never executes anything); torch's and ``collections``' are left
+    out. Best effort: ``[]`` when the file cannot be scanned."""
+    found: list[str] = []
+    try:
+        if zipfile.is_zipfile(path):
+            with zipfile.ZipFile(path) as z:
+                names = [n for n in z.namelist() if n.endswith("data.pkl")]
+                stream = io.BytesIO(z.read(names[0]) if names else b"")
+        else:
+            with path.open("rb") as fh:
+                stream = io.BytesIO(fh.read(1 << 24))
+        for _ in range(4):  # the legacy format is several pickles in a row
+            strings: list[str] = []
+            for op, arg, _pos in pickletools.genops(stream):
+                if isinstance(arg, str):
+                    strings.append(arg)
+                if op.name in ("GLOBAL", "INST"):
+                    found.append(str(arg).replace(" ", "."))
+                elif op.name == "STACK_GLOBAL" and len(strings) >= 2:
+                    found.append(f"{strings[-2]}.{strings[-1]}")
+            if stream.tell() >= len(stream.getbuffer()):
+                break
+    except Exception:  # a corrupt stream: report what was found so far
+        pass
+    return [g for g in found if not g.startswith(("torch.", "collections.", "_codecs."))]
 
 
 def _zip_problem(path: Path) -> str | None:
