@@ -101,7 +101,8 @@ def callables(policy, steps: int) -> dict[tuple[str, str], Callable[[], object]]
 
 
 def guidance_term(policy, steps: int, repeats: int, timed) -> dict:
-    """Identity guidance of one chunk on a free velocity: ``steps`` denoise_step calls."""
+    """Identity guidance steps of one chunk on a free velocity (``steps`` denoise_step calls;
+    the once-per-chunk setup runs on the CPU and is inside the ``plan`` level)."""
     request = ChunkRequest(observation(), PROMPT, Guidance(QD, 0.005))
     x = torch.randn(1, 50, 32, device=policy.device)
     v = torch.randn_like(x)
@@ -142,7 +143,7 @@ def measure(policy, steps: int, repeats: int, warmup: int) -> dict:
     term["share_of_unguided_chunk_pct"] = (
         100 * term["median_ms"] / out["unguided"]["chunk"]["median_ms"]
     )
-    return {"modes": out, "identity_guidance_term": term}
+    return {"modes": out, "identity_guidance_steps": term}
 
 
 def hardware(device: torch.device) -> dict:
@@ -162,8 +163,8 @@ def print_table(out: dict) -> None:
             over = f"{r['overhead_pct']:+.1f}%" if "overhead_pct" in r else ""
             print(f"{mode:>9} {level:>6} {r['median_ms']:>10.2f} {r['p10_ms']:>8.2f} "
                   f"{r['p90_ms']:>8.2f} {over:>9}")  # fmt: skip
-    term = out["identity_guidance_term"]
-    print(f"identity guidance term of one chunk: {term['median_ms']:.3f} ms = "
+    term = out["identity_guidance_steps"]
+    print(f"identity guidance steps of one chunk: {term['median_ms']:.3f} ms = "
           f"{term['share_of_unguided_chunk_pct']:.2f}% of the unguided chunk")  # fmt: skip
     print(f"anchor: {ANCHOR['unguided_ms']} ms unguided, {ANCHOR['hardware']}, "
           f"{ANCHOR['implementation']}")  # fmt: skip

@@ -10,8 +10,8 @@ round in a rotating order so drift in machine load hits every mode alike:
 * ``chunk``: lerobot's ``predict_action_chunk`` on a preprocessed batch -- unguided, or with
   Assistron's denoiser (identity / VJP Jacobian) in its RTC hook;
 * ``plan``: ``LeRobotFlowPolicy.plan`` end to end (preprocessor, noise, chunk, postprocessor);
-* ``guidance term``: the identity guidance of one whole chunk (10 ``denoise_step`` calls with a
-  velocity that costs nothing), i.e. what identity guidance adds to any policy's chunk.
+* ``guidance term``: what identity guidance adds to one chunk of any policy, on a velocity that
+  costs nothing: its once-per-chunk setup (normalizing the command) and its 10 steps.
 
 Overheads: medians of the per-round ratios guided / unguided (wall, process CPU time), and the
 ratio of the fastest CPU times (least disturbed by other jobs on a shared machine). The tiny
@@ -93,20 +93,28 @@ def callables(policy, steps: int) -> dict[str, dict[str, Callable[[], object]]]:
 
 
 def guidance_term(policy, steps: int, repeats: int) -> dict:
-    """Identity guidance of one chunk on a free velocity: ``steps`` denoise_step calls."""
+    """What identity guidance adds to one chunk, on a free velocity: ``setup`` (the command ->
+    normalized ``u``, ``Sigma_u`` and the denoiser, once per chunk) and ``steps`` (the
+    ``steps`` denoise_step calls)."""
     request = ChunkRequest(observation(), PROMPT, Guidance(QD, 0.005))
-    m = Measurement.make(*policy.normalized_guidance(request))
     x, v = torch.randn(1, 50, 32), torch.randn(1, 50, 32)
     times = [1.0 + i * (-1.0 / steps) for i in range(steps)]
 
-    def one_chunk():
-        denoiser = PosteriorDenoiser(m, "identity")
+    def setup():
+        return PosteriorDenoiser(Measurement.make(*policy.normalized_guidance(request)))
+
+    denoiser = setup()
+
+    def guided_steps():
         for s in times:
             denoiser.denoise_step(x, None, None, s, lambda x_t: v)
 
     for _ in range(5):
-        one_chunk()
-    return summary([timed(one_chunk) for _ in range(repeats)])
+        setup(), guided_steps()
+    return {
+        "setup": summary([timed(setup) for _ in range(repeats)]),
+        "steps": summary([timed(guided_steps) for _ in range(repeats)]),
+    }
 
 
 def run(repeats: int, steps: int) -> dict:
@@ -135,8 +143,11 @@ def run(repeats: int, steps: int) -> dict:
             result[mode][level]["overhead_min_cpu_pct"] = 100 * (best - 1)
     term = guidance_term(policy, steps, 10 * repeats)
     plain = result["unguided"]["chunk"]
-    term["share_of_unguided_chunk_pct"] = 100 * term["median_ms"] / plain["median_ms"]
-    term["share_of_unguided_chunk_cpu_pct"] = 100 * term["median_cpu_ms"] / plain["median_cpu_ms"]
+    for part in term.values():
+        part["share_of_unguided_chunk_pct"] = 100 * part["median_ms"] / plain["median_ms"]
+        part["share_of_unguided_chunk_cpu_pct"] = (
+            100 * part["median_cpu_ms"] / plain["median_cpu_ms"]
+        )
     params = sum(p.numel() for p in policy.policy.parameters())
     return {
         "modes": result,
@@ -162,12 +173,11 @@ def print_table(out: dict) -> None:
             cells += [f"{r[k]:.2f}" for k in ("median_ms", "p90_ms", "median_cpu_ms")]
             cells += [f"{r[k]:+.1f}%" if k in r else "" for k in OVERHEADS]
             print(" ".join(f"{c:>12}" for c in cells))
-    term = out["identity_guidance_term"]
-    print(
-        f"identity guidance term of one chunk: {term['median_ms'] * 1e3:.0f} us wall, "
-        f"{term['median_cpu_ms'] * 1e3:.0f} us CPU = {term['share_of_unguided_chunk_pct']:.2f}% "
-        f"/ {term['share_of_unguided_chunk_cpu_pct']:.2f}% of the unguided tiny chunk"
-    )
+    for name, part in out["identity_guidance_term"].items():
+        print(
+            f"identity guidance {name} of one chunk: {part['median_cpu_ms'] * 1e3:.0f} us CPU = "
+            f"{part['share_of_unguided_chunk_cpu_pct']:.2f}% of the unguided tiny chunk's CPU time"
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
