@@ -133,3 +133,39 @@ def test_a_command_that_leaves_the_workspace_box_is_stopped(env):
     blocked = [r for r in recs if any("outside workspace box" in v for v in r.violations)]
     assert blocked and all(joint_speed(r) == 0 for r in blocked)
     assert joint_speed(recs[0]) > 0  # inside the box the command passed
+
+
+@pytest.mark.parametrize(
+    ("fault", "message"),
+    [("raise", "policy failed (ZeroDivisionError"), ("shape", "has shape (3, 8)"),
+     ("inf", "NaN/Inf")],
+)  # fmt: skip
+def test_a_faulty_policy_holds_the_arm_and_the_loop_lives_on(env, fault, message):
+    class Faulty(GaussianChunkPolicy):
+        def plan(self, request):
+            chunk = super().plan(request)
+            if len(self.requests) == 2:
+                if fault == "raise":
+                    return 1 / 0
+                return chunk[:3] if fault == "shape" else chunk * np.inf
+            return chunk
+
+    loop = make(env, Script([]), Faulty(grip=0.0), ConstantDetector(0.1), open_loop_steps=2)
+    recs = [loop.step() for _ in range(6)]
+    bad = [r for r in recs if any(message in e for e in r.events)]
+    assert len(bad) == 1 and joint_speed(bad[0]) == 0
+    assert joint_speed(recs[-1]) > 0  # the next chunk moves the arm again
+
+
+@pytest.mark.parametrize("fault", ["raise", "nan"])
+def test_a_faulty_detector_means_no_automatic_handover(env, fault):
+    class Faulty:
+        def predict(self, wrist_image, gripper_open):
+            if fault == "raise":
+                raise RuntimeError("CUDA error")
+            return float("nan")
+
+    loop = make(env, Script([]), GaussianChunkPolicy(grip=1.0), Faulty())
+    recs = [loop.step() for _ in range(5)]
+    assert all(r.mode is Mode.AUTO and r.p_it is None for r in recs)
+    assert any("no automatic handover" in e for r in recs for e in r.events)

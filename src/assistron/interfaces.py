@@ -9,7 +9,7 @@ Everything above talks through these (``docs/architecture.md``):
 * :class:`UserInterface` -> :class:`UserInput` -- a person at a device, or a simulated user.
 * :class:`Mode` -- the control mode of Algorithm 1, logged every tick.
 
-This module imports nothing from Assistron, only numpy (and torch for type hints), so any layer
+This module imports only :mod:`assistron.errors` and numpy (torch for type hints), so any layer
 may depend on it.
 """
 
@@ -23,6 +23,8 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from assistron.errors import PolicyOutputError
+
 if TYPE_CHECKING:  # pragma: no cover
     import torch
 
@@ -35,6 +37,7 @@ __all__ = [
     "Mode",
     "UserInput",
     "UserInterface",
+    "check_chunk",
 ]
 
 ARM_DOF = 7
@@ -162,6 +165,26 @@ class ChunkPolicy(Protocol):
     layout: ActionLayout
 
     def plan(self, request: ChunkRequest) -> np.ndarray: ...
+
+
+def check_chunk(actions: Any, layout: ActionLayout) -> np.ndarray:
+    """``actions`` as float64 if it is a finite ``(horizon, executed_dims)`` chunk, else
+    :class:`~assistron.errors.PolicyOutputError` (the loop then holds the arm still)."""
+    try:
+        arr = np.asarray(actions, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise PolicyOutputError(
+            f"policy chunk is not numeric ({exc}); holding the arm still"
+        ) from exc
+    want = (layout.horizon, layout.executed_dims)
+    if arr.shape != want:
+        raise PolicyOutputError(
+            f"policy chunk has shape {arr.shape}; expected {want} executed actions "
+            "(horizon x [7 joint velocities + gripper]); holding the arm still"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise PolicyOutputError("policy returned NaN/Inf actions; holding the arm still")
+    return arr
 
 
 @runtime_checkable

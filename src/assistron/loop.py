@@ -22,6 +22,7 @@ included; assist-only: the robot moves only while the user commands, the blendin
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Callable, Mapping
@@ -48,9 +49,12 @@ from assistron.interfaces import (
     Mode,
     UserInput,
     UserInterface,
+    check_chunk,
 )
 from assistron.methods import Method, get_method
 from assistron.safety import SafetyConfig, SafetyFilter
+
+_log = logging.getLogger(__name__)
 
 __all__ = ["LoopConfig", "PlanEvent", "SharedAutonomyLoop", "StepRecord", "TickDecision"]
 
@@ -363,7 +367,7 @@ class SharedAutonomyLoop:
             action, Mode.ASSIST, "direct joystick", i_user=qd_user is not None, fresh=delivered
         )
 
-    def _p_it(self, obs, q_grip: float, qd_user, user: UserInput) -> float | None:
+    def _p_it(self, obs, q_grip: float, qd_user, user: UserInput, events) -> float | None:
         """``p_it`` when it can change the mode (or always, if configured), else None.
 
         It matters only through ``I_ia``, which needs ``|cache - q_grip| > eps``, and only when
@@ -381,11 +385,20 @@ class SharedAutonomyLoop:
         )
         if not ((can_trigger and not user_decides) or self.config.detector_every_step):
             return None
-        return float(self.detector.predict(np.asarray(obs["wrist_image"]), q_grip < 0.5))
+        try:
+            p = float(self.detector.predict(np.asarray(obs["wrist_image"]), q_grip < 0.5))
+        except Exception as exc:  # a broken detector must not stop the loop
+            _log.exception("interaction detector failed")
+            self._event(f"detector failed ({exc}); no automatic handover this tick", events)
+            return None
+        if not 0.0 <= p <= 1.0:  # also NaN
+            self._event(f"detector returned p_it = {p}; no automatic handover this tick", events)
+            return None
+        return p
 
     def _arbitrated(self, obs, q_grip: float, qd_user, user: UserInput, events) -> TickDecision:
         """Algorithm 1: the arbiter picks the mode, the policy (and blender) the motion."""
-        p_it = self._p_it(obs, q_grip, qd_user, user)
+        p_it = self._p_it(obs, q_grip, qd_user, user, events)
         if not self.method.joystick:  # voice only: the user never takes the joystick
             qd_user, user_gripper = None, None
         else:
@@ -457,7 +470,7 @@ class SharedAutonomyLoop:
         request = ChunkRequest(
             obs, self.prompt, guidance, self.config.num_steps, noise=noise, generator=self.generator
         )
-        self._chunk = self.policy.plan(request)
+        self._chunk = self._plan(request)
         self.plan_latency_s = time.perf_counter() - t0
         self._chunk_mode, self._idx = mode, 0
         if self.keep_chunks and mode is Mode.ASSIST:
@@ -465,6 +478,19 @@ class SharedAutonomyLoop:
         if self.on_plan is not None:
             self._notify_plan(request, mode)
         return True
+
+    def _plan(self, request: ChunkRequest) -> np.ndarray:
+        """The policy's chunk, checked; any failure becomes a PolicyOutputError (hold still)."""
+        try:
+            chunk = self.policy.plan(request)  # type: ignore[union-attr]
+        except (PolicyOutputError, PolicyUnavailableError):
+            raise
+        except Exception as exc:  # a policy bug must not crash the control loop
+            _log.exception("policy failed")
+            raise PolicyOutputError(
+                f"policy failed ({type(exc).__name__}: {exc}); holding the arm still"
+            ) from exc
+        return check_chunk(chunk, self.policy.layout)  # type: ignore[union-attr]
 
     def _notify_plan(self, request: ChunkRequest, mode: Mode) -> None:
         unguided = None

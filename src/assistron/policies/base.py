@@ -16,9 +16,8 @@ import numpy as np
 import torch
 
 from assistron.blenders import make_blender
-from assistron.errors import PolicyOutputError
 from assistron.flow import sample
-from assistron.interfaces import ActionLayout, ChunkRequest
+from assistron.interfaces import ActionLayout, ChunkRequest, check_chunk
 from assistron.measurement import ActionNormalizer, guidance_measurement
 
 
@@ -76,13 +75,6 @@ class FlowChunkPolicy:
 
 
 def check_actions(actions: np.ndarray, layout: ActionLayout) -> np.ndarray:
-    """``actions`` if it is a finite ``(horizon, executed_dims)`` chunk, else PolicyOutputError."""
-    want = (layout.horizon, layout.executed_dims)
-    if actions.shape != want:
-        raise PolicyOutputError(
-            f"policy chunk has shape {actions.shape}; expected {want} executed actions "
-            "(horizon x [7 joint velocities + gripper])"
-        )
-    if not np.all(np.isfinite(actions)):
-        raise PolicyOutputError("policy returned NaN/Inf actions; holding the arm still")
-    return actions
+    """``actions`` if it is a finite ``(horizon, executed_dims)`` chunk, else PolicyOutputError
+    (:func:`assistron.interfaces.check_chunk`)."""
+    return check_chunk(actions, layout)
