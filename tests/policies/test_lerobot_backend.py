@@ -289,12 +289,24 @@ def test_loader_errors_name_the_fix(tmp_path, monkeypatch):
     (tmp_path / "config.json").write_text(json.dumps({"type": "act"}))
     with pytest.raises(ConfigError, match="pi05, pi0, smolvla"):
         load_backend(str(tmp_path))
+    (tmp_path / "config.json").write_text(json.dumps({"type": "no-such-policy"}))
+    with pytest.raises(ConfigError, match="not a config this lerobot"):
+        load_backend(str(tmp_path))
     monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_OFFLINE", True)  # never the network
     with pytest.raises(ConfigError, match="hf download someone/no-such-pi05"):
         load_backend("someone/no-such-pi05")
 
 
-def test_importing_the_backend_does_not_import_lerobot():
-    code = "import sys, assistron.policies.lerobot; print('lerobot' in sys.modules)"
+def test_a_fresh_process_imports_lerobot_only_to_load(tmp_path):
+    """The embedded default never pays for lerobot; a load registers lerobot's policy types."""
+    (tmp_path / "config.json").write_text(json.dumps({"type": "act"}))
+    code = (
+        "import sys, assistron.policies.lerobot as backend\n"
+        "print('lerobot' in sys.modules)\n"
+        f"try:\n    backend.load_backend({str(tmp_path)!r})\n"
+        "except Exception as exc:\n    print(type(exc).__name__, exc)\n"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
+    imported, error = out.stdout.strip().splitlines()
+    assert imported == "False"
+    assert error.startswith("ConfigError") and "'act' policy" in error

@@ -106,6 +106,7 @@ def _resolve(target: str) -> str:
 
 
 def _read_config(source: str) -> Any:
+    import lerobot.policies  # noqa: F401  (registers every policy's config class)
     from lerobot.configs.policies import PreTrainedConfig
 
     try:
@@ -115,6 +116,17 @@ def _read_config(source: str) -> Any:
             f"could not read the LeRobot config of {source!r} ({exc}); "
             + _HUB_HINT.format(id=source)
         ) from exc
+    except ValueError as exc:  # an unknown policy type, a malformed field
+        raise ConfigError(
+            f"{source}/config.json is not a config this lerobot "
+            f"{_lerobot_version()} reads ({exc}); pass a checkpoint saved by lerobot 0.7"
+        ) from exc
+
+
+def _lerobot_version() -> str:
+    from importlib.metadata import version
+
+    return version("lerobot")
 
 
 def _load(source: str, cfg: Any) -> tuple[Any, Any, Any]:
