@@ -190,7 +190,7 @@ def test_bit_flip_in_weights_is_caught(policy, tmp_path: Path) -> None:
         (lambda c: c["config"].__setitem__("max_period", float("inf")), "positive finite"),
         (lambda c: c["processor"].__setitem__("latent", torch.zeros(3)), "latent must be"),
         (lambda c: c.__setitem__("metadata", "notes"), "'metadata' must be a dict"),
-        (lambda c: c["model"].pop("action_in.bias"), "1 missing"),
+        (lambda c: c["model"].pop("action_in.bias"), r"Missing key\(s\).*action_in.bias"),
     ],
 )
 def test_inconsistent_contents_are_clear_errors(policy, tmp_path: Path, edit, match) -> None:
@@ -210,3 +210,52 @@ def test_foreign_text_encoder_needs_an_explicit_encoder(policy, tmp_path: Path) 
         EmbeddedPolicy.load(tmp_path / "bert.pt")
     loaded = EmbeddedPolicy.load(tmp_path / "bert.pt", text_encoder=policy.text_encoder)
     assert loaded.config == policy.config
+
+
+@pytest.mark.parametrize(
+    "cfg",
+    [
+        tiny_config(),
+        EmbeddedPolicyConfig(),
+        EmbeddedPolicyConfig(
+            width=64,
+            heads=2,
+            depth=2,
+            cameras=("a", "b", "c"),
+            mlp_ratio=3.0,
+            image_size=96,
+            vision_channels=(8, 16, 24, 40),
+        ),
+    ],
+)
+def test_parameter_count_from_config_is_exact(cfg) -> None:
+    """The loader refuses oversized configs from this count (before building the network)."""
+    from assistron.policies.embedded import EmbeddedFlowModel
+    from assistron.policies.embedded.policy import model_parameter_count
+
+    real = sum(v.numel() for v in EmbeddedFlowModel(cfg).state_dict().values())
+    assert model_parameter_count(cfg) == real
+
+
+def test_oversized_config_is_refused_before_building(policy, tmp_path: Path) -> None:
+    ckpt = policy.checkpoint_dict()
+    ckpt["config"]["width"], ckpt["config"]["depth"] = 8192, 64  # ~100 GB of float32
+    torch.save(ckpt, tmp_path / "big.pt")
+    with pytest.raises(ConfigError, match=r"describes a network of [\d,]+ parameters"):
+        EmbeddedPolicy.load(tmp_path / "big.pt")
+
+
+def test_loading_does_not_import_triton() -> None:
+    """Importing triton after an EGL context segfaults (assistron.sim.gl); a policy load must not
+    import it (torch.device('meta') would, through torch._dynamo)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, torch; from assistron.policies.embedded import EmbeddedPolicy; "
+        "EmbeddedPolicy.load(); print(sorted(m for m in ('triton', 'torch._dynamo') "
+        "if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import itertools
 import math
 import os
 import pickletools
@@ -249,7 +250,7 @@ class EmbeddedPolicy(FlowChunkPolicy):
                 f"{path} was trained with the instruction encoder {name!r}, but the built-in one "
                 f"is {TEXT_ENCODER_NAME!r}: pass text_encoder=<that encoder> or re-train"
             )
-        policy = policy_from_checkpoint(ckpt, text_encoder)
+        policy = policy_from_checkpoint(ckpt, text_encoder, source=str(path))
         return policy.eval_mode()
 
 
@@ -526,45 +527,78 @@ def _check_contents(ckpt: Mapping[str, Any], source: str) -> EmbeddedPolicyConfi
     weights = ckpt["model"]
     if not isinstance(weights, Mapping):
         raise ConfigError(f"{source}: 'model' must be a state_dict; {_TRAIN_HINT}")
-    with torch.device("meta"):  # shapes of the config's network, without allocating it
-        ref = {k: tuple(v.shape) for k, v in EmbeddedFlowModel(config).state_dict().items()}
-    missing = [k for k in ref if k not in weights]
-    extra = [k for k in weights if k not in ref]
-    if missing or extra:
-        what = f"missing {missing[0]!r}" if missing else f"unexpected {extra[0]!r}"
+    stored = 0
+    for k, v in weights.items():
+        t = _as_tensor(v, f"weight {k!r}", source)
+        if not t.is_floating_point():
+            raise ConfigError(f"{source}: weight {k!r} is {t.dtype}, not a float tensor")
+        stored += t.numel()
+    # The network is built before its weights are loaded, so a config far larger than the
+    # weights it comes with is refused here (the exact shapes are checked by load_state_dict).
+    needed = model_parameter_count(config)
+    if needed > 2 * stored + 1_000_000:
         raise ConfigError(
-            f"{source}: checkpoint weights do not match its config ({len(missing)} missing, "
-            f"{len(extra)} unexpected keys, e.g. {what}); the file is inconsistent: {_TRAIN_HINT}"
+            f"{source}: the config describes a network of {needed:,} parameters but the file "
+            f"holds {stored:,} weights; the file is inconsistent: {_TRAIN_HINT}"
         )
-    for k, shape in ref.items():
-        t = _as_tensor(weights[k], f"weight {k!r}", source)
-        if tuple(t.shape) != shape or not t.is_floating_point():
-            raise ConfigError(
-                f"{source}: checkpoint weights do not match its config ({k} is {t.dtype} "
-                f"{tuple(t.shape)}, the config needs float {shape}); the file is inconsistent: "
-                f"{_TRAIN_HINT}"
-            )
     return config
 
 
+def model_parameter_count(cfg: EmbeddedPolicyConfig) -> int:
+    """Parameters (and persistent buffers) of ``EmbeddedFlowModel(cfg)``, from the config alone.
+
+    Lets a loader refuse a config whose network would not fit in memory before building it
+    (``torch.device("meta")`` would avoid the allocation too, but its first use imports
+    ``torch._dynamo`` and triton: 1.4 s, 150 MB, and the EGL ordering hazard of
+    :mod:`assistron.sim.gl`). ``tests/policies/test_policy_checkpoint.py`` checks it against
+    the real model, so a change of the network that is not reflected here fails there.
+    """
+    w, lay, t = cfg.width, cfg.layout, cfg.text_dim
+    hidden = int(w * cfg.mlp_ratio)
+    chans = (3, *cfg.vision_channels)
+    trunk = sum(
+        9 * c_in * c_out + c_out + 9 * c_out * c_out + c_out + 4 * c_out + t * 2 * c_out + 2 * c_out
+        for c_in, c_out in itertools.pairwise(chans)
+    )
+    trunk += chans[-1] * w + w + cfg.tokens_per_camera * w
+    prefix = 4 * w * w + 4 * w + 4 * w + w * hidden + hidden + hidden * w + w
+    expert = 3 * w * w + 3 * w + 2 * w + 2 * w * w + 2 * w + w * w + w
+    expert += w * hidden + hidden + hidden * w + w
+    return (
+        len(cfg.cameras) * (trunk + w)
+        + cfg.state_dim * w + w + w * w + w  # state_proj
+        + t * w + w  # text_proj
+        + prefix
+        + t * w + w + cfg.state_dim * w + w  # cond_text, cond_state
+        + cfg.time_embed_dim * w + w + w * w + w  # time_mlp
+        + lay.action_dim * w + w + lay.horizon * w  # action_in, action_pos
+        + cfg.depth * expert
+        + w * (6 * cfg.depth + 2) * w + (6 * cfg.depth + 2) * w  # modulation
+        + w * lay.action_dim + lay.action_dim  # action_out
+    )  # fmt: skip
+
+
 def policy_from_checkpoint(
-    ckpt: Mapping[str, Any], text_encoder: TextEncoder | None = None
+    ckpt: Mapping[str, Any], text_encoder: TextEncoder | None = None, source: str = "checkpoint"
 ) -> EmbeddedPolicy:
-    """Rebuild an :class:`EmbeddedPolicy` from a validated checkpoint dict."""
+    """Rebuild an :class:`EmbeddedPolicy` from a checkpoint dict validated by
+    :func:`load_checkpoint`; ``source`` (the file) starts the error messages."""
     config = EmbeddedPolicyConfig.from_dict(ckpt["config"])
     try:
         processor = EmbeddedProcessor.from_state_dict(config, ckpt["processor"])
     except (TypeError, ValueError, KeyError, RuntimeError) as exc:
         raise ConfigError(
-            f"checkpoint processor does not match its config ({exc}); the file is inconsistent: "
-            f"{_TRAIN_HINT}"
+            f"{source}: checkpoint processor does not match its config ({exc}); the file is "
+            f"inconsistent: {_TRAIN_HINT}"
         ) from exc
     model = EmbeddedFlowModel(config)
     try:
         model.load_state_dict(ckpt["model"], strict=True)
     except RuntimeError as exc:
+        lines = str(exc).splitlines()
+        detail = "; ".join(ln.strip() for ln in lines[1:3]) or lines[0]
         raise ConfigError(
-            f"checkpoint weights do not match its config ({str(exc).splitlines()[0]}); "
+            f"{source}: checkpoint weights do not match its config ({detail}); "
             f"the file is inconsistent: {_TRAIN_HINT}"
         ) from exc
     policy = EmbeddedPolicy(config, processor, model, text_encoder)
