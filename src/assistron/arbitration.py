@@ -82,6 +82,11 @@ class ArbitrationConfig:
     eps: float = 0.5
     gripper_hold: Literal["last_command", "state"] = "last_command"
     voice_timeout_steps: int = 45  # 3 s at 15 Hz
+    # Timers of the authors' code (0 = Algorithm 1 as written): stay in ASSIST this many steps
+    # after the user's last input before returning to AUTO (theirs: 1 s), and after returning
+    # to AUTO allow no automatic handover (I_ia) for this many steps (theirs: 2 s).
+    assist_hold_steps: int = 0
+    handover_cooldown_steps: int = 0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.tau_it) and 0.0 <= self.tau_it < 1.0):
@@ -92,8 +97,9 @@ class ArbitrationConfig:
             raise ValueError(
                 f"gripper_hold must be 'last_command' or 'state', got {self.gripper_hold!r}"
             )
-        if self.voice_timeout_steps < 0:
-            raise ValueError(f"voice_timeout_steps must be >= 0, got {self.voice_timeout_steps}")
+        for name in ("voice_timeout_steps", "assist_hold_steps", "handover_cooldown_steps"):
+            if int(getattr(self, name)) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
 
 def user_is_active(user_command: np.ndarray | None, user_gripper: float | None = None) -> bool:
@@ -237,6 +243,8 @@ class Arbiter:
         self._estop = False
         self._awaiting_transcript = False
         self._voice_wait = 0
+        self._since_user = 10**9  # steps since the user's last input
+        self._since_exit = 10**9  # steps since the last ASSIST -> AUTO
 
     @property
     def estopped(self) -> bool:
@@ -261,6 +269,20 @@ class Arbiter:
         self._queried_vla = False
         self.mode = Mode.AUTO
 
+    def _timers(self, ind: tuple[bool, bool, bool], active: bool) -> tuple[bool, bool, bool]:
+        """Apply the handover cooldown to ``I_ia`` (only outside ASSIST) and count the steps
+        since the user's last input (for the ASSIST hold)."""
+        self._since_user = 0 if active else self._since_user + 1
+        self._since_exit += 1
+        i_ia, i_user, _ = ind
+        if i_ia and self.mode is not Mode.ASSIST:
+            i_ia = self._since_exit > self.config.handover_cooldown_steps
+        return i_ia, i_user, i_ia or i_user
+
+    def _holds_assist(self) -> bool:
+        """Stay in ASSIST a little after the user let go (``assist_hold_steps``)."""
+        return self.mode is Mode.ASSIST and self._since_user < self.config.assist_hold_steps
+
     def _decide(
         self,
         mode: Mode,
@@ -271,6 +293,8 @@ class Arbiter:
         record_audio: bool = False,
         prompt_changed: bool = False,
     ) -> ArbitrationDecision:
+        if self.mode is Mode.ASSIST and mode is Mode.AUTO:
+            self._since_exit = 0
         self.mode = mode
         self._held_grip = grip
         self._queried_vla = mode is Mode.AUTO
@@ -292,7 +316,7 @@ class Arbiter:
         )
 
     def step(self, s: ArbitrationInputs) -> ArbitrationDecision:
-        """One iteration of Algorithm 1's loop, plus VOICE and STOP."""
+        """One iteration of Algorithm 1's loop, plus VOICE, STOP and the optional timers."""
         cfg = self.config
         notes: list[str] = []
         if self._held_grip is None:
@@ -308,46 +332,51 @@ class Arbiter:
 
         delta = self.cached_grip - float(s.q_grip)
         active = user_is_active(s.user_command, s.user_gripper)
-        ind = intervention_indicator(
-            s.p_it, self.cached_grip, s.q_grip, active, cfg.tau_it, cfg.eps
+        ind = self._timers(
+            intervention_indicator(s.p_it, self.cached_grip, s.q_grip, active, cfg.tau_it, cfg.eps),
+            active,
         )
-
-        def why(text: str) -> str:
-            return "; ".join([text, *notes])
-
         if s.estop:
             self._estop = True
         if self._estop:
             self._awaiting_transcript = False
-            return self._decide(Mode.STOP, ind, delta, hold_grip, why("e-stop latched"))
+            return self._decide(Mode.STOP, ind, delta, hold_grip, _why("e-stop latched", notes))
+        before = self.prompt
+        voice = self._voice(s, notes)
+        if voice is not None:
+            reason = _why(voice, notes)
+            return self._decide(Mode.VOICE, ind, delta, hold_grip, reason, s.talk_button)
+        changed = self.prompt != before
+        return self._assist_or_auto(s, ind, delta, hold_grip, notes, changed)
 
+    def _voice(self, s: ArbitrationInputs, notes: list[str]) -> str | None:
+        """Push-to-talk and the wait for its transcript: the VOICE reason, or None when the
+        step goes on (a transcript that arrived sets the prompt, noted in ``notes``)."""
         if s.talk_button:
             self._awaiting_transcript = True
             self._voice_wait = 0
-            return self._decide(
-                Mode.VOICE, ind, delta, hold_grip, why("push-to-talk held: recording"), True
-            )
+            return "push-to-talk held: recording"
+        if not self._awaiting_transcript:
+            return None
+        if s.transcript is None:
+            self._voice_wait += 1
+            if self._voice_wait <= self.config.voice_timeout_steps:
+                return "awaiting transcript"
+            self._awaiting_transcript = False
+            notes.append("transcript timed out: prompt unchanged")
+            return None
+        self._awaiting_transcript = False
+        text = s.transcript.strip()
+        if text:
+            self.prompt = text
+            notes.append(f"prompt set to {text!r}")
+        else:
+            notes.append("empty transcript: prompt unchanged")
+        return None
 
-        prompt_changed = False
-        if self._awaiting_transcript:
-            if s.transcript is None:
-                self._voice_wait += 1
-                if self._voice_wait <= cfg.voice_timeout_steps:
-                    return self._decide(
-                        Mode.VOICE, ind, delta, hold_grip, why("awaiting transcript")
-                    )
-                self._awaiting_transcript = False
-                notes.append("transcript timed out: prompt unchanged")
-            else:
-                self._awaiting_transcript = False
-                text = s.transcript.strip()
-                if text:
-                    prompt_changed = text != self.prompt
-                    self.prompt = text
-                    notes.append(f"prompt set to {text!r}")
-                else:
-                    notes.append("empty transcript: prompt unchanged")
-
+    def _assist_or_auto(self, s, ind, delta, hold_grip, notes, prompt_changed):
+        """``I_int`` decides: ASSIST (the user's buttons act) or AUTO (the hold keeps ASSIST)."""
+        cfg = self.config
         i_ia, i_user, i_int = ind
         if i_int:
             grip = hold_grip if s.user_gripper is None else float(s.user_gripper)
@@ -359,18 +388,18 @@ class Arbiter:
                     f"interaction: p_it {s.p_it:.2f} > {cfg.tau_it:g} and "
                     f"|Δgrip| {abs(delta):.2f} > {cfg.eps:g}"
                 )
-            return self._decide(
-                Mode.ASSIST, ind, delta, grip, why(" and ".join(causes)), False, prompt_changed
-            )
-        return self._decide(
-            Mode.AUTO,
-            ind,
-            delta,
-            hold_grip,
-            why(_auto_reason(s.p_it, delta, cfg)),
-            False,
-            prompt_changed,
-        )
+            reason = _why(" and ".join(causes), notes)
+            return self._decide(Mode.ASSIST, ind, delta, grip, reason, False, prompt_changed)
+        if self._holds_assist():
+            text = f"assist hold: user idle {self._since_user} of {cfg.assist_hold_steps} steps"
+            reason = _why(text, notes)
+            return self._decide(Mode.ASSIST, ind, delta, hold_grip, reason, False, prompt_changed)
+        reason = _why(_auto_reason(s.p_it, delta, cfg), notes)
+        return self._decide(Mode.AUTO, ind, delta, hold_grip, reason, False, prompt_changed)
+
+
+def _why(text: str, notes: list[str]) -> str:
+    return "; ".join([text, *notes])
 
 
 def _auto_reason(p_it: float | None, delta: float, cfg: ArbitrationConfig) -> str:

@@ -2,8 +2,9 @@
 
 Paper Sec. 4: ``u in R^{H x D}`` is the joint velocity from IK of the user's twist, repeated
 ``H`` times, with likelihood ``N(a_1, Sigma_u)``, ``Sigma_u`` diagonal. Guidance acts in the
-policy's *normalized* action space (docs/architecture.md), so ``u`` is normalized with the policy's action
-statistics and ``Sigma_u`` is multiplied by the square of the per-dim scale; dims that are not
+policy's *normalized* action space (docs/architecture.md), so ``u`` is normalized with the
+policy's action statistics and ``Sigma_u`` is multiplied by the square of the per-dim scale;
+dims that are not
 measured (the gripper unless the user pressed A/B, pi0.5's padded latent dims 8..31) get
 ``Sigma_u = +inf``, which makes the guidance exactly zero there. ``u`` is 0 (finite) in those
 dims so that ``(u - a1_hat) / (r_t^2 + inf)`` is 0, never NaN.
@@ -151,7 +152,7 @@ def normalized_measurement(
     normalizer: ActionNormalizer | None,
     action_dim: int,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Physical measurement -> the policy's normalized chunk space (docs/architecture.md, "Normalization of u").
+    """Physical measurement -> the policy's normalized chunk space (docs/architecture.md).
 
     ``u`` and ``var``: ``(..., k)`` command (robot units) and variance ((robot units)^2) on the
     first ``k`` action dims; ``var = inf`` marks a dim as unmeasured. Returns ``(u_n, sigma_n)``

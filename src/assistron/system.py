@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from assistron.errors import ConfigError, MissingFileError
+from assistron.errors import ConfigError, MissingFileError, PolicyUnavailableError
 from assistron.interfaces import ChunkPolicy, Detector, UserInterface
 from assistron.loop import LoopConfig, SharedAutonomyLoop
 from assistron.methods import get_method
@@ -188,6 +188,12 @@ def build_system(config: SystemConfig, user: Callable[[Any], UserInterface]) -> 
             env, policy, detector, person, ik, config=config.loop, prompt=config.prompt,
             tcp_fn=tcp_fn,
         )  # fmt: skip
+    except PolicyUnavailableError as exc:  # a remote policy that is not up yet: say what to do
+        env.close()
+        raise ConfigError(
+            f"{exc}; start the policy server first (`assistron serve --policy ...` on the GPU "
+            "machine) or check --policy"
+        ) from exc
     except BaseException:
         env.close()
         raise

@@ -64,8 +64,9 @@ def test_registry_errors_name_the_known_subtasks():
     with pytest.raises(ValueError, match=r"unknown sub-task\(s\) \['x'\]"):
         ST.check_names(["open_drawer", "x"])
     with pytest.raises(ValueError, match="already registered"):
-        ST.register_subtask(ST.SubTask("open_drawer", "open it", "drawer", T.open_drawer,
-                                       ST.open_drawer_routine, lambda m, d: np.zeros(3)))  # fmt: skip
+        clash = ST.SubTask("open_drawer", "open it", "drawer", T.open_drawer,
+                           ST.open_drawer_routine, lambda m, d: np.zeros(3))  # fmt: skip
+        ST.register_subtask(clash)
 
 
 def test_partial_success_is_the_share_of_subtasks_done():

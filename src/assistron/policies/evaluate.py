@@ -39,7 +39,7 @@ class EvalConfig:
     seeds: Sequence[int] = tuple(range(20))
     subtasks: Sequence[str] | None = None  # default: all five, in the paper's order
     max_subtask_seconds: float = 20.0
-    replan_steps: int = 8  # execute 8 of the 15 steps, then re-plan (docs/architecture.md, "Actions")
+    replan_steps: int = 8  # execute 8 of the 15 steps, then re-plan (docs/architecture.md)
     num_steps: int = 10  # Euler steps per chunk
     approach_radius: float = 0.03
     settle_seconds: float = 2.0  # sequence: same prompt this long after the predicate holds

@@ -2,7 +2,7 @@
 
 Quantile normalization as in openpi: each executed action dim and each state dim is mapped
 affinely so that its 1% / 99% quantiles land on -1 / +1. Guidance works in this normalized
-space (docs/architecture.md, "Normalization of u"), so :meth:`EmbeddedProcessor.normalize_measurement` maps a user
+space (docs/architecture.md), so :meth:`EmbeddedProcessor.normalize_measurement` maps a user
 command ``u`` and its variance ``Sigma_u`` (in rad/s, (rad/s)^2) into it; padded dims get
 ``Sigma_u = inf`` (not measured).
 """
