@@ -359,3 +359,26 @@ def test_property_mode_follows_indicator(seq):
         elif prev is not None:
             assert d.gripper_command == prev  # otherwise held: the VLA never actuates it
         prev = d.gripper_command
+
+
+def test_assist_hold_keeps_assist_after_the_user_lets_go():
+    """The authors' 1 s hold: ASSIST -> AUTO only after the user idled for the hold time."""
+    arb = Arbiter(ArbitrationConfig(assist_hold_steps=3))
+    u = np.array([0.1, 0, 0, 0, 0, 0, 0.0])
+    assert arb.step(inp(0.1, 0.0, user_command=u)).mode is Mode.ASSIST
+    modes = [arb.step(inp(0.1, 0.0)).mode for _ in range(5)]
+    assert modes == [Mode.ASSIST, Mode.ASSIST, Mode.ASSIST, Mode.AUTO, Mode.AUTO]
+    assert Arbiter().step(inp(0.1, 0.0)).mode is Mode.AUTO  # default: Algorithm 1 as written
+
+
+def test_handover_cooldown_blocks_an_automatic_handover_right_after_returning():
+    """The authors' 2 s cooldown: no I_ia handover for a while after ASSIST -> AUTO."""
+    arb = Arbiter(ArbitrationConfig(handover_cooldown_steps=2))
+    u = np.array([0.1, 0, 0, 0, 0, 0, 0.0])
+    arb.step(inp(0.1, 0.0, vla_grip_intent=1.0))  # AUTO, cache the VLA's wish to close
+    arb.step(inp(0.1, 0.0, user_command=u))  # the user drives: ASSIST
+    assert arb.step(inp(0.1, 0.0)).mode is Mode.AUTO  # lets go (p_it low): AUTO
+    modes = [arb.step(inp(0.9, 0.0)).mode for _ in range(4)]  # now p_it is high
+    assert modes == [Mode.AUTO, Mode.AUTO, Mode.ASSIST, Mode.ASSIST]
+    with pytest.raises(ValueError, match="handover_cooldown_steps must be >= 0"):
+        ArbitrationConfig(handover_cooldown_steps=-1)

@@ -281,7 +281,7 @@ class Arbiter:
 
     def _holds_assist(self) -> bool:
         """Stay in ASSIST a little after the user let go (``assist_hold_steps``)."""
-        return self.mode is Mode.ASSIST and self._since_user < self.config.assist_hold_steps
+        return self.mode is Mode.ASSIST and self._since_user <= self.config.assist_hold_steps
 
     def _decide(
         self,
