@@ -28,6 +28,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "assistron.detector.cli",
     "assistron.policies.cli",
     "assistron.serving.cli",
+    "assistron.viz.cli",
 )
 
 

@@ -135,8 +135,9 @@ def _record_run(root: Path) -> None:
     try:
         for _ in range(24):
             obs = loop.obs
+            images = run._frame_images(obs)  # rendered before the env steps on, as run.py does
             rec = loop.step()
-            writer.add_frame(run._frame(obs, rec))
+            writer.add_frame(run._frame(obs, images, rec))
         writer.save_episode(task="open the drawer", extras={"seed": 0, "method": "assistron"})
     finally:
         writer.close()

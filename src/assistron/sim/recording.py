@@ -75,6 +75,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from assistron.errors import DataError, MissingFileError
+
 logger = logging.getLogger(__name__)
 
 CODEBASE_VERSION = "v3.0"
@@ -113,10 +115,11 @@ _ARROW = {
 _FIX = "re-record the episode, or restore the file from a copy"
 
 
-class RecordingError(ValueError):
+class RecordingError(DataError):
     """A recording on disk is truncated, corrupted or inconsistent; the message names the file
     and what to do. Raised by :class:`EpisodeReader` (and by :class:`EpisodeWriter` when it
-    reopens such a dataset) instead of returning altered data."""
+    reopens such a dataset) instead of returning altered data. A ``ValueError`` (and a
+    :class:`~assistron.errors.UserError`: the CLI prints it without a traceback)."""
 
 
 def video_sha_key(video_key: str) -> str:
@@ -1376,7 +1379,8 @@ class Episode:
 class EpisodeReader:
     """Read a LeRobotDataset v3 directory (ours or lerobot's); sees committed episodes only.
 
-    Raises FileNotFoundError when ``root`` holds no ``meta/info.json`` and
+    Raises :class:`~assistron.errors.MissingFileError` (a FileNotFoundError) when ``root``
+    holds no ``meta/info.json`` and
     :class:`RecordingError` (a ValueError naming the file and the fix) when a file is truncated,
     corrupted or inconsistent -- at construction for the metadata, in :meth:`load_episode` /
     :meth:`iter_frames` for an episode's data and videos, on first access of :attr:`stats`.
@@ -1385,7 +1389,7 @@ class EpisodeReader:
     def __init__(self, root: str | Path) -> None:
         self.root = Path(root)
         if not (self.root / INFO_PATH).exists():
-            raise FileNotFoundError(
+            raise MissingFileError(
                 f"{self.root / INFO_PATH} not found: no recording at {self.root} (record one "
                 "with `assistron sim expert` or `assistron policy record`)"
             )

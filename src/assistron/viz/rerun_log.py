@@ -1,0 +1,587 @@
+"""Rerun recordings of the shared-autonomy loop (live viewer, gRPC server or ``.rrd`` file).
+
+Everything is logged on the simulation's clock: the timeline ``sim_time`` (seconds, a Rerun
+duration) and the sequence ``tick`` (control ticks, ``round(t * control_hz)``). Per tick
+(:meth:`RerunLogger.log_tick`):
+
+==========================  =======================================================  ==========
+entity                      what                                                     when
+==========================  =======================================================  ==========
+``camera/exterior``         exterior camera (JPEG ``EncodedImage``; raw ``Image``    every tick
+``camera/wrist``            when ``jpeg_quality=None``)
+``detector/p_it``           interaction probability ``p_it`` (``Scalars``)           evaluated
+``detector/threshold``      ``tau_it`` (``Scalars``)                                 every tick
+``mode/state``              AUTO / ASSIST / VOICE / STOP (``StateChange``)           on change
+``mode/code``               the mode as 0 / 1 / 2 / 3 (``Scalars``)                  every tick
+``prompt``                  the instruction in force (``TextDocument``)              on change
+``user/twist``              the user's twist, 6 values (``Scalars``)                 if given
+``user/qd``                 the twist through IK, 7 joint velocities (``Scalars``)   user active
+``command/decided``         the method's command before safety, 8 values             every tick
+``command/executed``        what the robot executed (after the safety filter)        every tick
+``events``                  loop events (INFO), safety violations (WARN), mode       when any
+                            changes and their reason, sub-task successes (``TextLog``)
+``world/tcp``               the TCP position by forward kinematics (``Points3D``)    every tick
+``world/tcp_path``          the TCP path so far (``LineStrips3D``, <= 500 points)    1 Hz
+``world/objects``           the scene's objects and fixtures (labelled ``Points3D``;  attached
+                            before the step with :meth:`step`)
+``world/table``             the table top (``Boxes3D``, static)                      attached
+==========================  =======================================================  ==========
+
+Per planned chunk (:meth:`RerunLogger.log_plan`, wired to ``loop.on_plan`` by :meth:`attach`),
+hand trajectories in 3D: the chunk's joint velocities integrated from the current joint
+positions with the control period, the TCP of each step by MuJoCo forward kinematics on a
+scratch ``MjData`` (:class:`TcpKinematics`): ``world/plan/vla`` (the VLA's own chunk: the
+executed one in AUTO, the unguided one from the same noise in ASSIST when
+``loop.explain_plans``), ``world/plan/guided`` (the chunk fused with the user's command) and
+``world/plan/user`` (the user's command held over the horizon). Entries that do not apply to
+a plan are cleared, so the 3D view never shows a stale chunk.
+
+:func:`replay_episode` turns an ``assistron run`` episode (its JSON-lines log, plus the
+LeRobotDataset episode beside it for images and joint positions) into an ``.rrd``.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import logging
+import os
+import re
+import shutil
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from assistron.errors import ConfigError, DataError, MissingFileError
+
+logger = logging.getLogger(__name__)
+
+SIM_TIME = "sim_time"
+TICK = "tick"
+#: mode -> the value of the ``mode/code`` track
+MODE_CODES = {"auto": 0, "assist": 1, "voice": 2, "stop": 3}
+CAMERAS = {"exterior_image": "camera/exterior", "wrist_image": "camera/wrist"}
+JOINT_NAMES = [f"joint_{i}" for i in range(1, 8)]
+TWIST_NAMES = ["vx", "vy", "vz", "wx", "wy", "wz"]
+COMMAND_NAMES = [*(f"{j}_velocity" for j in JOINT_NAMES), "gripper"]
+PLAN_COLORS = {
+    "world/plan/vla": (70, 130, 255),
+    "world/plan/guided": (40, 200, 90),
+    "world/plan/user": (255, 150, 30),
+}
+MAX_PATH_POINTS = 500
+#: bodies drawn as labelled points under ``world/objects`` (when attached to a live env)
+SCENE_BODIES = ("cabinet", "drawer", "box", "red_cup", "blue_cup", "grape", "avocado",
+                "marker", "toothpaste")  # fmt: skip
+
+
+def _rr():
+    import rerun as rr
+
+    return rr
+
+
+def default_blueprint():
+    """Cameras on the left, the 3D hand trajectories, prompt and events in the middle, the
+    time series (p_it, mode, commands) on the right."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial2DView(origin="camera/exterior", name="exterior"),
+                rrb.Spatial2DView(origin="camera/wrist", name="wrist"),
+            ),
+            rrb.Vertical(
+                rrb.Spatial3DView(origin="world", name="hand trajectories"),
+                rrb.TextDocumentView(origin="prompt", name="prompt"),
+                rrb.TextLogView(origin="events", name="events"),
+                row_shares=[3, 1, 2],
+            ),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="detector", name="p_it and threshold"),
+                rrb.StateTimelineView(origin="mode/state", name="mode"),
+                rrb.TimeSeriesView(origin="user/qd", name="user joint velocity (rad/s)"),
+                rrb.TimeSeriesView(origin="command/executed", name="executed command"),
+            ),
+            column_shares=[2, 3, 3],
+        ),
+        collapse_panels=True,
+    )
+
+
+class TcpKinematics:
+    """Forward kinematics of the TCP site on a scratch ``MjData`` (the simulation is never
+    touched): ``tcp(q)`` for 7 arm joint positions, ``rollout`` for a chunk of velocities."""
+
+    def __init__(self, model: Any, qpos: np.ndarray | None = None) -> None:
+        import mujoco
+
+        from assistron.sim import scene as S
+
+        self._mj = mujoco
+        self.model = model
+        self.data = mujoco.MjData(model)
+        if qpos is not None:
+            self.data.qpos[:] = qpos
+        self.qadr = np.array([model.jnt_qposadr[model.joint(j).id] for j in S.ARM_JOINTS])
+        self.site = model.site(S.TCP_SITE).id
+
+    @classmethod
+    def for_scene(cls) -> TcpKinematics:
+        """The default MuJoCo table scene's robot (for replays, where no env is running)."""
+        from assistron.sim import scene as S
+
+        return cls(S.build_model())
+
+    def tcp(self, q: np.ndarray) -> np.ndarray:
+        """TCP position (3,) in the world frame for arm joint positions ``q`` (7,) rad."""
+        self.data.qpos[self.qadr] = np.asarray(q, dtype=np.float64).reshape(7)
+        self._mj.mj_kinematics(self.model, self.data)
+        return self.data.site_xpos[self.site].copy()
+
+    def rollout(self, q0: np.ndarray, qd: np.ndarray, dt: float) -> np.ndarray:
+        """TCP positions (H + 1, 3): ``q0``, then ``q0 + dt * cumsum(qd)`` for ``qd`` (H, 7)."""
+        qd = np.asarray(qd, dtype=np.float64)
+        qs = np.asarray(q0, dtype=np.float64).reshape(1, 7) + dt * np.concatenate(
+            [np.zeros((1, 7)), np.cumsum(qd[:, :7], axis=0)]
+        )
+        return np.stack([self.tcp(q) for q in qs])
+
+
+def _can_spawn() -> bool:
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def _rerun_executable() -> str | None:
+    beside = Path(sys.executable).parent / "rerun"
+    return str(beside) if beside.exists() else shutil.which("rerun")
+
+
+def _record_dict(record: Any) -> dict[str, Any]:
+    if hasattr(record, "to_dict"):
+        return record.to_dict()
+    if isinstance(record, Mapping):
+        return dict(record)
+    raise TypeError(f"expected a StepRecord or its to_dict() mapping, got {type(record).__name__}")
+
+
+class RerunLogger:
+    """Logs the loop into a Rerun recording stream (see the module docstring for the entities).
+
+    Build one with :meth:`live` (a viewer, or a gRPC server when headless) or :meth:`to_file`
+    (an ``.rrd``), then :meth:`attach` it to a loop and call :meth:`log_tick` after every
+    ``loop.step()`` (or let :meth:`step` do both). ``kinematics``: a :class:`TcpKinematics`
+    for the 3D entities (``attach`` builds one from the env). ``jpeg_quality``: camera images
+    as JPEG of this quality (None: raw RGB, ~10x larger).
+    """
+
+    def __init__(
+        self,
+        recording: Any,
+        *,
+        kinematics: TcpKinematics | None = None,
+        control_hz: float = 15.0,
+        threshold: float = 0.5,
+        jpeg_quality: int | None = 85,
+        path_every: int = 15,
+    ) -> None:
+        if jpeg_quality is not None and not 1 <= int(jpeg_quality) <= 100:
+            raise ConfigError(f"jpeg_quality must be 1..100 or None, got {jpeg_quality}")
+        if not control_hz > 0:
+            raise ConfigError(f"control_hz must be positive, got {control_hz}")
+        rr = _rr()
+        self.rec = recording
+        self.kinematics = kinematics
+        self.control_hz = float(control_hz)
+        self.threshold = float(threshold)
+        self.jpeg_quality = jpeg_quality
+        self.path_every = max(1, int(path_every))
+        self._loop: Any = None
+        self._last_mode: str | None = None
+        self._last_prompt: str | None = None
+        self._success: dict[str, bool] = {}
+        self._path: list[np.ndarray] = []
+        self._ticks = 0
+        self._warned_no_fk = False
+        self._data: Any = None
+        self._bodies: list[tuple[str, int]] = []
+        self._xpos: np.ndarray | None = None
+        self.path: Path | None = None
+        self.url: str | None = None
+        self.rec.set_log_time_enabled(False)  # the sim clock is the time line
+        self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        for path, names in (
+            ("user/twist", TWIST_NAMES),
+            ("user/qd", JOINT_NAMES),
+            ("command/decided", COMMAND_NAMES),
+            ("command/executed", COMMAND_NAMES),
+        ):
+            self.rec.log(path, rr.SeriesLines(names=names), static=True)
+        self.rec.log("detector/p_it", rr.SeriesLines(names="p_it", colors=(230, 60, 60)),
+                     static=True)  # fmt: skip
+        self.rec.log("detector/threshold",
+                     rr.SeriesLines(names="threshold", colors=(150, 150, 150)),
+                     static=True)  # fmt: skip
+        self.rec.log("mode/code", rr.SeriesLines(names="mode (0 auto, 1 assist, 2 voice, 3 stop)"),
+                     static=True)  # fmt: skip
+
+    # ----------------------------------------------------------------- constructors
+    @classmethod
+    def to_file(cls, path: str | Path, application_id: str = "assistron", **kw: Any):
+        """A logger writing an ``.rrd`` file (open it with ``rerun FILE.rrd``)."""
+        rr = _rr()
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        rec = rr.RecordingStream(application_id)
+        rec.save(path, default_blueprint=default_blueprint())
+        out = cls(rec, **kw)
+        out.path = path
+        return out
+
+    @classmethod
+    def live(
+        cls,
+        application_id: str = "assistron",
+        *,
+        connect: str | None = None,
+        spawn: bool | None = None,
+        serve_port: int = 9876,
+        bind_ip: str = "127.0.0.1",
+        save: str | Path | None = None,
+        **kw: Any,
+    ):
+        """A logger streaming to a viewer.
+
+        ``connect``: a running viewer's or server's URL (``rerun+http://HOST:9876/proxy``).
+        Else ``spawn`` a native viewer (default: when ``DISPLAY``/``WAYLAND_DISPLAY`` is set).
+        Headless: host a gRPC server on ``bind_ip:serve_port`` (``rerun --connect URL`` from
+        a machine with a display; see :attr:`url`). ``save`` also writes an ``.rrd``.
+        """
+        rr = _rr()
+        rec = rr.RecordingStream(application_id)
+        bp = default_blueprint()
+        sinks: list[Any] = []
+        url = connect
+        if connect is not None:
+            sinks.append(rr.GrpcSink(connect))
+        elif spawn or (spawn is None and _can_spawn() and _rerun_executable()):
+            exe = _rerun_executable()
+            if exe is None:
+                raise RuntimeError(
+                    "no `rerun` viewer executable found; install rerun-sdk or pass connect=URL"
+                )
+            rr.spawn(port=serve_port, connect=False, executable_path=exe, recording=rec)
+            url = f"rerun+http://127.0.0.1:{serve_port}/proxy"
+            sinks.append(rr.GrpcSink(url))
+        else:
+            server = rr.GrpcServerSink(bind_ip, serve_port)
+            url = server.uri
+            sinks.append(server)
+            logger.info("no display: serving the recording at %s (rerun --connect %s)", url, url)
+        if save is not None:
+            Path(save).parent.mkdir(parents=True, exist_ok=True)
+            sinks.append(rr.FileSink(str(save)))
+        rec.set_sinks(*sinks, default_blueprint=bp)
+        out = cls(rec, **kw)
+        out.url = url
+        out.path = None if save is None else Path(save)
+        return out
+
+    # ----------------------------------------------------------------- wiring
+    def attach(self, loop: Any, env: Any) -> RerunLogger:
+        """Log every plan of ``loop`` (``loop.on_plan``, with ``loop.explain_plans = True`` so
+        each guided chunk comes with the VLA's own); take the control rate and ``tau_it`` from
+        its config and the robot model from ``env`` for the 3D entities."""
+        self._loop = loop
+        cfg = getattr(loop, "config", None)
+        if cfg is not None:
+            self.control_hz = float(cfg.control_hz)
+            self.threshold = float(cfg.arbitration.tau_it)
+        base = getattr(env, "unwrapped", env)
+        if self.kinematics is None:
+            self.kinematics = TcpKinematics(base.model, np.asarray(base.data.qpos))
+        self._scene(base.model, base.data)
+        loop.explain_plans = True
+
+        def on_plan(event: Any) -> None:
+            q_now = np.asarray(loop.obs["joint_position"], dtype=np.float64)
+            self.log_plan(event, q_now)
+
+        loop.on_plan = on_plan
+        return self
+
+    def _scene(self, model: Any, data: Any) -> None:
+        """The table (static) and which bodies to draw each tick from the live ``data``."""
+        rr = _rr()
+        self._data = data
+        names = {model.body(i).name: i for i in range(model.nbody)}
+        self._bodies = [(n, names[n]) for n in SCENE_BODIES if n in names]
+        try:
+            g = model.geom("table")
+        except KeyError:
+            return
+        self.rec.log("world/table", rr.Boxes3D(centers=[g.pos], half_sizes=[g.size],
+                                               colors=(120, 110, 95, 90)), static=True)  # fmt: skip
+
+    def step(self, loop: Any | None = None, user_twist: np.ndarray | None = None) -> Any:
+        """``loop.step()`` and :meth:`log_tick` of its record and observation; returns it."""
+        loop = loop or self._loop
+        if loop is None:
+            raise RuntimeError("attach(loop, env) first, or pass the loop")
+        obs = loop.obs
+        if self._data is not None:  # the objects as the cameras saw them, before the step
+            self._xpos = np.asarray([self._data.xpos[i] for _, i in self._bodies])
+        record = loop.step()
+        self.log_tick(record, obs, user_twist)
+        return record
+
+    # ----------------------------------------------------------------- logging
+    def _set_time(self, t: float) -> int:
+        tick = round(float(t) * self.control_hz)
+        self.rec.set_time(SIM_TIME, duration=float(t))
+        self.rec.set_time(TICK, sequence=tick)
+        return tick
+
+    def _image(self, img: np.ndarray):
+        rr = _rr()
+        img = np.ascontiguousarray(np.asarray(img, dtype=np.uint8))
+        if self.jpeg_quality is None:
+            return rr.Image(img)
+        from PIL import Image
+
+        buf = io.BytesIO()
+        Image.fromarray(img).save(buf, format="JPEG", quality=int(self.jpeg_quality))
+        return rr.EncodedImage(contents=buf.getvalue(), media_type="image/jpeg")
+
+    def log_tick(
+        self,
+        record: Any,
+        observation: Mapping[str, Any] | None = None,
+        user_twist: np.ndarray | Sequence[float] | None = None,
+    ) -> None:
+        """Log one control tick: ``record`` (a :class:`~assistron.loop.StepRecord` or its
+        ``to_dict()``), the ``observation`` the loop acted on (cameras, joint positions) and
+        the user's raw twist if known."""
+        rr = _rr()
+        r = _record_dict(record)
+        self._set_time(r["t"])
+        obs = observation or {}
+        for key, entity in CAMERAS.items():
+            if obs.get(key) is not None:
+                self.rec.log(entity, self._image(obs[key]))
+        if r.get("p_it") is not None:
+            self.rec.log("detector/p_it", rr.Scalars(float(r["p_it"])))
+        self.rec.log("detector/threshold", rr.Scalars(self.threshold))
+        mode = str(r["mode"])
+        self.rec.log("mode/code", rr.Scalars(float(MODE_CODES.get(mode, -1))))
+        if mode != self._last_mode:
+            self.rec.log("mode/state", rr.StateChange(state=mode.upper()))
+            self.rec.log("events", rr.TextLog(f"mode {mode.upper()}: {r.get('reason', '')}",
+                                              level="INFO"))  # fmt: skip
+            self._last_mode = mode
+        prompt = str(r.get("prompt", ""))
+        if prompt != self._last_prompt:
+            self.rec.log("prompt", rr.TextDocument(prompt))
+            self._last_prompt = prompt
+        if user_twist is not None:
+            self.rec.log("user/twist", rr.Scalars(np.asarray(user_twist, dtype=np.float64)))
+        if r.get("user_qd") is not None:
+            self.rec.log("user/qd", rr.Scalars(np.asarray(r["user_qd"], dtype=np.float64)))
+        self.rec.log("command/decided", rr.Scalars(np.asarray(r["action"], dtype=np.float64)))
+        self.rec.log("command/executed",
+                     rr.Scalars(np.asarray(r["executed"], dtype=np.float64)))  # fmt: skip
+        for msg in r.get("violations") or ():
+            self.rec.log("events", rr.TextLog(f"safety: {msg}", level="WARN"))
+        for msg in r.get("events") or ():
+            self.rec.log("events", rr.TextLog(str(msg), level="INFO"))
+        for name, ok in (r.get("success") or {}).items():
+            if ok and not self._success.get(name):
+                self.rec.log("events", rr.TextLog(f"sub-task done: {name}", level="INFO"))
+            self._success[name] = bool(ok)
+        q = obs.get("joint_position")
+        if q is not None and self.kinematics is not None:
+            tcp = self.kinematics.tcp(np.asarray(q, dtype=np.float64))
+            self.rec.log("world/tcp", rr.Points3D([tcp], radii=rr.Radius.ui_points(6.0),
+                                                 colors=(240, 240, 240)))  # fmt: skip
+            self._path.append(tcp)
+            if len(self._path) % self.path_every == 1 or self.path_every == 1:
+                self._log_path()
+        if self._data is not None and self._bodies:
+            xpos = (
+                self._xpos
+                if self._xpos is not None
+                else np.asarray([self._data.xpos[i] for _, i in self._bodies])
+            )
+            self._xpos = None
+            self.rec.log("world/objects", rr.Points3D(xpos, labels=[n for n, _ in self._bodies],
+                                                      radii=rr.Radius.ui_points(4.0),
+                                                      show_labels=False))  # fmt: skip
+        self._ticks += 1
+
+    def _log_path(self) -> None:
+        if len(self._path) < 2:
+            return
+        rr = _rr()
+        pts = np.asarray(self._path)
+        if len(pts) > MAX_PATH_POINTS:
+            pts = pts[np.linspace(0, len(pts) - 1, MAX_PATH_POINTS).round().astype(int)]
+        self.rec.log("world/tcp_path", rr.LineStrips3D([pts], radii=rr.Radius.ui_points(1.5),
+                                                       colors=(200, 200, 200)))  # fmt: skip
+
+    def log_plan(self, event: Any, q_now: np.ndarray) -> None:
+        """Log a planned chunk (a :class:`~assistron.loop.PlanEvent`) as TCP trajectories from
+        the joint positions ``q_now`` (7,) it was planned at."""
+        rr = _rr()
+        if self.kinematics is None:
+            if not self._warned_no_fk:
+                logger.warning("RerunLogger: no robot model (attach(loop, env) or pass "
+                               "kinematics=TcpKinematics(model)); plans are not drawn")  # fmt: skip
+                self._warned_no_fk = True
+            return
+        self._set_time(event.t)
+        dt = 1.0 / self.control_hz
+        chunk = np.asarray(event.chunk, dtype=np.float64)
+        horizon = len(chunk)
+        paths: dict[str, np.ndarray | None] = dict.fromkeys(PLAN_COLORS)
+        if event.guidance is None:
+            paths["world/plan/vla"] = self.kinematics.rollout(q_now, chunk, dt)
+        else:
+            paths["world/plan/guided"] = self.kinematics.rollout(q_now, chunk, dt)
+            if event.unguided is not None:
+                unguided = np.asarray(event.unguided, dtype=np.float64)
+                paths["world/plan/vla"] = self.kinematics.rollout(q_now, unguided, dt)
+            qd = np.asarray(event.guidance.qd, dtype=np.float64)
+            qd = np.broadcast_to(qd, (horizon, 7)) if qd.ndim == 1 else qd[:horizon]
+            paths["world/plan/user"] = self.kinematics.rollout(q_now, qd, dt)
+        for entity, pts in paths.items():
+            if pts is None:
+                self.rec.log(entity, rr.Clear(recursive=False))
+            else:
+                self.rec.log(entity, rr.LineStrips3D([pts], radii=rr.Radius.ui_points(3.0),
+                                                     colors=PLAN_COLORS[entity]))  # fmt: skip
+
+    def close(self) -> None:
+        """Log the final TCP path and flush (an ``.rrd`` is complete after this)."""
+        if self._path:
+            self._log_path()
+        self.rec.flush()
+        self.rec.disconnect()
+
+    def __enter__(self) -> RerunLogger:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# ------------------------------------------------------------------------------ replay
+
+
+def read_step_log(path: str | Path) -> list[dict[str, Any]]:
+    """The rows of an ``assistron run`` JSON-lines log (one ``StepRecord.to_dict()`` a line).
+
+    Raises :class:`~assistron.errors.DataError` (a ValueError) naming the line when one is
+    not a step record (a run killed mid-write
+    leaves at most a partial last line, which is skipped with a warning)."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingFileError(f"{path} not found (an `assistron run` step log, *.jsonl)")
+    lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+    rows = []
+    for n, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError as exc:
+            if n == len(lines):
+                logger.warning("%s:%d: partial last line skipped (a killed run)", path, n)
+                break
+            raise DataError(
+                f"{path}:{n}: not JSON ({exc}); is this an `assistron run` log?"
+            ) from exc
+        missing = {"t", "mode", "action", "executed"} - set(row) if isinstance(row, dict) else {"*"}
+        if missing:
+            raise DataError(f"{path}:{n}: not a step record (missing {sorted(missing)})")
+        rows.append(row)
+    if not rows:
+        raise DataError(f"{path} holds no step records; is this an `assistron run` log?")
+    return rows
+
+
+def _pick_episode(reader: Any, rows: list[dict], seed: int | None) -> int | None:
+    """The newest dataset episode with as many frames as the log has rows (and its seed)."""
+    fits = [e for e in reader.episodes if e.length == len(rows)]
+    if seed is not None:
+        fits = [e for e in fits if e.extras.get("seed", seed) == seed] or fits
+    return fits[-1].index if fits else None
+
+
+def replay_episode(
+    path: str | Path,
+    out_rrd: str | Path,
+    *,
+    dataset: str | Path | None = None,
+    episode: int | None = None,
+    jpeg_quality: int | None = 85,
+) -> Path:
+    """Turn a recorded ``assistron run`` episode into an ``.rrd``; returns its path.
+
+    ``path``: the JSON-lines step log. ``dataset``: the LeRobotDataset written beside it
+    (default ``<log dir>/dataset`` when it exists) for the camera images and the joint
+    positions (TCP path); ``episode``: which of its episodes (default: the newest one with as
+    many frames as the log has rows, preferring the seed in the log's name). Without a dataset
+    the recording has the scalars, modes, prompts and events only. Planned chunks are not in
+    the log, so the replay has no ``world/plan/*``.
+    """
+    path = Path(path)
+    rows = read_step_log(path)
+    m = re.search(r"seed(\d+)", path.stem)
+    seed = int(m.group(1)) if m else None
+    root = Path(dataset) if dataset is not None else path.parent / "dataset"
+    frames = None
+    kinematics = None
+    fps = None
+    if (root / "meta" / "info.json").exists():
+        from assistron.sim import recording as R
+
+        reader = R.EpisodeReader(root)
+        index = episode if episode is not None else _pick_episode(reader, rows, seed)
+        if index is None:
+            logger.warning("%s has no episode of %d frames: replaying without images",
+                           root, len(rows))  # fmt: skip
+        else:
+            ep = reader.episodes[index]
+            if ep.length != len(rows):
+                raise DataError(f"episode {index} of {root} has {ep.length} frames, the log "
+                                 f"{len(rows)} rows; pass the matching --episode")  # fmt: skip
+            keys = [k for k in (R.EXTERIOR_KEY, R.WRIST_KEY, "observation.state")
+                    if k in reader.features]  # fmt: skip
+            frames = reader.iter_frames(keys=keys, episodes=[index])
+            kinematics = TcpKinematics.for_scene() if "observation.state" in keys else None
+            fps = reader.fps
+    elif dataset is not None:
+        raise MissingFileError(f"no recording at {root} (meta/info.json missing)")
+    if fps is None:
+        ts = [float(r["t"]) for r in rows[:2]]
+        fps = 1.0 / (ts[1] - ts[0]) if len(ts) == 2 and ts[1] > ts[0] else 15.0
+    log = RerunLogger.to_file(out_rrd, kinematics=kinematics, control_hz=fps,
+                              jpeg_quality=jpeg_quality)  # fmt: skip
+    try:
+        for row in rows:
+            obs: dict[str, Any] = {}
+            if frames is not None:
+                f = next(frames)
+                from assistron.sim import recording as R
+
+                obs = {"exterior_image": f.get(R.EXTERIOR_KEY), "wrist_image": f.get(R.WRIST_KEY)}
+                if "observation.state" in f:
+                    obs["joint_position"] = np.asarray(f["observation.state"])[:7]
+            log.log_tick(row, obs)
+    finally:
+        log.close()
+    return Path(out_rrd)
