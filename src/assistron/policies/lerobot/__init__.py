@@ -16,6 +16,8 @@ import logging
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from assistron.errors import ConfigError, MissingFileError
 from assistron.policies.lerobot.policy import LeRobotFlowPolicy, ObservationMap
 from assistron.policies.lerobot.seam import PosteriorDenoiser, capture_velocity, lerobot_seam
@@ -79,8 +81,6 @@ def load_lerobot_policy(
             f"flow-matching policies {', '.join(SEAM_POLICIES)} (their denoising loop has the "
             "RTC hook): pass one of those"
         )
-    import torch
-
     cfg.device = device or ("cuda" if torch.cuda.is_available() else "cpu")
     policy, pre, post = _load(source, cfg)
     logger.info("loaded LeRobot %s from %s on %s", cfg.type, source, cfg.device)

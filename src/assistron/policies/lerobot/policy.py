@@ -109,6 +109,7 @@ class LeRobotFlowPolicy(FlowChunkPolicy):
         self.features = features or ObservationMap()
         cfg = policy.config
         self._check_config(cfg)
+        self.state_dim = int(cfg.input_features[self.features.state_key].shape[0])
         self.output_dim = int(cfg.output_features[ACTION_KEY].shape[0])
         self.device = next(policy.parameters()).device
         self.layout = ActionLayout(
@@ -141,10 +142,11 @@ class LeRobotFlowPolicy(FlowChunkPolicy):
                 f"cameras {unknown} are not image features of this checkpoint "
                 f"({sorted(images)}); map them with ObservationMap(cameras=...)"
             )
-        state = cfg.input_features.get(self.features.state_key)
-        if state is None:
-            raise ConfigError(f"the checkpoint has no state feature {self.features.state_key!r}")
-        self.state_dim = int(state.shape[0])
+        if self.features.state_key not in cfg.input_features:
+            raise ConfigError(
+                f"the checkpoint has no state feature {self.features.state_key!r}; set "
+                "ObservationMap(state_key=...)"
+            )
         out_dim = cfg.output_features[ACTION_KEY].shape[0]
         if max(self.features.action_indices) >= out_dim:
             raise ConfigError(
