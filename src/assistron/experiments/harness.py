@@ -134,39 +134,85 @@ def run_episode(spec: EpisodeSpec, models: Models, keep_chunks: bool = False) ->
         system.close()
 
 
+TIMELINE_KEYS = ("t", "mode", "prompt", "p_it", "subtask", "goal_dist", "i_user", "i_ia",
+                 "cos_user", "touch")  # fmt: skip
+MAX_TIMELINE = 20000
+
+
+class Trace:
+    """Per-tick facts an episode keeps for analysis (``experiments.attribution``): the mode,
+    prompt and ``p_it``; the sub-task the user works on and the hand's distance to its reach
+    point; who asked for control; the cosine between the user's commanded hand velocity and
+    the executed one (when the user commands); whether the fingers touch the sub-task's object.
+    """
+
+    def __init__(self, env: Any) -> None:
+        from assistron.kinematics import joint_dofs
+        from assistron.sim import scene as S
+
+        self.env, self.site = env, env.model.site(S.TCP_SITE).id
+        self.dofs = joint_dofs(env.model, S.ARM_JOINTS)
+        self.last_tcp = env.data.site_xpos[self.site].copy()
+        self.path = 0.0
+        self.modes: dict[str, int] = {}
+        self.joystick = self.voice = 0
+        self.timeline: dict[str, list] = {k: [] for k in TIMELINE_KEYS}
+
+    def add(self, rec: Any, subtask: str | None, info: dict[str, Any]) -> None:
+        tcp = self.env.data.site_xpos[self.site]
+        self.path += float(np.linalg.norm(tcp - self.last_tcp))
+        self.last_tcp = tcp.copy()
+        mode = rec.mode.value
+        self.modes[mode] = self.modes.get(mode, 0) + 1
+        if rec.mode is Mode.VOICE:
+            self.voice += 1
+        elif rec.i_user:
+            self.joystick += 1
+        if len(self.timeline["t"]) < MAX_TIMELINE:
+            self._row(rec, mode, subtask, tcp, info)
+
+    def _row(self, rec: Any, mode: str, subtask: str | None, tcp: np.ndarray, info) -> None:
+        from assistron.kinematics import site_jacobian
+        from assistron.sim.subtasks import get_subtask
+
+        m, d, tl = self.env.model, self.env.data, self.timeline
+        dist, touch, cos = None, False, None
+        if subtask is not None:
+            spec = get_subtask(subtask)
+            dist = round(float(np.linalg.norm(tcp - spec.reach_point(m, d))), 4)
+            touch = any(spec.object in c for c in info.get("finger_contacts", ()))
+        if rec.user_qd is not None:
+            jac = site_jacobian(m, d, self.site, self.dofs)[:3]
+            want, got = jac @ np.asarray(rec.user_qd), jac @ np.asarray(rec.executed[:7])
+            norm = float(np.linalg.norm(want) * np.linalg.norm(got))
+            cos = round(float(want @ got) / norm, 3) if norm > 1e-12 else 0.0
+        for key, value in (("t", round(rec.t, 3)), ("mode", mode), ("prompt", rec.prompt),
+                           ("p_it", None if rec.p_it is None else round(rec.p_it, 3)),
+                           ("subtask", subtask), ("goal_dist", dist), ("i_user", rec.i_user),
+                           ("i_ia", rec.i_ia), ("cos_user", cos), ("touch", touch)):  # fmt: skip
+            tl[key].append(value)
+
+
 def _run_loop(spec: EpisodeSpec, env: Any, user: Any, loop: Any) -> EpisodeResult:
     loop.reset(seed=spec.seed)
-    site = env.model.site("tcp").id
-    last_tcp = env.data.site_xpos[site].copy()
-    path = 0.0
+    trace = Trace(env)
     max_steps = round(spec.time_limit_s * loop.config.control_hz)
     targets = spec.subtasks or tuple(loop.info.get("success", {}).keys())
-    joystick = voice = 0
-    modes: dict[str, int] = {}
-    timeline: dict[str, list] = {"t": [], "mode": [], "prompt": [], "p_it": []}
     completion = None
     for _ in range(max_steps):
+        working_on = user.subtask
         rec = loop.step()
-        tcp = env.data.site_xpos[site]
-        path += float(np.linalg.norm(tcp - last_tcp))
-        last_tcp = tcp.copy()
-        mode = rec.mode.value
-        modes[mode] = modes.get(mode, 0) + 1
-        if rec.mode is Mode.VOICE:
-            voice += 1
-        elif rec.i_user:
-            joystick += 1
-        if len(timeline["t"]) < 20000:
-            timeline["t"].append(round(rec.t, 3))
-            timeline["mode"].append(mode)
-            timeline["prompt"].append(rec.prompt)
-            timeline["p_it"].append(None if rec.p_it is None else round(rec.p_it, 3))
+        trace.add(rec, working_on, loop.info)
         success = loop.info.get("success", {})
         if targets and all(success.get(k, False) for k in targets):
             completion = rec.t + loop.dt
             break
         if loop.done or user.subtask is None:
             break
+    return _result(spec, loop, trace, targets, completion, max_steps)
+
+
+def _result(spec, loop, trace: Trace, targets, completion, max_steps) -> EpisodeResult:
     steps = max(1, len(loop.records))
     success = {k: bool(v) for k, v in loop.info.get("success", {}).items()}
     scored = {k: success.get(k, False) for k in targets} if targets else success
@@ -183,13 +229,13 @@ def _run_loop(spec: EpisodeSpec, env: Any, user: Any, loop: Any) -> EpisodeResul
         completed=completed,
         completion_time=float(completion) if completed else float(spec.time_limit_s),
         timed_out=not completed and steps >= max_steps,
-        joystick_share=joystick / steps,
-        voice_share=voice / steps,
-        mode_share={k: v / steps for k, v in sorted(modes.items())},
-        trajectory_length=path,
+        joystick_share=trace.joystick / steps,
+        voice_share=trace.voice / steps,
+        mode_share={k: v / steps for k, v in sorted(trace.modes.items())},
+        trajectory_length=trace.path,
         termination_reason=loop.info.get("termination_reason"),
         events=list(loop.events[:50]),
-        timeline=timeline,
+        timeline=trace.timeline,
         chunks=[c.tolist() for c in loop.chunks] if loop.keep_chunks else [],
     )
 
