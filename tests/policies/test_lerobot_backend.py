@@ -255,6 +255,10 @@ def test_pi05_chunks_run_through_the_loops_auto_and_assist_ticks(pi05):
     assert [r.replanned for r in auto] == [i % 10 == 0 for i in range(12)]
     assert sum(r.replanned for r in assist) == 3  # guided re-plan every 2 ticks
     assert all(np.all(np.isfinite(r.executed)) for r in recs)
+    chunks = [e.chunk for e in plans if e.mode is Mode.AUTO]
+    assert len(chunks) == 2  # AUTO commands the planned chunk's steps, one per tick, in order
+    steps = np.concatenate([chunks[0][:10, :7], chunks[1][:2, :7]])
+    assert np.array_equal(np.array([r.action[:7] for r in auto]), steps)
     guided = [e for e in plans if e.guidance is not None]
     assert len(guided) == 3 and all(e.chunk.shape == (50, 8) for e in guided)
     for e in guided:  # the guided chunk follows the user's IK command; lerobot's does not
