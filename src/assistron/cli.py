@@ -51,7 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 2
-    logging.basicConfig(level=logging.INFO, format="assistron: %(message)s", stream=sys.stderr)
+    logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s", stream=sys.stderr)
+    logging.getLogger("assistron").setLevel(logging.INFO)  # our messages; others only warn
     try:
         return int(args.func(args) or 0)
     except UserError as exc:  # a mistake the user can fix: the message names the fix
