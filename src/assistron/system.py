@@ -174,6 +174,22 @@ def build_env(config: SystemConfig) -> Any:
     )  # fmt: skip
 
 
+def cell_safety(loop: LoopConfig) -> LoopConfig:
+    """``loop`` with the simulated cell's workspace box (``sim.scene.WORKSPACE_*``) unless the
+    caller set a box of their own."""
+    from dataclasses import replace
+
+    from assistron.safety import SafetyConfig
+    from assistron.sim import scene as S
+
+    safety, default = loop.safety, SafetyConfig()
+    own = (safety.workspace_lower, safety.workspace_upper)
+    if own != (default.workspace_lower, default.workspace_upper):
+        return loop
+    box = replace(safety, workspace_lower=S.WORKSPACE_LOWER, workspace_upper=S.WORKSPACE_UPPER)
+    return replace(loop, safety=box)
+
+
 def build_system(config: SystemConfig, user: Callable[[Any], UserInterface]) -> System:
     """Assemble policy, detector, env, IK, safety and loop; ``user(env)`` makes the user (a
     :class:`~assistron.teleop.person.PersonInput` or a simulated user)."""
@@ -185,8 +201,8 @@ def build_system(config: SystemConfig, user: Callable[[Any], UserInterface]) -> 
         person = user(env)
         tcp_fn = tcp_position_fn(env) if config.workspace_fk else None
         loop = SharedAutonomyLoop(
-            env, policy, detector, person, ik, config=config.loop, prompt=config.prompt,
-            tcp_fn=tcp_fn,
+            env, policy, detector, person, ik, config=cell_safety(config.loop),
+            prompt=config.prompt, tcp_fn=tcp_fn,
         )  # fmt: skip
     except PolicyUnavailableError as exc:  # a remote policy that is not up yet: say what to do
         env.close()

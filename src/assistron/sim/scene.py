@@ -31,6 +31,11 @@ FOOTPRINT: dict[str, float] = {
     "distractor0": 0.04, "distractor1": 0.04, "distractor2": 0.04,
     "cabinet": 0.21, "box": 0.13, "red_cup": 0.06, "blue_cup": 0.06,
 }  # fmt: skip
+#: The TCP workspace box of the simulated cell (robot base frame, metres): over the table top
+#: (x -0.14..1.10, y -0.75..0.75, top at z = 0), away from the robot's own base. The safety
+#: filter of every system built on this scene uses it (assistron.system.build_system).
+WORKSPACE_LOWER: tuple[float, float, float] = (0.05, -0.75, 0.01)
+WORKSPACE_UPPER: tuple[float, float, float] = (1.05, 0.75, 0.9)
 #: Fixed (welded) receptacles whose pose can still be randomized through ``model.body_pos``.
 FIXTURE_NAMES: tuple[str, ...] = ("cabinet", "box", "red_cup", "blue_cup")
 #: Arm joint names (7) in actuator order.
