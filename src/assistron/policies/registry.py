@@ -6,6 +6,8 @@ A spec says which backend and what to load::
     embedded:PATH | PATH.pt   an embedded-policy checkpoint
     lerobot:PATH_OR_HUB_ID    a LeRobot flow-matching policy (pi0.5, pi0, SmolVLA, ...) with
                               posterior guidance inside its denoising loop
+    state[:PATH]              the privileged-state flow-matching prior (object poses +
+                              proprioception; an upper bound on the prior, not a VLA)
     ws://HOST:PORT            a remote `assistron serve` (or any openpi-protocol) server
 
 Backends register a loader with :func:`register_backend` (like LeRobot's ``register_subclass``
@@ -31,6 +33,7 @@ _LOADERS: dict[str, Loader] = {}
 _BUILTIN: dict[str, str] = {
     "embedded": "assistron.policies.embedded.policy",
     "lerobot": "assistron.policies.lerobot",
+    "state": "assistron.policies.state",
     "remote": "assistron.serving.client",
 }
 
