@@ -196,6 +196,7 @@ def test_data_parquet_schema_matches_upstream(tmp_path: Path) -> None:
     assert row[f"videos/{WRIST_KEY}/to_timestamp"] == pytest.approx(episode_length(0) / 15)
     assert len(row["stats/action/q99"]) == 8
     import pandas as pd  # installed with statsmodels (pinned)
+
     tasks = pd.read_parquet(root / "meta/tasks.parquet")  # upstream reads it this way
     assert list(tasks.index) == ["open the drawer 0"]
     assert int(tasks.loc["open the drawer 0", "task_index"]) == 0

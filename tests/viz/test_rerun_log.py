@@ -131,6 +131,7 @@ def test_every_tick_is_on_both_sim_timelines(recorded) -> None:
         times = [r["sim_time"].total_seconds() for r in rows[entity]]
         np.testing.assert_allclose(times, [rec.t for rec in records], atol=1e-9)
     assert "world/table" in static and "user/qd" in static  # series names, scene
+    assert len(rr.chunk.RrdReader(path).blueprints()) == 1  # the default layout travels along
     # the cameras: JPEG of the observation the loop acted on, 224 x 224 RGB
     for t in (0, TICKS // 2, TICKS - 1):
         for key, entity in (("exterior_image", "camera/exterior"), ("wrist_image", "camera/wrist")):

@@ -74,8 +74,9 @@ PLAN_COLORS = {
 }
 MAX_PATH_POINTS = 500
 #: bodies drawn as labelled points under ``world/objects`` (when attached to a live env)
-SCENE_BODIES = ("cabinet", "drawer", "box", "red_cup", "blue_cup", "grape", "avocado",
-                "marker", "toothpaste")  # fmt: skip
+SCENE_BODIES = {"drawer": (190, 130, 80), "box": (210, 170, 110), "red_cup": (220, 40, 40),
+                "blue_cup": (40, 80, 220), "grape": (120, 40, 140), "avocado": (60, 140, 40),
+                "marker": (30, 30, 30), "toothpaste": (230, 230, 230)}  # fmt: skip
 
 
 def _rr():
@@ -96,7 +97,16 @@ def default_blueprint():
                 rrb.Spatial2DView(origin="camera/wrist", name="wrist"),
             ),
             rrb.Vertical(
-                rrb.Spatial3DView(origin="world", name="hand trajectories"),
+                rrb.Spatial3DView(
+                    origin="world",
+                    name="hand trajectories",
+                    # behind and left of the robot base (the origin), looking over the table
+                    eye_controls=rrb.EyeControls3D(
+                        position=[0.05, -0.42, 0.62],
+                        look_target=[0.48, 0.0, 0.28],
+                        eye_up=[0.0, 0.0, 1.0],
+                    ),
+                ),
                 rrb.TextDocumentView(origin="prompt", name="prompt"),
                 rrb.TextLogView(origin="events", name="events"),
                 row_shares=[3, 1, 2],
@@ -231,12 +241,25 @@ class RerunLogger:
 
     # ----------------------------------------------------------------- constructors
     @classmethod
-    def to_file(cls, path: str | Path, application_id: str = "assistron", **kw: Any):
-        """A logger writing an ``.rrd`` file (open it with ``rerun FILE.rrd``)."""
+    def to_file(
+        cls,
+        path: str | Path,
+        application_id: str = "assistron",
+        *,
+        flush_seconds: float = 2.0,
+        **kw: Any,
+    ):
+        """A logger writing an ``.rrd`` file (open it with ``rerun FILE.rrd``).
+
+        ``flush_seconds``: how long rows are batched into chunks before they are written
+        (Rerun's default, 0.2 s, is for live viewers; a chunk has ~0.5 kB of overhead per
+        entity, so 2 s makes the non-image part of the file ~3x smaller). A killed process
+        loses at most that much of the recording."""
         rr = _rr()
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        rec = rr.RecordingStream(application_id)
+        batching = rr.ChunkBatcherConfig(flush_tick=float(flush_seconds), flush_num_bytes=8 << 20)
+        rec = rr.RecordingStream(application_id, batcher_config=batching)
         rec.save(path, default_blueprint=default_blueprint())
         out = cls(rec, **kw)
         out.path = path
@@ -417,9 +440,10 @@ class RerunLogger:
                 else np.asarray([self._data.xpos[i] for _, i in self._bodies])
             )
             self._xpos = None
-            self.rec.log("world/objects", rr.Points3D(xpos, labels=[n for n, _ in self._bodies],
-                                                      radii=rr.Radius.ui_points(4.0),
-                                                      show_labels=False))  # fmt: skip
+            self.rec.log("world/objects", rr.Points3D(
+                xpos, labels=[n for n, _ in self._bodies], radii=rr.Radius.ui_points(5.0),
+                colors=[SCENE_BODIES[n] for n, _ in self._bodies], show_labels=True,
+            ))  # fmt: skip
         self._ticks += 1
 
     def _log_path(self) -> None:
