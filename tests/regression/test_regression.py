@@ -1,8 +1,12 @@
 """Behaviour fixture: fixed seeds through Direct, VLA, Assistron and the assist-only blendings.
 
 ``fixture_v1.json`` was recorded with the code before the architecture refactor
-(``record_v1.py``, same user, seed and shipped models); the refactored system must reproduce
-every executed action within 1e-9, every mode and p_it, and the final success and state.
+(``record_v1.py``); the refactored system reproduced it within 1e-9. ``fixture_v2.json``
+(``record.py``) was re-recorded for one deliberate change: the simulated user's descent
+adjustment acts on the twist it already has instead of a Jacobian round trip (Direct differs
+from tick 225 by at most 1.9e-4 rad/s, Assistron from tick 100 by at most 4.6e-3 rad/s; modes
+and success unchanged). The system must reproduce every executed action within 1e-9, every
+mode and p_it, and the final success and state.
 """
 
 import json
@@ -11,36 +15,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
-from assistron.experiments.harness import EpisodeSpec, build_episode
-from assistron.system import Models
-from assistron.users.profiles import population
+from regression.replay import replay
 
-FIXTURE = json.loads((Path(__file__).parent / "fixture_v1.json").read_text())
+FIXTURE = json.loads((Path(__file__).parent / "fixture_v2.json").read_text())
 CASES = {f"{c['method']}-{c['blending']}": c for c in FIXTURE["cases"]}
-
-
-def replay(case: dict) -> tuple[list[dict], dict, list[float]]:
-    torch.set_num_threads(1)
-    user = population(17, seed=FIXTURE["seed"])[0]
-    assert user.name == FIXTURE["user"]
-    spec = EpisodeSpec(case["method"], user, FIXTURE["seed"], tuple(case["subtasks"]),
-                       case["blending"], 420.0, case["prompt"])  # fmt: skip
-    system = build_episode(spec, Models())
-    try:
-        loop = system.loop
-        loop.reset(seed=spec.seed)
-        rows = []
-        for _ in range(case["ticks"]):
-            rec = loop.step()
-            rows.append({"executed": rec.executed, "mode": rec.mode.value, "p_it": rec.p_it,
-                         "replanned": rec.replanned})  # fmt: skip
-            if loop.done:
-                break
-        return rows, dict(loop.info.get("success", {})), system.env.data.qpos.tolist()
-    finally:
-        system.close()
 
 
 @pytest.mark.parametrize("name", sorted(CASES))

@@ -9,12 +9,12 @@ returns the TCP twist the plan commands (``J(q) dq``), the gripper it wants and 
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from assistron.kinematics import dls, rotation_error, site_jacobian
+from assistron.kinematics import rotation_error, site_jacobian
 from assistron.sim import expert as E
 from assistron.sim.subtasks import get_subtask
 
@@ -38,8 +38,8 @@ class Intent:
     phase: str
 
 
-def descend_like_a_person(expert: Any, step: Any, tcp: np.ndarray, goal: np.ndarray) -> Any:
-    """Adjust one descent step as a person at a gamepad would.
+def descend_like_a_person(twist: np.ndarray, tcp: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """Adjust one descent twist as a person at a gamepad would.
 
     Within ``DESCEND_CLEARANCE_M`` above the grasp point, a sideways error above
     ``DESCEND_ALIGN_M`` stops the downward motion (and, lower than half the clearance, lifts
@@ -50,18 +50,17 @@ def descend_like_a_person(expert: Any, step: Any, tcp: np.ndarray, goal: np.ndar
     side = float(np.linalg.norm(tcp[:2] - goal[:2]))
     height = float(tcp[2] - goal[2])
     if side <= DESCEND_ALIGN_M or height >= DESCEND_CLEARANCE_M:
-        return step
-    jac = expert.ik.jacobian()
-    twist = jac @ np.asarray(step.action[:7], float)
+        return twist
+    out = np.array(twist, dtype=float)
     lift = 0.03 if height < DESCEND_CLEARANCE_M / 2 else 0.0
-    twist[2] = max(twist[2], lift)
-    dq = dls(jac, twist, 1e-4)  # back to joint space (damped least squares)
-    action = np.concatenate([dq, np.asarray(step.action[7:], float)]).astype(np.float32)
-    return replace(step, action=action)
+    out[2] = max(out[2], lift)
+    return out
 
 
 class CartesianExpert(E.Expert):
     """The scripted expert, thinking in TCP poses only (as a person on a gamepad does).
+
+    ``descent_goal``: the grasp point while a descent step is being yielded, else None.
 
     The expert's joint-space moves (used for the upright insertions) become Cartesian moves to
     the same TCP pose: a gamepad user cannot pick one of the arm's redundant configurations,
@@ -73,15 +72,16 @@ class CartesianExpert(E.Expert):
         an approach is done once the TCP is above the target (within 4 cm sideways),
         lower than the way-point and roughly oriented. In a descent a person lines up
         above the grasp point before going the last centimetres down, and backs up when
-        the fingers sit on something (see :func:`descend_like_a_person`)."""
+        the fingers sit on something (``descent_goal`` tells :class:`ExpertIntent` to apply
+        :func:`descend_like_a_person` to the step's twist)."""
         if phase == "descend":  # "close enough to grasp" for a person, not 4 mm
             tol = max(tol or 0.0, HUMAN_GRASP_TOL)
         inner = super().move(subtask, phase, target, rot, speed, tol, timeout)
         if phase == "descend":
             for step in inner:
-                goal = np.asarray(target() if callable(target) else target, float)
-                p, _ = self.ik.tcp()
-                yield descend_like_a_person(self, step, p, goal)
+                self.descent_goal = np.asarray(target() if callable(target) else target, float)
+                yield step
+            self.descent_goal = None
             return
         if phase != "approach":
             yield from inner
@@ -127,6 +127,7 @@ class ExpertIntent:
         self.lost = False
         self.subtask: str | None = None
         self._gen: Iterator[Any] | None = None
+        self._expert: CartesianExpert | None = None
 
     def start(self, subtask: str | None, reset_retries: bool = True) -> None:
         """Plan ``subtask`` from the current state (None: nothing left to do)."""
@@ -135,8 +136,9 @@ class ExpertIntent:
         self.subtask = subtask
         self._gen = None
         if subtask is not None:
-            routine = get_subtask(subtask).routine
-            self._gen = routine(CartesianExpert(self.env, self.config), subtask)
+            self._expert = CartesianExpert(self.env, self.config)
+            self._expert.descent_goal = None
+            self._gen = get_subtask(subtask).routine(self._expert, subtask)
 
     def next(self, last_gripper: float) -> Intent:
         """This tick's intent; ``last_gripper`` is kept when there is nothing to do."""
@@ -154,6 +156,9 @@ class ExpertIntent:
                 self._gen = None
                 break
             jac = site_jacobian(self.env.model, self.env.data, self.site, self.dofs)
-            return Intent(jac @ np.asarray(step.action[:7], float), float(step.action[7]),
-                          step.phase)  # fmt: skip
+            twist = jac @ np.asarray(step.action[:7], float)
+            goal = self._expert.descent_goal
+            if goal is not None:
+                twist = descend_like_a_person(twist, self.env.data.site_xpos[self.site], goal)
+            return Intent(twist, float(step.action[7]), step.phase)
         return Intent(np.zeros(6), last_gripper, "done")
