@@ -186,3 +186,18 @@ def blind_env_users():
     env = SceneRecoveryEnv(EnvConfig(render_exterior=False, render_wrist=False))
     yield env
     env.close()
+
+
+def test_descent_lines_up_before_the_last_centimetres():
+    from assistron.users.intent import DESCEND_CLEARANCE_M, descend_like_a_person
+
+    goal = np.zeros(3)
+    down = np.array([0.0, 0.0, -0.05, 0, 0, 0])
+    high = np.array([0.05, 0.0, DESCEND_CLEARANCE_M + 0.01])
+    assert np.array_equal(descend_like_a_person(down, high, goal), down)  # still high: descend
+    lined_up = np.array([0.005, 0.0, 0.02])
+    assert np.array_equal(descend_like_a_person(down, lined_up, goal), down)
+    off = descend_like_a_person(down, np.array([0.03, 0.0, 0.03]), goal)
+    assert off[2] == 0.0  # off to the side, not low yet: stop going down
+    low = descend_like_a_person(down, np.array([0.03, 0.0, 0.01]), goal)
+    assert low[2] == pytest.approx(0.03)  # off to the side and low: back up a little
