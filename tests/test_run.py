@@ -1,6 +1,14 @@
 """``assistron run`` end to end, headless, with a scripted pad standing in for the person."""
 
+import errno
+import io
 import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
 
 from assistron import cli, run
 from assistron.sim.recording import EpisodeReader
@@ -31,3 +39,131 @@ def test_run_without_models_names_the_fix(tmp_path, monkeypatch, capsys):
     code = cli.main(["run", "--method", "vla", "--no-voice", "--out", str(tmp_path)])
     assert code == 2  # a user error (exit 2, no traceback), naming the fix
     assert "assistron policy train" in capsys.readouterr().err
+
+
+class _NearlyFullDisk(io.RawIOBase):
+    """A file on a disk with ``room`` bytes left: the write that crosses it is short, then every
+    write fails with ENOSPC, as write(2) behaves when a file system fills up."""
+
+    def __init__(self, path, room):
+        self.fh, self.room = open(path, "wb", buffering=0), room
+
+    def writable(self):
+        return True
+
+    def write(self, b):
+        if self.room <= 0:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        n = self.fh.write(bytes(b[: self.room]))
+        self.room -= n
+        return n
+
+    def close(self):
+        self.fh.close()
+        super().close()
+
+
+def _log_on_full_disk(monkeypatch, room):
+    real_open = pathlib.Path.open
+
+    def fake_open(self, mode="r", *a, **kw):
+        if self.suffix == ".jsonl" and mode == "w":
+            return io.TextIOWrapper(io.BufferedWriter(_NearlyFullDisk(self, room)))
+        return real_open(self, mode, *a, **kw)
+
+    monkeypatch.setattr(pathlib.Path, "open", fake_open)
+
+
+def _capture_system(monkeypatch):
+    import assistron.system
+
+    built, real = [], assistron.system.build_system
+    monkeypatch.setattr(assistron.system, "build_system",
+                        lambda *a, **kw: built.append(real(*a, **kw)) or built[-1])  # fmt: skip
+    return built
+
+
+RUN = ["run", "--method", "direct", "--fast", "--no-voice", "--viewer", "off"]
+PUSH = [axes_from_controls(left=(0.0, 1.0))]
+
+
+def test_a_full_disk_under_the_log_stops_the_run_holds_the_arm_and_keeps_whole_lines(
+    tmp_path, monkeypatch, capsys
+):
+    monkeypatch.setattr(run, "_device", lambda args: ScriptedTeleop(PUSH, on_end="hold"))
+    _log_on_full_disk(monkeypatch, room=40_000)  # about 50 ticks, then ENOSPC mid-line
+    built = _capture_system(monkeypatch)
+    code = cli.main([*RUN, "--no-record", "--seconds", "20", "--out", str(tmp_path)])
+    assert code == 2  # stopped cleanly with a message, not a traceback
+    err = capsys.readouterr().err
+    text = (tmp_path / "episode_seed0.jsonl").read_text()
+    rows = [json.loads(x) for x in text.splitlines()]  # every line a whole tick
+    assert text.endswith("\n") and 20 < len(rows) < 100
+    assert f"disk full writing {tmp_path / 'episode_seed0.jsonl'}" in err
+    assert f"keeps the first {len(rows)} ticks" in err and "free space" in err
+    loop = built[0].loop
+    assert [r.t for r in loop.records[: len(rows)]] == [r["t"] for r in rows]
+    assert max(abs(v) for v in rows[-1]["executed"][:7]) > 0.1  # it was moving when it filled
+    hold = loop.records[-3:]  # then the e-stop latched and zero velocity went out
+    assert loop.safety.estopped and all(not any(r.executed[:7]) for r in hold)
+
+
+def test_a_full_disk_under_the_dataset_keeps_the_log_and_the_earlier_episodes(
+    tmp_path, monkeypatch, capsys
+):
+    from assistron.sim.recording import EpisodeWriter
+
+    monkeypatch.setattr(run, "_device", lambda args: ScriptedTeleop(PUSH, on_end="hold"))
+    assert cli.main([*RUN, "--seconds", "1", "--out", str(tmp_path)]) == 0  # episode 0
+    real_add = EpisodeWriter.add_frame
+
+    def add_frame(self, frame):
+        if self.num_buffered_frames == 20:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), "file-001.mp4.tmp")
+        real_add(self, frame)
+
+    monkeypatch.setattr(EpisodeWriter, "add_frame", add_frame)
+    code = cli.main([*RUN, "--seconds", "10", "--seed", "1", "--out", str(tmp_path)])
+    assert code == 2
+    assert f"disk full writing {tmp_path / 'dataset'}" in capsys.readouterr().err
+    rows = [json.loads(x) for x in (tmp_path / "episode_seed1.jsonl").read_text().splitlines()]
+    assert len(rows) == 21  # the tick whose frame failed is in the log too
+    reader = EpisodeReader(tmp_path / "dataset")
+    assert reader.num_episodes == 1 and reader.load_episode(0)["action"].shape == (15, 8)
+    assert not list((tmp_path / "dataset").rglob("*.tmp-*"))  # no half-written episode left
+
+
+CHILD = """
+import sys
+from assistron import cli, run
+from assistron.teleop.devices import ScriptedTeleop
+from assistron.teleop.mapping import axes_from_controls
+push = axes_from_controls(left=(0.0, 1.0))
+run._device = lambda args: ScriptedTeleop([push], on_end="hold")
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
+def test_sigterm_holds_the_arm_and_saves_the_log_and_the_episode(tmp_path):
+    cmd = [sys.executable, "-c", CHILD, "run", "--method", "direct", "--no-voice", "--viewer",
+           "off", "--seconds", "60", "--out", str(tmp_path)]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    log = tmp_path / "episode_seed0.jsonl"
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if log.exists() and log.read_text().count("\n") >= 20:
+                break
+            time.sleep(0.1)
+        os.kill(proc.pid, signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    rows = [json.loads(x) for x in log.read_text().splitlines()]
+    assert 20 <= len(rows) < 900
+    assert all(not any(r["executed"][:7]) for r in rows[-3:])  # held, and the hold is logged
+    assert any("e-stop latched (run stopped by a signal)" in v for v in rows[-1]["violations"])
+    ep = EpisodeReader(tmp_path / "dataset").load_episode(0)
+    assert ep["action"].shape == (len(rows), 8)  # the dataset episode has every logged tick

@@ -5,21 +5,41 @@ policy a ``--policy`` spec names, the interaction detector, IK, safety, the loop
 scene, a live MuJoCo viewer when a display exists (headless otherwise), real-time 15 Hz pacing,
 a per-step JSON-lines log written as it happens (nothing is lost if the run is killed), and at
 the end the episode in the LeRobotDataset layout plus the mode-timeline figure.
+
+Stopping: Ctrl-C, SIGTERM (``kill``, a service manager) and a full disk end the run with the log
+saved. SIGTERM and a full disk also latch the e-stop and send zero velocity for a few periods
+before the process ends (logged after SIGTERM, which exits 128 + 15 with the episode saved). A
+full disk (``ENOSPC``/``EDQUOT`` from the log or the dataset writer) stops the run rather than
+going on unrecorded: the log is cut back to its last complete line (every line a whole tick),
+the dataset episode in progress is discarded (earlier episodes stay readable), and the run exits
+with status 2 and a message naming the fix. SIGKILL cannot be caught: the log then holds every
+tick flushed before it; the dataset episode is lost.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import logging
 import os
+import signal
+import threading
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from assistron.errors import UserError
 from assistron.teleop.person import DEVICES
 
 _log = logging.getLogger("assistron.run")
+_DISK_FULL = (errno.ENOSPC, errno.EDQUOT)
+_HOLD_PERIODS = 3  # zero-velocity periods sent before the process ends (SIGTERM, disk full)
+
+
+class DiskFullError(UserError):
+    """The disk filled up under the run's log or dataset: the run stopped (the message says what
+    was kept and what to do)."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -51,12 +71,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--viewer", choices=("auto", "on", "off"), default="auto")
     p.add_argument("--fast", action="store_true", help="do not pace to real time")
     p.add_argument("--no-record", action="store_true",
-                   help="no LeRobot dataset (cameras render only when a model needs them)")
+                   help="no LeRobot dataset (cameras render only when a model needs "
+                        "them)")  # fmt: skip
     p.add_argument("--log-p-it", action="store_true",
                    help="run the detector every tick to log p_it (default: only when it can "
-                        "change the mode, which keeps real time on a loaded machine)")
+                        "change the mode, which keeps real time on a loaded machine)")  # fmt: skip
     p.add_argument("--threads", type=int, default=1,
-                   help="torch threads (1: fastest beside other work on a small machine)")
+                   help="torch threads (1: fastest beside other work on a small "
+                        "machine)")  # fmt: skip
     p.add_argument("--out", type=Path, default=Path("outputs/run"), help="output folder")
     p.set_defaults(func=_run)
 
@@ -115,57 +137,176 @@ def _run(args: argparse.Namespace) -> int:
               args.prompt, log_path)  # fmt: skip
     writer = None if args.no_record else _episode_writer(args.out / "dataset")
     viewer = _viewer(system.env, args.viewer)
+    stop, failure = _SignalStop(), None
     try:
-        _drive(system, args, log_path, writer, viewer)
+        _drive(system, args, log_path, writer, viewer, stop)
     except KeyboardInterrupt:
         _log.info("stopped by the user; the arm is held and the log is saved")
+    except DiskFullError as exc:  # the CLI prints it once the episode is closed
+        failure = exc
     finally:
+        stop.restore()
         if viewer is not None:
             viewer.close()
         system.close()  # release the offscreen GL renderers and the device deterministically
-        _save_episode(writer, system.loop, args)
+        save_failure = _save_episode(writer, system.loop, args, keep=failure is None)
+    if failure is not None or save_failure is not None:
+        raise failure or save_failure
+    if stop.signum is not None:
+        _log.info("stopped by signal %d; the arm is held, the log and the episode are saved",
+                  stop.signum)  # fmt: skip
+        return 128 + stop.signum
     _timeline(system.loop, args, log_path)
     return 0
 
 
-def _drive(system: Any, args: argparse.Namespace, log_path: Path, writer: Any, viewer: Any) -> None:
+class _SignalStop:
+    """SIGTERM ends the run after the current tick, through the same clean-up as Ctrl-C; a
+    second SIGTERM kills at once (the previous handler is back)."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._previous = None
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGTERM, self._handle)
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        self.signum = signum
+        self.restore()
+
+    def restore(self) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGTERM, self._previous)
+            self._previous = None
+
+
+def _hold(loop: Any, why: str) -> list[Any]:
+    """Latch the e-stop and step the robot a few periods with zero velocity: the process is
+    about to end and must not leave the arm on its last command. Returns their records."""
+    loop.safety.estop(why)
+    return loop.coast(_HOLD_PERIODS, why)
+
+
+class _TickLog:
+    """The per-tick JSON-lines log. A failed write (a full disk) cuts the file back, at
+    :meth:`close`, to the end of the last tick that was flushed whole: every line stays a
+    complete record."""
+
+    def __init__(self, path: Path) -> None:
+        self.path, self.fh = path, path.open("w")
+        self.lines = self.size = 0  # complete lines and bytes known to be in the file
+        self._pending = [0, 0]
+        self.failed = False
+
+    def write(self, rec: Any) -> None:
+        line = json.dumps(rec.to_dict()) + "\n"  # ASCII: characters are bytes
+        self._pending[0] += 1
+        self._pending[1] += len(line)
+        self._guard(self.fh.write, line)
+
+    def flush(self) -> None:
+        self._guard(self.fh.flush)
+        self.lines, self.size = self.lines + self._pending[0], self.size + self._pending[1]
+        self._pending = [0, 0]
+
+    def _guard(self, fn: Any, *a: Any) -> None:
+        try:
+            fn(*a)
+        except OSError:
+            self.failed = True
+            raise
+
+    def close(self) -> None:
+        if self.fh.closed:
+            return
+        try:
+            self.fh.close()
+        except OSError:
+            self.failed = True
+        if self.failed:
+            os.truncate(self.path, self.size)
+        else:
+            self.lines += self._pending[0]
+
+
+def _drive(
+    system: Any, args: argparse.Namespace, log_path: Path, writer: Any, viewer: Any,
+    stop: _SignalStop | None = None,
+) -> None:  # fmt: skip
     """The control loop paced to 15 Hz (unless ``--fast``; :class:`RealtimeRunner` counts
     missed deadlines and stands in for the robot side when a tick overruns), logging every
-    tick as it happens."""
+    tick as it happens. A full disk raises :class:`DiskFullError` (the log cut back to whole
+    ticks)."""
     from assistron.realtime import RealtimeRunner
 
     loop = system.loop
     runner = RealtimeRunner(loop, fast=args.fast)
     last_mode = None
-    with log_path.open("w") as log:
+    log = _TickLog(log_path)
+    try:
         ticks = round(args.seconds * loop.config.control_hz)
         while len(loop.records) < ticks and not loop.done:
+            stopping = stop is not None and stop.signum is not None
             obs = loop.obs
             frame = _frame_images(obs) if writer is not None else None  # before the env steps
-            for rec in runner.tick():
-                log.write(json.dumps(rec.to_dict()) + "\n")
-                if writer is not None:  # robot-side periods of a stall repeat this observation
-                    writer.add_frame(_frame(obs, frame, rec))
+            records = _hold(loop, "run stopped by a signal") if stopping else runner.tick()
+            for rec in records:
                 for e in rec.events:
                     _log.info("[%6.1fs] %s", rec.t, e)
                 if rec.mode != last_mode:
                     _log.info("[%6.1fs] mode %s: %s", rec.t, rec.mode.value.upper(), rec.reason)
                     last_mode = rec.mode
-            log.flush()
+            try:
+                for rec in records:
+                    log.write(rec)
+                    if writer is not None:  # robot-side periods of a stall repeat this obs
+                        writer.add_frame(_frame(obs, frame, rec))
+                log.flush()
+            except OSError as exc:
+                if exc.errno not in _DISK_FULL:
+                    raise
+                _hold(loop, "disk full")  # not logged: the disk is full
+                what = log_path if log.failed else args.out / "dataset"
+                log.close()
+                lost = "" if writer is None else "the dataset episode in progress is not saved; "
+                raise DiskFullError(
+                    f"disk full writing {what} ({exc.strerror}): the run stopped and the arm is "
+                    f"held; {log_path} keeps the first {log.lines} ticks, each line complete; "
+                    f"{lost}free space and run again"
+                ) from exc
             if viewer is not None:
                 viewer.sync()
+            if stopping:
+                break
+    finally:
+        log.close()
     _log.info("real time: %s", runner.stats.summary())
 
 
-def _save_episode(writer: Any, loop: Any, args: argparse.Namespace) -> None:
+def _save_episode(
+    writer: Any, loop: Any, args: argparse.Namespace, keep: bool = True
+) -> DiskFullError | None:
+    """Commit the episode (unless ``keep`` is false: after a full disk it may be incomplete)
+    and close the writer; a full disk while saving discards it and is returned."""
     if writer is None:
-        return
-    if writer.num_buffered_frames:
+        return None
+    failure = None
+    if writer.num_buffered_frames and keep:
         extras = {"seed": args.seed, "method": args.method, "final_prompt": loop.prompt,
                   "success": loop.info.get("success", {})}  # fmt: skip
-        index = writer.save_episode(task=args.prompt, extras=extras)
-        _log.info("episode %d saved to %s", index, args.out / "dataset")
+        try:
+            index = writer.save_episode(task=args.prompt, extras=extras)
+            _log.info("episode %d saved to %s", index, args.out / "dataset")
+        except OSError as exc:
+            if exc.errno not in _DISK_FULL:
+                raise
+            failure = DiskFullError(
+                f"disk full saving the episode to {args.out / 'dataset'} ({exc.strerror}): it is "
+                "not saved (earlier episodes are intact); the log is complete; free space"
+            )
+    writer.discard_episode()
     writer.close()
+    return failure
 
 
 def _timeline(loop: Any, args: argparse.Namespace, log_path: Path) -> None:
