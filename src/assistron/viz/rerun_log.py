@@ -492,7 +492,7 @@ class RerunLogger:
         """Log the final TCP path and flush (an ``.rrd`` is complete after this)."""
         if self._path:
             self._log_path()
-        self.rec.flush()
+        self.rec.flush(timeout_sec=30.0)  # never hang on a viewer that went away
         self.rec.disconnect()
 
     def __enter__(self) -> RerunLogger:
