@@ -169,3 +169,20 @@ def test_a_faulty_detector_means_no_automatic_handover(env, fault):
     recs = [loop.step() for _ in range(5)]
     assert all(r.mode is Mode.AUTO and r.p_it is None for r in recs)
     assert any("no automatic handover" in e for r in recs for e in r.events)
+
+
+def test_the_pads_estop_and_reset_buttons_latch_and_clear_through_the_loop(env):
+    from assistron.teleop.devices import ScriptedTeleop
+    from assistron.teleop.mapping import axes_from_controls
+    from assistron.teleop.person import PersonInput
+
+    push = axes_from_controls(left=(0.0, 1.0))
+    frames = [push] * 3 + [axes_from_controls(left=(0.0, 1.0), pressed=("back",))] + [push] * 4
+    frames += [axes_from_controls(pressed=("start",))] + [push] * 3
+    loop = make(env, PersonInput(ScriptedTeleop(frames)), method="direct")
+    recs = [loop.step() for _ in frames]
+    assert all(joint_speed(r) > 0 for r in recs[:3])
+    assert all(r.mode is Mode.STOP and joint_speed(r) == 0 for r in recs[3:8])
+    assert any("e-stop pressed" in e for e in recs[3].events)
+    assert any("cleared by the person" in e for e in recs[8].events)
+    assert all(joint_speed(r) > 0 for r in recs[9:])

@@ -29,6 +29,7 @@ from assistron.teleop.mapping import (
     DEFAULT_MAP,
     MAX_INDEX,
     MAX_SPEED_LIMIT,
+    SAFETY_BUTTONS,
     SIGNED_AXES,
     GamepadMap,
     GamepadMapError,
@@ -52,7 +53,7 @@ TOP_FLOATS = (
     "max_angular_speed",
     "view_yaw_deg",
 )
-SECTIONS = {"axes": AXIS_NAMES, "buttons": BUTTON_NAMES, "signs": SIGNED_AXES}
+SECTIONS = {"axes": AXIS_NAMES, "buttons": BUTTON_NAMES + SAFETY_BUTTONS, "signs": SIGNED_AXES}
 DEFAULT_TEXT = default_map_path().read_text()
 
 # ------------------------------------------------------------------ a tiny TOML writer
@@ -159,8 +160,10 @@ def valid_docs(draw: st.DrawFn) -> dict[str, Any]:
         idx = draw(st.lists(st.integers(0, MAX_INDEX), min_size=6, max_size=6, unique=True))
         doc["axes"] = dict(zip(AXIS_NAMES, idx, strict=True))
     if draw(st.booleans()):
-        idx = draw(st.lists(st.integers(0, MAX_INDEX), min_size=6, max_size=6, unique=True))
-        doc["buttons"] = dict(zip(BUTTON_NAMES, idx, strict=True))
+        names = BUTTON_NAMES + SAFETY_BUTTONS  # all distinct (y may not clash with e-stop)
+        idx = draw(st.lists(st.integers(0, MAX_INDEX), min_size=len(names), max_size=len(names),
+                            unique=True))  # fmt: skip
+        doc["buttons"] = dict(zip(names, idx, strict=True))
     if draw(st.booleans()):
         doc["signs"] = {n: draw(st.sampled_from([1, -1, 1.0, -1.0])) for n in SIGNED_AXES}
     if draw(st.booleans()):  # the [gamepad] table form of the top-level scalars
@@ -332,6 +335,7 @@ def test_random_bytes(tmp_path_factory, data) -> None:
         (b'name = "\xff"\n', "not UTF-8"),
         ("a = " + "[" * 3000 + "]" * 3000 + "\n", "nested too deeply"),
         ("deadzone = 1" + "0" * 400 + "\n", "number too large"),
+        ("trigger_rest = 9007199254740993\n", "too large to be represented exactly"),
         ("max_linear_speed = 1e308\n", "max_linear_speed must be a positive finite number <= 10"),
         ("trigger_rest = -1e308\ntrigger_full = 1e308\n", "differ by a finite amount"),
         ("deadzone = nan\n", r"deadzone must be in \[0, 1\)"),

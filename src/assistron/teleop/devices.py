@@ -32,6 +32,7 @@ from assistron.teleop.mapping import (
     GamepadMapError,
     axes_from_controls,
     neutral_frame,
+    safety_buttons,
     twist_from_axes,
 )
 
@@ -68,6 +69,8 @@ class TeleopCommand:
     twist: np.ndarray
     gripper: float | None
     talk: bool
+    estop: bool = False
+    reset: bool = False
 
     @property
     def idle(self) -> bool:
@@ -93,7 +96,8 @@ def read_command(device: TeleopDevice) -> TeleopCommand:
     """Read one frame from ``device`` and map it with the device's gamepad map."""
     frame = device.read()
     twist, gripper, talk = twist_from_axes(frame.axes, frame.buttons, device.gamepad_map)
-    return TeleopCommand(twist, gripper, talk)
+    estop, reset = safety_buttons(frame.buttons, device.gamepad_map)
+    return TeleopCommand(twist, gripper, talk, estop, reset)
 
 
 # --------------------------------------------------------------------------- pygame / SDL
@@ -260,6 +264,8 @@ KEY_BINDINGS: dict[str, str] = {
     "g": "A: grasp",
     "r": "B: release",
     "space": "X: talk (pygame: hold; terminal: press to toggle)",
+    "p": "BACK: e-stop (latches; the arm holds still)",
+    "c": "START: reset (clears a latched e-stop)",
 }
 """Keyboard layout: each key acts like full deflection of the named gamepad control."""
 
@@ -277,8 +283,9 @@ def frame_from_keys(
     def axis(pos: str, neg: str) -> float:
         return g * ((pos in keys) - (neg in keys))
 
-    buttons = [b for k, b in (("e", "lb"), ("u", "rb"), ("g", "a"), ("r", "b"), ("space", "x"))
-               if k in keys]  # fmt: skip
+    keymap = (("e", "lb"), ("u", "rb"), ("g", "a"), ("r", "b"), ("space", "x"), ("p", "back"),
+              ("c", "start"))  # fmt: skip
+    buttons = [b for k, b in keymap if k in keys]
     axes, btns = axes_from_controls(
         left=(axis("d", "a"), axis("w", "s")),
         right=(axis("l", "j"), axis("i", "k")),

@@ -50,6 +50,8 @@ GRIPPER_OPEN = 0.0
 
 AXIS_NAMES = ("left_x", "left_y", "left_trigger", "right_x", "right_y", "right_trigger")
 BUTTON_NAMES = ("a", "b", "x", "y", "lb", "rb")
+#: E-stop and reset: read when the device reports them (a pad with fewer buttons still works).
+SAFETY_BUTTONS = ("back", "start")
 SIGNED_AXES = ("left_x", "left_y", "right_x", "right_y")
 
 # Largest index accepted from a config file. SDL reports at most a few dozen axes/buttons on
@@ -89,6 +91,8 @@ class ButtonMap:
     y: int = 3  # unused by the paper; reserved
     lb: int = 4  # +z
     rb: int = 5  # +yaw
+    back: int = 6  # e-stop: latches, the arm holds still
+    start: int = 7  # reset: clears a latched e-stop (a deliberate press)
 
 
 @dataclass(frozen=True)
@@ -130,7 +134,8 @@ class GamepadMap:
     view_yaw_deg: float = 0.0
 
     def __post_init__(self) -> None:
-        for group, names in ((self.axes, AXIS_NAMES), (self.buttons, BUTTON_NAMES)):
+        groups = ((self.axes, AXIS_NAMES), (self.buttons, BUTTON_NAMES + SAFETY_BUTTONS))
+        for group, names in groups:
             for n in names:
                 v = getattr(group, n)
                 if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= MAX_INDEX:
@@ -141,7 +146,7 @@ class GamepadMap:
         axis_idx = [getattr(self.axes, n) for n in AXIS_NAMES]
         if len(set(axis_idx)) != len(axis_idx):
             raise GamepadMapError(f"two controls share an axis index: {self.axes}")
-        used = [getattr(self.buttons, n) for n in ("a", "b", "x", "lb", "rb")]
+        used = [getattr(self.buttons, n) for n in ("a", "b", "x", "lb", "rb", "back", "start")]
         if len(set(used)) != len(used):
             raise GamepadMapError(f"two used buttons share an index: {self.buttons}")
         for n in SIGNED_AXES:
@@ -238,6 +243,11 @@ def gamepad_map_from_dict(cfg: Mapping[str, Any], base: GamepadMap = DEFAULT_MAP
                 top[key] = float(value)
             except OverflowError as exc:  # TOML integers may have any number of digits
                 raise GamepadMapError(f"{key} = {value}: number too large") from exc
+            if isinstance(value, int) and int(top[key]) != value:  # beyond 2**53: rounded
+                raise GamepadMapError(
+                    f"{key} = {value}: integer too large to be represented exactly (it would "
+                    f"be read as {top[key]!r}); use a smaller value"
+                )
     return replace(base, **top, **sections)
 
 
@@ -360,6 +370,18 @@ def twist_from_axes(
     return twist, gripper, bool(buttons[b.x])
 
 
+def safety_buttons(
+    buttons: Sequence[int | bool], gmap: GamepadMap = DEFAULT_MAP
+) -> tuple[bool, bool]:
+    """``(e-stop pressed, reset pressed)`` from a reading (False where the device lacks them)."""
+    b = gmap.buttons
+
+    def down(i: int) -> bool:
+        return i < len(buttons) and bool(buttons[i])
+
+    return down(b.back), down(b.start)
+
+
 def neutral_frame(gmap: GamepadMap = DEFAULT_MAP) -> tuple[list[float], list[int]]:
     """Raw ``(axes, buttons)`` of a gamepad at rest under ``gmap`` (triggers released)."""
     axes = [0.0] * gmap.min_axes
@@ -391,7 +413,9 @@ def axes_from_controls(
     axes[a.left_trigger] = gmap.trigger_rest + min(max(left_trigger, 0.0), 1.0) * span
     axes[a.right_trigger] = gmap.trigger_rest + min(max(right_trigger, 0.0), 1.0) * span
     for name in pressed:
-        if name not in BUTTON_NAMES:
-            raise KeyError(f"unknown button {name!r}; known: {BUTTON_NAMES}")
-        buttons[getattr(gmap.buttons, name)] = 1
+        if name not in BUTTON_NAMES + SAFETY_BUTTONS:
+            raise KeyError(f"unknown button {name!r}; known: {BUTTON_NAMES + SAFETY_BUTTONS}")
+        index = getattr(gmap.buttons, name)
+        buttons += [0] * (index + 1 - len(buttons))
+        buttons[index] = 1
     return axes, buttons

@@ -40,7 +40,10 @@ class PersonInput:
                 else:
                     transcript = heard.prompt
                     message = f"heard: {heard.transcript.text!r} -> prompt {heard.prompt!r}"
-        return UserInput(cmd.twist, cmd.gripper, cmd.talk, transcript, False, message)
+        if cmd.estop:
+            message = "e-stop pressed: arm held (press reset to resume)"
+        return UserInput(cmd.twist, cmd.gripper, cmd.talk, transcript, cmd.estop, message,
+                         reset=cmd.reset)  # fmt: skip
 
     def close(self) -> None:
         """Release the device."""
