@@ -17,6 +17,7 @@ __all__ = [
     "axis_angle",
     "dls",
     "joint_dofs",
+    "nullspace",
     "rot_z",
     "rotation_error",
     "site_jacobian",
@@ -54,6 +55,12 @@ def dls(jac: np.ndarray, twist: np.ndarray, damping: float) -> np.ndarray:
     jjt = jac @ jac.T
     jjt.flat[:: jjt.shape[0] + 1] += damping
     return jac.T @ np.linalg.solve(jjt, twist)
+
+
+def nullspace(jac: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    """``(I - J^+ J) qd``: the part of joint velocity ``qd`` that does not move the site."""
+    n = jac.shape[1]
+    return (np.eye(n) - np.linalg.pinv(jac) @ jac) @ qd
 
 
 def axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:

@@ -111,6 +111,7 @@ class SystemConfig:
     prompt: str = ""
     image_size: int = 224
     workspace_fk: bool = True
+    ik_posture_gain: float = 0.0
 
     def __post_init__(self) -> None:
         if self.ik not in IK_SOLVERS:
@@ -150,12 +151,15 @@ class System:
             close()
 
 
-def build_ik(env: Any, solver: str = "dls") -> Any:
-    """Twist -> joint velocity at the TCP of the scene's Franka (``dls`` or ``mink``)."""
+def build_ik(env: Any, solver: str = "dls", posture_gain: float = 0.0) -> Any:
+    """Twist -> joint velocity at the TCP of the scene's Franka (``dls`` or ``mink``);
+    ``posture_gain`` pulls the redundant motion toward the scene's home posture (DLS)."""
     from assistron.sim import scene as S
     from assistron.teleop.ik import IKConfig, TwistIK
 
-    return TwistIK(env.model, S.ARM_JOINTS, IKConfig(site=S.TCP_SITE), method=solver)
+    posture = tuple(float(x) for x in S.HOME_QPOS)
+    cfg = IKConfig(site=S.TCP_SITE, posture_gain=posture_gain, posture=posture)
+    return TwistIK(env.model, S.ARM_JOINTS, cfg, method=solver)
 
 
 def build_env(config: SystemConfig) -> Any:
@@ -197,7 +201,7 @@ def build_system(config: SystemConfig, user: Callable[[Any], UserInterface]) -> 
     detector = load_detector(config.models.detector) if config.needs_detector else None
     env = build_env(config)
     try:
-        ik = build_ik(env, config.ik)
+        ik = build_ik(env, config.ik, config.ik_posture_gain)
         person = user(env)
         tcp_fn = tcp_position_fn(env) if config.workspace_fk else None
         loop = SharedAutonomyLoop(

@@ -189,6 +189,26 @@ def report(results: Sequence[dict[str, Any]], out_dir: Path, title: str | None =
             )
         )  # fmt: skip
     md = markdown(summary, title or "Scene recovery (simulated users)")
+    attribution = _attribution(results, out_dir, figs)
+    if attribution is not None:
+        md += "\n## Where each sub-task fails (experiments.attribution)\n\n" + attribution[1]
     (out_dir / "scene_recovery.md").write_text(md)
-    write_json_atomic(out_dir / "scene_recovery.json", {"summary": summary, "figures": figs})
+    payload = {"summary": summary, "figures": figs,
+               "attribution": None if attribution is None else attribution[0]}  # fmt: skip
+    write_json_atomic(out_dir / "scene_recovery.json", payload)
     return {"summary": summary, "markdown": md, "figures": figs}
+
+
+def _attribution(results, out_dir: Path, figs: dict) -> tuple[dict, str] | None:
+    """Failure causes and control numbers per method (None for results without a trace)."""
+    from assistron.experiments import attribution as A
+
+    try:
+        att = A.summarize(results)
+    except ValueError:  # results recorded before the per-tick trace existed
+        return None
+    labels = {m: get_method(m).label for m in att}
+    if att:
+        figs["attribution"] = str(A.plot(att, out_dir / "attribution.png", labels))
+    compact = {m: {k: v for k, v in s.items() if k != "per_subtask"} for m, s in att.items()}
+    return compact, A.markdown(att, labels)

@@ -28,6 +28,7 @@ from assistron.kinematics import (
     axis_angle,
     dls,
     joint_dofs,
+    nullspace,
     rotation_error,
     site_jacobian,
     top_down,
@@ -149,10 +150,9 @@ class DiffIK:
         jac = self.jacobian()
         dq = dls(jac, np.concatenate([v, w]), c.damping**2)
         q = d.qpos[self.qadr]
-        null = np.eye(7) - np.linalg.pinv(jac) @ jac
         lo, hi = self.env.q_low + c.limit_margin, self.env.q_high - c.limit_margin
         push = np.where(q < lo, lo - q, 0.0) + np.where(q > hi, hi - q, 0.0)
-        dq += null @ (c.null_gain * (self.posture - q) + 4.0 * push)
+        dq += nullspace(jac, c.null_gain * (self.posture - q) + 4.0 * push)
         scale = np.max(np.abs(dq) / (0.9 * S.JOINT_VELOCITY_LIMITS))
         if scale > 1.0:
             dq /= scale

@@ -31,7 +31,7 @@ import mink
 import mujoco
 import numpy as np
 
-from assistron.kinematics import dls, site_jacobian
+from assistron.kinematics import dls, nullspace, site_jacobian
 
 Method = Literal["mink", "dls"]
 _log = logging.getLogger(__name__)
@@ -59,6 +59,11 @@ class IKConfig:
     joint_limits: bool = True
     solver: str = "daqp"
     fallback_to_dls: bool = True
+    # DLS only: pull the redundant (null-space) motion toward ``posture`` with this gain (1/s),
+    # as teleoperation stacks do (the authors' QP maximises manipulability and damps joint
+    # limits); 0 = no pull. Without it the elbow drifts over a long episode into joint limits.
+    posture_gain: float = 0.0
+    posture: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.frame not in ("base", "tcp"):
@@ -67,6 +72,10 @@ class IKConfig:
             raise ValueError("dt must be positive")
         if not self.damping >= 0.0:
             raise ValueError("damping must be >= 0")
+        if not self.posture_gain >= 0.0:
+            raise ValueError("posture_gain must be >= 0 (1/s)")
+        if self.posture_gain > 0 and self.posture is None:
+            raise ValueError("posture_gain > 0 needs a posture (arm joint positions, rad)")
 
 
 class TwistIK:
@@ -205,6 +214,9 @@ class TwistIK:
             r = self._data.site_xmat[self.site_id].reshape(3, 3)
             xi = np.concatenate([r @ xi[:3], r @ xi[3:]])
         qd = dls(jac, xi, self.config.damping)
+        if self.config.posture_gain > 0:
+            posture = np.asarray(self.config.posture, dtype=float)
+            qd = qd + nullspace(jac, self.config.posture_gain * (posture - q[self.qpos_ids]))
         over = np.max(np.abs(qd) / self.velocity_limits)
         return qd / over if over > 1.0 else qd
 
