@@ -8,7 +8,11 @@ examples and adds atheris byte-level fuzzing.
 
 from __future__ import annotations
 
+import json
 import os
+import sys
+from collections import Counter
+from pathlib import Path
 
 import torch
 from hypothesis import HealthCheck, settings
@@ -25,3 +29,42 @@ settings.register_profile(
 )
 
 torch.set_num_threads(1)
+
+
+# ------------------------------------------------------------------ counts for benchmarks/fuzz.py
+
+_OUTCOMES: dict[str, dict] = {}
+
+
+def pytest_runtest_logreport(report) -> None:  # type: ignore[no-untyped-def]
+    if report.when == "call" or report.failed:
+        _OUTCOMES[report.nodeid] = {
+            "outcome": report.outcome,
+            "seconds": round(report.duration, 2),
+            "failure": str(report.longrepr)[-4000:] if report.failed else None,
+        }
+
+
+def pytest_sessionfinish(session, exitstatus) -> None:  # type: ignore[no-untyped-def]
+    """With ``ASSISTRON_FUZZ_REPORT=PATH``: write the inputs each property tried and the outcomes
+    (``benchmarks/fuzz.py`` runs this folder with many more examples and reads them)."""
+    out = os.environ.get("ASSISTRON_FUZZ_REPORT")
+    if not out:
+        return
+    counts = {}
+    for mod in list(sys.modules.values()):
+        tried = getattr(mod, "TRIED", None)
+        name = Path(getattr(mod, "__file__", None) or "")
+        if isinstance(tried, Counter) and name.parent.name == "fuzz":
+            counts[name.stem] = dict(tried)
+    Path(out).write_text(
+        json.dumps(
+            {
+                "examples": EXAMPLES,
+                "exitstatus": int(exitstatus),
+                "tried": counts,
+                "outcomes": _OUTCOMES,
+            },
+            indent=1,
+        )
+    )
