@@ -1,0 +1,108 @@
+"""What the person sees in ``assistron run``: the device's key map, and a one-line live status.
+
+:func:`key_map` lists what each control does on the configured device (gamepad, keyboard,
+terminal). :func:`status` turns a tick into one line: mode, ``p_it`` against its threshold,
+the prompt in force, what the system waits for (the person's grasp or release after a
+handover, a transcript, a reset after an e-stop) and the last safety event.
+:class:`StatusLine` redraws it in place on a terminal (``\\r``), or logs it on change
+elsewhere; the MuJoCo viewer shows the same text as an overlay and Rerun logs it.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+from typing import Any, TextIO
+
+from assistron.interfaces import Mode
+
+_log = logging.getLogger("assistron.run")
+
+
+def key_map(device: Any) -> str:
+    """The controls of ``device`` (a Gamepad, KeyboardTeleop or anything with a gamepad map)."""
+    from assistron.teleop.devices import KEY_BINDINGS, KeyboardTeleop
+
+    if isinstance(device, KeyboardTeleop):
+        rows = [f"  {key:>5}  {what}" for key, what in KEY_BINDINGS.items()]
+        head = f"{device.backend} keys (hold a key = full stick deflection x {device.gain}):"
+        return "\n".join([head, *rows])
+    g = getattr(device, "gamepad_map", None)
+    name = getattr(g, "name", "gamepad")
+    return "\n".join([
+        f"{name}:",
+        "  left stick       move the hand forward/back (+-x) and left/right (+-y)",
+        "  LB / LT          up (+z) / down (-z)",
+        "  right stick      roll / pitch the hand",
+        "  RB / RT          yaw counter-clockwise / clockwise (seen from above)",
+        "  A / B            grasp / release",
+        "  X (hold)         talk: say the instruction, release to send it",
+        "  BACK             e-stop (latches: the arm holds still)",
+        "  START            reset (clears a latched e-stop)",
+        f"  speeds           {getattr(g, 'max_linear_speed', 0):.2f} m/s, "
+        f"{getattr(g, 'max_angular_speed', 0):.2f} rad/s at full deflection",
+    ])  # fmt: skip
+
+
+def waiting_for(mode: Mode, loop: Any) -> str:
+    """What the system waits for from the person, or ''."""
+    if mode is Mode.STOP:
+        return "e-stop latched: press reset (START / C)"
+    if mode is Mode.VOICE:
+        return "listening / waiting for the transcript"
+    if mode is Mode.ASSIST and not (loop.records and loop.records[-1].i_user):
+        arbiter = loop.arbiter
+        closed = loop._gripper_cmd >= 0.5
+        if arbiter.cached_grip >= 0.5 and not closed:
+            return "your turn: line up and grasp (A)"
+        if arbiter.cached_grip < 0.5 and closed:
+            return "your turn: release (B)"
+        return "your turn: move the stick"
+    return ""
+
+
+def status(rec: Any, loop: Any) -> str:
+    """One line for this tick (see the module docstring)."""
+    tau = loop.config.arbitration.tau_it
+    p_it = "p_it  -  " if rec.p_it is None else f"p_it {rec.p_it:.2f}"
+    parts = [f"{rec.t:6.1f}s", f"{rec.mode.value.upper():6s}", f"{p_it} (tau {tau:g})",
+             f"prompt {rec.prompt!r}"]  # fmt: skip
+    wait = waiting_for(rec.mode, loop)
+    if wait:
+        parts.append(wait)
+    safety = [e for e in rec.events if e.startswith(("safety:", "e-stop"))]
+    if safety:
+        parts.append(safety[-1][:60])
+    return " | ".join(parts)
+
+
+class StatusLine:
+    """Redraws the status in place on a terminal; logs it when it changes elsewhere."""
+
+    def __init__(self, stream: TextIO | None = None) -> None:
+        self.stream = stream or sys.stdout
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self._last = ""
+
+    def show(self, line: str) -> None:
+        if self.tty:
+            self.stream.write("\r" + line[:160].ljust(160))
+            self.stream.flush()
+        elif _strip_time(line) != _strip_time(self._last):
+            _log.info("%s", line)
+        self._last = line
+
+    def message(self, text: str) -> None:
+        """A message above the status line (an event, a mode change)."""
+        if self.tty:
+            self.stream.write("\r" + " " * 160 + "\r")
+        _log.info("%s", text)
+
+    def close(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _strip_time(line: str) -> str:
+    return line.split("|", 1)[1] if "|" in line else line
