@@ -17,7 +17,15 @@ def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
                    help="run only the first K users of the --users population now (the same "
                         "users as in the full run; rerun without it to add the rest)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="first scene seed (user i gets seed+i)")
-    p.add_argument("--workers", type=int, default=2, help="parallel worker processes")
+    p.add_argument("--workers", type=int, default=2,
+                   help="parallel worker processes (--backend ray without --address: the local "
+                        "Ray's CPUs)")  # fmt: skip
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local: a process pool on this machine; ray: one Ray task per episode "
+                        "(docs/experiments.md)")  # fmt: skip
+    p.add_argument("--address", default=None, metavar="ADDR",
+                   help="with --backend ray: the cluster to join (auto, or HOST:6379 of `ray "
+                        "start --head`); default: a local Ray with --workers CPUs")  # fmt: skip
     p.add_argument("--out", type=Path, default=Path(out), help="output folder (resumable)")
     p.add_argument("--policy", default=None,
                    help="policy spec: embedded[:PATH], lerobot:PATH_OR_ID, ws://HOST:PORT "
@@ -73,6 +81,10 @@ def _users(args: argparse.Namespace):
     return population(args.users, seed=args.seed)[:k]
 
 
+def _backend(args: argparse.Namespace) -> dict[str, str | None]:
+    return {"backend": args.backend, "address": args.address}
+
+
 def _items(text: str) -> tuple[str, ...]:
     return tuple(x.strip() for x in text.split(",") if x.strip())
 
@@ -94,7 +106,7 @@ def _scene_recovery(args: argparse.Namespace) -> int:
         methods, _users(args), args.seed, subtasks, time_limit_s=args.time_limit,
         sigma_u_var=args.sigma_u,
     )  # fmt: skip
-    results = run_sweep(specs, models, args.out, workers=args.workers)
+    results = run_sweep(specs, models, args.out, workers=args.workers, **_backend(args))
     rep = scene_recovery.report(results, args.out)
     print(rep["markdown"])
     print(f"wrote {args.out}/scene_recovery.md, .json and figures")
@@ -114,7 +126,9 @@ def _blending(args: argparse.Namespace) -> int:
         repeats=args.repeats, time_limit_s=args.time_limit, initial_prompt=ablation.PROMPT,
         sigma_u_var=args.sigma_u,
     )  # fmt: skip
-    results = run_sweep(specs, models, args.out, workers=args.workers, keep_chunks=True)
+    results = run_sweep(
+        specs, models, args.out, workers=args.workers, keep_chunks=True, **_backend(args)
+    )
     rep = ablation.report(results, args.out)
     print(rep["markdown"])
     return 0

@@ -9,9 +9,9 @@ the loop), runs it to success or the 7-minute cut, and returns an :class:`Episod
 (``concurrent.futures``), writing each result atomically as soon as it is done so a killed
 sweep continues where it stopped.
 
-Moving a sweep to a cluster: each episode is a pure function of its spec and the checkpoint
-files, so the same :func:`run_episode` maps onto ``ray.remote`` tasks (or any batch queue) one
-spec per task; only :func:`run_sweep`'s executor changes.
+On a cluster: ``run_sweep(..., backend="ray")`` runs one Ray task per episode
+(:mod:`assistron.experiments.ray_backend`, imported only then), with the same files, resume and
+failure record; each episode is a pure function of its spec and the model files.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -34,6 +34,9 @@ from assistron.loop import LoopConfig
 from assistron.methods import get_method
 from assistron.system import Models, System, SystemConfig, build_system
 from assistron.users.profiles import UserProfile
+
+if TYPE_CHECKING:
+    from assistron.experiments.ray_backend import ShippedModels
 
 _log = logging.getLogger(__name__)
 TIME_LIMIT_S = 420.0  # the paper's 7-minute cut
@@ -281,15 +284,21 @@ def _worker(spec: EpisodeSpec, models: Models, keep_chunks: bool, threads: int, 
     return spec.key
 
 
+BACKENDS = ("local", "ray")
+"""Executors of :func:`run_sweep`: the standard-library process pool, or Ray tasks."""
+
+
 def run_sweep(
     specs: Sequence[EpisodeSpec],
-    models: Models,
+    models: Models | ShippedModels,
     out_dir: Path,
     workers: int = 1,
     keep_chunks: bool = False,
     progress: bool = True,
     in_process: bool = False,
     threads: int = 1,
+    backend: str = "local",
+    address: str | None = None,
 ) -> list[dict[str, Any]]:
     """Run every spec whose result is not on disk yet; return all results of ``out_dir``.
 
@@ -299,7 +308,19 @@ def run_sweep(
     ``threads``: torch threads per worker. 1 by default: on a small or busy machine several
     threads per process are often several times slower than one (measured on 2 cores: a
     2-thread worker beside one other process ran about 10x slower than expected).
+    ``backend``: ``"local"`` (the process pool above) or ``"ray"`` (one Ray task per episode
+    on the cluster at ``address``, or on a local Ray with ``workers`` CPUs; an episode that
+    raises is recorded in ``failures.json`` too; ``models`` may then be
+    :func:`assistron.experiments.ray_backend.ship`'s result; see that module).
     """
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
+    if backend != "ray" and address is not None:
+        raise ConfigError("--address names a Ray cluster: use it with --backend ray")
+    if backend == "ray" and in_process:
+        raise ConfigError("in_process runs episodes in this process: use backend='local'")
+    if backend != "ray" and not isinstance(models, Models):
+        raise ConfigError("models shipped to Ray (ray_backend.ship) need backend='ray'")
     out_dir = Path(out_dir)
     done = {p.stem for p in (out_dir / "episodes").glob("*.json")}
     todo = [s for s in specs if s.key not in done]
@@ -319,6 +340,10 @@ def run_sweep(
                 _worker(spec, models, keep_chunks, threads, str(out_dir))
                 if bar:
                     bar.update(1)
+        elif backend == "ray":
+            from assistron.experiments import ray_backend
+
+            ray_backend.run(todo, models, out_dir, workers, keep_chunks, threads, bar, address)
         else:
             _parallel(todo, models, keep_chunks, threads, out_dir, workers, bar)
     finally:

@@ -1,0 +1,379 @@
+"""The Ray backend of :func:`~assistron.experiments.harness.run_sweep`: one Ray task per episode.
+
+``run_sweep(..., backend="ray", address=None)`` (``assistron experiment ... --backend ray``)
+keeps the local pool's contract: only the episodes missing from ``OUT/episodes`` run; the
+driver writes each result atomically as soon as its task finishes; an episode whose task
+raises or whose worker dies is recorded in ``OUT/failures.json`` and the sweep goes on.
+
+No shared file system is assumed. Every model the sweep needs that is a local file or folder
+on the driver (the embedded checkpoint, the detector weights, a local LeRobot folder; the
+shipped defaults included) is read once by the driver and ``ray.put`` into the object store
+(:func:`ship`); a worker materializes it into a local cache keyed by its sha256
+(:func:`materialize`, the bytes checked on arrival) and builds the system from there. Hub ids
+and ``ws://`` policy specs pass through unchanged.
+
+Each task asks for ``num_cpus=threads`` (1 by default) and runs torch with that many threads.
+``address``: an existing cluster (``ray start --head``; ``"auto"`` or ``HOST:6379``); without
+it a fresh local Ray with ``num_cpus=workers`` is started and shut down at the end. When the
+caller has already called ``ray.init`` that session is used as it is.
+
+This module imports ray; :mod:`assistron.experiments.harness` imports it only for
+``backend="ray"``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import shutil
+import socket
+import tempfile
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from assistron.errors import ConfigError, MissingFileError
+from assistron.experiments.harness import (
+    EpisodeSpec,
+    run_episode,
+    system_config,
+    write_json_atomic,
+)
+from assistron.system import DEFAULT_DETECTOR, DEFAULT_POLICY, Models
+
+try:
+    import ray
+    import ray.exceptions
+except ImportError as exc:  # pragma: no cover - ray is a dependency of assistron
+    raise ConfigError(
+        "the Ray backend needs ray: `pip install 'ray>=2.40'` (or use --backend local)"
+    ) from exc
+
+_log = logging.getLogger(__name__)
+
+CACHE_ENV = "ASSISTRON_RAY_CACHE"
+"""Environment variable (on the workers) of the model cache folder; default
+``$TMPDIR/assistron-models``. Files live at ``CACHE/<sha256>/<name>``."""
+
+CONNECT_TIMEOUT_S = 5.0
+_FIX_ADDRESS = (
+    "start the head with `ray start --head` (port 6379) and pass --address HOST:6379, or "
+    "--address auto on a machine of the cluster; leave --address out for a local Ray"
+)
+
+
+@dataclass(frozen=True)
+class Blob:
+    """A model file or folder in the object store.
+
+    ``ref``: an ``ObjectRef`` to the file's bytes, or (``folder``) to ``{relative path: bytes}``.
+    ``sha256``: of the file's bytes; of a folder, of its manifest (:func:`_folder_digest`).
+    """
+
+    name: str
+    sha256: str
+    size: int
+    ref: Any
+    folder: bool = False
+
+
+@dataclass(frozen=True)
+class ShippedModels:
+    """:class:`~assistron.system.Models` whose local files are in the object store.
+
+    ``policy`` / ``detector``: the shipped file (None: the spec passes through unchanged, or
+    the sweep does not need that model). ``policy_backend``: the policy spec's backend, so the
+    worker's spec is ``<backend>:<materialized path>``.
+    """
+
+    models: Models
+    policy: Blob | None = None
+    policy_backend: str = "embedded"
+    detector: Blob | None = None
+
+    def materialize(self, cache: str | Path | None = None) -> Models:
+        """The worker's :class:`Models`: shipped files replaced by their local cache paths."""
+        policy, detector = self.models.policy, self.models.detector
+        if self.policy is not None:
+            policy = f"{self.policy_backend}:{materialize(self.policy, cache)}"
+        if self.detector is not None:
+            detector = str(materialize(self.detector, cache))
+        return Models(policy, detector)
+
+
+def ship(models: Models, specs: Sequence[EpisodeSpec] | None = None) -> ShippedModels:
+    """Put the local model files ``specs`` need (all of them when None) into the object store.
+
+    Needs an initialized Ray (``ray.init``). The default checkpoint / weights are shipped too,
+    so every worker runs the driver's models. Raises :class:`MissingFileError` (naming the
+    fix) when a local model file is missing.
+    """
+    from assistron.policies.registry import parse_policy
+
+    need_policy = need_detector = True
+    if specs is not None:
+        configs = [system_config(s, models) for s in specs]
+        need_policy = any(c.needs_policy for c in configs)
+        need_detector = any(c.needs_detector for c in configs)
+    policy, backend = None, "embedded"
+    if need_policy:
+        spec = parse_policy(models.policy)
+        backend = spec.backend
+        path = _policy_source(spec.backend, spec.target)
+        policy = None if path is None else _put(path)
+    detector = None
+    if need_detector:
+        path = Path(models.detector) if models.detector is not None else DEFAULT_DETECTOR
+        if not path.is_file():
+            raise MissingFileError(
+                f"detector weights {path} not found; train them with `assistron detector train` "
+                "or pass --detector PATH"
+            )
+        detector = _put(path)
+    return ShippedModels(models, policy, backend, detector)
+
+
+def _policy_source(backend: str, target: str | None) -> Path | None:
+    """The local file or folder a policy spec loads (None: a hub id or a server URL)."""
+    if backend == "remote":
+        return None
+    if backend == "embedded":
+        path = Path(target) if target is not None else DEFAULT_POLICY
+        if path.is_dir():
+            path = path / "last.pt"  # what load_checkpoint reads of a training folder
+        if not path.is_file():
+            raise MissingFileError(
+                f"policy checkpoint {path} not found; train one with `assistron policy train` "
+                "or pass --policy embedded (the shipped one)"
+            )
+        return path
+    if target is not None and Path(target).expanduser().exists():
+        return Path(target).expanduser()
+    return None  # e.g. lerobot:HUB_ID: each worker resolves it itself
+
+
+def _put(path: Path) -> Blob:
+    if path.is_dir():
+        entries = {
+            p.relative_to(path).as_posix(): p.read_bytes()
+            for p in sorted(path.rglob("*"))
+            if p.is_file()
+        }
+        blob = Blob(path.name, _folder_digest(entries), sum(map(len, entries.values())),
+                    ray.put(entries), folder=True)  # fmt: skip
+    else:
+        data = path.read_bytes()
+        blob = Blob(path.name, hashlib.sha256(data).hexdigest(), len(data), ray.put(data))
+    _log.info("shipping %s to the workers (%.1f MB, sha256 %s)", path, blob.size / 1e6,
+              blob.sha256[:12])  # fmt: skip
+    return blob
+
+
+def _folder_digest(entries: Mapping[str, bytes]) -> str:
+    """sha256 of a folder: of the lines ``<relative path>\\0<sha256 of the file>``, sorted."""
+    h = hashlib.sha256()
+    for rel in sorted(entries):
+        h.update(f"{rel}\0{hashlib.sha256(entries[rel]).hexdigest()}\n".encode())
+    return h.hexdigest()
+
+
+def _digest_on_disk(path: Path, folder: bool) -> str | None:
+    try:
+        if folder:
+            files = sorted(p for p in path.rglob("*") if p.is_file())
+            return _folder_digest({p.relative_to(path).as_posix(): p.read_bytes() for p in files})
+        h = hashlib.sha256()
+        with path.open("rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+        return h.hexdigest()
+    except OSError:
+        return None
+
+
+_MATERIALIZED: dict[str, Path] = {}  # sha256 -> local path, checked once per worker process
+
+
+def cache_root(cache: str | Path | None = None) -> Path:
+    """The model cache folder: ``cache``, else ``$ASSISTRON_RAY_CACHE``, else
+    ``$TMPDIR/assistron-models``."""
+    if cache is not None:
+        return Path(cache)
+    env = os.environ.get(CACHE_ENV)
+    return Path(env) if env else Path(tempfile.gettempdir()) / "assistron-models"
+
+
+def materialize(blob: Blob, cache: str | Path | None = None) -> Path:
+    """The local path of a shipped model: ``CACHE/<sha256>/<name>``, fetched from the object
+    store unless a file with that checksum is already there."""
+    known = _MATERIALIZED.get(blob.sha256)
+    if known is not None and known.exists():
+        return known
+    final = cache_root(cache) / blob.sha256 / blob.name
+    if _digest_on_disk(final, blob.folder) != blob.sha256:
+        data = ray.get(blob.ref)
+        got = _folder_digest(data) if blob.folder else hashlib.sha256(data).hexdigest()
+        if got != blob.sha256:
+            raise ConfigError(
+                f"model {blob.name} arrived with sha256 {got}, expected {blob.sha256}: the "
+                "object store returned other bytes; rerun the sweep (the episode is retried)"
+            )
+        final.parent.mkdir(parents=True, exist_ok=True)
+        (_write_folder if blob.folder else _write_file)(final, data)
+        _log.debug("materialized %s at %s", blob.name, final)
+    _MATERIALIZED[blob.sha256] = final
+    return final
+
+
+def _write_file(final: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=final.parent, prefix=f".{final.name}.", suffix=".tmp")
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, final)  # atomic: a worker beside this one sees the whole file or none
+
+
+def _write_folder(final: Path, entries: Mapping[str, bytes]) -> None:
+    tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}."))
+    try:
+        for rel, data in entries.items():
+            target = tmp / rel
+            if Path(rel).is_absolute() or ".." in Path(rel).parts:
+                raise ConfigError(f"refusing a shipped file outside its folder: {rel!r}")
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_bytes(data)
+        shutil.rmtree(final, ignore_errors=True)  # a stale or damaged copy
+        try:
+            tmp.rename(final)
+        except OSError:  # a worker beside this one renamed its copy first
+            if _digest_on_disk(final, True) != _folder_digest(entries):
+                raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _episode(spec: EpisodeSpec, shipped: ShippedModels, keep_chunks: bool, threads: int):
+    """One Ray task: materialize the models, run the episode, return its result dict."""
+    import torch
+
+    torch.set_num_threads(threads)
+    return run_episode(spec, shipped.materialize(), keep_chunks).to_dict()
+
+
+def check_address(address: str) -> None:
+    """Fail fast, naming the fix, when ``HOST:PORT`` does not accept connections (``ray.init``
+    itself retries for minutes). ``auto`` / ``local`` are left to Ray."""
+    text = address.removeprefix("ray://")
+    host, sep, port = text.rpartition(":")
+    if not sep or not port.isdigit():
+        if text not in ("auto", "local"):
+            raise ConfigError(f"--address {address!r} is not HOST:PORT or auto; {_FIX_ADDRESS}")
+        return
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), CONNECT_TIMEOUT_S):
+            pass
+    except OSError as exc:
+        raise ConfigError(
+            f"no Ray cluster answers at {address} ({exc.strerror or exc}); {_FIX_ADDRESS}"
+        ) from exc
+
+
+def connect(address: str | None, workers: int) -> bool:
+    """Join ``address`` or start a local Ray with ``workers`` CPUs; False when the caller's
+    Ray session is used as it is (then it is left running)."""
+    if address is not None:
+        check_address(address)
+    if ray.is_initialized():
+        return False
+    quiet = {"include_dashboard": False, "logging_level": logging.WARNING}
+    if address is None:
+        os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no reports home from a local Ray
+        ray.init(address="local", num_cpus=workers, **quiet)
+        return True
+    try:
+        ray.init(address=address, **quiet)
+    except ConnectionError as exc:
+        raise ConfigError(
+            f"could not join the Ray cluster at {address}: {exc}; {_FIX_ADDRESS}"
+        ) from exc
+    return True
+
+
+def run(
+    todo: Sequence[EpisodeSpec],
+    models: Models | ShippedModels,
+    out_dir: Path,
+    workers: int = 1,
+    keep_chunks: bool = False,
+    threads: int = 1,
+    bar: Any = None,
+    address: str | None = None,
+) -> dict[str, str]:
+    """Run ``todo`` as Ray tasks; write each result as it arrives; return the failures
+    (``{key: reason}``, also written to ``out_dir/failures.json``)."""
+    out_dir = Path(out_dir)
+    if not todo:
+        _record_failures(out_dir, {})
+        return {}
+    started = connect(address, workers)
+    failures: dict[str, str] = {}
+    try:
+        shipped = models if isinstance(models, ShippedModels) else ship(models, todo)
+        # max_retries: a dead worker is retried once, like the local pool's fresh process; an
+        # exception is deterministic (same spec, same models) and is not retried.
+        task = ray.remote(num_cpus=threads, max_retries=1)(_episode)
+        pending = {task.remote(s, shipped, keep_chunks, threads): s.key for s in todo}
+        try:
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=1)
+                for ref in ready:
+                    key = pending.pop(ref)
+                    try:
+                        result = ray.get(ref)
+                    except ray.exceptions.RayError as exc:
+                        failures[key] = _reason(exc)
+                        _log.warning("episode %s failed: %s", key, failures[key])
+                        continue
+                    write_json_atomic(out_dir / "episodes" / f"{key}.json", result)
+                    if bar:
+                        bar.update(1)
+        except BaseException:  # interrupted: stop the tasks not finished yet
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            raise
+    finally:
+        if started:
+            ray.shutdown()
+    _record_failures(out_dir, failures)
+    return failures
+
+
+def _record_failures(out_dir: Path, failures: dict[str, str]) -> None:
+    """``failures.json``: this run's failures, plus earlier ones still missing from
+    ``episodes/``; removed when nothing is left (a rerun that finished them)."""
+    path = out_dir / "failures.json"
+    try:
+        earlier = json.loads(path.read_text())
+    except (OSError, ValueError):
+        earlier = {}
+    earlier = earlier if isinstance(earlier, dict) else {}
+    done = {p.stem for p in (out_dir / "episodes").glob("*.json")}
+    merged = {k: v for k, v in earlier.items() if k not in done} | failures
+    if merged:
+        write_json_atomic(path, merged)
+    elif path.exists():
+        path.unlink()
+    if failures:
+        _log.warning("%d episode(s) failed; see %s", len(failures), path)
+
+
+def _reason(exc: Exception) -> str:
+    """What failures.json says about a failed task."""
+    if isinstance(exc, ray.exceptions.RayTaskError):
+        cause = exc.cause if exc.cause is not None else exc
+        return f"the episode raised {type(cause).__name__}: {str(cause).strip()[:500]}"
+    return f"the worker process died while running this episode ({type(exc).__name__})"
