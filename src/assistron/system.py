@@ -101,6 +101,12 @@ class SystemConfig:
 
     ``render``: render the cameras (None: only when a model needs them). ``workspace_fk``:
     give the safety filter forward kinematics of the robot model so its workspace box acts.
+    ``ik_posture_gain``: the teleop DLS pulls its null-space motion toward the home posture
+    (1/s; the expert uses the same 0.5). Without it the redundant joints of a person's arm
+    drift into their limits within a few descents (measured: a simulated user's drawer descent
+    put joints 5 and 7 at their limits in 20 s and never opened the drawer; with 0.5 it opened
+    in 15 s); the authors' teleop QP maximises manipulability and damps joint limits for the
+    same reason.
     """
 
     loop: LoopConfig = field(default_factory=LoopConfig)
@@ -111,7 +117,7 @@ class SystemConfig:
     prompt: str = ""
     image_size: int = 224
     workspace_fk: bool = True
-    ik_posture_gain: float = 0.0
+    ik_posture_gain: float = 0.5
 
     def __post_init__(self) -> None:
         if self.ik not in IK_SOLVERS:

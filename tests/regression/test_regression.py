@@ -6,7 +6,10 @@
 adjustment acts on the twist it already has instead of a Jacobian round trip (Direct differs
 from tick 225 by at most 1.9e-4 rad/s, Assistron from tick 100 by at most 4.6e-3 rad/s; modes
 and success unchanged). The system must reproduce every executed action within 1e-9, every
-mode and p_it, and the final success and state.
+mode and p_it, and the final success and state. ``fixture_v3.json``: the teleop IK pulls its
+null-space motion toward the home posture (``SystemConfig.ik_posture_gain = 0.5``): every
+joystick-driven case differs from tick 0 (Direct by up to 0.16 rad/s, the linear blend up to
+0.23), Assistron's modes from tick 90; VLA alone unchanged; final success unchanged.
 """
 
 import json
@@ -18,7 +21,7 @@ import pytest
 
 from regression.replay import replay
 
-FIXTURE = json.loads((Path(__file__).parent / "fixture_v2.json").read_text())
+FIXTURE = json.loads((Path(__file__).parent / "fixture_v3.json").read_text())
 CASES = {f"{c['method']}-{c['blending']}": c for c in FIXTURE["cases"]}
 
 
