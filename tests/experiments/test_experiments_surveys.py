@@ -36,7 +36,6 @@ def test_roundtrip(tmp_path):
     "rows, match",
     [
         ("P1,Direkt,satisfaction,Q1,5\n", r"line 2: unknown method 'Direkt'; use one of"),
-        ("P1,vla,satisfaction,Q1,5\n", r"line 2: unknown method 'vla'; did you mean 'VLA'"),
         ("P1,VLA,satisfaction,Q1,8\n", r"line 2: answer 8 out of range; use 1\.\.7"),
         ("P1,VLA,satisfaction,Q1,0\n", r"line 2: answer 0 out of range"),
         ("P1,VLA,satisfaction,Q1,4.5\n", r"line 2: non-integer answer '4.5'"),
@@ -151,3 +150,15 @@ def test_reader_fixes_found_by_fuzzing(tmp_path):
     with pytest.raises(MissingFileError, match="no survey file"):
         sv.load_survey(tmp_path / "none.csv")
     assert issubclass(sv.SurveyError, UserError) and issubclass(sv.SurveyError, ValueError)
+
+
+def test_methods_are_accepted_as_the_cli_spells_them():
+    """One name per method everywhere: the CSV may say vla / VLA / direct / Direct joystick."""
+    text = "participant,method,instrument,item,score\n" + "".join(
+        f"P1,{m},satisfaction,Q1,{i + 3}\n"
+        for i, m in enumerate(("direct", "vla", "ASSISTRON"))
+    )
+    data = sv.parse_survey_csv(text)
+    assert [r.method for r in data.responses] == ["Direct", "VLA", "Assistron"]
+    assert sv.study_method("Direct joystick", sv.DEFAULT_METHODS) == "Direct"
+    assert sv.study_method("teleport", sv.DEFAULT_METHODS) is None

@@ -20,7 +20,8 @@ Extra columns are ignored; a column named twice is an error. The file is UTF-8 (
 byte-order mark, as spreadsheet programs write it, is allowed); lines end in ``\n``, ``\r\n``
 or ``\r``, and a quoted field cannot span lines. ``score`` is written in ASCII digits.
 ``method`` must be one of the study's methods (default ``Direct``,
-``VLA``, ``Assistron``). Loading collects every problem (missing columns, unknown method /
+``VLA``, ``Assistron``), in any case or as the CLI names them (``direct``, ``vla``,
+``assistron``; :mod:`assistron.methods`). Loading collects every problem (missing columns, unknown method /
 instrument / item, non-integer or out-of-range score, duplicate (participant, method,
 instrument, item)) and raises one :class:`SurveyError` naming each offending line and its fix.
 
@@ -121,6 +122,23 @@ class SurveyAnalysis:
 # ----------------------------------------------------------------------------- loading
 
 
+def study_method(value: str, methods: Sequence[str]) -> str | None:
+    """The study method a CSV value names: the same text in any case, or the same registered
+    method (its name or its label, :func:`assistron.methods.get_method`), so ``vla``, ``VLA``
+    and ``Direct joystick`` / ``direct`` are accepted as the CLI spells them."""
+    from assistron.methods import get_method
+
+    def canonical(text: str) -> str:
+        try:
+            return get_method(text).name
+        except ValueError:
+            return text.strip().lower()
+
+    want = canonical(value)
+    return next((m for m in methods if canonical(m) == want), None)
+
+
+
 def _row_errors(
     lineno: int, row: dict[str, str], methods: Sequence[str]
 ) -> tuple[list[str], Response | None]:
@@ -133,10 +151,11 @@ def _row_errors(
         return errs, None
     part, method = row["participant"].strip(), row["method"].strip()
     inst, item, raw = row["instrument"].strip(), row["item"].strip(), row["score"].strip()
-    if method not in methods:
-        hint = [m for m in methods if m.lower() == method.lower()]
-        fix = f"did you mean {hint[0]!r}?" if hint else f"use one of {list(methods)}"
-        errs.append(f"{where}: unknown method {method!r}; {fix}")
+    study = study_method(method, methods)
+    if study is None:
+        errs.append(f"{where}: unknown method {method!r}; use one of {list(methods)}")
+    else:
+        method = study
     if inst not in INSTRUMENTS:
         errs.append(f"{where}: unknown instrument {inst!r}; use one of {list(INSTRUMENTS)}")
     elif item not in INSTRUMENTS[inst]:
