@@ -21,9 +21,10 @@ byte-order mark, as spreadsheet programs write it, is allowed); lines end in ``\
 or ``\r``, and a quoted field cannot span lines. ``score`` is written in ASCII digits.
 ``method`` must be one of the study's methods (default ``Direct``,
 ``VLA``, ``Assistron``), in any case or as the CLI names them (``direct``, ``vla``,
-``assistron``; :mod:`assistron.methods`). Loading collects every problem (missing columns, unknown method /
-instrument / item, non-integer or out-of-range score, duplicate (participant, method,
-instrument, item)) and raises one :class:`SurveyError` naming each offending line and its fix.
+``assistron``; :mod:`assistron.methods`). Loading collects every problem (missing columns,
+unknown method / instrument / item, non-integer or out-of-range score, duplicate
+(participant, method, instrument, item)) and raises one :class:`SurveyError` naming each
+offending line and its fix.
 
 Analysis (the paper's procedure): per item, Kruskal-Wallis across methods, then Wilcoxon
 signed-rank for every pair of methods with Benjamini-Hochberg over that item's pairs.
