@@ -201,3 +201,15 @@ def test_descent_lines_up_before_the_last_centimetres():
     assert off[2] == 0.0  # off to the side, not low yet: stop going down
     low = descend_like_a_person(down, np.array([0.03, 0.0, 0.01]), goal)
     assert low[2] == pytest.approx(0.03)  # off to the side and low: back up a little
+
+
+def test_a_robot_driving_away_from_the_goal_goes_astray():
+    window = 45
+    closing = [0.30 - 0.002 * i for i in range(60)]
+    assert not D.goes_astray(closing, window)
+    away = [0.10 + 0.002 * i for i in range(60)]  # 9 cm farther over 3 s
+    assert D.goes_astray(away, window)
+    assert not D.goes_astray(away[:10], window)  # not watched long enough yet
+    # a shared-autonomy user re-prompts when astray, after the cool-off only
+    assert D.prompt_due(1, 1, D.REPROMPT_COOLOFF_S + 0.1, D.REPROMPT_COOLOFF_S, repeats=True)
+    assert not D.prompt_due(1, 1, 1.0, D.REPROMPT_COOLOFF_S, repeats=True)

@@ -9,6 +9,7 @@ them once per tick. Which rules apply depends on the method's ``user_drives``
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -69,6 +70,22 @@ def gives_up(
     """Move on to the next sub-task: over the time budget, or out of tries (a person who
     drives; a voice-only person's plan running out says nothing)."""
     return elapsed_s > give_up_s or (can_drive and retries > max_retries)
+
+
+ASTRAY_M, ASTRAY_S = 0.05, 3.0
+"""The robot "goes astray" when, driving on its own, it takes the hand this much farther from
+the sub-task's goal within this long."""
+
+REPROMPT_COOLOFF_S = 10.0
+"""Shortest time between two prompts a person says because the robot went astray."""
+
+
+def goes_astray(distances: Sequence[float], window: int) -> bool:
+    """Over the last ``window`` ticks of the robot driving (AUTO), did the hand get
+    ``ASTRAY_M`` farther from the goal than it was at the start of them?"""
+    if len(distances) < window:
+        return False
+    return distances[-1] - distances[-window] > ASTRAY_M
 
 
 def prompt_due(

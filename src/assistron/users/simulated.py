@@ -19,6 +19,7 @@ baselines it drives all the time (the method's ``user_drives``, :mod:`assistron.
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import replace
 from typing import Any
@@ -81,6 +82,8 @@ class SimulatedUser:
         self._active_until, self._bad_since = -1.0, None
         self._in_handover = self._drove_last = False
         self._stuck_s, self._last_cmd = 0.0, np.zeros(6)
+        self._astray_window = max(2, round(D.ASTRAY_S / self.dt))
+        self._auto_dist: deque[float] = deque(maxlen=self._astray_window)
         self.active_steps = self.talk_steps = 0
         self.phase = "start"
         self.intent.start(self.subtask)
@@ -123,9 +126,13 @@ class SimulatedUser:
         name = self.subtask
         if not self.method.voice or name is None:
             return False, None
-        repeats = self.method.user_drives == "never"  # voice is the only way to act
-        if D.prompt_due(self._spoken_for, self._task_i, now - self._spoke_at,
-                        self.user.reprompt_s, repeats):  # fmt: skip
+        since = now - self._spoke_at
+        if self.method.user_drives == "never":  # voice is the only way to act: say it again
+            repeats, wait = True, self.user.reprompt_s
+        else:  # shared autonomy: say it again when the robot goes astray on its own
+            repeats = D.goes_astray(self._auto_dist, self._astray_window)
+            wait = D.REPROMPT_COOLOFF_S
+        if D.prompt_due(self._spoken_for, self._task_i, since, wait, repeats):
             self._spoken_for, self._spoke_at = self._task_i, now
             self._speak_until = now + self.user.speak_s
             phrases = ST.get_subtask(name).user_phrases
@@ -135,6 +142,16 @@ class SimulatedUser:
             return True, None
         transcript, self._pending_transcript = self._pending_transcript, None
         return False, transcript
+
+    def _watch_robot(self, mode: Mode | None) -> None:
+        """Remember how far the hand is from the goal while the robot drives (AUTO)."""
+        name = self.subtask
+        if mode != Mode.AUTO or name is None:
+            self._auto_dist.clear()
+            return
+        m, d = self.env.model, self.env.data
+        goal = ST.get_subtask(name).reach_point(m, d)
+        self._auto_dist.append(float(np.linalg.norm(d.site_xpos[self._site] - goal)))
 
     def _button(self, grip_intent: float, now: float) -> str | None:
         """The gripper button held this tick, pressed after the reaction delay on a change."""
@@ -175,6 +192,7 @@ class SimulatedUser:
             intent.twist, g.max_linear_speed, g.max_angular_speed, u.speed_fraction, self._stuck_s
         )
         twist = self.humanizer.step(pushed)
+        self._watch_robot(mode)
         talk, transcript = self._speech(now)
         if talk:
             self.talk_steps += 1
