@@ -35,6 +35,11 @@ def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
     p.add_argument("--sigma-u", type=float, default=None, metavar="VAR",
                    help="Sigma_u of posterior guidance, (rad/s)^2 (default: LoopConfig's 0.005); "
                         "write a variant to its own --out folder")  # fmt: skip
+    p.add_argument("--assist-hold", type=float, default=0.0, metavar="S",
+                   help="stay in ASSIST S seconds after the user lets go (authors' code: 1)")
+    p.add_argument("--handover-cooldown", type=float, default=0.0, metavar="S",
+                   help="no automatic handover for S seconds after returning to AUTO "
+                        "(authors' code: 2); write a variant to its own --out folder")  # fmt: skip
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -104,7 +109,8 @@ def _scene_recovery(args: argparse.Namespace) -> int:
     models = Models.resolve(args.policy, args.detector)
     specs = specs_for(
         methods, _users(args), args.seed, subtasks, time_limit_s=args.time_limit,
-        sigma_u_var=args.sigma_u,
+        sigma_u_var=args.sigma_u, assist_hold_s=args.assist_hold,
+        handover_cooldown_s=args.handover_cooldown,
     )  # fmt: skip
     results = run_sweep(specs, models, args.out, workers=args.workers, **_backend(args))
     rep = scene_recovery.report(results, args.out)
@@ -124,7 +130,8 @@ def _blending(args: argparse.Namespace) -> int:
     specs = specs_for(
         ["assist_only"], _users(args), args.seed, ablation.SUBTASKS, blendings,
         repeats=args.repeats, time_limit_s=args.time_limit, initial_prompt=ablation.PROMPT,
-        sigma_u_var=args.sigma_u,
+        sigma_u_var=args.sigma_u, assist_hold_s=args.assist_hold,
+        handover_cooldown_s=args.handover_cooldown,
     )  # fmt: skip
     results = run_sweep(
         specs, models, args.out, workers=args.workers, keep_chunks=True, **_backend(args)

@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from assistron.arbitration import ArbitrationConfig
 from assistron.errors import ConfigError
 from assistron.interfaces import Mode
 from assistron.loop import LoopConfig
@@ -54,6 +55,8 @@ class EpisodeSpec:
     time_limit_s: float = TIME_LIMIT_S
     initial_prompt: str = ""
     sigma_u_var: float | None = None  # None: LoopConfig's default Sigma_u
+    assist_hold_s: float = 0.0  # arbitration timers of the authors' code (0: Algorithm 1)
+    handover_cooldown_s: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "method", get_method(self.method).name)
@@ -100,9 +103,14 @@ def system_config(spec: EpisodeSpec, models: Models, keep_chunks: bool = False) 
     when it can change the mode (``detector_every_step=False``)."""
     method = get_method(spec.method)
     sigma = {} if spec.sigma_u_var is None else {"sigma_u_var": float(spec.sigma_u_var)}
+    hz = LoopConfig().control_hz
+    arbitration = ArbitrationConfig(
+        assist_hold_steps=round(spec.assist_hold_s * hz),
+        handover_cooldown_steps=round(spec.handover_cooldown_s * hz),
+    )
     loop = LoopConfig(
         method=method.name, blending=spec.blending, seed=spec.seed, detector_every_step=False,
-        **sigma,
+        arbitration=arbitration, **sigma,
     )  # fmt: skip
     config = SystemConfig(loop=loop, models=models, time_limit_s=spec.time_limit_s,
                           prompt=spec.initial_prompt)  # fmt: skip
@@ -404,6 +412,8 @@ def specs_for(
     time_limit_s: float = TIME_LIMIT_S,
     initial_prompt: str = "",
     sigma_u_var: float | None = None,
+    assist_hold_s: float = 0.0,
+    handover_cooldown_s: float = 0.0,
 ) -> list[EpisodeSpec]:
     """The cross product methods x users (x blendings for assist-only methods) x repeats.
 
@@ -417,7 +427,8 @@ def specs_for(
             for method in methods:
                 for b in blendings if get_method(method).assist_only else ("posterior",):
                     spec = EpisodeSpec(
-                        method, user, s, subtasks, b, time_limit_s, initial_prompt, sigma_u_var
-                    )
+                        method, user, s, subtasks, b, time_limit_s, initial_prompt, sigma_u_var,
+                        assist_hold_s, handover_cooldown_s,
+                    )  # fmt: skip
                     out.append(spec)
     return out
