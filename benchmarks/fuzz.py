@@ -332,6 +332,15 @@ FINDINGS: list[dict[str, str]] = [
         "test": "tests/teleop/test_teleop_mapping.py::test_map_file_fixes_found_by_fuzzing",
     },
     {
+        "id": "map-inexact-int",
+        "parser": "gamepad_map",
+        "what": "an integer beyond 2**53 for a float key (trigger_rest = 9007199254740993) "
+        "loaded silently rounded",
+        "code": "p=tmp/'m.toml'; p.write_text('trigger_rest = 9007199254740993'); "
+        "result=M.load_gamepad_map(p).trigger_rest",
+        "test": "tests/fuzz/test_fuzz_gamepad_map.py::test_findings_are_clear_errors",
+    },
+    {
         "id": "map-speed-overflow",
         "parser": "gamepad_map",
         "what": "max_linear_speed = 1e308 "
@@ -558,6 +567,27 @@ FINDINGS: list[dict[str, str]] = [
     },
 ]
 
+FOUND_BY = {
+    "det-fc-bias": "hypothesis: tests/fuzz/test_fuzz_checkpoint.py::test_load_net_state_mutations"
+    " (CI profile, 200 examples), in the first run",
+    "map-inexact-int": "hypothesis: test_any_document_is_rejected_or_loaded_exactly in the first "
+    "benchmarks/fuzz.py run (4000 examples; 274 tried when it failed)",
+}
+
+NOTES = [
+    "The first version of the checkpoint checks built the config's network on "
+    "torch.device('meta') to compare shapes; its first use imported torch._dynamo and triton "
+    "(1.4 s, 150 MB) at every policy load, and would have crashed a process that loads a policy "
+    "after its first EGL context (assistron.sim.gl). Found by the without-fix soak "
+    "(benchmarks/soak_episodes.py), which stopped crashing; replaced by an exact parameter count "
+    "(tests/policies/test_policy_checkpoint.py::test_loading_does_not_import_triton).",
+    "A detector config whose num_classes or variant was a tensor made the new validation code "
+    "raise 'Boolean value of Tensor ... is ambiguous' (found by "
+    "test_detector_structural_mutations); the checks now test types first.",
+    "glibc malloc checks: not applicable in-process here, see benchmarks/results/"
+    "soak_episodes.json (runs.malloc_check.heap_probe).",
+]
+
 REPLAY = r"""
 import json, signal, sys, tempfile, traceback
 from pathlib import Path
@@ -655,9 +685,11 @@ def findings_phase(baseline_rev: str) -> list[dict[str, Any]]:
     after = replay(ROOT / "src")
     rows = []
     for f in FINDINGS:
+        found = FOUND_BY.get(f["id"], "targeted probe while writing the properties")
         rows.append(
             {k: f[k] for k in ("id", "parser", "what", "test")}
             | {
+                "found_by": found,
                 "before": before.get(f["id"], before.get("error")),
                 "after": after.get(f["id"], after.get("error")),
             }
@@ -733,6 +765,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     print(f"findings replay before ({args.baseline_rev}) / after", file=sys.stderr, flush=True)
     out["fixed_findings"] = findings_phase(args.baseline_rev)
+    out["notes"] = NOTES
     save()
     print(json.dumps(out["inputs_tried_per_parser"]), file=sys.stderr)
     return 0
