@@ -109,13 +109,13 @@ def evaluate(work: Path) -> dict[str, Any]:
     import torch
 
     from assistron.policies.evaluate import EvalConfig, write_report
+    from assistron.policies.state import StatePriorPolicy
     from assistron.policies.state.evaluate import evaluate_state_prior
-    from assistron.system import load_policy
 
     torch.set_num_threads(1)
     shipped = json.loads(EMBEDDED_RESULTS.read_text())["meta"]["config"]
     cfg = EvalConfig(**shipped)
-    policy = load_policy("state")
+    policy = StatePriorPolicy.load(CHECKPOINT)
     report = evaluate_state_prior(policy, cfg)
     write_report(report, work / "eval.json")
     return asdict(report)
@@ -129,11 +129,11 @@ def latency(repeats: int = 50) -> dict[str, Any]:
 
     import assistron.sim
     from assistron.interfaces import ChunkRequest, Guidance
+    from assistron.policies.state import StatePriorPolicy
     from assistron.sim.env import EnvConfig
-    from assistron.system import load_policy
 
     torch.set_num_threads(1)
-    policy = load_policy("state")
+    policy = StatePriorPolicy.load(CHECKPOINT)
     env = gym.make(
         assistron.sim.ENV_ID, config=EnvConfig(render_exterior=False, render_wrist=False)
     ).unwrapped
