@@ -173,6 +173,7 @@ class _Payload:
         return os.system, (f"touch {shlex.quote(str(self.marker))}",)
 
 
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol:UserWarning")
 @pytest.mark.parametrize("container", ["torch-zip", "torch-legacy", "pickle"])
 def test_malicious_weights_never_run_code(tmp_path: Path, container: str) -> None:
     marker = tmp_path / "pwned"

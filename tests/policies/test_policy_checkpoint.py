@@ -131,6 +131,7 @@ def _write_payload(path: Path, how: str, container: str, marker: Path) -> None:
         path.write_bytes(pickle.dumps(evil))
 
 
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol:UserWarning")
 @pytest.mark.parametrize("container", ["torch-zip", "torch-legacy", "pickle"])
 @pytest.mark.parametrize("how", ["os.system", "exec", "open"])
 def test_malicious_checkpoint_never_runs_code(tmp_path: Path, how: str, container: str) -> None:
