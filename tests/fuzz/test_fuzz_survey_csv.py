@@ -137,8 +137,10 @@ def check_data(data: sv.SurveyData, lines: list[str]) -> None:
         line = lines[r.line - 1]  # the line it names holds its fields
         assert not line.lstrip().startswith("#")
         fields = [f.strip() for f in next(csv.reader([line]))]
-        for v in (r.participant, r.method, r.instrument, r.item):
+        for v in (r.participant, r.instrument, r.item):
             assert v in fields, (v, fields)
+        # the method as written: the study's name, in any case or as the CLI spells it
+        assert any(sv.study_method(f, sv.DEFAULT_METHODS) == r.method for f in fields), fields
         # the score as written: ASCII digits with an optional sign ('05' and '+5' are 5)
         assert any(re.fullmatch(r"[+-]?[0-9]+", f) and int(f) == r.score for f in fields)
 
@@ -198,6 +200,10 @@ PIECES = st.sampled_from(
         "\u2028",
         "\x85",
         "\ufeff",
+        "vla",
+        "direct",
+        "Direct joystick",
+        "ASSISTRON",
         "P1",
         "P2",
         "participant,method,instrument,item,score\n",
