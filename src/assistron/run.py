@@ -362,7 +362,7 @@ def _frame(obs: Mapping[str, Any], images: dict[str, Any], rec: Any) -> dict[str
 def _viewer(env: Any, mode: str) -> Any:
     if mode == "off" or (mode == "auto" and not os.environ.get("DISPLAY")):
         return None
-    from assistron.sim.gl import before_gl_context
+    from assistron.gl import before_gl_context
 
     before_gl_context()
     try:

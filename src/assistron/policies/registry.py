@@ -72,9 +72,11 @@ def parse_policy(spec: str | Path | PolicySpec | None) -> PolicySpec:
     """Parse a spec (see the module docstring); a bare path means an embedded checkpoint."""
     if isinstance(spec, PolicySpec):
         return spec
-    if spec is None or str(spec).strip() in ("", "embedded"):
+    if spec is None or str(spec).strip() == "":
         return PolicySpec("embedded")
     text = str(spec).strip()
+    if text in backend_names():  # a bare backend name: its default model
+        return PolicySpec(text)
     if text.startswith(("ws://", "wss://")):
         return PolicySpec("remote", text)
     head, sep, rest = text.partition(":")

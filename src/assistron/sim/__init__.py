@@ -10,7 +10,6 @@ Modules:
     ``tasks``          the sub-tasks' geometric predicates, finger contacts
     ``randomization``  seeded initial scenes, the goal scene, domain-randomization knobs
     ``expert``         privileged scripted expert (differential IK at the ``tcp`` site)
-    ``gl``             load order of triton and offscreen OpenGL (a segfault otherwise)
     ``recording``      LeRobot-v3-style episode writer/reader
     ``cli``            ``assistron sim render | expert | eval-expert``
 """

@@ -333,6 +333,9 @@ class KeyboardTeleop:
         self._talk_toggled = False
         if backend == "pygame":
             pg = self._pg = init_pygame(headless=headless)
+            from assistron.gl import before_gl_context
+
+            before_gl_context()  # a window may load Mesa: triton first (see gl.py)
             self._screen = pg.display.set_mode((360, 80))
             pg.display.set_caption("Assistron keyboard teleop (keep focus here)")
         elif backend == "terminal":

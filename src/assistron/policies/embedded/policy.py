@@ -550,7 +550,7 @@ def model_parameter_count(cfg: EmbeddedPolicyConfig) -> int:
     Lets a loader refuse a config whose network would not fit in memory before building it
     (``torch.device("meta")`` would avoid the allocation too, but its first use imports
     ``torch._dynamo`` and triton: 1.4 s, 150 MB, and the EGL ordering hazard of
-    :mod:`assistron.sim.gl`). ``tests/policies/test_policy_checkpoint.py`` checks it against
+    :mod:`assistron.gl`). ``tests/policies/test_policy_checkpoint.py`` checks it against
     the real model, so a change of the network that is not reflected here fails there.
     """
     w, lay, t = cfg.width, cfg.layout, cfg.text_dim

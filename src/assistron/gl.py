@@ -7,7 +7,7 @@ loader; in the opposite order both work. Mesa's llvmpipe and triton each carry a
 second one to load crashes on the first one's global state. This was the "segfault in libc" of
 long sweeps: a worker that had rendered Direct or VLA episodes loaded the detector (torchvision)
 for its first Assistron episode. ``tests/sim/test_gl.py`` reproduces the crash in a subprocess and
-shows the order fixes it; ``benchmarks/soak.py --episodes 200`` runs many episodes in one process.
+shows the order fixes it; ``benchmarks/soak_episodes.py`` runs 200 episodes in one process.
 """
 
 from __future__ import annotations
