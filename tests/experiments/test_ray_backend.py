@@ -100,6 +100,28 @@ def test_the_policy_reaches_the_workers_through_the_object_store(sweeps):
     assert _sha256(worker_path) == shipped.policy.sha256
 
 
+def test_a_local_folder_is_shipped_whole_and_a_damaged_cache_file_is_replaced(sweeps, tmp_path):
+    folder = tmp_path / "pretrained_model"  # the layout of a local lerobot:FOLDER checkpoint
+    (folder / "sub").mkdir(parents=True)
+    (folder / "config.json").write_text('{"type": "tiny"}')
+    (folder / "sub" / "model.safetensors").write_bytes(os.urandom(4096))
+    vla = [s for s in sweeps["specs"] if s.method == "vla"]
+    shipped = ray_backend.ship(Models(policy=f"lerobot:{folder}"), vla)
+    assert shipped.policy.folder and shipped.policy_backend == "lerobot"
+    there = Path(ray.get(ray.remote(ray_backend.materialize).remote(shipped.policy)))
+    assert there != folder and there.name == folder.name
+    for rel in ("config.json", "sub/model.safetensors"):
+        assert (there / rel).read_bytes() == (folder / rel).read_bytes()
+    assert ray_backend.ship(Models(policy="lerobot:lerobot/pi05_base"), vla).policy is None  # hub
+
+    blob = sweeps["shipped"].policy
+    damaged = tmp_path / "cache" / blob.sha256 / blob.name
+    damaged.parent.mkdir(parents=True)
+    damaged.write_bytes(b"half a download")
+    assert ray_backend.materialize(blob, tmp_path / "cache") == damaged
+    assert _sha256(damaged) == blob.sha256
+
+
 def test_a_rerun_runs_only_the_missing_episodes(sweeps):
     out = sweeps["tmp"] / "ray"
     files = sorted((out / "episodes").glob("*.json"))

@@ -194,7 +194,7 @@ def _digest_on_disk(path: Path, folder: bool) -> str | None:
         return None
 
 
-_MATERIALIZED: dict[str, Path] = {}  # sha256 -> local path, checked once per worker process
+_MATERIALIZED: set[Path] = set()  # cache paths this process checked (once per process)
 
 
 def cache_root(cache: str | Path | None = None) -> Path:
@@ -209,10 +209,9 @@ def cache_root(cache: str | Path | None = None) -> Path:
 def materialize(blob: Blob, cache: str | Path | None = None) -> Path:
     """The local path of a shipped model: ``CACHE/<sha256>/<name>``, fetched from the object
     store unless a file with that checksum is already there."""
-    known = _MATERIALIZED.get(blob.sha256)
-    if known is not None and known.exists():
-        return known
     final = cache_root(cache) / blob.sha256 / blob.name
+    if final in _MATERIALIZED and final.exists():
+        return final
     if _digest_on_disk(final, blob.folder) != blob.sha256:
         data = ray.get(blob.ref)
         got = _folder_digest(data) if blob.folder else hashlib.sha256(data).hexdigest()
@@ -224,7 +223,7 @@ def materialize(blob: Blob, cache: str | Path | None = None) -> Path:
         final.parent.mkdir(parents=True, exist_ok=True)
         (_write_folder if blob.folder else _write_file)(final, data)
         _log.debug("materialized %s at %s", blob.name, final)
-    _MATERIALIZED[blob.sha256] = final
+    _MATERIALIZED.add(final)
     return final
 
 
