@@ -167,3 +167,18 @@ def test_sigterm_holds_the_arm_and_saves_the_log_and_the_episode(tmp_path):
     assert any("e-stop latched (run stopped by a signal)" in v for v in rows[-1]["violations"])
     ep = EpisodeReader(tmp_path / "dataset").load_episode(0)
     assert ep["action"].shape == (len(rows), 8)  # the dataset episode has every logged tick
+
+
+def test_run_shows_the_key_map_a_status_and_saves_a_rerun_recording(tmp_path, monkeypatch, capsys):
+    import rerun as rr  # the recording is read back with Rerun's own reader
+
+    frames = [axes_from_controls(left=(0.0, 1.0))] * 10
+    monkeypatch.setattr(run, "_device", lambda args: ScriptedTeleop(frames))
+    code = cli.main(["run", "--method", "direct", "--seconds", "1", "--fast", "--no-voice",
+                     "--viewer", "off", "--save-rrd", "--out", str(tmp_path)])  # fmt: skip
+    assert code == 0
+    out = capsys.readouterr()
+    assert "grasp" in out.out and "e-stop" in out.out  # the controls, at start
+    store = rr.chunk.RrdReader(tmp_path / "episode_seed0.rrd").stream().collect()
+    entities = {c.entity_path.lstrip("/") for c in store.stream()}
+    assert {"status", "camera/wrist", "camera/exterior", "prompt"} <= entities

@@ -79,6 +79,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=int, default=1,
                    help="torch threads (1: fastest beside other work on a small "
                         "machine)")  # fmt: skip
+    p.add_argument("--rerun", action="store_true",
+                   help="stream the episode to a Rerun viewer (spawned when a display exists, "
+                        "else served on 127.0.0.1:9876 for `rerun --connect`)")  # fmt: skip
+    p.add_argument(
+        "--save-rrd",
+        action="store_true",
+        help="also save the Rerun recording as episode_seed<N>.rrd in --out",
+    )
     p.add_argument("--out", type=Path, default=Path("outputs/run"), help="output folder")
     p.set_defaults(func=_run)
 
@@ -130,6 +138,9 @@ def _run(args: argparse.Namespace) -> int:
     config = system_config(args)
     voice, recorder = _voice(args)
     system = build_system(config, lambda env: PersonInput(_device(args), voice, recorder))
+    from assistron import ui
+
+    print(ui.key_map(system.user.device), flush=True)  # the person's controls, once at start
     args.out.mkdir(parents=True, exist_ok=True)
     log_path = args.out / f"episode_seed{args.seed}.jsonl"
     system.loop.reset(seed=args.seed)
@@ -137,9 +148,10 @@ def _run(args: argparse.Namespace) -> int:
               args.prompt, log_path)  # fmt: skip
     writer = None if args.no_record else _episode_writer(args.out / "dataset")
     viewer = _viewer(system.env, args.viewer)
+    rerun = _rerun(system, args)
     stop, failure = _SignalStop(), None
     try:
-        _drive(system, args, log_path, writer, viewer, stop)
+        _drive(system, args, log_path, writer, _Display(system.loop, viewer, rerun), stop)
     except KeyboardInterrupt:
         _log.info("stopped by the user; the arm is held and the log is saved")
     except DiskFullError as exc:  # the CLI prints it once the episode is closed
@@ -148,6 +160,8 @@ def _run(args: argparse.Namespace) -> int:
         stop.restore()
         if viewer is not None:
             viewer.close()
+        if rerun is not None:
+            rerun.close()
         system.close()  # release the offscreen GL renderers and the device deterministically
         save_failure = _save_episode(writer, system.loop, args, keep=failure is None)
     if failure is not None or save_failure is not None:
@@ -230,7 +244,7 @@ class _TickLog:
 
 
 def _drive(
-    system: Any, args: argparse.Namespace, log_path: Path, writer: Any, viewer: Any,
+    system: Any, args: argparse.Namespace, log_path: Path, writer: Any, display: Any,
     stop: _SignalStop | None = None,
 ) -> None:  # fmt: skip
     """The control loop paced to 15 Hz (unless ``--fast``; :class:`RealtimeRunner` counts
@@ -241,21 +255,16 @@ def _drive(
 
     loop = system.loop
     runner = RealtimeRunner(loop, fast=args.fast)
-    last_mode = None
     log = _TickLog(log_path)
     try:
         ticks = round(args.seconds * loop.config.control_hz)
         while len(loop.records) < ticks and not loop.done:
             stopping = stop is not None and stop.signum is not None
             obs = loop.obs
-            frame = _frame_images(obs) if writer is not None else None  # before the env steps
+            frame = _frame_images(obs) if writer or display.rerun else None  # before the step
             records = _hold(loop, "run stopped by a signal") if stopping else runner.tick()
             for rec in records:
-                for e in rec.events:
-                    _log.info("[%6.1fs] %s", rec.t, e)
-                if rec.mode != last_mode:
-                    _log.info("[%6.1fs] mode %s: %s", rec.t, rec.mode.value.upper(), rec.reason)
-                    last_mode = rec.mode
+                display.show(rec, obs, frame)
             try:
                 for rec in records:
                     log.write(rec)
@@ -274,13 +283,58 @@ def _drive(
                     f"held; {log_path} keeps the first {log.lines} ticks, each line complete; "
                     f"{lost}free space and run again"
                 ) from exc
-            if viewer is not None:
-                viewer.sync()
+            display.sync()
             if stopping:
                 break
     finally:
         log.close()
+        display.close()
     _log.info("real time: %s", runner.stats.summary())
+
+
+class _Display:
+    """What the person sees each tick: events and mode changes (logged), the live status line
+    (:mod:`assistron.ui`), the viewer's overlay, and the Rerun stream when asked for."""
+
+    def __init__(self, loop: Any, viewer: Any, rerun: Any) -> None:
+        from assistron import ui
+
+        self.loop, self.viewer, self.rerun = loop, viewer, rerun
+        self.line, self._ui, self._mode = ui.StatusLine(), ui, None
+
+    def show(self, rec: Any, obs: Mapping[str, Any], frame: dict[str, Any] | None) -> None:
+        for e in rec.events:
+            self.line.message(f"[{rec.t:6.1f}s] {e}")
+        if rec.mode != self._mode:
+            self.line.message(f"[{rec.t:6.1f}s] mode {rec.mode.value.upper()}: {rec.reason}")
+            self._mode = rec.mode
+        status = self._ui.status(rec, self.loop)
+        self.line.show(status)
+        if self.viewer is not None and hasattr(self.viewer, "set_texts"):
+            self.viewer.set_texts((None, None, "Assistron", status.replace(" | ", "\n")))
+        if self.rerun is not None:
+            images = {} if frame is None else {"exterior_image": frame["exterior"],
+                                               "wrist_image": frame["wrist"]}  # fmt: skip
+            self.rerun.log_tick(rec, {**images, "joint_position": obs["joint_position"]})
+            self.rerun.log_status(status)
+
+    def sync(self) -> None:
+        if self.viewer is not None:
+            self.viewer.sync()
+
+    def close(self) -> None:
+        self.line.close()
+
+
+def _rerun(system: Any, args: argparse.Namespace) -> Any:
+    """A Rerun logger attached to the loop (``--rerun`` streams, ``--save-rrd`` saves)."""
+    if not (args.rerun or args.save_rrd):
+        return None
+    from assistron.viz.rerun_log import RerunLogger
+
+    rrd = args.out / f"episode_seed{args.seed}.rrd" if args.save_rrd else None
+    log = RerunLogger.live(save=rrd) if args.rerun else RerunLogger.to_file(rrd)
+    return log.attach(system.loop, system.env)
 
 
 def _save_episode(

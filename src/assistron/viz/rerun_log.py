@@ -14,6 +14,7 @@ entity                      what                                                
 ``mode/state``              AUTO / ASSIST / VOICE / STOP (``StateChange``)           on change
 ``mode/code``               the mode as 0 / 1 / 2 / 3 (``Scalars``)                  every tick
 ``prompt``                  the instruction in force (``TextDocument``)              on change
+``status``                  the person's status line (``assistron run``)             on change
 ``user/twist``              the user's twist, 6 values (``Scalars``)                 if given
 ``user/qd``                 the twist through IK, 7 joint velocities (``Scalars``)   user active
 ``command/decided``         the method's command before safety, 8 values             every tick
@@ -487,6 +488,12 @@ class RerunLogger:
             else:
                 self.rec.log(entity, rr.LineStrips3D([pts], radii=rr.Radius.ui_points(3.0),
                                                      colors=PLAN_COLORS[entity]))  # fmt: skip
+
+    def log_status(self, line: str) -> None:
+        """The person's one-line status (:func:`assistron.ui.status`), on the current tick."""
+        if line != getattr(self, "_status", None):
+            self.rec.log("status", _rr().TextDocument(line))
+            self._status = line
 
     def close(self) -> None:
         """Log the final TCP path and flush (an ``.rrd`` is complete after this)."""
