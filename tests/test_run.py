@@ -133,6 +133,19 @@ def test_a_full_disk_under_the_dataset_keeps_the_log_and_the_earlier_episodes(
     assert not list((tmp_path / "dataset").rglob("*.tmp-*"))  # no half-written episode left
 
 
+def test_a_disk_that_fills_only_for_the_timeline_figure_is_a_warning(tmp_path, monkeypatch, caplog):
+    from assistron.experiments import figures
+
+    def full(*a, **kw):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(run, "_device", lambda args: ScriptedTeleop(PUSH, on_end="hold"))
+    monkeypatch.setattr(figures, "plot_mode_timeline", full)
+    assert cli.main([*RUN, "--seconds", "1", "--out", str(tmp_path)]) == 0
+    assert "no mode-timeline figure" in caplog.text
+    assert EpisodeReader(tmp_path / "dataset").num_episodes == 1
+
+
 CHILD = """
 import sys
 from assistron import cli, run

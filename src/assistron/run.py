@@ -370,11 +370,18 @@ def _timeline(loop: Any, args: argparse.Namespace, log_path: Path) -> None:
     if not recs:
         return
     p_it = [r.p_it for r in recs]
-    fig = figures.plot_mode_timeline(
-        [r.t for r in recs], [r.mode.value for r in recs], [r.prompt for r in recs],
-        p_it=p_it if all(p is not None for p in p_it) else None,
-        path=args.out / f"mode_timeline_seed{args.seed}.png",
-    )  # fmt: skip
+    try:
+        fig = figures.plot_mode_timeline(
+            [r.t for r in recs], [r.mode.value for r in recs], [r.prompt for r in recs],
+            p_it=p_it if all(p is not None for p in p_it) else None,
+            path=args.out / f"mode_timeline_seed{args.seed}.png",
+        )  # fmt: skip
+    except OSError as exc:  # the log and the episode are saved; the figure is optional
+        if exc.errno not in _DISK_FULL:
+            raise
+        _log.warning("disk full: no mode-timeline figure (%s); the log and the episode are "
+                     "saved", exc.strerror)  # fmt: skip
+        fig = None
     _log.info("success: %s; wrote %s and %s", loop.info.get("success"), log_path, fig)
 
 
