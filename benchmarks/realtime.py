@@ -140,8 +140,10 @@ def main(argv: list[str] | None = None) -> int:
             s["0 background processes"]["episodes_per_min"]
             / s["1 background processes"]["episodes_per_min"]
         )
-    result["targets"] = {"loop": ">= 15 Hz with < 1% missed deadlines beside one background "
-                                 "process on 2 cores", "sweep": "slowdown <= ~2x beside one"}
+    result["targets"] = {
+        "loop": ">= 15 Hz with < 1% missed deadlines beside one background process on 2 cores",
+        "sweep": "slowdown <= ~2x beside one",
+    }
     result["hardware"]["load_average_1min_at_end"] = os.getloadavg()[0]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))

@@ -33,16 +33,14 @@ from assistron.sim.subtasks import PAPER_SUBTASKS as SUBTASKS
 ROOT = Path(__file__).resolve().parents[1]
 
 
-
-
 def steps_per_second(exterior: bool, wrist: bool, steps: int, size: int = 224) -> float:
     """Control steps per second with a small random joint-velocity action."""
-    env = SceneRecoveryEnv(EnvConfig(image_size=size, render_exterior=exterior,
-                                     render_wrist=wrist))
+    env = SceneRecoveryEnv(EnvConfig(image_size=size, render_exterior=exterior, render_wrist=wrist))
     env.reset(seed=0)
     rng = np.random.default_rng(0)
-    actions = np.concatenate([rng.uniform(-0.2, 0.2, (steps, 7)), rng.uniform(0, 1, (steps, 1))],
-                             axis=1)
+    actions = np.concatenate(
+        [rng.uniform(-0.2, 0.2, (steps, 7)), rng.uniform(0, 1, (steps, 1))], axis=1
+    )
     for a in actions[:5]:  # warm-up (renderer context, caches)
         env.step(a)
     t0 = time.perf_counter()
@@ -66,8 +64,11 @@ def expert_success(seeds: int, full_seeds: int) -> dict:
             if not r.success[name]:
                 failures.append(s)
         out["per_subtask"][name] = {
-            "success": ok, "episodes": seeds, "rate": ok / seeds,
-            "mean_steps": float(np.mean(steps)), "failed_seeds": failures,
+            "success": ok,
+            "episodes": seeds,
+            "rate": ok / seeds,
+            "mean_steps": float(np.mean(steps)),
+            "failed_seeds": failures,
         }
         print(f"  {name:<24} {ok:>3}/{seeds}  mean {np.mean(steps):.0f} steps", flush=True)
     if full_seeds > 0:
@@ -78,12 +79,16 @@ def expert_success(seeds: int, full_seeds: int) -> dict:
             complete += all(r.success.values())
             steps.append(r.steps)
         out["full_sequence"] = {
-            "episodes": full_seeds, "all_five": complete,
+            "episodes": full_seeds,
+            "all_five": complete,
             "mean_partial_success": float(np.mean(partial)),
             "mean_sim_seconds": float(np.mean(steps) / 15.0),
         }
-        print(f"  {'all five (sequence)':<24} {complete:>3}/{full_seeds}  mean partial "
-              f"{np.mean(partial):.2f}, {np.mean(steps) / 15:.0f} s sim time", flush=True)
+        print(
+            f"  {'all five (sequence)':<24} {complete:>3}/{full_seeds}  mean partial "
+            f"{np.mean(partial):.2f}, {np.mean(steps) / 15:.0f} s sim time",
+            flush=True,
+        )
     env.close()
     return out
 
@@ -95,10 +100,20 @@ def expert_domain_randomized(seeds: int) -> dict:
     """
     from assistron.sim.randomization import RandomizationConfig
 
-    env = SceneRecoveryEnv(EnvConfig(render_exterior=False, render_wrist=False,
-                                     randomization=RandomizationConfig.domain_randomized()))
-    obj = {"open_drawer": None, "grape_in_drawer": "grape", "avocado_in_box": "avocado",
-           "marker_in_red_cup": "marker", "toothpaste_in_blue_cup": "toothpaste"}
+    env = SceneRecoveryEnv(
+        EnvConfig(
+            render_exterior=False,
+            render_wrist=False,
+            randomization=RandomizationConfig.domain_randomized(),
+        )
+    )
+    obj = {
+        "open_drawer": None,
+        "grape_in_drawer": "grape",
+        "avocado_in_box": "avocado",
+        "marker_in_red_cup": "marker",
+        "toothpaste_in_blue_cup": "toothpaste",
+    }
     counts = {k: [0, 0] for k in SUBTASKS}
     for s in range(seeds):
         r = rollout(env, SUBTASKS, seed=2000 + s)
@@ -107,8 +122,10 @@ def expert_domain_randomized(seeds: int) -> dict:
                 counts[k][0] += ok
                 counts[k][1] += 1
     env.close()
-    out = {k: {"success": a, "present": n, "rate": a / n if n else None}
-           for k, (a, n) in counts.items()}
+    out = {
+        k: {"success": a, "present": n, "rate": a / n if n else None}
+        for k, (a, n) in counts.items()
+    }
     for k, v in out.items():
         print(f"  {k:<24} {v['success']:>3}/{v['present']}")
     return out
@@ -118,8 +135,12 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=50)
     p.add_argument("--full-seeds", type=int, default=20)
-    p.add_argument("--dr-seeds", type=int, default=20,
-                   help="scenes for the domain-randomized whole-sequence run (0 to skip)")
+    p.add_argument(
+        "--dr-seeds",
+        type=int,
+        default=20,
+        help="scenes for the domain-randomized whole-sequence run (0 to skip)",
+    )
     p.add_argument("--quick", action="store_true", help="few steps and seeds (smoke test)")
     p.add_argument("--skip-expert", action="store_true")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/sim.json")
@@ -127,8 +148,9 @@ def main(argv: list[str] | None = None) -> int:
     n_blind, n_cam = (100, 20) if args.quick else (600, 150)
     seeds, full = (3, 1) if args.quick else (args.seeds, args.full_seeds)
 
-    print(f"CPU: {cpu_name()} ({os.cpu_count()} logical cores), "
-          f"MUJOCO_GL={os.environ['MUJOCO_GL']}")
+    print(
+        f"CPU: {cpu_name()} ({os.cpu_count()} logical cores), MUJOCO_GL={os.environ['MUJOCO_GL']}"
+    )
     speed = {
         "cameras_off": steps_per_second(False, False, n_blind),
         "wrist_only": steps_per_second(False, True, n_cam),
@@ -140,11 +162,19 @@ def main(argv: list[str] | None = None) -> int:
         t = targets[k]
         print(f"{k:<16} {v:8.1f}   {'>= ' + str(t) if t else ''}")
     result: dict = {
-        "hardware": {"cpu": cpu_name(), "logical_cores": os.cpu_count(),
-                     "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
-                     "python": sys.version.split()[0], "mujoco_gl": os.environ["MUJOCO_GL"]},
-        "settings": {"image_size": 224, "control_hz": 15, "substeps": 16,
-                     "steps_timed": {"cameras_off": n_blind, "with_cameras": n_cam}},
+        "hardware": {
+            "cpu": cpu_name(),
+            "logical_cores": os.cpu_count(),
+            "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
+            "python": sys.version.split()[0],
+            "mujoco_gl": os.environ["MUJOCO_GL"],
+        },
+        "settings": {
+            "image_size": 224,
+            "control_hz": 15,
+            "substeps": 16,
+            "steps_timed": {"cameras_off": n_blind, "with_cameras": n_cam},
+        },
         "steps_per_second": speed,
     }
     if not args.skip_expert:

@@ -88,8 +88,17 @@ def record(work: Path, workers: int) -> dict[str, Any]:
     return out
 
 
-def train(work: Path, steps: int, max_minutes: float, batch_size: int) -> dict[str, Any]:
-    """Train on every group and export the shipped checkpoint."""
+def train(
+    work: Path,
+    steps: int,
+    max_minutes: float,
+    batch_size: int,
+    width: int,
+    run: str = "run",
+    export: Path = CHECKPOINT,
+) -> dict[str, Any]:
+    """Train on every group and export the inference checkpoint (default: the shipped one)."""
+    from assistron.policies.state import StatePriorConfig
     from assistron.policies.state.demos import read_state_demos
     from assistron.policies.state.train import (
         StateTrainConfig,
@@ -99,8 +108,9 @@ def train(work: Path, steps: int, max_minutes: float, batch_size: int) -> dict[s
 
     episodes = read_state_demos([work / n for n in GROUPS])
     tcfg = StateTrainConfig(steps=steps, batch_size=batch_size, max_minutes=max_minutes)
-    summary = train_state_prior(episodes, work / "run", train_config=tcfg)
-    export_checkpoint(work / "run" / "last.pt", CHECKPOINT)
+    cfg = StatePriorConfig(width=width)
+    summary = train_state_prior(episodes, work / run, cfg, train_config=tcfg)
+    export_checkpoint(work / run / "last.pt", export)
     return summary
 
 
@@ -157,7 +167,8 @@ def latency(repeats: int = 50) -> dict[str, Any]:
             policy.plan(req)
             ms.append((time.perf_counter() - t0) * 1e3)
         out[name] = {"median_ms": statistics.median(ms), "p90_ms": sorted(ms)[int(0.9 * len(ms))]}
-    return {"threads": 1, "repeats": repeats, "num_steps": 10, **out}
+    load = [round(x, 2) for x in os.getloadavg()]
+    return {"threads": 1, "repeats": repeats, "num_steps": 10, "load_average_1_5_15": load, **out}
 
 
 def _table(per_subtask: dict[str, Any]) -> dict[str, Any]:
@@ -276,12 +287,15 @@ def report(work: Path, lat: dict[str, Any] | None, wall: dict[str, float]) -> di
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("stage", choices=("record", "train", "eval", "report", "all"))
+    p.add_argument("stage", choices=("record", "train", "eval", "latency", "report", "all"))
     p.add_argument("--work", type=Path, default=WORK)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--steps", type=int, default=5000)
     p.add_argument("--batch-size", type=int, default=256)
     p.add_argument("--max-minutes", type=float, default=25.0)
+    p.add_argument("--width", type=int, default=256, help="MLP width of the prior")
+    p.add_argument("--run", default="run", help="training folder under --work")
+    p.add_argument("--export", type=Path, default=CHECKPOINT, help="inference checkpoint")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     wall_path = args.work / "wall.json"
@@ -294,16 +308,18 @@ def main(argv: list[str] | None = None) -> int:
         if stage == "record":
             record(args.work, args.workers)
         elif stage == "train":
-            train(args.work, args.steps, args.max_minutes, args.batch_size)
-        elif stage == "eval":
-            evaluate(args.work)
+            train(args.work, args.steps, args.max_minutes, args.batch_size, args.width,
+                  args.run, args.export)  # fmt: skip
+        elif stage in ("eval", "latency"):
+            if stage == "eval":
+                evaluate(args.work)
             lat = latency()
             (args.work / "latency.json").write_text(json.dumps(lat, indent=2) + "\n")
         else:
             if lat is None and (args.work / "latency.json").exists():
                 lat = json.loads((args.work / "latency.json").read_text())
             report(args.work, lat, wall)
-        if stage != "report":
+        if stage not in ("report", "latency"):
             wall[f"{stage}_s"] = time.time() - t0
             wall_path.write_text(json.dumps(wall, indent=2) + "\n")
     return 0

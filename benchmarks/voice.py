@@ -74,8 +74,6 @@ def utterances() -> list[Utterance]:
     return out
 
 
-
-
 def _version(dist: str) -> str | None:
     try:
         return metadata.version(dist)

@@ -76,5 +76,3 @@ def make_loop(env, frames, policy=None, detector=None, method="assistron", **kw)
                               prompt="open the drawer")  # fmt: skip
     loop.reset(seed=0)
     return loop
-
-

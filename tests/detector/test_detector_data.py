@@ -101,6 +101,7 @@ def test_load_recorded_episodes_missing_root(tmp_path: Path) -> None:
 
 def _write_recording(root: Path, closed_value: float, t: int = 16) -> Any:
     from assistron.sim import recording as rec
+
     feats = rec.default_features(image_shape=(32, 32, 3))
     rng = np.random.default_rng(0)
     with rec.EpisodeWriter(root, fps=15, features=feats) as w:

@@ -155,8 +155,7 @@ def test_reader_fixes_found_by_fuzzing(tmp_path):
 def test_methods_are_accepted_as_the_cli_spells_them():
     """One name per method everywhere: the CSV may say vla / VLA / direct / Direct joystick."""
     text = "participant,method,instrument,item,score\n" + "".join(
-        f"P1,{m},satisfaction,Q1,{i + 3}\n"
-        for i, m in enumerate(("direct", "vla", "ASSISTRON"))
+        f"P1,{m},satisfaction,Q1,{i + 3}\n" for i, m in enumerate(("direct", "vla", "ASSISTRON"))
     )
     data = sv.parse_survey_csv(text)
     assert [r.method for r in data.responses] == ["Direct", "VLA", "Assistron"]

@@ -18,8 +18,9 @@ def _parser():
 
 
 def test_render_writes_initial_and_goal_pngs(tmp_path):
-    args = _parser().parse_args(["sim", "render", "--seed", "2", "--out", str(tmp_path),
-                                 "--size", "96"])
+    args = _parser().parse_args(
+        ["sim", "render", "--seed", "2", "--out", str(tmp_path), "--size", "96"]
+    )
     assert args.func(args) == 0
     for scene in ("initial", "goal"):
         for cam in ("exterior", "wrist"):
@@ -34,9 +35,22 @@ def test_render_writes_initial_and_goal_pngs(tmp_path):
 def test_expert_records_dataset(tmp_path):
     from assistron.sim.recording import load_episode
 
-    args = _parser().parse_args(["sim", "expert", "--episodes", "1", "--out",
-                                 str(tmp_path / "ds"), "--subtasks", "open_drawer",
-                                 "--size", "64", "--seed", "3"])
+    args = _parser().parse_args(
+        [
+            "sim",
+            "expert",
+            "--episodes",
+            "1",
+            "--out",
+            str(tmp_path / "ds"),
+            "--subtasks",
+            "open_drawer",
+            "--size",
+            "64",
+            "--seed",
+            "3",
+        ]
+    )
     assert args.func(args) == 0
     ep = load_episode(tmp_path / "ds", 0)
     assert ep.task == "open the drawer"
@@ -52,9 +66,23 @@ def test_bad_subtask_is_a_user_error(tmp_path):
 def test_expert_sequence_chains_subtasks_in_one_scene(tmp_path):
     from assistron.sim.recording import load_episode
 
-    args = _parser().parse_args(["sim", "expert", "--episodes", "2", "--out",
-                                 str(tmp_path / "ds"), "--subtasks", "open_drawer,avocado_in_box",
-                                 "--size", "32", "--sequence", "--seed", "5"])
+    args = _parser().parse_args(
+        [
+            "sim",
+            "expert",
+            "--episodes",
+            "2",
+            "--out",
+            str(tmp_path / "ds"),
+            "--subtasks",
+            "open_drawer,avocado_in_box",
+            "--size",
+            "32",
+            "--sequence",
+            "--seed",
+            "5",
+        ]
+    )
     assert args.func(args) == 0
     first, second = load_episode(tmp_path / "ds", 0), load_episode(tmp_path / "ds", 1)
     assert (first.task, second.task) == ("open the drawer", "put the avocado in the box")

@@ -48,10 +48,13 @@ def test_avocado_in_and_next_to_box(blind_env):
     assert not _place(blind_env, layout, avocado=[*box, 0.20])["avocado_in_box"]  # above the rim
 
 
-@pytest.mark.parametrize(("obj", "cup", "name"), [
-    ("marker", "red_cup", "marker_in_red_cup"),
-    ("toothpaste", "blue_cup", "toothpaste_in_blue_cup"),
-])
+@pytest.mark.parametrize(
+    ("obj", "cup", "name"),
+    [
+        ("marker", "red_cup", "marker_in_red_cup"),
+        ("toothpaste", "blue_cup", "toothpaste_in_blue_cup"),
+    ],
+)
 def test_object_in_cup(blind_env, obj, cup, name):
     layout = sample_layout(0)
     c = np.array(layout.fixture_xy[cup])

@@ -35,8 +35,13 @@ def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
     p.add_argument("--sigma-u", type=float, default=None, metavar="VAR",
                    help="Sigma_u of posterior guidance, (rad/s)^2 (default: LoopConfig's 0.005); "
                         "write a variant to its own --out folder")  # fmt: skip
-    p.add_argument("--assist-hold", type=float, default=0.0, metavar="S",
-                   help="stay in ASSIST S seconds after the user lets go (authors' code: 1)")
+    p.add_argument(
+        "--assist-hold",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="stay in ASSIST S seconds after the user lets go (authors' code: 1)",
+    )
     p.add_argument("--handover-cooldown", type=float, default=0.0, metavar="S",
                    help="no automatic handover for S seconds after returning to AUTO "
                         "(authors' code: 2); write a variant to its own --out folder")  # fmt: skip

@@ -139,7 +139,6 @@ def study_method(value: str, methods: Sequence[str]) -> str | None:
     return next((m for m in methods if canonical(m) == want), None)
 
 
-
 def _row_errors(
     lineno: int, row: dict[str, str], methods: Sequence[str]
 ) -> tuple[list[str], Response | None]:

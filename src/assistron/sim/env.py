@@ -28,10 +28,10 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from assistron.gl import before_gl_context
 from assistron.sim import scene as S
 from assistron.sim import subtasks as ST
 from assistron.sim import tasks as T
-from assistron.gl import before_gl_context
 from assistron.sim.randomization import Layout, RandomizationConfig, goal_layout, sample_layout
 
 OBJECT_POSE_NAMES: tuple[str, ...] = (*S.OBJECT_NAMES, "drawer_handle")
