@@ -34,7 +34,7 @@ from assistron.teleop.person import DEVICES
 
 _log = logging.getLogger("assistron.run")
 _DISK_FULL = (errno.ENOSPC, errno.EDQUOT)
-_HOLD_PERIODS = 3  # zero-velocity periods sent before the process ends (SIGTERM, disk full)
+_HOLD_PERIODS = 5  # zero-velocity periods sent before the process ends (SIGTERM, disk full)
 
 
 class DiskFullError(UserError):
