@@ -33,9 +33,11 @@ def test_run_logs_every_tick_saves_the_episode_and_the_timeline(tmp_path, monkey
 
 
 def test_run_without_models_names_the_fix(tmp_path, monkeypatch, capsys):
+    from assistron import system
     from assistron.policies.embedded import policy
 
     monkeypatch.setattr(policy, "DEFAULT_CHECKPOINT", tmp_path / "none.pt")
+    monkeypatch.setattr(system, "_CACHE", {})  # not the policy an earlier test loaded
     code = cli.main(["run", "--method", "vla", "--no-voice", "--out", str(tmp_path)])
     assert code == 2  # a user error (exit 2, no traceback), naming the fix
     assert "assistron policy train" in capsys.readouterr().err
