@@ -47,7 +47,9 @@ class StateFeatures:
 
 
 class _Block(nn.Module):
-    """Residual MLP block with adaLN-zero (shift, scale, gate from the conditioning)."""
+    """Weights of one residual MLP block with adaLN-zero (shift, scale, gate from the
+    conditioning): ``x + gate * fc2(gelu(fc1(LN(x) * (1 + scale) + shift)))``, applied in
+    :meth:`StateFlowModel.velocity`."""
 
     def __init__(self, width: int, hidden: int) -> None:
         super().__init__()
@@ -57,11 +59,6 @@ class _Block(nn.Module):
         self.mod = nn.Linear(width, 3 * width)
         nn.init.zeros_(self.mod.weight)
         nn.init.zeros_(self.mod.bias)
-
-    def forward(self, x: Tensor, c: Tensor) -> Tensor:
-        shift, scale, gate = self.mod(c).chunk(3, dim=-1)
-        h = self.norm(x) * (1.0 + scale) + shift
-        return x + gate * self.fc2(F.gelu(self.fc1(h), approximate="tanh"))
 
 
 class StateFlowModel(nn.Module):
@@ -96,28 +93,55 @@ class StateFlowModel(nn.Module):
         x = torch.cat([features, F.silu(self.text_in(text))], dim=-1)
         return StateFeatures(self.obs_mlp(x))
 
+    def time_embedding(self, t_vec: Tensor) -> Tensor:
+        """Sinusoidal embedding (B, time_embed_dim) of the flow times; one scalar time (the
+        Euler grid repeats every chunk) is computed once and cached."""
+        cfg = self.cfg
+        if t_vec.numel() != 1 or t_vec.requires_grad:
+            return sinusoidal_embedding(t_vec, cfg.time_embed_dim, cfg.min_period, cfg.max_period)
+        key = float(t_vec)
+        cache = self.__dict__.setdefault("_temb_cache", {})
+        if key not in cache:
+            if len(cache) > 4096:
+                cache.clear()
+            cache[key] = sinusoidal_embedding(
+                t_vec.detach().float().reshape(1), cfg.time_embed_dim, cfg.min_period,
+                cfg.max_period,
+            )  # fmt: skip
+        return cache[key]
+
     def velocity(self, encoded: StateFeatures, a_t: Tensor, t: float | Tensor) -> Tensor:
-        """Velocity ``v(a_t, t)`` (B, H, D) in the paper's convention, differentiable in a_t."""
+        """Velocity ``v(a_t, t)`` (B, H, D) in the paper's convention, differentiable in a_t.
+
+        Written with functional calls on the modules' own weights (one chunk is 10 calls at
+        batch 1, where module-call overhead rivals the arithmetic); same math as the modules.
+        """
         lay = self.cfg.layout
         b = a_t.shape[0]
         f = encoded.expand(b)
         t_vec = torch.as_tensor(t, dtype=a_t.dtype, device=a_t.device).reshape(-1)
-        if t_vec.numel() == 1:
-            t_vec = t_vec.expand(b)
-        temb = sinusoidal_embedding(
-            t_vec, self.cfg.time_embed_dim, self.cfg.min_period, self.cfg.max_period
-        )
-        c = F.silu(self.time_mlp(temb.to(a_t.dtype)) + f.cond)
+        temb = self.time_embedding(t_vec)
+        if temb.shape[0] != b:
+            temb = temb.expand(b, -1)
+        lin1, _, lin2 = self.time_mlp
+        h = F.linear(F.silu(F.linear(temb.to(a_t.dtype), lin1.weight, lin1.bias)),
+                     lin2.weight, lin2.bias)  # fmt: skip
+        c = F.silu(h + f.cond)
         executed = a_t[..., : lay.executed_dims]
-        x = self.action_in(executed.reshape(b, -1))
-        for block in self.blocks:
-            x = block(x, c)
-        shift, scale = self.final_mod(c).chunk(2, dim=-1)
-        v_exec = self.action_out(self.final_norm(x) * (1.0 + scale) + shift)
+        x = F.linear(executed.reshape(b, -1), self.action_in.weight, self.action_in.bias)
+        width = (x.shape[-1],)
+        for blk in self.blocks:
+            shift, scale, gate = F.linear(c, blk.mod.weight, blk.mod.bias).chunk(3, dim=-1)
+            y = F.layer_norm(x, width) * (1.0 + scale) + shift
+            y = F.gelu(F.linear(y, blk.fc1.weight, blk.fc1.bias), approximate="tanh")
+            x = x + gate * F.linear(y, blk.fc2.weight, blk.fc2.bias)
+        shift, scale = F.linear(c, self.final_mod.weight, self.final_mod.bias).chunk(2, dim=-1)
+        y = F.layer_norm(x, width) * (1.0 + scale) + shift
+        v_exec = F.linear(y, self.action_out.weight, self.action_out.bias)
         v_exec = v_exec.view(b, lay.horizon, lay.executed_dims)
         if lay.action_dim == lay.executed_dims:
             return v_exec
-        remaining = (1.0 - t_vec.clamp(max=PAD_T_MAX)).to(a_t.dtype)[:, None, None]
+        remaining = (1.0 - t_vec.clamp(max=PAD_T_MAX)).to(a_t.dtype).reshape(-1, 1, 1)
         v_pad = -a_t[..., lay.executed_dims :] / remaining
         return torch.cat([v_exec, v_pad], dim=-1)
 
