@@ -90,12 +90,55 @@ def _variant(rows: list[dict], base: list[dict]) -> dict:
     return out
 
 
+def _rung(rows: list[dict], direct: list[dict]) -> dict:
+    """One rung of the prior ladder: VLA alone and Assistron with this prior, Direct beside
+    (same users), the targets' ratios and the paired tests."""
+    from scipy.stats import wilcoxon
+
+    by = {m: {r["user"]: r for r in rows if r["method"] == m} for m in ("vla", "assistron")}
+    by["direct"] = {r["user"]: r for r in direct}
+    users = sorted(set.intersection(*(set(v) for v in by.values()))) if all(by.values()) else []
+    out: dict = {"users": len(users), "methods": {}}
+    for m, rs in by.items():
+        kept = [rs[u] for u in users]
+        if kept:
+            out["methods"][m] = {
+                "partial_success_mean": float(np.mean([r["partial_success"] for r in kept])),
+                "completion_time_median": float(np.median([r["completion_time"] for r in kept])),
+                "completion_time_mean": float(np.mean([r["completion_time"] for r in kept])),
+                "active_share_mean": float(np.mean([r["joystick_share"] + r["voice_share"]
+                                                    for r in kept])),
+                "success_rate_per_subtask": {
+                    k: float(np.mean([r["success"].get(k, False) for r in kept]))
+                    for k in kept[0]["success"]
+                },
+            }  # fmt: skip
+    if len(users) >= 5 and {"vla", "assistron", "direct"} <= set(out["methods"]):
+        a = [by["assistron"][u]["partial_success"] for u in users]
+        v = [by["vla"][u]["partial_success"] for u in users]
+        try:
+            w = wilcoxon(a, v, alternative="greater")
+            out["assistron_vs_vla"] = {"statistic": float(w.statistic), "p": float(w.pvalue)}
+        except ValueError as exc:  # all differences zero
+            out["assistron_vs_vla"] = {"error": str(exc)}
+        d, m = out["methods"]["direct"], out["methods"]["assistron"]
+        out["assistron_over_direct"] = {
+            "partial_success_ratio": m["partial_success_mean"]
+            / max(d["partial_success_mean"], 1e-9),
+            "completion_time_ratio": m["completion_time_median"] / d["completion_time_median"],
+        }
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scene", type=Path, default=ROOT / "outputs/experiments/scene_recovery")
     p.add_argument("--blending", type=Path, default=ROOT / "outputs/experiments/blending")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/experiments.json")
     p.add_argument("--protocol", default="", help="one line on users, seeds, cut (kept in JSON)")
+    p.add_argument("--rung", action="append", default=[], metavar="LABEL=DIR",
+                   help="a rung of the prior ladder: a sweep folder with VLA and Assistron on "
+                        "one prior; Direct comes from --scene (same users)")  # fmt: skip
     p.add_argument("--variant", action="append", default=[], metavar="LABEL=DIR",
                    help="a scene-recovery variant run (e.g. --sigma-u) to compare per user with "
                         "the same method in --scene (paired Wilcoxon)")  # fmt: skip
@@ -119,6 +162,14 @@ def main(argv: list[str] | None = None) -> int:
         label, _, folder = spec.partition("=")
         out.setdefault("variants", {})[label] = _variant(load_results(Path(folder)), scene_all)
         print(f"{label}: {json.dumps(out['variants'][label]['methods'])}")
+    direct = [r for r in scene_all if r["method"] == "direct"]
+    for spec in args.rung:
+        label, _, folder = spec.partition("=")
+        rows = load_results(Path(folder))
+        out.setdefault("ladder", {})[label] = _rung(rows, direct)
+        att = scene_recovery._attribution(rows, Path(folder), {})
+        out["ladder"][label]["attribution"] = None if att is None else att[0]
+        print(f"ladder {label}: {json.dumps(out['ladder'][label]['methods'])}")
     blend_all = load_results(args.blending)
     blend = common_users(blend_all, "blending")
     if blend:
