@@ -5,11 +5,26 @@ LeRobotDataset-v3-like layout: ``observation.images.exterior``, ``observation.im
 ``observation.state`` (8), ``action`` (8), one ``task`` prompt per episode) or from anything that
 follows :class:`EpisodeSource` -- e.g. :func:`synthetic_episodes` for tests. Only camera frames,
 the proprioceptive state, the actions and the prompt are read: never privileged object poses.
+
+Frame cache: decoding the H.264 videos dominates loading (~11 min for 140k frames of two
+cameras on a 2-core CPU). :func:`read_episodes` with ``image_size`` therefore writes the decoded,
+downscaled frames once beside the recording (``<root>/cache/frames_<size>.<camera>.npy``, uint8
+``(frames, size, size, 3)``, plus the manifest ``frames_<size>.json``) and memory-maps them on
+later calls. The manifest -- written last, so it is the commit marker -- pins the recording it
+was made from (a digest of every committed episode's index, task, length and video digests, or
+video sizes and mtimes for recordings without digests), the episode lengths and a SHA-256 of
+every cached array; a cache that does not match in any of these (the recording grew, a file is
+truncated or altered) is logged, rebuilt from the videos and never used as is. Files are written
+under temp names and moved in place with ``os.replace``.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+import logging
 import math
+import os
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +39,12 @@ from assistron.policies.embedded.config import EmbeddedPolicyConfig
 from assistron.policies.embedded.processor import EmbeddedProcessor, QuantileStats
 
 CAMERA_KEYS = {"exterior": "observation.images.exterior", "wrist": "observation.images.wrist"}
+
+logger = logging.getLogger(__name__)
+
+FRAME_CACHE_DIR = "cache"
+FRAME_CACHE_FORMAT = "assistron-frame-cache/1"
+_RESIZE_METHOD = "torch-bilinear-antialias-round"  # resize_frames; change it -> caches rebuild
 
 
 @dataclass
@@ -112,11 +133,16 @@ def read_episodes(
     image_size: int | None = None,
     max_episodes: int | None = None,
     tasks: Sequence[str] | None = None,
+    cache: bool = True,
 ) -> list[Episode]:
     """Episodes under ``root`` via ``assistron.sim.recording.EpisodeReader``.
 
     ``image_size`` downscales frames while loading (keeps memory small; the recorded resolution
     is kept in :attr:`Episode.source_hw`); ``tasks`` keeps only those prompts.
+    ``cache`` (with ``image_size``): use, or write, the downscaled-frame cache beside the
+    recording (module docstring); cached frames are memory-mapped, read-only arrays. The cache
+    is written only by a read that covers every episode (no ``tasks`` / ``max_episodes``
+    restriction); restricted reads still use a valid one.
     Raises FileNotFoundError when ``root`` holds no recording.
     """
     root = Path(root)
@@ -128,31 +154,225 @@ def read_episodes(
     from assistron.sim.recording import EpisodeReader
 
     reader = EpisodeReader(root)
-    keys = [CAMERA_KEYS.get(c, c) for c in cameras] + ["observation.state", "action"]
-    out = []
-    for i in range(reader.num_episodes):
-        if tasks is not None and reader.episodes[i].task not in tasks:
-            continue
-        ep = reader.load_episode(i, keys)
-        images = {c: np.asarray(ep.frames[CAMERA_KEYS.get(c, c)]) for c in cameras}
-        hw = tuple(int(x) for x in next(iter(images.values())).shape[1:3])
-        if image_size is not None:
-            images = {c: resize_frames(v, image_size) for c, v in images.items()}
-        out.append(
-            Episode(
-                images,
-                np.asarray(ep.frames["observation.state"], np.float32),
-                np.asarray(ep.frames["action"], np.float32),
-                ep.task,
-                hw,
-            )
-        )
-        if max_episodes is not None and len(out) >= max_episodes:
-            break
-    if not out:
+    selected = [
+        i for i in range(reader.num_episodes) if tasks is None or reader.episodes[i].task in tasks
+    ]
+    if max_episodes is not None:
+        selected = selected[: max(0, max_episodes)]
+    if not selected:
         which = f" for tasks {list(tasks)}" if tasks else ""
         raise DataError(f"{root} holds no episodes{which}; record demonstrations first")
-    return out
+    if cache and image_size is not None:
+        frames = _load_frame_cache(reader, cameras, image_size)
+        if frames is None and len(selected) == reader.num_episodes:
+            frames = _build_frame_cache(reader, cameras, image_size)
+        if frames is not None:
+            arrays, offsets, source_hw = frames
+            out = []
+            for i in selected:
+                ep = reader.load_episode(i, ["observation.state", "action"])
+                lo, hi = offsets[i], offsets[i + 1]
+                out.append(
+                    Episode(
+                        {c: arrays[c][lo:hi] for c in cameras},
+                        np.asarray(ep.frames["observation.state"], np.float32),
+                        np.asarray(ep.frames["action"], np.float32),
+                        ep.task,
+                        source_hw,
+                    )
+                )
+            return out
+    return [_decode_episode(reader, i, cameras, image_size)[0] for i in selected]
+
+
+def _decode_episode(
+    reader: Any, index: int, cameras: Sequence[str], image_size: int | None
+) -> tuple[Episode, dict[str, np.ndarray]]:
+    """Episode ``index`` with its videos decoded (and downscaled to ``image_size``)."""
+    keys = [CAMERA_KEYS.get(c, c) for c in cameras] + ["observation.state", "action"]
+    ep = reader.load_episode(index, keys)
+    images = {c: np.asarray(ep.frames[CAMERA_KEYS.get(c, c)]) for c in cameras}
+    hw = tuple(int(x) for x in next(iter(images.values())).shape[1:3])
+    if image_size is not None:
+        images = {c: resize_frames(v, image_size) for c, v in images.items()}
+    episode = Episode(
+        images,
+        np.asarray(ep.frames["observation.state"], np.float32),
+        np.asarray(ep.frames["action"], np.float32),
+        ep.task,
+        hw,
+    )
+    return episode, images
+
+
+# ------------------------------------------------------------------------------- frame cache
+def frame_cache_paths(
+    root: str | Path, image_size: int, cameras: Sequence[str] = ("exterior", "wrist")
+) -> tuple[Path, dict[str, Path]]:
+    """(manifest, {camera: array file}) of the ``image_size`` frame cache of recording ``root``."""
+    base = Path(root) / FRAME_CACHE_DIR
+    return base / f"frames_{image_size}.json", {
+        c: base / f"frames_{image_size}.{c}.npy" for c in cameras
+    }
+
+
+def _recording_fingerprint(reader: Any, cameras: Sequence[str]) -> str:
+    """Digest of what the cached frames derive from: every committed episode's index, task,
+    length, frame range, video paths and video digests (sizes and mtimes where a recording
+    carries no digests), the cameras' recorded shapes and the resize method."""
+    h = hashlib.sha256()
+    keys = [CAMERA_KEYS.get(c, c) for c in cameras]
+    head = [_RESIZE_METHOD, list(cameras), [list(reader.features[k].shape) for k in keys]]
+    h.update(json.dumps(head).encode())
+    for ep in reader.episodes:
+        item: list[Any] = [ep.index, ep.task, ep.length, ep.from_index, ep.to_index]
+        for k in keys:
+            digest = ep.sha256.get(k)
+            if digest is None:
+                st = (reader.root / ep.video_paths[k]).stat()
+                digest = f"size={st.st_size},mtime_ns={st.st_mtime_ns}"
+            item.append([ep.video_paths[k], digest])
+        h.update(json.dumps(item).encode())
+    return h.hexdigest()
+
+
+def _array_sha256(arr: np.ndarray, block: int = 4096) -> str:
+    h = hashlib.sha256()
+    for i in range(0, len(arr), block):
+        h.update(np.ascontiguousarray(arr[i : i + block]).data)
+    return h.hexdigest()
+
+
+def _load_frame_cache(
+    reader: Any, cameras: Sequence[str], image_size: int
+) -> tuple[dict[str, np.ndarray], list[int], tuple[int, int]] | None:
+    """The cached frames ({camera: memmap}, episode offsets, source hw) if present and valid;
+    ``None`` (and a log line saying why, when a cache exists) otherwise."""
+    manifest_path, files = frame_cache_paths(reader.root, image_size, cameras)
+    if not manifest_path.exists():
+        return None
+    try:
+        manifest = json.loads(manifest_path.read_text())
+        lengths = [int(e.length) for e in reader.episodes]
+        problem = None
+        if manifest.get("format") != FRAME_CACHE_FORMAT:
+            problem = f"format {manifest.get('format')!r}"
+        elif manifest.get("image_size") != image_size:
+            problem = f"image_size {manifest.get('image_size')}"
+        elif manifest.get("num_episodes") != reader.num_episodes:
+            problem = (
+                f"{manifest.get('num_episodes')} cached episodes, the recording has "
+                f"{reader.num_episodes}"
+            )
+        elif manifest.get("episode_lengths") != lengths:
+            problem = "episode lengths differ"
+        elif manifest.get("recording") != _recording_fingerprint(reader, cameras):
+            problem = "the recording changed"
+        elif not set(cameras) <= set(manifest.get("cameras", {})):
+            problem = f"cameras {sorted(manifest.get('cameras', {}))}"
+        if problem is not None:
+            logger.warning("frame cache %s is stale (%s): rebuilding it", manifest_path, problem)
+            return None
+        arrays = {}
+        shape = (sum(lengths), image_size, image_size, 3)
+        for c in cameras:
+            arr = np.load(files[c], mmap_mode="r", allow_pickle=False)
+            if arr.dtype != np.uint8 or arr.shape != shape:
+                raise ValueError(f"{files[c]} holds {arr.dtype} {arr.shape}, not uint8 {shape}")
+            if _array_sha256(arr) != manifest["cameras"][c]["sha256"]:
+                raise ValueError(f"{files[c]} does not match its digest")
+            arrays[c] = arr
+        source_hw = tuple(int(x) for x in manifest["source_hw"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:  # truncated / garbled files
+        logger.warning("frame cache %s is corrupt (%s): rebuilding it", manifest_path, exc)
+        return None
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).tolist()
+    return arrays, offsets, (source_hw[0], source_hw[1])
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _build_frame_cache(
+    reader: Any, cameras: Sequence[str], image_size: int
+) -> tuple[dict[str, np.ndarray], list[int], tuple[int, int]] | None:
+    """Decode every episode, write the cache (temp files, then ``os.replace``; the manifest
+    last) and return it memory-mapped; ``None`` if it cannot be written (read-only recording)."""
+    manifest_path, files = frame_cache_paths(reader.root, image_size, cameras)
+    lengths = [int(e.length) for e in reader.episodes]
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(int).tolist()
+    suffix = f".tmp-{os.getpid()}"
+    tmp = {c: p.with_name(p.name + suffix) for c, p in files.items()}
+    shape = (offsets[-1], image_size, image_size, 3)
+    logger.info(
+        "decoding %d episodes (%d frames) of %s into the frame cache %s",
+        reader.num_episodes,
+        offsets[-1],
+        reader.root,
+        manifest_path.parent,
+    )
+    try:
+        manifest_path.parent.mkdir(parents=True, exist_ok=True)
+        for p in manifest_path.parent.glob(f"frames_{image_size}.*.tmp-*"):
+            p.unlink(missing_ok=True)  # left by a build that was stopped
+        out = {
+            c: np.lib.format.open_memmap(tmp[c], mode="w+", dtype=np.uint8, shape=shape)
+            for c in cameras
+        }
+    except OSError as exc:
+        logger.warning("cannot write the frame cache in %s (%s): decoding only", reader.root, exc)
+        return None
+    digests = {c: hashlib.sha256() for c in cameras}
+    source_hw: tuple[int, int] | None = None
+    try:
+        for i in range(reader.num_episodes):
+            episode, images = _decode_episode(reader, i, cameras, image_size)
+            source_hw = source_hw or episode.source_hw
+            if episode.source_hw != source_hw:
+                raise DataError(
+                    f"{reader.root}: episode {i} is {episode.source_hw}, others {source_hw}"
+                )
+            for c in cameras:
+                out[c][offsets[i] : offsets[i + 1]] = images[c]
+                digests[c].update(np.ascontiguousarray(images[c]).data)
+        for c in cameras:
+            out[c].flush()
+            del out[c]
+            _fsync(tmp[c])
+        manifest = {
+            "format": FRAME_CACHE_FORMAT,
+            "image_size": image_size,
+            "resize": _RESIZE_METHOD,
+            "recording": _recording_fingerprint(reader, cameras),
+            "num_episodes": reader.num_episodes,
+            "num_frames": offsets[-1],
+            "episode_lengths": lengths,
+            "source_hw": list(source_hw or (0, 0)),
+            "cameras": {
+                c: {"file": files[c].name, "sha256": digests[c].hexdigest()} for c in cameras
+            },
+        }
+        manifest_path.unlink(missing_ok=True)  # the old manifest must not vouch for new arrays
+        for c in cameras:
+            os.replace(tmp[c], files[c])
+        tmp_manifest = manifest_path.with_name(manifest_path.name + suffix)
+        tmp_manifest.write_text(json.dumps(manifest, indent=1) + "\n")
+        _fsync(tmp_manifest)
+        os.replace(tmp_manifest, manifest_path)
+        _fsync(manifest_path.parent)
+    except OSError as exc:
+        logger.warning("cannot write the frame cache in %s (%s): decoding only", reader.root, exc)
+        return None
+    finally:
+        for p in tmp.values():
+            p.unlink(missing_ok=True)
+    arrays = {c: np.load(files[c], mmap_mode="r", allow_pickle=False) for c in cameras}
+    return arrays, offsets, (source_hw[0], source_hw[1]) if source_hw else (0, 0)
 
 
 def synthetic_episodes(
