@@ -55,6 +55,15 @@ GROUPS: dict[str, dict[str, Any]] = {
 }  # fmt: skip
 """The shipped embedded policy's demonstration sets (policy_train.json ``demos_commands``)."""
 
+SHIPPED_RUN_NOTES = (
+    "provenance of the shipped run (2026-12-16): demonstrations recorded 03:14-03:21 UTC with "
+    "the scripted expert before commit 080a574 (kinematics.nullspace in the expert's posture "
+    "term); the evaluation (03:44-04:02) imported the working tree of 03:44, which already held "
+    "080a574 and other sessions' uncommitted edits to sim/expert.py (the expert only sets up "
+    "each sub-task's start there)",
+)
+"""Facts about the run that produced the shipped checkpoint and results (not recomputed)."""
+
 _log = logging.getLogger("state_prior")
 
 
@@ -177,6 +186,32 @@ def _table(per_subtask: dict[str, Any]) -> dict[str, Any]:
     return {n: {k: v.get(k) for k in keys} for n, v in per_subtask.items()}
 
 
+def _notes(ev: dict[str, Any], emb: dict[str, Any]) -> list[str]:
+    """What the measurement says, in words (numbers from the two reports)."""
+    ps = ev["per_subtask"]
+    seq, emb_seq = ev["sequence"]["mean_partial_success"], emb["sequence"]["mean_partial_success"]
+    ok = {n: f"{v['successes']}/{v['attempts']}" for n, v in ps.items()}
+    contact = sum(v["contact_failures"] for v in ps.values())
+    approach = sum(v["approach_failures"] for v in ps.values())
+    return [
+        f"alone, per sub-task: {ok}; of its failures {contact} are at contact (reached, then "
+        f"did not grasp / place) and {approach} at approach",
+        "the paper's premise for a prior ('reaches well, fails at contact') holds where it "
+        "fails (grape, toothpaste: reach rate >= 0.85, failures mostly contact), but this upper "
+        "bound also succeeds alone on the drawer, the avocado and most markers, unlike the "
+        "vision stand-in",
+        f"whole sequence from reset: mean partial success {seq:.2f} (vision stand-in "
+        f"{emb_seq:.2f}); a sub-task failed "
+        "in the sequence leaves the next one a scene the per-sub-task protocol never shows",
+        "the receptacles (box, cups) are not in object_poses: their positions are fixed on the "
+        "evaluation table (fixture noise 0) but jittered 2-4 cm in the broad / DR training "
+        "scenes; the prior cannot see them and can only place relative to where they usually are",
+        "vision-stand-in numbers are from benchmarks/results/policy.json (its own run, earlier "
+        "code); same EvalConfig, seeds and prompts",
+        *SHIPPED_RUN_NOTES,
+    ]
+
+
 def report(work: Path, lat: dict[str, Any] | None, wall: dict[str, float]) -> dict[str, Any]:
     """Assemble ``benchmarks/results/state_prior.json``."""
     from assistron.machine import cpu_name
@@ -250,7 +285,7 @@ def report(work: Path, lat: dict[str, Any] | None, wall: dict[str, float]) -> di
                 "so the numbers are not comparable"
             ),
             "val_curve": [
-                {"step": r["step"], "train_loss": r["loss"], "val_loss": r["val_loss"]}
+                {"step": r.get("step", 0), "train_loss": r.get("loss"), "val_loss": r["val_loss"]}
                 for r in vals
             ],
         },
@@ -279,7 +314,15 @@ def report(work: Path, lat: dict[str, Any] | None, wall: dict[str, float]) -> di
         "latency": lat,
         "hardware": f"{cpu_name()}, {os.cpu_count()} cores shared with other jobs, 1 torch thread",
         "wall_s": wall,
-        "command": "nice -n 10 .venv/bin/python benchmarks/state_prior.py all",
+        "commands": [
+            "nice -n 10 .venv/bin/python benchmarks/state_prior.py record   # resumable",
+            "nice -n 10 .venv/bin/python benchmarks/state_prior.py train --steps 8000 "
+            "--max-minutes 32",
+            "nice -n 10 .venv/bin/python benchmarks/state_prior.py eval",
+            "nice -n 10 .venv/bin/python benchmarks/state_prior.py latency",
+            "nice -n 10 .venv/bin/python benchmarks/state_prior.py report",
+        ],
+        "notes": _notes(ev, emb),
     }
     RESULTS.write_text(json.dumps(out, indent=2, default=float) + "\n")
     return out
