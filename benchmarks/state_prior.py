@@ -302,6 +302,7 @@ def report(work: Path, lat: dict[str, Any] | None, wall: dict[str, float]) -> di
                 for k in ("seeds", "mean_partial_success", "subtask_completion_rate")
             },
             "wall_s": ev["meta"]["wall_s"],
+            "episodes": ev["episodes"],
         },
         "embedded_vision_policy_same_protocol": {
             "source": "benchmarks/results/policy.json",
