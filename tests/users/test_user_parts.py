@@ -213,3 +213,10 @@ def test_a_robot_driving_away_from_the_goal_goes_astray():
     # a shared-autonomy user re-prompts when astray, after the cool-off only
     assert D.prompt_due(1, 1, D.REPROMPT_COOLOFF_S + 0.1, D.REPROMPT_COOLOFF_S, repeats=True)
     assert not D.prompt_due(1, 1, 1.0, D.REPROMPT_COOLOFF_S, repeats=True)
+
+
+def test_a_person_plans_before_each_new_subtask():
+    assert D.deliberating(now=2.0, task_start=0.0, plan_s=5.0)
+    assert not D.deliberating(now=5.0, task_start=0.0, plan_s=5.0)
+    assert not D.deliberating(now=2.0, task_start=None, plan_s=5.0)
+    assert not D.deliberating(now=0.0, task_start=0.0, plan_s=0.0)  # the default: no pause

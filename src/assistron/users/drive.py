@@ -88,6 +88,12 @@ def goes_astray(distances: Sequence[float], window: int) -> bool:
     return distances[-1] - distances[-window] > ASTRAY_M
 
 
+def deliberating(now: float, task_start: float | None, plan_s: float) -> bool:
+    """A person starting a sub-task first looks at the goal and plans, hands off the controls,
+    for ``plan_s`` seconds."""
+    return task_start is not None and now - task_start < plan_s
+
+
 def prompt_due(
     spoken_for: int, task_index: int, since_spoken_s: float, reprompt_s: float, repeats: bool
 ) -> bool:

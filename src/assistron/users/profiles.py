@@ -32,6 +32,7 @@ class UserProfile:
     gain: float = 1.0  # proportional gain on the intent (1 = follow the expert's twist)
     give_up_s: float = 120.0  # time spent on one sub-task before moving on to the next
     reprompt_s: float = 40.0  # voice-only: repeat the instruction after this long
+    plan_s: float = 0.0  # at each new sub-task: look at the goal and plan, hands off
 
     def __post_init__(self) -> None:
         for name in (
@@ -41,6 +42,7 @@ class UserProfile:
             "patience_s",
             "correct_s",
             "speak_s",
+            "plan_s",
         ):
             if getattr(self, name) < 0 or not math.isfinite(getattr(self, name)):
                 raise ValueError(f"UserProfile.{name} must be finite and >= 0")
@@ -103,6 +105,8 @@ def population(n: int = 17, seed: int = 0) -> list[UserProfile]:
                 speak_s=mix(lo.speak_s, hi.speak_s),
                 prompt_style=int(rng.integers(0, 4)),
                 gain=mix(lo.gain, hi.gain),
+                # no random draw (it would shift every later user's): skill alone sets it
+                plan_s=float(lo.plan_s + s * (hi.plan_s - lo.plan_s)),
             )
         )
     return users

@@ -183,6 +183,9 @@ class SimulatedUser:
     ) -> UserInput:
         """The user's input for this tick (the loop's :class:`UserInterface`)."""
         self._progress(now)
+        if D.deliberating(now, self._task_start, self.user.plan_s):
+            self._last_cmd, self._drove_last = np.zeros(6), False
+            return UserInput()
         intent = self.intent.next(self._last_grip_intent)
         self.phase = intent.phase
         robot_v = self._tcp_velocity()
