@@ -266,9 +266,7 @@ def shipped():
         pytest.fail(f"the shipped state prior {DEFAULT_CHECKPOINT} is missing")
     from assistron.system import load_policy
 
-    # "state:" = the shipped checkpoint (registry.parse_policy maps a bare "state", without the
-    # colon, to an embedded checkpoint path named "state" today)
-    return load_policy("state:")
+    return load_policy("state")  # the backend's default: the shipped checkpoint
 
 
 def test_shipped_checkpoint_loads_through_the_registry(shipped, env_obs):

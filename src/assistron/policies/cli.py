@@ -38,8 +38,11 @@ def _seed_list(text: str) -> list[int]:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``policy`` command group (record / train / eval)."""
+    from assistron.policies.state.cli import register_state
+
     p = subparsers.add_parser("policy", help="embedded flow-matching policy (stand-in for pi0.5)")
     sub = p.add_subparsers(dest="policy_command", metavar="ACTION")
+    register_state(sub)  # assistron policy state record|train|eval (privileged, an upper bound)
 
     rec = sub.add_parser("record", help="record scripted-expert demonstrations")
     rec.add_argument("--out", type=Path, required=True, help="recording root (appends)")

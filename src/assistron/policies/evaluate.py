@@ -29,7 +29,8 @@ from typing import Any
 import numpy as np
 
 POLICY_OBS_KEYS = ("exterior_image", "wrist_image", "joint_position", "gripper_position")
-"""The only observation keys a policy sees (``object_poses`` is privileged)."""
+"""The observation keys a policy sees; ``object_poses`` only if it is ``privileged`` (the
+privileged-state prior, an upper bound, never a VLA)."""
 
 
 @dataclass
@@ -115,6 +116,7 @@ class PolicyController:
         import torch
 
         self.policy = policy
+        self.privileged = bool(getattr(policy, "privileged", False))
         self.replan_steps = replan_steps
         self.num_steps = num_steps
         self.generator = torch.Generator().manual_seed(seed)
@@ -132,7 +134,8 @@ class PolicyController:
     def act(self, obs: dict[str, Any], prompt: str) -> np.ndarray:
         """The next (8,) action for ``obs`` under ``prompt``."""
         if not self.queue:
-            visible = {k: obs[k] for k in POLICY_OBS_KEYS}
+            keys = POLICY_OBS_KEYS + (("object_poses",) if self.privileged else ())
+            visible = {k: obs[k] for k in keys}
             noise = self.policy.sample_noise(generator=self.generator)
             chunk = self.policy.sample_actions(
                 visible, noise=noise, num_steps=self.num_steps, prompt=prompt
