@@ -10,6 +10,9 @@ mode and p_it, and the final success and state. ``fixture_v3.json``: the teleop 
 null-space motion toward the home posture (``SystemConfig.ik_posture_gain = 0.5``): every
 joystick-driven case differs from tick 0 (Direct by up to 0.16 rad/s, the linear blend up to
 0.23), Assistron's modes from tick 90; VLA alone unchanged; final success unchanged.
+``fixture_v4.json``: the simulated population calibrated on Direct (users/profiles.py;
+docs/calibration.md): user00 is slower and steadier (Direct now opens the drawer within the
+300 ticks; every joystick-driven case differs from tick 0); VLA alone unchanged.
 """
 
 import json
@@ -21,7 +24,7 @@ import pytest
 
 from regression.replay import replay
 
-FIXTURE = json.loads((Path(__file__).parent / "fixture_v3.json").read_text())
+FIXTURE = json.loads((Path(__file__).parent / "fixture_v4.json").read_text())
 CASES = {f"{c['method']}-{c['blending']}": c for c in FIXTURE["cases"]}
 
 

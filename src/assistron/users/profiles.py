@@ -50,21 +50,26 @@ class UserProfile:
             raise ValueError("UserProfile.speed_fraction must lie in [0.05, 1]")
 
 
+#: The population's end points and a midpoint, calibrated on the Direct joystick alone to the
+#: paper's 17 novice participants (Direct: 96.3% partial success, 305.9 s): the first end points
+#: whose 17-user population (seed 100) reached >= 90% partial success (docs/calibration.md;
+#: measured 92.9%, median time 222 s: faster than the paper's people, the time target missed).
+#: Frozen before any other method ran with them; never tuned on Assistron's results.
 PROFILES: dict[str, UserProfile] = {
     "expert": UserProfile(
         name="expert", reaction_delay_s=0.25, lag_tau_s=0.12, heading_noise_deg=5.0,
-        speed_fraction=1.0, both_sticks=True, patience_s=1.0, correct_s=1.0, speak_s=1.5,
+        speed_fraction=0.6, both_sticks=True, patience_s=1.0, correct_s=1.0, speak_s=1.5,
         prompt_style=0, gain=1.0,
     ),
     "novice": UserProfile(
-        name="novice", reaction_delay_s=0.45, lag_tau_s=0.3, heading_noise_deg=15.0,
-        speed_fraction=0.75, both_sticks=False, patience_s=2.0, correct_s=1.5, speak_s=2.0,
-        prompt_style=1, gain=1.0,
+        name="novice", reaction_delay_s=0.42, lag_tau_s=0.26, heading_noise_deg=10.0,
+        speed_fraction=0.42, both_sticks=False, patience_s=2.0, correct_s=1.5, speak_s=2.0,
+        prompt_style=1, gain=0.95,
     ),
     "impaired": UserProfile(
-        name="impaired", reaction_delay_s=0.9, lag_tau_s=0.6, heading_noise_deg=30.0,
-        speed_fraction=0.45, both_sticks=False, patience_s=3.0, correct_s=2.5, speak_s=3.0,
-        prompt_style=2, gain=0.8,
+        name="impaired", reaction_delay_s=0.6, lag_tau_s=0.4, heading_noise_deg=15.0,
+        speed_fraction=0.25, both_sticks=False, patience_s=3.0, correct_s=2.5, speak_s=3.0,
+        prompt_style=2, gain=0.9,
     ),
 }  # fmt: skip
 
