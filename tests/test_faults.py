@@ -262,8 +262,8 @@ def test_a_nan_velocity_in_the_simulation_ends_the_episode_and_the_loop_lives(sy
     env = system.env.unwrapped
     env.data.qvel[env._arm_vadr] = np.nan
     recs.append(loop.step())  # the physics notices the bad state
-    assert loop.done and loop.info["termination_reason"] == "physics_warning"
-    assert any("episode ended: physics_warning" in e for e in recs[-1].events)
+    assert loop.done and loop.info["termination_reason"] == "physics_nan"
+    assert any("episode ended: physics_nan" in e for e in recs[-1].events)
     assert np.all(np.isfinite(np.asarray(loop.obs["joint_position"])))
     assert_within_limits(recs, loop)
 

@@ -195,6 +195,9 @@ class SceneRecoveryEnv(gym.Env):
             layout = sample_layout(seed, self.config.randomization, self.config.scene)
         self.apply_layout(layout)
         self._steps = 0
+        kind = mujoco.mjtState.mjSTATE_INTEGRATION
+        self._good_state = np.empty(mujoco.mj_stateSize(self.model, kind))  # last finite state
+        mujoco.mj_getState(self.model, self.data, self._good_state, kind)
         self._success = ST.evaluate(self.model, self.data, self.config.tasks)
         self._gripper_closed = layout.gripper > 0.5
         self._contacts = T.finger_contacts(self.model, self.data)
@@ -223,21 +226,7 @@ class SceneRecoveryEnv(gym.Env):
         g = float(np.clip(a[7], 0.0, 1.0))
         d.ctrl[:7] = v
         d.ctrl[7:9] = g
-        state = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
-        mujoco.mj_getState(m, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)
-        warn_before = int(sum(w.number for w in d.warning))
-        mujoco.mj_step(m, d, self.n_substeps)
-        self._steps += 1
-        reason = None
-        warn_after = int(sum(w.number for w in d.warning))
-        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
-            reason = "physics_nan"
-        elif self.config.warnings_end_episode and warn_after > warn_before:
-            reason = "physics_warning"
-        if reason is not None:
-            # Restore the last good state so the returned observation is finite.
-            mujoco.mj_setState(m, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)
-            mujoco.mj_forward(m, d)
+        reason = self._physics_step()
         prev = sum(self._success.values())
         self._success = ST.evaluate(m, d, self.config.tasks)
         reward = 0.2 * (sum(self._success.values()) - prev)
@@ -265,6 +254,36 @@ class SceneRecoveryEnv(gym.Env):
             truncated,
             self._info(grip_event, started, ended, reason),
         )
+
+    def _physics_step(self) -> str | None:
+        """``n_substeps`` of physics; a non-finite state or a MuJoCo warning returns a reason and
+        puts back the last finite state. A state already non-finite before the step (corrupted
+        from outside) is never stepped: MuJoCo crashes the process on it."""
+        m, d = self.model, self.data
+        kind = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = np.empty(mujoco.mj_stateSize(m, kind))
+        mujoco.mj_getState(m, d, state, kind)
+        if not np.all(np.isfinite(state)):
+            self._steps += 1
+            self._restore(self._good_state)
+            return "physics_nan"
+        warn_before = int(sum(w.number for w in d.warning))
+        mujoco.mj_step(m, d, self.n_substeps)
+        self._steps += 1
+        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+            self._restore(state)
+            return "physics_nan"
+        if self.config.warnings_end_episode and int(sum(w.number for w in d.warning)) > warn_before:
+            self._restore(state)
+            return "physics_warning"
+        self._good_state = state
+        return None
+
+    def _restore(self, state: np.ndarray | None) -> None:
+        """Put back a finite state (the returned observation stays finite)."""
+        if state is not None:
+            mujoco.mj_setState(self.model, self.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+            mujoco.mj_forward(self.model, self.data)
 
     # --------------------------------------------------------------------------- observation
     def _renderer_for(self, size: tuple[int, int]) -> mujoco.Renderer:
