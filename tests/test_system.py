@@ -68,3 +68,28 @@ def test_registering_a_backend_makes_it_a_spec():
         assert registry.make_policy("echo:abc").layout.horizon == 15 and calls == ["abc"]
     finally:
         registry._LOADERS.pop("echo")
+
+
+def test_the_cell_safety_uses_the_robot_models_joint_ranges_and_the_cell_box():
+    from assistron.safety import SafetyConfig
+    from assistron.sim import scene as S
+
+    system = build_system(SystemConfig(loop=LoopConfig(method="direct")), _user)
+    try:
+        safety, env = system.loop.config.safety, system.env.unwrapped
+        assert safety.position_lower == tuple(env.q_low) and safety.position_upper == tuple(
+            env.q_high
+        )
+        assert safety.position_lower[5] < -1.0  # the model's joint 6, not the datasheet's -0.02
+        assert (safety.workspace_lower, safety.workspace_upper) == (
+            S.WORKSPACE_LOWER,
+            S.WORKSPACE_UPPER,
+        )
+    finally:
+        system.close()
+    own = SafetyConfig(position_lower=(-1.0,) * 7, position_upper=(1.0,) * 7)
+    system = build_system(SystemConfig(loop=LoopConfig(method="direct", safety=own)), _user)
+    try:  # limits the caller set are kept
+        assert system.loop.config.safety.position_lower == (-1.0,) * 7
+    finally:
+        system.close()

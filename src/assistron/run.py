@@ -108,11 +108,11 @@ def _voice(args: argparse.Namespace) -> tuple[Any, Any]:
 
     try:
         find_input_device()
-        model = resolve_asr_model(args.asr_model)
-    except VoiceError as exc:
+        pipeline = VoicePipeline(Transcriber(resolve_asr_model(args.asr_model)))
+    except (VoiceError, RuntimeError, OSError, ValueError) as exc:  # ctranslate2: RuntimeError
         _log.warning("voice disabled: %s (the prompt stays %r)", exc, args.prompt)
         return None, None
-    return VoicePipeline(Transcriber(model)), PushToTalkRecorder()
+    return pipeline, PushToTalkRecorder()
 
 
 def system_config(args: argparse.Namespace) -> Any:

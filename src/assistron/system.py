@@ -184,20 +184,29 @@ def build_env(config: SystemConfig) -> Any:
     )  # fmt: skip
 
 
-def cell_safety(loop: LoopConfig) -> LoopConfig:
-    """``loop`` with the simulated cell's workspace box (``sim.scene.WORKSPACE_*``) unless the
-    caller set a box of their own."""
+def cell_safety(loop: LoopConfig, env: Any) -> LoopConfig:
+    """``loop`` with the safety limits of the simulated cell: the robot model's own joint
+    ranges (the scene's Franka has joint 6 at [-1.66, 2.11] rad and joint 4 up to -0.4, not the
+    datasheet's [-0.02, 3.75] and -0.07: datasheet limits blocked joint 6 below 0.03 rad while
+    the model allows -1.66) and the cell's workspace box (``sim.scene.WORKSPACE_*``), unless the
+    caller set limits or a box of their own."""
     from dataclasses import replace
 
     from assistron.safety import SafetyConfig
     from assistron.sim import scene as S
 
-    safety, default = loop.safety, SafetyConfig()
-    own = (safety.workspace_lower, safety.workspace_upper)
-    if own != (default.workspace_lower, default.workspace_upper):
-        return loop
-    box = replace(safety, workspace_lower=S.WORKSPACE_LOWER, workspace_upper=S.WORKSPACE_UPPER)
-    return replace(loop, safety=box)
+    safety, default, changes = loop.safety, SafetyConfig(), {}
+    if (safety.workspace_lower, safety.workspace_upper) == (
+        default.workspace_lower, default.workspace_upper,
+    ):  # fmt: skip
+        changes.update(workspace_lower=S.WORKSPACE_LOWER, workspace_upper=S.WORKSPACE_UPPER)
+    if (safety.position_lower, safety.position_upper) == (
+        default.position_lower, default.position_upper,
+    ):  # fmt: skip
+        base = getattr(env, "unwrapped", env)
+        changes.update(position_lower=tuple(float(x) for x in base.q_low),
+                       position_upper=tuple(float(x) for x in base.q_high))  # fmt: skip
+    return replace(loop, safety=replace(safety, **changes)) if changes else loop
 
 
 def build_system(config: SystemConfig, user: Callable[[Any], UserInterface]) -> System:
@@ -211,7 +220,7 @@ def build_system(config: SystemConfig, user: Callable[[Any], UserInterface]) -> 
         person = user(env)
         tcp_fn = tcp_position_fn(env) if config.workspace_fk else None
         loop = SharedAutonomyLoop(
-            env, policy, detector, person, ik, config=cell_safety(config.loop),
+            env, policy, detector, person, ik, config=cell_safety(config.loop, env),
             prompt=config.prompt, tcp_fn=tcp_fn,
         )  # fmt: skip
     except PolicyUnavailableError as exc:  # a remote policy that is not up yet: say what to do

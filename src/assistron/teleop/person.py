@@ -32,7 +32,12 @@ class PersonInput:
             return UserInput(estop=True, message=f"{exc}: arm stopped (e-stop latched)")
         transcript, message = None, None
         if self.recorder is not None:
-            audio = self.recorder.update(cmd.talk)
+            try:
+                audio = self.recorder.update(cmd.talk)
+            except Exception as exc:  # stop the arm once; voice off, so reset can resume
+                self.recorder = None
+                return UserInput(estop=True, message=f"user input failed: {exc}; voice off: "
+                                 "press reset (START / C) to go on with the joystick")  # fmt: skip
             if audio is not None:
                 heard = self.voice.hear(audio)
                 if heard.prompt is None:
