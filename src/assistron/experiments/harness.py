@@ -20,6 +20,7 @@ import json
 import logging
 import os
 import tempfile
+import time
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
@@ -376,7 +377,8 @@ def _parallel(todo, models, keep_chunks, threads, out_dir: Path, workers: int, b
 
     def run(batch: list[EpisodeSpec], n: int) -> set[str]:
         done: set[str] = set()
-        with ProcessPoolExecutor(n, mp_context=ctx) as pool:
+        with ProcessPoolExecutor(n, mp_context=ctx, initializer=_exit_with_parent,
+                                 initargs=(os.getpid(),)) as pool:  # fmt: skip
             futures = {
                 pool.submit(_worker, s, models, keep_chunks, threads, str(out_dir)): s
                 for s in batch
@@ -400,6 +402,22 @@ def _parallel(todo, models, keep_chunks, threads, out_dir: Path, workers: int, b
         write_json_atomic(out_dir / "failures.json", failures)
         _log.warning("%d episode(s) crashed their worker; see %s", len(failures),
                      out_dir / "failures.json")  # fmt: skip
+
+
+def _exit_with_parent(parent: int, period_s: float = 2.0) -> None:
+    """Worker initializer: end this worker when the sweep that started it is gone.
+
+    A worker of a sweep killed with SIGKILL kept running (we found two still busy 2 h later,
+    blocked on a result pipe nobody read), taking CPU from the next measurement.
+    """
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(period_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 def specs_for(
