@@ -12,11 +12,7 @@ used while the gripper is open, an open-detector used while it is closed) or one
 from __future__ import annotations
 
 import functools
-import io
 import math
-import pickletools
-import re
-import zipfile
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -27,6 +23,7 @@ import torch
 from torch import nn
 
 from assistron.errors import ConfigError, MissingFileError
+from assistron.weights import read_torch_file
 
 IMAGENET_MEAN: tuple[float, float, float] = (0.485, 0.456, 0.406)
 IMAGENET_STD: tuple[float, float, float] = (0.229, 0.224, 0.225)
@@ -100,78 +97,13 @@ def _resnet18_shapes() -> dict[str, tuple[int, ...]]:
     return {k: tuple(v.shape) for k, v in InteractionNet().backbone.state_dict().items()}
 
 
-_UNSUPPORTED_GLOBAL = re.compile(r"GLOBAL ([\w.]+)")
 MAX_IMAGE_SIZE = 1024
 """Largest ``image_size`` a detector file may declare (the paper uses 224)."""
 
 
 def _read_weights(path: Path, fix: str) -> Any:
-    """``torch.load(path, weights_only=True)`` on CPU; every failure is a :class:`ConfigError`.
-
-    Only tensors and plain containers are unpickled, never code: a file holding other Python
-    objects is refused. A zip-format file (``torch.save``'s) must have stored, uncompressed
-    entries with correct CRC32s, so a flipped bit is an error, not a silently different weight.
-    """
-    problem = None
-    try:
-        if zipfile.is_zipfile(path):
-            with zipfile.ZipFile(path) as z:
-                packed = [i.filename for i in z.infolist() if i.compress_type != zipfile.ZIP_STORED]
-                bad = None if packed else z.testzip()
-            if packed:
-                problem = f"entry {packed[0]!r} is compressed, torch.save never compresses"
-            elif bad is not None:
-                problem = f"CRC32 mismatch in {bad!r}"
-    except Exception as exc:  # a malformed container: whatever zipfile raises, it is corrupt
-        problem = f"{type(exc).__name__}: {exc}"
-    if problem is not None:
-        raise ConfigError(f"{path} is not a readable weights file (corrupt: {problem}); {fix}")
-    try:
-        return torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        found = _UNSUPPORTED_GLOBAL.search(str(exc))
-        objects = [found.group(1)] if found else _pickled_globals(path)
-        if objects:
-            raise ConfigError(
-                f"{path} holds pickled Python objects ({', '.join(objects[:3])}), not only "
-                "tensors: "
-                "refused, since loading it could run code from the file (assistron loads "
-                "weights with weights_only=True and never runs code from a file; do not load "
-                f"it with weights_only=False unless you trust its source); {fix}"
-            ) from exc
-        raise ConfigError(
-            f"{path} is not a readable weights file (corrupt or truncated: "
-            f"{type(exc).__name__}); {fix}"
-        ) from exc
-
-
-def _pickled_globals(path: Path) -> list[str]:
-    """Names of the Python callables/classes a torch or pickle file would import (read with
-    :mod:`pickletools`, which never executes anything); torch's and ``collections``' are left
-    out. Best effort: ``[]`` when the file cannot be scanned."""
-    found: list[str] = []
-    try:
-        if zipfile.is_zipfile(path):
-            with zipfile.ZipFile(path) as z:
-                names = [n for n in z.namelist() if n.endswith("data.pkl")]
-                stream = io.BytesIO(z.read(names[0]) if names else b"")
-        else:
-            with path.open("rb") as fh:
-                stream = io.BytesIO(fh.read(1 << 24))
-        for _ in range(4):  # the legacy format is several pickles in a row
-            strings: list[str] = []
-            for op, arg, _pos in pickletools.genops(stream):
-                if isinstance(arg, str):
-                    strings.append(arg)
-                if op.name in ("GLOBAL", "INST"):
-                    found.append(str(arg).replace(" ", "."))
-                elif op.name == "STACK_GLOBAL" and len(strings) >= 2:
-                    found.append(f"{strings[-2]}.{strings[-1]}")
-            if stream.tell() >= len(stream.getbuffer()):
-                break
-    except Exception:  # a corrupt stream: report what was found so far
-        pass
-    return [g for g in found if not g.startswith(("torch.", "collections.", "_codecs."))]
+    """:func:`assistron.weights.read_torch_file` for a detector weights file."""
+    return read_torch_file(path, fix, what="weights file")
 
 
 def _check_tensors(state: Any, source: str) -> dict[str, torch.Tensor]:

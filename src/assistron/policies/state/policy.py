@@ -30,7 +30,7 @@ from assistron.errors import ConfigError, MissingFileError
 from assistron.flow import sample
 from assistron.interfaces import ActionLayout
 from assistron.policies.base import FlowChunkPolicy
-from assistron.policies.embedded.policy import read_torch_file, save_checkpoint
+from assistron.policies.embedded.policy import save_checkpoint
 from assistron.policies.embedded.processor import QuantileStats
 from assistron.policies.embedded.text import (
     TEXT_EMBED_DIM,
@@ -46,6 +46,7 @@ from assistron.policies.state.config import (
 )
 from assistron.policies.state.features import object_slice, present_columns, raw_features
 from assistron.policies.state.model import StateFeatures, StateFlowModel, model_parameter_count
+from assistron.weights import read_torch_file
 
 DROID_LAYOUT = ActionLayout()
 """The layout Assistron executes: H=15 at 15 Hz, 32 model dims, first 8 executed."""
@@ -349,7 +350,7 @@ def load_state_checkpoint(
     """Read and validate a state-prior checkpoint (dict); errors name the fix.
 
     Read with ``torch.load(weights_only=True)`` (tensors and plain containers only, never code;
-    zip entries CRC-checked, :func:`assistron.policies.embedded.policy.read_torch_file`); the
+    zip entries CRC-checked, :func:`assistron.weights.read_torch_file`); the
     format, version, config, layout, statistics and weights are checked before the network is
     built.
 
