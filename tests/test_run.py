@@ -10,6 +10,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from assistron import cli, run
 from assistron.sim.recording import EpisodeReader
 from assistron.teleop.devices import ScriptedTeleop
@@ -159,7 +161,11 @@ sys.exit(cli.main(sys.argv[1:]))
 """
 
 
-def test_sigterm_holds_the_arm_and_saves_the_log_and_the_episode(tmp_path):
+@pytest.mark.parametrize(("signum", "code", "name"), [
+    (signal.SIGTERM, 128 + signal.SIGTERM, "SIGTERM"), (signal.SIGINT, 0, "Ctrl-C"),
+])  # fmt: skip
+def test_sigterm_or_ctrl_c_holds_the_arm_and_saves_the_log_and_the_episode(tmp_path, signum,
+                                                                           code, name):  # fmt: skip
     cmd = [sys.executable, "-c", CHILD, "run", "--method", "direct", "--no-voice", "--viewer",
            "off", "--seconds", "60", "--out", str(tmp_path)]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -170,16 +176,16 @@ def test_sigterm_holds_the_arm_and_saves_the_log_and_the_episode(tmp_path):
             if log.exists() and log.read_text().count("\n") >= 20:
                 break
             time.sleep(0.1)
-        os.kill(proc.pid, signal.SIGTERM)
+        os.kill(proc.pid, signum)
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert proc.returncode == code, err
     rows = [json.loads(x) for x in log.read_text().splitlines()]
     assert 20 <= len(rows) < 900
     assert all(not any(r["executed"][:7]) for r in rows[-3:])  # held, and the hold is logged
-    assert any("e-stop latched (run stopped by a signal)" in v for v in rows[-1]["violations"])
+    assert any(f"e-stop latched (run stopped by {name})" in v for v in rows[-1]["violations"])
     ep = EpisodeReader(tmp_path / "dataset").load_episode(0)
     assert ep["action"].shape == (len(rows), 8)  # the dataset episode has every logged tick
 

@@ -6,9 +6,10 @@ scene, a live MuJoCo viewer when a display exists (headless otherwise), real-tim
 a per-step JSON-lines log written as it happens (nothing is lost if the run is killed), and at
 the end the episode in the LeRobotDataset layout plus the mode-timeline figure.
 
-Stopping: Ctrl-C, SIGTERM (``kill``, a service manager) and a full disk end the run with the log
-saved. SIGTERM and a full disk also latch the e-stop and send zero velocity for a few periods
-before the process ends (logged after SIGTERM, which exits 128 + 15 with the episode saved). A
+Stopping: Ctrl-C, SIGTERM (``kill``, a service manager) and a full disk end the run after the
+current tick: the e-stop is latched and zero velocity sent for a few periods before the process
+ends (logged), the log and the episode are saved; Ctrl-C exits 0 with the timeline drawn,
+SIGTERM 128 + 15; a second Ctrl-C or SIGTERM acts at once. A
 full disk (``ENOSPC``/``EDQUOT`` from the log or the dataset writer) stops the run rather than
 going on unrecorded: the log is cut back to its last complete line (every line a whole tick),
 the dataset episode in progress is discarded (earlier episodes stay readable), and the run exits
@@ -152,8 +153,8 @@ def _run(args: argparse.Namespace) -> int:
     stop, failure = _SignalStop(), None
     try:
         _drive(system, args, log_path, writer, _Display(system.loop, viewer, rerun), stop)
-    except KeyboardInterrupt:
-        _log.info("stopped by the user; the arm is held and the log is saved")
+    except KeyboardInterrupt:  # a second Ctrl-C, mid-tick: no hold is sent
+        _log.warning("stopped at once by a second Ctrl-C; the log is saved")
     except DiskFullError as exc:  # the CLI prints it once the episode is closed
         failure = exc
     finally:
@@ -166,32 +167,40 @@ def _run(args: argparse.Namespace) -> int:
         save_failure = _save_episode(writer, system.loop, args, keep=failure is None)
     if failure is not None or save_failure is not None:
         raise failure or save_failure
-    if stop.signum is not None:
-        _log.info("stopped by signal %d; the arm is held, the log and the episode are saved",
-                  stop.signum)  # fmt: skip
+    if stop.signum == signal.SIGTERM:
+        _log.info("stopped by SIGTERM; the arm is held, the log and the episode are saved")
         return 128 + stop.signum
+    if stop.signum == signal.SIGINT:  # how a person ends a run: the timeline is drawn too
+        _log.info("stopped by Ctrl-C; the arm is held, the log and the episode are saved")
     _timeline(system.loop, args, log_path)
     return 0
 
 
+_SIGNAL_NAMES = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}
+
+
 class _SignalStop:
-    """SIGTERM ends the run after the current tick, through the same clean-up as Ctrl-C; a
-    second SIGTERM kills at once (the previous handler is back)."""
+    """Ctrl-C (SIGINT) and SIGTERM end the run after the current tick, through the same
+    clean-up: the arm is held with zero velocity, the log and the episode are saved. A second
+    signal acts at once (the previous handlers are back: Ctrl-C then raises
+    KeyboardInterrupt)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self) -> None:
         self.signum: int | None = None
-        self._previous = None
+        self._previous: dict[int, Any] = {}
         if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGTERM, self._handle)
+            self._previous = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
 
     def _handle(self, signum: int, frame: Any) -> None:
         self.signum = signum
         self.restore()
 
     def restore(self) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGTERM, self._previous)
-            self._previous = None
+        for s, previous in self._previous.items():
+            signal.signal(s, previous)
+        self._previous = {}
 
 
 def _hold(loop: Any, why: str) -> list[Any]:
@@ -262,7 +271,8 @@ def _drive(
             stopping = stop is not None and stop.signum is not None
             obs = loop.obs
             frame = _frame_images(obs) if writer or display.rerun else None  # before the step
-            records = _hold(loop, "run stopped by a signal") if stopping else runner.tick()
+            records = _hold(loop, f"run stopped by {_SIGNAL_NAMES.get(stop.signum)}") if stopping \
+                else runner.tick()  # fmt: skip
             for rec in records:
                 display.show(rec, obs, frame)
             try:
