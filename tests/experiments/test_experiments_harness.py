@@ -42,18 +42,24 @@ def test_sweep_writes_each_episode_and_resumes(tmp_path):
     assert "| Direct joystick | 2 | 100.0% (96.3%)" in rep["markdown"]
 
 
-def test_paper_statistics_on_synthetic_results():
+def _rows(pairs):
     rows = []
-    for i, (d, a) in enumerate([(300, 250), (200, 190), (400, 300), (350, 290), (250, 240)]):
+    for i, (d, a) in enumerate(pairs):
         for method, t in (("direct", d), ("assistron", a)):
             rows.append({
                 "method": method, "user": f"u{i}", "seed": i, "completion_time": t,
                 "partial_success": 1.0, "joystick_share": 0.5, "voice_share": 0.1,
                 "timed_out": False, "success": {"open_drawer": True},
             })  # fmt: skip
+    return rows
+
+
+def test_paper_statistics_on_synthetic_results():
+    base = [(300, 250), (200, 190), (400, 300), (350, 290), (250, 240)]
+    rows = _rows(base + [(d + 10, a + 5) for d, a in base])
     s = scene_recovery.summarize(rows)
     pr = s["tests"]["pearson_direct_time_vs_improvement"]
-    assert pr["n"] == 5 and pr["r"] > 0.9  # slower Direct users gain more, by construction
+    assert pr["n"] == 10 and pr["r"] > 0.9  # slower Direct users gain more, by construction
     assert "markdown" in s["tests"]["completion_time"]
     # every Assistron run at the cut: improvement = Direct - 420 would give r = 1 -- not reported
     for r in rows:
@@ -63,6 +69,13 @@ def test_paper_statistics_on_synthetic_results():
     pr = s["tests"]["pearson_direct_time_vs_improvement"]
     assert pr["r"] is None and "not computed" in pr["note"]
     assert "not computed" in scene_recovery.markdown(s)
+
+
+def test_no_correlation_is_reported_for_a_handful_of_users():
+    s = scene_recovery.summarize(_rows([(300, 250), (200, 190), (400, 300)]))  # like make demo
+    pr = s["tests"]["pearson_direct_time_vs_improvement"]
+    assert pr["r"] is None and pr["n"] == 3 and "< 10" in pr["note"]
+    assert "not computed: 3 paired users" in scene_recovery.markdown(s)
 
 
 def test_blending_summary_and_smoothness_need_chunks():

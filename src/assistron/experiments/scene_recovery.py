@@ -25,6 +25,8 @@ PAPER = {
     "assistron": {"partial_success": 0.913, "completion_time": 324.5, "active_share": 0.565,
                   "joystick_share": 0.417, "voice_share": 0.148},
 }  # fmt: skip
+PEARSON_MIN_N = 10
+"""Fewest paired users for the Direct-time vs improvement correlation (the paper had 17)."""
 
 
 def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -86,12 +88,18 @@ def _tests(by_method: dict[str, list[dict]], methods: list[str]) -> dict[str, An
         paired, order = _paired(by_method, ["direct", "assistron"], "completion_time")
         direct, ours = paired["direct"], paired["assistron"]
         improvement = direct - ours
-        if len(order) >= 3 and np.std(direct) > 0 and np.std(ours) > 0:
+        if len(order) < PEARSON_MIN_N:
+            out["pearson_direct_time_vs_improvement"] = {
+                "r": None, "p": None, "n": len(order), "paper": {"r": 0.762, "p": 0.001},
+                "note": f"not computed: {len(order)} paired users (< {PEARSON_MIN_N}); with so "
+                        "few a correlation says nothing (n = 3 gave r = 0.999, p = 0.026)",
+            }  # fmt: skip
+        elif np.std(direct) > 0 and np.std(ours) > 0:
             p = stats.pearson(direct, improvement)
             out["pearson_direct_time_vs_improvement"] = {
                 "r": p.r, "p": p.pvalue, "n": p.n, "paper": {"r": 0.762, "p": 0.001}
             }  # fmt: skip
-        elif len(order) >= 3:
+        else:
             # improvement = direct - constant would correlate perfectly with direct: no evidence
             out["pearson_direct_time_vs_improvement"] = {
                 "r": None, "p": None, "n": len(order), "paper": {"r": 0.762, "p": 0.001},
