@@ -17,6 +17,7 @@ import json
 from pathlib import Path
 
 from assistron.errors import ConfigError
+from assistron.policies.registry import SPEC_HELP
 
 DEFAULT_OUT = Path("outputs/demo")
 DEMO_SUBTASKS = ("open_drawer",)
@@ -33,8 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--time-limit", type=float, default=60.0, help="seconds per episode")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--policy", default=None,
-                   help="policy spec: embedded[:PATH], lerobot:PATH_OR_ID, ws://HOST:PORT "
-                        "(default: the shipped embedded policy)")  # fmt: skip
+                   help=SPEC_HELP + " (default: the shipped embedded policy)")  # fmt: skip
     p.add_argument("--detector", type=Path, default=None, help="interaction-detector weights")
     p.add_argument("--skip-scene", action="store_true", help="only the guidance demo")
     p.set_defaults(func=_run)

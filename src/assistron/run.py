@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from assistron.errors import UserError
+from assistron.policies.registry import SPEC_HELP
 from assistron.teleop.person import DEVICES
 
 _log = logging.getLogger("assistron.run")
@@ -53,8 +54,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--gamepad-map", type=Path, default=None, help="TOML remap file")
     p.add_argument("--method", choices=("assistron", "direct", "vla"), default="assistron")
     p.add_argument("--policy", default=None,
-                   help="policy spec: embedded[:PATH], lerobot:PATH_OR_ID or ws://HOST:PORT "
-                        "(default: the shipped embedded policy)")  # fmt: skip
+                   help=SPEC_HELP + " (default: the shipped embedded policy)")  # fmt: skip
     p.add_argument("--detector", type=Path, default=None, help="interaction-detector weights")
     p.add_argument(
         "--ik", choices=("dls", "mink"), default="dls",

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from assistron.errors import ConfigError, MissingFileError
+from assistron.policies.registry import SPEC_HELP
 
 
 def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
@@ -28,8 +29,7 @@ def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
                         "start --head`); default: a local Ray with --workers CPUs")  # fmt: skip
     p.add_argument("--out", type=Path, default=Path(out), help="output folder (resumable)")
     p.add_argument("--policy", default=None,
-                   help="policy spec: embedded[:PATH], lerobot:PATH_OR_ID, ws://HOST:PORT "
-                        "(default: the shipped embedded policy)")  # fmt: skip
+                   help=SPEC_HELP + " (default: the shipped embedded policy)")  # fmt: skip
     p.add_argument("--detector", type=Path, default=None, help="interaction-detector weights")
     p.add_argument("--time-limit", type=float, default=420.0, help="seconds (paper: 420)")
     p.add_argument("--sigma-u", type=float, default=None, metavar="VAR",

@@ -37,6 +37,13 @@ _BUILTIN: dict[str, str] = {
     "remote": "assistron.serving.client",
 }
 
+SPEC_HELP = (
+    "policy spec: embedded[:PATH] (the shipped vision stand-in), state[:PATH] (the "
+    "privileged-state prior: an upper bound, not a VLA), lerobot:PATH_OR_ID (pi0.5, SmolVLA), "
+    "ws://HOST:PORT (an openpi-protocol server)"
+)
+"""The ``--policy`` help of every entry point."""
+
 
 def register_backend(name: str) -> Callable[[Loader], Loader]:
     """Decorator: register ``loader`` as backend ``name``."""

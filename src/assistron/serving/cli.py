@@ -10,6 +10,8 @@ import argparse
 import logging
 import os
 
+from assistron.policies.registry import SPEC_HELP
+
 API_KEY_ENV = "ASSISTRON_API_KEY"
 _LOOPBACK = ("127.0.0.1", "localhost", "::1")
 _log = logging.getLogger("assistron.serving")
@@ -26,7 +28,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--policy",
         default="embedded",
-        help="policy spec: embedded[:PATH] or lerobot:PATH_OR_ID (default: embedded)",
+        help=SPEC_HELP + " (default: embedded; a ws:// spec would serve a server)",
     )
     p.add_argument(
         "--host",
