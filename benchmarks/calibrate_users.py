@@ -87,7 +87,7 @@ def summarize(out: Path) -> dict:
         "users": len(rows), "partial_success": float(np.mean(ps)),
         "median_completion_time_s": float(np.median(ct)),
         "mean_completion_time_s": float(np.mean(ct)),
-        "timed_out": int(sum(t >= 419.9 for t in ct)),
+        "unfinished": int(sum(t >= 419.9 for t in ct)),  # not all five done (time = the cut)
         "subtask_success": {k: float(np.mean(v)) for k, v in subtasks.items()},
         "meets_success": bool(np.mean(ps) >= TARGET["partial_success_min"]),
         "meets_time": bool(lo <= np.median(ct) <= hi),
@@ -103,12 +103,12 @@ def table(pairs: list[str]) -> dict:
         rows[label] = {"dir": path, "changes": CANDIDATES.get(label), **summarize(Path(path))}
     ok = {k: v for k, v in rows.items() if v["meets_success"] and k in CANDIDATES}
     chosen = min(ok, key=lambda k: abs(ok[k]["median_completion_time_s"] - 305.9), default=None)
-    print(f"{'':10s} {'partial':>8s} {'median s':>9s} {'timed out':>9s}  targets")
+    print(f"{'':10s} {'partial':>8s} {'median s':>9s} {'unfinished':>10s}  targets")
     for k, v in rows.items():
         flags = ("success" if v["meets_success"] else "-") + "/"
         flags += "time" if v["meets_time"] else "-"
         print(f"{k:10s} {v['partial_success']:8.3f} {v['median_completion_time_s']:9.1f} "
-              f"{v['timed_out']:9d}  {flags}{'  <- chosen' if k == chosen else ''}")  # fmt: skip
+              f"{v['unfinished']:10d}  {flags}{'  <- chosen' if k == chosen else ''}")  # fmt: skip
     return {"paper_direct": PAPER, "targets": TARGET, "candidates": rows, "chosen": chosen,
             "hardware": {"cpu": cpu_name(), "logical_cpus": os.cpu_count()}}  # fmt: skip
 

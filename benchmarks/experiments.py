@@ -130,6 +130,22 @@ def _rung(rows: list[dict], direct: list[dict]) -> dict:
     return out
 
 
+def _keep_previous_blending(out: dict, path: Path) -> None:
+    """No blending sweep here: keep the blending/smoothness results already in ``path``, saying
+    where they came from (they are not recomputed, so they may predate this run's users)."""
+    if not path.is_file():
+        return
+    old = json.loads(path.read_text())
+    keys = [k for k in ("blending", "blending_all_users", "smoothness") if k in old]
+    if keys:
+        out.update({k: old[k] for k in keys})
+        out["blending_provenance"] = old.get("blending_provenance") or (
+            "kept from the previous experiments.json (its protocol: "
+            f"{old.get('protocol', 'not recorded')}); not recomputed in this run"
+        )
+        print(f"blending: no episodes in this run; kept {', '.join(keys)} from {path}")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scene", type=Path, default=ROOT / "outputs/experiments/scene_recovery")
@@ -178,6 +194,8 @@ def main(argv: list[str] | None = None) -> int:
         out["blending_all_users"] = _all_users(blend_all, blend, "blending")
         out["smoothness"] = rep["smoothness"]
         print(rep["markdown"])
+    else:
+        _keep_previous_blending(out, args.out)
     if not scene and not blend:
         print("no finished episodes found; run `assistron experiment ...` first", file=sys.stderr)
         return 1
