@@ -11,9 +11,11 @@ keeps the observation and the user's joint-velocity command, then for each such 
   toward the user's command ``u`` (fraction of the gap closed, first 8 steps, joint dims), for
   the identity (paper) and VJP Jacobians and a sweep of ``Sigma_u``.
 
-Writes ``benchmarks/results/prior_confidence.json`` (and a figure beside it).
+Writes ``benchmarks/results/prior_confidence.json``; ``--plot A.json B.json ...`` draws the
+fraction closed against ``Sigma_u`` for finished results into one figure.
 
     .venv/bin/python benchmarks/prior_confidence.py [--policy embedded] [--draws 32]
+    .venv/bin/python benchmarks/prior_confidence.py --plot benchmarks/results/prior_confidence*.json
 """
 
 from __future__ import annotations
@@ -97,6 +99,40 @@ def analyse(policy, state: dict, draws: int) -> dict:
     return out
 
 
+def plot(paths: list[Path], out: Path) -> None:
+    """Median fraction of the gap to ``u`` a guided chunk closes, against ``Sigma_u``, per
+    Jacobian and result file; the exact-Gaussian fraction for the measured spread beside it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for path, marker in zip(paths, "osd^v", strict=False):
+        r = json.loads(Path(path).read_text())
+        closed, spread = (
+            r["summary"]["fraction_closed_median"],
+            r["summary"]["spread_normalized_median"],
+        )
+        for jac, style in (("identity", "-"), ("vjp", "--")):
+            xs = [float(k.split()[1]) for k in closed if k.startswith(jac)]
+            ys = [closed[f"{jac} {x:g}"] for x in xs]
+            ax.semilogx(xs, ys, style, marker=marker, label=f"{r['policy']}: {jac}")
+        # sqrt(Sigma_u) in normalized units scales with sqrt(Sigma_u): from the default 0.005
+        scale = r["summary"]["sigma_u_default_normalized"] ** 2 / 5e-3
+        xs = np.logspace(np.log10(min(SIGMAS)), np.log10(max(SIGMAS)), 50)
+        ax.semilogx(xs, spread**2 / (spread**2 + scale * xs), ":", color="gray",
+                    label=f"{r['policy']}: exact Gaussian, measured spread")  # fmt: skip
+    ax.axvline(5e-3, color="k", lw=0.6)
+    ax.set_xlabel("Sigma_u (rad/s)^2 (default 0.005: vertical line)")
+    ax.set_ylabel("fraction of the gap to u closed")
+    ax.set_title("Where ASSIST stalls: how far guidance moves the prior toward u", fontsize=10)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    print(f"wrote {out}")
+
+
 def main(argv: list[str] | None = None) -> int:
     from assistron.machine import cpu_name
     from assistron.system import load_policy
@@ -106,7 +142,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--draws", type=int, default=32)
     p.add_argument("--states", type=int, default=8)
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/prior_confidence.json")
+    p.add_argument("--plot", type=Path, nargs="+", help="plot finished result files, run nothing")
     args = p.parse_args(argv)
+    if args.plot:
+        plot(args.plot, ROOT / "benchmarks/results/prior_confidence.png")
+        return 0
     torch.set_num_threads(1)
     t0 = time.time()
     states = collect_states(args.policy, args.states)
