@@ -51,3 +51,12 @@ def test_status_line_redraws_in_place_on_a_terminal():
     status.show("  1.1s | AUTO | ...")
     status.close()
     assert out.getvalue().count("\r") == 2 and out.getvalue().endswith("\n")
+
+
+def test_a_repeating_message_is_shown_once_per_window_with_a_count():
+    f = ui.RepeatFilter(window_s=5.0)
+    shown = [f("policy failed", t / 15) for t in range(0, 150)]  # every tick for 10 s
+    texts = [s for s in shown if s is not None]
+    assert texts[0] == "policy failed" and len(texts) == 2
+    assert texts[1] == "policy failed (repeated 74x in 5 s)"
+    assert f("detector failed", 10.0) == "detector failed"  # another text is not held back

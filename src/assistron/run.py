@@ -311,10 +311,13 @@ class _Display:
 
         self.loop, self.viewer, self.rerun = loop, viewer, rerun
         self.line, self._ui, self._mode = ui.StatusLine(), ui, None
+        self._repeats = ui.RepeatFilter()
 
     def show(self, rec: Any, obs: Mapping[str, Any], frame: dict[str, Any] | None) -> None:
-        for e in rec.events:
-            self.line.message(f"[{rec.t:6.1f}s] {e}")
+        for e in rec.events:  # every event is in the log; the person sees repeats once per 5 s
+            text = self._repeats(e, rec.t)
+            if text is not None:
+                self.line.message(f"[{rec.t:6.1f}s] {text}")
         if rec.mode != self._mode:
             self.line.message(f"[{rec.t:6.1f}s] mode {rec.mode.value.upper()}: {rec.reason}")
             self._mode = rec.mode

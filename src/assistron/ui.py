@@ -104,5 +104,27 @@ class StatusLine:
             self.stream.flush()
 
 
+class RepeatFilter:
+    """Shows a repeating message once per ``window_s`` of episode time, with a count.
+
+    A fault that repeats every tick (a policy that keeps failing, a watchdog that keeps
+    stopping) would otherwise print 15 lines a second and hide everything else. ``__call__``
+    returns the text to show, or None while the same text repeats within the window; the next
+    time it is shown it says how many times it was held back.
+    """
+
+    def __init__(self, window_s: float = 5.0) -> None:
+        self.window_s = window_s
+        self._seen: dict[str, tuple[float, int]] = {}  # text -> (time shown, held back since)
+
+    def __call__(self, text: str, t: float) -> str | None:
+        shown, held = self._seen.get(text, (None, 0))
+        if shown is not None and t - shown < self.window_s:
+            self._seen[text] = (shown, held + 1)
+            return None
+        self._seen[text] = (t, 0)
+        return text if not held else f"{text} (repeated {held}x in {t - shown:.0f} s)"
+
+
 def _strip_time(line: str) -> str:
     return line.split("|", 1)[1] if "|" in line else line
