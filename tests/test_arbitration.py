@@ -11,6 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from assistron.arbitration import (
+    ASSIST_HOLD_S,
+    HANDOVER_COOLDOWN_S,
     Arbiter,
     ArbitrationConfig,
     ArbitrationInputs,
@@ -21,6 +23,8 @@ from assistron.arbitration import (
 
 A, V, S, X = Mode.AUTO, Mode.ASSIST, Mode.VOICE, Mode.STOP
 U = np.array([0.0, 0.02, 0.0, 0.0, 0.0, 0.0])  # a small user twist
+#: Algorithm 1 as the paper writes it (no hold / cooldown timers): the paper's demonstrations.
+ALG1 = ArbitrationConfig(assist_hold_steps=0, handover_cooldown_steps=0)
 GRASP, RELEASE = 1.0, 0.0
 
 
@@ -73,7 +77,7 @@ def test_user_is_active():
 def test_drawer_opening_demo():
     """Sec. 5.3 (a): Auto approach; p_it > 0.5 alone keeps Auto; VLA grasp intent -> Assist;
     user corrects and presses A; gripper closes, user idle -> Auto; VLA pulls the drawer."""
-    arb = Arbiter(prompt="open the drawer")
+    arb = Arbiter(ALG1, prompt="open the drawer")
     script = [
         # approach (Auto), VLA chunks keep the gripper open
         inp(0.1, 0.0, vla_grip_intent=0.0),
@@ -121,7 +125,7 @@ def test_drawer_opening_demo():
 def test_drawer_control_returns_instantly_even_while_p_it_is_high():
     """Eq. auto_trigger is a conjunction: once the grasp closes |Δ|, the user's idleness alone
     returns control ("the VLA instantly regains authority"), whatever p_it is."""
-    arb = Arbiter()
+    arb = Arbiter(ALG1)
     run(arb, [inp(0.9, 0.0, vla_grip_intent=1.0), inp(0.9, 0.0, user_gripper=GRASP)])
     d = arb.step(inp(0.95, 1.0))
     assert d.mode is A and not d.i_int
@@ -130,7 +134,7 @@ def test_drawer_control_returns_instantly_even_while_p_it_is_high():
 def test_pen_insertion_demo_two_handovers():
     """Sec. 5.3 (b): Assist for the grasp, Auto for transport, second Assist when the VLA
     prepares to release above the cup, manual release, Auto."""
-    arb = Arbiter(prompt="put the marker in the red cup")
+    arb = Arbiter(ALG1, prompt="put the marker in the red cup")
     script = [
         inp(0.1, 0.0, vla_grip_intent=0.0),  # approach
         inp(0.3, 0.0),
@@ -166,7 +170,7 @@ def test_pen_insertion_demo_two_handovers():
 
 
 def test_manual_override_at_any_time():
-    arb = Arbiter()
+    arb = Arbiter(ALG1)
     ds = run(
         arb,
         [
@@ -184,7 +188,9 @@ def test_manual_override_at_any_time():
 
 def test_literal_hold_state_follows_q_grip():
     """gripper_hold='state' is Algorithm 1's literal ã_grip <- q_grip."""
-    arb = Arbiter(ArbitrationConfig(gripper_hold="state"))
+    arb = Arbiter(
+        ArbitrationConfig(gripper_hold="state", assist_hold_steps=0, handover_cooldown_steps=0)
+    )
     ds = run(arb, [inp(0.0, 0.0, user_gripper=GRASP), inp(0.0, 0.3)])
     assert ds[0].gripper_command == 1.0
     assert ds[1].gripper_command == 0.3  # stops the closing: why it is not the default
@@ -193,7 +199,7 @@ def test_literal_hold_state_follows_q_grip():
 def test_cache_frozen_outside_auto_and_manual_grasp_consequence():
     """Cache refresh only in AUTO: a grasp the VLA did not intend keeps |Δ| > eps, so the system
     stays in Assist (user idle) while p_it > tau, and leaves once p_it drops."""
-    arb = Arbiter()
+    arb = Arbiter(ALG1)
     ds = run(
         arb,
         [
@@ -211,7 +217,7 @@ def test_cache_frozen_outside_auto_and_manual_grasp_consequence():
 
 
 def test_new_intent_takes_effect_on_the_step_it_arrives():
-    arb = Arbiter()
+    arb = Arbiter(ALG1)
     d = arb.step(inp(0.9, 0.0, vla_grip_intent=0.9))
     assert d.mode is V and d.delta_grip == pytest.approx(0.9)
 
@@ -220,7 +226,7 @@ def test_new_intent_takes_effect_on_the_step_it_arrives():
 
 
 def test_voice_holds_then_swaps_prompt():
-    arb = Arbiter(prompt="open the drawer")
+    arb = Arbiter(ALG1, prompt="open the drawer")
     ds = run(
         arb,
         [
@@ -242,7 +248,10 @@ def test_voice_holds_then_swaps_prompt():
 
 
 def test_voice_timeout_and_empty_transcript_keep_prompt():
-    arb = Arbiter(ArbitrationConfig(voice_timeout_steps=2), prompt="p1")
+    arb = Arbiter(
+        ArbitrationConfig(voice_timeout_steps=2, assist_hold_steps=0, handover_cooldown_steps=0),
+        prompt="p1",
+    )
     ds = run(arb, [inp(0, 0, talk_button=True), inp(0, 0), inp(0, 0), inp(0, 0)])
     assert modes(ds) == [S, S, S, A]
     assert "timed out" in ds[3].reason and ds[3].prompt == "p1"
@@ -251,13 +260,13 @@ def test_voice_timeout_and_empty_transcript_keep_prompt():
 
 
 def test_voice_then_assist_when_user_moves():
-    arb = Arbiter()
+    arb = Arbiter(ALG1)
     ds = run(arb, [inp(0, 0, talk_button=True), inp(0, 0, transcript="go", user_command=U)])
     assert modes(ds) == [S, V] and ds[1].prompt == "go"
 
 
 def test_stop_latches_until_reset():
-    arb = Arbiter()
+    arb = Arbiter(ALG1)
     ds = run(
         arb,
         [
@@ -284,7 +293,7 @@ def test_stop_latches_until_reset():
 
 
 def test_decision_to_dict_is_json_serialisable():
-    arb = Arbiter(prompt="p")
+    arb = Arbiter(ALG1, prompt="p")
     d = arb.step(inp(0.9, 0.0, vla_grip_intent=1.0))
     row = json.loads(json.dumps(d.to_dict()))
     assert row["mode"] == "assist" and row["i_ia"] is True and row["cached_grip"] == 1.0
@@ -335,7 +344,7 @@ step_st = st.builds(
 @settings(max_examples=60, deadline=None)
 @given(st.lists(step_st, min_size=1, max_size=40))
 def test_property_mode_follows_indicator(seq):
-    arb = Arbiter()
+    arb = Arbiter(ALG1)
     stopped = False
     prev = None
     for s in seq:
@@ -363,17 +372,23 @@ def test_property_mode_follows_indicator(seq):
 
 def test_assist_hold_keeps_assist_after_the_user_lets_go():
     """The authors' 1 s hold: ASSIST -> AUTO only after the user idled for the hold time."""
-    arb = Arbiter(ArbitrationConfig(assist_hold_steps=3))
+    arb = Arbiter(ArbitrationConfig(assist_hold_steps=3, handover_cooldown_steps=0))
     u = np.array([0.1, 0, 0, 0, 0, 0, 0.0])
     assert arb.step(inp(0.1, 0.0, user_command=u)).mode is Mode.ASSIST
     modes = [arb.step(inp(0.1, 0.0)).mode for _ in range(5)]
     assert modes == [Mode.ASSIST, Mode.ASSIST, Mode.ASSIST, Mode.AUTO, Mode.AUTO]
-    assert Arbiter().step(inp(0.1, 0.0)).mode is Mode.AUTO  # default: Algorithm 1 as written
+    assert Arbiter(ALG1).step(inp(0.1, 0.0)).mode is Mode.AUTO  # no timers: Algorithm 1
+
+
+def test_the_default_timers_are_the_authors_1_s_hold_and_2_s_cooldown_at_15_hz():
+    cfg = ArbitrationConfig()
+    assert (cfg.assist_hold_steps, cfg.handover_cooldown_steps) == (15, 30)
+    assert (ASSIST_HOLD_S, HANDOVER_COOLDOWN_S) == (1.0, 2.0)
 
 
 def test_handover_cooldown_blocks_an_automatic_handover_right_after_returning():
     """The authors' 2 s cooldown: no I_ia handover for a while after ASSIST -> AUTO."""
-    arb = Arbiter(ArbitrationConfig(handover_cooldown_steps=2))
+    arb = Arbiter(ArbitrationConfig(assist_hold_steps=0, handover_cooldown_steps=2))
     u = np.array([0.1, 0, 0, 0, 0, 0, 0.0])
     arb.step(inp(0.1, 0.0, vla_grip_intent=1.0))  # AUTO, cache the VLA's wish to close
     arb.step(inp(0.1, 0.0, user_command=u))  # the user drives: ASSIST

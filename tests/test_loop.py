@@ -20,13 +20,16 @@ def env():
 def test_handover_at_predicted_grasp_and_return_after_user_grasps(env):
     idle = frame()
     press_a = frame(pressed=("a",))
-    frames = [idle] * 4 + [press_a] * 8 + [idle] * 6
+    frames = [idle] * 4 + [press_a] * 8 + [idle] * 20
     loop = make_loop(env, frames, GaussianChunkPolicy(grip=1.0), ConstantDetector(0.9))
     modes = [loop.step().mode for _ in range(len(frames))]
     # tick 0 plans a chunk whose gripper intent (1.0) differs from the open gripper: with
-    # p_it > 0.5 the next tick hands over (I_ia); the user grasps, the discrepancy closes, AUTO
+    # p_it > 0.5 the next tick hands over (I_ia); the user grasps, the discrepancy closes, and
+    # after the default 1 s ASSIST hold (15 idle ticks) the loop returns to AUTO
+    hold = loop.config.arbitration.assist_hold_steps
     assert modes[0] == "auto" and modes[1] == "assist"
-    assert "assist" in modes[4:12] and modes[-1] == "auto"
+    assert "assist" in modes[4:12] and all(m == "assist" for m in modes[12 : 12 + hold])
+    assert modes[-1] == "auto"
     idle_assist = [r for r in loop.records[1:4] if r.mode == "assist"]
     assert idle_assist and all(np.all(np.array(r.executed[:7]) == 0) for r in idle_assist)
     assert loop.records[-1].executed[7] == 1.0  # the user's grasp holds
@@ -89,12 +92,15 @@ def test_detector_runs_only_when_it_can_trigger(env):
 def test_detector_is_skipped_while_the_user_decides_the_mode(env):
     """I_user = 1 sets I_int = 1 whatever p_it is: no detector call while the user drives."""
     det = ConstantDetector(0.9)
-    frames = [frame(left=(0.0, 1.0))] * 6 + [frame()] * 4
+    frames = [frame(left=(0.0, 1.0))] * 6 + [frame()] * 22
     loop = make_loop(env, frames, GaussianChunkPolicy(grip=1.0), det, detector_every_step=False)
     recs = [loop.step() for _ in range(len(frames))]
     driving = [r for r in recs[:6] if r.i_user]
     assert driving and all(r.mode is Mode.ASSIST and r.p_it is None for r in driving)
-    assert det.calls >= 1 and all(r.p_it is not None for r in recs[7:] if r.mode == "assist")
+    # the ASSIST hold decides the mode for its 15 idle ticks: no detector call either
+    hold = loop.config.arbitration.assist_hold_steps
+    assert all(r.mode is Mode.ASSIST and r.p_it is None for r in recs[6 : 6 + hold])
+    assert det.calls >= 1 and all(r.p_it == 0.9 for r in recs[6 + hold + 1 :])
 
 
 def test_bad_config_is_rejected():

@@ -57,6 +57,8 @@ import numpy as np
 from assistron.interfaces import Mode
 
 __all__ = [
+    "ASSIST_HOLD_S",
+    "HANDOVER_COOLDOWN_S",
     "Arbiter",
     "ArbitrationConfig",
     "ArbitrationDecision",
@@ -65,6 +67,12 @@ __all__ = [
     "intervention_indicator",
     "user_is_active",
 ]
+
+
+#: The arbitration timers' defaults in seconds (see ``ArbitrationConfig``); 0 and 0 give the
+#: paper's Algorithm 1 exactly.
+ASSIST_HOLD_S = 1.0
+HANDOVER_COOLDOWN_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -82,11 +90,14 @@ class ArbitrationConfig:
     eps: float = 0.5
     gripper_hold: Literal["last_command", "state"] = "last_command"
     voice_timeout_steps: int = 45  # 3 s at 15 Hz
-    # Timers of the authors' code (0 = Algorithm 1 as written): stay in ASSIST this many steps
-    # after the user's last input before returning to AUTO (theirs: 1 s), and after returning
-    # to AUTO allow no automatic handover (I_ia) for this many steps (theirs: 2 s).
-    assist_hold_steps: int = 0
-    handover_cooldown_steps: int = 0
+    # Timers of the authors' code (0 and 0 = Algorithm 1 as the paper writes it): stay in ASSIST
+    # this many steps after the user's last input before returning to AUTO, and after returning
+    # to AUTO allow no automatic handover (I_ia) for this many steps. Default on, at the
+    # authors' 1 s / 2 s (15 Hz), chosen from the data (docs/experiments.md, "Arbitration
+    # timers"): with them, 17 simulated users reached 70.6% vs 36.5% partial success (paired
+    # Wilcoxon p = 0.001) with 2.5 instead of 15.2 mode switches per minute.
+    assist_hold_steps: int = round(ASSIST_HOLD_S * 15)
+    handover_cooldown_steps: int = round(HANDOVER_COOLDOWN_S * 15)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.tau_it) and 0.0 <= self.tau_it < 1.0):

@@ -13,6 +13,9 @@ joystick-driven case differs from tick 0 (Direct by up to 0.16 rad/s, the linear
 ``fixture_v4.json``: the simulated population calibrated on Direct (users/profiles.py;
 docs/calibration.md): user00 is slower and steadier (Direct now opens the drawer within the
 300 ticks; every joystick-driven case differs from tick 0); VLA alone unchanged.
+``fixture_v5.json``: the arbitration timers on by default (1 s ASSIST hold, 2 s handover
+cooldown; docs/experiments.md): only Assistron changes, from tick 155 (its first return to AUTO);
+final success unchanged.
 """
 
 import json
@@ -24,7 +27,7 @@ import pytest
 
 from regression.replay import replay
 
-FIXTURE = json.loads((Path(__file__).parent / "fixture_v4.json").read_text())
+FIXTURE = json.loads((Path(__file__).parent / "fixture_v5.json").read_text())
 CASES = {f"{c['method']}-{c['blending']}": c for c in FIXTURE["cases"]}
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from assistron.arbitration import ASSIST_HOLD_S, HANDOVER_COOLDOWN_S
 from assistron.errors import ConfigError, MissingFileError
 from assistron.policies.registry import SPEC_HELP
 
@@ -35,16 +36,13 @@ def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
     p.add_argument("--sigma-u", type=float, default=None, metavar="VAR",
                    help="Sigma_u of posterior guidance, (rad/s)^2 (default: LoopConfig's 0.005); "
                         "write a variant to its own --out folder")  # fmt: skip
-    p.add_argument(
-        "--assist-hold",
-        type=float,
-        default=0.0,
-        metavar="S",
-        help="stay in ASSIST S seconds after the user lets go (authors' code: 1)",
-    )
-    p.add_argument("--handover-cooldown", type=float, default=0.0, metavar="S",
+    p.add_argument("--assist-hold", type=float, default=ASSIST_HOLD_S, metavar="S",
+                   help="stay in ASSIST S seconds after the user lets go (default %(default)s, "
+                        "the authors' code; 0 with --handover-cooldown 0: Algorithm 1 as "
+                        "written)")  # fmt: skip
+    p.add_argument("--handover-cooldown", type=float, default=HANDOVER_COOLDOWN_S, metavar="S",
                    help="no automatic handover for S seconds after returning to AUTO "
-                        "(authors' code: 2); write a variant to its own --out folder")  # fmt: skip
+                        "(default %(default)s); a variant goes to its own --out")  # fmt: skip
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from assistron.arbitration import ArbitrationConfig
+from assistron.arbitration import ASSIST_HOLD_S, HANDOVER_COOLDOWN_S, ArbitrationConfig
 from assistron.errors import ConfigError
 from assistron.interfaces import Mode
 from assistron.loop import LoopConfig
@@ -56,8 +56,8 @@ class EpisodeSpec:
     time_limit_s: float = TIME_LIMIT_S
     initial_prompt: str = ""
     sigma_u_var: float | None = None  # None: LoopConfig's default Sigma_u
-    assist_hold_s: float = 0.0  # arbitration timers of the authors' code (0: Algorithm 1)
-    handover_cooldown_s: float = 0.0
+    assist_hold_s: float = ASSIST_HOLD_S  # arbitration timers (0 and 0: Algorithm 1 as written)
+    handover_cooldown_s: float = HANDOVER_COOLDOWN_S
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "method", get_method(self.method).name)
@@ -430,8 +430,8 @@ def specs_for(
     time_limit_s: float = TIME_LIMIT_S,
     initial_prompt: str = "",
     sigma_u_var: float | None = None,
-    assist_hold_s: float = 0.0,
-    handover_cooldown_s: float = 0.0,
+    assist_hold_s: float = ASSIST_HOLD_S,
+    handover_cooldown_s: float = HANDOVER_COOLDOWN_S,
 ) -> list[EpisodeSpec]:
     """The cross product methods x users (x blendings for assist-only methods) x repeats.
 
