@@ -90,6 +90,39 @@ def _variant(rows: list[dict], base: list[dict]) -> dict:
     return out
 
 
+def _summary(kept: list[dict]) -> dict:
+    """Means of one method's episodes (the same users in every method compared)."""
+    return {
+        "partial_success_mean": float(np.mean([r["partial_success"] for r in kept])),
+        "completion_time_median": float(np.median([r["completion_time"] for r in kept])),
+        "completion_time_mean": float(np.mean([r["completion_time"] for r in kept])),
+        "active_share_mean": float(np.mean([r["joystick_share"] + r["voice_share"]
+                                            for r in kept])),
+        "success_rate_per_subtask": {
+            k: float(np.mean([r["success"].get(k, False) for r in kept]))
+            for k in kept[0]["success"]
+        },
+    }  # fmt: skip
+
+
+def _timers(rung: dict, rows: list[dict], base: list[dict]) -> None:
+    """Add Assistron with the arbitration timers (``rows``) to ``rung``, paired per user with
+    the rung's Assistron under Algorithm 1 (``base``): one-sided Wilcoxon, timers > none."""
+    from scipy.stats import wilcoxon
+
+    mine = {r["user"]: r for r in rows if r["method"] == "assistron"}
+    ref = {r["user"]: r for r in base if r["method"] == "assistron"}
+    users = sorted(set(mine) & set(ref))
+    if not users:
+        return
+    rung["methods"]["assistron_timers"] = {"n": len(users), **_summary([mine[u] for u in users])}
+    a = [mine[u]["partial_success"] for u in users]
+    b = [ref[u]["partial_success"] for u in users]
+    if len(users) >= 5 and a != b:
+        w = wilcoxon(a, b, alternative="greater")
+        rung["timers_vs_algorithm1"] = {"statistic": float(w.statistic), "p": float(w.pvalue)}
+
+
 def _rung(rows: list[dict], direct: list[dict]) -> dict:
     """One rung of the prior ladder: VLA alone and Assistron with this prior, Direct beside
     (same users), the targets' ratios and the paired tests."""
@@ -102,17 +135,7 @@ def _rung(rows: list[dict], direct: list[dict]) -> dict:
     for m, rs in by.items():
         kept = [rs[u] for u in users]
         if kept:
-            out["methods"][m] = {
-                "partial_success_mean": float(np.mean([r["partial_success"] for r in kept])),
-                "completion_time_median": float(np.median([r["completion_time"] for r in kept])),
-                "completion_time_mean": float(np.mean([r["completion_time"] for r in kept])),
-                "active_share_mean": float(np.mean([r["joystick_share"] + r["voice_share"]
-                                                    for r in kept])),
-                "success_rate_per_subtask": {
-                    k: float(np.mean([r["success"].get(k, False) for r in kept]))
-                    for k in kept[0]["success"]
-                },
-            }  # fmt: skip
+            out["methods"][m] = _summary(kept)
     if len(users) >= 5 and {"vla", "assistron", "direct"} <= set(out["methods"]):
         a = [by["assistron"][u]["partial_success"] for u in users]
         v = [by["vla"][u]["partial_success"] for u in users]
@@ -128,6 +151,39 @@ def _rung(rows: list[dict], direct: list[dict]) -> dict:
             "completion_time_ratio": m["completion_time_median"] / d["completion_time_median"],
         }
     return out
+
+
+def _ladder_figure(out: dict, path: Path) -> None:
+    """Partial success per prior: VLA alone and Assistron beside Direct (same users)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rungs = {"a": out.get("ladder_a")} | out.get("ladder", {})
+    rungs = {k: v for k, v in rungs.items() if v and v.get("methods")}
+    if not rungs:
+        return
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    labels = list(rungs)
+    series = [("vla", "VLA alone"), ("assistron", "Assistron (Algorithm 1)"),
+              ("assistron_timers", "Assistron (1 s hold, 2 s cooldown)")]  # fmt: skip
+    width = 0.8 / len(series)
+    for i, (key, name) in enumerate(series):
+        ys = [rungs[r]["methods"].get(key, {}).get("partial_success_mean", np.nan) for r in labels]
+        ax.bar(np.arange(len(labels)) + (i - 1) * width, ys, width, label=name)
+    direct = next(iter(rungs.values()))["methods"]["direct"]["partial_success_mean"]
+    ax.axhline(direct, color="k", ls="--", lw=1, label=f"Direct joystick ({direct:.0%})")
+    names = {"a": "(a) vision v2", "b": "(b) vision v3", "c": "(c) state prior\n(upper bound)"}
+    ax.set_xticks(np.arange(len(labels)), [names.get(r, r) for r in labels])
+    ax.set_ylabel("partial success (17 users)")
+    ax.set_ylim(0, 1.3)
+    ax.set_yticks([0, 0.2, 0.4, 0.6, 0.8, 1.0])
+    ax.legend(fontsize=7, loc="upper center", ncol=2)
+    ax.set_title("Scene recovery across a ladder of prior quality", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    print(f"wrote {path}")
 
 
 def _keep_previous_blending(out: dict, path: Path) -> None:
@@ -158,6 +214,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--variant", action="append", default=[], metavar="LABEL=DIR",
                    help="a scene-recovery variant run (e.g. --sigma-u) to compare per user with "
                         "the same method in --scene (paired Wilcoxon)")  # fmt: skip
+    p.add_argument("--rung-timers", action="append", default=[], metavar="LABEL=DIR",
+                   help="Assistron with the arbitration timers on rung LABEL ('a' = the "
+                        "--scene prior), paired with that rung's Algorithm-1 run")  # fmt: skip
     args = p.parse_args(argv)
     out: dict = {"hardware": {"cpu": cpu_name(), "logical_cpus": os.cpu_count()}}
     if args.protocol:
@@ -186,6 +245,20 @@ def main(argv: list[str] | None = None) -> int:
         att = scene_recovery._attribution(rows, Path(folder), {})
         out["ladder"][label]["attribution"] = None if att is None else att[0]
         print(f"ladder {label}: {json.dumps(out['ladder'][label]['methods'])}")
+    rung_rows = {label.partition("=")[0]: load_results(Path(label.partition("=")[2]))
+                 for label in args.rung}  # fmt: skip
+    if direct:
+        out["ladder_a"] = _rung([r for r in scene_all if r["method"] != "direct"], direct)
+        rung_rows["a"] = scene_all
+    for spec in args.rung_timers:
+        label, _, folder = spec.partition("=")
+        rung = out["ladder_a"] if label == "a" else out.get("ladder", {}).get(label)
+        if rung is None:
+            raise SystemExit(
+                f"--rung-timers {label}=...: no rung {label!r}; give --rung {label}=DIR"
+            )
+        _timers(rung, load_results(Path(folder)), rung_rows[label])
+    _ladder_figure(out, args.out.parent / "prior_ladder.png")
     blend_all = load_results(args.blending)
     blend = common_users(blend_all, "blending")
     if blend:
