@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import errno
-import http.client
 import io
 import json
 import logging
@@ -661,12 +660,14 @@ def _recorder_run(system: Any, capture: Capture, tmp: Path, still: float, n: int
 
 def _remote(kind: str):
     def scenario(tmp: Path, still: float) -> dict[str, Any]:
+        from assistron.serving.client import healthy, wait_healthy
+
         capture = _capture()
         port = free_port()
         server = spawn_server(port, tmp / "serve1.log")
         servers = [server]
         try:
-            wait_healthy(port, server)
+            wait_healthy(port, timeout_s=180.0, proc=server)
             frames = [*idle(30), *push(20), *idle(20), *push(20, -0.8)]  # AUTO and ASSIST
             system = make_system(frames, on_end="loop", policy=f"ws://127.0.0.1:{port}")
             loop = system.loop
@@ -695,7 +696,11 @@ def _remote(kind: str):
                 server = spawn_server(port, tmp / "serve2.log")
                 servers.append(server)
                 deadline = time.monotonic() + 180
-                while not healthy(port) and time.monotonic() < deadline and not sess.crash:
+                while (
+                    not healthy(port, timeout_s=0.2)
+                    and time.monotonic() < deadline
+                    and not sess.crash
+                ):
                     sess.run_until(len(sess.records) + 15)
             else:
                 os.kill(server.pid, signal.SIGCONT)
@@ -1063,30 +1068,6 @@ def spawn_server(port: int, log: Path) -> subprocess.Popen:
         "1",
     ]
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log.open("w"))
-
-
-def healthy(port: int) -> bool:
-    try:
-        conn = http.client.HTTPConnection("127.0.0.1", port, timeout=0.2)
-        conn.request("GET", "/healthz")
-        return conn.getresponse().status == 200
-    except OSError:
-        return False
-
-
-def wait_healthy(port: int, proc: subprocess.Popen, timeout_s: float = 180.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"assistron serve exited with {proc.returncode}")
-        try:
-            conn = http.client.HTTPConnection("127.0.0.1", port, timeout=1.0)
-            conn.request("GET", "/healthz")
-            if conn.getresponse().status == 200:
-                return
-        except OSError:
-            time.sleep(0.2)
-    raise TimeoutError(f"no server on port {port} within {timeout_s} s")
 
 
 # ----------------------------------------------------------------------------- registry

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import http.client
 import json
 import os
 import socket
@@ -32,6 +31,7 @@ import numpy as np
 import torch
 
 from assistron.machine import cpu_name
+from assistron.serving.client import wait_healthy
 
 ROOT = Path(__file__).resolve().parents[1]
 PROMPT = "open the drawer"
@@ -68,19 +68,6 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def wait_healthy(port: int, timeout_s: float = 120.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        try:
-            conn = http.client.HTTPConnection("127.0.0.1", port, timeout=1.0)
-            conn.request("GET", "/healthz")
-            if conn.getresponse().status == 200:
-                return
-        except OSError:
-            time.sleep(0.2)
-    raise TimeoutError(f"`assistron serve` did not come up on port {port}")
-
-
 def start_server(policy: str, threads: int) -> tuple[subprocess.Popen, str]:
     """`assistron serve --policy POLICY` (or, for ``policy=None``, a zero-work server)."""
     port = free_port()
@@ -89,7 +76,7 @@ def start_server(policy: str, threads: int) -> tuple[subprocess.Popen, str]:
     if policy is None:
         cmd = [sys.executable, __file__, "--zero-work-server", str(port)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    wait_healthy(port)
+    wait_healthy(port, timeout_s=120.0)
     return proc, f"ws://127.0.0.1:{port}"
 
 

@@ -3,9 +3,8 @@ and DROID observations (openpi's keys) with their Assistron twins."""
 
 from __future__ import annotations
 
-import http.client
+import functools
 import socket
-import time
 
 import numpy as np
 import pytest
@@ -13,6 +12,7 @@ import torch
 
 from assistron.interfaces import ChunkRequest
 from assistron.policies.registry import make_policy
+from assistron.serving.client import wait_healthy
 from assistron.serving.server import PolicyServer, ServeConfig, ServerThread
 
 torch.set_num_threads(1)
@@ -77,20 +77,6 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def wait_healthy(port: int, timeout_s: float = 60.0) -> None:
-    """Poll ``/healthz`` until it answers 200."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        try:
-            conn = http.client.HTTPConnection("127.0.0.1", port, timeout=1.0)
-            conn.request("GET", "/healthz")
-            if conn.getresponse().status == 200:
-                return
-        except OSError:
-            time.sleep(0.1)
-    raise TimeoutError(f"no server answered /healthz on port {port} within {timeout_s} s")
-
-
 @pytest.fixture(scope="session")
 def helpers():
     """The module-level helpers, for test files (pytest's importlib mode: no conftest import)."""
@@ -100,7 +86,7 @@ def helpers():
         noise = staticmethod(noise)
         local_plan = staticmethod(local_plan)
         free_port = staticmethod(free_port)
-        wait_healthy = staticmethod(wait_healthy)
+        wait_healthy = staticmethod(functools.partial(wait_healthy, poll_s=0.1))
         PROMPT = PROMPT
 
     return H

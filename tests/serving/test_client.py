@@ -214,3 +214,19 @@ def test_plain_openpi_server_serves_unguided_chunks_only(obs):
             remote.plan(request(obs, 0, Guidance(np.ones(7))))
         remote.close()
         server.shutdown()
+
+
+def test_wait_healthy_names_a_dead_server_and_a_silent_port(helpers):
+    import subprocess
+    import sys
+
+    from assistron.serving.client import healthy, wait_healthy
+
+    port = helpers.free_port()
+    assert not healthy(port, timeout_s=0.2)
+    with pytest.raises(TimeoutError, match=f"/healthz on 127.0.0.1:{port} within 0.3 s"):
+        wait_healthy(port, timeout_s=0.3, poll_s=0.05)
+    proc = subprocess.Popen([sys.executable, "-c", "raise SystemExit(3)"])
+    proc.wait()
+    with pytest.raises(RuntimeError, match="exited with 3"):
+        wait_healthy(port, timeout_s=5.0, proc=proc)

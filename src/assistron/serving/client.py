@@ -15,9 +15,11 @@ the ``ASSISTRON_API_KEY`` environment variable (never the URL, which ends up in 
 
 from __future__ import annotations
 
+import http.client
 import logging
 import math
 import os
+import subprocess
 import time
 from typing import Any
 from urllib.parse import parse_qsl, urlsplit, urlunsplit
@@ -230,6 +232,35 @@ class RemotePolicy:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def healthy(port: int, host: str = "127.0.0.1", timeout_s: float = 1.0) -> bool:
+    """Whether an ``assistron serve`` answers ``GET /healthz`` with 200 (no API key needed)."""
+    try:
+        conn = http.client.HTTPConnection(host, port, timeout=timeout_s)
+        conn.request("GET", "/healthz")
+        return conn.getresponse().status == 200
+    except OSError:
+        return False
+
+
+def wait_healthy(
+    port: int,
+    host: str = "127.0.0.1",
+    timeout_s: float = 60.0,
+    proc: subprocess.Popen | None = None,
+    poll_s: float = 0.2,
+) -> None:
+    """Poll ``/healthz`` until the server answers; raise if ``proc`` (the server process, when
+    known) exits first or nothing answers within ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc is not None and proc.poll() is not None:
+            raise RuntimeError(f"assistron serve exited with {proc.returncode}")
+        if healthy(port, host):
+            return
+        time.sleep(poll_s)
+    raise TimeoutError(f"no server answered /healthz on {host}:{port} within {timeout_s} s")
 
 
 def parse_url(url: str) -> tuple[str, float | None]:
