@@ -10,32 +10,13 @@ import pytest
 
 from assistron.policies import cli
 from assistron.policies.data import read_episodes, synthetic_episodes
-
-
-def _write_recording(root, episodes):
-    from assistron.sim.recording import EpisodeWriter, default_features
-
-    shape = episodes[0].images["exterior"].shape[1:]
-    with EpisodeWriter(root, fps=15, features=default_features(shape)) as w:
-        for e in episodes:
-            for k in range(len(e)):
-                w.add_frame(
-                    {
-                        "observation.images.exterior": e.images["exterior"][k],
-                        "observation.images.wrist": e.images["wrist"][k],
-                        "observation.state": e.state[k],
-                        "action": e.action[k],
-                        "gripper_state": e.state[k, 7:8],
-                        "control_mode": "EXPERT",
-                    }
-                )
-            w.save_episode(e.task)
+from policies.recording_helpers import write_recording
 
 
 @pytest.fixture()
 def recording(tmp_path):
     episodes = synthetic_episodes(4, 12, image_hw=(32, 32))
-    _write_recording(tmp_path / "rec", episodes)
+    write_recording(tmp_path / "rec", episodes)
     return tmp_path / "rec", episodes
 
 

@@ -16,37 +16,16 @@ from assistron.policies.data import (
     synthetic_episodes,
 )
 from assistron.policies.embedded import tiny_config
-from assistron.sim.recording import EpisodeWriter, RecordingError, default_features
+from assistron.sim.recording import EpisodeWriter, RecordingError
+from policies.recording_helpers import add_episodes, write_recording
 
 SIZE = 32
-
-
-def _add(writer, episodes):
-    for e in episodes:
-        for k in range(len(e)):
-            writer.add_frame(
-                {
-                    "observation.images.exterior": e.images["exterior"][k],
-                    "observation.images.wrist": e.images["wrist"][k],
-                    "observation.state": e.state[k],
-                    "action": e.action[k],
-                    "gripper_state": e.state[k, 7:8],
-                    "control_mode": "EXPERT",
-                }
-            )
-        writer.save_episode(e.task)
-
-
-def _write(root, episodes):
-    shape = episodes[0].images["exterior"].shape[1:]
-    with EpisodeWriter(root, fps=15, features=default_features(shape)) as w:
-        _add(w, episodes)
 
 
 @pytest.fixture()
 def recording(tmp_path):
     root = tmp_path / "rec"
-    _write(root, synthetic_episodes(4, 10, image_hw=(48, 48), seed=3))
+    write_recording(root, synthetic_episodes(4, 10, image_hw=(48, 48), seed=3))
     return root
 
 
@@ -122,7 +101,7 @@ def test_cached_read_does_not_decode_videos(recording):
 def test_grown_recording_rebuilds_the_cache(recording, caplog):
     read_episodes(recording, image_size=SIZE)
     with EpisodeWriter(recording) as w:  # reopen and append one episode
-        _add(w, synthetic_episodes(1, 7, image_hw=(48, 48), seed=9))
+        add_episodes(w, synthetic_episodes(1, 7, image_hw=(48, 48), seed=9))
     with caplog.at_level(logging.WARNING, logger="assistron.policies.data"):
         got = read_episodes(recording, image_size=SIZE)
     assert "stale" in caplog.text
