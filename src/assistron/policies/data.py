@@ -35,6 +35,7 @@ import torch
 from torch import Tensor
 
 from assistron.errors import DataError
+from assistron.files import atomic_write_bytes, fsync_path, tmp_name
 from assistron.policies.embedded.config import EmbeddedPolicyConfig
 from assistron.policies.embedded.processor import EmbeddedProcessor, QuantileStats
 
@@ -290,14 +291,6 @@ def _load_frame_cache(
     return arrays, offsets, (source_hw[0], source_hw[1])
 
 
-def _fsync(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def _build_frame_cache(
     reader: Any, cameras: Sequence[str], image_size: int
 ) -> tuple[dict[str, np.ndarray], list[int], tuple[int, int]] | None:
@@ -306,8 +299,7 @@ def _build_frame_cache(
     manifest_path, files = frame_cache_paths(reader.root, image_size, cameras)
     lengths = [int(e.length) for e in reader.episodes]
     offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(int).tolist()
-    suffix = f".tmp-{os.getpid()}"
-    tmp = {c: p.with_name(p.name + suffix) for c, p in files.items()}
+    tmp = {c: tmp_name(p) for c, p in files.items()}
     shape = (offsets[-1], image_size, image_size, 3)
     logger.info(
         "decoding %d episodes (%d frames) of %s into the frame cache %s",
@@ -343,7 +335,7 @@ def _build_frame_cache(
         for c in cameras:
             out[c].flush()
             del out[c]
-            _fsync(tmp[c])
+            fsync_path(tmp[c])
         manifest = {
             "format": FRAME_CACHE_FORMAT,
             "image_size": image_size,
@@ -360,11 +352,8 @@ def _build_frame_cache(
         manifest_path.unlink(missing_ok=True)  # the old manifest must not vouch for new arrays
         for c in cameras:
             os.replace(tmp[c], files[c])
-        tmp_manifest = manifest_path.with_name(manifest_path.name + suffix)
-        tmp_manifest.write_text(json.dumps(manifest, indent=1) + "\n")
-        _fsync(tmp_manifest)
-        os.replace(tmp_manifest, manifest_path)
-        _fsync(manifest_path.parent)
+        atomic_write_bytes(manifest_path, (json.dumps(manifest, indent=1) + "\n").encode())
+        fsync_path(manifest_path.parent)
     except OSError as exc:
         logger.warning("cannot write the frame cache in %s (%s): decoding only", reader.root, exc)
         return None

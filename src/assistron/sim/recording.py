@@ -76,6 +76,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from assistron.errors import DataError, MissingFileError
+from assistron.files import atomic_write_bytes, fsync_path, fsync_write, tmp_name
 
 logger = logging.getLogger(__name__)
 
@@ -125,10 +126,6 @@ class RecordingError(DataError):
 def video_sha_key(video_key: str) -> str:
     """Episode-row column holding the SHA-256 of ``video_key``'s video file."""
     return f"{_SHA_PREFIX}videos/{video_key}"
-
-
-def _tmp_name(path: Path) -> Path:
-    return path.with_name(f"{path.name}.tmp-{os.getpid()}")
 
 
 def _sha256(data: bytes) -> str:
@@ -266,29 +263,6 @@ def _chunk_file(ep: int, chunks_size: int) -> dict[str, int]:
     return {"chunk_index": ep // chunks_size, "file_index": ep % chunks_size}
 
 
-def _fsync_write(path: Path, data: bytes) -> None:
-    with open(path, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-
-
-def _fsync_dir(path: Path) -> None:
-    """Make renames in ``path`` durable (power loss); SIGKILL safety does not need it."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _tmp_name(path)
-    _fsync_write(tmp, data)
-    os.replace(tmp, path)
-
-
 def _json_bytes(obj: Any) -> bytes:
     return json.dumps(obj, indent=4, ensure_ascii=False).encode()
 
@@ -300,13 +274,13 @@ def _write_parquet(path: Path, table: pa.Table) -> str:
     sink = pa.BufferOutputStream()
     pq.write_table(table, sink, compression="snappy")
     data = sink.getvalue().to_pybytes()
-    _fsync_write(_tmp_name(path), data)
+    fsync_write(tmp_name(path), data)
     return _sha256(data)
 
 
 def _atomic_write_parquet(path: Path, table: pa.Table) -> None:
     _write_parquet(path, table)
-    os.replace(_tmp_name(path), path)
+    os.replace(tmp_name(path), path)
 
 
 def _tasks_table(tasks: list[str]) -> pa.Table:
@@ -965,7 +939,7 @@ class EpisodeWriter:
         if marker is None:
             self._write_marker(first_verified=len(self._episodes))
         if self._episodes:
-            _atomic_write_bytes(self.root / STATS_PATH, self._stats_bytes())
+            atomic_write_bytes(self.root / STATS_PATH, self._stats_bytes())
         if self._read_tasks_quietly() != self.tasks:
             if self.tasks:
                 _atomic_write_parquet(self.root / TASKS_PATH, _tasks_table(self.tasks))
@@ -1018,7 +992,7 @@ class EpisodeWriter:
                     video_key=k, **_chunk_file(ep, self.chunks_size)
                 )
                 self._encoders[k] = _VideoEncoder(
-                    _tmp_name(path), self.fps, self.features[k].shape, self.video_config
+                    tmp_name(path), self.fps, self.features[k].shape, self.video_config
                 )
         for k, v in values.items():
             if k in self._encoders:
@@ -1114,14 +1088,14 @@ class EpisodeWriter:
         # 3. commit: files in place, episode row last; then tasks, info and stats
         if new_task:
             _atomic_write_parquet(self.root / TASKS_PATH, _tasks_table([*self.tasks, task]))
-        os.replace(_tmp_name(data_path), data_path)
+        os.replace(tmp_name(data_path), data_path)
         for enc in self._encoders.values():
             final = enc.path.with_name(enc.path.name.rsplit(".tmp-", 1)[0])
             os.replace(enc.path, final)
-        os.replace(_tmp_name(ep_path), ep_path)
+        os.replace(tmp_name(ep_path), ep_path)
         dirs = {data_path.parent, ep_path.parent, *(e.path.parent for e in self._encoders.values())}
         for d in dirs:
-            _fsync_dir(d)
+            fsync_path(d)
 
         if new_task:
             self.tasks.append(task)
@@ -1148,7 +1122,7 @@ class EpisodeWriter:
         self._buffer = {}
         self._num_frames = 0
         self._write_info()
-        _atomic_write_bytes(self.root / STATS_PATH, stats_bytes)
+        atomic_write_bytes(self.root / STATS_PATH, stats_bytes)
         return ep
 
     def close(self) -> None:
@@ -1247,7 +1221,7 @@ class EpisodeWriter:
         order = ("codebase_version", "robot_type", *DYNAMIC_INFO_KEYS[:3], "chunks_size")
         info = {k: (dynamic | static)[k] for k in order}
         info.update({k: v for k, v in (dynamic | static).items() if k not in info})
-        _atomic_write_bytes(self.root / INFO_PATH, _json_bytes(info))
+        atomic_write_bytes(self.root / INFO_PATH, _json_bytes(info))
         self._stored_info = _static_info(info)
 
     def _write_marker(self, first_verified: int) -> None:
@@ -1262,7 +1236,7 @@ class EpisodeWriter:
             "info_sha256": _sha256(_canonical(self._stored_info)),
         }
         marker = {**body, "sha256": _sha256(_canonical(body))}
-        _atomic_write_bytes(self.root / MARKER_PATH, _json_bytes(marker))
+        atomic_write_bytes(self.root / MARKER_PATH, _json_bytes(marker))
 
     def _stats_bytes(
         self,
