@@ -279,11 +279,10 @@ class SceneRecoveryEnv(gym.Env):
         self._good_state = state
         return None
 
-    def _restore(self, state: np.ndarray | None) -> None:
+    def _restore(self, state: np.ndarray) -> None:
         """Put back a finite state (the returned observation stays finite)."""
-        if state is not None:
-            mujoco.mj_setState(self.model, self.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
-            mujoco.mj_forward(self.model, self.data)
+        mujoco.mj_setState(self.model, self.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        mujoco.mj_forward(self.model, self.data)
 
     # --------------------------------------------------------------------------- observation
     def _renderer_for(self, size: tuple[int, int]) -> mujoco.Renderer:
