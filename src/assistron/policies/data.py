@@ -183,12 +183,12 @@ def read_episodes(
                     )
                 )
             return out
-    return [_decode_episode(reader, i, cameras, image_size)[0] for i in selected]
+    return [_decode_episode(reader, i, cameras, image_size) for i in selected]
 
 
 def _decode_episode(
     reader: Any, index: int, cameras: Sequence[str], image_size: int | None
-) -> tuple[Episode, dict[str, np.ndarray]]:
+) -> Episode:
     """Episode ``index`` with its videos decoded (and downscaled to ``image_size``)."""
     keys = [CAMERA_KEYS.get(c, c) for c in cameras] + ["observation.state", "action"]
     ep = reader.load_episode(index, keys)
@@ -196,14 +196,13 @@ def _decode_episode(
     hw = tuple(int(x) for x in next(iter(images.values())).shape[1:3])
     if image_size is not None:
         images = {c: resize_frames(v, image_size) for c, v in images.items()}
-    episode = Episode(
+    return Episode(
         images,
         np.asarray(ep.frames["observation.state"], np.float32),
         np.asarray(ep.frames["action"], np.float32),
         ep.task,
         hw,
     )
-    return episode, images
 
 
 # ------------------------------------------------------------------------------- frame cache
@@ -323,7 +322,8 @@ def _build_frame_cache(
     source_hw: tuple[int, int] | None = None
     try:
         for i in range(reader.num_episodes):
-            episode, images = _decode_episode(reader, i, cameras, image_size)
+            episode = _decode_episode(reader, i, cameras, image_size)
+            images = episode.images
             source_hw = source_hw or episode.source_hw
             if episode.source_hw != source_hw:
                 raise DataError(
