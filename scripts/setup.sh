@@ -5,8 +5,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# GL for offscreen MuJoCo (EGL and OSMesa), espeak-ng + sox for test speech, PortAudio for the mic.
-DEB_PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 espeak-ng sox libportaudio2)
+# GL for offscreen MuJoCo (EGL and OSMesa), espeak-ng + sox for test speech, PortAudio for the mic,
+# a virtual X server and the X test extension's key sender for the desktop tests (tests/desktop).
+DEB_PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 espeak-ng sox libportaudio2 xvfb xdotool)
 
 missing=()
 for p in "${DEB_PACKAGES[@]}"; do

@@ -70,6 +70,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seconds", type=float, default=420.0, help="episode cut (paper: 420 s)")
     p.add_argument("--open-loop-steps", type=int, default=8, help="chunk steps before re-plan")
     p.add_argument("--viewer", choices=("auto", "on", "off"), default="auto")
+    p.add_argument("--no-rumble", action="store_true",
+                   help="no gamepad rumble when the detector hands control to you")  # fmt: skip
     p.add_argument("--fast", action="store_true", help="do not pace to real time")
     p.add_argument("--no-record", action="store_true",
                    help="no LeRobot dataset (cameras render only when a model needs "
@@ -152,7 +154,8 @@ def _run(args: argparse.Namespace) -> int:
     rerun = _rerun(system, args)
     stop, failure = _SignalStop(), None
     try:
-        _drive(system, args, log_path, writer, _Display(system.loop, viewer, rerun), stop)
+        display = _Display(system.loop, viewer, rerun, _rumble(system.user.device, args))
+        _drive(system, args, log_path, writer, display, stop)
     except KeyboardInterrupt:  # a second Ctrl-C, mid-tick: no hold is sent
         _log.warning("stopped at once by a second Ctrl-C; the log is saved")
     except DiskFullError as exc:  # the CLI prints it once the episode is closed
@@ -306,10 +309,10 @@ class _Display:
     """What the person sees each tick: events and mode changes (logged), the live status line
     (:mod:`assistron.ui`), the viewer's overlay, and the Rerun stream when asked for."""
 
-    def __init__(self, loop: Any, viewer: Any, rerun: Any) -> None:
+    def __init__(self, loop: Any, viewer: Any, rerun: Any, rumble: Any = None) -> None:
         from assistron import ui
 
-        self.loop, self.viewer, self.rerun = loop, viewer, rerun
+        self.loop, self.viewer, self.rerun, self.rumble = loop, viewer, rerun, rumble
         self.line, self._ui, self._mode = ui.StatusLine(), ui, None
         self._repeats = ui.RepeatFilter()
 
@@ -318,11 +321,13 @@ class _Display:
             text = self._repeats(e, rec.t)
             if text is not None:
                 self.line.message(f"[{rec.t:6.1f}s] {text}")
+        if self.rumble is not None and self._ui.handover_to_person(self._mode, rec):
+            self.rumble()  # the person feels the handover (the authors' system does this too)
         if rec.mode != self._mode:
             self.line.message(f"[{rec.t:6.1f}s] mode {rec.mode.value.upper()}: {rec.reason}")
             self._mode = rec.mode
         status = self._ui.status(rec, self.loop)
-        self.line.show(status)
+        self.line.show(status, rec.t)
         if self.viewer is not None and hasattr(self.viewer, "set_texts"):
             self.viewer.set_texts((None, None, "Assistron", status.replace(" | ", "\n")))
         if self.rerun is not None:
@@ -337,6 +342,12 @@ class _Display:
 
     def close(self) -> None:
         self.line.close()
+
+
+def _rumble(device: Any, args: argparse.Namespace) -> Any:
+    """The device's handover buzz (a gamepad that can rumble), unless ``--no-rumble``."""
+    rumble = getattr(device, "rumble", None)
+    return None if args.no_rumble or rumble is None else rumble
 
 
 def _rerun(system: Any, args: argparse.Namespace) -> Any:

@@ -5,12 +5,15 @@ terminal). :func:`status` turns a tick into one line: mode, ``p_it`` against its
 the prompt in force, what the system waits for (the person's grasp or release after a
 handover, a transcript, a reset after an e-stop) and the last safety event.
 :class:`StatusLine` redraws it in place on a terminal (``\\r``), or logs it on change
-elsewhere; the MuJoCo viewer shows the same text as an overlay and Rerun logs it.
+elsewhere (a change of ``p_it`` alone at most twice a second); the MuJoCo viewer shows the
+same text as an overlay and Rerun logs it. :func:`handover_to_person` says when a gamepad
+rumbles.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import sys
 from typing import Any, TextIO
 
@@ -76,27 +79,53 @@ def status(rec: Any, loop: Any) -> str:
     return " | ".join(parts)
 
 
-class StatusLine:
-    """Redraws the status in place on a terminal; logs it when it changes elsewhere."""
+def handover_to_person(previous: Mode | None, rec: Any) -> bool:
+    """Whether this tick is the detector handing control to the person (AUTO -> ASSIST with
+    ``I_ia`` and the person idle): when a gamepad that can rumble does (as the authors' system
+    does). A person who takes over with the stick already has the arm; no buzz then."""
+    return previous is Mode.AUTO and rec.mode is Mode.ASSIST and rec.i_ia and not rec.i_user
 
-    def __init__(self, stream: TextIO | None = None) -> None:
+
+def status_key(line: str) -> str:
+    """The part of a :func:`status` line a person must see at once when it changes: everything
+    but the clock and the ``p_it`` value (mode, prompt, what the system waits for, safety)."""
+    parts = line.split(" | ")[1:]
+    return " | ".join("p_it" if p.startswith("p_it") else p for p in parts)
+
+
+class StatusLine:
+    """Redraws the status in place on a terminal; logs it elsewhere. A change of mode, prompt,
+    wait or safety message shows at once; a change of the clock or ``p_it`` alone at most once
+    per ``interval_s`` of episode time (``p_it`` moves every tick in ASSIST)."""
+
+    def __init__(self, stream: TextIO | None = None, interval_s: float = 0.5) -> None:
         self.stream = stream or sys.stdout
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self._last = ""
+        self.interval_s = interval_s
+        self._last, self._key, self._shown_t = "", None, -math.inf
 
-    def show(self, line: str) -> None:
+    def show(self, line: str, t: float) -> bool:
+        """Show ``line`` (the status at episode time ``t``) if it is due; True if shown."""
+        key = status_key(line)
+        if key == self._key:
+            if t - self._shown_t < self.interval_s:
+                return False
+            if not self.tty and line.split(" | ")[1:] == self._last.split(" | ")[1:]:
+                return False  # only the clock moved: nothing to log
         if self.tty:
             self.stream.write("\r" + line[:160].ljust(160))
             self.stream.flush()
-        elif _strip_time(line) != _strip_time(self._last):
+        else:
             _log.info("%s", line)
-        self._last = line
+        self._last, self._key, self._shown_t = line, key, t
+        return True
 
     def message(self, text: str) -> None:
         """A message above the status line (an event, a mode change)."""
         if self.tty:
             self.stream.write("\r" + " " * 160 + "\r")
         _log.info("%s", text)
+        self._key = None  # redraw the status under it
 
     def close(self) -> None:
         if self.tty:
@@ -124,7 +153,3 @@ class RepeatFilter:
             return None
         self._seen[text] = (t, 0)
         return text if not held else f"{text} (repeated {held}x in {t - shown:.0f} s)"
-
-
-def _strip_time(line: str) -> str:
-    return line.split("|", 1)[1] if "|" in line else line

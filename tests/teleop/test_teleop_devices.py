@@ -1,14 +1,13 @@
 """Devices: scripted pad, keyboard (pygame events and a real pty), and the pygame gamepad.
 
-The gamepad tests drive a real SDL2 *virtual joystick* (``SDL_JoystickAttachVirtual`` from the
-SDL2 library that pygame loaded, via ctypes): pygame sees it exactly like a plugged-in pad, and
-``SDL_JoystickDetachVirtual`` produces a genuine ``JOYDEVICEREMOVED`` event mid-run.
+The gamepad tests drive a real SDL2 *virtual joystick* (``tests/virtual_pad.py``: the SDL2
+library that pygame loaded, via ctypes): pygame sees it exactly like a plugged-in pad,
+detaching it produces a genuine ``JOYDEVICEREMOVED`` event mid-run, and a rumble request goes
+through SDL's own virtual-joystick callback.
 """
 
 from __future__ import annotations
 
-import ctypes
-import glob
 import os
 import pty
 from collections.abc import Iterator
@@ -40,6 +39,7 @@ from assistron.teleop.mapping import (
     axes_from_controls,
     neutral_frame,
 )
+from virtual_pad import VirtualPad
 
 V, W = DEFAULT_MAP.max_linear_speed, DEFAULT_MAP.max_angular_speed
 
@@ -201,42 +201,6 @@ def test_no_gamepad_connected() -> None:
         Gamepad()
 
 
-class VirtualPad:
-    """An SDL2 virtual joystick (6 axes, 11 buttons) in the SDL2 that pygame loaded."""
-
-    def __init__(self) -> None:
-        import pygame
-
-        libs = glob.glob(
-            os.path.join(os.path.dirname(pygame.__file__), os.pardir, "pygame.libs", "libSDL2-*")
-        )
-        assert libs, "pygame's bundled SDL2 library not found (pinned pygame wheels ship it)"
-        sdl = self.sdl = ctypes.CDLL(libs[0])
-        sdl.SDL_JoystickOpen.restype = ctypes.c_void_p
-        sdl.SDL_JoystickClose.argtypes = [ctypes.c_void_p]
-        sdl.SDL_JoystickSetVirtualAxis.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int16]
-        sdl.SDL_JoystickSetVirtualButton.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_uint8]
-        self.index = sdl.SDL_JoystickAttachVirtual(1, 6, 11, 0)  # 1 = GAMECONTROLLER type
-        assert self.index >= 0, "SDL virtual joysticks unavailable in pygame's SDL2"
-        self.handle = sdl.SDL_JoystickOpen(self.index)
-        self.attached = True
-        self.set(axes=neutral_frame()[0])
-
-    def set(self, axes: list[float] | None = None, buttons: list[int] | None = None) -> None:
-        for i, v in enumerate(axes or []):
-            self.sdl.SDL_JoystickSetVirtualAxis(
-                self.handle, i, int(np.clip(v * 32767, -32768, 32767))
-            )
-        for i, b in enumerate(buttons or []):
-            self.sdl.SDL_JoystickSetVirtualButton(self.handle, i, int(b))
-
-    def detach(self) -> None:
-        if self.attached:
-            self.attached = False
-            self.sdl.SDL_JoystickClose(self.handle)
-            self.sdl.SDL_JoystickDetachVirtual(self.index)
-
-
 @pytest.fixture
 def virtual_pad() -> Iterator[VirtualPad]:
     pg = init_pygame()
@@ -305,3 +269,17 @@ def test_monitor_prints_and_reports_disconnect(capsys) -> None:  # type: ignore[
     monitor(dev, hz=1000.0)
     out = capsys.readouterr().out.splitlines()
     assert len(out) == 3 and "+0.150" in out[0] and out[-1].startswith("STOP: ")
+
+
+def test_gamepad_rumble_reaches_the_pad_through_sdl(virtual_pad: VirtualPad) -> None:
+    """``Gamepad.rumble`` is pygame's ``Joystick.rumble``: SDL calls the pad's motors (here the
+    virtual pad's rumble callback) with both motors at the intensity, 0.4 by default."""
+    pad = Gamepad(gmap=DEFAULT_MAP, name="virtual")
+    try:
+        assert pad.rumble()
+        _, low, high = virtual_pad.rumbles[-1]
+        assert low == high == round(0.4 * 0xFFFF)
+        assert pad.rumble(intensity=3.0) and virtual_pad.rumbles[-1][1] == 0xFFFF  # clipped
+    finally:
+        pad.close()
+    assert not pad.rumble()  # a closed pad does not buzz (and does not raise)

@@ -109,8 +109,12 @@ def init_pygame(headless: bool = True) -> ModuleType:
     ``headless``: default ``SDL_VIDEODRIVER``/``SDL_AUDIODRIVER`` to ``dummy`` (no window
     needed to read a gamepad). Joystick events are allowed while no window has focus
     (``SDL_JOYSTICK_ALLOW_BACKGROUND_EVENTS=1``): the operator is usually looking at a viewer.
-    Environment variables already set by the user win.
+    Environment variables already set by the user win, except the one that would let a window
+    probe GL and break the offscreen cameras (:func:`assistron.gl.before_sdl_window`).
     """
+    from assistron.gl import before_sdl_window
+
+    before_sdl_window()  # a window's GL probe would break offscreen EGL rendering (gl.py)
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
     os.environ.setdefault("SDL_JOYSTICK_ALLOW_BACKGROUND_EVENTS", "1")
     if headless:
@@ -236,6 +240,18 @@ class Gamepad:
                     axes[a] = rest
         return TeleopFrame(tuple(axes), tuple(buttons))
 
+    def rumble(self, intensity: float = 0.4, duration_s: float = 0.2) -> bool:
+        """Buzz both motors at ``intensity`` (0..1) for ``duration_s``, without blocking (SDL
+        stops it); the authors' system does this when control passes to the person (0.4 for
+        0.2 s). False when the pad has no rumble motors or is gone."""
+        if self._closed:
+            return False
+        level = min(max(float(intensity), 0.0), 1.0)
+        try:
+            return bool(self._joy.rumble(level, level, max(1, round(1e3 * duration_s))))
+        except self._pg.error:
+            return False
+
     def close(self) -> None:
         """Release the joystick (the pygame subsystems stay initialised)."""
         if not self._closed:
@@ -332,6 +348,8 @@ class KeyboardTeleop:
         self._last_seen: dict[str, float] = {}
         self._talk_toggled = False
         if backend == "pygame":
+            # the window's X class (read when SDL's video starts), for task bars and tools
+            os.environ.setdefault("SDL_VIDEO_X11_WMCLASS", "assistron-keyboard")
             pg = self._pg = init_pygame(headless=headless)
             from assistron.gl import before_gl_context
 

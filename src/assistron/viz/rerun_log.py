@@ -172,6 +172,38 @@ def _rerun_executable() -> str | None:
     return str(beside) if beside.exists() else shutil.which("rerun")
 
 
+def _spawn_viewer(url: str) -> Any:
+    """Start the native Rerun viewer on ``url`` (a process of its own); a thread reports it if
+    it exits at once (it could not open a window or lacks a GPU feature)."""
+    import subprocess
+    import threading
+
+    exe = _rerun_executable()
+    if exe is None:
+        raise MissingFileError(
+            "no `rerun` viewer executable found: install rerun-sdk (it ships one) or connect "
+            "to a viewer elsewhere"
+        )
+    proc = subprocess.Popen([exe, url], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+
+    def watch() -> None:
+        try:
+            _, err = proc.communicate(timeout=_VIEWER_START_S)
+        except subprocess.TimeoutExpired:
+            return  # it is up; it outlives nothing but itself
+        last = (err or b"").decode(errors="replace").strip().splitlines()[-1:] or ["no message"]
+        logger.warning("the Rerun viewer exited at once (status %s: %s); the recording is still "
+                       "served at %s: rerun --connect %s from a machine with a GPU",
+                       proc.returncode, last[0][-200:], url, url)  # fmt: skip
+
+    threading.Thread(target=watch, name="rerun-viewer-watch", daemon=True).start()
+    return proc
+
+
+_VIEWER_START_S = 10.0
+"""How long a spawned viewer has to stay up before it counts as started."""
+
+
 def _record_dict(record: Any) -> dict[str, Any]:
     if hasattr(record, "to_dict"):
         return record.to_dict()
@@ -223,6 +255,7 @@ class RerunLogger:
         self._xpos: np.ndarray | None = None
         self.path: Path | None = None
         self.url: str | None = None
+        self.viewer: Any = None  # the spawned native viewer process, if any
         self.rec.set_log_time_enabled(False)  # the sim clock is the time line
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         for path, names in (
@@ -281,37 +314,36 @@ class RerunLogger:
         """A logger streaming to a viewer.
 
         ``connect``: a running viewer's or server's URL (``rerun+http://HOST:9876/proxy``).
-        Else ``spawn`` a native viewer (default: when ``DISPLAY``/``WAYLAND_DISPLAY`` is set).
-        Headless: host a gRPC server on ``bind_ip:serve_port`` (``rerun --connect URL`` from
-        a machine with a display; see :attr:`url`). ``save`` also writes an ``.rrd``.
+        Else the recording is served from this process on ``bind_ip:serve_port`` (see
+        :attr:`url`; ``rerun --connect URL`` from any machine with a display) and, when
+        ``spawn`` (default: ``DISPLAY``/``WAYLAND_DISPLAY`` is set), a native viewer is started
+        on that URL. Serving here rather than letting the viewer host the server means a viewer
+        that cannot start (a GPU or driver it lacks, e.g. Mesa's software rasterizer under a
+        virtual X server) costs nothing: the run goes on, says so, and still serves. ``save``
+        also writes an ``.rrd``.
         """
         rr = _rr()
         rec = rr.RecordingStream(application_id)
-        bp = default_blueprint()
         sinks: list[Any] = []
         url = connect
+        viewer = None
         if connect is not None:
             sinks.append(rr.GrpcSink(connect))
-        elif spawn or (spawn is None and _can_spawn() and _rerun_executable()):
-            exe = _rerun_executable()
-            if exe is None:
-                raise RuntimeError(
-                    "no `rerun` viewer executable found; install rerun-sdk or pass connect=URL"
-                )
-            rr.spawn(port=serve_port, connect=False, executable_path=exe, recording=rec)
-            url = f"rerun+http://127.0.0.1:{serve_port}/proxy"
-            sinks.append(rr.GrpcSink(url))
         else:
             server = rr.GrpcServerSink(bind_ip, serve_port)
             url = server.uri
             sinks.append(server)
-            logger.info("no display: serving the recording at %s (rerun --connect %s)", url, url)
+            if spawn or (spawn is None and _can_spawn() and _rerun_executable()):
+                viewer = _spawn_viewer(url)
+            else:
+                logger.info("no display: serving the recording at %s (rerun --connect %s)",
+                            url, url)  # fmt: skip
         if save is not None:
             Path(save).parent.mkdir(parents=True, exist_ok=True)
             sinks.append(rr.FileSink(str(save)))
-        rec.set_sinks(*sinks, default_blueprint=bp)
+        rec.set_sinks(*sinks, default_blueprint=default_blueprint())
         out = cls(rec, **kw)
-        out.url = url
+        out.url, out.viewer = url, viewer
         out.path = None if save is None else Path(save)
         return out
 
