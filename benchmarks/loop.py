@@ -54,6 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     from assistron.safety import SafetyFilter
     from assistron.sim import scene as S
     from assistron.sim.env import EnvConfig, SceneRecoveryEnv
+    from assistron.sim.robot import SimRobot
     from assistron.system import load_detector, load_policy
     from assistron.teleop.ik import IKConfig, TwistIK
 
@@ -136,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     ):
         env.reset(seed=1)
         loop = SharedAutonomyLoop(
-            env, policy, detector, Still(user_twist), ik_mink,
+            SimRobot(env), policy, detector, Still(user_twist), ik_mink,
             LoopConfig(detector_every_step=every), prompt=prompt,
         )  # fmt: skip
         loop.reset(seed=1)

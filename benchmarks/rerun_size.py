@@ -83,6 +83,7 @@ def record(seconds: float, policy_name: str, out_dir: Path) -> dict:
     from assistron.loop import LoopConfig, SharedAutonomyLoop
     from assistron.sim import scene as S
     from assistron.sim.env import EnvConfig, SceneRecoveryEnv
+    from assistron.sim.robot import SimRobot
     from assistron.teleop.devices import ScriptedTeleop
     from assistron.teleop.ik import IKConfig, TwistIK
     from assistron.teleop.person import PersonInput
@@ -91,8 +92,9 @@ def record(seconds: float, policy_name: str, out_dir: Path) -> dict:
     env = SceneRecoveryEnv(EnvConfig(image_size=224))
     ik = TwistIK(env.model, S.ARM_JOINTS, IKConfig(site=S.TCP_SITE), method="dls")
     policy, detector = _policy(policy_name)
-    loop = SharedAutonomyLoop(env, policy, detector, PersonInput(ScriptedTeleop(_user_frames())),
-                              ik, config=LoopConfig(seed=0), prompt="open the drawer")  # fmt: skip
+    user = PersonInput(ScriptedTeleop(_user_frames()))
+    loop = SharedAutonomyLoop(SimRobot(env), policy, detector, user, ik,
+                              config=LoopConfig(seed=0), prompt="open the drawer")  # fmt: skip
     loop.reset(seed=0)
     loggers, handlers, cost = {}, [], dict.fromkeys(VARIANTS, 0.0)
     for name, quality in VARIANTS.items():

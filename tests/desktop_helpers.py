@@ -51,15 +51,12 @@ def read_log(out: Path, seed: int = 0) -> list[dict]:
 
 def tcp_positions(states: np.ndarray) -> np.ndarray:
     """TCP positions (T, 3) of the scene's Franka for joint states ``(T, >= 7)``."""
-    from assistron.sim.env import EnvConfig, SceneRecoveryEnv
+    from assistron.sim.robot import SIM_PANDA
     from assistron.system import tcp_position_fn
 
-    env = SceneRecoveryEnv(EnvConfig(render_exterior=False, render_wrist=False, seed=0))
-    try:
-        fk = tcp_position_fn(env)
-        return np.stack([fk(np.asarray(s[:7], dtype=np.float64)) for s in states])
-    finally:
-        env.close()
+    kin = SIM_PANDA.kinematics()
+    fk = tcp_position_fn(kin, lambda: kin.model.qpos0)
+    return np.stack([fk(np.asarray(s[:7], dtype=np.float64)) for s in states])
 
 
 def wait_for(predicate, timeout: float, what: str, every: float = 0.1):
@@ -70,3 +67,24 @@ def wait_for(predicate, timeout: float, what: str, every: float = 0.1):
             return value
         time.sleep(every)
     raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+
+
+def driven_ticks(out: Path, seed: int = 0) -> int:
+    """Ticks logged so far in which the person's input reached the loop (``user_qd`` set)."""
+    path = out / f"episode_seed{seed}.jsonl"
+    if not path.exists():
+        return 0
+    lines = path.read_text().splitlines()
+    n = 0
+    for line in lines:
+        try:
+            n += json.loads(line)["user_qd"] is not None
+        except (ValueError, KeyError):
+            break  # a line being written
+    return n
+
+
+def logged_ticks(out: Path, seed: int = 0) -> int:
+    path = out / f"episode_seed{seed}.jsonl"
+    return len(path.read_text().splitlines()) if path.exists() else 0
+

@@ -9,6 +9,7 @@ from assistron.loop import LoopConfig, SharedAutonomyLoop
 from assistron.policies.base import FlowChunkPolicy
 from assistron.priors import gaussian_prior
 from assistron.sim import scene as S
+from assistron.sim.robot import SimRobot
 from assistron.teleop.devices import ScriptedTeleop
 from assistron.teleop.ik import IKConfig, TwistIK
 from assistron.teleop.mapping import axes_from_controls
@@ -72,7 +73,7 @@ def make_loop(env, frames, policy=None, detector=None, method="assistron", **kw)
     ik = TwistIK(env.model, S.ARM_JOINTS, IKConfig(site=S.TCP_SITE), method="dls")
     device = ScriptedTeleop(frames, on_end=kw.pop("on_end", "idle"))
     cfg = LoopConfig(method=method, **kw)
-    loop = SharedAutonomyLoop(env, policy, detector, PersonInput(device), ik, config=cfg,
+    loop = SharedAutonomyLoop(SimRobot(env), policy, detector, PersonInput(device), ik, config=cfg,
                               prompt="open the drawer")  # fmt: skip
     loop.reset(seed=0)
     return loop

@@ -14,6 +14,7 @@ from assistron.realtime import RealtimeRunner
 from assistron.safety import SafetyConfig
 from assistron.sim import scene as S
 from assistron.sim.env import EnvConfig, SceneRecoveryEnv
+from assistron.sim.robot import SimRobot
 from assistron.system import build_ik, tcp_position_fn
 from loop_helpers import ConstantDetector, GaussianChunkPolicy
 
@@ -52,9 +53,11 @@ def env():
 
 
 def make(env, user, policy=None, detector=None, method="assistron", **cfg):
-    loop = SharedAutonomyLoop(env, policy, detector, user, build_ik(env),
+    robot = SimRobot(env)
+    kin = robot.spec.kinematics()
+    loop = SharedAutonomyLoop(robot, policy, detector, user, build_ik(kin, robot.spec),
                               LoopConfig(method=method, **cfg), prompt="open the drawer",
-                              tcp_fn=tcp_position_fn(env))  # fmt: skip
+                              tcp_fn=tcp_position_fn(kin, robot.kinematic_state))  # fmt: skip
     loop.reset(seed=0)
     return loop
 

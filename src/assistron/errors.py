@@ -31,3 +31,14 @@ class PolicyOutputError(RuntimeError):
 
 class PolicyUnavailableError(RuntimeError):
     """A (remote) policy could not answer in time: the loop holds the arm still and retries."""
+
+
+class RobotError(RuntimeError):
+    """The arm reported a reflex or control error (a collision, a limit): the loop latches its
+    e-stop; only the person's reset clears it (and asks the arm to recover)."""
+
+
+class RobotConnectionError(RobotError, UserError):
+    """The arm is gone (the network, the controller, the simulator): the run ends with this
+    message, after saving what it has; the arm's own watchdog has stopped it."""
+

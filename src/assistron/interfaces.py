@@ -8,6 +8,8 @@ Everything above talks through these (``docs/architecture.md``):
 * :class:`Detector` -- ``p_it`` from the wrist image.
 * :class:`UserInterface` -> :class:`UserInput` -- a person at a device, or a simulated user.
 * :class:`Mode` -- the control mode of Algorithm 1, logged every tick.
+* :class:`Robot` -> :class:`RobotStep` -- the arm (the simulated table, a Franka through
+  franky, ...) with its :class:`RobotSpec`: DOF, limits, kinematic model, workspace box.
 
 This module imports only :mod:`assistron.errors` and numpy (torch for type hints), so any layer
 may depend on it.
@@ -34,7 +36,11 @@ __all__ = [
     "ChunkRequest",
     "Detector",
     "Guidance",
+    "KinematicModel",
     "Mode",
+    "Robot",
+    "RobotSpec",
+    "RobotStep",
     "UserInput",
     "UserInterface",
     "check_chunk",
@@ -219,3 +225,130 @@ class UserInterface(Protocol):
     ) -> UserInput:
         """This tick's input; ``mode`` is what the screen shows (last tick's mode)."""
         ...
+
+
+# --------------------------------------------------------------------------- robots
+
+
+@dataclass(frozen=True)
+class KinematicModel:
+    """What IK and forward kinematics need of an arm: a MuJoCo model (``mujoco.MjModel``), the
+    arm's joint names in it (command order) and the site at the tool centre point."""
+
+    model: Any
+    joints: tuple[str, ...]
+    tcp_site: str
+
+
+def _floats(name: str, values: Any, n: int | None = None) -> tuple[float, ...]:
+    out = tuple(float(v) for v in values)
+    if n is not None and len(out) != n:
+        raise ValueError(f"RobotSpec.{name} must have {n} entries (dof), got {len(out)}")
+    if not all(math.isfinite(v) for v in out):
+        raise ValueError(f"RobotSpec.{name} must be finite; got {out}")
+    return out
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """One arm's numbers, written once (``assistron.robot_specs``: the Panda and the FR3; the
+    simulated table's in ``assistron.sim.robot``). Vectors have ``dof`` entries, joints in
+    command order; the command is ``dof`` joint velocities (rad/s) and one gripper value (0
+    open .. 1 closed). ``kinematics()`` builds the arm's :class:`KinematicModel` (IK, forward
+    kinematics for the workspace box); ``home`` is the posture the teleop IK pulls its
+    redundant motion toward. The workspace box bounds the TCP in the base frame (metres): the
+    cell's, set per cell. ``gripper_width``: fully open, metres."""
+
+    name: str
+    dof: int
+    position_lower: tuple[float, ...]
+    position_upper: tuple[float, ...]
+    velocity_limits: tuple[float, ...]
+    acceleration_limits: tuple[float, ...]
+    jerk_limits: tuple[float, ...]
+    kinematics: Any = field(compare=False, repr=False)
+    home: tuple[float, ...]
+    workspace_lower: tuple[float, float, float]
+    workspace_upper: tuple[float, float, float]
+    control_hz: float = 15.0
+    gripper_width: float = 0.08
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if int(self.dof) != self.dof or self.dof < 1:
+            raise ValueError(f"RobotSpec.dof must be a positive integer; got {self.dof}")
+        for name in ("position_lower", "position_upper", "velocity_limits",
+                     "acceleration_limits", "jerk_limits", "home"):  # fmt: skip
+            object.__setattr__(self, name, _floats(name, getattr(self, name), self.dof))
+        for name in ("workspace_lower", "workspace_upper"):
+            object.__setattr__(self, name, _floats(name, getattr(self, name), 3))
+        lo, hi = np.asarray(self.position_lower), np.asarray(self.position_upper)
+        if not np.all(hi > lo):
+            raise ValueError(f"RobotSpec {self.name}: position_upper must exceed position_lower")
+        for name in ("velocity_limits", "acceleration_limits", "jerk_limits"):
+            if min(getattr(self, name)) <= 0:
+                raise ValueError(f"RobotSpec {self.name}: {name} must be > 0")
+        if not np.all(np.asarray(self.workspace_upper) > np.asarray(self.workspace_lower)):
+            raise ValueError(f"RobotSpec {self.name}: the workspace box is empty (upper <= lower)")
+        if not (math.isfinite(self.control_hz) and self.control_hz > 0):
+            raise ValueError(f"RobotSpec {self.name}: control_hz must be positive")
+        if not (math.isfinite(self.gripper_width) and self.gripper_width > 0):
+            raise ValueError(f"RobotSpec {self.name}: gripper_width must be positive (m)")
+        if not callable(self.kinematics):
+            raise ValueError(f"RobotSpec {self.name}: kinematics must build a KinematicModel")
+
+    @property
+    def dt(self) -> float:
+        """One control period (s)."""
+        return 1.0 / self.control_hz
+
+
+@dataclass(frozen=True)
+class RobotStep:
+    """What a robot returns after a command (or a reset): the observation (DROID keys:
+    ``joint_position`` (dof,), ``gripper_position`` (1,), ``exterior_image`` / ``wrist_image``
+    (H, W, 3) uint8 RGB; ``joint_velocity`` (dof,) where measured; the simulated table adds
+    privileged ``object_poses``), whether the episode ended, ``info`` (the simulation's task
+    success, the end reason; empty on a real arm) and ``faults``: problems that must hold the
+    arm this tick without latching (a stale camera), each a sentence for the person."""
+
+    observation: Mapping[str, Any]
+    terminated: bool = False
+    truncated: bool = False
+    info: Mapping[str, Any] = field(default_factory=dict)
+    faults: tuple[str, ...] = ()
+
+
+@runtime_checkable
+class Robot(Protocol):
+    """An arm the loop drives (``--robot SPEC``; :mod:`assistron.robots`).
+
+    ``act`` sends one command -- ``spec.dof`` joint velocities (rad/s, already through the
+    safety filter) and a gripper target (0 open .. 1 closed) -- valid for ``hold_s`` seconds:
+    a real arm brakes on its own if no new command follows in time (the robot-side watchdog).
+    It returns the next observation (the simulation steps one control period; a real arm
+    returns its latest state). ``hold`` stops the arm now (zero velocity); ``recover`` clears
+    a latched robot error (only on the person's reset); ``kinematic_state`` gives the
+    coordinates of ``spec.kinematics()``'s model (IK and forward kinematics use it).
+    ``realtime``: the arm moves on its own clock (a real arm, franky-sim), so a late tick must
+    not be made up by extra commands. ``act`` and ``reset`` raise
+    :class:`assistron.errors.RobotError` for a reflex or control error (the loop latches its
+    e-stop) and :class:`assistron.errors.RobotConnectionError` when the arm is gone.
+    """
+
+    spec: RobotSpec
+    realtime: bool
+
+    def reset(self, seed: int | None = None, options: Mapping[str, Any] | None = None) -> RobotStep:
+        ...
+
+    def act(self, command: np.ndarray, hold_s: float) -> RobotStep: ...
+
+    def hold(self) -> None: ...
+
+    def recover(self) -> None: ...
+
+    def kinematic_state(self) -> np.ndarray: ...
+
+    def close(self) -> None: ...
+

@@ -13,7 +13,14 @@
    ASSIST: ``pi_shared`` -- the policy's chunk fused with the newest command by the method's
    blender (posterior guidance for Assistron), re-planned every ``assist_replan_steps``; an idle
    user in ASSIST means hold still. VOICE / STOP: hold still;
-6. the :class:`~assistron.safety.SafetyFilter` clips every command before the robot sees it.
+6. the :class:`~assistron.safety.SafetyFilter` clips every command before the robot sees it;
+7. the :class:`~assistron.interfaces.Robot` executes it for one period (the simulated table
+   steps its physics, a real arm holds it for two periods at most: its own watchdog).
+
+A robot's reflex or control error (:class:`~assistron.errors.RobotError`) latches the e-stop;
+the person's reset asks the robot to recover. A robot that is gone
+(:class:`~assistron.errors.RobotConnectionError`) ends the run after the tick is logged. A
+stale camera (a :class:`~assistron.interfaces.RobotStep` fault) holds the arm without latching.
 
 What a method does is read from its :class:`~assistron.methods.Method` descriptor (Direct: the
 user's command goes straight to the robot; VLA: voice only, the VLA has full authority, gripper
@@ -40,13 +47,20 @@ from assistron.arbitration import (
     user_is_active,
 )
 from assistron.blenders import make_blender
-from assistron.errors import PolicyOutputError, PolicyUnavailableError
+from assistron.errors import (
+    PolicyOutputError,
+    PolicyUnavailableError,
+    RobotConnectionError,
+    RobotError,
+)
 from assistron.interfaces import (
     ChunkPolicy,
     ChunkRequest,
     Detector,
     Guidance,
     Mode,
+    Robot,
+    RobotStep,
     UserInput,
     UserInterface,
     check_chunk,
@@ -162,26 +176,25 @@ class StepRecord:
 
 
 class SharedAutonomyLoop:
-    """Algorithm 1 on a Gymnasium robot (the MuJoCo scene by default; a real-robot adapter
-    exposes the same ``reset``/``step`` and observation keys).
+    """Algorithm 1 on a :class:`~assistron.interfaces.Robot` (the MuJoCo table,
+    :class:`assistron.sim.robot.SimRobot`, or a real arm of :mod:`assistron.robots`).
 
     ``policy``: a :class:`~assistron.interfaces.ChunkPolicy` (it owns its chunk layout and the
-    normalization of the user's command). ``ik``: anything with ``solve(qpos, twist) -> (7,)``
-    rad/s (``teleop.ik.TwistIK``). ``qpos_fn`` returns the full ``qpos`` the IK needs (default:
-    ``env.unwrapped.data.qpos``). ``tcp_fn``: forward kinematics for the safety workspace box.
+    normalization of the user's command). ``ik``: anything with ``solve(state, twist) ->
+    (dof,)`` rad/s (``teleop.ik.TwistIK`` on the robot's kinematic model; it gets
+    ``robot.kinematic_state()``). ``tcp_fn``: forward kinematics for the safety workspace box.
     Build a whole system with :func:`assistron.system.build_system`.
     """
 
     def __init__(
         self,
-        env: Any,
+        robot: Robot,
         policy: ChunkPolicy | None,
         detector: Detector | None,
         user: UserInterface,
         ik: Any,
         config: LoopConfig | None = None,
         prompt: str = "",
-        qpos_fn: Callable[[], np.ndarray] | None = None,
         tcp_fn: Callable[[np.ndarray], np.ndarray] | None = None,
     ) -> None:
         self.config = cfg = config or LoopConfig()
@@ -198,12 +211,25 @@ class SharedAutonomyLoop:
                 f"open_loop_steps {cfg.open_loop_steps} exceeds the policy's chunk horizon "
                 f"{policy.layout.horizon}; lower --open-loop-steps"
             )
-        self.env, self.policy, self.detector, self.user, self.ik = env, policy, detector, user, ik
+        self.dof = int(robot.spec.dof)
+        if cfg.safety.dof != self.dof:
+            raise ValueError(
+                f"the safety limits are for {cfg.safety.dof} joints but the robot "
+                f"{robot.spec.name!r} has {self.dof}; build them with SafetyConfig.for_robot"
+            )
+        if policy is not None and policy.layout.executed_dims < self.dof + 1:
+            raise ValueError(
+                f"the policy executes {policy.layout.executed_dims} dims; the robot "
+                f"{robot.spec.name!r} needs {self.dof} joint velocities and a gripper"
+            )
+        self.robot, self.policy, self.detector, self.user, self.ik = (
+            robot, policy, detector, user, ik,
+        )  # fmt: skip
         self.initial_prompt = prompt
         self.arbiter = Arbiter(cfg.arbitration, prompt=prompt)
         self.safety = SafetyFilter(cfg.safety, fk=tcp_fn)
-        self.qpos_fn = qpos_fn or (lambda: np.asarray(env.unwrapped.data.qpos))
         self.dt = 1.0 / cfg.control_hz
+        self.hold_s = cfg.safety.watchdog_periods * cfg.safety.dt
         self.generator = torch.Generator().manual_seed(cfg.seed)
         self.plan_latency_s = 0.0
         self.records: list[StepRecord] = []
@@ -212,8 +238,9 @@ class SharedAutonomyLoop:
         self.chunks: list[np.ndarray] = []
         self.on_plan: Callable[[PlanEvent], None] | None = None  # e.g. a Rerun logger
         self.explain_plans = False  # also plan the unguided chunk of every guided one
-        self.obs: dict[str, Any] | None = None
+        self.obs: Mapping[str, Any] | None = None
         self.info: dict[str, Any] = {}
+        self.faults: tuple[str, ...] = ()
         self.done = False
         self._clear_state(gripper=0.0)
 
@@ -223,13 +250,18 @@ class SharedAutonomyLoop:
         self._idx = 0
         self._chunk_mode: Mode | None = None
         self._pending_intent: float | None = None
-        self._qd_prev = np.zeros(7)
+        self._qd_prev = np.zeros(self.dof)
         self._gripper_cmd = gripper
         self._time = 0.0
 
-    def reset(self, seed: int | None = None, options: dict | None = None) -> dict[str, Any]:
+    def _take(self, step: RobotStep) -> None:
+        self.obs, self.info, self.faults = step.observation, dict(step.info), step.faults
+        self.done = bool(step.terminated or step.truncated)
+
+    def reset(self, seed: int | None = None, options: dict | None = None) -> Mapping[str, Any]:
         """Reset the robot and the loop state; returns the first observation."""
-        self.obs, self.info = self.env.reset(seed=seed, options=options)
+        self._take(self.robot.reset(seed=seed, options=options))
+        self.done = False
         self.records.clear()
         self.events.clear()
         self.chunks.clear()
@@ -259,18 +291,32 @@ class SharedAutonomyLoop:
         """One latched e-stop for every method, at the safety layer: set by the e-stop button or
         a device failure, cleared only by the person's explicit reset (``UserInput.reset``)."""
         if user.reset and (self.safety.estopped or self.arbiter.estopped) and not user.estop:
+            try:
+                self.robot.recover()
+            except RobotError as exc:
+                self._event(f"the robot could not recover ({exc}); the e-stop stays latched",
+                            events)  # fmt: skip
+                return
             self.safety.reset()
             self.arbiter.reset()
             self._event("e-stop cleared by the person (reset)", events)
         if user.estop and not self.safety.estopped:
-            self.safety.estop(user.message or "e-stop pressed")
-            self._event("e-stop latched: press reset to resume", events)
+            self._latch(user.message or "e-stop pressed", events)
+
+    def _latch(self, reason: str, events: list[str]) -> None:
+        """Latch the e-stop and stop the arm now (a real arm brakes at once)."""
+        self.safety.estop(reason)
+        self._event("e-stop latched: press reset to resume", events)
+        try:
+            self.robot.hold()
+        except RobotError as exc:
+            self._event(f"robot: could not stop the arm ({exc})", events)
 
     def _user_qd(self, twist: np.ndarray, events: list[str]) -> np.ndarray | None:
         if not np.any(twist != 0):
             return None
-        qd = np.asarray(self.ik.solve(self.qpos_fn(), twist), dtype=np.float64)
-        if qd.shape != (7,) or not np.all(np.isfinite(qd)):
+        qd = np.asarray(self.ik.solve(self.robot.kinematic_state(), twist), dtype=np.float64)
+        if qd.shape != (self.dof,) or not np.all(np.isfinite(qd)):
             self._event("IK returned an invalid joint velocity; ignoring the command", events)
             return None
         return qd
@@ -294,10 +340,20 @@ class SharedAutonomyLoop:
             tick = self._arbitrated(obs, q_grip, qd_user, user, events)
         else:
             tick = self._direct(qd_user, user, delivered)
+        if self.faults:  # e.g. a stale camera: hold the arm this tick, like a stale policy
+            tick = self._held(tick, events)
         if tick.fresh:
             self.safety.heartbeat(now)
         safe = self.safety.filter(tick.action, q, self._qd_prev, now)
         return self._actuate(now, tick, qd_user, safe, events)
+
+    def _held(self, tick: TickDecision, events: list[str]) -> TickDecision:
+        for fault in self.faults:
+            self._event(f"robot: {fault}; holding the arm", events)
+        self._chunk = None  # the chunk was planned for a view we no longer trust
+        action = np.concatenate([np.zeros(self.dof), [self._gripper_cmd]])
+        return TickDecision(action, tick.mode, f"holding: {self.faults[0]}", p_it=tick.p_it,
+                            i_ia=tick.i_ia, i_user=tick.i_user, fresh=False)  # fmt: skip
 
     def coast(self, periods: int, why: str) -> list[StepRecord]:
         """Step the robot ``periods`` control periods with no new command, as the robot side
@@ -310,7 +366,7 @@ class SharedAutonomyLoop:
                 break
             now, events = self._time, [f"robot side: {why}, no fresh command"]
             q = np.asarray(self.obs["joint_position"], dtype=np.float64).reshape(-1)
-            last = np.concatenate([self._qd_prev, [self._gripper_cmd]])
+            last = np.concatenate([self._qd_prev, [self._gripper_cmd]])  # (dof + 1,)
             safe = self.safety.filter(last, q, self._qd_prev, now)
             mode = self.records[-1].mode if self.records else Mode.AUTO
             tick = TickDecision(last, mode, f"robot side holds ({why})", fresh=False)
@@ -319,18 +375,30 @@ class SharedAutonomyLoop:
         return out
 
     def _actuate(self, now, tick: TickDecision, qd_user, safe, events) -> StepRecord:
-        """Send the filtered command to the robot and log the tick."""
+        """Send the filtered command to the robot and log the tick (a robot that is gone ends
+        the run once the tick is logged)."""
         for v in safe.violations:
             if v.kind in ("nonfinite", "stale", "estop", "workspace"):
                 self._event(f"safety: {v.message}", events)
         executed = np.asarray(safe.command, dtype=np.float64)
-        self._gripper_cmd = float(executed[7])
-        self.obs, _, terminated, truncated, self.info = self.env.step(executed.astype(np.float32))
-        self._qd_prev = executed[:7].copy()
+        gone = None
+        try:
+            self._take(self.robot.act(executed, self.hold_s))
+        except RobotConnectionError as exc:
+            gone = exc
+            self._event(f"robot: {exc}", events)
+        except RobotError as exc:  # a reflex or control error: stop, latch, wait for reset
+            self._event(f"robot error: {exc}", events)
+            self._latch(f"robot error: {exc}", events)
+            executed = np.concatenate([np.zeros(self.dof), [self._gripper_cmd]])
+        self._gripper_cmd = float(executed[self.dof])
+        self._qd_prev = executed[: self.dof].copy()
         self._time += self.dt
         record = self._record(now, tick, qd_user, executed, safe.violations, events)
         self.records.append(record)
-        self.done = bool(terminated or truncated)
+        if gone is not None:
+            self.done = True
+            raise gone
         if self.info.get("termination_reason"):
             self._event(f"episode ended: {self.info['termination_reason']}", events)
         return record
@@ -357,11 +425,11 @@ class SharedAutonomyLoop:
     def _direct(self, qd_user: np.ndarray | None, user: UserInput, delivered: bool) -> TickDecision:
         """No arbitration: the user's IK command and buttons go straight to the robot."""
         if self.safety.estopped:
-            action = np.concatenate([np.zeros(7), [self._gripper_cmd]])
+            action = np.concatenate([np.zeros(self.dof), [self._gripper_cmd]])
             return TickDecision(action, Mode.STOP, "e-stop latched", fresh=delivered)
         if user.gripper is not None:
             self._gripper_cmd = float(user.gripper)
-        qd = np.zeros(7) if qd_user is None else qd_user
+        qd = np.zeros(self.dof) if qd_user is None else qd_user
         action = np.concatenate([qd, [self._gripper_cmd]])
         return TickDecision(
             action, Mode.ASSIST, "direct joystick", i_user=qd_user is not None, fresh=delivered
@@ -425,7 +493,7 @@ class SharedAutonomyLoop:
         except (PolicyOutputError, PolicyUnavailableError) as exc:  # hold still, keep going
             self._event(str(exc), events)
             self._chunk = None
-            qd, gripper, replanned, fresh = np.zeros(7), d.gripper_command, False, False
+            qd, gripper, replanned, fresh = np.zeros(self.dof), d.gripper_command, False, False
         action = np.concatenate([qd, [gripper]])
         return TickDecision(action, d.mode, d.reason, replanned, p_it, d.i_ia, d.i_user, fresh)
 
@@ -437,21 +505,21 @@ class SharedAutonomyLoop:
             step = self._chunk[self._idx]
             self._idx += 1
             if replanned:
-                self._pending_intent = float(self._chunk[-1, 7])
+                self._pending_intent = float(self._chunk[-1, self.dof])
             if method.vla_gripper:  # full authority (the voice-only baseline)
-                gripper = float(np.clip(step[7], 0.0, 1.0))
-            return step[:7], gripper, replanned
+                gripper = float(np.clip(step[self.dof], 0.0, 1.0))
+            return step[: self.dof], gripper, replanned
         if d.use_shared and qd_user is not None and not self.blender.uses_policy:
             return qd_user, gripper, False  # pi_shared = the user's command: no VLA in the loop
         if d.use_shared and qd_user is not None:
             replanned = self._ensure_chunk(
                 Mode.ASSIST, obs, self._guidance(qd_user), self.config.assist_replan_steps
             )
-            qd = self._chunk[self._idx][:7]
+            qd = self._chunk[self._idx][: self.dof]
             self._idx += 1
             return qd, gripper, replanned
         self._chunk = None  # VOICE / STOP, an idle user in ASSIST, AUTO in the assist-only ablation
-        return np.zeros(7), gripper, False
+        return np.zeros(self.dof), gripper, False
 
     def _guidance(self, qd_user: np.ndarray) -> Guidance:
         cfg = self.config
@@ -474,7 +542,7 @@ class SharedAutonomyLoop:
         self.plan_latency_s = time.perf_counter() - t0
         self._chunk_mode, self._idx = mode, 0
         if self.keep_chunks and mode is Mode.ASSIST:
-            self.chunks.append(self._chunk[:, :7].copy())
+            self.chunks.append(self._chunk[:, : self.dof].copy())
         if self.on_plan is not None:
             self._notify_plan(request, mode)
         return True

@@ -35,7 +35,8 @@ Rules, in priority order (a higher rule wins where two cannot both hold):
 The gripper is clipped to [0, 1]. Malformed inputs (shape, dtype) raise ``ValueError`` naming the
 argument; they are programming errors, not robot states.
 
-Defaults are the Franka Panda's datasheet limits. The velocity limits are scaled by
+Defaults are the Franka Panda's datasheet limits (:data:`assistron.robot_specs.PANDA`; any arm's
+with :meth:`SafetyConfig.for_robot`). The velocity limits are scaled by
 ``velocity_scale = 0.5`` for assistive use: a robot next to a person with motor impairments
 should not move at the arm's maximum speed, and a joystick user cannot react to it; at 15 Hz half
 speed is still ~0.07-0.09 rad per step. Acceleration limits are used at ``acceleration_scale=1``.
@@ -45,16 +46,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
+from assistron.interfaces import RobotSpec
+from assistron.robot_specs import PANDA
+
 __all__ = [
-    "PANDA_ACCELERATION_LIMITS",
-    "PANDA_POSITION_LOWER",
-    "PANDA_POSITION_UPPER",
-    "PANDA_VELOCITY_LIMITS",
     "SafeCommand",
     "SafetyConfig",
     "SafetyFilter",
@@ -65,10 +65,6 @@ __all__ = [
     "position_velocity_bounds",
 ]
 
-PANDA_VELOCITY_LIMITS = (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61)
-PANDA_ACCELERATION_LIMITS = (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0)
-PANDA_POSITION_LOWER = (-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973)
-PANDA_POSITION_UPPER = (2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973)
 
 
 def _vec(name: str, value: Any) -> np.ndarray:
@@ -86,15 +82,15 @@ class SafetyConfig:
     table-top box for a Panda on a table (z = 0 at the base): set it per cell.
     """
 
-    velocity_limits: tuple[float, ...] = PANDA_VELOCITY_LIMITS
+    velocity_limits: tuple[float, ...] = PANDA.velocity_limits
     velocity_scale: float = 0.5
-    acceleration_limits: tuple[float, ...] = PANDA_ACCELERATION_LIMITS
+    acceleration_limits: tuple[float, ...] = PANDA.acceleration_limits
     acceleration_scale: float = 1.0
-    position_lower: tuple[float, ...] = PANDA_POSITION_LOWER
-    position_upper: tuple[float, ...] = PANDA_POSITION_UPPER
+    position_lower: tuple[float, ...] = PANDA.position_lower
+    position_upper: tuple[float, ...] = PANDA.position_upper
     position_margin: float = 0.05
-    workspace_lower: tuple[float, float, float] = (0.15, -0.7, 0.02)
-    workspace_upper: tuple[float, float, float] = (0.85, 0.7, 1.0)
+    workspace_lower: tuple[float, float, float] = PANDA.workspace_lower
+    workspace_upper: tuple[float, float, float] = PANDA.workspace_upper
     dt: float = 1.0 / 15.0
     watchdog_periods: float = 2.0
 
@@ -133,6 +129,18 @@ class SafetyConfig:
             raise ValueError(f"dt must be > 0, got {self.dt}")
         if not (self.watchdog_periods > 0):
             raise ValueError(f"watchdog_periods must be > 0, got {self.watchdog_periods}")
+
+    @classmethod
+    def for_robot(cls, spec: RobotSpec, **overrides: Any) -> SafetyConfig:
+        """The limits of ``spec``'s arm (joint ranges, velocity and acceleration limits, the
+        workspace box, the control period), with ``overrides`` (e.g. ``velocity_scale``)."""
+        base = cls(
+            velocity_limits=spec.velocity_limits, acceleration_limits=spec.acceleration_limits,
+            position_lower=spec.position_lower, position_upper=spec.position_upper,
+            workspace_lower=spec.workspace_lower, workspace_upper=spec.workspace_upper,
+            dt=spec.dt,
+        )  # fmt: skip
+        return replace(base, **overrides) if overrides else base
 
     @property
     def dof(self) -> int:

@@ -8,9 +8,12 @@ server all build what they need here::
     record = system.loop.step()
     system.close()
 
-Choosing the policy backend (:func:`assistron.policies.registry.make_policy` spec), the
-detector weights, the IK solver or the device is one field of :class:`SystemConfig` (one CLI
-flag). The policy owns its chunk layout and normalization; nothing here assumes 15 x 32.
+Choosing the robot (``--robot``: :func:`assistron.robots.registry.make_robot`), the policy
+backend (:func:`assistron.policies.registry.make_policy` spec), the detector weights, the IK
+solver or the device is one field of :class:`SystemConfig` (one CLI flag). The robot's
+:class:`~assistron.interfaces.RobotSpec` gives the IK model, the forward kinematics and the
+safety limits; the policy owns its chunk layout and normalization; nothing here assumes 15 x 32
+or a simulation.
 """
 
 from __future__ import annotations
@@ -21,7 +24,14 @@ from pathlib import Path
 from typing import Any, Literal
 
 from assistron.errors import ConfigError, MissingFileError, PolicyUnavailableError
-from assistron.interfaces import ChunkPolicy, Detector, UserInterface
+from assistron.interfaces import (
+    ChunkPolicy,
+    Detector,
+    KinematicModel,
+    Robot,
+    RobotSpec,
+    UserInterface,
+)
 from assistron.loop import LoopConfig, SharedAutonomyLoop
 from assistron.methods import get_method
 
@@ -99,18 +109,20 @@ def load_detector(path: str | Path | None) -> Detector:
 class SystemConfig:
     """Everything that picks the parts of a system.
 
-    ``render``: render the cameras (None: only when a model needs them). ``workspace_fk``:
-    give the safety filter forward kinematics of the robot model so its workspace box acts.
-    ``ik_posture_gain``: the teleop DLS pulls its null-space motion toward the home posture
-    (1/s; the expert uses the same 0.5). Without it the redundant joints of a person's arm
-    drift into their limits within a few descents (measured: a simulated user's drawer descent
-    put joints 5 and 7 at their limits in 20 s and never opened the drawer; with 0.5 it opened
-    in 15 s); the authors' teleop QP maximises manipulability and damps joint limits for the
+    ``robot``: a ``--robot`` spec (``sim``, ``franka:HOST?...``). ``cameras``: ``NAME=SPEC``
+    of a real arm's cameras (``assistron.robots.cameras``). ``render``: read the cameras (None:
+    only when a model needs them). ``workspace_fk``: give the safety filter forward kinematics
+    of the robot model so its workspace box acts. ``ik_posture_gain``: the teleop DLS pulls its
+    null-space motion toward the robot's home posture (1/s; the expert uses the same 0.5).
+    Without it the redundant joints of a person's arm drift into their limits within a few
+    descents; the authors' teleop QP maximises manipulability and damps joint limits for the
     same reason.
     """
 
     loop: LoopConfig = field(default_factory=LoopConfig)
     models: Models = field(default_factory=Models)
+    robot: str = "sim"
+    cameras: tuple[str, ...] = ()
     ik: Literal["dls", "mink"] = "dls"
     render: bool | None = None
     time_limit_s: float = 420.0
@@ -120,10 +132,14 @@ class SystemConfig:
     ik_posture_gain: float = 0.5
 
     def __post_init__(self) -> None:
+        from assistron.robots.registry import parse_robot
+
         if self.ik not in IK_SOLVERS:
             raise ConfigError(f"unknown IK solver {self.ik!r}; choose from {', '.join(IK_SOLVERS)}")
         if not self.time_limit_s > 0:
             raise ConfigError("time_limit_s must be positive (seconds of simulated time)")
+        object.__setattr__(self, "robot", str(parse_robot(self.robot)))
+        object.__setattr__(self, "cameras", tuple(self.cameras))
 
     @property
     def needs_policy(self) -> bool:
@@ -139,117 +155,122 @@ class SystemConfig:
 
 @dataclass
 class System:
-    """An assembled system: robot (env), models, IK, user, the loop that joins them."""
+    """An assembled system: the robot, models, IK, user, the loop that joins them."""
 
     config: SystemConfig
-    env: Any
+    robot: Robot
     policy: ChunkPolicy | None
     detector: Detector | None
     ik: Any
     user: UserInterface
     loop: SharedAutonomyLoop
+    kinematics: KinematicModel
+
+    @property
+    def env(self) -> Any:
+        """The simulation's env (``--robot sim`` only: the harness, simulated users, viewers)."""
+        env = getattr(self.robot, "env", None)
+        if env is None:
+            raise AttributeError(f"the robot {self.config.robot!r} is not a simulation")
+        return env
 
     def close(self) -> None:
-        """Release the env's offscreen GL renderers and the user's device (idempotent)."""
-        self.env.close()
+        """Release the robot (its GL renderers, connection, cameras) and the user's device."""
+        self.robot.close()
         close = getattr(self.user, "close", None)
         if close is not None:
             close()
 
 
-def build_ik(env: Any, solver: str = "dls", posture_gain: float = 0.0) -> Any:
-    """Twist -> joint velocity at the TCP of the scene's Franka (``dls`` or ``mink``);
-    ``posture_gain`` pulls the redundant motion toward the scene's home posture (DLS)."""
-    from assistron.sim import scene as S
+def build_ik(kinematics: KinematicModel, spec: RobotSpec, solver: str = "dls",
+             posture_gain: float = 0.0) -> Any:  # fmt: skip
+    """Twist -> joint velocity at the robot's TCP (``dls`` or ``mink``) within its velocity
+    limits; ``posture_gain`` pulls the redundant motion toward the robot's home posture (DLS)."""
     from assistron.teleop.ik import IKConfig, TwistIK
 
-    posture = tuple(float(x) for x in S.HOME_QPOS)
-    cfg = IKConfig(site=S.TCP_SITE, posture_gain=posture_gain, posture=posture)
-    return TwistIK(env.model, S.ARM_JOINTS, cfg, method=solver)
+    cfg = IKConfig(site=kinematics.tcp_site, dt=spec.dt, velocity_limits=spec.velocity_limits,
+                   posture_gain=posture_gain, posture=spec.home)  # fmt: skip
+    return TwistIK(kinematics.model, kinematics.joints, cfg, method=solver)
 
 
-def build_env(config: SystemConfig) -> Any:
-    """The MuJoCo table, with cameras where the method's models (or the caller) need them,
-    rendered only on the ticks that read them (``EnvConfig.lazy_images``)."""
-    from assistron.sim.env import EnvConfig, SceneRecoveryEnv
+def robot_safety(loop: LoopConfig, spec: RobotSpec) -> LoopConfig:
+    """``loop`` with the robot's limits (``SafetyConfig.for_robot``: joint ranges, velocity and
+    acceleration limits, the cell's workspace box), except where the caller set their own. The
+    simulated table's are its model's own ranges (its joint 6 is offset from the datasheet's)."""
+    from dataclasses import replace
+
+    from assistron.safety import SafetyConfig
+
+    safety, default, robot = loop.safety, SafetyConfig(), SafetyConfig.for_robot(spec)
+    groups = (
+        ("workspace_lower", "workspace_upper"),
+        ("position_lower", "position_upper"),
+        ("velocity_limits", "acceleration_limits"),
+        ("dt",),
+    )
+    changes = {}
+    for names in groups:
+        if all(getattr(safety, n) == getattr(default, n) for n in names):
+            changes.update({n: getattr(robot, n) for n in names})
+    return replace(loop, safety=replace(safety, **changes)) if changes else loop
+
+
+def build_robot(config: SystemConfig) -> Robot:
+    """The robot ``config.robot`` names, with cameras where the method's models (or the caller)
+    need them."""
+    from assistron.robots.registry import RobotContext, make_robot
 
     cams = config.render
     if cams is None:
         cams = config.needs_policy or config.needs_detector
-    return SceneRecoveryEnv(
-        EnvConfig(
-            render_exterior=cams, render_wrist=cams, image_size=config.image_size,
-            max_episode_seconds=config.time_limit_s, lazy_images=True,
-        )
-    )  # fmt: skip
+    context = RobotContext(render=bool(cams), image_size=config.image_size,
+                           time_limit_s=config.time_limit_s, cameras=config.cameras)  # fmt: skip
+    return make_robot(config.robot, context)
 
 
-def cell_safety(loop: LoopConfig, env: Any) -> LoopConfig:
-    """``loop`` with the safety limits of the simulated cell: the robot model's own joint
-    ranges (the scene's Franka has joint 6 at [-1.66, 2.11] rad and joint 4 up to -0.4, not the
-    datasheet's [-0.02, 3.75] and -0.07: datasheet limits blocked joint 6 below 0.03 rad while
-    the model allows -1.66) and the cell's workspace box (``sim.scene.WORKSPACE_*``), unless the
-    caller set limits or a box of their own."""
-    from dataclasses import replace
-
-    from assistron.safety import SafetyConfig
-    from assistron.sim import scene as S
-
-    safety, default, changes = loop.safety, SafetyConfig(), {}
-    if (safety.workspace_lower, safety.workspace_upper) == (
-        default.workspace_lower, default.workspace_upper,
-    ):  # fmt: skip
-        changes.update(workspace_lower=S.WORKSPACE_LOWER, workspace_upper=S.WORKSPACE_UPPER)
-    if (safety.position_lower, safety.position_upper) == (
-        default.position_lower, default.position_upper,
-    ):  # fmt: skip
-        base = getattr(env, "unwrapped", env)
-        changes.update(position_lower=tuple(float(x) for x in base.q_low),
-                       position_upper=tuple(float(x) for x in base.q_high))  # fmt: skip
-    return replace(loop, safety=replace(safety, **changes)) if changes else loop
-
-
-def build_system(config: SystemConfig, user: Callable[[Any], UserInterface]) -> System:
-    """Assemble policy, detector, env, IK, safety and loop; ``user(env)`` makes the user (a
+def build_system(config: SystemConfig, user: Callable[[Robot], UserInterface]) -> System:
+    """Assemble policy, detector, robot, IK, safety and loop; ``user(robot)`` makes the user (a
     :class:`~assistron.teleop.person.PersonInput` or a simulated user)."""
     policy = load_policy(config.models.policy) if config.needs_policy else None
     detector = load_detector(config.models.detector) if config.needs_detector else None
-    env = build_env(config)
+    robot = build_robot(config)
     try:
-        ik = build_ik(env, config.ik, config.ik_posture_gain)
-        person = user(env)
-        tcp_fn = tcp_position_fn(env) if config.workspace_fk else None
+        kin = robot.spec.kinematics()
+        ik = build_ik(kin, robot.spec, config.ik, config.ik_posture_gain)
+        person = user(robot)
+        tcp_fn = tcp_position_fn(kin, robot.kinematic_state) if config.workspace_fk else None
         loop = SharedAutonomyLoop(
-            env, policy, detector, person, ik, config=cell_safety(config.loop, env),
+            robot, policy, detector, person, ik, config=robot_safety(config.loop, robot.spec),
             prompt=config.prompt, tcp_fn=tcp_fn,
         )  # fmt: skip
     except PolicyUnavailableError as exc:  # a remote policy that is not up yet: say what to do
-        env.close()
+        robot.close()
         raise ConfigError(
             f"{exc}; start the policy server first (`assistron serve --policy ...` on the GPU "
             "machine) or check --policy"
         ) from exc
     except BaseException:
-        env.close()
+        robot.close()
         raise
-    return System(config, env, policy, detector, ik, person, loop)
+    return System(config, robot, policy, detector, ik, person, loop, kin)
 
 
-def tcp_position_fn(env: Any) -> Callable[[Any], Any]:
-    """Forward kinematics ``q (7,) -> TCP position (3,)`` of the robot model, on a scratch
-    ``MjData`` (the simulation is untouched), for the safety filter's workspace box."""
+def tcp_position_fn(kinematics: KinematicModel, state: Callable[[], Any]) -> Callable[[Any], Any]:
+    """Forward kinematics ``q (dof,) -> TCP position (3,)`` of the robot's kinematic model, on
+    a scratch ``MjData`` (the robot is untouched), for the safety filter's workspace box.
+    ``state()``: the model's coordinates now (the robot's ``kinematic_state``): the full
+    ``qpos`` of a scene, or just the arm's joints (then the rest stay at ``qpos0``)."""
     import mujoco
     import numpy as np
 
-    from assistron.sim import scene as S
-
-    model = env.model
+    model = kinematics.model
     scratch = mujoco.MjData(model)
-    qadr = np.array([model.jnt_qposadr[model.joint(j).id] for j in S.ARM_JOINTS])
-    site = model.site(S.TCP_SITE).id
+    qadr = np.array([model.jnt_qposadr[model.joint(j).id] for j in kinematics.joints])
+    site = model.site(kinematics.tcp_site).id
 
     def fk(q: Any) -> Any:
-        scratch.qpos[:] = env.data.qpos
+        now = np.asarray(state(), dtype=np.float64)
+        scratch.qpos[:] = now if now.shape == (model.nq,) else model.qpos0
         scratch.qpos[qadr] = q
         mujoco.mj_kinematics(model, scratch)
         return scratch.site_xpos[site].copy()

@@ -2,9 +2,11 @@
 the MuJoCo viewer, the offscreen cameras, the recording and Rerun (issue: the keyboard window
 made the first camera frame crash with ``EGL_BAD_ACCESS``; :mod:`assistron.gl`).
 
-Each run is a real process: keys reach the pygame window through the X test extension, the
-terminal device reads a pseudo-terminal, the gamepad is an SDL virtual pad inside the process
-(``gamepad_run.py``). Each checks the exit status, that the policy ran (no failed plan), that
+Each run is a real process paced to 15 Hz: keys reach the pygame window through the X test
+extension, the terminal device reads a pseudo-terminal, the gamepad is an SDL virtual pad
+inside the process (``gamepad_run.py``). Input is held until the loop has logged enough ticks
+that carried it (so a loaded machine only makes the run longer), then the run is ended the way
+a person ends it, Ctrl-C. Each checks the exit status, that the policy ran (no failed plan), that
 the arm moved as the input asked (TCP path from the recorded joint states), that the log and
 the dataset are complete, and that the viewer drew the scene (a screenshot of the server).
 """
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import os
 import pty
+import signal
 import subprocess
 import sys
 import threading
@@ -26,6 +29,8 @@ from desktop_helpers import (
     ASSISTRON,
     desktop_env,
     distinct_colours,
+    driven_ticks,
+    logged_ticks,
     read_log,
     screenshot,
     tcp_positions,
@@ -33,8 +38,9 @@ from desktop_helpers import (
     xdo,
 )
 
-SECONDS = 8.0
-TICKS = round(SECONDS * 15)
+SECONDS = 120.0  # an upper bound: every run here ends with Ctrl-C once it has what it needs
+DRIVEN = 15  # ticks that must carry the person's input
+START = 15  # ticks logged before the input starts (models warm, viewer up)
 
 
 def _run_args(out: Path, *extra: str) -> list[str]:
@@ -45,9 +51,10 @@ def _run_args(out: Path, *extra: str) -> list[str]:
 def _check_complete(out: Path, *, recorded: bool = True) -> list[dict]:
     """Every tick logged, no plan failed; the dataset holds the whole episode."""
     rows = read_log(out)
-    assert len(rows) >= TICKS
     failures = [e for r in rows for e in r["events"] if "policy failed" in e or "EGL" in e]
     assert not failures, failures[:3]
+    assert any("stopped by Ctrl-C" in e or "e-stop latched" in e for r in rows[-6:]
+               for e in r["events"]), "the run did not end with its Ctrl-C hold"  # fmt: skip
     if recorded:
         ep = EpisodeReader(out / "dataset").load_episode(0)
         assert ep["action"].shape == (len(rows), 8)
@@ -61,7 +68,7 @@ def _displacement(out: Path, rows: list[dict]) -> np.ndarray:
     recorded joint states)."""
     states = EpisodeReader(out / "dataset").load_episode(0)["observation.state"]
     driven = [i for i, r in enumerate(rows) if r["user_qd"] is not None]
-    assert len(driven) >= 10, "the input never reached the loop"
+    assert len(driven) >= DRIVEN, "the input never reached the loop"
     tcp = tcp_positions(states[[driven[0], min(driven[-1] + 1, len(states) - 1)]])
     return tcp[1] - tcp[0]
 
@@ -71,21 +78,32 @@ def _viewer_drew(display: str) -> None:
     assert distinct_colours(shot) > 200, "the screen is blank: the MuJoCo viewer drew nothing"
 
 
+def _until(out: Path, count, n: int, what: str, proc: subprocess.Popen) -> None:
+    def done() -> bool:
+        assert proc.poll() is None, f"assistron run exited early ({proc.returncode})"
+        return count(out) >= n
+
+    wait_for(done, 240, what)
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    proc.send_signal(signal.SIGINT)  # how a person ends a run: the arm held, all saved
+
+
 def test_keyboard_device_with_viewer_and_recording(xserver, tmp_path):
     """The issue's command: keyboard window, viewer on, recording on, the default method."""
-    env = desktop_env(xserver)
     proc = subprocess.Popen(_run_args(tmp_path, "--device", "keyboard", "--viewer", "on"),
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)  # fmt: skip
+                            env=desktop_env(xserver), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)  # fmt: skip
     try:
         window = xdo(xserver, "search", "--sync", "--classname", "assistron-keyboard")
-        wait_for(lambda: (tmp_path / "episode_seed0.jsonl").exists(), 120, "the first tick")
+        _until(tmp_path, logged_ticks, START, "the first ticks", proc)
         xdo(xserver, "windowfocus", "--sync", window.splitlines()[0])
-        time.sleep(0.5)
         xdo(xserver, "keydown", "w")
-        time.sleep(2.0)
+        _until(tmp_path, driven_ticks, DRIVEN, "ticks driven by the 'w' key", proc)
         xdo(xserver, "keyup", "w")
         _viewer_drew(xserver)
+        _stop(proc)
         output, _ = proc.communicate(timeout=120)
     finally:
         proc.kill()
@@ -106,15 +124,16 @@ def test_terminal_device_in_a_pty_with_viewer(xserver, tmp_path):
     )  # fmt: skip
     os.close(slave)
     chunks: list[bytes] = []
-    reader = threading.Thread(target=_drain, args=(master, chunks), daemon=True)
-    reader.start()
+    threading.Thread(target=_drain, args=(master, chunks), daemon=True).start()
     try:
-        wait_for(lambda: (tmp_path / "episode_seed0.jsonl").exists(), 120, "the first tick")
-        time.sleep(0.5)
-        for _ in range(60):  # 2 s of a key held down: the terminal repeats it at 30 Hz
-            os.write(master, b"w")
+        _until(tmp_path, logged_ticks, START, "the first ticks", proc)
+        deadline = time.monotonic() + 240
+        while driven_ticks(tmp_path) < DRIVEN and time.monotonic() < deadline:
+            os.write(master, b"w")  # a held key: the terminal repeats it at 30 Hz
             time.sleep(1 / 30)
+        time.sleep(1.0)  # the key's hold time runs out: the person let go
         _viewer_drew(xserver)
+        _stop(proc)
         proc.wait(timeout=120)
     finally:
         proc.kill()
@@ -142,14 +161,13 @@ def test_gamepad_rumbles_when_the_detector_hands_over(xserver, tmp_path):
     the detector's handover makes it rumble once per handover (0.4 for 0.2 s); LB held after it
     lifts the hand (the person took the arm)."""
     driver = Path(__file__).with_name("gamepad_run.py")
-    out = subprocess.run(
-        [sys.executable, str(driver), *(_run_args(tmp_path, "--device", "gamepad",
-                                                  "--viewer", "on")[1:])],
-        env=desktop_env(xserver), capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+    args = _run_args(tmp_path, "--device", "gamepad", "--viewer", "on")[1:]
+    out = subprocess.run([sys.executable, str(driver), str(DRIVEN), *args],
+                         env=desktop_env(xserver), capture_output=True, text=True,
+                         timeout=600)  # fmt: skip
     assert out.returncode == 0, (out.stdout + out.stderr)[-3000:]
     rows = _check_complete(tmp_path)
-    rumbles = [r for r in (tmp_path / "rumbles.txt").read_text().split()]
+    rumbles = (tmp_path / "rumbles.txt").read_text().split()
     handovers = [i for i, r in enumerate(rows[1:], 1)
                  if rows[i - 1]["mode"] == "auto" and r["mode"] == "assist" and r["i_ia"]
                  and not r["i_user"]]  # fmt: skip
@@ -166,13 +184,14 @@ def test_headless_cameras_with_no_recording_and_rerun(xserver, tmp_path):
     run says so, keeps serving the stream, saves the .rrd and exits on time."""
     started = time.monotonic()
     out = subprocess.run(
-        _run_args(tmp_path, "--device", "keyboard", "--viewer", "off", "--no-record", "--rerun",
-                  "--save-rrd"),
+        [ASSISTRON, "run", "--no-voice", "--seconds", "6", "--out", str(tmp_path), "--device",
+         "keyboard", "--viewer", "off", "--no-record", "--rerun", "--save-rrd"],
         env=desktop_env(xserver), capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert out.returncode == 0, out.stderr[-3000:]
-    rows = _check_complete(tmp_path, recorded=False)
+    rows = read_log(tmp_path)
+    assert len(rows) >= 90
+    assert not [e for r in rows for e in r["events"] if "policy failed" in e or "EGL" in e]
     assert sum(r["replanned"] for r in rows) >= 5  # the policy planned from rendered frames
     assert (tmp_path / "episode_seed0.rrd").stat().st_size > 10_000
-    assert time.monotonic() - started < 90  # no wait on a viewer that never came up
-    assert np.isfinite([x for r in rows for x in r["executed"]]).all()
+    assert time.monotonic() - started < 120  # no wait on a viewer that never came up

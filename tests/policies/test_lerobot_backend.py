@@ -27,6 +27,7 @@ from assistron.policies.lerobot import (
 )
 from assistron.policies.lerobot.tiny import droid_stats, offline_smolvlm_processor
 from assistron.policies.registry import make_policy
+from assistron.sim.robot import SimRobot
 
 PROMPT = "open the drawer"
 QD = np.array([0.3, -0.2, 0.1, 0.05, 0.4, -0.1, 0.2])  # the user's joint velocity, rad/s
@@ -241,8 +242,9 @@ def test_pi05_chunks_run_through_the_loops_auto_and_assist_ticks(pi05):
     try:
         ik = TwistIK(env.model, S.ARM_JOINTS, IKConfig(site=S.TCP_SITE), method="dls")
         cfg = LoopConfig(open_loop_steps=10)
-        loop = SharedAutonomyLoop(env, pi05, LowDetector(), PersonInput(ScriptedTeleop(frames)),
-                                  ik, config=cfg, prompt=PROMPT)  # fmt: skip
+        user = PersonInput(ScriptedTeleop(frames))
+        loop = SharedAutonomyLoop(SimRobot(env), pi05, LowDetector(), user, ik, config=cfg,
+                                  prompt=PROMPT)  # fmt: skip
         loop.reset(seed=0)
         plans = []
         loop.on_plan, loop.explain_plans = plans.append, True

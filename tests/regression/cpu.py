@@ -19,4 +19,5 @@ def this_cpu() -> dict[str, str]:
                     info[key] = value.strip()
     except OSError:
         pass
-    return {"vendor": info.get("vendor_id", platform.processor()), "model": info.get("model name", "")}
+    vendor = info.get("vendor_id", platform.processor())
+    return {"vendor": vendor, "model": info.get("model name", "")}

@@ -23,6 +23,7 @@ import pytest
 import torch
 
 from assistron.sim import recording as R
+from assistron.sim.robot import SimRobot
 
 torch.set_num_threads(1)
 
@@ -127,7 +128,7 @@ def _record_run(root: Path) -> None:
     env = SceneRecoveryEnv(EnvConfig())
     ik = TwistIK(env.model, S.ARM_JOINTS, IKConfig(site=S.TCP_SITE), method="dls")
     frames = [pad()] * 3 + [pad(left=(0.0, 1.0))] * 10 + [pad(pressed=("a",))] * 5
-    loop = SharedAutonomyLoop(env, GaussianPolicy(), ConstantDetector(),
+    loop = SharedAutonomyLoop(SimRobot(env), GaussianPolicy(), ConstantDetector(),
                               PersonInput(ScriptedTeleop(frames)), ik, config=LoopConfig(),
                               prompt="open the drawer")  # fmt: skip
     loop.reset(seed=0)

@@ -22,6 +22,7 @@ from assistron.policies.base import FlowChunkPolicy
 from assistron.priors import gaussian_prior
 from assistron.sim import scene as S
 from assistron.sim.env import EnvConfig, SceneRecoveryEnv
+from assistron.sim.robot import SimRobot
 from assistron.teleop.devices import ScriptedTeleop
 from assistron.teleop.ik import IKConfig, TwistIK
 from assistron.teleop.mapping import axes_from_controls as pad
@@ -96,7 +97,7 @@ def _loop(env) -> SharedAutonomyLoop:
     ik = TwistIK(env.model, S.ARM_JOINTS, IKConfig(site=S.TCP_SITE), method="dls")
     frames = [pad()] * 3 + [pad(left=(0.0, 1.0))] * 10 + [pad(pressed=("a",))] * 5
     cfg = LoopConfig(detector_every_step=False)  # p_it only when it can change the mode
-    loop = SharedAutonomyLoop(env, GaussianPolicy(), ConstantDetector(),
+    loop = SharedAutonomyLoop(SimRobot(env), GaussianPolicy(), ConstantDetector(),
                               PersonInput(ScriptedTeleop(frames)), ik, config=cfg,
                               prompt="open the drawer")  # fmt: skip
     loop.reset(seed=0)

@@ -124,10 +124,11 @@ def build_episode(spec: EpisodeSpec, models: Models, keep_chunks: bool = False) 
     """The env, simulated user and loop for ``spec`` (see :func:`system_config`)."""
     from assistron.users.simulated import SimulatedUser
 
-    def user(env: Any) -> SimulatedUser:
+    def user(robot: Any) -> SimulatedUser:  # the simulated table's robot: its env
         return SimulatedUser(
-            env, spec.user, method=spec.method, subtasks=spec.subtasks or None, seed=spec.seed
-        )
+            robot.env, spec.user, method=spec.method, subtasks=spec.subtasks or None,
+            seed=spec.seed,
+        )  # fmt: skip
 
     system = build_system(system_config(spec, models), user)
     system.loop.keep_chunks = keep_chunks

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from assistron.robot_specs import PANDA
+
 #: Names of the movable (free-joint) task objects, in the order used by ``object_poses``.
 OBJECT_NAMES: tuple[str, ...] = ("grape", "avocado", "marker", "toothpaste")
 #: Names of the free distractor bodies (parked off the table unless domain randomization uses them).
@@ -49,8 +51,8 @@ OVERVIEW_CAMERA = "overview"
 TCP_SITE = "tcp"
 DRAWER_JOINT = "drawer_slide"
 
-#: Franka Panda joint velocity limits (rad/s), from the Franka control-parameter docs.
-JOINT_VELOCITY_LIMITS = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
+#: Franka Panda joint velocity limits (rad/s): :data:`assistron.robot_specs.PANDA`'s.
+JOINT_VELOCITY_LIMITS = np.array(PANDA.velocity_limits)
 #: Finger travel (m) per finger: 0.04 open .. 0 closed.
 FINGER_TRAVEL = 0.04
 #: Home configuration: gripper pointing down above the table centre.

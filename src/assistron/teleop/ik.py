@@ -32,6 +32,7 @@ import mujoco
 import numpy as np
 
 from assistron.kinematics import dls, nullspace, site_jacobian
+from assistron.robot_specs import PANDA
 
 Method = Literal["mink", "dls"]
 _log = logging.getLogger(__name__)
@@ -55,7 +56,7 @@ class IKConfig:
     damping: float = 1e-4
     position_cost: float = 1.0
     orientation_cost: float = 1.0
-    velocity_limits: float | Sequence[float] | None = (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61)
+    velocity_limits: float | Sequence[float] | None = PANDA.velocity_limits
     joint_limits: bool = True
     solver: str = "daqp"
     fallback_to_dls: bool = True

@@ -1,0 +1,144 @@
+"""``--robot SPEC``: which arm a system drives, one string everywhere (like ``--policy``).
+
+::
+
+    sim                          the simulated table (default)
+    franka:HOST[?OPTIONS]        a Franka Research 3 / Panda through franky-control (libfranka's
+                                 protocol): a physical arm's FCI address, or franky-sim's
+
+Options of ``franka`` (``&``-separated, e.g. ``franka:172.16.0.2?arm=fr3&dynamics=0.1``):
+``arm`` (fr3 | panda), ``dynamics`` (franky's relative dynamics factor, 0 < f <= 1),
+``realtime`` (ignore | enforce: a real-time kernel, see ``docs/robots.md``), ``gripper``
+(on | off), ``torque`` / ``force`` (collision thresholds, Nm / N), ``grasp_force`` (N),
+``gripper_speed`` (m/s), ``camera_age`` (the oldest camera frame the loop may use, s).
+
+A backend is a loader ``(target, options, context) -> Robot``; the built-in ones are imported
+only when named (franky is needed only for ``franka``). A new robot: a module with its backend
+class, its spec registered in :mod:`assistron.robot_specs` (or beside it), one line in
+:data:`_BUILTIN` (or :func:`register_robot_backend` from outside); ``docs/robots.md``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from urllib.parse import parse_qsl
+
+from assistron.errors import ConfigError
+from assistron.interfaces import Robot
+
+__all__ = [
+    "ROBOT_HELP",
+    "RobotContext",
+    "RobotTarget",
+    "make_robot",
+    "parse_robot",
+    "register_robot_backend",
+    "robot_backend_names",
+]
+
+ROBOT_HELP = (
+    "robot spec: sim (the simulated table, default) or franka:HOST[?arm=fr3|panda&dynamics=F"
+    "&realtime=ignore|enforce&gripper=on|off] (a Franka through franky-control; docs/robots.md)"
+)
+
+
+@dataclass(frozen=True)
+class RobotContext:
+    """What the system asks of any robot beyond its spec: ``render`` the cameras (the models or
+    the recording read them), at ``image_size`` pixels (the policy's input, letterboxed),
+    ``time_limit_s`` of an episode (the simulation ends it), ``cameras`` (``NAME=SPEC`` of
+    ``--camera``, real arms only)."""
+
+    render: bool = True
+    image_size: int = 224
+    time_limit_s: float = 420.0
+    cameras: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class RobotTarget:
+    """A parsed spec: ``backend``, ``target`` (a host; None for ``sim``) and ``options``."""
+
+    backend: str
+    target: str | None = None
+    options: Mapping[str, str] = field(default_factory=dict)
+
+    def __str__(self) -> str:
+        out = self.backend if self.target is None else f"{self.backend}:{self.target}"
+        if self.options:
+            out += "?" + "&".join(f"{k}={v}" for k, v in self.options.items())
+        return out
+
+
+Loader = Callable[[str | None, Mapping[str, str], RobotContext], Robot]
+_LOADERS: dict[str, Loader] = {}
+
+
+def _sim(target: str | None, options: Mapping[str, str], context: RobotContext) -> Robot:
+    from assistron.sim.env import EnvConfig, SceneRecoveryEnv
+    from assistron.sim.robot import SimRobot
+
+    if target or options:
+        raise ConfigError(f"--robot sim takes no host or options; got {target!r} {dict(options)}")
+    if context.cameras:
+        raise ConfigError("--camera is for a real arm; the simulated table renders its own")
+    env = SceneRecoveryEnv(
+        EnvConfig(
+            render_exterior=context.render, render_wrist=context.render,
+            image_size=context.image_size, max_episode_seconds=context.time_limit_s,
+            lazy_images=True,
+        )
+    )  # fmt: skip
+    return SimRobot(env)
+
+
+def _franka(target: str | None, options: Mapping[str, str], context: RobotContext) -> Robot:
+    from assistron.robots.franka import connect_franka
+
+    return connect_franka(target, options, context)
+
+
+_BUILTIN: dict[str, Loader] = {"sim": _sim, "franka": _franka}
+
+
+def register_robot_backend(name: str) -> Callable[[Loader], Loader]:
+    """Decorator: register ``loader`` as robot backend ``name``."""
+
+    def deco(loader: Loader) -> Loader:
+        if name in robot_backend_names() and _LOADERS.get(name) is not loader:
+            raise ValueError(f"a robot backend named {name!r} is already registered")
+        _LOADERS[name] = loader
+        return loader
+
+    return deco
+
+
+def robot_backend_names() -> tuple[str, ...]:
+    return tuple(dict.fromkeys([*_BUILTIN, *_LOADERS]))
+
+
+def parse_robot(spec: str | RobotTarget | None) -> RobotTarget:
+    """Parse ``--robot`` (see the module docstring); None or '' is ``sim``."""
+    if isinstance(spec, RobotTarget):
+        return spec
+    text = (spec or "sim").strip()
+    head, sep, rest = text.partition(":")
+    if head not in robot_backend_names():
+        known = ", ".join(robot_backend_names())
+        raise ConfigError(f"unknown robot backend {head!r} in {text!r}; use one of {known}")
+    target, _, query = rest.partition("?")
+    if sep and not target:
+        raise ConfigError(f"{text!r} names no host: e.g. {head}:172.16.0.2")
+    try:
+        options = dict(parse_qsl(query, strict_parsing=bool(query)))
+    except ValueError as exc:
+        raise ConfigError(f"bad options in {text!r}: write ?key=value&key=value") from exc
+    return RobotTarget(head, target or None, options)
+
+
+def make_robot(spec: str | RobotTarget | None, context: RobotContext | None = None) -> Robot:
+    """The robot a spec names, connected and ready (``context``: see :class:`RobotContext`)."""
+    parsed = parse_robot(spec)
+    loader = _LOADERS.get(parsed.backend) or _BUILTIN[parsed.backend]
+    return loader(parsed.target, parsed.options, context or RobotContext())

@@ -1,0 +1,87 @@
+"""The simulated table as a :class:`~assistron.interfaces.Robot`: ``--robot sim`` (the default).
+
+:class:`SimRobot` wraps :class:`~assistron.sim.env.SceneRecoveryEnv`: ``act`` steps the physics
+one control period with the command (the env clips it to the arm's velocity and position
+limits once more) and returns the next observation, the task success and the end reason. The
+simulation moves only when commanded (``realtime = False``): a late tick is made up by the
+robot-side stand-in of :class:`assistron.realtime.RealtimeRunner`.
+
+:data:`SIM_PANDA` is the table's arm: the Panda's velocity, acceleration and jerk limits
+(:data:`assistron.robot_specs.PANDA`), the joint ranges of the simulated model (the
+gymnasium-robotics ``kitchen_franka`` chain has joint 4 up to -0.4 rad and joint 6 offset to
+[-1.6573, 2.1127]: the datasheet's ranges would block it), the cell's workspace box and the
+scene's own model for IK and forward kinematics.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Mapping
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from assistron.interfaces import KinematicModel, RobotSpec, RobotStep
+from assistron.robot_specs import PANDA, register_robot_spec
+from assistron.sim import scene as S
+
+
+@functools.cache
+def scene_kinematics() -> KinematicModel:
+    """The scene's own MuJoCo model (compiled once per process; not to be modified)."""
+    return KinematicModel(S.build_model(S.SceneConfig()), S.ARM_JOINTS, S.TCP_SITE)
+
+
+SIM_PANDA: RobotSpec = register_robot_spec(
+    replace(
+        PANDA,
+        name="sim",
+        position_lower=(-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -1.6573, -2.8973),
+        position_upper=(2.8973, 1.7628, 2.8973, -0.4, 2.8973, 2.1127, 2.8973),
+        kinematics=scene_kinematics,
+        home=tuple(float(x) for x in S.HOME_QPOS),
+        workspace_lower=S.WORKSPACE_LOWER,
+        workspace_upper=S.WORKSPACE_UPPER,
+        description="the simulated table's Franka (MuJoCo, gymnasium-robotics kitchen_franka)",
+    )
+)
+
+
+class SimRobot:
+    """The MuJoCo table (``env``: a :class:`~assistron.sim.env.SceneRecoveryEnv`) as a robot."""
+
+    spec: RobotSpec = SIM_PANDA
+    realtime = False
+
+    def __init__(self, env: Any) -> None:
+        self.env = env
+
+    def reset(self, seed: int | None = None, options: Mapping[str, Any] | None = None) -> RobotStep:
+        obs, info = self.env.reset(seed=seed, options=dict(options) if options else None)
+        return RobotStep(obs, info=info)
+
+    def act(self, command: np.ndarray, hold_s: float) -> RobotStep:
+        """One control period of physics with ``command`` (the env holds it for exactly that
+        period: ``hold_s`` is the real arm's watchdog, not needed here)."""
+        obs, _, terminated, truncated, info = self.env.step(
+            np.asarray(command).astype(np.float32)
+        )
+        return RobotStep(obs, bool(terminated), bool(truncated), info)
+
+    def hold(self) -> None:
+        """Nothing to do: the simulation moves only when stepped."""
+
+    def recover(self) -> None:
+        """Nothing to recover: the simulation raises no reflex errors."""
+
+    def kinematic_state(self) -> np.ndarray:
+        """The scene's full ``qpos`` (the kinematic model is the scene model)."""
+        return np.asarray(self.env.data.qpos)
+
+    def scene(self) -> tuple[Any, Any]:
+        """MuJoCo model and data to show in a viewer."""
+        return self.env.model, self.env.data
+
+    def close(self) -> None:
+        self.env.close()
