@@ -29,6 +29,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "assistron.policies.cli",
     "assistron.serving.cli",
     "assistron.viz.cli",
+    "assistron.robots.cli",
 )
 
 

@@ -168,6 +168,7 @@ class StepRecord:
     violations: list[str]
     events: list[str]
     success: dict[str, bool] = field(default_factory=dict)
+    robot_time: float | None = None  # a real arm's own clock when it was observed (s)
 
     def to_dict(self) -> dict[str, Any]:
         d = dict(self.__dict__)
@@ -374,6 +375,11 @@ class SharedAutonomyLoop:
             self._chunk = None  # the chunk's schedule is gone: re-plan from the new state
         return out
 
+    def skip(self, periods: int) -> None:
+        """Advance the loop's clock by ``periods`` control periods without a command: a real arm
+        went on on its own clock while a tick overran (its own watchdog acted)."""
+        self._time += periods * self.dt
+
     def _actuate(self, now, tick: TickDecision, qd_user, safe, events) -> StepRecord:
         """Send the filtered command to the robot and log the tick (a robot that is gone ends
         the run once the tick is logged)."""
@@ -419,6 +425,7 @@ class SharedAutonomyLoop:
             violations=[v.message for v in violations],
             events=events,
             success=dict(self.info.get("success", {})),
+            robot_time=_robot_time(self.obs),
         )
 
     # ------------------------------------------------------------------ methods
@@ -583,3 +590,9 @@ class SharedAutonomyLoop:
             if self.done:
                 break
         return self.records
+
+
+def _robot_time(obs: Mapping[str, Any] | None) -> float | None:
+    """The arm's clock in ``obs`` (a real arm reports it; the simulation does not)."""
+    value = None if obs is None else obs.get("robot_time")
+    return None if value is None else float(value)

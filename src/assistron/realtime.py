@@ -3,7 +3,9 @@ robot side while the planner is late.
 
 On a real robot the watchdog runs on the robot side, independently of the planner: the arm's
 controller keeps the last command for at most ``SafetyConfig.watchdog_periods`` control periods
-and then stops. :class:`RealtimeRunner` reproduces that in simulation: when one tick of the loop
+and then stops (a franky motion lasts that long). A real arm (``robot.realtime``) needs nothing
+more: after an overrun the loop's clock skips the periods the arm went on alone. In simulation
+:class:`RealtimeRunner` reproduces the robot side: when one tick of the loop
 (a slow or stalled policy, a remote server, a loaded machine) overruns by whole periods, the
 simulated robot is stepped for those periods with the last command passed through the same
 :class:`~assistron.safety.SafetyFilter` *without* a heartbeat, so it holds still after two of
@@ -31,6 +33,7 @@ class RealtimeStats:
     ticks: int = 0
     missed: int = 0
     coasted: int = 0
+    skipped: int = 0
     wall_s: float = 0.0
     tick_ms: list[float] = field(default_factory=list)
 
@@ -44,6 +47,7 @@ class RealtimeStats:
             "missed_deadlines": self.missed,
             "miss_rate": self.missed / max(1, self.ticks),
             "coasted_periods": self.coasted,
+            "skipped_periods": self.skipped,
             "tick_ms_p50": float(np.percentile(t, 50)),
             "tick_ms_p99": float(np.percentile(t, 99)),
             "tick_ms_max": float(t.max()),
@@ -87,7 +91,10 @@ class RealtimeRunner:
         if late > 0:
             self.stats.missed += 1
             behind = math.floor(late / self.period)  # whole periods the robot went on without us
-            if behind and not self.loop.done:
+            if behind and not self.loop.done and self.loop.robot.realtime:
+                self.loop.skip(behind)  # the arm's own watchdog acted; only the clock moves
+                self.stats.skipped += behind
+            elif behind and not self.loop.done:
                 records = self.loop.coast(behind, f"loop {1e3 * late:.0f} ms late")
                 self.stats.coasted += len(records)
             self._deadline += (behind + 1) * self.period

@@ -1,8 +1,10 @@
-"""``assistron run``: a person works the simulated table through the shared-autonomy loop.
+"""``assistron run``: a person works the arm through the shared-autonomy loop.
 
 Gamepad (or keyboard) + microphone -> the system of :func:`assistron.system.build_system` (the
-policy a ``--policy`` spec names, the interaction detector, IK, safety, the loop) on the MuJoCo
-scene, a live MuJoCo viewer when a display exists (headless otherwise), real-time 15 Hz pacing,
+robot a ``--robot`` spec names: the simulated table by default, a Franka through franky with
+``--camera`` views; the policy a ``--policy`` spec names, the interaction detector, IK, safety,
+the loop), a live MuJoCo viewer when a display exists (a real arm's is its kinematic model,
+mirrored from its measured joints; headless otherwise), real-time 15 Hz pacing,
 a per-step JSON-lines log written as it happens (nothing is lost if the run is killed), and at
 the end the episode in the LeRobotDataset layout plus the mode-timeline figure.
 
@@ -10,6 +12,8 @@ Stopping: Ctrl-C, SIGTERM (``kill``, a service manager) and a full disk end the 
 current tick: the e-stop is latched and zero velocity sent for a few periods before the process
 ends (logged), the log and the episode are saved; Ctrl-C exits 0 with the timeline drawn,
 SIGTERM 128 + 15; a second Ctrl-C or SIGTERM acts at once. A
+robot that is gone (the network, the controller, franky-sim killed) ends the run with a message
+naming it, after the tick that found it is logged and the episode saved (exit 2). A
 full disk (``ENOSPC``/``EDQUOT`` from the log or the dataset writer) stops the run rather than
 going on unrecorded: the log is cut back to its last complete line (every line a whole tick),
 the dataset episode in progress is discarded (earlier episodes stay readable), and the run exits
@@ -30,8 +34,10 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from assistron.errors import UserError
+from assistron.errors import RobotConnectionError, UserError
 from assistron.policies.registry import SPEC_HELP
+from assistron.robots.cameras import CAMERA_HELP
+from assistron.robots.registry import ROBOT_HELP
 from assistron.teleop.person import DEVICES
 
 _log = logging.getLogger("assistron.run")
@@ -46,11 +52,17 @@ class DiskFullError(UserError):
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``run`` command."""
-    p = sub.add_parser("run", help="drive the simulated table yourself (gamepad / keyboard)")
+    p = sub.add_parser("run", help="drive the arm yourself (gamepad / keyboard): the "
+                                   "simulated table, or a Franka with --robot")  # fmt: skip
     p.add_argument(
         "--device", choices=DEVICES, default="gamepad",
-        help="gamepad (Xbox map), keyboard (pygame window) or terminal keys",
+        help="gamepad (Xbox map), keyboard (pygame window), terminal keys or scripted "
+             "(--script FILE: assistron.teleop.script; none: nobody touches the pad)",
     )  # fmt: skip
+    p.add_argument("--script", type=Path, default=None, help="gamepad script for --device scripted")
+    p.add_argument("--robot", default="sim", help=ROBOT_HELP)
+    p.add_argument("--camera", action="append", default=[], metavar="VIEW=SPEC",
+                   help=CAMERA_HELP + " (a real arm's cameras)")  # fmt: skip
     p.add_argument("--gamepad-map", type=Path, default=None, help="TOML remap file")
     p.add_argument("--method", choices=("assistron", "direct", "vla"), default="assistron")
     p.add_argument("--policy", default=None,
@@ -97,7 +109,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _device(args: argparse.Namespace) -> Any:
     from assistron.teleop.person import make_device
 
-    return make_device(args.device, args.gamepad_map)
+    return make_device(args.device, args.gamepad_map, args.script)
 
 
 def _voice(args: argparse.Namespace) -> tuple[Any, Any]:
@@ -128,6 +140,7 @@ def system_config(args: argparse.Namespace) -> Any:
     return SystemConfig(
         loop=loop, models=Models.resolve(args.policy, args.detector), ik=args.ik,
         render=None if args.no_record else True, time_limit_s=args.seconds, prompt=args.prompt,
+        robot=getattr(args, "robot", "sim"), cameras=tuple(getattr(args, "camera", ())),
     )  # fmt: skip
 
 
@@ -150,26 +163,33 @@ def _run(args: argparse.Namespace) -> int:
     _log.info("%s on seed %d; prompt %r; log %s; Ctrl-C to stop", args.method, args.seed,
               args.prompt, log_path)  # fmt: skip
     writer = None if args.no_record else _episode_writer(args.out / "dataset")
-    viewer = _viewer(system.env, args.viewer)
-    rerun = _rerun(system, args)
-    stop, failure = _SignalStop(), None
+    scene = _Scene(system)
+    viewer = _viewer(scene, args.viewer)
+    rerun = _rerun(system, scene, args)
+    stop, failure, lost = _SignalStop(), None, None
     try:
-        display = _Display(system.loop, viewer, rerun, _rumble(system.user.device, args))
+        display = _Display(system.loop, viewer, rerun, _rumble(system.user.device, args), scene)
         _drive(system, args, log_path, writer, display, stop)
     except KeyboardInterrupt:  # a second Ctrl-C, mid-tick: no hold is sent
         _log.warning("stopped at once by a second Ctrl-C; the log is saved")
     except DiskFullError as exc:  # the CLI prints it once the episode is closed
         failure = exc
+    except RobotConnectionError as exc:  # logged to the last tick; the episode is kept
+        _log.error("%s", exc)
+        lost = exc
     finally:
         stop.restore()
         if viewer is not None:
             viewer.close()
         if rerun is not None:
             rerun.close()
-        system.close()  # release the offscreen GL renderers and the device deterministically
+        system.close()  # release the renderers, the robot and the device deterministically
         save_failure = _save_episode(writer, system.loop, args, keep=failure is None)
     if failure is not None or save_failure is not None:
         raise failure or save_failure
+    if lost is not None:
+        _timeline(system.loop, args, log_path)
+        raise RobotConnectionError(f"{lost} (the log {log_path} and the episode are saved)")
     if stop.signum == signal.SIGTERM:
         _log.info("stopped by SIGTERM; the arm is held, the log and the episode are saved")
         return 128 + stop.signum
@@ -274,8 +294,12 @@ def _drive(
             stopping = stop is not None and stop.signum is not None
             obs = loop.obs
             frame = _frame_images(obs) if writer or display.rerun else None  # before the step
-            records = _hold(loop, f"run stopped by {_SIGNAL_NAMES.get(stop.signum)}") if stopping \
-                else runner.tick()  # fmt: skip
+            lost = None
+            try:
+                records = _hold(loop, f"run stopped by {_SIGNAL_NAMES.get(stop.signum)}") \
+                    if stopping else runner.tick()  # fmt: skip
+            except RobotConnectionError as exc:  # the tick that found the robot gone is logged
+                lost, records = exc, loop.records[-1:]
             for rec in records:
                 display.show(rec, obs, frame)
             try:
@@ -297,6 +321,8 @@ def _drive(
                     f"{lost}free space and run again"
                 ) from exc
             display.sync()
+            if lost is not None:
+                raise lost
             if stopping:
                 break
     finally:
@@ -309,10 +335,12 @@ class _Display:
     """What the person sees each tick: events and mode changes (logged), the live status line
     (:mod:`assistron.ui`), the viewer's overlay, and the Rerun stream when asked for."""
 
-    def __init__(self, loop: Any, viewer: Any, rerun: Any, rumble: Any = None) -> None:
+    def __init__(self, loop: Any, viewer: Any, rerun: Any, rumble: Any = None,
+                 scene: Any = None) -> None:  # fmt: skip
         from assistron import ui
 
         self.loop, self.viewer, self.rerun, self.rumble = loop, viewer, rerun, rumble
+        self.scene = scene
         self.line, self._ui, self._mode = ui.StatusLine(), ui, None
         self._repeats = ui.RepeatFilter()
 
@@ -338,6 +366,8 @@ class _Display:
 
     def sync(self) -> None:
         if self.viewer is not None:
+            if self.scene is not None and self.loop.obs is not None:
+                self.scene.update(self.loop.obs)
             self.viewer.sync()
 
     def close(self) -> None:
@@ -350,7 +380,7 @@ def _rumble(device: Any, args: argparse.Namespace) -> Any:
     return None if args.no_rumble or rumble is None else rumble
 
 
-def _rerun(system: Any, args: argparse.Namespace) -> Any:
+def _rerun(system: Any, scene: Any, args: argparse.Namespace) -> Any:
     """A Rerun logger attached to the loop (``--rerun`` streams, ``--save-rrd`` saves)."""
     if not (args.rerun or args.save_rrd):
         return None
@@ -358,7 +388,32 @@ def _rerun(system: Any, args: argparse.Namespace) -> Any:
 
     rrd = args.out / f"episode_seed{args.seed}.rrd" if args.save_rrd else None
     log = RerunLogger.live(save=rrd) if args.rerun else RerunLogger.to_file(rrd)
-    return log.attach(system.loop, system.env)
+    kin = system.kinematics
+    return log.attach(system.loop, scene, joints=kin.joints, site=kin.tcp_site)
+
+
+class _Scene:
+    """What the viewer and Rerun draw: the simulation's own model and data, or a real arm's
+    kinematic model with its joints set from each observation (:meth:`update`)."""
+
+    def __init__(self, system: Any) -> None:
+        import mujoco
+        import numpy as np
+
+        own = getattr(system.robot, "scene", None)
+        self.mirrored = own is None
+        if own is not None:
+            self.model, self.data = own()
+            return
+        kin = system.kinematics
+        self.model, self.data = kin.model, mujoco.MjData(kin.model)
+        self._qadr = np.array([kin.model.jnt_qposadr[kin.model.joint(j).id] for j in kin.joints])
+        self._mj = mujoco
+
+    def update(self, obs: Mapping[str, Any]) -> None:
+        if self.mirrored:
+            self.data.qpos[self._qadr] = obs["joint_position"]
+            self._mj.mj_kinematics(self.model, self.data)
 
 
 def _save_episode(
@@ -444,7 +499,7 @@ def _frame(obs: Mapping[str, Any], images: dict[str, Any], rec: Any) -> dict[str
     }
 
 
-def _viewer(env: Any, mode: str) -> Any:
+def _viewer(scene: _Scene, mode: str) -> Any:
     if mode == "off" or (mode == "auto" and not os.environ.get("DISPLAY")):
         return None
     from assistron.gl import before_gl_context
@@ -453,7 +508,7 @@ def _viewer(env: Any, mode: str) -> Any:
     try:
         import mujoco.viewer
 
-        return mujoco.viewer.launch_passive(env.model, env.data)
+        return mujoco.viewer.launch_passive(scene.model, scene.data)
     except Exception as exc:  # no GL context, no display: fall back to headless
         _log.warning("no viewer (%s); running headless", exc)
         return None

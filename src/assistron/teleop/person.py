@@ -1,6 +1,7 @@
 """A person at a teleop device and a push-to-talk microphone, as the loop's ``UserInterface``.
 
-:func:`make_device` builds the device a flag names (``gamepad``, ``keyboard``, ``terminal``);
+:func:`make_device` builds the device a flag names (``gamepad``, ``keyboard``, ``terminal``,
+``scripted``: a gamepad script file, :mod:`assistron.teleop.script`);
 :class:`PersonInput` reads it every tick and, when a recorder and a voice pipeline are given,
 turns a finished utterance into a prompt.
 """
@@ -14,7 +15,7 @@ from typing import Any
 from assistron.errors import ConfigError
 from assistron.interfaces import Mode, UserInput
 
-DEVICES: tuple[str, ...] = ("gamepad", "keyboard", "terminal")
+DEVICES: tuple[str, ...] = ("gamepad", "keyboard", "terminal", "scripted")
 
 
 class PersonInput:
@@ -57,14 +58,23 @@ class PersonInput:
             close()
 
 
-def make_device(name: str, gamepad_map: Path | None = None) -> Any:
-    """The teleop device called ``name`` (see :data:`DEVICES`), with an optional TOML remap."""
+def make_device(name: str, gamepad_map: Path | None = None, script: Path | None = None) -> Any:
+    """The teleop device called ``name`` (see :data:`DEVICES`), with an optional TOML remap;
+    ``scripted`` replays ``script`` (none: a pad nobody touches)."""
     from assistron.teleop import devices
     from assistron.teleop.mapping import DEFAULT_MAP, load_gamepad_map
 
     if name not in DEVICES:
         raise ConfigError(f"unknown device {name!r}; choose from {', '.join(DEVICES)}")
+    if script is not None and name != "scripted":
+        raise ConfigError("--script is for --device scripted")
     gmap = load_gamepad_map(gamepad_map) if gamepad_map else None
+    if name == "scripted":
+        from assistron.teleop.script import load_script
+
+        if script is None:
+            return devices.ScriptedTeleop([], gmap=gmap or DEFAULT_MAP)
+        return load_script(script, gmap or DEFAULT_MAP)
     if name == "gamepad":
         try:
             return devices.Gamepad(gmap=gmap)

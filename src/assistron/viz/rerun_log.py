@@ -128,7 +128,8 @@ class TcpKinematics:
     """Forward kinematics of the TCP site on a scratch ``MjData`` (the simulation is never
     touched): ``tcp(q)`` for 7 arm joint positions, ``rollout`` for a chunk of velocities."""
 
-    def __init__(self, model: Any, qpos: np.ndarray | None = None) -> None:
+    def __init__(self, model: Any, qpos: np.ndarray | None = None,
+                 joints: Sequence[str] | None = None, site: str | None = None) -> None:  # fmt: skip
         import mujoco
 
         from assistron.sim import scene as S
@@ -138,8 +139,9 @@ class TcpKinematics:
         self.data = mujoco.MjData(model)
         if qpos is not None:
             self.data.qpos[:] = qpos
-        self.qadr = np.array([model.jnt_qposadr[model.joint(j).id] for j in S.ARM_JOINTS])
-        self.site = model.site(S.TCP_SITE).id
+        joints = S.ARM_JOINTS if joints is None else joints
+        self.qadr = np.array([model.jnt_qposadr[model.joint(j).id] for j in joints])
+        self.site = model.site(S.TCP_SITE if site is None else site).id
 
     @classmethod
     def for_scene(cls) -> TcpKinematics:
@@ -348,10 +350,13 @@ class RerunLogger:
         return out
 
     # ----------------------------------------------------------------- wiring
-    def attach(self, loop: Any, env: Any) -> RerunLogger:
+    def attach(self, loop: Any, env: Any, joints: Sequence[str] | None = None,
+               site: str | None = None) -> RerunLogger:  # fmt: skip
         """Log every plan of ``loop`` (``loop.on_plan``, with ``loop.explain_plans = True`` so
         each guided chunk comes with the VLA's own); take the control rate and ``tau_it`` from
-        its config and the robot model from ``env`` for the 3D entities."""
+        its config and the robot model from ``env`` (anything with ``model`` and ``data``: the
+        simulation, or a real arm's mirrored kinematic model with its ``joints`` and TCP
+        ``site``) for the 3D entities."""
         self._loop = loop
         cfg = getattr(loop, "config", None)
         if cfg is not None:
@@ -359,7 +364,7 @@ class RerunLogger:
             self.threshold = float(cfg.arbitration.tau_it)
         base = getattr(env, "unwrapped", env)
         if self.kinematics is None:
-            self.kinematics = TcpKinematics(base.model, np.asarray(base.data.qpos))
+            self.kinematics = TcpKinematics(base.model, np.asarray(base.data.qpos), joints, site)
         self._scene(base.model, base.data)
         loop.explain_plans = True
 

@@ -1,0 +1,57 @@
+"""``--camera VIEW=SPEC`` and the camera set: LeRobot's OpenCV camera on a recorded video, frames
+letterboxed to the policy's size in RGB, a camera that stops reported as a fault."""
+
+import time
+
+import numpy as np
+import pytest
+
+from assistron.errors import ConfigError, MissingFileError
+from assistron.robots.cameras import CameraSet, letterbox, parse_camera
+
+
+def test_camera_specs_parse_and_bad_ones_name_the_fix(tmp_path):
+    video = tmp_path / "v.mp4"
+    video.write_bytes(b"")
+    spec = parse_camera(f"wrist=file:{video}?rotate=180&loop=0")
+    assert (spec.view, spec.kind, spec.key, dict(spec.options)) == (
+        "wrist", "file", "wrist_image", {"rotate": 180, "loop": 0})  # fmt: skip
+    assert parse_camera("exterior=opencv:0").target == "0"
+    cases = [("top=opencv:0", "VIEW one of"), ("wrist=gopro:1", "SPEC must be one of"),
+             ("wrist=opencv:0?fps=fast", "INTEGER"), ("wrist=opencv:0?iso=1", "option 'iso'"),
+             ("wrist=opencv:0?rotate=45", "rotate must be")]
+    for bad, fix in cases:
+        with pytest.raises(ConfigError, match=fix):
+            parse_camera(bad)
+    with pytest.raises(MissingFileError, match="no video file"):
+        parse_camera(f"wrist=file:{tmp_path / 'none.mp4'}")
+
+
+def test_letterbox_keeps_the_aspect_and_pads_black():
+    wide = np.full((90, 160, 3), 200, np.uint8)
+    out = letterbox(wide, 224)
+    assert out.shape == (224, 224, 3)
+    assert out[:20].max() == 0 and out[-20:].max() == 0  # padded above and below
+    assert abs(int(out[112, 112, 0]) - 200) <= 1
+
+
+def test_recorded_videos_play_as_cameras_and_a_stopped_one_is_a_fault(recorded_videos):
+    specs = [parse_camera(f"exterior=file:{recorded_videos['exterior']}"),
+             parse_camera(f"wrist=file:{recorded_videos['wrist']}?frames=5")]  # fmt: skip
+    cameras = CameraSet(specs, size=96, max_age_s=0.2)
+    try:
+        frames = cameras.frames()
+        assert set(frames) == {"exterior_image", "wrist_image"} and not cameras.faults()
+        assert frames["exterior_image"].shape == (96, 96, 3) and frames["wrist_image"].std() > 5
+        time.sleep(1.0)  # the wrist video stops after 5 frames (an unplugged camera)
+        frames = cameras.frames()
+        assert cameras.faults() == ("camera wrist gives no frames (stopped or unplugged)",)
+        assert "wrist_image" in frames  # its last good frame is kept (the loop holds anyway)
+    finally:
+        cameras.close()
+
+
+def test_two_cameras_for_one_view_are_refused(recorded_videos):
+    spec = parse_camera(f"wrist=file:{recorded_videos['wrist']}")
+    with pytest.raises(ConfigError, match="same view"):
+        CameraSet([spec, spec])

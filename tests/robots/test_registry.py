@@ -1,0 +1,56 @@
+"""``--robot SPEC`` parsing and the built-in backends' argument checks."""
+
+import pytest
+
+from assistron.errors import ConfigError
+from assistron.robots.franka import FrankaOptions
+from assistron.robots.registry import RobotContext, make_robot, parse_robot
+from assistron.sim.robot import SimRobot
+
+
+def test_specs_parse_into_backend_host_and_options():
+    assert str(parse_robot(None)) == "sim" and parse_robot("").backend == "sim"
+    t = parse_robot("franka:172.16.0.2?arm=panda&dynamics=0.1")
+    assert (t.backend, t.target) == ("franka", "172.16.0.2")
+    assert dict(t.options) == {"arm": "panda", "dynamics": "0.1"}
+    assert str(t) == "franka:172.16.0.2?arm=panda&dynamics=0.1"
+
+
+@pytest.mark.parametrize("bad, fix", [
+    ("ur5:10.0.0.1", "use one of sim, franka"),
+    ("franka:", "names no host"),
+    ("franka:h?dynamics", "key=value"),
+])  # fmt: skip
+def test_bad_specs_name_the_fix(bad, fix):
+    with pytest.raises(ConfigError, match=fix):
+        parse_robot(bad)
+
+
+def test_franka_options_are_validated():
+    o = FrankaOptions.parse({"arm": "panda", "dynamics": "0.2", "gripper": "off"})
+    assert (o.arm, o.dynamics, o.gripper) == ("panda", 0.2, False)
+    for options, fix in [({"speed": "1"}, "unknown franka option 'speed'"),
+                         ({"dynamics": "2"}, "in \\(0, 1\\]"), ({"arm": "ur5"}, "known arms"),
+                         ({"realtime": "yes"}, "ignore or enforce"),
+                         ({"torque": "nan"}, "must be > 0")]:  # fmt: skip
+        with pytest.raises(ConfigError, match=fix):
+            FrankaOptions.parse(options)
+
+
+def test_the_simulated_table_is_the_default_robot():
+    robot = make_robot("sim", RobotContext(render=False, time_limit_s=3.0))
+    try:
+        assert isinstance(robot, SimRobot) and not robot.realtime and robot.spec.name == "sim"
+        step = robot.reset(seed=0)
+        assert step.observation["joint_position"].shape == (7,) and not step.faults
+    finally:
+        robot.close()
+    with pytest.raises(ConfigError, match="--camera is for a real arm"):
+        make_robot("sim", RobotContext(cameras=("wrist=opencv:0",)))
+
+
+def test_a_franka_run_that_needs_images_asks_for_its_cameras():
+    with pytest.raises(ConfigError, match="--camera exterior=opencv"):
+        make_robot("franka:127.0.0.1", RobotContext(render=True))
+    with pytest.raises(ConfigError, match="needs the arm's address"):
+        make_robot("franka", RobotContext(render=False))

@@ -1,0 +1,179 @@
+"""``assistron run --robot franka:127.0.0.1`` end to end: the real stack (embedded policy,
+detector, IK, safety, loop, recorder) drives franky-sim through franky-control, with
+file-backed cameras (videos ``assistron run`` recorded) and a scripted gamepad. Each run is a
+real process paced to 15 Hz against a simulator that runs on its own clock."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from assistron.robots.franka import FrankaOptions, FrankaRobot
+from assistron.sim.recording import EpisodeReader
+from robots.helpers import camera_flags
+
+ASSISTRON = str(Path(sys.executable).parent / "assistron")
+
+
+def _script(path: Path, *segments: dict, after: str = "idle") -> Path:
+    path.write_text(json.dumps({"hz": 15, "segments": list(segments), "after": after}))
+    return path
+
+
+def _run(out: Path, videos, script: Path, seconds: float, *extra: str) -> subprocess.Popen:
+    cmd = [ASSISTRON, "run", "--robot", "franka:127.0.0.1", "--device", "scripted",
+           "--script", str(script), "--no-voice", "--viewer", "off", "--seconds", str(seconds),
+           "--out", str(out), *camera_flags(videos), *extra]  # fmt: skip
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)  # fmt: skip
+
+
+def _rows(out: Path) -> list[dict]:
+    return [json.loads(x) for x in (out / "episode_seed0.jsonl").read_text().splitlines()]
+
+
+def _wait_ticks(out: Path, n: int, proc: subprocess.Popen, timeout: float = 120) -> None:
+    deadline = time.monotonic() + timeout
+    path = out / "episode_seed0.jsonl"
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.stdout.read()[-3000:]  # type: ignore[union-attr]
+        if path.exists() and len(path.read_text().splitlines()) >= n:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"fewer than {n} ticks within {timeout} s")
+
+
+def _states(out: Path) -> np.ndarray:
+    return EpisodeReader(out / "dataset").load_episode(0)["observation.state"][:, :7]
+
+
+def test_the_stack_drives_the_arm_guidance_acts_and_the_estop_latches(franky_sim, recorded_videos,
+                                                                     tmp_path):  # fmt: skip
+    script = _script(
+        tmp_path / "pad.json",
+        {"from": 1.0, "to": 3.0, "left": [0, 1]},  # forward: ASSIST, guided
+        {"from": 4.0, "to": 4.3, "pressed": ["back"]},  # the e-stop
+        {"from": 4.3, "to": 6.0, "left": [0, 1]},  # pushing while latched: nothing moves
+        {"from": 6.5, "to": 6.8, "pressed": ["start"]},  # reset
+        {"from": 7.0, "to": 8.0, "left": [0, 1]},  # moves again
+    )
+    out = tmp_path / "run"
+    proc = _run(out, recorded_videos, script, 9.0)
+    output, _ = proc.communicate(timeout=180)
+    assert proc.returncode == 0, output[-3000:]
+    rows, q = _rows(out), _states(out)
+    assert len(rows) == 135 == len(q)  # every tick logged and recorded
+    assert not [e for r in rows for e in r["events"] if "failed" in e], output[-2000:]
+    t = np.array([r["t"] for r in rows])
+    executed = np.array([r["executed"][:7] for r in rows])
+    # the arm follows the executed commands: measured motion over the first push vs commanded
+    push = np.flatnonzero((t >= 1.2) & (t < 2.8))
+    moved = q[push[-1] + 1] - q[push[0]]
+    clock = np.array([r["robot_time"] for r in rows])  # the arm's own clock after each tick
+    period = np.diff(clock, prepend=clock[0] - 1 / 15)  # (a simulator may run behind the wall)
+    commanded = (executed[push] * period[push + 1, None]).sum(axis=0)
+    assert np.linalg.norm(moved) > 0.05
+    assert np.dot(moved, commanded) / (np.linalg.norm(moved) * np.linalg.norm(commanded)) > 0.95
+    assert 0.8 < np.linalg.norm(moved) / np.linalg.norm(commanded) < 1.2
+    # ASSIST guidance acts: the executed chunk is the prior fused with u, not u itself
+    assist = [r for r in rows if r["mode"] == "assist" and r["user_qd"] is not None]
+    assert len(assist) > 15 and any(r["replanned"] for r in assist)
+    fused = [np.abs(np.subtract(r["executed"][:7], r["user_qd"])).max() > 1e-3 for r in assist]
+    assert np.mean(fused) > 0.5
+    # the e-stop: STOP and zero velocity until the reset, the arm still while pushed
+    latched = np.flatnonzero((t >= 4.3) & (t < 6.5))
+    assert all(rows[i]["mode"] == "stop" for i in latched)
+    assert np.abs(executed[latched]).max() == 0.0
+    settled = latched[latched >= latched[0] + 8]  # braking done within 0.5 s
+    assert np.abs(q[settled[-1]] - q[settled[0]]).max() < 2e-3
+    resumed = np.flatnonzero(t >= 7.2)
+    assert any("e-stop cleared" in e for r in rows for e in r["events"])
+    assert np.abs(q[resumed[-1]] - q[resumed[0]]).max() > 0.02
+
+
+def test_a_sigkilled_loop_leaves_the_arm_still(franky_sim, recorded_videos, tmp_path):
+    script = _script(tmp_path / "pad.json", {"from": 0.5, "to": 60.0, "left": [0, 1]})
+    proc = _run(tmp_path / "run", recorded_videos, script, 60.0, "--method", "direct",
+                "--no-record")  # fmt: skip
+    _wait_ticks(tmp_path / "run", 40, proc)
+    proc.send_signal(signal.SIGKILL)  # no handler, no hold: only the arm's own watchdog
+    proc.wait(timeout=10)
+    second = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False))  # a client right after
+    try:
+        state = second._robot.state
+        start, q_prev, t_prev = state.time.to_sec(), np.asarray(state.q), state.time.to_sec()
+        still_at = None
+        while state.time.to_sec() - start < 2.0:
+            time.sleep(0.02)
+            state = second._robot.state
+            t, q = state.time.to_sec(), np.asarray(state.q)
+            speed = np.abs(q - q_prev).max() / max(t - t_prev, 1e-9)
+            if speed < 0.01 and still_at is None:
+                still_at = t - start
+            q_prev, t_prev = q, t
+        assert still_at is not None and still_at < 0.5
+        assert speed < 0.01  # and it stays still
+    finally:
+        second.close()
+
+
+def test_a_simulator_killed_mid_run_is_a_clear_error_with_the_log_and_dataset_kept(
+    franky_sim, recorded_videos, tmp_path
+):
+    script = _script(tmp_path / "pad.json", {"from": 0.5, "to": 60.0, "left": [0, 1]})
+    out = tmp_path / "run"
+    proc = _run(out, recorded_videos, script, 60.0, "--method", "direct")
+    _wait_ticks(out, 30, proc)
+    franky_sim.kill()
+    output, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 2, output[-3000:]  # a clear error, no traceback
+    assert "lost the connection to the Franka at 127.0.0.1" in output
+    assert "Traceback" not in output
+    rows = _rows(out)  # every line a whole tick, the last one says what happened
+    assert len(rows) >= 30 and any("lost the connection" in e for e in rows[-1]["events"])
+    assert len(_states(out)) == len(rows)  # the dataset episode holds every logged tick
+
+
+@pytest.mark.parametrize("fault", ["reflex", "stale camera"])
+def test_a_reflex_latches_and_a_stale_camera_holds(fault, franky_sim, recorded_videos, tmp_path):
+    """A reflex (collision) latches the e-stop until the person's reset recovers the arm; a
+    camera that stops holds the arm without latching, saying why."""
+    script = _script(tmp_path / "pad.json", {"from": 0.5, "to": 3.0, "left": [0, 1]},
+                     {"from": 3.5, "to": 3.8, "pressed": ["start"]},
+                     {"from": 4.0, "to": 5.0, "left": [0, 1]})  # fmt: skip
+    out = tmp_path / "run"
+    extra = ["--method", "direct"]
+    videos = dict(recorded_videos)
+    if fault == "stale camera":
+        videos["wrist"] = Path(f"{videos['wrist']}?frames=20")  # dies after ~1.3 s
+    proc = _run(out, videos, script, 6.0, *extra)
+    if fault == "reflex":
+        _wait_ticks(out, 20, proc)
+        franky_sim.inject_reflex()
+    output, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0, output[-3000:]
+    rows = _rows(out)
+    events = [e for r in rows for e in r["events"]]
+    executed = np.array([r["executed"][:7] for r in rows])
+    if fault == "reflex":
+        first = next(i for i, r in enumerate(rows) if any("reflex" in e for e in r["events"]))
+        assert any("e-stop latched" in e for e in rows[first]["events"])
+        latched = [i for i in range(first + 1, len(rows)) if rows[i]["mode"] == "stop"]
+        assert latched and np.abs(executed[latched]).max() == 0.0
+        assert any("e-stop cleared" in e for e in events)  # START: recovered
+        t = np.array([r["t"] for r in rows])
+        assert np.abs(executed[(t >= 4.2) & (t < 5.0)]).max() > 0.05  # and driving again
+    else:
+        held = [i for i, r in enumerate(rows) if r["reason"].startswith("holding: camera wrist")]
+        assert len(held) > 30 and "stopped or unplugged" in rows[held[0]]["reason"]
+        assert np.abs(executed[held]).max() == 0.0  # held, every tick after the camera died
+        assert not any("e-stop latched" in e for e in events)  # not latched
