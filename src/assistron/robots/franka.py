@@ -12,9 +12,9 @@ watchdog, NaN) sits before every command; franky then rate-limits each motion wi
 own velocity / acceleration / jerk limits scaled by the *relative dynamics factor* (default 0.2
 here: conservative for first runs; the robot's spec carries the scaled limits, so the safety
 filter, and its assistive half speed on top, never asks for more than the arm executes); the
-controller's collision thresholds (default 20 Nm / 30 N, franky's) stop the arm with a reflex. A reflex or control error raises
-:class:`~assistron.errors.RobotError`: the loop latches its e-stop and stops; only the person's
-reset calls ``recover_from_errors``. A lost connection raises
+controller's collision thresholds (default 20 Nm / 30 N, franky's) stop the arm with a reflex.
+A reflex or control error raises :class:`~assistron.errors.RobotError`: the loop latches its
+e-stop and stops; only the person's reset calls ``recover_from_errors``. A lost connection raises
 :class:`~assistron.errors.RobotConnectionError`: the run ends, saving its log.
 
 The gripper (Franka Hand) is driven through :class:`franky.Gripper` with its asynchronous calls
