@@ -9,8 +9,8 @@ Everything above talks through these (``docs/architecture.md``):
 * :class:`UserInterface` -> :class:`UserInput` -- a person at a device, or a simulated user.
 * :class:`Mode` -- the control mode of Algorithm 1, logged every tick.
 
-This module imports only :mod:`assistron.errors` and numpy (torch for type hints), so any layer
-may depend on it.
+This module imports only :mod:`assistron.errors`, :mod:`assistron.action_space` and numpy (torch
+for type hints), so any layer may depend on it.
 """
 
 from __future__ import annotations
@@ -23,7 +23,8 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from assistron.errors import PolicyOutputError
+from assistron.action_space import DEFAULT_ACTION_SPACE, check_speed, get_action_space
+from assistron.errors import ConfigError, PolicyOutputError
 
 if TYPE_CHECKING:  # pragma: no cover
     import torch
@@ -57,12 +58,20 @@ class Mode(enum.StrEnum):
 class ActionLayout:
     """A policy's action chunk: ``horizon`` steps at ``fps`` Hz of ``action_dim`` model dims, the
     first ``executed_dims`` sent to the robot (7 joint velocities rad/s + gripper 0 open..1
-    closed). DROID / the embedded policy: 15 x 32, 8 executed; LeRobot pi0.5: 50 x 32."""
+    closed). DROID / the embedded policy: 15 x 32, 8 executed; LeRobot pi0.5: 50 x 32.
+
+    ``action_space``: the unit of the *model's* actions (:mod:`assistron.action_space`:
+    ``joint_velocity`` = rad/s, ``droid`` = openpi's pi05_droid, 1.0 = 3 rad/s), at ``speed``
+    times the trained scale. :meth:`ChunkPolicy.plan` always returns robot units; the policy
+    converts its chunk and the user's command with this rule.
+    """
 
     horizon: int = 15
     action_dim: int = 32
     executed_dims: int = 8
     fps: float = 15.0
+    action_space: str = DEFAULT_ACTION_SPACE
+    speed: float = 1.0
 
     def __post_init__(self) -> None:
         if self.horizon < 1 or self.executed_dims < 1 or self.action_dim < self.executed_dims:
@@ -77,14 +86,27 @@ class ActionLayout:
             )
         if not (math.isfinite(self.fps) and self.fps > 0):
             raise ValueError(f"invalid action layout {self}: fps must be positive")
+        get_action_space(self.action_space)  # a ConfigError naming the choices
+        object.__setattr__(self, "speed", check_speed(self.speed))
+        if self.action_space == "droid" and self.executed_dims != ARM_DOF + 1:
+            raise ConfigError(
+                f"invalid action layout {self}: DROID's actions are {ARM_DOF} joint velocities "
+                f"and a gripper, so executed_dims must be {ARM_DOF + 1}"
+            )
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        """Plain-python form (checkpoints, server metadata); ``action_space`` and ``speed``
+        only where they are not the default (rad/s at the trained scale)."""
+        d: dict[str, Any] = {
             "horizon": self.horizon,
             "action_dim": self.action_dim,
             "executed_dims": self.executed_dims,
             "fps": self.fps,
         }
+        if self.action_space != DEFAULT_ACTION_SPACE or self.speed != 1.0:
+            d["action_space"] = self.action_space
+            d["speed"] = self.speed
+        return d
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,8 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
+from assistron.action_space import get_action_space, measurement_gain
+
 ARM_DIMS = 7
 GRIPPER_DIM = 7
 
@@ -88,6 +90,58 @@ class AffineNormalizer:
         """Normalized -> physical."""
         x = torch.as_tensor(actions)
         return x * self.half_range.to(x) + self.offset.to(x)
+
+    def in_robot_units(self, gain: Sequence[float] | np.ndarray) -> AffineNormalizer:
+        """This normalizer composed after the action space's unit change ``x_model = x / gain``
+        (:func:`assistron.action_space.measurement_gain`): ``normalize(x / gain)`` is
+        ``(x - gain * offset) / (gain * half_range)``, so ``scale`` becomes ``scale / gain``
+        and a robot-unit variance ``s2`` becomes ``s2 / gain^2 * scale^2``."""
+        g = torch.as_tensor(np.asarray(gain, dtype=np.float64))
+        if g.shape != self.offset.shape or not torch.all(torch.isfinite(g) & (g > 0)):
+            raise ValueError(
+                f"gain must be {tuple(self.offset.shape)} positive finite values; got {gain!r}"
+            )
+        return AffineNormalizer(self.offset * g, self.half_range * g)
+
+
+class _GainNormalizer:
+    """``normalize(x / gain)`` for any :class:`ActionNormalizer` (gain 1 past ``len(gain)``)."""
+
+    def __init__(self, inner: ActionNormalizer, gain: torch.Tensor) -> None:
+        self.inner = inner
+        every = torch.as_tensor(np.asarray(inner.scale, dtype=np.float64)).reshape(-1)
+        self._gain = torch.ones_like(every)
+        self._gain[: gain.numel()] = gain
+        self.scale = every / self._gain
+
+    def normalize(self, actions: torch.Tensor) -> torch.Tensor:
+        x = torch.as_tensor(actions)
+        return self.inner.normalize(x / self._gain.to(x))
+
+
+def robot_unit_normalizer(
+    normalizer: ActionNormalizer | None,
+    action_space: str,
+    speed: float,
+    dims: int,
+) -> ActionNormalizer | None:
+    """The policy's normalizer (model units) composed after its action space's unit change,
+    so that the user's command in robot units (rad/s) is normalized on the model's scale.
+
+    ``dims``: the measured dims the gain covers (the executed dims; 7 joints, gripper gain 1).
+    The identity space at speed 1 returns ``normalizer`` itself (bit-identical guidance).
+    An :class:`AffineNormalizer` stays one (:meth:`AffineNormalizer.in_robot_units`).
+    """
+    if get_action_space(action_space).identity and speed == 1.0:
+        return normalizer
+    gain = torch.as_tensor(measurement_gain(action_space, speed, dims))
+    if normalizer is None:
+        normalizer = AffineNormalizer.identity(dims)
+    if isinstance(normalizer, AffineNormalizer):
+        full = torch.ones_like(normalizer.offset)
+        full[:dims] = gain[: full.numel()]
+        return normalizer.in_robot_units(full)
+    return _GainNormalizer(normalizer, gain)
 
 
 def user_measurement(

@@ -4,7 +4,10 @@ A backend that exposes its velocity field in the paper's time convention (``enco
 ``velocity_fn``, ``sample_noise``, ``unnormalize`` and a ``measurement_normalizer``) gets the
 :class:`~assistron.interfaces.ChunkPolicy` call by inheriting this mixin: the user's command is
 normalized with the backend's own statistics (padded dims unmeasured), fused by the requested
-blender (:mod:`assistron.blenders`), and the chunk is checked before it leaves.
+blender (:mod:`assistron.blenders`), and the chunk is checked before it leaves. Both go
+through the layout's action space (:mod:`assistron.action_space`): the chunk from model units
+to robot units, the command from robot units to model units, by the same gain (rad/s: the
+identity, so nothing changes for the embedded and state policies).
 """
 
 from __future__ import annotations
@@ -15,10 +18,11 @@ from typing import Any
 import numpy as np
 import torch
 
+from assistron.action_space import to_robot_units
 from assistron.blenders import make_blender
 from assistron.flow import sample
 from assistron.interfaces import ActionLayout, ChunkRequest, check_chunk
-from assistron.measurement import ActionNormalizer, guidance_measurement
+from assistron.measurement import ActionNormalizer, guidance_measurement, robot_unit_normalizer
 
 
 class FlowChunkPolicy:
@@ -50,9 +54,10 @@ class FlowChunkPolicy:
         if request.guidance is None:
             return None
         lay = self.layout
-        return guidance_measurement(
-            request.guidance, lay.horizon, lay.action_dim, self.measurement_normalizer
+        normalizer = robot_unit_normalizer(
+            self.measurement_normalizer, lay.action_space, lay.speed, lay.executed_dims
         )
+        return guidance_measurement(request.guidance, lay.horizon, lay.action_dim, normalizer)
 
     def plan(self, request: ChunkRequest) -> np.ndarray:
         """Executed actions ``(horizon, executed_dims)`` in robot units (see ``ChunkPolicy``)."""
@@ -71,7 +76,12 @@ class FlowChunkPolicy:
             u, sigma = measurement
             chunk = blender.fuse(velocity, noise, u.to(noise), sigma.to(noise), request.num_steps)
         actions = self.unnormalize(chunk.detach()).cpu().numpy().astype(np.float64)
-        return check_actions(actions, self.layout)
+        return check_actions(executed(actions, self.layout), self.layout)
+
+
+def executed(actions: np.ndarray, layout: ActionLayout) -> np.ndarray:
+    """Model actions -> robot units by the layout's action space (the identity for rad/s)."""
+    return to_robot_units(actions, layout.action_space, layout.speed)
 
 
 def check_actions(actions: np.ndarray, layout: ActionLayout) -> np.ndarray:
