@@ -1,4 +1,5 @@
-"""``assistron policy ...``: record expert demos, train and evaluate the embedded policy.
+"""``assistron policy ...``: record expert demos, train and evaluate the embedded policy, and
+import openpi's pi05_droid as a LeRobot checkpoint (``import-openpi``).
 
 Heavy imports (torch, mujoco) stay inside the handlers so that ``assistron --help`` stays fast.
 """
@@ -155,7 +156,51 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ev.add_argument("--out", type=Path, default=DEFAULT_RESULTS)
     ev.set_defaults(func=_eval)
 
+    imp = sub.add_parser(
+        "import-openpi",
+        help="openpi's pi05_droid (after openpi's JAX -> PyTorch converter) -> a LeRobot "
+        "checkpoint for --policy lerobot:OUT",
+        description="Write OUT, a LeRobot PI05 checkpoint with DROID's layout, statistics, "
+        "camera mapping and action space, from SRC, the folder openpi's "
+        "examples/convert_jax_model_to_pytorch.py wrote (docs/lerobot.md).",
+    )
+    imp.add_argument("src", type=Path, help="openpi's converted folder (model.safetensors, ...)")
+    imp.add_argument("out", type=Path, help="the LeRobot checkpoint folder to write")
+    imp.add_argument(
+        "--norm-stats",
+        type=Path,
+        default=None,
+        help="openpi's norm_stats.json (default: SRC/norm_stats.json or "
+        "SRC/assets/droid/norm_stats.json)",
+    )
+    imp.add_argument(
+        "--tokenizer",
+        default="google/paligemma-3b-pt-224",
+        help="PaliGemma's tokenizer: a hub id or a local folder (saved into OUT; default "
+        "google/paligemma-3b-pt-224, gated on the hub)",
+    )
+    imp.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        help="fraction of DROID's trained speed to execute at, in (0, 1] (default 1; the "
+        "paper authors' deployment ran 1/3); `lerobot:OUT?speed=F` overrides it",
+    )
+    imp.add_argument("--overwrite", action="store_true", help="replace a non-empty OUT")
+    imp.set_defaults(func=_import_openpi)
+
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+
+def _import_openpi(args: argparse.Namespace) -> int:
+    from assistron.policies.lerobot.openpi import import_openpi
+
+    summary = import_openpi(
+        args.src, args.out, norm_stats=args.norm_stats, tokenizer=args.tokenizer,
+        speed=args.speed, overwrite=args.overwrite,
+    )  # fmt: skip
+    print(json.dumps(summary, indent=2))
+    return 0
 
 
 def _record(args: argparse.Namespace) -> int:

@@ -1,4 +1,5 @@
-"""LeRobot backend: ``--policy lerobot:PATH_OR_HUB_ID`` (pi0.5 first; pi0 and SmolVLA too).
+"""LeRobot backend: ``--policy lerobot:PATH_OR_HUB_ID[?action_space=NAME&speed=F]`` (pi0.5
+first; pi0 and SmolVLA too).
 
 The paper's posterior guidance runs inside LeRobot's own denoising loop through its RTC hook
 (:mod:`.seam`), so every LeRobot policy built on ``euler_integrate`` gets Bayesian shared
@@ -19,8 +20,10 @@ from typing import Any
 import torch
 
 from assistron.errors import ConfigError, MissingFileError
+from assistron.policies.lerobot.openpi import WEIGHTS, load_openpi_layout
 from assistron.policies.lerobot.policy import LeRobotFlowPolicy, ObservationMap
 from assistron.policies.lerobot.seam import PosteriorDenoiser, capture_velocity, lerobot_seam
+from assistron.policies.lerobot.sidecar import Sidecar, read_sidecar, split_spec
 from assistron.policies.lerobot.tiny import random_pi05, tiny_pi05, tiny_smolvla
 from assistron.policies.registry import register_backend
 
@@ -52,28 +55,40 @@ _HUB_HINT = (
 
 @register_backend("lerobot")
 def load_backend(target: str | None, **options: Any) -> LeRobotFlowPolicy:
-    """``lerobot:PATH_OR_HUB_ID`` -> :class:`LeRobotFlowPolicy` (options: see
-    :func:`load_lerobot_policy`)."""
+    """``lerobot:PATH_OR_HUB_ID[?action_space=NAME&speed=F]`` -> :class:`LeRobotFlowPolicy`
+    (options: see :func:`load_lerobot_policy`; the spec's override the checkpoint's
+    ``assistron.json``)."""
     if not target:
         raise ConfigError(
             "the lerobot backend needs a checkpoint: --policy lerobot:PATH_OR_HUB_ID "
             "(a folder with config.json and model.safetensors, or a hub id)"
         )
-    return load_lerobot_policy(target, **options)
+    path, spec_options = split_spec(target)
+    both = sorted(set(spec_options) & set(options))
+    if both:
+        raise ConfigError(f"{both[0]} is given in lerobot:{target} and as an option; give it once")
+    return load_lerobot_policy(path, **options, **spec_options)
 
 
 def load_lerobot_policy(
     target: str | Path,
     device: str | None = None,
     features: ObservationMap | None = None,
-    fps: float = 15.0,
+    fps: float | None = None,
+    action_space: str | None = None,
+    speed: float | None = None,
 ) -> LeRobotFlowPolicy:
     """A LeRobot checkpoint (local folder or hub id) with its own pre/post processors.
 
-    ``device``: "cuda", "cpu", ... (default: cuda when available). ``features``: how the
-    observation and the executed dims map onto the checkpoint (default: DROID names).
+    ``device``: "cuda", "cpu", ... (default: cuda when available). ``features``, ``fps``,
+    ``action_space``, ``speed``: how the observation and the executed dims map onto the
+    checkpoint, its control rate, the unit of its actions (:mod:`assistron.action_space`) and
+    the fraction of its trained speed; each defaults to the folder's ``assistron.json``
+    (:mod:`.sidecar`, written by ``assistron policy import-openpi``), else DROID-dataset
+    names, 15 Hz, ``joint_velocity`` (rad/s) at speed 1.
     """
     source = _resolve(str(target))
+    side = (read_sidecar(source) if Path(source).is_dir() else None) or Sidecar()
     cfg = _read_config(source)
     if cfg.type not in SEAM_POLICIES:
         raise ConfigError(
@@ -83,8 +98,13 @@ def load_lerobot_policy(
         )
     cfg.device = device or ("cuda" if torch.cuda.is_available() else "cpu")
     policy, pre, post = _load(source, cfg)
-    logger.info("loaded LeRobot %s from %s on %s", cfg.type, source, cfg.device)
-    return LeRobotFlowPolicy(policy, pre, post, features=features, fps=fps)
+    space = action_space or side.action_space
+    logger.info("loaded LeRobot %s from %s on %s (%s)", cfg.type, source, cfg.device, space)
+    return LeRobotFlowPolicy(
+        policy, pre, post, features=features or side.features,
+        fps=side.fps if fps is None else fps, action_space=space,
+        speed=side.speed if speed is None else speed,
+    )  # fmt: skip
 
 
 def _resolve(target: str) -> str:
@@ -134,7 +154,7 @@ def _load(source: str, cfg: Any) -> tuple[Any, Any, Any]:
     from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
     try:
-        policy = get_policy_class(cfg.type).from_pretrained(source, config=cfg)
+        policy = _load_weights(get_policy_class(cfg.type), source, cfg)
         pre, post = make_pre_post_processors(
             cfg,
             pretrained_path=source,
@@ -151,6 +171,22 @@ def _load(source: str, cfg: Any) -> tuple[Any, Any, Any]:
             + _HUB_HINT.format(id=source)
         ) from exc
     return policy, pre, post
+
+
+def _load_weights(cls: Any, source: str, cfg: Any) -> Any:
+    """The policy with its weights. LeRobot's pi0/pi0.5 ``from_pretrained`` maps openpi's key
+    names but, when a tensor is missing or misshapen, prints a warning and returns the model
+    with random weights; a local folder of theirs is loaded here by the same steps, strictly
+    (:func:`.openpi.load_openpi_layout`). Everything else: the policy's own loader."""
+    weights = Path(source) / WEIGHTS
+    openpi_layout = hasattr(cls, "_convert_openpi_state_dict") and not getattr(
+        cls, "use_native_pretrained_loader", True
+    )
+    if not (openpi_layout and weights.is_file()):
+        return cls.from_pretrained(source, config=cfg)
+    policy = cls(cfg)
+    load_openpi_layout(policy, weights)
+    return policy
 
 
 def _extra(policy_type: str) -> str:

@@ -10,10 +10,11 @@ normalization, tokenizer), draws the initial noise from ``request.generator`` an
 * the other blenders (linear, diffusion, direct): ``make_blender(...).fuse`` on the policy's
   velocity field taken through the same hook (:func:`~.seam.capture_velocity`).
 
-The chunk is unnormalized with the checkpoint's postprocessor and the executed dims are taken
-(``ObservationMap.action_indices``). The user's command is normalized with the checkpoint's
-own action statistics (:meth:`LeRobotFlowPolicy.action_normalizer`); padded dims are never
-guided.
+The chunk is unnormalized with the checkpoint's postprocessor, the executed dims are taken
+(``ObservationMap.action_indices``) and converted from the model's action space to robot units
+(:mod:`assistron.action_space`: rad/s as they are; DROID's 1.0 = 3 rad/s). The user's command
+goes the other way: robot units -> the model's action space -> the checkpoint's own action
+statistics (``measurement_normalizer``, the two composed); padded dims are never guided.
 """
 
 from __future__ import annotations
@@ -27,13 +28,14 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from assistron.action_space import DEFAULT_ACTION_SPACE
 from assistron.blenders import make_blender
 from assistron.errors import ConfigError
 from assistron.flow import Velocity
 from assistron.guidance import Measurement
 from assistron.interfaces import ActionLayout, ChunkRequest
-from assistron.measurement import AffineNormalizer, guidance_measurement
-from assistron.policies.base import FlowChunkPolicy, check_actions
+from assistron.measurement import AffineNormalizer, guidance_measurement, robot_unit_normalizer
+from assistron.policies.base import FlowChunkPolicy, check_actions, executed
 from assistron.policies.lerobot.seam import PosteriorDenoiser, capture_velocity, lerobot_seam
 
 logger = logging.getLogger(__name__)
@@ -69,6 +71,48 @@ class ObservationMap:
             raise ConfigError(f"action_indices must be distinct dims >= 0; got {idx}")
         object.__setattr__(self, "action_indices", idx)
 
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON form (the ``features`` of a checkpoint's ``assistron.json``)."""
+        return {
+            "cameras": dict(self.cameras),
+            "state": list(self.state),
+            "state_key": self.state_key,
+            "action_indices": list(self.action_indices),
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any, source: str = "the mapping") -> ObservationMap:
+        """Inverse of :meth:`to_dict`; a wrong key or value is a ConfigError naming ``source``."""
+        known = {"cameras", "state", "state_key", "action_indices"}
+        if not isinstance(d, Mapping) or set(d) - known:
+            extra = sorted(set(d) - known) if isinstance(d, Mapping) else type(d).__name__
+            raise ConfigError(
+                f"{source}: features must be a dict with keys {sorted(known)}; got {extra}"
+            )
+        cams, state = d.get("cameras", {}), d.get("state", [])
+        ok = (
+            isinstance(cams, Mapping)
+            and all(isinstance(k, str) and isinstance(v, str) for k, v in cams.items())
+            and isinstance(state, list | tuple)
+            and all(isinstance(s, str) for s in state)
+            and isinstance(d.get("state_key", ""), str)
+            and all(
+                isinstance(i, int) and not isinstance(i, bool) for i in d.get("action_indices", [])
+            )
+        )
+        if not ok:
+            raise ConfigError(
+                f"{source}: features.cameras maps names to names, features.state lists "
+                "observation keys and features.action_indices lists ints; fix the file"
+            )
+        default = cls()
+        return cls(
+            cameras=dict(cams) if "cameras" in d else default.cameras,
+            state=tuple(state) if "state" in d else default.state,
+            state_key=d.get("state_key", default.state_key),
+            action_indices=tuple(d.get("action_indices", default.action_indices)),
+        )
+
     def frame(self, observation: Mapping[str, Any]) -> dict[str, np.ndarray]:
         """The raw lerobot frame: (H, W, 3) uint8 images and a float32 state vector."""
         missing = [k for k in (*self.cameras, *self.state) if k not in observation]
@@ -94,6 +138,8 @@ class LeRobotFlowPolicy(FlowChunkPolicy):
     ``policy``: a lerobot ``PreTrainedPolicy`` whose loop is ``euler_integrate`` (frozen here:
     eval mode, no parameter gradients). ``preprocessor`` / ``postprocessor``: the checkpoint's
     pipelines (normalization statistics, tokenizer). ``fps``: the chunk's control rate.
+    ``action_space`` / ``speed``: the unit of the checkpoint's actions and the fraction of its
+    trained speed to run at (:mod:`assistron.action_space`; ``droid`` for openpi's pi05_droid).
     """
 
     def __init__(
@@ -103,6 +149,8 @@ class LeRobotFlowPolicy(FlowChunkPolicy):
         postprocessor: Any,
         features: ObservationMap | None = None,
         fps: float = 15.0,
+        action_space: str = DEFAULT_ACTION_SPACE,
+        speed: float = 1.0,
     ) -> None:
         self.policy = policy.eval().requires_grad_(False)
         self.preprocessor, self.postprocessor = preprocessor, postprocessor
@@ -117,13 +165,22 @@ class LeRobotFlowPolicy(FlowChunkPolicy):
             action_dim=int(cfg.max_action_dim),
             executed_dims=len(self.features.action_indices),
             fps=fps,
+            action_space=action_space,
+            speed=speed,
         )
         self._indices = list(self.features.action_indices)
         self.action_normalizer = self._probe_normalizer()
-        self.measurement_normalizer = AffineNormalizer(
+        self.model_normalizer = AffineNormalizer(
             self.action_normalizer.offset[self._indices],
             self.action_normalizer.half_range[self._indices],
         )
+        """The executed dims' normalization in the model's own units."""
+        lay = self.layout
+        self.measurement_normalizer = robot_unit_normalizer(
+            self.model_normalizer, lay.action_space, lay.speed, lay.executed_dims
+        )
+        """Robot units (the user's rad/s) -> the normalized chunk space: the action space's
+        gain, then the checkpoint's statistics (``model_normalizer`` itself for rad/s)."""
 
     # ------------------------------------------------------------------ set-up checks
     def _check_config(self, cfg: Any) -> None:
@@ -201,7 +258,8 @@ class LeRobotFlowPolicy(FlowChunkPolicy):
         return torch.randn(shape if batch is None else (batch, *shape), generator=generator)
 
     def unnormalize(self, chunk: Tensor) -> Tensor:
-        """Normalized ``(H, max_action_dim)`` (or ``(1, H, .)``) -> executed ``(H, dims)``."""
+        """Normalized ``(H, max_action_dim)`` (or ``(1, H, .)``) -> executed ``(H, dims)`` in
+        the model's action space (``plan`` converts them to robot units)."""
         x = chunk if chunk.ndim == 3 else chunk[None]
         actions = self.postprocessor(x[..., : self.output_dim].float())
         return actions[0][:, self._indices]
@@ -232,7 +290,7 @@ class LeRobotFlowPolicy(FlowChunkPolicy):
         else:
             chunk = self._fuse(batch, noise, request, *measurement)
         actions = self.unnormalize(chunk.detach()).cpu().numpy().astype(np.float64)
-        return check_actions(actions, self.layout)
+        return check_actions(executed(actions, self.layout), self.layout)
 
     def sample(
         self,

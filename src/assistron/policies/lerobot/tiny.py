@@ -3,6 +3,9 @@
 * :func:`tiny_pi05` -- lerobot's real ``PI05Policy`` with two-layer Gemma towers (widths 64 /
   32) and a one-layer SigLIP on 32 x 32 images, chunks 50 x 32 like pi0.5.
 * :func:`tiny_smolvla` -- lerobot's real ``SmolVLAPolicy`` on a two-layer SmolVLM config.
+* :func:`write_openpi_checkpoint` -- a tiny random pi0.5 written as openpi's JAX -> PyTorch
+  converter writes pi05_droid (openpi's key layout, ``norm_stats.json``), for the import
+  tests; :func:`tiny_pi05_architecture` builds tiny pi0.5s while a checkpoint loads.
 * :func:`random_pi05` -- a full-size pi0.5 (PaliGemma 2B + 300M expert) with random weights,
   for latency benchmarks on a GPU.
 
@@ -30,6 +33,7 @@ from pathlib import Path
 from typing import Any
 from unittest import mock
 
+import numpy as np
 import torch
 
 from assistron.policies.lerobot.policy import LeRobotFlowPolicy, ObservationMap
@@ -133,11 +137,90 @@ def _tiny_pi05_factories(image_size: int, patch: int = 8) -> Iterator[None]:
 
 def _fit_projector(policy: Any) -> None:
     """pi0.5 fixes the vision->text projection at 2048 (PaliGemma 2B); fit the tiny width."""
-    vlm = policy.model.paligemma_with_expert.paligemma.model
+    _fit_vlm_projector(policy.model.paligemma_with_expert.paligemma.model)
+
+
+def _fit_vlm_projector(vlm: Any) -> None:
     vision = vlm.config.vision_config
     width = vlm.config.text_config.hidden_size
     vlm.multi_modal_projector.linear = torch.nn.Linear(vision.hidden_size, width)
     vision.projection_dim = width
+
+
+@contextmanager
+def tiny_pi05_architecture(patch: int = 32) -> Iterator[None]:
+    """Within the block every ``PI05Policy`` built (by lerobot's own loaders too) is the tiny
+    one of :func:`tiny_pi05`, at its config's image resolution, projector fitted: so a tiny
+    checkpoint written to disk loads through ``--policy lerobot:DIR`` (tests only)."""
+    from lerobot.policies.pi05 import modeling_pi05 as m
+
+    build = m.PaliGemmaWithExpertModel.__init__
+
+    def fitted(self: Any, *args: Any, **kwargs: Any) -> None:
+        build(self, *args, **kwargs)
+        _fit_vlm_projector(self.paligemma.model)
+
+    with (
+        _tiny_pi05_factories(224, patch),
+        mock.patch.object(m.PaliGemmaWithExpertModel, "__init__", fitted),
+    ):
+        yield
+
+
+def save_pi05_tokenizer(folder: str | Path) -> Path:
+    """The tiny word-level tokenizer of :func:`tiny_pi05`, saved to ``folder`` (offline)."""
+    _pi05_tokenizer().save_pretrained(folder)
+    return Path(folder)
+
+
+def openpi_norm_stats(seed: int = 0, dims: int = 8) -> dict[str, dict[str, list[float]]]:
+    """Random statistics in openpi's ``norm_stats.json`` format (``{"norm_stats": {"state":
+    {mean, std, q01, q99}, "actions": {...}}}``): DROID-like joint ranges, gripper 0..1."""
+    rng = np.random.default_rng(seed)
+    out = {}
+    for key, lo, hi in (("state", (-2.8, -0.5), (0.5, 2.8)), ("actions", (-0.9, -0.2), (0.2, 0.9))):
+        q01, q99 = rng.uniform(*lo, dims), rng.uniform(*hi, dims)
+        q01[dims - 1], q99[dims - 1] = 0.0, rng.uniform(0.8, 1.0)  # the gripper
+        mean, std = (q01 + q99) / 2, (q99 - q01) / 4
+        out[key] = {"mean": mean.tolist(), "std": std.tolist(),
+                    "q01": q01.tolist(), "q99": q99.tolist()}  # fmt: skip
+    return {"norm_stats": out}
+
+
+def write_openpi_checkpoint(
+    folder: str | Path, seed: int = 0, horizon: int = 15, stats_seed: int = 0
+) -> Path:
+    """What openpi's JAX -> PyTorch converter writes for pi05_droid, for a tiny random pi0.5:
+    ``model.safetensors`` in openpi's ``PI0Pytorch`` key layout (``safetensors.torch.
+    save_model`` of the model, as the converter does), its ``config.json`` and
+    ``assets/droid/norm_stats.json`` in openpi's format (tests only; see
+    :func:`tiny_pi05_architecture` to load it)."""
+    import json
+
+    from lerobot.configs import FeatureType, PolicyFeature
+    from lerobot.policies.pi05 import PI05Config, PI05Policy
+    from safetensors.torch import save_model
+
+    folder = Path(folder)
+    (folder / "assets" / "droid").mkdir(parents=True, exist_ok=True)
+    view = PolicyFeature(FeatureType.VISUAL, (3, 224, 224))
+    cfg = PI05Config(
+        device="cpu", chunk_size=horizon, n_action_steps=horizon, text_tokenizer_name="unused",
+        input_features={"observation.images.base_0_rgb": view,
+                        "observation.state": PolicyFeature(FeatureType.STATE, (8,))},
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (8,))},
+    )  # fmt: skip
+    with torch.random.fork_rng(devices=[]), tiny_pi05_architecture():
+        torch.manual_seed(seed)
+        policy = PI05Policy(cfg)
+        _redraw_zeros(policy)
+    save_model(policy.model, str(folder / "model.safetensors"))
+    converter = {"action_dim": 32, "action_horizon": horizon, "paligemma_variant": "gemma_2b",
+                 "action_expert_variant": "gemma_300m", "precision": "float32"}  # fmt: skip
+    (folder / "config.json").write_text(json.dumps(converter, indent=2))
+    stats = json.dumps(openpi_norm_stats(stats_seed), indent=2)
+    (folder / "assets" / "droid" / "norm_stats.json").write_text(stats)
+    return folder
 
 
 def tiny_pi05(
