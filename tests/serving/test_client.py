@@ -54,6 +54,8 @@ def test_spec_options_and_errors_name_the_fix(monkeypatch):
     for bad, words in [
         ("ws://host:8000?timeout=soon", "seconds"),
         ("ws://host:8000?retries=3", "unknown option"),
+        ("ws://host:8000?action_space=radians", "unknown action space"),
+        ("ws://host:8000?speed=0", r"\(0, 1\]"),
         ("ws://host:8000?timeout=-1", "> 0"),
         ("ws://:8000", "ws://HOST:PORT"),
     ]:
@@ -207,8 +209,9 @@ def test_plain_openpi_server_serves_unguided_chunks_only(obs):
 
     with sync_serve(handler, "127.0.0.1", 0) as server:
         threading.Thread(target=server.serve_forever, daemon=True).start()
-        remote = RemotePolicy(f"ws://127.0.0.1:{server.socket.getsockname()[1]}", timeout_s=5)
-        assert not remote.is_assistron and remote.layout.horizon == 15
+        url = f"ws://127.0.0.1:{server.socket.getsockname()[1]}?action_space=joint_velocity"
+        remote = RemotePolicy(url, timeout_s=5)  # its unit said in the URL (tests/serving/
+        assert not remote.is_assistron and remote.layout.horizon == 15  # test_plain_openpi.py)
         np.testing.assert_array_equal(remote.plan(request(obs, 0)), chunk.astype(np.float64))
         with pytest.raises(RemoteRequestError, match="plain openpi server"):
             remote.plan(request(obs, 0, Guidance(np.ones(7))))

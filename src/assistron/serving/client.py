@@ -9,8 +9,17 @@ A slow server (no reply within ``timeout_s``), a dead one or a dropped connectio
 on -- and the next call reconnects, after a short backoff (0.2 s doubling to 2 s) so that a
 dead server does not stall every control tick. The backoff resets on the first good reply.
 
-Spec: ``ws://HOST:PORT[?timeout=SECONDS]``; the API key comes from the ``api_key`` option or
-the ``ASSISTRON_API_KEY`` environment variable (never the URL, which ends up in logs).
+Spec: ``ws://HOST:PORT[?timeout=SECONDS][&action_space=NAME][&speed=F]``; the API key comes
+from the ``api_key`` option or the ``ASSISTRON_API_KEY`` environment variable (never the URL,
+which ends up in logs).
+
+**Units.** An Assistron server's chunks are robot units already (rad/s + gripper 0..1; its
+metadata's layout names the action space its model speaks, which the server converted from):
+nothing is converted here, and an ``?action_space=`` that contradicts the server's is refused.
+A plain openpi server (openpi's own ``serve_policy``) sends its model's actions as they are
+and does not say in which unit: ``?action_space=droid`` (pi05_droid: 1.0 = 3 rad/s, gripper
+binarized; :mod:`assistron.action_space`) or ``?action_space=joint_velocity`` (rad/s) says,
+and ``?speed=`` scales them; without it the client refuses to drive the robot with them.
 """
 
 from __future__ import annotations
@@ -21,6 +30,7 @@ import math
 import os
 import subprocess
 import time
+from dataclasses import dataclass
 from typing import Any
 from urllib.parse import parse_qsl, urlsplit, urlunsplit
 
@@ -30,6 +40,7 @@ from websockets.exceptions import ConnectionClosed, InvalidStatus, WebSocketExce
 from websockets.protocol import State
 from websockets.sync.client import ClientConnection, connect
 
+from assistron.action_space import check_speed, get_action_space, to_robot_units
 from assistron.errors import ConfigError, PolicyOutputError, PolicyUnavailableError
 from assistron.interfaces import ActionLayout, ChunkRequest
 from assistron.policies.base import check_actions
@@ -60,12 +71,21 @@ class RemotePolicy:
         timeout_s: float | None = None,
         api_key: str | None = None,
         max_message_mb: float = 16.0,
+        action_space: str | None = None,
+        speed: float | None = None,
     ) -> None:
-        self.url, query_timeout = parse_url(url)
-        timeout = timeout_s if timeout_s is not None else query_timeout
+        spec = parse_spec(url)
+        self.url = spec.url
+        timeout = timeout_s if timeout_s is not None else spec.timeout
         self.timeout_s = DEFAULT_TIMEOUT_S if timeout is None else float(timeout)
         if not (math.isfinite(self.timeout_s) and self.timeout_s > 0):
             raise ConfigError(f"the remote policy timeout must be > 0 seconds; got {timeout}")
+        self.action_space = _one("action_space", action_space, spec.action_space)
+        self.speed = _one("speed", speed, spec.speed)
+        if self.action_space is not None:
+            get_action_space(self.action_space)
+        if self.speed is not None:
+            self.speed = check_speed(self.speed)
         self.api_key = api_key if api_key is not None else os.environ.get(API_KEY_ENV) or None
         self.max_message_bytes = int(max_message_mb * 2**20)
         self._ws: ClientConnection | None = None
@@ -147,6 +167,13 @@ class RemotePolicy:
         return reply
 
     def _decode(self, reply: bytes) -> np.ndarray:
+        actions = check_actions(self._reply_actions(reply), self.layout)
+        if self.is_assistron:
+            return actions  # robot units already: the server converted them
+        lay = self.layout
+        return check_actions(to_robot_units(actions, lay.action_space, lay.speed), lay)
+
+    def _reply_actions(self, reply: bytes) -> np.ndarray:
         try:
             obj = P.unpackb(reply)
         except P.RequestError as exc:
@@ -158,7 +185,7 @@ class RemotePolicy:
             raise PolicyOutputError(
                 f"policy server {self.url} replied without a numeric 'actions' array"
             )
-        return check_actions(actions.astype(np.float64), self.layout)
+        return actions.astype(np.float64)
 
     # ------------------------------------------------------------------ connection
     def _connection(self, deadline: float) -> ClientConnection:
@@ -202,12 +229,44 @@ class RemotePolicy:
         if not isinstance(metadata, dict):
             raise P.RequestError("the server's metadata is not a dict")
         layout = _layout_from(metadata)
+        if metadata.get("server") == "assistron":
+            self._check_units(layout)
+        else:
+            layout = self._plain_openpi_layout(layout)
         if self._layout is not None and layout != self._layout:
             raise PolicyOutputError(
                 f"policy server {self.url} now serves layout {layout}, not {self._layout} as "
                 "when this run started; restart the run"
             )
         self._metadata, self._layout = metadata, layout
+
+    def _check_units(self, layout: ActionLayout) -> None:
+        """An Assistron server converts its model's actions itself: an ``?action_space=`` or
+        ``?speed=`` here can only agree with its layout (else ConfigError, nothing converted)."""
+        for name, mine, theirs in (("action_space", self.action_space, layout.action_space),
+                                   ("speed", self.speed, layout.speed)):  # fmt: skip
+            if mine is not None and mine != theirs:
+                raise ConfigError(
+                    f"{self.url} is an Assistron server whose model speaks {name}="
+                    f"{theirs!r} and which sends robot units (rad/s) already; drop "
+                    f"?{name}={mine} from the URL (set it where the policy is served: "
+                    "assistron serve --policy 'lerobot:DIR?action_space=...&speed=...')"
+                )
+
+    def _plain_openpi_layout(self, layout: ActionLayout) -> ActionLayout:
+        """A plain openpi server does not say its actions' unit: the URL must."""
+        if self.action_space is None:
+            raise ConfigError(
+                f"{self.url} is a plain openpi server (its metadata names no action space), so "
+                "the unit of its actions is unknown: pass ws://HOST:PORT?action_space=droid for "
+                "openpi's pi05_droid (serve_policy --env DROID; 1.0 = 3 rad/s), or "
+                "?action_space=joint_velocity if it sends rad/s"
+            )
+        speed = 1.0 if self.speed is None else self.speed
+        return ActionLayout(
+            layout.horizon, layout.action_dim, layout.executed_dims, layout.fps,
+            action_space=self.action_space, speed=speed,
+        )  # fmt: skip
 
     def _fail(self, reason: str) -> None:
         """Drop the connection, back off, and raise PolicyUnavailableError."""
@@ -263,8 +322,23 @@ def wait_healthy(
     raise TimeoutError(f"no server answered /healthz on {host}:{port} within {timeout_s} s")
 
 
-def parse_url(url: str) -> tuple[str, float | None]:
-    """``ws://HOST:PORT[/PATH][?timeout=S]`` -> (URL without the query, timeout or None)."""
+URL_OPTIONS = ("timeout", "action_space", "speed")
+"""What ``ws://HOST:PORT?...`` accepts."""
+
+
+@dataclass(frozen=True)
+class RemoteSpec:
+    """A parsed ``ws://`` spec: the URL without its query, and the options it gave."""
+
+    url: str
+    timeout: float | None = None
+    action_space: str | None = None
+    speed: float | None = None
+
+
+def parse_spec(url: str) -> RemoteSpec:
+    """``ws://HOST:PORT[/PATH][?timeout=S&action_space=NAME&speed=F]`` -> :class:`RemoteSpec`
+    (unknown options and bad values are ConfigErrors naming the known ones)."""
     parts = urlsplit(str(url))
     if parts.scheme not in ("ws", "wss") or not parts.hostname:
         raise ConfigError(f"a remote policy spec is ws://HOST:PORT or wss://HOST:PORT; got {url!r}")
@@ -273,16 +347,36 @@ def parse_url(url: str) -> tuple[str, float | None]:
         query = dict(parse_qsl(parts.query, strict_parsing=bool(parts.query)))
     except ValueError as exc:
         raise ConfigError(f"bad remote policy URL {url!r}: {exc}") from exc
-    unknown = sorted(set(query) - {"timeout"})
+    unknown = sorted(set(query) - set(URL_OPTIONS))
     if unknown:
-        raise ConfigError(f"unknown option {unknown[0]!r} in {url!r}; the only one is ?timeout=S")
+        raise ConfigError(
+            f"unknown option {unknown[0]!r} in {url!r}; the options are ?timeout=S, "
+            "?action_space=NAME (a plain openpi server's unit: droid | joint_velocity) and ?speed=F"
+        )
     timeout = None
     if "timeout" in query:
         try:
             timeout = float(query["timeout"])
         except ValueError as exc:
             raise ConfigError(f"?timeout= must be seconds (e.g. 0.5); got {url!r}") from exc
-    return urlunsplit((parts.scheme, parts.netloc, parts.path, "", "")), timeout
+    space = query.get("action_space")
+    if space is not None:
+        get_action_space(space)
+    speed = check_speed(query["speed"]) if "speed" in query else None
+    bare = urlunsplit((parts.scheme, parts.netloc, parts.path, "", ""))
+    return RemoteSpec(bare, timeout, space, speed)
+
+
+def parse_url(url: str) -> tuple[str, float | None]:
+    """``ws://HOST:PORT[/PATH][?options]`` -> (URL without the query, timeout or None)."""
+    spec = parse_spec(url)
+    return spec.url, spec.timeout
+
+
+def _one(name: str, given: Any, in_url: Any) -> Any:
+    if given is not None and in_url is not None and given != in_url:
+        raise ConfigError(f"{name} is given both in the URL and as an option; give it once")
+    return given if given is not None else in_url
 
 
 def _layout_from(metadata: dict[str, Any]) -> ActionLayout:
@@ -318,12 +412,14 @@ def _error_summary(text: str) -> str:
 
 @register_backend("remote")
 def load_backend(target: str | None = None, **options: Any) -> RemotePolicy:
-    """``ws://HOST:PORT[?timeout=S]``: options ``timeout_s``, ``api_key``, ``max_message_mb``."""
+    """``ws://HOST:PORT[?timeout=S&action_space=NAME&speed=F]``: options ``timeout_s``,
+    ``api_key``, ``max_message_mb``, ``action_space``, ``speed``."""
     if target is None:
         raise ConfigError("a remote policy needs a URL: --policy ws://HOST:PORT")
-    unknown = sorted(set(options) - {"timeout_s", "api_key", "max_message_mb"})
+    known = {"timeout_s", "api_key", "max_message_mb", "action_space", "speed"}
+    unknown = sorted(set(options) - known)
     if unknown:
         raise ConfigError(
-            f"unknown remote policy option {unknown[0]!r}; use timeout_s, api_key, max_message_mb"
+            f"unknown remote policy option {unknown[0]!r}; use {', '.join(sorted(known))}"
         )
     return RemotePolicy(target, **options)
