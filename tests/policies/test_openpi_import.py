@@ -21,7 +21,7 @@ from assistron.cli import main
 from assistron.errors import ConfigError, DataError, MissingFileError
 from assistron.interfaces import ActionLayout, ChunkRequest, Guidance
 from assistron.policies.lerobot import LeRobotFlowPolicy
-from assistron.policies.lerobot.openpi import import_openpi, read_norm_stats
+from assistron.policies.lerobot.openpi import import_openpi, read_norm_stats, weight_shapes
 from assistron.policies.lerobot.tiny import (
     save_pi05_tokenizer,
     tiny_pi05_architecture,
@@ -139,6 +139,11 @@ def test_the_import_writes_lerobots_pi05_with_droids_layout(folders, imported):
     }  # the right wrist is never fed: LeRobot masks it, as openpi's DroidInputs does
     assert imported.layout == ActionLayout(15, 32, 8, 15.0, action_space="droid", speed=1.0)
     assert imported.policy.config.image_features.keys() == views.keys()
+    # openpi's file holds the tied embedding once (lm_head); LeRobot's conversion restores it
+    vlm = imported.policy.model.paligemma_with_expert.paligemma
+    embed = "paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight"
+    assert embed not in weight_shapes(out / "model.safetensors")
+    assert torch.equal(vlm.model.language_model.embed_tokens.weight, vlm.lm_head.weight)
 
 
 # ------------------------------------------------------------------ statistics

@@ -214,6 +214,10 @@ def write_openpi_checkpoint(
         torch.manual_seed(seed)
         policy = PI05Policy(cfg)
         _redraw_zeros(policy)
+    # openpi's PaliGemma ties its input embedding to lm_head, and save_model keeps one name of
+    # a shared tensor (lm_head, the first in order): LeRobot's key conversion restores the other
+    vlm = policy.model.paligemma_with_expert.paligemma
+    vlm.model.language_model.embed_tokens.weight = vlm.lm_head.weight
     save_model(policy.model, str(folder / "model.safetensors"))
     converter = {"action_dim": 32, "action_horizon": horizon, "paligemma_variant": "gemma_2b",
                  "action_expert_variant": "gemma_300m", "precision": "float32"}  # fmt: skip
