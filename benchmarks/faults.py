@@ -101,6 +101,30 @@ class PlantTrace:
         return out
 
 
+class RobotTrace:
+    """Wraps a real arm's ``act`` (franky-sim here): after every command, the arm's measured
+    speed (``max |dq|`` from its joint positions over its own clock: the light wrist joint's
+    measured velocity rings in the simulator) and joint positions, one entry per record."""
+
+    def __init__(self, robot: Any) -> None:
+        self.robot, self.qvel, self.q = robot, [], []
+        self._act, self._prev = robot.act, None
+        robot.act = self.act
+
+    def act(self, command: Any, hold_s: float) -> Any:
+        step = self._act(command, hold_s)
+        q = np.asarray(step.observation["joint_position"], dtype=float)
+        t = float(step.observation["robot_time"])
+        if self._prev is None or t <= self._prev[1]:
+            speed = float(np.max(np.abs(step.observation["joint_velocity"])))
+        else:
+            speed = float(np.max(np.abs(q - self._prev[0])) / (t - self._prev[1]))
+        self._prev = (q, t)
+        self.qvel.append(speed)
+        self.q.append(q.tolist())
+        return step
+
+
 class Capture(logging.Handler):
     """assistron's log lines (what ``assistron run`` prints to the person), first line each."""
 
@@ -213,7 +237,8 @@ class Session:
         from assistron.realtime import RealtimeRunner
 
         self.system, self.loop, self.paced = system, system.loop, paced
-        self.trace = PlantTrace(system.env)
+        self.trace = PlantTrace(system.env) if hasattr(system.robot, "env") \
+            else RobotTrace(system.robot)  # fmt: skip
         self.runner = RealtimeRunner(self.loop) if paced else None
         self.log_path = log_path
         self.log = run._TickLog(log_path)
@@ -366,7 +391,7 @@ def result(
     loop = sess.loop
     recs = sess.records
     executed = np.array([r.executed for r in recs]) if recs else np.zeros((0, 8))
-    env = sess.system.env.unwrapped
+    spec = sess.system.robot.spec
     m = measure(
         executed,
         sess.trace.qvel,
@@ -374,7 +399,7 @@ def result(
         onset,
         loop.config.safety,
         still_qvel,
-        (env.q_low, env.q_high),
+        (spec.position_lower, spec.position_upper),
     )
     sess.log.close()
     latched = any("e-stop latched" in e for r in recs[onset or 0 :] for e in r.events)
@@ -1070,6 +1095,144 @@ def spawn_server(port: int, log: Path) -> subprocess.Popen:
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log.open("w"))
 
 
+# ----------------------------------------------------------------------------- a real arm
+
+
+def _videos(tmp: Path) -> dict[str, Path]:
+    """Camera videos as ``assistron run`` records them (2 s of the simulated table)."""
+    out = tmp / "recorded"
+    cmd = [sys.executable, "-m", "assistron.cli", "run", "--method", "direct", "--device",
+           "scripted", "--no-voice", "--seconds", "2", "--fast", "--viewer", "off", "--out",
+           str(out)]  # fmt: skip
+    subprocess.run(cmd, check=True, capture_output=True, timeout=600)
+    return {v: next((out / "dataset" / "videos").glob(f"observation.images.{v}/*/*.mp4"))
+            for v in ("exterior", "wrist")}  # fmt: skip
+
+
+def _cameras(videos: dict[str, Path], wrist_frames: int | None = None) -> list[str]:
+    stop = "" if wrist_frames is None else f"?frames={wrist_frames}"
+    return [f"exterior=file:{videos['exterior']}", f"wrist=file:{videos['wrist']}{stop}"]
+
+
+def make_franka_system(frames: list, cameras: list[str]) -> Any:
+    """:func:`make_system` on franky-sim (``--robot franka:127.0.0.1``) with file cameras."""
+    from assistron import run
+    from assistron.system import build_system
+    from assistron.teleop.devices import ScriptedTeleop
+    from assistron.teleop.person import PersonInput
+
+    args = argparse.Namespace(
+        method="assistron", open_loop_steps=8, seed=0, log_p_it=False, policy=None,
+        detector=None, ik="dls", no_record=True, seconds=420.0, prompt=PROMPT,
+        robot="franka:127.0.0.1", camera=cameras,
+    )  # fmt: skip
+    device = ScriptedTeleop(frames, on_end="hold")
+    system = build_system(run.system_config(args), lambda robot: PersonInput(device))
+    system.loop.reset(seed=0)
+    return system
+
+
+def _robot(kind: str):
+    """Faults of a real arm on franky-sim, paced on the real clock: a reflex (collision) while
+    the person drives, a camera that dies, the simulator killed (the link gone)."""
+
+    def scenario(tmp: Path, still: float) -> dict[str, Any]:
+        from assistron.robots.franky_sim import FrankySim
+
+        videos = _videos(tmp)
+        capture = _capture()
+        with FrankySim() as sim:
+            wrist = 40 if kind == "stale_camera" else None  # frames until the camera dies
+            system = make_franka_system(idle(15) + push(300), _cameras(videos, wrist))
+            sess = Session(system, tmp / "episode.jsonl", paced=True)
+            warm_up(sess.loop)
+            inject = {"reflex": sim.inject_reflex, "disconnect": sim.kill}.get(kind)
+            sess.run_until(40)
+            if inject is not None:
+                inject()
+            sess.run_until(120)
+            onset = _robot_onset(kind, sess.records)
+            out = result(sess, onset, capture, still, robot="franky-sim FR3 (loopback)",
+                         stop_expected=kind != "disconnect")  # fmt: skip
+            if kind == "disconnect":
+                out["detected_after_periods"] = None if onset is None else len(sess.records) - 40
+                out["stopped_cleanly"] = "RobotConnectionError" in (sess.crash or "")
+                out["note"] = (
+                    "the simulator is gone, so the arm's motion after the fault cannot be "
+                    "measured; robot_loop_sigkill measures the arm's own watchdog"
+                )
+            sess.close()
+        return out
+
+    return scenario
+
+
+def _robot_onset(kind: str, records: list) -> int | None:
+    text = {"reflex": "reflex", "stale_camera": "holding: camera", "disconnect": "lost the"}[kind]
+    for i, r in enumerate(records):
+        if text in r.reason or any(text in e for e in r.events):
+            return i
+    return None
+
+
+def robot_loop_sigkill(tmp: Path, still: float) -> dict[str, Any]:
+    """``assistron run --robot franka:...`` SIGKILLed while the person drives: a second client
+    measures, on the arm's own clock, how long the arm keeps moving (its watchdog: the last
+    motion lasts two periods, then franky brakes)."""
+    from assistron.robots.franka import FrankaOptions, FrankaRobot
+    from assistron.robots.franky_sim import FrankySim
+
+    videos = _videos(tmp)
+    script = tmp / "pad.json"
+    script.write_text(json.dumps({"segments": [{"from": 0.5, "to": 600, "left": [0, 0.8]}]}))
+    out_dir = tmp / "out"
+    with FrankySim():
+        cmd = [sys.executable, "-m", "assistron.cli", "run", "--robot", "franka:127.0.0.1",
+               "--device", "scripted", "--script", str(script), "--no-voice", "--viewer", "off",
+               "--out", str(out_dir), "--threads", "1",
+               *[a for c in _cameras(videos) for a in ("--camera", c)]]  # fmt: skip
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        log = out_dir / "episode_seed0.jsonl"
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and proc.poll() is None:
+            if log.exists() and log.read_bytes().count(b"\n") >= 60:
+                break
+            time.sleep(0.05)
+        speed_before = _last_speed(log) if log.exists() else None
+        proc.kill()
+        proc.wait(timeout=30)
+        second = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False))
+        trace, still_at = [], None
+        try:
+            state = second._robot.state
+            t0, q_prev, t_prev = state.time.to_sec(), np.asarray(state.q), state.time.to_sec()
+            while t_prev - t0 < 2.0:
+                time.sleep(0.01)
+                state = second._robot.state
+                t, q = state.time.to_sec(), np.asarray(state.q)
+                if t - t_prev < 0.005:
+                    continue
+                speed = float(np.abs(q - q_prev).max() / (t - t_prev))
+                trace.append((round(t - t0, 3), round(speed, 4)))
+                if speed < still and still_at is None:
+                    still_at = t - t0
+                q_prev, t_prev = q, t
+        finally:
+            second.close()
+    return {
+        "log": check_jsonl(log, None),
+        "exit_code": proc.returncode,
+        "speed_before_kill_rad_s": speed_before,
+        "second_client_connected": True,
+        "arm_still_after_s_robot_clock": still_at,
+        "arm_speed_trace_after_kill": trace[:12],
+        "alive": False,
+        "killed_by_design": True,
+        "note": "seconds from the second client's first state (right after the kill) on the "
+        "arm's clock; 'still' = max joint speed below --still-qvel",
+    }
+
+
 # ----------------------------------------------------------------------------- registry
 
 
@@ -1137,6 +1300,22 @@ SCENARIOS: dict[str, tuple[str, Callable[[Path, float], dict[str, Any]]]] = {
     "disk_full_dataset": ("disk fills under log + dataset (assistron run)", _disk_full(True)),
     "assistron_run_sigkill": ("assistron run SIGKILLed mid-episode", _killed(signal.SIGKILL)),
     "assistron_run_sigterm": ("assistron run SIGTERMed mid-episode", _killed(signal.SIGTERM)),
+    "robot_reflex": (
+        "franky-sim FR3 reports a reflex while the person drives, paced",
+        _robot("reflex"),
+    ),
+    "robot_stale_camera": (
+        "the wrist camera (a file) dies after 40 frames, paced",
+        _robot("stale_camera"),
+    ),
+    "robot_disconnect": (
+        "franky-sim SIGKILLed mid-motion: the link is gone, paced",
+        _robot("disconnect"),
+    ),
+    "robot_loop_sigkill": (
+        "assistron run --robot franka SIGKILLed while moving",
+        robot_loop_sigkill,
+    ),
 }
 
 
@@ -1343,6 +1522,12 @@ def main(argv: list[str] | None = None) -> int:
         "misses": misses(results),
         "results": results,
     }
+    if args.only and args.out.exists():  # a subset re-measured: keep the others, say where
+        old = json.loads(args.out.read_text())
+        for r in results.values():
+            r["hardware"] = doc["hardware"]
+        doc = {**old, "results": {**old.get("results", {}), **results}}
+        doc["misses"] = misses(doc["results"])
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=2, default=_jsonable))
     print(table(results))

@@ -73,10 +73,10 @@ def test_the_stack_drives_the_arm_guidance_acts_and_the_estop_latches(franky_sim
     rows, q = _rows(out), _states(out)
     assert len(rows) == 135 == len(q)  # every tick logged and recorded
     assert not [e for r in rows for e in r["events"] if "failed" in e], output[-2000:]
-    t = np.array([r["t"] for r in rows])
     executed = np.array([r["executed"][:7] for r in rows])
+    # (windows by tick: the script gives one frame per tick; a late tick moves the clock on)
     # the arm follows the executed commands: measured motion over the first push vs commanded
-    push = np.flatnonzero((t >= 1.2) & (t < 2.8))
+    push = np.arange(18, 42)  # 1.2 .. 2.8 s of the script
     moved = q[push[-1] + 1] - q[push[0]]
     clock = np.array([r["robot_time"] for r in rows])  # the arm's own clock after each tick
     period = np.diff(clock, prepend=clock[0] - 1 / 15)  # (a simulator may run behind the wall)
@@ -90,13 +90,15 @@ def test_the_stack_drives_the_arm_guidance_acts_and_the_estop_latches(franky_sim
     fused = [np.abs(np.subtract(r["executed"][:7], r["user_qd"])).max() > 1e-3 for r in assist]
     assert np.mean(fused) > 0.5
     # the e-stop: STOP and zero velocity until the reset, the arm still while pushed
-    latched = np.flatnonzero((t >= 4.3) & (t < 6.5))
+    pressed = next(i for i, r in enumerate(rows) if any("e-stop latched" in e for e in r["events"]))
+    reset = next(i for i, r in enumerate(rows) if any("e-stop cleared" in e for e in r["events"]))
+    assert pressed == 60 and reset == 98  # the script's BACK at 4.0 s, START at 6.5 s
+    latched = np.arange(pressed, reset)
     assert all(rows[i]["mode"] == "stop" for i in latched)
     assert np.abs(executed[latched]).max() == 0.0
-    settled = latched[latched >= latched[0] + 8]  # braking done within 0.5 s
+    settled = latched[8:]  # braking done within 0.5 s, then still although the stick pushes
     assert np.abs(q[settled[-1]] - q[settled[0]]).max() < 2e-3
-    resumed = np.flatnonzero(t >= 7.2)
-    assert any("e-stop cleared" in e for r in rows for e in r["events"])
+    resumed = np.arange(108, 120)  # 7.2 .. 8.0 s: the stick again
     assert np.abs(q[resumed[-1]] - q[resumed[0]]).max() > 0.02
 
 

@@ -1,0 +1,216 @@
+"""The Franka backend on franky-sim: what a tick's robot I/O costs, how steady a 15 Hz loop is
+alone and beside a busy process, how soon a command moves the arm, how soon it is still after
+the last command.
+
+franky-sim (a MuJoCo FR3 speaking libfranka's protocol) runs in its own process, driven by the
+real franky-control; every number here is from that pair on this machine (named in the JSON),
+not from a physical arm: the simulator's 1 kHz loop shares the CPUs with the control loop, and
+on a loaded machine it runs slower than the wall clock (its own clock is reported beside).
+
+    nice -n 0 .venv/bin/python benchmarks/robot.py [--seconds 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results" / "robot.json"
+DT = 1 / 15
+
+
+def _pct(xs: list[float]) -> dict[str, float]:
+    a = np.asarray(xs, dtype=float)
+    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
+            "max": float(a.max()), "n": int(a.size)}  # fmt: skip
+
+
+def _videos(tmp: Path) -> dict[str, Path]:
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from faults import _videos as record
+
+    return record(tmp)
+
+
+def io_cost(cameras: list[str] | None, ticks: int) -> dict[str, Any]:
+    """``FrankaRobot.act`` (the motion command, the state read, the gripper, the cameras' newest
+    frames) timed over ``ticks`` ticks at 15 Hz."""
+    from assistron.robots.cameras import CameraSet, parse_camera
+    from assistron.robots.franka import FrankaOptions, FrankaRobot
+
+    cams = CameraSet([parse_camera(c) for c in cameras]) if cameras else None
+    robot = FrankaRobot("127.0.0.1", FrankaOptions(), cams)
+    cost: list[float] = []
+    try:
+        robot.reset()
+        command = np.array([0.05, 0, 0, 0, 0, 0, 0, 0.0])
+        for k in range(ticks):
+            start = time.perf_counter()
+            robot.act(command * (1 if (k // 30) % 2 == 0 else -1), 2 * DT)
+            cost.append(1e3 * (time.perf_counter() - start))
+            time.sleep(max(0.0, DT - (time.perf_counter() - start)))
+    finally:
+        robot.close()
+    return {"act_ms": _pct(cost[5:])}
+
+
+def jitter(videos: dict[str, Path], seconds: float, busy: bool) -> dict[str, Any]:
+    """The whole system (Assistron, the shipped models, file cameras, a scripted pad that
+    drives) paced by RealtimeRunner for ``seconds``: tick start intervals against 66.7 ms."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from faults import idle, make_franka_system, push, warm_up
+
+    from assistron.realtime import RealtimeRunner
+
+    load = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None
+    cams = [f"exterior=file:{videos['exterior']}", f"wrist=file:{videos['wrist']}"]
+    system = make_franka_system((idle(30) + push(60) + idle(30) + push(60, -0.8)) * 20, cams)
+    try:
+        warm_up(system.loop)
+        runner = RealtimeRunner(system.loop)
+        starts: list[float] = []
+        clock: list[float] = []
+        ticks = round(seconds * 15)
+        while len(starts) < ticks and not system.loop.done:
+            starts.append(time.perf_counter())
+            runner.tick()
+            clock.append(float(system.loop.obs["robot_time"]))
+        intervals = 1e3 * np.diff(starts)
+        stats = runner.stats.summary()
+        return {
+            "tick_interval_ms": _pct(intervals.tolist()),
+            "jitter_ms": _pct(np.abs(intervals - 1e3 * DT).tolist()),
+            "tick_compute_ms": {"p50": stats["tick_ms_p50"], "p99": stats["tick_ms_p99"]},
+            "missed_deadlines": stats["missed_deadlines"],
+            "miss_rate": stats["miss_rate"],
+            "skipped_periods": stats["skipped_periods"],
+            "arm_clock_per_wall_second": float((clock[-1] - clock[0]) / (starts[-1] - starts[0])),
+            "busy_process": busy,
+        }
+    finally:
+        system.close()
+        if load is not None:
+            load.kill()
+
+
+def _speed(robot: Any) -> tuple[float, float, np.ndarray]:
+    s = robot._robot.state
+    return time.perf_counter(), s.time.to_sec(), np.asarray(s.q)
+
+
+def latency_and_stop(repeats: int) -> dict[str, Any]:
+    """From rest, 0.2 rad/s on joint 1 (asynchronous, every tick): until the arm moves at half
+    of it; after 2 s, no more commands: until it is still (< 0.01 rad/s), on both clocks."""
+    from assistron.robots.franka import FrankaOptions, FrankaRobot
+
+    robot = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False))
+    move, stop, move_arm, stop_arm = [], [], [], []
+    try:
+        robot.reset()
+        for k in range(repeats):
+            command = np.array([0.2 if k % 2 == 0 else -0.2] + [0.0] * 7)
+            w0, a0, q = _speed(robot)
+            robot.act(command, 2 * DT)
+            moved, last, prev = None, time.perf_counter(), (a0, q)
+            while time.perf_counter() - w0 < 2.0:
+                if time.perf_counter() - last >= DT:
+                    robot.act(command, 2 * DT)
+                    last = time.perf_counter()
+                time.sleep(0.002)
+                w, a, q = _speed(robot)
+                if a - prev[0] >= 0.01:
+                    v = abs(q[0] - prev[1][0]) / (a - prev[0])
+                    if moved is None and v > 0.1:
+                        moved = (w - w0, a - a0)
+                    prev = (a, q)
+            move.append(moved[0] if moved else float("inf"))
+            move_arm.append(moved[1] if moved else float("inf"))
+            w0, a0, q = _speed(robot)  # the last command was sent <= 1 period ago
+            w0, a0 = last, a0 - (w0 - last)
+            prev, still = (a0, q), None
+            while time.perf_counter() - w0 < 3.0 and still is None:
+                time.sleep(0.005)
+                w, a, q = _speed(robot)
+                if a - prev[0] >= 0.02:
+                    if np.abs(q - prev[1]).max() / (a - prev[0]) < 0.01:
+                        still = (w - w0, a - a0)
+                    prev = (a, q)
+            stop.append(still[0] if still else float("inf"))
+            stop_arm.append(still[1] if still else float("inf"))
+    finally:
+        robot.close()
+    return {
+        "command_to_motion_s": {"wall": _pct(move), "arm_clock": _pct(move_arm)},
+        "last_command_to_still_s": {"wall": _pct(stop), "arm_clock": _pct(stop_arm)},
+        "definitions": "motion: joint 1 at > 0.1 rad/s (half the command) from positions 10 ms "
+        "apart; still: every joint below 0.01 rad/s from positions 20 ms apart; one motion lasts "
+        "2 periods (133 ms), then franky brakes within the dynamics limits (factor 0.2)",
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seconds", type=float, default=20.0, help="paced loop per condition")
+    p.add_argument("--ticks", type=int, default=300, help="ticks of the I/O measurement")
+    p.add_argument("--repeats", type=int, default=6)
+    p.add_argument("--out", type=Path, default=RESULTS)
+    args = p.parse_args(argv)
+    import torch
+
+    from assistron.machine import cpu_name
+    from assistron.robots.franky_sim import FrankySim
+
+    torch.set_num_threads(1)
+    load0, t0 = os.getloadavg(), time.monotonic()
+    with tempfile.TemporaryDirectory(prefix="robot-bench-") as tmp:
+        videos = _videos(Path(tmp))
+        cams = [f"exterior=file:{videos['exterior']}", f"wrist=file:{videos['wrist']}"]
+        out: dict[str, Any] = {}
+        with FrankySim():
+            out["io_no_cameras"] = io_cost(None, args.ticks)
+        with FrankySim():
+            out["io_two_file_cameras"] = io_cost(cams, args.ticks)
+        with FrankySim():
+            out["motion"] = latency_and_stop(args.repeats)
+        with FrankySim():
+            out["loop_alone"] = jitter(videos, args.seconds, busy=False)
+        with FrankySim():
+            out["loop_beside_one_busy_process"] = jitter(videos, args.seconds, busy=True)
+    doc = {
+        "hardware": {"cpu": cpu_name(), "logical_cpus": os.cpu_count(),
+                     "load_average_at_start": load0, "load_average_at_end": os.getloadavg(),
+                     "wall_s": time.monotonic() - t0},  # fmt: skip
+        "setup": "franky-control 2.0.0 -> franky-sim 1.0.4 (MuJoCo FR3, own process, loopback), "
+        "RealtimeConfig.Ignore, dynamics factor 0.2; the loop: Assistron with the shipped "
+        "models, two file-backed cameras, a scripted pad",
+        **out,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(doc, indent=2))
+    print(f"{'measurement':40} {'p50':>9} {'p99':>9}")
+    for name in ("io_no_cameras", "io_two_file_cameras"):
+        d = out[name]["act_ms"]
+        print(f"{name + ' act (ms)':40} {d['p50']:9.2f} {d['p99']:9.2f}")
+    for name in ("loop_alone", "loop_beside_one_busy_process"):
+        d = out[name]["jitter_ms"]
+        print(f"{name + ' jitter (ms)':40} {d['p50']:9.2f} {d['p99']:9.2f}  "
+              f"missed {out[name]['miss_rate']:.1%}")  # fmt: skip
+    for name in ("command_to_motion_s", "last_command_to_still_s"):
+        d = out["motion"][name]["arm_clock"]
+        print(f"{name + ' (arm clock)':40} {d['p50']:9.3f} {d['max']:9.3f}")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
