@@ -1,7 +1,8 @@
 """The interaction detector trained and checked on a lab's own cell (paper: wrist frames of its
 own robot, labelled from gripper changes): ``assistron run --robot franka:...`` records the
 LeRobotDataset as in simulation, and ``assistron detector train`` / ``eval`` take it. Here the
-cell is franky-sim with file-backed cameras; the gripper closes and opens four times."""
+cell is franky-sim with file-backed cameras; the gripper
+closes twice, each time for 3.5 s, so both detectors get positives and negatives."""
 
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ ASSISTRON = str(Path(sys.executable).parent / "assistron")
 def _record(out: Path, videos, script: Path, seed: int) -> None:
     cmd = [ASSISTRON, "run", "--robot", "franka:127.0.0.1", "--method", "direct", "--device",
            "scripted", "--script", str(script), "--no-voice", "--viewer", "off", "--seconds",
-           "8", "--seed", str(seed), "--out", str(out), *camera_flags(videos)]  # fmt: skip
+           "11", "--seed", str(seed), "--out", str(out), *camera_flags(videos)]  # fmt: skip
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
 
@@ -28,7 +29,7 @@ def test_a_recording_of_the_cell_trains_and_evaluates_the_detector(franky_sim, r
                                                                     tmp_path):  # fmt: skip
     script = tmp_path / "grasps.json"
     grasps = [{"from": t, "to": t + 0.5, "pressed": [b]}
-              for t, b in ((1.0, "a"), (3.0, "b"), (5.0, "a"), (6.5, "b"))]  # fmt: skip
+              for t, b in ((0.5, "a"), (4.0, "b"), (6.0, "a"), (9.5, "b"))]  # fmt: skip
     script.write_text(json.dumps({"hz": 15, "segments": grasps}))
     out = tmp_path / "cell"
     for seed in (0, 1):  # two episodes: one for training, one held out
@@ -36,8 +37,8 @@ def test_a_recording_of_the_cell_trains_and_evaluates_the_detector(franky_sim, r
     reader = EpisodeReader(out / "dataset")
     assert reader.num_episodes == 2
     ep = reader.load_episode(0)
-    assert ep["observation.images.wrist"].shape == (120, 224, 224, 3)
-    assert ep["observation.state"].shape == (120, 8)  # 7 measured joints + the gripper
+    assert ep["observation.images.wrist"].shape == (165, 224, 224, 3)
+    assert ep["observation.state"].shape == (165, 8)  # 7 measured joints + the gripper
     closing = ep["action"][:, 7]
     assert (closing > 0.5).any() and (closing < 0.5).any()
     weights, report = tmp_path / "detector.pt", tmp_path / "eval.json"
@@ -60,4 +61,4 @@ def test_a_recording_of_the_cell_trains_and_evaluates_the_detector(franky_sim, r
     assert (overall["n"] == 120 and result["episodes"] == [1]) or result["episodes"] == [0]
     # the labels came from the recorded gripper changes: 4 changes, 2 s before each positive
     assert 0 < overall["positives"] < overall["n"]
-    assert 0.0 <= overall["accuracy"] <= 1.0 and result["close"]["n"] + result["open"]["n"] == 120
+    assert 0.0 <= overall["accuracy"] <= 1.0 and result["close"]["n"] + result["open"]["n"] == 165

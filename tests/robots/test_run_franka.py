@@ -154,10 +154,10 @@ def test_a_reflex_latches_and_a_stale_camera_holds(fault, franky_sim, recorded_v
                      {"from": 4.0, "to": 5.0, "left": [0, 1]})  # fmt: skip
     out = tmp_path / "run"
     extra = ["--method", "direct"]
-    videos = dict(recorded_videos)
-    if fault == "stale camera":
-        videos["wrist"] = Path(f"{videos['wrist']}?frames=20")  # dies after ~1.3 s
-    proc = _run(out, videos, script, 6.0, *extra)
+    videos, seconds = dict(recorded_videos), 6.0
+    if fault == "stale camera":  # the wrist camera dies after 8 s of frames, mid-run
+        videos["wrist"], seconds = Path(f"{videos['wrist']}?frames=120"), 12.0
+    proc = _run(out, videos, script, seconds, *extra)
     if fault == "reflex":
         _wait_ticks(out, 20, proc)
         franky_sim.inject_reflex()
@@ -172,10 +172,10 @@ def test_a_reflex_latches_and_a_stale_camera_holds(fault, franky_sim, recorded_v
         latched = [i for i in range(first + 1, len(rows)) if rows[i]["mode"] == "stop"]
         assert latched and np.abs(executed[latched]).max() == 0.0
         assert any("e-stop cleared" in e for e in events)  # START: recovered
-        t = np.array([r["t"] for r in rows])
-        assert np.abs(executed[(t >= 4.2) & (t < 5.0)]).max() > 0.05  # and driving again
+        assert np.abs(executed[63:75]).max() > 0.05  # and driving again (4.2 .. 5.0 s: by tick)
     else:
         held = [i for i, r in enumerate(rows) if r["reason"].startswith("holding: camera wrist")]
         assert len(held) > 30 and "stopped or unplugged" in rows[held[0]]["reason"]
+        assert held == list(range(held[0], len(rows)))  # from the camera's death to the end
         assert np.abs(executed[held]).max() == 0.0  # held, every tick after the camera died
         assert not any("e-stop latched" in e for e in events)  # not latched

@@ -44,6 +44,9 @@ from assistron.robot_specs import get_robot_spec
 __all__ = ["FrankaOptions", "FrankaRobot", "connect_franka"]
 
 _log = logging.getLogger(__name__)
+_ZERO_MOTIONS = 8
+"""Zero-velocity motions sent in a row before the arm is left to the controller's hold: 0.5 s,
+longer than franky needs to brake from the fastest command the safety filter allows."""
 
 
 @dataclass(frozen=True)
@@ -153,6 +156,7 @@ class FrankaRobot:
         self._robot = self._connect()
         self._gripper, self._watch = self._connect_gripper()
         self._closed_cmd: bool | None = None
+        self._zeros = 0  # consecutive zero-velocity commands
         self._q = np.zeros(self.spec.dof)
         self._dq = np.zeros(self.spec.dof)
 
@@ -201,12 +205,17 @@ class FrankaRobot:
         return self._step()
 
     def act(self, command: np.ndarray, hold_s: float) -> RobotStep:
+        """Send ``command`` as a motion lasting ``hold_s``. Zero velocity is sent until the arm
+        has braked (``_ZERO_MOTIONS`` ticks); after that no motion runs and the controller holds
+        the arm where it stopped (no velocity-mode creep while, e.g., the e-stop is latched)."""
         dof = self.spec.dof
         v = np.asarray(command[:dof], dtype=np.float64)
-        ms = max(1, round(1e3 * hold_s))
-        motion = self._fr.JointVelocityMotion(v, duration=self._fr.Duration(ms))
         self._call(self._robot.poll_motion)  # a reflex in the running motion surfaces here
-        self._call(lambda: self._robot.move(motion, asynchronous=True))
+        self._zeros = self._zeros + 1 if not np.any(v) else 0
+        if self._zeros <= _ZERO_MOTIONS:
+            ms = max(1, round(1e3 * hold_s))
+            motion = self._fr.JointVelocityMotion(v, duration=self._fr.Duration(ms))
+            self._call(lambda: self._robot.move(motion, asynchronous=True))
         self._grip(float(command[dof]) >= 0.5)
         return self._step()
 
