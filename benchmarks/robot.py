@@ -68,9 +68,8 @@ def jitter(videos: dict[str, Path], seconds: float, busy: bool) -> dict[str, Any
     """The whole system (Assistron, the shipped models, file cameras, a scripted pad that
     drives) paced by RealtimeRunner for ``seconds``: tick start intervals against 66.7 ms."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
-    from faults import idle, make_franka_system, push, warm_up
-
     from assistron.realtime import RealtimeRunner
+    from faults import idle, make_franka_system, push, warm_up
 
     load = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None
     cams = [f"exterior=file:{videos['exterior']}", f"wrist=file:{videos['wrist']}"]
@@ -187,9 +186,13 @@ def main(argv: list[str] | None = None) -> int:
         with FrankySim():
             out["loop_beside_one_busy_process"] = jitter(videos, args.seconds, busy=True)
     doc = {
-        "hardware": {"cpu": cpu_name(), "logical_cpus": os.cpu_count(),
-                     "load_average_at_start": load0, "load_average_at_end": os.getloadavg(),
-                     "wall_s": time.monotonic() - t0},  # fmt: skip
+        "hardware": {
+            "cpu": cpu_name(),
+            "logical_cpus": os.cpu_count(),
+            "load_average_at_start": load0,
+            "load_average_at_end": os.getloadavg(),
+            "wall_s": time.monotonic() - t0,
+        },
         "setup": "franky-control 2.0.0 -> franky-sim 1.0.4 (MuJoCo FR3, own process, loopback), "
         "RealtimeConfig.Ignore, dynamics factor 0.2; the loop: Assistron with the shipped "
         "models, two file-backed cameras, a scripted pad",
