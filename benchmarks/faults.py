@@ -112,7 +112,12 @@ class RobotTrace:
         robot.act = self.act
 
     def act(self, command: Any, hold_s: float) -> Any:
-        step = self._act(command, hold_s)
+        try:
+            step = self._act(command, hold_s)
+        except Exception:  # the loop records this tick too: keep one entry per record
+            self.qvel.append(self.qvel[-1] if self.qvel else 0.0)
+            self.q.append(self.q[-1] if self.q else [float("nan")] * 7)
+            raise
         q = np.asarray(step.observation["joint_position"], dtype=float)
         t = float(step.observation["robot_time"])
         if self._prev is None or t <= self._prev[1]:
@@ -1151,12 +1156,18 @@ def _robot(kind: str):
             if inject is not None:
                 inject()
             sess.run_until(120)
+            last = sess.loop.records[-1:]  # the tick that found the arm gone (logged by run)
+            if last and (not sess.records or last[0] is not sess.records[-1]):
+                sess.records += last
+                sess.log.write(last[0])
+                sess.log.flush()
             onset = _robot_onset(kind, sess.records)
             out = result(sess, onset, capture, still, robot="franky-sim FR3 (loopback)",
                          stop_expected=kind != "disconnect")  # fmt: skip
             if kind == "disconnect":
                 out["detected_after_periods"] = None if onset is None else len(sess.records) - 40
                 out["stopped_cleanly"] = "RobotConnectionError" in (sess.crash or "")
+                out["alive"] = out["stopped_cleanly"]  # the run ends with its message, by design
                 out["note"] = (
                     "the simulator is gone, so the arm's motion after the fault cannot be "
                     "measured; robot_loop_sigkill measures the arm's own watchdog"
@@ -1191,7 +1202,8 @@ def robot_loop_sigkill(tmp: Path, still: float) -> dict[str, Any]:
                "--device", "scripted", "--script", str(script), "--no-voice", "--viewer", "off",
                "--out", str(out_dir), "--threads", "1",
                *[a for c in _cameras(videos) for a in ("--camera", c)]]  # fmt: skip
-        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        err = (tmp / "stderr.txt").open("w")  # a file: a full pipe would block the run
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, text=True)
         log = out_dir / "episode_seed0.jsonl"
         deadline = time.monotonic() + 300
         while time.monotonic() < deadline and proc.poll() is None:
@@ -1199,9 +1211,11 @@ def robot_loop_sigkill(tmp: Path, still: float) -> dict[str, Any]:
                 break
             time.sleep(0.05)
         speed_before = _last_speed(log) if log.exists() else None
+        killed = time.monotonic()
         proc.kill()
         proc.wait(timeout=30)
         second = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False))
+        connected_after = time.monotonic() - killed
         trace, still_at = [], None
         try:
             state = second._robot.state
@@ -1223,13 +1237,14 @@ def robot_loop_sigkill(tmp: Path, still: float) -> dict[str, Any]:
         "log": check_jsonl(log, None),
         "exit_code": proc.returncode,
         "speed_before_kill_rad_s": speed_before,
-        "second_client_connected": True,
+        "second_client_connected_after_kill_s_wall": connected_after,
         "arm_still_after_s_robot_clock": still_at,
         "arm_speed_trace_after_kill": trace[:12],
         "alive": False,
         "killed_by_design": True,
-        "note": "seconds from the second client's first state (right after the kill) on the "
-        "arm's clock; 'still' = max joint speed below --still-qvel",
+        "note": "arm_still_after_s_robot_clock: from the second client's first state, which "
+        "comes second_client_connected_after_kill_s_wall after the kill (libfranka takes one "
+        "client at a time); 'still' = max joint speed below --still-qvel",
     }
 
 

@@ -212,7 +212,8 @@ class FrankaRobot:
         v = np.asarray(command[:dof], dtype=np.float64)
         self._call(self._robot.poll_motion)  # a reflex in the running motion surfaces here
         self._zeros = self._zeros + 1 if not np.any(v) else 0
-        if self._zeros <= _ZERO_MOTIONS:
+        # an arm in reflex has stopped itself and starts nothing until it recovers
+        if self._zeros <= _ZERO_MOTIONS and not self._call(lambda: self._robot.has_errors):
             ms = max(1, round(1e3 * hold_s))
             motion = self._fr.JointVelocityMotion(v, duration=self._fr.Duration(ms))
             self._call(lambda: self._robot.move(motion, asynchronous=True))
@@ -220,7 +221,10 @@ class FrankaRobot:
         return self._step()
 
     def hold(self) -> None:
-        """Stop now: a zero-velocity motion (franky brakes within the dynamics limits)."""
+        """Stop now: a zero-velocity motion (franky brakes within the dynamics limits); an arm
+        in reflex has stopped itself and takes no motion."""
+        if self._call(lambda: self._robot.has_errors):
+            return
         zero = self._fr.JointVelocityMotion(np.zeros(self.spec.dof),
                                             duration=self._fr.Duration(200))  # fmt: skip
         self._call(lambda: self._robot.move(zero, asynchronous=True))
@@ -238,9 +242,11 @@ class FrankaRobot:
         return self._q.copy()
 
     def close(self) -> None:
+        """Stop the arm if it is still there, stop the gripper watch and the cameras; never
+        raises (closing after a lost link is normal)."""
         try:
             self.hold()
-        except RobotError as exc:
+        except Exception as exc:  # a dead link raises franky's own RuntimeError here
             _log.debug("close: %s", exc)
         if self._watch is not None:
             self._watch.close()

@@ -9,8 +9,8 @@ and trying ``--robot franka:127.0.0.1`` without an arm::
 how Assistron handles a reflex, ``SIGUSR1`` makes this server report one the way the controller
 does, as soon as the arm moves: the running Move command is answered ``kReflexAborted``, the
 robot mode becomes
-``kReflex`` and the ``cartesian_reflex`` error flag is set, until the client asks for automatic
-error recovery (:func:`_inject_reflexes`).
+``kReflex`` and the ``cartesian_reflex`` error flag is set, and new Move commands are rejected,
+until the client asks for automatic error recovery (:func:`_inject_reflexes`).
 """
 
 from __future__ import annotations
@@ -127,14 +127,21 @@ def _inject_reflexes(robot_server: Any) -> Any:
     robot_server.__class__ = type("ReflexingRobotServer", (cls,), {
         "robot_state": property(robot_state), "process_commands": process_commands,
     })  # fmt: skip
-    recover = proto.AutomaticErrorRecoveryCommand.handle
+    recover, move = proto.AutomaticErrorRecoveryCommand.handle, proto.MoveCommand.handle
 
-    def handle(self: Any, server: Any) -> None:
+    def handle_recovery(self: Any, server: Any) -> None:
         state["reflex"] = False
         _log.warning("franky-sim: automatic error recovery, reflex cleared")
         recover(self, server)
 
-    proto.AutomaticErrorRecoveryCommand.handle = handle
+    def handle_move(self: Any, server: Any) -> None:
+        if state["reflex"]:  # a controller in Reflex mode starts no motion until recovered
+            self.reply(proto.MoveStatus.kCommandNotPossibleRejected)
+            return
+        move(self, server)
+
+    proto.AutomaticErrorRecoveryCommand.handle = handle_recovery
+    proto.MoveCommand.handle = handle_move
     return lambda *_: state.update(pending=True)
 
 
