@@ -248,3 +248,83 @@ def test_chunk_sigma_u_layout():
     assert torch.isinf(sigma[5:]).all() and torch.isinf(sigma[:, 7:]).all()
     with pytest.raises(ValueError, match="variance"):
         guidance.chunk_sigma_u(15, 32, -1.0)
+
+
+# --------------------------------------------------------------------------- RTC's prefix
+
+
+def _lerobot_rtc(execution_horizon: int, max_weight: float = 10.0):
+    from lerobot.configs import RTCAttentionSchedule
+    from lerobot.policies.rtc.configuration_rtc import RTCConfig
+    from lerobot.policies.rtc.modeling_rtc import RTCProcessor
+
+    cfg = RTCConfig(enabled=True, mode="guided", execution_horizon=execution_horizon,
+                    max_guidance_weight=max_weight,
+                    prefix_attention_schedule=RTCAttentionSchedule.LINEAR)  # fmt: skip
+    return RTCProcessor(cfg)
+
+
+@pytest.mark.parametrize("delay, horizon_exec", [(0, 10), (3, 10), (5, 8), (12, 10), (2, 15)])
+def test_prefix_weights_are_lerobots_linear_schedule(delay, horizon_exec):
+    from assistron.guidance import prefix_weights
+
+    rtc = _lerobot_rtc(horizon_exec)
+    want = rtc.get_prefix_weights(delay, horizon_exec, 15)
+    torch.testing.assert_close(prefix_weights(delay, horizon_exec, 15), want)
+
+
+def test_prefix_guidance_is_lerobots_rtc_denoise_step_in_the_papers_time():
+    """One Euler velocity of our prefix guidance equals LeRobot's RTCProcessor.denoise_step on
+    the same network, converted with assistron.flow (their time s = 1 - t, v_theirs = -v)."""
+    from assistron.flow import velocity_to_openpi
+    from assistron.guidance import prefix_guided_velocity, prefix_weights
+
+    torch.manual_seed(0)
+    net = torch.nn.Sequential(torch.nn.Linear(32, 64), torch.nn.Tanh(), torch.nn.Linear(64, 32))
+
+    def v_paper(a, t):  # any velocity field, differentiable in a
+        return net(a) * (1 + t)
+
+    prefix = torch.randn(15, 32)
+    delay, h_exec = 4, 10
+    rtc = _lerobot_rtc(h_exec)
+    theirs = velocity_to_openpi(v_paper)
+    ours = prefix_guided_velocity(
+        v_paper, prefix, prefix_weights(delay, h_exec, 15)[:, None].expand(15, 32).clone()
+    )
+    for t in (0.0, 0.3, 0.7, 0.9):
+        x = torch.randn(15, 32)
+        s = 1.0 - t
+        want = rtc.denoise_step(x, prefix[:10], delay, s, lambda xx, s=s: theirs(xx, s), h_exec)
+        torch.testing.assert_close(ours(x, t), -want, rtol=1e-5, atol=1e-5)
+
+
+def test_the_prefix_is_inpainted_into_a_gaussian_prior_s_chunk():
+    """With a Gaussian chunk prior (exact velocity field) the frozen steps come out within 0.05
+    of the prefix (1.5 prior stds away), the unconstrained tail stays the prior's."""
+    from assistron.flow import sample
+    from assistron.guidance import prefix_guided_velocity, prefix_weights
+    from assistron.priors import gaussian_prior
+
+    mean, std = 0.0, 0.5
+    prior = gaussian_prior(mean, std, shape=(15, 8))
+    prefix = torch.full((15, 8), 0.75)
+    weights = prefix_weights(4, 10, 15)[:, None].expand(15, 8).clone()
+    field = prefix_guided_velocity(prior.velocity, prefix, weights)
+    torch.manual_seed(1)
+    chunks = torch.stack([sample(field, torch.randn(15, 8), num_steps=10) for _ in range(200)])
+    assert (chunks[:, :4].mean(0) - 0.75).abs().max() < 0.05  # the frozen prefix
+    assert chunks[:, 12:].mean().abs() < 0.1  # past the execution horizon: the prior
+
+
+def test_no_prefix_and_no_measurement_leave_the_chunk_bit_identical():
+    from assistron.flow import sample
+    from assistron.guidance import guided_sample, prefix_guided_velocity
+
+    net = torch.nn.Linear(8, 8)
+    field = lambda a, t: net(a)  # noqa: E731
+    noise = torch.randn(15, 8)
+    plain = sample(field, noise, num_steps=10)
+    zero_w = prefix_guided_velocity(field, torch.ones(15, 8), torch.zeros(15, 8))
+    assert torch.equal(sample(zero_w, noise, num_steps=10), plain)
+    assert torch.equal(guided_sample(field, noise, torch.zeros(15, 8), math.inf), plain)

@@ -285,3 +285,74 @@ def chunk_sigma_u(
         raise ValueError(f"variance must be >= 0 and not NaN; got {variance}")
     sigma[steps, dims] = values
     return sigma
+
+
+# --------------------------------------------------------------------------- the frozen prefix
+
+DEFAULT_PREFIX_MAX_WEIGHT = 10.0
+"""Clamp of the prefix guidance weight (LeRobot's ``RTCConfig.max_guidance_weight``)."""
+
+
+def prefix_weights(delay: int, execution_horizon: int, horizon: int) -> Tensor:
+    """Real-time chunking's soft mask over a chunk's steps (Black et al.; LeRobot's ``LINEAR``
+    schedule): 1 on the first ``delay`` steps (they execute while the chunk is computed and
+    must match the previous chunk), then a linear ramp down to 0 at ``execution_horizon``, 0
+    after it. ``delay`` is capped at ``execution_horizon``."""
+    if not (0 <= delay and 0 <= execution_horizon <= horizon and horizon >= 1):
+        raise ValueError(
+            f"need 0 <= delay, 0 <= execution_horizon <= horizon; got {delay}, "
+            f"{execution_horizon}, {horizon}"
+        )
+    start = min(delay, execution_horizon)
+    ramp = execution_horizon - start
+    weights = torch.zeros(horizon)
+    weights[:start] = 1.0
+    if ramp > 0:
+        weights[start:execution_horizon] = torch.linspace(1, 0, ramp + 2)[1:-1]
+    return weights
+
+
+def prefix_guidance_weight(t: float, max_weight: float = DEFAULT_PREFIX_MAX_WEIGHT) -> float:
+    """RTC's weight ``min((1-t)/t / r_t^2, max_weight)`` with ``r_t^2`` of a unit prior: the
+    posterior weight of an exact (zero-variance) measurement, as LeRobot computes it (its
+    ``inf`` at ``t = 0`` becomes ``max_weight``, its ``0 * inf`` at ``t = 1`` becomes 0)."""
+    t = check_time(t)
+    if t == 0.0:
+        return float(max_weight)
+    if t == 1.0:
+        return 0.0
+    inv_r2 = ((1.0 - t) ** 2 + t**2) / (1.0 - t) ** 2
+    return min((1.0 - t) / t * inv_r2, float(max_weight))
+
+
+def prefix_guided_velocity(
+    velocity: Velocity,
+    prefix: Tensor,
+    weights: Tensor,
+    max_weight: float = DEFAULT_PREFIX_MAX_WEIGHT,
+) -> Velocity:
+    """``velocity`` with real-time chunking's prefix guidance: ``v + w_rtc(t) * W * (prefix -
+    a1_hat)``, the frozen steps of the previous chunk inpainted into the new one.
+
+    This is LeRobot's ``RTCProcessor.denoise_step`` (guided mode) in the paper's time
+    convention, written here because the embedded and state priors are not LeRobot policies and
+    the default must not import lerobot; ``tests/test_guidance.py`` checks the two agree. (LeRobot
+    evaluates the velocity before enabling gradients on ``x_t``, so its vector-Jacobian product is
+    the identity Jacobian's: the correction is ``W * (prefix - a1_hat)`` itself.) ``prefix`` and
+    ``weights`` have the chunk's shape (``weights`` 0 on unconstrained elements); it composes with
+    :func:`guided_velocity` (the user's measurement after the prefix) in the same Euler step.
+    """
+    if prefix.shape != weights.shape:
+        raise ValueError(f"prefix {tuple(prefix.shape)} and weights {tuple(weights.shape)} differ")
+    if not torch.isfinite(prefix).all() or not torch.isfinite(weights).all():
+        raise ValueError("the prefix and its weights must be finite")
+
+    def guided(a_t: Tensor, t: float) -> Tensor:
+        v = velocity(a_t, t)
+        w = prefix_guidance_weight(t, max_weight)
+        if w == 0.0:
+            return v
+        a1_hat = torch.add(a_t, v, alpha=1.0 - t)
+        return v + w * weights.to(v) * (prefix.to(v) - a1_hat)
+
+    return guided

@@ -125,7 +125,9 @@ class Guidance:
     normalizes both with its own statistics; its padded dims are never guided.
     ``blender``: the registered fusion (:mod:`assistron.blenders`: posterior, linear,
     diffusion, direct) with its ``params`` (posterior: ``jacobian`` "identity" | "vjp",
-    ``max_weight``; linear: ``alpha``; diffusion: ``gamma``).
+    ``max_weight``; linear: ``alpha``; diffusion: ``gamma``). ``start``: the first chunk step
+    the command measures (asynchronous execution: the steps before it execute while the chunk
+    is computed, so they belong to the frozen prefix, not to the person).
     """
 
     qd: np.ndarray
@@ -134,8 +136,11 @@ class Guidance:
     gripper_variance: float = 0.01
     blender: str = "posterior"
     params: Mapping[str, Any] = field(default_factory=dict)
+    start: int = 0
 
     def __post_init__(self) -> None:
+        if int(self.start) != self.start or self.start < 0:
+            raise ValueError(f"Guidance.start must be a step index >= 0; got {self.start}")
         qd = np.asarray(self.qd, dtype=np.float64)
         if qd.ndim not in (1, 2) or qd.shape[-1] != ARM_DOF:
             raise ValueError(
@@ -167,6 +172,12 @@ class ChunkRequest:
     ``joint_position`` (7,), ``gripper_position`` (1,)). ``guidance``: None = plain unguided
     inference (AUTO). ``noise``: the initial chunk (paper time t = 0) in the policy's
     normalized space, else drawn from ``generator``. ``num_steps``: Euler steps.
+
+    Real-time chunking (asynchronous execution): ``prefix`` is the not-yet-executed rest of the
+    chunk the robot is executing, ``(k, executed_dims)`` in robot units, aligned with the new
+    chunk's first steps; its first ``inference_delay`` steps will execute while this chunk is
+    computed and are inpainted (soft weights ramp to 0 at ``execution_horizon``, default
+    ``min(k, horizon)``). None: a fresh chunk.
     """
 
     observation: Mapping[str, Any]
@@ -175,10 +186,24 @@ class ChunkRequest:
     num_steps: int = 10
     noise: torch.Tensor | None = None
     generator: torch.Generator | None = None
+    prefix: np.ndarray | None = None
+    inference_delay: int = 0
+    execution_horizon: int | None = None
 
     def __post_init__(self) -> None:
         if int(self.num_steps) != self.num_steps or self.num_steps < 1:
             raise ValueError(f"num_steps must be a positive integer; got {self.num_steps}")
+        if int(self.inference_delay) != self.inference_delay or self.inference_delay < 0:
+            raise ValueError(f"inference_delay must be >= 0 steps; got {self.inference_delay}")
+        if self.prefix is not None:
+            prefix = np.asarray(self.prefix, dtype=np.float64)
+            if prefix.ndim != 2 or len(prefix) == 0 or not np.all(np.isfinite(prefix)):
+                raise ValueError(
+                    f"prefix must be a finite (k >= 1, executed_dims) chunk; got {prefix.shape}"
+                )
+            object.__setattr__(self, "prefix", prefix)
+        if self.execution_horizon is not None and self.execution_horizon < 0:
+            raise ValueError("execution_horizon must be >= 0 steps")
 
 
 @runtime_checkable

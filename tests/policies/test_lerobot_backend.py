@@ -143,11 +143,38 @@ def test_unmeasured_guidance_in_lerobots_loop_changes_nothing(policy, jacobian):
     assert (policy.policy.config.rtc_config, policy.policy.model.rtc_processor) == rtc_before
 
 
-def test_rtc_prefix_guidance_is_refused_while_assistron_guides(pi05):
-    m = Measurement.make(torch.zeros(50, 32), float("inf"))
-    with pytest.raises(ValueError, match="prev_chunk_left_over"):
-        x, previous = torch.zeros(1, 50, 32), torch.zeros(1, 5, 32)
-        PosteriorDenoiser(m).denoise_step(x, previous, 2, 1.0, lambda x: x)
+@pytest.mark.parametrize("guided", [False, True])
+def test_rtc_prefix_and_guidance_in_lerobots_loop_are_the_core_s(policy, guided):
+    """Asynchronous execution: the executing chunk's rest goes in as LeRobot's own
+    prev_chunk_left_over (its RTCProcessor inpaints it) and the person's command, placed after
+    the delay, adds posterior guidance in the same Euler step; the chunk equals the core's
+    prefix-guided (and guided) sampler on lerobot's exported velocity field."""
+    from assistron.guidance import guided_velocity, prefix_guided_velocity
+    from assistron.measurement import prefix_target
+
+    obs, eps, delay = observation(), noise(), 3
+    prefix = plan(policy)[20:40] + 0.3  # a previous chunk's rest, not what the model would say
+    guidance = Guidance(QD, 0.005, start=delay) if guided else None
+    request = ChunkRequest(obs, PROMPT, guidance, noise=eps, prefix=prefix,
+                           inference_delay=delay, execution_horizon=10)  # fmt: skip
+    chunk = policy.plan(request)
+    lay = policy.layout
+    target, weights = prefix_target(prefix, lay.horizon, lay.executed_dims,
+                                    policy.robot_normalizer(), delay, 10)  # fmt: skip
+    shape = (lay.horizon, lay.action_dim)
+    full_t, full_w = torch.zeros(shape), torch.zeros(shape)
+    full_t[:20, :8], full_w[:, :] = target[:20], weights[:, :1]  # RTC weights every dim
+    field = prefix_guided_velocity(policy.velocity_fn(policy.encode(obs, PROMPT)), full_t, full_w)
+    if guided:
+        field = guided_velocity(field, *policy.normalized_guidance(request))
+    with torch.no_grad():
+        core = sample(field, eps[None], 10)
+    np.testing.assert_allclose(chunk, policy.unnormalize(core).numpy(), rtol=1e-4, atol=1e-4)
+    plain = plan(policy)
+    def miss(c: np.ndarray) -> float:  # distance to the frozen steps
+        return float(np.abs(c[:delay] - prefix[:delay]).max())
+
+    assert miss(chunk) < miss(plain)
 
 
 # ------------------------------------------------------------------ (b) guidance = the core's

@@ -21,8 +21,14 @@ import torch
 from assistron.action_space import to_robot_units
 from assistron.blenders import make_blender
 from assistron.flow import sample
+from assistron.guidance import prefix_guided_velocity
 from assistron.interfaces import ActionLayout, ChunkRequest, check_chunk
-from assistron.measurement import ActionNormalizer, guidance_measurement, robot_unit_normalizer
+from assistron.measurement import (
+    ActionNormalizer,
+    guidance_measurement,
+    prefix_target,
+    robot_unit_normalizer,
+)
 
 
 class FlowChunkPolicy:
@@ -54,15 +60,34 @@ class FlowChunkPolicy:
         if request.guidance is None:
             return None
         lay = self.layout
-        normalizer = robot_unit_normalizer(
+        normalizer = self.robot_normalizer()
+        return guidance_measurement(request.guidance, lay.horizon, lay.action_dim, normalizer)
+
+    def robot_normalizer(self) -> ActionNormalizer | None:
+        """Robot units (rad/s, gripper) -> this policy's normalized space, through its action
+        space's unit change: for the user's command and for the frozen prefix alike."""
+        lay = self.layout
+        return robot_unit_normalizer(
             self.measurement_normalizer, lay.action_space, lay.speed, lay.executed_dims
         )
-        return guidance_measurement(request.guidance, lay.horizon, lay.action_dim, normalizer)
+
+    def with_prefix(self, velocity: Any, request: ChunkRequest) -> Any:
+        """``velocity`` with real-time chunking's prefix guidance when the request carries the
+        executing chunk's rest (:func:`assistron.guidance.prefix_guided_velocity`; the user's
+        measurement, placed after the delay, then adds to it in the same Euler step)."""
+        if request.prefix is None:
+            return velocity
+        lay = self.layout
+        target, weights = prefix_target(
+            request.prefix, lay.horizon, lay.action_dim, self.robot_normalizer(),
+            request.inference_delay, request.execution_horizon,
+        )  # fmt: skip
+        return prefix_guided_velocity(velocity, target, weights)
 
     def plan(self, request: ChunkRequest) -> np.ndarray:
         """Executed actions ``(horizon, executed_dims)`` in robot units (see ``ChunkPolicy``)."""
         features = self.encode(request.observation, request.prompt)
-        velocity = self.velocity_fn(features)
+        velocity = self.with_prefix(self.velocity_fn(features), request)
         noise = request.noise
         if noise is None:
             noise = self.sample_noise(generator=request.generator)

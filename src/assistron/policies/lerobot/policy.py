@@ -34,9 +34,20 @@ from assistron.errors import ConfigError
 from assistron.flow import Velocity
 from assistron.guidance import Measurement
 from assistron.interfaces import ActionLayout, ChunkRequest
-from assistron.measurement import AffineNormalizer, guidance_measurement, robot_unit_normalizer
+from assistron.measurement import (
+    AffineNormalizer,
+    guidance_measurement,
+    prefix_target,
+    robot_unit_normalizer,
+)
 from assistron.policies.base import FlowChunkPolicy, check_actions, executed
-from assistron.policies.lerobot.seam import PosteriorDenoiser, capture_velocity, lerobot_seam
+from assistron.policies.lerobot.seam import (
+    PosteriorDenoiser,
+    PrefixDenoiser,
+    capture_velocity,
+    lerobot_seam,
+    real_time_chunking,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -264,6 +275,10 @@ class LeRobotFlowPolicy(FlowChunkPolicy):
         actions = self.postprocessor(x[..., : self.output_dim].float())
         return actions[0][:, self._indices]
 
+    def robot_normalizer(self) -> AffineNormalizer:
+        """Robot units -> normalized, on the executed dims (built in robot units already)."""
+        return self.measurement_normalizer
+
     def normalized_guidance(self, request: ChunkRequest) -> tuple[Tensor, Tensor] | None:
         """``(u_n, sigma_n)`` on the chunk: the executed dims placed at ``action_indices``."""
         if request.guidance is None:
@@ -285,10 +300,12 @@ class LeRobotFlowPolicy(FlowChunkPolicy):
         batch = self.encode(request.observation, request.prompt)
         noise = self._noise(request)
         measurement = self.normalized_guidance(request)
+        prefix = self._prefix(request)
         if measurement is None:
-            chunk = self.sample(batch, noise, request.num_steps)
+            rtc = None if prefix is None else PrefixDenoiser(prefix[0])
+            chunk = self.sample(batch, noise, request.num_steps, rtc, prefix)
         else:
-            chunk = self._fuse(batch, noise, request, *measurement)
+            chunk = self._fuse(batch, noise, request, *measurement, prefix=prefix)
         actions = self.unnormalize(chunk.detach()).cpu().numpy().astype(np.float64)
         return check_actions(executed(actions, self.layout), self.layout)
 
@@ -297,12 +314,31 @@ class LeRobotFlowPolicy(FlowChunkPolicy):
         batch: dict[str, Any],
         noise: Tensor,
         num_steps: int = 10,
-        guidance: PosteriorDenoiser | None = None,
+        guidance: Any = None,
+        prefix: tuple[Any, dict[str, Any]] | None = None,
     ) -> Tensor:
         """lerobot's ``predict_action_chunk`` from ``noise`` (lerobot's own unguided loop, or
-        with ``guidance`` in its RTC hook): ``(1, H, output_dim)`` normalized actions."""
+        with ``guidance`` in its RTC hook; ``prefix``: LeRobot's own RTC arguments, the
+        previous chunk's rest): ``(1, H, output_dim)`` normalized actions."""
+        kwargs = {} if prefix is None else prefix[1]
         with lerobot_seam(self.policy, guidance, num_steps):
-            return self.policy.predict_action_chunk(dict(batch), noise=noise)
+            return self.policy.predict_action_chunk(dict(batch), noise=noise, **kwargs)
+
+    def _prefix(self, request: ChunkRequest) -> tuple[Any, dict[str, Any]] | None:
+        """LeRobot's RTC processor and its ``predict_action_chunk`` arguments for the request's
+        frozen prefix (normalized like the user's command, placed at ``action_indices``)."""
+        if request.prefix is None:
+            return None
+        lay = self.layout
+        k = min(len(request.prefix), lay.horizon)
+        target, _ = prefix_target(request.prefix, lay.horizon, lay.executed_dims,
+                                  self.robot_normalizer(), 0)  # fmt: skip
+        prev = torch.zeros(1, k, lay.action_dim)
+        prev[0, :, self._indices] = target[:k].to(prev)
+        h_exec = min(k if request.execution_horizon is None else request.execution_horizon, k)
+        kwargs = {"inference_delay": min(request.inference_delay, h_exec),
+                  "prev_chunk_left_over": prev.to(self.device), "execution_horizon": h_exec}
+        return real_time_chunking(h_exec), kwargs
 
     def _noise(self, request: ChunkRequest) -> Tensor:
         lay = self.layout
@@ -320,17 +356,19 @@ class LeRobotFlowPolicy(FlowChunkPolicy):
         return noise
 
     def _fuse(
-        self, batch: dict[str, Any], noise: Tensor, request: ChunkRequest, u: Tensor, sigma: Tensor
-    ) -> Tensor:
+        self, batch: dict[str, Any], noise: Tensor, request: ChunkRequest, u: Tensor,
+        sigma: Tensor, prefix: tuple[Any, dict[str, Any]] | None = None,
+    ) -> Tensor:  # fmt: skip
         g = request.guidance
         assert g is not None
         blender = make_blender(g.blender, g.params)
         u, sigma = u.to(noise), sigma.to(noise)
         if blender.name == "posterior":
             denoiser = PosteriorDenoiser(
-                Measurement.make(u, sigma), blender.jacobian, blender.max_weight, blender.prior_std
-            )
-            return self.sample(batch, noise, request.num_steps, denoiser)
+                Measurement.make(u, sigma), blender.jacobian, blender.max_weight,
+                blender.prior_std, rtc=None if prefix is None else prefix[0],
+            )  # fmt: skip
+            return self.sample(batch, noise, request.num_steps, denoiser, prefix)
         velocity = self.velocity_fn(batch) if blender.uses_policy else _no_velocity
         return blender.fuse(velocity, noise[0], u, sigma, request.num_steps)[None]
 

@@ -7,8 +7,10 @@ for its velocity, where ``original_denoise_step_partial(x)`` is the policy's own
 that step's time. That call is where Assistron's posterior guidance goes: a stand-in for
 lerobot's ``RTCProcessor`` converts the velocity to the paper's time convention
 (:mod:`assistron.flow`), adds the guidance term (:func:`assistron.guidance.guided_velocity`)
-and converts back. LeRobot's loop, network and caches stay untouched, and RTC's own prefix
-guidance never runs (there is no previous chunk; a caller that passes one is refused).
+and converts back. LeRobot's loop, network and caches stay untouched. Asynchronous execution
+passes the executing chunk's rest as LeRobot's ``prev_chunk_left_over``: LeRobot's own
+``RTCProcessor`` inpaints it (:func:`real_time_chunking`), and the posterior guidance is added
+to that prefix-guided velocity, in the same Euler step.
 
 The same hook also hands out the velocity field itself (:func:`capture_velocity`), for the
 blenders that run their own sampler (linear, diffusion) and for tests.
@@ -50,9 +52,50 @@ class _SeamProcessor:
 def _refuse_prefix(prev_chunk_left_over: Tensor | None) -> None:
     if prev_chunk_left_over is not None:
         raise ValueError(
-            "Assistron's guidance replaces LeRobot's RTC prefix guidance: call "
-            "predict_action_chunk without prev_chunk_left_over while it is installed"
+            "the velocity-capturing seam takes no previous chunk: pass the prefix through "
+            "PosteriorDenoiser / PrefixDenoiser (they run LeRobot's own RTCProcessor)"
         )
+
+
+def real_time_chunking(execution_horizon: int, max_guidance_weight: float = 10.0) -> Any:
+    """LeRobot's own ``RTCProcessor`` (guided mode, LINEAR prefix schedule)."""
+    from lerobot.configs import RTCAttentionSchedule
+    from lerobot.policies.rtc.configuration_rtc import RTCConfig
+    from lerobot.policies.rtc.modeling_rtc import RTCProcessor
+
+    cfg = RTCConfig(enabled=True, mode="guided", execution_horizon=int(execution_horizon),
+                    max_guidance_weight=max_guidance_weight,
+                    prefix_attention_schedule=RTCAttentionSchedule.LINEAR)  # fmt: skip
+    return RTCProcessor(cfg)
+
+
+def _with_prefix(rtc: Any, partial: Partial, prev: Tensor | None, delay: int | None,
+                 time: float | Tensor, horizon: int | None) -> Partial:  # fmt: skip
+    """``partial`` wrapped in LeRobot's RTC prefix guidance when there is a previous chunk."""
+    if rtc is None or prev is None:
+        return partial
+    return lambda x: rtc.denoise_step(x, prev, delay or 0, time, partial, horizon)
+
+
+class PrefixDenoiser(_SeamProcessor):
+    """Real-time chunking alone (AUTO, asynchronous): LeRobot's ``RTCProcessor.denoise_step``
+    on the previous chunk's rest."""
+
+    def __init__(self, rtc: Any) -> None:
+        self.rtc = rtc
+
+    def denoise_step(
+        self,
+        x_t: Tensor,
+        prev_chunk_left_over: Tensor | None,
+        inference_delay: int | None,
+        time: float | Tensor,
+        original_denoise_step_partial: Partial,
+        execution_horizon: int | None = None,
+    ) -> Tensor:
+        step = _with_prefix(self.rtc, original_denoise_step_partial, prev_chunk_left_over,
+                            inference_delay, time, execution_horizon)  # fmt: skip
+        return step(x_t)
 
 
 class PosteriorDenoiser(_SeamProcessor):
@@ -69,8 +112,9 @@ class PosteriorDenoiser(_SeamProcessor):
         jacobian: Jacobian = "identity",
         max_weight: float | None = None,
         prior_std: float = 1.0,
+        rtc: Any = None,
     ) -> None:
-        self.measurement = measurement
+        self.measurement, self.rtc = measurement, rtc
         self._partial: Partial | None = None
         paper = velocity_from_openpi(self._their_velocity)
         guided = guided_velocity(paper, measurement, None, jacobian, max_weight, prior_std)
@@ -90,9 +134,11 @@ class PosteriorDenoiser(_SeamProcessor):
         original_denoise_step_partial: Partial,
         execution_horizon: int | None = None,
     ) -> Tensor:
-        """The guided velocity in lerobot's convention (``time``: 1 = noise, 0 = actions)."""
-        _refuse_prefix(prev_chunk_left_over)
-        self._partial = original_denoise_step_partial
+        """The guided velocity in lerobot's convention (``time``: 1 = noise, 0 = actions); with a
+        previous chunk, guided on top of LeRobot's RTC prefix guidance."""
+        self._partial = _with_prefix(self.rtc, original_denoise_step_partial,
+                                     prev_chunk_left_over, inference_delay, time,
+                                     execution_horizon)  # fmt: skip
         try:
             return self._guided_theirs(x_t, float(time))
         finally:
