@@ -47,6 +47,15 @@ from assistron.arbitration import (
     user_is_active,
 )
 from assistron.blenders import make_blender
+from assistron.chunking import (
+    AsyncChunks,
+    AsyncConfig,
+    AsyncStats,
+    DelayModel,
+    SimulatedPlanner,
+    ThreadPlanner,
+    materialize,
+)
 from assistron.errors import (
     PolicyOutputError,
     PolicyUnavailableError,
@@ -98,6 +107,14 @@ class LoopConfig:
     detector_every_step: bool = True
     arbitration: ArbitrationConfig = field(default_factory=ArbitrationConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+    # "sync": a tick that needs a chunk plans it (Algorithm 1 run step by step; the behaviour
+    # fixture and the experiments' default); "async": real-time chunking, the tick never waits
+    # (assistron.chunking; assistron run's default). ``simulated_delay``: async planning with
+    # that delay in simulated time (a DelayModel spec, seeded: the experiments), None = the
+    # real planner in a worker thread, wall time.
+    execution: str = "sync"
+    schedule: AsyncConfig = field(default_factory=AsyncConfig)
+    simulated_delay: str | None = None
 
     def __post_init__(self) -> None:
         self.method = get_method(self.method).name
@@ -107,6 +124,10 @@ class LoopConfig:
                 raise ValueError(f"{name} must be >= 1")
         if not (self.sigma_u_var > 0 and math.isfinite(self.sigma_u_var)):
             raise ValueError("sigma_u_var must be positive and finite (rad/s)^2")
+        if self.execution not in ("sync", "async"):
+            raise ValueError(f"execution must be 'sync' or 'async'; got {self.execution!r}")
+        if self.simulated_delay is not None:
+            self.simulated_delay = str(DelayModel.parse(self.simulated_delay))
 
     @property
     def method_spec(self) -> Method:
@@ -243,7 +264,25 @@ class SharedAutonomyLoop:
         self.info: dict[str, Any] = {}
         self.faults: tuple[str, ...] = ()
         self.done = False
+        self._planner = self._make_planner() if cfg.execution == "async" else None
         self._clear_state(gripper=0.0)
+
+    def _make_planner(self) -> Any:
+        cfg = self.config
+        if cfg.simulated_delay is None:
+            return ThreadPlanner()
+        return SimulatedPlanner(DelayModel.parse(cfg.simulated_delay), self.dt, seed=cfg.seed)
+
+    @property
+    def async_stats(self) -> AsyncStats | None:
+        """What asynchronous execution did this episode (None when synchronous)."""
+        return None if self._async is None else self._async.stats
+
+    def close(self) -> None:
+        """Stop the planner thread of asynchronous execution (idempotent)."""
+        if self._planner is not None:
+            self._planner.close()
+            self._planner = None
 
     # ------------------------------------------------------------------ running
     def _clear_state(self, gripper: float) -> None:
@@ -254,6 +293,11 @@ class SharedAutonomyLoop:
         self._qd_prev = np.zeros(self.dof)
         self._gripper_cmd = gripper
         self._time = 0.0
+        self._starved = False
+        self._async = None
+        if self._planner is not None:
+            self._planner.cancel()
+            self._async = AsyncChunks(self.config.schedule, self._planner, self.dt)
 
     def _take(self, step: RobotStep) -> None:
         self.obs, self.info, self.faults = step.observation, dict(step.info), step.faults
@@ -373,12 +417,18 @@ class SharedAutonomyLoop:
             tick = TickDecision(last, mode, f"robot side holds ({why})", fresh=False)
             out.append(self._actuate(now, tick, None, safe, events))
             self._chunk = None  # the chunk's schedule is gone: re-plan from the new state
+            if self._async is not None:
+                self._async.invalidate()
         return out
 
     def skip(self, periods: int) -> None:
         """Advance the loop's clock by ``periods`` control periods without a command: a real arm
-        went on on its own clock while a tick overran (its own watchdog acted)."""
+        went on on its own clock while a tick overran (its own watchdog acted): the executing
+        chunk's schedule is gone."""
         self._time += periods * self.dt
+        self._chunk = None
+        if self._async is not None:
+            self._async.invalidate()
 
     def _actuate(self, now, tick: TickDecision, qd_user, safe, events) -> StepRecord:
         """Send the filtered command to the robot and log the tick (a robot that is gone ends
@@ -494,12 +544,16 @@ class SharedAutonomyLoop:
         if d.prompt_changed:
             self._chunk = None
             self._event(f"new prompt: {d.prompt!r}", events)
-        fresh = True
+        self._starved = False
         try:
-            qd, gripper, replanned = self._act(d, obs, qd_user)
+            act = self._act_async if self._async is not None else self._act
+            qd, gripper, replanned = act(d, obs, qd_user)
+            fresh = not self._starved  # waiting for a first chunk: the planner has not delivered
         except (PolicyOutputError, PolicyUnavailableError) as exc:  # hold still, keep going
             self._event(str(exc), events)
             self._chunk = None
+            if self._async is not None:
+                self._async.invalidate()
             qd, gripper, replanned, fresh = np.zeros(self.dof), d.gripper_command, False, False
         action = np.concatenate([qd, [gripper]])
         return TickDecision(action, d.mode, d.reason, replanned, p_it, d.i_ia, d.i_user, fresh)
@@ -528,9 +582,58 @@ class SharedAutonomyLoop:
         self._chunk = None  # VOICE / STOP, an idle user in ASSIST, AUTO in the assist-only ablation
         return np.zeros(self.dof), gripper, False
 
-    def _guidance(self, qd_user: np.ndarray) -> Guidance:
+    def _guidance(self, qd_user: np.ndarray, start: int = 0) -> Guidance:
         cfg = self.config
-        return Guidance(qd_user, cfg.sigma_u_var, blender=cfg.blending, params=cfg.blend_params)
+        return Guidance(qd_user, cfg.sigma_u_var, blender=cfg.blending, params=cfg.blend_params,
+                        start=start)  # fmt: skip
+
+    # ------------------------------------------------------------------ asynchronous execution
+    def _act_async(self, d: ArbitrationDecision, obs, qd_user) -> tuple[np.ndarray, float, bool]:
+        """:meth:`_act` with real-time chunking (:mod:`assistron.chunking`): the next step of the
+        chunk in execution; planning runs beside the tick and is spliced in when it arrives."""
+        gripper, chunks = d.gripper_command, self._async
+        assert chunks is not None
+        if d.query_vla and not self.method.assist_only:
+            mode, command = Mode.AUTO, None
+        elif d.use_shared and qd_user is not None and self.blender.uses_policy:
+            mode, command = Mode.ASSIST, qd_user
+        else:  # VOICE / STOP, an idle person in ASSIST, the direct blend: no VLA chunk
+            chunks.invalidate()
+            hold = d.use_shared and qd_user is not None
+            return (qd_user if hold else np.zeros(self.dof)), gripper, False
+        q = np.asarray(obs["joint_position"], dtype=np.float64).reshape(-1)
+
+        def submit(prefix: np.ndarray | None, delay: int) -> tuple[Any, ChunkRequest]:
+            cfg = self.config
+            guidance = None if command is None else self._guidance(command, start=delay)
+            request = ChunkRequest(
+                materialize(obs), self.prompt, guidance, cfg.num_steps, generator=self.generator,
+                prefix=prefix, inference_delay=delay,
+                execution_horizon=cfg.schedule.execution_horizon,
+            )  # fmt: skip
+            return self._plan, request
+
+        step, replanned = chunks.step(mode, self.prompt, q, len(self.records), submit)
+        if replanned:
+            self._new_chunk(mode, chunks)
+        if step is None:
+            self._starved = True
+            return np.zeros(self.dof), gripper, replanned
+        if mode is Mode.AUTO and self.method.vla_gripper:
+            gripper = float(np.clip(step[self.dof], 0.0, 1.0))
+        return step[: self.dof], gripper, replanned
+
+    def _new_chunk(self, mode: Mode, chunks: AsyncChunks) -> None:
+        """A chunk came in: the VLA's gripper intent (AUTO), the smoothness record, viewers."""
+        chunk = chunks.chunk
+        assert chunk is not None
+        self.plan_latency_s = chunks.stats.latencies_s[-1]
+        if mode is Mode.AUTO:
+            self._pending_intent = float(chunk[-1, self.dof])
+        if self.keep_chunks and mode is Mode.ASSIST:
+            self.chunks.append(chunk[:, : self.dof].copy())
+        if self.on_plan is not None:
+            self.on_plan(PlanEvent(self._time, mode, self.prompt, chunk.copy(), None))
 
     def _ensure_chunk(self, mode: Mode, obs, guidance: Guidance | None, every: int) -> bool:
         """Re-plan when there is no chunk, the mode changed, or ``every`` steps ran."""

@@ -304,32 +304,3 @@ def _measurement(
         torch.as_tensor(phys), torch.as_tensor(variances), normalizer, action_dim
     )
     return u.to(dtype), sigma.to(dtype)
-
-
-def prefix_target(
-    prefix: np.ndarray,
-    horizon: int,
-    action_dim: int,
-    normalizer: ActionNormalizer | None,
-    delay: int,
-    execution_horizon: int | None = None,
-    dtype: torch.dtype = torch.float32,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Real-time chunking's target and weights for a policy's chunk: the frozen ``prefix``
-    (``(k, dims)`` robot units, the executing chunk's rest) normalized like the user's command
-    (:func:`normalized_measurement`) and padded to ``(horizon, action_dim)``, and the soft
-    weights (:func:`assistron.guidance.prefix_weights`) on the prefix's dims, 0 elsewhere."""
-    from assistron.guidance import prefix_weights
-
-    p = torch.as_tensor(np.asarray(prefix, dtype=np.float64))[:horizon]
-    k, dims = p.shape
-    ones = torch.ones_like(p)
-    target, _ = normalized_measurement(p, ones, normalizer, action_dim)
-    full = torch.zeros(horizon, action_dim, dtype=torch.float64)
-    full[:k] = target
-    h_exec = min(k if execution_horizon is None else execution_horizon, k, horizon)
-    steps = prefix_weights(min(delay, h_exec), h_exec, horizon).to(torch.float64)
-    weights = torch.zeros(horizon, action_dim, dtype=torch.float64)
-    weights[:, :dims] = steps[:, None]
-    return full.to(dtype), weights.to(dtype)
-

@@ -175,7 +175,9 @@ class System:
         return env
 
     def close(self) -> None:
-        """Release the robot (its GL renderers, connection, cameras) and the user's device."""
+        """Release the planner thread, the robot (its GL renderers, connection, cameras) and
+        the user's device."""
+        self.loop.close()
         self.robot.close()
         close = getattr(self.user, "close", None)
         if close is not None:

@@ -150,7 +150,7 @@ def test_rtc_prefix_and_guidance_in_lerobots_loop_are_the_core_s(policy, guided)
     the delay, adds posterior guidance in the same Euler step; the chunk equals the core's
     prefix-guided (and guided) sampler on lerobot's exported velocity field."""
     from assistron.guidance import guided_velocity, prefix_guided_velocity
-    from assistron.measurement import prefix_target
+    from assistron.policies.base import prefix_target
 
     obs, eps, delay = observation(), noise(), 3
     prefix = plan(policy)[20:40] + 0.3  # a previous chunk's rest, not what the model would say

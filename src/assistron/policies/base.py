@@ -21,12 +21,12 @@ import torch
 from assistron.action_space import to_robot_units
 from assistron.blenders import make_blender
 from assistron.flow import sample
-from assistron.guidance import prefix_guided_velocity
+from assistron.guidance import prefix_guided_velocity, prefix_weights
 from assistron.interfaces import ActionLayout, ChunkRequest, check_chunk
 from assistron.measurement import (
     ActionNormalizer,
     guidance_measurement,
-    prefix_target,
+    normalized_measurement,
     robot_unit_normalizer,
 )
 
@@ -113,3 +113,30 @@ def check_actions(actions: np.ndarray, layout: ActionLayout) -> np.ndarray:
     """``actions`` if it is a finite ``(horizon, executed_dims)`` chunk, else PolicyOutputError
     (:func:`assistron.interfaces.check_chunk`)."""
     return check_chunk(actions, layout)
+
+
+def prefix_target(
+    prefix: np.ndarray,
+    horizon: int,
+    action_dim: int,
+    normalizer: ActionNormalizer | None,
+    delay: int,
+    execution_horizon: int | None = None,
+    dtype: torch.dtype = torch.float32,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Real-time chunking's target and weights for a policy's chunk: the frozen ``prefix``
+    (``(k, dims)`` robot units, the executing chunk's rest) normalized like the user's command
+    (:func:`normalized_measurement`) and padded to ``(horizon, action_dim)``, and the soft
+    weights (:func:`assistron.guidance.prefix_weights`) on the prefix's dims, 0 elsewhere."""
+    p = torch.as_tensor(np.asarray(prefix, dtype=np.float64))[:horizon]
+    k, dims = p.shape
+    ones = torch.ones_like(p)
+    target, _ = normalized_measurement(p, ones, normalizer, action_dim)
+    full = torch.zeros(horizon, action_dim, dtype=torch.float64)
+    full[:k] = target
+    h_exec = min(k if execution_horizon is None else execution_horizon, k, horizon)
+    steps = prefix_weights(min(delay, h_exec), h_exec, horizon).to(torch.float64)
+    weights = torch.zeros(horizon, action_dim, dtype=torch.float64)
+    weights[:, :dims] = steps[:, None]
+    return full.to(dtype), weights.to(dtype)
+

@@ -81,8 +81,7 @@ class LazyObservation(Mapping):
         return image
 
     def __iter__(self):
-        yield from self._values
-        yield from self._images
+        yield from [*self._values, *self._images]  # a snapshot: reading renders an image
 
     def __len__(self) -> int:
         return len(self._values) + len(self._images)

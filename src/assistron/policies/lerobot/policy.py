@@ -37,10 +37,9 @@ from assistron.interfaces import ActionLayout, ChunkRequest
 from assistron.measurement import (
     AffineNormalizer,
     guidance_measurement,
-    prefix_target,
     robot_unit_normalizer,
 )
-from assistron.policies.base import FlowChunkPolicy, check_actions, executed
+from assistron.policies.base import FlowChunkPolicy, check_actions, executed, prefix_target
 from assistron.policies.lerobot.seam import (
     PosteriorDenoiser,
     PrefixDenoiser,
