@@ -109,9 +109,11 @@ class LoopConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     # "sync": a tick that needs a chunk plans it (Algorithm 1 run step by step; the behaviour
     # fixture and the experiments' default); "async": real-time chunking, the tick never waits
-    # (assistron.chunking; assistron run's default). ``simulated_delay``: async planning with
-    # that delay in simulated time (a DelayModel spec, seeded: the experiments), None = the
-    # real planner in a worker thread, wall time.
+    # (assistron.chunking; assistron run's default). ``simulated_delay``: planning takes that
+    # long in simulated time (a DelayModel spec, seeded: the experiments' results do not depend
+    # on the machine): async, the chunk arrives that many periods later; sync, the tick that
+    # plans stalls and the robot side coasts meanwhile. None: async plans in a worker thread
+    # (wall time), sync plans instantly in simulated time.
     execution: str = "sync"
     schedule: AsyncConfig = field(default_factory=AsyncConfig)
     simulated_delay: str | None = None
@@ -265,6 +267,11 @@ class SharedAutonomyLoop:
         self.faults: tuple[str, ...] = ()
         self.done = False
         self._planner = self._make_planner() if cfg.execution == "async" else None
+        self._sync_delay = (
+            DelayModel.parse(cfg.simulated_delay)
+            if cfg.execution == "sync" and cfg.simulated_delay is not None else None
+        )  # fmt: skip
+        self._delay_rng = np.random.default_rng(cfg.seed)
         self._clear_state(gripper=0.0)
 
     def _make_planner(self) -> Any:
@@ -387,6 +394,10 @@ class SharedAutonomyLoop:
             tick = self._direct(qd_user, user, delivered)
         if self.faults:  # e.g. a stale camera: hold the arm this tick, like a stale policy
             tick = self._held(tick, events)
+        if tick.replanned and self._sync_delay is not None:
+            if not self._stall_for_planning():
+                return self.records[-1]
+            now, q = self._time, np.asarray(self.obs["joint_position"], dtype=np.float64)
         if tick.fresh:
             self.safety.heartbeat(now)
         safe = self.safety.filter(tick.action, q, self._qd_prev, now)
@@ -400,7 +411,17 @@ class SharedAutonomyLoop:
         return TickDecision(action, tick.mode, f"holding: {self.faults[0]}", p_it=tick.p_it,
                             i_ia=tick.i_ia, i_user=tick.i_user, fresh=False)  # fmt: skip
 
-    def coast(self, periods: int, why: str) -> list[StepRecord]:
+    def _stall_for_planning(self) -> bool:
+        """Synchronous execution with a simulated delay: the tick that planned took that long,
+        so the robot side coasts before the chunk's first step is sent (the watchdog stops the
+        arm after 2 periods); the chunk is kept. False when the episode ended meanwhile."""
+        assert self._sync_delay is not None
+        seconds = self._sync_delay.draw(self._delay_rng)
+        periods = math.ceil(seconds * self.config.control_hz - 1e-9)
+        self.coast(periods, "planning (simulated delay)", keep_chunk=True)
+        return not self.done
+
+    def coast(self, periods: int, why: str, keep_chunk: bool = False) -> list[StepRecord]:
         """Step the robot ``periods`` control periods with no new command, as the robot side
         does while the loop is late: the last command passes the safety filter without a
         heartbeat, so the watchdog stops the arm after ``watchdog_periods`` (a stand-in for a
@@ -416,6 +437,8 @@ class SharedAutonomyLoop:
             mode = self.records[-1].mode if self.records else Mode.AUTO
             tick = TickDecision(last, mode, f"robot side holds ({why})", fresh=False)
             out.append(self._actuate(now, tick, None, safe, events))
+            if keep_chunk:
+                continue
             self._chunk = None  # the chunk's schedule is gone: re-plan from the new state
             if self._async is not None:
                 self._async.invalidate()

@@ -85,6 +85,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-rumble", action="store_true",
                    help="no gamepad rumble when the detector hands control to you")  # fmt: skip
     p.add_argument("--fast", action="store_true", help="do not pace to real time")
+    p.add_argument("--execution", choices=("async", "sync"), default="async",
+                   help="async: real-time chunking, the tick never waits for the policy (a "
+                        "worker thread plans); sync: each re-plan inside its tick")  # fmt: skip
     p.add_argument("--no-record", action="store_true",
                    help="no LeRobot dataset (cameras render only when a model needs "
                         "them)")  # fmt: skip
@@ -136,7 +139,8 @@ def system_config(args: argparse.Namespace) -> Any:
     from assistron.system import Models, SystemConfig
 
     loop = LoopConfig(method=args.method, open_loop_steps=args.open_loop_steps, seed=args.seed,
-                      detector_every_step=args.log_p_it)  # fmt: skip
+                      detector_every_step=args.log_p_it,
+                      execution=getattr(args, "execution", "sync"))  # fmt: skip
     return SystemConfig(
         loop=loop, models=Models.resolve(args.policy, args.detector), ik=args.ik,
         render=None if args.no_record else True, time_limit_s=args.seconds, prompt=args.prompt,

@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from assistron.experiments import ablation, scene_recovery
@@ -138,3 +139,27 @@ def test_common_users_keeps_only_users_that_ran_every_method():
         (m, u) for m in ("direct", "vla", "assistron") for u in ("user00", "user01")
     }
     assert common_users([], "method") == []
+
+
+def test_a_simulated_delay_gives_the_same_episode_on_any_machine_sync_and_async():
+    """The inference delay is simulated in simulated time, seeded by the scene: two runs give
+    the same episode (whatever the machine's load); synchronous execution with the delay stalls
+    the loop (robot-side periods), asynchronous execution waits only for the first chunk and
+    splices the next ones in (smaller inter-chunk jumps)."""
+    from assistron.experiments.harness import run_episode
+
+    def episode(execution):
+        spec = EpisodeSpec("vla", profile("novice"), 3, ("open_drawer",), time_limit_s=6.0,
+                           simulated_delay="0.2", execution=execution)  # fmt: skip
+        return run_episode(spec, Models())
+
+    sync, again = episode("sync"), episode("sync")
+    assert sync.to_dict() == again.to_dict()
+    # 0.2 s = 3 periods: the robot side coasted 3 periods for every chunk planned
+    assert sync.execution["stalled_periods"] == 3 * sync.execution["chunks"] > 0
+    asy = episode("async")
+    assert asy.to_dict() == episode("async").to_dict()
+    assert asy.execution["stalled_periods"] == 0 and asy.execution["chunks"] > 0
+    assert asy.execution["starved_ticks"] >= 3  # only the first chunk is waited for
+    # the arm sees stop-and-go at every synchronous chunk boundary, a splice with RTC
+    assert np.median(asy.execution["jumps"]) < 0.5 * np.median(sync.execution["jumps"])

@@ -101,3 +101,14 @@ def test_noisy_vs_smooth_table():
     assert (rows["vel_rms"].n_a, rows["jump"].n_a) == (200, 199)
     assert "| Metric | Noisy | Smooth | Ratio | p-value |" in tab.markdown
     assert "Jerk RMS (rad/s^3)" in tab.markdown and "×10^" in tab.markdown
+
+
+def test_boundary_jumps_are_measured_at_new_chunks_within_one_mode():
+    from assistron.experiments.smoothness import boundary_jumps
+
+    u = [[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [0.0, 0.0], [0.0, 3.0], [0.0, 4.0]]
+    new = [True, False, True, False, True, True]
+    mode = ["auto", "auto", "auto", "auto", "auto", "assist"]
+    # tick 2: |(1,0)-(1,0)| = 0; tick 4: |(0,3)-(0,0)| = 3; tick 5 changed mode: not a boundary
+    np.testing.assert_allclose(boundary_jumps(u, new, mode), [0.0, 3.0])
+    assert boundary_jumps([], [], []).shape == (0,)

@@ -46,6 +46,23 @@ def test_make_policy_ws_gives_the_in_process_chunks(server, policy, obs, helpers
     remote.close()
 
 
+def test_the_rtc_prefix_and_a_delayed_command_ride_in_the_request(server, policy, obs, helpers):
+    """Asynchronous execution through the server: the executing chunk's rest, the delay and
+    the command placed after it give the in-process chunk bit for bit."""
+    remote = make_policy(f"{server.url}?timeout=5")
+    prefix = policy.plan(request(obs, 1))[6:] + 0.05
+    noise = helpers.noise(3)
+    for g in (None, Guidance(np.full(7, 0.3), 0.005, start=2)):
+        def req(g=g):
+            return ChunkRequest(obs.assistron, PROMPT, g, 10, noise=noise, prefix=prefix,
+                                inference_delay=2, execution_horizon=6)  # fmt: skip
+
+        np.testing.assert_array_equal(remote.plan(req()), policy.plan(req()))
+        plain = policy.plan(request(obs, noise=noise, guidance=g))
+        assert not np.array_equal(plain, policy.plan(req()))  # the prefix acted
+    remote.close()
+
+
 def test_spec_options_and_errors_name_the_fix(monkeypatch):
     assert parse_url("ws://gpu-box:8000?timeout=0.5") == ("ws://gpu-box:8000", 0.5)
     monkeypatch.setenv("ASSISTRON_API_KEY", "from-env")

@@ -40,6 +40,12 @@ def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
                    help="stay in ASSIST S seconds after the user lets go (default %(default)s, "
                         "the authors' code; 0 with --handover-cooldown 0: Algorithm 1 as "
                         "written)")  # fmt: skip
+    p.add_argument("--delay", default=None, metavar="SPEC",
+                   help="an inference delay simulated in simulated time (seeded): seconds (0.1) "
+                        "or lognormal:MEDIAN,SIGMA; default: planning takes no time")  # fmt: skip
+    p.add_argument("--execution", choices=("sync", "async"), default="sync",
+                   help="sync: a planning tick stalls the loop (Algorithm 1 step by step, the "
+                        "default); async: real-time chunking")  # fmt: skip
     p.add_argument("--handover-cooldown", type=float, default=HANDOVER_COOLDOWN_S, metavar="S",
                    help="no automatic handover for S seconds after returning to AUTO "
                         "(default %(default)s); a variant goes to its own --out")  # fmt: skip
@@ -113,7 +119,8 @@ def _scene_recovery(args: argparse.Namespace) -> int:
     specs = specs_for(
         methods, _users(args), args.seed, subtasks, time_limit_s=args.time_limit,
         sigma_u_var=args.sigma_u, assist_hold_s=args.assist_hold,
-        handover_cooldown_s=args.handover_cooldown,
+        handover_cooldown_s=args.handover_cooldown, simulated_delay=args.delay,
+        execution=args.execution,
     )  # fmt: skip
     results = run_sweep(specs, models, args.out, workers=args.workers, **_backend(args))
     rep = scene_recovery.report(results, args.out)
@@ -134,7 +141,8 @@ def _blending(args: argparse.Namespace) -> int:
         ["assist_only"], _users(args), args.seed, ablation.SUBTASKS, blendings,
         repeats=args.repeats, time_limit_s=args.time_limit, initial_prompt=ablation.PROMPT,
         sigma_u_var=args.sigma_u, assist_hold_s=args.assist_hold,
-        handover_cooldown_s=args.handover_cooldown,
+        handover_cooldown_s=args.handover_cooldown, simulated_delay=args.delay,
+        execution=args.execution,
     )  # fmt: skip
     results = run_sweep(
         specs, models, args.out, workers=args.workers, keep_chunks=True, **_backend(args)

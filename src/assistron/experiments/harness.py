@@ -58,9 +58,17 @@ class EpisodeSpec:
     sigma_u_var: float | None = None  # None: LoopConfig's default Sigma_u
     assist_hold_s: float = ASSIST_HOLD_S  # arbitration timers (0 and 0: Algorithm 1 as written)
     handover_cooldown_s: float = HANDOVER_COOLDOWN_S
+    # the inference delay, simulated in simulated time (a DelayModel spec, seeded by the scene:
+    # results do not depend on the machine's load), with synchronous execution (a planning tick
+    # stalls the loop: the robot side coasts) or asynchronous (real-time chunking); None and
+    # "sync": Algorithm 1 step by step, planning instantaneous
+    simulated_delay: str | None = None
+    execution: str = "sync"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "method", get_method(self.method).name)
+        if self.execution not in ("sync", "async"):
+            raise ConfigError(f"execution must be sync or async; got {self.execution!r}")
 
     @property
     def key(self) -> str:
@@ -94,6 +102,10 @@ class EpisodeResult:
     events: list[str] = field(default_factory=list)
     timeline: dict[str, list] = field(default_factory=dict)
     chunks: list[list[list[float]]] = field(default_factory=list)
+    # how the chunks were executed: sync/async, the simulated delay, chunks started, periods
+    # the robot side coasted while a synchronous tick planned, ticks an async loop held for
+    # want of a chunk, and the inter-chunk jumps (smoothness.boundary_jumps)
+    execution: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -109,9 +121,12 @@ def system_config(spec: EpisodeSpec, models: Models, keep_chunks: bool = False) 
         assist_hold_steps=round(spec.assist_hold_s * hz),
         handover_cooldown_steps=round(spec.handover_cooldown_s * hz),
     )
+    timing = {"execution": spec.execution, "simulated_delay": spec.simulated_delay}
+    if spec.execution == "async" and spec.simulated_delay is None:
+        timing["simulated_delay"] = "0"  # never wall time in the experiments
     loop = LoopConfig(
         method=method.name, blending=spec.blending, seed=spec.seed, detector_every_step=False,
-        arbitration=arbitration, **sigma,
+        arbitration=arbitration, **sigma, **timing,
     )  # fmt: skip
     config = SystemConfig(loop=loop, models=models, time_limit_s=spec.time_limit_s,
                           prompt=spec.initial_prompt)  # fmt: skip
@@ -212,10 +227,11 @@ def _run_loop(spec: EpisodeSpec, env: Any, user: Any, loop: Any) -> EpisodeResul
     max_steps = round(spec.time_limit_s * loop.config.control_hz)
     targets = spec.subtasks or tuple(loop.info.get("success", {}).keys())
     completion = None
-    for _ in range(max_steps):
-        working_on = user.subtask
-        rec = loop.step()
-        trace.add(rec, working_on, loop.info)
+    while len(loop.records) < max_steps:
+        working_on, seen = user.subtask, len(loop.records)
+        loop.step()
+        for rec in loop.records[seen:]:  # with a sync stall: the coasted periods, then the tick
+            trace.add(rec, working_on, loop.info)
         success = loop.info.get("success", {})
         if targets and all(success.get(k, False) for k in targets):
             completion = rec.t + loop.dt
@@ -250,7 +266,26 @@ def _result(spec, loop, trace: Trace, targets, completion, max_steps) -> Episode
         events=list(loop.events[:50]),
         timeline=trace.timeline,
         chunks=[c.tolist() for c in loop.chunks] if loop.keep_chunks else [],
+        execution=_execution(spec, loop),
     )
+
+
+def _execution(spec: EpisodeSpec, loop: Any) -> dict[str, Any]:
+    from assistron.experiments.smoothness import boundary_jumps
+
+    recs = loop.records
+    jumps = boundary_jumps([r.executed[:7] for r in recs], [r.replanned for r in recs],
+                           [r.mode.value for r in recs])  # fmt: skip
+    stats = loop.async_stats
+    return {
+        "execution": spec.execution,
+        "simulated_delay": spec.simulated_delay,
+        "chunks": sum(r.replanned for r in recs),
+        "stalled_periods": sum(r.reason.startswith("robot side holds (planning") for r in recs),
+        "starved_ticks": 0 if stats is None else stats.starved_ticks,
+        "discarded": 0 if stats is None else stats.discarded_stale + stats.discarded_late,
+        "jumps": [round(j, 6) for j in jumps],
+    }
 
 
 def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
@@ -433,6 +468,8 @@ def specs_for(
     sigma_u_var: float | None = None,
     assist_hold_s: float = ASSIST_HOLD_S,
     handover_cooldown_s: float = HANDOVER_COOLDOWN_S,
+    simulated_delay: str | None = None,
+    execution: str = "sync",
 ) -> list[EpisodeSpec]:
     """The cross product methods x users (x blendings for assist-only methods) x repeats.
 
@@ -447,7 +484,7 @@ def specs_for(
                 for b in blendings if get_method(method).assist_only else ("posterior",):
                     spec = EpisodeSpec(
                         method, user, s, subtasks, b, time_limit_s, initial_prompt, sigma_u_var,
-                        assist_hold_s, handover_cooldown_s,
+                        assist_hold_s, handover_cooldown_s, simulated_delay, execution,
                     )  # fmt: skip
                     out.append(spec)
     return out

@@ -151,6 +151,7 @@ class RemotePolicy:
             msg[P.NOISE] = np.asarray(torch.as_tensor(noise).detach().cpu(), dtype=np.float32)
         if request.guidance is not None:
             msg.update(P.encode_guidance(request.guidance))
+        msg.update(P.encode_prefix(request))  # real-time chunking (asynchronous execution)
         return msg
 
     def _round_trip(self, ws: ClientConnection, message: bytes, deadline: float) -> Any:

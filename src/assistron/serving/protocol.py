@@ -48,11 +48,16 @@ GRIPPER_VARIANCE = "assistron/guidance/gripper_variance"
 BLENDER = "assistron/guidance/blender"
 JACOBIAN = "assistron/guidance/jacobian"
 PARAMS = "assistron/guidance/params"
+START = "assistron/guidance/start"
 NUM_STEPS = "assistron/num_steps"
 NOISE = "assistron/noise"
 SEED = "assistron/seed"
-GUIDANCE_KEYS = (QD, VARIANCE, GRIPPER_CMD, GRIPPER_VARIANCE, BLENDER, JACOBIAN, PARAMS)
-ASSISTRON_KEYS = (*GUIDANCE_KEYS, NUM_STEPS, NOISE, SEED)
+CHUNK_PREFIX = "assistron/rtc/prefix"
+DELAY = "assistron/rtc/inference_delay"
+EXECUTION_HORIZON = "assistron/rtc/execution_horizon"
+GUIDANCE_KEYS = (QD, VARIANCE, GRIPPER_CMD, GRIPPER_VARIANCE, BLENDER, JACOBIAN, PARAMS, START)
+RTC_KEYS = (CHUNK_PREFIX, DELAY, EXECUTION_HORIZON)
+ASSISTRON_KEYS = (*GUIDANCE_KEYS, NUM_STEPS, NOISE, SEED, *RTC_KEYS)
 
 MAX_NUM_STEPS = 100
 MAX_PROMPT_CHARS = 1000
@@ -164,6 +169,9 @@ class ServeRequest:
     num_steps: int = 10
     noise: np.ndarray | None = None
     seed: int | None = None
+    prefix: np.ndarray | None = None
+    inference_delay: int = 0
+    execution_horizon: int | None = None
 
 
 def parse_request(message: Any, layout: ActionLayout, image_size: int = 224) -> ServeRequest:
@@ -193,7 +201,39 @@ def parse_request(message: Any, layout: ActionLayout, image_size: int = 224) -> 
         num_steps=_num_steps(obj.get(NUM_STEPS, 10)),
         noise=_noise(obj.get(NOISE), layout),
         seed=_seed(obj),
+        **_rtc(obj, layout),
     )
+
+
+def _rtc(obj: Mapping[str, Any], layout: ActionLayout) -> dict[str, Any]:
+    """Real-time chunking's keys: the executing chunk's rest (robot units), the delay in steps
+    and the soft horizon (asynchronous execution; ``docs/serving.md``)."""
+    given = [k for k in RTC_KEYS if k in obj]
+    if CHUNK_PREFIX not in obj:
+        if given:
+            raise RequestError(f"{given[0]} given without {CHUNK_PREFIX} (the executing chunk)")
+        return {}
+    prefix = _numeric(obj[CHUNK_PREFIX], CHUNK_PREFIX)
+    if prefix.ndim != 2 or not 1 <= len(prefix) <= layout.horizon or \
+            prefix.shape[1] != layout.executed_dims:  # fmt: skip
+        raise RequestError(
+            f"{CHUNK_PREFIX} must be (k <= {layout.horizon}, {layout.executed_dims}) executed "
+            f"actions; got {prefix.shape}"
+        )
+    if not np.all(np.isfinite(prefix)):
+        raise RequestError(f"{CHUNK_PREFIX} holds NaN or Inf; send finite actions")
+    delay = _steps(obj.get(DELAY, 0), DELAY, layout.horizon)
+    horizon = obj.get(EXECUTION_HORIZON)
+    return {"prefix": prefix, "inference_delay": delay,
+            "execution_horizon": None if horizon is None else _steps(horizon, EXECUTION_HORIZON,
+                                                                     layout.horizon)}  # fmt: skip
+
+
+def _steps(value: Any, key: str, horizon: int) -> int:
+    ok = isinstance(value, int) and not isinstance(value, bool)
+    if not ok or not 0 <= value <= horizon:
+        raise RequestError(f"{key} must be an integer from 0 to {horizon} (steps); got {value!r}")
+    return int(value)
 
 
 def _observation(obj: Mapping[str, Any], size: int) -> dict[str, np.ndarray]:
@@ -284,6 +324,7 @@ def _guidance(obj: Mapping[str, Any], layout: ActionLayout) -> Guidance | None:
             gripper_variance=_scalar(obj.get(GRIPPER_VARIANCE, 0.01), GRIPPER_VARIANCE),
             blender=blender,
             params=params,
+            start=_steps(obj.get(START, 0), START, layout.horizon),
         )
     except ValueError as exc:
         raise RequestError(f"bad guidance: {exc}") from exc
@@ -383,4 +424,19 @@ def encode_guidance(guidance: Guidance) -> dict[str, Any]:
         out[GRIPPER_CMD] = float(guidance.gripper)
     if guidance.params:
         out[PARAMS] = dict(guidance.params)
+    if guidance.start:
+        out[START] = int(guidance.start)
+    return out
+
+
+def encode_prefix(request: Any) -> dict[str, Any]:
+    """The request keys of real-time chunking (none for a fresh chunk)."""
+    if request.prefix is None:
+        return {}
+    out: dict[str, Any] = {
+        CHUNK_PREFIX: np.asarray(request.prefix, dtype=np.float64),
+        DELAY: int(request.inference_delay),
+    }
+    if request.execution_horizon is not None:
+        out[EXECUTION_HORIZON] = int(request.execution_horizon)
     return out

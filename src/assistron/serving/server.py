@@ -118,7 +118,8 @@ class PolicyServer:
             generator = torch.Generator().manual_seed(request.seed)
         return ChunkRequest(
             request.observation, request.prompt, request.guidance, request.num_steps,
-            noise=noise, generator=generator,
+            noise=noise, generator=generator, prefix=request.prefix,
+            inference_delay=request.inference_delay, execution_horizon=request.execution_horizon,
         )  # fmt: skip
 
     def warmup(self) -> float:
