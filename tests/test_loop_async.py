@@ -99,7 +99,7 @@ def test_a_slow_policy_in_the_planner_thread_never_stalls_the_paced_tick():
                          method="vla", execution="async")  # fmt: skip
         runner = RealtimeRunner(loop)
         runner.run(75)
-        stats, rt = loop.async_stats, runner.stats.summary()
+        stats = loop.async_stats
         # no tick waited for the 200 ms plan (the first one creates the cameras' GL context)
         assert max(runner.stats.tick_ms[1:]) < 200
         assert stats.accepted >= 5 and np.median(stats.delays) >= 3
