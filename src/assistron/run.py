@@ -88,6 +88,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--execution", choices=("async", "sync"), default="async",
                    help="async: real-time chunking, the tick never waits for the policy (a "
                         "worker thread plans); sync: each re-plan inside its tick")  # fmt: skip
+    p.add_argument("--policy-delay", default=None, metavar="SECONDS",
+                   help="add this inference delay to every plan (0.1, lognormal:0.1,0.3): "
+                        "a GPU server's latency, before you have one")  # fmt: skip
     p.add_argument("--no-record", action="store_true",
                    help="no LeRobot dataset (cameras render only when a model needs "
                         "them)")  # fmt: skip
@@ -145,6 +148,7 @@ def system_config(args: argparse.Namespace) -> Any:
         loop=loop, models=Models.resolve(args.policy, args.detector), ik=args.ik,
         render=None if args.no_record else True, time_limit_s=args.seconds, prompt=args.prompt,
         robot=getattr(args, "robot", "sim"), cameras=tuple(getattr(args, "camera", ())),
+        policy_delay=getattr(args, "policy_delay", None),
     )  # fmt: skip
 
 

@@ -130,6 +130,9 @@ class SystemConfig:
     image_size: int = 224
     workspace_fk: bool = True
     ik_posture_gain: float = 0.5
+    # extra inference delay added to every plan in wall time (a DelayModel spec: "0.1",
+    # "lognormal:0.1,0.3"): try a deployment's latency before having its GPU
+    policy_delay: str | None = None
 
     def __post_init__(self) -> None:
         from assistron.robots.registry import parse_robot
@@ -140,6 +143,10 @@ class SystemConfig:
             raise ConfigError("time_limit_s must be positive (seconds of simulated time)")
         object.__setattr__(self, "robot", str(parse_robot(self.robot)))
         object.__setattr__(self, "cameras", tuple(self.cameras))
+        if self.policy_delay is not None:
+            from assistron.chunking import DelayModel
+
+            object.__setattr__(self, "policy_delay", str(DelayModel.parse(self.policy_delay)))
 
     @property
     def needs_policy(self) -> bool:
@@ -234,6 +241,10 @@ def build_system(config: SystemConfig, user: Callable[[Robot], UserInterface]) -
     """Assemble policy, detector, robot, IK, safety and loop; ``user(robot)`` makes the user (a
     :class:`~assistron.teleop.person.PersonInput` or a simulated user)."""
     policy = load_policy(config.models.policy) if config.needs_policy else None
+    if policy is not None and config.policy_delay is not None:
+        from assistron.policies.delayed import DelayedPolicy
+
+        policy = DelayedPolicy(policy, config.policy_delay, seed=config.loop.seed)
     detector = load_detector(config.models.detector) if config.needs_detector else None
     robot = build_robot(config)
     try:
