@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from assistron import cli, run
@@ -32,6 +33,39 @@ def test_run_logs_every_tick_saves_the_episode_and_the_timeline(tmp_path, monkey
     assert reader.num_episodes == 1 and ep["action"].shape == (30, 8)
     assert ep["observation.images.wrist"].shape == (30, 224, 224, 3)
     assert (tmp_path / "mode_timeline_seed0.png").stat().st_size > 5_000
+
+
+def test_a_long_run_keeps_a_bounded_record_window_and_the_whole_log(tmp_path, monkeypatch):
+    """The loop keeps only its latest records; every tick is in the log, the dataset and the
+    timeline (read back from the log)."""
+    from assistron import system
+    from assistron.experiments import figures
+
+    seen, systems = {}, []
+    real_plot, real_build = figures.plot_mode_timeline, system.build_system
+    monkeypatch.setattr(run, "RECORDS_KEPT", 4)
+    monkeypatch.setattr(run, "_device", lambda args: ScriptedTeleop(PUSH, on_end="hold"))
+
+    def plot(t, modes, prompts, **kw):
+        seen["t"] = list(t)
+        return real_plot(t, modes, prompts, **kw)
+
+    def build(*a, **kw):
+        systems.append(real_build(*a, **kw))
+        return systems[-1]
+
+    monkeypatch.setattr(figures, "plot_mode_timeline", plot)
+    monkeypatch.setattr(system, "build_system", build)
+    assert cli.main([*RUN, "--seconds", "6", "--out", str(tmp_path)]) == 0
+    rows = [json.loads(x) for x in (tmp_path / "episode_seed0.jsonl").read_text().splitlines()]
+    assert len(rows) == 90 and seen["t"] == [r["t"] for r in rows]
+    loop = systems[0].loop
+    assert loop.ticks == 90 and 4 <= len(loop.records) <= 8  # a window of the latest ticks
+    assert loop.records[-1].t == rows[-1]["t"]
+    ep = EpisodeReader(tmp_path / "dataset").load_episode(0)
+    assert ep["action"].shape == (90, 8)  # the writer's columns grew past their first 64
+    want = np.array([r["executed"] for r in rows], dtype=np.float32)
+    np.testing.assert_array_equal(ep["action"], want)
 
 
 def test_run_without_models_names_the_fix(tmp_path, monkeypatch, capsys):

@@ -117,6 +117,10 @@ class LoopConfig:
     execution: str = "sync"
     schedule: AsyncConfig = field(default_factory=AsyncConfig)
     simulated_delay: str | None = None
+    # how many of the latest tick records ``loop.records`` keeps (None: all, for the
+    # experiments' metrics); ``assistron run`` streams every tick to its JSON-lines log and
+    # keeps a bounded window, so an hour-long run does not grow with its records
+    keep_records: int | None = None
 
     def __post_init__(self) -> None:
         self.method = get_method(self.method).name
@@ -130,6 +134,8 @@ class LoopConfig:
             raise ValueError(f"execution must be 'sync' or 'async'; got {self.execution!r}")
         if self.simulated_delay is not None:
             self.simulated_delay = str(DelayModel.parse(self.simulated_delay))
+        if self.keep_records is not None and int(self.keep_records) < 1:
+            raise ValueError("keep_records must be >= 1 (or None to keep every tick's record)")
 
     @property
     def method_spec(self) -> Method:
@@ -256,7 +262,8 @@ class SharedAutonomyLoop:
         self.hold_s = cfg.safety.watchdog_periods * cfg.safety.dt
         self.generator = torch.Generator().manual_seed(cfg.seed)
         self.plan_latency_s = 0.0
-        self.records: list[StepRecord] = []
+        self.records: list[StepRecord] = []  # the latest LoopConfig.keep_records ticks
+        self.ticks = 0  # control periods since reset (records may keep only the latest)
         self.events: list[str] = []
         self.keep_chunks = False  # record every ASSIST chunk (smoothness analysis)
         self.chunks: list[np.ndarray] = []
@@ -315,6 +322,7 @@ class SharedAutonomyLoop:
         self._take(self.robot.reset(seed=seed, options=options))
         self.done = False
         self.records.clear()
+        self.ticks = 0
         self.events.clear()
         self.chunks.clear()
         self._clear_state(float(np.asarray(self.obs["gripper_position"]).reshape(-1)[0]))
@@ -474,13 +482,22 @@ class SharedAutonomyLoop:
         self._qd_prev = executed[: self.dof].copy()
         self._time += self.dt
         record = self._record(now, tick, qd_user, executed, safe.violations, events)
-        self.records.append(record)
+        self._keep(record)
         if gone is not None:
             self.done = True
             raise gone
         if self.info.get("termination_reason"):
             self._event(f"episode ended: {self.info['termination_reason']}", events)
         return record
+
+    def _keep(self, record: StepRecord) -> None:
+        self.records.append(record)
+        self.ticks += 1
+        keep = self.config.keep_records
+        if keep is not None and len(self.records) > 2 * keep:  # amortized: trim by halves
+            del self.records[:-keep]
+        if keep is not None and len(self.events) > 2 * keep:
+            del self.events[:-keep]
 
     def _record(self, now, tick: TickDecision, qd_user, executed, violations, events) -> StepRecord:
         return StepRecord(
@@ -636,7 +653,7 @@ class SharedAutonomyLoop:
             )  # fmt: skip
             return self._plan, request
 
-        step, replanned = chunks.step(mode, self.prompt, q, len(self.records), submit)
+        step, replanned = chunks.step(mode, self.prompt, q, self.ticks, submit)
         if replanned:
             self._new_chunk(mode, chunks)
         if step is None:

@@ -43,6 +43,7 @@ from assistron.teleop.person import DEVICES
 _log = logging.getLogger("assistron.run")
 _DISK_FULL = (errno.ENOSPC, errno.EDQUOT)
 _HOLD_PERIODS = 5  # zero-velocity periods sent before the process ends (SIGTERM, disk full)
+RECORDS_KEPT = 900  # the loop's record window (a minute); every tick is in the JSON-lines log
 
 
 class DiskFullError(UserError):
@@ -142,7 +143,7 @@ def system_config(args: argparse.Namespace) -> Any:
     from assistron.system import Models, SystemConfig
 
     loop = LoopConfig(method=args.method, open_loop_steps=args.open_loop_steps, seed=args.seed,
-                      detector_every_step=args.log_p_it,
+                      detector_every_step=args.log_p_it, keep_records=RECORDS_KEPT,
                       execution=getattr(args, "execution", "sync"))  # fmt: skip
     return SystemConfig(
         loop=loop, models=Models.resolve(args.policy, args.detector), ik=args.ik,
@@ -298,7 +299,7 @@ def _drive(
     log = _TickLog(log_path)
     try:
         ticks = round(args.seconds * loop.config.control_hz)
-        while len(loop.records) < ticks and not loop.done:
+        while loop.ticks < ticks and not loop.done:
             stopping = stop is not None and stop.signum is not None
             obs = loop.obs
             frame = _frame_images(obs) if writer or display.rerun else None  # before the step
@@ -451,16 +452,27 @@ def _save_episode(
 
 
 def _timeline(loop: Any, args: argparse.Namespace, log_path: Path) -> None:
+    """The mode timeline of the whole run, read back from the tick log (the loop keeps only
+    its latest records)."""
     from assistron.experiments import figures
 
-    recs = loop.records
-    if not recs:
+    t, modes, prompts, p_it = [], [], [], []
+    try:
+        with log_path.open() as fh:
+            for line in fh:
+                row = json.loads(line)
+                t.append(row["t"])
+                modes.append(row["mode"])
+                prompts.append(row["prompt"])
+                p_it.append(row["p_it"])
+    except (OSError, ValueError, KeyError) as exc:  # the log is the record; the figure is extra
+        _log.warning("no mode-timeline figure: could not read %s back (%s)", log_path, exc)
         return
-    p_it = [r.p_it for r in recs]
+    if not t:
+        return
     try:
         fig = figures.plot_mode_timeline(
-            [r.t for r in recs], [r.mode.value for r in recs], [r.prompt for r in recs],
-            p_it=p_it if all(p is not None for p in p_it) else None,
+            t, modes, prompts, p_it=p_it if all(p is not None for p in p_it) else None,
             path=args.out / f"mode_timeline_seed{args.seed}.png",
         )  # fmt: skip
     except OSError as exc:  # the log and the episode are saved; the figure is optional

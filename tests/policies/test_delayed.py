@@ -6,11 +6,11 @@ import time
 import numpy as np
 import pytest
 import torch
-from loop_helpers import GaussianChunkPolicy
 
 from assistron.errors import ConfigError
 from assistron.interfaces import ChunkRequest
 from assistron.policies.delayed import DelayedPolicy
+from loop_helpers import GaussianChunkPolicy
 
 
 def _request():

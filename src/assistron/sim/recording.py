@@ -930,7 +930,7 @@ class EpisodeWriter:
                 self._history[k].append(cols[k])
             for k in self.video_keys:
                 self._hist[k] += ep.stats[k]["histogram"]
-        self._buffer: dict[str, list[Any]] = {}
+        self._buffer: dict[str, _Column | list[str]] = {}
         self._encoders: dict[str, _VideoEncoder] = {}
         self._num_frames = 0
         # creates or repairs (a crash may have left info/stats one episode behind, or an
@@ -985,7 +985,10 @@ class EpisodeWriter:
             else:
                 raise ValueError(f"frame is missing feature {key!r}")
         if self._num_frames == 0:
-            self._buffer = {k: [] for k in self.features if k not in self.video_keys}
+            self._buffer = {
+                k: [] if f.dtype == "string" else _Column(f.dtype)
+                for k, f in self.features.items() if k not in self.video_keys
+            }  # fmt: skip
             ep = len(self._episodes)
             for k in self.video_keys:
                 path = self.root / VIDEO_PATH.format(
@@ -1031,12 +1034,8 @@ class EpisodeWriter:
         video_sha = {k: enc.finish() for k, enc in self._encoders.items()}
         cols: dict[str, np.ndarray] = {}
         for k in self._buffer:
-            ft = self.features[k]
-            cols[k] = (
-                np.asarray(self._buffer[k], dtype=object)
-                if ft.dtype == "string"
-                else np.stack(self._buffer[k])
-            )
+            buf = self._buffer[k]
+            cols[k] = buf.array() if isinstance(buf, _Column) else np.asarray(buf, dtype=object)
         cols["timestamp"] = (np.arange(n) / self.fps).astype(np.float32)
         cols["frame_index"] = np.arange(n, dtype=np.int64)
         cols["episode_index"] = np.full(n, ep, dtype=np.int64)
@@ -1289,6 +1288,34 @@ class EpisodeWriter:
 
 def _strip(feats: Mapping[str, Feature]) -> dict[str, tuple[Any, ...]]:
     return {k: (f.dtype, f.shape, f.categories) for k, f in feats.items()}
+
+
+class _Column:
+    """A numeric column of the episode in progress, in one growing array (capacity doubles):
+    a few bytes per frame, where a list of small arrays costs ~100 bytes of overhead each (an
+    hour-long ``assistron run`` records 54 000 frames)."""
+
+    def __init__(self, dtype: str) -> None:
+        self.dtype = dtype
+        self._data: np.ndarray | None = None
+        self._n = 0
+
+    def append(self, value: np.ndarray) -> None:
+        if self._data is None:  # the shape of what _validate returns (a category: a scalar)
+            self._data = np.empty((64, *np.shape(value)), dtype=self.dtype)
+        if self._n == len(self._data):
+            grown = np.empty((2 * len(self._data), *self._data.shape[1:]), self._data.dtype)
+            grown[: self._n] = self._data
+            self._data = grown
+        self._data[self._n] = value
+        self._n += 1
+
+    def __len__(self) -> int:
+        return self._n
+
+    def array(self) -> np.ndarray:
+        assert self._data is not None, "no frames"
+        return self._data[: self._n].copy()
 
 
 def _validate(key: str, ft: Feature, value: Any) -> Any:
