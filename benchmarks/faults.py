@@ -447,7 +447,7 @@ class FaultyPolicy:
 
     def plan(self, request: Any) -> Any:
         self.calls += 1
-        now = len(self.loop.records)
+        now = self.loop.ticks
         if self.onset is None and self.calls == self.at:
             self.onset = now
         once = self.kind == "stall"
@@ -488,7 +488,7 @@ class FaultyDetector:
         if self.calls < self.at:
             return self.base.predict(wrist_image, gripper_open)
         if self.onset is None:
-            self.onset = len(self.loop.records)
+            self.onset = self.loop.ticks
         if self.kind == "raise":
             raise RuntimeError("CUDA error: device-side assert triggered")
         return float("nan")

@@ -84,7 +84,7 @@ def run_loop(seconds: float, out: Path) -> dict:
         loop.reset(seed=0)
         runner = RealtimeRunner(loop)
         modes: dict[str, int] = {}
-        while len(loop.records) < len(frames) and not loop.done:
+        while loop.ticks < len(frames) and not loop.done:
             obs = loop.obs
             images = run._frame_images(obs)
             for rec in runner.tick():

@@ -102,10 +102,10 @@ def retention(ticks: int = 1500) -> dict[str, Any]:
             tick()
         gc.collect()
         tracemalloc.start()
-        base, n0 = tracemalloc.get_traced_memory()[0], len(loop.records)
+        base, n0 = tracemalloc.get_traced_memory()[0], loop.ticks
         for _ in range(ticks):
             tick()
-        periods = len(loop.records) - n0
+        periods = loop.ticks - n0
 
         def drop(what: Callable[[], None]) -> float:
             before = tracemalloc.get_traced_memory()[0]
@@ -136,14 +136,17 @@ class Monitor(threading.Thread):
         self.loop: Any = None
         self.samples: list[dict[str, Any]] = []
         self.stop = threading.Event()
-        self._seen = self._coasted = 0
+        self._coasted, self._last_t = 0, -1.0
 
     def sample(self) -> dict[str, Any]:
-        records = self.loop.records if self.loop is not None else []
-        n = len(records)
-        for r in records[self._seen : n]:
-            self._coasted += "robot side" in r.reason
-        self._seen = n
+        # the loop keeps a window of >= 900 records (a minute): every period since the last
+        # sample (every_s <= 60 s) is still in it
+        records = list(self.loop.records) if self.loop is not None else []
+        n = self.loop.ticks if self.loop is not None else 0
+        for r in records:
+            if r.t > self._last_t:
+                self._coasted += "robot side" in r.reason
+        self._last_t = records[-1].t if records else self._last_t
         row = {"wall_s": time.monotonic() - self.t0, "rss_mb": rss_mb(), "periods": n,
                "coasted": self._coasted, "load_1min": os.getloadavg()[0]}  # fmt: skip
         self.samples.append(row)
@@ -174,8 +177,9 @@ class Capture(logging.Handler):
         self.last = [*self.last[-4:], msg]
 
 
-def check_log(path: Path, records: list) -> dict[str, Any]:
-    """The JSONL against the loop's records: every tick, in order, each line whole."""
+def check_log(path: Path, records: list, ticks: int) -> dict[str, Any]:
+    """The JSONL against the loop: one line per period, each whole, ending with the loop's
+    record window (the latest ticks it keeps in memory) in order."""
     text = path.read_text()
     lines = text.splitlines()
     bad = 0
@@ -186,9 +190,12 @@ def check_log(path: Path, records: list) -> dict[str, Any]:
         except (ValueError, KeyError):
             bad += 1
     want = [r.t for r in records]
-    return {"lines": len(lines), "records_in_memory": len(records), "unreadable_lines": bad,
-            "ends_with_newline": text.endswith("\n"), "same_ticks_in_order": ts == want,
-            "complete": bad == 0 and ts == want and text.endswith("\n")}  # fmt: skip
+    same = len(ts) == ticks and ts[len(ts) - len(want) :] == want
+    in_order = all(a < b for a, b in zip(ts, ts[1:], strict=False))
+    return {"lines": len(lines), "loop_ticks": ticks, "records_in_memory": len(records),
+            "unreadable_lines": bad, "ends_with_newline": text.endswith("\n"),
+            "same_ticks_in_order": same and in_order,
+            "complete": bad == 0 and same and in_order and text.endswith("\n")}  # fmt: skip
 
 
 def soak(args: argparse.Namespace, out: Path) -> dict[str, Any]:
@@ -232,7 +239,7 @@ def soak(args: argparse.Namespace, out: Path) -> dict[str, Any]:
         "exit_code": code,
         "wall_s_total": wall,
         "samples": monitor.samples,
-        "log": check_log(out / "episode_seed0.jsonl", loop.records),
+        "log": check_log(out / "episode_seed0.jsonl", loop.records, loop.ticks),
         "dataset": {
             "episodes": reader.num_episodes,
             "frames": None if episode is None else len(episode["action"]),
@@ -307,7 +314,7 @@ def targets_of(r: dict[str, Any], s: dict[str, Any]) -> dict[str, Any]:
     return {
         "rss_growth_below_5pct": s["rss_growth_pct"] < 5.0,
         "log_complete": r["log"]["complete"],
-        "dataset_has_every_tick": r["dataset"]["frames"] == r["log"]["records_in_memory"],
+        "dataset_has_every_tick": r["dataset"]["frames"] == r["log"]["loop_ticks"],
         "steady_15hz": bool(s["miss_rate"] is not None and s["miss_rate"] < 0.01)
         and s["loop_ticks_per_min"]["min"] > 0.98 * 900,
         "exit_code_0": r["exit_code"] == 0,

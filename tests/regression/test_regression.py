@@ -75,7 +75,10 @@ def test_reproduces_fixture(name):
         if p_exp is None or (isinstance(p_exp, float) and math.isnan(p_exp)):
             assert got["p_it"] is None, f"tick {i}: p_it was not evaluated"
         else:
-            assert got["p_it"] == pytest.approx(p_exp, abs=1e-9), f"tick {i}: p_it"
+            # p_it is a float32 network output: its last bits follow the convolution
+            # algorithm (the memory format, the CPU's kernels); the decisions it drives
+            # (mode, replanned) and the executed actions are held to 1e-9 above
+            assert got["p_it"] == pytest.approx(p_exp, abs=1e-6), f"tick {i}: p_it"
     assert success == case["success"]
     np.testing.assert_allclose(qpos, case["qpos"], rtol=0, atol=1e-9)
 
