@@ -14,8 +14,9 @@ inter-chunk jump (:func:`assistron.experiments.smoothness.boundary_jumps` on the
 command: what the arm sees at each new chunk), chunks accepted / discarded, the measured delay.
 
 **Simulated time** (``experiments``): scene recovery (5 sub-tasks, 420 s) with the first
-``--users`` users of the paper-size population, the delay simulated in simulated time
-(``EpisodeSpec.simulated_delay``, seeded: the result does not depend on this machine's load):
+``--users`` users of the README's 17-user population (seed 100, scene seed 100 + i), the
+delay simulated in simulated time (``EpisodeSpec.simulated_delay``, seeded: the result does not
+depend on this machine's load):
 partial success, completion time, stalled periods, jumps, chunks discarded.
 
 Targets (issue 21): 0 deadline misses caused by planning at every delay up to 200 ms; the
@@ -94,7 +95,7 @@ def wall_run(seconds: float, execution: str, delay: float, policy: str | None) -
         "miss_rate": rt["miss_rate"], "missed_on_planning_ticks": int(planning_misses),
         "coasted_periods": rt["coasted_periods"], "tick_ms_p50": rt["tick_ms_p50"],
         "tick_ms_p99": rt["tick_ms_p99"], "chunks": int(sum(r.replanned for r in recs)),
-        "jump_median": _median(jumps), "jump_n": int(len(jumps)),
+        "jump_median": _median(jumps), "jump_n": len(jumps),
         "modes": {m: sum(r.mode.value == m for r in recs) for m in ("auto", "assist", "voice")},
     }  # fmt: skip
     if stats is not None:
@@ -132,7 +133,8 @@ def wall_part(seconds: float, remote: bool) -> list[dict]:
 
 def _print(r: dict) -> None:
     jump = "-" if r["jump_median"] is None else f"{r['jump_median']:.3f}"
-    where = "loopback server" if r["policy"].startswith("ws://") else f"+{1e3 * r['delay_s']:.0f} ms"
+    remote = r["policy"].startswith("ws://")
+    where = "loopback server" if remote else f"+{1e3 * r['delay_s']:.0f} ms"
     print(f"{r['execution']:5s} {where:>16s}: {r['missed_deadlines']:3d} missed "
           f"({r['missed_on_planning_ticks']} on planning ticks), {r['coasted_periods']} coasted, "
           f"p99 {r['tick_ms_p99']:.0f} ms, jump {jump} rad/s, "
@@ -144,12 +146,12 @@ def experiments_part(users: int, workers: int, time_limit: float) -> list[dict]:
     from assistron.system import Models
     from assistron.users.profiles import population
 
-    people = population(17, seed=0)[:users]
+    people = population(17, seed=100)[:users]  # the README's protocol: seed 100, scene 100 + i
     rows = []
     with tempfile.TemporaryDirectory(prefix="assistron-async-") as tmp:
         for delay in DELAYS:
             for execution in EXECUTIONS:
-                specs = specs_for(["assistron"], people, 0, (), time_limit_s=time_limit,
+                specs = specs_for(["assistron"], people, 100, (), time_limit_s=time_limit,
                                   simulated_delay=str(delay), execution=execution)  # fmt: skip
                 t0 = time.perf_counter()
                 out = Path(tmp) / f"{execution}_{delay}"

@@ -1,12 +1,14 @@
 """Real time under load: `assistron run`'s own loop and a sweep's throughput, alone and beside
 CPU-bound background processes.
 
-For each load (0, 1, 2 busy-looping processes): the system `assistron run` builds (Assistron,
-shipped policy and detector, recording on, 1 torch thread, detector only when it can change the
-mode) with a scripted gamepad, paced by :class:`assistron.realtime.RealtimeRunner` for
-``--seconds`` of simulated time: achieved tick rate, deadline-miss rate at 15 Hz, p50/p99 tick
-time. Then a short sweep (``--episodes`` Assistron episodes, 1 worker) alone and beside one
-load: episode throughput and the slowdown ratio. Writes ``benchmarks/results/realtime.json``.
+For each load (0, 1, 2 busy-looping processes) and each execution (asynchronous: real-time
+chunking, `assistron run`'s default; synchronous, side by side): the system `assistron run`
+builds (Assistron, shipped policy and detector, recording on, 1 torch thread, detector only
+when it can change the mode) with a scripted gamepad, paced by
+:class:`assistron.realtime.RealtimeRunner` for ``--seconds`` of simulated time: achieved tick
+rate, deadline-miss rate at 15 Hz, p50/p99 tick time. Then a short sweep (``--episodes``
+Assistron episodes, 1 worker) alone and beside one load: episode throughput and the slowdown
+ratio. Writes ``benchmarks/results/realtime.json``.
 
     .venv/bin/python benchmarks/realtime.py [--seconds 60] [--loads 0 1 2]
 """
@@ -61,7 +63,7 @@ def scripted_frames(seconds: float) -> list:
     return (block * (n // len(block) + 1))[:n]
 
 
-def run_loop(seconds: float, out: Path) -> dict:
+def run_loop(seconds: float, out: Path, execution: str = "async") -> dict:
     import torch
 
     from assistron import run
@@ -74,6 +76,7 @@ def run_loop(seconds: float, out: Path) -> dict:
     args = argparse.Namespace(
         method="assistron", open_loop_steps=8, seed=0, log_p_it=False, policy=None,
         detector=None, ik="dls", no_record=False, seconds=seconds, prompt="open the drawer",
+        execution=execution,
     )  # fmt: skip
     config = run.system_config(args)
     frames = scripted_frames(seconds)
@@ -117,6 +120,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=60.0)
     p.add_argument("--loads", type=int, nargs="*", default=[0, 1, 2])
     p.add_argument("--episodes", type=int, default=2)
+    p.add_argument("--executions", nargs="*", default=["async", "sync"],
+                   help="loop execution modes to measure, side by side at each load")  # fmt: skip
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/realtime.json")
     args = p.parse_args(argv)
     result = {"hardware": {"cpu": cpu_name(), "logical_cpus": os.cpu_count(),
@@ -125,10 +130,11 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.loads:
             with Load(n):
-                r = run_loop(args.seconds, Path(tmp) / f"loop{n}")
-            result["loop"][f"{n} background processes"] = r
-            print(f"loop, {n} busy processes beside: {r['rate_hz']:.1f} Hz, "
-                  f"{100 * r['miss_rate']:.2f}% missed, p99 {r['tick_ms_p99']:.1f} ms")  # fmt: skip
+                for ex in args.executions:
+                    r = run_loop(args.seconds, Path(tmp) / f"loop{n}{ex}", ex)
+                    result["loop"].setdefault(ex, {})[f"{n} background processes"] = r
+                    print(f"loop ({ex}), {n} busy processes beside: {r['rate_hz']:.1f} Hz, "
+                          f"{100 * r['miss_rate']:.2f}% missed, p99 {r['tick_ms_p99']:.1f} ms")
         for n in (0, 1):
             with Load(n):
                 r = run_sweep_once(args.episodes, Path(tmp) / f"sweep{n}")

@@ -82,7 +82,8 @@ def retention(ticks: int = 1500) -> dict[str, Any]:
     torch.set_num_threads(1)
     args = argparse.Namespace(method="assistron", open_loop_steps=8, seed=0, log_p_it=False,
                               policy=None, detector=None, ik="dls", no_record=False,
-                              seconds=3600.0, prompt="open the drawer")  # fmt: skip
+                              seconds=3600.0, prompt="open the drawer",
+                              execution="async")  # fmt: skip
     frames = scripted_frames()
     pad = ScriptedTeleop(frames, on_end="loop")
     system = build_system(run.system_config(args), lambda env: PersonInput(pad))
@@ -191,7 +192,7 @@ def check_log(path: Path, records: list, ticks: int) -> dict[str, Any]:
             bad += 1
     want = [r.t for r in records]
     same = len(ts) == ticks and ts[len(ts) - len(want) :] == want
-    in_order = all(a < b for a, b in zip(ts, ts[1:], strict=False))
+    in_order = all(a < b for a, b in itertools.pairwise(ts))
     return {"lines": len(lines), "loop_ticks": ticks, "records_in_memory": len(records),
             "unreadable_lines": bad, "ends_with_newline": text.endswith("\n"),
             "same_ticks_in_order": same and in_order,
