@@ -94,6 +94,8 @@ def test_save_load_round_trip(tmp_path: Path) -> None:
     path = det.save(tmp_path / "det.pt")
     blob = torch.load(path, weights_only=True)
     assert blob["nets"]["close"]["conv1.weight"].dtype == torch.float16
+    # the nets run channels-last; the file holds the standard layout (any loader can view it)
+    assert all(t.is_contiguous() for t in blob["nets"]["close"].values())
     assert blob["config"]["mean"] and blob["config"]["version"] == 1
     loaded = InteractionDetector.load(path)
     assert loaded.config.image_size == 32 and loaded.config.variant == "dual"

@@ -97,6 +97,26 @@ def test_the_gripper_closes_and_opens_without_blocking_a_tick(franky_sim):
         robot.close()
 
 
+def test_a_gripper_command_sent_while_the_last_runs_never_blocks_the_tick(franky_sim):
+    """Close, open and close again on three ticks in a row: franky's own async calls would join
+    the running command first (about a second each); the hand's thread takes the newest."""
+    robot = FrankaRobot("127.0.0.1", FrankaOptions())
+    try:
+        robot.reset()
+        closed, still = np.array([0.0] * 7 + [1.0]), np.zeros(8)
+        calls = []
+        for command in (closed, still, closed):
+            start = time.perf_counter()
+            robot.act(command, 2 * DT)
+            calls.append(time.perf_counter() - start)
+        assert max(calls) < 0.1, calls
+        steps = _drive(robot, closed, 30)
+        assert steps[-1].observation["gripper_position"][0] > 0.9  # the newest wish: closed
+        assert not steps[-1].faults
+    finally:
+        robot.close()
+
+
 def test_a_simulator_killed_mid_motion_is_a_lost_connection(franky_sim):
     robot = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False))
     try:

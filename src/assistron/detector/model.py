@@ -335,7 +335,8 @@ class InteractionDetector:
         return self.predict(wrist_image, gripper_open)
 
     def save(self, path: str | Path) -> Path:
-        """Both nets (fp16 state dicts) and the config in one file."""
+        """Both nets (fp16 state dicts, standard contiguous layout whatever the nets' memory
+        format) and the config in one file."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         blob = {
@@ -343,7 +344,7 @@ class InteractionDetector:
             "config": asdict(self.config),
             "nets": {
                 n: {
-                    k: v.detach().half() if v.is_floating_point() else v.detach()
+                    k: (v.detach().half() if v.is_floating_point() else v.detach()).contiguous()
                     for k, v in net.backbone.state_dict().items()
                 }
                 for n, net in self.nets.items()

@@ -17,9 +17,10 @@ A reflex or control error raises :class:`~assistron.errors.RobotError`: the loop
 e-stop and stops; only the person's reset calls ``recover_from_errors``. A lost connection raises
 :class:`~assistron.errors.RobotConnectionError`: the run ends, saving its log.
 
-The gripper (Franka Hand) is driven through :class:`franky.Gripper` with its asynchronous calls
-(a grasp or an opening never blocks a tick), on the binarized command (closing above 0.5, as
-openpi's DROID client does); its width is read by a background thread. Cameras:
+The gripper (Franka Hand) is driven through :class:`franky.Gripper` from a thread of its own (a
+grasp or an opening never blocks a tick, even one sent while the last is under way), on the
+binarized command (closing above 0.5, as openpi's DROID client does); its width is read by
+another background thread. Cameras:
 :mod:`assistron.robots.cameras`. ``realtime=enforce`` asks for a real-time kernel (libfranka's
 recommendation on a physical arm); ``ignore`` (default) runs without one, with more jitter in the
 1 kHz loop that franky owns; ``docs/robots.md`` says when to use which.
@@ -47,6 +48,7 @@ _log = logging.getLogger(__name__)
 _ZERO_MOTIONS = 8
 """Zero-velocity motions sent in a row before the arm is left to the controller's hold: 0.5 s,
 longer than franky needs to brake from the fastest command the safety filter allows."""
+_OPEN_TOLERANCE_M = 0.002  # a hand this close to its open width is open
 
 
 @dataclass(frozen=True)
@@ -114,29 +116,79 @@ def _franky() -> Any:
     return franky
 
 
-class _GripperWatch:
-    """The Franka Hand's width, read every ``period_s`` in a thread (a read takes ~1.5 ms and
-    must never hold up a tick); the last value and the last error are kept."""
+class _Hand:
+    """The Franka Hand, off the control thread: its width is read every ``period_s`` by one
+    thread (a read takes ~1.5 ms and must never hold up a tick), and the binary open / close
+    command runs on another. franky's ``*_async`` gripper calls are not enough: each one first
+    joins the previous command's future, so a close sent while an opening is still under way
+    (about a second) would block the tick that sent it. Here :meth:`command` only records the
+    wanted state; the worker runs the newest one when the running one ends. The last width and
+    the last error (of a read or a command) are kept."""
 
-    def __init__(self, gripper: Any, period_s: float = 0.05) -> None:
-        self.gripper, self.period_s = gripper, period_s
+    def __init__(self, gripper: Any, options: FrankaOptions, open_width: float,
+                 period_s: float = 0.05) -> None:  # fmt: skip
+        self.gripper, self.options, self.open_width = gripper, options, open_width
+        self.period_s = period_s
         self.width = float(gripper.width)
-        self.error: str | None = None
+        self.read_error: str | None = None
+        self.command_error: str | None = None
+        self._wanted: bool | None = None  # closed?
+        self._done: bool | None = None
+        self._wake = threading.Condition()
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="franka-gripper", daemon=True)
-        self._thread.start()
+        self._threads = [threading.Thread(target=fn, name=name, daemon=True)
+                         for fn, name in ((self._read, "franka-gripper"),
+                                          (self._run, "franka-gripper-command"))]  # fmt: skip
+        for t in self._threads:
+            t.start()
 
-    def _run(self) -> None:
+    def command(self, closed: bool) -> None:
+        """Ask for the hand closed (a grasp at any width) or open; never blocks."""
+        with self._wake:
+            self._wanted = closed
+            self._wake.notify()
+
+    @property
+    def error(self) -> str | None:
+        return self.read_error or self.command_error
+
+    def _read(self) -> None:
         while not self._stop.wait(self.period_s):
             try:
                 self.width = float(self.gripper.width)
-                self.error = None
+                self.read_error = None
             except Exception as exc:  # a gripper that went away: report, keep the last width
-                self.error = str(exc)
+                self.read_error = f"reading the width: {exc}"
+
+    def _run(self) -> None:
+        while True:
+            with self._wake:
+                self._wake.wait_for(lambda: self._stop.is_set() or self._wanted != self._done)
+                if self._stop.is_set():
+                    return
+                closed = self._done = self._wanted
+            try:
+                self._execute(bool(closed))
+                self.command_error = None
+            except Exception as exc:  # reported as a fault: the loop holds the arm
+                self.command_error = f"{'grasp' if closed else 'opening'} failed: {exc}"
+
+    def _execute(self, closed: bool) -> None:
+        o, width = self.options, self.open_width
+        if closed:  # grasp whatever is between the fingers, at any width (False: nothing held)
+            self.gripper.grasp(0.0, o.gripper_speed, o.grasp_force, epsilon_inner=width,
+                               epsilon_outer=width)  # fmt: skip
+        elif self.width < width - _OPEN_TOLERANCE_M:
+            # (an opening of a hand already open is not sent: it does nothing, and franky-sim
+            # 1.0.4 can settle such a move before it records the command, never answering it)
+            self.gripper.move(width, o.gripper_speed)
 
     def close(self) -> None:
         self._stop.set()
-        self._thread.join(timeout=1.0)
+        with self._wake:
+            self._wake.notify()
+        for t in self._threads:
+            t.join(timeout=1.0)
 
 
 class FrankaRobot:
@@ -154,8 +206,7 @@ class FrankaRobot:
         self._fr = _franky()
         self.cameras = cameras
         self._robot = self._connect()
-        self._gripper, self._watch = self._connect_gripper()
-        self._closed_cmd: bool | None = None
+        self._hand = self._connect_gripper()
         self._zeros = 0  # consecutive zero-velocity commands
         self._q = np.zeros(self.spec.dof)
         self._dq = np.zeros(self.spec.dof)
@@ -187,12 +238,11 @@ class FrankaRobot:
                          "to recover", self.host)  # fmt: skip
         return robot
 
-    def _connect_gripper(self) -> tuple[Any, Any]:
+    def _connect_gripper(self) -> _Hand | None:
         if not self.options.gripper:
-            return None, None
+            return None
         try:
-            gripper = self._fr.Gripper(self.host)
-            return gripper, _GripperWatch(gripper)
+            return _Hand(self._fr.Gripper(self.host), self.options, self.spec.gripper_width)
         except Exception as exc:
             raise RobotConnectionError(
                 f"cannot connect to the Franka Hand at {self.host} ({exc}); pass ?gripper=off "
@@ -217,7 +267,8 @@ class FrankaRobot:
             ms = max(1, round(1e3 * hold_s))
             motion = self._fr.JointVelocityMotion(v, duration=self._fr.Duration(ms))
             self._call(lambda: self._robot.move(motion, asynchronous=True))
-        self._grip(float(command[dof]) >= 0.5)
+        if self._hand is not None:
+            self._hand.command(float(command[dof]) >= 0.5)
         return self._step()
 
     def hold(self) -> None:
@@ -248,8 +299,8 @@ class FrankaRobot:
             self.hold()
         except Exception as exc:  # a dead link raises franky's own RuntimeError here
             _log.debug("close: %s", exc)
-        if self._watch is not None:
-            self._watch.close()
+        if self._hand is not None:
+            self._hand.close()
         if self.cameras is not None:
             self.cameras.close()
 
@@ -268,20 +319,6 @@ class FrankaRobot:
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
             raise RobotError(f"{type(exc).__name__}: {first}") from exc
 
-    def _grip(self, closed: bool) -> None:
-        if self._gripper is None or closed == self._closed_cmd:
-            return
-        self._closed_cmd = closed
-        o, width = self.options, self.spec.gripper_width
-        try:
-            if closed:  # grasp whatever is between the fingers, at any width
-                self._gripper.grasp_async(0.0, o.gripper_speed, o.grasp_force, epsilon_inner=width,
-                                          epsilon_outer=width)  # fmt: skip
-            else:
-                self._gripper.move_async(width, o.gripper_speed)
-        except Exception as exc:
-            raise RobotError(f"gripper: {exc}") from exc
-
     def _step(self) -> RobotStep:
         state = self._call(lambda: self._robot.state)
         self._q = np.asarray(state.q, dtype=np.float64)
@@ -296,15 +333,15 @@ class FrankaRobot:
         if self.cameras is not None:
             obs.update(self.cameras.frames())
             faults = self.cameras.faults()
-        if self._watch is not None and self._watch.error:
-            faults = (*faults, f"gripper: {self._watch.error}")
+        if self._hand is not None and self._hand.error:
+            faults = (*faults, f"gripper: {self._hand.error}")
         return RobotStep(obs, faults=faults)
 
     def _gripper_closure(self) -> float:
         """0 open .. 1 closed from the measured width (0 with no gripper)."""
-        if self._watch is None:
+        if self._hand is None:
             return 0.0
-        return float(np.clip(1.0 - self._watch.width / self.spec.gripper_width, 0.0, 1.0))
+        return float(np.clip(1.0 - self._hand.width / self.spec.gripper_width, 0.0, 1.0))
 
 
 def connect_franka(target: str | None, options: Mapping[str, str], context: Any) -> FrankaRobot:
