@@ -54,22 +54,18 @@ def wall_run(seconds: float, execution: str, delay: float, policy: str | None) -
     """One paced run of `assistron run`'s system; see the module docstring."""
     import torch
 
-    from assistron import run
     from assistron.experiments.smoothness import boundary_jumps
     from assistron.realtime import RealtimeRunner
-    from assistron.system import build_system
+    from assistron.system import RunOptions, build_system
     from assistron.teleop.devices import ScriptedTeleop
     from assistron.teleop.person import PersonInput
     from realtime import scripted_frames
 
     torch.set_num_threads(1)
-    args = argparse.Namespace(
-        method="assistron", open_loop_steps=8, seed=0, log_p_it=False, policy=policy,
-        detector=None, ik="dls", no_record=True, seconds=seconds, prompt="open the drawer",
-        execution=execution, policy_delay=str(delay) if delay else None,
-    )  # fmt: skip
+    options = RunOptions(method="assistron", policy=policy, seconds=seconds, record=False,
+                         execution=execution, policy_delay=str(delay) if delay else None)
     frames = scripted_frames(seconds)
-    system = build_system(run.system_config(args), lambda env: PersonInput(ScriptedTeleop(frames)))
+    system = build_system(options.system_config(), lambda env: PersonInput(ScriptedTeleop(frames)))
     loop, planning_misses, recs = system.loop, 0, []
     try:
         loop.reset(seed=0)

@@ -68,17 +68,13 @@ def run_loop(seconds: float, out: Path, execution: str = "async") -> dict:
 
     from assistron import run
     from assistron.realtime import RealtimeRunner
-    from assistron.system import build_system
+    from assistron.system import RunOptions, build_system
     from assistron.teleop.devices import ScriptedTeleop
     from assistron.teleop.person import PersonInput
 
     torch.set_num_threads(1)
-    args = argparse.Namespace(
-        method="assistron", open_loop_steps=8, seed=0, log_p_it=False, policy=None,
-        detector=None, ik="dls", no_record=False, seconds=seconds, prompt="open the drawer",
-        execution=execution,
-    )  # fmt: skip
-    config = run.system_config(args)
+    options = RunOptions(method="assistron", seconds=seconds, execution=execution)
+    config = options.system_config()
     frames = scripted_frames(seconds)
     system = build_system(config, lambda env: PersonInput(ScriptedTeleop(frames)))
     writer = run._episode_writer(out / "dataset")
@@ -93,7 +89,7 @@ def run_loop(seconds: float, out: Path, execution: str = "async") -> dict:
             for rec in runner.tick():
                 writer.add_frame(run._frame(obs, images, rec))
                 modes[rec.mode.value] = modes.get(rec.mode.value, 0) + 1
-        writer.save_episode(task=args.prompt)
+        writer.save_episode(task=options.prompt)
     finally:
         writer.close()
         system.close()

@@ -75,18 +75,15 @@ def retention(ticks: int = 1500) -> dict[str, Any]:
 
     from assistron import run
     from assistron.realtime import RealtimeRunner
-    from assistron.system import build_system
+    from assistron.system import RunOptions, build_system
     from assistron.teleop.devices import ScriptedTeleop
     from assistron.teleop.person import PersonInput
 
     torch.set_num_threads(1)
-    args = argparse.Namespace(method="assistron", open_loop_steps=8, seed=0, log_p_it=False,
-                              policy=None, detector=None, ik="dls", no_record=False,
-                              seconds=3600.0, prompt="open the drawer",
-                              execution="async")  # fmt: skip
+    options = RunOptions(method="assistron", seconds=3600.0, keep_records=run.RECORDS_KEPT)
     frames = scripted_frames()
     pad = ScriptedTeleop(frames, on_end="loop")
-    system = build_system(run.system_config(args), lambda env: PersonInput(pad))
+    system = build_system(options.system_config(), lambda env: PersonInput(pad))
     loop = system.loop
     loop.reset(seed=0)
     with tempfile.TemporaryDirectory(prefix="assistron-retention-") as tmp:

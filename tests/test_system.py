@@ -93,3 +93,25 @@ def test_the_cell_safety_uses_the_robot_models_joint_ranges_and_the_cell_box():
         assert system.loop.config.safety.position_lower == (-1.0,) * 7
     finally:
         system.close()
+
+
+def test_run_options_are_the_one_way_from_a_runs_flags_to_a_system():
+    import argparse
+
+    from assistron import run
+    from assistron.system import RunOptions
+
+    parser = argparse.ArgumentParser()
+    run.register(parser.add_subparsers())
+    args = parser.parse_args(["run", "--method", "vla", "--execution", "sync", "--no-record",
+                              "--policy-delay", "0.05", "--seed", "3"])  # fmt: skip
+    options = run.run_options(args)
+    assert options == RunOptions(method="vla", execution="sync", record=False, seed=3,
+                                 policy_delay="0.05", keep_records=run.RECORDS_KEPT)  # fmt: skip
+    config = options.system_config()
+    assert config.loop.method == "vla" and config.loop.execution == "sync"
+    assert config.loop.keep_records == run.RECORDS_KEPT and config.render is None
+    assert config.policy_delay == "0.05" and config.time_limit_s == 420.0
+    assert RunOptions().system_config().render is True  # recording renders every camera
+    with pytest.raises(ValueError, match="execution"):
+        RunOptions(execution="later").system_config()

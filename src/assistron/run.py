@@ -137,19 +137,17 @@ def _voice(args: argparse.Namespace) -> tuple[Any, Any]:
     return pipeline, PushToTalkRecorder()
 
 
-def system_config(args: argparse.Namespace) -> Any:
-    """The system a person drives: every camera rendered (for the log and the dataset)."""
-    from assistron.loop import LoopConfig
-    from assistron.system import Models, SystemConfig
+def run_options(args: argparse.Namespace) -> Any:
+    """The :class:`~assistron.system.RunOptions` of these command-line arguments (the only place
+    that reads the system's options from argparse)."""
+    from assistron.system import RunOptions
 
-    loop = LoopConfig(method=args.method, open_loop_steps=args.open_loop_steps, seed=args.seed,
-                      detector_every_step=args.log_p_it, keep_records=RECORDS_KEPT,
-                      execution=getattr(args, "execution", "sync"))  # fmt: skip
-    return SystemConfig(
-        loop=loop, models=Models.resolve(args.policy, args.detector), ik=args.ik,
-        render=None if args.no_record else True, time_limit_s=args.seconds, prompt=args.prompt,
-        robot=getattr(args, "robot", "sim"), cameras=tuple(getattr(args, "camera", ())),
-        policy_delay=getattr(args, "policy_delay", None),
+    return RunOptions(
+        method=args.method, policy=args.policy, detector=args.detector, robot=args.robot,
+        cameras=tuple(args.camera), ik=args.ik, seed=args.seed, seconds=args.seconds,
+        prompt=args.prompt, open_loop_steps=args.open_loop_steps, log_p_it=args.log_p_it,
+        record=not args.no_record, execution=args.execution, policy_delay=args.policy_delay,
+        keep_records=RECORDS_KEPT,
     )  # fmt: skip
 
 
@@ -160,7 +158,7 @@ def _run(args: argparse.Namespace) -> int:
     from assistron.teleop.person import PersonInput
 
     torch.set_num_threads(max(1, args.threads))
-    config = system_config(args)
+    config = run_options(args).system_config()
     voice, recorder = _voice(args)
     system = build_system(config, lambda env: PersonInput(_device(args), voice, recorder))
     from assistron import ui

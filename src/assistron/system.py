@@ -160,6 +160,44 @@ class SystemConfig:
         return get_method(self.loop.method).detector
 
 
+@dataclass(frozen=True)
+class RunOptions:
+    """What a person's run is made of, flat, as ``assistron run``'s flags say it (the CLI builds
+    one from its arguments; benchmarks and tests build one directly): the method, the models,
+    the robot and its cameras, the execution, the scene. :meth:`system_config` is the one way
+    from these options to a :class:`SystemConfig`. ``record``: render every camera (for the log
+    and the dataset); off, cameras render only when a model needs them. ``keep_records``: the
+    loop's record window (None: every tick, ``assistron run`` keeps a minute)."""
+
+    method: str = "assistron"
+    policy: str | None = None
+    detector: str | None = None
+    robot: str = "sim"
+    cameras: tuple[str, ...] = ()
+    ik: Literal["dls", "mink"] = "dls"
+    seed: int = 0
+    seconds: float = 420.0
+    prompt: str = "open the drawer"
+    open_loop_steps: int = 8
+    log_p_it: bool = False
+    record: bool = True
+    execution: str = "async"
+    policy_delay: str | None = None
+    keep_records: int | None = None
+
+    def system_config(self) -> SystemConfig:
+        """The system these options describe (errors name the flag to fix)."""
+        loop = LoopConfig(method=self.method, open_loop_steps=self.open_loop_steps,
+                          seed=self.seed, detector_every_step=self.log_p_it,
+                          keep_records=self.keep_records, execution=self.execution)  # fmt: skip
+        return SystemConfig(
+            loop=loop, models=Models.resolve(self.policy, self.detector), ik=self.ik,
+            render=True if self.record else None, time_limit_s=self.seconds,
+            prompt=self.prompt, robot=self.robot, cameras=tuple(self.cameras),
+            policy_delay=self.policy_delay,
+        )  # fmt: skip
+
+
 @dataclass
 class System:
     """An assembled system: the robot, models, IK, user, the loop that joins them."""
