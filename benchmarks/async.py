@@ -138,7 +138,8 @@ def _print(r: dict) -> None:
 
 
 def experiments_part(users: int, workers: int, time_limit: float) -> list[dict]:
-    from assistron.experiments.harness import run_sweep, specs_for
+    from assistron.experiments.harness import specs_for
+    from assistron.experiments.sweep import run_sweep
     from assistron.system import Models
     from assistron.users.profiles import population
 

@@ -60,7 +60,8 @@ def apply(name: str) -> None:
 
 def run(name: str, out: Path, workers: int) -> None:
     """Direct only, 17 users, seed 100 (each spec carries its drawn profile to the worker)."""
-    from assistron.experiments.harness import run_sweep, specs_for
+    from assistron.experiments.harness import specs_for
+    from assistron.experiments.sweep import run_sweep
     from assistron.system import Models
     from assistron.users.profiles import population
 

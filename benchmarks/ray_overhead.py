@@ -78,7 +78,7 @@ def main() -> int:
     os.environ["ASSISTRON_RAY_CACHE"] = str(scratch / "models")
     import ray
 
-    from assistron.experiments.harness import run_sweep
+    from assistron.experiments.sweep import run_sweep
     from assistron.machine import cpu_name
     from assistron.system import Models
 

@@ -97,7 +97,8 @@ def run_loop(seconds: float, out: Path, execution: str = "async") -> dict:
 
 
 def run_sweep_once(episodes: int, out: Path) -> dict:
-    from assistron.experiments.harness import run_sweep, specs_for
+    from assistron.experiments.harness import specs_for
+    from assistron.experiments.sweep import run_sweep
     from assistron.system import Models
     from assistron.users.profiles import population
 

@@ -57,7 +57,8 @@ def scene_recovery_demo(args: argparse.Namespace) -> dict:
     from dataclasses import replace
 
     from assistron.experiments import scene_recovery
-    from assistron.experiments.harness import run_sweep, specs_for
+    from assistron.experiments.harness import specs_for
+    from assistron.experiments.sweep import run_sweep
     from assistron.sim.subtasks import check_names
     from assistron.system import Models
     from assistron.users.profiles import profile

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from assistron.experiments import ablation, scene_recovery
-from assistron.experiments.harness import EpisodeSpec, run_sweep, specs_for
+from assistron.experiments.harness import EpisodeSpec, specs_for
+from assistron.experiments.sweep import run_sweep
 from assistron.system import Models
 from assistron.users.profiles import profile
 
@@ -117,14 +118,13 @@ def test_run_users_takes_the_first_users_of_the_full_population():
 
 
 def test_sigma_u_of_a_spec_reaches_the_loop():
-    from assistron.experiments.harness import system_config
     from assistron.loop import LoopConfig
 
     (spec,) = specs_for(["direct"], [profile("expert")], subtasks=("open_drawer",),
                         sigma_u_var=0.001)  # fmt: skip
-    assert system_config(spec, Models()).loop.sigma_u_var == 0.001
+    assert spec.system_config(Models()).loop.sigma_u_var == 0.001
     (default,) = specs_for(["direct"], [profile("expert")], subtasks=("open_drawer",))
-    assert system_config(default, Models()).loop.sigma_u_var == LoopConfig().sigma_u_var
+    assert default.system_config(Models()).loop.sigma_u_var == LoopConfig().sigma_u_var
 
 
 def test_common_users_keeps_only_users_that_ran_every_method():

@@ -16,7 +16,8 @@ import ray
 
 from assistron.errors import ConfigError
 from assistron.experiments import ray_backend
-from assistron.experiments.harness import run_sweep, specs_for
+from assistron.experiments.harness import specs_for
+from assistron.experiments.sweep import run_sweep
 from assistron.system import DEFAULT_POLICY, Models
 from assistron.users.profiles import profile
 

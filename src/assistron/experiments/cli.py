@@ -22,9 +22,10 @@ def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
     p.add_argument("--workers", type=int, default=2,
                    help="parallel worker processes (--backend ray without --address: the local "
                         "Ray's CPUs)")  # fmt: skip
-    p.add_argument("--backend", choices=("local", "ray"), default="local",
-                   help="local: a process pool on this machine; ray: one Ray task per episode "
-                        "(docs/experiments.md)")  # fmt: skip
+    p.add_argument("--backend", default="local",
+                   help="a sweep executor (assistron.experiments.sweep): local, a process pool "
+                        "on this machine; inline, in this process; ray, one Ray task per "
+                        "episode (docs/experiments.md)")  # fmt: skip
     p.add_argument("--address", default=None, metavar="ADDR",
                    help="with --backend ray: the cluster to join (auto, or HOST:6379 of `ray "
                         "start --head`); default: a local Ray with --workers CPUs")  # fmt: skip
@@ -105,7 +106,8 @@ def _items(text: str) -> tuple[str, ...]:
 
 def _scene_recovery(args: argparse.Namespace) -> int:
     from assistron.experiments import scene_recovery
-    from assistron.experiments.harness import run_sweep, specs_for
+    from assistron.experiments.harness import specs_for
+    from assistron.experiments.sweep import run_sweep
     from assistron.methods import SCENE_METHODS, get_method
     from assistron.sim.subtasks import check_names
     from assistron.system import Models
@@ -132,7 +134,8 @@ def _scene_recovery(args: argparse.Namespace) -> int:
 def _blending(args: argparse.Namespace) -> int:
     from assistron.blenders import get_blender
     from assistron.experiments import ablation
-    from assistron.experiments.harness import run_sweep, specs_for
+    from assistron.experiments.harness import specs_for
+    from assistron.experiments.sweep import run_sweep
     from assistron.system import Models
 
     blendings = tuple(get_blender(b).name for b in _items(args.blendings))

@@ -1,44 +1,33 @@
-"""One simulated episode of a paper experiment, end to end, and resumable sweeps of them.
+"""One simulated episode of a paper experiment, end to end.
 
 An :class:`EpisodeSpec` names the method (Sec. 5.1: ``direct`` joystick, ``vla`` voice only,
 ``assistron``; Sec. 5.2: ``assist_only`` with a blending), the simulated user and the scene
 seed. :func:`run_episode` builds the system with :func:`assistron.system.build_system` (the
 MuJoCo table, the IK, the policy and detector when the method needs them, the simulated user,
 the loop), runs it to success or the 7-minute cut, and returns an :class:`EpisodeResult`.
-:func:`run_sweep` runs many, in parallel worker processes of the standard library
-(``concurrent.futures``), writing each result atomically as soon as it is done so a killed
-sweep continues where it stopped.
-
-On a cluster: ``run_sweep(..., backend="ray")`` runs one Ray task per episode
-(:mod:`assistron.experiments.ray_backend`, imported only then), with the same files, resume and
-failure record; each episode is a pure function of its spec and the model files.
+:mod:`assistron.experiments.sweep` runs many (resumable; in this process, worker processes or
+Ray tasks); each episode is a pure function of its spec and the model files.
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import os
-import tempfile
-import time
 from collections.abc import Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from assistron.arbitration import ASSIST_HOLD_S, HANDOVER_COOLDOWN_S, ArbitrationConfig
 from assistron.errors import ConfigError
+from assistron.files import atomic_write_bytes
 from assistron.interfaces import Mode
 from assistron.loop import LoopConfig
 from assistron.methods import get_method
 from assistron.system import Models, System, SystemConfig, build_system
 from assistron.users.profiles import UserProfile
-
-if TYPE_CHECKING:
-    from assistron.experiments.ray_backend import ShippedModels
 
 _log = logging.getLogger(__name__)
 TIME_LIMIT_S = 420.0  # the paper's 7-minute cut
@@ -78,6 +67,29 @@ class EpisodeSpec:
         )
         return f"{tag}__{self.user.name}__seed{self.seed}"
 
+    def system_config(self, models: Models) -> SystemConfig:
+        """The system this episode runs: cameras only where a model needs them, the detector
+        only when it can change the mode (``detector_every_step=False``), a simulated delay
+        (never wall time) when asynchronous."""
+        method = get_method(self.method)
+        sigma = {} if self.sigma_u_var is None else {"sigma_u_var": float(self.sigma_u_var)}
+        hz = LoopConfig().control_hz
+        arbitration = ArbitrationConfig(
+            assist_hold_steps=round(self.assist_hold_s * hz),
+            handover_cooldown_steps=round(self.handover_cooldown_s * hz),
+        )
+        delay = "0" if self.execution == "async" and self.simulated_delay is None else None
+        loop = LoopConfig(
+            method=method.name, blending=self.blending, seed=self.seed,
+            detector_every_step=False, arbitration=arbitration, execution=self.execution,
+            simulated_delay=self.simulated_delay or delay, **sigma,
+        )  # fmt: skip
+        config = SystemConfig(loop=loop, models=models, time_limit_s=self.time_limit_s,
+                              prompt=self.initial_prompt)  # fmt: skip
+        if config.needs_policy and method.assist_only and not self.initial_prompt:
+            raise ConfigError("the assist-only ablation needs an initial prompt for the VLA")
+        return config
+
 
 @dataclass
 class EpisodeResult:
@@ -111,32 +123,8 @@ class EpisodeResult:
         return asdict(self)
 
 
-def system_config(spec: EpisodeSpec, models: Models, keep_chunks: bool = False) -> SystemConfig:
-    """The system an episode runs: cameras only where a model needs them, the detector only
-    when it can change the mode (``detector_every_step=False``)."""
-    method = get_method(spec.method)
-    sigma = {} if spec.sigma_u_var is None else {"sigma_u_var": float(spec.sigma_u_var)}
-    hz = LoopConfig().control_hz
-    arbitration = ArbitrationConfig(
-        assist_hold_steps=round(spec.assist_hold_s * hz),
-        handover_cooldown_steps=round(spec.handover_cooldown_s * hz),
-    )
-    timing = {"execution": spec.execution, "simulated_delay": spec.simulated_delay}
-    if spec.execution == "async" and spec.simulated_delay is None:
-        timing["simulated_delay"] = "0"  # never wall time in the experiments
-    loop = LoopConfig(
-        method=method.name, blending=spec.blending, seed=spec.seed, detector_every_step=False,
-        arbitration=arbitration, **sigma, **timing,
-    )  # fmt: skip
-    config = SystemConfig(loop=loop, models=models, time_limit_s=spec.time_limit_s,
-                          prompt=spec.initial_prompt)  # fmt: skip
-    if config.needs_policy and method.assist_only and not spec.initial_prompt:
-        raise ConfigError("the assist-only ablation needs an initial prompt for the VLA")
-    return config
-
-
 def build_episode(spec: EpisodeSpec, models: Models, keep_chunks: bool = False) -> System:
-    """The env, simulated user and loop for ``spec`` (see :func:`system_config`)."""
+    """The env, simulated user and loop for ``spec`` (see :meth:`EpisodeSpec.system_config`)."""
     from assistron.users.simulated import SimulatedUser
 
     def user(robot: Any) -> SimulatedUser:  # the simulated table's robot: its env
@@ -145,7 +133,7 @@ def build_episode(spec: EpisodeSpec, models: Models, keep_chunks: bool = False) 
             seed=spec.seed,
         )  # fmt: skip
 
-    system = build_system(system_config(spec, models), user)
+    system = build_system(spec.system_config(models), user)
     system.loop.keep_chunks = keep_chunks
     return system
 
@@ -289,14 +277,13 @@ def _execution(spec: EpisodeSpec, loop: Any) -> dict[str, Any]:
 
 
 def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
-    """Write JSON to ``path`` through a temporary file and ``os.replace`` (crash-safe)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(payload, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    """Write JSON to ``path`` crash-safely (:func:`assistron.files.atomic_write_bytes`)."""
+    atomic_write_bytes(Path(path), json.dumps(payload).encode())
+
+
+def result_path(out_dir: Path, key: str) -> Path:
+    """Where a sweep keeps the result of episode ``key``."""
+    return Path(out_dir) / "episodes" / f"{key}.json"
 
 
 def load_results(out_dir: Path) -> list[dict[str, Any]]:
@@ -318,142 +305,6 @@ def common_users(results: Sequence[dict[str, Any]], group: str) -> list[dict[str
         return []
     both = set.intersection(*groups.values())
     return [r for r in results if (r["user"], r["seed"]) in both]
-
-
-def _worker(spec: EpisodeSpec, models: Models, keep_chunks: bool, threads: int, out: str):
-    import torch
-
-    torch.set_num_threads(threads)
-    result = run_episode(spec, models, keep_chunks)
-    write_json_atomic(Path(out) / "episodes" / f"{spec.key}.json", result.to_dict())
-    return spec.key
-
-
-BACKENDS = ("local", "ray")
-"""Executors of :func:`run_sweep`: the standard-library process pool, or Ray tasks."""
-
-
-def run_sweep(
-    specs: Sequence[EpisodeSpec],
-    models: Models | ShippedModels,
-    out_dir: Path,
-    workers: int = 1,
-    keep_chunks: bool = False,
-    progress: bool = True,
-    in_process: bool = False,
-    threads: int = 1,
-    backend: str = "local",
-    address: str | None = None,
-) -> list[dict[str, Any]]:
-    """Run every spec whose result is not on disk yet; return all results of ``out_dir``.
-
-    Episodes run in worker processes, so one that crashes (we have seen a segfault inside a
-    native library) is recorded in ``failures.json`` and the sweep goes on; ``in_process``
-    runs them in this process instead (faster start-up, for tests and debugging).
-    ``threads``: torch threads per worker. 1 by default: on a small or busy machine several
-    threads per process are often several times slower than one (measured on 2 cores: a
-    2-thread worker beside one other process ran about 10x slower than expected).
-    ``backend``: ``"local"`` (the process pool above) or ``"ray"`` (one Ray task per episode
-    on the cluster at ``address``, or on a local Ray with ``workers`` CPUs; an episode that
-    raises is recorded in ``failures.json`` too; ``models`` may then be
-    :func:`assistron.experiments.ray_backend.ship`'s result; see that module).
-    """
-    if backend not in BACKENDS:
-        raise ConfigError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
-    if backend != "ray" and address is not None:
-        raise ConfigError("--address names a Ray cluster: use it with --backend ray")
-    if backend == "ray" and in_process:
-        raise ConfigError("in_process runs episodes in this process: use backend='local'")
-    if backend != "ray" and not isinstance(models, Models):
-        raise ConfigError("models shipped to Ray (ray_backend.ship) need backend='ray'")
-    out_dir = Path(out_dir)
-    done = {p.stem for p in (out_dir / "episodes").glob("*.json")}
-    todo = [s for s in specs if s.key not in done]
-    keys = [s.key for s in specs]
-    if len(set(keys)) != len(keys):
-        raise ValueError("duplicate episode specs in the sweep (same method, user and seed)")
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(specs), initial=len(specs) - len(todo), desc="episodes", unit="ep")
-    workers = max(1, min(workers, len(todo) or 1))
-    threads = max(1, int(threads))
-    try:
-        if in_process:
-            for spec in todo:
-                _worker(spec, models, keep_chunks, threads, str(out_dir))
-                if bar:
-                    bar.update(1)
-        elif backend == "ray":
-            from assistron.experiments import ray_backend
-
-            ray_backend.run(todo, models, out_dir, workers, keep_chunks, threads, bar, address)
-        else:
-            _parallel(todo, models, keep_chunks, threads, out_dir, workers, bar)
-    finally:
-        if bar:
-            bar.close()
-    wanted = set(keys)
-    return [r for r in load_results(out_dir) if r["key"] in wanted]
-
-
-def _parallel(todo, models, keep_chunks, threads, out_dir: Path, workers: int, bar) -> None:
-    """Run specs in worker processes; survive a worker that dies (segfault, OOM kill).
-
-    A crashed worker breaks the whole pool, and the pool cannot say which episode killed it.
-    The specs not finished yet then run one per fresh single-worker pool, so a crash is
-    attributed exactly: that episode is recorded in ``failures.json`` (and missing from the
-    results) instead of stopping the sweep.
-    """
-    import multiprocessing as mp
-    from concurrent.futures.process import BrokenProcessPool
-
-    ctx = mp.get_context("spawn")
-
-    def run(batch: list[EpisodeSpec], n: int) -> set[str]:
-        done: set[str] = set()
-        with ProcessPoolExecutor(n, mp_context=ctx, initializer=_exit_with_parent,
-                                 initargs=(os.getpid(),)) as pool:  # fmt: skip
-            futures = {
-                pool.submit(_worker, s, models, keep_chunks, threads, str(out_dir)): s
-                for s in batch
-            }
-            for fut in as_completed(futures):
-                try:
-                    fut.result()
-                except BrokenProcessPool:
-                    continue
-                done.add(futures[fut].key)
-                if bar:
-                    bar.update(1)
-        return done
-
-    finished = run(list(todo), workers)
-    failures = {}
-    for spec in [s for s in todo if s.key not in finished]:
-        if not run([spec], 1):
-            failures[spec.key] = "the worker process died while running this episode"
-    if failures:
-        write_json_atomic(out_dir / "failures.json", failures)
-        _log.warning("%d episode(s) crashed their worker; see %s", len(failures),
-                     out_dir / "failures.json")  # fmt: skip
-
-
-def _exit_with_parent(parent: int, period_s: float = 2.0) -> None:
-    """Worker initializer: end this worker when the sweep that started it is gone.
-
-    A worker of a sweep killed with SIGKILL kept running (we found two still busy 2 h later,
-    blocked on a result pipe nobody read), taking CPU from the next measurement.
-    """
-    import threading
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(period_s)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 def specs_for(

@@ -1,4 +1,4 @@
-"""The Ray backend of :func:`~assistron.experiments.harness.run_sweep`: one Ray task per episode.
+"""The Ray executor of :func:`~assistron.experiments.sweep.run_sweep`: one Ray task per episode.
 
 ``run_sweep(..., backend="ray", address=None)`` (``assistron experiment ... --backend ray``)
 keeps the local pool's contract: only the episodes missing from ``OUT/episodes`` run; the
@@ -17,7 +17,7 @@ Each task asks for ``num_cpus=threads`` (1 by default) and runs torch with that 
 it a fresh local Ray with ``num_cpus=workers`` is started and shut down at the end. When the
 caller has already called ``ray.init`` that session is used as it is.
 
-This module imports ray; :mod:`assistron.experiments.harness` imports it only for
+This module imports ray; :mod:`assistron.experiments.sweep` imports it only for
 ``backend="ray"``.
 """
 
@@ -36,12 +36,9 @@ from pathlib import Path
 from typing import Any
 
 from assistron.errors import ConfigError, MissingFileError
-from assistron.experiments.harness import (
-    EpisodeSpec,
-    run_episode,
-    system_config,
-    write_json_atomic,
-)
+from assistron.experiments.harness import EpisodeSpec, result_path, run_episode, write_json_atomic
+from assistron.experiments.sweep import SweepJob, register_executor
+from assistron.files import atomic_write_bytes
 from assistron.system import DEFAULT_DETECTOR, DEFAULT_POLICY, Models
 
 try:
@@ -115,7 +112,7 @@ def ship(models: Models, specs: Sequence[EpisodeSpec] | None = None) -> ShippedM
 
     need_policy = need_detector = True
     if specs is not None:
-        configs = [system_config(s, models) for s in specs]
+        configs = [s.system_config(models) for s in specs]
         need_policy = any(c.needs_policy for c in configs)
         need_detector = any(c.needs_detector for c in configs)
     policy, backend = None, "embedded"
@@ -228,12 +225,7 @@ def materialize(blob: Blob, cache: str | Path | None = None) -> Path:
 
 
 def _write_file(final: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=final.parent, prefix=f".{final.name}.", suffix=".tmp")
-    with os.fdopen(fd, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, final)  # atomic: a worker beside this one sees the whole file or none
+    atomic_write_bytes(final, data)  # a worker beside this one sees the whole file or none
 
 
 def _write_folder(final: Path, entries: Mapping[str, bytes]) -> None:
@@ -337,7 +329,7 @@ def run(
                         failures[key] = _reason(exc)
                         _log.warning("episode %s failed: %s", key, failures[key])
                         continue
-                    write_json_atomic(out_dir / "episodes" / f"{key}.json", result)
+                    write_json_atomic(result_path(out_dir, key), result)
                     if bar:
                         bar.update(1)
         except BaseException:  # interrupted: stop the tasks not finished yet
@@ -349,6 +341,19 @@ def run(
             ray.shutdown()
     _record_failures(out_dir, failures)
     return failures
+
+
+@register_executor("ray")
+class RayExecutor:
+    """:func:`run` behind the sweep's executor interface (``address``: a cluster, or None for a
+    local Ray with ``workers`` CPUs)."""
+
+    def __init__(self, address: str | None = None) -> None:
+        self.address = address
+
+    def run(self, todo: Sequence[EpisodeSpec], job: SweepJob, bar: Any) -> dict[str, str]:
+        return run(todo, job.models, job.out_dir, job.workers, job.keep_chunks, job.threads, bar,
+                   self.address)  # fmt: skip
 
 
 def _record_failures(out_dir: Path, failures: dict[str, str]) -> None:

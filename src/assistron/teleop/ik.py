@@ -34,7 +34,7 @@ import numpy as np
 from assistron.kinematics import dls, nullspace, site_jacobian
 from assistron.robot_specs import PANDA
 
-Method = Literal["mink", "dls"]
+IKSolver = Literal["mink", "dls"]  # (not methods.Method: the experimental condition)
 _log = logging.getLogger(__name__)
 
 
@@ -92,11 +92,11 @@ class TwistIK:
         model: mujoco.MjModel,
         joint_names: Sequence[str],
         config: IKConfig | None = None,
-        method: Method = "mink",
+        method: IKSolver = "mink",
     ) -> None:
         self.model = model
         self.config = cfg = config or IKConfig()
-        self.method: Method = method
+        self.method: IKSolver = method
         if method not in ("mink", "dls"):
             raise ValueError(f"method must be 'mink' or 'dls', got {method!r}")
         self.joint_names = tuple(joint_names)

@@ -1,0 +1,235 @@
+"""Resumable sweeps of episodes, run by a registered executor.
+
+:func:`run_sweep` runs every :class:`~assistron.experiments.harness.EpisodeSpec` whose result
+is not on disk yet and returns all results of the folder. Each finished episode is written
+atomically as ``OUT/episodes/<key>.json`` the moment it is done, so a killed sweep continues
+where it stopped; an episode that crashes its worker (or raises, on Ray) is recorded in
+``OUT/failures.json`` and the sweep goes on.
+
+Who runs the episodes is an executor, one per name (like the policy backends and blenders):
+
+    inline   in this process, one after another (tests, debugging)
+    local    worker processes of the standard library (``concurrent.futures``, spawned)
+    ray      one Ray task per episode (:mod:`assistron.experiments.ray_backend`, imported only
+             when named)
+
+A new executor is a class with ``run(todo, job, bar) -> failures`` registered with
+:func:`register_executor`.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+from assistron.errors import ConfigError
+from assistron.experiments.harness import (
+    EpisodeSpec,
+    load_results,
+    result_path,
+    run_episode,
+    write_json_atomic,
+)
+from assistron.system import Models
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SweepJob:
+    """What every episode of a sweep shares: the models (or Ray's shipped copies), the results
+    folder, how many workers, torch threads per worker, whether to keep ASSIST chunks."""
+
+    models: Any
+    out_dir: Path
+    workers: int = 1
+    threads: int = 1
+    keep_chunks: bool = False
+
+
+class Executor(Protocol):
+    """Runs episodes and writes each result with :func:`write_result`; returns the failures
+    (``{key: reason}``) it recorded in ``failures.json``."""
+
+    def run(self, todo: Sequence[EpisodeSpec], job: SweepJob, bar: Any) -> dict[str, str]: ...
+
+
+ExecutorFactory = Callable[..., Executor]
+_EXECUTORS: dict[str, ExecutorFactory] = {}
+
+
+def register_executor(name: str) -> Callable[[ExecutorFactory], ExecutorFactory]:
+    """Decorator: ``factory(address=None) -> Executor`` is the executor called ``name``."""
+
+    def deco(factory: ExecutorFactory) -> ExecutorFactory:
+        if name in _EXECUTORS and _EXECUTORS[name] is not factory:
+            raise ValueError(f"an executor named {name!r} is already registered")
+        _EXECUTORS[name] = factory
+        return factory
+
+    return deco
+
+
+def _load_ray() -> None:
+    from assistron.experiments import ray_backend  # noqa: F401  (registers "ray")
+
+
+_LAZY: dict[str, Callable[[], None]] = {"ray": _load_ray}
+
+
+def executor_names() -> tuple[str, ...]:
+    return tuple(dict.fromkeys([*_EXECUTORS, *_LAZY]))
+
+
+def make_executor(name: str, address: str | None = None) -> Executor:
+    """The executor called ``name``; errors name the choices."""
+    if name not in _EXECUTORS and name in _LAZY:
+        _LAZY[name]()
+    if name not in _EXECUTORS:
+        raise ConfigError(f"unknown backend {name!r}; choose from {', '.join(executor_names())}")
+    return _EXECUTORS[name](address=address)
+
+
+def write_result(job: SweepJob, key: str, result: dict[str, Any]) -> None:
+    write_json_atomic(result_path(job.out_dir, key), result)
+
+
+def worker(spec: EpisodeSpec, job: SweepJob) -> str:
+    """One episode in this process (a worker's task): run it and write its result."""
+    import torch
+
+    torch.set_num_threads(job.threads)
+    write_result(job, spec.key, run_episode(spec, job.models, job.keep_chunks).to_dict())
+    return spec.key
+
+
+def _local_only(address: str | None) -> None:
+    if address is not None:
+        raise ConfigError("--address names a Ray cluster: use it with --backend ray")
+
+
+@register_executor("inline")
+class InlineExecutor:
+    """Every episode in this process, in order (faster start-up; a crash ends the sweep)."""
+
+    def __init__(self, address: str | None = None) -> None:
+        _local_only(address)
+
+    def run(self, todo: Sequence[EpisodeSpec], job: SweepJob, bar: Any) -> dict[str, str]:
+        for spec in todo:
+            worker(spec, job)
+            if bar:
+                bar.update(1)
+        return {}
+
+
+@register_executor("local")
+class LocalExecutor:
+    """Spawned worker processes that survive a worker that dies (segfault, OOM kill).
+
+    A crashed worker breaks the whole pool, and the pool cannot say which episode killed it.
+    The specs not finished yet then run one per fresh single-worker pool, so a crash is
+    attributed exactly: that episode is recorded in ``failures.json`` (and missing from the
+    results) instead of stopping the sweep."""
+
+    def __init__(self, address: str | None = None) -> None:
+        _local_only(address)
+
+    def run(self, todo: Sequence[EpisodeSpec], job: SweepJob, bar: Any) -> dict[str, str]:
+        finished = self._batch(list(todo), job, job.workers, bar)
+        failures = {}
+        for spec in [s for s in todo if s.key not in finished]:
+            if not self._batch([spec], job, 1, bar):
+                failures[spec.key] = "the worker process died while running this episode"
+        if failures:
+            write_json_atomic(job.out_dir / "failures.json", failures)
+            _log.warning("%d episode(s) crashed their worker; see %s", len(failures),
+                         job.out_dir / "failures.json")  # fmt: skip
+        return failures
+
+    @staticmethod
+    def _batch(batch: list[EpisodeSpec], job: SweepJob, n: int, bar: Any) -> set[str]:
+        import multiprocessing as mp
+        from concurrent.futures.process import BrokenProcessPool
+
+        done: set[str] = set()
+        with ProcessPoolExecutor(n, mp_context=mp.get_context("spawn"),
+                                 initializer=exit_with_parent,
+                                 initargs=(os.getpid(),)) as pool:  # fmt: skip
+            futures = {pool.submit(worker, s, job): s for s in batch}
+            for fut in as_completed(futures):
+                try:
+                    fut.result()
+                except BrokenProcessPool:
+                    continue
+                done.add(futures[fut].key)
+                if bar:
+                    bar.update(1)
+        return done
+
+
+def exit_with_parent(parent: int, period_s: float = 2.0) -> None:
+    """Worker initializer: end this worker when the sweep that started it is gone (a worker of
+    a sweep killed with SIGKILL would otherwise keep running, blocked on a result pipe nobody
+    reads, taking CPU from the next measurement)."""
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(period_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+def run_sweep(
+    specs: Sequence[EpisodeSpec],
+    models: Any,
+    out_dir: Path,
+    workers: int = 1,
+    keep_chunks: bool = False,
+    progress: bool = True,
+    in_process: bool = False,
+    threads: int = 1,
+    backend: str = "local",
+    address: str | None = None,
+) -> list[dict[str, Any]]:
+    """Run every spec whose result is not on disk yet; return all results of ``out_dir``.
+
+    ``backend``: an executor name (module docstring); ``in_process`` is ``backend="inline"``.
+    ``threads``: torch threads per worker, 1 by default (on a small or busy machine several
+    threads per process are often several times slower than one). ``address``: a Ray
+    cluster (``backend="ray"`` only); ``models`` may be
+    :func:`assistron.experiments.ray_backend.ship`'s result with Ray.
+    """
+    if in_process and backend not in ("local", "inline"):
+        raise ConfigError(f"in_process runs episodes in this process: not with backend {backend!r}")
+    executor = make_executor("inline" if in_process else backend, address=address)
+    if not isinstance(models, Models) and backend != "ray":
+        raise ConfigError("models shipped to Ray (ray_backend.ship) need backend='ray'")
+    out_dir = Path(out_dir)
+    keys = [s.key for s in specs]
+    if len(set(keys)) != len(keys):
+        raise ValueError("duplicate episode specs in the sweep (same method, user and seed)")
+    done = {p.stem for p in (out_dir / "episodes").glob("*.json")}
+    todo = [s for s in specs if s.key not in done]
+    job = SweepJob(models, out_dir, max(1, min(workers, len(todo) or 1)), max(1, int(threads)),
+                   keep_chunks)  # fmt: skip
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(specs), initial=len(specs) - len(todo), desc="episodes", unit="ep")
+    try:
+        executor.run(todo, job, bar)
+    finally:
+        if bar:
+            bar.close()
+    wanted = set(keys)
+    return [r for r in load_results(out_dir) if r["key"] in wanted]
