@@ -153,3 +153,26 @@ def test_delay_models_parse_and_draw_from_a_seed():
     for bad in ("fast", "lognormal:0.1", "-0.1"):
         with pytest.raises(ConfigError):
             DelayModel.parse(bad)
+
+
+def test_the_planner_thread_runs_below_the_control_thread():
+    import os
+    import threading
+
+    from assistron.chunking import ThreadPlanner
+
+    def priority() -> int:
+        return os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+
+    main = priority()
+    planner = ThreadPlanner(nice=5)
+    try:  # a plan reports the priority it ran at
+        planner.submit(lambda request: np.array([priority()]), ChunkRequest({}, "p"), "a", 0)
+        deadline = time.monotonic() + 10
+        while (done := planner.poll(0)) is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert done is not None and done.error is None
+        assert int(done.chunk[0]) == min(19, main + 5)
+        assert priority() == main  # the control thread is unchanged
+    finally:
+        planner.close()

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import threading
 from collections import deque
 from collections.abc import Callable, Mapping
@@ -126,11 +127,33 @@ class Planner(Protocol):
     def close(self) -> None: ...
 
 
+PLANNER_NICE = 10
+"""How much lower than the control thread the planner thread is scheduled (``nice`` steps)."""
+
+
+def lower_thread_priority(steps: int) -> bool:
+    """Lower the calling thread's scheduling priority by ``steps`` nice levels (Linux threads
+    have their own); False where the OS does not allow it (then nothing changes)."""
+    if steps <= 0:
+        return False
+    try:
+        tid = threading.get_native_id()
+        os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + steps))
+    except (AttributeError, OSError) as exc:  # not Linux, or not permitted
+        _log.debug("planner thread priority unchanged: %s", exc)
+        return False
+    return True
+
+
 class ThreadPlanner:
     """The plan runs in a worker thread (wall time): torch and a network call release the GIL,
-    so the control thread keeps its 15 Hz while a chunk is computed."""
+    so the control thread keeps its 15 Hz while a chunk is computed. ``nice``: the worker
+    thread runs that much lower in the OS scheduler's priority (Linux: per thread), so that
+    where cores are few the control tick is served first and planning takes what is left, as
+    a robot's control loop outranks its planner."""
 
-    def __init__(self) -> None:
+    def __init__(self, nice: int = PLANNER_NICE) -> None:
+        self.nice = int(nice)
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
         self._job: tuple[Any, ...] | None = None
@@ -156,6 +179,7 @@ class ThreadPlanner:
     def _run(self) -> None:
         import time
 
+        lower_thread_priority(self.nice)
         while True:
             with self._wake:
                 while self._job is None and not self._closed:
