@@ -46,6 +46,11 @@ CANDIDATES: dict[str, tuple[dict, dict]] = {
     "F": ({"speed_fraction": 0.4}, {**_IMPAIRED, "speed_fraction": 0.25}),
     "G": ({"speed_fraction": 0.6, "plan_s": 4.0},
           {**_IMPAIRED, "speed_fraction": 0.25, "plan_s": 12.0}),
+    # time recalibration of issue 22 (docs/calibration.md): the spread compressed from the
+    # fast end, so the median user slows down and the slowest do not lose more to the cut
+    "H": ({"speed_fraction": 0.45}, {**_IMPAIRED, "speed_fraction": 0.25}),
+    "J": ({"speed_fraction": 0.40}, {**_IMPAIRED, "speed_fraction": 0.28}),
+    "K": ({"speed_fraction": 0.45}, {**_IMPAIRED, "speed_fraction": 0.30}),
 }  # fmt: skip
 
 
