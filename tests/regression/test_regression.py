@@ -15,24 +15,53 @@ docs/calibration.md): user00 is slower and steadier (Direct now opens the drawer
 300 ticks; every joystick-driven case differs from tick 0); VLA alone unchanged.
 ``fixture_v5.json``: the arbitration timers on by default (1 s ASSIST hold, 2 s handover
 cooldown; docs/experiments.md): only Assistron changes, from tick 155 (its first return to AUTO);
-final success unchanged.
+final success unchanged. ``fixture_v5_amd.json``: the same code (behaviour v5) recorded on an
+AMD EPYC (``cpu.py``): each fixture records its CPU, and the test checks the fixture of this
+CPU's vendor (the torch-free cases on any CPU).
 """
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from regression.cpu import this_cpu
 from regression.replay import replay
 
-FIXTURE = json.loads((Path(__file__).parent / "fixture_v5.json").read_text())
+HERE = Path(__file__).parent
+TORCH_FREE = ("direct-posterior", "assist_only-direct")  # no policy, no detector: any CPU
+
+
+def _fixtures() -> tuple[int, list[dict]]:
+    """The newest behaviour version and its fixtures (one per CPU it was recorded on)."""
+    found: dict[int, list[dict]] = {}
+    for path in HERE.glob("fixture_v*.json"):
+        version = int(re.match(r"fixture_v(\d+)", path.name).group(1))  # type: ignore[union-attr]
+        data = json.loads(path.read_text())
+        if "cpu" in data:  # fixture_v1 (before the refactor) records no CPU: history only
+            found.setdefault(version, []).append(data | {"file": path.name})
+    newest = max(found)
+    return newest, found[newest]
+
+
+VERSION, FIXTURES = _fixtures()
+CPU = this_cpu()
+MINE = next((f for f in FIXTURES if f["cpu"]["vendor"] == CPU["vendor"]), None)
+FIXTURE = MINE or FIXTURES[0]
 CASES = {f"{c['method']}-{c['blending']}": c for c in FIXTURE["cases"]}
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_reproduces_fixture(name):
+    if MINE is None and name not in TORCH_FREE:
+        pytest.skip(
+            f"behaviour v{VERSION} was recorded on {[f['cpu']['model'] for f in FIXTURES]}; "
+            f"torch's float32 kernels differ on {CPU['model']} (tests/regression/cpu.py): "
+            f"record it here with tests/regression/record.py fixture_v{VERSION}_<vendor>.json"
+        )
     case = CASES[name]
     rows, success, qpos = replay(case)
     want = case["rows"]
@@ -49,3 +78,11 @@ def test_reproduces_fixture(name):
             assert got["p_it"] == pytest.approx(p_exp, abs=1e-9), f"tick {i}: p_it"
     assert success == case["success"]
     np.testing.assert_allclose(qpos, case["qpos"], rtol=0, atol=1e-9)
+
+
+def test_the_cpu_independent_cases_agree_across_the_recorded_cpus():
+    for name in TORCH_FREE:
+        cases = [next(c for c in f["cases"] if f"{c['method']}-{c['blending']}" == name)
+                 for f in FIXTURES]  # fmt: skip
+        for other in cases[1:]:
+            assert other["rows"] == cases[0]["rows"], name
