@@ -17,7 +17,13 @@ docs/calibration.md): user00 is slower and steadier (Direct now opens the drawer
 cooldown; docs/experiments.md): only Assistron changes, from tick 155 (its first return to AUTO);
 final success unchanged. ``fixture_v5_amd.json``: the same code (behaviour v5) recorded on an
 AMD EPYC (``cpu.py``): each fixture records its CPU, and the test checks the fixture of this
-CPU's vendor (the torch-free cases on any CPU).
+CPU's vendor (the torch-free cases on any CPU). ``fixture_v6.json`` (recorded on an AMD EPYC;
+on other CPUs only the torch-free cases are checked until someone records there): the
+simulated user's handover rule (``users.drive.in_handover``) counts only a *switch* to ASSIST
+while the person was idle as a handover, not ASSIST that the hold keeps on after the person's
+own input (before, each such pause made the person drive on until their next gripper press):
+only Assistron changes, from tick 156; AUTO 85 instead of 50 of its 450 ticks, ASSIST 285
+instead of 320; final success unchanged; Direct, VLA and the blendings identical.
 """
 
 import json

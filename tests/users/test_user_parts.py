@@ -124,6 +124,17 @@ def test_handover_starts_when_assist_comes_while_idle_and_ends_with_the_mode():
     assert not D.in_handover(True, Mode.AUTO, drove_last=True)
 
 
+def test_assist_that_goes_on_after_the_user_let_go_is_no_handover():
+    # the system switched AUTO -> ASSIST while the person was idle: a handover
+    assert D.in_handover(False, Mode.ASSIST, drove_last=False, before=Mode.AUTO)
+    assert D.in_handover(False, Mode.ASSIST, drove_last=False, before=Mode.VOICE)
+    # ASSIST held on after the person's own input (the ASSIST hold): not a handover
+    assert not D.in_handover(False, Mode.ASSIST, drove_last=False, before=Mode.ASSIST)
+    # a handover in progress survives a pause of the person
+    assert D.in_handover(True, Mode.ASSIST, drove_last=False, before=Mode.ASSIST)
+    assert not D.in_handover(True, Mode.AUTO, drove_last=False, before=Mode.ASSIST)
+
+
 def test_giving_up_and_prompting():
     assert D.gives_up(130.0, 120.0, 0, 2, can_drive=True)
     assert D.gives_up(10.0, 120.0, 3, 2, can_drive=True)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -55,13 +56,29 @@ def patience_over(
     return now - since >= patience_s, since
 
 
-def in_handover(was: bool, mode: Mode | str | None, drove_last: bool) -> bool:
+_UNSEEN = object()
+
+
+def in_handover(
+    was: bool, mode: Mode | str | None, drove_last: bool, before: Any = _UNSEEN
+) -> bool:
     """A handover is the system switching to ASSIST while the person was idle; it lasts until
     the grasp / release it asked for (or until the mode leaves ASSIST). Driving keeps the mode
-    in ASSIST by itself, so ASSIST alone is no reason to keep driving."""
+    in ASSIST by itself, so ASSIST alone is no reason to keep driving.
+
+    ``before``: the mode shown the tick before ``mode``. ASSIST that only goes on after the
+    person let go (the arbitration's ASSIST hold) is no switch, so no handover: the person
+    just stopped driving. Without ``before`` (the rule up to fixture v5) every idle tick in
+    ASSIST counted as a handover, so with the 1 s hold each pause after the person's own
+    input looked like the system asking them to drive, and they drove until their next
+    gripper press.
+    """
     if mode != Mode.ASSIST:
         return False
-    return True if not drove_last else was
+    if drove_last:
+        return was
+    switched = before is _UNSEEN or before != Mode.ASSIST
+    return True if switched else was
 
 
 def gives_up(

@@ -81,6 +81,8 @@ class SimulatedUser:
         self._press: D.ButtonPress | None = None
         self._active_until, self._bad_since = -1.0, None
         self._in_handover = self._drove_last = False
+        self._seen_mode: Mode | None = None  # the mode shown on the previous read
+        self._mode_before: Mode | None = None  # ... and on the one before (a switch?)
         self._stuck_s, self._last_cmd = 0.0, np.zeros(6)
         self._astray_window = max(2, round(D.ASTRAY_S / self.dt))
         self._auto_dist: deque[float] = deque(maxlen=self._astray_window)
@@ -170,7 +172,9 @@ class SimulatedUser:
         rule = self.method.user_drives
         if rule != "when_needed":
             return rule == "always"
-        self._in_handover = D.in_handover(self._in_handover, mode, self._drove_last)
+        self._in_handover = D.in_handover(
+            self._in_handover, mode, self._drove_last, self._mode_before
+        )
         over, self._bad_since = D.patience_over(
             D.moving_wrong(intent, robot_v), self._bad_since, now, self.user.patience_s
         )
@@ -182,6 +186,7 @@ class SimulatedUser:
         self, observation: Mapping[str, Any], now: float, mode: Mode | None = None
     ) -> UserInput:
         """The user's input for this tick (the loop's :class:`UserInterface`)."""
+        self._mode_before, self._seen_mode = self._seen_mode, mode
         self._progress(now)
         if D.deliberating(now, self._task_start, self.user.plan_s):
             self._last_cmd, self._drove_last = np.zeros(6), False
