@@ -8,6 +8,8 @@ A spec says which backend and what to load::
                               posterior guidance inside its denoising loop
     state[:PATH]              the privileged-state flow-matching prior (object poses +
                               proprioception; an upper bound on the prior, not a VLA)
+    paper_regime[:K=V,...]    rung (d): the paper's regime as a labelled control (scripted
+                              reaching, contact failures, a stated spread; not a VLA)
     ws://HOST:PORT            a remote `assistron serve` (or any openpi-protocol) server
 
 Backends register a loader with :func:`register_backend` (like LeRobot's ``register_subclass``
@@ -34,6 +36,7 @@ _BUILTIN: dict[str, str] = {
     "embedded": "assistron.policies.embedded.policy",
     "lerobot": "assistron.policies.lerobot",
     "state": "assistron.policies.state",
+    "paper_regime": "assistron.policies.paper_regime",
     "remote": "assistron.serving.client",
 }
 

@@ -1,0 +1,444 @@
+"""Rung (d): the paper's regime as a labelled CONTROL prior (``--policy paper_regime``).
+
+NOT A VLA, and not a learned model. It is the control that asks: if the prior were what the
+paper assumes of pi0.5 -- it *reaches* well from wherever the arm is and *fails at contact*
+(grasp, release, insertion) -- would this implementation of the detector, the arbitration and
+the fusion give the paper's numbers? It reads PRIVILEGED simulator state (``object_poses``,
+the joints, the gripper) and the nominal table of the experiments' scenes (receptacles where
+the default randomization puts them), so it runs only in the simulated cell.
+
+What it does, from each observation (stateless: a function of the observation and prompt):
+
+* **reaching like the scripted expert**: the expert's damped-least-squares servo
+  (:class:`assistron.sim.expert.DiffIK`, its speeds, hover and carry heights) toward the
+  hover point above the sub-task's object, then down toward it; with the object in the
+  fingers, up to the carry height and over the receptacle; with the drawer handle in the
+  fingers, along the slide;
+* **failing at contact**, as the paper reports pi0.5 does: it closes the gripper
+  ``grasp_error_m`` above the grasp point (the fingers close over the object, not on it) and
+  releases ``release_error_m`` short of the receptacle (toward the robot), and never turns a
+  long object upright for the cups. Alone (the VLA-alone baseline) it therefore fails nearly
+  every sub-task; with a person who does the contact it can succeed.
+
+Each plan rolls the servo out for the chunk's 15 steps on a kinematic copy of the scene (the
+object carried along when held) and returns that chunk as the **mean of a Gaussian action
+prior** with standard deviation ``spread`` (rad/s, per joint and step; the gripper's is a
+tenth of it), so it is a flow-matching prior with an exact velocity field and every blender
+(posterior identity / VJP, linear, diffusion) fuses the person's command into it unchanged.
+``spread`` against ``sqrt(Sigma_u)`` is the knob of how much the fusion lets the person move
+it: an exact Gaussian posterior gives the person the weight
+``spread^2 / (spread^2 + Sigma_u)`` (:func:`user_weight`).
+
+Spec: ``paper_regime`` or ``paper_regime:spread=0.1,grasp_error=0.03,release_error=0.1``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from assistron.errors import ConfigError
+from assistron.interfaces import ActionLayout
+from assistron.measurement import AffineNormalizer
+from assistron.policies.base import FlowChunkPolicy
+from assistron.policies.registry import register_backend
+
+JOINT_HALF_RANGE = 0.5
+"""rad/s: the prior's normalized action space is ``qd / 0.5`` (gripper ``2 g - 1``), about the
+range of the learned priors, so ``Sigma_u = 0.005`` is 0.141 normalized here as there."""
+
+
+@dataclass(frozen=True)
+class PaperRegimeConfig:
+    """The control's knobs (all stated in every result that uses it).
+
+    ``spread``: standard deviation of the Gaussian action prior around the expert-like chunk,
+    rad/s per joint and step (the gripper's is ``spread / 10``). ``grasp_error_m``: the
+    gripper closes this far above the grasp point (the drawer handle too). ``release_error_m``:
+    the release point lies this far short of the receptacle, toward the robot. ``carry_z``,
+    ``hover_m``: the expert's transport and approach heights.
+    """
+
+    spread: float = 0.1
+    grasp_error_m: float = 0.03
+    release_error_m: float = 0.10
+    hover_m: float = 0.12
+    carry_z: float = 0.22
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise ConfigError(f"paper_regime {f.name} must be a finite number >= 0; got {v!r}")
+        if self.spread <= 0:
+            raise ConfigError("paper_regime spread must be > 0 rad/s (e.g. spread=0.1)")
+
+    @classmethod
+    def parse(cls, target: str | None) -> PaperRegimeConfig:
+        """``"spread=0.1,grasp_error=0.03"`` (names with or without ``_m``); None: defaults."""
+        if not target:
+            return cls()
+        names = {f.name: f.name for f in fields(cls)}
+        names.update({n[:-2]: n for n in list(names) if n.endswith("_m")})
+        values: dict[str, float] = {}
+        for item in target.split(","):
+            key, sep, val = item.partition("=")
+            key = key.strip()
+            if not sep or key not in names:
+                raise ConfigError(
+                    f"paper_regime option {item!r}: write KEY=VALUE with KEY one of "
+                    f"{', '.join(sorted(names))} (e.g. paper_regime:spread=0.1)"
+                )
+            try:
+                values[names[key]] = float(val)
+            except ValueError as exc:
+                raise ConfigError(f"paper_regime option {item!r}: {val!r} is not a number") from exc
+        return cls(**values)
+
+
+def user_weight(spread: float, sigma_u_var: float) -> float:
+    """The person's weight in an exact Gaussian posterior: ``spread^2 / (spread^2 + Sigma_u)``."""
+    return spread**2 / (spread**2 + sigma_u_var)
+
+
+def gaussian_velocity(mean: Tensor, std: Tensor) -> Callable[[Tensor, float], Tensor]:
+    """Exact flow-matching velocity (paper convention, ``a_t = t a1 + (1-t) eps``) of the data
+    distribution ``a1 ~ N(mean, diag(std^2))``: ``v = mean + k(t) (a_t - t mean)`` with
+    ``k(t) = (t s^2 - (1 - t)) / (t^2 s^2 + (1 - t)^2)``; ``std = 0`` gives ``-a_t/(1-t)``."""
+
+    def velocity(a_t: Tensor, t: float) -> Tensor:
+        s2 = (std * std).to(a_t)
+        m = mean.to(a_t)
+        k = (t * s2 - (1.0 - t)) / (t * t * s2 + (1.0 - t) ** 2)
+        return m + k * (a_t - t * m)
+
+    return velocity
+
+
+class _Shadow:
+    """A kinematic copy of the nominal scene, set from an observation (for the servo)."""
+
+    def __init__(self) -> None:
+        import mujoco
+
+        from assistron.sim import scene as S
+
+        self.model = S.build_model(S.SceneConfig())
+        self.data = mujoco.MjData(self.model)
+        self.config = type("Cfg", (), {"scene": S.SceneConfig()})()
+        m = self.model
+        self.arm = np.array([m.jnt_qposadr[m.joint(j).id] for j in S.ARM_JOINTS])
+        self.fingers = np.array([m.jnt_qposadr[m.joint(j).id] for j in S.FINGER_JOINTS])
+        self.free = {n: int(m.jnt_qposadr[m.joint(f"{n}_free").id])
+                     for n in (*S.OBJECT_NAMES, *S.DISTRACTOR_NAMES)}  # fmt: skip
+        self.drawer = int(m.jnt_qposadr[m.joint(S.DRAWER_JOINT).id])
+        ids = [m.joint(j).id for j in S.ARM_JOINTS]
+        self.q_low, self.q_high = m.jnt_range[ids, 0].copy(), m.jnt_range[ids, 1].copy()
+        self.site = m.site(S.TCP_SITE).id
+        self.handle = m.site("handle").id
+        for n in S.DISTRACTOR_NAMES:  # parked under the table, as the default scenes have them
+            self.data.qpos[self.free[n] : self.free[n] + 3] = (0.0, 0.0, -1.0)
+        self._h0, self._axis = self._handle_axis()
+
+    def _handle_axis(self) -> tuple[np.ndarray, np.ndarray]:
+        import mujoco
+
+        d = self.data
+        d.qpos[self.drawer] = 0.0
+        mujoco.mj_kinematics(self.model, d)
+        h0 = d.site_xpos[self.handle].copy()
+        d.qpos[self.drawer] = 0.1
+        mujoco.mj_kinematics(self.model, d)
+        axis = (d.site_xpos[self.handle] - h0) / 0.1
+        return h0, axis / np.linalg.norm(axis)
+
+    def sync(self, obs: Mapping[str, Any]) -> None:
+
+        from assistron.sim import scene as S
+
+        d = self.data
+        d.qpos[self.arm] = np.asarray(obs["joint_position"], float).reshape(7)
+        g = float(np.asarray(obs["gripper_position"]).reshape(-1)[0])
+        d.qpos[self.fingers] = S.FINGER_TRAVEL * (1.0 - g)
+        poses = np.asarray(obs["object_poses"], float)
+        for k, name in enumerate(S.OBJECT_NAMES):
+            a = self.free[name]
+            d.qpos[a : a + 3] = poses[k, :3]
+            q = poses[k, 3:]
+            d.qpos[a + 3 : a + 7] = q / max(np.linalg.norm(q), 1e-9)
+        d.qpos[self.drawer] = float((poses[-1, :3] - self._h0) @ self._axis)
+        self.forward()
+
+    def forward(self) -> None:
+        """Positions and what the Jacobians need (kinematics + com positions)."""
+        import mujoco
+
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_comPos(self.model, self.data)
+
+    def tcp(self) -> np.ndarray:
+        return self.data.site_xpos[self.site].copy()
+
+
+class PaperRegimePrior(FlowChunkPolicy):
+    """The paper-regime CONTROL prior (see the module docstring). Not a VLA."""
+
+    privileged = True
+    """Reads the simulator's object poses (``observation["object_poses"]``)."""
+
+    label = "paper-regime control (privileged, scripted reaching, contact failures; not a VLA)"
+
+    def __init__(self, config: PaperRegimeConfig | None = None) -> None:
+        from assistron.sim.expert import ExpertConfig
+
+        self.config = config or PaperRegimeConfig()
+        self.layout = ActionLayout()
+        n = self.layout.executed_dims
+        half = torch.full((n,), JOINT_HALF_RANGE, dtype=torch.float64)
+        off = torch.zeros(n, dtype=torch.float64)
+        half[7], off[7] = 0.5, 0.5
+        self.measurement_normalizer = AffineNormalizer(off, half)
+        self.expert_config = ExpertConfig()
+        self._shadow: _Shadow | None = None
+        self._expert: Any = None
+        std = torch.zeros(self.layout.action_dim)
+        std[:7] = self.config.spread / JOINT_HALF_RANGE
+        std[7] = 0.1 * self.config.spread / 0.5
+        self._std = std
+        self.metadata = {"control": "paper_regime", **asdict(self.config)}
+
+    # ------------------------------------------------------------------ the flow prior
+    def encode(self, observation: Mapping[str, Any], prompt: str | None = None) -> Tensor:
+        """The mean chunk (H, 32) in normalized units for this observation and prompt."""
+        missing = [k for k in ("joint_position", "gripper_position", "object_poses")
+                   if k not in observation]  # fmt: skip
+        if missing:
+            raise ValueError(
+                f"observation lacks {missing}: the paper-regime control reads the simulator's "
+                "object poses; it runs only in the simulated cell (assistron.sim)"
+            )
+        actions = self.mean_chunk(observation, prompt or "")
+        lay = self.layout
+        norm = self.measurement_normalizer.normalize(torch.as_tensor(actions, dtype=torch.float64))
+        out = torch.zeros(lay.horizon, lay.action_dim)
+        out[:, : lay.executed_dims] = norm.float()
+        return out
+
+    def velocity_fn(self, features: Tensor) -> Callable[[Tensor, float], Tensor]:
+        return gaussian_velocity(features, self._std)
+
+    def sample_noise(self, batch: int | None = None, generator: torch.Generator | None = None):
+        shape = (self.layout.horizon, self.layout.action_dim)
+        return torch.randn(shape if batch is None else (batch, *shape), generator=generator)
+
+    def unnormalize(self, chunk: Tensor) -> Tensor:
+        n = self.layout.executed_dims
+        half = torch.full((n,), JOINT_HALF_RANGE)
+        off = torch.zeros(n)
+        half[7], off[7] = 0.5, 0.5
+        return chunk[..., :n].float() * half.to(chunk.device) + off.to(chunk.device)
+
+    # ---------------------------------------------------------------- the planner
+    def _ensure(self) -> None:
+        if self._shadow is None:
+            from assistron.sim.expert import Expert
+
+            self._shadow = _Shadow()
+            self._expert = Expert(self._shadow, self.expert_config)
+
+    def mean_chunk(self, observation: Mapping[str, Any], prompt: str) -> np.ndarray:
+        """The expert-like chunk (H, 8) in robot units (rad/s, gripper 0..1)."""
+        self._ensure()
+        sh, ex = self._shadow, self._expert
+        sh.sync(observation)
+        subtask = subtask_for_prompt(prompt)
+        g_meas = float(np.asarray(observation["gripper_position"]).reshape(-1)[0])
+        plan = self._plan(subtask, g_meas)
+        out = np.zeros((self.layout.horizon, 8))
+        dt = 1.0 / self.layout.fps
+        for k in range(self.layout.horizon):
+            target, rot, speed, grip = plan.step(sh)
+            if target is None:
+                dq = np.zeros(7)
+            else:
+                dq, _, _ = ex.ik.velocity(target, rot, speed)
+            out[k, :7], out[k, 7] = dq, grip
+            plan.advance(sh, dq, dt)
+        return out
+
+    def _plan(self, subtask: str | None, g_meas: float) -> _Plan:
+        return _Plan(self, subtask, g_meas)
+
+
+def subtask_for_prompt(prompt: str) -> str | None:
+    """The sub-task a prompt asks for: an exact known phrase, else the object it names."""
+    from assistron.sim import subtasks as ST
+
+    text = prompt.strip().lower()
+    for name in ST.subtask_names():
+        spec = ST.get_subtask(name)
+        if text in (spec.prompt, *spec.user_phrases, *spec.train_phrases):
+            return name
+    keywords = (("grape", "grape_in_drawer"), ("avocado", "avocado_in_box"),
+                ("marker", "marker_in_red_cup"), ("pen", "marker_in_red_cup"),
+                ("toothpaste", "toothpaste_in_blue_cup"), ("drawer", "open_drawer"))  # fmt: skip
+    for word, name in keywords:
+        if word in text:
+            return name
+    return None
+
+
+_OBJECT = {"grape_in_drawer": "grape", "avocado_in_box": "avocado",
+           "marker_in_red_cup": "marker", "toothpaste_in_blue_cup": "toothpaste"}  # fmt: skip
+_RECEPTACLE = {"avocado_in_box": "box", "marker_in_red_cup": "red_cup",
+               "toothpaste_in_blue_cup": "blue_cup"}  # fmt: skip
+_RELEASE_Z = {"grape_in_drawer": 0.09, "avocado_in_box": 0.12, "marker_in_red_cup": 0.2,
+              "toothpaste_in_blue_cup": 0.2}  # fmt: skip
+DRAWER_TARGET_M = 0.16
+"""Opening the drawer is pulled to (the expert's)."""
+DRAWER_OPEN_M = 0.125
+"""Below this opening the grape waits for the drawer (the scripted expert, and so the simulated
+person, opens it further below 0.13 when the grape's plan starts; a little lower here, since
+a released drawer settles a few mm back from the 0.16 it was pulled to)."""
+
+
+class _Plan:
+    """One chunk's phase logic: which target the servo goes to, step by step."""
+
+    def __init__(self, prior: PaperRegimePrior, subtask: str | None, g_meas: float) -> None:
+        from assistron.kinematics import top_down
+        from assistron.sim import subtasks as ST
+        from assistron.sim import tasks as T
+
+        self.prior, self.cfg, self.ex = prior, prior.config, prior._expert
+        sh = prior._shadow
+        m, d = sh.model, sh.data
+        self.subtask, self.carried, self.done = subtask, None, True
+        self.grip = 0.0
+        self._rot_now = d.site_xmat[sh.site].reshape(3, 3).copy()
+        self.rot = self._rot_now
+        if subtask is None or ST.is_done(subtask, m, d):
+            return
+        self.done = False
+        tcp = sh.tcp()
+        drawer_needed = subtask == "open_drawer" or (
+            subtask == "grape_in_drawer" and T.drawer_opening(m, d) < DRAWER_OPEN_M
+        )
+        self.mode = "drawer" if drawer_needed else "pick"
+        if self.mode == "drawer":
+            handle = d.site_xpos[sh.handle].copy()
+            self.holding = g_meas > 0.2 and float(np.linalg.norm(tcp - handle)) < 0.04
+            self.rot = top_down(0.0)
+            self.grasp = handle + np.array([0.0, 0.0, 0.005])
+            self.pull_to = DRAWER_TARGET_M
+            return
+        name = _OBJECT[subtask]
+        pos = d.xpos[m.body(name).id].copy()
+        reach = 0.07 if name in ("marker", "toothpaste") else 0.05
+        self.holding = g_meas > 0.05 and float(np.linalg.norm(pos - tcp)) < reach
+        if self.holding:
+            self.carried = (name, pos - tcp)
+            self.grip = 1.0
+            self.target_xy = self._release_xy(subtask)
+            self.release_z = _RELEASE_Z[subtask]
+            return
+        self.rot = top_down(self._grasp_yaw(name))
+        g = pos.copy()
+        g[2] = max(g[2], self.ex.cfg.grasp_z_min)
+        self.grasp = g
+
+    def _grasp_yaw(self, name: str) -> float:
+        from assistron.kinematics import wrap_half_turn, yaw_of_quat
+
+        sh = self.prior._shadow
+        quat = sh.data.xquat[sh.model.body(name).id]
+        if name == "grape":
+            yaw = math.pi / 2
+        elif name == "avocado":
+            yaw = wrap_half_turn(yaw_of_quat(quat))
+        else:  # long objects: close across the long axis
+            yaw = yaw_of_quat(quat) + math.pi / 2
+        return self.ex.best_yaw(yaw)
+
+    def _release_xy(self, subtask: str) -> np.ndarray:
+        from assistron.sim import scene as S
+
+        sh = self.prior._shadow
+        m, d = sh.model, sh.data
+        if subtask == "grape_in_drawer":
+            front = d.xpos[m.body("drawer").id]
+            cab = d.xpos[m.body("cabinet").id]
+            xy = np.array([0.5 * (front[0] + S.DRAWER_WALL + cab[0] - S.CAB_DEPTH / 2), cab[1]])
+        else:
+            xy = d.xpos[m.body(_RECEPTACLE[subtask]).id][:2].copy()
+        return xy - np.array([self.cfg.release_error_m, 0.0])
+
+    def step(self, sh: _Shadow):
+        """(target position or None, orientation, speed, gripper) for this step."""
+        from assistron.sim import tasks as T
+
+        c, ec = self.cfg, self.ex.cfg
+        tcp = sh.tcp()
+        if self.done:
+            return None, self.rot, ec.max_speed, 0.0
+        if self.mode == "drawer":
+            if not self.holding:
+                return self._reach(tcp, self.grasp)
+            opening = T.drawer_opening(sh.model, sh.data)
+            if opening >= self.pull_to - 0.01:
+                return None, self.rot, ec.slow_speed, 0.0  # release: the person's contact
+            h = sh.data.site_xpos[sh.handle]
+            goal = h + sh._axis * (self.pull_to - opening)
+            return goal, self.rot, 0.1, 1.0
+        if not self.holding:
+            return self._reach(tcp, self.grasp)
+        target = np.array([*self.target_xy, c.carry_z])
+        side = float(np.linalg.norm(tcp[:2] - self.target_xy))
+        if side > 0.03 and tcp[2] < c.carry_z - 0.03:
+            return np.array([tcp[0], tcp[1], c.carry_z]), self.rot, 0.15, 1.0  # lift
+        if side > 0.01:
+            return target, self.rot, ec.max_speed, 1.0  # transport
+        low = np.array([*self.target_xy, self.release_z])
+        if tcp[2] > self.release_z + 0.01:
+            return low, self.rot, ec.slow_speed, 1.0  # lower
+        return None, self.rot, ec.slow_speed, 0.0  # release (wrong place)
+
+    def _reach(self, tcp: np.ndarray, grasp: np.ndarray):
+        """Approach the hover point, descend, close ``grasp_error_m`` too high."""
+        c, ec = self.cfg, self.ex.cfg
+        close_at = grasp + np.array([0.0, 0.0, c.grasp_error_m])
+        hover = grasp + np.array([0.0, 0.0, c.hover_m])
+        side = float(np.linalg.norm(tcp[:2] - grasp[:2]))
+        if side > 0.02 or tcp[2] > hover[2] + 0.03:
+            return hover, self.rot, ec.max_speed, 0.0  # approach
+        if float(np.linalg.norm(tcp - close_at)) > 0.008:
+            return close_at, self.rot, ec.slow_speed, 0.0  # descend
+        return close_at, self.rot, ec.slow_speed, 1.0  # "grasp" (too early)
+
+    def advance(self, sh: _Shadow, dq: np.ndarray, dt: float) -> None:
+        """Integrate the joints one step (kinematics), carrying a held object along."""
+        import mujoco
+
+        d = sh.data
+        q = d.qpos[sh.arm] + dq * dt
+        d.qpos[sh.arm] = np.clip(q, sh.q_low, sh.q_high)
+        mujoco.mj_kinematics(sh.model, d)
+        if self.carried is not None:
+            name, rel = self.carried
+            a = sh.free[name]
+            d.qpos[a : a + 3] = sh.tcp() + rel
+        sh.forward()
+
+
+@register_backend("paper_regime")
+def load_backend(target: str | None = None, **options: Any) -> PaperRegimePrior:
+    """``paper_regime[:KEY=VALUE,...]``: the paper-regime CONTROL prior (not a VLA)."""
+    if options:
+        raise ConfigError(f"paper_regime takes its options in the spec, not {sorted(options)}")
+    return PaperRegimePrior(PaperRegimeConfig.parse(target))
