@@ -59,11 +59,13 @@ from assistron.interfaces import Mode
 __all__ = [
     "ASSIST_HOLD_S",
     "HANDOVER_COOLDOWN_S",
+    "HOLD_RULES",
     "Arbiter",
     "ArbitrationConfig",
     "ArbitrationDecision",
     "ArbitrationInputs",
     "Mode",
+    "hold_released",
     "intervention_indicator",
     "user_is_active",
 ]
@@ -73,6 +75,12 @@ __all__ = [
 #: paper's Algorithm 1 exactly.
 ASSIST_HOLD_S = 1.0
 HANDOVER_COOLDOWN_S = 2.0
+
+HOLD_RULES = ("timer", "agree")
+"""How the ASSIST hold ends (``ArbitrationConfig.assist_hold_rule``): ``timer`` after
+``assist_hold_steps`` idle steps (the authors' code); ``agree`` as soon as
+:func:`hold_released` says the prior may drive again, at the latest after
+``assist_hold_steps``."""
 
 
 @dataclass(frozen=True)
@@ -98,6 +106,11 @@ class ArbitrationConfig:
     # Wilcoxon p = 0.001) with 2.5 instead of 15.2 mode switches per minute.
     assist_hold_steps: int = round(ASSIST_HOLD_S * 15)
     handover_cooldown_steps: int = round(HANDOVER_COOLDOWN_S * 15)
+    # ``agree`` (not the default): the hold also ends early, when the detector sees no
+    # interaction and the prior's own chunk goes the way the person last pushed
+    # (:func:`hold_released`; the loop then evaluates both on the hold's steps).
+    assist_hold_rule: Literal["timer", "agree"] = "timer"
+    agree_min_cos: float = 0.5
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.tau_it) and 0.0 <= self.tau_it < 1.0):
@@ -108,6 +121,13 @@ class ArbitrationConfig:
             raise ValueError(
                 f"gripper_hold must be 'last_command' or 'state', got {self.gripper_hold!r}"
             )
+        if self.assist_hold_rule not in HOLD_RULES:
+            raise ValueError(
+                f"assist_hold_rule must be one of {', '.join(HOLD_RULES)}, got "
+                f"{self.assist_hold_rule!r}"
+            )
+        if not (math.isfinite(self.agree_min_cos) and -1.0 <= self.agree_min_cos <= 1.0):
+            raise ValueError(f"agree_min_cos must lie in [-1, 1], got {self.agree_min_cos}")
         for name in ("voice_timeout_steps", "assist_hold_steps", "handover_cooldown_steps"):
             if int(getattr(self, name)) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
@@ -139,6 +159,28 @@ def intervention_indicator(
     return i_ia, i_user, i_ia or i_user
 
 
+def hold_released(
+    p_it: float | None,
+    prior_qd: np.ndarray | None,
+    user_qd: np.ndarray | None,
+    tau_it: float = 0.5,
+    min_cos: float = 0.5,
+) -> bool:
+    """The ``agree`` ASSIST hold ends: the detector sees no interaction (``p_it`` evaluated
+    and ``<= tau_it``) and the prior's chunk agrees with the person's last direction (cosine
+    of its joint velocity with the person's last non-zero command ``>= min_cos``). Anything
+    not known (``p_it`` not evaluated, no prior chunk, no command yet, a zero vector) keeps
+    the hold."""
+    if p_it is None or p_it > tau_it or prior_qd is None or user_qd is None:
+        return False
+    a = np.asarray(prior_qd, dtype=float).reshape(-1)
+    b = np.asarray(user_qd, dtype=float).reshape(-1)
+    norm = float(np.linalg.norm(a) * np.linalg.norm(b))
+    if a.shape != b.shape or norm <= 1e-12:
+        return False
+    return float(a @ b) / norm >= min_cos
+
+
 def _finite_float(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
         raise ValueError(f"{name} must be a real number, got {type(value).__name__}")
@@ -159,7 +201,8 @@ class ArbitrationInputs:
     (A -> 1.0, B -> 0.0) or None. ``talk_button``: push-to-talk held. ``estop``: e-stop pressed
     (latches). ``vla_grip_intent``: last-step gripper value of a new ``pi_vla`` chunk produced
     since the previous step, or None. ``transcript``: the
-    transcription of the last recording, when it becomes available.
+    transcription of the last recording, when it becomes available. ``prior_qd``: the
+    prior's unguided joint velocity on this step (only the ``agree`` hold reads it).
     """
 
     p_it: float | None
@@ -170,6 +213,7 @@ class ArbitrationInputs:
     estop: bool = False
     vla_grip_intent: float | None = None
     transcript: str | None = None
+    prior_qd: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.p_it is not None:
@@ -191,6 +235,10 @@ class ArbitrationInputs:
             raise ValueError(f"user_gripper must be None, 0.0 or 1.0, got {self.user_gripper}")
         if self.vla_grip_intent is not None:
             _finite_float("vla_grip_intent", self.vla_grip_intent)
+        if self.prior_qd is not None:
+            q = np.asarray(self.prior_qd)
+            if q.dtype.kind not in "fiu" or q.ndim != 1 or not np.all(np.isfinite(q)):
+                raise ValueError("prior_qd must be a finite 1-D real array (or None)")
         if self.transcript is not None and not isinstance(self.transcript, str):
             raise ValueError(f"transcript must be a str or None, got {type(self.transcript)}")
 
@@ -256,6 +304,7 @@ class Arbiter:
         self._voice_wait = 0
         self._since_user = 10**9  # steps since the user's last input
         self._since_exit = 10**9  # steps since the last ASSIST -> AUTO
+        self._last_user_qd: np.ndarray | None = None  # the person's last non-zero command
 
     @property
     def estopped(self) -> bool:
@@ -290,9 +339,22 @@ class Arbiter:
             i_ia = self._since_exit > self.config.handover_cooldown_steps
         return i_ia, i_user, i_ia or i_user
 
-    def _holds_assist(self) -> bool:
-        """Stay in ASSIST a little after the user let go (``assist_hold_steps``)."""
-        return self.mode is Mode.ASSIST and self._since_user <= self.config.assist_hold_steps
+    def in_hold(self, user_active: bool) -> bool:
+        """Whether this step, with the user active or not, falls in the ASSIST hold (the loop
+        evaluates the ``agree`` rule's inputs only then)."""
+        since = 0 if user_active else self._since_user + 1
+        return self.mode is Mode.ASSIST and 0 < since <= self.config.assist_hold_steps
+
+    def _holds_assist(self, s: ArbitrationInputs | None = None) -> bool:
+        """Stay in ASSIST a little after the user let go (``assist_hold_steps``); the
+        ``agree`` rule lets go earlier when :func:`hold_released`."""
+        cfg = self.config
+        held = self.mode is Mode.ASSIST and self._since_user <= cfg.assist_hold_steps
+        if held and cfg.assist_hold_rule == "agree" and s is not None:
+            return not hold_released(
+                s.p_it, s.prior_qd, self._last_user_qd, cfg.tau_it, cfg.agree_min_cos
+            )
+        return held
 
     def _decide(
         self,
@@ -343,6 +405,8 @@ class Arbiter:
 
         delta = self.cached_grip - float(s.q_grip)
         active = user_is_active(s.user_command, s.user_gripper)
+        if s.user_command is not None and np.any(np.asarray(s.user_command) != 0):
+            self._last_user_qd = np.asarray(s.user_command, dtype=float).copy()
         ind = self._timers(
             intervention_indicator(s.p_it, self.cached_grip, s.q_grip, active, cfg.tau_it, cfg.eps),
             active,
@@ -401,7 +465,7 @@ class Arbiter:
                 )
             reason = _why(" and ".join(causes), notes)
             return self._decide(Mode.ASSIST, ind, delta, grip, reason, False, prompt_changed)
-        if self._holds_assist():
+        if self._holds_assist(s):
             text = f"assist hold: user idle {self._since_user} of {cfg.assist_hold_steps} steps"
             reason = _why(text, notes)
             return self._decide(Mode.ASSIST, ind, delta, hold_grip, reason, False, prompt_changed)

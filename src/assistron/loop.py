@@ -403,6 +403,9 @@ class SharedAutonomyLoop:
             qd_user, user_gripper = None, None
         else:
             user_gripper = user.gripper
+        prior_qd = None
+        if self.config.arbitration.assist_hold_rule == "agree":  # not the default
+            p_it, prior_qd = self._agree_inputs(obs, q_grip, p_it, qd_user, user, events)
         d = self.arbiter.step(
             ArbitrationInputs(
                 p_it=p_it,
@@ -413,6 +416,7 @@ class SharedAutonomyLoop:
                 estop=user.estop,
                 vla_grip_intent=self._pending_intent,
                 transcript=user.transcript,
+                prior_qd=prior_qd,
             )
         )
         self._pending_intent = None
@@ -428,6 +432,28 @@ class SharedAutonomyLoop:
             qd, gripper, replanned, fresh = np.zeros(7), d.gripper_command, False, False
         action = np.concatenate([qd, [gripper]])
         return TickDecision(action, d.mode, d.reason, replanned, p_it, d.i_ia, d.i_user, fresh)
+
+    def _agree_inputs(self, obs, q_grip, p_it, qd_user, user: UserInput, events):
+        """The ``agree`` ASSIST hold's inputs on a hold step: ``p_it`` (the detector run even
+        where it could not trigger a handover) and the prior's own unguided joint velocity
+        (mean of the steps a chunk executes); (p_it, None) on other steps."""
+        active = user_is_active(qd_user, user.gripper)
+        if self.policy is None or user.talk or not self.arbiter.in_hold(active):
+            return p_it, None
+        if p_it is None and self.detector is not None:
+            try:
+                p = float(self.detector.predict(np.asarray(obs["wrist_image"]), q_grip < 0.5))
+                p_it = p if 0.0 <= p <= 1.0 else None
+            except Exception as exc:  # a broken detector keeps the hold, never stops the loop
+                self._event(f"detector failed ({exc}); the ASSIST hold goes on", events)
+        try:
+            request = ChunkRequest(obs, self.prompt, None, self.config.num_steps,
+                                   generator=self.generator)  # fmt: skip
+            chunk = self._plan(request)
+        except (PolicyOutputError, PolicyUnavailableError) as exc:
+            self._event(f"{exc}; the ASSIST hold goes on", events)
+            return p_it, None
+        return p_it, chunk[: self.config.open_loop_steps, :7].mean(axis=0)
 
     def _act(self, d: ArbitrationDecision, obs, qd_user) -> tuple[np.ndarray, float, bool]:
         """Joint velocity, gripper command and whether a chunk was planned, for decision ``d``."""

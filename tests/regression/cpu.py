@@ -19,4 +19,7 @@ def this_cpu() -> dict[str, str]:
                     info[key] = value.strip()
     except OSError:
         pass
-    return {"vendor": info.get("vendor_id", platform.processor()), "model": info.get("model name", "")}
+    return {
+        "vendor": info.get("vendor_id", platform.processor()),
+        "model": info.get("model name", ""),
+    }

@@ -43,6 +43,10 @@ def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
     p.add_argument("--handover-cooldown", type=float, default=HANDOVER_COOLDOWN_S, metavar="S",
                    help="no automatic handover for S seconds after returning to AUTO "
                         "(default %(default)s); a variant goes to its own --out")  # fmt: skip
+    p.add_argument("--assist-hold-rule", choices=("timer", "agree"), default="timer",
+                   help="timer: the hold lasts --assist-hold (default); agree: it also ends "
+                        "as soon as the detector sees no interaction and the prior's chunk "
+                        "goes the person's last way (docs/experiments.md)")  # fmt: skip
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -113,7 +117,7 @@ def _scene_recovery(args: argparse.Namespace) -> int:
     specs = specs_for(
         methods, _users(args), args.seed, subtasks, time_limit_s=args.time_limit,
         sigma_u_var=args.sigma_u, assist_hold_s=args.assist_hold,
-        handover_cooldown_s=args.handover_cooldown,
+        handover_cooldown_s=args.handover_cooldown, assist_hold_rule=args.assist_hold_rule,
     )  # fmt: skip
     results = run_sweep(specs, models, args.out, workers=args.workers, **_backend(args))
     rep = scene_recovery.report(results, args.out)
@@ -134,7 +138,7 @@ def _blending(args: argparse.Namespace) -> int:
         ["assist_only"], _users(args), args.seed, ablation.SUBTASKS, blendings,
         repeats=args.repeats, time_limit_s=args.time_limit, initial_prompt=ablation.PROMPT,
         sigma_u_var=args.sigma_u, assist_hold_s=args.assist_hold,
-        handover_cooldown_s=args.handover_cooldown,
+        handover_cooldown_s=args.handover_cooldown, assist_hold_rule=args.assist_hold_rule,
     )  # fmt: skip
     results = run_sweep(
         specs, models, args.out, workers=args.workers, keep_chunks=True, **_backend(args)

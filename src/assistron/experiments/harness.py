@@ -58,6 +58,7 @@ class EpisodeSpec:
     sigma_u_var: float | None = None  # None: LoopConfig's default Sigma_u
     assist_hold_s: float = ASSIST_HOLD_S  # arbitration timers (0 and 0: Algorithm 1 as written)
     handover_cooldown_s: float = HANDOVER_COOLDOWN_S
+    assist_hold_rule: str = "timer"  # "agree": the hold also ends when the prior agrees
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "method", get_method(self.method).name)
@@ -108,6 +109,7 @@ def system_config(spec: EpisodeSpec, models: Models, keep_chunks: bool = False) 
     arbitration = ArbitrationConfig(
         assist_hold_steps=round(spec.assist_hold_s * hz),
         handover_cooldown_steps=round(spec.handover_cooldown_s * hz),
+        assist_hold_rule=spec.assist_hold_rule,  # type: ignore[arg-type]
     )
     loop = LoopConfig(
         method=method.name, blending=spec.blending, seed=spec.seed, detector_every_step=False,
@@ -432,6 +434,7 @@ def specs_for(
     sigma_u_var: float | None = None,
     assist_hold_s: float = ASSIST_HOLD_S,
     handover_cooldown_s: float = HANDOVER_COOLDOWN_S,
+    assist_hold_rule: str = "timer",
 ) -> list[EpisodeSpec]:
     """The cross product methods x users (x blendings for assist-only methods) x repeats.
 
@@ -446,7 +449,7 @@ def specs_for(
                 for b in blendings if get_method(method).assist_only else ("posterior",):
                     spec = EpisodeSpec(
                         method, user, s, subtasks, b, time_limit_s, initial_prompt, sigma_u_var,
-                        assist_hold_s, handover_cooldown_s,
+                        assist_hold_s, handover_cooldown_s, assist_hold_rule=assist_hold_rule,
                     )  # fmt: skip
                     out.append(spec)
     return out

@@ -1,0 +1,60 @@
+"""The loop feeds the ``agree`` ASSIST hold (issue 22): on the hold's idle steps it runs the
+detector and the prior's unguided chunk, and returns to AUTO at once when the prior goes the
+person's way; the default timer is untouched."""
+
+import numpy as np
+import pytest
+import torch
+
+from assistron.arbitration import ArbitrationConfig
+from assistron.priors import gaussian_prior
+from assistron.sim import scene as S
+from assistron.sim.env import EnvConfig, SceneRecoveryEnv
+from assistron.teleop.ik import IKConfig, TwistIK
+from loop_helpers import ConstantDetector, GaussianChunkPolicy, frame, make_loop
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = SceneRecoveryEnv(EnvConfig(render_exterior=False, render_wrist=False))
+    yield e
+    e.close()
+
+
+def _prior_along_the_stick(env, sign: float) -> GaussianChunkPolicy:
+    """A prior whose chunks move the joints the way the stick (+x) does (sign 1) or back."""
+    env.reset(seed=0)
+    ik = TwistIK(env.model, S.ARM_JOINTS, IKConfig(site=S.TCP_SITE), method="dls")
+    qd = ik.solve(np.asarray(env.data.qpos), np.array([0.1, 0, 0, 0, 0, 0]))
+    policy = GaussianChunkPolicy(grip=0.0)
+    mean = torch.zeros(15, 32, dtype=torch.float64)
+    mean[:, :7] = torch.as_tensor(sign * qd / np.linalg.norm(qd) * 0.3)
+    policy.prior = gaussian_prior(mean, 0.01, shape=(15, 32))
+    return policy
+
+
+def _modes(env, rule: str, sign: float):
+    frames = [frame(left=(0.0, 1.0))] * 5 + [frame()] * 20
+    arb = ArbitrationConfig(assist_hold_rule=rule)
+    detector = ConstantDetector(0.1)
+    loop = make_loop(env, frames, _prior_along_the_stick(env, sign), detector, arbitration=arb)
+    return [loop.step().mode for _ in frames], detector.calls
+
+
+def test_agree_hold_hands_back_at_once_when_the_prior_goes_the_persons_way(env):
+    modes, calls = _modes(env, "agree", +1.0)
+    assert modes[1:5] == ["assist"] * 4
+    assert modes[5] == "auto"  # the first idle step: nothing interacts, the prior agrees
+    assert calls >= 1
+
+
+def test_agree_hold_keeps_assist_while_the_prior_would_go_elsewhere(env):
+    modes, _ = _modes(env, "agree", -1.0)
+    hold = ArbitrationConfig().assist_hold_steps
+    assert modes[5 : 5 + hold] == ["assist"] * hold and modes[5 + hold] == "auto"
+
+
+def test_timer_hold_is_unchanged_by_an_agreeing_prior(env):
+    modes, _ = _modes(env, "timer", +1.0)
+    hold = ArbitrationConfig().assist_hold_steps
+    assert modes[5 : 5 + hold] == ["assist"] * hold and modes[5 + hold] == "auto"
