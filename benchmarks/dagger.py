@@ -1,0 +1,117 @@
+"""DAgger rounds for the privileged-state prior (rung c', issue 22).
+
+    # once: users' states on training scenes (scene seeds 5000-5016), the base demonstrations
+    .venv/bin/python benchmarks/start_states.py capture --methods direct --seed 5000 \
+        --out outputs/dagger/users_5000
+    .venv/bin/python benchmarks/state_prior.py record --work outputs/state_prior
+    # a round: prior-alone states from the users' ones, expert labels, fine-tuning, score
+    .venv/bin/python benchmarks/dagger.py round 1 \
+        --init src/assistron/policies/checkpoints/state_prior.pt \
+        --users outputs/dagger/users_5000 --out outputs/dagger/r1
+    .venv/bin/python benchmarks/dagger.py round 2 --init outputs/dagger/r1/prior.pt \
+        --previous outputs/dagger/r1/labels ... --out outputs/dagger/r2
+
+Each round labels (a) every ``--user-every``-th user state (round 1 only; later rounds reuse
+them) and (b) the states the ``--init`` prior reaches alone from ``--prior-starts`` of them;
+fine-tunes ``--init`` on the base demonstrations plus the labels of every round so far; exports
+``OUT/prior.pt``; scores it from the frozen start states (``benchmarks/start_states.py``'s
+protocol) into ``benchmarks/results/start_states.json`` as ``c_dagger_rN``; and writes
+``OUT/round.json`` (counts, wall times, training summary).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+BASE = [ROOT / "outputs/state_prior" / g for g in ("demos_a", "demos_b", "demos_c")]
+
+
+def run_round(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from assistron.experiments import dagger as D
+    from assistron.experiments import start_states as SS
+    from assistron.policies.state.demos import read_state_demos
+    from assistron.policies.state.policy import StatePriorPolicy
+    from assistron.policies.state.train import export_checkpoint
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    log: dict = {"round": args.n, "init": str(args.init), "started": time.strftime("%H:%M:%S")}
+    t0 = time.time()
+    users = SS.load_candidates(args.users)
+    D.check_training_states(users)
+    rng = np.random.default_rng(args.n)
+    labels_dir = out / "labels"
+    if not (labels_dir / "done.json").is_file():
+        prior = StatePriorPolicy.load(args.init)
+        picked = list(rng.choice(len(users), size=min(args.prior_starts, len(users)),
+                                 replace=False))  # fmt: skip
+        starts = [users[i] for i in sorted(picked)]
+        visited = D.prior_states(prior, starts, time_s=args.prior_time, seed=args.n)
+        log["prior_states"] = len(visited)
+        todo = visited[:: args.prior_every]
+        if args.n == 1:
+            todo = users[:: args.user_every] + todo
+        log["labelled_states"] = len(todo)
+        t1 = time.time()
+        episodes, counts = D.label_states(todo, max_steps=args.max_steps, seed=args.n)
+        log.update(label_counts=counts, label_s=round(time.time() - t1, 1))
+        D.write_labels(labels_dir, episodes)
+        (labels_dir / "done.json").write_text(json.dumps(log, indent=1))
+    else:
+        log.update(json.loads((labels_dir / "done.json").read_text()))
+    all_labels = [Path(p) for p in args.previous] + [labels_dir]
+    episodes = read_state_demos([*BASE, *all_labels])
+    log["train_episodes"] = len(episodes)
+    log["label_frames"] = int(sum(len(e) for e in episodes if e.scenes == "dagger"))
+    t2 = time.time()
+    summary = D.finetune(args.init, episodes, out / "run", steps=args.steps, lr=args.lr,
+                         max_minutes=args.max_minutes)  # fmt: skip
+    log.update(train=summary, train_wall_s=round(time.time() - t2, 1))
+    export_checkpoint(out / "run" / "last.pt", out / "prior.pt")
+    log["wall_s"] = round(time.time() - t0, 1)
+    (out / "round.json").write_text(json.dumps(log, indent=1, default=str) + "\n")
+    print(json.dumps({k: v for k, v in log.items() if k != "train"}, indent=1, default=str))
+    if args.score:
+        from start_states import main as score_main
+
+        return score_main(["score", "--policy", f"state:{out / 'prior.pt'}",
+                           "--label", f"c_dagger_r{args.n}"])  # fmt: skip
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("round")
+    r.add_argument("n", type=int)
+    r.add_argument("--init", type=Path, required=True, help="the previous round's prior")
+    r.add_argument("--users", type=Path, nargs="+", required=True,
+                   help="capture folders of users on training scenes")  # fmt: skip
+    r.add_argument("--previous", nargs="*", default=[], help="earlier rounds' labels folders")
+    r.add_argument("--out", type=Path, required=True)
+    r.add_argument("--user-every", type=int, default=3)
+    r.add_argument("--prior-starts", type=int, default=300)
+    r.add_argument("--prior-time", type=float, default=10.0)
+    r.add_argument("--prior-every", type=int, default=1)
+    r.add_argument("--max-steps", type=int, default=225)
+    r.add_argument("--steps", type=int, default=4000)
+    r.add_argument("--lr", type=float, default=3e-4)
+    r.add_argument("--max-minutes", type=float, default=None)
+    r.add_argument("--no-score", dest="score", action="store_false")
+    r.set_defaults(func=run_round)
+    args = ap.parse_args(argv)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    sys.path.insert(0, str(Path(__file__).parent))
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
