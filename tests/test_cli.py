@@ -35,3 +35,41 @@ def test_demo_writes_figure_and_report(tmp_path, capsys):
 def test_user_error_is_a_message_not_a_traceback(tmp_path, capsys):
     assert cli.main(["demo", "--out", str(tmp_path), "--samples", "5"]) == 2
     assert "--samples must be at least 100" in capsys.readouterr().err
+
+
+def test_demo_compares_like_with_like(monkeypatch, tmp_path):
+    """The short demo's table stands alone: no paper numbers beside a drawer-only 60 s run,
+    and a line says what it shows; a run of the paper's protocol gets them."""
+    import argparse
+
+    from assistron import demo
+    from assistron.experiments import harness, scene_recovery
+
+    seen = {}
+
+    def fake_report(results, out, title=None, paper=True, note=None):
+        seen.update(paper=paper, note=note)
+        return {"markdown": scene_recovery.markdown(_summary(), title or "", paper, note),
+                "figures": {}}  # fmt: skip
+
+    monkeypatch.setattr(harness, "run_sweep", lambda *a, **k: [])
+    monkeypatch.setattr(scene_recovery, "report", fake_report)
+    args = argparse.Namespace(subtasks="open_drawer", users="expert", policy=None, detector=None,
+                              out=tmp_path, seed=0, time_limit=60.0, workers=1)  # fmt: skip
+    demo.scene_recovery_demo(args)
+    assert seen["paper"] is False and "not the paper's protocol" in seen["note"]
+    short = scene_recovery.markdown(_summary(), "t", seen["paper"], seen["note"])
+    assert "13.7%" not in short and "(paper)" not in short and "56.5%" not in short
+    full = scene_recovery.markdown(_summary(), "t")
+    assert "(13.7%)" in full
+    assert scene_recovery.is_paper_protocol((), 420.0)
+    assert not scene_recovery.is_paper_protocol(("open_drawer",), 420.0)
+    assert not scene_recovery.is_paper_protocol((), 60.0)
+
+
+def _summary():
+    row = {"n": 1, "partial_success_mean": 1.0, "completion_time_mean": 30.0,
+           "completion_time_std": 0.0, "active_share_mean": 0.1, "joystick_share_mean": 0.0,
+           "voice_share_mean": 0.1, "timed_out": 0,
+           "success_rate_per_subtask": {"open_drawer": 1.0}}  # fmt: skip
+    return {"methods": {"vla": row, "assistron": dict(row)}, "tests": {}}

@@ -8,6 +8,8 @@
    near one mode, posterior guidance against the exact posterior and the baselines.
 
 ``assistron experiment scene-recovery`` runs the full version (17 users, all five sub-tasks).
+The paper's numbers are printed only beside a run of the paper's protocol (all five sub-tasks,
+the 7-minute cut): the short demo's table stands alone, with a line saying what it shows.
 """
 
 from __future__ import annotations
@@ -69,14 +71,30 @@ def scene_recovery_demo(args: argparse.Namespace) -> dict:
     out = Path(args.out) / "scene_recovery"
     specs = specs_for(methods, users, args.seed, subtasks, time_limit_s=args.time_limit)
     results = run_sweep(specs, models, out, workers=args.workers)
+    paper = scene_recovery.is_paper_protocol(subtasks, args.time_limit)
     rep = scene_recovery.report(
         results, out, title=f"Scene recovery demo: {len(users)} simulated users, "
         f"sub-tasks {', '.join(subtasks)}, {args.time_limit:.0f} s cut",
+        paper=paper, note=None if paper else demo_note(len(users), subtasks, args.time_limit),
     )  # fmt: skip
     print(rep["markdown"])
     print(f"wrote {out}/scene_recovery.md, scene_recovery.json, " + ", ".join(
         Path(f).name for f in rep["figures"].values()))  # fmt: skip
     return rep
+
+
+def demo_note(users: int, subtasks: tuple[str, ...], time_limit_s: float) -> str:
+    """What a short demo run shows, and why the paper's numbers are not beside it."""
+    return (
+        f"What this shows: the whole pipeline end to end (simulated users, the joystick, voice, "
+        f"the shipped vision stand-in and interaction detector, arbitration and posterior "
+        f"guidance) on {users} users, {', '.join(subtasks)} only, {time_limit_s:.0f} s per "
+        "episode. It is not the paper's protocol (17 participants, all five sub-tasks, a "
+        "7-minute cut), so the paper's numbers are not printed beside it: a drawer-only "
+        "success rate does not compare with the paper's whole-scene partial success. The "
+        "full protocol is `assistron experiment scene-recovery`; its measured results are in "
+        "benchmarks/results/experiments.json and the README."
+    )
 
 
 def guidance_demo(out_dir: Path, num_samples: int = 3000, seed: int = 0) -> dict:

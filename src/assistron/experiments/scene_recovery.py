@@ -109,25 +109,36 @@ def _tests(by_method: dict[str, list[dict]], methods: list[str]) -> dict[str, An
     return out
 
 
-def markdown(summary: dict[str, Any], title: str = "Scene recovery (simulated users)") -> str:
-    """The README-style table with the paper's numbers beside ours."""
-    lines = [
-        f"# {title}",
-        "",
-        "| method | n | partial success (paper) | completion time s (paper) | "
-        "active input: joystick + voice (paper) | timed out |",
-        "|---|---|---|---|---|---|",
-    ]
+def is_paper_protocol(subtasks: Sequence[str], time_limit_s: float) -> bool:
+    """Whether a run follows the paper's protocol (all five sub-tasks in order, the 7-minute
+    cut), so that the paper's numbers may be printed beside it."""
+    from assistron.sim.subtasks import PAPER_SUBTASKS
+
+    return tuple(subtasks or PAPER_SUBTASKS) == PAPER_SUBTASKS and abs(time_limit_s - 420) < 1e-6
+
+
+def markdown(
+    summary: dict[str, Any], title: str = "Scene recovery (simulated users)", paper: bool = True,
+    note: str | None = None,
+) -> str:  # fmt: skip
+    """The README-style table; the paper's numbers beside ours only when ``paper`` (a run of
+    the paper's protocol, :func:`is_paper_protocol`); ``note`` says what the run is."""
+    head = ("| method | n | partial success (paper) | completion time s (paper) | "
+            "active input: joystick + voice (paper) | timed out |") if paper else (
+            "| method | n | partial success | completion time s | active input: joystick + "
+            "voice | timed out |")  # fmt: skip
+    lines = [f"# {title}", ""] + ([note, ""] if note else []) + [head, "|---|---|---|---|---|---|"]
     for m, s in summary["methods"].items():
-        p = PAPER.get(m, {})
-        ps = f"{s['partial_success_mean']:.1%} ({p.get('partial_success', float('nan')):.1%})"
+        p = PAPER.get(m, {}) if paper else {}
+        ps = f"{s['partial_success_mean']:.1%}"
+        ps += f" ({p['partial_success']:.1%})" if "partial_success" in p else ""
         ct = f"{s['completion_time_mean']:.1f} ± {s['completion_time_std']:.1f}"
         ct += f" ({p['completion_time']:.1f})" if "completion_time" in p else ""
         act = (
             f"{s['active_share_mean']:.1%} = {s['joystick_share_mean']:.1%} + "
             f"{s['voice_share_mean']:.1%}"
         )
-        if m == "assistron":
+        if m == "assistron" and paper:
             act += " (56.5% = 41.7% + 14.8%)"
         lines.append(
             f"| {get_method(m).label} | {s['n']} | {ps} | {ct} | {act} | {s['timed_out']} |"
@@ -150,18 +161,24 @@ def markdown(summary: dict[str, Any], title: str = "Scene recovery (simulated us
                       tests[key]["markdown"], ""]  # fmt: skip
     pr = tests.get("pearson_direct_time_vs_improvement")
     if pr and pr.get("r") is None:
+        beside = "; paper: r = 0.762, p = 0.001" if paper else ""
         lines.append(f"Pearson r between Direct-joystick time and Assistron's improvement: "
-                     f"{pr['note']} (n = {pr['n']}; paper: r = 0.762, p = 0.001).")  # fmt: skip
+                     f"{pr['note']} (n = {pr['n']}{beside}).")  # fmt: skip
     elif pr:
+        beside = " (paper: r = 0.762, p = 0.001)" if paper else ""
         lines.append(
             f"Pearson r between Direct-joystick time and Assistron's improvement: "
-            f"r = {pr['r']:.3f}, p = {pr['p']:.3g}, n = {pr['n']} (paper: r = 0.762, p = 0.001)."
+            f"r = {pr['r']:.3f}, p = {pr['p']:.3g}, n = {pr['n']}{beside}."
         )
     return "\n".join(lines) + "\n"
 
 
-def report(results: Sequence[dict[str, Any]], out_dir: Path, title: str | None = None) -> dict:
-    """Write ``scene_recovery.md``, ``scene_recovery.json`` and the figures into ``out_dir``."""
+def report(
+    results: Sequence[dict[str, Any]], out_dir: Path, title: str | None = None,
+    paper: bool = True, note: str | None = None,
+) -> dict:  # fmt: skip
+    """Write ``scene_recovery.md``, ``scene_recovery.json`` and the figures into ``out_dir``;
+    the paper's numbers beside ours only when ``paper`` (see :func:`markdown`)."""
     from assistron.experiments import figures
 
     out_dir = Path(out_dir)
@@ -196,7 +213,7 @@ def report(results: Sequence[dict[str, Any]], out_dir: Path, title: str | None =
                 title=f"Assistron, {example['user']} (seed {example['seed']}): mode and prompt",
             )
         )  # fmt: skip
-    md = markdown(summary, title or "Scene recovery (simulated users)")
+    md = markdown(summary, title or "Scene recovery (simulated users)", paper, note)
     attribution = _attribution(results, out_dir, figs)
     if attribution is not None:
         md += "\n## Where each sub-task fails (experiments.attribution)\n\n" + attribution[1]
