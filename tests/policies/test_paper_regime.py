@@ -51,6 +51,18 @@ def test_gaussian_velocity_samples_the_stated_mean_and_spread():
     assert torch.all(x[..., 2].abs() < 1e-6)  # zero spread: exactly the mean (padded dims)
 
 
+def test_correlated_spread_gives_smooth_samples_of_the_same_marginal_spread():
+    mean = torch.zeros(15, 2)
+    std = torch.tensor([0.2, 0.0])
+    v = gaussian_velocity(mean, std, rho=0.95)
+    noise = torch.randn(3000, 15, 2, generator=torch.Generator().manual_seed(1))
+    x = sample(v, noise, num_steps=200)
+    assert torch.allclose(x[..., 0].std(0), torch.full((15,), 0.2), atol=0.015)  # per step
+    steps = x[:, 1:, 0] - x[:, :-1, 0]
+    assert float(steps.std()) < 0.25 * 0.2 * math.sqrt(2)  # neighbours move together
+    assert torch.all(x[..., 1].abs() < 1e-6)
+
+
 def test_user_weight_is_the_exact_gaussian_posterior_share():
     assert user_weight(0.1, 0.01) == pytest.approx(0.5)
     assert user_weight(0.3, 0.005) == pytest.approx(0.09 / 0.095)
@@ -92,7 +104,9 @@ def test_planned_chunks_are_samples_around_the_mean_and_take_guidance(env):
     g = torch.Generator().manual_seed(0)
     plain = prior.plan(ChunkRequest(obs, "open the drawer", generator=g))
     assert plain.shape == (15, 8)
-    assert np.std(plain[:, :7] - mean[:, :7]) == pytest.approx(0.1, rel=0.35)
+    offsets = plain[:, :7] - mean[:, :7]
+    assert np.std(offsets) == pytest.approx(0.1, rel=0.6)  # one draw of a smooth chunk
+    assert np.std(np.diff(offsets, axis=0)) < 0.05  # smooth: no step-to-step jitter
     push = np.full(7, 0.5)
     guided = prior.plan(ChunkRequest(obs, "open the drawer", Guidance(push, 0.005), generator=g))
     assert np.mean(guided[:, :7] - mean[:, :7]) > 0.2  # the person moves it (spread > sqrt)

@@ -29,7 +29,10 @@ tenth of it), so it is a flow-matching prior with an exact velocity field and ev
 it: an exact Gaussian posterior gives the person the weight
 ``spread^2 / (spread^2 + Sigma_u)`` (:func:`user_weight`).
 
-Spec: ``paper_regime`` or ``paper_regime:spread=0.1,grasp_error=0.03,release_error=0.1``.
+Spec: ``paper_regime`` or ``paper_regime:spread=0.1,grasp_error=0.03,release_error=0.1``. The
+default spread, 0.03 rad/s (0.06 in the normalized units), is about the learned vision stand-in's
+own chunk spread (0.044 normalized, ``benchmarks/results/prior_confidence.json``); a wider one
+is noisier in AUTO and easier to move.
 """
 
 from __future__ import annotations
@@ -59,13 +62,16 @@ class PaperRegimeConfig:
     """The control's knobs (all stated in every result that uses it).
 
     ``spread``: standard deviation of the Gaussian action prior around the expert-like chunk,
-    rad/s per joint and step (the gripper's is ``spread / 10``). ``grasp_error_m``: the
+    rad/s per joint and step (the gripper's is ``spread / 10``). ``smoothness``: the share of
+    that variance that is one velocity offset over the whole chunk (the correlation of any two
+    steps), so a sample is a smooth chunk, not jitter. ``grasp_error_m``: the
     gripper closes this far above the grasp point (the drawer handle too). ``release_error_m``:
     the release point lies this far short of the receptacle, toward the robot. ``carry_z``,
     ``hover_m``: the expert's transport and approach heights.
     """
 
-    spread: float = 0.1
+    spread: float = 0.03
+    smoothness: float = 0.95
     grasp_error_m: float = 0.03
     release_error_m: float = 0.10
     hover_m: float = 0.12
@@ -78,6 +84,8 @@ class PaperRegimeConfig:
                 raise ConfigError(f"paper_regime {f.name} must be a finite number >= 0; got {v!r}")
         if self.spread <= 0:
             raise ConfigError("paper_regime spread must be > 0 rad/s (e.g. spread=0.1)")
+        if self.smoothness > 1:
+            raise ConfigError("paper_regime smoothness is a share of the variance: 0..1")
 
     @classmethod
     def parse(cls, target: str | None) -> PaperRegimeConfig:
@@ -107,16 +115,29 @@ def user_weight(spread: float, sigma_u_var: float) -> float:
     return spread**2 / (spread**2 + sigma_u_var)
 
 
-def gaussian_velocity(mean: Tensor, std: Tensor) -> Callable[[Tensor, float], Tensor]:
+def gaussian_velocity(
+    mean: Tensor, std: Tensor, rho: float = 0.0
+) -> Callable[[Tensor, float], Tensor]:
     """Exact flow-matching velocity (paper convention, ``a_t = t a1 + (1-t) eps``) of the data
-    distribution ``a1 ~ N(mean, diag(std^2))``: ``v = mean + k(t) (a_t - t mean)`` with
-    ``k(t) = (t s^2 - (1 - t)) / (t^2 s^2 + (1 - t)^2)``; ``std = 0`` gives ``-a_t/(1-t)``."""
+    distribution ``a1 ~ N(mean, Sigma)`` over chunks (H, D): per dim ``d`` the covariance over
+    the H steps is ``std_d^2 (rho 1 1^T + (1 - rho) I)`` (each step's variance ``std_d^2``; two
+    steps correlate by ``rho``). In the covariance's eigenbasis (the chunk's mean over time,
+    the rest) ``v = mean + k_i(t) (a_t - t mean)_i`` with
+    ``k(t) = (t l - (1 - t)) / (t^2 l + (1 - t)^2)`` for eigenvalue ``l``; ``std = 0`` gives
+    ``-a_t / (1 - t)``."""
 
     def velocity(a_t: Tensor, t: float) -> Tensor:
         s2 = (std * std).to(a_t)
         m = mean.to(a_t)
-        k = (t * s2 - (1.0 - t)) / (t * t * s2 + (1.0 - t) ** 2)
-        return m + k * (a_t - t * m)
+        h = a_t.shape[-2]
+        x = a_t - t * m
+        along = x.mean(dim=-2, keepdim=True)  # the component along the all-ones direction
+        lam_1, lam_r = s2 * (rho * h + 1.0 - rho), s2 * (1.0 - rho)
+
+        def k(lam: Tensor) -> Tensor:
+            return (t * lam - (1.0 - t)) / (t * t * lam + (1.0 - t) ** 2)
+
+        return m + k(lam_1) * along + k(lam_r) * (x - along)
 
     return velocity
 
@@ -231,7 +252,7 @@ class PaperRegimePrior(FlowChunkPolicy):
         return out
 
     def velocity_fn(self, features: Tensor) -> Callable[[Tensor, float], Tensor]:
-        return gaussian_velocity(features, self._std)
+        return gaussian_velocity(features, self._std, self.config.smoothness)
 
     def sample_noise(self, batch: int | None = None, generator: torch.Generator | None = None):
         shape = (self.layout.horizon, self.layout.action_dim)
@@ -410,11 +431,15 @@ class _Plan:
         return None, self.rot, ec.slow_speed, 0.0  # release (wrong place)
 
     def _reach(self, tcp: np.ndarray, grasp: np.ndarray):
-        """Approach the hover point, descend, close ``grasp_error_m`` too high."""
+        """Up first when low and elsewhere (the expert's retreat: no dragging through the drawer),
+        approach the hover point, descend, close ``grasp_error_m`` too high."""
         c, ec = self.cfg, self.ex.cfg
         close_at = grasp + np.array([0.0, 0.0, c.grasp_error_m])
         hover = grasp + np.array([0.0, 0.0, c.hover_m])
         side = float(np.linalg.norm(tcp[:2] - grasp[:2]))
+        if side > 0.04 and tcp[2] < hover[2] - 0.03:  # low and elsewhere: straight up first,
+            up = np.array([tcp[0], tcp[1], hover[2]])  # turning the hand only once clear
+            return up, self._rot_now, ec.max_speed, 0.0
         if side > 0.02 or tcp[2] > hover[2] + 0.03:
             return hover, self.rot, ec.max_speed, 0.0  # approach
         if float(np.linalg.norm(tcp - close_at)) > 0.008:
