@@ -117,3 +117,17 @@ def test_it_refuses_an_observation_without_object_poses(env):
     obs, _ = env.reset(seed=0)
     with pytest.raises(ValueError, match="object poses"):
         PaperRegimePrior().encode({"joint_position": obs["joint_position"]}, "open the drawer")
+
+
+def test_contact_spread_applies_to_chunks_near_contact(env):
+    obs, _ = env.reset(seed=3)
+    prior = make_policy("paper_regime:contact_spread=0.3")
+    _, far_std = prior.encode(obs, "put the avocado in the box")  # reaching: far away
+    assert not prior.last_contact and float(far_std[0]) == pytest.approx(0.03 / 0.5)
+    for _ in range(60):  # let the mean chunk take the hand down to the avocado
+        for a in prior.mean_chunk(obs, "put the avocado in the box")[:8]:
+            obs, *_ = env.step(a)
+        if prior.last_contact:
+            break
+    _, near_std = prior.encode(obs, "put the avocado in the box")
+    assert prior.last_contact and float(near_std[0]) == pytest.approx(0.3 / 0.5)

@@ -66,11 +66,14 @@ class PaperRegimeConfig:
     that variance that is one velocity offset over the whole chunk (the correlation of any two
     steps), so a sample is a smooth chunk, not jitter. ``grasp_error_m``: the
     gripper closes this far above the grasp point (the drawer handle too). ``release_error_m``:
-    the release point lies this far short of the receptacle, toward the robot. ``carry_z``,
-    ``hover_m``: the expert's transport and approach heights.
+    the release point lies this far short of the receptacle, toward the robot.
+    ``contact_spread``: the spread of a chunk that comes near contact (a descent, a grasp, a
+    pull, lowering or releasing), None: ``spread`` (confidently wrong at contact; a larger value:
+    uncertain at contact). ``carry_z``, ``hover_m``: the expert's transport and approach heights.
     """
 
     spread: float = 0.03
+    contact_spread: float | None = None
     smoothness: float = 0.95
     grasp_error_m: float = 0.03
     release_error_m: float = 0.10
@@ -80,6 +83,8 @@ class PaperRegimeConfig:
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
+            if v is None and f.name == "contact_spread":
+                continue
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"paper_regime {f.name} must be a finite number >= 0; got {v!r}")
         if self.spread <= 0:
@@ -228,15 +233,24 @@ class PaperRegimePrior(FlowChunkPolicy):
         self.expert_config = ExpertConfig()
         self._shadow: _Shadow | None = None
         self._expert: Any = None
-        std = torch.zeros(self.layout.action_dim)
-        std[:7] = self.config.spread / JOINT_HALF_RANGE
-        std[7] = 0.1 * self.config.spread / 0.5
-        self._std = std
+        self.last_contact = False  # whether the last planned chunk came near contact
+        self._std = self._std_for(self.config.spread)
+        contact = self.config.contact_spread
+        self._contact_std = self._std if contact is None else self._std_for(contact)
         self.metadata = {"control": "paper_regime", **asdict(self.config)}
 
+    def _std_for(self, spread: float) -> Tensor:
+        std = torch.zeros(self.layout.action_dim)
+        std[:7] = spread / JOINT_HALF_RANGE
+        std[7] = 0.1 * spread / 0.5
+        return std
+
     # ------------------------------------------------------------------ the flow prior
-    def encode(self, observation: Mapping[str, Any], prompt: str | None = None) -> Tensor:
-        """The mean chunk (H, 32) in normalized units for this observation and prompt."""
+    def encode(
+        self, observation: Mapping[str, Any], prompt: str | None = None
+    ) -> tuple[Tensor, Tensor]:
+        """The mean chunk (H, 32) in normalized units for this observation and prompt, and the
+        spread of this chunk (per dim: ``contact_spread`` when it comes near contact)."""
         missing = [k for k in ("joint_position", "gripper_position", "object_poses")
                    if k not in observation]  # fmt: skip
         if missing:
@@ -249,10 +263,11 @@ class PaperRegimePrior(FlowChunkPolicy):
         norm = self.measurement_normalizer.normalize(torch.as_tensor(actions, dtype=torch.float64))
         out = torch.zeros(lay.horizon, lay.action_dim)
         out[:, : lay.executed_dims] = norm.float()
-        return out
+        return out, (self._contact_std if self.last_contact else self._std)
 
-    def velocity_fn(self, features: Tensor) -> Callable[[Tensor, float], Tensor]:
-        return gaussian_velocity(features, self._std, self.config.smoothness)
+    def velocity_fn(self, features: tuple[Tensor, Tensor]) -> Callable[[Tensor, float], Tensor]:
+        mean, std = features
+        return gaussian_velocity(mean, std, self.config.smoothness)
 
     def sample_noise(self, batch: int | None = None, generator: torch.Generator | None = None):
         shape = (self.layout.horizon, self.layout.action_dim)
@@ -283,8 +298,10 @@ class PaperRegimePrior(FlowChunkPolicy):
         plan = self._plan(subtask, g_meas)
         out = np.zeros((self.layout.horizon, 8))
         dt = 1.0 / self.layout.fps
+        self.last_contact = False
         for k in range(self.layout.horizon):
             target, rot, speed, grip = plan.step(sh)
+            self.last_contact |= plan.phase in CONTACT_PHASES
             if target is None:
                 dq = np.zeros(7)
             else:
@@ -323,6 +340,8 @@ _RELEASE_Z = {"grape_in_drawer": 0.09, "avocado_in_box": 0.12, "marker_in_red_cu
               "toothpaste_in_blue_cup": 0.2}  # fmt: skip
 DRAWER_TARGET_M = 0.16
 """Opening the drawer is pulled to (the expert's)."""
+CONTACT_PHASES = frozenset({"descend", "grasp", "pull", "lower", "release"})
+"""The control's phases near contact (``contact_spread`` applies to a chunk that has one)."""
 DRAWER_OPEN_M = 0.125
 """Below this opening the grape waits for the drawer (the scripted expert, and so the simulated
 person, opens it further below 0.13 when the grape's plan starts; a little lower here, since
@@ -341,6 +360,7 @@ class _Plan:
         sh = prior._shadow
         m, d = sh.model, sh.data
         self.subtask, self.carried, self.done = subtask, None, True
+        self.phase = "done"
         self.grip = 0.0
         self._rot_now = d.site_xmat[sh.site].reshape(3, 3).copy()
         self.rot = self._rot_now
@@ -407,28 +427,35 @@ class _Plan:
         c, ec = self.cfg, self.ex.cfg
         tcp = sh.tcp()
         if self.done:
+            self.phase = "done"
             return None, self.rot, ec.max_speed, 0.0
         if self.mode == "drawer":
             if not self.holding:
                 return self._reach(tcp, self.grasp)
             opening = T.drawer_opening(sh.model, sh.data)
             if opening >= self.pull_to - 0.01:
-                return None, self.rot, ec.slow_speed, 0.0  # release: the person's contact
+                self.phase = "release"  # the person's contact
+                return None, self.rot, ec.slow_speed, 0.0
             h = sh.data.site_xpos[sh.handle]
             goal = h + sh._axis * (self.pull_to - opening)
+            self.phase = "pull"
             return goal, self.rot, 0.1, 1.0
         if not self.holding:
             return self._reach(tcp, self.grasp)
         target = np.array([*self.target_xy, c.carry_z])
         side = float(np.linalg.norm(tcp[:2] - self.target_xy))
         if side > 0.03 and tcp[2] < c.carry_z - 0.03:
-            return np.array([tcp[0], tcp[1], c.carry_z]), self.rot, 0.15, 1.0  # lift
+            self.phase = "lift"
+            return np.array([tcp[0], tcp[1], c.carry_z]), self.rot, 0.15, 1.0
         if side > 0.01:
-            return target, self.rot, ec.max_speed, 1.0  # transport
+            self.phase = "transport"
+            return target, self.rot, ec.max_speed, 1.0
         low = np.array([*self.target_xy, self.release_z])
         if tcp[2] > self.release_z + 0.01:
-            return low, self.rot, ec.slow_speed, 1.0  # lower
-        return None, self.rot, ec.slow_speed, 0.0  # release (wrong place)
+            self.phase = "lower"
+            return low, self.rot, ec.slow_speed, 1.0
+        self.phase = "release"  # in the wrong place
+        return None, self.rot, ec.slow_speed, 0.0
 
     def _reach(self, tcp: np.ndarray, grasp: np.ndarray):
         """Up first when low and elsewhere (the expert's retreat: no dragging through the drawer),
@@ -439,12 +466,16 @@ class _Plan:
         side = float(np.linalg.norm(tcp[:2] - grasp[:2]))
         if side > 0.04 and tcp[2] < hover[2] - 0.03:  # low and elsewhere: straight up first,
             up = np.array([tcp[0], tcp[1], hover[2]])  # turning the hand only once clear
+            self.phase = "up"
             return up, self._rot_now, ec.max_speed, 0.0
         if side > 0.02 or tcp[2] > hover[2] + 0.03:
-            return hover, self.rot, ec.max_speed, 0.0  # approach
+            self.phase = "approach"
+            return hover, self.rot, ec.max_speed, 0.0
         if float(np.linalg.norm(tcp - close_at)) > 0.008:
-            return close_at, self.rot, ec.slow_speed, 0.0  # descend
-        return close_at, self.rot, ec.slow_speed, 1.0  # "grasp" (too early)
+            self.phase = "descend"
+            return close_at, self.rot, ec.slow_speed, 0.0
+        self.phase = "grasp"  # too early: the fingers close over the object
+        return close_at, self.rot, ec.slow_speed, 1.0
 
     def advance(self, sh: _Shadow, dq: np.ndarray, dt: float) -> None:
         """Integrate the joints one step (kinematics), carrying a held object along."""
