@@ -53,6 +53,7 @@ class EpisodeSpec:
     # "sync": Algorithm 1 step by step, planning instantaneous
     simulated_delay: str | None = None
     execution: str = "sync"
+    assist_hold_rule: str = "timer"  # "agree": the hold also ends when the prior agrees
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "method", get_method(self.method).name)
@@ -77,6 +78,7 @@ class EpisodeSpec:
         arbitration = ArbitrationConfig(
             assist_hold_steps=round(self.assist_hold_s * hz),
             handover_cooldown_steps=round(self.handover_cooldown_s * hz),
+            assist_hold_rule=self.assist_hold_rule,  # type: ignore[arg-type]
         )
         delay = "0" if self.execution == "async" and self.simulated_delay is None else None
         loop = LoopConfig(
@@ -321,6 +323,7 @@ def specs_for(
     handover_cooldown_s: float = HANDOVER_COOLDOWN_S,
     simulated_delay: str | None = None,
     execution: str = "sync",
+    assist_hold_rule: str = "timer",
 ) -> list[EpisodeSpec]:
     """The cross product methods x users (x blendings for assist-only methods) x repeats.
 
@@ -336,6 +339,7 @@ def specs_for(
                     spec = EpisodeSpec(
                         method, user, s, subtasks, b, time_limit_s, initial_prompt, sigma_u_var,
                         assist_hold_s, handover_cooldown_s, simulated_delay, execution,
+                        assist_hold_rule,
                     )  # fmt: skip
                     out.append(spec)
     return out
