@@ -397,3 +397,13 @@ def test_handover_cooldown_blocks_an_automatic_handover_right_after_returning():
     assert modes == [Mode.AUTO, Mode.AUTO, Mode.ASSIST, Mode.ASSIST]
     with pytest.raises(ValueError, match="handover_cooldown_steps must be >= 0"):
         ArbitrationConfig(handover_cooldown_steps=-1)
+
+
+def test_the_detector_matters_only_when_the_gripper_disagrees_and_nothing_else_decides():
+    from assistron.arbitration import detector_can_matter
+
+    assert detector_can_matter(1.0, 0.0, user_decides=False)  # the VLA wants to close
+    assert detector_can_matter(0.0, 1.0, user_decides=False)  # ... or to open
+    assert not detector_can_matter(1.0, 1.0, user_decides=False)  # cache agrees with the hand
+    assert not detector_can_matter(1.0, 0.0, user_decides=True)  # the person decides anyway
+    assert not detector_can_matter(0.6, 0.0, user_decides=False, eps=0.7)  # within eps

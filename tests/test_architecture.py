@@ -1,14 +1,15 @@
-"""Architecture rules that lint-imports cannot see: function length where behaviour is decided,
-and tests importing the homes of things rather than entry points."""
+"""Architecture rules that lint-imports cannot see: every function in ``src/`` reads at once (at
+most 80 lines) and no source file grows past 600 lines; tests import the homes of things rather
+than entry points."""
 
 import ast
 from pathlib import Path
 
-import pytest
-
 SRC = Path(__file__).resolve().parents[1] / "src" / "assistron"
 TESTS = Path(__file__).resolve().parent
-SHORT = [SRC / "loop.py", SRC / "arbitration.py", *sorted((SRC / "users").glob("*.py"))]
+SOURCES = sorted(SRC.rglob("*.py"))
+MAX_FUNCTION_LINES = 80
+MAX_FILE_LINES = 600
 
 
 def _functions(path: Path):
@@ -18,10 +19,20 @@ def _functions(path: Path):
             yield node.name, node.end_lineno - node.lineno + 1
 
 
-@pytest.mark.parametrize("path", SHORT, ids=lambda p: p.name)
-def test_functions_that_decide_behaviour_read_at_once(path):
-    long = [(name, n) for name, n in _functions(path) if n > 80]
-    assert not long, f"functions over 80 lines in {path.name}: {long}"
+def test_every_function_reads_at_once():
+    long = [f"{path.relative_to(SRC)}: {name} ({n} lines)" for path in SOURCES
+            for name, n in _functions(path) if n > MAX_FUNCTION_LINES]  # fmt: skip
+    assert not long, f"functions over {MAX_FUNCTION_LINES} lines (split them): {long}"
+
+
+def test_no_source_file_is_a_monolith():
+    big = [f"{path.relative_to(SRC)} ({n} lines)" for path in SOURCES
+           if (n := len(path.read_text().splitlines())) > MAX_FILE_LINES]  # fmt: skip
+    assert not big, f"files over {MAX_FILE_LINES} lines (make them a package): {big}"
+
+
+def test_the_guard_sees_all_of_src():
+    assert SRC / "loop" / "core.py" in SOURCES and len(SOURCES) > 100
 
 
 def test_tests_import_homes_not_entry_points():

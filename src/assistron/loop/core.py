@@ -1,31 +1,4 @@
-"""The shared-autonomy loop: Algorithm 1 of the paper, one call of :meth:`step` per control tick.
-
-``pi_sys = (1 - I_int) pi_vla + I_int pi_shared`` (Eq. assistron). Each tick:
-
-1. read the robot (images, joints, gripper) and the user's device (twist, buttons, talk);
-2. ``p_it = f_theta(I_wrist)`` from the interaction detector (close-/open-detector by gripper),
-   only when it can change the mode (``LoopConfig.detector_every_step`` to log it always);
-3. the user's twist -> joint velocity by differential IK (the :class:`Guidance` the policy
-   normalizes with its own statistics);
-4. the :class:`~assistron.arbitration.Arbiter` decides AUTO / ASSIST / VOICE / STOP;
-5. AUTO: execute the VLA chunk open-loop for ``open_loop_steps`` (8, as DROID clients do),
-   then re-plan; the chunk's last gripper value is cached as the VLA's gripper intent.
-   ASSIST: ``pi_shared`` -- the policy's chunk fused with the newest command by the method's
-   blender (posterior guidance for Assistron), re-planned every ``assist_replan_steps``; an idle
-   user in ASSIST means hold still. VOICE / STOP: hold still;
-6. the :class:`~assistron.safety.SafetyFilter` clips every command before the robot sees it;
-7. the :class:`~assistron.interfaces.Robot` executes it for one period (the simulated table
-   steps its physics, a real arm holds it for two periods at most: its own watchdog).
-
-A robot's reflex or control error (:class:`~assistron.errors.RobotError`) latches the e-stop;
-the person's reset asks the robot to recover. A robot that is gone
-(:class:`~assistron.errors.RobotConnectionError`) ends the run after the tick is logged. A
-stale camera (a :class:`~assistron.interfaces.RobotStep` fault) holds the arm without latching.
-
-What a method does is read from its :class:`~assistron.methods.Method` descriptor (Direct: the
-user's command goes straight to the robot; VLA: voice only, the VLA has full authority, gripper
-included; assist-only: the robot moves only while the user commands, the blending ablation).
-"""
+"""The loop itself (see :mod:`assistron.loop`): :class:`SharedAutonomyLoop`."""
 
 from __future__ import annotations
 
@@ -33,7 +6,6 @@ import logging
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -41,15 +13,14 @@ import torch
 
 from assistron.arbitration import (
     Arbiter,
-    ArbitrationConfig,
     ArbitrationDecision,
     ArbitrationInputs,
+    detector_can_matter,
     user_is_active,
 )
 from assistron.blenders import make_blender
 from assistron.chunking import (
     AsyncChunks,
-    AsyncConfig,
     AsyncStats,
     DelayModel,
     SimulatedPlanner,
@@ -74,135 +45,12 @@ from assistron.interfaces import (
     UserInterface,
     check_chunk,
 )
-from assistron.methods import Method, get_method
-from assistron.safety import SafetyConfig, SafetyFilter
+from assistron.loop.types import LoopConfig, PlanEvent, StepRecord, TickDecision, robot_time
+from assistron.safety import SafetyFilter
 
 _log = logging.getLogger(__name__)
 
-__all__ = ["LoopConfig", "PlanEvent", "SharedAutonomyLoop", "StepRecord", "TickDecision"]
-
-
-@dataclass
-class LoopConfig:
-    """Loop settings; defaults follow the paper and DROID (15 Hz, 8 chunk steps open-loop).
-
-    ``method``: a registered :class:`~assistron.methods.Method` name. ``blending`` and
-    ``blend_params``: the fusion used in ASSIST (:mod:`assistron.blenders`).
-    """
-
-    method: str = "assistron"
-    blending: str = "posterior"
-    blend_params: Mapping[str, Any] = field(default_factory=dict)
-    open_loop_steps: int = 8
-    assist_replan_steps: int = 2
-    num_steps: int = 10
-    # Sigma_u of the paper, (rad/s)^2 per joint in physical units. The authors' code has none (full
-    # trust in u); 0.005 (std 0.07 rad/s, about the jitter of a held stick through IK) keeps a
-    # Bayesian blend while letting the user move a confident VLA prior (docs/architecture.md).
-    sigma_u_var: float = 0.005
-    control_hz: float = 15.0
-    seed: int = 0
-    # run the detector every tick (for the p_it log and plots) or only when it can matter:
-    # I_ia needs |cached VLA gripper - q_grip| > eps, so otherwise p_it is not needed
-    detector_every_step: bool = True
-    arbitration: ArbitrationConfig = field(default_factory=ArbitrationConfig)
-    safety: SafetyConfig = field(default_factory=SafetyConfig)
-    # "sync": a tick that needs a chunk plans it (Algorithm 1 run step by step; the behaviour
-    # fixture and the experiments' default); "async": real-time chunking, the tick never waits
-    # (assistron.chunking; assistron run's default). ``simulated_delay``: planning takes that
-    # long in simulated time (a DelayModel spec, seeded: the experiments' results do not depend
-    # on the machine): async, the chunk arrives that many periods later; sync, the tick that
-    # plans stalls and the robot side coasts meanwhile. None: async plans in a worker thread
-    # (wall time), sync plans instantly in simulated time.
-    execution: str = "sync"
-    schedule: AsyncConfig = field(default_factory=AsyncConfig)
-    simulated_delay: str | None = None
-    # how many of the latest tick records ``loop.records`` keeps (None: all, for the
-    # experiments' metrics); ``assistron run`` streams every tick to its JSON-lines log and
-    # keeps a bounded window, so an hour-long run does not grow with its records
-    keep_records: int | None = None
-
-    def __post_init__(self) -> None:
-        self.method = get_method(self.method).name
-        self.blending = make_blender(self.blending, self.blend_params).name
-        for name in ("open_loop_steps", "assist_replan_steps", "num_steps"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be >= 1")
-        if not (self.sigma_u_var > 0 and math.isfinite(self.sigma_u_var)):
-            raise ValueError("sigma_u_var must be positive and finite (rad/s)^2")
-        if self.execution not in ("sync", "async"):
-            raise ValueError(f"execution must be 'sync' or 'async'; got {self.execution!r}")
-        if self.simulated_delay is not None:
-            self.simulated_delay = str(DelayModel.parse(self.simulated_delay))
-        if self.keep_records is not None and int(self.keep_records) < 1:
-            raise ValueError("keep_records must be >= 1 (or None to keep every tick's record)")
-
-    @property
-    def method_spec(self) -> Method:
-        """The method's descriptor."""
-        return get_method(self.method)
-
-
-@dataclass(frozen=True)
-class TickDecision:
-    """What the method decided this tick, before safety: the command and why.
-
-    ``p_it`` is None when the detector was not evaluated (it could not change the mode).
-    ``fresh``: the command's producer (the device, the policy) delivered this tick; only then
-    does the safety watchdog get a heartbeat, so a stalled producer stops the arm within
-    ``SafetyConfig.watchdog_periods`` control periods.
-    """
-
-    action: np.ndarray
-    mode: Mode
-    reason: str
-    replanned: bool = False
-    p_it: float | None = None
-    i_ia: bool = False
-    i_user: bool = False
-    fresh: bool = True
-
-
-@dataclass(frozen=True)
-class PlanEvent:
-    """A chunk the loop just planned, for viewers and analysis (``SharedAutonomyLoop.on_plan``).
-
-    ``chunk``: executed actions (H, 8) in robot units. ``guidance``: the user's command it was
-    fused with (None in AUTO). ``unguided``: the VLA's own chunk from the same noise, when the
-    loop was asked to compute it (``explain_plans``; it costs one more denoising)."""
-
-    t: float
-    mode: Mode
-    prompt: str
-    chunk: np.ndarray
-    guidance: Guidance | None
-    unguided: np.ndarray | None = None
-
-
-@dataclass
-class StepRecord:
-    """One control tick of the log (also the row of the per-step JSON log)."""
-
-    t: float
-    mode: Mode
-    p_it: float | None
-    i_ia: bool
-    i_user: bool
-    prompt: str
-    reason: str
-    user_qd: list[float] | None
-    action: list[float]
-    executed: list[float]
-    replanned: bool
-    violations: list[str]
-    events: list[str]
-    success: dict[str, bool] = field(default_factory=dict)
-    robot_time: float | None = None  # a real arm's own clock when it was observed (s)
-
-    def to_dict(self) -> dict[str, Any]:
-        d = dict(self.__dict__)
-        d["mode"] = str(self.mode.value)
-        return d
+__all__ = ["SharedAutonomyLoop"]
 
 
 class SharedAutonomyLoop:
@@ -230,28 +78,8 @@ class SharedAutonomyLoop:
         self.config = cfg = config or LoopConfig()
         self.method = cfg.method_spec
         self.blender = make_blender(cfg.blending, cfg.blend_params)
-        if self.method.needs_policy(self.blender.uses_policy) and policy is None:
-            raise ValueError(f"method {cfg.method!r} needs a policy (pass --policy ...)")
-        if self.method.detector and detector is None:
-            raise ValueError(
-                f"method {cfg.method!r} needs an interaction detector (--detector PATH)"
-            )
-        if policy is not None and cfg.open_loop_steps > policy.layout.horizon:
-            raise ValueError(
-                f"open_loop_steps {cfg.open_loop_steps} exceeds the policy's chunk horizon "
-                f"{policy.layout.horizon}; lower --open-loop-steps"
-            )
+        cfg.check_parts(robot, policy, detector)
         self.dof = int(robot.spec.dof)
-        if cfg.safety.dof != self.dof:
-            raise ValueError(
-                f"the safety limits are for {cfg.safety.dof} joints but the robot "
-                f"{robot.spec.name!r} has {self.dof}; build them with SafetyConfig.for_robot"
-            )
-        if policy is not None and policy.layout.executed_dims < self.dof + 1:
-            raise ValueError(
-                f"the policy executes {policy.layout.executed_dims} dims; the robot "
-                f"{robot.spec.name!r} needs {self.dof} joint velocities and a gripper"
-            )
         self.robot, self.policy, self.detector, self.user, self.ik = (
             robot, policy, detector, user, ik,
         )  # fmt: skip
@@ -515,7 +343,7 @@ class SharedAutonomyLoop:
             violations=[v.message for v in violations],
             events=events,
             success=dict(self.info.get("success", {})),
-            robot_time=_robot_time(self.obs),
+            robot_time=robot_time(self.obs),
         )
 
     # ------------------------------------------------------------------ methods
@@ -533,31 +361,30 @@ class SharedAutonomyLoop:
         )
 
     def _p_it(self, obs, q_grip: float, qd_user, user: UserInput, events) -> float | None:
-        """``p_it`` when it can change the mode (or always, if configured), else None.
-
-        It matters only through ``I_ia``, which needs ``|cache - q_grip| > eps``, and only when
-        nothing else decides the mode: an active user (``I_user = 1`` gives ``I_int = 1``
-        whatever ``I_ia`` is), push-to-talk or an e-stop.
-        """
+        """``p_it`` when it can change the mode (:func:`~assistron.arbitration.
+        detector_can_matter`; always, if ``detector_every_step``), else None."""
         if self.detector is None or not self.method.detector:
             return None
+        active = self.method.joystick and user_is_active(qd_user, user.gripper)
         cache = self.arbiter.cache_after(self._pending_intent)
-        can_trigger = abs(cache - q_grip) > self.config.arbitration.eps
-        user_decides = (
-            user.talk
-            or user.estop
-            or (self.method.joystick and user_is_active(qd_user, user.gripper))
-        )
-        if not ((can_trigger and not user_decides) or self.config.detector_every_step):
+        matters = detector_can_matter(cache, q_grip, bool(user.talk or user.estop or active),
+                                      self.config.arbitration.eps)  # fmt: skip
+        if not (matters or self.config.detector_every_step):
             return None
+        return self._predict(obs, q_grip, events, "no automatic handover this tick")
+
+    def _predict(self, obs, q_grip: float, events: list[str], otherwise: str) -> float | None:
+        """The detector's ``p_it`` on the wrist view; None (and an event saying ``otherwise``)
+        when it fails or returns something outside [0, 1]: a broken detector never stops the
+        loop."""
         try:
-            p = float(self.detector.predict(np.asarray(obs["wrist_image"]), q_grip < 0.5))
-        except Exception as exc:  # a broken detector must not stop the loop
+            p = float(self.detector.predict(np.asarray(obs["wrist_image"]), q_grip < 0.5))  # type: ignore[union-attr]
+        except Exception as exc:
             _log.exception("interaction detector failed")
-            self._event(f"detector failed ({exc}); no automatic handover this tick", events)
+            self._event(f"detector failed ({exc}); {otherwise}", events)
             return None
         if not 0.0 <= p <= 1.0:  # also NaN
-            self._event(f"detector returned p_it = {p}; no automatic handover this tick", events)
+            self._event(f"detector returned p_it = {p}; {otherwise}", events)
             return None
         return p
 
@@ -610,11 +437,7 @@ class SharedAutonomyLoop:
         if self.policy is None or user.talk or not self.arbiter.in_hold(active):
             return p_it, None
         if p_it is None and self.detector is not None:
-            try:
-                p = float(self.detector.predict(np.asarray(obs["wrist_image"]), q_grip < 0.5))
-                p_it = p if 0.0 <= p <= 1.0 else None
-            except Exception as exc:  # a broken detector keeps the hold, never stops the loop
-                self._event(f"detector failed ({exc}); the ASSIST hold goes on", events)
+            p_it = self._predict(obs, q_grip, events, "the ASSIST hold goes on")
         try:
             request = ChunkRequest(obs, self.prompt, None, self.config.num_steps,
                                    generator=self.generator)  # fmt: skip
@@ -759,9 +582,3 @@ class SharedAutonomyLoop:
             if self.done:
                 break
         return self.records
-
-
-def _robot_time(obs: Mapping[str, Any] | None) -> float | None:
-    """The arm's clock in ``obs`` (a real arm reports it; the simulation does not)."""
-    value = None if obs is None else obs.get("robot_time")
-    return None if value is None else float(value)
