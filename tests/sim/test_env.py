@@ -8,7 +8,7 @@ import pytest
 
 from assistron.sim import ENV_ID
 from assistron.sim import scene as S
-from assistron.sim.env import OBJECT_POSE_NAMES, EnvConfig, SceneRecoveryEnv
+from assistron.sim.env import EnvConfig, SceneRecoveryEnv
 
 
 def test_registered_and_observation_layout():
@@ -18,7 +18,7 @@ def test_registered_and_observation_layout():
     assert obs["wrist_image"].shape == (64, 64, 3)
     assert obs["exterior_image"].std() > 5 and obs["wrist_image"].std() > 5  # real pictures
     assert obs["joint_position"].shape == (7,) and obs["gripper_position"].shape == (1,)
-    assert obs["object_poses"].shape == (len(OBJECT_POSE_NAMES), 7)
+    assert obs["object_poses"].shape == (len(env.unwrapped.pose_row_names), 7) == (5, 7)
     assert env.observation_space.contains(obs)
     assert env.action_space.shape == (8,)
     assert set(info["success"]) == {
@@ -125,7 +125,9 @@ def test_same_seed_same_trajectory():
 
 def test_object_poses_match_bodies(blind_env):
     obs, _ = blind_env.reset(seed=3)
-    for k, name in enumerate(S.OBJECT_NAMES):
+    names = ("grape", "avocado", "marker", "toothpaste", "drawer_handle")
+    assert blind_env.pose_row_names == names  # the state prior's checkpoint reads this order
+    for k, name in enumerate(names[:-1]):
         np.testing.assert_allclose(
             obs["object_poses"][k, :3],
             blind_env.data.xpos[blind_env.model.body(name).id],

@@ -4,17 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from assistron.sim import objects as O
 from assistron.sim import scene as S
-from assistron.sim.randomization import (
-    DEFAULT_OBJECT_XY_YAW,
-    RandomizationConfig,
-    goal_layout,
-    sample_layout,
-)
+from assistron.sim.randomization import RandomizationConfig, goal_layout, sample_layout
+
+TASK_OBJECTS = O.object_names(O.OBJECT)
 
 
 def _poses(layout):
-    return np.concatenate([np.concatenate(layout.object_poses[n]) for n in S.OBJECT_NAMES])
+    return np.concatenate([np.concatenate(layout.object_poses[n]) for n in TASK_OBJECTS])
 
 
 def test_deterministic_per_seed():
@@ -26,8 +24,9 @@ def test_default_is_paper_layout_with_small_noise():
     cfg = RandomizationConfig()
     for seed in range(20):
         layout = sample_layout(seed, cfg)
-        assert layout.present == S.OBJECT_NAMES
-        for name, (x, y, _) in DEFAULT_OBJECT_XY_YAW.items():
+        assert layout.present == TASK_OBJECTS == ("grape", "avocado", "marker", "toothpaste")
+        for name in TASK_OBJECTS:
+            x, y, _ = O.get_object(name).home
             pos = layout.object_poses[name][0]
             assert abs(pos[0] - x) <= cfg.position_noise + 1e-9
             assert abs(pos[1] - y) <= cfg.position_noise + 1e-9
@@ -37,8 +36,9 @@ def test_default_is_paper_layout_with_small_noise():
 def test_domain_randomization_varies_scene(blind_env):
     cfg = RandomizationConfig.domain_randomized()
     layouts = [sample_layout(s, cfg) for s in range(30)]
-    assert any(len(lay.present) < len(S.OBJECT_NAMES) for lay in layouts)  # object subsets
-    on_table = [sum(lay.object_poses[d][0][2] > 0 for d in S.DISTRACTOR_NAMES) for lay in layouts]
+    assert any(len(lay.present) < len(TASK_OBJECTS) for lay in layouts)  # object subsets
+    distractors = O.object_names(O.DISTRACTOR)
+    on_table = [sum(lay.object_poses[d][0][2] > 0 for d in distractors) for lay in layouts]
     assert max(on_table) >= 1
     assert len({lay.fixture_xy["box"] for lay in layouts}) > 1
     blind_env.apply_layout(layouts[0])
@@ -59,7 +59,6 @@ def test_goal_layout_is_fixed():
 
 def test_domain_randomization_keeps_drawer_path_clear():
     from assistron.sim.randomization import drawer_sweep
-    from assistron.sim.scene import FOOTPRINT
 
     cfg = RandomizationConfig.domain_randomized()
     for seed in range(40):
@@ -68,27 +67,25 @@ def test_domain_randomization_keeps_drawer_path_clear():
         for name, (pos, _) in layout.object_poses.items():
             if pos[2] < 0:  # parked off the table
                 continue
-            r = FOOTPRINT[name]
+            r = O.get_object(name).footprint
             inside = x0 - r < pos[0] < x1 + r and y0 - r < pos[1] < y1 + r
             assert not inside, (seed, name, pos)
 
 
 def test_broad_preset_keeps_objects_near_home_without_overlaps():
-    from assistron.sim.scene import FOOTPRINT
-
     cfg = RandomizationConfig.broad()
     subsets, overlaps = set(), 0
     for seed in range(40):
         layout = sample_layout(seed, cfg)
         subsets.add(layout.present)
         for name in layout.present:
-            x0, y0, _ = DEFAULT_OBJECT_XY_YAW[name]
+            x0, y0, _ = O.get_object(name).home
             pos = layout.object_poses[name][0]
             assert abs(pos[0] - x0) <= cfg.position_noise + 1e-9
             assert abs(pos[1] - y0) <= cfg.position_noise + 1e-9
         for i, a in enumerate(layout.present):
             for b in layout.present[i + 1 :]:
                 d = np.linalg.norm(layout.object_poses[a][0][:2] - layout.object_poses[b][0][:2])
-                overlaps += d <= FOOTPRINT[a] + FOOTPRINT[b]
+                overlaps += d <= O.get_object(a).footprint + O.get_object(b).footprint
     assert overlaps == 0  # resample_overlaps redraws colliding nominal positions
     assert len(subsets) > 1  # object subsets vary

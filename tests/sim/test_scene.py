@@ -5,6 +5,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from assistron.sim import objects as O
 from assistron.sim import scene as S
 
 
@@ -17,7 +18,7 @@ def test_model_compiles_with_expected_parts():
     assert m.body(m.cam_bodyid[m.camera(S.WRIST_CAMERA).id]).name == "panda0_link7"
     assert m.cam_bodyid[m.camera(S.EXTERIOR_CAMERA).id] == 0
     assert m.nu == 9  # 7 joint-velocity actuators + 2 finger actuators on one command
-    for name in (*S.OBJECT_NAMES, *S.FIXTURE_NAMES, "drawer"):
+    for name in (*O.object_names(), "drawer"):
         assert m.body(name).id > 0
     assert m.vis.quality.shadowsize == 0 and m.vis.quality.offsamples == 0
     np.testing.assert_allclose(m.opt.timestep * S.SceneConfig().substeps, 1 / 15, rtol=1e-3)

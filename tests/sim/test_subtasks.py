@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from assistron.kinematics import top_down
+from assistron.sim import routines as R
 from assistron.sim import subtasks as ST
 from assistron.sim import tasks as T
 
@@ -65,7 +66,7 @@ def test_registry_errors_name_the_known_subtasks():
         ST.check_names(["open_drawer", "x"])
     with pytest.raises(ValueError, match="already registered"):
         clash = ST.SubTask("open_drawer", "open it", "drawer", T.open_drawer,
-                           ST.open_drawer_routine, lambda m, d: np.zeros(3))  # fmt: skip
+                           R.open_drawer_routine, lambda m, d: np.zeros(3))  # fmt: skip
         ST.register_subtask(clash)
 
 

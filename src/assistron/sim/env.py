@@ -6,8 +6,10 @@ Observation (``dict``):
     ``joint_position``: (7,) float32 arm joint angles (rad).
     ``gripper_position``: (1,) float32, 0 open .. 1 closed (measured from the fingers).
     ``object_poses``: (N, 7) float32, PRIVILEGED (for scripted experts / simulated users only,
-        never for a policy): rows in :data:`OBJECT_POSE_NAMES` order, each ``x y z qw qx qy qz``
-        in the world frame; the last row is the drawer handle (its quaternion is the drawer's).
+        never for a policy): one row per registered state row
+        (:func:`assistron.sim.objects.state_row_names`: grape, avocado, marker, toothpaste, then
+        the drawer handle, whose quaternion is the drawer's), each ``x y z qw qx qy qz`` in the
+        world frame; :attr:`SceneRecoveryEnv.pose_row_names` holds the env's own.
 Action: (8,) = 7 joint velocities (rad/s, DROID convention) + 1 gripper position target
     (0 open .. 1 closed), applied for one 15 Hz control period with physics substeps inside.
 Reward: increment of partial success, so an episode's return is its final partial success.
@@ -29,12 +31,11 @@ import numpy as np
 from gymnasium import spaces
 
 from assistron.gl import before_gl_context
+from assistron.sim import objects as O
 from assistron.sim import scene as S
 from assistron.sim import subtasks as ST
 from assistron.sim import tasks as T
 from assistron.sim.randomization import Layout, RandomizationConfig, goal_layout, sample_layout
-
-OBJECT_POSE_NAMES: tuple[str, ...] = (*S.OBJECT_NAMES, "drawer_handle")
 
 
 @dataclass
@@ -106,15 +107,18 @@ class SceneRecoveryEnv(gym.Env):
         self._arm_qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in S.ARM_JOINTS])
         self._arm_vadr = np.array([m.jnt_dofadr[m.joint(j).id] for j in S.ARM_JOINTS])
         self._finger_qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in S.FINGER_JOINTS])
-        self._drawer_qadr = int(m.jnt_qposadr[m.joint(S.DRAWER_JOINT).id])
+        self._drawer_qadr = int(m.jnt_qposadr[m.joint(O.DRAWER_JOINT).id])
         #: arm joint position limits (rad) of the model, lower and upper
         self.q_low = m.jnt_range[[m.joint(j).id for j in S.ARM_JOINTS], 0].copy()
         self.q_high = m.jnt_range[[m.joint(j).id for j in S.ARM_JOINTS], 1].copy()
         self._v_max = S.JOINT_VELOCITY_LIMITS.copy()
         self._free_qadr = {
             n: int(m.jnt_qposadr[m.joint(f"{n}_free").id])
-            for n in (*S.OBJECT_NAMES, *S.DISTRACTOR_NAMES)
+            for n in O.object_names(O.OBJECT, O.DISTRACTOR)
         }
+        self._pose_rows = O.state_rows()  # the objects registered when the model was built
+        #: names of the rows of ``object_poses``, in order
+        self.pose_row_names: tuple[str, ...] = tuple(name for name, _ in self._pose_rows)
         self._base_rgba = m.geom_rgba.copy()
         self._base_light_diffuse = m.light_diffuse.copy()
         self._base_light_dir = m.light_dir.copy()
@@ -132,9 +136,7 @@ class SceneRecoveryEnv(gym.Env):
                     self.q_low.astype(np.float32), self.q_high.astype(np.float32), dtype=np.float32
                 ),
                 "gripper_position": spaces.Box(0.0, 1.0, (1,), np.float32),
-                "object_poses": spaces.Box(
-                    -np.inf, np.inf, (len(OBJECT_POSE_NAMES), 7), np.float32
-                ),
+                "object_poses": spaces.Box(-np.inf, np.inf, (len(self._pose_rows), 7), np.float32),
             }
         )
         low = np.concatenate([-self._v_max, [0.0]]).astype(np.float32)
@@ -305,20 +307,15 @@ class SceneRecoveryEnv(gym.Env):
         return r.render().copy()
 
     def object_poses(self) -> np.ndarray:
-        """Privileged (N, 7) world poses, rows in :data:`OBJECT_POSE_NAMES` order."""
-        m, d = self.model, self.data
-        out = np.zeros((len(OBJECT_POSE_NAMES), 7), np.float32)
-        for k, name in enumerate(S.OBJECT_NAMES):
-            bid = m.body(name).id
-            out[k, :3], out[k, 3:] = d.xpos[bid], d.xquat[bid]
-        sid = m.site("handle").id
-        out[-1, :3] = d.site_xpos[sid]
-        out[-1, 3:] = d.xquat[m.body("drawer").id]
+        """Privileged (N, 7) world poses, rows in :attr:`pose_row_names` order."""
+        out = np.zeros((len(self._pose_rows), 7), np.float32)
+        for k, (_, read) in enumerate(self._pose_rows):
+            out[k, :3], out[k, 3:] = read(self.model, self.data)
         return out
 
     def object_pose_dict(self) -> dict[str, np.ndarray]:
         """Privileged poses by name (``x y z qw qx qy qz``), same content as ``object_poses``."""
-        return dict(zip(OBJECT_POSE_NAMES, self.object_poses(), strict=True))
+        return dict(zip(self.pose_row_names, self.object_poses(), strict=True))
 
     def gripper_position(self) -> float:
         """Measured gripper closure, 0 open .. 1 closed."""

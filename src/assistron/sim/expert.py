@@ -35,6 +35,7 @@ from assistron.kinematics import (
     up_by,
     yaw_of_quat,
 )
+from assistron.sim import objects as O
 from assistron.sim import scene as S
 from assistron.sim.subtasks import get_subtask, subtask_names
 
@@ -254,10 +255,10 @@ class Expert:
         ``good_enough`` metres; else the one with the most clearance."""
         pos, _ = self.pose(name)
         others = []
-        for other in (*S.OBJECT_NAMES, *S.DISTRACTOR_NAMES):
-            p, _ = self.pose(other)
-            if other != name and p[2] > -0.1 and p[2] < 0.15:  # on the table, not in a cup
-                others.append((p[:2], S.FOOTPRINT[other]))
+        for other in O.objects(O.OBJECT, O.DISTRACTOR):
+            p, _ = self.pose(other.name)
+            if other.name != name and p[2] > -0.1 and p[2] < 0.15:  # on the table, not in a cup
+                others.append((p[:2], other.footprint))
         best = None
         for yaw in candidates:
             closing = top_down(yaw)[:, 1][:2]

@@ -2,7 +2,10 @@
 
 The default (no domain randomization) is the paper's initial table (Fig. "exp setup" (a)) with a
 small seeded position/yaw noise; :func:`goal_layout` is the goal scene (b): drawer open, grape in
-the drawer, avocado in the box, marker in the red cup, toothpaste in the blue cup.
+the drawer, avocado in the box, marker in the red cup, toothpaste in the blue cup. What is on the
+table, each thing's nominal pose, footprint, resting height and goal pose come from the object
+registry (:mod:`assistron.sim.objects`); the draws walk it fixtures first, then task objects,
+then distractors, each in registration order.
 """
 
 from __future__ import annotations
@@ -12,16 +15,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from assistron.sim import objects as O
 from assistron.sim import scene as S
+from assistron.sim.objects import yaw_quat
 
-#: Nominal initial (x, y, yaw) of each object on the table. Yaw 0: the marker and the
-#: toothpaste lie along the world y axis (their body y axis is their long axis).
-DEFAULT_OBJECT_XY_YAW: dict[str, tuple[float, float, float]] = {
-    "grape": (0.47, 0.12, 0.0),
-    "avocado": (0.41, -0.17, 0.3),
-    "marker": (0.55, -0.02, 0.0),
-    "toothpaste": (0.35, -0.01, 0.0),
-}
 #: Region (x range, y range) where objects may be put under domain randomization.
 DR_TABLE_REGION: tuple[tuple[float, float], tuple[float, float]] = ((0.32, 0.62), (-0.22, 0.22))
 
@@ -47,37 +44,23 @@ class RandomizationConfig:
     def broad(cls) -> RandomizationConfig:
         """Around the paper's table: wider layout noise, object subsets, distractors, lighting,
         colours, camera jitter and a varied start pose, objects near their usual places."""
-        return cls(
-            position_noise=0.05,
-            yaw_noise=0.8,
-            fixture_noise=0.02,
-            shuffle_objects=False,
-            object_keep_prob=0.9,
-            max_distractors=3,
-            light_jitter=0.3,
-            color_jitter=0.15,
-            camera_jitter=0.02,
-            initial_drawer_open=(0.0, 0.03),
-            arm_noise=0.1,
-            resample_overlaps=True,
-        )
+        return cls(position_noise=0.05, yaw_noise=0.8, fixture_noise=0.02, object_keep_prob=0.9,
+                   camera_jitter=0.02, initial_drawer_open=(0.0, 0.03), resample_overlaps=True,
+                   **_VARIED_LOOK)  # fmt: skip
 
     @classmethod
     def domain_randomized(cls) -> RandomizationConfig:
-        """A wide preset for training generalist policies on many scenes."""
-        return cls(
-            position_noise=0.03,
-            yaw_noise=math.pi,
-            fixture_noise=0.04,
-            shuffle_objects=True,
-            object_keep_prob=0.85,
-            max_distractors=3,
-            light_jitter=0.3,
-            color_jitter=0.15,
-            camera_jitter=0.03,
-            initial_drawer_open=(0.0, 0.05),
-            arm_noise=0.1,
-        )
+        """A wide preset for training generalist policies on many scenes (objects anywhere in
+        :data:`DR_TABLE_REGION`)."""
+        return cls(position_noise=0.03, yaw_noise=math.pi, fixture_noise=0.04,
+                   shuffle_objects=True, object_keep_prob=0.85, camera_jitter=0.03,
+                   initial_drawer_open=(0.0, 0.05), **_VARIED_LOOK)  # fmt: skip
+
+
+_VARIED_LOOK: dict[str, float] = {
+    "max_distractors": 3, "light_jitter": 0.3, "color_jitter": 0.15, "arm_noise": 0.1,
+}  # fmt: skip
+"""What both wide presets vary alike: distractors, lighting, colours and the start pose."""
 
 
 @dataclass
@@ -93,40 +76,23 @@ class Layout:
     light_scale: float = 1.0
     light_dir_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
     camera_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    present: tuple[str, ...] = S.OBJECT_NAMES
-
-
-def yaw_quat(yaw: float) -> np.ndarray:
-    """Quaternion (w, x, y, z) of a rotation by ``yaw`` about world z."""
-    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
-
-
-def resting_height(name: str, sc: S.SceneConfig) -> float:
-    """Height of an object's centre when it lies on the table."""
-    return {
-        "grape": sc.grape_radius,
-        "avocado": sc.avocado_half[2],
-        "marker": sc.marker_radius,
-        "toothpaste": sc.toothpaste_half[2],
-        "distractor0": 0.025,
-        "distractor1": 0.04,
-        "distractor2": 0.03,
-    }[name]
+    present: tuple[str, ...] = field(default_factory=lambda: O.object_names(O.OBJECT))
 
 
 def parked_pose(name: str) -> tuple[np.ndarray, np.ndarray]:
     """Off-table parking spot (on the floor) for absent objects and unused distractors."""
-    names = S.OBJECT_NAMES + S.DISTRACTOR_NAMES
-    k = names.index(name)
+    k = O.object_names(O.OBJECT, O.DISTRACTOR).index(name)
     return np.array([-2.5 - 0.15 * k, 2.6, -0.70]), np.array([1.0, 0.0, 0.0, 0.0])
 
 
-def _free(
-    xy: np.ndarray,
-    r: float,
-    placed: list[tuple[np.ndarray, float]],
-    keep_out: tuple[float, float, float, float] | None = None,
-) -> bool:
+Placed = list[tuple[np.ndarray, float]]
+"""Footprints already on the table: (xy, radius)."""
+Rng = np.random.Generator
+Box = tuple[float, float, float, float]
+"""A table area (x0, x1, y0, y1)."""
+
+
+def _free(xy: np.ndarray, r: float, placed: Placed, keep_out: Box | None = None) -> bool:
     """No overlap with placed footprints nor with the ``keep_out`` box (x0, x1, y0, y1)."""
     if keep_out is not None:
         x0, x1, y0, y1 = keep_out
@@ -142,9 +108,90 @@ def drawer_sweep(
 ) -> tuple[float, float, float, float]:
     """Table area (x0, x1, y0, y1) swept by the drawer when it is pulled out (kept clear)."""
     cx, cy = cabinet_xy
-    front = cx - S.CAB_DEPTH / 2
-    half = S.CAB_WIDTH / 2 + 0.01
-    return front - travel - S.HANDLE_STANDOFF - 0.02, front, cy - half, cy + half
+    front = cx - O.CAB_DEPTH / 2
+    half = O.CAB_WIDTH / 2 + 0.01
+    return front - travel - O.HANDLE_STANDOFF - 0.02, front, cy - half, cy + half
+
+
+def _on_table(obj: O.SceneObject, xy: np.ndarray, yaw: float, sc: S.SceneConfig) -> O.Pose:
+    """Lying on the table at ``xy`` (1 mm above it), turned by ``yaw``."""
+    return np.array([xy[0], xy[1], obj.resting_height(sc) + 0.001]), yaw_quat(yaw)
+
+
+def _fixtures(
+    rng: Rng, cfg: RandomizationConfig, sc: S.SceneConfig, placed: Placed
+) -> dict[str, tuple[float, float]]:
+    """Each fixture at its position plus ``fixture_noise``."""
+    fixture_xy: dict[str, tuple[float, float]] = {}
+    for obj in O.objects(O.FIXTURE):
+        base = np.array(O.fixture_xy(sc, obj.name), float)
+        xy = base + rng.uniform(-cfg.fixture_noise, cfg.fixture_noise, 2)
+        fixture_xy[obj.name] = (float(xy[0]), float(xy[1]))
+        placed.append((xy, obj.footprint))
+    return fixture_xy
+
+
+def _task_objects(
+    rng: Rng, cfg: RandomizationConfig, sc: S.SceneConfig, placed: Placed, sweep: Box
+) -> tuple[dict[str, O.Pose], tuple[str, ...]]:
+    """Each task object kept with ``object_keep_prob``, near its nominal pose (or anywhere in
+    :data:`DR_TABLE_REGION` when shuffled), clear of the drawer's sweep; the rest parked."""
+    poses: dict[str, O.Pose] = {}
+    present = []
+    for obj in O.objects(O.OBJECT):
+        keep = cfg.object_keep_prob >= 1.0 or rng.uniform() < cfg.object_keep_prob
+        if not keep:
+            poses[obj.name] = parked_pose(obj.name)
+            continue
+        x0, y0, yaw0 = obj.home
+        for _ in range(200):
+            if cfg.shuffle_objects:
+                (xa, xb), (ya, yb) = DR_TABLE_REGION
+                xy = np.array([rng.uniform(xa, xb), rng.uniform(ya, yb)])
+            else:
+                xy = np.array([x0, y0]) + rng.uniform(-cfg.position_noise, cfg.position_noise, 2)
+            retry = cfg.shuffle_objects or cfg.resample_overlaps
+            if _free(xy, obj.footprint, placed, sweep) or not retry:
+                break
+        placed.append((xy, obj.footprint))
+        poses[obj.name] = _on_table(obj, xy, yaw0 + rng.uniform(-cfg.yaw_noise, cfg.yaw_noise), sc)
+        present.append(obj.name)
+    return poses, tuple(present)
+
+
+def _distractors(
+    rng: Rng, cfg: RandomizationConfig, sc: S.SceneConfig, placed: Placed, sweep: Box
+) -> dict[str, O.Pose]:
+    """Up to ``max_distractors`` distractors anywhere around the table's middle; the rest
+    parked."""
+    poses: dict[str, O.Pose] = {}
+    n_dis = int(rng.integers(0, cfg.max_distractors + 1)) if cfg.max_distractors > 0 else 0
+    for k, obj in enumerate(O.objects(O.DISTRACTOR)):
+        if k >= n_dis:
+            poses[obj.name] = parked_pose(obj.name)
+            continue
+        (xa, xb), (ya, yb) = DR_TABLE_REGION
+        for _ in range(200):
+            xy = np.array([rng.uniform(xa, xb + 0.1), rng.uniform(ya - 0.1, yb + 0.1)])
+            if _free(xy, obj.footprint, placed, sweep):
+                break
+        placed.append((xy, obj.footprint))
+        poses[obj.name] = _on_table(obj, xy, rng.uniform(-math.pi, math.pi), sc)
+    return poses
+
+
+def _colors(rng: Rng, cfg: RandomizationConfig) -> dict[str, np.ndarray]:
+    """An rgb offset for the free bodies' colour geoms, the table top, then the fixtures'."""
+    if cfg.color_jitter <= 0:
+        return {}
+    free = [g for o in O.objects(O.OBJECT, O.DISTRACTOR) for g in o.color_geoms or ()]
+    fixed = [g for o in O.objects(O.FIXTURE) for g in o.color_geoms or ()]
+    rgba: dict[str, np.ndarray] = {}
+    for geom in (*free, "table", *fixed):
+        delta = rng.uniform(-cfg.color_jitter, cfg.color_jitter, 4)
+        delta[3] = 0.0
+        rgba[geom] = delta
+    return rgba
 
 
 def sample_layout(
@@ -154,89 +201,31 @@ def sample_layout(
     cfg = cfg or RandomizationConfig()
     sc = sc or S.SceneConfig()
     rng = np.random.default_rng(seed)
-    fixture_xy: dict[str, tuple[float, float]] = {}
-    placed: list[tuple[np.ndarray, float]] = []
-    for name in S.FIXTURE_NAMES:
-        base = np.array(sc.fixture_pos[name], float)
-        xy = base + rng.uniform(-cfg.fixture_noise, cfg.fixture_noise, 2)
-        fixture_xy[name] = (float(xy[0]), float(xy[1]))
-        placed.append((xy, S.FOOTPRINT[name]))
-    poses: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    present = []
+    placed: Placed = []
+    fixture_xy = _fixtures(rng, cfg, sc, placed)
     sweep = drawer_sweep(fixture_xy["cabinet"], sc.drawer_travel)
-    for name in S.OBJECT_NAMES:
-        keep = cfg.object_keep_prob >= 1.0 or rng.uniform() < cfg.object_keep_prob
-        if not keep:
-            poses[name] = parked_pose(name)
-            continue
-        x0, y0, yaw0 = DEFAULT_OBJECT_XY_YAW[name]
-        for _ in range(200):
-            if cfg.shuffle_objects:
-                (xa, xb), (ya, yb) = DR_TABLE_REGION
-                xy = np.array([rng.uniform(xa, xb), rng.uniform(ya, yb)])
-            else:
-                xy = np.array([x0, y0]) + rng.uniform(-cfg.position_noise, cfg.position_noise, 2)
-            retry = cfg.shuffle_objects or cfg.resample_overlaps
-            if _free(xy, S.FOOTPRINT[name], placed, sweep) or not retry:
-                break
-        placed.append((xy, S.FOOTPRINT[name]))
-        yaw = yaw0 + rng.uniform(-cfg.yaw_noise, cfg.yaw_noise)
-        poses[name] = (np.array([xy[0], xy[1], resting_height(name, sc) + 0.001]), yaw_quat(yaw))
-        present.append(name)
-    n_dis = int(rng.integers(0, cfg.max_distractors + 1)) if cfg.max_distractors > 0 else 0
-    for k, name in enumerate(S.DISTRACTOR_NAMES):
-        if k >= n_dis:
-            poses[name] = parked_pose(name)
-            continue
-        (xa, xb), (ya, yb) = DR_TABLE_REGION
-        for _ in range(200):
-            xy = np.array([rng.uniform(xa, xb + 0.1), rng.uniform(ya - 0.1, yb + 0.1)])
-            if _free(xy, S.FOOTPRINT[name], placed, sweep):
-                break
-        placed.append((xy, S.FOOTPRINT[name]))
-        poses[name] = (
-            np.array([xy[0], xy[1], resting_height(name, sc) + 0.001]),
-            yaw_quat(rng.uniform(-math.pi, math.pi)),
-        )
-    rgba: dict[str, np.ndarray] = {}
-    if cfg.color_jitter > 0:
-        for geom in (*S.OBJECT_NAMES, *S.DISTRACTOR_NAMES, "table", "box_bottom"):
-            delta = rng.uniform(-cfg.color_jitter, cfg.color_jitter, 4)
-            delta[3] = 0.0
-            rgba[geom] = delta
-    return Layout(
+    poses, present = _task_objects(rng, cfg, sc, placed, sweep)
+    poses.update(_distractors(rng, cfg, sc, placed, sweep))
+    return Layout(  # the rest drawn in this order
         object_poses=poses,
         fixture_xy=fixture_xy,
+        rgba_offsets=_colors(rng, cfg),
         drawer_opening=float(rng.uniform(*cfg.initial_drawer_open)),
         arm_qpos=S.HOME_QPOS + rng.uniform(-cfg.arm_noise, cfg.arm_noise, 7),
-        rgba_offsets=rgba,
         light_scale=float(1.0 + rng.uniform(-cfg.light_jitter, cfg.light_jitter)),
         light_dir_offset=rng.uniform(-cfg.light_jitter, cfg.light_jitter, 3),
         camera_offset=rng.uniform(-cfg.camera_jitter, cfg.camera_jitter, 3),
-        present=tuple(present),
+        present=present,
     )
 
 
 def goal_layout(sc: S.SceneConfig | None = None, drawer_opening: float = 0.16) -> Layout:
-    """The paper's goal scene (Fig. "exp setup" (b)), objects placed by hand."""
+    """The paper's goal scene (Fig. "exp setup" (b)), objects placed by hand: each task object
+    at its registered goal pose (parked if it has none), the distractors parked."""
     sc = sc or S.SceneConfig()
-    fixture_xy = dict(sc.fixture_pos)
-    cx, cy = fixture_xy["cabinet"]
-    front_x = cx - S.CAB_DEPTH / 2 - drawer_opening  # drawer front face when open
-    grape = np.array([front_x + S.DRAWER_WALL + 0.05, cy, 0.019 + sc.grape_radius + 0.001])
-    bx, by = fixture_xy["box"]
-    avocado = np.array([bx, by, 0.006 + sc.avocado_half[2] + 0.002])
-    upright = np.array([math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0])  # y -> z
-    rx, ry = fixture_xy["red_cup"]
-    marker = np.array([rx, ry, 0.008 + sc.marker_half_length + sc.marker_radius + 0.002])
-    ux, uy = fixture_xy["blue_cup"]
-    toothpaste = np.array([ux, uy, 0.008 + sc.toothpaste_half[0] + 0.002])
+    fixture_xy = {obj.name: O.fixture_xy(sc, obj.name) for obj in O.objects(O.FIXTURE)}
     poses = {
-        "grape": (grape, np.array([1.0, 0, 0, 0])),
-        "avocado": (avocado, yaw_quat(0.4)),
-        "marker": (marker, upright),
-        "toothpaste": (toothpaste, upright),
+        obj.name: obj.goal(sc, fixture_xy, drawer_opening) if obj.goal else parked_pose(obj.name)
+        for obj in O.objects(O.OBJECT, O.DISTRACTOR)
     }
-    for name in S.DISTRACTOR_NAMES:
-        poses[name] = parked_pose(name)
     return Layout(object_poses=poses, fixture_xy=fixture_xy, drawer_opening=drawer_opening)

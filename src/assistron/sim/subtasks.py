@@ -3,33 +3,32 @@
 A :class:`SubTask` holds everything the rest of Assistron needs to know about a sub-task: its
 canonical prompt (the VLA's instruction), the simulated users' own wordings (held out from
 training), the policy's training paraphrases, the object it manipulates, its success predicate,
-the scripted expert's routine and the point the hand must reach (closed-loop evaluation).
-The environment (success dict), the expert, voice prompt matching, simulated users, policy
-training and evaluation all read it. Adding a sub-task is one :func:`register_subtask` call
-(``docs/architecture.md``; ``tests/sim/test_subtasks.py`` adds a toy one). Object footprints
-for scene sampling belong to the objects, in :data:`assistron.sim.scene.FOOTPRINT`.
+the scripted expert's routine and the point the hand must reach (closed-loop evaluation; by
+default its object's, :mod:`assistron.sim.objects`). The environment (success dict), the expert,
+voice prompt matching, simulated users, policy training and evaluation all read it. Adding a
+sub-task is one :func:`register_subtask` call, its predicate (:mod:`assistron.sim.tasks`) and
+its routine (:mod:`assistron.sim.routines`); a new object is one more registered
+:class:`~assistron.sim.objects.SceneObject` (``docs/sim.md``; ``tests/sim/test_subtasks.py``
+adds a toy sub-task, ``tests/sim/test_objects.py`` a toy object with its sub-task).
 """
 
 from __future__ import annotations
 
 import contextlib
-import math
+import functools
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from assistron.errors import ConfigError
-from assistron.kinematics import top_down, up_by, wrap_half_turn, yaw_of_quat
-from assistron.sim import scene as S
+from assistron.sim import objects as O
+from assistron.sim import routines as R
 from assistron.sim import tasks as T
 
-if TYPE_CHECKING:  # pragma: no cover
-    from assistron.sim.expert import Expert, ExpertStep
-
 Predicate = Callable[[Any, Any, T.TaskConfig], bool]
-Routine = Callable[["Expert", str], "Iterator[ExpertStep]"]
+Routine = Callable[[R.Primitives, str], R.Steps]
 
 
 @dataclass(frozen=True)
@@ -38,9 +37,11 @@ class SubTask:
 
     ``predicate(model, data, cfg)``: success on the MuJoCo state (``cfg``: the thresholds of
     :class:`~assistron.sim.tasks.TaskConfig`). ``routine(expert, name)``: the
-    scripted expert's steps (a generator; step the env between items). ``reach_point(model,
-    data)``: where the hand must get to (the object, or the drawer handle), for the evaluator's
-    approach-failure count. ``user_phrases``: what simulated users say (never trained on);
+    scripted expert's steps (a generator; step the env between items;
+    :mod:`assistron.sim.routines`). ``object``: the body it manipulates, a registered object
+    or one of its parts (the cabinet's ``drawer``). ``reach_point(model, data)``: where the hand
+    must get to, for the evaluator's approach-failure count (None: the object's own, e.g. the
+    drawer handle). ``user_phrases``: what simulated users say (never trained on);
     ``train_phrases``: paraphrases the policy is trained with.
     """
 
@@ -49,7 +50,7 @@ class SubTask:
     object: str
     predicate: Predicate
     routine: Routine
-    reach_point: Callable[[Any, Any], np.ndarray]
+    reach_point: Callable[[Any, Any], np.ndarray] | None = None
     user_phrases: tuple[str, ...] = ()
     train_phrases: tuple[str, ...] = ()
 
@@ -58,15 +59,24 @@ class SubTask:
             raise ValueError("a sub-task needs a name and a non-empty prompt")
         if not self.user_phrases:
             object.__setattr__(self, "user_phrases", (self.prompt,))
+        if self.reach_point is None:
+            object.__setattr__(self, "reach_point", functools.partial(_reach, self.object))
+
+
+def _reach(body: str, model: Any, data: Any) -> np.ndarray:
+    """Where a hand must get to for the object holding ``body`` (looked up when asked)."""
+    return O.owner(body).reach_point(model, data)
 
 
 _REGISTRY: dict[str, SubTask] = {}
 
 
 def register_subtask(subtask: SubTask) -> SubTask:
-    """Add ``subtask`` (in the paper's order of registration); a clashing name raises."""
+    """Add ``subtask`` (in the paper's order of registration); a clashing name raises, and so
+    does an object that no registered :class:`~assistron.sim.objects.SceneObject` is or holds."""
     if subtask.name in _REGISTRY and _REGISTRY[subtask.name] is not subtask:
         raise ValueError(f"a sub-task named {subtask.name!r} is already registered")
+    O.owner(subtask.object)
     _REGISTRY[subtask.name] = subtask
     return subtask
 
@@ -133,106 +143,17 @@ def partial_success(success: dict[str, bool]) -> float:
     return sum(bool(v) for v in success.values()) / max(1, len(success))
 
 
-def _body_point(name: str) -> Callable[[Any, Any], np.ndarray]:
-    def point(model: Any, data: Any) -> np.ndarray:
-        return data.xpos[model.body(name).id].copy()
-
-    return point
-
-
-def _handle_point(model: Any, data: Any) -> np.ndarray:
-    return data.site_xpos[model.site("handle").id].copy()
-
-
-# --------------------------------------------------------------------------- expert routines
-def open_drawer_routine(ex: Expert, subtask: str = "open_drawer", opening: float = 0.16):
-    """Grasp the handle from above (fingers straddling the bar) and pull along the slide."""
-    m, d, c = ex.env.model, ex.env.data, ex.cfg
-    hid = m.site("handle").id
-    rot = top_down(0.0)  # finger travel along world y, on either side of the vertical bar
-    handle = d.site_xpos[hid].copy()
-    ex.gripper = 0.0
-    yield from ex.move(subtask, "approach", handle + up_by(c.hover), rot)
-    ex.gripper = 0.0
-    yield from ex.move(subtask, "descend", lambda: d.site_xpos[hid] + up_by(0.005), rot,
-                       speed=c.slow_speed, tol=0.004)  # fmt: skip
-    yield from ex.hold_gripper(subtask, "grasp", 1.0, rot)
-    start = d.site_xpos[hid].copy()
-    goal = start - np.array([opening - T.drawer_opening(m, d), 0.0, 0.0])
-    yield from ex.move(subtask, "pull", goal, rot, speed=0.1, tol=0.008, timeout=150)
-    yield from ex.hold_gripper(subtask, "release", 0.0, rot)
-    p, _ = ex.ik.tcp()
-    yield from ex.move(subtask, "retreat", p + np.array([-0.04, 0.0, 0.12]), rot)
-
-
-def grape_in_drawer_routine(ex: Expert, subtask: str = "grape_in_drawer"):
-    """Open the drawer if needed, pick the grape (a clear grasp yaw), drop it in the drawer."""
-    m, d = ex.env.model, ex.env.data
-    if T.drawer_opening(m, d) < 0.13:
-        yield from open_drawer_routine(ex, subtask)
-    # finger travel along x keeps the hand's width away from the (open) drawer's side wall;
-    # turn it where that brings a fingertip onto a neighbouring object
-    grape, _ = ex.pose("grape")
-    cab = ex.pose("cabinet")[0]
-    options = (math.pi / 2, math.pi / 3, 2 * math.pi / 3)
-    if abs(grape[1] - cab[1]) > S.CAB_WIDTH / 2 + 0.15:  # hand width clear of the drawer
-        options = (*options, 0.0)
-    yaw = ex.clearest_yaw("grape", options)
-    yield from ex.pick(subtask, "grape", yaw)
-    front = d.xpos[m.body("drawer").id]
-    cab = d.xpos[m.body("cabinet").id]
-    exposed = (front[0] + S.DRAWER_WALL, cab[0] - S.CAB_DEPTH / 2)  # open part of the drawer
-    target = np.array([0.5 * sum(exposed), cab[1], 0.0])
-    yield from ex.place(subtask, target, top_down(ex.grasp_yaw), release_z=0.09)
-
-
-def avocado_in_box_routine(ex: Expert, subtask: str = "avocado_in_box"):
-    """Pick the avocado across its short axis and drop it in the box."""
-    _, quat = ex.pose("avocado")
-    yaw = wrap_half_turn(yaw_of_quat(quat))  # close across the short (body y) axis
-    yield from ex.pick(subtask, "avocado", yaw)
-    box = ex.pose("box")[0]
-    yield from ex.place(subtask, box, top_down(ex.grasp_yaw), release_z=0.12)
-
-
-def marker_in_red_cup_routine(ex: Expert, subtask: str = "marker_in_red_cup"):
-    """Grasp the marker off-centre, turn it upright over the red cup, lower it in."""
-    sc = ex.env.config.scene
-    off = 0.035
-    half = sc.marker_half_length + sc.marker_radius
-    yield from ex.insert_upright(subtask, "marker", "red_cup", off, below=half + off,
-                                 half_length=half)  # fmt: skip
-
-
-def toothpaste_in_blue_cup_routine(ex: Expert, subtask: str = "toothpaste_in_blue_cup"):
-    """Grasp the toothpaste off-centre, turn it upright over the blue cup, lower it in."""
-    sc = ex.env.config.scene
-    off = 0.04
-    half = sc.toothpaste_half[0]
-    yield from ex.insert_upright(subtask, "toothpaste", "blue_cup", off, below=half + off,
-                                 half_length=half)  # fmt: skip
-
-
 # --------------------------------------------------------------------------- the five sub-tasks
 register_subtask(SubTask(
-    name="open_drawer",
-    prompt="open the drawer",
-    object="drawer",
-    predicate=T.open_drawer,
-    routine=open_drawer_routine,
-    reach_point=_handle_point,
+    "open_drawer", "open the drawer", "drawer", T.open_drawer, R.open_drawer_routine,
     user_phrases=("open the drawer", "please pull the drawer open", "can you open the drawer",
                   "open up the drawer for me"),
     train_phrases=("pull out the drawer", "could you open the drawer", "slide the drawer open",
                    "open the cabinet drawer", "get the drawer open"),
 ))  # fmt: skip
 register_subtask(SubTask(
-    name="grape_in_drawer",
-    prompt="put the grape in the drawer",
-    object="grape",
-    predicate=T.grape_in_drawer,
-    routine=grape_in_drawer_routine,
-    reach_point=_body_point("grape"),
+    "grape_in_drawer", "put the grape in the drawer", "grape", T.grape_in_drawer,
+    R.grape_in_drawer_routine,
     user_phrases=("put the grape in the drawer", "place the grape inside the drawer",
                   "move the grape into the drawer", "drop the grape in the drawer please"),
     train_phrases=("put the grape into the open drawer", "could you place the grape in the drawer",
@@ -240,12 +161,8 @@ register_subtask(SubTask(
                    "pick the grape up and put it in the drawer"),
 ))  # fmt: skip
 register_subtask(SubTask(
-    name="avocado_in_box",
-    prompt="put the avocado in the box",
-    object="avocado",
-    predicate=T.avocado_in_box,
-    routine=avocado_in_box_routine,
-    reach_point=_body_point("avocado"),
+    "avocado_in_box", "put the avocado in the box", "avocado", T.avocado_in_box,
+    R.avocado_in_box_routine,
     user_phrases=("put the avocado in the box", "place the avocado into the box",
                   "move the avocado to the box", "pick up the avocado and put it in the box"),
     train_phrases=("put the avocado inside the box", "could you place the avocado in the box",
@@ -253,24 +170,16 @@ register_subtask(SubTask(
                    "grab the avocado and put it in the box"),
 ))  # fmt: skip
 register_subtask(SubTask(
-    name="marker_in_red_cup",
-    prompt="put the marker pen in the red cup",
-    object="marker",
-    predicate=T.marker_in_red_cup,
-    routine=marker_in_red_cup_routine,
-    reach_point=_body_point("marker"),
+    "marker_in_red_cup", "put the marker pen in the red cup", "marker", T.marker_in_red_cup,
+    R.marker_in_red_cup_routine,
     user_phrases=("put the marker pen in the red cup", "insert the marker into the red cup",
                   "place the pen in the red cup", "put the marker in the red cup please"),
     train_phrases=("put the pen into the red cup", "could you place the marker in the red cup",
                    "stick the marker pen in the red cup", "the marker goes in the red cup"),
 ))  # fmt: skip
 register_subtask(SubTask(
-    name="toothpaste_in_blue_cup",
-    prompt="put the toothpaste in the blue cup",
-    object="toothpaste",
-    predicate=T.toothpaste_in_blue_cup,
-    routine=toothpaste_in_blue_cup_routine,
-    reach_point=_body_point("toothpaste"),
+    "toothpaste_in_blue_cup", "put the toothpaste in the blue cup", "toothpaste",
+    T.toothpaste_in_blue_cup, R.toothpaste_in_blue_cup_routine,
     user_phrases=("put the toothpaste in the blue cup", "insert the toothpaste into the blue cup",
                   "place the toothpaste tube in the blue cup",
                   "put the toothpaste in the blue cup please"),

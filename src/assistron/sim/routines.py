@@ -1,0 +1,113 @@
+"""The scripted expert's routine for each of the paper's sub-tasks (Sec. 5.1).
+
+A routine ``(expert, subtask)`` is a generator of expert steps: it drives the motion primitives
+of :class:`assistron.sim.expert.Expert` (step the env between items). The sub-task registry
+(:mod:`assistron.sim.subtasks`) holds each sub-task's routine, and the expert module reads that
+registry, so the routines see the expert only through :class:`Primitives`, the part of it they
+use: the import graph stays acyclic (``routines`` <- ``subtasks`` <- ``expert``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from typing import Any, Protocol
+
+import numpy as np
+
+from assistron.kinematics import top_down, up_by, wrap_half_turn, yaw_of_quat
+from assistron.sim import objects as O
+from assistron.sim import tasks as T
+
+Steps = Iterator[Any]
+"""Expert steps (:class:`assistron.sim.expert.ExpertStep`)."""
+
+
+class Primitives(Protocol):
+    """What a routine uses of :class:`assistron.sim.expert.Expert` (see there for each one)."""
+
+    env: Any
+    cfg: Any
+    ik: Any
+    gripper: float
+    grasp_yaw: float
+
+    def move(self, subtask: str, phase: str, target: Any, rot: np.ndarray,
+             speed: float | None = None, tol: float | None = None,
+             timeout: int | None = None) -> Steps: ...  # fmt: skip
+    def hold_gripper(self, subtask: str, phase: str, value: float, rot: np.ndarray) -> Steps: ...
+    def pose(self, name: str) -> tuple[np.ndarray, np.ndarray]: ...
+    def clearest_yaw(self, name: str, candidates: tuple[float, ...]) -> float: ...
+    def pick(self, subtask: str, name: str, yaw: float) -> Steps: ...
+    def place(self, subtask: str, target: np.ndarray, rot: np.ndarray,
+              release_z: float) -> Steps: ...  # fmt: skip
+    def insert_upright(self, subtask: str, name: str, cup: str, grip_offset: float, below: float,
+                       half_length: float) -> Steps: ...  # fmt: skip
+
+
+def open_drawer_routine(ex: Primitives, subtask: str = "open_drawer", opening: float = 0.16):
+    """Grasp the handle from above (fingers straddling the bar) and pull along the slide."""
+    m, d, c = ex.env.model, ex.env.data, ex.cfg
+    hid = m.site("handle").id
+    rot = top_down(0.0)  # finger travel along world y, on either side of the vertical bar
+    handle = d.site_xpos[hid].copy()
+    ex.gripper = 0.0
+    yield from ex.move(subtask, "approach", handle + up_by(c.hover), rot)
+    ex.gripper = 0.0
+    yield from ex.move(subtask, "descend", lambda: d.site_xpos[hid] + up_by(0.005), rot,
+                       speed=c.slow_speed, tol=0.004)  # fmt: skip
+    yield from ex.hold_gripper(subtask, "grasp", 1.0, rot)
+    start = d.site_xpos[hid].copy()
+    goal = start - np.array([opening - T.drawer_opening(m, d), 0.0, 0.0])
+    yield from ex.move(subtask, "pull", goal, rot, speed=0.1, tol=0.008, timeout=150)
+    yield from ex.hold_gripper(subtask, "release", 0.0, rot)
+    p, _ = ex.ik.tcp()
+    yield from ex.move(subtask, "retreat", p + np.array([-0.04, 0.0, 0.12]), rot)
+
+
+def grape_in_drawer_routine(ex: Primitives, subtask: str = "grape_in_drawer"):
+    """Open the drawer if needed, pick the grape (a clear grasp yaw), drop it in the drawer."""
+    m, d = ex.env.model, ex.env.data
+    if T.drawer_opening(m, d) < 0.13:
+        yield from open_drawer_routine(ex, subtask)
+    # finger travel along x keeps the hand's width away from the (open) drawer's side wall;
+    # turn it where that brings a fingertip onto a neighbouring object
+    grape, _ = ex.pose("grape")
+    cab = ex.pose("cabinet")[0]
+    options = (math.pi / 2, math.pi / 3, 2 * math.pi / 3)
+    if abs(grape[1] - cab[1]) > O.CAB_WIDTH / 2 + 0.15:  # hand width clear of the drawer
+        options = (*options, 0.0)
+    yaw = ex.clearest_yaw("grape", options)
+    yield from ex.pick(subtask, "grape", yaw)
+    front = d.xpos[m.body("drawer").id]
+    cab = d.xpos[m.body("cabinet").id]
+    exposed = (front[0] + O.DRAWER_WALL, cab[0] - O.CAB_DEPTH / 2)  # open part of the drawer
+    target = np.array([0.5 * sum(exposed), cab[1], 0.0])
+    yield from ex.place(subtask, target, top_down(ex.grasp_yaw), release_z=0.09)
+
+
+def avocado_in_box_routine(ex: Primitives, subtask: str = "avocado_in_box"):
+    """Pick the avocado across its short axis and drop it in the box."""
+    _, quat = ex.pose("avocado")
+    yaw = wrap_half_turn(yaw_of_quat(quat))  # close across the short (body y) axis
+    yield from ex.pick(subtask, "avocado", yaw)
+    box = ex.pose("box")[0]
+    yield from ex.place(subtask, box, top_down(ex.grasp_yaw), release_z=0.12)
+
+
+def marker_in_red_cup_routine(ex: Primitives, subtask: str = "marker_in_red_cup"):
+    """Grasp the marker off-centre, turn it upright over the red cup, lower it in."""
+    sc = ex.env.config.scene
+    off = 0.035
+    half = sc.marker_half_length + sc.marker_radius
+    yield from ex.insert_upright(subtask, "marker", "red_cup", off, below=half + off,
+                                 half_length=half)  # fmt: skip
+
+
+def toothpaste_in_blue_cup_routine(ex: Primitives, subtask: str = "toothpaste_in_blue_cup"):
+    """Grasp the toothpaste off-centre, turn it upright over the blue cup, lower it in."""
+    sc = ex.env.config.scene
+    off = 0.04
+    half = sc.toothpaste_half[0]
+    yield from ex.insert_upright(subtask, "toothpaste", "blue_cup", off, below=half + off,
+                                 half_length=half)  # fmt: skip
