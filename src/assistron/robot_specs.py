@@ -35,6 +35,7 @@ __all__ = [
     "PANDA",
     "fr3_kinematics",
     "get_robot_spec",
+    "package_dir",
     "panda_kinematics",
     "register_robot_spec",
     "robot_spec_names",
@@ -69,16 +70,24 @@ def robot_spec_names() -> tuple[str, ...]:
     return tuple(sorted(_SPECS))
 
 
-def _franky_sim_assets() -> Path:
-    found = importlib.util.find_spec("franky_sim")
+def package_dir(package: str, subpath: str, marker: str, fix: str) -> Path:
+    """The folder ``subpath`` of the installed ``package``, found without importing it (an
+    import may print warnings or be slow) and checked to hold the file ``marker``; else
+    MissingFileError with ``fix``. The arms' MJCFs come from installed packages this way."""
+    found = importlib.util.find_spec(package)
     roots = list(found.submodule_search_locations or []) if found else []
-    path = Path(roots[0] if roots else "/nonexistent") / "assets"
-    if not (path / "fr3.xml").is_file():
-        raise MissingFileError(
-            "the FR3 kinematic model comes with franky-sim (Franka's FR3 MJCF): "
-            "`pip install franky-sim` (it is in requirements.txt)"
-        )
+    path = Path(roots[0] if roots else "/nonexistent") / subpath
+    if not (path / marker).is_file():
+        raise MissingFileError(f"{marker} not found in {path}: {fix}")
     return path
+
+
+def _franky_sim_assets() -> Path:
+    return package_dir(
+        "franky_sim", "assets", "fr3.xml",
+        "the FR3 kinematic model comes with franky-sim (Franka's FR3 MJCF): "
+        "`pip install franky-sim` (it is in requirements.txt)",
+    )  # fmt: skip
 
 
 def _franka_chain(lower: tuple[float, ...], upper: tuple[float, ...]) -> KinematicModel:

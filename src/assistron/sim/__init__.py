@@ -4,11 +4,13 @@ Importing this package sets ``MUJOCO_GL=egl`` (unless already set; import it bef
 and registers the Gymnasium id ``assistron/SceneRecovery-v0``.
 
 Modules:
-    ``scene``          MJCF of the table: Franka (gymnasium-robotics), drawer, box, cups, objects
+    ``objects``        the things on the table as registered specs (body, poses, footprint, rows)
+    ``scene``          MJCF of the table: Franka (gymnasium-robotics) and every registered object
     ``env``            :class:`~assistron.sim.env.SceneRecoveryEnv` / ``EnvConfig`` (Gymnasium API)
     ``subtasks``       the sub-task registry: prompt, phrases, object, predicate, expert routine
     ``tasks``          the sub-tasks' geometric predicates, finger contacts
     ``randomization``  seeded initial scenes, the goal scene, domain-randomization knobs
+    ``routines``       the scripted expert's routine for each of the paper's sub-tasks
     ``expert``         privileged scripted expert (differential IK at the ``tcp`` site)
     ``recording``      LeRobot-v3-style episode writer/reader
     ``cli``            ``assistron sim render | expert | eval-expert``

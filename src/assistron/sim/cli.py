@@ -17,27 +17,17 @@ def register(subparsers) -> None:
     sub = sim.add_subparsers(dest="sim_command", metavar="SIM_COMMAND")
 
     r = sub.add_parser("render", help="write initial- and goal-scene PNGs from both cameras")
-    r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--out", type=Path, required=True, help="output directory")
-    r.add_argument("--size", type=int, default=224, help="camera image size (square)")
-    r.add_argument(
-        "--domain-randomization",
-        action="store_true",
-        help="sample the initial scene with the wide domain-randomization preset",
-    )
+    _scene_options(r, "output directory", "the scene's seed")
     r.set_defaults(func=_render)
 
     e = sub.add_parser("expert", help="record scripted-expert demonstrations (LeRobot v3 layout)")
     e.add_argument("--episodes", type=int, default=10)
-    e.add_argument("--out", type=Path, required=True, help="dataset root directory")
-    e.add_argument("--seed", type=int, default=0, help="first seed; episode k uses seed+k")
+    _scene_options(e, "dataset root directory", "first seed; episode k uses seed+k")
     e.add_argument(
         "--subtasks",
         default="all",
         help="comma-separated sub-task ids, or 'all' (one episode per sub-task each)",
     )
-    e.add_argument("--size", type=int, default=224)
-    e.add_argument("--domain-randomization", action="store_true")
     e.add_argument("--keep-failures", action="store_true", help="also save failed episodes")
     e.add_argument(
         "--perturb",
@@ -57,6 +47,18 @@ def register(subparsers) -> None:
     v.add_argument("--seeds", type=int, default=20)
     v.add_argument("--subtasks", default="all")
     v.set_defaults(func=_eval_expert)
+
+
+def _scene_options(p: argparse.ArgumentParser, out_help: str, seed_help: str) -> None:
+    """``--out``, ``--seed``, ``--size`` and ``--domain-randomization`` (render and expert)."""
+    p.add_argument("--out", type=Path, required=True, help=out_help)
+    p.add_argument("--seed", type=int, default=0, help=seed_help)
+    p.add_argument("--size", type=int, default=224, help="camera image size (square)")
+    p.add_argument(
+        "--domain-randomization",
+        action="store_true",
+        help="sample the initial scene with the wide domain-randomization preset",
+    )
 
 
 def _parse_subtasks(text: str) -> tuple[str, ...]:
@@ -105,73 +107,70 @@ def _render(args: argparse.Namespace) -> int:
     return 0
 
 
-def _expert(args: argparse.Namespace) -> int:
+def _record_episode(env, writer, subtask: str, obs, info, seed: int, args) -> tuple:
+    """Run the expert on ``subtask`` from the env's state, adding frames; save the episode (a
+    failure only with ``--keep-failures``). Returns (success, saved, obs, info, env ended)."""
     import numpy as np
-    from tqdm import tqdm
 
-    from assistron.sim import recording as R
-    from assistron.sim.env import EnvConfig, SceneRecoveryEnv
+    from assistron.sim import recording
     from assistron.sim.expert import PerturbConfig, perturbed, solve
     from assistron.sim.subtasks import get_subtask
+
+    ended = False
+    steps = solve(env, subtask)
+    if args.perturb:
+        steps = perturbed(steps, PerturbConfig(), np.random.default_rng(seed))
+    for step in steps:
+        state = np.concatenate([obs["joint_position"], obs["gripper_position"]])
+        writer.add_frame(
+            {
+                recording.EXTERIOR_KEY: obs["exterior_image"],
+                recording.WRIST_KEY: obs["wrist_image"],
+                "observation.state": state.astype(np.float32),
+                "action": step.action,
+                "gripper_state": obs["gripper_position"],
+                "control_mode": recording.CONTROL_MODES.index("EXPERT"),
+                "phase": step.phase,
+                "interaction": step.interaction,
+                "subtask_success": bool(info["success"][subtask]),
+            }
+        )
+        obs, _, term, trunc, info = env.step(step.action)
+        if term or trunc:
+            ended = True
+            break
+    ok = bool(info["success"][subtask])
+    saved = bool(writer.num_buffered_frames) and (ok or args.keep_failures)
+    if saved:
+        extras = {"seed": seed, "subtask": subtask, "success": ok}
+        writer.save_episode(task=get_subtask(subtask).prompt, extras=extras)
+    else:
+        writer.discard_episode()
+    return ok, saved, obs, info, ended
+
+
+def _expert(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from assistron.sim import recording
+    from assistron.sim.env import EnvConfig, SceneRecoveryEnv
 
     if args.episodes < 1:
         raise ConfigError("--episodes must be >= 1")
     if args.size % 2:
         raise ConfigError("--size must be even (H.264 / yuv420p video)")
     subtasks = _parse_subtasks(args.subtasks)
-    shape = (args.size, args.size, 3)
-    features = R.default_features(
-        shape,
-        extras={
-            "phase": R.Feature("string", (1,), default=""),
-            "interaction": R.Feature("bool", (1,), default=False),
-            "subtask_success": R.Feature("bool", (1,), default=False),
-        },
-    )
+    extras = {
+        "phase": recording.Feature("string", (1,), default=""),
+        "interaction": recording.Feature("bool", (1,), default=False),
+        "subtask_success": recording.Feature("bool", (1,), default=False),
+    }
+    features = recording.default_features((args.size, args.size, 3), extras=extras)
     env = SceneRecoveryEnv(
         EnvConfig(image_size=args.size, randomization=_randomization(args.domain_randomization))
     )
-    expert_mode = R.CONTROL_MODES.index("EXPERT")
-
-    def record(subtask: str, obs: dict, info: dict, seed: int, writer) -> tuple:
-        """Run the expert on one sub-task, adding frames; save or discard the episode."""
-        done = False
-        steps = solve(env, subtask)
-        if args.perturb:
-            steps = perturbed(steps, PerturbConfig(), np.random.default_rng(seed))
-        for step in steps:
-            state = np.concatenate([obs["joint_position"], obs["gripper_position"]])
-            writer.add_frame(
-                {
-                    R.EXTERIOR_KEY: obs["exterior_image"],
-                    R.WRIST_KEY: obs["wrist_image"],
-                    "observation.state": state.astype(np.float32),
-                    "action": step.action,
-                    "gripper_state": obs["gripper_position"],
-                    "control_mode": expert_mode,
-                    "phase": step.phase,
-                    "interaction": step.interaction,
-                    "subtask_success": bool(info["success"][subtask]),
-                }
-            )
-            obs, _, term, trunc, info = env.step(step.action)
-            if term or trunc:
-                done = True
-                break
-        ok = bool(info["success"][subtask])
-        if writer.num_buffered_frames and (ok or args.keep_failures):
-            writer.save_episode(
-                task=get_subtask(subtask).prompt,
-                extras={"seed": seed, "subtask": subtask, "success": ok},
-            )
-            saved = 1
-        else:
-            writer.discard_episode()
-            saved = 0
-        return ok, saved, obs, info, done
-
     saved = failed = 0
-    with R.EpisodeWriter(args.out, fps=15, features=features) as writer:
+    with recording.EpisodeWriter(args.out, fps=15, features=features) as writer:
         bar = tqdm(total=args.episodes, desc="expert episodes", unit="ep")
         k = 0
         while k < args.episodes:
@@ -182,12 +181,14 @@ def _expert(args: argparse.Namespace) -> int:
             for subtask in plan:
                 if k >= args.episodes:
                     break
-                ok, n, obs, info, done = record(subtask, obs, info, seed, writer)
+                ok, n, obs, info, ended = _record_episode(
+                    env, writer, subtask, obs, info, seed, args
+                )
                 saved += n
                 failed += not ok
                 k += 1
                 bar.update(1)
-                if done:
+                if ended:
                     break
         bar.close()
     env.close()

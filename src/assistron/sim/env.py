@@ -31,10 +31,7 @@ import numpy as np
 from gymnasium import spaces
 
 from assistron.gl import before_gl_context
-from assistron.sim import objects as O
-from assistron.sim import scene as S
-from assistron.sim import subtasks as ST
-from assistron.sim import tasks as T
+from assistron.sim import objects, scene, subtasks, tasks
 from assistron.sim.randomization import Layout, RandomizationConfig, goal_layout, sample_layout
 
 
@@ -47,9 +44,9 @@ class EnvConfig:
     render_wrist: bool = True
     seed: int | None = None
     max_episode_seconds: float = 420.0  # paper: a run is cut at 7 minutes
-    scene: S.SceneConfig = field(default_factory=S.SceneConfig)
+    scene: scene.SceneConfig = field(default_factory=scene.SceneConfig)
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
-    tasks: T.TaskConfig = field(default_factory=T.TaskConfig)
+    tasks: tasks.TaskConfig = field(default_factory=tasks.TaskConfig)
     terminate_on_success: bool = True
     warnings_end_episode: bool = True  # a MuJoCo warning (bad qacc, full buffers) ends it
     # render a camera only when its image is read (LazyObservation): the loop reads images only
@@ -98,25 +95,25 @@ class SceneRecoveryEnv(gym.Env):
         if self.config.image_size < 16:
             raise ValueError("EnvConfig.image_size must be >= 16 pixels")
         self.render_mode = render_mode
-        self.model = S.build_model(self.config.scene)
+        self.model = scene.build_model(self.config.scene)
         self.data = mujoco.MjData(self.model)
         self.n_substeps = self.config.scene.substeps
         self.control_dt = 1.0 / self.config.scene.control_hz
         self.max_steps = round(self.config.max_episode_seconds / self.control_dt)
         m = self.model
-        self._arm_qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in S.ARM_JOINTS])
-        self._arm_vadr = np.array([m.jnt_dofadr[m.joint(j).id] for j in S.ARM_JOINTS])
-        self._finger_qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in S.FINGER_JOINTS])
-        self._drawer_qadr = int(m.jnt_qposadr[m.joint(O.DRAWER_JOINT).id])
+        self._arm_qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in scene.ARM_JOINTS])
+        self._arm_vadr = np.array([m.jnt_dofadr[m.joint(j).id] for j in scene.ARM_JOINTS])
+        self._finger_qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in scene.FINGER_JOINTS])
+        self._drawer_qadr = int(m.jnt_qposadr[m.joint(objects.DRAWER_JOINT).id])
         #: arm joint position limits (rad) of the model, lower and upper
-        self.q_low = m.jnt_range[[m.joint(j).id for j in S.ARM_JOINTS], 0].copy()
-        self.q_high = m.jnt_range[[m.joint(j).id for j in S.ARM_JOINTS], 1].copy()
-        self._v_max = S.JOINT_VELOCITY_LIMITS.copy()
+        self.q_low = m.jnt_range[[m.joint(j).id for j in scene.ARM_JOINTS], 0].copy()
+        self.q_high = m.jnt_range[[m.joint(j).id for j in scene.ARM_JOINTS], 1].copy()
+        self._v_max = scene.JOINT_VELOCITY_LIMITS.copy()
         self._free_qadr = {
             n: int(m.jnt_qposadr[m.joint(f"{n}_free").id])
-            for n in O.object_names(O.OBJECT, O.DISTRACTOR)
+            for n in objects.object_names(objects.OBJECT, objects.DISTRACTOR)
         }
-        self._pose_rows = O.state_rows()  # the objects registered when the model was built
+        self._pose_rows = objects.state_rows()  # the objects registered when the model was built
         #: names of the rows of ``object_poses``, in order
         self.pose_row_names: tuple[str, ...] = tuple(name for name, _ in self._pose_rows)
         self._base_rgba = m.geom_rgba.copy()
@@ -145,7 +142,7 @@ class SceneRecoveryEnv(gym.Env):
         self.layout: Layout | None = None
         self._steps = 0
         self._generation = 0  # bumped by every observation (stale lazy images refuse to render)
-        self._success = dict.fromkeys(ST.subtask_names(), False)
+        self._success = dict.fromkeys(subtasks.subtask_names(), False)
         self._gripper_closed = False
         self._contacts: tuple[str, ...] = ()
         if self.config.seed is not None:
@@ -167,7 +164,7 @@ class SceneRecoveryEnv(gym.Env):
         q = np.clip(layout.arm_qpos, self.q_low + 1e-3, self.q_high - 1e-3)
         d.qpos[self._arm_qadr] = q
         d.act[:7] = q  # intvelocity actuators integrate from the current joint angles
-        d.qpos[self._finger_qadr] = S.FINGER_TRAVEL * (1.0 - layout.gripper)
+        d.qpos[self._finger_qadr] = scene.FINGER_TRAVEL * (1.0 - layout.gripper)
         d.ctrl[:] = 0.0
         d.ctrl[7:9] = layout.gripper
         m.geom_rgba[:] = self._base_rgba
@@ -178,7 +175,7 @@ class SceneRecoveryEnv(gym.Env):
         ldir = self._base_light_dir + layout.light_dir_offset
         m.light_dir[:] = ldir / np.linalg.norm(ldir, axis=1, keepdims=True)
         m.cam_pos[:] = self._base_cam_pos
-        m.cam_pos[m.camera(S.EXTERIOR_CAMERA).id] += layout.camera_offset
+        m.cam_pos[m.camera(scene.EXTERIOR_CAMERA).id] += layout.camera_offset
         mujoco.mj_forward(m, d)
         self.layout = layout
 
@@ -199,9 +196,9 @@ class SceneRecoveryEnv(gym.Env):
         kind = mujoco.mjtState.mjSTATE_INTEGRATION
         self._good_state = np.empty(mujoco.mj_stateSize(self.model, kind))  # last finite state
         mujoco.mj_getState(self.model, self.data, self._good_state, kind)
-        self._success = ST.evaluate(self.model, self.data, self.config.tasks)
+        self._success = subtasks.evaluate(self.model, self.data, self.config.tasks)
         self._gripper_closed = layout.gripper > 0.5
-        self._contacts = T.finger_contacts(self.model, self.data)
+        self._contacts = tasks.finger_contacts(self.model, self.data)
         return self._obs(), self._info(None, (), (), None)
 
     # ------------------------------------------------------------------------------ stepping
@@ -229,14 +226,14 @@ class SceneRecoveryEnv(gym.Env):
         d.ctrl[7:9] = g
         reason = self._physics_step()
         prev = sum(self._success.values())
-        self._success = ST.evaluate(m, d, self.config.tasks)
+        self._success = subtasks.evaluate(m, d, self.config.tasks)
         reward = 0.2 * (sum(self._success.values()) - prev)
         closed = g > 0.5
         grip_event = None
         if closed != self._gripper_closed:
             grip_event = "open->closed" if closed else "closed->open"
         self._gripper_closed = closed
-        contacts = T.finger_contacts(m, d)
+        contacts = tasks.finger_contacts(m, d)
         started = tuple(c for c in contacts if c not in self._contacts)
         ended = tuple(c for c in self._contacts if c not in contacts)
         self._contacts = contacts
@@ -319,7 +316,7 @@ class SceneRecoveryEnv(gym.Env):
 
     def gripper_position(self) -> float:
         """Measured gripper closure, 0 open .. 1 closed."""
-        opening = self.data.qpos[self._finger_qadr].mean() / S.FINGER_TRAVEL
+        opening = self.data.qpos[self._finger_qadr].mean() / scene.FINGER_TRAVEL
         return float(np.clip(1.0 - opening, 0.0, 1.0))
 
     def _obs(self) -> dict[str, np.ndarray] | LazyObservation:
@@ -330,8 +327,8 @@ class SceneRecoveryEnv(gym.Env):
             "object_poses": self.object_poses(),
         }
         n, cfg = self.config.image_size, self.config
-        cams = {"exterior_image": (S.EXTERIOR_CAMERA, cfg.render_exterior),
-                "wrist_image": (S.WRIST_CAMERA, cfg.render_wrist)}  # fmt: skip
+        cams = {"exterior_image": (scene.EXTERIOR_CAMERA, cfg.render_exterior),
+                "wrist_image": (scene.WRIST_CAMERA, cfg.render_wrist)}  # fmt: skip
         if not cfg.lazy_images:
             for key, (camera, on) in cams.items():
                 values[key] = self.render_camera(camera) if on else np.zeros((n, n, 3), np.uint8)
@@ -349,7 +346,7 @@ class SceneRecoveryEnv(gym.Env):
     def _info(self, grip_event, started, ended, reason) -> dict[str, Any]:
         return {
             "success": dict(self._success),
-            "partial_success": ST.partial_success(self._success),
+            "partial_success": subtasks.partial_success(self._success),
             "gripper_event": grip_event,
             "finger_contacts": self._contacts,
             "contact_started": tuple(started),
@@ -361,7 +358,7 @@ class SceneRecoveryEnv(gym.Env):
 
     def render(self):
         if self.render_mode == "rgb_array":
-            return self.render_camera(S.EXTERIOR_CAMERA)
+            return self.render_camera(scene.EXTERIOR_CAMERA)
         return None
 
     def close(self) -> None:

@@ -35,8 +35,7 @@ from assistron.kinematics import (
     up_by,
     yaw_of_quat,
 )
-from assistron.sim import objects as O
-from assistron.sim import scene as S
+from assistron.sim import objects, scene
 from assistron.sim.subtasks import get_subtask, subtask_names
 
 INTERACTION_PHASES = frozenset({"descend", "grasp", "insert", "release", "pull"})
@@ -85,10 +84,10 @@ class DiffIK:
     def __init__(self, env, cfg: ExpertConfig):
         self.env, self.cfg = env, cfg
         m = env.model
-        self.site = m.site(S.TCP_SITE).id
-        self.dofs = joint_dofs(m, S.ARM_JOINTS)
-        self.qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in S.ARM_JOINTS])
-        self.posture = S.HOME_QPOS.copy()  # null-space reference
+        self.site = m.site(scene.TCP_SITE).id
+        self.dofs = joint_dofs(m, scene.ARM_JOINTS)
+        self.qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in scene.ARM_JOINTS])
+        self.posture = scene.HOME_QPOS.copy()  # null-space reference
         self._scratch = mujoco.MjData(m)
 
     def solve_pose(self, p_target: np.ndarray, r_target: np.ndarray, seed: np.ndarray):
@@ -154,7 +153,7 @@ class DiffIK:
         lo, hi = self.env.q_low + c.limit_margin, self.env.q_high - c.limit_margin
         push = np.where(q < lo, lo - q, 0.0) + np.where(q > hi, hi - q, 0.0)
         dq += nullspace(jac, c.null_gain * (self.posture - q) + 4.0 * push)
-        scale = np.max(np.abs(dq) / (0.9 * S.JOINT_VELOCITY_LIMITS))
+        scale = np.max(np.abs(dq) / (0.9 * scene.JOINT_VELOCITY_LIMITS))
         if scale > 1.0:
             dq /= scale
         return dq, float(np.linalg.norm(ep)), float(np.linalg.norm(er))
@@ -255,7 +254,7 @@ class Expert:
         ``good_enough`` metres; else the one with the most clearance."""
         pos, _ = self.pose(name)
         others = []
-        for other in O.objects(O.OBJECT, O.DISTRACTOR):
+        for other in objects.of_kind(objects.OBJECT, objects.DISTRACTOR):
             p, _ = self.pose(other.name)
             if other.name != name and p[2] > -0.1 and p[2] < 0.15:  # on the table, not in a cup
                 others.append((p[:2], other.footprint))

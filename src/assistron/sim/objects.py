@@ -20,10 +20,9 @@ receives the :class:`~assistron.sim.scene.SceneConfig` (typed :data:`SceneConfig
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import math
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -158,18 +157,9 @@ def register_object(obj: SceneObject) -> SceneObject:
 
 
 def unregister_object(name: str) -> None:
-    """Remove a registered object (tests and plugins)."""
+    """Remove a registered object (tests and plugins; ``subtasks.registered(subtask, *objects)``
+    registers a sub-task with its new objects for a ``with`` block)."""
     _REGISTRY.pop(name, None)
-
-
-@contextlib.contextmanager
-def registered(obj: SceneObject) -> Iterator[SceneObject]:
-    """Register ``obj`` for the duration of a ``with`` block (tests)."""
-    register_object(obj)
-    try:
-        yield obj
-    finally:
-        unregister_object(obj.name)
 
 
 def get_object(name: str) -> SceneObject:
@@ -179,15 +169,15 @@ def get_object(name: str) -> SceneObject:
     return _REGISTRY[name]
 
 
-def objects(*kinds: str) -> tuple[SceneObject, ...]:
+def of_kind(*kinds: str) -> tuple[SceneObject, ...]:
     """The registered objects of ``kinds`` (every kind when none), grouped in that order, each
     group in registration order."""
     return tuple(o for kind in kinds or KINDS for o in _REGISTRY.values() if o.kind == kind)
 
 
 def object_names(*kinds: str) -> tuple[str, ...]:
-    """Names of :func:`objects` of ``kinds``."""
-    return tuple(o.name for o in objects(*kinds))
+    """Names of :func:`of_kind` ``kinds``."""
+    return tuple(o.name for o in of_kind(*kinds))
 
 
 def owner(body: str) -> SceneObject:
@@ -203,7 +193,7 @@ def owner(body: str) -> SceneObject:
 
 def state_rows() -> tuple[tuple[str, PoseReader], ...]:
     """The rows of the env's ``object_poses``: task objects' first, then fixtures'."""
-    return tuple(row for o in objects(OBJECT, FIXTURE, DISTRACTOR) for row in o.state_rows or ())
+    return tuple(row for o in of_kind(OBJECT, FIXTURE, DISTRACTOR) for row in o.state_rows or ())
 
 
 def state_row_names() -> tuple[str, ...]:
@@ -214,7 +204,7 @@ def state_row_names() -> tuple[str, ...]:
 
 def default_fixture_xy() -> dict[str, tuple[float, float]]:
     """Each registered fixture's default ``(x, y)``: ``SceneConfig.fixture_pos``'s default."""
-    return {o.name: (o.home[0], o.home[1]) for o in objects(FIXTURE)}
+    return {o.name: (o.home[0], o.home[1]) for o in of_kind(FIXTURE)}
 
 
 def fixture_xy(sc: SceneConfigLike, name: str) -> tuple[float, float]:
@@ -343,43 +333,55 @@ def _handle_pose(model: Any, data: Any) -> Pose:
 
 
 # ---------------------------------------------------------------------------- task objects
+def free_body(name: str, pos: str, geoms: str) -> str:
+    """A free body's MJCF: ``geoms`` in a body with the free joint ``{name}_free`` the env
+    places it by (at ``pos`` until then)."""
+    return f'<body name="{name}" pos="{pos}"><freejoint name="{name}_free"/>{geoms}</body>'
+
+
 def _grape(cfg: SceneConfigLike) -> str:
-    return (
-        f'<body name="grape" pos="0.4 0.1 {cfg.grape_radius}"><freejoint name="grape_free"/>'
-        f'<geom name="grape" type="sphere" size="{cfg.grape_radius}" mass="0.007" '
-        'rgba="0.42 0.12 0.45 1" class="object" condim="6" friction="1.0 0.01 0.002"/></body>'
-    )
+    r = cfg.grape_radius
+    return free_body("grape", f"0.4 0.1 {r}", (
+        f'<geom name="grape" type="sphere" size="{r}" mass="0.007" rgba="0.42 0.12 0.45 1" '
+        'class="object" condim="6" friction="1.0 0.01 0.002"/>'
+    ))  # fmt: skip
 
 
 def _avocado(cfg: SceneConfigLike) -> str:
     ax, ay, az = cfg.avocado_half
-    return (
-        f'<body name="avocado" pos="0.4 -0.2 {az}"><freejoint name="avocado_free"/>'
+    return free_body("avocado", f"0.4 -0.2 {az}", (
         f'<geom name="avocado" type="ellipsoid" size="{ax} {ay} {az}" mass="0.17" '
-        'rgba="0.18 0.30 0.10 1" class="object"/></body>'
+        'rgba="0.18 0.30 0.10 1" class="object"/>'
+    ))  # fmt: skip
+
+
+def _cap(obj: str, size: str, y: float, mass: str, rgba: str, contact: str) -> str:
+    """A cylinder cap on a long object's end, ``y`` along its body y axis (its length)."""
+    return (
+        f'<geom name="{obj}_cap" type="cylinder" size="{size}" pos="0 {y} 0" euler="1.5708 0 0" '
+        f'mass="{mass}" rgba="{rgba}" {contact}/>'
     )
 
 
 def _marker(cfg: SceneConfigLike) -> str:
-    return (
-        f'<body name="marker" pos="0.45 0.0 {cfg.marker_radius}"><freejoint name="marker_free"/>'
-        f'<geom name="marker" type="capsule" size="{cfg.marker_radius} {cfg.marker_half_length}" '
-        'euler="1.5708 0 0" mass="0.015" rgba="0.05 0.05 0.05 1" class="object"/>'
-        f'<geom name="marker_cap" type="cylinder" size="{cfg.marker_radius + 0.0005} 0.02" '
-        f'pos="0 {cfg.marker_half_length - 0.01} 0" euler="1.5708 0 0" mass="0.002" '
-        'rgba="0.85 0.85 0.85 1" contype="0" conaffinity="0"/></body>'
+    r, half = cfg.marker_radius, cfg.marker_half_length
+    body = (
+        f'<geom name="marker" type="capsule" size="{r} {half}" euler="1.5708 0 0" mass="0.015" '
+        'rgba="0.05 0.05 0.05 1" class="object"/>'
     )
+    cap = _cap("marker", f"{r + 0.0005} 0.02", half - 0.01, "0.002", "0.85 0.85 0.85 1",
+               'contype="0" conaffinity="0"')  # fmt: skip
+    return free_body("marker", f"0.45 0.0 {r}", body + cap)
 
 
 def _toothpaste(cfg: SceneConfigLike) -> str:
     tx, ty, tz = cfg.toothpaste_half
-    return (
-        f'<body name="toothpaste" pos="0.36 0.0 {tz}"><freejoint name="toothpaste_free"/>'
+    body = (
         f'<geom name="toothpaste" type="box" size="{ty} {tx} {tz}" mass="0.10" '
         'rgba="0.92 0.92 0.95 1" class="object"/>'
-        f'<geom name="toothpaste_cap" type="cylinder" size="0.011 0.01" pos="0 {tx + 0.009} 0" '
-        'euler="1.5708 0 0" mass="0.003" rgba="0.85 0.1 0.1 1" class="object"/></body>'
     )
+    cap = _cap("toothpaste", "0.011 0.01", tx + 0.009, "0.003", "0.85 0.1 0.1 1", 'class="object"')
+    return free_body("toothpaste", f"0.36 0.0 {tz}", body + cap)
 
 
 _UPRIGHT = np.array([math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0])  # body y -> z
@@ -411,11 +413,10 @@ def _upright_in(cup: str, z: Callable[[SceneConfigLike], float]) -> GoalPose:
 
 # ----------------------------------------------------------------------------- distractors
 def _distractor_body(k: int, shape: str, size: str, cfg: SceneConfigLike) -> str:
-    return (
-        f'<body name="distractor{k}" pos="{-2.0 - 0.15 * k} 2.6 -0.70">'
-        f'<freejoint name="distractor{k}_free"/><geom name="distractor{k}" type="{shape}" '
-        f'size="{size}" mass="0.08" rgba="0.8 0.6 0.2 1" class="object"/></body>'
-    )
+    return free_body(f"distractor{k}", f"{-2.0 - 0.15 * k} 2.6 -0.70", (
+        f'<geom name="distractor{k}" type="{shape}" size="{size}" mass="0.08" '
+        'rgba="0.8 0.6 0.2 1" class="object"/>'
+    ))  # fmt: skip
 
 
 def _distractor(k: int, shape: str, size: str, height: float) -> SceneObject:

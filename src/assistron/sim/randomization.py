@@ -15,8 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from assistron.sim import objects as O
-from assistron.sim import scene as S
+from assistron.sim import objects, scene
 from assistron.sim.objects import yaw_quat
 
 #: Region (x range, y range) where objects may be put under domain randomization.
@@ -70,18 +69,18 @@ class Layout:
     object_poses: dict[str, tuple[np.ndarray, np.ndarray]]  # name -> (pos(3), quat wxyz(4))
     fixture_xy: dict[str, tuple[float, float]]
     drawer_opening: float = 0.0
-    arm_qpos: np.ndarray = field(default_factory=lambda: S.HOME_QPOS.copy())
+    arm_qpos: np.ndarray = field(default_factory=lambda: scene.HOME_QPOS.copy())
     gripper: float = 0.0
     rgba_offsets: dict[str, np.ndarray] = field(default_factory=dict)  # geom name -> rgba delta
     light_scale: float = 1.0
     light_dir_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
     camera_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    present: tuple[str, ...] = field(default_factory=lambda: O.object_names(O.OBJECT))
+    present: tuple[str, ...] = field(default_factory=lambda: objects.object_names(objects.OBJECT))
 
 
 def parked_pose(name: str) -> tuple[np.ndarray, np.ndarray]:
     """Off-table parking spot (on the floor) for absent objects and unused distractors."""
-    k = O.object_names(O.OBJECT, O.DISTRACTOR).index(name)
+    k = objects.object_names(objects.OBJECT, objects.DISTRACTOR).index(name)
     return np.array([-2.5 - 0.15 * k, 2.6, -0.70]), np.array([1.0, 0.0, 0.0, 0.0])
 
 
@@ -108,23 +107,25 @@ def drawer_sweep(
 ) -> tuple[float, float, float, float]:
     """Table area (x0, x1, y0, y1) swept by the drawer when it is pulled out (kept clear)."""
     cx, cy = cabinet_xy
-    front = cx - O.CAB_DEPTH / 2
-    half = O.CAB_WIDTH / 2 + 0.01
-    return front - travel - O.HANDLE_STANDOFF - 0.02, front, cy - half, cy + half
+    front = cx - objects.CAB_DEPTH / 2
+    half = objects.CAB_WIDTH / 2 + 0.01
+    return front - travel - objects.HANDLE_STANDOFF - 0.02, front, cy - half, cy + half
 
 
-def _on_table(obj: O.SceneObject, xy: np.ndarray, yaw: float, sc: S.SceneConfig) -> O.Pose:
+def _on_table(
+    obj: objects.SceneObject, xy: np.ndarray, yaw: float, sc: scene.SceneConfig
+) -> objects.Pose:
     """Lying on the table at ``xy`` (1 mm above it), turned by ``yaw``."""
     return np.array([xy[0], xy[1], obj.resting_height(sc) + 0.001]), yaw_quat(yaw)
 
 
 def _fixtures(
-    rng: Rng, cfg: RandomizationConfig, sc: S.SceneConfig, placed: Placed
+    rng: Rng, cfg: RandomizationConfig, sc: scene.SceneConfig, placed: Placed
 ) -> dict[str, tuple[float, float]]:
     """Each fixture at its position plus ``fixture_noise``."""
     fixture_xy: dict[str, tuple[float, float]] = {}
-    for obj in O.objects(O.FIXTURE):
-        base = np.array(O.fixture_xy(sc, obj.name), float)
+    for obj in objects.of_kind(objects.FIXTURE):
+        base = np.array(objects.fixture_xy(sc, obj.name), float)
         xy = base + rng.uniform(-cfg.fixture_noise, cfg.fixture_noise, 2)
         fixture_xy[obj.name] = (float(xy[0]), float(xy[1]))
         placed.append((xy, obj.footprint))
@@ -132,13 +133,13 @@ def _fixtures(
 
 
 def _task_objects(
-    rng: Rng, cfg: RandomizationConfig, sc: S.SceneConfig, placed: Placed, sweep: Box
-) -> tuple[dict[str, O.Pose], tuple[str, ...]]:
+    rng: Rng, cfg: RandomizationConfig, sc: scene.SceneConfig, placed: Placed, sweep: Box
+) -> tuple[dict[str, objects.Pose], tuple[str, ...]]:
     """Each task object kept with ``object_keep_prob``, near its nominal pose (or anywhere in
     :data:`DR_TABLE_REGION` when shuffled), clear of the drawer's sweep; the rest parked."""
-    poses: dict[str, O.Pose] = {}
+    poses: dict[str, objects.Pose] = {}
     present = []
-    for obj in O.objects(O.OBJECT):
+    for obj in objects.of_kind(objects.OBJECT):
         keep = cfg.object_keep_prob >= 1.0 or rng.uniform() < cfg.object_keep_prob
         if not keep:
             poses[obj.name] = parked_pose(obj.name)
@@ -160,13 +161,13 @@ def _task_objects(
 
 
 def _distractors(
-    rng: Rng, cfg: RandomizationConfig, sc: S.SceneConfig, placed: Placed, sweep: Box
-) -> dict[str, O.Pose]:
+    rng: Rng, cfg: RandomizationConfig, sc: scene.SceneConfig, placed: Placed, sweep: Box
+) -> dict[str, objects.Pose]:
     """Up to ``max_distractors`` distractors anywhere around the table's middle; the rest
     parked."""
-    poses: dict[str, O.Pose] = {}
+    poses: dict[str, objects.Pose] = {}
     n_dis = int(rng.integers(0, cfg.max_distractors + 1)) if cfg.max_distractors > 0 else 0
-    for k, obj in enumerate(O.objects(O.DISTRACTOR)):
+    for k, obj in enumerate(objects.of_kind(objects.DISTRACTOR)):
         if k >= n_dis:
             poses[obj.name] = parked_pose(obj.name)
             continue
@@ -184,8 +185,10 @@ def _colors(rng: Rng, cfg: RandomizationConfig) -> dict[str, np.ndarray]:
     """An rgb offset for the free bodies' colour geoms, the table top, then the fixtures'."""
     if cfg.color_jitter <= 0:
         return {}
-    free = [g for o in O.objects(O.OBJECT, O.DISTRACTOR) for g in o.color_geoms or ()]
-    fixed = [g for o in O.objects(O.FIXTURE) for g in o.color_geoms or ()]
+    free = [
+        g for o in objects.of_kind(objects.OBJECT, objects.DISTRACTOR) for g in o.color_geoms or ()
+    ]
+    fixed = [g for o in objects.of_kind(objects.FIXTURE) for g in o.color_geoms or ()]
     rgba: dict[str, np.ndarray] = {}
     for geom in (*free, "table", *fixed):
         delta = rng.uniform(-cfg.color_jitter, cfg.color_jitter, 4)
@@ -195,11 +198,11 @@ def _colors(rng: Rng, cfg: RandomizationConfig) -> dict[str, np.ndarray]:
 
 
 def sample_layout(
-    seed: int | None, cfg: RandomizationConfig | None = None, sc: S.SceneConfig | None = None
+    seed: int | None, cfg: RandomizationConfig | None = None, sc: scene.SceneConfig | None = None
 ) -> Layout:
     """Draw an initial scene; deterministic for a given ``seed`` and configuration."""
     cfg = cfg or RandomizationConfig()
-    sc = sc or S.SceneConfig()
+    sc = sc or scene.SceneConfig()
     rng = np.random.default_rng(seed)
     placed: Placed = []
     fixture_xy = _fixtures(rng, cfg, sc, placed)
@@ -211,7 +214,7 @@ def sample_layout(
         fixture_xy=fixture_xy,
         rgba_offsets=_colors(rng, cfg),
         drawer_opening=float(rng.uniform(*cfg.initial_drawer_open)),
-        arm_qpos=S.HOME_QPOS + rng.uniform(-cfg.arm_noise, cfg.arm_noise, 7),
+        arm_qpos=scene.HOME_QPOS + rng.uniform(-cfg.arm_noise, cfg.arm_noise, 7),
         light_scale=float(1.0 + rng.uniform(-cfg.light_jitter, cfg.light_jitter)),
         light_dir_offset=rng.uniform(-cfg.light_jitter, cfg.light_jitter, 3),
         camera_offset=rng.uniform(-cfg.camera_jitter, cfg.camera_jitter, 3),
@@ -219,13 +222,15 @@ def sample_layout(
     )
 
 
-def goal_layout(sc: S.SceneConfig | None = None, drawer_opening: float = 0.16) -> Layout:
+def goal_layout(sc: scene.SceneConfig | None = None, drawer_opening: float = 0.16) -> Layout:
     """The paper's goal scene (Fig. "exp setup" (b)), objects placed by hand: each task object
     at its registered goal pose (parked if it has none), the distractors parked."""
-    sc = sc or S.SceneConfig()
-    fixture_xy = {obj.name: O.fixture_xy(sc, obj.name) for obj in O.objects(O.FIXTURE)}
+    sc = sc or scene.SceneConfig()
+    fixture_xy = {
+        obj.name: objects.fixture_xy(sc, obj.name) for obj in objects.of_kind(objects.FIXTURE)
+    }
     poses = {
         obj.name: obj.goal(sc, fixture_xy, drawer_opening) if obj.goal else parked_pose(obj.name)
-        for obj in O.objects(O.OBJECT, O.DISTRACTOR)
+        for obj in objects.of_kind(objects.OBJECT, objects.DISTRACTOR)
     }
     return Layout(object_poses=poses, fixture_xy=fixture_xy, drawer_opening=drawer_opening)

@@ -24,13 +24,13 @@ import numpy as np
 
 from assistron.interfaces import KinematicModel, RobotSpec, RobotStep
 from assistron.robot_specs import PANDA, register_robot_spec
-from assistron.sim import scene as S
+from assistron.sim import scene
 
 
 @functools.cache
 def scene_kinematics() -> KinematicModel:
     """The scene's own MuJoCo model (compiled once per process; not to be modified)."""
-    return KinematicModel(S.build_model(S.SceneConfig()), S.ARM_JOINTS, S.TCP_SITE)
+    return KinematicModel(scene.build_model(scene.SceneConfig()), scene.ARM_JOINTS, scene.TCP_SITE)
 
 
 SIM_PANDA: RobotSpec = register_robot_spec(
@@ -40,9 +40,9 @@ SIM_PANDA: RobotSpec = register_robot_spec(
         position_lower=(-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -1.6573, -2.8973),
         position_upper=(2.8973, 1.7628, 2.8973, -0.4, 2.8973, 2.1127, 2.8973),
         kinematics=scene_kinematics,
-        home=tuple(float(x) for x in S.HOME_QPOS),
-        workspace_lower=S.WORKSPACE_LOWER,
-        workspace_upper=S.WORKSPACE_UPPER,
+        home=tuple(float(x) for x in scene.HOME_QPOS),
+        workspace_lower=scene.WORKSPACE_LOWER,
+        workspace_upper=scene.WORKSPACE_UPPER,
         description="the simulated table's Franka (MuJoCo, gymnasium-robotics kitchen_franka)",
     )
 )
@@ -64,9 +64,7 @@ class SimRobot:
     def act(self, command: np.ndarray, hold_s: float) -> RobotStep:
         """One control period of physics with ``command`` (the env holds it for exactly that
         period: ``hold_s`` is the real arm's watchdog, not needed here)."""
-        obs, _, terminated, truncated, info = self.env.step(
-            np.asarray(command).astype(np.float32)
-        )
+        obs, _, terminated, truncated, info = self.env.step(np.asarray(command).astype(np.float32))
         return RobotStep(obs, bool(terminated), bool(truncated), info)
 
     def hold(self) -> None:

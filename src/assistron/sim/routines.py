@@ -16,8 +16,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from assistron.kinematics import top_down, up_by, wrap_half_turn, yaw_of_quat
-from assistron.sim import objects as O
-from assistron.sim import tasks as T
+from assistron.sim import objects, tasks
 
 Steps = Iterator[Any]
 """Expert steps (:class:`assistron.sim.expert.ExpertStep`)."""
@@ -58,7 +57,7 @@ def open_drawer_routine(ex: Primitives, subtask: str = "open_drawer", opening: f
                        speed=c.slow_speed, tol=0.004)  # fmt: skip
     yield from ex.hold_gripper(subtask, "grasp", 1.0, rot)
     start = d.site_xpos[hid].copy()
-    goal = start - np.array([opening - T.drawer_opening(m, d), 0.0, 0.0])
+    goal = start - np.array([opening - tasks.drawer_opening(m, d), 0.0, 0.0])
     yield from ex.move(subtask, "pull", goal, rot, speed=0.1, tol=0.008, timeout=150)
     yield from ex.hold_gripper(subtask, "release", 0.0, rot)
     p, _ = ex.ik.tcp()
@@ -68,20 +67,23 @@ def open_drawer_routine(ex: Primitives, subtask: str = "open_drawer", opening: f
 def grape_in_drawer_routine(ex: Primitives, subtask: str = "grape_in_drawer"):
     """Open the drawer if needed, pick the grape (a clear grasp yaw), drop it in the drawer."""
     m, d = ex.env.model, ex.env.data
-    if T.drawer_opening(m, d) < 0.13:
+    if tasks.drawer_opening(m, d) < 0.13:
         yield from open_drawer_routine(ex, subtask)
     # finger travel along x keeps the hand's width away from the (open) drawer's side wall;
     # turn it where that brings a fingertip onto a neighbouring object
     grape, _ = ex.pose("grape")
     cab = ex.pose("cabinet")[0]
     options = (math.pi / 2, math.pi / 3, 2 * math.pi / 3)
-    if abs(grape[1] - cab[1]) > O.CAB_WIDTH / 2 + 0.15:  # hand width clear of the drawer
+    if abs(grape[1] - cab[1]) > objects.CAB_WIDTH / 2 + 0.15:  # hand width clear of the drawer
         options = (*options, 0.0)
     yaw = ex.clearest_yaw("grape", options)
     yield from ex.pick(subtask, "grape", yaw)
     front = d.xpos[m.body("drawer").id]
     cab = d.xpos[m.body("cabinet").id]
-    exposed = (front[0] + O.DRAWER_WALL, cab[0] - O.CAB_DEPTH / 2)  # open part of the drawer
+    exposed = (
+        front[0] + objects.DRAWER_WALL,
+        cab[0] - objects.CAB_DEPTH / 2,
+    )  # open part of the drawer
     target = np.array([0.5 * sum(exposed), cab[1], 0.0])
     yield from ex.place(subtask, target, top_down(ex.grasp_yaw), release_z=0.09)
 

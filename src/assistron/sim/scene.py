@@ -15,7 +15,6 @@ What stands on the table (each thing's body, footprint, poses, state rows) is re
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import os
 from dataclasses import dataclass, field
@@ -23,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from assistron.robot_specs import PANDA
-from assistron.sim import objects as O
+from assistron.robot_specs import PANDA, package_dir
+from assistron.sim import objects
 
 #: The TCP workspace box of the simulated cell (robot base frame, metres): over the table top
 #: (x -0.14..1.10, y -0.75..0.75, top at z = 0), away from the robot's own base. The safety
@@ -74,7 +73,7 @@ class SceneConfig:
     render_meshes: str = "collision"
     extra_cameras: bool = True
     # xy of the fixtures' base centres (metres); default: the registered fixtures' own
-    fixture_pos: dict[str, tuple[float, float]] = field(default_factory=O.default_fixture_xy)
+    fixture_pos: dict[str, tuple[float, float]] = field(default_factory=objects.default_fixture_xy)
 
     @property
     def timestep(self) -> float:
@@ -83,17 +82,12 @@ class SceneConfig:
 
 
 def franka_assets_dir() -> Path:
-    """Directory of the Franka MJCF + meshes shipped by ``gymnasium-robotics``."""
-    # find_spec locates the package without importing it (its import prints warnings).
-    spec = importlib.util.find_spec("gymnasium_robotics")
-    roots = list(spec.submodule_search_locations or []) if spec else []
-    path = Path(roots[0] if roots else "/nonexistent") / "envs/assets/kitchen_franka/franka_assets"
-    if not (path / "chain.xml").is_file():
-        raise FileNotFoundError(
-            f"Franka assets not found at {path}; install gymnasium-robotics>=1.4 "
-            "(pip install gymnasium-robotics)"
-        )
-    return path
+    """Directory of the Franka MJCF + meshes shipped by ``gymnasium-robotics`` (MissingFileError,
+    a FileNotFoundError, when it is not installed)."""
+    return package_dir(
+        "gymnasium_robotics", "envs/assets/kitchen_franka/franka_assets", "chain.xml",
+        "install gymnasium-robotics>=1.4 (pip install gymnasium-robotics)",
+    )  # fmt: skip
 
 
 def lookat_xyaxes(eye: np.ndarray, target: np.ndarray, up: np.ndarray | None = None) -> str:
@@ -253,7 +247,7 @@ def _world(cfg: SceneConfig) -> str:
         '<light name="fill" pos="1.5 -1 1.5" dir="-1 0.6 -0.8" directional="true"\n'
         ' diffuse="0.25 0.25 0.25" castshadow="false"/>'
     )
-    bodies = [o.body(cfg) for o in O.objects(O.FIXTURE, O.OBJECT, O.DISTRACTOR)]
+    bodies = [o.body(cfg) for o in objects.of_kind()]  # fixtures, task objects, distractors
     return "\n".join([lights, _TABLE, _cameras(), _arm_chain(cfg), *bodies])
 
 

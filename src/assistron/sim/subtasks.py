@@ -23,12 +23,10 @@ from typing import Any
 import numpy as np
 
 from assistron.errors import ConfigError
-from assistron.sim import objects as O
-from assistron.sim import routines as R
-from assistron.sim import tasks as T
+from assistron.sim import objects, routines, tasks
 
-Predicate = Callable[[Any, Any, T.TaskConfig], bool]
-Routine = Callable[[R.Primitives, str], R.Steps]
+Predicate = Callable[[Any, Any, tasks.TaskConfig], bool]
+Routine = Callable[[routines.Primitives, str], routines.Steps]
 
 
 @dataclass(frozen=True)
@@ -65,7 +63,7 @@ class SubTask:
 
 def _reach(body: str, model: Any, data: Any) -> np.ndarray:
     """Where a hand must get to for the object holding ``body`` (looked up when asked)."""
-    return O.owner(body).reach_point(model, data)
+    return objects.owner(body).reach_point(model, data)
 
 
 _REGISTRY: dict[str, SubTask] = {}
@@ -76,7 +74,7 @@ def register_subtask(subtask: SubTask) -> SubTask:
     does an object that no registered :class:`~assistron.sim.objects.SceneObject` is or holds."""
     if subtask.name in _REGISTRY and _REGISTRY[subtask.name] is not subtask:
         raise ValueError(f"a sub-task named {subtask.name!r} is already registered")
-    O.owner(subtask.object)
+    objects.owner(subtask.object)
     _REGISTRY[subtask.name] = subtask
     return subtask
 
@@ -87,13 +85,25 @@ def unregister_subtask(name: str) -> None:
 
 
 @contextlib.contextmanager
-def registered(subtask: SubTask) -> Iterator[SubTask]:
-    """Register ``subtask`` for the duration of a ``with`` block (tests)."""
-    register_subtask(subtask)
+def registered(subtask: SubTask, *new_objects: objects.SceneObject) -> Iterator[SubTask]:
+    """Register ``subtask`` (after the ``new_objects`` it needs, if any) for the duration of a
+    ``with`` block (tests); all are unregistered after it. An object already registered as the
+    very same spec is kept (and left registered); another spec under a taken name raises."""
+    added: list[str] = []
     try:
-        yield subtask
+        for obj in new_objects:
+            known = obj.name in objects.object_names()
+            objects.register_object(obj)
+            if not known:
+                added.append(obj.name)
+        register_subtask(subtask)
+        try:
+            yield subtask
+        finally:
+            unregister_subtask(subtask.name)
     finally:
-        unregister_subtask(subtask.name)
+        for name in reversed(added):
+            objects.unregister_object(name)
 
 
 def subtask_names() -> tuple[str, ...]:
@@ -127,15 +137,15 @@ def by_prompt(prompt: str) -> SubTask | None:
     return next((s for s in _REGISTRY.values() if s.prompt == prompt), None)
 
 
-def evaluate(model: Any, data: Any, cfg: T.TaskConfig | None = None) -> dict[str, bool]:
+def evaluate(model: Any, data: Any, cfg: tasks.TaskConfig | None = None) -> dict[str, bool]:
     """Success of every registered sub-task on the current state."""
-    cfg = cfg or T.TaskConfig()
+    cfg = cfg or tasks.TaskConfig()
     return {name: bool(s.predicate(model, data, cfg)) for name, s in _REGISTRY.items()}
 
 
-def is_done(name: str, model: Any, data: Any, cfg: T.TaskConfig | None = None) -> bool:
+def is_done(name: str, model: Any, data: Any, cfg: tasks.TaskConfig | None = None) -> bool:
     """Whether sub-task ``name`` holds on the current state."""
-    return bool(get_subtask(name).predicate(model, data, cfg or T.TaskConfig()))
+    return bool(get_subtask(name).predicate(model, data, cfg or tasks.TaskConfig()))
 
 
 def partial_success(success: dict[str, bool]) -> float:
@@ -145,15 +155,15 @@ def partial_success(success: dict[str, bool]) -> float:
 
 # --------------------------------------------------------------------------- the five sub-tasks
 register_subtask(SubTask(
-    "open_drawer", "open the drawer", "drawer", T.open_drawer, R.open_drawer_routine,
+    "open_drawer", "open the drawer", "drawer", tasks.open_drawer, routines.open_drawer_routine,
     user_phrases=("open the drawer", "please pull the drawer open", "can you open the drawer",
                   "open up the drawer for me"),
     train_phrases=("pull out the drawer", "could you open the drawer", "slide the drawer open",
                    "open the cabinet drawer", "get the drawer open"),
 ))  # fmt: skip
 register_subtask(SubTask(
-    "grape_in_drawer", "put the grape in the drawer", "grape", T.grape_in_drawer,
-    R.grape_in_drawer_routine,
+    "grape_in_drawer", "put the grape in the drawer", "grape", tasks.grape_in_drawer,
+    routines.grape_in_drawer_routine,
     user_phrases=("put the grape in the drawer", "place the grape inside the drawer",
                   "move the grape into the drawer", "drop the grape in the drawer please"),
     train_phrases=("put the grape into the open drawer", "could you place the grape in the drawer",
@@ -161,8 +171,8 @@ register_subtask(SubTask(
                    "pick the grape up and put it in the drawer"),
 ))  # fmt: skip
 register_subtask(SubTask(
-    "avocado_in_box", "put the avocado in the box", "avocado", T.avocado_in_box,
-    R.avocado_in_box_routine,
+    "avocado_in_box", "put the avocado in the box", "avocado", tasks.avocado_in_box,
+    routines.avocado_in_box_routine,
     user_phrases=("put the avocado in the box", "place the avocado into the box",
                   "move the avocado to the box", "pick up the avocado and put it in the box"),
     train_phrases=("put the avocado inside the box", "could you place the avocado in the box",
@@ -170,8 +180,8 @@ register_subtask(SubTask(
                    "grab the avocado and put it in the box"),
 ))  # fmt: skip
 register_subtask(SubTask(
-    "marker_in_red_cup", "put the marker pen in the red cup", "marker", T.marker_in_red_cup,
-    R.marker_in_red_cup_routine,
+    "marker_in_red_cup", "put the marker pen in the red cup", "marker", tasks.marker_in_red_cup,
+    routines.marker_in_red_cup_routine,
     user_phrases=("put the marker pen in the red cup", "insert the marker into the red cup",
                   "place the pen in the red cup", "put the marker in the red cup please"),
     train_phrases=("put the pen into the red cup", "could you place the marker in the red cup",
@@ -179,7 +189,7 @@ register_subtask(SubTask(
 ))  # fmt: skip
 register_subtask(SubTask(
     "toothpaste_in_blue_cup", "put the toothpaste in the blue cup", "toothpaste",
-    T.toothpaste_in_blue_cup, R.toothpaste_in_blue_cup_routine,
+    tasks.toothpaste_in_blue_cup, routines.toothpaste_in_blue_cup_routine,
     user_phrases=("put the toothpaste in the blue cup", "insert the toothpaste into the blue cup",
                   "place the toothpaste tube in the blue cup",
                   "put the toothpaste in the blue cup please"),

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from assistron.sim import objects as O
+from assistron.sim import objects
 
 
 @dataclass(frozen=True)
@@ -29,7 +29,7 @@ def _body_pos(model, data, name: str) -> np.ndarray:
 
 def drawer_opening(model, data) -> float:
     """Current drawer opening (m) along its slide."""
-    return float(data.qpos[model.jnt_qposadr[model.joint(O.DRAWER_JOINT).id]])
+    return float(data.qpos[model.jnt_qposadr[model.joint(objects.DRAWER_JOINT).id]])
 
 
 def open_drawer(model, data, cfg: TaskConfig = TaskConfig()) -> bool:

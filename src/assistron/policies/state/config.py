@@ -6,25 +6,14 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 from assistron.interfaces import ActionLayout
+from assistron.sim.objects import state_row_names
 
 CHECKPOINT_FORMAT = "assistron.policies.state"
 CHECKPOINT_VERSION = 1
 
-
-def count_objects() -> int:
-    """Rows of the env's ``object_poses``: the registered objects' state rows
-    (:func:`assistron.sim.objects.state_row_names`; the table's five: grape, avocado, marker,
-    toothpaste, drawer handle). ``NUM_OBJECTS`` reads it."""
-    from assistron.sim.objects import state_row_names
-
-    return len(state_row_names())
-
-
-def __getattr__(name: str) -> Any:
-    if name == "NUM_OBJECTS":  # read when asked: registering an object adds its rows
-        return count_objects()
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
+NUM_OBJECTS = len(state_row_names())
+"""Rows of the env's ``object_poses``: the registered objects' (``assistron.sim.objects``; the
+table's grape, avocado, marker, toothpaste, drawer handle)."""
 
 PROPRIO_DIM = 8
 """7 joint angles (rad) + measured gripper closure (0 open .. 1 closed)."""
@@ -56,7 +45,7 @@ class StatePriorConfig:
     """
 
     layout: ActionLayout = field(default_factory=ActionLayout)
-    num_objects: int = field(default_factory=count_objects)
+    num_objects: int = NUM_OBJECTS
     text_dim: int = 384
     text_hidden: int = 64
     width: int = 256
@@ -68,9 +57,9 @@ class StatePriorConfig:
     max_period: float = 4.0
 
     def __post_init__(self) -> None:
-        if self.num_objects != count_objects():
+        if self.num_objects != NUM_OBJECTS:
             raise ValueError(
-                f"num_objects must be {count_objects()} (the env's object_poses rows); got "
+                f"num_objects must be {NUM_OBJECTS} (the env's object_poses rows); got "
                 f"{self.num_objects}"
             )
         for name in ("text_dim", "text_hidden", "width", "depth", "time_embed_dim"):

@@ -9,11 +9,10 @@ quaternion sign ambiguity). The TCP pose comes from forward kinematics of the jo
 the scene's own MuJoCo model, so nothing but the env observation is needed at inference.
 
 Layout of the raw vector (:data:`FEATURE_NAMES`): proprio (7 joints + gripper), TCP position
-(3) and rotation columns (6), then per object (a row of ``object_poses``, in the order of the
-object registry, :func:`assistron.sim.objects.state_row_names`) ``present``, ``pos`` (3),
-``rel`` (3), ``rot`` (6). An object the scene does not hold (parked under the floor by domain
-randomization, or knocked off the table) has ``present = 0`` and its other features are zeroed
-after normalization.
+(3) and rotation columns (6), then per object ``present``, ``pos`` (3), ``rel`` (3), ``rot``
+(6). An object the scene does not hold (parked under the floor by domain randomization, or
+knocked off the table) has ``present = 0`` and its other features are zeroed after
+normalization.
 """
 
 from __future__ import annotations
@@ -23,40 +22,27 @@ from typing import Any
 
 import numpy as np
 
-from assistron.policies.state.config import OBJECT_FEATURE_DIM, PROPRIO_DIM, count_objects
+from assistron.policies.state.config import NUM_OBJECTS, OBJECT_FEATURE_DIM, PROPRIO_DIM
+from assistron.sim.objects import state_row_names
 
 ABSENT_Z = -0.3
 """An object whose centre is this far below the table top (m) is not in the scene."""
 
-
-def object_rows() -> tuple[str, ...]:
-    """Rows of ``object_poses`` (:func:`assistron.sim.objects.state_row_names`); ``OBJECT_ROWS``
-    reads it: grape, avocado, marker, toothpaste, drawer_handle."""
-    from assistron.sim.objects import state_row_names
-
-    return state_row_names()
+OBJECT_ROWS: tuple[str, ...] = state_row_names()
+"""Rows of ``object_poses`` (:func:`assistron.sim.objects.state_row_names`)."""
 
 
-def feature_names() -> tuple[str, ...]:
-    """Names of the raw feature vector's columns; ``FEATURE_NAMES`` reads it."""
+def _feature_names() -> tuple[str, ...]:
     names = [f"q{i}" for i in range(1, 8)] + ["gripper"]
     names += [f"tcp_{a}" for a in "xyz"] + [f"tcp_r{r}{c}" for c in (0, 1) for r in range(3)]
-    for obj in object_rows():
+    for obj in OBJECT_ROWS:
         names += [f"{obj}_present"] + [f"{obj}_{a}" for a in "xyz"]
         names += [f"{obj}_rel_{a}" for a in "xyz"]
         names += [f"{obj}_r{r}{c}" for c in (0, 1) for r in range(3)]
     return tuple(names)
 
 
-def __getattr__(name: str) -> Any:
-    """``OBJECT_ROWS`` and ``FEATURE_NAMES``, read when asked (registered objects add rows)."""
-    if name == "OBJECT_ROWS":
-        return object_rows()
-    if name == "FEATURE_NAMES":
-        return feature_names()
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
+FEATURE_NAMES: tuple[str, ...] = _feature_names()
 TCP_SLICE = slice(PROPRIO_DIM, PROPRIO_DIM + 9)
 OBJECT_START = PROPRIO_DIM + 9
 
@@ -69,7 +55,7 @@ def object_slice(k: int) -> slice:
 
 def present_columns() -> list[int]:
     """Columns of the present flags."""
-    return [object_slice(k).start for k in range(count_objects())]
+    return [object_slice(k).start for k in range(NUM_OBJECTS)]
 
 
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
@@ -130,22 +116,20 @@ def forward_kinematics() -> ForwardKinematics:
 def raw_features(
     joint_position: Any, gripper_position: Any, object_poses: Any
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Raw feature vectors (N, F) float32 and the present mask (N, K) of N observations.
+    """Raw feature vectors (N, F) float32 and the present mask (N, 5) of N observations.
 
     ``joint_position`` (N, 7) or (7,), ``gripper_position`` (N, 1), (N,) or (1,),
-    ``object_poses`` (N, K, 7) or (K, 7), K = :func:`count_objects` (5 on the paper's table).
-    Raises ValueError on wrong shapes or NaN.
+    ``object_poses`` (N, 5, 7) or (5, 7). Raises ValueError on wrong shapes or NaN.
     """
-    k = count_objects()
     q = np.asarray(joint_position, np.float64)
     q = q.reshape(1, -1) if q.ndim == 1 else q
     g = np.asarray(gripper_position, np.float64).reshape(len(q), -1)
     p = np.asarray(object_poses, np.float64)
     p = p[None] if p.ndim == 2 else p
-    if q.shape[1:] != (7,) or g.shape[1:] != (1,) or p.shape != (len(q), k, 7):
+    if q.shape[1:] != (7,) or g.shape[1:] != (1,) or p.shape != (len(q), NUM_OBJECTS, 7):
         raise ValueError(
             "the state prior needs joint_position (7,), gripper_position (1,) and the "
-            f"privileged object_poses ({k}, 7) per observation; got "
+            f"privileged object_poses ({NUM_OBJECTS}, 7) per observation; got "
             f"{q.shape}, {g.shape}, {p.shape}"
         )
     if not (np.isfinite(q).all() and np.isfinite(g).all() and np.isfinite(p).all()):
@@ -153,7 +137,7 @@ def raw_features(
     tcp_pos, tcp_rot = forward_kinematics().tcp(q)
     n = len(q)
     present = p[:, :, 2] > ABSENT_Z
-    obj_rot = quat_to_matrix(p[:, :, 3:])[..., :, :2]  # (N, K, 3, 2): first two columns
+    obj_rot = quat_to_matrix(p[:, :, 3:])[..., :, :2]  # (N, 5, 3, 2): first two columns
     blocks = [
         q,
         g,
@@ -165,7 +149,7 @@ def raw_features(
             present[..., None].astype(np.float64),
             p[:, :, :3],
             p[:, :, :3] - tcp_pos[:, None],
-            obj_rot.transpose(0, 1, 3, 2).reshape(n, k, 6),
+            obj_rot.transpose(0, 1, 3, 2).reshape(n, NUM_OBJECTS, 6),
         ],
         axis=-1,
     )
