@@ -154,6 +154,7 @@ class _Shadow:
         import mujoco
 
         from assistron.sim import scene as S
+        from assistron.sim.objects import DISTRACTOR, DRAWER_JOINT, OBJECT, object_names
 
         self.model = S.build_model(S.SceneConfig())
         self.data = mujoco.MjData(self.model)
@@ -162,13 +163,13 @@ class _Shadow:
         self.arm = np.array([m.jnt_qposadr[m.joint(j).id] for j in S.ARM_JOINTS])
         self.fingers = np.array([m.jnt_qposadr[m.joint(j).id] for j in S.FINGER_JOINTS])
         self.free = {n: int(m.jnt_qposadr[m.joint(f"{n}_free").id])
-                     for n in (*S.OBJECT_NAMES, *S.DISTRACTOR_NAMES)}  # fmt: skip
-        self.drawer = int(m.jnt_qposadr[m.joint(S.DRAWER_JOINT).id])
+                     for n in object_names(OBJECT, DISTRACTOR)}  # fmt: skip
+        self.drawer = int(m.jnt_qposadr[m.joint(DRAWER_JOINT).id])
         ids = [m.joint(j).id for j in S.ARM_JOINTS]
         self.q_low, self.q_high = m.jnt_range[ids, 0].copy(), m.jnt_range[ids, 1].copy()
         self.site = m.site(S.TCP_SITE).id
         self.handle = m.site("handle").id
-        for n in S.DISTRACTOR_NAMES:  # parked under the table, as the default scenes have them
+        for n in object_names(DISTRACTOR):  # parked under the table, as in the default scenes
             self.data.qpos[self.free[n] : self.free[n] + 3] = (0.0, 0.0, -1.0)
         self._h0, self._axis = self._handle_axis()
 
@@ -187,13 +188,14 @@ class _Shadow:
     def sync(self, obs: Mapping[str, Any]) -> None:
 
         from assistron.sim import scene as S
+        from assistron.sim.objects import OBJECT, object_names
 
         d = self.data
         d.qpos[self.arm] = np.asarray(obs["joint_position"], float).reshape(7)
         g = float(np.asarray(obs["gripper_position"]).reshape(-1)[0])
         d.qpos[self.fingers] = S.FINGER_TRAVEL * (1.0 - g)
         poses = np.asarray(obs["object_poses"], float)
-        for k, name in enumerate(S.OBJECT_NAMES):
+        for k, name in enumerate(object_names(OBJECT)):
             a = self.free[name]
             d.qpos[a : a + 3] = poses[k, :3]
             q = poses[k, 3:]
@@ -408,14 +410,14 @@ class _Plan:
         return self.ex.best_yaw(yaw)
 
     def _release_xy(self, subtask: str) -> np.ndarray:
-        from assistron.sim import scene as S
+        from assistron.sim.objects import CAB_DEPTH, DRAWER_WALL
 
         sh = self.prior._shadow
         m, d = sh.model, sh.data
         if subtask == "grape_in_drawer":
             front = d.xpos[m.body("drawer").id]
             cab = d.xpos[m.body("cabinet").id]
-            xy = np.array([0.5 * (front[0] + S.DRAWER_WALL + cab[0] - S.CAB_DEPTH / 2), cab[1]])
+            xy = np.array([0.5 * (front[0] + DRAWER_WALL + cab[0] - CAB_DEPTH / 2), cab[1]])
         else:
             xy = d.xpos[m.body(_RECEPTACLE[subtask]).id][:2].copy()
         return xy - np.array([self.cfg.release_error_m, 0.0])

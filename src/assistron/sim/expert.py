@@ -191,6 +191,22 @@ class Expert:
                 return
             yield self._step(dq, subtask, phase)
 
+    def until_passed(
+        self, steps: Iterator[ExpertStep], target, rot: np.ndarray
+    ) -> Iterator[ExpertStep]:
+        """``steps`` of an approach to the way-point ``target`` until the hand is past it: above
+        the target (within 4 cm sideways), lower than the way-point and roughly oriented (within
+        3 ``rot_tol``). A person does not climb back to a hover point the hand already passed
+        (the simulated users' intent), nor does the expert resumed from a person's state."""
+        for step in steps:
+            p, r = self.ik.tcp()
+            goal = np.asarray(target() if callable(target) else target, float)
+            side = float(np.linalg.norm(p[:2] - goal[:2]))
+            err = float(np.linalg.norm(rotation_error(rot, r)))
+            if side < 0.04 and p[2] < goal[2] and err < 3 * self.cfg.rot_tol:
+                return
+            yield step
+
     def move_joints(
         self,
         subtask: str,

@@ -7,8 +7,11 @@ scene, the geoms whose colour domain randomization jitters, the point a hand mus
 the rows it adds to the env's privileged ``object_poses`` (and so to the state prior's
 features, :mod:`assistron.policies.state.features`). The scene (``scene.build_mjcf``), the env,
 scene sampling (``randomization``), the expert's grasp clearance and the state prior read this
-registry; none keeps its own list. Adding an object is one :func:`register_object` call
-(``docs/sim.md``; ``tests/sim/test_objects.py`` adds a toy one with its sub-task).
+registry; none keeps its own list. Adding an object is one :func:`register_object` call here,
+plus its sub-task (``docs/architecture.md``, "Where to change what"; ``tests/sim/test_objects.py``
+adds a toy one with its sub-task). Registered at import, as the table's are, it is counted
+everywhere, the state prior included; one registered later (a test, a plugin) reaches the scene,
+the env and the sampling built after it, not the state prior's import-time counts.
 
 Order. Everything that walks the registry does so by kind, each kind in registration order:
 the MJCF holds the fixtures, then the task objects, then the distractors; ``object_poses`` rows

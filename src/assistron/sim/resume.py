@@ -20,22 +20,20 @@ from typing import Any
 
 import numpy as np
 
-from assistron.kinematics import rotation_error
-from assistron.sim import scene as S
-from assistron.sim import tasks as T
+from assistron.sim import objects, routines, tasks
 from assistron.sim.expert import Expert, ExpertConfig, ExpertStep, ObjectAbsent
 from assistron.sim.subtasks import get_subtask
 
-DRAWER_TARGET_M = 0.16
-"""The opening the expert pulls the drawer to (``subtasks.open_drawer_routine``)."""
+DRAWER_TARGET_M = routines.DRAWER_OPENING
+"""The opening the expert pulls the drawer to (``routines.open_drawer_routine``)."""
 
 
 def held_object(env: Any) -> str | None:
     """The object (or ``"drawer"`` for its handle) in the closed fingers now, else None."""
     if float(env.data.ctrl[7]) < 0.5:
         return None
-    touched = T.finger_contacts(env.model, env.data)
-    for name in (*S.OBJECT_NAMES, "drawer"):
+    touched = tasks.finger_contacts(env.model, env.data)
+    for name in (*objects.object_names(objects.OBJECT), "drawer"):
         if name in touched:
             return name
     return None
@@ -54,14 +52,7 @@ class ResumingExpert(Expert):
         if phase != "approach":
             yield from inner
             return
-        for step in inner:
-            p, r = self.ik.tcp()
-            goal = np.asarray(target() if callable(target) else target, float)
-            side = float(np.linalg.norm(p[:2] - goal[:2]))
-            err = float(np.linalg.norm(rotation_error(rot, r)))
-            if side < 0.04 and p[2] < goal[2] and err < 3 * self.cfg.rot_tol:
-                return
-            yield step
+        yield from self.until_passed(inner, target, rot)
 
     def pick(self, subtask: str, name: str, yaw: float, offset: np.ndarray | None = None):
         if self.held != name:
@@ -76,29 +67,15 @@ class ResumingExpert(Expert):
         yield from self.move(subtask, "lift", lift, rot.copy(), speed=0.15)
 
 
-def _pull_held_drawer(ex: ResumingExpert, subtask: str) -> Iterator[ExpertStep]:
-    """The tail of the drawer routine with the handle already in the fingers."""
-    from assistron.kinematics import top_down
-
-    m, d = ex.env.model, ex.env.data
-    rot = top_down(0.0)
-    ex.gripper = 1.0
-    start = d.site_xpos[m.site("handle").id].copy()
-    goal = start - np.array([DRAWER_TARGET_M - T.drawer_opening(m, d), 0.0, 0.0])
-    yield from ex.move(subtask, "pull", goal, rot, speed=0.1, tol=0.008, timeout=150)
-    yield from ex.hold_gripper(subtask, "release", 0.0, rot)
-    p, _ = ex.ik.tcp()
-    yield from ex.move(subtask, "retreat", p + np.array([-0.04, 0.0, 0.12]), rot)
-
-
 def resume(env: Any, subtask: str, cfg: ExpertConfig | None = None) -> Iterator[ExpertStep]:
     """Expert steps for ``subtask`` from the env's current state (see the module docstring)."""
     env = getattr(env, "unwrapped", env)
     held = held_object(env)
     ex = ResumingExpert(env, cfg, held)
-    drawer_first = subtask == "grape_in_drawer" and T.drawer_opening(env.model, env.data) < 0.13
+    drawer_first = subtask == "grape_in_drawer" and tasks.drawer_opening(env.model, env.data) < 0.13
     if held == "drawer" and (subtask == "open_drawer" or drawer_first):
-        yield from _pull_held_drawer(ex, subtask)
+        ex.gripper = 1.0
+        yield from routines.pull_drawer(ex, subtask, DRAWER_TARGET_M)
         if subtask == "open_drawer":
             return
         ex.held = None

@@ -44,7 +44,13 @@ class Primitives(Protocol):
                        half_length: float) -> Steps: ...  # fmt: skip
 
 
-def open_drawer_routine(ex: Primitives, subtask: str = "open_drawer", opening: float = 0.16):
+DRAWER_OPENING = 0.16
+"""The opening (m) the expert pulls the drawer to."""
+
+
+def open_drawer_routine(
+    ex: Primitives, subtask: str = "open_drawer", opening: float = DRAWER_OPENING
+):
     """Grasp the handle from above (fingers straddling the bar) and pull along the slide."""
     m, d, c = ex.env.model, ex.env.data, ex.cfg
     hid = m.site("handle").id
@@ -56,7 +62,15 @@ def open_drawer_routine(ex: Primitives, subtask: str = "open_drawer", opening: f
     yield from ex.move(subtask, "descend", lambda: d.site_xpos[hid] + up_by(0.005), rot,
                        speed=c.slow_speed, tol=0.004)  # fmt: skip
     yield from ex.hold_gripper(subtask, "grasp", 1.0, rot)
-    start = d.site_xpos[hid].copy()
+    yield from pull_drawer(ex, subtask, opening)
+
+
+def pull_drawer(ex: Primitives, subtask: str, opening: float = DRAWER_OPENING):
+    """With the handle in the fingers: pull the drawer open to ``opening`` along its slide,
+    let go and back away (the end of :func:`open_drawer_routine`)."""
+    m, d = ex.env.model, ex.env.data
+    rot = top_down(0.0)
+    start = d.site_xpos[m.site("handle").id].copy()
     goal = start - np.array([opening - tasks.drawer_opening(m, d), 0.0, 0.0])
     yield from ex.move(subtask, "pull", goal, rot, speed=0.1, tol=0.008, timeout=150)
     yield from ex.hold_gripper(subtask, "release", 0.0, rot)

@@ -8,8 +8,9 @@ default its object's, :mod:`assistron.sim.objects`). The environment (success di
 voice prompt matching, simulated users, policy training and evaluation all read it. Adding a
 sub-task is one :func:`register_subtask` call, its predicate (:mod:`assistron.sim.tasks`) and
 its routine (:mod:`assistron.sim.routines`); a new object is one more registered
-:class:`~assistron.sim.objects.SceneObject` (``docs/sim.md``; ``tests/sim/test_subtasks.py``
-adds a toy sub-task, ``tests/sim/test_objects.py`` a toy object with its sub-task).
+:class:`~assistron.sim.objects.SceneObject` (``docs/architecture.md``, "Where to change what";
+``tests/sim/test_subtasks.py`` adds a toy sub-task, ``tests/sim/test_objects.py`` a toy object
+with its sub-task).
 """
 
 from __future__ import annotations

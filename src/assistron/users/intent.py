@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from assistron.kinematics import rotation_error, site_jacobian
+from assistron.kinematics import site_jacobian
 from assistron.sim import expert as E
 from assistron.sim.subtasks import get_subtask
 
@@ -86,14 +86,7 @@ class CartesianExpert(E.Expert):
         if phase != "approach":
             yield from inner
             return
-        for step in inner:
-            p, r = self.ik.tcp()
-            goal = np.asarray(target() if callable(target) else target, float)
-            side = float(np.linalg.norm(p[:2] - goal[:2]))
-            err = float(np.linalg.norm(rotation_error(rot, r)))
-            if side < 0.04 and p[2] < goal[2] and err < 3 * self.cfg.rot_tol:
-                return
-            yield step
+        yield from self.until_passed(inner, target, rot)
 
     def move_joints(self, subtask, phase, q_goal, speed=0.8, tol=0.02, timeout=None):
         p, r = self.ik.fk(np.asarray(q_goal, float))
