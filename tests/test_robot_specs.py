@@ -77,3 +77,15 @@ def test_a_spec_with_bad_numbers_names_the_problem():
         RobotSpec(**{**base, "workspace_upper": (0.0, 0.0, 0.0)})
     with pytest.raises(ConfigError, match="known arms"):
         get_robot_spec("ur5")
+
+
+def test_package_dir_finds_a_packages_folder_or_names_the_fix():
+    from assistron.errors import MissingFileError
+    from assistron.robot_specs import package_dir
+
+    here = package_dir("assistron", "sim", "scene.py", "unused")
+    assert (here / "scene.py").is_file() and here.name == "sim"
+    with pytest.raises(MissingFileError, match=r"marker\.xml not found in .*: pip install it"):
+        package_dir("assistron", "sim", "marker.xml", "pip install it")
+    with pytest.raises(MissingFileError, match=r"chain\.xml not found in /nonexistent/assets: fix"):
+        package_dir("no_such_package_here", "assets", "chain.xml", "fix")
