@@ -5,7 +5,7 @@ safety filter, the teleop IK and the simulated table read them from here).
 Sources. Panda: Franka's datasheet limits (the same numbers franky-control 2.0 reports as its
 own ``joint_*_limit``). FR3: joint ranges from Franka's FR3 datasheet (the FR3 MJCF franky-sim
 ships has the same ones); velocity, acceleration and jerk are the element-wise minimum of the
-FR3 datasheet maxima (2.62 x 4, 5.26, 4.18, 5.26 rad/s; 10 rad/s^2; 5000 rad/s^3) and franky's
+FR3 datasheet maxima (``FR3_DATASHEET_RATES``) and franky's
 own limits (the Panda's), since franky rate-limits every motion with the latter: no command
 Assistron sends is outside either. The FR3's position-dependent velocity limits near its joint
 ranges are stricter still; the safety filter's braking envelope and half-speed scale keep well
@@ -147,13 +147,29 @@ PANDA = _franka(
     panda_kinematics,
 )
 
+FR3_DATASHEET_RATES: tuple[tuple[float, ...], ...] = (
+    (2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26),
+    (10.0,) * 7,
+    (5000.0,) * 7,
+)
+"""The FR3 datasheet's velocity (rad/s), acceleration (rad/s^2) and jerk (rad/s^3) maxima."""
+
+
+def _within_franky(maxima: tuple[tuple[float, ...], ...]) -> tuple[tuple[float, ...], ...]:
+    """Velocity, acceleration and jerk limits: the element-wise minimum of ``maxima`` and franky's
+    own rate limits (the Panda's), which franky applies to every motion."""
+    franky = (PANDA.velocity_limits, PANDA.acceleration_limits, PANDA.jerk_limits)
+    return tuple(
+        tuple(min(a, b) for a, b in zip(ours, theirs, strict=True))
+        for ours, theirs in zip(maxima, franky, strict=True)
+    )
+
+
 FR3 = _franka(
     "fr3",
     (-2.7437, -1.7837, -2.9007, -3.0421, -2.8065, 0.5445, -3.0159),
     (2.7437, 1.7837, 2.9007, -0.1518, 2.8065, 4.5169, 3.0159),
-    (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61),
-    (10.0, 7.5, 10.0, 10.0, 10.0, 10.0, 10.0),
-    (5000.0, 3750.0, 5000.0, 5000.0, 5000.0, 5000.0, 5000.0),
+    *_within_franky(FR3_DATASHEET_RATES),
     "Franka Research 3 (datasheet ranges; the stricter of Franka's and franky's rate limits)",
     fr3_kinematics,
 )
