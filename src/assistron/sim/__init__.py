@@ -12,6 +12,7 @@ Modules:
     ``randomization``  seeded initial scenes, the goal scene, domain-randomization knobs
     ``routines``       the scripted expert's routine for each of the paper's sub-tasks
     ``expert``         privileged scripted expert (differential IK at the ``tcp`` site)
+    ``resume``         the scripted expert started from any state (DAgger labels)
     ``recording``      LeRobot-v3-style episode writer/reader
     ``cli``            ``assistron sim render | expert | eval-expert``
 """
