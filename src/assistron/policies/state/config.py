@@ -6,12 +6,14 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 from assistron.interfaces import ActionLayout
+from assistron.sim.objects import state_row_names
 
 CHECKPOINT_FORMAT = "assistron.policies.state"
 CHECKPOINT_VERSION = 1
 
-NUM_OBJECTS = 5
-"""Rows of the env's ``object_poses``: grape, avocado, marker, toothpaste, drawer handle."""
+NUM_OBJECTS = len(state_row_names())
+"""Rows of the env's ``object_poses``: the registered objects' (``assistron.sim.objects``; the
+table's grape, avocado, marker, toothpaste, drawer handle)."""
 
 PROPRIO_DIM = 8
 """7 joint angles (rad) + measured gripper closure (0 open .. 1 closed)."""

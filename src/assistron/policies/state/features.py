@@ -23,12 +23,13 @@ from typing import Any
 import numpy as np
 
 from assistron.policies.state.config import NUM_OBJECTS, OBJECT_FEATURE_DIM, PROPRIO_DIM
+from assistron.sim.objects import state_row_names
 
 ABSENT_Z = -0.3
 """An object whose centre is this far below the table top (m) is not in the scene."""
 
-OBJECT_ROWS: tuple[str, ...] = ("grape", "avocado", "marker", "toothpaste", "drawer_handle")
-"""Rows of ``object_poses`` (:data:`assistron.sim.env.OBJECT_POSE_NAMES`)."""
+OBJECT_ROWS: tuple[str, ...] = state_row_names()
+"""Rows of ``object_poses`` (:func:`assistron.sim.objects.state_row_names`)."""
 
 
 def _feature_names() -> tuple[str, ...]:
