@@ -22,7 +22,8 @@ import numpy as np
 import pytest
 import torch
 
-from assistron.sim import recording as R
+from assistron.sim import recording
+from assistron.sim.recording.schema import INDEX_KEYS, _validate
 from assistron.sim.robot import SimRobot
 
 torch.set_num_threads(1)
@@ -38,9 +39,9 @@ class Spy:
 
     def install(self, mp: pytest.MonkeyPatch) -> None:
         add, save, discard = (
-            R.EpisodeWriter.add_frame,
-            R.EpisodeWriter.save_episode,
-            R.EpisodeWriter.discard_episode,
+            recording.EpisodeWriter.add_frame,
+            recording.EpisodeWriter.save_episode,
+            recording.EpisodeWriter.discard_episode,
         )
         spy = self
 
@@ -48,7 +49,7 @@ class Spy:
             add(w, frame)
             full = {}
             for k, ft in w.features.items():  # the writer's own conversion (defaults included)
-                full[k] = R._validate(k, ft, frame[k] if k in frame else ft.default)
+                full[k] = _validate(k, ft, frame[k] if k in frame else ft.default)
             spy.buffer.append(full)
 
         def save_episode(w, task, extras=None):
@@ -61,9 +62,9 @@ class Spy:
             discard(w)
             spy.buffer = []
 
-        mp.setattr(R.EpisodeWriter, "add_frame", add_frame)
-        mp.setattr(R.EpisodeWriter, "save_episode", save_episode)
-        mp.setattr(R.EpisodeWriter, "discard_episode", discard_episode)
+        mp.setattr(recording.EpisodeWriter, "add_frame", add_frame)
+        mp.setattr(recording.EpisodeWriter, "save_episode", save_episode)
+        mp.setattr(recording.EpisodeWriter, "discard_episode", discard_episode)
 
 
 def _record_sim_expert(root: Path) -> None:
@@ -179,7 +180,7 @@ def test_lerobot_loads_every_recorded_episode(recorded, name: str, caplog) -> No
     from lerobot.datasets.utils import DatasetInfo
 
     root, spy = recorded[name]
-    ours = R.EpisodeReader(root)
+    ours = recording.EpisodeReader(root)
     info = json.loads((root / "meta/info.json").read_text())
     with caplog.at_level(logging.WARNING):
         DatasetInfo.from_dict(info)
@@ -204,7 +205,7 @@ def test_lerobot_loads_every_recorded_episode(recorded, name: str, caplog) -> No
 
     # every frame: numbers exactly as recorded, video frames as decoded (H.264 tolerance)
     video_keys = ours.video_keys
-    scalar_keys = [k for k in ours.features if k not in video_keys and k not in R.INDEX_KEYS]
+    scalar_keys = [k for k in ours.features if k not in video_keys and k not in INDEX_KEYS]
     i = 0
     errs = []
     for ep, (task, frames, _) in enumerate(spy.saved):
@@ -267,7 +268,7 @@ def test_we_read_what_lerobots_writer_packs_into_shared_files(tmp_path: Path) ->
     ds.finalize()
     assert len(list((root / "data").rglob("*.parquet"))) == 1  # packed: one file for all
 
-    reader = R.EpisodeReader(root)
+    reader = recording.EpisodeReader(root)
     assert reader.num_episodes == 3 and reader.num_frames == 21
     assert reader.tasks == ["stack", "wipe"]
     assert [e.task_index for e in reader.episodes] == [0, 1, 0]
@@ -285,5 +286,5 @@ def test_we_read_what_lerobots_writer_packs_into_shared_files(tmp_path: Path) ->
         assert np.abs(video - want).mean() < 3.0  # the episode's own segment of the file
     streamed = list(reader.iter_frames(keys=["cam"], episodes=[1]))
     assert len(streamed) == 5 and streamed[0]["task"] == "wipe"
-    with pytest.raises(R.RecordingError, match="not written by EpisodeWriter"):
-        R.EpisodeWriter(root, features=None)
+    with pytest.raises(recording.RecordingError, match="not written by EpisodeWriter"):
+        recording.EpisodeWriter(root, features=None)

@@ -29,7 +29,7 @@ from assistron.sim.recording import (
     load_episode,
 )
 
-SRC = Path(recording.__file__).resolve().parents[2]
+SRC = Path(recording.__file__).resolve().parents[3]  # src/ (recording is a package)
 
 # Shared by the tests and the crash subprocesses: a deterministic, smooth test episode.
 FRAMES_SRC = """
@@ -481,10 +481,10 @@ def test_failure_inside_save_leaves_previous_episodes(
     w = EpisodeWriter(root)
     for t in range(episode_length(1)):
         w.add_frame(make_frame(1, t))
-    monkeypatch.setattr(recording.os, "replace", flaky_replace)
+    monkeypatch.setattr(os, "replace", flaky_replace)
     with pytest.raises(OSError, match="simulated"):
         w.save_episode("open the drawer 1", extras={"seed": 1})
-    monkeypatch.setattr(recording.os, "replace", real_replace)
+    monkeypatch.setattr(os, "replace", real_replace)
     w._lock_fh.close()  # simulate the dead process releasing its lock
 
     reader = EpisodeReader(root)
