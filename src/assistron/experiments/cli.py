@@ -22,9 +22,10 @@ def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
     p.add_argument("--workers", type=int, default=2,
                    help="parallel worker processes (--backend ray without --address: the local "
                         "Ray's CPUs)")  # fmt: skip
-    p.add_argument("--backend", choices=("local", "ray"), default="local",
-                   help="local: a process pool on this machine; ray: one Ray task per episode "
-                        "(docs/experiments.md)")  # fmt: skip
+    p.add_argument("--backend", default="local",
+                   help="a sweep executor (assistron.experiments.sweep): local, a process pool "
+                        "on this machine; inline, in this process; ray, one Ray task per "
+                        "episode (docs/experiments.md)")  # fmt: skip
     p.add_argument("--address", default=None, metavar="ADDR",
                    help="with --backend ray: the cluster to join (auto, or HOST:6379 of `ray "
                         "start --head`); default: a local Ray with --workers CPUs")  # fmt: skip
@@ -49,6 +50,10 @@ def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
     p.add_argument("--handover-cooldown", type=float, default=HANDOVER_COOLDOWN_S, metavar="S",
                    help="no automatic handover for S seconds after returning to AUTO "
                         "(default %(default)s); a variant goes to its own --out")  # fmt: skip
+    p.add_argument("--assist-hold-rule", choices=("timer", "agree"), default="timer",
+                   help="timer: the hold lasts --assist-hold (default); agree: it also ends "
+                        "as soon as the detector sees no interaction and the prior's chunk "
+                        "goes the person's last way (docs/experiments.md)")  # fmt: skip
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -105,7 +110,8 @@ def _items(text: str) -> tuple[str, ...]:
 
 def _scene_recovery(args: argparse.Namespace) -> int:
     from assistron.experiments import scene_recovery
-    from assistron.experiments.harness import run_sweep, specs_for
+    from assistron.experiments.harness import specs_for
+    from assistron.experiments.sweep import run_sweep
     from assistron.methods import SCENE_METHODS, get_method
     from assistron.sim.subtasks import check_names
     from assistron.system import Models
@@ -120,7 +126,7 @@ def _scene_recovery(args: argparse.Namespace) -> int:
         methods, _users(args), args.seed, subtasks, time_limit_s=args.time_limit,
         sigma_u_var=args.sigma_u, assist_hold_s=args.assist_hold,
         handover_cooldown_s=args.handover_cooldown, simulated_delay=args.delay,
-        execution=args.execution,
+        execution=args.execution, assist_hold_rule=args.assist_hold_rule,
     )  # fmt: skip
     results = run_sweep(specs, models, args.out, workers=args.workers, **_backend(args))
     rep = scene_recovery.report(results, args.out)
@@ -132,7 +138,8 @@ def _scene_recovery(args: argparse.Namespace) -> int:
 def _blending(args: argparse.Namespace) -> int:
     from assistron.blenders import get_blender
     from assistron.experiments import ablation
-    from assistron.experiments.harness import run_sweep, specs_for
+    from assistron.experiments.harness import specs_for
+    from assistron.experiments.sweep import run_sweep
     from assistron.system import Models
 
     blendings = tuple(get_blender(b).name for b in _items(args.blendings))
@@ -142,7 +149,7 @@ def _blending(args: argparse.Namespace) -> int:
         repeats=args.repeats, time_limit_s=args.time_limit, initial_prompt=ablation.PROMPT,
         sigma_u_var=args.sigma_u, assist_hold_s=args.assist_hold,
         handover_cooldown_s=args.handover_cooldown, simulated_delay=args.delay,
-        execution=args.execution,
+        execution=args.execution, assist_hold_rule=args.assist_hold_rule,
     )  # fmt: skip
     results = run_sweep(
         specs, models, args.out, workers=args.workers, keep_chunks=True, **_backend(args)
