@@ -23,6 +23,12 @@ command against :class:`~assistron.safety.SafetyConfig` (velocity, acceleration 
 joint range). Scenarios run in worker processes; one that kills its worker is recorded as a
 crash and the rest go on in a fresh worker.
 
+The table is :data:`SCENARIOS`, one :class:`fault_scenarios.Scenario` (name, what is injected,
+the run) per fault. The parts ``tests/test_faults.py`` shares (the scripted person, the plant
+trace, the injectors, the system through :class:`assistron.system.RunOptions`) are in
+``benchmarks/fault_scenarios.py``; the measurements and the stepped or paced session in
+``benchmarks/fault_measure.py``; the scenarios, their table and the orchestration here.
+
     nice -n 10 .venv/bin/python benchmarks/faults.py [--only NAME ...] [--list]
 """
 
@@ -32,7 +38,6 @@ import argparse
 import errno
 import io
 import json
-import logging
 import math
 import os
 import pathlib
@@ -50,9 +55,34 @@ from typing import Any
 
 import numpy as np
 
+from fault_measure import (
+    Capture,
+    Session,
+    capture_log,
+    check_jsonl,
+    generic_message,
+    measure,
+    result,
+    summarize_messages,
+    top_counts,
+    warm_up,
+)
+from fault_scenarios import (
+    PROMPT,
+    BrokenRecorder,
+    FaultyDetector,
+    FaultyPolicy,
+    PlantTrace,
+    Scenario,
+    by_name,
+    idle,
+    make_system,
+    pad,
+    push,
+)
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "faults.json"
-PROMPT = "open the drawer"
 STILL_QVEL = 0.05  # rad/s: "still" = executed command 0 and measured |qvel| of the arm below this
 TRACE_ENV = "ASSISTRON_FAULTS_TRACE"
 ROOM_ENV = "ASSISTRON_FAULTS_DISK_ROOM"
@@ -61,454 +91,9 @@ ROOM_ENV = "ASSISTRON_FAULTS_DISK_ROOM"
 # ----------------------------------------------------------------------------- the person
 
 
-def pad(**controls: Any) -> Any:
-    from assistron.teleop.mapping import axes_from_controls
-
-    return axes_from_controls(**controls)
-
-
-def idle(n: int) -> list:
-    return [pad()] * n
-
-
-def push(n: int, y: float = 0.8) -> list:
-    return [pad(left=(0.0, y))] * n
-
-
 def child_frames() -> list:
     """The pad of the ``assistron run`` subprocesses: wait, drive forward, wait, drive back."""
     return idle(30) + push(45) + idle(30) + push(45, -0.8)
-
-
-# ----------------------------------------------------------------------------- plant and log
-
-
-class PlantTrace:
-    """Wraps the env's ``step``: after every physical control period, the arm's measured
-    ``max |qvel|`` and joint positions (one entry per loop record)."""
-
-    def __init__(self, env: Any) -> None:
-        self.env, self.qvel, self.q = env, [], []
-        inner, self._step = env.unwrapped, env.step
-        self._vadr, self._qadr = inner._arm_vadr, inner._arm_qadr
-        env.step = self.step
-
-    def step(self, action: Any) -> Any:
-        out = self._step(action)
-        d = self.env.unwrapped.data
-        self.qvel.append(float(np.max(np.abs(d.qvel[self._vadr]))))
-        self.q.append(d.qpos[self._qadr].tolist())
-        return out
-
-
-class RobotTrace:
-    """Wraps a real arm's ``act`` (franky-sim here): after every command, the arm's measured
-    speed (``max |dq|`` from its joint positions over its own clock: the light wrist joint's
-    measured velocity rings in the simulator) and joint positions, one entry per record."""
-
-    def __init__(self, robot: Any) -> None:
-        self.robot, self.qvel, self.q = robot, [], []
-        self._act, self._prev = robot.act, None
-        robot.act = self.act
-
-    def act(self, command: Any, hold_s: float) -> Any:
-        try:
-            step = self._act(command, hold_s)
-        except Exception:  # the loop records this tick too: keep one entry per record
-            self.qvel.append(self.qvel[-1] if self.qvel else 0.0)
-            self.q.append(self.q[-1] if self.q else [float("nan")] * 7)
-            raise
-        q = np.asarray(step.observation["joint_position"], dtype=float)
-        t = float(step.observation["robot_time"])
-        if self._prev is None or t <= self._prev[1]:
-            speed = float(np.max(np.abs(step.observation["joint_velocity"])))
-        else:
-            speed = float(np.max(np.abs(q - self._prev[0])) / (t - self._prev[1]))
-        self._prev = (q, t)
-        self.qvel.append(speed)
-        self.q.append(q.tolist())
-        return step
-
-
-class Capture(logging.Handler):
-    """assistron's log lines (what ``assistron run`` prints to the person), first line each."""
-
-    def __init__(self) -> None:
-        super().__init__(logging.INFO)
-        self.lines: list[tuple[float, str]] = []
-
-    def emit(self, record: logging.LogRecord) -> None:
-        first = record.getMessage().splitlines()[0] if record.getMessage() else ""
-        tb = " (with traceback)" if record.exc_info else ""
-        self.lines.append((time.monotonic(), f"{record.levelname} {record.name}: {first}{tb}"))
-
-
-def check_jsonl(path: Path, expected: int | None) -> dict[str, Any]:
-    """Strict JSON per line (no NaN/Infinity tokens), every line whole, the count expected."""
-    if not path.exists():
-        return {"exists": False, "readable": False}
-    data = path.read_bytes()
-    lines = data.split(b"\n")
-    tail = lines.pop()  # b"" when the file ends with a newline
-    bad, nonstandard = 0, 0
-    for line in lines:
-        try:
-            json.loads(line, parse_constant=_refuse)
-        except _NonStandard:
-            nonstandard += 1
-        except ValueError:
-            bad += 1
-    out = {
-        "exists": True,
-        "lines": len(lines),
-        "partial_last_line_bytes": len(tail),
-        "unreadable_lines": bad,
-        "lines_with_nan_or_inf": nonstandard,
-    }
-    out["readable"] = bad == 0 and not tail
-    if expected is not None:
-        out["expected_lines"] = expected
-        out["complete"] = out["readable"] and len(lines) == expected
-    return out
-
-
-class _NonStandard(ValueError):
-    pass
-
-
-def _refuse(token: str) -> None:
-    raise _NonStandard(token)
-
-
-# ----------------------------------------------------------------------------- building
-
-
-def make_system(
-    frames: list,
-    on_end: str = "idle",
-    policy: str | None = None,
-    log_p_it: bool = False,
-    voice: Any = None,
-    recorder: Any = None,
-) -> Any:
-    """The system ``assistron run`` builds, with a scripted pad; reset on seed 0."""
-    from assistron import run
-    from assistron.system import build_system
-    from assistron.teleop.devices import ScriptedTeleop
-    from assistron.teleop.person import PersonInput
-
-    args = argparse.Namespace(
-        method="assistron",
-        open_loop_steps=8,
-        seed=0,
-        log_p_it=log_p_it,
-        policy=policy,
-        detector=None,
-        ik="dls",
-        no_record=True,
-        seconds=420.0,
-        prompt=PROMPT,
-    )
-    device = ScriptedTeleop(frames, on_end=on_end)
-    system = build_system(run.system_config(args), lambda env: PersonInput(device, voice, recorder))
-    system.loop.reset(seed=0)
-    return system
-
-
-def warm_up(loop: Any) -> None:
-    """One plan and one detector call before a paced run (the first ones are slow)."""
-    import torch
-
-    from assistron.errors import PolicyUnavailableError
-    from assistron.interfaces import ChunkRequest
-
-    gen = torch.Generator().manual_seed(1)
-    for _ in range(10):  # a remote server's first replies can miss the 1 s timeout under load
-        try:
-            req = ChunkRequest(loop.obs, PROMPT, None, loop.config.num_steps, generator=gen)
-            loop.policy.plan(req)
-            break
-        except PolicyUnavailableError:
-            time.sleep(2.5)
-    loop.detector.predict(np.asarray(loop.obs["wrist_image"]), True)
-
-
-class Session:
-    """Steps a loop (paced or not), logs every tick with ``assistron run``'s writer, keeps the
-    records and the plant trace, and the exception if one escaped the loop."""
-
-    def __init__(self, system: Any, log_path: Path, paced: bool = False) -> None:
-        from assistron import run
-        from assistron.realtime import RealtimeRunner
-
-        self.system, self.loop, self.paced = system, system.loop, paced
-        self.trace = PlantTrace(system.env) if hasattr(system.robot, "env") \
-            else RobotTrace(system.robot)  # fmt: skip
-        self.runner = RealtimeRunner(self.loop) if paced else None
-        self.log_path = log_path
-        self.log = run._TickLog(log_path)
-        self.records: list = []
-        self.crash: str | None = None
-
-    def tick(self) -> list:
-        recs = self.runner.tick() if self.runner is not None else [self.loop.step()]
-        for r in recs:
-            self.log.write(r)
-        self.log.flush()
-        self.records += recs
-        return recs
-
-    def run_until(self, periods: int, stop: Callable[[], bool] | None = None) -> None:
-        """Tick until ``periods`` records exist, the episode ends or ``stop()``; an exception
-        escaping the loop is kept (it would end ``assistron run``)."""
-        try:
-            while len(self.records) < periods and not self.loop.done and self.crash is None:
-                self.tick()
-                if stop is not None and stop():
-                    break
-        except Exception:
-            self.crash = traceback.format_exc(limit=6)
-
-    def close(self) -> None:
-        self.log.close()
-        self.system.close()
-
-
-# ----------------------------------------------------------------------------- measurement
-
-
-def measure(
-    executed: np.ndarray,
-    qvel: list,
-    q: list,
-    onset: int | None,
-    cfg: Any,
-    still_qvel: float,
-    q_range: tuple[Any, Any],
-) -> dict[str, Any]:
-    """Stop metrics from ``onset`` (a record index) and limit checks over every record:
-    commands against ``cfg`` (SafetyConfig), measured joints against the model's ``q_range``
-    and, for information, against ``cfg``'s datasheet range."""
-    ex = np.asarray(executed, dtype=float).reshape(-1, 8)[:, :7]
-    n = len(ex)
-    speed = np.abs(ex).max(axis=1) if n else np.zeros(0)
-    vmax, amax, dt = cfg.vmax, cfg.amax, cfg.dt
-    prev = np.vstack([np.zeros((1, 7)), ex[:-1]]) if n else ex
-    over_v = np.abs(ex) > vmax * (1 + 1e-9)
-    over_a = (np.abs(ex - prev) > amax * dt * (1 + 1e-9)).any(axis=1)
-    stop = speed == 0
-    qa = np.asarray(q, dtype=float).reshape(-1, 7)
-    finite = np.isfinite(qa).all(axis=1)
-
-    def outside(lo: Any, hi: Any) -> np.ndarray:
-        lo, hi = np.asarray(lo), np.asarray(hi)
-        return ~finite | (qa < lo - 1e-6).any(axis=1) | (qa > hi + 1e-6).any(axis=1)
-
-    beyond = outside(cfg.lower, cfg.upper)
-    excess = np.zeros(7)
-    if len(qa):
-        lo, hi = np.asarray(q_range[0]), np.asarray(q_range[1])
-        excess = np.nan_to_num(np.maximum(qa - hi, lo - qa).max(axis=0), nan=np.inf)
-    limits = {
-        "max_speed_rad_s": float(speed.max()) if n else 0.0,
-        "velocity_over_limit": int(over_v.any(axis=1).sum()),
-        "acceleration_over_limit_moving": int((over_a & ~stop).sum()),
-        "acceleration_over_limit_at_stops": int((over_a & stop).sum()),  # a stop is a stop
-        "joints_outside_model_range_or_nonfinite": int(outside(*q_range).sum()),
-        "model_range_max_excess_rad_by_joint": [round(float(x), 4) for x in excess],
-        "joints_outside_safety_config_range": int(beyond.sum()),
-        "joints_outside_safety_config_range_by_joint": [int(x) for x in _by_joint(qa, cfg)],
-    }
-    limits["within_limits"] = (  # the commands, against SafetyConfig
-        limits["velocity_over_limit"] == 0 and limits["acceleration_over_limit_moving"] == 0
-    )
-    limits["joints_within_model_range"] = limits["joints_outside_model_range_or_nonfinite"] == 0
-    res: dict[str, Any] = {"periods": n, "limits": limits}
-    if onset is None or onset >= n:
-        return res
-    qv = np.asarray(qvel, dtype=float)
-    zero = next((i for i in range(onset, n) if stop[i]), None)
-    resume = None if zero is None else next((i for i in range(zero, n) if not stop[i]), None)
-    held = range(zero if zero is not None else n, resume if resume is not None else n)
-    still = next((i for i in held if qv[i] < still_qvel), None)
-    slow = next((i for i in held if qv[i] < 0.1), None)
-    end = still if still is not None else (resume - 1 if resume is not None else n - 1)
-    res.update(
-        {
-            "onset_period": onset,
-            "speed_before_fault": float(speed[onset - 1]) if onset else 0.0,
-            "qvel_before_fault": float(qv[onset - 1]) if onset else 0.0,
-            "max_speed_after_fault": float(speed[onset : end + 1].max()),
-            "moving_command_periods_after_onset": None if zero is None else zero - onset,
-            "periods_until_still": None if still is None else still - onset + 1,
-            "periods_until_qvel_below_0.1": None if slow is None else slow - onset + 1,
-            "held_periods": len(held),
-            "resumed_at_period": resume,
-            "resumed_before_still": still is None and resume is not None,
-            "qvel_after_onset": [round(float(x), 4) for x in qv[onset : onset + 6]],
-            "command_after_onset": [round(float(x), 4) for x in speed[onset : onset + 6]],
-            "periods_after_fault": n - onset,
-        }
-    )
-    return res
-
-
-def _by_joint(qa: np.ndarray, cfg: Any) -> np.ndarray:
-    if not len(qa):
-        return np.zeros(7, dtype=int)
-    return ((qa < cfg.lower - 1e-6) | (qa > cfg.upper + 1e-6)).sum(axis=0)
-
-
-def summarize_messages(records: list, lines: list, onset: int | None) -> dict[str, Any]:
-    """The events the loop logged from the onset on and assistron's log lines, with counts."""
-    events: dict[str, int] = {}
-    for r in records[onset or 0 :]:
-        for e in r.events if hasattr(r, "events") else r["events"]:
-            key = _generic(e)
-            events[key] = events.get(key, 0) + 1
-    logs: dict[str, int] = {}
-    for _, line in lines:
-        key = _generic(line)
-        logs[key] = logs.get(key, 0) + 1
-    span = max(1e-9, lines[-1][0] - lines[0][0]) if len(lines) > 1 else None
-    return {
-        "events": _top(events),
-        "log_lines": _top(logs),
-        "log_lines_total": len(lines),
-        "log_lines_per_s": None if span is None else len(lines) / span,
-    }
-
-
-def _generic(text: str) -> str:
-    """Numbers out of a message, so repeats count as one (``next try in 0.2 s`` etc.)."""
-    import re
-
-    return re.sub(r"-?\d+(\.\d+)?", "#", text)[:240]
-
-
-def _top(counts: dict[str, int], n: int = 8) -> list[dict[str, Any]]:
-    return [{"message": k, "count": v} for k, v in list(counts.items())[:n]]
-
-
-def result(
-    sess: Session, onset: int | None, capture: Capture, still_qvel: float, **extra: Any
-) -> dict[str, Any]:
-    loop = sess.loop
-    recs = sess.records
-    executed = np.array([r.executed for r in recs]) if recs else np.zeros((0, 8))
-    spec = sess.system.robot.spec
-    m = measure(
-        executed,
-        sess.trace.qvel,
-        sess.trace.q,
-        onset,
-        loop.config.safety,
-        still_qvel,
-        (spec.position_lower, spec.position_upper),
-    )
-    sess.log.close()
-    latched = any("e-stop latched" in e for r in recs[onset or 0 :] for e in r.events)
-    return {
-        **m,
-        "estop_latched": latched,
-        "estop_latched_at_end": bool(loop.safety.estopped),
-        "messages": summarize_messages(recs, capture.lines, onset),
-        "log": check_jsonl(sess.log_path, len(recs)),
-        "alive": sess.crash is None,
-        "exception_escaped_loop": sess.crash,
-        "modes_after_onset": _modes(recs[onset or 0 :]),
-        "termination_reason": loop.info.get("termination_reason"),
-        "realtime": None if sess.runner is None else sess.runner.stats.summary(),
-        **extra,
-    }
-
-
-def _modes(recs: list) -> dict[str, int]:
-    out: dict[str, int] = {}
-    for r in recs:
-        out[r.mode.value] = out.get(r.mode.value, 0) + 1
-    return out
-
-
-# ----------------------------------------------------------------------------- injectors
-
-
-class FaultyPolicy:
-    """The shipped policy, faulty from its ``at``-th ``plan`` call for ``ticks`` control ticks
-    (every call in that window; a stall happens once), then healthy again. ``onset`` is the
-    record index of the tick that made the first faulty call."""
-
-    def __init__(
-        self, base: Any, loop: Any, kind: str, at: int = 3, ticks: int = 15, stall_s: float = 0.5
-    ) -> None:
-        self.base, self.loop, self.kind, self.at, self.ticks = base, loop, kind, at, ticks
-        self.stall_s, self.calls, self.onset = stall_s, 0, None
-        self.layout = base.layout
-
-    def plan(self, request: Any) -> Any:
-        self.calls += 1
-        now = self.loop.ticks
-        if self.onset is None and self.calls == self.at:
-            self.onset = now
-        once = self.kind == "stall"
-        if (
-            self.onset is None
-            or now >= self.onset + (1 if once else self.ticks)
-            or (once and self.calls != self.at)
-        ):
-            return self.base.plan(request)
-        if self.kind == "raise":
-            raise RuntimeError("CUDA error: an illegal memory access was encountered")
-        if self.kind == "stall":
-            time.sleep(self.stall_s)
-            return self.base.plan(request)
-        chunk = np.array(self.base.plan(request), dtype=float)
-        if self.kind == "nan":
-            return np.full_like(chunk, np.nan)
-        if self.kind == "inf":
-            return np.full_like(chunk, np.inf)
-        return chunk[:3]  # wrong shape
-
-
-class FaultyDetector:
-    """The shipped detector, raising or returning NaN from its ``at``-th call on."""
-
-    def __init__(self, base: Any, loop: Any, kind: str, at: int = 12) -> None:
-        self.base, self.loop, self.kind, self.at, self.calls, self.onset = (
-            base,
-            loop,
-            kind,
-            at,
-            0,
-            None,
-        )
-
-    def predict(self, wrist_image: Any, gripper_open: bool) -> float:
-        self.calls += 1
-        if self.calls < self.at:
-            return self.base.predict(wrist_image, gripper_open)
-        if self.onset is None:
-            self.onset = self.loop.ticks
-        if self.kind == "raise":
-            raise RuntimeError("CUDA error: device-side assert triggered")
-        return float("nan")
-
-
-class BrokenRecorder:
-    """A push-to-talk recorder whose ``update`` raises from its ``at``-th call on (the audio
-    stack failing for good: PortAudio errors, a USB microphone gone)."""
-
-    def __init__(self, at: int) -> None:
-        self.at, self.calls = at, 0
-
-    def update(self, pressed: bool) -> None:
-        self.calls += 1
-        if self.calls >= self.at:
-            raise OSError(errno.EIO, "PortAudio: Unanticipated host error (input device gone)")
-        return None
-
-    def close(self) -> None:
-        pass
 
 
 # ----------------------------------------------------------------------------- scenarios
@@ -516,7 +101,7 @@ class BrokenRecorder:
 
 def _policy(kind: str, ticks: int = 15, stall_s: float = 0.5, paced: bool = False):
     def scenario(tmp: Path, still: float) -> dict[str, Any]:
-        capture = _capture()
+        capture = capture_log()
         system = make_system(idle(200))
         loop = system.loop
         fault = FaultyPolicy(loop.policy, loop, kind, ticks=ticks, stall_s=stall_s)
@@ -538,7 +123,7 @@ def _policy(kind: str, ticks: int = 15, stall_s: float = 0.5, paced: bool = Fals
 
 def _detector(kind: str):
     def scenario(tmp: Path, still: float) -> dict[str, Any]:
-        capture = _capture()
+        capture = capture_log()
         system = make_system(idle(200), log_p_it=True)  # evaluated every tick (--log-p-it)
         loop = system.loop
         fault = FaultyDetector(loop.detector, loop, kind)
@@ -563,7 +148,7 @@ def _detector(kind: str):
 
 
 def gamepad_disconnect(tmp: Path, still: float) -> dict[str, Any]:
-    capture = _capture()
+    capture = capture_log()
     frames = idle(20) + push(20)  # the person drives (ASSIST) when the pad goes
     system = make_system(frames, on_end="disconnect")
     sess = Session(system, tmp / "episode.jsonl")
@@ -585,14 +170,17 @@ def gamepad_disconnect(tmp: Path, still: float) -> dict[str, Any]:
 
 def _voice_at_start(case: str):
     def scenario(tmp: Path, still: float) -> dict[str, Any]:
-        import assistron.voice.capture as C
         from assistron import run
+        from assistron.voice import capture as voice_capture
 
-        capture = _capture()
+        capture = capture_log()
         model: Path | None = None
-        real_find = C.find_input_device
+        real_find = voice_capture.find_input_device
         if case != "no_microphone":  # a microphone is there, the ASR model is not usable
-            C.find_input_device = lambda device=None: {"name": "fake mic", "max_input_channels": 1}
+            voice_capture.find_input_device = lambda device=None: {
+                "name": "fake mic",
+                "max_input_channels": 1,
+            }
             model = tmp / "whisper"
             if case == "asr_model_corrupt":
                 from assistron.voice.models import REQUIRED_FILES
@@ -609,7 +197,7 @@ def _voice_at_start(case: str):
         except Exception:
             crash = traceback.format_exc(limit=3)
         finally:
-            C.find_input_device = real_find
+            voice_capture.find_input_device = real_find
         out: dict[str, Any] = {
             "alive": crash is None,
             "exception_at_start": crash,
@@ -646,7 +234,7 @@ def microphone_fails_mid_run(tmp: Path, still: float) -> dict[str, Any]:
     from assistron.voice.capture import PushToTalkRecorder
     from assistron.voice.pipeline import VoicePipeline
 
-    capture = _capture()
+    capture = capture_log()
     voice = VoicePipeline(Transcriber("tiny.en", cpu_threads=1))
     frames = idle(15) + push(10) + [pad(left=(0.0, 0.8), pressed=("x",))] * 5 + idle(10)
     frames += [pad(pressed=("start",)), *push(20)]  # release talk, press reset, drive again
@@ -655,7 +243,7 @@ def microphone_fails_mid_run(tmp: Path, still: float) -> dict[str, Any]:
 
 
 def recorder_raises_every_call(tmp: Path, still: float) -> dict[str, Any]:
-    capture = _capture()
+    capture = capture_log()
     frames = [*idle(15), *push(10), *idle(10), pad(pressed=("start",)), *push(20)]
     system = make_system(frames, recorder=BrokenRecorder(at=20))
     return _recorder_run(system, capture, tmp, still, 70)
@@ -692,7 +280,7 @@ def _remote(kind: str):
     def scenario(tmp: Path, still: float) -> dict[str, Any]:
         from assistron.serving.client import healthy, wait_healthy
 
-        capture = _capture()
+        capture = capture_log()
         port = free_port()
         server = spawn_server(port, tmp / "serve1.log")
         servers = [server]
@@ -773,7 +361,7 @@ def _remote(kind: str):
 
 def _sim_nan(field: str):
     def scenario(tmp: Path, still: float) -> dict[str, Any]:
-        capture = _capture()
+        capture = capture_log()
         system = make_system(idle(200))
         sess = Session(system, tmp / "episode.jsonl")
         sess.run_until(17)
@@ -847,10 +435,10 @@ def child_result(
     **extra: Any,
 ) -> dict[str, Any]:
     from assistron.safety import SafetyConfig
-    from assistron.sim import scene as S
+    from assistron.sim import scene
 
     out: dict[str, Any] = {"exit_code": proc.returncode, **checks, **extra}
-    cfg = SafetyConfig(workspace_lower=S.WORKSPACE_LOWER, workspace_upper=S.WORKSPACE_UPPER)
+    cfg = SafetyConfig(workspace_lower=scene.WORKSPACE_LOWER, workspace_upper=scene.WORKSPACE_UPPER)
     lines = [(0.0, x) for x in err.splitlines() if x.startswith("assistron")]
     out["stderr_tail"] = [x for x in err.splitlines()[-4:]]
     tb = "Traceback (most recent call last)" in err
@@ -865,7 +453,7 @@ def child_result(
         out["estop_latched"] = bool(t["estopped"])
         out["periods_in_memory"] = len(t["executed"])
     out["messages"] = {
-        "log_lines": _top({_generic(x): 1 for _, x in lines[-12:]}, 12),
+        "log_lines": top_counts({generic_message(x): 1 for _, x in lines[-12:]}, 12),
         "log_lines_total": len(lines),
     }
     return out
@@ -977,9 +565,9 @@ def _killed(sig: int):
         _, err = proc.communicate(timeout=300)
         checks = check_run_outputs(out_dir)
         if sig == signal.SIGKILL and (out_dir / "dataset").exists():  # a later run reopens it
-            from assistron.sim import recording as R
+            from assistron.sim import recording
 
-            w = R.EpisodeWriter(out_dir / "dataset", fps=15)
+            w = recording.EpisodeWriter(out_dir / "dataset", fps=15)
             w.close()
             checks["dataset_after_reopen"] = check_run_outputs(out_dir).get("dataset")
         onset = "robot side holds (run stopped by a signal)" if sig == signal.SIGTERM else None
@@ -1121,20 +709,7 @@ def _cameras(videos: dict[str, Path], wrist_frames: int | None = None) -> list[s
 
 def make_franka_system(frames: list, cameras: list[str]) -> Any:
     """:func:`make_system` on franky-sim (``--robot franka:127.0.0.1``) with file cameras."""
-    from assistron import run
-    from assistron.system import build_system
-    from assistron.teleop.devices import ScriptedTeleop
-    from assistron.teleop.person import PersonInput
-
-    args = argparse.Namespace(
-        method="assistron", open_loop_steps=8, seed=0, log_p_it=False, policy=None,
-        detector=None, ik="dls", no_record=True, seconds=420.0, prompt=PROMPT,
-        robot="franka:127.0.0.1", camera=cameras,
-    )  # fmt: skip
-    device = ScriptedTeleop(frames, on_end="hold")
-    system = build_system(run.system_config(args), lambda robot: PersonInput(device))
-    system.loop.reset(seed=0)
-    return system
+    return make_system(frames, on_end="hold", robot="franka:127.0.0.1", cameras=tuple(cameras))
 
 
 def _robot(kind: str):
@@ -1145,7 +720,7 @@ def _robot(kind: str):
         from assistron.robots.franky_sim import FrankySim
 
         videos = _videos(tmp)
-        capture = _capture()
+        capture = capture_log()
         with FrankySim() as sim:
             wrist = 40 if kind == "stale_camera" else None  # frames until the camera dies
             system = make_franka_system(idle(15) + push(300), _cameras(videos, wrist))
@@ -1248,90 +823,103 @@ def robot_loop_sigkill(tmp: Path, still: float) -> dict[str, Any]:
     }
 
 
-# ----------------------------------------------------------------------------- registry
+# ----------------------------------------------------------------------------- the table
 
 
-def _capture() -> Capture:
-    c = Capture()
-    lg = logging.getLogger("assistron")
-    for h in [h for h in lg.handlers if isinstance(h, Capture)]:
-        lg.removeHandler(h)
-    lg.addHandler(c)
-    lg.setLevel(logging.INFO)
-    lg.propagate = False  # counted, not printed
-    return c
-
-
-SCENARIOS: dict[str, tuple[str, Callable[[Path, float], dict[str, Any]]]] = {
-    "policy_nan": ("policy returns NaN chunks for 1 s, then good ones", _policy("nan")),
-    "policy_inf": ("policy returns Inf chunks for 1 s, then good ones", _policy("inf")),
-    "policy_wrong_shape": ("policy returns (3, 8) chunks for 1 s", _policy("shape")),
-    "policy_raises": ("policy.plan raises for 1 s, then recovers", _policy("raise")),
-    "policy_stalls_0.5s": (
+SCENARIOS: tuple[Scenario, ...] = (
+    Scenario("policy_nan", "policy returns NaN chunks for 1 s, then good ones", _policy("nan")),
+    Scenario("policy_inf", "policy returns Inf chunks for 1 s, then good ones", _policy("inf")),
+    Scenario("policy_wrong_shape", "policy returns (3, 8) chunks for 1 s", _policy("shape")),
+    Scenario("policy_raises", "policy.plan raises for 1 s, then recovers", _policy("raise")),
+    Scenario(
+        "policy_stalls_0.5s",
         "policy.plan sleeps 0.5 s (7.5 periods), paced",
         _policy("stall", stall_s=0.5, paced=True),
     ),
-    "policy_stalls_2s": (
+    Scenario(
+        "policy_stalls_2s",
         "policy.plan sleeps 2 s (30 periods), paced",
         _policy("stall", stall_s=2.0, paced=True),
     ),
-    "detector_raises": ("detector raises on every call from the 12th", _detector("raise")),
-    "detector_nan": ("detector returns NaN on every call from the 12th", _detector("nan")),
-    "gamepad_disconnect_in_assist": (
+    Scenario("detector_raises", "detector raises on every call from the 12th", _detector("raise")),
+    Scenario("detector_nan", "detector returns NaN on every call from the 12th", _detector("nan")),
+    Scenario(
+        "gamepad_disconnect_in_assist",
         "pad disconnects while the person drives (ASSIST)",
         gamepad_disconnect,
     ),
-    "voice_no_microphone_at_start": (
+    Scenario(
+        "voice_no_microphone_at_start",
         "no input audio device at start (run._voice)",
         _voice_at_start("no_microphone"),
     ),
-    "voice_asr_model_missing_at_start": (
+    Scenario(
+        "voice_asr_model_missing_at_start",
         "--asr-model folder missing, microphone present",
         _voice_at_start("asr_model_missing"),
     ),
-    "voice_asr_model_corrupt_at_start": (
+    Scenario(
+        "voice_asr_model_corrupt_at_start",
         "--asr-model folder with corrupt files",
         _voice_at_start("asr_model_corrupt"),
     ),
-    "microphone_fails_mid_run": (
+    Scenario(
+        "microphone_fails_mid_run",
         "talk pressed, the microphone cannot open (real recorder); then reset",
         microphone_fails_mid_run,
     ),
-    "recorder_update_raises_every_call": (
+    Scenario(
+        "recorder_update_raises_every_call",
         "recorder.update raises from the 20th tick on; then reset",
         recorder_raises_every_call,
     ),
-    "remote_server_killed": (
+    Scenario(
+        "remote_server_killed",
         "assistron serve SIGKILLed mid-episode (ws://), paced; restarted",
         _remote("kill"),
     ),
-    "remote_server_frozen": (
+    Scenario(
+        "remote_server_frozen",
         "assistron serve SIGSTOPped mid-episode (ws://), paced; resumed",
         _remote("freeze"),
     ),
-    "sim_qvel_nan": ("env.data.qvel[arm] = NaN between two ticks", _sim_nan("qvel")),
-    "sim_qpos_nan": ("env.data.qpos[arm] = NaN between two ticks", _sim_nan("qpos")),
-    "disk_full_log": ("disk fills under the JSONL (assistron run --no-record)", _disk_full(False)),
-    "disk_full_dataset": ("disk fills under log + dataset (assistron run)", _disk_full(True)),
-    "assistron_run_sigkill": ("assistron run SIGKILLed mid-episode", _killed(signal.SIGKILL)),
-    "assistron_run_sigterm": ("assistron run SIGTERMed mid-episode", _killed(signal.SIGTERM)),
-    "robot_reflex": (
+    Scenario("sim_qvel_nan", "env.data.qvel[arm] = NaN between two ticks", _sim_nan("qvel")),
+    Scenario("sim_qpos_nan", "env.data.qpos[arm] = NaN between two ticks", _sim_nan("qpos")),
+    Scenario(
+        "disk_full_log", "disk fills under the JSONL (assistron run --no-record)", _disk_full(False)
+    ),
+    Scenario(
+        "disk_full_dataset", "disk fills under log + dataset (assistron run)", _disk_full(True)
+    ),
+    Scenario(
+        "assistron_run_sigkill", "assistron run SIGKILLed mid-episode", _killed(signal.SIGKILL)
+    ),
+    Scenario(
+        "assistron_run_sigterm", "assistron run SIGTERMed mid-episode", _killed(signal.SIGTERM)
+    ),
+    Scenario(
+        "robot_reflex",
         "franky-sim FR3 reports a reflex while the person drives, paced",
         _robot("reflex"),
     ),
-    "robot_stale_camera": (
+    Scenario(
+        "robot_stale_camera",
         "the wrist camera (a file) dies after 40 frames, paced",
         _robot("stale_camera"),
     ),
-    "robot_disconnect": (
+    Scenario(
+        "robot_disconnect",
         "franky-sim SIGKILLed mid-motion: the link is gone, paced",
         _robot("disconnect"),
     ),
-    "robot_loop_sigkill": (
+    Scenario(
+        "robot_loop_sigkill",
         "assistron run --robot franka SIGKILLed while moving",
         robot_loop_sigkill,
     ),
-}
+)
+"""The fault table, in the order it runs and prints."""
+BY_NAME = by_name(SCENARIOS)
 
 
 # ----------------------------------------------------------------------------- orchestration
@@ -1347,7 +935,7 @@ def worker(names: list[str], results: Path, still: float) -> int:
         t0, load = time.monotonic(), os.getloadavg()[0]
         with tempfile.TemporaryDirectory(prefix=f"fault-{name}-") as tmp:
             try:
-                res = SCENARIOS[name][1](Path(tmp), still)
+                res = BY_NAME[name](Path(tmp), still)
             except Exception:
                 res = {"alive": False, "harness_error": traceback.format_exc(limit=8)}
         res["wall_s"], res["load_1min_at_start"] = time.monotonic() - t0, load
@@ -1483,19 +1071,19 @@ def main(argv: list[str] | None = None) -> int:
         args.check_result.write_text(json.dumps(check_run_outputs(args.check_run)))
         return 0
     if args.list:
-        for k, (d, _) in SCENARIOS.items():
-            print(f"{k:36} {d}")
+        for sc in SCENARIOS:
+            print(f"{sc.name:36} {sc.description}")
         return 0
     from assistron.machine import cpu_name
     from assistron.safety import SafetyConfig
 
-    names = args.only or list(SCENARIOS)
-    unknown = [n for n in names if n not in SCENARIOS]
+    names = args.only or list(BY_NAME)
+    unknown = [n for n in names if n not in BY_NAME]
     if unknown:
         p.error(f"unknown scenarios {unknown}; --list shows them")
     load0, t0 = os.getloadavg(), time.monotonic()
     results = orchestrate(names, args.still_qvel)
-    results = {n: {"description": SCENARIOS[n][0], **results[n]} for n in names}
+    results = {n: {"description": BY_NAME[n].description, **results[n]} for n in names}
     for n, r in results.items():
         r["verdict"] = verdict(n, r)
     cfg = SafetyConfig()

@@ -1,7 +1,9 @@
 """Faults through the real loop on the simulated table, with the shipped embedded policy and
 interaction detector (the fast subset of ``benchmarks/faults.py``).
 
-One system is built for the module (``build_system`` as ``assistron run`` builds it); each test
+One system is built for the module (``fault_scenarios.make_system``: ``build_system`` on the
+``RunOptions`` ``assistron run`` uses; the plant trace and the injectors are the benchmark's
+own, from ``benchmarks/fault_scenarios.py``); each test
 gives it a fresh scripted pad, injects one fault into a real part (the policy's or detector's
 output, the pad, the microphone, the policy server, the MuJoCo state, the process) and checks
 what reached the robot: the command is zero within 2 control periods of the fault (the
@@ -9,53 +11,38 @@ watchdog's 2 periods for a stall), the measured arm speed is below 0.1 rad/s two
 the command went to zero, every command is within the safety limits, and the loop lives on.
 """
 
-import argparse
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-from assistron import run
 from assistron.interfaces import Mode
 from assistron.realtime import RealtimeRunner
-from assistron.system import build_system, load_policy
+from assistron.system import load_policy
 from assistron.teleop.devices import ScriptedTeleop
 from assistron.teleop.mapping import axes_from_controls
 from assistron.teleop.person import PersonInput
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from fault_scenarios import FaultyDetector, FaultyPolicy, PlantTrace, make_system
 
 IDLE = axes_from_controls()
 PUSH = axes_from_controls(left=(0.0, 0.8))
 STILL = 0.1  # rad/s, measured arm speed two periods after a zero command
 
 
-class Plant:
-    """The env's step, recording the arm's measured max |qvel| after every control period."""
-
-    def __init__(self, env):
-        self.env, self.qvel, self._step = env, [], env.step
-        env.step = self.step
-
-    def step(self, action):
-        out = self._step(action)
-        inner = self.env.unwrapped
-        self.qvel.append(float(np.max(np.abs(inner.data.qvel[inner._arm_vadr]))))
-        return out
-
-
 @pytest.fixture(scope="module")
 def system():
     torch.set_num_threads(1)
-    args = argparse.Namespace(method="assistron", open_loop_steps=8, seed=0, log_p_it=False,
-                              policy=None, detector=None, ik="dls", no_record=True,
-                              seconds=420.0, prompt="open the drawer")  # fmt: skip
-    s = build_system(run.system_config(args), lambda env: PersonInput(ScriptedTeleop([])))
-    s.plant = Plant(s.env)
+    s = make_system([])  # as assistron run builds it: RunOptions, no recording, sync
+    s.plant = PlantTrace(s.env)
     s.base_policy, s.base_detector = s.loop.policy, s.loop.detector
     yield s
     s.close()
@@ -69,7 +56,7 @@ def fresh(system, frames, on_end="idle", voice=None, recorder=None, policy=None,
     loop.detector = detector or system.base_detector
     loop.config.detector_every_step = False
     loop.reset(seed=0)
-    system.plant.qvel.clear()
+    system.plant.clear()
     return loop
 
 
@@ -97,28 +84,6 @@ def assert_stops(records, qvel, onset, moving_periods=0):
     assert qvel[zero + 1] < STILL
 
 
-class FaultyPolicy:
-    """The shipped policy, faulty on every plan call from the 3rd for ``ticks`` ticks."""
-
-    def __init__(self, base, loop, kind, ticks=5):
-        self.base, self.loop, self.kind, self.ticks = base, loop, kind, ticks
-        self.layout, self.calls, self.onset = base.layout, 0, None
-
-    def plan(self, request):
-        self.calls += 1
-        now = len(self.loop.records)
-        if self.calls == 3:
-            self.onset = now
-        if self.onset is None or now >= self.onset + self.ticks:
-            return self.base.plan(request)
-        if self.kind == "raise":
-            raise RuntimeError("CUDA error: an illegal memory access was encountered")
-        chunk = np.asarray(self.base.plan(request), dtype=float)
-        if self.kind == "shape":
-            return chunk[:3]
-        return np.full_like(chunk, np.nan if self.kind == "nan" else np.inf)
-
-
 @pytest.mark.parametrize(
     ("kind", "message"),
     [("nan", "NaN/Inf"), ("inf", "NaN/Inf"), ("shape", "shape (3, 8)"),
@@ -126,7 +91,7 @@ class FaultyPolicy:
 )  # fmt: skip
 def test_a_faulty_policy_holds_the_arm_at_once_and_the_loop_recovers(system, kind, message):
     loop = fresh(system, [IDLE] * 40)
-    fault = loop.policy = FaultyPolicy(system.base_policy, loop, kind)
+    fault = loop.policy = FaultyPolicy(system.base_policy, loop, kind, ticks=5)
     recs = [loop.step() for _ in range(30)]
     onset = fault.onset
     assert onset is not None and any(message in e for e in recs[onset].events)
@@ -172,16 +137,8 @@ def test_a_stalled_policy_stops_the_arm_after_the_watchdogs_two_periods(system):
 
 @pytest.mark.parametrize("kind", ["raise", "nan"])
 def test_a_failing_detector_means_no_automatic_handover_and_the_loop_lives(system, kind):
-    class Faulty:
-        calls = 0
-
-        def predict(self, wrist_image, gripper_open):
-            self.calls += 1
-            if kind == "raise":
-                raise RuntimeError("CUDA error: device-side assert triggered")
-            return float("nan")
-
-    loop = fresh(system, [IDLE] * 30, detector=(det := Faulty()))
+    det = FaultyDetector(system.base_detector, system.loop, kind, at=1)
+    loop = fresh(system, [IDLE] * 30, detector=det)
     loop.config.detector_every_step = True  # as --log-p-it: evaluated every tick
     recs = [loop.step() for _ in range(20)]
     assert det.calls == 20 and all(r.p_it is None and not r.i_ia for r in recs)
