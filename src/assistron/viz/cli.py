@@ -58,7 +58,8 @@ def _log_path(path: Path) -> Path:
 
 
 def _view(args: argparse.Namespace) -> int:
-    from assistron.viz.rerun_log import _can_spawn, _rerun_executable, replay_episode
+    from assistron.viz.replay import replay_episode
+    from assistron.viz.rerun_log import _can_spawn, _rerun_executable
 
     log = _log_path(args.path)
     out = args.out or log.with_suffix(".rrd")
