@@ -67,7 +67,7 @@ def test_join_concatenates_parts_and_stamps(fake_model: PackagedModel, tmp_path:
     assert (out / "tokenizer.json").read_bytes() == b'{"t": 1}'
     stamp = json.loads((out / STAMP_FILE).read_text())
     assert stamp["sha256"] == fake_model.model_sha256
-    assert not [p for p in out.iterdir() if p.name.startswith(".model.bin.")]  # no temp left
+    assert not [p for p in out.iterdir() if ".tmp-" in p.name]  # no temp left
 
 
 def test_second_call_reuses_cache(fake_model: PackagedModel, tmp_path: Path) -> None:
