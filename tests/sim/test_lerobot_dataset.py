@@ -95,7 +95,7 @@ def _record_run(root: Path) -> None:
     from assistron.loop import LoopConfig, SharedAutonomyLoop
     from assistron.policies.base import FlowChunkPolicy
     from assistron.priors import gaussian_prior
-    from assistron.sim import scene as S
+    from assistron.sim import scene
     from assistron.sim.env import EnvConfig, SceneRecoveryEnv
     from assistron.teleop.devices import ScriptedTeleop
     from assistron.teleop.ik import IKConfig, TwistIK
@@ -127,7 +127,7 @@ def _record_run(root: Path) -> None:
             return 0.9
 
     env = SceneRecoveryEnv(EnvConfig())
-    ik = TwistIK(env.model, S.ARM_JOINTS, IKConfig(site=S.TCP_SITE), method="dls")
+    ik = TwistIK(env.model, scene.ARM_JOINTS, IKConfig(site=scene.TCP_SITE), method="dls")
     frames = [pad()] * 3 + [pad(left=(0.0, 1.0))] * 10 + [pad(pressed=("a",))] * 5
     loop = SharedAutonomyLoop(SimRobot(env), GaussianPolicy(), ConstantDetector(),
                               PersonInput(ScriptedTeleop(frames)), ik, config=LoopConfig(),

@@ -130,23 +130,23 @@ class TcpKinematics:
                  joints: Sequence[str] | None = None, site: str | None = None) -> None:  # fmt: skip
         import mujoco
 
-        from assistron.sim import scene as S
+        from assistron.sim import scene
 
         self._mj = mujoco
         self.model = model
         self.data = mujoco.MjData(model)
         if qpos is not None:
             self.data.qpos[:] = qpos
-        joints = S.ARM_JOINTS if joints is None else joints
+        joints = scene.ARM_JOINTS if joints is None else joints
         self.qadr = np.array([model.jnt_qposadr[model.joint(j).id] for j in joints])
-        self.site = model.site(S.TCP_SITE if site is None else site).id
+        self.site = model.site(scene.TCP_SITE if site is None else site).id
 
     @classmethod
     def for_scene(cls) -> TcpKinematics:
         """The default MuJoCo table scene's robot (for replays, where no env is running)."""
-        from assistron.sim import scene as S
+        from assistron.sim import scene
 
-        return cls(S.build_model())
+        return cls(scene.build_model())
 
     def tcp(self, q: np.ndarray) -> np.ndarray:
         """TCP position (3,) in the world frame for arm joint positions ``q`` (7,) rad."""
