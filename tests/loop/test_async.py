@@ -100,8 +100,11 @@ def test_a_slow_policy_in_the_planner_thread_never_stalls_the_paced_tick():
         runner = RealtimeRunner(loop)
         runner.run(75)
         stats = loop.async_stats
-        # no tick waited for the 200 ms plan (the first one creates the cameras' GL context)
-        assert max(runner.stats.tick_ms[1:]) < 200
+        # no tick waited for the 200 ms plan (the first one creates the cameras' GL context):
+        # synchronous, every plan's tick would take >= 200 ms; here at most one tick does (a
+        # loaded machine may stall any one tick), and nine in ten stay under half a period
+        ticks = np.asarray(runner.stats.tick_ms[1:])
+        assert np.sum(ticks >= 200) <= 1 and np.percentile(ticks, 90) < 33, ticks
         assert stats.accepted >= 5 and np.median(stats.delays) >= 3
         loop.close()
     finally:

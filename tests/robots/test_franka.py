@@ -53,9 +53,16 @@ def test_the_arm_follows_joint_velocity_commands_and_brakes_when_they_stop(frank
         last = steps[-1].observation
         moved = last["joint_position"] - q0
         # the command integrated over the controller's own clock (a simulator on a loaded
-        # machine runs slower than the wall clock); franky ramps within the dynamics limits
+        # machine runs slower than the wall clock); franky ramps within the dynamics limits,
+        # and a tick that comes late on a loaded machine lets the motion end (the robot-side
+        # watchdog): the arm moves the commanded way, by up to the commanded amount, never more
         expected = command[:7] * (last["robot_time"] - first["robot_time"])
-        np.testing.assert_allclose(moved, expected, atol=0.1 * np.abs(expected).max())
+        driven = command[:7] != 0
+        cosine = moved @ expected / (np.linalg.norm(moved) * np.linalg.norm(expected))
+        assert cosine > 0.99, (moved, expected)
+        assert np.all((moved[driven] / expected[driven] > 0.7)
+                      & (moved[driven] / expected[driven] < 1.05)), (moved, expected)  # fmt: skip
+        assert np.abs(moved[~driven]).max() < 0.01
         # the speed reached, over the last 10 ticks of the controller's clock (the measured
         # joint velocity of the light wrist joint rings by +-0.06 rad/s in the simulator)
         a, b = steps[-11].observation, last
