@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from assistron.blenders import BLENDERS, blender_names, get_blender, make_blender
+from assistron.blenders import BLENDERS, blender_names, get_blender, loop_guide, make_blender
 from assistron.blending import diffusion_assist, linear_blend
-from assistron.guidance import guided_sample
+from assistron.guidance import guided_sample, guided_velocity
 from assistron.priors import gaussian_prior
 
 
@@ -49,6 +49,19 @@ def test_each_blender_is_the_core_function(field):
     direct = make_blender("direct").fuse(velocity, noise, u, sigma, 10)
     assert torch.equal(direct[:, :2], u[:, :2]) and torch.all(direct[:, 2] == 0)
     assert not get_blender("direct").uses_policy and get_blender("posterior").uses_policy
+
+
+def test_only_posterior_guides_inside_a_backends_own_loop(field):
+    velocity, noise, u, sigma = field
+    for name in ("linear", "diffusion", "direct"):
+        assert loop_guide(make_blender(name), u, sigma) is None
+    blender = make_blender("posterior", {"jacobian": "vjp", "prior_std": 0.5})
+    guided = loop_guide(blender, u, sigma)(velocity)
+    want = guided_velocity(velocity, u, sigma, "vjp", None, 0.5)
+    a_t = noise.clone()
+    assert torch.equal(guided(a_t, 0.3), want(a_t, 0.3))
+    with pytest.raises(ValueError, match="NaN or Inf"):
+        loop_guide(blender, torch.full_like(u, float("nan")), sigma)
 
 
 NEW_BLENDER = '''

@@ -10,8 +10,10 @@ from assistron.blenders import diffusion, direct, linear, posterior  # noqa: F40
 from assistron.blenders.base import (
     BLENDERS,
     Blender,
+    Guide,
     blender_names,
     get_blender,
+    loop_guide,
     make_blender,
     register_blender,
 )
@@ -19,8 +21,10 @@ from assistron.blenders.base import (
 __all__ = [
     "BLENDERS",
     "Blender",
+    "Guide",
     "blender_names",
     "get_blender",
+    "loop_guide",
     "make_blender",
     "register_blender",
 ]

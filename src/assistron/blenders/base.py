@@ -10,6 +10,9 @@ from torch import Tensor
 from assistron.errors import ConfigError
 from assistron.flow import Velocity
 
+Guide = Callable[[Velocity], Velocity]
+"""A velocity field (paper convention) -> the guided velocity field, for any denoising loop."""
+
 
 class Blender(Protocol):
     """Fuses a normalized user measurement ``u`` (``sigma`` its variance, ``inf`` = unmeasured)
@@ -17,6 +20,10 @@ class Blender(Protocol):
 
     ``uses_policy``: False for a blender that ignores the VLA (Direct): the loop then executes the
     user's command without asking the policy. ``label``: how figures and tables name it.
+    Optional, ``denoiser(u, sigma)``: the blender's guidance for a backend that runs its own
+    denoising loop (LeRobot's), a map from the policy's velocity field to the guided one
+    (:func:`loop_guide`); a blender without it fuses outside the loop, by ``fuse`` on the
+    policy's velocity field.
     """
 
     name: ClassVar[str]
@@ -54,6 +61,13 @@ def get_blender(name: str) -> type:
     if key not in BLENDERS:
         raise ConfigError(f"unknown blending {name!r}; choose from {', '.join(BLENDERS)}")
     return BLENDERS[key]
+
+
+def loop_guide(blender: Blender, u: Tensor, sigma: Tensor) -> Guide | None:
+    """``blender.denoiser(u, sigma)``, the guidance it puts inside a backend's own denoising
+    loop, or None when it has none (it fuses with ``fuse``)."""
+    denoiser = getattr(blender, "denoiser", None)
+    return None if denoiser is None else denoiser(u, sigma)
 
 
 def make_blender(name: str, params: Mapping[str, Any] | None = None) -> Blender:

@@ -7,9 +7,15 @@ from typing import ClassVar
 
 from torch import Tensor
 
-from assistron.blenders.base import register_blender
+from assistron.blenders.base import Guide, register_blender
 from assistron.flow import Velocity
-from assistron.guidance import Jacobian, guided_sample, resolve_max_weight
+from assistron.guidance import (
+    Jacobian,
+    Measurement,
+    guided_sample,
+    guided_velocity,
+    resolve_max_weight,
+)
 
 
 @register_blender
@@ -35,3 +41,15 @@ class Posterior:
         return guided_sample(
             velocity, noise, u, sigma, num_steps, self.jacobian, self.max_weight, self.prior_std
         )
+
+    def denoiser(self, u: Tensor, sigma: Tensor) -> Guide:
+        """``v -> v + g`` (:func:`assistron.guidance.guided_velocity`) with the measurement
+        ``u``, ``sigma``, for a backend's own denoising loop."""
+        measurement = Measurement.make(u, sigma)
+
+        def guide(velocity: Velocity) -> Velocity:
+            return guided_velocity(
+                velocity, measurement, None, self.jacobian, self.max_weight, self.prior_std
+            )
+
+        return guide

@@ -267,16 +267,16 @@ def _eval(args: argparse.Namespace) -> int:
 
     from assistron.policies.embedded.policy import EmbeddedPolicy
     from assistron.policies.evaluate import EvalConfig, evaluate_policy, write_report
-    from assistron.sim import subtasks as ST
+    from assistron.sim import subtasks as sim_subtasks
 
     torch.set_num_threads(args.threads)
     policy = EmbeddedPolicy.load(args.checkpoint)
     subtasks = args.subtasks
     if subtasks is None:
-        trained = {ST.by_prompt(t) for t in policy.metadata.get("tasks", [])} - {None}
-        subtasks = [s.name for s in trained] or list(ST.subtask_names())
-        subtasks = [s for s in ST.subtask_names() if s in subtasks]
-    ST.check_names(subtasks)
+        trained = {sim_subtasks.by_prompt(t) for t in policy.metadata.get("tasks", [])} - {None}
+        subtasks = [s.name for s in trained] or list(sim_subtasks.subtask_names())
+        subtasks = [s for s in sim_subtasks.subtask_names() if s in subtasks]
+    sim_subtasks.check_names(subtasks)
     cfg = EvalConfig(
         seeds=args.seeds,
         subtasks=tuple(subtasks),

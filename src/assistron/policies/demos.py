@@ -50,12 +50,16 @@ def record_expert_demos(
     from tqdm import tqdm
 
     import assistron.sim  # registers the env id
-    from assistron.sim import subtasks as ST
+    from assistron.sim import subtasks as sim_subtasks
     from assistron.sim.env import EnvConfig
     from assistron.sim.expert import Expert, ObjectAbsent
     from assistron.sim.recording import EpisodeWriter, default_features
 
-    names = ST.check_names(subtasks) if subtasks is not None else ST.subtask_names()
+    names = (
+        sim_subtasks.check_names(subtasks)
+        if subtasks is not None
+        else sim_subtasks.subtask_names()
+    )
     if dart_noise < 0 or not np.isfinite(dart_noise):
         raise ValueError(f"dart_noise must be a finite value >= 0 rad/s, got {dart_noise}")
     scenes_for = scene_distribution(randomization)
@@ -74,7 +78,7 @@ def record_expert_demos(
             stop = False
             for name in names:
                 try:
-                    for step in ST.get_subtask(name).routine(expert, name):
+                    for step in sim_subtasks.get_subtask(name).routine(expert, name):
                         writer.add_frame(_frame(obs, step.action))
                         executed = step.action
                         if dart_noise > 0:
@@ -90,7 +94,7 @@ def record_expert_demos(
                     continue
                 if info["success"].get(name, False) and writer.num_buffered_frames > 0:
                     writer.save_episode(
-                        ST.get_subtask(name).prompt,
+                        sim_subtasks.get_subtask(name).prompt,
                         extras={
                             "seed": int(seed),
                             "subtask": name,

@@ -151,19 +151,19 @@ def with_images(env: Any, obs: dict[str, Any]) -> dict[str, Any]:
     cfg = env.config
     if cfg.render_exterior and cfg.render_wrist:
         return obs
-    from assistron.sim import scene as S
+    from assistron.sim import scene
 
     return dict(
         obs,
-        exterior_image=env.render_camera(S.EXTERIOR_CAMERA),
-        wrist_image=env.render_camera(S.WRIST_CAMERA),
+        exterior_image=env.render_camera(scene.EXTERIOR_CAMERA),
+        wrist_image=env.render_camera(scene.WRIST_CAMERA),
     )
 
 
 def _tcp(env: Any) -> np.ndarray:
-    from assistron.sim import scene as S
+    from assistron.sim import scene
 
-    return env.data.site_xpos[env.model.site(S.TCP_SITE).id].copy()
+    return env.data.site_xpos[env.model.site(scene.TCP_SITE).id].copy()
 
 
 def run_subtask(
@@ -262,11 +262,11 @@ def evaluate_policy(
     from tqdm import tqdm
 
     import assistron.sim
-    from assistron.sim import subtasks as ST
+    from assistron.sim import subtasks as sim_subtasks
 
     cfg = config or EvalConfig()
-    order = ST.subtask_names()
-    names = ST.check_names(cfg.subtasks) if cfg.subtasks is not None else order
+    order = sim_subtasks.subtask_names()
+    names = sim_subtasks.check_names(cfg.subtasks) if cfg.subtasks is not None else order
     if env_factory is None:
         from assistron.sim.env import EnvConfig
 
@@ -281,7 +281,7 @@ def evaluate_policy(
     outcomes: dict[str, list[SubtaskOutcome]] = {n: [] for n in names}
 
     def prompt_for(subtask: str, seed: int) -> str:
-        spec = ST.get_subtask(subtask)
+        spec = sim_subtasks.get_subtask(subtask)
         if not cfg.paraphrases:
             return spec.prompt
         return spec.user_phrases[seed % len(spec.user_phrases)]
@@ -328,8 +328,8 @@ def evaluate_policy(
                 completed[name] += int(o.success)
                 if done:
                     break
-            final = ST.evaluate(env.model, env.data, env.config.tasks)
-            partial.append(ST.partial_success(final))
+            final = sim_subtasks.evaluate(env.model, env.data, env.config.tasks)
+            partial.append(sim_subtasks.partial_success(final))
         n = len(cfg.seeds)
         report.sequence = {
             "seeds": n,
@@ -343,7 +343,7 @@ def evaluate_policy(
         "subtasks": list(names),
         "prompts": "simulated users' own words (SubTask.user_phrases, seed % 4)"
         if cfg.paraphrases
-        else {n: ST.get_subtask(n).prompt for n in names},
+        else {n: sim_subtasks.get_subtask(n).prompt for n in names},
         "config": {
             k: (list(v) if isinstance(v, (range, tuple)) else v) for k, v in asdict(cfg).items()
         },

@@ -153,22 +153,22 @@ class _Shadow:
     def __init__(self) -> None:
         import mujoco
 
-        from assistron.sim import scene as S
+        from assistron.sim import scene
 
-        self.model = S.build_model(S.SceneConfig())
+        self.model = scene.build_model(scene.SceneConfig())
         self.data = mujoco.MjData(self.model)
-        self.config = type("Cfg", (), {"scene": S.SceneConfig()})()
+        self.config = type("Cfg", (), {"scene": scene.SceneConfig()})()
         m = self.model
-        self.arm = np.array([m.jnt_qposadr[m.joint(j).id] for j in S.ARM_JOINTS])
-        self.fingers = np.array([m.jnt_qposadr[m.joint(j).id] for j in S.FINGER_JOINTS])
+        self.arm = np.array([m.jnt_qposadr[m.joint(j).id] for j in scene.ARM_JOINTS])
+        self.fingers = np.array([m.jnt_qposadr[m.joint(j).id] for j in scene.FINGER_JOINTS])
         self.free = {n: int(m.jnt_qposadr[m.joint(f"{n}_free").id])
-                     for n in (*S.OBJECT_NAMES, *S.DISTRACTOR_NAMES)}  # fmt: skip
-        self.drawer = int(m.jnt_qposadr[m.joint(S.DRAWER_JOINT).id])
-        ids = [m.joint(j).id for j in S.ARM_JOINTS]
+                     for n in (*scene.OBJECT_NAMES, *scene.DISTRACTOR_NAMES)}  # fmt: skip
+        self.drawer = int(m.jnt_qposadr[m.joint(scene.DRAWER_JOINT).id])
+        ids = [m.joint(j).id for j in scene.ARM_JOINTS]
         self.q_low, self.q_high = m.jnt_range[ids, 0].copy(), m.jnt_range[ids, 1].copy()
-        self.site = m.site(S.TCP_SITE).id
+        self.site = m.site(scene.TCP_SITE).id
         self.handle = m.site("handle").id
-        for n in S.DISTRACTOR_NAMES:  # parked under the table, as the default scenes have them
+        for n in scene.DISTRACTOR_NAMES:  # parked under the table, as the default scenes have them
             self.data.qpos[self.free[n] : self.free[n] + 3] = (0.0, 0.0, -1.0)
         self._h0, self._axis = self._handle_axis()
 
@@ -186,14 +186,14 @@ class _Shadow:
 
     def sync(self, obs: Mapping[str, Any]) -> None:
 
-        from assistron.sim import scene as S
+        from assistron.sim import scene
 
         d = self.data
         d.qpos[self.arm] = np.asarray(obs["joint_position"], float).reshape(7)
         g = float(np.asarray(obs["gripper_position"]).reshape(-1)[0])
-        d.qpos[self.fingers] = S.FINGER_TRAVEL * (1.0 - g)
+        d.qpos[self.fingers] = scene.FINGER_TRAVEL * (1.0 - g)
         poses = np.asarray(obs["object_poses"], float)
-        for k, name in enumerate(S.OBJECT_NAMES):
+        for k, name in enumerate(scene.OBJECT_NAMES):
             a = self.free[name]
             d.qpos[a : a + 3] = poses[k, :3]
             q = poses[k, 3:]
@@ -316,11 +316,11 @@ class PaperRegimePrior(FlowChunkPolicy):
 
 def subtask_for_prompt(prompt: str) -> str | None:
     """The sub-task a prompt asks for: an exact known phrase, else the object it names."""
-    from assistron.sim import subtasks as ST
+    from assistron.sim import subtasks as sim_subtasks
 
     text = prompt.strip().lower()
-    for name in ST.subtask_names():
-        spec = ST.get_subtask(name)
+    for name in sim_subtasks.subtask_names():
+        spec = sim_subtasks.get_subtask(name)
         if text in (spec.prompt, *spec.user_phrases, *spec.train_phrases):
             return name
     keywords = (("grape", "grape_in_drawer"), ("avocado", "avocado_in_box"),
@@ -353,8 +353,8 @@ class _Plan:
 
     def __init__(self, prior: PaperRegimePrior, subtask: str | None, g_meas: float) -> None:
         from assistron.kinematics import top_down
-        from assistron.sim import subtasks as ST
-        from assistron.sim import tasks as T
+        from assistron.sim import subtasks as sim_subtasks
+        from assistron.sim import tasks
 
         self.prior, self.cfg, self.ex = prior, prior.config, prior._expert
         sh = prior._shadow
@@ -364,12 +364,12 @@ class _Plan:
         self.grip = 0.0
         self._rot_now = d.site_xmat[sh.site].reshape(3, 3).copy()
         self.rot = self._rot_now
-        if subtask is None or ST.is_done(subtask, m, d):
+        if subtask is None or sim_subtasks.is_done(subtask, m, d):
             return
         self.done = False
         tcp = sh.tcp()
         drawer_needed = subtask == "open_drawer" or (
-            subtask == "grape_in_drawer" and T.drawer_opening(m, d) < DRAWER_OPEN_M
+            subtask == "grape_in_drawer" and tasks.drawer_opening(m, d) < DRAWER_OPEN_M
         )
         self.mode = "drawer" if drawer_needed else "pick"
         if self.mode == "drawer":
@@ -408,21 +408,22 @@ class _Plan:
         return self.ex.best_yaw(yaw)
 
     def _release_xy(self, subtask: str) -> np.ndarray:
-        from assistron.sim import scene as S
+        from assistron.sim import scene
 
         sh = self.prior._shadow
         m, d = sh.model, sh.data
         if subtask == "grape_in_drawer":
             front = d.xpos[m.body("drawer").id]
             cab = d.xpos[m.body("cabinet").id]
-            xy = np.array([0.5 * (front[0] + S.DRAWER_WALL + cab[0] - S.CAB_DEPTH / 2), cab[1]])
+            middle = front[0] + scene.DRAWER_WALL + cab[0] - scene.CAB_DEPTH / 2
+            xy = np.array([0.5 * middle, cab[1]])
         else:
             xy = d.xpos[m.body(_RECEPTACLE[subtask]).id][:2].copy()
         return xy - np.array([self.cfg.release_error_m, 0.0])
 
     def step(self, sh: _Shadow):
         """(target position or None, orientation, speed, gripper) for this step."""
-        from assistron.sim import tasks as T
+        from assistron.sim import tasks
 
         c, ec = self.cfg, self.ex.cfg
         tcp = sh.tcp()
@@ -432,7 +433,7 @@ class _Plan:
         if self.mode == "drawer":
             if not self.holding:
                 return self._reach(tcp, self.grasp)
-            opening = T.drawer_opening(sh.model, sh.data)
+            opening = tasks.drawer_opening(sh.model, sh.data)
             if opening >= self.pull_to - 0.01:
                 self.phase = "release"  # the person's contact
                 return None, self.rot, ec.slow_speed, 0.0

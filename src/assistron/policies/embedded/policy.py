@@ -12,10 +12,9 @@ This is the object the rest of Assistron talks to (paper Sec. 4: the VLA prior
 from __future__ import annotations
 
 import dataclasses
+import io
 import itertools
 import math
-import os
-import tempfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -25,6 +24,7 @@ import torch
 from torch import Tensor
 
 from assistron.errors import ConfigError, MissingFileError
+from assistron.files import atomic_write_bytes
 from assistron.flow import sample
 from assistron.policies.base import FlowChunkPolicy
 from assistron.policies.embedded.config import (
@@ -252,18 +252,12 @@ class EmbeddedPolicy(FlowChunkPolicy):
 
 
 def save_checkpoint(path: str | Path, ckpt: Mapping[str, Any]) -> Path:
-    """``torch.save`` to ``path`` through a temporary file, so a crash never leaves half a file."""
+    """``torch.save`` to ``path`` through a temporary file and a rename
+    (:func:`assistron.files.atomic_write_bytes`), so a crash never leaves half a file."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name, suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        torch.save(dict(ckpt), tmp)
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; a checkpoint is meant to be shared
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    buffer = io.BytesIO()
+    torch.save(dict(ckpt), buffer)
+    atomic_write_bytes(path, buffer.getvalue())
     return path
 
 

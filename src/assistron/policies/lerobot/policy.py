@@ -5,8 +5,9 @@ normalization, tokenizer), draws the initial noise from ``request.generator`` an
 
 * unguided (no guidance, or an idle command): ``policy.predict_action_chunk(batch, noise=...)``
   exactly as lerobot runs it;
-* posterior guidance: the same call with :class:`~.seam.PosteriorDenoiser` installed in
-  lerobot's RTC hook, so the guidance acts inside lerobot's own Euler loop;
+* a blender with in-loop guidance (posterior guidance: ``Blender.denoiser``, through
+  :func:`~assistron.blenders.loop_guide`): the same call with :class:`~.seam.GuidedDenoiser`
+  installed in lerobot's RTC hook, so the guidance acts inside lerobot's own Euler loop;
 * the other blenders (linear, diffusion, direct): ``make_blender(...).fuse`` on the policy's
   velocity field taken through the same hook (:func:`~.seam.capture_velocity`).
 
@@ -29,10 +30,9 @@ import torch
 from torch import Tensor
 
 from assistron.action_space import DEFAULT_ACTION_SPACE
-from assistron.blenders import make_blender
+from assistron.blenders import loop_guide, make_blender
 from assistron.errors import ConfigError
 from assistron.flow import Velocity
-from assistron.guidance import Measurement
 from assistron.interfaces import ActionLayout, ChunkRequest
 from assistron.measurement import (
     AffineNormalizer,
@@ -41,7 +41,7 @@ from assistron.measurement import (
 )
 from assistron.policies.base import FlowChunkPolicy, check_actions, executed, prefix_target
 from assistron.policies.lerobot.seam import (
-    PosteriorDenoiser,
+    GuidedDenoiser,
     PrefixDenoiser,
     capture_velocity,
     lerobot_seam,
@@ -362,11 +362,9 @@ class LeRobotFlowPolicy(FlowChunkPolicy):
         assert g is not None
         blender = make_blender(g.blender, g.params)
         u, sigma = u.to(noise), sigma.to(noise)
-        if blender.name == "posterior":
-            denoiser = PosteriorDenoiser(
-                Measurement.make(u, sigma), blender.jacobian, blender.max_weight,
-                blender.prior_std, rtc=None if prefix is None else prefix[0],
-            )  # fmt: skip
+        guide = loop_guide(blender, u, sigma)
+        if guide is not None:
+            denoiser = GuidedDenoiser(guide, rtc=None if prefix is None else prefix[0])
             return self.sample(batch, noise, request.num_steps, denoiser, prefix)
         velocity = self.velocity_fn(batch) if blender.uses_policy else _no_velocity
         return blender.fuse(velocity, noise[0], u, sigma, request.num_steps)[None]

@@ -98,27 +98,16 @@ class PrefixDenoiser(_SeamProcessor):
         return step(x_t)
 
 
-class PosteriorDenoiser(_SeamProcessor):
-    """Posterior guidance (paper Sec. 4) as lerobot's RTC ``denoise_step``.
+class GuidedDenoiser(_SeamProcessor):
+    """A blender's in-loop guidance (:meth:`assistron.blenders.Blender.denoiser`) as lerobot's
+    RTC ``denoise_step``: ``guide`` maps the policy's velocity field (paper convention) to the
+    guided one; ``rtc``: LeRobot's own ``RTCProcessor`` for a previous chunk's rest, or None."""
 
-    ``measurement``: the user's ``u`` and ``Sigma_u`` in the policy's normalized chunk space,
-    shape ``(chunk_size, max_action_dim)`` (``inf`` = unmeasured, e.g. padded dims). The rest
-    are the parameters of :func:`assistron.guidance.guided_velocity`.
-    """
-
-    def __init__(
-        self,
-        measurement: Measurement,
-        jacobian: Jacobian = "identity",
-        max_weight: float | None = None,
-        prior_std: float = 1.0,
-        rtc: Any = None,
-    ) -> None:
-        self.measurement, self.rtc = measurement, rtc
+    def __init__(self, guide: Callable[[Velocity], Velocity], rtc: Any = None) -> None:
+        self.rtc = rtc
         self._partial: Partial | None = None
         paper = velocity_from_openpi(self._their_velocity)
-        guided = guided_velocity(paper, measurement, None, jacobian, max_weight, prior_std)
-        self._guided_theirs = velocity_to_openpi(guided)
+        self._guided_theirs = velocity_to_openpi(guide(paper))
 
     def _their_velocity(self, x: Tensor, s: float) -> Tensor:
         # the partial is bound to this step's time s; it takes only x
@@ -143,6 +132,30 @@ class PosteriorDenoiser(_SeamProcessor):
             return self._guided_theirs(x_t, float(time))
         finally:
             self._partial = None
+
+
+class PosteriorDenoiser(GuidedDenoiser):
+    """Posterior guidance (paper Sec. 4) as lerobot's RTC ``denoise_step``.
+
+    ``measurement``: the user's ``u`` and ``Sigma_u`` in the policy's normalized chunk space,
+    shape ``(chunk_size, max_action_dim)`` (``inf`` = unmeasured, e.g. padded dims). The rest
+    are the parameters of :func:`assistron.guidance.guided_velocity`.
+    """
+
+    def __init__(
+        self,
+        measurement: Measurement,
+        jacobian: Jacobian = "identity",
+        max_weight: float | None = None,
+        prior_std: float = 1.0,
+        rtc: Any = None,
+    ) -> None:
+        self.measurement = measurement
+
+        def guide(velocity: Velocity) -> Velocity:
+            return guided_velocity(velocity, measurement, None, jacobian, max_weight, prior_std)
+
+        super().__init__(guide, rtc)
 
 
 class _Captured(Exception):

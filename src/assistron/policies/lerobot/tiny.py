@@ -114,23 +114,23 @@ def _pi05_tokenizer() -> Any:
 @contextmanager
 def _tiny_pi05_factories(image_size: int, patch: int = 8) -> Iterator[None]:
     """pi0.5 built with two-layer Gemma towers and a one-layer SigLIP (construction only)."""
-    from lerobot.policies.pi05 import modeling_pi05 as m
+    from lerobot.policies.pi05 import modeling_pi05
     from transformers import PaliGemmaConfig
 
     def gemma(variant: str) -> Any:
         width = 64 if variant == "gemma_2b" else 32  # the VLM / the action expert
-        return m.GemmaConfig(width, depth=2, mlp_dim=2 * width, num_heads=2, num_kv_heads=1,
-                             head_dim=16)  # fmt: skip
+        return modeling_pi05.GemmaConfig(width, depth=2, mlp_dim=2 * width, num_heads=2,
+                                         num_kv_heads=1, head_dim=16)  # fmt: skip
 
     def paligemma() -> Any:
         vision = {"model_type": "siglip_vision_model", "hidden_size": 32, "patch_size": patch,
                   "num_hidden_layers": 1, "num_attention_heads": 2}  # fmt: skip
         return PaliGemmaConfig(vision_config={**vision, "image_size": image_size})
 
-    mapping = {"paligemma": paligemma, "gemma": m.CONFIG_MAPPING["gemma"]}
+    mapping = {"paligemma": paligemma, "gemma": modeling_pi05.CONFIG_MAPPING["gemma"]}
     with (
-        mock.patch.object(m, "get_gemma_config", gemma),
-        mock.patch.object(m, "CONFIG_MAPPING", mapping),
+        mock.patch.object(modeling_pi05, "get_gemma_config", gemma),
+        mock.patch.object(modeling_pi05, "CONFIG_MAPPING", mapping),
     ):
         yield
 
@@ -152,9 +152,9 @@ def tiny_pi05_architecture(patch: int = 32) -> Iterator[None]:
     """Within the block every ``PI05Policy`` built (by lerobot's own loaders too) is the tiny
     one of :func:`tiny_pi05`, at its config's image resolution, projector fitted: so a tiny
     checkpoint written to disk loads through ``--policy lerobot:DIR`` (tests only)."""
-    from lerobot.policies.pi05 import modeling_pi05 as m
+    from lerobot.policies.pi05 import modeling_pi05
 
-    build = m.PaliGemmaWithExpertModel.__init__
+    build = modeling_pi05.PaliGemmaWithExpertModel.__init__
 
     def fitted(self: Any, *args: Any, **kwargs: Any) -> None:
         build(self, *args, **kwargs)
@@ -162,7 +162,7 @@ def tiny_pi05_architecture(patch: int = 32) -> Iterator[None]:
 
     with (
         _tiny_pi05_factories(224, patch),
-        mock.patch.object(m.PaliGemmaWithExpertModel, "__init__", fitted),
+        mock.patch.object(modeling_pi05.PaliGemmaWithExpertModel, "__init__", fitted),
     ):
         yield
 
@@ -307,7 +307,7 @@ def _save_tiny_smolvlm(folder: Path, image_size: int) -> None:
 def offline_smolvlm_processor() -> Iterator[None]:
     """SmolVLA takes only ``processor.tokenizer``'s image token ids from its backbone's
     processor; give ``AutoProcessor`` the tokenizer alone (no ``num2words`` needed)."""
-    from lerobot.policies.smolvla import smolvlm_with_expert as w
+    from lerobot.policies.smolvla import smolvlm_with_expert
     from transformers import AutoTokenizer
 
     class TokenizerOnly:
@@ -316,7 +316,7 @@ def offline_smolvlm_processor() -> Iterator[None]:
             kwargs.pop("code_revision", None)
             return types.SimpleNamespace(tokenizer=AutoTokenizer.from_pretrained(name, **kwargs))
 
-    with mock.patch.object(w, "AutoProcessor", TokenizerOnly):
+    with mock.patch.object(smolvlm_with_expert, "AutoProcessor", TokenizerOnly):
         yield
 
 

@@ -16,10 +16,9 @@ evaluation seeds (:data:`HELD_OUT_SEEDS`) are refused.
 
 from __future__ import annotations
 
+import io
 import logging
-import os
 import re
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from assistron.errors import DataError, MissingFileError
+from assistron.files import atomic_write_bytes
 
 _log = logging.getLogger(__name__)
 
@@ -119,11 +119,15 @@ def record_state_demos(
 
     import assistron.sim  # registers the env id
     from assistron.policies.demos import SCENE_DISTRIBUTIONS, scene_distribution
-    from assistron.sim import subtasks as ST
+    from assistron.sim import subtasks as sim_subtasks
     from assistron.sim.env import EnvConfig
 
     seeds = check_training_seeds(seeds)
-    names = ST.check_names(subtasks) if subtasks is not None else ST.subtask_names()
+    names = (
+        sim_subtasks.check_names(subtasks)
+        if subtasks is not None
+        else sim_subtasks.subtask_names()
+    )
     if dart_noise < 0 or not np.isfinite(dart_noise):
         raise ValueError(f"dart_noise must be a finite value >= 0 rad/s, got {dart_noise}")
     scenes_for = scene_distribution(randomization)
@@ -171,7 +175,7 @@ def _record_seed(
     rng: np.random.Generator,
 ) -> tuple[list[StateEpisode], list[tuple[str, str]]]:
     """The episodes of one seed and what happened to each sub-task attempt."""
-    from assistron.sim import subtasks as ST
+    from assistron.sim import subtasks as sim_subtasks
     from assistron.sim.expert import Expert, ObjectAbsent
 
     obs, info = env.reset(seed=seed)
@@ -182,7 +186,7 @@ def _record_seed(
         states, poses, actions = [], [], []
         stop = False
         try:
-            for step in ST.get_subtask(name).routine(expert, name):
+            for step in sim_subtasks.get_subtask(name).routine(expert, name):
                 states.append(np.concatenate([obs["joint_position"], obs["gripper_position"]]))
                 poses.append(obs["object_poses"])
                 actions.append(np.asarray(step.action, np.float32))
@@ -203,7 +207,7 @@ def _record_seed(
                     np.asarray(states, np.float32),
                     np.asarray(poses, np.float32),
                     np.asarray(actions, np.float32),
-                    ST.get_subtask(name).prompt,
+                    sim_subtasks.get_subtask(name).prompt,
                     name,
                     seed,
                     kind,
@@ -245,15 +249,9 @@ def write_seed_file(
         "attempt_subtask": np.array([a[0] for a in attempts], dtype=np.str_).reshape(-1),
         "attempt_result": np.array([a[1] for a in attempts], dtype=np.str_).reshape(-1),
     }
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.npz", dir=path.parent)
-    os.close(fd)
-    try:
-        np.savez(tmp, **arrays)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    atomic_write_bytes(path, buffer.getvalue())
     return path
 
 

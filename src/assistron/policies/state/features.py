@@ -78,14 +78,14 @@ class ForwardKinematics:
     def __init__(self) -> None:
         import mujoco
 
-        from assistron.sim import scene as S
+        from assistron.sim import scene
 
         self._mujoco = mujoco
-        self.model = S.build_model(S.SceneConfig())
+        self.model = scene.build_model(scene.SceneConfig())
         self.data = mujoco.MjData(self.model)
         m = self.model
-        self._qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in S.ARM_JOINTS])
-        self._site = m.site(S.TCP_SITE).id
+        self._qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in scene.ARM_JOINTS])
+        self._site = m.site(scene.TCP_SITE).id
         self._lock = threading.Lock()
 
     def tcp(self, joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
