@@ -56,9 +56,7 @@ def record_expert_demos(
     from assistron.sim.recording import EpisodeWriter, default_features
 
     names = (
-        sim_subtasks.check_names(subtasks)
-        if subtasks is not None
-        else sim_subtasks.subtask_names()
+        sim_subtasks.check_names(subtasks) if subtasks is not None else sim_subtasks.subtask_names()
     )
     if dart_noise < 0 or not np.isfinite(dart_noise):
         raise ValueError(f"dart_noise must be a finite value >= 0 rad/s, got {dart_noise}")

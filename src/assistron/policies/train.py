@@ -9,10 +9,11 @@ emphasising noisy times; in the paper convention that is ``t = 1 - (0.001 + 0.99
 from __future__ import annotations
 
 import json
+import logging
 import math
 import time
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +24,13 @@ from assistron.flow import conditional_path
 from assistron.policies.data import ChunkDataset, Episode, split_episodes
 from assistron.policies.embedded.config import EmbeddedPolicyConfig
 from assistron.policies.embedded.model import EmbeddedFlowModel, count_parameters
-from assistron.policies.embedded.policy import EmbeddedPolicy, load_checkpoint
+from assistron.policies.embedded.policy import (
+    EmbeddedPolicy,
+    load_checkpoint,
+    policy_from_checkpoint,
+)
+
+_log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -115,6 +122,135 @@ def evaluate_loss(
     return total / max(count, 1)
 
 
+@dataclass
+class Progress:
+    """Where a training run stands: what its checkpoint's ``train_state`` records besides the
+    optimizer and the generator (``spent_s``: earlier calls' training time, when recorded)."""
+
+    step: int = 0
+    history: list[dict[str, Any]] = field(default_factory=list)
+    initial_val: float | None = None
+    spent_s: float = 0.0
+
+
+def make_optimizer(
+    model: torch.nn.Module, tcfg: Any, no_decay: Callable[[str, Tensor], bool]
+) -> torch.optim.AdamW:
+    """AdamW (betas 0.9, 0.95) with ``tcfg.weight_decay`` on every parameter but the
+    ``no_decay(name, parameter)`` ones."""
+    named = list(model.named_parameters())
+    decay = [p for n, p in named if not no_decay(n, p)]
+    rest = [p for n, p in named if no_decay(n, p)]
+    return torch.optim.AdamW(
+        [{"params": decay, "weight_decay": tcfg.weight_decay},
+         {"params": rest, "weight_decay": 0.0}],
+        lr=tcfg.lr, betas=(0.9, 0.95),
+    )  # fmt: skip
+
+
+def resume_progress(
+    state: Mapping[str, Any] | None, opt: torch.optim.Optimizer, gen: torch.Generator
+) -> Progress:
+    """The optimizer and generator state of a checkpoint's ``train_state`` loaded, and its
+    progress; a fresh :class:`Progress` without one."""
+    if state is None:
+        return Progress()
+    opt.load_state_dict(state["optimizer"])
+    gen.set_state(state["generator"])
+    return Progress(
+        int(state["step"]), list(state.get("history", [])),
+        state.get("initial_val_loss"), float(state.get("train_s", 0.0)),
+    )  # fmt: skip
+
+
+def train_state(
+    progress: Progress, opt: torch.optim.Optimizer, gen: torch.Generator, tcfg: Any
+) -> dict[str, Any]:
+    """What a checkpoint keeps to resume the run."""
+    return {
+        "step": progress.step,
+        "optimizer": opt.state_dict(),
+        "generator": gen.get_state(),
+        "history": progress.history,
+        "train_config": asdict(tcfg),
+        "initial_val_loss": progress.initial_val,
+    }
+
+
+@dataclass
+class StepLoop:
+    """The optimisation steps both trainers run (the embedded policy's and the state prior's);
+    the hooks say what differs: how a batch is drawn (``draw(index, generator)``), its loss
+    (``loss(batch, generator)``), the learning rate of a step, the validation loss (None: no
+    validation data) every ``val_every`` steps and ``save`` every ``tcfg.save_every`` (and at
+    the last step with ``save_last_step``)."""
+
+    model: torch.nn.Module
+    tcfg: Any
+    opt: torch.optim.Optimizer
+    gen: torch.Generator
+    frames: int
+    draw: Callable[[Tensor, torch.Generator], Any]
+    loss: Callable[[Any, torch.Generator], Tensor]
+    lr: Callable[[int], float]
+    validate: Callable[[], float] | None
+    val_every: int
+    log_path: Path
+    save: Callable[[], None]
+    save_last_step: bool = False
+    bar: Any = None
+
+    def run(self, progress: Progress, t0: float) -> bool:
+        """Step until ``tcfg.steps``; True when the time budget (``tcfg.max_minutes``, counted
+        from ``t0``) stopped it first."""
+        tcfg, running = self.tcfg, None
+        while progress.step < tcfg.steps:
+            if tcfg.max_minutes is not None and time.time() - t0 > 60.0 * tcfg.max_minutes:
+                return True
+            value, grad_norm = self.one_step(progress.step)
+            progress.step += 1
+            step = progress.step
+            running = value if running is None else 0.98 * running + 0.02 * value
+            if self.bar is not None:
+                self.bar.update(1)
+                self.bar.set_postfix(loss=f"{running:.4f}")
+            if step % tcfg.log_every == 0 or step in (1, tcfg.steps):
+                self.log(progress, running, grad_norm, t0)
+            if step % tcfg.save_every == 0 or (self.save_last_step and step == tcfg.steps):
+                self.save()
+        return False
+
+    def one_step(self, step: int) -> tuple[float, float]:
+        """One optimizer step; returns the loss and the gradient norm before clipping."""
+        idx = torch.randint(0, self.frames, (self.tcfg.batch_size,), generator=self.gen)
+        batch = self.draw(idx, self.gen)
+        for g in self.opt.param_groups:
+            g["lr"] = self.lr(step)
+        loss = self.loss(batch, self.gen)
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.tcfg.grad_clip)
+        self.opt.step()
+        return float(loss.detach()), float(grad_norm)
+
+    def log(self, progress: Progress, running: float, grad_norm: float, t0: float) -> None:
+        """A line of ``train_log.jsonl`` (with the validation loss when it is due)."""
+        step = progress.step
+        rec: dict[str, Any] = {
+            "step": step,
+            "loss": running,
+            "grad_norm": grad_norm,
+            "lr": self.lr(step - 1),
+            "elapsed_s": time.time() - t0,
+        }
+        if self.validate is not None and (step % self.val_every == 0 or step == self.tcfg.steps):
+            rec["val_loss"] = self.validate()
+            _log.info("step %d: train %.4f val %.4f", step, running, rec["val_loss"])
+        progress.history.append(rec)
+        with self.log_path.open("a") as f:
+            f.write(json.dumps(rec) + "\n")
+
+
 def train(
     episodes: Sequence[Episode],
     out_dir: str | Path,
@@ -137,29 +273,97 @@ def train(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ckpt_path = out / "last.pt"
-    state: dict[str, Any] | None = None
+    policy, state = _start_policy(ckpt_path, resume, tcfg, policy_config)
+    train_data, val_data = _datasets(policy, episodes, tcfg, text_embed, state is not None)
+    model = policy.model.train().requires_grad_(True)
+    opt = make_optimizer(model, tcfg, lambda n, p: p.ndim < 2 or "pos" in n)
+    gen = torch.Generator().manual_seed(tcfg.seed)
+    run = resume_progress(state, opt, gen)
+    log_path = out / "train_log.jsonl"
+    n_params = count_parameters(model)
+
+    def validate() -> float:
+        return evaluate_loss(model, val_data, beta=tcfg.time_beta)
+
+    if run.step == 0:
+        run.initial_val = validate() if val_data else None
+        start = {"event": "start", "params": n_params, "train_frames": len(train_data),
+                 "val_frames": len(val_data) if val_data else 0,
+                 "train_episodes": train_data.num_episodes, "tasks": train_data.tasks,
+                 "val_loss": run.initial_val, "train_config": asdict(tcfg),
+                 "policy_config": policy.config.to_dict()}  # fmt: skip
+        log_path.write_text(json.dumps(start) + "\n")
+
+    def save() -> None:
+        policy.save(ckpt_path, train_state(run, opt, gen, tcfg))
+
+    bar = tqdm(total=tcfg.steps, initial=run.step, desc="policy train", disable=not progress,
+               dynamic_ncols=True)  # fmt: skip
+    t0 = time.time()
+    loop = StepLoop(
+        model, tcfg, opt, gen, len(train_data),
+        draw=lambda idx, g: train_data.batch(idx, tcfg.augment_shift, g,
+                                             augment_prompts=tcfg.paraphrases),
+        loss=lambda batch, g: flow_matching_loss(model, batch, g, tcfg.time_beta),
+        lr=lambda step: lr_at(step, tcfg), validate=validate if val_data else None,
+        val_every=tcfg.save_every, log_path=log_path, save=save, save_last_step=True, bar=bar,
+    )  # fmt: skip
+    stopped_early = loop.run(run, t0)
+    bar.close()
+    if stopped_early or not ckpt_path.exists():
+        save()
+    final_val = validate() if val_data else None
+    final_train = evaluate_loss(model, train_data, beta=tcfg.time_beta)
+    summary = {
+        "steps": run.step,
+        "params": n_params,
+        "train_frames": len(train_data),
+        "val_frames": len(val_data) if val_data else 0,
+        "tasks": train_data.tasks,
+        "initial_val_loss": run.initial_val,
+        "final_val_loss": final_val,
+        "final_train_loss": final_train,
+        "checkpoint": str(ckpt_path),
+        "stopped_early_by_time_budget": stopped_early,
+        "wall_s": time.time() - t0,
+    }
+    if val_data is not None:
+        summary["val_action_error"] = action_error(model, val_data)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    model.eval().requires_grad_(False)
+    return summary
+
+
+def _start_policy(
+    ckpt_path: Path, resume: bool, tcfg: TrainConfig, policy_config: EmbeddedPolicyConfig | None
+) -> tuple[EmbeddedPolicy, dict[str, Any] | None]:
+    """The policy to train and the ``train_state`` it resumes (None: a new run): the run's own
+    checkpoint, ``tcfg.init_from``'s weights and statistics, or a seeded fresh network."""
     if resume and ckpt_path.exists():
         ckpt = load_checkpoint(ckpt_path, expected_layout=None)
-        from assistron.policies.embedded.policy import policy_from_checkpoint
+        return policy_from_checkpoint(ckpt), ckpt.get("train_state")
+    if tcfg.init_from is not None:
+        return policy_from_checkpoint(load_checkpoint(tcfg.init_from, expected_layout=None)), None
+    torch.manual_seed(tcfg.seed)  # reproducible initialisation
+    return EmbeddedPolicy(policy_config or EmbeddedPolicyConfig()), None
 
-        policy = policy_from_checkpoint(ckpt)
-        state = ckpt.get("train_state")
-    elif tcfg.init_from is not None:
-        from assistron.policies.embedded.policy import policy_from_checkpoint
 
-        policy = policy_from_checkpoint(load_checkpoint(tcfg.init_from, expected_layout=None))
-    else:
-        torch.manual_seed(tcfg.seed)  # reproducible initialisation
-        policy = EmbeddedPolicy(policy_config or EmbeddedPolicyConfig())
-    cfg = policy.config
-    embed = text_embed or policy.embed_prompts
-
-    train_eps, val_eps = split_episodes(list(episodes), tcfg.val_fraction, tcfg.seed)
+def _datasets(
+    policy: EmbeddedPolicy,
+    episodes: Sequence[Episode],
+    tcfg: TrainConfig,
+    text_embed: Any,
+    resumed: bool,
+) -> tuple[ChunkDataset, ChunkDataset | None]:
+    """Training and validation chunks (statistics from the training split, unless the run
+    resumes or fine-tunes: then the checkpoint's); the policy takes the processor and the
+    data's description as metadata."""
     from assistron.sim.subtasks import get_subtask, subtask_names
 
+    cfg, embed = policy.config, text_embed or policy.embed_prompts
+    train_eps, val_eps = split_episodes(list(episodes), tcfg.val_fraction, tcfg.seed)
     train_phrases = {get_subtask(n).prompt: get_subtask(n).train_phrases for n in subtask_names()}
-
-    keep_stats = state is not None or tcfg.init_from is not None
+    keep_stats = resumed or tcfg.init_from is not None
     train_data = ChunkDataset(
         train_eps,
         cfg,
@@ -179,128 +383,7 @@ def train(
     val_data = (
         ChunkDataset(val_eps, cfg, embed, processor=train_data.processor) if val_eps else None
     )
-
-    model = policy.model.train().requires_grad_(True)
-    decay = [p for n, p in model.named_parameters() if p.ndim >= 2 and "pos" not in n]
-    no_decay = [p for n, p in model.named_parameters() if p.ndim < 2 or "pos" in n]
-    opt = torch.optim.AdamW(
-        [
-            {"params": decay, "weight_decay": tcfg.weight_decay},
-            {"params": no_decay, "weight_decay": 0.0},
-        ],
-        lr=tcfg.lr,
-        betas=(0.9, 0.95),
-    )
-    gen = torch.Generator().manual_seed(tcfg.seed)
-    step = 0
-    history: list[dict[str, float]] = []
-    if state is not None:
-        opt.load_state_dict(state["optimizer"])
-        gen.set_state(state["generator"])
-        step = int(state["step"])
-        history = list(state.get("history", []))
-    log_path = out / "train_log.jsonl"
-    n_params = count_parameters(model)
-    initial_val = state.get("initial_val_loss") if state is not None else None
-    if step == 0:
-        initial_val = evaluate_loss(model, val_data, beta=tcfg.time_beta) if val_data else None
-        with log_path.open("w") as f:
-            f.write(
-                json.dumps(
-                    {
-                        "event": "start",
-                        "params": n_params,
-                        "train_frames": len(train_data),
-                        "val_frames": len(val_data) if val_data else 0,
-                        "train_episodes": train_data.num_episodes,
-                        "tasks": train_data.tasks,
-                        "val_loss": initial_val,
-                        "train_config": asdict(tcfg),
-                        "policy_config": cfg.to_dict(),
-                    }
-                )
-                + "\n"
-            )
-
-    def save() -> None:
-        policy.save(
-            ckpt_path,
-            {
-                "step": step,
-                "optimizer": opt.state_dict(),
-                "generator": gen.get_state(),
-                "history": history,
-                "train_config": asdict(tcfg),
-                "initial_val_loss": initial_val,
-            },
-        )
-
-    bar = tqdm(
-        total=tcfg.steps,
-        initial=step,
-        desc="policy train",
-        disable=not progress,
-        dynamic_ncols=True,
-    )
-    running, t0 = None, time.time()
-    stopped_early = False
-    while step < tcfg.steps:
-        if tcfg.max_minutes is not None and time.time() - t0 > 60.0 * tcfg.max_minutes:
-            stopped_early = True
-            save()
-            break
-        idx = torch.randint(0, len(train_data), (tcfg.batch_size,), generator=gen)
-        batch = train_data.batch(idx, tcfg.augment_shift, gen, augment_prompts=tcfg.paraphrases)
-        for g in opt.param_groups:
-            g["lr"] = lr_at(step, tcfg)
-        loss = flow_matching_loss(model, batch, gen, tcfg.time_beta)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), tcfg.grad_clip)
-        opt.step()
-        step += 1
-        value = float(loss.detach())
-        running = value if running is None else 0.98 * running + 0.02 * value
-        bar.update(1)
-        bar.set_postfix(loss=f"{running:.4f}")
-        if step % tcfg.log_every == 0 or step == tcfg.steps or step == 1:
-            rec: dict[str, Any] = {
-                "step": step,
-                "loss": running,
-                "grad_norm": float(grad_norm),
-                "lr": lr_at(step - 1, tcfg),
-                "elapsed_s": time.time() - t0,
-            }
-            if val_data is not None and (step % tcfg.save_every == 0 or step == tcfg.steps):
-                rec["val_loss"] = evaluate_loss(model, val_data, beta=tcfg.time_beta)
-            history.append(rec)
-            with log_path.open("a") as f:
-                f.write(json.dumps(rec) + "\n")
-        if step % tcfg.save_every == 0 or step == tcfg.steps:
-            save()
-    bar.close()
-    if not ckpt_path.exists():
-        save()
-    final_val = evaluate_loss(model, val_data, beta=tcfg.time_beta) if val_data else None
-    final_train = evaluate_loss(model, train_data, beta=tcfg.time_beta)
-    summary = {
-        "steps": step,
-        "params": n_params,
-        "train_frames": len(train_data),
-        "val_frames": len(val_data) if val_data else 0,
-        "tasks": train_data.tasks,
-        "initial_val_loss": initial_val,
-        "final_val_loss": final_val,
-        "final_train_loss": final_train,
-        "checkpoint": str(ckpt_path),
-        "stopped_early_by_time_budget": stopped_early,
-        "wall_s": time.time() - t0,
-    }
-    if val_data is not None:
-        summary["val_action_error"] = action_error(model, val_data)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    model.eval().requires_grad_(False)
-    return summary
+    return train_data, val_data
 
 
 @torch.no_grad()

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from assistron.interfaces import ActionLayout
+from assistron.policies.flow_base import FlowConfigMixin
 
 PadMode = Literal["zeros", "latent"]
 
@@ -14,7 +15,7 @@ CHECKPOINT_VERSION = 1
 
 
 @dataclass(frozen=True)
-class EmbeddedPolicyConfig:
+class EmbeddedPolicyConfig(FlowConfigMixin):
     """Hyper-parameters of :class:`~assistron.policies.embedded.model.EmbeddedFlowModel`.
 
     Prefix (cached once per observation, like pi0's KV cache): two camera images downscaled to
@@ -30,6 +31,8 @@ class EmbeddedPolicyConfig:
     executed dims as the paper describes pi0.5's extra dims (Appendix "Discussion on Diffusion
     Assistance").
     """
+
+    _tuple_fields = ("cameras", "vision_channels")
 
     layout: ActionLayout = field(default_factory=ActionLayout)
     state_dim: int = 8
@@ -65,31 +68,6 @@ class EmbeddedPolicyConfig:
     def tokens_per_camera(self) -> int:
         """Vision tokens per camera: the trunk downsamples by 16."""
         return (self.image_size // 16) ** 2
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain-python form for checkpoints."""
-        d = asdict(self)
-        d["cameras"] = list(self.cameras)
-        d["vision_channels"] = list(self.vision_channels)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> EmbeddedPolicyConfig:
-        """Inverse of :meth:`to_dict`; unknown keys raise ValueError."""
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(
-                f"unknown policy config keys {sorted(unknown)}: the checkpoint was written by a "
-                "newer assistron; upgrade assistron or re-train the checkpoint"
-            )
-        d = dict(d)
-        if "layout" in d and isinstance(d["layout"], dict):
-            d["layout"] = ActionLayout(**d["layout"])
-        for key in ("cameras", "vision_channels"):
-            if key in d:
-                d[key] = tuple(d[key])
-        return cls(**d)
 
 
 def tiny_config(**overrides: Any) -> EmbeddedPolicyConfig:

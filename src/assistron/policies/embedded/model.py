@@ -18,34 +18,24 @@ from torch import Tensor, nn
 from torch.nn import functional as F
 
 from assistron.policies.embedded.config import EmbeddedPolicyConfig
+from assistron.policies.flow_base import CondFeatures
 
 
 @dataclass
-class ObsFeatures:
+class ObsFeatures(CondFeatures):
     """Cached observation prefix (like pi0's KV cache) for a batch of ``batch`` observations.
 
     ``keys[l]`` / ``values[l]``: (B, heads, P, head_dim) prefix keys/values of expert layer l;
-    ``cond``: (B, width) global conditioning (instruction + state) added to the time embedding.
+    ``cond``: (B, width) global conditioning (instruction + state) added to the time embedding;
+    ``batch`` and ``expand`` from :class:`~assistron.policies.flow_base.CondFeatures`.
     """
 
     keys: list[Tensor]
     values: list[Tensor]
     cond: Tensor
 
-    @property
-    def batch(self) -> int:
-        """Number of observations encoded."""
-        return int(self.cond.shape[0])
-
-    def expand(self, batch: int) -> ObsFeatures:
-        """Broadcast a single observation to ``batch`` chunks (no copy)."""
-        if batch == self.batch:
-            return self
-        if self.batch != 1:
-            raise ValueError(
-                f"features of {self.batch} observations cannot drive a batch of {batch} chunks; "
-                "encode one observation per chunk or one observation for all"
-            )
+    def broadcast(self, batch: int) -> ObsFeatures:
+        """The single observation's tensors expanded to ``batch`` (no copy)."""
         return ObsFeatures(
             [k.expand(batch, -1, -1, -1) for k in self.keys],
             [v.expand(batch, -1, -1, -1) for v in self.values],

@@ -19,6 +19,7 @@ from torch import Tensor
 
 from assistron.measurement import normalized_measurement
 from assistron.policies.embedded.config import ActionLayout, EmbeddedPolicyConfig
+from assistron.policies.flow_base import FlowProcessor
 
 MIN_RANGE = 1e-3
 """Smallest q99 - q01 used: a (near-)constant dim is scaled as if its range were this."""
@@ -102,8 +103,9 @@ def _to_tensor(x: Any, name: str) -> Tensor:
         raise ValueError(f"{name} must be array-like; got {type(x).__name__}") from exc
 
 
-class EmbeddedProcessor:
-    """Normalization + image/state/action preprocessing of the embedded policy.
+class EmbeddedProcessor(FlowProcessor):
+    """Normalization + image/state/action preprocessing of the embedded policy (the action
+    statistics, ``normalize`` and ``unnormalize``: :class:`~.flow_base.FlowProcessor`).
 
     Args:
         config: the policy configuration.
@@ -119,51 +121,22 @@ class EmbeddedProcessor:
         state_stats: QuantileStats | None = None,
         image_hw: tuple[int, int] | None = (224, 224),
     ) -> None:
-        layout = config.layout
-        self.config = config
-        self.layout = layout
-        self.action_stats = action_stats or QuantileStats.identity(layout.executed_dims)
+        executed = config.layout.executed_dims
+        super().__init__(config, action_stats or QuantileStats.identity(executed))
         self.state_stats = state_stats or QuantileStats.identity(config.state_dim)
-        if self.action_stats.dim != layout.executed_dims:
-            raise ValueError(
-                f"action statistics have {self.action_stats.dim} dims but the layout executes "
-                f"{layout.executed_dims}; recompute the statistics on the training data"
-            )
         if self.state_stats.dim != config.state_dim:
             raise ValueError(
                 f"state statistics have {self.state_stats.dim} dims, expected {config.state_dim}"
             )
         self.image_hw = tuple(image_hw) if image_hw is not None else None
-        self.latent = latent_mixing(layout, config.latent_seed)
+        self.latent = latent_mixing(self.layout, config.latent_seed)
 
     # ----------------------------------------------------------------- actions
-    def normalize(self, actions: Tensor | np.ndarray) -> Tensor:
-        """Executed actions (..., 8) in robot units -> normalized (..., 8)."""
-        a = _to_tensor(actions, "actions").float()
-        if a.shape[-1] != self.layout.executed_dims:
-            raise ValueError(
-                f"actions must end in {self.layout.executed_dims} executed dims (7 joint "
-                f"velocities + gripper); got shape {tuple(a.shape)}"
-            )
-        return self.action_stats.normalize(a)
-
-    def unnormalize(self, chunk: Tensor) -> Tensor:
-        """Normalized chunk (..., D) -> executed actions (..., 8) in robot units."""
-        if chunk.shape[-1] not in (self.layout.action_dim, self.layout.executed_dims):
-            raise ValueError(
-                f"chunk must end in {self.layout.action_dim} (model) or "
-                f"{self.layout.executed_dims} (executed) dims; got {tuple(chunk.shape)}"
-            )
-        return self.action_stats.unnormalize(chunk[..., : self.layout.executed_dims].float())
-
     def pad(self, actions_norm: Tensor) -> Tensor:
         """Normalized executed actions (..., 8) -> model target (..., D) per ``pad_mode``."""
-        n_pad = self.layout.action_dim - self.layout.executed_dims
-        if self.config.pad_mode == "latent":
-            extra = actions_norm @ self.latent.to(actions_norm)
-        else:
-            extra = actions_norm.new_zeros((*actions_norm.shape[:-1], n_pad))
-        return torch.cat([actions_norm, extra], dim=-1)
+        if self.config.pad_mode != "latent":
+            return super().pad(actions_norm)
+        return torch.cat([actions_norm, actions_norm @ self.latent.to(actions_norm)], dim=-1)
 
     def normalize_measurement(
         self, u: Tensor | np.ndarray, sigma_u: float | Tensor | np.ndarray

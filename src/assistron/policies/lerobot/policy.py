@@ -335,8 +335,11 @@ class LeRobotFlowPolicy(FlowChunkPolicy):
         prev = torch.zeros(1, k, lay.action_dim)
         prev[0, :, self._indices] = target[:k].to(prev)
         h_exec = min(k if request.execution_horizon is None else request.execution_horizon, k)
-        kwargs = {"inference_delay": min(request.inference_delay, h_exec),
-                  "prev_chunk_left_over": prev.to(self.device), "execution_horizon": h_exec}
+        kwargs = {
+            "inference_delay": min(request.inference_delay, h_exec),
+            "prev_chunk_left_over": prev.to(self.device),
+            "execution_horizon": h_exec,
+        }
         return real_time_chunking(h_exec), kwargs
 
     def _noise(self, request: ChunkRequest) -> Tensor:

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Any
 
 from assistron.interfaces import ActionLayout
+from assistron.policies.flow_base import FlowConfigMixin
 
 CHECKPOINT_FORMAT = "assistron.policies.state"
 CHECKPOINT_VERSION = 1
@@ -25,7 +26,7 @@ axes), the first two columns of its rotation matrix (6: yaw as well as tilt, sig
 
 
 @dataclass(frozen=True)
-class StatePriorConfig:
+class StatePriorConfig(FlowConfigMixin):
     """Hyper-parameters of :class:`~assistron.policies.state.model.StateFlowModel`.
 
     PRIVILEGED: the prior sees the simulator's object poses, which no real VLA sees; it is the
@@ -41,6 +42,8 @@ class StatePriorConfig:
     are trained on zeros (the embedded policy's ``pad_mode="zeros"``); their velocity is the
     exact one of that Dirac target, ``v = -a_t / (1 - t)``, so they end at exactly 0.
     """
+
+    _kind = "state-prior"
 
     layout: ActionLayout = field(default_factory=ActionLayout)
     num_objects: int = NUM_OBJECTS
@@ -77,25 +80,6 @@ class StatePriorConfig:
     def chunk_dim(self) -> int:
         """Flattened executed chunk the network models: ``horizon * executed_dims``."""
         return self.layout.horizon * self.layout.executed_dims
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain-python form for checkpoints."""
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> StatePriorConfig:
-        """Inverse of :meth:`to_dict`; unknown keys raise ValueError."""
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(
-                f"unknown state-prior config keys {sorted(unknown)}: the checkpoint was written "
-                "by a newer assistron; upgrade assistron or re-train the checkpoint"
-            )
-        d = dict(d)
-        if isinstance(d.get("layout"), dict):
-            d["layout"] = ActionLayout(**d["layout"])
-        return cls(**d)
 
 
 def tiny_state_config(**overrides: Any) -> StatePriorConfig:

@@ -124,9 +124,7 @@ def record_state_demos(
 
     seeds = check_training_seeds(seeds)
     names = (
-        sim_subtasks.check_names(subtasks)
-        if subtasks is not None
-        else sim_subtasks.subtask_names()
+        sim_subtasks.check_names(subtasks) if subtasks is not None else sim_subtasks.subtask_names()
     )
     if dart_noise < 0 or not np.isfinite(dart_noise):
         raise ValueError(f"dart_noise must be a finite value >= 0 rad/s, got {dart_noise}")

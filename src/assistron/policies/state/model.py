@@ -17,6 +17,7 @@ from torch import Tensor, nn
 from torch.nn import functional as F
 
 from assistron.policies.embedded.model import sinusoidal_embedding
+from assistron.policies.flow_base import CondFeatures
 from assistron.policies.state.config import StatePriorConfig
 
 PAD_T_MAX = 0.999
@@ -24,25 +25,13 @@ PAD_T_MAX = 0.999
 
 
 @dataclass
-class StateFeatures:
+class StateFeatures(CondFeatures):
     """Encoded observations: ``cond`` (B, width), broadcast over chunks by :meth:`expand`."""
 
     cond: Tensor
 
-    @property
-    def batch(self) -> int:
-        """Number of observations encoded."""
-        return int(self.cond.shape[0])
-
-    def expand(self, batch: int) -> StateFeatures:
-        """Broadcast a single observation to ``batch`` chunks (no copy)."""
-        if batch == self.batch:
-            return self
-        if self.batch != 1:
-            raise ValueError(
-                f"features of {self.batch} observations cannot drive a batch of {batch} chunks; "
-                "encode one observation per chunk or one observation for all"
-            )
+    def broadcast(self, batch: int) -> StateFeatures:
+        """The single observation's conditioning expanded to ``batch`` (no copy)."""
         return StateFeatures(self.cond.expand(batch, -1))
 
 

@@ -37,7 +37,13 @@ from assistron.policies.state.policy import (
     load_state_checkpoint,
     policy_from_checkpoint,
 )
-from assistron.policies.train import sample_time
+from assistron.policies.train import (
+    StepLoop,
+    make_optimizer,
+    resume_progress,
+    sample_time,
+    train_state,
+)
 
 _log = logging.getLogger(__name__)
 
@@ -237,137 +243,58 @@ def train_state_prior(
     else:
         torch.manual_seed(tcfg.seed)
         policy = StatePriorPolicy(policy_config or StatePriorConfig(), text_encoder=text_encoder)
-    cfg = policy.config
-    from assistron.sim.subtasks import get_subtask, subtask_names
-
-    phrases = {get_subtask(n).prompt: get_subtask(n).train_phrases for n in subtask_names()}
     train_eps, val_eps = split_by_seed(list(episodes), tcfg.val_fraction, tcfg.seed)
     t_data = time.time()
-    train_data = StateChunkDataset(
-        train_eps,
-        cfg,
-        policy.embed_prompts,
-        processor=policy.processor if state is not None else None,
-        paraphrases=phrases if tcfg.paraphrases else None,
-    )
-    policy.processor = train_data.processor
-    val_data = (
-        StateChunkDataset(val_eps, cfg, policy.embed_prompts, processor=train_data.processor)
-        if val_eps
-        else None
-    )
+    train_data, val_data = _datasets(policy, train_eps, val_eps, tcfg, state is not None)
     data_s = time.time() - t_data
-    policy.metadata.update(
-        {
-            "privileged": "object poses + proprioception; an upper bound on the prior, not a VLA",
-            "tasks": train_data.tasks,
-            "train_episodes": train_data.num_episodes,
-            "train_frames": len(train_data),
-            "train_seeds": sorted({e.seed for e in train_eps}),
-            "val_seeds": sorted({e.seed for e in val_eps}),
-            "prompt_paraphrases": bool(tcfg.paraphrases),
-        }
-    )
     model = policy.model.train().requires_grad_(True)
-    decay = [p for p in model.parameters() if p.ndim >= 2]
-    no_decay = [p for p in model.parameters() if p.ndim < 2]
-    opt = torch.optim.AdamW(
-        [{"params": decay, "weight_decay": tcfg.weight_decay},
-         {"params": no_decay, "weight_decay": 0.0}],
-        lr=tcfg.lr, betas=(0.9, 0.95),
-    )  # fmt: skip
+    opt = make_optimizer(model, tcfg, lambda n, p: p.ndim < 2)
     gen = torch.Generator().manual_seed(tcfg.seed)
-    step, history, spent = 0, [], 0.0
-    initial_val = None
-    if state is not None:
-        opt.load_state_dict(state["optimizer"])
-        gen.set_state(state["generator"])
-        step, history = int(state["step"]), list(state.get("history", []))
-        initial_val, spent = state.get("initial_val_loss"), float(state.get("train_s", 0.0))
+    run = resume_progress(state, opt, gen)
     log_path = out / "train_log.jsonl"
     n_params = count_parameters(model)
-    if step == 0:
-        initial_val = evaluate_loss(model, val_data, tcfg.time_beta) if val_data else None
-        start = {
-            "event": "start",
-            "params": n_params,
-            "train_frames": len(train_data),
-            "val_frames": len(val_data) if val_data else 0,
-            "train_episodes": train_data.num_episodes,
-            "val_episodes": len(val_eps),
-            "val_loss": initial_val,
-            "data_prep_s": data_s,
-            "train_config": asdict(tcfg),
-            "policy_config": cfg.to_dict(),
-        }
-        log_path.write_text(json.dumps(start) + "\n")
+
+    def validate() -> float:
+        return evaluate_loss(model, val_data, tcfg.time_beta)
+
+    if run.step == 0:
+        run.initial_val = validate() if val_data else None
         n_val = len(val_data) if val_data else 0
+        start = {"event": "start", "params": n_params, "train_frames": len(train_data),
+                 "val_frames": n_val, "train_episodes": train_data.num_episodes,
+                 "val_episodes": len(val_eps), "val_loss": run.initial_val,
+                 "data_prep_s": data_s, "train_config": asdict(tcfg),
+                 "policy_config": policy.config.to_dict()}  # fmt: skip
+        log_path.write_text(json.dumps(start) + "\n")
         _log.info(
             "state prior: %d params, %d train / %d val frames, initial val loss %s",
-            *(n_params, len(train_data), n_val, initial_val),
+            *(n_params, len(train_data), n_val, run.initial_val),
         )
-    t0 = time.time() - spent
+    t0 = time.time() - run.spent_s
 
     def save() -> None:
-        policy.save(
-            ckpt_path,
-            {
-                "step": step,
-                "optimizer": opt.state_dict(),
-                "generator": gen.get_state(),
-                "history": history,
-                "train_config": asdict(tcfg),
-                "initial_val_loss": initial_val,
-                "train_s": time.time() - t0,
-            },
-        )
+        policy.save(ckpt_path, {**train_state(run, opt, gen, tcfg), "train_s": time.time() - t0})
 
-    running = None
-    stopped_early = False
-    while step < tcfg.steps:
-        if tcfg.max_minutes is not None and time.time() - t0 > 60.0 * tcfg.max_minutes:
-            stopped_early = True
-            break
-        idx = torch.randint(0, len(train_data), (tcfg.batch_size,), generator=gen)
-        batch = train_data.batch(idx, gen, augment_prompts=tcfg.paraphrases)
-        for g in opt.param_groups:
-            g["lr"] = lr_at(step, tcfg)
-        loss = state_flow_loss(model, batch, gen, tcfg.time_beta)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), tcfg.grad_clip)
-        opt.step()
-        step += 1
-        value = float(loss.detach())
-        running = value if running is None else 0.98 * running + 0.02 * value
-        if step % tcfg.log_every == 0 or step in (1, tcfg.steps):
-            rec: dict[str, Any] = {
-                "step": step,
-                "loss": running,
-                "grad_norm": float(grad_norm),
-                "lr": lr_at(step - 1, tcfg),
-                "elapsed_s": time.time() - t0,
-            }
-            if val_data is not None and (step % tcfg.val_every == 0 or step == tcfg.steps):
-                rec["val_loss"] = evaluate_loss(model, val_data, tcfg.time_beta)
-                _log.info("step %d: train %.4f val %.4f", step, running, rec["val_loss"])
-            history.append(rec)
-            with log_path.open("a") as f:
-                f.write(json.dumps(rec) + "\n")
-        if step % tcfg.save_every == 0:
-            save()
+    loop = StepLoop(
+        model, tcfg, opt, gen, len(train_data),
+        draw=lambda idx, g: train_data.batch(idx, g, augment_prompts=tcfg.paraphrases),
+        loss=lambda batch, g: state_flow_loss(model, batch, g, tcfg.time_beta),
+        lr=lambda step: lr_at(step, tcfg), validate=validate if val_data else None,
+        val_every=tcfg.val_every, log_path=log_path, save=save,
+    )  # fmt: skip
+    stopped_early = loop.run(run, t0)
     save()
     train_s = time.time() - t0
-    final_val = evaluate_loss(model, val_data, tcfg.time_beta) if val_data else None
+    final_val = validate() if val_data else None
     summary = {
-        "steps": step,
+        "steps": run.step,
         "params": n_params,
         "train_frames": len(train_data),
         "val_frames": len(val_data) if val_data else 0,
         "train_episodes": train_data.num_episodes,
         "val_episodes": len(val_eps),
         "tasks": train_data.tasks,
-        "initial_val_loss": initial_val,
+        "initial_val_loss": run.initial_val,
         "final_val_loss": final_val,
         "final_train_loss": evaluate_loss(model, train_data, tcfg.time_beta),
         "stopped_early_by_time_budget": stopped_early,
@@ -380,6 +307,46 @@ def train_state_prior(
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     model.eval().requires_grad_(False)
     return summary
+
+
+def _datasets(
+    policy: StatePriorPolicy,
+    train_eps: list[StateEpisode],
+    val_eps: list[StateEpisode],
+    tcfg: StateTrainConfig,
+    resumed: bool,
+) -> tuple[StateChunkDataset, StateChunkDataset | None]:
+    """Training and validation chunks (statistics from the training seeds unless the run
+    resumes); the policy takes the processor and the data's description as metadata."""
+    from assistron.sim.subtasks import get_subtask, subtask_names
+
+    cfg = policy.config
+    phrases = {get_subtask(n).prompt: get_subtask(n).train_phrases for n in subtask_names()}
+    train_data = StateChunkDataset(
+        train_eps,
+        cfg,
+        policy.embed_prompts,
+        processor=policy.processor if resumed else None,
+        paraphrases=phrases if tcfg.paraphrases else None,
+    )
+    policy.processor = train_data.processor
+    val_data = (
+        StateChunkDataset(val_eps, cfg, policy.embed_prompts, processor=train_data.processor)
+        if val_eps
+        else None
+    )
+    policy.metadata.update(
+        {
+            "privileged": "object poses + proprioception; an upper bound on the prior, not a VLA",
+            "tasks": train_data.tasks,
+            "train_episodes": train_data.num_episodes,
+            "train_frames": len(train_data),
+            "train_seeds": sorted({e.seed for e in train_eps}),
+            "val_seeds": sorted({e.seed for e in val_eps}),
+            "prompt_paraphrases": bool(tcfg.paraphrases),
+        }
+    )
+    return train_data, val_data
 
 
 def export_checkpoint(run_checkpoint: str | Path, out: str | Path) -> Path:
