@@ -45,6 +45,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub = p.add_subparsers(dest="policy_command", metavar="ACTION")
     register_state(sub)  # assistron policy state record|train|eval (privileged, an upper bound)
 
+    _add_record(sub)
+    _add_train(sub)
+    _add_eval(sub)
+    _add_import_openpi(sub)
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+
+def _add_record(sub: argparse._SubParsersAction) -> None:
+    """``assistron policy record``."""
     rec = sub.add_parser("record", help="record scripted-expert demonstrations")
     rec.add_argument("--out", type=Path, required=True, help="recording root (appends)")
     rec.add_argument(
@@ -70,6 +79,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     rec.set_defaults(func=_record)
 
+
+def _add_train(sub: argparse._SubParsersAction) -> None:
+    """``assistron policy train``."""
     tr = sub.add_parser("train", help="train on recorded demonstrations (resumable)")
     tr.add_argument(
         "--data",
@@ -123,6 +135,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     tr.set_defaults(func=_train)
 
+
+def _add_eval(sub: argparse._SubParsersAction) -> None:
+    """``assistron policy eval``."""
     ev = sub.add_parser("eval", help="closed-loop policy-alone rollouts in the simulator")
     ev.add_argument(
         "--checkpoint",
@@ -156,6 +171,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ev.add_argument("--out", type=Path, default=DEFAULT_RESULTS)
     ev.set_defaults(func=_eval)
 
+
+def _add_import_openpi(sub: argparse._SubParsersAction) -> None:
+    """``assistron policy import-openpi``."""
     imp = sub.add_parser(
         "import-openpi",
         help="openpi's pi05_droid (after openpi's JAX -> PyTorch converter) -> a LeRobot "
@@ -188,8 +206,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     imp.add_argument("--overwrite", action="store_true", help="replace a non-empty OUT")
     imp.set_defaults(func=_import_openpi)
-
-    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
 def _import_openpi(args: argparse.Namespace) -> int:

@@ -76,16 +76,9 @@ def record_expert_demos(
             stop = False
             for name in names:
                 try:
-                    for step in sim_subtasks.get_subtask(name).routine(expert, name):
-                        writer.add_frame(_frame(obs, step.action))
-                        executed = step.action
-                        if dart_noise > 0:
-                            executed = step.action.copy()
-                            executed[:7] += rng.normal(0.0, dart_noise, 7).astype(np.float32)
-                        obs, _, term, trunc, info = env.step(executed)
-                        if term or trunc:
-                            stop = info["termination_reason"] != "success"
-                            break
+                    obs, info, stop = _expert_subtask(
+                        env, expert, name, obs, info, writer, rng, dart_noise
+                    )
                 except ObjectAbsent:  # domain randomization left this object out
                     writer.discard_episode()
                     absent[name] += 1
@@ -115,6 +108,36 @@ def record_expert_demos(
         "randomization": randomization,
         "dart_noise": float(dart_noise),
     }
+
+
+def _expert_subtask(
+    env: Any,
+    expert: Any,
+    name: str,
+    obs: dict[str, Any],
+    info: dict[str, Any],
+    writer: Any,
+    rng: np.random.Generator,
+    dart_noise: float,
+) -> tuple[dict[str, Any], dict[str, Any], bool]:
+    """The expert's routine for sub-task ``name``, each frame buffered in ``writer`` with the
+    clean action while the executed one carries the DART noise; returns the last observation,
+    the last info and whether the episode ended other than in success (ObjectAbsent from the
+    expert when the scene lacks the object)."""
+    from assistron.sim.subtasks import get_subtask
+
+    stop = False
+    for step in get_subtask(name).routine(expert, name):
+        writer.add_frame(_frame(obs, step.action))
+        executed = step.action
+        if dart_noise > 0:
+            executed = step.action.copy()
+            executed[:7] += rng.normal(0.0, dart_noise, 7).astype(np.float32)
+        obs, _, term, trunc, info = env.step(executed)
+        if term or trunc:
+            stop = info["termination_reason"] != "success"
+            break
+    return obs, info, stop
 
 
 def _frame(obs: dict[str, np.ndarray], action: np.ndarray) -> dict[str, Any]:

@@ -258,85 +258,19 @@ def evaluate_policy(
     env_factory: Callable[[], Any] | None = None,
 ) -> EvalReport:
     """Per-sub-task and whole-sequence rollouts of ``policy`` alone (see module docstring)."""
-    import gymnasium as gym
-    from tqdm import tqdm
-
-    import assistron.sim
     from assistron.sim import subtasks as sim_subtasks
 
     cfg = config or EvalConfig()
     order = sim_subtasks.subtask_names()
     names = sim_subtasks.check_names(cfg.subtasks) if cfg.subtasks is not None else order
-    if env_factory is None:
-        from assistron.sim.env import EnvConfig
-
-        env_cfg = EnvConfig(render_exterior=False, render_wrist=False)  # rendered on demand
-        env = gym.make(assistron.sim.ENV_ID, config=env_cfg).unwrapped
-    else:
-        env = env_factory()
-    max_steps = round(cfg.max_subtask_seconds * 15.0)
+    env = _make_env() if env_factory is None else env_factory()
     controller = PolicyController(policy, cfg.replan_steps, cfg.num_steps, cfg.noise_seed)
     report = EvalReport()
     t0 = time.time()
-    outcomes: dict[str, list[SubtaskOutcome]] = {n: [] for n in names}
-
-    def prompt_for(subtask: str, seed: int) -> str:
-        spec = sim_subtasks.get_subtask(subtask)
-        if not cfg.paraphrases:
-            return spec.prompt
-        return spec.user_phrases[seed % len(spec.user_phrases)]
-
     if cfg.per_subtask:
-        jobs = [(s, n) for s in cfg.seeds for n in names]
-        for seed, name in tqdm(jobs, desc="policy eval (sub-tasks)", disable=not progress):
-            obs, _ = env.reset(seed=int(seed))
-            prefix = order[: order.index(name)]
-            obs, ok = _expert_prefix(env, obs, prefix)
-            if not ok:
-                o = SubtaskOutcome(name, int(seed), False, 0, float("nan"), False, False, "setup")
-            else:
-                o, _, _ = run_subtask(
-                    env,
-                    controller,
-                    name,
-                    obs,
-                    max_steps,
-                    cfg.approach_radius,
-                    int(seed),
-                    prompt=prompt_for(name, int(seed)),
-                )
-            outcomes[name].append(o)
-            report.episodes.append({"protocol": "subtask", **asdict(o)})
-        report.per_subtask = {n: summarize(v) for n, v in outcomes.items()}
+        _per_subtask(env, controller, cfg, names, report, progress)
     if cfg.sequence:
-        partial, completed = [], {n: 0 for n in names}
-        for seed in tqdm(list(cfg.seeds), desc="policy eval (sequence)", disable=not progress):
-            obs, _ = env.reset(seed=int(seed))
-            for name in names:
-                o, obs, done = run_subtask(
-                    env,
-                    controller,
-                    name,
-                    obs,
-                    max_steps,
-                    cfg.approach_radius,
-                    int(seed),
-                    settle_steps=round(cfg.settle_seconds * 15.0),
-                    prompt=prompt_for(name, int(seed)),
-                )
-                report.episodes.append({"protocol": "sequence", **asdict(o)})
-                completed[name] += int(o.success)
-                if done:
-                    break
-            final = sim_subtasks.evaluate(env.model, env.data, env.config.tasks)
-            partial.append(sim_subtasks.partial_success(final))
-        n = len(cfg.seeds)
-        report.sequence = {
-            "seeds": n,
-            "mean_partial_success": float(np.mean(partial)) if partial else None,
-            "partial_success": partial,
-            "subtask_completion_rate": {k: v / n for k, v in completed.items()} if n else {},
-        }
+        _sequence(env, controller, cfg, names, report, progress)
     env.close()
     report.meta = {
         "seeds": [int(s) for s in cfg.seeds],
@@ -350,6 +284,110 @@ def evaluate_policy(
         "wall_s": time.time() - t0,
     }
     return report
+
+
+def _make_env() -> Any:
+    """The simulated cell with its cameras rendered on demand."""
+    import gymnasium as gym
+
+    import assistron.sim
+    from assistron.sim.env import EnvConfig
+
+    env_cfg = EnvConfig(render_exterior=False, render_wrist=False)  # rendered on demand
+    return gym.make(assistron.sim.ENV_ID, config=env_cfg).unwrapped
+
+
+def _prompt(cfg: EvalConfig, subtask: str, seed: int) -> str:
+    """The sub-task's canonical prompt, or with ``cfg.paraphrases`` a user's own wording."""
+    from assistron.sim.subtasks import get_subtask
+
+    spec = get_subtask(subtask)
+    if not cfg.paraphrases:
+        return spec.prompt
+    return spec.user_phrases[seed % len(spec.user_phrases)]
+
+
+def _per_subtask(
+    env: Any,
+    controller: PolicyController,
+    cfg: EvalConfig,
+    names: Sequence[str],
+    report: EvalReport,
+    progress: bool,
+) -> None:
+    """Each sub-task from the scene the expert leaves after the ones before it."""
+    from tqdm import tqdm
+
+    from assistron.sim.subtasks import subtask_names
+
+    order = subtask_names()
+    max_steps = round(cfg.max_subtask_seconds * 15.0)
+    outcomes: dict[str, list[SubtaskOutcome]] = {n: [] for n in names}
+    jobs = [(s, n) for s in cfg.seeds for n in names]
+    for seed, name in tqdm(jobs, desc="policy eval (sub-tasks)", disable=not progress):
+        obs, _ = env.reset(seed=int(seed))
+        prefix = order[: order.index(name)]
+        obs, ok = _expert_prefix(env, obs, prefix)
+        if not ok:
+            o = SubtaskOutcome(name, int(seed), False, 0, float("nan"), False, False, "setup")
+        else:
+            o, _, _ = run_subtask(
+                env,
+                controller,
+                name,
+                obs,
+                max_steps,
+                cfg.approach_radius,
+                int(seed),
+                prompt=_prompt(cfg, name, int(seed)),
+            )
+        outcomes[name].append(o)
+        report.episodes.append({"protocol": "subtask", **asdict(o)})
+    report.per_subtask = {n: summarize(v) for n, v in outcomes.items()}
+
+
+def _sequence(
+    env: Any,
+    controller: PolicyController,
+    cfg: EvalConfig,
+    names: Sequence[str],
+    report: EvalReport,
+    progress: bool,
+) -> None:
+    """All sub-tasks in order from one reset, each prompted in turn."""
+    from tqdm import tqdm
+
+    from assistron.sim import subtasks as sim_subtasks
+
+    max_steps = round(cfg.max_subtask_seconds * 15.0)
+    partial, completed = [], {n: 0 for n in names}
+    for seed in tqdm(list(cfg.seeds), desc="policy eval (sequence)", disable=not progress):
+        obs, _ = env.reset(seed=int(seed))
+        for name in names:
+            o, obs, done = run_subtask(
+                env,
+                controller,
+                name,
+                obs,
+                max_steps,
+                cfg.approach_radius,
+                int(seed),
+                settle_steps=round(cfg.settle_seconds * 15.0),
+                prompt=_prompt(cfg, name, int(seed)),
+            )
+            report.episodes.append({"protocol": "sequence", **asdict(o)})
+            completed[name] += int(o.success)
+            if done:
+                break
+        final = sim_subtasks.evaluate(env.model, env.data, env.config.tasks)
+        partial.append(sim_subtasks.partial_success(final))
+    n = len(cfg.seeds)
+    report.sequence = {
+        "seeds": n,
+        "mean_partial_success": float(np.mean(partial)) if partial else None,
+        "partial_success": partial,
+        "subtask_completion_rate": {k: v / n for k, v in completed.items()} if n else {},
+    }
 
 
 def write_report(report: EvalReport, path: str | Path) -> Path:

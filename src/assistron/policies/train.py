@@ -312,17 +312,10 @@ def train(
     bar.close()
     if stopped_early or not ckpt_path.exists():
         save()
-    final_val = validate() if val_data else None
-    final_train = evaluate_loss(model, train_data, beta=tcfg.time_beta)
     summary = {
         "steps": run.step,
         "params": n_params,
-        "train_frames": len(train_data),
-        "val_frames": len(val_data) if val_data else 0,
-        "tasks": train_data.tasks,
-        "initial_val_loss": run.initial_val,
-        "final_val_loss": final_val,
-        "final_train_loss": final_train,
+        **_losses(model, train_data, val_data, run, tcfg),
         "checkpoint": str(ckpt_path),
         "stopped_early_by_time_budget": stopped_early,
         "wall_s": time.time() - t0,
@@ -332,6 +325,26 @@ def train(
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     model.eval().requires_grad_(False)
     return summary
+
+
+def _losses(
+    model: EmbeddedFlowModel,
+    train_data: ChunkDataset,
+    val_data: ChunkDataset | None,
+    run: Progress,
+    tcfg: TrainConfig,
+) -> dict[str, Any]:
+    """The summary's data counts and losses at the start and the end of the run."""
+    final_val = evaluate_loss(model, val_data, beta=tcfg.time_beta) if val_data else None
+    final_train = evaluate_loss(model, train_data, beta=tcfg.time_beta)
+    return {
+        "train_frames": len(train_data),
+        "val_frames": len(val_data) if val_data else 0,
+        "tasks": train_data.tasks,
+        "initial_val_loss": run.initial_val,
+        "final_val_loss": final_val,
+        "final_train_loss": final_train,
+    }
 
 
 def _start_policy(

@@ -38,6 +38,7 @@ from assistron.policies.state.policy import (
     policy_from_checkpoint,
 )
 from assistron.policies.train import (
+    Progress,
     StepLoop,
     make_optimizer,
     resume_progress,
@@ -285,18 +286,10 @@ def train_state_prior(
     stopped_early = loop.run(run, t0)
     save()
     train_s = time.time() - t0
-    final_val = validate() if val_data else None
     summary = {
         "steps": run.step,
         "params": n_params,
-        "train_frames": len(train_data),
-        "val_frames": len(val_data) if val_data else 0,
-        "train_episodes": train_data.num_episodes,
-        "val_episodes": len(val_eps),
-        "tasks": train_data.tasks,
-        "initial_val_loss": run.initial_val,
-        "final_val_loss": final_val,
-        "final_train_loss": evaluate_loss(model, train_data, tcfg.time_beta),
+        **_losses(model, train_data, val_data, len(val_eps), run, tcfg),
         "stopped_early_by_time_budget": stopped_early,
         "train_s": train_s,
         "data_prep_s": data_s,
@@ -307,6 +300,28 @@ def train_state_prior(
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     model.eval().requires_grad_(False)
     return summary
+
+
+def _losses(
+    model: StateFlowModel,
+    train_data: StateChunkDataset,
+    val_data: StateChunkDataset | None,
+    val_episodes: int,
+    run: Progress,
+    tcfg: StateTrainConfig,
+) -> dict[str, Any]:
+    """The summary's data counts and losses at the start and the end of the run."""
+    final_val = evaluate_loss(model, val_data, tcfg.time_beta) if val_data else None
+    return {
+        "train_frames": len(train_data),
+        "val_frames": len(val_data) if val_data else 0,
+        "train_episodes": train_data.num_episodes,
+        "val_episodes": val_episodes,
+        "tasks": train_data.tasks,
+        "initial_val_loss": run.initial_val,
+        "final_val_loss": final_val,
+        "final_train_loss": evaluate_loss(model, train_data, tcfg.time_beta),
+    }
 
 
 def _datasets(
