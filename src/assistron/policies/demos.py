@@ -76,9 +76,10 @@ def record_expert_demos(
             stop = False
             for name in names:
                 try:
-                    obs, info, stop = _expert_subtask(
-                        env, expert, name, obs, info, writer, rng, dart_noise
-                    )
+                    obs, info, stop = run_expert_subtask(
+                        env, expert, name, obs, info,
+                        lambda o, a: writer.add_frame(_frame(o, a)), rng, dart_noise,
+                    )  # fmt: skip
                 except ObjectAbsent:  # domain randomization left this object out
                     writer.discard_episode()
                     absent[name] += 1
@@ -110,25 +111,25 @@ def record_expert_demos(
     }
 
 
-def _expert_subtask(
+def run_expert_subtask(
     env: Any,
     expert: Any,
     name: str,
     obs: dict[str, Any],
     info: dict[str, Any],
-    writer: Any,
+    record: Callable[[dict[str, Any], np.ndarray], None],
     rng: np.random.Generator,
     dart_noise: float,
 ) -> tuple[dict[str, Any], dict[str, Any], bool]:
-    """The expert's routine for sub-task ``name``, each frame buffered in ``writer`` with the
-    clean action while the executed one carries the DART noise; returns the last observation,
-    the last info and whether the episode ended other than in success (ObjectAbsent from the
-    expert when the scene lacks the object)."""
+    """The expert's routine for sub-task ``name``: ``record(obs, clean_action)`` at each step,
+    while the executed action carries the DART noise (std ``dart_noise`` rad/s on the joint
+    velocities). Returns the last observation, the last info and whether the episode ended
+    other than in success; ObjectAbsent from the expert when the scene lacks the object."""
     from assistron.sim.subtasks import get_subtask
 
     stop = False
     for step in get_subtask(name).routine(expert, name):
-        writer.add_frame(_frame(obs, step.action))
+        record(obs, step.action)
         executed = step.action
         if dart_noise > 0:
             executed = step.action.copy()

@@ -20,7 +20,7 @@ import io
 import logging
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -164,6 +164,20 @@ def record_state_demos(
     return summary
 
 
+@dataclass
+class _Frames:
+    """One attempt's per-frame state, object poses and clean expert action."""
+
+    states: list[np.ndarray] = field(default_factory=list)
+    poses: list[np.ndarray] = field(default_factory=list)
+    actions: list[np.ndarray] = field(default_factory=list)
+
+    def add(self, obs: dict[str, Any], action: np.ndarray) -> None:
+        self.states.append(np.concatenate([obs["joint_position"], obs["gripper_position"]]))
+        self.poses.append(obs["object_poses"])
+        self.actions.append(np.asarray(action, np.float32))
+
+
 def _record_seed(
     env: Any,
     seed: int,
@@ -173,6 +187,7 @@ def _record_seed(
     rng: np.random.Generator,
 ) -> tuple[list[StateEpisode], list[tuple[str, str]]]:
     """The episodes of one seed and what happened to each sub-task attempt."""
+    from assistron.policies.demos import run_expert_subtask
     from assistron.sim import subtasks as sim_subtasks
     from assistron.sim.expert import Expert, ObjectAbsent
 
@@ -181,30 +196,20 @@ def _record_seed(
     episodes: list[StateEpisode] = []
     attempts: list[tuple[str, str]] = []
     for name in names:
-        states, poses, actions = [], [], []
-        stop = False
+        frames = _Frames()
         try:
-            for step in sim_subtasks.get_subtask(name).routine(expert, name):
-                states.append(np.concatenate([obs["joint_position"], obs["gripper_position"]]))
-                poses.append(obs["object_poses"])
-                actions.append(np.asarray(step.action, np.float32))
-                executed = step.action
-                if dart_noise > 0:
-                    executed = step.action.copy()
-                    executed[:7] += rng.normal(0.0, dart_noise, 7).astype(np.float32)
-                obs, _, term, trunc, info = env.step(executed)
-                if term or trunc:
-                    stop = info["termination_reason"] != "success"
-                    break
+            obs, info, stop = run_expert_subtask(
+                env, expert, name, obs, info, frames.add, rng, dart_noise
+            )
         except ObjectAbsent:  # domain randomization left this object out
             attempts.append((name, "absent"))
             continue
-        if info["success"].get(name, False) and actions:
+        if info["success"].get(name, False) and frames.actions:
             episodes.append(
                 StateEpisode(
-                    np.asarray(states, np.float32),
-                    np.asarray(poses, np.float32),
-                    np.asarray(actions, np.float32),
+                    np.asarray(frames.states, np.float32),
+                    np.asarray(frames.poses, np.float32),
+                    np.asarray(frames.actions, np.float32),
                     sim_subtasks.get_subtask(name).prompt,
                     name,
                     seed,
