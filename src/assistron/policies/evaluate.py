@@ -307,6 +307,23 @@ def _prompt(cfg: EvalConfig, subtask: str, seed: int) -> str:
     return spec.user_phrases[seed % len(spec.user_phrases)]
 
 
+def _attempt(
+    env: Any,
+    controller: PolicyController,
+    cfg: EvalConfig,
+    name: str,
+    obs: dict[str, Any],
+    seed: int,
+    settle_steps: int = 0,
+) -> tuple[SubtaskOutcome, dict[str, Any], bool]:
+    """:func:`run_subtask` with the evaluation's time limit, radius and prompt."""
+    max_steps = round(cfg.max_subtask_seconds * 15.0)
+    return run_subtask(
+        env, controller, name, obs, max_steps, cfg.approach_radius, seed,
+        settle_steps=settle_steps, prompt=_prompt(cfg, name, seed),
+    )  # fmt: skip
+
+
 def _per_subtask(
     env: Any,
     controller: PolicyController,
@@ -321,7 +338,6 @@ def _per_subtask(
     from assistron.sim.subtasks import subtask_names
 
     order = subtask_names()
-    max_steps = round(cfg.max_subtask_seconds * 15.0)
     outcomes: dict[str, list[SubtaskOutcome]] = {n: [] for n in names}
     jobs = [(s, n) for s in cfg.seeds for n in names]
     for seed, name in tqdm(jobs, desc="policy eval (sub-tasks)", disable=not progress):
@@ -331,16 +347,7 @@ def _per_subtask(
         if not ok:
             o = SubtaskOutcome(name, int(seed), False, 0, float("nan"), False, False, "setup")
         else:
-            o, _, _ = run_subtask(
-                env,
-                controller,
-                name,
-                obs,
-                max_steps,
-                cfg.approach_radius,
-                int(seed),
-                prompt=_prompt(cfg, name, int(seed)),
-            )
+            o, _, _ = _attempt(env, controller, cfg, name, obs, int(seed))
         outcomes[name].append(o)
         report.episodes.append({"protocol": "subtask", **asdict(o)})
     report.per_subtask = {n: summarize(v) for n, v in outcomes.items()}
@@ -359,22 +366,12 @@ def _sequence(
 
     from assistron.sim import subtasks as sim_subtasks
 
-    max_steps = round(cfg.max_subtask_seconds * 15.0)
     partial, completed = [], {n: 0 for n in names}
     for seed in tqdm(list(cfg.seeds), desc="policy eval (sequence)", disable=not progress):
         obs, _ = env.reset(seed=int(seed))
         for name in names:
-            o, obs, done = run_subtask(
-                env,
-                controller,
-                name,
-                obs,
-                max_steps,
-                cfg.approach_radius,
-                int(seed),
-                settle_steps=round(cfg.settle_seconds * 15.0),
-                prompt=_prompt(cfg, name, int(seed)),
-            )
+            settle = round(cfg.settle_seconds * 15.0)
+            o, obs, done = _attempt(env, controller, cfg, name, obs, int(seed), settle)
             report.episodes.append({"protocol": "sequence", **asdict(o)})
             completed[name] += int(o.success)
             if done:
