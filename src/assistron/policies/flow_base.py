@@ -167,7 +167,6 @@ class FlowPolicy(FlowChunkPolicy):
     """How errors name the checkpoint (``embedded-policy``, ``state-prior``)."""
     train_hint: ClassVar[str]
     """How to get a checkpoint, the tail of every loading error."""
-    default_checkpoint: ClassVar[Path]
 
     def __init__(
         self,
@@ -389,10 +388,10 @@ class FlowPolicy(FlowChunkPolicy):
         return policy
 
     @classmethod
-    def load_target(cls, target: str | None = None, **options: Any) -> Any:
-        """A registry backend's loader: the checkpoint at ``target`` (default: the shipped
-        one), ready for inference; ``options`` go to ``load``."""
-        path = Path(target) if target is not None else cls.default_checkpoint
+    def load_target(cls, path: str | Path, **options: Any) -> Any:
+        """A registry backend's loader: the checkpoint at ``path`` (a file, or a run folder
+        with ``last.pt``), ready for inference; ``options`` go to ``load``."""
+        path = Path(path)
         if not (path.is_file() or (path / "last.pt").is_file()):
             raise MissingFileError(f"no {cls.kind} checkpoint at {path}: {cls.train_hint}")
         return cls.load(path, **options)  # type: ignore[attr-defined]

@@ -87,7 +87,6 @@ class EmbeddedPolicy(FlowPolicy):
     checkpoint_version = CHECKPOINT_VERSION
     kind = "embedded-policy"
     train_hint = _TRAIN_HINT
-    default_checkpoint = DEFAULT_CHECKPOINT
 
     config: EmbeddedPolicyConfig
     processor: EmbeddedProcessor
@@ -290,4 +289,5 @@ def policy_from_checkpoint(
 @register_backend("embedded")
 def load_backend(target: str | None = None, **options: Any) -> EmbeddedPolicy:
     """``embedded[:PATH]``: a checkpoint (default: the shipped one), ready for inference."""
-    return EmbeddedPolicy.load_target(target, **options)
+    path = target if target is not None else DEFAULT_CHECKPOINT  # read at call time
+    return EmbeddedPolicy.load_target(path, **options)

@@ -165,7 +165,6 @@ class StatePriorPolicy(FlowPolicy):
     checkpoint_version = CHECKPOINT_VERSION
     kind = "state-prior"
     train_hint = _TRAIN_HINT
-    default_checkpoint = DEFAULT_CHECKPOINT
 
     config: StatePriorConfig
     processor: StatePriorProcessor
@@ -269,4 +268,5 @@ def policy_from_checkpoint(
 @register_backend("state")
 def load_backend(target: str | None = None, **options: Any) -> StatePriorPolicy:
     """``state[:PATH]``: a privileged-state prior checkpoint (default: the shipped one)."""
-    return StatePriorPolicy.load_target(target, **options)
+    path = target if target is not None else DEFAULT_CHECKPOINT  # read at call time
+    return StatePriorPolicy.load_target(path, **options)
