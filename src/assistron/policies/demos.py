@@ -50,12 +50,14 @@ def record_expert_demos(
     from tqdm import tqdm
 
     import assistron.sim  # registers the env id
-    from assistron.sim import subtasks as ST
+    from assistron.sim import subtasks as sim_subtasks
     from assistron.sim.env import EnvConfig
     from assistron.sim.expert import Expert, ObjectAbsent
     from assistron.sim.recording import EpisodeWriter, default_features
 
-    names = ST.check_names(subtasks) if subtasks is not None else ST.subtask_names()
+    names = (
+        sim_subtasks.check_names(subtasks) if subtasks is not None else sim_subtasks.subtask_names()
+    )
     if dart_noise < 0 or not np.isfinite(dart_noise):
         raise ValueError(f"dart_noise must be a finite value >= 0 rad/s, got {dart_noise}")
     scenes_for = scene_distribution(randomization)
@@ -74,23 +76,17 @@ def record_expert_demos(
             stop = False
             for name in names:
                 try:
-                    for step in ST.get_subtask(name).routine(expert, name):
-                        writer.add_frame(_frame(obs, step.action))
-                        executed = step.action
-                        if dart_noise > 0:
-                            executed = step.action.copy()
-                            executed[:7] += rng.normal(0.0, dart_noise, 7).astype(np.float32)
-                        obs, _, term, trunc, info = env.step(executed)
-                        if term or trunc:
-                            stop = info["termination_reason"] != "success"
-                            break
+                    obs, info, stop = run_expert_subtask(
+                        env, expert, name, obs, info,
+                        lambda o, a: writer.add_frame(_frame(o, a)), rng, dart_noise,
+                    )  # fmt: skip
                 except ObjectAbsent:  # domain randomization left this object out
                     writer.discard_episode()
                     absent[name] += 1
                     continue
                 if info["success"].get(name, False) and writer.num_buffered_frames > 0:
                     writer.save_episode(
-                        ST.get_subtask(name).prompt,
+                        sim_subtasks.get_subtask(name).prompt,
                         extras={
                             "seed": int(seed),
                             "subtask": name,
@@ -113,6 +109,36 @@ def record_expert_demos(
         "randomization": randomization,
         "dart_noise": float(dart_noise),
     }
+
+
+def run_expert_subtask(
+    env: Any,
+    expert: Any,
+    name: str,
+    obs: dict[str, Any],
+    info: dict[str, Any],
+    record: Callable[[dict[str, Any], np.ndarray], None],
+    rng: np.random.Generator,
+    dart_noise: float,
+) -> tuple[dict[str, Any], dict[str, Any], bool]:
+    """The expert's routine for sub-task ``name``: ``record(obs, clean_action)`` at each step,
+    while the executed action carries the DART noise (std ``dart_noise`` rad/s on the joint
+    velocities). Returns the last observation, the last info and whether the episode ended
+    other than in success; ObjectAbsent from the expert when the scene lacks the object."""
+    from assistron.sim.subtasks import get_subtask
+
+    stop = False
+    for step in get_subtask(name).routine(expert, name):
+        record(obs, step.action)
+        executed = step.action
+        if dart_noise > 0:
+            executed = step.action.copy()
+            executed[:7] += rng.normal(0.0, dart_noise, 7).astype(np.float32)
+        obs, _, term, trunc, info = env.step(executed)
+        if term or trunc:
+            stop = info["termination_reason"] != "success"
+            break
+    return obs, info, stop
 
 
 def _frame(obs: dict[str, np.ndarray], action: np.ndarray) -> dict[str, Any]:

@@ -16,18 +16,18 @@ evaluation seeds (:data:`HELD_OUT_SEEDS`) are refused.
 
 from __future__ import annotations
 
+import io
 import logging
-import os
 import re
-import tempfile
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from assistron.errors import DataError, MissingFileError
+from assistron.files import atomic_write_bytes
 
 _log = logging.getLogger(__name__)
 
@@ -119,11 +119,13 @@ def record_state_demos(
 
     import assistron.sim  # registers the env id
     from assistron.policies.demos import SCENE_DISTRIBUTIONS, scene_distribution
-    from assistron.sim import subtasks as ST
+    from assistron.sim import subtasks as sim_subtasks
     from assistron.sim.env import EnvConfig
 
     seeds = check_training_seeds(seeds)
-    names = ST.check_names(subtasks) if subtasks is not None else ST.subtask_names()
+    names = (
+        sim_subtasks.check_names(subtasks) if subtasks is not None else sim_subtasks.subtask_names()
+    )
     if dart_noise < 0 or not np.isfinite(dart_noise):
         raise ValueError(f"dart_noise must be a finite value >= 0 rad/s, got {dart_noise}")
     scenes_for = scene_distribution(randomization)
@@ -162,6 +164,20 @@ def record_state_demos(
     return summary
 
 
+@dataclass
+class _Frames:
+    """One attempt's per-frame state, object poses and clean expert action."""
+
+    states: list[np.ndarray] = field(default_factory=list)
+    poses: list[np.ndarray] = field(default_factory=list)
+    actions: list[np.ndarray] = field(default_factory=list)
+
+    def add(self, obs: dict[str, Any], action: np.ndarray) -> None:
+        self.states.append(np.concatenate([obs["joint_position"], obs["gripper_position"]]))
+        self.poses.append(obs["object_poses"])
+        self.actions.append(np.asarray(action, np.float32))
+
+
 def _record_seed(
     env: Any,
     seed: int,
@@ -171,7 +187,8 @@ def _record_seed(
     rng: np.random.Generator,
 ) -> tuple[list[StateEpisode], list[tuple[str, str]]]:
     """The episodes of one seed and what happened to each sub-task attempt."""
-    from assistron.sim import subtasks as ST
+    from assistron.policies.demos import run_expert_subtask
+    from assistron.sim import subtasks as sim_subtasks
     from assistron.sim.expert import Expert, ObjectAbsent
 
     obs, info = env.reset(seed=seed)
@@ -179,31 +196,21 @@ def _record_seed(
     episodes: list[StateEpisode] = []
     attempts: list[tuple[str, str]] = []
     for name in names:
-        states, poses, actions = [], [], []
-        stop = False
+        frames = _Frames()
         try:
-            for step in ST.get_subtask(name).routine(expert, name):
-                states.append(np.concatenate([obs["joint_position"], obs["gripper_position"]]))
-                poses.append(obs["object_poses"])
-                actions.append(np.asarray(step.action, np.float32))
-                executed = step.action
-                if dart_noise > 0:
-                    executed = step.action.copy()
-                    executed[:7] += rng.normal(0.0, dart_noise, 7).astype(np.float32)
-                obs, _, term, trunc, info = env.step(executed)
-                if term or trunc:
-                    stop = info["termination_reason"] != "success"
-                    break
+            obs, info, stop = run_expert_subtask(
+                env, expert, name, obs, info, frames.add, rng, dart_noise
+            )
         except ObjectAbsent:  # domain randomization left this object out
             attempts.append((name, "absent"))
             continue
-        if info["success"].get(name, False) and actions:
+        if info["success"].get(name, False) and frames.actions:
             episodes.append(
                 StateEpisode(
-                    np.asarray(states, np.float32),
-                    np.asarray(poses, np.float32),
-                    np.asarray(actions, np.float32),
-                    ST.get_subtask(name).prompt,
+                    np.asarray(frames.states, np.float32),
+                    np.asarray(frames.poses, np.float32),
+                    np.asarray(frames.actions, np.float32),
+                    sim_subtasks.get_subtask(name).prompt,
                     name,
                     seed,
                     kind,
@@ -245,15 +252,9 @@ def write_seed_file(
         "attempt_subtask": np.array([a[0] for a in attempts], dtype=np.str_).reshape(-1),
         "attempt_result": np.array([a[1] for a in attempts], dtype=np.str_).reshape(-1),
     }
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.npz", dir=path.parent)
-    os.close(fd)
-    try:
-        np.savez(tmp, **arrays)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    atomic_write_bytes(path, buffer.getvalue())
     return path
 
 
