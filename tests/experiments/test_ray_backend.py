@@ -172,6 +172,15 @@ def test_an_unreachable_address_names_the_fix(tmp_path):
         run_sweep(specs, Models(), tmp_path, progress=False, backend="dask")
 
 
+def test_a_sweep_that_captures_files_is_refused_on_ray(tmp_path):
+    from assistron.experiments.start_states import StateCapture
+
+    with pytest.raises(ConfigError, match="runs locally, not on Ray"):
+        run_sweep(_specs()[:1], Models(), tmp_path, progress=False, backend="ray",
+                  capture=StateCapture())  # fmt: skip
+    assert not ray.is_initialized() and not (tmp_path / "episodes").exists()
+
+
 def test_the_cli_flags_reach_the_sweep():
     from assistron import cli
 

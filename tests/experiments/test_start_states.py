@@ -29,6 +29,23 @@ def test_capture_runs_the_same_episode_as_the_harness(captured):
     assert all(s.subtask not in s.done for s in states)
 
 
+def test_the_capture_sweep_writes_run_sweeps_results_and_the_states(tmp_path, captured):
+    spec, result, states = captured
+    rows = SS.run_capture_sweep([spec], Models(), tmp_path, workers=1, progress=False)
+    assert rows == [result.to_dict()]
+    back = SS.read_states(SS.states_path(tmp_path, spec.key))
+    assert [s.meta() for s in back] == [s.meta() for s in states]
+    assert all(np.array_equal(a.state, b.state) for a, b in zip(back, states, strict=True))
+    SS.states_path(tmp_path, spec.key).unlink()  # a result without its states is run again
+    episode = tmp_path / "episodes" / f"{spec.key}.json"
+    stamp = episode.stat().st_mtime_ns
+    assert SS.run_capture_sweep([spec], Models(), tmp_path, progress=False) == rows
+    assert episode.stat().st_mtime_ns != stamp and SS.states_path(tmp_path, spec.key).is_file()
+    stamp = episode.stat().st_mtime_ns
+    SS.run_capture_sweep([spec], Models(), tmp_path, progress=False)
+    assert episode.stat().st_mtime_ns == stamp  # both on disk: nothing re-run
+
+
 def test_restore_puts_back_the_exact_state(captured):
     _, _, states = captured
     env = SS.scoring_env()

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -140,14 +140,24 @@ def build_episode(spec: EpisodeSpec, models: Models, keep_chunks: bool = False) 
     return system
 
 
-def run_episode(spec: EpisodeSpec, models: Models, keep_chunks: bool = False) -> EpisodeResult:
+Observer = Callable[[Any, Any, Any, float], None]
+"""``observer(env, user, loop, t)``: called after every tick that does not end the episode,
+``t`` the simulated time after the tick (e.g. ``start_states``' capture of MuJoCo states)."""
+
+
+def run_episode(
+    spec: EpisodeSpec, models: Models, keep_chunks: bool = False,
+    observer: Observer | None = None,
+) -> EpisodeResult:  # fmt: skip
     """Run one episode to success, the user giving up, or the time limit.
 
-    The env (and its offscreen GL renderers) is closed explicitly at the end.
+    ``observer`` (optional) sees the env, user and loop after each tick that does not end the
+    episode; it does not change the episode. The env (and its offscreen GL renderers) is
+    closed explicitly at the end.
     """
     system = build_episode(spec, models, keep_chunks)
     try:
-        return _run_loop(spec, system.env, system.user, system.loop)
+        return _run_loop(spec, system.env, system.user, system.loop, observer)
     finally:
         system.close()
 
@@ -211,7 +221,9 @@ class Trace:
             tl[key].append(value)
 
 
-def _run_loop(spec: EpisodeSpec, env: Any, user: Any, loop: Any) -> EpisodeResult:
+def _run_loop(
+    spec: EpisodeSpec, env: Any, user: Any, loop: Any, observer: Observer | None = None
+) -> EpisodeResult:
     loop.reset(seed=spec.seed)
     trace = Trace(env)
     max_steps = round(spec.time_limit_s * loop.config.control_hz)
@@ -228,6 +240,8 @@ def _run_loop(spec: EpisodeSpec, env: Any, user: Any, loop: Any) -> EpisodeResul
             break
         if loop.done or user.subtask is None:
             break
+        if observer is not None:
+            observer(env, user, loop, rec.t + loop.dt)
     return _result(spec, loop, trace, targets, completion, max_steps)
 
 

@@ -352,6 +352,8 @@ class RayExecutor:
         self.address = address
 
     def run(self, todo: Sequence[EpisodeSpec], job: SweepJob, bar: Any) -> dict[str, str]:
+        if job.capture is not None:  # its files would be written on the cluster's workers
+            raise ConfigError("a sweep that captures per-episode files runs locally, not on Ray")
         return run(todo, job.models, job.out_dir, job.workers, job.keep_chunks, job.threads, bar,
                    self.address)  # fmt: skip
 

@@ -23,10 +23,9 @@ actuator states, controls).
 
 from __future__ import annotations
 
+import io
 import json
 import logging
-import os
-import tempfile
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -35,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from assistron.errors import DataError, MissingFileError
+from assistron.files import atomic_write_bytes
 
 _log = logging.getLogger(__name__)
 
@@ -95,21 +95,24 @@ def integration_state(env: Any) -> np.ndarray:
 
 
 class _Recorder:
-    """Snapshots of one episode, every ``every_s`` seconds while a sub-task is in progress."""
+    """Snapshots of one episode, every ``every_s`` seconds while a sub-task is in progress (an
+    episode observer, :data:`assistron.experiments.harness.Observer`)."""
 
-    def __init__(self, spec: Any, every_s: float, dt: float) -> None:
-        self.spec, self.every = spec, max(1, round(every_s / dt))
+    def __init__(self, spec: Any, every_s: float) -> None:
+        self.spec, self.every_s, self.every = spec, every_s, 0
         self.states: list[StartState] = []
         self._tick = 0
 
-    def add(self, env: Any, user: Any, loop: Any, t: float) -> None:
-        from assistron.sim import subtasks as ST
+    def __call__(self, env: Any, user: Any, loop: Any, t: float) -> None:
+        from assistron.sim.subtasks import is_done
 
+        if not self.every:
+            self.every = max(1, round(self.every_s / loop.dt))
         self._tick += 1
         name = user.subtask
         if self._tick % self.every or name is None or loop.done:
             return
-        if ST.is_done(name, env.model, env.data) or getattr(user.intent, "lost", False):
+        if is_done(name, env.model, env.data) or getattr(user.intent, "lost", False):
             return
         start = user._task_start if user._task_start is not None else 0.0
         success = loop.info.get("success", {})
@@ -124,56 +127,51 @@ class _Recorder:
             )
         )  # fmt: skip
 
+    def write(self, out_dir: Path) -> None:
+        write_states(states_path(out_dir, self.spec.key), self.states)
+
+
+def states_path(out_dir: str | Path, key: str) -> Path:
+    """Where a capture sweep keeps the states of episode ``key``."""
+    return Path(out_dir) / "states" / f"{key}.npz"
+
+
+@dataclass(frozen=True)
+class StateCapture:
+    """The sweep's :class:`~assistron.experiments.sweep.EpisodeCapture` of start states: the
+    states of every episode every ``every_s`` seconds, in ``OUT/states/KEY.npz``."""
+
+    every_s: float = 1.0
+
+    def start(self, spec: Any) -> _Recorder:
+        return _Recorder(spec, self.every_s)
+
+    def written(self, out_dir: Path) -> set[str]:
+        return {p.name[: -len(".npz")] for p in (Path(out_dir) / "states").glob("*.npz")}
+
 
 def run_episode_capturing(spec: Any, models: Any, every_s: float = 1.0):
-    """:func:`assistron.experiments.harness.run_episode` (same loop, same result) that also
-    returns the states of the episode every ``every_s`` seconds (a list of StartState)."""
-    from assistron.experiments import harness as H
+    """:func:`assistron.experiments.harness.run_episode` (the same episode, the same result)
+    and the states of the episode every ``every_s`` seconds (a list of StartState)."""
+    from assistron.experiments.harness import run_episode
 
-    system = H.build_episode(spec, models)
-    env, user, loop = system.env, system.user, system.loop
-    try:
-        loop.reset(seed=spec.seed)
-        trace = H.Trace(env)
-        recorder = _Recorder(spec, every_s, loop.dt)
-        max_steps = round(spec.time_limit_s * loop.config.control_hz)
-        targets = spec.subtasks or tuple(loop.info.get("success", {}).keys())
-        completion = None
-        for _ in range(max_steps):
-            working_on = user.subtask
-            rec = loop.step()
-            trace.add(rec, working_on, loop.info)
-            success = loop.info.get("success", {})
-            if targets and all(success.get(k, False) for k in targets):
-                completion = rec.t + loop.dt
-                break
-            if loop.done or user.subtask is None:
-                break
-            recorder.add(env, user, loop, rec.t + loop.dt)
-        return H._result(spec, loop, trace, targets, completion, max_steps), recorder.states
-    finally:
-        system.close()
+    recorder = StateCapture(every_s).start(spec)
+    return run_episode(spec, models, observer=recorder), recorder.states
 
 
 def write_states(path: Path, states: Sequence[StartState]) -> Path:
-    """Write states as a plain-array ``.npz`` (no pickles) through a temporary file."""
+    """Write states as a plain-array ``.npz`` (no pickles), crash-safely
+    (:func:`assistron.files.atomic_write_bytes`)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     arrays: dict[str, np.ndarray] = {
         "format": np.array(FORMAT),
         "version": np.array(VERSION),
         "meta": np.array(json.dumps([s.meta() for s in states])),
         "state": np.stack([s.state for s in states]) if states else np.zeros((0, 0)),
     }
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.npz", dir=path.parent)
-    os.close(fd)
-    try:
-        np.savez_compressed(tmp, **arrays)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **arrays)
+    atomic_write_bytes(path, buffer.getvalue())
     return path
 
 
@@ -201,56 +199,22 @@ def read_states(path: str | Path) -> list[StartState]:
     return out
 
 
-def _capture_worker(spec: Any, models: Any, every_s: float, out: str) -> str:
-    import torch
-
-    from assistron.experiments.harness import write_json_atomic
-
-    torch.set_num_threads(1)
-    result, states = run_episode_capturing(spec, models, every_s)
-    write_states(Path(out) / "states" / f"{spec.key}.npz", states)
-    write_json_atomic(Path(out) / "episodes" / f"{spec.key}.json", result.to_dict())
-    return spec.key
-
-
 def run_capture_sweep(
     specs: Sequence[Any], models: Any, out: str | Path, workers: int = 1, every_s: float = 1.0,
     progress: bool = True,
 ) -> list[dict[str, Any]]:  # fmt: skip
-    """Run every spec whose result is not in ``out`` yet, capturing states (resumable).
+    """Run every spec whose result or states are not in ``out`` yet, capturing states
+    (resumable): :func:`assistron.experiments.sweep.run_sweep` with a :class:`StateCapture`,
+    in this process for one worker, in worker processes for more.
 
-    ``out/episodes/KEY.json`` is what :func:`~assistron.experiments.harness.run_sweep` writes
-    (the same episodes: the same loop and seeds); ``out/states/KEY.npz`` holds its states.
+    ``out/episodes/KEY.json`` is what ``run_sweep`` writes (the same episodes: the same loop
+    and seeds); ``out/states/KEY.npz`` holds its states.
     """
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from assistron.experiments.sweep import run_sweep
 
-    from tqdm import tqdm
-
-    from assistron.experiments.harness import load_results
-
-    out = Path(out)
-    done = {p.stem for p in (out / "episodes").glob("*.json")}
-    have = {p.name[: -len(".npz")] for p in (out / "states").glob("*.npz")}
-    todo = [s for s in specs if not (s.key in done and s.key in have)]
-    bar = tqdm(total=len(specs), initial=len(specs) - len(todo), desc="episodes", unit="ep",
-               disable=not progress)  # fmt: skip
-    try:
-        if workers <= 1:
-            for s in todo:
-                _capture_worker(s, models, every_s, str(out))
-                bar.update(1)
-        else:
-            ctx = mp.get_context("spawn")
-            with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-                futures = [pool.submit(_capture_worker, s, models, every_s, str(out)) for s in todo]
-                for fut in as_completed(futures):
-                    fut.result()
-                    bar.update(1)
-    finally:
-        bar.close()
-    wanted = {s.key for s in specs}
-    return [r for r in load_results(out) if r["key"] in wanted]
+    return run_sweep(specs, models, Path(out), workers=workers, progress=progress,
+                     backend="inline" if workers <= 1 else "local",
+                     capture=StateCapture(every_s))  # fmt: skip
 
 
 def load_candidates(folders: Iterable[str | Path]) -> list[StartState]:

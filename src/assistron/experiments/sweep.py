@@ -15,6 +15,10 @@ Who runs the episodes is an executor, one per name (like the policy backends and
 
 A new executor is a class with ``run(todo, job, bar) -> failures`` registered with
 :func:`register_executor`.
+
+What an episode records beside its result (``start_states``' MuJoCo states) is an
+:class:`EpisodeCapture` on the job: each episode gets a fresh recorder from it, which watches the
+episode's ticks and writes its file before the result is written.
 """
 
 from __future__ import annotations
@@ -41,16 +45,39 @@ from assistron.system import Models
 _log = logging.getLogger(__name__)
 
 
+class CaptureRecorder(Protocol):
+    """One episode's capture: a :data:`~assistron.experiments.harness.Observer` of its ticks
+    that writes what it saw under the sweep's folder."""
+
+    def __call__(self, env: Any, user: Any, loop: Any, t: float) -> None: ...
+
+    def write(self, out_dir: Path) -> None: ...
+
+
+class EpisodeCapture(Protocol):
+    """What each episode of a sweep also records (picklable: it travels to the workers)."""
+
+    def start(self, spec: EpisodeSpec) -> CaptureRecorder:
+        """A fresh recorder for the episode ``spec``."""
+        ...
+
+    def written(self, out_dir: Path) -> set[str]:
+        """The keys of the episodes whose capture is on disk under ``out_dir``."""
+        ...
+
+
 @dataclass(frozen=True)
 class SweepJob:
     """What every episode of a sweep shares: the models (or Ray's shipped copies), the results
-    folder, how many workers, torch threads per worker, whether to keep ASSIST chunks."""
+    folder, how many workers, torch threads per worker, whether to keep ASSIST chunks, and what
+    each episode also records (``capture``, None: nothing)."""
 
     models: Any
     out_dir: Path
     workers: int = 1
     threads: int = 1
     keep_chunks: bool = False
+    capture: EpisodeCapture | None = None
 
 
 class Executor(Protocol):
@@ -101,11 +128,16 @@ def write_result(job: SweepJob, key: str, result: dict[str, Any]) -> None:
 
 
 def worker(spec: EpisodeSpec, job: SweepJob) -> str:
-    """One episode in this process (a worker's task): run it and write its result."""
+    """One episode in this process (a worker's task): run it and write its capture (if the job
+    has one), then its result (so a result on disk means its capture is too)."""
     import torch
 
     torch.set_num_threads(job.threads)
-    write_result(job, spec.key, run_episode(spec, job.models, job.keep_chunks).to_dict())
+    recorder = None if job.capture is None else job.capture.start(spec)
+    result = run_episode(spec, job.models, job.keep_chunks, observer=recorder)
+    if recorder is not None:
+        recorder.write(job.out_dir)
+    write_result(job, spec.key, result.to_dict())
     return spec.key
 
 
@@ -199,14 +231,17 @@ def run_sweep(
     threads: int = 1,
     backend: str = "local",
     address: str | None = None,
+    capture: EpisodeCapture | None = None,
 ) -> list[dict[str, Any]]:
-    """Run every spec whose result is not on disk yet; return all results of ``out_dir``.
+    """Run every spec whose result (and capture) is not on disk yet; return all results of
+    ``out_dir``.
 
     ``backend``: an executor name (module docstring); ``in_process`` is ``backend="inline"``.
     ``threads``: torch threads per worker, 1 by default (on a small or busy machine several
     threads per process are often several times slower than one). ``address``: a Ray
     cluster (``backend="ray"`` only); ``models`` may be
-    :func:`assistron.experiments.ray_backend.ship`'s result with Ray.
+    :func:`assistron.experiments.ray_backend.ship`'s result with Ray. ``capture``: what each
+    episode also writes (:class:`EpisodeCapture`; not on Ray).
     """
     if in_process and backend not in ("local", "inline"):
         raise ConfigError(f"in_process runs episodes in this process: not with backend {backend!r}")
@@ -218,9 +253,11 @@ def run_sweep(
     if len(set(keys)) != len(keys):
         raise ValueError("duplicate episode specs in the sweep (same method, user and seed)")
     done = {p.stem for p in (out_dir / "episodes").glob("*.json")}
+    if capture is not None:
+        done &= capture.written(out_dir)
     todo = [s for s in specs if s.key not in done]
     job = SweepJob(models, out_dir, max(1, min(workers, len(todo) or 1)), max(1, int(threads)),
-                   keep_chunks)  # fmt: skip
+                   keep_chunks, capture)  # fmt: skip
     bar = None
     if progress:
         from tqdm import tqdm
