@@ -163,3 +163,21 @@ def test_a_simulated_delay_gives_the_same_episode_on_any_machine_sync_and_async(
     assert asy.execution["starved_ticks"] >= 3  # only the first chunk is waited for
     # the arm sees stop-and-go at every synchronous chunk boundary, a splice with RTC
     assert np.median(asy.execution["jumps"]) < 0.5 * np.median(sync.execution["jumps"])
+
+
+@pytest.mark.parametrize("command", ["scene-recovery", "blending"])
+def test_the_variant_flags_reach_every_spec(monkeypatch, tmp_path, command):
+    from assistron import cli
+    from assistron.experiments import sweep
+
+    seen = []
+    monkeypatch.setattr(sweep, "run_sweep", lambda specs, *a, **k: seen.extend(specs) or [])
+    monkeypatch.setattr(scene_recovery, "report", lambda *a, **k: {"markdown": ""})
+    monkeypatch.setattr(ablation, "report", lambda *a, **k: {"markdown": ""})
+    flags = ["--sigma-u", "0.01", "--assist-hold", "0.5", "--handover-cooldown", "1.5",
+             "--delay", "0.1", "--execution", "async", "--assist-hold-rule", "agree"]  # fmt: skip
+    assert cli.main(["experiment", command, "--users", "2", "--out", str(tmp_path), *flags]) == 0
+    assert seen and {(s.sigma_u_var, s.assist_hold_s, s.handover_cooldown_s, s.simulated_delay,
+                      s.execution, s.assist_hold_rule) for s in seen} == {
+        (0.01, 0.5, 1.5, "0.1", "async", "agree")
+    }  # fmt: skip

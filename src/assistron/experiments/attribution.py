@@ -42,16 +42,28 @@ class SubtaskStats:
     success: bool
     seconds: float
     mode_s: dict[str, float] = field(default_factory=dict)
+    """Seconds in each mode."""
     handovers: int = 0
+    """AUTO -> ASSIST switches the user did not ask for (``I_ia``)."""
     takeovers: int = 0
+    """AUTO -> ASSIST switches the user asked for (``I_user``)."""
     switches: int = 0
-    undo_s: float = 0.0
-    undo_m: float = 0.0
-    assist_cmd_ticks: int = 0
-    disagree_ticks: int = 0
+    """Mode switches of any kind."""
     min_goal_dist: float | None = None
+    """The hand's closest approach to the reach point (None: never measured)."""
     touched: bool = False
+    """A finger touched the sub-task's object."""
+    undo_s: float = 0.0
+    """Seconds of AUTO stretches that undid progress (:func:`undo_stretches`)."""
+    undo_m: float = 0.0
+    """Metres those stretches took the hand away from the reach point."""
+    assist_cmd_ticks: int = 0
+    """ASSIST ticks in which the user commanded the hand."""
+    disagree_ticks: int = 0
+    """Those of them whose executed motion disagreed with the command (cosine <
+    ``DISAGREE_COS``)."""
     cause: str | None = None
+    """The failure cause (:func:`failure_cause`; None: succeeded)."""
 
     @property
     def per_min(self) -> float:

@@ -104,6 +104,15 @@ def _backend(args: argparse.Namespace) -> dict[str, str | None]:
     return {"backend": args.backend, "address": args.address}
 
 
+def _variant(args: argparse.Namespace) -> dict:
+    """The :func:`~assistron.experiments.harness.specs_for` keywords of the variant flags."""
+    return {
+        "sigma_u_var": args.sigma_u, "assist_hold_s": args.assist_hold,
+        "handover_cooldown_s": args.handover_cooldown, "simulated_delay": args.delay,
+        "execution": args.execution, "assist_hold_rule": args.assist_hold_rule,
+    }  # fmt: skip
+
+
 def _items(text: str) -> tuple[str, ...]:
     return tuple(x.strip() for x in text.split(",") if x.strip())
 
@@ -124,9 +133,7 @@ def _scene_recovery(args: argparse.Namespace) -> int:
     models = Models.resolve(args.policy, args.detector)
     specs = specs_for(
         methods, _users(args), args.seed, subtasks, time_limit_s=args.time_limit,
-        sigma_u_var=args.sigma_u, assist_hold_s=args.assist_hold,
-        handover_cooldown_s=args.handover_cooldown, simulated_delay=args.delay,
-        execution=args.execution, assist_hold_rule=args.assist_hold_rule,
+        **_variant(args),
     )  # fmt: skip
     results = run_sweep(specs, models, args.out, workers=args.workers, **_backend(args))
     rep = scene_recovery.report(results, args.out)
@@ -147,9 +154,7 @@ def _blending(args: argparse.Namespace) -> int:
     specs = specs_for(
         ["assist_only"], _users(args), args.seed, ablation.SUBTASKS, blendings,
         repeats=args.repeats, time_limit_s=args.time_limit, initial_prompt=ablation.PROMPT,
-        sigma_u_var=args.sigma_u, assist_hold_s=args.assist_hold,
-        handover_cooldown_s=args.handover_cooldown, simulated_delay=args.delay,
-        execution=args.execution, assist_hold_rule=args.assist_hold_rule,
+        **_variant(args),
     )  # fmt: skip
     results = run_sweep(
         specs, models, args.out, workers=args.workers, keep_chunks=True, **_backend(args)

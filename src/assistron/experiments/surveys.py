@@ -302,52 +302,14 @@ def write_survey_csv(data: SurveyData, path: str | Path, comment: str = "") -> P
 # ----------------------------------------------------------------------------- synthetic data
 
 # Synthetic means per (method, item), shaped after the qualitative findings of Sec. 5.1.
+_SYN_ITEMS: tuple[str, ...] = (*SATISFACTION_ITEMS, *NASA_TLX_ITEMS)  # the order of the rows
 _SYN_MEANS: dict[str, dict[str, float]] = {
-    "Direct": dict(
-        Q1=4.3,
-        Q2=6.0,
-        Q3=4.6,
-        Q4=4.2,
-        Q5=6.1,
-        Q6=3.6,
-        Q7=5.8,
-        mental=4.8,
-        physical=4.6,
-        temporal=3.6,
-        performance=2.2,
-        effort=4.6,
-        frustration=2.6,
-    ),
-    "VLA": dict(
-        Q1=2.0,
-        Q2=2.2,
-        Q3=2.4,
-        Q4=3.0,
-        Q5=2.6,
-        Q6=3.4,
-        Q7=3.6,
-        mental=3.6,
-        physical=1.7,
-        temporal=3.2,
-        performance=5.6,
-        effort=3.9,
-        frustration=5.3,
-    ),
-    "Assistron": dict(
-        Q1=5.5,
-        Q2=5.1,
-        Q3=5.7,
-        Q4=5.6,
-        Q5=5.2,
-        Q6=5.4,
-        Q7=5.5,
-        mental=3.0,
-        physical=2.8,
-        temporal=3.0,
-        performance=2.6,
-        effort=3.4,
-        frustration=2.4,
-    ),
+    method: dict(zip(_SYN_ITEMS, means, strict=True))
+    for method, means in (
+        ("Direct", (4.3, 6.0, 4.6, 4.2, 6.1, 3.6, 5.8, 4.8, 4.6, 3.6, 2.2, 4.6, 2.6)),
+        ("VLA", (2.0, 2.2, 2.4, 3.0, 2.6, 3.4, 3.6, 3.6, 1.7, 3.2, 5.6, 3.9, 5.3)),
+        ("Assistron", (5.5, 5.1, 5.7, 5.6, 5.2, 5.4, 5.5, 3.0, 2.8, 3.0, 2.6, 3.4, 2.4)),
+    )
 }
 
 
