@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 from assistron.errors import ConfigError
 from assistron.policies.registry import SPEC_HELP
@@ -100,10 +101,6 @@ def demo_note(users: int, subtasks: tuple[str, ...], time_limit_s: float) -> str
 
 def guidance_demo(out_dir: Path, num_samples: int = 3000, seed: int = 0) -> dict:
     """Run every method on the bimodal prior; write ``guidance_bimodal.png`` + report."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import torch
 
     from assistron.experiments.fidelity import (
@@ -143,28 +140,7 @@ def guidance_demo(out_dir: Path, num_samples: int = 3000, seed: int = 0) -> dict
         row = {"method": title, **mode_shares(x), **fidelity(x, post)}
         rows.append(row)
 
-    fig, axes = plt.subplots(2, 3, figsize=(13, 8), sharex=True, sharey=True)
-    for ax, (title, x), row in zip(axes.flat, panels.items(), rows, strict=True):
-        ax.scatter(x[:, 0], x[:, 1], s=3, alpha=0.35, color="tab:blue", rasterized=True)
-        ax.scatter([u[0]], [u[1]], marker="*", s=250, color="tab:red", label="user command u")
-        ax.axvspan(-1, 1, color="0.9", zorder=-1)
-        ax.set_title(
-            f"{title}\nin user's mode {row['right_mode']:.0%}, between modes {row['between']:.0%}",
-            fontsize=10,
-        )
-        ax.set_xlim(-3.5, 3.5)
-        ax.set_ylim(-2.5, 2.5)
-        ax.grid(alpha=0.3)
-    axes[0, 0].legend(loc="lower left", fontsize=8)
-    fig.suptitle(
-        "Bimodal action prior (modes at a0 = -2 and +2), user command near the right mode, "
-        f"Sigma_u = {sigma_u}\nshaded: between the modes (what neither mode would do)",
-        fontsize=11,
-    )
-    fig.tight_layout()
-    figure = out_dir / "guidance_bimodal.png"
-    fig.savefig(figure, dpi=110)
-    plt.close(fig)
+    figure = _guidance_figure(panels, rows, u, sigma_u, out_dir / "guidance_bimodal.png")
 
     lines = [
         "# Guidance demo: bimodal prior",
@@ -184,3 +160,34 @@ def guidance_demo(out_dir: Path, num_samples: int = 3000, seed: int = 0) -> dict
     (out_dir / "guidance_demo.md").write_text(markdown)
     (out_dir / "guidance_demo.json").write_text(json.dumps({"rows": rows}, indent=2))
     return {"figure": figure, "rows": rows, "markdown": markdown}
+
+
+def _guidance_figure(panels: dict, rows: list[dict], u: Any, sigma_u: float, figure: Path) -> Path:
+    """The samples of each method (one panel each) around the user's command, to ``figure``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 3, figsize=(13, 8), sharex=True, sharey=True)
+    for ax, (title, x), row in zip(axes.flat, panels.items(), rows, strict=True):
+        ax.scatter(x[:, 0], x[:, 1], s=3, alpha=0.35, color="tab:blue", rasterized=True)
+        ax.scatter([u[0]], [u[1]], marker="*", s=250, color="tab:red", label="user command u")
+        ax.axvspan(-1, 1, color="0.9", zorder=-1)
+        ax.set_title(
+            f"{title}\nin user's mode {row['right_mode']:.0%}, between modes {row['between']:.0%}",
+            fontsize=10,
+        )
+        ax.set_xlim(-3.5, 3.5)
+        ax.set_ylim(-2.5, 2.5)
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(loc="lower left", fontsize=8)
+    fig.suptitle(
+        "Bimodal action prior (modes at a0 = -2 and +2), user command near the right mode, "
+        f"Sigma_u = {sigma_u}\nshaded: between the modes (what neither mode would do)",
+        fontsize=11,
+    )
+    fig.tight_layout()
+    fig.savefig(figure, dpi=110)
+    plt.close(fig)
+    return figure

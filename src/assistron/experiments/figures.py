@@ -375,38 +375,10 @@ def plot_mode_timeline(
     ax_m = fig.add_subplot(gs[0])
     ax_p = fig.add_subplot(gs[1], sharex=ax_m)
     axes = [ax_m, ax_p] + ([fig.add_subplot(gs[2], sharex=ax_m)] if with_p else [])
-    mode_segs = _segments(t, list(modes))
+    mode_segs = _mode_band(ax_m, t, modes)
     total = float(mode_segs[-1][1] - mode_segs[0][0])
-    seen_modes: list[str] = []
-    for s, e, m in mode_segs:
-        ax_m.broken_barh([(s, e - s)], (0, 1), color=MODE_COLORS.get(m, "#BBBBBB"))
-        if m not in seen_modes:
-            seen_modes.append(m)
-    shares = {m: sum(e - s for s, e, mm in mode_segs if mm == m) / total for m in seen_modes}
-    ax_m.legend(
-        [Patch(color=MODE_COLORS.get(m, "#BBBBBB")) for m in seen_modes],
-        [f"{m} ({100 * shares[m]:.0f}%)" for m in seen_modes],
-        loc="upper left",
-        bbox_to_anchor=(1.0, 1.0),
-        fontsize=8,
-        frameon=False,
-        title="mode (time share)",
-        title_fontsize=8,
-    )
-    ax_m.set_yticks([0.5])
-    ax_m.set_yticklabels(["mode"])
     cmap = [f"C{i % 10}" for i in range(max(1, len(prompt_ids)))]
-    for s, e, pr in _segments(t, [p or "" for p in prompts]):
-        if not pr:
-            continue
-        k = prompt_ids[pr]
-        ax_p.broken_barh(
-            [(s, e - s)], (0, 1), color=cmap[k - 1], alpha=0.45, edgecolor="black", lw=0.5
-        )
-        if (e - s) > 0.025 * total:
-            ax_p.text((s + e) / 2, 0.5, f"P{k}", ha="center", va="center", fontsize=8)
-    ax_p.set_yticks([0.5])
-    ax_p.set_yticklabels(["prompt"])
+    _prompt_band(ax_p, t, prompts, prompt_ids, cmap, total)
     for ax in (ax_m, ax_p):
         ax.set_ylim(0, 1)
         ax.tick_params(axis="y", length=0)
@@ -438,6 +410,49 @@ def plot_mode_timeline(
     fig.suptitle(title)
     fig.savefig(out, dpi=130)
     return out
+
+
+def _mode_band(ax: Axes, t: NDArray[np.float64], modes: Sequence[str]) -> list:
+    """The mode band with its legend (time share per mode); the mode segments."""
+    mode_segs = _segments(t, list(modes))
+    total = float(mode_segs[-1][1] - mode_segs[0][0])
+    seen_modes: list[str] = []
+    for s, e, m in mode_segs:
+        ax.broken_barh([(s, e - s)], (0, 1), color=MODE_COLORS.get(m, "#BBBBBB"))
+        if m not in seen_modes:
+            seen_modes.append(m)
+    shares = {m: sum(e - s for s, e, mm in mode_segs if mm == m) / total for m in seen_modes}
+    ax.legend(
+        [Patch(color=MODE_COLORS.get(m, "#BBBBBB")) for m in seen_modes],
+        [f"{m} ({100 * shares[m]:.0f}%)" for m in seen_modes],
+        loc="upper left",
+        bbox_to_anchor=(1.0, 1.0),
+        fontsize=8,
+        frameon=False,
+        title="mode (time share)",
+        title_fontsize=8,
+    )
+    ax.set_yticks([0.5])
+    ax.set_yticklabels(["mode"])
+    return mode_segs
+
+
+def _prompt_band(
+    ax: Axes, t: NDArray[np.float64], prompts: Sequence[str | None], prompt_ids: dict[str, int],
+    cmap: list[str], total: float,
+) -> None:  # fmt: skip
+    """The prompt band: each active prompt's stretch in its colour, labelled P1..Pn."""
+    for s, e, pr in _segments(t, [p or "" for p in prompts]):
+        if not pr:
+            continue
+        k = prompt_ids[pr]
+        ax.broken_barh(
+            [(s, e - s)], (0, 1), color=cmap[k - 1], alpha=0.45, edgecolor="black", lw=0.5
+        )
+        if (e - s) > 0.025 * total:
+            ax.text((s + e) / 2, 0.5, f"P{k}", ha="center", va="center", fontsize=8)
+    ax.set_yticks([0.5])
+    ax.set_yticklabels(["prompt"])
 
 
 def plot_p_it_trace(
