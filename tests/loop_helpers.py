@@ -1,6 +1,11 @@
-"""Shared test doubles for loop-level tests: a closed-form Gaussian chunk policy, a constant
-detector, scripted gamepad frames and a loop on the MuJoCo table (imported by tests through
-``tests/conftest.py``, which puts this folder on ``sys.path``)."""
+"""The tests' shared test doubles (one home: a fake repeated in two tests belongs here): a
+closed-form Gaussian chunk policy, a constant detector, scripted gamepad frames, a loop on the
+MuJoCo table, and a pickle that runs code when an unsafe loader reads it (imported by tests
+through ``tests/conftest.py``, which puts this folder on ``sys.path``)."""
+
+import os
+import shlex
+from pathlib import Path
 
 import torch
 
@@ -21,13 +26,16 @@ class GaussianChunkPolicy(FlowChunkPolicy):
     DROID by default; 50 x 32 like LeRobot's pi0.5 with ``horizon=50``).
 
     Executed dims are the first 8 in robot units (identity normalization); ``grip`` is the
-    gripper value the chunks carry, i.e. the VLA's gripper intent.
+    gripper value the chunks carry, i.e. the VLA's gripper intent; ``reach`` the mean velocity
+    of joint 1 (rad/s; 0.2: the arm moves forward).
     """
 
-    def __init__(self, grip: float = 1.0, nan: bool = False, horizon: int = 15) -> None:
+    def __init__(
+        self, grip: float = 1.0, nan: bool = False, horizon: int = 15, reach: float = 0.0
+    ) -> None:
         self.layout = ActionLayout(horizon=horizon, action_dim=32)
         mean = torch.zeros(horizon, 32, dtype=torch.float64)
-        mean[:, 7] = grip
+        mean[:, 0], mean[:, 7] = reach, grip
         self.prior = gaussian_prior(mean, 0.05, shape=(horizon, 32))
         self.nan = nan
         self.requests = []
@@ -77,3 +85,18 @@ def make_loop(env, frames, policy=None, detector=None, method="assistron", **kw)
                               prompt="open the drawer")  # fmt: skip
     loop.reset(seed=0)
     return loop
+
+
+class UnsafePickle:
+    """Pickles as a call that creates ``marker`` when unpickled by an unsafe loader: through
+    ``os.system`` (``how="os.system"``), ``exec`` or ``builtins.open``."""
+
+    def __init__(self, marker: Path, how: str = "os.system") -> None:
+        self.how, self.marker = how, marker
+
+    def __reduce__(self):
+        if self.how == "os.system":
+            return os.system, (f"touch {shlex.quote(str(self.marker))}",)
+        if self.how == "exec":
+            return exec, (f"open({str(self.marker)!r}, 'w').close()",)
+        return open, (str(self.marker), "w")  # builtins.open creates the file

@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import contextlib
-import os
 import pickle
-import shlex
 import zipfile
 from pathlib import Path
 
@@ -22,6 +20,7 @@ from assistron.detector.model import (
     load_net_state,
 )
 from assistron.errors import ConfigError, MissingFileError
+from loop_helpers import UnsafePickle
 
 
 def constant_net(p_positive: float, size: int = 32) -> InteractionNet:
@@ -165,22 +164,12 @@ def test_shipped_detector_or_clear_error(tmp_path: Path) -> None:
 # --------------------------------------------------------------- untrusted files (never run code)
 
 
-class _Payload:
-    """Pickles as ``os.system("touch marker")``: runs when an unsafe loader unpickles it."""
-
-    def __init__(self, marker: Path) -> None:
-        self.marker = marker
-
-    def __reduce__(self):
-        return os.system, (f"touch {shlex.quote(str(self.marker))}",)
-
-
 @pytest.mark.filterwarnings("ignore:Detected pickle protocol:UserWarning")
 @pytest.mark.parametrize("container", ["torch-zip", "torch-legacy", "pickle"])
 def test_malicious_weights_never_run_code(tmp_path: Path, container: str) -> None:
     marker = tmp_path / "pwned"
     path = tmp_path / "evil.pt"
-    blob = {"format": "assistron.detector", "config": {}, "nets": {"close": _Payload(marker)}}
+    blob = {"format": "assistron.detector", "config": {}, "nets": {"close": UnsafePickle(marker)}}
     if container == "torch-zip":
         torch.save(blob, path)
     elif container == "torch-legacy":

@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import contextlib
-import os
 import pickle
-import shlex
 import zipfile
 from pathlib import Path
 
@@ -21,6 +19,7 @@ from assistron.policies.embedded import (
     tiny_config,
 )
 from assistron.policies.embedded.config import EmbeddedPolicyConfig
+from loop_helpers import UnsafePickle
 
 
 def test_round_trip_gives_identical_samples(policy, obs, tmp_path, text_encoder):
@@ -107,22 +106,8 @@ def test_shipped_checkpoint_loads_and_samples(text_encoder):
 # --------------------------------------------------------------- untrusted files (never run code)
 
 
-class _Payload:
-    """Pickles as a call that creates ``marker`` when unpickled by an unsafe loader."""
-
-    def __init__(self, how: str, marker: Path) -> None:
-        self.how, self.marker = how, marker
-
-    def __reduce__(self):
-        if self.how == "os.system":
-            return os.system, (f"touch {shlex.quote(str(self.marker))}",)
-        if self.how == "exec":
-            return exec, (f"open({str(self.marker)!r}, 'w').close()",)
-        return open, (str(self.marker), "w")  # builtins.open creates the file
-
-
 def _write_payload(path: Path, how: str, container: str, marker: Path) -> None:
-    evil = _Payload(how, marker)
+    evil = UnsafePickle(marker, how)
     if container == "torch-zip":  # a checkpoint-looking dict with the payload inside
         torch.save({"format": "assistron.policies.embedded", "version": 1, "x": evil}, path)
     elif container == "torch-legacy":

@@ -90,45 +90,19 @@ def _record_policy_demos(root: Path) -> None:
 def _record_run(root: Path) -> None:
     """``assistron run``'s writer and frame builder, fed by a real shared-autonomy loop."""
     from assistron import run
-    from assistron.interfaces import ActionLayout
     from assistron.loop import LoopConfig, SharedAutonomyLoop
-    from assistron.policies.base import FlowChunkPolicy
-    from assistron.priors import gaussian_prior
     from assistron.sim import scene as S
     from assistron.sim.env import EnvConfig, SceneRecoveryEnv
     from assistron.teleop.devices import ScriptedTeleop
     from assistron.teleop.ik import IKConfig, TwistIK
     from assistron.teleop.mapping import axes_from_controls as pad
     from assistron.teleop.person import PersonInput
-
-    class GaussianPolicy(FlowChunkPolicy):  # a closed-form flow prior over (15, 32) chunks
-        layout = ActionLayout(horizon=15, action_dim=32, executed_dims=8)
-
-        def __init__(self) -> None:
-            mean = torch.zeros(15, 32, dtype=torch.float64)
-            mean[:, 0], mean[:, 7] = 0.2, 1.0
-            self.prior = gaussian_prior(mean, 0.05, shape=(15, 32))
-
-        def encode(self, observation, prompt=None):
-            return prompt
-
-        def velocity_fn(self, features):
-            return self.prior.velocity
-
-        def sample_noise(self, batch=None, generator=None):
-            return torch.randn(15, 32, dtype=torch.float64, generator=generator)
-
-        def unnormalize(self, chunk):
-            return chunk[..., :8]
-
-    class ConstantDetector:
-        def predict(self, wrist_image, gripper_open):
-            return 0.9
+    from loop_helpers import ConstantDetector, GaussianChunkPolicy
 
     env = SceneRecoveryEnv(EnvConfig())
     ik = TwistIK(env.model, S.ARM_JOINTS, IKConfig(site=S.TCP_SITE), method="dls")
     frames = [pad()] * 3 + [pad(left=(0.0, 1.0))] * 10 + [pad(pressed=("a",))] * 5
-    loop = SharedAutonomyLoop(SimRobot(env), GaussianPolicy(), ConstantDetector(),
+    loop = SharedAutonomyLoop(SimRobot(env), GaussianChunkPolicy(reach=0.2), ConstantDetector(),
                               PersonInput(ScriptedTeleop(frames)), ik, config=LoopConfig(),
                               prompt="open the drawer")  # fmt: skip
     loop.reset(seed=0)

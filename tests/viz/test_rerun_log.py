@@ -16,10 +16,7 @@ import rerun as rr
 import torch
 from PIL import Image
 
-from assistron.interfaces import ActionLayout
 from assistron.loop import LoopConfig, SharedAutonomyLoop
-from assistron.policies.base import FlowChunkPolicy
-from assistron.priors import gaussian_prior
 from assistron.sim import scene as S
 from assistron.sim.env import EnvConfig, SceneRecoveryEnv
 from assistron.sim.robot import SimRobot
@@ -28,38 +25,10 @@ from assistron.teleop.ik import IKConfig, TwistIK
 from assistron.teleop.mapping import axes_from_controls as pad
 from assistron.teleop.person import PersonInput
 from assistron.viz import RerunLogger, TcpKinematics, replay_episode
+from loop_helpers import ConstantDetector, GaussianChunkPolicy
 
 torch.set_num_threads(1)
 TICKS = 30
-
-
-class GaussianPolicy(FlowChunkPolicy):
-    """A closed-form Gaussian flow prior over (15, 32) chunks: joint 1 forward, gripper closed
-    (the VLA's gripper intent), so AUTO hands over to ASSIST near the 'interaction'."""
-
-    layout = ActionLayout(horizon=15, action_dim=32, executed_dims=8)
-
-    def __init__(self) -> None:
-        mean = torch.zeros(15, 32, dtype=torch.float64)
-        mean[:, 0], mean[:, 7] = 0.2, 1.0
-        self.prior = gaussian_prior(mean, 0.05, shape=(15, 32))
-
-    def encode(self, observation, prompt=None):
-        return prompt
-
-    def velocity_fn(self, features):
-        return self.prior.velocity
-
-    def sample_noise(self, batch=None, generator=None):
-        return torch.randn(15, 32, dtype=torch.float64, generator=generator)
-
-    def unnormalize(self, chunk):
-        return chunk[..., :8]
-
-
-class ConstantDetector:
-    def predict(self, wrist_image, gripper_open):
-        return 0.9
 
 
 def read_rrd(path: Path) -> tuple[dict[str, list[dict]], dict[str, list[dict]], list]:
@@ -97,7 +66,7 @@ def _loop(env) -> SharedAutonomyLoop:
     ik = TwistIK(env.model, S.ARM_JOINTS, IKConfig(site=S.TCP_SITE), method="dls")
     frames = [pad()] * 3 + [pad(left=(0.0, 1.0))] * 10 + [pad(pressed=("a",))] * 5
     cfg = LoopConfig(detector_every_step=False)  # p_it only when it can change the mode
-    loop = SharedAutonomyLoop(SimRobot(env), GaussianPolicy(), ConstantDetector(),
+    loop = SharedAutonomyLoop(SimRobot(env), GaussianChunkPolicy(reach=0.2), ConstantDetector(),
                               PersonInput(ScriptedTeleop(frames)), ik, config=cfg,
                               prompt="open the drawer")  # fmt: skip
     loop.reset(seed=0)
