@@ -161,3 +161,18 @@ def test_methods_are_accepted_as_the_cli_spells_them():
     assert [r.method for r in data.responses] == ["Direct", "VLA", "Assistron"]
     assert sv.study_method("Direct joystick", sv.DEFAULT_METHODS) == "Direct"
     assert sv.study_method("teleport", sv.DEFAULT_METHODS) is None
+
+
+def test_the_study_methods_may_be_named_as_the_cli_spells_them():
+    """The methods argument resolves through the same registry as the CSV values."""
+    text = "participant,method,instrument,item,score\nP1,Direct,satisfaction,Q1,4\n"
+    data = sv.parse_survey_csv(text, methods=("direct", "assistron"))
+    assert data.methods == ("Direct", "Assistron") and data.responses[0].method == "Direct"
+    assert sv.study_methods(["vla", "Direct joystick", "ASSISTRON", "teleport"]) == (
+        "VLA", "Direct", "Assistron", "teleport",
+    )  # fmt: skip
+    assert sv.synthetic_survey(3, methods=("direct", "vla")) == sv.synthetic_survey(
+        3, methods=("Direct", "VLA")
+    )
+    with pytest.raises(sv.SurveyError, match=r"unknown method 'vla'; use one of \['Direct'\]"):
+        sv.parse_survey_csv(text + "P1,vla,satisfaction,Q2,4\n", methods=("direct",))

@@ -21,7 +21,8 @@ byte-order mark, as spreadsheet programs write it, is allowed); lines end in ``\
 or ``\r``, and a quoted field cannot span lines. ``score`` is written in ASCII digits.
 ``method`` must be one of the study's methods (default ``Direct``,
 ``VLA``, ``Assistron``), in any case or as the CLI names them (``direct``, ``vla``,
-``assistron``; :mod:`assistron.methods`). Loading collects every problem (missing columns,
+``assistron``; :mod:`assistron.methods`); a ``methods`` argument may spell them either way
+too (:func:`study_methods`). Loading collects every problem (missing columns,
 unknown method / instrument / item, non-integer or out-of-range score, duplicate
 (participant, method, instrument, item)) and raises one :class:`SurveyError` naming each
 offending line and its fix.
@@ -139,6 +140,13 @@ def study_method(value: str, methods: Sequence[str]) -> str | None:
     return next((m for m in methods if canonical(m) == want), None)
 
 
+def study_methods(methods: Sequence[str]) -> tuple[str, ...]:
+    """The study's names of ``methods`` however they are spelled: a method of
+    :data:`DEFAULT_METHODS` by its display name (``direct``, ``Direct joystick`` -> ``Direct``,
+    through :func:`study_method`), any other as given."""
+    return tuple(study_method(m, DEFAULT_METHODS) or m for m in methods)
+
+
 def _row_errors(
     lineno: int, row: dict[str, str], methods: Sequence[str]
 ) -> tuple[list[str], Response | None]:
@@ -183,6 +191,7 @@ def parse_survey_csv(
     Raises:
         SurveyError: listing every offending line (1-based, as an editor counts them).
     """
+    methods = study_methods(methods)
     text = text.removeprefix("\ufeff")
     # Only \n, \r\n and \r end a line (str.splitlines would also split on \v, \f, \x1c..,
     # \u2028 and shift every line number after them). Each line is one CSV record.
@@ -317,6 +326,7 @@ def synthetic_survey(
     n_participants: int = 17, seed: int = 0, methods: Sequence[str] = DEFAULT_METHODS
 ) -> SurveyData:
     """Synthetic answers (participant offset + method/item mean + noise, rounded, clipped)."""
+    methods = study_methods(methods)
     unknown = [m for m in methods if m not in _SYN_MEANS]
     if unknown:
         raise ValueError(f"no synthetic means for methods {unknown}; use {list(_SYN_MEANS)}")
