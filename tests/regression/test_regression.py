@@ -95,3 +95,10 @@ def test_the_cpu_independent_cases_agree_across_the_recorded_cpus():
                  for f in FIXTURES]  # fmt: skip
         for other in cases[1:]:
             assert other["rows"] == cases[0]["rows"], name
+
+
+def test_the_recorder_names_the_current_fixture_version():
+    from regression import record
+
+    text = record.usage()
+    assert f"fixture_v{VERSION + 1}.json" in text and f"fixture_v{VERSION}_<vendor>.json" in text
