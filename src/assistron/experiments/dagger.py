@@ -59,8 +59,8 @@ def prior_states(
     from tqdm import tqdm
 
     from assistron.policies.evaluate import with_images
-    from assistron.sim import subtasks as ST
     from assistron.sim.resume import held_object
+    from assistron.sim.subtasks import get_subtask
 
     check_training_states(starts)
     env = scoring_env()
@@ -71,7 +71,7 @@ def prior_states(
         for i, st in enumerate(tqdm(starts, desc="prior rollouts", disable=not progress)):
             obs = restore(env, st)
             controller.reset(seed=seed * 100_003 + i)
-            prompt = ST.get_subtask(st.subtask).prompt
+            prompt = get_subtask(st.subtask).prompt
             for k in range(1, round(time_s * 15) + 1):
                 if controller.needs_observation and not privileged:
                     obs = with_images(env, obs)
@@ -83,7 +83,7 @@ def prior_states(
                     out.append(StartState(
                         f"{st.key}__prior{k:04d}", st.key, "prior", st.user, st.scene_seed,
                         st.t + k / 15, st.into_s + k / 15, st.subtask, "prior",
-                        held is not None and held in ST.get_subtask(st.subtask).object,
+                        held is not None and held in get_subtask(st.subtask).object,
                         tuple(n for n, v in info["success"].items() if v),
                         float(env.data.ctrl[7]), integration_state(env),
                     ))  # fmt: skip
@@ -101,8 +101,8 @@ def label_states(
     from tqdm import tqdm
 
     from assistron.policies.state.demos import StateEpisode
-    from assistron.sim import subtasks as ST
     from assistron.sim.resume import resume
+    from assistron.sim.subtasks import get_subtask
 
     check_training_states(states)
     env = scoring_env()
@@ -135,7 +135,7 @@ def label_states(
             counts["saved"] += 1
             episodes.append(StateEpisode(
                 np.asarray(rows[0], np.float32), np.asarray(rows[1], np.float32),
-                np.asarray(rows[2], np.float32), ST.get_subtask(st.subtask).prompt, st.subtask,
+                np.asarray(rows[2], np.float32), get_subtask(st.subtask).prompt, st.subtask,
                 int(st.scene_seed), "dagger", float(dart_noise),
             ))  # fmt: skip
     finally:

@@ -176,10 +176,10 @@ class Trace:
 
     def __init__(self, env: Any) -> None:
         from assistron.kinematics import joint_dofs
-        from assistron.sim import scene as S
+        from assistron.sim.scene import ARM_JOINTS, TCP_SITE
 
-        self.env, self.site = env, env.model.site(S.TCP_SITE).id
-        self.dofs = joint_dofs(env.model, S.ARM_JOINTS)
+        self.env, self.site = env, env.model.site(TCP_SITE).id
+        self.dofs = joint_dofs(env.model, ARM_JOINTS)
         self.last_tcp = env.data.site_xpos[self.site].copy()
         self.path = 0.0
         self.modes: dict[str, int] = {}

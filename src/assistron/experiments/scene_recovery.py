@@ -226,14 +226,14 @@ def report(
 
 def _attribution(results, out_dir: Path, figs: dict) -> tuple[dict, str] | None:
     """Failure causes and control numbers per method (None for results without a trace)."""
-    from assistron.experiments import attribution as A
+    from assistron.experiments import attribution
 
     try:
-        att = A.summarize(results)
+        att = attribution.summarize(results)
     except ValueError:  # results recorded before the per-tick trace existed
         return None
     labels = {m: get_method(m).label for m in att}
     if att:
-        figs["attribution"] = str(A.plot(att, out_dir / "attribution.png", labels))
+        figs["attribution"] = str(attribution.plot(att, out_dir / "attribution.png", labels))
     compact = {m: {k: v for k, v in s.items() if k != "per_subtask"} for m, s in att.items()}
-    return compact, A.markdown(att, labels)
+    return compact, attribution.markdown(att, labels)

@@ -293,8 +293,8 @@ def restore(env: Any, state: StartState) -> dict[str, Any]:
     """Put ``env`` in ``state`` (its scene, then its integration state); the observation."""
     import mujoco
 
-    from assistron.sim import subtasks as ST
-    from assistron.sim import tasks as T
+    from assistron.sim.subtasks import evaluate
+    from assistron.sim.tasks import finger_contacts
 
     env.reset(seed=int(state.scene_seed))
     kind = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -306,9 +306,9 @@ def restore(env: Any, state: StartState) -> dict[str, Any]:
     env._restore(np.asarray(state.state, np.float64))
     env._good_state = np.asarray(state.state, np.float64).copy()
     env._steps = 0
-    env._success = ST.evaluate(env.model, env.data, env.config.tasks)
+    env._success = evaluate(env.model, env.data, env.config.tasks)
     env._gripper_closed = state.gripper >= 0.5
-    env._contacts = T.finger_contacts(env.model, env.data)
+    env._contacts = finger_contacts(env.model, env.data)
     return env._obs()
 
 

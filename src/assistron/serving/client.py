@@ -45,7 +45,7 @@ from assistron.errors import ConfigError, PolicyOutputError, PolicyUnavailableEr
 from assistron.interfaces import ActionLayout, ChunkRequest
 from assistron.policies.base import check_actions
 from assistron.policies.registry import register_backend
-from assistron.serving import protocol as P
+from assistron.serving import protocol
 
 logger = logging.getLogger(__name__)
 
@@ -127,14 +127,14 @@ class RemotePolicy:
         """``(horizon, executed_dims)`` float64 actions from the server, within ``timeout_s``."""
         deadline = time.monotonic() + self.timeout_s
         ws = self._connection(deadline)
-        message = P.packb(self._encode(request))
+        message = protocol.packb(self._encode(request))
         reply = self._round_trip(ws, message, deadline)
         actions = self._decode(reply)
         self._backoff = MIN_BACKOFF_S
         return actions
 
     def _encode(self, request: ChunkRequest) -> dict[str, Any]:
-        msg = P.encode_observation(request.observation, request.prompt)
+        msg = protocol.encode_observation(request.observation, request.prompt)
         if not self.is_assistron:
             if request.guidance is not None:
                 raise RemoteRequestError(
@@ -142,16 +142,18 @@ class RemotePolicy:
                     "serve the policy with `assistron serve` for shared autonomy"
                 )
             return msg
-        msg[P.NUM_STEPS] = int(request.num_steps)
+        msg[protocol.NUM_STEPS] = int(request.num_steps)
         noise = request.noise
         if noise is None and request.generator is not None:
             lay = self.layout
             noise = torch.randn((lay.horizon, lay.action_dim), generator=request.generator)
         if noise is not None:
-            msg[P.NOISE] = np.asarray(torch.as_tensor(noise).detach().cpu(), dtype=np.float32)
+            msg[protocol.NOISE] = np.asarray(
+                torch.as_tensor(noise).detach().cpu(), dtype=np.float32
+            )
         if request.guidance is not None:
-            msg.update(P.encode_guidance(request.guidance))
-        msg.update(P.encode_prefix(request))  # real-time chunking (asynchronous execution)
+            msg.update(protocol.encode_guidance(request.guidance))
+        msg.update(protocol.encode_prefix(request))  # real-time chunking (asynchronous execution)
         return msg
 
     def _round_trip(self, ws: ClientConnection, message: bytes, deadline: float) -> Any:
@@ -176,8 +178,8 @@ class RemotePolicy:
 
     def _reply_actions(self, reply: bytes) -> np.ndarray:
         try:
-            obj = P.unpackb(reply)
-        except P.RequestError as exc:
+            obj = protocol.unpackb(reply)
+        except protocol.RequestError as exc:
             raise PolicyOutputError(f"policy server {self.url} sent an unreadable reply") from exc
         actions = obj.get("actions") if isinstance(obj, dict) else None
         timing = obj.get("server_timing") if isinstance(obj, dict) else None
@@ -216,8 +218,8 @@ class RemotePolicy:
         except (TimeoutError, OSError, WebSocketException) as exc:
             self._fail(f"cannot connect: {exc or type(exc).__name__}")
         try:
-            self._accept_metadata(P.unpackb(ws.recv(timeout=deadline - time.monotonic())))
-        except (TimeoutError, ConnectionClosed, OSError, P.RequestError) as exc:
+            self._accept_metadata(protocol.unpackb(ws.recv(timeout=deadline - time.monotonic())))
+        except (TimeoutError, ConnectionClosed, OSError, protocol.RequestError) as exc:
             ws.close()
             self._fail(f"no metadata after connecting ({exc or type(exc).__name__})")
         except BaseException:
@@ -228,7 +230,7 @@ class RemotePolicy:
 
     def _accept_metadata(self, metadata: Any) -> None:
         if not isinstance(metadata, dict):
-            raise P.RequestError("the server's metadata is not a dict")
+            raise protocol.RequestError("the server's metadata is not a dict")
         layout = _layout_from(metadata)
         if metadata.get("server") == "assistron":
             self._check_units(layout)
@@ -387,7 +389,7 @@ def _layout_from(metadata: dict[str, Any]) -> ActionLayout:
     try:
         return ActionLayout(**metadata["layout"])
     except (KeyError, TypeError, ValueError) as exc:
-        raise P.RequestError(f"bad layout in the server's metadata ({exc})") from exc
+        raise protocol.RequestError(f"bad layout in the server's metadata ({exc})") from exc
 
 
 def _status_message(exc: InvalidStatus) -> str:

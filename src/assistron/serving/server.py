@@ -35,7 +35,7 @@ from websockets.frames import CloseCode
 
 from assistron.errors import ConfigError
 from assistron.interfaces import ChunkPolicy, ChunkRequest
-from assistron.serving import protocol as P
+from assistron.serving import protocol
 
 logger = logging.getLogger(__name__)
 
@@ -86,18 +86,22 @@ class PolicyServer:
 
         return {
             "server": "assistron",
-            "protocol_version": P.PROTOCOL_VERSION,
+            "protocol_version": protocol.PROTOCOL_VERSION,
             "policy": self.spec,
             "layout": self.layout.to_dict(),
             "image_size": self.config.image_size,
             "max_message_bytes": self.config.max_message_bytes,
-            "max_num_steps": P.MAX_NUM_STEPS,
+            "max_num_steps": protocol.MAX_NUM_STEPS,
             "blenders": list(blender_names()),
-            "request_keys": [*P.DROID_TO_ASSISTRON, P.PROMPT, *P.ASSISTRON_KEYS],
+            "request_keys": [
+                *protocol.DROID_TO_ASSISTRON,
+                protocol.PROMPT,
+                *protocol.ASSISTRON_KEYS,
+            ],
         }
 
     # ------------------------------------------------------------------ inference
-    def infer(self, request: P.ServeRequest) -> dict[str, Any]:
+    def infer(self, request: protocol.ServeRequest) -> dict[str, Any]:
         """The reply to a validated request (thread-safe: one inference at a time)."""
         chunk_request = self._chunk_request(request)
         with self._lock:
@@ -109,7 +113,7 @@ class PolicyServer:
             "server_timing": {"infer_ms": infer_ms},
         }
 
-    def _chunk_request(self, request: P.ServeRequest) -> ChunkRequest:
+    def _chunk_request(self, request: protocol.ServeRequest) -> ChunkRequest:
         noise = generator = None
         if request.noise is not None:
             ref = self._noise_like
@@ -130,7 +134,7 @@ class PolicyServer:
         obs = {"exterior_image": blank, "wrist_image": blank.copy(),
                "joint_position": np.zeros(7), "gripper_position": np.zeros(1)}  # fmt: skip
         t0 = time.perf_counter()
-        self.infer(P.ServeRequest(obs, "warm up"))
+        self.infer(protocol.ServeRequest(obs, "warm up"))
         return time.perf_counter() - t0
 
     # ------------------------------------------------------------------ websocket
@@ -156,7 +160,7 @@ class PolicyServer:
         peer = ws.remote_address
         logger.info("connection from %s opened", peer)
         try:
-            await ws.send(P.packb(self.metadata()))
+            await ws.send(protocol.packb(self.metadata()))
             await self._serve_client(ws)
         except ConnectionClosed as exc:
             logger.info("connection from %s closed (%s)", peer, exc)
@@ -169,21 +173,21 @@ class PolicyServer:
             start = time.perf_counter()
             try:  # decoding too runs off the event loop (a hostile 4 MB message takes a second)
                 reply = await loop.run_in_executor(self._executor, self._reply, message)
-            except P.RequestError as exc:
+            except protocol.RequestError as exc:
                 return await self._refuse(ws, exc)
             except Exception:
                 logger.exception("inference failed for %s", ws.remote_address)
                 return await self._internal_error(ws, traceback.format_exc())
             if prev_total_ms is not None:
                 reply["server_timing"]["prev_total_ms"] = prev_total_ms
-            await ws.send(P.packb(reply))
+            await ws.send(protocol.packb(reply))
             prev_total_ms = 1e3 * (time.perf_counter() - start)
 
     def _reply(self, message: Any) -> dict[str, Any]:
         """Validate and answer one message (on the inference thread: one hop per request)."""
-        return self.infer(P.parse_request(message, self.layout, self.config.image_size))
+        return self.infer(protocol.parse_request(message, self.layout, self.config.image_size))
 
-    async def _refuse(self, ws: ServerConnection, exc: P.RequestError) -> None:
+    async def _refuse(self, ws: ServerConnection, exc: protocol.RequestError) -> None:
         logger.warning("bad request from %s: %s", ws.remote_address, exc)
         await ws.send(f"bad request: {exc}")
         await ws.close(CloseCode.POLICY_VIOLATION, "bad request (see the previous text frame)")

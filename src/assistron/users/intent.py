@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from assistron.kinematics import rotation_error, site_jacobian
-from assistron.sim import expert as E
+from assistron.sim import expert
 from assistron.sim.subtasks import get_subtask
 
 HUMAN_GRASP_TOL = 0.012
@@ -57,7 +57,7 @@ def descend_like_a_person(twist: np.ndarray, tcp: np.ndarray, goal: np.ndarray) 
     return out
 
 
-class CartesianExpert(E.Expert):
+class CartesianExpert(expert.Expert):
     """The scripted expert, thinking in TCP poses only (as a person on a gamepad does).
 
     ``descent_goal``: the grasp point while a descent step is being yielded, else None.
@@ -104,11 +104,11 @@ class CartesianExpert(E.Expert):
         yield from self.hold_gripper(subtask, phase, value, r.copy())
 
 
-def person_expert_config(reaction_delay_s: float, lag_tau_s: float) -> E.ExpertConfig:
+def person_expert_config(reaction_delay_s: float, lag_tau_s: float) -> expert.ExpertConfig:
     """The expert's gains for a person: loose way-points, and a gentler loop the slower they
     react (``gain * (delay + lag) <= 0.8`` keeps the delayed servo from oscillating)."""
     gain = min(4.0, 0.8 / max(reaction_delay_s + lag_tau_s, 1e-3))
-    return E.ExpertConfig(
+    return expert.ExpertConfig(
         phase_timeout=100000, pos_tol=0.015, rot_tol=0.12, pos_gain=gain, rot_gain=min(3.0, gain)
     )
 
@@ -121,7 +121,7 @@ class ExpertIntent:
     ``lost`` (a person gives that sub-task up, see :mod:`assistron.users.drive`).
     """
 
-    def __init__(self, env: Any, config: E.ExpertConfig, site: int, dofs: np.ndarray) -> None:
+    def __init__(self, env: Any, config: expert.ExpertConfig, site: int, dofs: np.ndarray) -> None:
         self.env, self.config, self.site, self.dofs = env, config, site, dofs
         self.retries = 0
         self.lost = False
@@ -151,7 +151,7 @@ class ExpertIntent:
                 self.retries += 1
                 self.start(self.subtask, reset_retries=False)
                 continue
-            except E.ObjectAbsent:
+            except expert.ObjectAbsent:
                 self.lost = True
                 self._gen = None
                 break

@@ -29,10 +29,10 @@ import numpy as np
 from assistron.interfaces import Mode, UserInput
 from assistron.kinematics import joint_dofs, site_jacobian
 from assistron.methods import Method, get_method
-from assistron.sim import scene as S
-from assistron.sim import subtasks as ST
+from assistron.sim.scene import ARM_JOINTS, TCP_SITE
+from assistron.sim.subtasks import check_names, get_subtask, is_done, subtask_names
 from assistron.teleop.mapping import DEFAULT_MAP, GamepadMap
-from assistron.users import drive as D
+from assistron.users import drive
 from assistron.users.gamepad import GamepadEncoder
 from assistron.users.humanizer import Humanizer, push_through
 from assistron.users.intent import ExpertIntent, person_expert_config
@@ -60,11 +60,11 @@ class SimulatedUser:
         control_hz: float = 15.0,
     ) -> None:
         self.env, self.user, self.method, self.gmap = env, user, get_method(method), gmap
-        self.subtasks = ST.check_names(subtasks or ST.subtask_names())
+        self.subtasks = check_names(subtasks or subtask_names())
         self.rng = np.random.default_rng(seed)
         self.hear, self.dt, self.max_retries = hear, 1.0 / control_hz, max_retries
         m = env.model
-        self._site, self._dofs = m.site(S.TCP_SITE).id, joint_dofs(m, S.ARM_JOINTS)
+        self._site, self._dofs = m.site(TCP_SITE).id, joint_dofs(m, ARM_JOINTS)
         delay = max(0, round(user.reaction_delay_s / self.dt))
         self.humanizer = Humanizer(
             delay, user.heading_noise_deg, user.lag_tau_s, user.gain, self.dt, self.rng
@@ -78,13 +78,13 @@ class SimulatedUser:
         self._speak_until, self._spoken_for, self._spoke_at = -1.0, -1, 0.0
         self._pending_transcript: str | None = None
         self._last_grip_intent = 0.0
-        self._press: D.ButtonPress | None = None
+        self._press: drive.ButtonPress | None = None
         self._active_until, self._bad_since = -1.0, None
         self._in_handover = self._drove_last = False
         self._seen_mode: Mode | None = None  # the mode shown on the previous read
         self._mode_before: Mode | None = None  # ... and on the one before (a switch?)
         self._stuck_s, self._last_cmd = 0.0, np.zeros(6)
-        self._astray_window = max(2, round(D.ASTRAY_S / self.dt))
+        self._astray_window = max(2, round(drive.ASTRAY_S / self.dt))
         self._auto_dist: deque[float] = deque(maxlen=self._astray_window)
         self.active_steps = self.talk_steps = 0
         self.phase = "start"
@@ -107,13 +107,13 @@ class SimulatedUser:
         name = self.subtask
         if name is None:
             return
-        if ST.is_done(name, self.env.model, self.env.data) or self.intent.lost:
+        if is_done(name, self.env.model, self.env.data) or self.intent.lost:
             self.intent.lost = False
             self._next_subtask(now)
             return
         if self._task_start is None:
             self._task_start = now
-        if D.gives_up(now - self._task_start, self.user.give_up_s, self.intent.retries,
+        if drive.gives_up(now - self._task_start, self.user.give_up_s, self.intent.retries,
                       self.max_retries, self.method.joystick):  # fmt: skip
             self._next_subtask(now)
 
@@ -132,12 +132,12 @@ class SimulatedUser:
         if self.method.user_drives == "never":  # voice is the only way to act: say it again
             repeats, wait = True, self.user.reprompt_s
         else:  # shared autonomy: say it again when the robot goes astray on its own
-            repeats = D.goes_astray(self._auto_dist, self._astray_window)
-            wait = D.REPROMPT_COOLOFF_S
-        if D.prompt_due(self._spoken_for, self._task_i, since, wait, repeats):
+            repeats = drive.goes_astray(self._auto_dist, self._astray_window)
+            wait = drive.REPROMPT_COOLOFF_S
+        if drive.prompt_due(self._spoken_for, self._task_i, since, wait, repeats):
             self._spoken_for, self._spoke_at = self._task_i, now
             self._speak_until = now + self.user.speak_s
-            phrases = ST.get_subtask(name).user_phrases
+            phrases = get_subtask(name).user_phrases
             text = phrases[self.user.prompt_style % len(phrases)]
             self._pending_transcript = self.hear(text) if self.hear else text
         if now < self._speak_until:
@@ -152,7 +152,7 @@ class SimulatedUser:
             self._auto_dist.clear()
             return
         m, d = self.env.model, self.env.data
-        goal = ST.get_subtask(name).reach_point(m, d)
+        goal = get_subtask(name).reach_point(m, d)
         self._auto_dist.append(float(np.linalg.norm(d.site_xpos[self._site] - goal)))
 
     def _button(self, grip_intent: float, now: float) -> str | None:
@@ -160,8 +160,8 @@ class SimulatedUser:
         changed = None
         if grip_intent != self._last_grip_intent:
             self._last_grip_intent = changed = grip_intent
-        self._press = D.schedule_press(self._press, changed, now, self.user.reaction_delay_s)
-        held, finished = D.press_state(self._press, now, holds=self.method.joystick)
+        self._press = drive.schedule_press(self._press, changed, now, self.user.reaction_delay_s)
+        held, finished = drive.press_state(self._press, now, holds=self.method.joystick)
         if finished:
             self._press = None
             self._in_handover = False  # the grasp / release the system asked for is done
@@ -172,15 +172,15 @@ class SimulatedUser:
         rule = self.method.user_drives
         if rule != "when_needed":
             return rule == "always"
-        self._in_handover = D.in_handover(
+        self._in_handover = drive.in_handover(
             self._in_handover, mode, self._drove_last, self._mode_before
         )
-        over, self._bad_since = D.patience_over(
-            D.moving_wrong(intent, robot_v), self._bad_since, now, self.user.patience_s
+        over, self._bad_since = drive.patience_over(
+            drive.moving_wrong(intent, robot_v), self._bad_since, now, self.user.patience_s
         )
         if over:
             self._active_until = now + self.user.correct_s
-        return D.takes_over(self._in_handover, over, now, self._active_until, grip is not None)
+        return drive.takes_over(self._in_handover, over, now, self._active_until, grip is not None)
 
     def read(
         self, observation: Mapping[str, Any], now: float, mode: Mode | None = None
@@ -188,13 +188,13 @@ class SimulatedUser:
         """The user's input for this tick (the loop's :class:`UserInterface`)."""
         self._mode_before, self._seen_mode = self._seen_mode, mode
         self._progress(now)
-        if D.deliberating(now, self._task_start, self.user.plan_s):
+        if drive.deliberating(now, self._task_start, self.user.plan_s):
             self._last_cmd, self._drove_last = np.zeros(6), False
             return UserInput()
         intent = self.intent.next(self._last_grip_intent)
         self.phase = intent.phase
         robot_v = self._tcp_velocity()
-        self._stuck_s = D.stuck_time(self._stuck_s, self._last_cmd, robot_v, self.dt)
+        self._stuck_s = drive.stuck_time(self._stuck_s, self._last_cmd, robot_v, self.dt)
         g, u = self.gmap, self.user
         pushed = push_through(
             intent.twist, g.max_linear_speed, g.max_angular_speed, u.speed_fraction, self._stuck_s
@@ -208,9 +208,9 @@ class SimulatedUser:
         grip = self._button(intent.gripper, now)
         if self._press is not None:  # wait for the gripper before moving on (a person would)
             twist = np.zeros(6)
-        drive = self._drives(intent.twist, robot_v, now, mode, grip)
-        self._drove_last = drive
-        if not drive:
+        driving = self._drives(intent.twist, robot_v, now, mode, grip)
+        self._drove_last = driving
+        if not driving:
             self._last_cmd = np.zeros(6)
             return UserInput(transcript=transcript)
         out = self.encoder.encode(twist, grip, False)
