@@ -34,7 +34,7 @@ Variant = Literal["dual", "unified"]
 @dataclass
 class DetectorConfig:
     """Model configuration. The paper uses 224 x 224; 96 is this package's CPU default
-    (5.4x fewer FLOPs, under 20 ms per frame on 2 CPU cores)."""
+    (its cost: docs/architecture.md, "Detector")."""
 
     image_size: int = 96
     mean: tuple[float, float, float] = IMAGENET_MEAN
@@ -289,8 +289,8 @@ class InteractionDetector:
             nets = {n: self._new_net() for n in names}
         if set(nets) != set(names):
             raise ValueError(f"{self.config.variant} detector needs nets {names}; got {list(nets)}")
-        # channels-last convolutions: 2x faster on CPUs without a fast NCHW path (39 -> 18 ms
-        # per frame at 96 px, 1 thread, on an AMD EPYC), the same results to float rounding
+        # channels-last convolutions, for CPUs without a fast NCHW path (docs/architecture.md,
+        # "Detector"); the same results to float rounding
         self.nets: dict[str, InteractionNet] = {
             n: nets[n].eval().to(memory_format=torch.channels_last) for n in names
         }

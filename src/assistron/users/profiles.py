@@ -52,8 +52,8 @@ class UserProfile:
 
 #: The population's end points and a midpoint, calibrated on the Direct joystick alone to the
 #: paper's 17 novice participants (Direct: 96.3% partial success, 305.9 s): the first end points
-#: whose 17-user population (seed 100) reached >= 90% partial success (docs/calibration.md;
-#: measured 92.9%, median time 222 s: faster than the paper's people, the time target missed).
+#: whose 17-user population (seed 100) reached >= 90% partial success (docs/calibration.md
+#: has what it reached and the steps before it).
 #: Frozen before any other method ran with them; never tuned on Assistron's results.
 PROFILES: dict[str, UserProfile] = {
     "expert": UserProfile(

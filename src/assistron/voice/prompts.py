@@ -243,8 +243,8 @@ def vocabulary_prompt(prompts: Mapping[str, str] | None = None) -> str:
     """Whisper ``initial_prompt`` listing the task's words ("Open, drawer, ..., blue cup.").
 
     Runs of non-stopwords of the known prompts, de-duplicated: it biases decoding toward the
-    scene vocabulary (measured: WER 0.31 -> 0.11 for espeak-ng speech on Whisper base) without
-    dictating whole sentences, so paraphrases still come through as spoken.
+    scene vocabulary (what it does to the word error rate: docs/architecture.md, "Voice")
+    without dictating whole sentences, so paraphrases still come through as spoken.
     """
     phrases: list[str] = []
     for text in (task_prompts() if prompts is None else prompts).values():
