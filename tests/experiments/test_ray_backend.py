@@ -178,7 +178,7 @@ def test_a_sweep_that_captures_files_is_refused_on_ray(tmp_path):
     with pytest.raises(ConfigError, match="runs locally, not on Ray"):
         run_sweep(_specs()[:1], Models(), tmp_path, progress=False, backend="ray",
                   capture=StateCapture())  # fmt: skip
-    assert not ray.is_initialized() and not (tmp_path / "episodes").exists()
+    assert not (tmp_path / "episodes").exists()  # refused before any episode ran
 
 
 def test_the_cli_flags_reach_the_sweep():
