@@ -278,7 +278,7 @@ def _recorder_run(system: Any, capture: Capture, tmp: Path, still: float, n: int
 
 def _remote(kind: str):
     def scenario(tmp: Path, still: float) -> dict[str, Any]:
-        from assistron.serving.client import healthy, wait_healthy
+        from assistron.policies.remote.client import healthy, wait_healthy
 
         capture = capture_log()
         port = free_port()

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from assistron.machine import cpu_name
-from assistron.serving.client import wait_healthy
+from assistron.policies.remote.client import wait_healthy
 
 ROOT = Path(__file__).resolve().parents[1]
 PROMPT = "open the drawer"
@@ -104,7 +104,7 @@ def serve_zero_work(port: int) -> int:
 def protocol_only(n: int) -> dict:
     """RemotePolicy round trips to a zero-work server: in a subprocess (as deployed) and in a
     thread of this process (no second process to wake up)."""
-    from assistron.serving.client import RemotePolicy
+    from assistron.policies.remote.client import RemotePolicy
     from assistron.serving.server import PolicyServer, ServeConfig, ServerThread
 
     def run(url: str) -> dict:
@@ -135,7 +135,7 @@ def openpi_call(url: str):
         from openpi_client.websocket_client_policy import WebsocketClientPolicy
     except ImportError:
         return None
-    from assistron.serving import protocol as P
+    from assistron.policies.remote import protocol as P
 
     client = WebsocketClientPolicy(url)
 
@@ -213,7 +213,7 @@ def overhead(times: dict[str, list[float]], infer: dict[str, list[float]]) -> di
 
 def throughput(url: str, clients: int, seconds: float) -> dict:
     """``clients`` RemotePolicy threads in a closed loop for ``seconds``."""
-    from assistron.serving.client import RemotePolicy
+    from assistron.policies.remote.client import RemotePolicy
 
     policies = [RemotePolicy(url, timeout_s=30.0) for _ in range(clients)]
     for p in policies:
@@ -248,7 +248,7 @@ def throughput(url: str, clients: int, seconds: float) -> dict:
 
 def payload_bytes() -> dict:
     """Bytes on the wire of one request (as RemotePolicy encodes it) and one reply."""
-    from assistron.serving import protocol as P
+    from assistron.policies.remote import protocol as P
 
     req = request(0)
     msg = P.encode_observation(req.observation, PROMPT)
@@ -311,7 +311,7 @@ def main(argv: list[str] | None = None) -> int:
         return serve_zero_work(args.zero_work_server)
     torch.set_num_threads(args.threads)
     from assistron.policies.registry import make_policy
-    from assistron.serving.client import RemotePolicy
+    from assistron.policies.remote.client import RemotePolicy
 
     load_start = os.getloadavg()
     local = make_policy(args.policy)

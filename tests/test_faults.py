@@ -185,7 +185,7 @@ def test_a_microphone_that_fails_mid_run_stops_the_arm_until_the_person_resets(s
 
 
 def test_a_policy_server_that_goes_away_holds_the_arm_and_is_used_again_when_back(system):
-    from assistron.serving.client import RemotePolicy
+    from assistron.policies.remote.client import RemotePolicy
     from assistron.serving.server import PolicyServer, ServeConfig, ServerThread
 
     policy = load_policy(None)

@@ -12,7 +12,7 @@ import torch
 
 from assistron.interfaces import ChunkRequest
 from assistron.policies.registry import make_policy
-from assistron.serving.client import wait_healthy
+from assistron.policies.remote.client import wait_healthy
 from assistron.serving.server import PolicyServer, ServeConfig, ServerThread
 
 torch.set_num_threads(1)

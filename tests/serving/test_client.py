@@ -18,8 +18,8 @@ from websockets.sync.server import serve as sync_serve
 from assistron.errors import ConfigError, PolicyUnavailableError
 from assistron.interfaces import ChunkPolicy, ChunkRequest, Guidance
 from assistron.policies.registry import make_policy
-from assistron.serving import protocol as P
-from assistron.serving.client import RemotePolicy, RemoteRequestError, parse_url
+from assistron.policies.remote import protocol as P
+from assistron.policies.remote.client import RemotePolicy, RemoteRequestError, parse_url
 from assistron.serving.server import PolicyServer, ServeConfig, ServerThread
 
 PROMPT = "open the drawer"
@@ -240,7 +240,7 @@ def test_wait_healthy_names_a_dead_server_and_a_silent_port(helpers):
     import subprocess
     import sys
 
-    from assistron.serving.client import healthy, wait_healthy
+    from assistron.policies.remote.client import healthy, wait_healthy
 
     port = helpers.free_port()
     assert not healthy(port, timeout_s=0.2)

@@ -7,7 +7,7 @@ import numpy as np
 import torch
 
 from assistron.interfaces import ChunkRequest, Guidance
-from assistron.serving.client import RemotePolicy
+from assistron.policies.remote.client import RemotePolicy
 from assistron.serving.server import PolicyServer, ServeConfig, ServerThread
 
 

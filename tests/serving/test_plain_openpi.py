@@ -21,7 +21,7 @@ from assistron.action_space import DROID_RAD_PER_S
 from assistron.errors import ConfigError
 from assistron.interfaces import ChunkRequest, Guidance
 from assistron.policies.registry import make_policy
-from assistron.serving.client import RemotePolicy, RemoteRequestError
+from assistron.policies.remote.client import RemotePolicy, RemoteRequestError
 from assistron.serving.server import PolicyServer, ServeConfig, ServerThread
 
 PROMPT = "open the drawer"

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from openpi_client import msgpack_numpy
 
 from assistron.interfaces import ActionLayout, Guidance
-from assistron.serving import protocol as P
+from assistron.policies.remote import protocol as P
 
 LAYOUT = ActionLayout()
 FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])

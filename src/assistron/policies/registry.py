@@ -37,7 +37,7 @@ _BUILTIN: dict[str, str] = {
     "lerobot": "assistron.policies.lerobot",
     "state": "assistron.policies.state",
     "paper_regime": "assistron.policies.paper_regime",
-    "remote": "assistron.serving.client",
+    "remote": "assistron.policies.remote.client",
 }
 
 SPEC_HELP = (

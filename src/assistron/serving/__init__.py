@@ -1,9 +1,9 @@
-"""Remote inference over openpi's websocket protocol (``docs/serving.md``).
+"""``assistron serve``: a policy behind openpi's websocket protocol (``docs/serving.md``).
 
-* :mod:`assistron.serving.protocol` -- the msgpack codec and request validation;
-* :mod:`assistron.serving.server` -- ``assistron serve``: a policy behind a websocket;
-* :mod:`assistron.serving.client` -- :class:`~assistron.serving.client.RemotePolicy`, the
-  ``ws://HOST:PORT`` policy backend.
+* :mod:`assistron.serving.server` -- the server;
+* its wire format and the ``ws://HOST:PORT`` client backend live with the policy backends, in
+  :mod:`assistron.policies.remote` (``protocol``, ``client``), so the registry imports the
+  client within its own layer and both ends read one protocol.
 
 Nothing is imported here, so ``import assistron.serving`` stays cheap.
 """

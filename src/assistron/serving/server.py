@@ -3,7 +3,7 @@ protocol (``openpi/serving/websocket_policy_server.py``), so openpi's own client
 
 On connect the server sends its metadata; then each binary frame is one msgpack observation
 dict and the reply is ``{"actions": (H, 8) float32, "server_timing": {"infer_ms": ...}}``.
-Assistron's extra keys (:mod:`assistron.serving.protocol`) carry the user's command as
+Assistron's extra keys (:mod:`assistron.policies.remote.protocol`) carry the user's command as
 guidance; without them a request is plain unguided inference.
 
 Errors: a malformed request gets a text frame naming the problem and the connection is closed
@@ -35,7 +35,7 @@ from websockets.frames import CloseCode
 
 from assistron.errors import ConfigError
 from assistron.interfaces import ChunkPolicy, ChunkRequest
-from assistron.serving import protocol
+from assistron.policies.remote import protocol
 
 logger = logging.getLogger(__name__)
 

@@ -45,7 +45,7 @@ from assistron.errors import ConfigError, PolicyOutputError, PolicyUnavailableEr
 from assistron.interfaces import ActionLayout, ChunkRequest
 from assistron.policies.base import check_actions
 from assistron.policies.registry import register_backend
-from assistron.serving import protocol
+from assistron.policies.remote import protocol
 
 logger = logging.getLogger(__name__)
 
