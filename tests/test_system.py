@@ -67,7 +67,7 @@ def test_registering_a_backend_makes_it_a_spec():
     try:
         assert registry.make_policy("echo:abc").layout.horizon == 15 and calls == ["abc"]
     finally:
-        registry._LOADERS.pop("echo")
+        registry._BACKENDS.remove("echo")
 
 
 def test_the_cell_safety_uses_the_robot_models_joint_ranges_and_the_cell_box():

@@ -168,7 +168,7 @@ def test_an_unreachable_address_names_the_fix(tmp_path):
                   address=f"127.0.0.1:{port}")  # fmt: skip
     with pytest.raises(ConfigError, match="--backend ray"):
         run_sweep(specs, Models(), tmp_path, progress=False, address="auto")
-    with pytest.raises(ConfigError, match="unknown backend"):
+    with pytest.raises(ConfigError, match="unknown sweep backend"):
         run_sweep(specs, Models(), tmp_path, progress=False, backend="dask")
 
 

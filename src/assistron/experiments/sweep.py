@@ -40,6 +40,7 @@ from assistron.experiments.harness import (
     run_episode,
     write_json_atomic,
 )
+from assistron.registry import Registry
 from assistron.system import Models
 
 _log = logging.getLogger(__name__)
@@ -88,39 +89,23 @@ class Executor(Protocol):
 
 
 ExecutorFactory = Callable[..., Executor]
-_EXECUTORS: dict[str, ExecutorFactory] = {}
+_EXECUTORS: Registry[ExecutorFactory] = Registry(
+    "sweep backend", {"ray": "assistron.experiments.ray_backend"}
+)
 
 
 def register_executor(name: str) -> Callable[[ExecutorFactory], ExecutorFactory]:
     """Decorator: ``factory(address=None) -> Executor`` is the executor called ``name``."""
-
-    def deco(factory: ExecutorFactory) -> ExecutorFactory:
-        if name in _EXECUTORS and _EXECUTORS[name] is not factory:
-            raise ValueError(f"an executor named {name!r} is already registered")
-        _EXECUTORS[name] = factory
-        return factory
-
-    return deco
-
-
-def _load_ray() -> None:
-    from assistron.experiments import ray_backend  # noqa: F401  (registers "ray")
-
-
-_LAZY: dict[str, Callable[[], None]] = {"ray": _load_ray}
+    return _EXECUTORS.register(name)
 
 
 def executor_names() -> tuple[str, ...]:
-    return tuple(dict.fromkeys([*_EXECUTORS, *_LAZY]))
+    return _EXECUTORS.names()
 
 
 def make_executor(name: str, address: str | None = None) -> Executor:
     """The executor called ``name``; errors name the choices."""
-    if name not in _EXECUTORS and name in _LAZY:
-        _LAZY[name]()
-    if name not in _EXECUTORS:
-        raise ConfigError(f"unknown backend {name!r}; choose from {', '.join(executor_names())}")
-    return _EXECUTORS[name](address=address)
+    return _EXECUTORS.get(name)(address=address)
 
 
 def write_result(job: SweepJob, key: str, result: dict[str, Any]) -> None:

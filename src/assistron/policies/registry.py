@@ -19,7 +19,6 @@ never pays for importing lerobot.
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,18 +26,21 @@ from typing import Any
 
 from assistron.errors import ConfigError
 from assistron.interfaces import ChunkPolicy
+from assistron.registry import Registry
 
 Loader = Callable[..., ChunkPolicy]
 """``loader(target, **options) -> ChunkPolicy``; ``target`` is the part after ``backend:``."""
 
-_LOADERS: dict[str, Loader] = {}
-_BUILTIN: dict[str, str] = {
-    "embedded": "assistron.policies.embedded.policy",
-    "lerobot": "assistron.policies.lerobot",
-    "state": "assistron.policies.state",
-    "paper_regime": "assistron.policies.paper_regime",
-    "remote": "assistron.policies.remote.client",
-}
+_BACKENDS: Registry[Loader] = Registry(
+    "policy backend",
+    {
+        "embedded": "assistron.policies.embedded.policy",
+        "lerobot": "assistron.policies.lerobot",
+        "state": "assistron.policies.state",
+        "paper_regime": "assistron.policies.paper_regime",
+        "remote": "assistron.policies.remote.client",
+    },
+)
 
 SPEC_HELP = (
     "policy spec: embedded[:PATH] (the shipped vision stand-in), state[:PATH] (the "
@@ -50,19 +52,12 @@ SPEC_HELP = (
 
 def register_backend(name: str) -> Callable[[Loader], Loader]:
     """Decorator: register ``loader`` as backend ``name``."""
-
-    def deco(loader: Loader) -> Loader:
-        if name in _LOADERS and _LOADERS[name] is not loader:
-            raise ValueError(f"a policy backend named {name!r} is already registered")
-        _LOADERS[name] = loader
-        return loader
-
-    return deco
+    return _BACKENDS.register(name)
 
 
 def backend_names() -> tuple[str, ...]:
     """Every known backend (registered or built in)."""
-    return tuple(dict.fromkeys([*_BUILTIN, *_LOADERS]))
+    return _BACKENDS.names()
 
 
 @dataclass(frozen=True)
@@ -103,10 +98,4 @@ def parse_policy(spec: str | Path | PolicySpec | None) -> PolicySpec:
 def make_policy(spec: str | Path | PolicySpec | None = None, **options: Any) -> ChunkPolicy:
     """The policy a spec names, ready for inference (eval mode, frozen weights)."""
     parsed = parse_policy(spec)
-    if parsed.backend not in _LOADERS:
-        module = _BUILTIN.get(parsed.backend)
-        if module is None:
-            known = ", ".join(backend_names())
-            raise ConfigError(f"unknown policy backend {parsed.backend!r}; use one of {known}")
-        importlib.import_module(module)  # registers its loader
-    return _LOADERS[parsed.backend](parsed.target, **options)
+    return _BACKENDS.get(parsed.backend)(parsed.target, **options)

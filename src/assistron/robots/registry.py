@@ -15,7 +15,7 @@ Options of ``franka`` (``&``-separated, e.g. ``franka:172.16.0.2?arm=fr3&dynamic
 A backend is a loader ``(target, options, context) -> Robot``; the built-in ones are imported
 only when named (franky is needed only for ``franka``). A new robot: a module with its backend
 class, its spec registered in :mod:`assistron.robot_specs` (or beside it), one line in
-:data:`_BUILTIN` (or :func:`register_robot_backend` from outside); ``docs/robots.md``.
+``_BACKENDS.add`` (or :func:`register_robot_backend` from outside); ``docs/robots.md``.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from urllib.parse import parse_qsl
 
 from assistron.errors import ConfigError
 from assistron.interfaces import Robot
+from assistron.registry import Registry
 
 __all__ = [
     "ROBOT_HELP",
@@ -72,7 +73,7 @@ class RobotTarget:
 
 
 Loader = Callable[[str | None, Mapping[str, str], RobotContext], Robot]
-_LOADERS: dict[str, Loader] = {}
+_BACKENDS: Registry[Loader] = Registry("robot backend")
 
 
 def _sim(target: str | None, options: Mapping[str, str], context: RobotContext) -> Robot:
@@ -99,23 +100,17 @@ def _franka(target: str | None, options: Mapping[str, str], context: RobotContex
     return connect_franka(target, options, context)
 
 
-_BUILTIN: dict[str, Loader] = {"sim": _sim, "franka": _franka}
+_BACKENDS.add("sim", _sim)
+_BACKENDS.add("franka", _franka)
 
 
 def register_robot_backend(name: str) -> Callable[[Loader], Loader]:
     """Decorator: register ``loader`` as robot backend ``name``."""
-
-    def deco(loader: Loader) -> Loader:
-        if name in robot_backend_names() and _LOADERS.get(name) is not loader:
-            raise ValueError(f"a robot backend named {name!r} is already registered")
-        _LOADERS[name] = loader
-        return loader
-
-    return deco
+    return _BACKENDS.register(name)
 
 
 def robot_backend_names() -> tuple[str, ...]:
-    return tuple(dict.fromkeys([*_BUILTIN, *_LOADERS]))
+    return _BACKENDS.names()
 
 
 def parse_robot(spec: str | RobotTarget | None) -> RobotTarget:
@@ -140,5 +135,5 @@ def parse_robot(spec: str | RobotTarget | None) -> RobotTarget:
 def make_robot(spec: str | RobotTarget | None, context: RobotContext | None = None) -> Robot:
     """The robot a spec names, connected and ready (``context``: see :class:`RobotContext`)."""
     parsed = parse_robot(spec)
-    loader = _LOADERS.get(parsed.backend) or _BUILTIN[parsed.backend]
+    loader = _BACKENDS.get(parsed.backend)
     return loader(parsed.target, parsed.options, context or RobotContext())
