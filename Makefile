@@ -13,6 +13,7 @@ demo: setup
 
 test: setup
 	$(VENV)/ruff check src tests benchmarks
+	$(VENV)/ruff format --check src tests benchmarks
 	$(VENV)/lint-imports
 	$(VENV)/python -m pytest
 

@@ -62,8 +62,14 @@ def wall_run(seconds: float, execution: str, delay: float, policy: str | None) -
     from realtime import scripted_frames
 
     torch.set_num_threads(1)
-    options = RunOptions(method="assistron", policy=policy, seconds=seconds, record=False,
-                         execution=execution, policy_delay=str(delay) if delay else None)
+    options = RunOptions(
+        method="assistron",
+        policy=policy,
+        seconds=seconds,
+        record=False,
+        execution=execution,
+        policy_delay=str(delay) if delay else None,
+    )
     frames = scripted_frames(seconds)
     system = build_system(options.system_config(), lambda env: PersonInput(ScriptedTeleop(frames)))
     loop, planning_misses, recs = system.loop, 0, []
@@ -83,22 +89,36 @@ def wall_run(seconds: float, execution: str, delay: float, policy: str | None) -
     finally:
         system.close()
     rt = runner.stats.summary()
-    jumps = boundary_jumps([r.executed[:7] for r in recs], [r.replanned for r in recs],
-                           [r.mode.value for r in recs])  # fmt: skip
+    jumps = boundary_jumps(
+        [r.executed[:7] for r in recs], [r.replanned for r in recs], [r.mode.value for r in recs]
+    )
     row = {
-        "execution": execution, "delay_s": delay, "policy": policy or "embedded",
-        "ticks": rt["ticks"], "missed_deadlines": rt["missed_deadlines"],
-        "miss_rate": rt["miss_rate"], "missed_on_planning_ticks": int(planning_misses),
-        "coasted_periods": rt["coasted_periods"], "tick_ms_p50": rt["tick_ms_p50"],
-        "tick_ms_p99": rt["tick_ms_p99"], "chunks": int(sum(r.replanned for r in recs)),
-        "jump_median": _median(jumps), "jump_n": len(jumps),
+        "execution": execution,
+        "delay_s": delay,
+        "policy": policy or "embedded",
+        "ticks": rt["ticks"],
+        "missed_deadlines": rt["missed_deadlines"],
+        "miss_rate": rt["miss_rate"],
+        "missed_on_planning_ticks": int(planning_misses),
+        "coasted_periods": rt["coasted_periods"],
+        "tick_ms_p50": rt["tick_ms_p50"],
+        "tick_ms_p99": rt["tick_ms_p99"],
+        "chunks": int(sum(r.replanned for r in recs)),
+        "jump_median": _median(jumps),
+        "jump_n": len(jumps),
         "modes": {m: sum(r.mode.value == m for r in recs) for m in ("auto", "assist", "voice")},
-    }  # fmt: skip
+    }
     if stats is not None:
-        row.update({"accepted": stats.accepted, "discarded_stale": stats.discarded_stale,
-                    "discarded_late": stats.discarded_late, "starved_ticks": stats.starved_ticks,
-                    "delay_steps_median": _median(stats.delays),
-                    "latency_ms_median": 1e3 * (_median(stats.latencies_s) or 0.0)})  # fmt: skip
+        row.update(
+            {
+                "accepted": stats.accepted,
+                "discarded_stale": stats.discarded_stale,
+                "discarded_late": stats.discarded_late,
+                "starved_ticks": stats.starved_ticks,
+                "delay_steps_median": _median(stats.delays),
+                "latency_ms_median": 1e3 * (_median(stats.latencies_s) or 0.0),
+            }
+        )
     return row
 
 
@@ -131,10 +151,13 @@ def _print(r: dict) -> None:
     jump = "-" if r["jump_median"] is None else f"{r['jump_median']:.3f}"
     remote = r["policy"].startswith("ws://")
     where = "loopback server" if remote else f"+{1e3 * r['delay_s']:.0f} ms"
-    print(f"{r['execution']:5s} {where:>16s}: {r['missed_deadlines']:3d} missed "
-          f"({r['missed_on_planning_ticks']} on planning ticks), {r['coasted_periods']} coasted, "
-          f"p99 {r['tick_ms_p99']:.0f} ms, jump {jump} rad/s, "
-          f"{r.get('discarded_stale', 0) + r.get('discarded_late', 0)} discarded", flush=True)
+    print(
+        f"{r['execution']:5s} {where:>16s}: {r['missed_deadlines']:3d} missed "
+        f"({r['missed_on_planning_ticks']} on planning ticks), {r['coasted_periods']} coasted, "
+        f"p99 {r['tick_ms_p99']:.0f} ms, jump {jump} rad/s, "
+        f"{r.get('discarded_stale', 0) + r.get('discarded_late', 0)} discarded",
+        flush=True,
+    )
 
 
 def experiments_part(users: int, workers: int, time_limit: float) -> list[dict]:
@@ -148,16 +171,26 @@ def experiments_part(users: int, workers: int, time_limit: float) -> list[dict]:
     with tempfile.TemporaryDirectory(prefix="assistron-async-") as tmp:
         for delay in DELAYS:
             for execution in EXECUTIONS:
-                specs = specs_for(["assistron"], people, 100, (), time_limit_s=time_limit,
-                                  simulated_delay=str(delay), execution=execution)  # fmt: skip
+                specs = specs_for(
+                    ["assistron"],
+                    people,
+                    100,
+                    (),
+                    time_limit_s=time_limit,
+                    simulated_delay=str(delay),
+                    execution=execution,
+                )
                 t0 = time.perf_counter()
                 out = Path(tmp) / f"{execution}_{delay}"
                 results = run_sweep(specs, Models(), out, workers=workers, progress=False)
                 rows.append(_experiment_row(results, execution, delay, time.perf_counter() - t0))
                 r = rows[-1]
-                print(f"scene recovery {execution:5s} +{1e3 * delay:.0f} ms: partial success "
-                      f"{r['partial_success_mean']:.3f}, completion {r['completion_time_mean']:.0f}"
-                      f" s, stalled {r['stalled_periods']}, jump {r['jump_median']}", flush=True)
+                print(
+                    f"scene recovery {execution:5s} +{1e3 * delay:.0f} ms: partial success "
+                    f"{r['partial_success_mean']:.3f}, completion {r['completion_time_mean']:.0f}"
+                    f" s, stalled {r['stalled_periods']}, jump {r['jump_median']}",
+                    flush=True,
+                )
     return rows
 
 
@@ -165,7 +198,9 @@ def _experiment_row(results: list[dict], execution: str, delay: float, wall_s: f
     ex = [r["execution"] for r in results]
     jumps = [j for e in ex for j in e["jumps"]]
     return {
-        "execution": execution, "simulated_delay_s": delay, "users": [r["user"] for r in results],
+        "execution": execution,
+        "simulated_delay_s": delay,
+        "users": [r["user"] for r in results],
         "partial_success": [r["partial_success"] for r in results],
         "partial_success_mean": float(np.mean([r["partial_success"] for r in results])),
         "completion_time_mean": float(np.mean([r["completion_time"] for r in results])),
@@ -174,14 +209,17 @@ def _experiment_row(results: list[dict], execution: str, delay: float, wall_s: f
         "starved_ticks": int(sum(e["starved_ticks"] for e in ex)),
         "discarded": int(sum(e["discarded"] for e in ex)),
         "chunks": int(sum(e["chunks"] for e in ex)),
-        "jump_median": _median(jumps), "wall_s": wall_s,
-    }  # fmt: skip
+        "jump_median": _median(jumps),
+        "wall_s": wall_s,
+    }
 
 
 def targets(loop: list[dict], exps: list[dict]) -> dict:
     def jump(rows: list[dict], execution: str, key: str, delay: float) -> float | None:
-        return next((r["jump_median"] for r in rows
-                     if r["execution"] == execution and r[key] == delay), None)  # fmt: skip
+        return next(
+            (r["jump_median"] for r in rows if r["execution"] == execution and r[key] == delay),
+            None,
+        )
 
     def ratio(rows: list[dict], key: str) -> float | None:
         a, b = jump(rows, "async", key, 0.1), jump(rows, "async", key, 0.0)
@@ -217,10 +255,14 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     old = json.loads(args.out.read_text()) if args.out.exists() else {}
     result: dict[str, Any] = {
-        "hardware": {"cpu": cpu_name(), "logical_cpus": os.cpu_count(),
-                     "load_average_at_start": list(os.getloadavg())},
-        "loop": old.get("loop", []), "experiments": old.get("experiments", []),
-    }  # fmt: skip
+        "hardware": {
+            "cpu": cpu_name(),
+            "logical_cpus": os.cpu_count(),
+            "load_average_at_start": list(os.getloadavg()),
+        },
+        "loop": old.get("loop", []),
+        "experiments": old.get("experiments", []),
+    }
     if not args.skip_loop:
         result["loop"] = wall_part(args.seconds, remote=not args.no_remote)
         result["hardware"]["load_average_after_loop"] = list(os.getloadavg())
@@ -228,8 +270,12 @@ def main(argv: list[str] | None = None) -> int:
         result["experiments"] = experiments_part(args.users, args.workers, args.time_limit)
     result["hardware"]["load_average_at_end"] = list(os.getloadavg())
     result["targets"] = targets(result["loop"], result["experiments"])
-    result["settings"] = {"seconds": args.seconds, "users": args.users,
-                          "time_limit_s": args.time_limit, "delays_s": list(DELAYS)}  # fmt: skip
+    result["settings"] = {
+        "seconds": args.seconds,
+        "users": args.users,
+        "time_limit_s": args.time_limit,
+        "delays_s": list(DELAYS),
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
     print(json.dumps(result["targets"], indent=2))

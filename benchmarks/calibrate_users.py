@@ -44,14 +44,16 @@ CANDIDATES: dict[str, tuple[dict, dict]] = {
     "D": ({"speed_fraction": 0.55}, {**_IMPAIRED, "speed_fraction": 0.28}),
     "E": ({"speed_fraction": 0.6}, {**_IMPAIRED, "speed_fraction": 0.25}),
     "F": ({"speed_fraction": 0.4}, {**_IMPAIRED, "speed_fraction": 0.25}),
-    "G": ({"speed_fraction": 0.6, "plan_s": 4.0},
-          {**_IMPAIRED, "speed_fraction": 0.25, "plan_s": 12.0}),
+    "G": (
+        {"speed_fraction": 0.6, "plan_s": 4.0},
+        {**_IMPAIRED, "speed_fraction": 0.25, "plan_s": 12.0},
+    ),
     # time recalibration of issue 22 (docs/calibration.md): the spread compressed from the
     # fast end, so the median user slows down and the slowest do not lose more to the cut
     "H": ({"speed_fraction": 0.45}, {**_IMPAIRED, "speed_fraction": 0.25}),
     "J": ({"speed_fraction": 0.40}, {**_IMPAIRED, "speed_fraction": 0.28}),
     "K": ({"speed_fraction": 0.45}, {**_IMPAIRED, "speed_fraction": 0.30}),
-}  # fmt: skip
+}
 
 
 def apply(name: str) -> None:
@@ -90,14 +92,15 @@ def summarize(out: Path) -> dict:
             subtasks.setdefault(k, []).append(float(v))
     lo, hi = TARGET["completion_time_s"]
     return {
-        "users": len(rows), "partial_success": float(np.mean(ps)),
+        "users": len(rows),
+        "partial_success": float(np.mean(ps)),
         "median_completion_time_s": float(np.median(ct)),
         "mean_completion_time_s": float(np.mean(ct)),
         "unfinished": int(sum(t >= 419.9 for t in ct)),  # not all five done (time = the cut)
         "subtask_success": {k: float(np.mean(v)) for k, v in subtasks.items()},
         "meets_success": bool(np.mean(ps) >= TARGET["partial_success_min"]),
         "meets_time": bool(lo <= np.median(ct) <= hi),
-    }  # fmt: skip
+    }
 
 
 def table(pairs: list[str]) -> dict:
@@ -113,10 +116,17 @@ def table(pairs: list[str]) -> dict:
     for k, v in rows.items():
         flags = ("success" if v["meets_success"] else "-") + "/"
         flags += "time" if v["meets_time"] else "-"
-        print(f"{k:10s} {v['partial_success']:8.3f} {v['median_completion_time_s']:9.1f} "
-              f"{v['unfinished']:10d}  {flags}{'  <- chosen' if k == chosen else ''}")  # fmt: skip
-    return {"paper_direct": PAPER, "targets": TARGET, "candidates": rows, "chosen": chosen,
-            "hardware": {"cpu": cpu_name(), "logical_cpus": os.cpu_count()}}  # fmt: skip
+        print(
+            f"{k:10s} {v['partial_success']:8.3f} {v['median_completion_time_s']:9.1f} "
+            f"{v['unfinished']:10d}  {flags}{'  <- chosen' if k == chosen else ''}"
+        )
+    return {
+        "paper_direct": PAPER,
+        "targets": TARGET,
+        "candidates": rows,
+        "chosen": chosen,
+        "hardware": {"cpu": cpu_name(), "logical_cpus": os.cpu_count()},
+    }
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -51,8 +51,9 @@ def run_round(args: argparse.Namespace) -> int:
     labels_dir = out / "labels"
     if not (labels_dir / "done.json").is_file():
         prior = StatePriorPolicy.load(args.init)
-        picked = list(rng.choice(len(users), size=min(args.prior_starts, len(users)),
-                                 replace=False))  # fmt: skip
+        picked = list(
+            rng.choice(len(users), size=min(args.prior_starts, len(users)), replace=False)
+        )
         starts = [users[i] for i in sorted(picked)]
         visited = D.prior_states(prior, starts, time_s=args.prior_time, seed=args.n)
         log["prior_states"] = len(visited)
@@ -72,8 +73,9 @@ def run_round(args: argparse.Namespace) -> int:
     log["train_episodes"] = len(episodes)
     log["label_frames"] = int(sum(len(e) for e in episodes if e.scenes == "dagger"))
     t2 = time.time()
-    summary = D.finetune(args.init, episodes, out / "run", steps=args.steps, lr=args.lr,
-                         max_minutes=args.max_minutes)  # fmt: skip
+    summary = D.finetune(
+        args.init, episodes, out / "run", steps=args.steps, lr=args.lr, max_minutes=args.max_minutes
+    )
     log.update(train=summary, train_wall_s=round(time.time() - t2, 1))
     export_checkpoint(out / "run" / "last.pt", out / "prior.pt")
     log["wall_s"] = round(time.time() - t0, 1)
@@ -82,8 +84,9 @@ def run_round(args: argparse.Namespace) -> int:
     if args.score:
         from start_states import main as score_main
 
-        return score_main(["score", "--policy", f"state:{out / 'prior.pt'}",
-                           "--label", f"c_dagger_r{args.n}"])  # fmt: skip
+        return score_main(
+            ["score", "--policy", f"state:{out / 'prior.pt'}", "--label", f"c_dagger_r{args.n}"]
+        )
     return 0
 
 
@@ -93,8 +96,13 @@ def main(argv: list[str] | None = None) -> int:
     r = sub.add_parser("round")
     r.add_argument("n", type=int)
     r.add_argument("--init", type=Path, required=True, help="the previous round's prior")
-    r.add_argument("--users", type=Path, nargs="+", required=True,
-                   help="capture folders of users on training scenes")  # fmt: skip
+    r.add_argument(
+        "--users",
+        type=Path,
+        nargs="+",
+        required=True,
+        help="capture folders of users on training scenes",
+    )
     r.add_argument("--previous", nargs="*", default=[], help="earlier rounds' labels folders")
     r.add_argument("--out", type=Path, required=True)
     r.add_argument("--user-every", type=int, default=3)

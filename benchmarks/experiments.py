@@ -84,8 +84,10 @@ def _variant(rows: list[dict], base: list[dict]) -> dict:
         }
         if len(users) >= 2 and any(x != y for x, y in zip(a, b, strict=True)):
             w = wilcoxon(a, b)
-            entry["wilcoxon_partial_success"] = {"statistic": float(w.statistic),
-                                                 "p": float(w.pvalue)}  # fmt: skip
+            entry["wilcoxon_partial_success"] = {
+                "statistic": float(w.statistic),
+                "p": float(w.pvalue),
+            }
         out["methods"][m] = entry
     return out
 
@@ -96,13 +98,12 @@ def _summary(kept: list[dict]) -> dict:
         "partial_success_mean": float(np.mean([r["partial_success"] for r in kept])),
         "completion_time_median": float(np.median([r["completion_time"] for r in kept])),
         "completion_time_mean": float(np.mean([r["completion_time"] for r in kept])),
-        "active_share_mean": float(np.mean([r["joystick_share"] + r["voice_share"]
-                                            for r in kept])),
+        "active_share_mean": float(np.mean([r["joystick_share"] + r["voice_share"] for r in kept])),
         "success_rate_per_subtask": {
             k: float(np.mean([r["success"].get(k, False) for r in kept]))
             for k in kept[0]["success"]
         },
-    }  # fmt: skip
+    }
 
 
 def _timers(rung: dict, rows: list[dict], base: list[dict]) -> None:
@@ -166,8 +167,11 @@ def _ladder_figure(out: dict, path: Path) -> None:
         return
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
     labels = list(rungs)
-    series = [("vla", "VLA alone"), ("assistron", "Assistron (Algorithm 1)"),
-              ("assistron_timers", "Assistron (1 s hold, 2 s cooldown)")]  # fmt: skip
+    series = [
+        ("vla", "VLA alone"),
+        ("assistron", "Assistron (Algorithm 1)"),
+        ("assistron_timers", "Assistron (1 s hold, 2 s cooldown)"),
+    ]
     width = 0.8 / len(series)
     for i, (key, name) in enumerate(series):
         ys = [rungs[r]["methods"].get(key, {}).get("partial_success_mean", np.nan) for r in labels]
@@ -208,15 +212,30 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--blending", type=Path, default=ROOT / "outputs/experiments/blending")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/experiments.json")
     p.add_argument("--protocol", default="", help="one line on users, seeds, cut (kept in JSON)")
-    p.add_argument("--rung", action="append", default=[], metavar="LABEL=DIR",
-                   help="a rung of the prior ladder: a sweep folder with VLA and Assistron on "
-                        "one prior; Direct comes from --scene (same users)")  # fmt: skip
-    p.add_argument("--variant", action="append", default=[], metavar="LABEL=DIR",
-                   help="a scene-recovery variant run (e.g. --sigma-u) to compare per user with "
-                        "the same method in --scene (paired Wilcoxon)")  # fmt: skip
-    p.add_argument("--rung-timers", action="append", default=[], metavar="LABEL=DIR",
-                   help="Assistron with the arbitration timers on rung LABEL ('a' = the "
-                        "--scene prior), paired with that rung's Algorithm-1 run")  # fmt: skip
+    p.add_argument(
+        "--rung",
+        action="append",
+        default=[],
+        metavar="LABEL=DIR",
+        help="a rung of the prior ladder: a sweep folder with VLA and Assistron on "
+        "one prior; Direct comes from --scene (same users)",
+    )
+    p.add_argument(
+        "--variant",
+        action="append",
+        default=[],
+        metavar="LABEL=DIR",
+        help="a scene-recovery variant run (e.g. --sigma-u) to compare per user with "
+        "the same method in --scene (paired Wilcoxon)",
+    )
+    p.add_argument(
+        "--rung-timers",
+        action="append",
+        default=[],
+        metavar="LABEL=DIR",
+        help="Assistron with the arbitration timers on rung LABEL ('a' = the "
+        "--scene prior), paired with that rung's Algorithm-1 run",
+    )
     args = p.parse_args(argv)
     out: dict = {"hardware": {"cpu": cpu_name(), "logical_cpus": os.cpu_count()}}
     if args.protocol:
@@ -245,8 +264,9 @@ def main(argv: list[str] | None = None) -> int:
         att = scene_recovery._attribution(rows, Path(folder), {})
         out["ladder"][label]["attribution"] = None if att is None else att[0]
         print(f"ladder {label}: {json.dumps(out['ladder'][label]['methods'])}")
-    rung_rows = {label.partition("=")[0]: load_results(Path(label.partition("=")[2]))
-                 for label in args.rung}  # fmt: skip
+    rung_rows = {
+        label.partition("=")[0]: load_results(Path(label.partition("=")[2])) for label in args.rung
+    }
     if direct:
         out["ladder_a"] = _rung([r for r in scene_all if r["method"] != "direct"], direct)
         rung_rows["a"] = scene_all

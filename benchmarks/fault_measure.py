@@ -130,8 +130,9 @@ class Session:
         from assistron.realtime import RealtimeRunner
 
         self.system, self.loop, self.paced = system, system.loop, paced
-        self.trace = PlantTrace(system.env) if hasattr(system.robot, "env") \
-            else RobotTrace(system.robot)  # fmt: skip
+        self.trace = (
+            PlantTrace(system.env) if hasattr(system.robot, "env") else RobotTrace(system.robot)
+        )
         self.runner = RealtimeRunner(self.loop) if paced else None
         self.log_path = log_path
         self.log = run._TickLog(log_path)

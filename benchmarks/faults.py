@@ -694,12 +694,29 @@ def spawn_server(port: int, log: Path) -> subprocess.Popen:
 def _videos(tmp: Path) -> dict[str, Path]:
     """Camera videos as ``assistron run`` records them (2 s of the simulated table)."""
     out = tmp / "recorded"
-    cmd = [sys.executable, "-m", "assistron.cli", "run", "--method", "direct", "--device",
-           "scripted", "--no-voice", "--seconds", "2", "--fast", "--viewer", "off", "--out",
-           str(out)]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "assistron.cli",
+        "run",
+        "--method",
+        "direct",
+        "--device",
+        "scripted",
+        "--no-voice",
+        "--seconds",
+        "2",
+        "--fast",
+        "--viewer",
+        "off",
+        "--out",
+        str(out),
+    ]
     subprocess.run(cmd, check=True, capture_output=True, timeout=600)
-    return {v: next((out / "dataset" / "videos").glob(f"observation.images.{v}/*/*.mp4"))
-            for v in ("exterior", "wrist")}  # fmt: skip
+    return {
+        v: next((out / "dataset" / "videos").glob(f"observation.images.{v}/*/*.mp4"))
+        for v in ("exterior", "wrist")
+    }
 
 
 def _cameras(videos: dict[str, Path], wrist_frames: int | None = None) -> list[str]:
@@ -737,8 +754,14 @@ def _robot(kind: str):
                 sess.log.write(last[0])
                 sess.log.flush()
             onset = _robot_onset(kind, sess.records)
-            out = result(sess, onset, capture, still, robot="franky-sim FR3 (loopback)",
-                         stop_expected=kind != "disconnect")  # fmt: skip
+            out = result(
+                sess,
+                onset,
+                capture,
+                still,
+                robot="franky-sim FR3 (loopback)",
+                stop_expected=kind != "disconnect",
+            )
             if kind == "disconnect":
                 out["detected_after_periods"] = None if onset is None else len(sess.records) - 40
                 out["stopped_cleanly"] = "RobotConnectionError" in (sess.crash or "")
@@ -773,10 +796,26 @@ def robot_loop_sigkill(tmp: Path, still: float) -> dict[str, Any]:
     script.write_text(json.dumps({"segments": [{"from": 0.5, "to": 600, "left": [0, 0.8]}]}))
     out_dir = tmp / "out"
     with FrankySim():
-        cmd = [sys.executable, "-m", "assistron.cli", "run", "--robot", "franka:127.0.0.1",
-               "--device", "scripted", "--script", str(script), "--no-voice", "--viewer", "off",
-               "--out", str(out_dir), "--threads", "1",
-               *[a for c in _cameras(videos) for a in ("--camera", c)]]  # fmt: skip
+        cmd = [
+            sys.executable,
+            "-m",
+            "assistron.cli",
+            "run",
+            "--robot",
+            "franka:127.0.0.1",
+            "--device",
+            "scripted",
+            "--script",
+            str(script),
+            "--no-voice",
+            "--viewer",
+            "off",
+            "--out",
+            str(out_dir),
+            "--threads",
+            "1",
+            *[a for c in _cameras(videos) for a in ("--camera", c)],
+        ]
         err = (tmp / "stderr.txt").open("w")  # a file: a full pipe would block the run
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, text=True)
         log = out_dir / "episode_seed0.jsonl"

@@ -147,9 +147,14 @@ def measure(policy, steps: int, repeats: int, warmup: int) -> dict:
 
 
 def hardware(device: torch.device) -> dict:
-    info = {"device": str(device), "cpu": cpu_name(), "torch_threads": torch.get_num_threads(),
-            "torch": torch.__version__,
-            "lerobot": version("lerobot"), "python": sys.version.split()[0]}  # fmt: skip
+    info = {
+        "device": str(device),
+        "cpu": cpu_name(),
+        "torch_threads": torch.get_num_threads(),
+        "torch": torch.__version__,
+        "lerobot": version("lerobot"),
+        "python": sys.version.split()[0],
+    }
     if device.type == "cuda":
         info["gpu"] = torch.cuda.get_device_name(device)
         info["peak_memory_gb"] = round(torch.cuda.max_memory_allocated(device) / 2**30, 2)
@@ -161,13 +166,19 @@ def print_table(out: dict) -> None:
     for mode, levels in out["modes"].items():
         for level, r in levels.items():
             over = f"{r['overhead_pct']:+.1f}%" if "overhead_pct" in r else ""
-            print(f"{mode:>9} {level:>6} {r['median_ms']:>10.2f} {r['p10_ms']:>8.2f} "
-                  f"{r['p90_ms']:>8.2f} {over:>9}")  # fmt: skip
+            print(
+                f"{mode:>9} {level:>6} {r['median_ms']:>10.2f} {r['p10_ms']:>8.2f} "
+                f"{r['p90_ms']:>8.2f} {over:>9}"
+            )
     term = out["identity_guidance_steps"]
-    print(f"identity guidance steps of one chunk: {term['median_ms']:.3f} ms = "
-          f"{term['share_of_unguided_chunk_pct']:.2f}% of the unguided chunk")  # fmt: skip
-    print(f"anchor: {ANCHOR['unguided_ms']} ms unguided, {ANCHOR['hardware']}, "
-          f"{ANCHOR['implementation']}")  # fmt: skip
+    print(
+        f"identity guidance steps of one chunk: {term['median_ms']:.3f} ms = "
+        f"{term['share_of_unguided_chunk_pct']:.2f}% of the unguided chunk"
+    )
+    print(
+        f"anchor: {ANCHOR['unguided_ms']} ms unguided, {ANCHOR['hardware']}, "
+        f"{ANCHOR['implementation']}"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -195,12 +206,19 @@ def main(argv: list[str] | None = None) -> int:
     log(f"built {'tiny' if args.tiny else 'full-size'} pi0.5 on {device} in {build_s:.1f} s")
     out = measure(policy, args.num_steps, args.repeats, args.warmup)
     out.update(
-        hardware=hardware(device), build_s=build_s, repeats=args.repeats, anchor=ANCHOR,
-        model={"policy": "tiny random pi0.5" if args.tiny else "full-size random pi0.5 (bf16)",
-               "params_billion": sum(p.numel() for p in policy.policy.parameters()) / 1e9,
-               "chunk": [50, 32], "num_steps": args.num_steps, "views": 2,
-               "prompt_tokens": int(policy.policy.config.tokenizer_max_length)},
-    )  # fmt: skip
+        hardware=hardware(device),
+        build_s=build_s,
+        repeats=args.repeats,
+        anchor=ANCHOR,
+        model={
+            "policy": "tiny random pi0.5" if args.tiny else "full-size random pi0.5 (bf16)",
+            "params_billion": sum(p.numel() for p in policy.policy.parameters()) / 1e9,
+            "chunk": [50, 32],
+            "num_steps": args.num_steps,
+            "views": 2,
+            "prompt_tokens": int(policy.policy.config.tokenizer_max_length),
+        },
+    )
     print_table(out)
     path = args.out or (None if args.tiny else ROOT / "benchmarks/results/gpu_pi05.json")
     if path is not None:

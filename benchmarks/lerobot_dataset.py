@@ -87,8 +87,11 @@ def round_trip() -> dict:
                     if ours.features[k].dtype == "string":
                         ok &= item[k] == truth[k]
                     else:
-                        ok &= bool(np.array_equal(np.asarray(item[k]).reshape(-1),
-                                                  np.asarray(truth[k]).reshape(-1)))  # fmt: skip
+                        ok &= bool(
+                            np.array_equal(
+                                np.asarray(item[k]).reshape(-1), np.asarray(truth[k]).reshape(-1)
+                            )
+                        )
                 numeric_mismatch += not ok
                 for k in vkeys:
                     img = (item[k].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
@@ -214,9 +217,13 @@ def kill_trial(writer: str, mode: str, what: str, delay: float) -> dict:
     code = _FRAMES + "\nMODES = " + repr(tuple("AUTO ASSIST VOICE STOP EXPERT".split())) + "\n"
     code += _LEROBOT_CHILD if writer == "lerobot" else _OURS_CHILD
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT / "src")}
-    proc = subprocess.Popen([sys.executable, "-c", code, str(root), mode, what],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                            env=env)  # fmt: skip
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, str(root), mode, what],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        env=env,
+    )
     saved = 0
     while True:
         line = proc.stdout.readline().strip()
@@ -267,8 +274,10 @@ def crash_guarantee(trials: int) -> dict:
                 "runs": rows,
             }
             out[key][what] = summary
-            print(f"{key} {what}: {json.dumps({k: v for k, v in summary.items() if k != 'runs'})}",
-                  flush=True)  # fmt: skip
+            print(
+                f"{key} {what}: {json.dumps({k: v for k, v in summary.items() if k != 'runs'})}",
+                flush=True,
+            )
     return out
 
 
@@ -290,8 +299,9 @@ def stats_and_speed() -> dict:
                 w.add_frame(f)
             w.save_episode("open the drawer")
     ours_s = time.perf_counter() - t0
-    feats = {k: {"dtype": f.dtype, "shape": f.shape, "names": f.names}
-             for k, f in ns["FEATURES"].items()}  # fmt: skip
+    feats = {
+        k: {"dtype": f.dtype, "shape": f.shape, "names": f.names} for k, f in ns["FEATURES"].items()
+    }
     t0 = time.perf_counter()
     enc = RGBEncoderConfig(vcodec="h264", g=15, crf=23)
     ds = LeRobotDataset.create("local/stats", 15, feats, root=tmp / "lerobot", rgb_encoder=enc)
@@ -312,15 +322,23 @@ def stats_and_speed() -> dict:
     exact = {}
     for key in ("action", "observation.state"):
         x = np.stack([f[key] for f in allf]).astype(np.float64)
-        exact[key] = {"mean": x.mean(0), "std": x.std(0), "min": x.min(0), "max": x.max(0),
-                      **{f"q{round(q * 100):02d}": np.quantile(x, q, axis=0)
-                         for q in (0.01, 0.10, 0.50, 0.90, 0.99)}}  # fmt: skip
+        exact[key] = {
+            "mean": x.mean(0),
+            "std": x.std(0),
+            "min": x.min(0),
+            "max": x.max(0),
+            **{
+                f"q{round(q * 100):02d}": np.quantile(x, q, axis=0)
+                for q in (0.01, 0.10, 0.50, 0.90, 0.99)
+            },
+        }
     img = np.stack([f["observation.images.exterior"] for f in allf]).astype(np.float64) / 255
     exact["observation.images.exterior"] = {
-        "mean": img.mean((0, 1, 2)), "std": img.std((0, 1, 2)),
+        "mean": img.mean((0, 1, 2)),
+        "std": img.std((0, 1, 2)),
         "q01": np.quantile(img.reshape(-1, 3), 0.01, axis=0, method="inverted_cdf"),
         "q99": np.quantile(img.reshape(-1, 3), 0.99, axis=0, method="inverted_cdf"),
-    }  # fmt: skip
+    }
     err = {}
     for key, st in exact.items():
         err[key] = {
@@ -351,8 +369,10 @@ def torchcodec_status() -> dict:
     import torchcodec
     from lerobot.datasets.video_utils import get_safe_default_video_backend
 
-    return {"torchcodec": torchcodec.__version__,
-            "lerobot_default_video_backend": get_safe_default_video_backend()}  # fmt: skip
+    return {
+        "torchcodec": torchcodec.__version__,
+        "lerobot_default_video_backend": get_safe_default_video_backend(),
+    }
 
 
 def main() -> int:

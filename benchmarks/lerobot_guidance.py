@@ -192,10 +192,13 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     out = run(args.repeats, args.num_steps)
     out["hardware"] = {
-        "cpu": cpu_name(), "torch_threads": args.threads, "logical_cpus": os.cpu_count(),
-        "torch": torch.__version__, "python": sys.version.split()[0],
+        "cpu": cpu_name(),
+        "torch_threads": args.threads,
+        "logical_cpus": os.cpu_count(),
+        "torch": torch.__version__,
+        "python": sys.version.split()[0],
         "note": "shared dev machine (other jobs running); wall and process CPU time per call",
-    }  # fmt: skip
+    }
     from importlib.metadata import version
 
     out["hardware"]["lerobot"] = version("lerobot")

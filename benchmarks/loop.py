@@ -137,9 +137,14 @@ def main(argv: list[str] | None = None) -> int:
     ):
         env.reset(seed=1)
         loop = SharedAutonomyLoop(
-            SimRobot(env), policy, detector, Still(user_twist), ik_mink,
-            LoopConfig(detector_every_step=every), prompt=prompt,
-        )  # fmt: skip
+            SimRobot(env),
+            policy,
+            detector,
+            Still(user_twist),
+            ik_mink,
+            LoopConfig(detector_every_step=every),
+            prompt=prompt,
+        )
         loop.reset(seed=1)
         loop.step()
         t0 = time.perf_counter()

@@ -42,8 +42,9 @@ def collect_states(policy_spec: str | None, max_states: int) -> list[dict]:
     from assistron.users.profiles import population
 
     user = population(17, seed=100)[0]
-    spec = EpisodeSpec("assistron", user, 100, ("open_drawer", "grape_in_drawer"),
-                       time_limit_s=150.0)  # fmt: skip
+    spec = EpisodeSpec(
+        "assistron", user, 100, ("open_drawer", "grape_in_drawer"), time_limit_s=150.0
+    )
     system = build_episode(spec, Models(policy=policy_spec))
     states, seen = [], 0
     try:
@@ -51,15 +52,29 @@ def collect_states(policy_spec: str | None, max_states: int) -> list[dict]:
         loop.reset(seed=spec.seed)
         while not loop.done and len(loop.records) < 150 * 15:
             obs = loop.obs
-            keep = {k: np.array(obs[k]) for k in ("exterior_image", "wrist_image",
-                                                   "joint_position", "gripper_position",
-                                                   "object_poses")}  # fmt: skip
+            keep = {
+                k: np.array(obs[k])
+                for k in (
+                    "exterior_image",
+                    "wrist_image",
+                    "joint_position",
+                    "gripper_position",
+                    "object_poses",
+                )
+            }
             rec = loop.step()
             if rec.mode is Mode.ASSIST and rec.user_qd is not None:
                 seen += 1
                 if seen % 15 == 1 and len(states) < max_states:
-                    states.append({"obs": keep, "prompt": rec.prompt, "u": rec.user_qd,
-                                   "t": rec.t, "subtask": system.user.subtask})  # fmt: skip
+                    states.append(
+                        {
+                            "obs": keep,
+                            "prompt": rec.prompt,
+                            "u": rec.user_qd,
+                            "t": rec.t,
+                            "subtask": system.user.subtask,
+                        }
+                    )
     finally:
         system.close()
     return states
@@ -70,10 +85,12 @@ def draws_of(policy, state: dict, guidance, n: int, seed: int) -> np.ndarray:
     from assistron.interfaces import ChunkRequest
 
     gen = torch.Generator().manual_seed(seed)
-    return np.stack([
-        policy.plan(ChunkRequest(state["obs"], state["prompt"], guidance, generator=gen))
-        for _ in range(n)
-    ])  # fmt: skip
+    return np.stack(
+        [
+            policy.plan(ChunkRequest(state["obs"], state["prompt"], guidance, generator=gen))
+            for _ in range(n)
+        ]
+    )
 
 
 def analyse(policy, state: dict, draws: int) -> dict:
@@ -86,9 +103,13 @@ def analyse(policy, state: dict, draws: int) -> dict:
     mean0 = prior[:, :8].mean(axis=0)
     gap0 = float(np.linalg.norm(mean0 - u))
     out = {
-        "t": state["t"], "subtask": state["subtask"], "spread_normalized": spread_n,
-        "u_norm_rad_s": float(np.linalg.norm(u)), "gap_unguided_rad_s": gap0, "pull": {},
-    }  # fmt: skip
+        "t": state["t"],
+        "subtask": state["subtask"],
+        "spread_normalized": spread_n,
+        "u_norm_rad_s": float(np.linalg.norm(u)),
+        "gap_unguided_rad_s": gap0,
+        "pull": {},
+    }
     for jac in ("identity", "vjp"):
         for s2 in SIGMAS:
             g = Guidance(u, s2, params={"jacobian": jac})
@@ -121,8 +142,13 @@ def plot(paths: list[Path], out: Path) -> None:
         # sqrt(Sigma_u) in normalized units scales with sqrt(Sigma_u): from the default 0.005
         scale = r["summary"]["sigma_u_default_normalized"] ** 2 / 5e-3
         xs = np.logspace(np.log10(min(SIGMAS)), np.log10(max(SIGMAS)), 50)
-        ax.semilogx(xs, spread**2 / (spread**2 + scale * xs), ":", color="gray",
-                    label=f"{r['policy']}: exact Gaussian, measured spread")  # fmt: skip
+        ax.semilogx(
+            xs,
+            spread**2 / (spread**2 + scale * xs),
+            ":",
+            color="gray",
+            label=f"{r['policy']}: exact Gaussian, measured spread",
+        )
     ax.axvline(5e-3, color="k", lw=0.6)
     ax.set_xlabel("Sigma_u (rad/s)^2 (default 0.005: vertical line)")
     ax.set_ylabel("fraction of the gap to u closed")
@@ -155,19 +181,25 @@ def main(argv: list[str] | None = None) -> int:
     summary = {
         "states": len(rows),
         "spread_normalized_median": float(np.median([r["spread_normalized"] for r in rows]))
-        if rows else None,
+        if rows
+        else None,
         "sigma_u_default_normalized": rows[0]["pull"]["identity 0.005"]["sigma_u_normalized"]
-        if rows else None,
+        if rows
+        else None,
         "fraction_closed_median": {
             k: float(np.median([r["pull"][k]["fraction_closed"] for r in rows]))
             for k in (rows[0]["pull"] if rows else {})
         },
-    }  # fmt: skip
-    result = {"case": "user00 (seed-100 population), scene 100, drawer then grape, Assistron",
-              "policy": args.policy or "embedded (shipped)", "draws": args.draws,
-              "summary": summary, "states": rows,
-              "hardware": {"cpu": cpu_name(), "load_average_1min": os.getloadavg()[0]},
-              "wall_s": time.time() - t0}  # fmt: skip
+    }
+    result = {
+        "case": "user00 (seed-100 population), scene 100, drawer then grape, Assistron",
+        "policy": args.policy or "embedded (shipped)",
+        "draws": args.draws,
+        "summary": summary,
+        "states": rows,
+        "hardware": {"cpu": cpu_name(), "load_average_1min": os.getloadavg()[0]},
+        "wall_s": time.time() - t0,
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
     print(json.dumps(summary, indent=2))

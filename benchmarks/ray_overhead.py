@@ -91,8 +91,9 @@ def main() -> int:
 
     def sweep(name: str, r: int, **kw) -> None:
         out = scratch / f"{name}{r}"
-        wall, load = _timed(lambda: run_sweep(specs, models, out, args.workers, progress=False,
-                                              **kw))  # fmt: skip
+        wall, load = _timed(
+            lambda: run_sweep(specs, models, out, args.workers, progress=False, **kw)
+        )
         runs[name].append(wall)
         loads.append({"round": r, "run": name, "wall_s": round(wall, 3), **load})
         results[f"{name}{r}"] = _episodes(out)
@@ -101,13 +102,24 @@ def main() -> int:
     def ray_runs(r: int) -> None:
         sweep("ray", r, backend="ray")  # init + sweep + shutdown inside run_sweep
         t = time.perf_counter()
-        ray.init(address="local", num_cpus=args.workers, include_dashboard=False,
-                 logging_level="WARNING", log_to_driver=False)  # fmt: skip
+        ray.init(
+            address="local",
+            num_cpus=args.workers,
+            include_dashboard=False,
+            logging_level="WARNING",
+            log_to_driver=False,
+        )
         startup.append(time.perf_counter() - t)
         try:
             # warm the workers (import assistron, build one system), then time a whole sweep
-            run_sweep(specs[: args.workers], models, scratch / f"warmup{r}", args.workers,
-                      progress=False, backend="ray")  # fmt: skip
+            run_sweep(
+                specs[: args.workers],
+                models,
+                scratch / f"warmup{r}",
+                args.workers,
+                progress=False,
+                backend="ray",
+            )
             sweep("ray_warm", r, backend="ray")
         finally:
             t = time.perf_counter()

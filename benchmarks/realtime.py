@@ -102,8 +102,9 @@ def run_sweep_once(episodes: int, out: Path) -> dict:
     from assistron.system import Models
     from assistron.users.profiles import population
 
-    specs = specs_for(["assistron"], population(episodes, seed=100), 100, ("open_drawer",),
-                      time_limit_s=60.0)  # fmt: skip
+    specs = specs_for(
+        ["assistron"], population(episodes, seed=100), 100, ("open_drawer",), time_limit_s=60.0
+    )
     t0 = time.perf_counter()
     run_sweep(specs, Models(), out, workers=1, progress=False)
     wall = time.perf_counter() - t0
@@ -117,21 +118,33 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=60.0)
     p.add_argument("--loads", type=int, nargs="*", default=[0, 1, 2])
     p.add_argument("--episodes", type=int, default=2)
-    p.add_argument("--executions", nargs="*", default=["async", "sync"],
-                   help="loop execution modes to measure, side by side at each load")  # fmt: skip
+    p.add_argument(
+        "--executions",
+        nargs="*",
+        default=["async", "sync"],
+        help="loop execution modes to measure, side by side at each load",
+    )
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/realtime.json")
     args = p.parse_args(argv)
-    result = {"hardware": {"cpu": cpu_name(), "logical_cpus": os.cpu_count(),
-                           "load_average_1min_at_start": os.getloadavg()[0]},
-              "loop": {}, "sweep": {}}  # fmt: skip
+    result = {
+        "hardware": {
+            "cpu": cpu_name(),
+            "logical_cpus": os.cpu_count(),
+            "load_average_1min_at_start": os.getloadavg()[0],
+        },
+        "loop": {},
+        "sweep": {},
+    }
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.loads:
             with Load(n):
                 for ex in args.executions:
                     r = run_loop(args.seconds, Path(tmp) / f"loop{n}{ex}", ex)
                     result["loop"].setdefault(ex, {})[f"{n} background processes"] = r
-                    print(f"loop ({ex}), {n} busy processes beside: {r['rate_hz']:.1f} Hz, "
-                          f"{100 * r['miss_rate']:.2f}% missed, p99 {r['tick_ms_p99']:.1f} ms")
+                    print(
+                        f"loop ({ex}), {n} busy processes beside: {r['rate_hz']:.1f} Hz, "
+                        f"{100 * r['miss_rate']:.2f}% missed, p99 {r['tick_ms_p99']:.1f} ms"
+                    )
         for n in (0, 1):
             with Load(n):
                 r = run_sweep_once(args.episodes, Path(tmp) / f"sweep{n}")

@@ -38,9 +38,16 @@ def _user_frames():
     from assistron.teleop.mapping import axes_from_controls as pad
 
     idle = pad()
-    return ([idle] * 45 + [pad(left=(0.0, 1.0))] * 30 + [pad(left=(0.7, 0.0))] * 20
-            + [idle] * 30 + [pad(pressed=("a",))] * 3 + [idle] * 60
-            + [pad(left=(0.0, -1.0))] * 25 + [pad(right_trigger=0.8)] * 15)  # fmt: skip
+    return (
+        [idle] * 45
+        + [pad(left=(0.0, 1.0))] * 30
+        + [pad(left=(0.7, 0.0))] * 20
+        + [idle] * 30
+        + [pad(pressed=("a",))] * 3
+        + [idle] * 60
+        + [pad(left=(0.0, -1.0))] * 25
+        + [pad(right_trigger=0.8)] * 15
+    )
 
 
 def _policy(name: str):
@@ -93,8 +100,15 @@ def record(seconds: float, policy_name: str, out_dir: Path) -> dict:
     ik = TwistIK(env.model, S.ARM_JOINTS, IKConfig(site=S.TCP_SITE), method="dls")
     policy, detector = _policy(policy_name)
     user = PersonInput(ScriptedTeleop(_user_frames()))
-    loop = SharedAutonomyLoop(SimRobot(env), policy, detector, user, ik,
-                              config=LoopConfig(seed=0), prompt="open the drawer")  # fmt: skip
+    loop = SharedAutonomyLoop(
+        SimRobot(env),
+        policy,
+        detector,
+        user,
+        ik,
+        config=LoopConfig(seed=0),
+        prompt="open the drawer",
+    )
     loop.reset(seed=0)
     loggers, handlers, cost = {}, [], dict.fromkeys(VARIANTS, 0.0)
     for name, quality in VARIANTS.items():
@@ -140,8 +154,13 @@ def record(seconds: float, policy_name: str, out_dir: Path) -> dict:
             "MB_per_min_sim": round(size / 1e6 / minutes, 3),
             "log_ms_per_tick": round(1000 * cost[name] / ticks, 2),
         }
-    return {"ticks": ticks, "sim_seconds": ticks / loop.config.control_hz, "modes": modes,
-            "replans": plans, "variants": rows}  # fmt: skip
+    return {
+        "ticks": ticks,
+        "sim_seconds": ticks / loop.config.control_hz,
+        "modes": modes,
+        "replans": plans,
+        "variants": rows,
+    }
 
 
 def screenshot(rrd: Path, png: Path, tick: int) -> dict:
@@ -153,8 +172,9 @@ def screenshot(rrd: Path, png: Path, tick: int) -> dict:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     exe = Path(sys.executable).parent / "rerun"
-    viewer = rr.Viewer.spawn(headless=True, port=port, executable_path=str(exe),
-                             extra_args=["--window-size", "1600x900"])  # fmt: skip
+    viewer = rr.Viewer.spawn(
+        headless=True, port=port, executable_path=str(exe), extra_args=["--window-size", "1600x900"]
+    )
     try:
         viewer.open(str(rrd))
         time.sleep(3.0)
@@ -171,9 +191,12 @@ def screenshot(rrd: Path, png: Path, tick: int) -> dict:
         png, optimize=True
     )
     raw.unlink()
-    return {"path": str(png.relative_to(ROOT)) if png.is_relative_to(ROOT) else str(png),
-            "tick": tick, "bytes": png.stat().st_size,
-            "renderer": os.environ.get("WGPU_BACKEND", "vulkan (default)")}  # fmt: skip
+    return {
+        "path": str(png.relative_to(ROOT)) if png.is_relative_to(ROOT) else str(png),
+        "tick": tick,
+        "bytes": png.stat().st_size,
+        "renderer": os.environ.get("WGPU_BACKEND", "vulkan (default)"),
+    }
 
 
 def main() -> int:
@@ -193,13 +216,21 @@ def main() -> int:
     out_dir = args.keep or Path(tempfile.mkdtemp(prefix="rerun_size_"))
     out_dir.mkdir(parents=True, exist_ok=True)
     res = record(args.seconds, args.policy, out_dir)
-    print(f"{res['ticks']} ticks ({res['sim_seconds']:.0f} s simulated), modes {res['modes']}, "
-          f"{res['replans']} plans; both cameras 224 x 224")  # fmt: skip
+    print(
+        f"{res['ticks']} ticks ({res['sim_seconds']:.0f} s simulated), modes {res['modes']}, "
+        f"{res['replans']} plans; both cameras 224 x 224"
+    )
     print(f"{'images':<12} {'MB/min sim':>10} {'ms/tick':>8}")
     for name, row in res["variants"].items():
         print(f"{name:<12} {row['MB_per_min_sim']:>10.2f} {row['log_ms_per_tick']:>8.2f}")
-    result = {"rerun_sdk": rr.__version__, "cpu": cpu_name(), "policy": args.policy,
-              "image_shape": [224, 224, 3], "cameras": 2, **res}  # fmt: skip
+    result = {
+        "rerun_sdk": rr.__version__,
+        "cpu": cpu_name(),
+        "policy": args.policy,
+        "image_shape": [224, 224, 3],
+        "cameras": 2,
+        **res,
+    }
     if args.screenshot is not None:
         result["screenshot"] = screenshot(out_dir / "jpeg85.rrd", args.screenshot, args.tick)
         print(f"wrote {args.screenshot} ({result['screenshot']['bytes'] / 1e3:.0f} kB)")

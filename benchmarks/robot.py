@@ -31,8 +31,12 @@ DT = 1 / 15
 
 def _pct(xs: list[float]) -> dict[str, float]:
     a = np.asarray(xs, dtype=float)
-    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
-            "max": float(a.max()), "n": int(a.size)}  # fmt: skip
+    return {
+        "p50": float(np.percentile(a, 50)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+        "n": int(a.size),
+    }
 
 
 def _videos(tmp: Path) -> dict[str, Path]:
@@ -206,8 +210,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name + ' act (ms)':40} {d['p50']:9.2f} {d['p99']:9.2f}")
     for name in ("loop_alone", "loop_beside_one_busy_process"):
         d = out[name]["jitter_ms"]
-        print(f"{name + ' jitter (ms)':40} {d['p50']:9.2f} {d['p99']:9.2f}  "
-              f"missed {out[name]['miss_rate']:.1%}")  # fmt: skip
+        print(
+            f"{name + ' jitter (ms)':40} {d['p50']:9.2f} {d['p99']:9.2f}  "
+            f"missed {out[name]['miss_rate']:.1%}"
+        )
     for name in ("command_to_motion_s", "last_command_to_still_s"):
         d = out["motion"][name]["arm_clock"]
         print(f"{name + ' (arm clock)':40} {d['p50']:9.3f} {d['max']:9.3f}")

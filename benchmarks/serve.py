@@ -40,8 +40,12 @@ TARGET_OVERHEAD_MS = 3.0
 
 def percentiles(times_s: list[float]) -> dict:
     ms = np.asarray(times_s) * 1e3
-    return {"p50_ms": float(np.percentile(ms, 50)), "p99_ms": float(np.percentile(ms, 99)),
-            "mean_ms": float(ms.mean()), "n": int(ms.size)}  # fmt: skip
+    return {
+        "p50_ms": float(np.percentile(ms, 50)),
+        "p99_ms": float(np.percentile(ms, 99)),
+        "mean_ms": float(ms.mean()),
+        "n": int(ms.size),
+    }
 
 
 @functools.cache
@@ -71,8 +75,18 @@ def free_port() -> int:
 def start_server(policy: str, threads: int) -> tuple[subprocess.Popen, str]:
     """`assistron serve --policy POLICY` (or, for ``policy=None``, a zero-work server)."""
     port = free_port()
-    cmd = [sys.executable, "-m", "assistron.cli", "serve", "--policy", str(policy),
-           "--port", str(port), "--threads", str(threads)]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "assistron.cli",
+        "serve",
+        "--policy",
+        str(policy),
+        "--port",
+        str(port),
+        "--threads",
+        str(threads),
+    ]
     if policy is None:
         cmd = [sys.executable, __file__, "--zero-work-server", str(port)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -205,9 +219,10 @@ def overhead(times: dict[str, list[float]], infer: dict[str, list[float]]) -> di
                 ),
                 "p50_difference_ms": float(1e3 * (np.median(remote) - np.median(local))),
                 "median_paired_difference_ms": float(1e3 * np.median(remote - local)),
-                "p99_difference_ms": float(1e3 * (np.percentile(remote, 99)
-                                                  - np.percentile(local, 99))),
-            }  # fmt: skip
+                "p99_difference_ms": float(
+                    1e3 * (np.percentile(remote, 99) - np.percentile(local, 99))
+                ),
+            }
     return out
 
 
@@ -241,9 +256,14 @@ def throughput(url: str, clients: int, seconds: float) -> dict:
     for p in policies:
         p.close()
     lat = percentiles(times)
-    return {"clients": clients, "requests": len(times), "seconds": wall,
-            "requests_per_s": len(times) / wall, "latency_p50_ms": lat["p50_ms"],
-            "latency_p99_ms": lat["p99_ms"]}  # fmt: skip
+    return {
+        "clients": clients,
+        "requests": len(times),
+        "seconds": wall,
+        "requests_per_s": len(times) / wall,
+        "latency_p50_ms": lat["p50_ms"],
+        "latency_p99_ms": lat["p99_ms"],
+    }
 
 
 def payload_bytes() -> dict:
@@ -255,8 +275,12 @@ def payload_bytes() -> dict:
     msg[P.NUM_STEPS] = 10
     msg[P.NOISE] = torch.randn((15, 32), generator=req.generator).numpy()
     msg = P.packb(msg)
-    reply = P.packb({"actions": np.zeros((15, 8), np.float32),
-                     "server_timing": {"infer_ms": 1.0, "prev_total_ms": 1.0}})  # fmt: skip
+    reply = P.packb(
+        {
+            "actions": np.zeros((15, 8), np.float32),
+            "server_timing": {"infer_ms": 1.0, "prev_total_ms": 1.0},
+        }
+    )
     return {"request": len(msg), "reply": len(reply)}
 
 
@@ -264,15 +288,22 @@ def target(over: dict) -> dict:
     """The issue's target on both measures of the overhead (RemotePolicy, the loop's client)."""
     v = over["remote_policy"]
     worst = max(v["p50_difference_ms"], v["round_trip_minus_server_inference_p50_ms"])
-    return {"overhead_p50_ms_max": TARGET_OVERHEAD_MS, "worst_measure_ms": worst,
-            "met": worst <= TARGET_OVERHEAD_MS}  # fmt: skip
+    return {
+        "overhead_p50_ms_max": TARGET_OVERHEAD_MS,
+        "worst_measure_ms": worst,
+        "met": worst <= TARGET_OVERHEAD_MS,
+    }
 
 
 def print_table(result: dict) -> None:
-    print(f"\nServing on loopback ({result['hardware']['cpu']}, "
-          f"load {result['hardware']['loadavg_start']})")  # fmt: skip
-    print(f"  payload: request {result['payload_bytes']['request']} B, "
-          f"reply {result['payload_bytes']['reply']} B")  # fmt: skip
+    print(
+        f"\nServing on loopback ({result['hardware']['cpu']}, "
+        f"load {result['hardware']['loadavg_start']})"
+    )
+    print(
+        f"  payload: request {result['payload_bytes']['request']} B, "
+        f"reply {result['payload_bytes']['reply']} B"
+    )
     print(f"  {'path':22s} {'p50 ms':>9s} {'p99 ms':>9s} {'mean ms':>9s}")
     for name, v in result["latency_ms"].items():
         print(f"  {name:22s} {v['p50_ms']:9.2f} {v['p99_ms']:9.2f} {v['mean_ms']:9.2f}")
@@ -328,20 +359,29 @@ def main(argv: list[str] | None = None) -> int:
     protocol = protocol_only(args.requests)
     over = overhead(lat["paired"], lat["server_infer"])
     result = {
-        "hardware": {"cpu": cpu_name(), "cores": os.cpu_count(),
-                     "loadavg_start": [round(x, 2) for x in load_start],
-                     "loadavg_end": [round(x, 2) for x in os.getloadavg()]},
-        "setup": {"policy": args.policy, "torch_threads": args.threads, "transport": "loopback",
-                  "server": "`assistron serve` subprocess", "num_steps": 10,
-                  "request": "2 x 224x224x3 uint8 images, joints, gripper, prompt, (15, 32) "
-                             "float32 noise", "requests_per_path": args.requests},
+        "hardware": {
+            "cpu": cpu_name(),
+            "cores": os.cpu_count(),
+            "loadavg_start": [round(x, 2) for x in load_start],
+            "loadavg_end": [round(x, 2) for x in os.getloadavg()],
+        },
+        "setup": {
+            "policy": args.policy,
+            "torch_threads": args.threads,
+            "transport": "loopback",
+            "server": "`assistron serve` subprocess",
+            "num_steps": 10,
+            "request": "2 x 224x224x3 uint8 images, joints, gripper, prompt, (15, 32) "
+            "float32 noise",
+            "requests_per_path": args.requests,
+        },
         "payload_bytes": payload_bytes(),
         "latency_ms": lat["latency"],
         "overhead_ms": over,
         "protocol_only_round_trip_ms": protocol,
         "target": target(over),
         "throughput": rows,
-    }  # fmt: skip
+    }
     print_table(result)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")

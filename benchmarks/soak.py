@@ -113,10 +113,14 @@ def retention(ticks: int = 1500) -> dict[str, Any]:
 
         gc.collect()
         total = (tracemalloc.get_traced_memory()[0] - base) / periods
-        out = {"periods": periods, "total_traced": total,
-               "loop_records": drop(loop.records.clear), "loop_events": drop(loop.events.clear),
-               "writer_buffer": drop(lambda: writer._buffer.clear()),
-               "runner_tick_ms": drop(runner.stats.tick_ms.clear)}  # fmt: skip
+        out = {
+            "periods": periods,
+            "total_traced": total,
+            "loop_records": drop(loop.records.clear),
+            "loop_events": drop(loop.events.clear),
+            "writer_buffer": drop(lambda: writer._buffer.clear()),
+            "runner_tick_ms": drop(runner.stats.tick_ms.clear),
+        }
         out["remaining_after_dropping_them"] = (tracemalloc.get_traced_memory()[0] - base) / periods
         tracemalloc.stop()
         writer.discard_episode()
@@ -145,8 +149,13 @@ class Monitor(threading.Thread):
             if r.t > self._last_t:
                 self._coasted += "robot side" in r.reason
         self._last_t = records[-1].t if records else self._last_t
-        row = {"wall_s": time.monotonic() - self.t0, "rss_mb": rss_mb(), "periods": n,
-               "coasted": self._coasted, "load_1min": os.getloadavg()[0]}  # fmt: skip
+        row = {
+            "wall_s": time.monotonic() - self.t0,
+            "rss_mb": rss_mb(),
+            "periods": n,
+            "coasted": self._coasted,
+            "load_1min": os.getloadavg()[0],
+        }
         self.samples.append(row)
         return row
 
@@ -190,10 +199,15 @@ def check_log(path: Path, records: list, ticks: int) -> dict[str, Any]:
     want = [r.t for r in records]
     same = len(ts) == ticks and ts[len(ts) - len(want) :] == want
     in_order = all(a < b for a, b in itertools.pairwise(ts))
-    return {"lines": len(lines), "loop_ticks": ticks, "records_in_memory": len(records),
-            "unreadable_lines": bad, "ends_with_newline": text.endswith("\n"),
-            "same_ticks_in_order": same and in_order,
-            "complete": bad == 0 and same and in_order and text.endswith("\n")}  # fmt: skip
+    return {
+        "lines": len(lines),
+        "loop_ticks": ticks,
+        "records_in_memory": len(records),
+        "unreadable_lines": bad,
+        "ends_with_newline": text.endswith("\n"),
+        "same_ticks_in_order": same and in_order,
+        "complete": bad == 0 and same and in_order and text.endswith("\n"),
+    }
 
 
 def soak(args: argparse.Namespace, out: Path) -> dict[str, Any]:
@@ -219,8 +233,20 @@ def soak(args: argparse.Namespace, out: Path) -> dict[str, Any]:
     run._episode_writer = lambda root: writers.append(real_writer(root)) or writers[-1]
     capture = Capture()
     logging.getLogger("assistron.run").addHandler(capture)
-    argv = ["run", "--method", "assistron", "--no-voice", "--viewer", "off", "--threads", "1",
-            "--seconds", str(60 * args.minutes), "--out", str(out)]  # fmt: skip
+    argv = [
+        "run",
+        "--method",
+        "assistron",
+        "--no-voice",
+        "--viewer",
+        "off",
+        "--threads",
+        "1",
+        "--seconds",
+        str(60 * args.minutes),
+        "--out",
+        str(out),
+    ]
     if args.fast:
         argv.append("--fast")
     t0 = time.monotonic()
@@ -264,10 +290,16 @@ def summarize(r: dict[str, Any], minutes: float, fast: bool) -> dict[str, Any]:
     for a, b in itertools.pairwise(running):
         dt = (b["wall_s"] - a["wall_s"]) / 60
         periods, coasted = b["periods"] - a["periods"], b["coasted"] - a["coasted"]
-        per_min.append({"minute_end_s": round(b["wall_s"], 1), "periods_per_min": periods / dt,
-                        "loop_ticks_per_min": (periods - coasted) / dt,
-                        "coasted_per_min": coasted / dt, "rss_mb": b["rss_mb"],
-                        "load_1min": b["load_1min"]})  # fmt: skip
+        per_min.append(
+            {
+                "minute_end_s": round(b["wall_s"], 1),
+                "periods_per_min": periods / dt,
+                "loop_ticks_per_min": (periods - coasted) / dt,
+                "coasted_per_min": coasted / dt,
+                "rss_mb": b["rss_mb"],
+                "load_1min": b["load_1min"],
+            }
+        )
     ticks = [m["loop_ticks_per_min"] for m in per_min] or [float("nan")]
     periods = [m["periods_per_min"] for m in per_min] or [float("nan")]
     after = running[1:] if len(running) > 2 else running
@@ -275,8 +307,9 @@ def summarize(r: dict[str, Any], minutes: float, fast: bool) -> dict[str, Any]:
     y = np.array([a["rss_mb"] for a in after])
     slope = float(np.polyfit(x, y, 1)[0]) * 2**20 if len(x) > 1 else float("nan")  # B/period
     kept = r.get("retention_per_period_bytes") or {}
-    by_design = sum(kept.get(k, 0.0) for k in ("loop_records", "loop_events", "writer_buffer",
-                                               "runner_tick_ms"))  # fmt: skip
+    by_design = sum(
+        kept.get(k, 0.0) for k in ("loop_records", "loop_events", "writer_buffer", "runner_tick_ms")
+    )
     span = end["periods"] - warm["periods"]
     rt = r["realtime_summary"] or {}
     return {
@@ -285,7 +318,8 @@ def summarize(r: dict[str, Any], minutes: float, fast: bool) -> dict[str, Any]:
         "rss_mb_end_running": end["rss_mb"],
         "rss_mb_after_save": r["samples"][-1]["rss_mb"],
         "rss_growth_pct": 100 * (end["rss_mb"] - start["rss_mb"]) / start["rss_mb"],
-        "rss_growth_pct_after_first_interval": 100 * (end["rss_mb"] - warm["rss_mb"])
+        "rss_growth_pct_after_first_interval": 100
+        * (end["rss_mb"] - warm["rss_mb"])
         / warm["rss_mb"],
         "rss_slope_bytes_per_period": slope,
         "retained_by_design_bytes_per_period": by_design or None,
@@ -293,8 +327,13 @@ def summarize(r: dict[str, Any], minutes: float, fast: bool) -> dict[str, Any]:
         "retained_by_design_mb_over_that_span": by_design * span / 2**20 if by_design else None,
         "periods_end_running": end["periods"],
         "periods": total,
-        "loop_ticks_per_min": {"mean": statistics.fmean(ticks), "min": min(ticks),
-                               "max": max(ticks), "first": ticks[0], "last": ticks[-1]},
+        "loop_ticks_per_min": {
+            "mean": statistics.fmean(ticks),
+            "min": min(ticks),
+            "max": max(ticks),
+            "first": ticks[0],
+            "last": ticks[-1],
+        },
         "periods_per_min_mean": statistics.fmean(periods),
         "miss_rate": rt.get("miss_rate"),
         "rate_hz": rt.get("rate_hz"),
@@ -305,7 +344,7 @@ def summarize(r: dict[str, Any], minutes: float, fast: bool) -> dict[str, Any]:
         "per_minute": per_min,
         "mode": "fast (unpaced)" if fast else "paced 15 Hz (RealtimeRunner)",
         "minutes": minutes,
-    }  # fmt: skip
+    }
 
 
 def targets_of(r: dict[str, Any], s: dict[str, Any]) -> dict[str, Any]:
@@ -320,18 +359,26 @@ def targets_of(r: dict[str, Any], s: dict[str, Any]) -> dict[str, Any]:
 
 
 def report(s: dict[str, Any], r: dict[str, Any], targets: dict[str, Any], cpu: str) -> None:
-    print(f"{s['mode']}, {s['minutes']:g} min on {cpu} (load {s['load_1min_mean']:.1f}, "
-          f"{s['load_1min_min']:.1f}-{s['load_1min_max']:.1f})")  # fmt: skip
-    print(f"RSS {s['rss_mb_start']:.0f} -> {s['rss_mb_after_first_interval']:.0f} (first "
-          f"interval) -> {s['rss_mb_end_running']:.0f} MiB ({s['rss_growth_pct']:+.1f}%, "
-          f"{s['rss_growth_pct_after_first_interval']:+.1f}% after the first interval); "
-          f"slope {s['rss_slope_bytes_per_period']:.0f} B/period, kept by design "
-          f"{s['retained_by_design_bytes_per_period']} B/period")  # fmt: skip
+    print(
+        f"{s['mode']}, {s['minutes']:g} min on {cpu} (load {s['load_1min_mean']:.1f}, "
+        f"{s['load_1min_min']:.1f}-{s['load_1min_max']:.1f})"
+    )
+    print(
+        f"RSS {s['rss_mb_start']:.0f} -> {s['rss_mb_after_first_interval']:.0f} (first "
+        f"interval) -> {s['rss_mb_end_running']:.0f} MiB ({s['rss_growth_pct']:+.1f}%, "
+        f"{s['rss_growth_pct_after_first_interval']:+.1f}% after the first interval); "
+        f"slope {s['rss_slope_bytes_per_period']:.0f} B/period, kept by design "
+        f"{s['retained_by_design_bytes_per_period']} B/period"
+    )
     t = s["loop_ticks_per_min"]
-    print(f"loop ticks/min mean {t['mean']:.0f} (min {t['min']:.0f}, max {t['max']:.0f}) of "
-          f"900; miss rate {s['miss_rate']}; coasted {s['coasted_periods']}")  # fmt: skip
-    print(f"log complete: {r['log']['complete']} ({r['log']['lines']} lines); dataset frames "
-          f"{r['dataset']['frames']}; targets {targets}")  # fmt: skip
+    print(
+        f"loop ticks/min mean {t['mean']:.0f} (min {t['min']:.0f}, max {t['max']:.0f}) of "
+        f"900; miss rate {s['miss_rate']}; coasted {s['coasted_periods']}"
+    )
+    print(
+        f"log complete: {r['log']['complete']} ({r['log']['lines']} lines); dataset frames "
+        f"{r['dataset']['frames']}; targets {targets}"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -339,22 +386,36 @@ def main(argv: list[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--minutes", type=float, default=60.0)
-    p.add_argument("--fast", action="store_true",
-                   help="unpaced: the same control periods, as fast as it goes")  # fmt: skip
+    p.add_argument(
+        "--fast", action="store_true", help="unpaced: the same control periods, as fast as it goes"
+    )
     p.add_argument("--every", type=float, default=60.0, help="sampling interval, seconds")
-    p.add_argument("--retention-ticks", type=int, default=1500,
-                   help="ticks of the tracemalloc retention measurement")  # fmt: skip
-    p.add_argument("--post", action="store_true",
-                   help="re-derive --out's summary from its raw samples and add the retention "
-                        "measurement (no soak)")  # fmt: skip
+    p.add_argument(
+        "--retention-ticks",
+        type=int,
+        default=1500,
+        help="ticks of the tracemalloc retention measurement",
+    )
+    p.add_argument(
+        "--post",
+        action="store_true",
+        help="re-derive --out's summary from its raw samples and add the retention "
+        "measurement (no soak)",
+    )
     p.add_argument("--out", type=Path, default=RESULTS)
     args = p.parse_args(argv)
     if args.post:
         return post(args)
-    code = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True,
-                          text=True).stdout.strip()  # fmt: skip
-    hardware = {"cpu": cpu_name(), "logical_cpus": os.cpu_count(), "code_commit": code,
-                "load_average_at_start": os.getloadavg(), "nice": os.nice(0)}  # fmt: skip
+    code = subprocess.run(
+        ["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True
+    ).stdout.strip()
+    hardware = {
+        "cpu": cpu_name(),
+        "logical_cpus": os.cpu_count(),
+        "code_commit": code,
+        "load_average_at_start": os.getloadavg(),
+        "nice": os.nice(0),
+    }
     with tempfile.TemporaryDirectory(prefix="assistron-soak-") as tmp:
         r = soak(args, Path(tmp))
     hardware["load_average_at_end"] = os.getloadavg()
@@ -362,8 +423,13 @@ def main(argv: list[str] | None = None) -> int:
     s = summarize(r, args.minutes, args.fast)
     targets = targets_of(r, s)
     rest = {k: v for k, v in r.items() if k != "samples"}
-    result = {"hardware": hardware, "summary": s, "targets": targets, **rest,
-              "samples": r["samples"]}  # fmt: skip
+    result = {
+        "hardware": hardware,
+        "summary": s,
+        "targets": targets,
+        **rest,
+        "samples": r["samples"],
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
     report(s, r, targets, hardware["cpu"])
@@ -378,13 +444,15 @@ def post(args: argparse.Namespace) -> int:
     doc["retention_per_period_bytes"] = retention(args.retention_ticks)
     s = summarize(doc, doc["summary"]["minutes"], doc["summary"]["mode"].startswith("fast"))
     doc["summary"], doc["targets"] = s, targets_of(doc, s)
-    doc.setdefault("post_processed", []).append({
-        "at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "load_average": os.getloadavg(),
-        "what": "summary re-derived from the raw samples with soak.summarize (samples after the "
-                "loop's last period excluded: they were taken while the episode was saved) and "
-                "retention_per_period_bytes measured with tracemalloc (soak.retention)",
-    })  # fmt: skip
+    doc.setdefault("post_processed", []).append(
+        {
+            "at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "load_average": os.getloadavg(),
+            "what": "summary re-derived from the raw samples with soak.summarize (samples after "
+            "the loop's last period excluded: they were taken while the episode was saved) and "
+            "retention_per_period_bytes measured with tracemalloc (soak.retention)",
+        }
+    )
     args.out.write_text(json.dumps(doc, indent=2))
     report(s, doc, doc["targets"], doc["hardware"]["cpu"])
     print(f"updated {args.out}")

@@ -35,8 +35,14 @@ def capture(args: argparse.Namespace) -> int:
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     users = population(args.users, seed=args.seed)
-    specs = specs_for(methods, users, args.seed, (), assist_hold_s=args.assist_hold,
-                      handover_cooldown_s=args.handover_cooldown)  # fmt: skip
+    specs = specs_for(
+        methods,
+        users,
+        args.seed,
+        (),
+        assist_hold_s=args.assist_hold,
+        handover_cooldown_s=args.handover_cooldown,
+    )
     models = Models.resolve(args.policy, None)
     t0 = time.time()
     rows = SS.run_capture_sweep(specs, models, args.out, workers=args.workers, every_s=args.every)
@@ -77,16 +83,23 @@ def score(args: argparse.Namespace) -> int:
     print(f"{'sub-task':24s} {'n':>3s} {'reached':>8s} {'success':>8s} {'median s':>9s}  failures")
     for name, s in {**rep["per_subtask"], "all": rep["overall"]}.items():
         t = s["median_time_to_success_s"]
-        print(f"{name:24s} {s['n']:3d} {s['reached']:8.0%} {s['success']:8.0%} "
-              f"{'-' if t is None else f'{t:.1f}':>9s}  {s['failures']}")  # fmt: skip
+        print(
+            f"{name:24s} {s['n']:3d} {s['reached']:8.0%} {s['success']:8.0%} "
+            f"{'-' if t is None else f'{t:.1f}':>9s}  {s['failures']}"
+        )
     results = json.loads(args.json.read_text()) if args.json.is_file() else {}
     results.setdefault("priors", {})[args.label] = {
-        "policy": args.policy, "dataset": str(Path(args.states or SS.DATASET).name),
-        "wall_s": round(wall, 1), **{k: v for k, v in rep.items() if k != "outcomes"},
+        "policy": args.policy,
+        "dataset": str(Path(args.states or SS.DATASET).name),
+        "wall_s": round(wall, 1),
+        **{k: v for k, v in rep.items() if k != "outcomes"},
         "outcomes": rep["outcomes"],
-    }  # fmt: skip
-    results["hardware"] = {"cpu": cpu_name(), "logical_cpus": os.cpu_count(),
-                           "load_average_at_end": os.getloadavg()}  # fmt: skip
+    }
+    results["hardware"] = {
+        "cpu": cpu_name(),
+        "logical_cpus": os.cpu_count(),
+        "load_average_at_end": os.getloadavg(),
+    }
     args.json.write_text(json.dumps(results, indent=1) + "\n")
     print(f"wrote {args.json}")
     return 0

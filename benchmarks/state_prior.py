@@ -50,9 +50,13 @@ PAPER_FIRST_THREE = ("open_drawer", "grape_in_drawer", "avocado_in_box")
 GROUPS: dict[str, dict[str, Any]] = {
     "demos_a": {"seeds": (2000, 2069), "randomization": "mixed", "dart_noise": 0.05},
     "demos_b": {"seeds": (2070, 2139), "randomization": "mixed", "dart_noise": 0.1},
-    "demos_c": {"seeds": (1000, 1039), "randomization": "default", "dart_noise": 0.0,
-                "subtasks": PAPER_FIRST_THREE},
-}  # fmt: skip
+    "demos_c": {
+        "seeds": (1000, 1039),
+        "randomization": "default",
+        "dart_noise": 0.0,
+        "subtasks": PAPER_FIRST_THREE,
+    },
+}
 """The shipped embedded policy's demonstration sets (policy_train.json ``demos_commands``)."""
 
 SHIPPED_RUN_NOTES = (
@@ -181,8 +185,16 @@ def latency(repeats: int = 50) -> dict[str, Any]:
 
 
 def _table(per_subtask: dict[str, Any]) -> dict[str, Any]:
-    keys = ("success_rate", "approach_failures", "contact_failures", "other_failures",
-            "reach_rate", "grasp_rate", "median_min_distance_m", "attempts")  # fmt: skip
+    keys = (
+        "success_rate",
+        "approach_failures",
+        "contact_failures",
+        "other_failures",
+        "reach_rate",
+        "grasp_rate",
+        "median_min_distance_m",
+        "attempts",
+    )
     return {n: {k: v.get(k) for k in keys} for n, v in per_subtask.items()}
 
 
@@ -352,8 +364,15 @@ def main(argv: list[str] | None = None) -> int:
         if stage == "record":
             record(args.work, args.workers)
         elif stage == "train":
-            train(args.work, args.steps, args.max_minutes, args.batch_size, args.width,
-                  args.run, args.export)  # fmt: skip
+            train(
+                args.work,
+                args.steps,
+                args.max_minutes,
+                args.batch_size,
+                args.width,
+                args.run,
+                args.export,
+            )
         elif stage in ("eval", "latency"):
             if stage == "eval":
                 evaluate(args.work)

@@ -27,8 +27,13 @@ def desktop_env(display: str) -> dict[str, str]:
 
 
 def xdo(display: str, *args: str, timeout: float = 60.0) -> str:
-    out = subprocess.run(["xdotool", *args], env={**os.environ, "DISPLAY": display},
-                         capture_output=True, text=True, timeout=timeout)  # fmt: skip
+    out = subprocess.run(
+        ["xdotool", *args],
+        env={**os.environ, "DISPLAY": display},
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
     assert out.returncode == 0, f"xdotool {' '.join(args)}: {out.stderr}"
     return out.stdout.strip()
 
@@ -87,4 +92,3 @@ def driven_ticks(out: Path, seed: int = 0) -> int:
 def logged_ticks(out: Path, seed: int = 0) -> int:
     path = out / f"episode_seed{seed}.jsonl"
     return len(path.read_text().splitlines()) if path.exists() else 0
-

@@ -81,8 +81,15 @@ def make_loop(env, frames, policy=None, detector=None, method="assistron", **kw)
     ik = TwistIK(env.model, S.ARM_JOINTS, IKConfig(site=S.TCP_SITE), method="dls")
     device = ScriptedTeleop(frames, on_end=kw.pop("on_end", "idle"))
     cfg = LoopConfig(method=method, **kw)
-    loop = SharedAutonomyLoop(SimRobot(env), policy, detector, PersonInput(device), ik, config=cfg,
-                              prompt="open the drawer")  # fmt: skip
+    loop = SharedAutonomyLoop(
+        SimRobot(env),
+        policy,
+        detector,
+        PersonInput(device),
+        ik,
+        config=cfg,
+        prompt="open the drawer",
+    )
     loop.reset(seed=0)
     return loop
 

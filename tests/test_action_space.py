@@ -50,8 +50,10 @@ def test_droid_max_norm_keeps_the_direction():
 
 
 def test_droid_gripper_is_binarized_at_one_half_and_rad_per_s_is_the_identity():
-    grip = [to_robot_units(droid_action(np.zeros(7), g), "droid")[0, 7] for g in
-            (-0.3, 0.0, 0.5, 0.5000001, 0.9, 1.7)]  # fmt: skip
+    grip = [
+        to_robot_units(droid_action(np.zeros(7), g), "droid")[0, 7]
+        for g in (-0.3, 0.0, 0.5, 0.5000001, 0.9, 1.7)
+    ]
     assert grip == [0.0, 0.0, 0.0, 1.0, 1.0, 1.0]  # > 0.5 closes (openpi's DROID client)
     chunk = np.random.default_rng(0).normal(size=(15, 8))
     assert to_robot_units(chunk, "joint_velocity") is chunk  # bit for bit, not even a copy
@@ -71,8 +73,12 @@ def test_the_speed_factor_scales_the_joints_only():
 
 def test_the_users_command_converted_and_executed_is_the_command():
     rng = np.random.default_rng(1)
-    for space, speed in [("droid", 1.0), ("droid", 1 / 3), ("joint_velocity", 1.0),
-                         ("joint_velocity", 0.4)]:  # fmt: skip
+    for space, speed in [
+        ("droid", 1.0),
+        ("droid", 1 / 3),
+        ("joint_velocity", 1.0),
+        ("joint_velocity", 0.4),
+    ]:
         g = get_action_space(space).joint_gain * speed
         qd = rng.uniform(-0.9 * g, 0.9 * g, (5, 7))  # below DROID's saturation
         u = np.concatenate([qd, np.zeros((5, 1))], axis=1)
@@ -122,7 +128,7 @@ def test_the_layout_declares_and_validates_its_action_space():
         "action_dim": 32,
         "executed_dims": 8,
         "fps": 15.0,
-    }  # fmt: skip  (files and metadata unchanged)
+    }  # (files and metadata unchanged)
     droid = ActionLayout(action_space="droid", speed=1 / 3)
     assert droid.to_dict()["action_space"] == "droid" and ActionLayout(**droid.to_dict()) == droid
     with pytest.raises(ConfigError, match="unknown action space"):

@@ -35,8 +35,9 @@ def test_hold_released_needs_no_interaction_and_an_agreeing_prior():
 
 
 def _arbiter(rule: str, hold: int = 5) -> Arbiter:
-    cfg = ArbitrationConfig(assist_hold_steps=hold, handover_cooldown_steps=0,
-                            assist_hold_rule=rule)  # fmt: skip
+    cfg = ArbitrationConfig(
+        assist_hold_steps=hold, handover_cooldown_steps=0, assist_hold_rule=rule
+    )
     arb = Arbiter(cfg)
     assert arb.step(ArbitrationInputs(0.1, 0.0, user_command=U)).mode is Mode.ASSIST
     return arb
@@ -51,8 +52,13 @@ def test_agree_hold_ends_at_once_when_the_prior_agrees_and_nothing_interacts():
 def test_agree_hold_goes_on_while_interacting_or_disagreeing_then_times_out():
     arb = _arbiter("agree", hold=3)
     i = ArbitrationInputs
-    steps = [i(0.9, 0.0, prior_qd=SAME), i(0.1, 0.0, prior_qd=OTHER), i(None, 0.0),
-             i(0.1, 0.0, prior_qd=OTHER), i(0.1, 0.0, prior_qd=OTHER)]  # fmt: skip
+    steps = [
+        i(0.9, 0.0, prior_qd=SAME),
+        i(0.1, 0.0, prior_qd=OTHER),
+        i(None, 0.0),
+        i(0.1, 0.0, prior_qd=OTHER),
+        i(0.1, 0.0, prior_qd=OTHER),
+    ]
     modes = [arb.step(s).mode for s in steps]
     assert modes == [Mode.ASSIST, Mode.ASSIST, Mode.ASSIST, Mode.AUTO, Mode.AUTO]
 

@@ -20,14 +20,21 @@ def _functions(path: Path):
 
 
 def test_every_function_reads_at_once():
-    long = [f"{path.relative_to(SRC)}: {name} ({n} lines)" for path in SOURCES
-            for name, n in _functions(path) if n > MAX_FUNCTION_LINES]  # fmt: skip
+    long = [
+        f"{path.relative_to(SRC)}: {name} ({n} lines)"
+        for path in SOURCES
+        for name, n in _functions(path)
+        if n > MAX_FUNCTION_LINES
+    ]
     assert not long, f"functions over {MAX_FUNCTION_LINES} lines (split them): {long}"
 
 
 def test_no_source_file_is_a_monolith():
-    big = [f"{path.relative_to(SRC)} ({n} lines)" for path in SOURCES
-           if (n := len(path.read_text().splitlines())) > MAX_FILE_LINES]  # fmt: skip
+    big = [
+        f"{path.relative_to(SRC)} ({n} lines)"
+        for path in SOURCES
+        if (n := len(path.read_text().splitlines())) > MAX_FILE_LINES
+    ]
     assert not big, f"files over {MAX_FILE_LINES} lines (make them a package): {big}"
 
 

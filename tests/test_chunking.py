@@ -126,6 +126,7 @@ def test_the_expected_joints_follow_the_frozen_prefix():
 def test_the_thread_planner_never_blocks_and_drops_cancelled_plans():
     planner = ThreadPlanner()
     try:
+
         def slow(request):
             time.sleep(0.3)
             return np.ones((15, 8))

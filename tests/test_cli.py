@@ -49,13 +49,23 @@ def test_demo_compares_like_with_like(monkeypatch, tmp_path):
 
     def fake_report(results, out, title=None, paper=True, note=None):
         seen.update(paper=paper, note=note)
-        return {"markdown": scene_recovery.markdown(_summary(), title or "", paper, note),
-                "figures": {}}  # fmt: skip
+        return {
+            "markdown": scene_recovery.markdown(_summary(), title or "", paper, note),
+            "figures": {},
+        }
 
     monkeypatch.setattr(sweep, "run_sweep", lambda *a, **k: [])
     monkeypatch.setattr(scene_recovery, "report", fake_report)
-    args = argparse.Namespace(subtasks="open_drawer", users="expert", policy=None, detector=None,
-                              out=tmp_path, seed=0, time_limit=60.0, workers=1)  # fmt: skip
+    args = argparse.Namespace(
+        subtasks="open_drawer",
+        users="expert",
+        policy=None,
+        detector=None,
+        out=tmp_path,
+        seed=0,
+        time_limit=60.0,
+        workers=1,
+    )
     demo.scene_recovery_demo(args)
     assert seen["paper"] is False and "not the paper's protocol" in seen["note"]
     short = scene_recovery.markdown(_summary(), "t", seen["paper"], seen["note"])
@@ -68,8 +78,15 @@ def test_demo_compares_like_with_like(monkeypatch, tmp_path):
 
 
 def _summary():
-    row = {"n": 1, "partial_success_mean": 1.0, "completion_time_mean": 30.0,
-           "completion_time_std": 0.0, "active_share_mean": 0.1, "joystick_share_mean": 0.0,
-           "voice_share_mean": 0.1, "timed_out": 0,
-           "success_rate_per_subtask": {"open_drawer": 1.0}}  # fmt: skip
+    row = {
+        "n": 1,
+        "partial_success_mean": 1.0,
+        "completion_time_mean": 30.0,
+        "completion_time_std": 0.0,
+        "active_share_mean": 0.1,
+        "joystick_share_mean": 0.0,
+        "voice_share_mean": 0.1,
+        "timed_out": 0,
+        "success_rate_per_subtask": {"open_drawer": 1.0},
+    }
     return {"methods": {"vla": row, "assistron": dict(row)}, "tests": {}}

@@ -86,9 +86,13 @@ def assert_stops(records, qvel, onset, moving_periods=0):
 
 @pytest.mark.parametrize(
     ("kind", "message"),
-    [("nan", "NaN/Inf"), ("inf", "NaN/Inf"), ("shape", "shape (3, 8)"),
-     ("raise", "policy failed (RuntimeError: CUDA error")],
-)  # fmt: skip
+    [
+        ("nan", "NaN/Inf"),
+        ("inf", "NaN/Inf"),
+        ("shape", "shape (3, 8)"),
+        ("raise", "policy failed (RuntimeError: CUDA error"),
+    ],
+)
 def test_a_faulty_policy_holds_the_arm_at_once_and_the_loop_recovers(system, kind, message):
     loop = fresh(system, [IDLE] * 40)
     fault = loop.policy = FaultyPolicy(system.base_policy, loop, kind, ticks=5)
@@ -175,8 +179,7 @@ def test_a_microphone_that_fails_mid_run_stops_the_arm_until_the_person_resets(s
     loop = fresh(system, frames, voice=voice, recorder=recorder)
     recs = [loop.step() for _ in range(len(frames))]
     onset = 25
-    assert any("user input failed: cannot open input audio device" in e
-               for e in recs[onset].events)  # fmt: skip
+    assert any("user input failed: cannot open input audio device" in e for e in recs[onset].events)
     assert_stops(recs, system.plant.qvel, onset)
     assert all(speed(r) == 0 for r in recs[onset:34])  # latched until the reset
     assert any("e-stop cleared by the person" in e for e in recs[34].events)
@@ -239,8 +242,21 @@ sys.exit(cli.main(sys.argv[1:]))
 def test_a_sigkilled_run_leaves_a_readable_log_and_a_dataset_that_reopens(tmp_path):
     from assistron.sim.recording import EpisodeReader, EpisodeWriter
 
-    cmd = [sys.executable, "-c", CHILD, "run", "--method", "direct", "--no-voice", "--viewer",
-           "off", "--seconds", "60", "--out", str(tmp_path)]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-c",
+        CHILD,
+        "run",
+        "--method",
+        "direct",
+        "--no-voice",
+        "--viewer",
+        "off",
+        "--seconds",
+        "60",
+        "--out",
+        str(tmp_path),
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     log = tmp_path / "episode_seed0.jsonl"
     try:

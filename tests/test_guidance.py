@@ -258,9 +258,13 @@ def _lerobot_rtc(execution_horizon: int, max_weight: float = 10.0):
     from lerobot.policies.rtc.configuration_rtc import RTCConfig
     from lerobot.policies.rtc.modeling_rtc import RTCProcessor
 
-    cfg = RTCConfig(enabled=True, mode="guided", execution_horizon=execution_horizon,
-                    max_guidance_weight=max_weight,
-                    prefix_attention_schedule=RTCAttentionSchedule.LINEAR)  # fmt: skip
+    cfg = RTCConfig(
+        enabled=True,
+        mode="guided",
+        execution_horizon=execution_horizon,
+        max_guidance_weight=max_weight,
+        prefix_attention_schedule=RTCAttentionSchedule.LINEAR,
+    )
     return RTCProcessor(cfg)
 
 

@@ -44,7 +44,9 @@ def test_the_simulated_arm_is_the_panda_with_its_model_s_ranges_and_the_cell_s_b
     assert SIM_PANDA.velocity_limits == PANDA.velocity_limits
     assert SIM_PANDA.acceleration_limits == PANDA.acceleration_limits
     assert (SIM_PANDA.workspace_lower, SIM_PANDA.workspace_upper) == (
-        S.WORKSPACE_LOWER, S.WORKSPACE_UPPER)  # fmt: skip
+        S.WORKSPACE_LOWER,
+        S.WORKSPACE_UPPER,
+    )
 
 
 def test_the_velocity_limits_have_one_home():

@@ -22,8 +22,21 @@ from assistron.teleop.mapping import axes_from_controls
 def test_run_logs_every_tick_saves_the_episode_and_the_timeline(tmp_path, monkeypatch):
     frames = [axes_from_controls(left=(0.0, 1.0))] * 10 + [axes_from_controls(pressed=("a",))] * 5
     monkeypatch.setattr(run, "_device", lambda args: ScriptedTeleop(frames))
-    code = cli.main(["run", "--method", "direct", "--seconds", "2", "--fast", "--no-voice",
-                     "--viewer", "off", "--out", str(tmp_path)])  # fmt: skip
+    code = cli.main(
+        [
+            "run",
+            "--method",
+            "direct",
+            "--seconds",
+            "2",
+            "--fast",
+            "--no-voice",
+            "--viewer",
+            "off",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert code == 0
     rows = [json.loads(x) for x in (tmp_path / "episode_seed0.jsonl").read_text().splitlines()]
     assert len(rows) == 30 and rows[0]["user_qd"] is not None
@@ -116,8 +129,9 @@ def _capture_system(monkeypatch):
     import assistron.system
 
     built, real = [], assistron.system.build_system
-    monkeypatch.setattr(assistron.system, "build_system",
-                        lambda *a, **kw: built.append(real(*a, **kw)) or built[-1])  # fmt: skip
+    monkeypatch.setattr(
+        assistron.system, "build_system", lambda *a, **kw: built.append(real(*a, **kw)) or built[-1]
+    )
     return built
 
 
@@ -195,13 +209,31 @@ sys.exit(cli.main(sys.argv[1:]))
 """
 
 
-@pytest.mark.parametrize(("signum", "code", "name"), [
-    (signal.SIGTERM, 128 + signal.SIGTERM, "SIGTERM"), (signal.SIGINT, 0, "Ctrl-C"),
-])  # fmt: skip
-def test_sigterm_or_ctrl_c_holds_the_arm_and_saves_the_log_and_the_episode(tmp_path, signum,
-                                                                           code, name):  # fmt: skip
-    cmd = [sys.executable, "-c", CHILD, "run", "--method", "direct", "--no-voice", "--viewer",
-           "off", "--seconds", "60", "--out", str(tmp_path)]  # fmt: skip
+@pytest.mark.parametrize(
+    ("signum", "code", "name"),
+    [
+        (signal.SIGTERM, 128 + signal.SIGTERM, "SIGTERM"),
+        (signal.SIGINT, 0, "Ctrl-C"),
+    ],
+)
+def test_sigterm_or_ctrl_c_holds_the_arm_and_saves_the_log_and_the_episode(
+    tmp_path, signum, code, name
+):
+    cmd = [
+        sys.executable,
+        "-c",
+        CHILD,
+        "run",
+        "--method",
+        "direct",
+        "--no-voice",
+        "--viewer",
+        "off",
+        "--seconds",
+        "60",
+        "--out",
+        str(tmp_path),
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     log = tmp_path / "episode_seed0.jsonl"
     try:
@@ -229,8 +261,22 @@ def test_run_shows_the_key_map_a_status_and_saves_a_rerun_recording(tmp_path, mo
 
     frames = [axes_from_controls(left=(0.0, 1.0))] * 10
     monkeypatch.setattr(run, "_device", lambda args: ScriptedTeleop(frames))
-    code = cli.main(["run", "--method", "direct", "--seconds", "1", "--fast", "--no-voice",
-                     "--viewer", "off", "--save-rrd", "--out", str(tmp_path)])  # fmt: skip
+    code = cli.main(
+        [
+            "run",
+            "--method",
+            "direct",
+            "--seconds",
+            "1",
+            "--fast",
+            "--no-voice",
+            "--viewer",
+            "off",
+            "--save-rrd",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert code == 0
     out = capsys.readouterr()
     assert "grasp" in out.out and "e-stop" in out.out  # the controls, at start

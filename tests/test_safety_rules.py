@@ -138,8 +138,9 @@ def test_workspace_with_tcp_next_and_with_fk_recovery():
     np.testing.assert_array_equal(further.command[:-1], ZERO)
 
 
-@pytest.mark.parametrize(("grip", "safe", "flagged"), [(-0.2, 0.0, True), (0.4, 0.4, False),
-                                                        (1.5, 1.0, True)])  # fmt: skip
+@pytest.mark.parametrize(
+    ("grip", "safe", "flagged"), [(-0.2, 0.0, True), (0.4, 0.4, False), (1.5, 1.0, True)]
+)
 def test_gripper_range_clips(grip, safe, flagged):
     result = GripperRange().apply(cmd(0.1, grip), state())
     assert result.command[-1] == safe

@@ -103,11 +103,29 @@ def test_run_options_are_the_one_way_from_a_runs_flags_to_a_system():
 
     parser = argparse.ArgumentParser()
     run.register(parser.add_subparsers())
-    args = parser.parse_args(["run", "--method", "vla", "--execution", "sync", "--no-record",
-                              "--policy-delay", "0.05", "--seed", "3"])  # fmt: skip
+    args = parser.parse_args(
+        [
+            "run",
+            "--method",
+            "vla",
+            "--execution",
+            "sync",
+            "--no-record",
+            "--policy-delay",
+            "0.05",
+            "--seed",
+            "3",
+        ]
+    )
     options = run.run_options(args)
-    assert options == RunOptions(method="vla", execution="sync", record=False, seed=3,
-                                 policy_delay="0.05", keep_records=run.RECORDS_KEPT)  # fmt: skip
+    assert options == RunOptions(
+        method="vla",
+        execution="sync",
+        record=False,
+        seed=3,
+        policy_delay="0.05",
+        keep_records=run.RECORDS_KEPT,
+    )
     config = options.system_config()
     assert config.loop.method == "vla" and config.loop.execution == "sync"
     assert config.loop.keep_records == run.RECORDS_KEPT and config.render is None

@@ -70,8 +70,9 @@ class VirtualPad:
         sdl.SDL_JoystickAttachVirtualEx.argtypes = [ctypes.POINTER(_Desc)]
         self.rumbles: list[tuple[float, int, int]] = []  # (monotonic time, low, high)
         self._rumble_cb = _RUMBLE(self._on_rumble)  # kept alive as long as the pad
-        self._desc = _Desc(version=1, type=1, naxes=6, nbuttons=11, name=name.encode(),
-                           Rumble=self._rumble_cb)  # fmt: skip
+        self._desc = _Desc(
+            version=1, type=1, naxes=6, nbuttons=11, name=name.encode(), Rumble=self._rumble_cb
+        )
         self.index = sdl.SDL_JoystickAttachVirtualEx(ctypes.byref(self._desc))
         assert self.index >= 0, "SDL virtual joysticks unavailable in pygame's SDL2"
         self.handle = sdl.SDL_JoystickOpen(self.index)

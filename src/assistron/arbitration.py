@@ -159,8 +159,9 @@ def intervention_indicator(
     return i_ia, i_user, i_ia or i_user
 
 
-def detector_can_matter(cached_grip: float, q_grip: float, user_decides: bool,
-                        eps: float = 0.5) -> bool:  # fmt: skip
+def detector_can_matter(
+    cached_grip: float, q_grip: float, user_decides: bool, eps: float = 0.5
+) -> bool:
     """Whether ``p_it`` can change the mode this tick: it enters only through ``I_ia``, which
     needs ``|cached_grip - q_grip| > eps``, and only when nothing else decides the mode
     (``user_decides``: an active user, whose ``I_user = 1`` gives ``I_int = 1`` whatever

@@ -117,8 +117,9 @@ class Planner(Protocol):
 
     busy: bool
 
-    def submit(self, plan: Callable[[ChunkRequest], np.ndarray], request: ChunkRequest,
-               tag: Any, step: int) -> None: ...  # fmt: skip
+    def submit(
+        self, plan: Callable[[ChunkRequest], np.ndarray], request: ChunkRequest, tag: Any, step: int
+    ) -> None: ...
 
     def poll(self, step: int) -> Result | None: ...
 
@@ -168,8 +169,9 @@ class ThreadPlanner:
         with self._lock:
             return self._job is not None or self._done is not None
 
-    def submit(self, plan: Callable[[ChunkRequest], np.ndarray], request: ChunkRequest,
-               tag: Any, step: int) -> None:  # fmt: skip
+    def submit(
+        self, plan: Callable[[ChunkRequest], np.ndarray], request: ChunkRequest, tag: Any, step: int
+    ) -> None:
         with self._wake:
             if self._job is not None or self._done is not None:
                 raise RuntimeError("one plan at a time: poll the last one first")
@@ -269,8 +271,9 @@ class SimulatedPlanner:
     def busy(self) -> bool:
         return self._held is not None
 
-    def submit(self, plan: Callable[[ChunkRequest], np.ndarray], request: ChunkRequest,
-               tag: Any, step: int) -> None:  # fmt: skip
+    def submit(
+        self, plan: Callable[[ChunkRequest], np.ndarray], request: ChunkRequest, tag: Any, step: int
+    ) -> None:
         seconds = self.delay.draw(self._rng)
         chunk, error = None, None
         try:
@@ -316,12 +319,17 @@ class AsyncStats:
             return float(np.median(xs)) if xs else None
 
         return {
-            "requests": self.requests, "accepted": self.accepted,
-            "discarded_stale": self.discarded_stale, "discarded_late": self.discarded_late,
-            "invalidated": self.invalidated, "starved_ticks": self.starved_ticks,
-            "delay_steps_median": med(self.delays), "latency_s_median": med(self.latencies_s),
-            "jump_median": med(self.jumps), "prefix_error_median": med(self.prefix_errors),
-        }  # fmt: skip
+            "requests": self.requests,
+            "accepted": self.accepted,
+            "discarded_stale": self.discarded_stale,
+            "discarded_late": self.discarded_late,
+            "invalidated": self.invalidated,
+            "starved_ticks": self.starved_ticks,
+            "delay_steps_median": med(self.delays),
+            "latency_s_median": med(self.latencies_s),
+            "jump_median": med(self.jumps),
+            "prefix_error_median": med(self.prefix_errors),
+        }
 
 
 @dataclass(frozen=True)
@@ -432,8 +440,9 @@ class AsyncChunks:
         self.stats.latencies_s.append(result.latency_s)
         return self._splice(result.chunk, tag, elapsed, q, mode, prompt)
 
-    def _splice(self, chunk: Any, tag: Tag, elapsed: int, q: np.ndarray, mode: Mode,
-                prompt: str) -> bool:  # fmt: skip
+    def _splice(
+        self, chunk: Any, tag: Tag, elapsed: int, q: np.ndarray, mode: Mode, prompt: str
+    ) -> bool:
         if elapsed >= len(chunk):
             self.stats.discarded_late += 1
             return False

@@ -36,8 +36,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--subtasks", default=",".join(DEMO_SUBTASKS))
     p.add_argument("--time-limit", type=float, default=60.0, help="seconds per episode")
     p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--policy", default=None,
-                   help=SPEC_HELP + " (default: the shipped embedded policy)")  # fmt: skip
+    p.add_argument(
+        "--policy", default=None, help=SPEC_HELP + " (default: the shipped embedded policy)"
+    )
     p.add_argument("--detector", type=Path, default=None, help="interaction-detector weights")
     p.add_argument("--skip-scene", action="store_true", help="only the guidance demo")
     p.set_defaults(func=_run)
@@ -50,8 +51,10 @@ def _run(args: argparse.Namespace) -> int:
         scene_recovery_demo(args)
     report = guidance_demo(args.out, num_samples=args.samples, seed=args.seed)
     print(report["markdown"])
-    print(f"wrote {report['figure']}, {args.out / 'guidance_demo.md'}, "
-          f"{args.out / 'guidance_demo.json'}")  # fmt: skip
+    print(
+        f"wrote {report['figure']}, {args.out / 'guidance_demo.md'}, "
+        f"{args.out / 'guidance_demo.json'}"
+    )
     return 0
 
 
@@ -75,13 +78,18 @@ def scene_recovery_demo(args: argparse.Namespace) -> dict:
     results = run_sweep(specs, models, out, workers=args.workers)
     paper = scene_recovery.is_paper_protocol(subtasks, args.time_limit)
     rep = scene_recovery.report(
-        results, out, title=f"Scene recovery demo: {len(users)} simulated users, "
+        results,
+        out,
+        title=f"Scene recovery demo: {len(users)} simulated users, "
         f"sub-tasks {', '.join(subtasks)}, {args.time_limit:.0f} s cut",
-        paper=paper, note=None if paper else demo_note(len(users), subtasks, args.time_limit),
-    )  # fmt: skip
+        paper=paper,
+        note=None if paper else demo_note(len(users), subtasks, args.time_limit),
+    )
     print(rep["markdown"])
-    print(f"wrote {out}/scene_recovery.md, scene_recovery.json, " + ", ".join(
-        Path(f).name for f in rep["figures"].values()))  # fmt: skip
+    print(
+        f"wrote {out}/scene_recovery.md, scene_recovery.json, "
+        + ", ".join(Path(f).name for f in rep["figures"].values())
+    )
     return rep
 
 

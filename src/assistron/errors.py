@@ -41,4 +41,3 @@ class RobotError(RuntimeError):
 class RobotConnectionError(RobotError, UserError):
     """The arm is gone (the network, the controller, the simulator): the run ends with this
     message, after saving what it has; the arm's own watchdog has stopped it."""
-

@@ -324,8 +324,14 @@ class RobotSpec:
     def __post_init__(self) -> None:
         if int(self.dof) != self.dof or self.dof < 1:
             raise ValueError(f"RobotSpec.dof must be a positive integer; got {self.dof}")
-        for name in ("position_lower", "position_upper", "velocity_limits",
-                     "acceleration_limits", "jerk_limits", "home"):  # fmt: skip
+        for name in (
+            "position_lower",
+            "position_upper",
+            "velocity_limits",
+            "acceleration_limits",
+            "jerk_limits",
+            "home",
+        ):
             object.__setattr__(self, name, _floats(name, getattr(self, name), self.dof))
         for name in ("workspace_lower", "workspace_upper"):
             object.__setattr__(self, name, _floats(name, getattr(self, name), 3))
@@ -386,8 +392,9 @@ class Robot(Protocol):
     spec: RobotSpec
     realtime: bool
 
-    def reset(self, seed: int | None = None, options: Mapping[str, Any] | None = None) -> RobotStep:
-        ...
+    def reset(
+        self, seed: int | None = None, options: Mapping[str, Any] | None = None
+    ) -> RobotStep: ...
 
     def act(self, command: np.ndarray, hold_s: float) -> RobotStep: ...
 
@@ -398,4 +405,3 @@ class Robot(Protocol):
     def kinematic_state(self) -> np.ndarray: ...
 
     def close(self) -> None: ...
-

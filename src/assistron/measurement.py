@@ -274,16 +274,26 @@ def guidance_measurement(
 
 
 def _measurement(
-    guidance: Any, horizon: int, action_dim: int, normalizer: ActionNormalizer | None,
+    guidance: Any,
+    horizon: int,
+    action_dim: int,
+    normalizer: ActionNormalizer | None,
     dtype: torch.dtype,
-) -> tuple[torch.Tensor, torch.Tensor] | None:  # fmt: skip
+) -> tuple[torch.Tensor, torch.Tensor] | None:
     qd = np.asarray(guidance.qd, dtype=np.float64)
     grip = guidance.gripper
     if qd.ndim == 1:
         return user_measurement(
-            qd, horizon, action_dim, normalizer, guidance.variance, grip is not None, grip,
-            guidance.gripper_variance, dtype,
-        )  # fmt: skip
+            qd,
+            horizon,
+            action_dim,
+            normalizer,
+            guidance.variance,
+            grip is not None,
+            grip,
+            guidance.gripper_variance,
+            dtype,
+        )
     if qd.shape != (horizon, ARM_DIMS):
         raise ValueError(
             f"a per-step measurement must have shape ({horizon}, {ARM_DIMS}) for this policy's "

@@ -59,21 +59,48 @@ def register_method(method: Method) -> Method:
 
 
 DIRECT = register_method(
-    Method("direct", "Direct joystick", arbitrated=False, detector=False, voice=False,
-           user_drives="always")
-)  # fmt: skip
+    Method(
+        "direct",
+        "Direct joystick",
+        arbitrated=False,
+        detector=False,
+        voice=False,
+        user_drives="always",
+    )
+)
 VLA = register_method(
-    Method("vla", "VLA", arbitrated=True, detector=False, voice=True, user_drives="never",
-           vla_gripper=True, joystick=False)
-)  # fmt: skip
+    Method(
+        "vla",
+        "VLA",
+        arbitrated=True,
+        detector=False,
+        voice=True,
+        user_drives="never",
+        vla_gripper=True,
+        joystick=False,
+    )
+)
 ASSISTRON = register_method(
-    Method("assistron", "Assistron", arbitrated=True, detector=True, voice=True,
-           user_drives="when_needed")
-)  # fmt: skip
+    Method(
+        "assistron",
+        "Assistron",
+        arbitrated=True,
+        detector=True,
+        voice=True,
+        user_drives="when_needed",
+    )
+)
 ASSIST_ONLY = register_method(
-    Method("assist_only", "Assist only", arbitrated=True, detector=False, voice=False,
-           user_drives="always", assist_only=True)
-)  # fmt: skip
+    Method(
+        "assist_only",
+        "Assist only",
+        arbitrated=True,
+        detector=False,
+        voice=False,
+        user_drives="always",
+        assist_only=True,
+    )
+)
 
 SCENE_METHODS: tuple[str, ...] = ("direct", "vla", "assistron")
 """The scene-recovery comparison of Sec. 5.1, in the paper's order."""

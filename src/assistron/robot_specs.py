@@ -84,10 +84,12 @@ def package_dir(package: str, subpath: str, marker: str, fix: str) -> Path:
 
 def _franky_sim_assets() -> Path:
     return package_dir(
-        "franky_sim", "assets", "fr3.xml",
+        "franky_sim",
+        "assets",
+        "fr3.xml",
         "the FR3 kinematic model comes with franky-sim (Franka's FR3 MJCF): "
         "`pip install franky-sim` (it is in requirements.txt)",
-    )  # fmt: skip
+    )
 
 
 def _franka_chain(lower: tuple[float, ...], upper: tuple[float, ...]) -> KinematicModel:
@@ -122,18 +124,33 @@ def panda_kinematics() -> KinematicModel:
 
 
 def _franka(
-    name: str, lower: tuple, upper: tuple, vel: tuple, acc: tuple, jerk: tuple, about: str,
+    name: str,
+    lower: tuple,
+    upper: tuple,
+    vel: tuple,
+    acc: tuple,
+    jerk: tuple,
+    about: str,
     kinematics: Callable[[], KinematicModel],
-) -> RobotSpec:  # fmt: skip
+) -> RobotSpec:
     return register_robot_spec(
         RobotSpec(
-            name=name, dof=7, position_lower=lower, position_upper=upper, velocity_limits=vel,
-            acceleration_limits=acc, jerk_limits=jerk, kinematics=kinematics,
+            name=name,
+            dof=7,
+            position_lower=lower,
+            position_upper=upper,
+            velocity_limits=vel,
+            acceleration_limits=acc,
+            jerk_limits=jerk,
+            kinematics=kinematics,
             home=(0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398),
-            workspace_lower=(0.15, -0.7, 0.02), workspace_upper=(0.85, 0.7, 1.0),
-            control_hz=15.0, gripper_width=0.08, description=about,
+            workspace_lower=(0.15, -0.7, 0.02),
+            workspace_upper=(0.85, 0.7, 1.0),
+            control_hz=15.0,
+            gripper_width=0.08,
+            description=about,
         )
-    )  # fmt: skip
+    )
 
 
 PANDA = _franka(

@@ -53,64 +53,116 @@ class DiskFullError(UserError):
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``run`` command."""
-    p = sub.add_parser("run", help="drive the arm yourself (gamepad / keyboard): the "
-                                   "simulated table, or a Franka with --robot")  # fmt: skip
+    p = sub.add_parser(
+        "run",
+        help="drive the arm yourself (gamepad / keyboard): the "
+        "simulated table, or a Franka with --robot",
+    )
+    _person_args(p)
+    _system_args(p)
+    _output_args(p)
+    p.set_defaults(func=_run)
+
+
+def _person_args(p: argparse.ArgumentParser) -> None:
+    """The person: their device, its map and buzz, their voice and first instruction."""
     p.add_argument(
-        "--device", choices=DEVICES, default="gamepad",
+        "--device",
+        choices=DEVICES,
+        default="gamepad",
         help="gamepad (Xbox map), keyboard (pygame window), terminal keys or scripted "
-             "(--script FILE: assistron.teleop.script; none: nobody touches the pad)",
-    )  # fmt: skip
+        "(--script FILE: assistron.teleop.script; none: nobody touches the pad)",
+    )
     p.add_argument("--script", type=Path, default=None, help="gamepad script for --device scripted")
-    p.add_argument("--robot", default="sim", help=ROBOT_HELP)
-    p.add_argument("--camera", action="append", default=[], metavar="VIEW=SPEC",
-                   help=CAMERA_HELP + " (a real arm's cameras)")  # fmt: skip
     p.add_argument("--gamepad-map", type=Path, default=None, help="TOML remap file")
-    p.add_argument("--method", choices=("assistron", "direct", "vla"), default="assistron")
-    p.add_argument("--policy", default=None,
-                   help=SPEC_HELP + " (default: the shipped embedded policy)")  # fmt: skip
-    p.add_argument("--detector", type=Path, default=None, help="interaction-detector weights")
     p.add_argument(
-        "--ik", choices=("dls", "mink"), default="dls",
-        help="twist -> joint velocity solver (mink: QP with hard joint limits)",
-    )  # fmt: skip
+        "--no-rumble",
+        action="store_true",
+        help="no gamepad rumble when the detector hands control to you",
+    )
     p.add_argument(
-        "--asr-model", type=Path, default=None,
+        "--asr-model",
+        type=Path,
+        default=None,
         help="CTranslate2 Whisper folder (default: the model a PyPI package ships)",
-    )  # fmt: skip
+    )
     p.add_argument("--no-voice", action="store_true", help="no microphone; use --prompt")
     p.add_argument("--prompt", default="open the drawer", help="instruction at the start")
+
+
+def _system_args(p: argparse.ArgumentParser) -> None:
+    """The system: the robot and its cameras, the method, the models, how it executes."""
+    p.add_argument("--robot", default="sim", help=ROBOT_HELP)
+    p.add_argument(
+        "--camera",
+        action="append",
+        default=[],
+        metavar="VIEW=SPEC",
+        help=CAMERA_HELP + " (a real arm's cameras)",
+    )
+    p.add_argument("--method", choices=("assistron", "direct", "vla"), default="assistron")
+    p.add_argument(
+        "--policy", default=None, help=SPEC_HELP + " (default: the shipped embedded policy)"
+    )
+    p.add_argument("--detector", type=Path, default=None, help="interaction-detector weights")
+    p.add_argument(
+        "--ik",
+        choices=("dls", "mink"),
+        default="dls",
+        help="twist -> joint velocity solver (mink: QP with hard joint limits)",
+    )
+    p.add_argument("--open-loop-steps", type=int, default=8, help="chunk steps before re-plan")
+    p.add_argument(
+        "--execution",
+        choices=("async", "sync"),
+        default="async",
+        help="async: real-time chunking, the tick never waits for the policy (a "
+        "worker thread plans); sync: each re-plan inside its tick",
+    )
+    p.add_argument(
+        "--policy-delay",
+        default=None,
+        metavar="SECONDS",
+        help="add this inference delay to every plan (0.1, lognormal:0.1,0.3): "
+        "a GPU server's latency, before you have one",
+    )
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch threads (1: fastest beside other work on a small machine)",
+    )
+    p.add_argument(
+        "--log-p-it",
+        action="store_true",
+        help="run the detector every tick to log p_it (default: only when it can "
+        "change the mode, which keeps real time on a loaded machine)",
+    )
     p.add_argument("--seed", type=int, default=0, help="scene seed")
     p.add_argument("--seconds", type=float, default=420.0, help="episode cut (paper: 420 s)")
-    p.add_argument("--open-loop-steps", type=int, default=8, help="chunk steps before re-plan")
+
+
+def _output_args(p: argparse.ArgumentParser) -> None:
+    """What the person sees and what the run keeps: viewer, pacing, dataset, Rerun, folder."""
     p.add_argument("--viewer", choices=("auto", "on", "off"), default="auto")
-    p.add_argument("--no-rumble", action="store_true",
-                   help="no gamepad rumble when the detector hands control to you")  # fmt: skip
     p.add_argument("--fast", action="store_true", help="do not pace to real time")
-    p.add_argument("--execution", choices=("async", "sync"), default="async",
-                   help="async: real-time chunking, the tick never waits for the policy (a "
-                        "worker thread plans); sync: each re-plan inside its tick")  # fmt: skip
-    p.add_argument("--policy-delay", default=None, metavar="SECONDS",
-                   help="add this inference delay to every plan (0.1, lognormal:0.1,0.3): "
-                        "a GPU server's latency, before you have one")  # fmt: skip
-    p.add_argument("--no-record", action="store_true",
-                   help="no LeRobot dataset (cameras render only when a model needs "
-                        "them)")  # fmt: skip
-    p.add_argument("--log-p-it", action="store_true",
-                   help="run the detector every tick to log p_it (default: only when it can "
-                        "change the mode, which keeps real time on a loaded machine)")  # fmt: skip
-    p.add_argument("--threads", type=int, default=1,
-                   help="torch threads (1: fastest beside other work on a small "
-                        "machine)")  # fmt: skip
-    p.add_argument("--rerun", action="store_true",
-                   help="stream the episode to a Rerun viewer (spawned when a display exists, "
-                        "else served on 127.0.0.1:9876 for `rerun --connect`)")  # fmt: skip
+    p.add_argument(
+        "--no-record",
+        action="store_true",
+        help="no LeRobot dataset (cameras render only when a model needs them)",
+    )
+    p.add_argument(
+        "--rerun",
+        action="store_true",
+        help="stream the episode to a Rerun viewer (spawned when a display exists, "
+        "else served on 127.0.0.1:9876 for `rerun --connect`)",
+    )
     p.add_argument(
         "--save-rrd",
         action="store_true",
         help="also save the Rerun recording as episode_seed<N>.rrd in --out",
     )
     p.add_argument("--out", type=Path, default=Path("outputs/run"), help="output folder")
-    p.set_defaults(func=_run)
 
 
 def _device(args: argparse.Namespace) -> Any:
@@ -143,12 +195,22 @@ def run_options(args: argparse.Namespace) -> Any:
     from assistron.system import RunOptions
 
     return RunOptions(
-        method=args.method, policy=args.policy, detector=args.detector, robot=args.robot,
-        cameras=tuple(args.camera), ik=args.ik, seed=args.seed, seconds=args.seconds,
-        prompt=args.prompt, open_loop_steps=args.open_loop_steps, log_p_it=args.log_p_it,
-        record=not args.no_record, execution=args.execution, policy_delay=args.policy_delay,
+        method=args.method,
+        policy=args.policy,
+        detector=args.detector,
+        robot=args.robot,
+        cameras=tuple(args.camera),
+        ik=args.ik,
+        seed=args.seed,
+        seconds=args.seconds,
+        prompt=args.prompt,
+        open_loop_steps=args.open_loop_steps,
+        log_p_it=args.log_p_it,
+        record=not args.no_record,
+        execution=args.execution,
+        policy_delay=args.policy_delay,
         keep_records=RECORDS_KEPT,
-    )  # fmt: skip
+    )
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -167,15 +229,20 @@ def _run(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     log_path = args.out / f"episode_seed{args.seed}.jsonl"
     system.loop.reset(seed=args.seed)
-    _log.info("%s on seed %d; prompt %r; log %s; Ctrl-C to stop", args.method, args.seed,
-              args.prompt, log_path)  # fmt: skip
+    _log.info(
+        "%s on seed %d; prompt %r; log %s; Ctrl-C to stop",
+        args.method,
+        args.seed,
+        args.prompt,
+        log_path,
+    )
     writer = None if args.no_record else _episode_writer(args.out / "dataset")
     scene = _Scene(system)
     viewer = _viewer(scene, args.viewer)
     rerun = _rerun(system, scene, args)
     stop, failure, lost = _SignalStop(), None, None
     try:
-        display = _Display(system.loop, viewer, rerun, _rumble(system.user.device, args), scene)
+        display = ui.Display(system.loop, viewer, rerun, _rumble(system.user.device, args), scene)
         _drive(system, args, log_path, writer, display, stop)
     except KeyboardInterrupt:  # a second Ctrl-C, mid-tick: no hold is sent
         _log.warning("stopped at once by a second Ctrl-C; the log is saved")
@@ -283,9 +350,13 @@ class _TickLog:
 
 
 def _drive(
-    system: Any, args: argparse.Namespace, log_path: Path, writer: Any, display: Any,
+    system: Any,
+    args: argparse.Namespace,
+    log_path: Path,
+    writer: Any,
+    display: Any,
     stop: _SignalStop | None = None,
-) -> None:  # fmt: skip
+) -> None:
     """The control loop paced to 15 Hz (unless ``--fast``; :class:`RealtimeRunner` counts
     missed deadlines and stands in for the robot side when a tick overruns), logging every
     tick as it happens. A full disk raises :class:`DiskFullError` (the log cut back to whole
@@ -303,8 +374,11 @@ def _drive(
             frame = _frame_images(obs) if writer or display.rerun else None  # before the step
             lost = None
             try:
-                records = _hold(loop, f"run stopped by {_SIGNAL_NAMES.get(stop.signum)}") \
-                    if stopping else runner.tick()  # fmt: skip
+                records = (
+                    _hold(loop, f"run stopped by {_SIGNAL_NAMES.get(stop.signum)}")
+                    if stopping
+                    else runner.tick()
+                )
             except RobotConnectionError as exc:  # the tick that found the robot gone is logged
                 lost, records = exc, loop.records[-1:]
             for rec in records:
@@ -336,49 +410,6 @@ def _drive(
         log.close()
         display.close()
     _log.info("real time: %s", runner.stats.summary())
-
-
-class _Display:
-    """What the person sees each tick: events and mode changes (logged), the live status line
-    (:mod:`assistron.ui`), the viewer's overlay, and the Rerun stream when asked for."""
-
-    def __init__(self, loop: Any, viewer: Any, rerun: Any, rumble: Any = None,
-                 scene: Any = None) -> None:  # fmt: skip
-        from assistron import ui
-
-        self.loop, self.viewer, self.rerun, self.rumble = loop, viewer, rerun, rumble
-        self.scene = scene
-        self.line, self._ui, self._mode = ui.StatusLine(), ui, None
-        self._repeats = ui.RepeatFilter()
-
-    def show(self, rec: Any, obs: Mapping[str, Any], frame: dict[str, Any] | None) -> None:
-        for e in rec.events:  # every event is in the log; the person sees repeats once per 5 s
-            text = self._repeats(e, rec.t)
-            if text is not None:
-                self.line.message(f"[{rec.t:6.1f}s] {text}")
-        if self.rumble is not None and self._ui.handover_to_person(self._mode, rec):
-            self.rumble()  # the person feels the handover (the authors' system does this too)
-        if rec.mode != self._mode:
-            self.line.message(f"[{rec.t:6.1f}s] mode {rec.mode.value.upper()}: {rec.reason}")
-            self._mode = rec.mode
-        status = self._ui.status(rec, self.loop)
-        self.line.show(status, rec.t)
-        if self.viewer is not None and hasattr(self.viewer, "set_texts"):
-            self.viewer.set_texts((None, None, "Assistron", status.replace(" | ", "\n")))
-        if self.rerun is not None:
-            images = {} if frame is None else {"exterior_image": frame["exterior"],
-                                               "wrist_image": frame["wrist"]}  # fmt: skip
-            self.rerun.log_tick(rec, {**images, "joint_position": obs["joint_position"]})
-            self.rerun.log_status(status)
-
-    def sync(self) -> None:
-        if self.viewer is not None:
-            if self.scene is not None and self.loop.obs is not None:
-                self.scene.update(self.loop.obs)
-            self.viewer.sync()
-
-    def close(self) -> None:
-        self.line.close()
 
 
 def _rumble(device: Any, args: argparse.Namespace) -> Any:
@@ -432,8 +463,12 @@ def _save_episode(
         return None
     failure = None
     if writer.num_buffered_frames and keep:
-        extras = {"seed": args.seed, "method": args.method, "final_prompt": loop.prompt,
-                  "success": loop.info.get("success", {})}  # fmt: skip
+        extras = {
+            "seed": args.seed,
+            "method": args.method,
+            "final_prompt": loop.prompt,
+            "success": loop.info.get("success", {}),
+        }
         try:
             index = writer.save_episode(task=args.prompt, extras=extras)
             _log.info("episode %d saved to %s", index, args.out / "dataset")
@@ -470,14 +505,19 @@ def _timeline(loop: Any, args: argparse.Namespace, log_path: Path) -> None:
         return
     try:
         fig = figures.plot_mode_timeline(
-            t, modes, prompts, p_it=p_it if all(p is not None for p in p_it) else None,
+            t,
+            modes,
+            prompts,
+            p_it=p_it if all(p is not None for p in p_it) else None,
             path=args.out / f"mode_timeline_seed{args.seed}.png",
-        )  # fmt: skip
+        )
     except OSError as exc:  # the log and the episode are saved; the figure is optional
         if exc.errno not in _DISK_FULL:
             raise
-        _log.warning("disk full: no mode-timeline figure (%s); the log and the episode are "
-                     "saved", exc.strerror)  # fmt: skip
+        _log.warning(
+            "disk full: no mode-timeline figure (%s); the log and the episode are saved",
+            exc.strerror,
+        )
         fig = None
     _log.info("success: %s; wrote %s and %s", loop.info.get("success"), log_path, fig)
 

@@ -187,15 +187,25 @@ class RunOptions:
 
     def system_config(self) -> SystemConfig:
         """The system these options describe (errors name the flag to fix)."""
-        loop = LoopConfig(method=self.method, open_loop_steps=self.open_loop_steps,
-                          seed=self.seed, detector_every_step=self.log_p_it,
-                          keep_records=self.keep_records, execution=self.execution)  # fmt: skip
+        loop = LoopConfig(
+            method=self.method,
+            open_loop_steps=self.open_loop_steps,
+            seed=self.seed,
+            detector_every_step=self.log_p_it,
+            keep_records=self.keep_records,
+            execution=self.execution,
+        )
         return SystemConfig(
-            loop=loop, models=Models.resolve(self.policy, self.detector), ik=self.ik,
-            render=True if self.record else None, time_limit_s=self.seconds,
-            prompt=self.prompt, robot=self.robot, cameras=tuple(self.cameras),
+            loop=loop,
+            models=Models.resolve(self.policy, self.detector),
+            ik=self.ik,
+            render=True if self.record else None,
+            time_limit_s=self.seconds,
+            prompt=self.prompt,
+            robot=self.robot,
+            cameras=tuple(self.cameras),
             policy_delay=self.policy_delay,
-        )  # fmt: skip
+        )
 
 
 @dataclass
@@ -229,14 +239,20 @@ class System:
             close()
 
 
-def build_ik(kinematics: KinematicModel, spec: RobotSpec, solver: str = "dls",
-             posture_gain: float = 0.0) -> Any:  # fmt: skip
+def build_ik(
+    kinematics: KinematicModel, spec: RobotSpec, solver: str = "dls", posture_gain: float = 0.0
+) -> Any:
     """Twist -> joint velocity at the robot's TCP (``dls`` or ``mink``) within its velocity
     limits; ``posture_gain`` pulls the redundant motion toward the robot's home posture (DLS)."""
     from assistron.teleop.ik import IKConfig, TwistIK
 
-    cfg = IKConfig(site=kinematics.tcp_site, dt=spec.dt, velocity_limits=spec.velocity_limits,
-                   posture_gain=posture_gain, posture=spec.home)  # fmt: skip
+    cfg = IKConfig(
+        site=kinematics.tcp_site,
+        dt=spec.dt,
+        velocity_limits=spec.velocity_limits,
+        posture_gain=posture_gain,
+        posture=spec.home,
+    )
     return TwistIK(kinematics.model, kinematics.joints, cfg, method=solver)
 
 
@@ -270,8 +286,12 @@ def build_robot(config: SystemConfig) -> Robot:
     cams = config.render
     if cams is None:
         cams = config.needs_policy or config.needs_detector
-    context = RobotContext(render=bool(cams), image_size=config.image_size,
-                           time_limit_s=config.time_limit_s, cameras=config.cameras)  # fmt: skip
+    context = RobotContext(
+        render=bool(cams),
+        image_size=config.image_size,
+        time_limit_s=config.time_limit_s,
+        cameras=config.cameras,
+    )
     return make_robot(config.robot, context)
 
 
@@ -291,9 +311,15 @@ def build_system(config: SystemConfig, user: Callable[[Robot], UserInterface]) -
         person = user(robot)
         tcp_fn = tcp_position_fn(kin, robot.kinematic_state) if config.workspace_fk else None
         loop = SharedAutonomyLoop(
-            robot, policy, detector, person, ik, config=robot_safety(config.loop, robot.spec),
-            prompt=config.prompt, tcp_fn=tcp_fn,
-        )  # fmt: skip
+            robot,
+            policy,
+            detector,
+            person,
+            ik,
+            config=robot_safety(config.loop, robot.spec),
+            prompt=config.prompt,
+            tcp_fn=tcp_fn,
+        )
     except PolicyUnavailableError as exc:  # a remote policy that is not up yet: say what to do
         robot.close()
         raise ConfigError(

@@ -7,7 +7,7 @@ handover, a transcript, a reset after an e-stop) and the last safety event.
 :class:`StatusLine` redraws it in place on a terminal (``\\r``), or logs it on change
 elsewhere (a change of ``p_it`` alone at most twice a second); the MuJoCo viewer shows the
 same text as an overlay and Rerun logs it. :func:`handover_to_person` says when a gamepad
-rumbles.
+rumbles. :class:`Display` is all of it, once a tick.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 import math
 import sys
+from collections.abc import Mapping
 from typing import Any, TextIO
 
 from assistron.interfaces import Mode
@@ -32,19 +33,21 @@ def key_map(device: Any) -> str:
         return "\n".join([head, *rows])
     g = getattr(device, "gamepad_map", None)
     name = getattr(g, "name", "gamepad")
-    return "\n".join([
-        f"{name}:",
-        "  left stick       move the hand forward/back (+-x) and left/right (+-y)",
-        "  LB / LT          up (+z) / down (-z)",
-        "  right stick      roll / pitch the hand",
-        "  RB / RT          yaw counter-clockwise / clockwise (seen from above)",
-        "  A / B            grasp / release",
-        "  X (hold)         talk: say the instruction, release to send it",
-        "  BACK             e-stop (latches: the arm holds still)",
-        "  START            reset (clears a latched e-stop)",
-        f"  speeds           {getattr(g, 'max_linear_speed', 0):.2f} m/s, "
-        f"{getattr(g, 'max_angular_speed', 0):.2f} rad/s at full deflection",
-    ])  # fmt: skip
+    return "\n".join(
+        [
+            f"{name}:",
+            "  left stick       move the hand forward/back (+-x) and left/right (+-y)",
+            "  LB / LT          up (+z) / down (-z)",
+            "  right stick      roll / pitch the hand",
+            "  RB / RT          yaw counter-clockwise / clockwise (seen from above)",
+            "  A / B            grasp / release",
+            "  X (hold)         talk: say the instruction, release to send it",
+            "  BACK             e-stop (latches: the arm holds still)",
+            "  START            reset (clears a latched e-stop)",
+            f"  speeds           {getattr(g, 'max_linear_speed', 0):.2f} m/s, "
+            f"{getattr(g, 'max_angular_speed', 0):.2f} rad/s at full deflection",
+        ]
+    )
 
 
 def waiting_for(mode: Mode, loop: Any) -> str:
@@ -68,8 +71,12 @@ def status(rec: Any, loop: Any) -> str:
     """One line for this tick (see the module docstring)."""
     tau = loop.config.arbitration.tau_it
     p_it = "p_it  -  " if rec.p_it is None else f"p_it {rec.p_it:.2f}"
-    parts = [f"{rec.t:6.1f}s", f"{rec.mode.value.upper():6s}", f"{p_it} (tau {tau:g})",
-             f"prompt {rec.prompt!r}"]  # fmt: skip
+    parts = [
+        f"{rec.t:6.1f}s",
+        f"{rec.mode.value.upper():6s}",
+        f"{p_it} (tau {tau:g})",
+        f"prompt {rec.prompt!r}",
+    ]
     wait = waiting_for(rec.mode, loop)
     if wait:
         parts.append(wait)
@@ -153,3 +160,48 @@ class RepeatFilter:
             return None
         self._seen[text] = (t, 0)
         return text if not held else f"{text} (repeated {held}x in {t - shown:.0f} s)"
+
+
+class Display:
+    """What the person sees each tick: events and mode changes (logged), the live status line
+    (:mod:`assistron.ui`), the viewer's overlay, and the Rerun stream when asked for."""
+
+    def __init__(
+        self, loop: Any, viewer: Any, rerun: Any, rumble: Any = None, scene: Any = None
+    ) -> None:
+        self.loop, self.viewer, self.rerun, self.rumble = loop, viewer, rerun, rumble
+        self.scene = scene
+        self.line, self._mode = StatusLine(), None
+        self._repeats = RepeatFilter()
+
+    def show(self, rec: Any, obs: Mapping[str, Any], frame: dict[str, Any] | None) -> None:
+        for e in rec.events:  # every event is in the log; the person sees repeats once per 5 s
+            text = self._repeats(e, rec.t)
+            if text is not None:
+                self.line.message(f"[{rec.t:6.1f}s] {text}")
+        if self.rumble is not None and handover_to_person(self._mode, rec):
+            self.rumble()  # the person feels the handover (the authors' system does this too)
+        if rec.mode != self._mode:
+            self.line.message(f"[{rec.t:6.1f}s] mode {rec.mode.value.upper()}: {rec.reason}")
+            self._mode = rec.mode
+        text = status(rec, self.loop)
+        self.line.show(text, rec.t)
+        if self.viewer is not None and hasattr(self.viewer, "set_texts"):
+            self.viewer.set_texts((None, None, "Assistron", text.replace(" | ", "\n")))
+        if self.rerun is not None:
+            images = (
+                {}
+                if frame is None
+                else {"exterior_image": frame["exterior"], "wrist_image": frame["wrist"]}
+            )
+            self.rerun.log_tick(rec, {**images, "joint_position": obs["joint_position"]})
+            self.rerun.log_status(text)
+
+    def sync(self) -> None:
+        if self.viewer is not None:
+            if self.scene is not None and self.loop.obs is not None:
+                self.scene.update(self.loop.obs)
+            self.viewer.sync()
+
+    def close(self) -> None:
+        self.line.close()

@@ -17,8 +17,10 @@ def xserver() -> Iterator[str]:
         pytest.skip("Xvfb / xdotool not installed (scripts/setup.sh installs them: xvfb xdotool)")
     proc = subprocess.Popen(
         ["Xvfb", "-displayfd", "1", "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
-        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-    )  # fmt: skip
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
     try:
         number = proc.stdout.readline().strip()  # type: ignore[union-attr]
         assert number.isdigit(), "Xvfb did not report a display number"

@@ -31,8 +31,13 @@ print("RENDERED", int(r.render().max()), flush=True)
 
 def _run(display: str, mode: str) -> subprocess.CompletedProcess[str]:
     env = {**desktop_env(display), "MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "egl"}
-    return subprocess.run([sys.executable, "-c", WINDOW_THEN_RENDER, mode], env=env,
-                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-c", WINDOW_THEN_RENDER, mode],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def test_a_pygame_window_breaks_egl_unless_sdl_skips_its_gl_probe(xserver):

@@ -44,8 +44,18 @@ START = 15  # ticks logged before the input starts (models warm, viewer up)
 
 
 def _run_args(out: Path, *extra: str) -> list[str]:
-    return [ASSISTRON, "run", "--no-voice", "--prompt", "open the drawer", "--seconds",
-            str(SECONDS), "--out", str(out), *extra]  # fmt: skip
+    return [
+        ASSISTRON,
+        "run",
+        "--no-voice",
+        "--prompt",
+        "open the drawer",
+        "--seconds",
+        str(SECONDS),
+        "--out",
+        str(out),
+        *extra,
+    ]
 
 
 def _check_complete(out: Path, *, recorded: bool = True) -> list[dict]:
@@ -53,8 +63,9 @@ def _check_complete(out: Path, *, recorded: bool = True) -> list[dict]:
     rows = read_log(out)
     failures = [e for r in rows for e in r["events"] if "policy failed" in e or "EGL" in e]
     assert not failures, failures[:3]
-    assert any("stopped by Ctrl-C" in e or "e-stop latched" in e for r in rows[-6:]
-               for e in r["events"]), "the run did not end with its Ctrl-C hold"  # fmt: skip
+    assert any(
+        "stopped by Ctrl-C" in e or "e-stop latched" in e for r in rows[-6:] for e in r["events"]
+    ), "the run did not end with its Ctrl-C hold"
     if recorded:
         ep = EpisodeReader(out / "dataset").load_episode(0)
         assert ep["action"].shape == (len(rows), 8)
@@ -92,9 +103,13 @@ def _stop(proc: subprocess.Popen) -> None:
 
 def test_keyboard_device_with_viewer_and_recording(xserver, tmp_path):
     """The issue's command: keyboard window, viewer on, recording on, the default method."""
-    proc = subprocess.Popen(_run_args(tmp_path, "--device", "keyboard", "--viewer", "on"),
-                            env=desktop_env(xserver), stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)  # fmt: skip
+    proc = subprocess.Popen(
+        _run_args(tmp_path, "--device", "keyboard", "--viewer", "on"),
+        env=desktop_env(xserver),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         window = xdo(xserver, "search", "--sync", "--classname", "assistron-keyboard")
         _until(tmp_path, logged_ticks, START, "the first ticks", proc)
@@ -120,8 +135,12 @@ def test_terminal_device_in_a_pty_with_viewer(xserver, tmp_path):
     master, slave = pty.openpty()
     proc = subprocess.Popen(
         _run_args(tmp_path, "--device", "terminal", "--viewer", "auto", "--method", "direct"),
-        env=desktop_env(xserver), stdin=slave, stdout=slave, stderr=slave, close_fds=True,
-    )  # fmt: skip
+        env=desktop_env(xserver),
+        stdin=slave,
+        stdout=slave,
+        stderr=slave,
+        close_fds=True,
+    )
     os.close(slave)
     chunks: list[bytes] = []
     threading.Thread(target=_drain, args=(master, chunks), daemon=True).start()
@@ -162,15 +181,21 @@ def test_gamepad_rumbles_when_the_detector_hands_over(xserver, tmp_path):
     lifts the hand (the person took the arm)."""
     driver = Path(__file__).with_name("gamepad_run.py")
     args = _run_args(tmp_path, "--device", "gamepad", "--viewer", "on")[1:]
-    out = subprocess.run([sys.executable, str(driver), str(DRIVEN), *args],
-                         env=desktop_env(xserver), capture_output=True, text=True,
-                         timeout=600)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, str(driver), str(DRIVEN), *args],
+        env=desktop_env(xserver),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert out.returncode == 0, (out.stdout + out.stderr)[-3000:]
     rows = _check_complete(tmp_path)
     rumbles = (tmp_path / "rumbles.txt").read_text().split()
-    handovers = [i for i, r in enumerate(rows[1:], 1)
-                 if rows[i - 1]["mode"] == "auto" and r["mode"] == "assist" and r["i_ia"]
-                 and not r["i_user"]]  # fmt: skip
+    handovers = [
+        i
+        for i, r in enumerate(rows[1:], 1)
+        if rows[i - 1]["mode"] == "auto" and r["mode"] == "assist" and r["i_ia"] and not r["i_user"]
+    ]
     assert handovers, "the detector never handed control over in this run"
     # one buzz per handover (SDL also calls the motors with 0 when the 0.2 s are up)
     assert len([r for r in rumbles if r != "0"]) == len(handovers)
@@ -184,10 +209,27 @@ def test_headless_cameras_with_no_recording_and_rerun(xserver, tmp_path):
     run says so, keeps serving the stream, saves the .rrd and exits on time."""
     started = time.monotonic()
     out = subprocess.run(
-        [ASSISTRON, "run", "--no-voice", "--seconds", "6", "--out", str(tmp_path), "--device",
-         "keyboard", "--viewer", "off", "--no-record", "--rerun", "--save-rrd"],
-        env=desktop_env(xserver), capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+        [
+            ASSISTRON,
+            "run",
+            "--no-voice",
+            "--seconds",
+            "6",
+            "--out",
+            str(tmp_path),
+            "--device",
+            "keyboard",
+            "--viewer",
+            "off",
+            "--no-record",
+            "--rerun",
+            "--save-rrd",
+        ],
+        env=desktop_env(xserver),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     rows = read_log(tmp_path)
     assert len(rows) >= 90

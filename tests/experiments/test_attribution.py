@@ -17,11 +17,13 @@ def test_failure_causes_follow_the_documented_order():
     assert A.failure_cause(stats(), False) == "contact"  # Direct / VLA: nobody hands over
     flap = stats(handovers=3, switches=7)  # 7 switches in a minute
     assert A.failure_cause(flap, True) == "flapping"
-    fight = stats(takeovers=1, switches=2, mode_s={"assist": 30.0}, assist_cmd_ticks=100,
-                  disagree_ticks=40)  # fmt: skip
+    fight = stats(
+        takeovers=1, switches=2, mode_s={"assist": 30.0}, assist_cmd_ticks=100, disagree_ticks=40
+    )
     assert A.failure_cause(fight, True) == "fighting the prior"
-    calm = stats(takeovers=1, switches=2, mode_s={"assist": 30.0}, assist_cmd_ticks=100,
-                 disagree_ticks=10)  # fmt: skip
+    calm = stats(
+        takeovers=1, switches=2, mode_s={"assist": 30.0}, assist_cmd_ticks=100, disagree_ticks=10
+    )
     assert A.failure_cause(calm, True) == "contact"
 
 
@@ -37,15 +39,21 @@ def test_episode_trace_becomes_per_subtask_stats():
     tl = {
         "t": [i / 15 for i in range(n)],
         "mode": ["auto"] * 10 + ["assist"] * 10 + ["auto"] * 10,
-        "prompt": [""] * n, "p_it": [None] * n,
+        "prompt": [""] * n,
+        "p_it": [None] * n,
         "subtask": ["open_drawer"] * 20 + ["grape_in_drawer"] * 10,
         "goal_dist": [0.3 - 0.01 * i for i in range(20)] + [0.3] * 10,
         "i_user": [False] * 10 + [False] + [True] * 9 + [False] * 10,
-        "i_ia": [False] * n, "cos_user": [None] * 11 + [0.9] * 4 + [0.0] * 5 + [None] * 10,
+        "i_ia": [False] * n,
+        "cos_user": [None] * 11 + [0.9] * 4 + [0.0] * 5 + [None] * 10,
         "touch": [False] * 15 + [True] * 5 + [False] * 10,
-    }  # fmt: skip
-    result = {"key": "k", "method": "assistron", "timeline": tl,
-              "success": {"open_drawer": True, "grape_in_drawer": False}}  # fmt: skip
+    }
+    result = {
+        "key": "k",
+        "method": "assistron",
+        "timeline": tl,
+        "success": {"open_drawer": True, "grape_in_drawer": False},
+    }
     drawer, grape = A.episode_stats(result)
     assert drawer.success and drawer.cause is None and drawer.handovers == 1
     assert drawer.takeovers == 0 and drawer.switches == 1 and drawer.touched

@@ -19,8 +19,9 @@ def states():
 
 def test_only_training_scenes(states):
     D.check_training_states(states)
-    bad = [SS.StartState(**{**states[0].meta(), "scene_seed": 100, "done": ()},
-                         state=states[0].state)]  # fmt: skip
+    bad = [
+        SS.StartState(**{**states[0].meta(), "scene_seed": 100, "done": ()}, state=states[0].state)
+    ]
     with pytest.raises(ValueError, match="not training scenes"):
         D.check_training_states(bad)
 

@@ -48,11 +48,19 @@ def _rows(pairs):
     rows = []
     for i, (d, a) in enumerate(pairs):
         for method, t in (("direct", d), ("assistron", a)):
-            rows.append({
-                "method": method, "user": f"u{i}", "seed": i, "completion_time": t,
-                "partial_success": 1.0, "joystick_share": 0.5, "voice_share": 0.1,
-                "timed_out": False, "success": {"open_drawer": True},
-            })  # fmt: skip
+            rows.append(
+                {
+                    "method": method,
+                    "user": f"u{i}",
+                    "seed": i,
+                    "completion_time": t,
+                    "partial_success": 1.0,
+                    "joystick_share": 0.5,
+                    "voice_share": 0.1,
+                    "timed_out": False,
+                    "success": {"open_drawer": True},
+                }
+            )
     return rows
 
 
@@ -82,11 +90,17 @@ def test_no_correlation_is_reported_for_a_handful_of_users():
 
 def test_blending_summary_and_smoothness_need_chunks():
     rows = [
-        {"blending": b, "completion_time": t, "trajectory_length": L, "partial_success": 1.0,
-         "chunks": [], "key": f"{b}{t}"}
+        {
+            "blending": b,
+            "completion_time": t,
+            "trajectory_length": L,
+            "partial_success": 1.0,
+            "chunks": [],
+            "key": f"{b}{t}",
+        }
         for b, ts in (("direct", (50, 60, 55)), ("posterior", (40, 42, 45)))
         for t, L in zip(ts, (1.0, 1.2, 1.1), strict=True)
-    ]  # fmt: skip
+    ]
     s = ablation.summarize(rows)
     assert s["blendings"]["posterior"]["completion_time_median"] == 42
     assert "markdown" in s["tests"]["completion_time"]
@@ -120,8 +134,9 @@ def test_run_users_takes_the_first_users_of_the_full_population():
 def test_sigma_u_of_a_spec_reaches_the_loop():
     from assistron.loop import LoopConfig
 
-    (spec,) = specs_for(["direct"], [profile("expert")], subtasks=("open_drawer",),
-                        sigma_u_var=0.001)  # fmt: skip
+    (spec,) = specs_for(
+        ["direct"], [profile("expert")], subtasks=("open_drawer",), sigma_u_var=0.001
+    )
     assert spec.system_config(Models()).loop.sigma_u_var == 0.001
     (default,) = specs_for(["direct"], [profile("expert")], subtasks=("open_drawer",))
     assert default.system_config(Models()).loop.sigma_u_var == LoopConfig().sigma_u_var
@@ -149,8 +164,15 @@ def test_a_simulated_delay_gives_the_same_episode_on_any_machine_sync_and_async(
     from assistron.experiments.harness import run_episode
 
     def episode(execution):
-        spec = EpisodeSpec("vla", profile("novice"), 3, ("open_drawer",), time_limit_s=6.0,
-                           simulated_delay="0.2", execution=execution)  # fmt: skip
+        spec = EpisodeSpec(
+            "vla",
+            profile("novice"),
+            3,
+            ("open_drawer",),
+            time_limit_s=6.0,
+            simulated_delay="0.2",
+            execution=execution,
+        )
         return run_episode(spec, Models())
 
     sync, again = episode("sync"), episode("sync")
@@ -174,10 +196,29 @@ def test_the_variant_flags_reach_every_spec(monkeypatch, tmp_path, command):
     monkeypatch.setattr(sweep, "run_sweep", lambda specs, *a, **k: seen.extend(specs) or [])
     monkeypatch.setattr(scene_recovery, "report", lambda *a, **k: {"markdown": ""})
     monkeypatch.setattr(ablation, "report", lambda *a, **k: {"markdown": ""})
-    flags = ["--sigma-u", "0.01", "--assist-hold", "0.5", "--handover-cooldown", "1.5",
-             "--delay", "0.1", "--execution", "async", "--assist-hold-rule", "agree"]  # fmt: skip
+    flags = [
+        "--sigma-u",
+        "0.01",
+        "--assist-hold",
+        "0.5",
+        "--handover-cooldown",
+        "1.5",
+        "--delay",
+        "0.1",
+        "--execution",
+        "async",
+        "--assist-hold-rule",
+        "agree",
+    ]
     assert cli.main(["experiment", command, "--users", "2", "--out", str(tmp_path), *flags]) == 0
-    assert seen and {(s.sigma_u_var, s.assist_hold_s, s.handover_cooldown_s, s.simulated_delay,
-                      s.execution, s.assist_hold_rule) for s in seen} == {
-        (0.01, 0.5, 1.5, "0.1", "async", "agree")
-    }  # fmt: skip
+    assert seen and {
+        (
+            s.sigma_u_var,
+            s.assist_hold_s,
+            s.handover_cooldown_s,
+            s.simulated_delay,
+            s.execution,
+            s.assist_hold_rule,
+        )
+        for s in seen
+    } == {(0.01, 0.5, 1.5, "0.1", "async", "agree")}

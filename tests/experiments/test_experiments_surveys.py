@@ -169,8 +169,11 @@ def test_the_study_methods_may_be_named_as_the_cli_spells_them():
     data = sv.parse_survey_csv(text, methods=("direct", "assistron"))
     assert data.methods == ("Direct", "Assistron") and data.responses[0].method == "Direct"
     assert sv.study_methods(["vla", "Direct joystick", "ASSISTRON", "teleport"]) == (
-        "VLA", "Direct", "Assistron", "teleport",
-    )  # fmt: skip
+        "VLA",
+        "Direct",
+        "Assistron",
+        "teleport",
+    )
     assert sv.synthetic_survey(3, methods=("direct", "vla")) == sv.synthetic_survey(
         3, methods=("Direct", "VLA")
     )

@@ -32,8 +32,9 @@ def _alive(pid: int) -> bool:
 def test_a_worker_ends_when_its_sweep_process_dies(tmp_path):
     script = tmp_path / "child.py"
     script.write_text(CHILD)
-    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
-                         timeout=120, check=True)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=120, check=True
+    )
     worker = int(out.stdout.split()[0])
     deadline = time.monotonic() + 15
     while _alive(worker) and time.monotonic() < deadline:

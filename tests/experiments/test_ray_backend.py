@@ -49,10 +49,15 @@ def session():
     root = Path(tempfile.mkdtemp(prefix="ray-t-"))  # AF_UNIX socket paths must stay short
     cache = root / "models"
     ray.init(
-        address="local", num_cpus=2, include_dashboard=False, log_to_driver=False,
-        object_store_memory=150 * 2**20, _temp_dir=str(root / "session"),
-        runtime_env={"env_vars": {ray_backend.CACHE_ENV: str(cache)}}, logging_level="WARNING",
-    )  # fmt: skip
+        address="local",
+        num_cpus=2,
+        include_dashboard=False,
+        log_to_driver=False,
+        object_store_memory=150 * 2**20,
+        _temp_dir=str(root / "session"),
+        runtime_env={"env_vars": {ray_backend.CACHE_ENV: str(cache)}},
+        logging_level="WARNING",
+    )
     try:
         yield {"cache": cache}
     finally:
@@ -74,8 +79,15 @@ def sweeps(session, tmp_path_factory):
     shipped = ray_backend.ship(models, specs)
     shutil.rmtree(copy.parent)
     remote = run_sweep(specs, shipped, tmp / "ray", workers=2, progress=False, backend="ray")
-    return {"tmp": tmp, "specs": specs, "local": local, "ray": remote, "shipped": shipped,
-            "driver_policy": copy, "cache": session["cache"]}  # fmt: skip
+    return {
+        "tmp": tmp,
+        "specs": specs,
+        "local": local,
+        "ray": remote,
+        "shipped": shipped,
+        "driver_policy": copy,
+        "cache": session["cache"],
+    }
 
 
 def test_ray_results_equal_the_local_backends(sweeps):
@@ -164,8 +176,9 @@ def test_an_unreachable_address_names_the_fix(tmp_path):
         port = s.getsockname()[1]
     specs = _specs()[:1]
     with pytest.raises(ConfigError, match=r"ray start --head.*--address"):
-        run_sweep(specs, Models(), tmp_path, progress=False, backend="ray",
-                  address=f"127.0.0.1:{port}")  # fmt: skip
+        run_sweep(
+            specs, Models(), tmp_path, progress=False, backend="ray", address=f"127.0.0.1:{port}"
+        )
     with pytest.raises(ConfigError, match="--backend ray"):
         run_sweep(specs, Models(), tmp_path, progress=False, address="auto")
     with pytest.raises(ConfigError, match="unknown sweep backend"):
@@ -176,8 +189,9 @@ def test_a_sweep_that_captures_files_is_refused_on_ray(tmp_path):
     from assistron.experiments.start_states import StateCapture
 
     with pytest.raises(ConfigError, match="runs locally, not on Ray"):
-        run_sweep(_specs()[:1], Models(), tmp_path, progress=False, backend="ray",
-                  capture=StateCapture())  # fmt: skip
+        run_sweep(
+            _specs()[:1], Models(), tmp_path, progress=False, backend="ray", capture=StateCapture()
+        )
     assert not (tmp_path / "episodes").exists()  # refused before any episode ran
 
 

@@ -59,13 +59,28 @@ def test_restore_puts_back_the_exact_state(captured):
 
 
 def _fake(i, method, subtask, holding, source, into=5.0):
-    return SS.StartState(f"k{i}", source, method, "u", 100, 1.0, into, subtask, "approach",
-                         holding, (), float(holding), np.zeros(3))  # fmt: skip
+    return SS.StartState(
+        f"k{i}",
+        source,
+        method,
+        "u",
+        100,
+        1.0,
+        into,
+        subtask,
+        "approach",
+        holding,
+        (),
+        float(holding),
+        np.zeros(3),
+    )
 
 
 def test_select_stratifies_by_method_sub_task_and_grasp():
-    cands = [_fake(i, m, "grape_in_drawer", i % 3 == 0, f"ep{i % 5}")
-             for i, m in enumerate(["direct", "assistron"] * 30)]  # fmt: skip
+    cands = [
+        _fake(i, m, "grape_in_drawer", i % 3 == 0, f"ep{i % 5}")
+        for i, m in enumerate(["direct", "assistron"] * 30)
+    ]
     cands.append(_fake(999, "direct", "grape_in_drawer", False, "ep9", into=0.2))
     chosen = SS.select(cands, per_cell=6, seed=1)
     assert len(chosen) == 12 and "k999" not in {s.key for s in chosen}  # too early
@@ -113,9 +128,12 @@ def test_the_shipped_data_set_covers_every_sub_task_and_restores():
         pytest.skip("no frozen data set yet")
     states = SS.load_dataset()
     assert {s.subtask for s in states} == {
-        "open_drawer", "grape_in_drawer", "avocado_in_box", "marker_in_red_cup",
+        "open_drawer",
+        "grape_in_drawer",
+        "avocado_in_box",
+        "marker_in_red_cup",
         "toothpaste_in_blue_cup",
-    }  # fmt: skip
+    }
     assert any(s.holding for s in states) and {s.method for s in states} == {"direct", "assistron"}
     env = SS.scoring_env()
     try:

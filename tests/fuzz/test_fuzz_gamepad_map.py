@@ -161,8 +161,11 @@ def valid_docs(draw: st.DrawFn) -> dict[str, Any]:
         doc["axes"] = dict(zip(AXIS_NAMES, idx, strict=True))
     if draw(st.booleans()):
         names = BUTTON_NAMES + SAFETY_BUTTONS  # all distinct (y may not clash with e-stop)
-        idx = draw(st.lists(st.integers(0, MAX_INDEX), min_size=len(names), max_size=len(names),
-                            unique=True))  # fmt: skip
+        idx = draw(
+            st.lists(
+                st.integers(0, MAX_INDEX), min_size=len(names), max_size=len(names), unique=True
+            )
+        )
         doc["buttons"] = dict(zip(names, idx, strict=True))
     if draw(st.booleans()):
         doc["signs"] = {n: draw(st.sampled_from([1, -1, 1.0, -1.0])) for n in SIGNED_AXES}

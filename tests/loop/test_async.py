@@ -23,8 +23,15 @@ def test_auto_with_a_simulated_delay_splices_chunks_and_never_waits_after_the_fi
     env = _env()
     try:
         policy = GaussianChunkPolicy(grip=0.0)
-        loop = make_loop(env, [frame()] * 90, policy, ConstantDetector(0.1), method="vla",
-                         execution="async", simulated_delay="0.2")  # fmt: skip
+        loop = make_loop(
+            env,
+            [frame()] * 90,
+            policy,
+            ConstantDetector(0.1),
+            method="vla",
+            execution="async",
+            simulated_delay="0.2",
+        )
         recs = [loop.step() for _ in range(90)]
         stats = loop.async_stats
         assert stats.starved_ticks == 3  # only before the first chunk (0.2 s = 3 periods)
@@ -43,8 +50,9 @@ def test_assist_places_the_persons_command_after_the_delay():
     try:
         policy = GaussianChunkPolicy()
         frames = [frame(left=(0.0, 1.0))] * 40
-        loop = make_loop(env, frames, policy, ConstantDetector(0.9), execution="async",
-                         simulated_delay="0.1")  # fmt: skip
+        loop = make_loop(
+            env, frames, policy, ConstantDetector(0.9), execution="async", simulated_delay="0.1"
+        )
         recs = [loop.step() for _ in range(40)]
         assist = [r for r in policy.requests if r.guidance is not None]
         assert assist and all(r.guidance.start == r.inference_delay for r in assist)
@@ -60,15 +68,29 @@ def test_the_estop_drops_the_pending_chunk_and_a_failing_planner_holds_the_arm()
     try:
         policy = GaussianChunkPolicy(grip=0.0)
         frames = [frame()] * 10 + [frame(pressed=("back",))] * 3 + [frame()] * 10
-        loop = make_loop(env, frames, policy, ConstantDetector(0.1), method="vla",
-                         execution="async", simulated_delay="0.2")  # fmt: skip
+        loop = make_loop(
+            env,
+            frames,
+            policy,
+            ConstantDetector(0.1),
+            method="vla",
+            execution="async",
+            simulated_delay="0.2",
+        )
         recs = [loop.step() for _ in range(23)]
         assert loop.async_stats.invalidated >= 1
         stopped = [r for r in recs[10:] if r.mode is Mode.STOP]
         assert stopped and all(np.abs(r.executed[:7]).max() == 0 for r in stopped)
         bad = GaussianChunkPolicy(grip=0.0, nan=True)
-        loop = make_loop(env, [frame()] * 8, bad, ConstantDetector(0.1), method="vla",
-                         execution="async", simulated_delay="0.1")  # fmt: skip
+        loop = make_loop(
+            env,
+            [frame()] * 8,
+            bad,
+            ConstantDetector(0.1),
+            method="vla",
+            execution="async",
+            simulated_delay="0.1",
+        )
         recs = [loop.step() for _ in range(8)]
         assert any("NaN" in e for r in recs for e in r.events)
         assert all(np.abs(r.executed[:7]).max() == 0 for r in recs)  # never a NaN action
@@ -95,8 +117,14 @@ def test_a_slow_policy_in_the_planner_thread_never_stalls_the_paced_tick():
     torch.set_num_threads(1)
     env = _env()
     try:
-        loop = make_loop(env, [frame()] * 75, SlowPolicy(0.2), ConstantDetector(0.1),
-                         method="vla", execution="async")  # fmt: skip
+        loop = make_loop(
+            env,
+            [frame()] * 75,
+            SlowPolicy(0.2),
+            ConstantDetector(0.1),
+            method="vla",
+            execution="async",
+        )
         runner = RealtimeRunner(loop)
         runner.run(75)
         stats = loop.async_stats

@@ -69,8 +69,7 @@ def test_direct_joystick_moves_the_tcp_along_the_stick(env):
 
 def test_disconnected_device_stops_the_arm_and_latches(env):
     frames = [frame(left=(0.0, 1.0))] * 3
-    loop = make_loop(env, frames, GaussianChunkPolicy(), ConstantDetector(0.1),
-                     on_end="disconnect")  # fmt: skip
+    loop = make_loop(env, frames, GaussianChunkPolicy(), ConstantDetector(0.1), on_end="disconnect")
     recs = [loop.step() for _ in range(6)]
     assert recs[3].mode == "stop" and recs[-1].mode == "stop"
     assert all(np.all(np.array(r.executed[:7]) == 0) for r in recs[3:])
@@ -79,8 +78,9 @@ def test_disconnected_device_stops_the_arm_and_latches(env):
 
 def test_detector_runs_only_when_it_can_trigger(env):
     det = ConstantDetector(0.1)
-    loop = make_loop(env, [frame()] * 10, GaussianChunkPolicy(grip=0.0), det,
-                     detector_every_step=False)  # fmt: skip
+    loop = make_loop(
+        env, [frame()] * 10, GaussianChunkPolicy(grip=0.0), det, detector_every_step=False
+    )
     for _ in range(10):
         loop.step()
     assert det.calls == 0  # intent 0 == open gripper: I_ia = 0 whatever p_it is

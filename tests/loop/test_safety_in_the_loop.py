@@ -55,9 +55,16 @@ def env():
 def make(env, user, policy=None, detector=None, method="assistron", **cfg):
     robot = SimRobot(env)
     kin = robot.spec.kinematics()
-    loop = SharedAutonomyLoop(robot, policy, detector, user, build_ik(kin, robot.spec),
-                              LoopConfig(method=method, **cfg), prompt="open the drawer",
-                              tcp_fn=tcp_position_fn(kin, robot.kinematic_state))  # fmt: skip
+    loop = SharedAutonomyLoop(
+        robot,
+        policy,
+        detector,
+        user,
+        build_ik(kin, robot.spec),
+        LoopConfig(method=method, **cfg),
+        prompt="open the drawer",
+        tcp_fn=tcp_position_fn(kin, robot.kinematic_state),
+    )
     loop.reset(seed=0)
     return loop
 
@@ -112,8 +119,11 @@ def test_a_device_that_fails_once_latches_the_estop_until_the_person_resets(env,
     drive = UserInput(twist=FORWARD)
     inputs = [drive] * 3 + [RuntimeError("USB unplugged")] + [drive] * 5
     inputs += [UserInput(reset=True)] + [drive] * 4
-    kw = {} if method == "direct" else {"policy": GaussianChunkPolicy(grip=0.0),
-                                        "detector": ConstantDetector(0.1)}  # fmt: skip
+    kw = (
+        {}
+        if method == "direct"
+        else {"policy": GaussianChunkPolicy(grip=0.0), "detector": ConstantDetector(0.1)}
+    )
     loop = make(env, Script(inputs), method=method, **kw)
     recs = [loop.step() for _ in range(len(inputs))]
     assert all(joint_speed(r) > 0 for r in recs[:3])
@@ -140,9 +150,12 @@ def test_a_command_that_leaves_the_workspace_box_is_stopped(env):
 
 @pytest.mark.parametrize(
     ("fault", "message"),
-    [("raise", "policy failed (ZeroDivisionError"), ("shape", "has shape (3, 8)"),
-     ("inf", "NaN/Inf")],
-)  # fmt: skip
+    [
+        ("raise", "policy failed (ZeroDivisionError"),
+        ("shape", "has shape (3, 8)"),
+        ("inf", "NaN/Inf"),
+    ],
+)
 def test_a_faulty_policy_holds_the_arm_and_the_loop_lives_on(env, fault, message):
     class Faulty(GaussianChunkPolicy):
         def plan(self, request):

@@ -28,8 +28,12 @@ def test_both_policies_are_flow_policies_with_their_own_formats():
     assert list(state)[:3] == ["format", "version", "privileged"] and state["privileged"]
     embedded = EmbeddedPolicy(tiny_config()).checkpoint_dict()
     assert "privileged" not in embedded
-    assert embedded["action_layout"] == {"horizon": 15, "action_dim": 32, "executed_dims": 8,
-                                         "fps": 15.0}  # fmt: skip
+    assert embedded["action_layout"] == {
+        "horizon": 15,
+        "action_dim": 32,
+        "executed_dims": 8,
+        "fps": 15.0,
+    }
 
 
 def test_configs_round_trip_and_name_themselves_in_errors():
@@ -92,12 +96,20 @@ def _loop(tmp_path, tcfg, saves, validate=None):
     x, y = torch.randn(64, 3), torch.randn(64, 1)
     opt = make_optimizer(model, tcfg, lambda n, p: p.ndim < 2)
     return StepLoop(
-        model, tcfg, opt, torch.Generator().manual_seed(0), len(x),
+        model,
+        tcfg,
+        opt,
+        torch.Generator().manual_seed(0),
+        len(x),
         draw=lambda idx, g: (x[idx], y[idx]),
         loss=lambda b, g: torch.mean((model(b[0]) - b[1]) ** 2),
-        lr=lambda step: tcfg.lr, validate=validate, val_every=2,
-        log_path=tmp_path / "log.jsonl", save=lambda: saves.append(1), save_last_step=True,
-    )  # fmt: skip
+        lr=lambda step: tcfg.lr,
+        validate=validate,
+        val_every=2,
+        log_path=tmp_path / "log.jsonl",
+        save=lambda: saves.append(1),
+        save_last_step=True,
+    )
 
 
 def test_step_loop_logs_validates_saves_and_keeps_to_its_budget(tmp_path):

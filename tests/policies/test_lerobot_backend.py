@@ -155,12 +155,14 @@ def test_rtc_prefix_and_guidance_in_lerobots_loop_are_the_core_s(policy, guided)
     obs, eps, delay = observation(), noise(), 3
     prefix = plan(policy)[20:40] + 0.3  # a previous chunk's rest, not what the model would say
     guidance = Guidance(QD, 0.005, start=delay) if guided else None
-    request = ChunkRequest(obs, PROMPT, guidance, noise=eps, prefix=prefix,
-                           inference_delay=delay, execution_horizon=10)  # fmt: skip
+    request = ChunkRequest(
+        obs, PROMPT, guidance, noise=eps, prefix=prefix, inference_delay=delay, execution_horizon=10
+    )
     chunk = policy.plan(request)
     lay = policy.layout
-    target, weights = prefix_target(prefix, lay.horizon, lay.executed_dims,
-                                    policy.robot_normalizer(), delay, 10)  # fmt: skip
+    target, weights = prefix_target(
+        prefix, lay.horizon, lay.executed_dims, policy.robot_normalizer(), delay, 10
+    )
     shape = (lay.horizon, lay.action_dim)
     full_t, full_w = torch.zeros(shape), torch.zeros(shape)
     full_t[:20, :8], full_w[:, :] = target[:20], weights[:, :1]  # RTC weights every dim
@@ -171,6 +173,7 @@ def test_rtc_prefix_and_guidance_in_lerobots_loop_are_the_core_s(policy, guided)
         core = sample(field, eps[None], 10)
     np.testing.assert_allclose(chunk, policy.unnormalize(core).numpy(), rtol=1e-4, atol=1e-4)
     plain = plan(policy)
+
     def miss(c: np.ndarray) -> float:  # distance to the frozen steps
         return float(np.abs(c[:delay] - prefix[:delay]).max())
 
@@ -270,8 +273,9 @@ def test_pi05_chunks_run_through_the_loops_auto_and_assist_ticks(pi05):
         ik = TwistIK(env.model, S.ARM_JOINTS, IKConfig(site=S.TCP_SITE), method="dls")
         cfg = LoopConfig(open_loop_steps=10)
         user = PersonInput(ScriptedTeleop(frames))
-        loop = SharedAutonomyLoop(SimRobot(env), pi05, LowDetector(), user, ik, config=cfg,
-                                  prompt=PROMPT)  # fmt: skip
+        loop = SharedAutonomyLoop(
+            SimRobot(env), pi05, LowDetector(), user, ik, config=cfg, prompt=PROMPT
+        )
         loop.reset(seed=0)
         plans = []
         loop.on_plan, loop.explain_plans = plans.append, True

@@ -94,8 +94,9 @@ def model_units_chunk(p: LeRobotFlowPolicy, obs: dict, eps: torch.Tensor) -> np.
         "observation.images.base_0_rgb": obs["exterior_image"],
         "observation.images.left_wrist_0_rgb": obs["wrist_image"],
     }
-    frame = {k: torch.from_numpy(v).float().div(255).permute(2, 0, 1)[None]
-             for k, v in frame.items()}  # fmt: skip
+    frame = {
+        k: torch.from_numpy(v).float().div(255).permute(2, 0, 1)[None] for k, v in frame.items()
+    }
     state = np.concatenate([obs["joint_position"], obs["gripper_position"]]).astype(np.float32)
     frame["observation.state"] = torch.from_numpy(state)[None]
     batch = p.preprocessor({**frame, "task": PROMPT})
@@ -125,8 +126,9 @@ def test_the_import_writes_lerobots_pi05_with_droids_layout(folders, imported):
     assert (cfg["chunk_size"], cfg["n_action_steps"], cfg["max_action_dim"]) == (15, 15, 32)
     assert cfg["tokenizer_max_length"] == 200 and cfg["image_resolution"] == [224, 224]
     views = {k: v["shape"] for k, v in cfg["input_features"].items() if v["type"] == "VISUAL"}
-    assert list(views) == [f"observation.images.{v}_0_rgb" for v in ("base", "left_wrist",
-                                                                      "right_wrist")]  # fmt: skip
+    assert list(views) == [
+        f"observation.images.{v}_0_rgb" for v in ("base", "left_wrist", "right_wrist")
+    ]
     assert cfg["input_features"]["observation.state"]["shape"] == [8]
     assert cfg["output_features"]["action"]["shape"] == [8]
     assert (out / "model.safetensors").read_bytes() == (src / "model.safetensors").read_bytes()
@@ -163,8 +165,9 @@ def test_normalization_is_openpis_to_float32(folders, imported):
         np.testing.assert_allclose(got, want, rtol=0, atol=4e-7)  # float32 rounding only
     x = torch.from_numpy(rng.uniform(-1.2, 1.2, (15, 8))).float()
     got = imported.postprocessor(x[None])[0].double().numpy()
-    np.testing.assert_allclose(got, openpi_unnormalize(x.double().numpy(), a.q01, a.q99),
-                               rtol=0, atol=4e-7)  # fmt: skip
+    np.testing.assert_allclose(
+        got, openpi_unnormalize(x.double().numpy(), a.q01, a.q99), rtol=0, atol=4e-7
+    )
     # the probe Assistron normalizes the user's command with is the same map
     ends = torch.tensor(np.stack([a.q01, a.q99]), dtype=torch.float64)
     normalized = imported.model_normalizer.normalize(ends)
@@ -217,8 +220,9 @@ def test_a_model_action_of_one_executes_as_three_rad_per_s_times_speed(imported,
     model = np.zeros((15, 8))
     model[:, 2] = 1.0  # joint 3 at DROID's 1.0, the others still, the gripper open
     normalized = imported.action_normalizer.normalize(torch.from_numpy(model)).float()
-    monkeypatch.setattr(imported.policy, "predict_action_chunk",
-                        lambda batch, noise=None: normalized[None])  # fmt: skip
+    monkeypatch.setattr(
+        imported.policy, "predict_action_chunk", lambda batch, noise=None: normalized[None]
+    )
     for speed in (1.0, 1 / 3):
         p = imported if speed == 1.0 else with_space(imported, speed)
         chunk = p.plan(ChunkRequest(observation(), PROMPT, noise=noise()))
@@ -261,9 +265,12 @@ def test_spec_options_override_the_checkpoints_action_space(folders):
         raw = make_policy(f"lerobot:{out}?action_space=joint_velocity", device="cpu")
     assert (slow.layout.action_space, slow.layout.speed) == ("droid", 0.333)
     assert (raw.layout.action_space, raw.layout.speed) == ("joint_velocity", 1.0)
-    for bad, words in [("?sped=0.5", "options are action_space, speed"),
-                       ("?action_space=cartesian", "unknown action space"),
-                       ("?speed=3", r"\(0, 1\]"), ("?speed=0.5&speed=0.4", "twice")]:  # fmt: skip
+    for bad, words in [
+        ("?sped=0.5", "options are action_space, speed"),
+        ("?action_space=cartesian", "unknown action space"),
+        ("?speed=3", r"\(0, 1\]"),
+        ("?speed=0.5&speed=0.4", "twice"),
+    ]:
         with pytest.raises(ConfigError, match=words):
             make_policy(f"lerobot:{out}{bad}", device="cpu")
 

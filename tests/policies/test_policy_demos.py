@@ -34,9 +34,15 @@ def test_dart_noise_executes_noisy_actions_and_records_clean_labels(tmp_path, mo
 
     monkeypatch.setattr(SceneRecoveryEnv, "step", spy)
     out = record_expert_demos(
-        tmp_path / "demos", [1000], ("open_drawer",), progress=False, image_size=32,
-        randomization="broad", dart_noise=0.05, noise_seed=3,
-    )  # fmt: skip
+        tmp_path / "demos",
+        [1000],
+        ("open_drawer",),
+        progress=False,
+        image_size=32,
+        randomization="broad",
+        dart_noise=0.05,
+        noise_seed=3,
+    )
     assert out["saved"] == {"open_drawer": 1} and out["randomization"] == "broad"
     (ep,) = read_episodes(tmp_path / "demos")
     done = np.stack(executed[: len(ep)])

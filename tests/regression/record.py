@@ -26,8 +26,13 @@ HERE = Path(__file__).parent
 def main(out: Path) -> None:
     cases = []
     for method, blending, ticks, subtasks, prompt in CASES:
-        case = {"method": method, "blending": blending, "ticks": ticks,
-                "subtasks": list(subtasks), "prompt": prompt}  # fmt: skip
+        case = {
+            "method": method,
+            "blending": blending,
+            "ticks": ticks,
+            "subtasks": list(subtasks),
+            "prompt": prompt,
+        }
         rows, success, qpos = replay(case)
         cases.append(case | {"rows": rows, "success": success, "qpos": qpos})
         print(method, blending, len(rows), success, file=sys.stderr)

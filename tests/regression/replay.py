@@ -23,8 +23,9 @@ def replay(case: dict) -> tuple[list[dict], dict, list[float]]:
     torch.set_num_threads(1)
     user = population(17, seed=SEED)[0]
     assert user.name == USER
-    spec = EpisodeSpec(case["method"], user, SEED, tuple(case["subtasks"]),
-                       case["blending"], 420.0, case["prompt"])  # fmt: skip
+    spec = EpisodeSpec(
+        case["method"], user, SEED, tuple(case["subtasks"]), case["blending"], 420.0, case["prompt"]
+    )
     system = build_episode(spec, Models())
     try:
         loop = system.loop
@@ -32,8 +33,14 @@ def replay(case: dict) -> tuple[list[dict], dict, list[float]]:
         rows = []
         for _ in range(case["ticks"]):
             rec = loop.step()
-            rows.append({"executed": rec.executed, "mode": rec.mode.value, "p_it": rec.p_it,
-                         "replanned": rec.replanned})  # fmt: skip
+            rows.append(
+                {
+                    "executed": rec.executed,
+                    "mode": rec.mode.value,
+                    "p_it": rec.p_it,
+                    "replanned": rec.replanned,
+                }
+            )
             if loop.done:
                 break
         return rows, dict(loop.info.get("success", {})), system.env.data.qpos.tolist()

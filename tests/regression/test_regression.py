@@ -75,8 +75,13 @@ def test_reproduces_fixture(name):
     for i, (got, exp) in enumerate(zip(rows, want, strict=True)):
         assert got["mode"] == exp["mode"], f"tick {i}: mode"
         assert got["replanned"] == exp["replanned"], f"tick {i}: replanned"
-        np.testing.assert_allclose(got["executed"], exp["executed"], rtol=0, atol=1e-9,
-                                   err_msg=f"tick {i}: executed action")  # fmt: skip
+        np.testing.assert_allclose(
+            got["executed"],
+            exp["executed"],
+            rtol=0,
+            atol=1e-9,
+            err_msg=f"tick {i}: executed action",
+        )
         p_exp = exp["p_it"]
         if p_exp is None or (isinstance(p_exp, float) and math.isnan(p_exp)):
             assert got["p_it"] is None, f"tick {i}: p_it was not evaluated"
@@ -91,8 +96,10 @@ def test_reproduces_fixture(name):
 
 def test_the_cpu_independent_cases_agree_across_the_recorded_cpus():
     for name in TORCH_FREE:
-        cases = [next(c for c in f["cases"] if f"{c['method']}-{c['blending']}" == name)
-                 for f in FIXTURES]  # fmt: skip
+        cases = [
+            next(c for c in f["cases"] if f"{c['method']}-{c['blending']}" == name)
+            for f in FIXTURES
+        ]
         for other in cases[1:]:
             assert other["rows"] == cases[0]["rows"], name
 

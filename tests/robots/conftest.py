@@ -27,11 +27,26 @@ def recorded_videos(tmp_path_factory) -> dict[str, Path]:
     """``exterior`` / ``wrist`` mp4 files of a 2 s simulated run, as ``assistron run`` records
     them (LeRobotDataset v3 videos, H.264)."""
     out = tmp_path_factory.mktemp("recorded")
-    cmd = [str(Path(sys.executable).parent / "assistron"), "run", "--method", "direct",
-           "--device", "scripted", "--no-voice", "--seconds", "2", "--fast", "--viewer", "off",
-           "--out", str(out)]  # fmt: skip
+    cmd = [
+        str(Path(sys.executable).parent / "assistron"),
+        "run",
+        "--method",
+        "direct",
+        "--device",
+        "scripted",
+        "--no-voice",
+        "--seconds",
+        "2",
+        "--fast",
+        "--viewer",
+        "off",
+        "--out",
+        str(out),
+    ]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
-    videos = {v: next((out / "dataset" / "videos").glob(f"observation.images.{v}/*/*.mp4"))
-              for v in ("exterior", "wrist")}  # fmt: skip
+    videos = {
+        v: next((out / "dataset" / "videos").glob(f"observation.images.{v}/*/*.mp4"))
+        for v in ("exterior", "wrist")
+    }
     return videos

@@ -15,11 +15,19 @@ def test_camera_specs_parse_and_bad_ones_name_the_fix(tmp_path):
     video.write_bytes(b"")
     spec = parse_camera(f"wrist=file:{video}?rotate=180&loop=0")
     assert (spec.view, spec.kind, spec.key, dict(spec.options)) == (
-        "wrist", "file", "wrist_image", {"rotate": 180, "loop": 0})  # fmt: skip
+        "wrist",
+        "file",
+        "wrist_image",
+        {"rotate": 180, "loop": 0},
+    )
     assert parse_camera("exterior=opencv:0").target == "0"
-    cases = [("top=opencv:0", "VIEW one of"), ("wrist=gopro:1", "SPEC must be one of"),
-             ("wrist=opencv:0?fps=fast", "INTEGER"), ("wrist=opencv:0?iso=1", "option 'iso'"),
-             ("wrist=opencv:0?rotate=45", "rotate must be")]
+    cases = [
+        ("top=opencv:0", "VIEW one of"),
+        ("wrist=gopro:1", "SPEC must be one of"),
+        ("wrist=opencv:0?fps=fast", "INTEGER"),
+        ("wrist=opencv:0?iso=1", "option 'iso'"),
+        ("wrist=opencv:0?rotate=45", "rotate must be"),
+    ]
     for bad, fix in cases:
         with pytest.raises(ConfigError, match=fix):
             parse_camera(bad)
@@ -36,8 +44,10 @@ def test_letterbox_keeps_the_aspect_and_pads_black():
 
 
 def test_recorded_videos_play_as_cameras_and_a_stopped_one_is_a_fault(recorded_videos):
-    specs = [parse_camera(f"exterior=file:{recorded_videos['exterior']}"),
-             parse_camera(f"wrist=file:{recorded_videos['wrist']}?frames=5")]  # fmt: skip
+    specs = [
+        parse_camera(f"exterior=file:{recorded_videos['exterior']}"),
+        parse_camera(f"wrist=file:{recorded_videos['wrist']}?frames=5"),
+    ]
     cameras = CameraSet(specs, size=96, max_age_s=0.2)
     try:
         frames = cameras.frames()

@@ -18,18 +18,40 @@ ASSISTRON = str(Path(sys.executable).parent / "assistron")
 
 
 def _record(out: Path, videos, script: Path, seed: int) -> None:
-    cmd = [ASSISTRON, "run", "--robot", "franka:127.0.0.1", "--method", "direct", "--device",
-           "scripted", "--script", str(script), "--no-voice", "--viewer", "off", "--seconds",
-           "11", "--seed", str(seed), "--out", str(out), *camera_flags(videos)]  # fmt: skip
+    cmd = [
+        ASSISTRON,
+        "run",
+        "--robot",
+        "franka:127.0.0.1",
+        "--method",
+        "direct",
+        "--device",
+        "scripted",
+        "--script",
+        str(script),
+        "--no-voice",
+        "--viewer",
+        "off",
+        "--seconds",
+        "11",
+        "--seed",
+        str(seed),
+        "--out",
+        str(out),
+        *camera_flags(videos),
+    ]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
 
 
-def test_a_recording_of_the_cell_trains_and_evaluates_the_detector(franky_sim, recorded_videos,
-                                                                    tmp_path):  # fmt: skip
+def test_a_recording_of_the_cell_trains_and_evaluates_the_detector(
+    franky_sim, recorded_videos, tmp_path
+):
     script = tmp_path / "grasps.json"
-    grasps = [{"from": t, "to": t + 0.5, "pressed": [b]}
-              for t, b in ((0.5, "a"), (4.0, "b"), (6.0, "a"), (9.5, "b"))]  # fmt: skip
+    grasps = [
+        {"from": t, "to": t + 0.5, "pressed": [b]}
+        for t, b in ((0.5, "a"), (4.0, "b"), (6.0, "a"), (9.5, "b"))
+    ]
     script.write_text(json.dumps({"hz": 15, "segments": grasps}))
     out = tmp_path / "cell"
     for seed in (0, 1):  # two episodes: one for training, one held out
@@ -42,19 +64,56 @@ def test_a_recording_of_the_cell_trains_and_evaluates_the_detector(franky_sim, r
     closing = ep["action"][:, 7]
     assert (closing > 0.5).any() and (closing < 0.5).any()
     weights, report = tmp_path / "detector.pt", tmp_path / "eval.json"
-    common = ["--episodes", str(out / "dataset"), "--gripper-key", "action", "--threads", "1",
-              "--no-progress", "--test-fraction", "0.5"]  # fmt: skip
+    common = [
+        "--episodes",
+        str(out / "dataset"),
+        "--gripper-key",
+        "action",
+        "--threads",
+        "1",
+        "--no-progress",
+        "--test-fraction",
+        "0.5",
+    ]
     train = subprocess.run(
-        [ASSISTRON, "detector", "train", *common, "--epochs", "1", "--max-steps", "2",
-         "--image-size", "64", "--batch-size", "8", "--out", str(weights)],
-        capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
+        [
+            ASSISTRON,
+            "detector",
+            "train",
+            *common,
+            "--epochs",
+            "1",
+            "--max-steps",
+            "2",
+            "--image-size",
+            "64",
+            "--batch-size",
+            "8",
+            "--out",
+            str(weights),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert train.returncode == 0, train.stderr[-3000:]
     ev = subprocess.run(
-        [ASSISTRON, "detector", "eval", *common, "--detector", str(weights), "--split", "test",
-         "--report", str(report)],
-        capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
+        [
+            ASSISTRON,
+            "detector",
+            "eval",
+            *common,
+            "--detector",
+            str(weights),
+            "--split",
+            "test",
+            "--report",
+            str(report),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert ev.returncode == 0, ev.stderr[-3000:]
     result = json.loads(report.read_text())
     overall = result["overall"]

@@ -60,8 +60,9 @@ def test_the_arm_follows_joint_velocity_commands_and_brakes_when_they_stop(frank
         driven = command[:7] != 0
         cosine = moved @ expected / (np.linalg.norm(moved) * np.linalg.norm(expected))
         assert cosine > 0.99, (moved, expected)
-        assert np.all((moved[driven] / expected[driven] > 0.7)
-                      & (moved[driven] / expected[driven] < 1.05)), (moved, expected)  # fmt: skip
+        assert np.all(
+            (moved[driven] / expected[driven] > 0.7) & (moved[driven] / expected[driven] < 1.05)
+        ), (moved, expected)
         assert np.abs(moved[~driven]).max() < 0.01
         # the speed reached, over the last 10 ticks of the controller's clock (the measured
         # joint velocity of the light wrist joint rings by +-0.06 rad/s in the simulator)

@@ -16,11 +16,14 @@ def test_specs_parse_into_backend_host_and_options():
     assert str(t) == "franka:172.16.0.2?arm=panda&dynamics=0.1"
 
 
-@pytest.mark.parametrize("bad, fix", [
-    ("ur5:10.0.0.1", "use one of sim, franka"),
-    ("franka:", "names no host"),
-    ("franka:h?dynamics", "key=value"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "bad, fix",
+    [
+        ("ur5:10.0.0.1", "use one of sim, franka"),
+        ("franka:", "names no host"),
+        ("franka:h?dynamics", "key=value"),
+    ],
+)
 def test_bad_specs_name_the_fix(bad, fix):
     with pytest.raises(ConfigError, match=fix):
         parse_robot(bad)
@@ -29,10 +32,13 @@ def test_bad_specs_name_the_fix(bad, fix):
 def test_franka_options_are_validated():
     o = FrankaOptions.parse({"arm": "panda", "dynamics": "0.2", "gripper": "off"})
     assert (o.arm, o.dynamics, o.gripper) == ("panda", 0.2, False)
-    for options, fix in [({"speed": "1"}, "unknown franka option 'speed'"),
-                         ({"dynamics": "2"}, "in \\(0, 1\\]"), ({"arm": "ur5"}, "known arms"),
-                         ({"realtime": "yes"}, "ignore or enforce"),
-                         ({"torque": "nan"}, "must be > 0")]:  # fmt: skip
+    for options, fix in [
+        ({"speed": "1"}, "unknown franka option 'speed'"),
+        ({"dynamics": "2"}, "in \\(0, 1\\]"),
+        ({"arm": "ur5"}, "known arms"),
+        ({"realtime": "yes"}, "ignore or enforce"),
+        ({"torque": "nan"}, "must be > 0"),
+    ]:
         with pytest.raises(ConfigError, match=fix):
             FrankaOptions.parse(options)
 

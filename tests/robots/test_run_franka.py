@@ -29,12 +29,29 @@ def _script(path: Path, *segments: dict, after: str = "idle") -> Path:
 
 
 def _run(out: Path, videos, script: Path, seconds: float, *extra: str) -> subprocess.Popen:
-    cmd = [ASSISTRON, "run", "--robot", "franka:127.0.0.1", "--device", "scripted",
-           "--script", str(script), "--no-voice", "--viewer", "off", "--seconds", str(seconds),
-           "--out", str(out), *camera_flags(videos), *extra]  # fmt: skip
+    cmd = [
+        ASSISTRON,
+        "run",
+        "--robot",
+        "franka:127.0.0.1",
+        "--device",
+        "scripted",
+        "--script",
+        str(script),
+        "--no-voice",
+        "--viewer",
+        "off",
+        "--seconds",
+        str(seconds),
+        "--out",
+        str(out),
+        *camera_flags(videos),
+        *extra,
+    ]
     env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
-    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)  # fmt: skip
+    return subprocess.Popen(
+        cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
 
 
 def _rows(out: Path) -> list[dict]:
@@ -56,8 +73,9 @@ def _states(out: Path) -> np.ndarray:
     return EpisodeReader(out / "dataset").load_episode(0)["observation.state"][:, :7]
 
 
-def test_the_stack_drives_the_arm_guidance_acts_and_the_estop_latches(franky_sim, recorded_videos,
-                                                                     tmp_path):  # fmt: skip
+def test_the_stack_drives_the_arm_guidance_acts_and_the_estop_latches(
+    franky_sim, recorded_videos, tmp_path
+):
     script = _script(
         tmp_path / "pad.json",
         {"from": 1.0, "to": 3.0, "left": [0, 1]},  # forward: ASSIST, guided
@@ -104,8 +122,9 @@ def test_the_stack_drives_the_arm_guidance_acts_and_the_estop_latches(franky_sim
 
 def test_a_sigkilled_loop_leaves_the_arm_still(franky_sim, recorded_videos, tmp_path):
     script = _script(tmp_path / "pad.json", {"from": 0.5, "to": 60.0, "left": [0, 1]})
-    proc = _run(tmp_path / "run", recorded_videos, script, 60.0, "--method", "direct",
-                "--no-record")  # fmt: skip
+    proc = _run(
+        tmp_path / "run", recorded_videos, script, 60.0, "--method", "direct", "--no-record"
+    )
     _wait_ticks(tmp_path / "run", 40, proc)
     proc.send_signal(signal.SIGKILL)  # no handler, no hold: only the arm's own watchdog
     proc.wait(timeout=10)
@@ -149,9 +168,12 @@ def test_a_simulator_killed_mid_run_is_a_clear_error_with_the_log_and_dataset_ke
 def test_a_reflex_latches_and_a_stale_camera_holds(fault, franky_sim, recorded_videos, tmp_path):
     """A reflex (collision) latches the e-stop until the person's reset recovers the arm; a
     camera that stops holds the arm without latching, saying why."""
-    script = _script(tmp_path / "pad.json", {"from": 0.5, "to": 3.0, "left": [0, 1]},
-                     {"from": 3.5, "to": 3.8, "pressed": ["start"]},
-                     {"from": 4.0, "to": 5.0, "left": [0, 1]})  # fmt: skip
+    script = _script(
+        tmp_path / "pad.json",
+        {"from": 0.5, "to": 3.0, "left": [0, 1]},
+        {"from": 3.5, "to": 3.8, "pressed": ["start"]},
+        {"from": 4.0, "to": 5.0, "left": [0, 1]},
+    )
     out = tmp_path / "run"
     extra = ["--method", "direct"]
     videos, seconds = dict(recorded_videos), 6.0

@@ -41,8 +41,9 @@ def test_make_policy_ws_gives_the_in_process_chunks(server, policy, obs, helpers
         assert got.dtype == np.float64 and got.shape == (15, 8)
         np.testing.assert_array_equal(got, want)
     noise = helpers.noise(9)
-    np.testing.assert_array_equal(remote.plan(request(obs, noise=noise)),
-                                  policy.plan(request(obs, noise=noise)))  # fmt: skip
+    np.testing.assert_array_equal(
+        remote.plan(request(obs, noise=noise)), policy.plan(request(obs, noise=noise))
+    )
     remote.close()
 
 
@@ -53,9 +54,18 @@ def test_the_rtc_prefix_and_a_delayed_command_ride_in_the_request(server, policy
     prefix = policy.plan(request(obs, 1))[6:] + 0.05
     noise = helpers.noise(3)
     for g in (None, Guidance(np.full(7, 0.3), 0.005, start=2)):
+
         def req(g=g):
-            return ChunkRequest(obs.assistron, PROMPT, g, 10, noise=noise, prefix=prefix,
-                                inference_delay=2, execution_horizon=6)  # fmt: skip
+            return ChunkRequest(
+                obs.assistron,
+                PROMPT,
+                g,
+                10,
+                noise=noise,
+                prefix=prefix,
+                inference_delay=2,
+                execution_horizon=6,
+            )
 
         np.testing.assert_array_equal(remote.plan(req()), policy.plan(req()))
         plain = policy.plan(request(obs, noise=noise, guidance=g))
@@ -136,8 +146,18 @@ def test_refused_request_raises_the_servers_reason(server, obs):
 
 
 def _spawn_cli_server(port: int) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "assistron.cli", "serve", "--policy", "embedded",
-           "--port", str(port), "--threads", "1"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "assistron.cli",
+        "serve",
+        "--policy",
+        "embedded",
+        "--port",
+        str(port),
+        "--threads",
+        "1",
+    ]
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
@@ -186,9 +206,11 @@ def test_loop_holds_still_while_the_server_is_gone_and_resumes(policy, helpers):
 
     port = helpers.free_port()
     config = SystemConfig(
-        loop=LoopConfig(method="vla"), models=Models(policy=f"ws://127.0.0.1:{port}?timeout=2"),
-        render=False, prompt=PROMPT,
-    )  # fmt: skip
+        loop=LoopConfig(method="vla"),
+        models=Models(policy=f"ws://127.0.0.1:{port}?timeout=2"),
+        render=False,
+        prompt=PROMPT,
+    )
     idle = [axes_from_controls()] * 200
     thread = ServerThread(PolicyServer(policy, ServeConfig(port=port), spec="embedded")).start()
     system = build_system(config, user=lambda env: PersonInput(ScriptedTeleop(idle)))

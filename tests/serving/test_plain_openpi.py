@@ -48,10 +48,19 @@ def droid_inputs(obs: dict) -> dict:
     if gripper.ndim == 0:
         gripper = gripper[np.newaxis]
     state = np.concatenate([obs["observation/joint_position"], gripper])
-    base, wrist = (np.asarray(obs[k]) for k in ("observation/exterior_image_1_left",
-                                                 "observation/wrist_image_left"))  # fmt: skip
-    return {"state": state, "image": {"base_0_rgb": base, "left_wrist_0_rgb": wrist,
-            "right_wrist_0_rgb": np.zeros_like(base)}, "prompt": obs["prompt"]}  # fmt: skip
+    base, wrist = (
+        np.asarray(obs[k])
+        for k in ("observation/exterior_image_1_left", "observation/wrist_image_left")
+    )
+    return {
+        "state": state,
+        "image": {
+            "base_0_rgb": base,
+            "left_wrist_0_rgb": wrist,
+            "right_wrist_0_rgb": np.zeros_like(base),
+        },
+        "prompt": obs["prompt"],
+    }
 
 
 class PlainOpenpiServer:
@@ -117,8 +126,9 @@ def test_action_space_droid_converts_its_chunks_to_rad_per_s(plain, speed):
     got = remote.plan(request())
     gain = DROID_RAD_PER_S * (speed or 1.0)
     np.testing.assert_allclose(got[:, 0][np.arange(15) != 3], gain)  # 1.0 = 3 rad/s x speed
-    np.testing.assert_allclose(got[:, 1][np.arange(15) != 3], CHUNK[:, 1][np.arange(15) != 3]
-                               * gain, rtol=1e-6)  # fmt: skip
+    np.testing.assert_allclose(
+        got[:, 1][np.arange(15) != 3], CHUNK[:, 1][np.arange(15) != 3] * gain, rtol=1e-6
+    )
     np.testing.assert_allclose(got[3, :7], np.array([1, 0.25, 0, 0, 0, 0, -0.5]) * gain)  # max-norm
     np.testing.assert_array_equal(got[:, 7], (CHUNK[:, 7] > 0.5).astype(float))  # binarized
     with pytest.raises(RemoteRequestError, match="cannot apply the user's command"):
@@ -177,8 +187,9 @@ def test_an_assistron_servers_chunks_are_robot_units_and_are_not_converted_twice
         for g in (None, Guidance(np.array([0.9, -0.6, 0.3, 0.0, 1.2, -0.3, 0.6]), 0.01)):
 
             def req(g=g):
-                return ChunkRequest(observation(), PROMPT, g, 5,
-                                    generator=torch.Generator().manual_seed(2))  # fmt: skip
+                return ChunkRequest(
+                    observation(), PROMPT, g, 5, generator=torch.Generator().manual_seed(2)
+                )
 
             local = droid_policy.plan(req())
             np.testing.assert_allclose(remote.plan(req()), local, rtol=0, atol=1e-6)

@@ -58,8 +58,12 @@ def test_codec_is_byte_compatible_with_openpi_client():
 def test_valid_request_maps_droid_keys_and_builds_guidance():
     msg = valid_message()
     req = parse(msg)
-    assert set(req.observation) == {"exterior_image", "wrist_image", "joint_position",
-                                    "gripper_position"}  # fmt: skip
+    assert set(req.observation) == {
+        "exterior_image",
+        "wrist_image",
+        "joint_position",
+        "gripper_position",
+    }
     np.testing.assert_array_equal(req.observation["wrist_image"], msg[P.WRIST])
     assert req.observation["gripper_position"].shape == (1,)
     assert req.prompt == "open the drawer" and req.num_steps == 5
@@ -86,8 +90,9 @@ def test_decoder_never_builds_object_or_structured_arrays():
 
 
 def test_encode_helpers_round_trip_through_the_validator():
-    guidance = Guidance(np.full(7, 0.1), np.full(7, 0.02), gripper=1.0, blender="linear",
-                        params={"alpha": 0.3})  # fmt: skip
+    guidance = Guidance(
+        np.full(7, 0.1), np.full(7, 0.02), gripper=1.0, blender="linear", params={"alpha": 0.3}
+    )
     obs = {
         "exterior_image": np.zeros((224, 224, 3), np.uint8),
         "wrist_image": np.zeros((224, 224, 3), np.uint8),
@@ -103,12 +108,18 @@ def test_encode_helpers_round_trip_through_the_validator():
 
 # --------------------------------------------------------------------------------- fuzzing
 json_like = st.recursive(
-    st.none() | st.booleans() | st.integers(-(2**63), 2**64 - 1) | st.floats()
-    | st.text(max_size=20) | st.binary(max_size=20),
-    lambda inner: st.lists(inner, max_size=4)
-    | st.dictionaries(st.text(max_size=30) | st.binary(max_size=8), inner, max_size=4),
+    st.none()
+    | st.booleans()
+    | st.integers(-(2**63), 2**64 - 1)
+    | st.floats()
+    | st.text(max_size=20)
+    | st.binary(max_size=20),
+    lambda inner: (
+        st.lists(inner, max_size=4)
+        | st.dictionaries(st.text(max_size=30) | st.binary(max_size=8), inner, max_size=4)
+    ),
     max_leaves=20,
-)  # fmt: skip
+)
 
 
 @FUZZ

@@ -52,8 +52,9 @@ def test_guided_request_moves_the_chunk_toward_the_command(server, policy, obs, 
     client = openpi(server)
     base = with_noise(obs.droid, 3, helpers)
     unguided = client.infer(base)["actions"][:, :7]
-    guided = client.infer({**base, "assistron/guidance/qd": qd,
-                           "assistron/guidance/variance": 0.005})["actions"]  # fmt: skip
+    guided = client.infer(
+        {**base, "assistron/guidance/qd": qd, "assistron/guidance/variance": 0.005}
+    )["actions"]
     err_unguided = np.abs(unguided - qd).mean()
     err_guided = np.abs(guided[:, :7] - qd).mean()
     assert err_guided < 0.5 * err_unguided, (err_guided, err_unguided)
@@ -63,14 +64,16 @@ def test_guided_request_moves_the_chunk_toward_the_command(server, policy, obs, 
 
 def test_blender_params_gripper_and_per_step_command_reach_the_policy(server, obs, helpers):
     qd = np.linspace(-0.3, 0.3, 15)[:, None] * np.ones(7)  # (H, 7): one command per step
-    reply = openpi(server).infer({
-        **with_noise(obs.droid, 1, helpers),
-        "assistron/guidance/qd": qd,
-        "assistron/guidance/gripper": 1.0,
-        "assistron/guidance/blender": "linear",
-        "assistron/guidance/params": {"alpha": 1.0},  # alpha = 1: the command replaces the VLA
-        "assistron/num_steps": 4,
-    })  # fmt: skip
+    reply = openpi(server).infer(
+        {
+            **with_noise(obs.droid, 1, helpers),
+            "assistron/guidance/qd": qd,
+            "assistron/guidance/gripper": 1.0,
+            "assistron/guidance/blender": "linear",
+            "assistron/guidance/params": {"alpha": 1.0},  # alpha = 1: the command replaces the VLA
+            "assistron/num_steps": 4,
+        }
+    )
     np.testing.assert_allclose(reply["actions"][:, :7], qd, atol=1e-4)
     np.testing.assert_allclose(reply["actions"][:, 7], 1.0, atol=1e-4)
 
@@ -158,16 +161,28 @@ def _bad_messages(obs, helpers):
         ("small image", pack(**{img: np.zeros((100, 100, 3), np.uint8)}), "(224, 224, 3) uint8"),
         ("float image", pack(**{img: np.zeros((224, 224, 3), np.float32)}), "uint8"),
         ("empty prompt", pack(prompt=""), "prompt"),
-        ("unknown blender", pack(**{"assistron/guidance/qd": np.ones(7),
-                                    "assistron/guidance/blender": "magic"}), "blender"),
-        ("unknown jacobian", pack(**{"assistron/guidance/qd": np.ones(7),
-                                     "assistron/guidance/jacobian": "exact"}), "jacobian"),
+        (
+            "unknown blender",
+            pack(**{"assistron/guidance/qd": np.ones(7), "assistron/guidance/blender": "magic"}),
+            "blender",
+        ),
+        (
+            "unknown jacobian",
+            pack(**{"assistron/guidance/qd": np.ones(7), "assistron/guidance/jacobian": "exact"}),
+            "jacobian",
+        ),
         ("guidance without qd", pack(**{"assistron/guidance/variance": 0.1}), "without"),
-        ("negative variance", pack(**{"assistron/guidance/qd": np.ones(7),
-                                      "assistron/guidance/variance": -1.0}), "variance"),
+        (
+            "negative variance",
+            pack(**{"assistron/guidance/qd": np.ones(7), "assistron/guidance/variance": -1.0}),
+            "variance",
+        ),
         ("NaN command", pack(**{"assistron/guidance/qd": np.full(7, np.inf)}), "NaN or Inf"),
-        ("gripper > 1", pack(**{"assistron/guidance/qd": np.ones(7),
-                                "assistron/guidance/gripper": 3.0}), "gripper"),
+        (
+            "gripper > 1",
+            pack(**{"assistron/guidance/qd": np.ones(7), "assistron/guidance/gripper": 3.0}),
+            "gripper",
+        ),
         ("zero steps", pack(**{"assistron/num_steps": 0}), "num_steps"),
         ("float steps", pack(**{"assistron/num_steps": 2.5}), "num_steps"),
         ("too many steps", pack(**{"assistron/num_steps": 10**6}), "num_steps"),
@@ -176,7 +191,7 @@ def _bad_messages(obs, helpers):
         ("typo key", pack(**{"assistron/guidance/qdd": np.ones(7)}), "unknown request key"),
         ("object dtype", pack(**{img: _raw_ndarray("|O", [1], b"\0" * 8)}), "dtype"),
         ("short buffer", pack(**{img: _raw_ndarray("|u1", [224, 224, 3], b"\0")}), "bytes"),
-    ]  # fmt: skip
+    ]
 
 
 _DROP = object()

@@ -74,17 +74,32 @@ def _record_sim_expert(root: Path) -> None:
 
     p = argparse.ArgumentParser(prog="assistron")
     cli.register(p.add_subparsers(dest="command"))
-    args = p.parse_args(["sim", "expert", "--episodes", "2", "--out", str(root), "--size", "64",
-                         "--subtasks", "open_drawer,avocado_in_box", "--seed", "3",
-                         "--keep-failures"])  # fmt: skip
+    args = p.parse_args(
+        [
+            "sim",
+            "expert",
+            "--episodes",
+            "2",
+            "--out",
+            str(root),
+            "--size",
+            "64",
+            "--subtasks",
+            "open_drawer,avocado_in_box",
+            "--seed",
+            "3",
+            "--keep-failures",
+        ]
+    )
     assert args.func(args) == 0
 
 
 def _record_policy_demos(root: Path) -> None:
     from assistron.policies.demos import record_expert_demos
 
-    out = record_expert_demos(root, seeds=[4], subtasks=["open_drawer"], progress=False,
-                              image_size=64)  # fmt: skip
+    out = record_expert_demos(
+        root, seeds=[4], subtasks=["open_drawer"], progress=False, image_size=64
+    )
     assert out["saved"]["open_drawer"] == 1
 
 
@@ -103,9 +118,15 @@ def _record_run(root: Path) -> None:
     env = SceneRecoveryEnv(EnvConfig())
     ik = TwistIK(env.model, scene.ARM_JOINTS, IKConfig(site=scene.TCP_SITE), method="dls")
     frames = [pad()] * 3 + [pad(left=(0.0, 1.0))] * 10 + [pad(pressed=("a",))] * 5
-    loop = SharedAutonomyLoop(SimRobot(env), GaussianChunkPolicy(reach=0.2), ConstantDetector(),
-                              PersonInput(ScriptedTeleop(frames)), ik, config=LoopConfig(),
-                              prompt="open the drawer")  # fmt: skip
+    loop = SharedAutonomyLoop(
+        SimRobot(env),
+        GaussianChunkPolicy(reach=0.2),
+        ConstantDetector(),
+        PersonInput(ScriptedTeleop(frames)),
+        ik,
+        config=LoopConfig(),
+        prompt="open the drawer",
+    )
     loop.reset(seed=0)
     writer = run._episode_writer(root)
     try:
@@ -196,8 +217,9 @@ def test_lerobot_loads_every_recorded_episode(recorded, name: str, caplog) -> No
                 if ours.features[k].dtype == "string":
                     assert got == truth[k], (k, t)
                 else:
-                    np.testing.assert_array_equal(np.asarray(got).reshape(-1),
-                                                  np.asarray(truth[k]).reshape(-1))  # fmt: skip
+                    np.testing.assert_array_equal(
+                        np.asarray(got).reshape(-1), np.asarray(truth[k]).reshape(-1)
+                    )
             for k in video_keys:
                 img = _to_hwc_uint8(item[k])
                 assert img.shape == ours.features[k].shape
@@ -223,9 +245,14 @@ def test_we_read_what_lerobots_writer_packs_into_shared_files(tmp_path: Path) ->
         "flag": {"dtype": "bool", "shape": (1,), "names": None},
     }
     root = tmp_path / "upstream"
-    ds = LeRobotDataset.create("local/upstream", fps=15, features=feats, root=root,
-                               rgb_encoder=RGBEncoderConfig(vcodec="h264", g=2, crf=18),
-                               encoder_threads=1)  # fmt: skip
+    ds = LeRobotDataset.create(
+        "local/upstream",
+        fps=15,
+        features=feats,
+        root=root,
+        rgb_encoder=RGBEncoderConfig(vcodec="h264", g=2, crf=18),
+        encoder_threads=1,
+    )
     rng = np.random.default_rng(0)
     truth = []
     for ep, (n, task) in enumerate([(7, "stack"), (5, "wipe"), (9, "stack")]):
@@ -233,8 +260,11 @@ def test_we_read_what_lerobots_writer_packs_into_shared_files(tmp_path: Path) ->
         for t in range(n):
             xx = np.linspace(0, 255, 48)[None, :, None] * np.ones((32, 1, 3))
             img = np.clip(xx * (0.3 + 0.1 * ep) + 4 * t, 0, 255).astype(np.uint8)
-            frame = {"cam": img, "observation.state": rng.normal(size=3).astype(np.float32),
-                     "flag": np.array([t % 2 == 0])}  # fmt: skip
+            frame = {
+                "cam": img,
+                "observation.state": rng.normal(size=3).astype(np.float32),
+                "flag": np.array([t % 2 == 0]),
+            }
             ds.add_frame({**frame, "task": task})
             eps.append(frame)
         ds.save_episode(parallel_encoding=False)

@@ -95,8 +95,13 @@ def test_the_state_priors_counts_come_from_the_registry():
     assert OBJECT_ROWS == O.state_row_names() and NUM_OBJECTS == len(OBJECT_ROWS) == 5
     dim = StatePriorConfig().feature_dim
     assert len(FEATURE_NAMES) == dim
-    run = subprocess.run([sys.executable, "-c", _REGISTERED_FIRST], capture_output=True,
-                         text=True, check=True, timeout=120)  # fmt: skip
+    run = subprocess.run(
+        [sys.executable, "-c", _REGISTERED_FIRST],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=120,
+    )
     n, new_dim, n_names, rows = run.stdout.split()
     assert (int(n), int(new_dim), int(n_names)) == (6, dim + OBJECT_FEATURE_DIM, int(new_dim))
     assert rows.split(",") == [*OBJECT_ROWS[:4], "cube", "drawer_handle"]
@@ -123,6 +128,8 @@ def test_the_table_holds_the_papers_things_in_scene_order():
     assert O.object_names(O.DISTRACTOR) == ("distractor0", "distractor1", "distractor2")
     assert O.owner("drawer").name == "cabinet"  # open_drawer's object is a part of the cabinet
     assert S.SceneConfig().fixture_pos == {
-        "cabinet": (0.67, 0.33), "box": (0.60, -0.33), "red_cup": (0.76, 0.08),
+        "cabinet": (0.67, 0.33),
+        "box": (0.60, -0.33),
+        "red_cup": (0.76, 0.08),
         "blue_cup": (0.76, -0.10),
-    }  # fmt: skip
+    }

@@ -59,9 +59,10 @@ def _read_everything(root: Path, truth: dict | None) -> dict:
     )
     if truth is not None:
         assert out["meta"] == truth["meta"]
-        assert reader.features == FEATURES | {k: reader.features[k] for k in
-                                              ("timestamp", "frame_index", "episode_index",
-                                               "index", "task_index")}  # fmt: skip
+        assert reader.features == FEATURES | {
+            k: reader.features[k]
+            for k in ("timestamp", "frame_index", "episode_index", "index", "task_index")
+        }
     for i in range(reader.num_episodes):
         ep = reader.load_episode(i)
         got = {k: np.asarray(v) for k, v in ep.frames.items()}
@@ -75,8 +76,9 @@ def _read_everything(root: Path, truth: dict | None) -> dict:
     out["frames"] = len(frames)
     if truth is not None:
         assert len(frames) == truth["frames"]
-        for f, (i, t) in zip(frames, [(i, t) for i, (_, n) in enumerate(EPISODES)
-                                      for t in range(n)], strict=True):  # fmt: skip
+        for f, (i, t) in zip(
+            frames, [(i, t) for i, (_, n) in enumerate(EPISODES) for t in range(n)], strict=True
+        ):
             for k, v in truth[f"ep{i}"].items():
                 assert np.array_equal(np.asarray(f[k]), v[t]), k
     stats = reader.stats

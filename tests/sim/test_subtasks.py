@@ -65,8 +65,14 @@ def test_registry_errors_name_the_known_subtasks():
     with pytest.raises(ValueError, match=r"unknown sub-task\(s\) \['x'\]"):
         ST.check_names(["open_drawer", "x"])
     with pytest.raises(ValueError, match="already registered"):
-        clash = ST.SubTask("open_drawer", "open it", "drawer", T.open_drawer,
-                           R.open_drawer_routine, lambda m, d: np.zeros(3))  # fmt: skip
+        clash = ST.SubTask(
+            "open_drawer",
+            "open it",
+            "drawer",
+            T.open_drawer,
+            R.open_drawer_routine,
+            lambda m, d: np.zeros(3),
+        )
         ST.register_subtask(clash)
 
 

@@ -79,10 +79,17 @@ def test_grape_inside_drawer_volume_only(blind_env):
 
 
 def test_the_registry_holds_the_papers_five_subtasks():
-    assert ST.subtask_names() == ST.PAPER_SUBTASKS == (
-        "open_drawer", "grape_in_drawer", "avocado_in_box", "marker_in_red_cup",
-        "toothpaste_in_blue_cup",
-    )  # fmt: skip
+    assert (
+        ST.subtask_names()
+        == ST.PAPER_SUBTASKS
+        == (
+            "open_drawer",
+            "grape_in_drawer",
+            "avocado_in_box",
+            "marker_in_red_cup",
+            "toothpaste_in_blue_cup",
+        )
+    )
     assert ST.prompts()["open_drawer"] == "open the drawer"
     for name in ST.subtask_names():
         s = ST.get_subtask(name)

@@ -13,8 +13,13 @@ from assistron.teleop.script import load_script, script_frames
 
 
 def test_segments_become_one_frame_per_tick(tmp_path):
-    script = {"hz": 10, "segments": [{"from": 0.5, "to": 1.0, "left": [0, 1]},
-                                     {"from": 1.2, "to": 1.4, "pressed": ["back"]}]}  # fmt: skip
+    script = {
+        "hz": 10,
+        "segments": [
+            {"from": 0.5, "to": 1.0, "left": [0, 1]},
+            {"from": 1.2, "to": 1.4, "pressed": ["back"]},
+        ],
+    }
     path = tmp_path / "s.json"
     path.write_text(json.dumps(script))
     pad = load_script(path)
@@ -26,14 +31,17 @@ def test_segments_become_one_frame_per_tick(tmp_path):
     assert all(c.idle and not c.estop for c in cmds[14:])  # after: idle
 
 
-@pytest.mark.parametrize("script, fix", [
-    ({"segments": []}, "non-empty list"),
-    ({"segments": [{"from": 2, "to": 1}]}, "from < to"),
-    ({"segments": [{"from": 0, "to": 1, "left": [2, 0]}]}, "in -1..1"),
-    ({"segments": [{"from": 0, "to": 1, "pressed": ["z"]}]}, "unknown button"),
-    ({"segments": [{"from": 0, "to": 1, "jump": True}]}, "keys among"),
-    ({"hz": 0, "segments": [{"from": 0, "to": 1}]}, "hz must be"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "script, fix",
+    [
+        ({"segments": []}, "non-empty list"),
+        ({"segments": [{"from": 2, "to": 1}]}, "from < to"),
+        ({"segments": [{"from": 0, "to": 1, "left": [2, 0]}]}, "in -1..1"),
+        ({"segments": [{"from": 0, "to": 1, "pressed": ["z"]}]}, "unknown button"),
+        ({"segments": [{"from": 0, "to": 1, "jump": True}]}, "keys among"),
+        ({"hz": 0, "segments": [{"from": 0, "to": 1}]}, "hz must be"),
+    ],
+)
 def test_bad_scripts_name_the_problem(script, fix):
     with pytest.raises(DataError, match=fix):
         script_frames(script)

@@ -186,8 +186,13 @@ def test_keyboard_terminal_needs_tty(tmp_path) -> None:  # type: ignore[no-untyp
 
 
 def test_looks_like_xbox() -> None:
-    for n in ("Xbox 360 Controller", "Xbox One S Controller", "Microsoft X-Box 360 pad",
-              "XInput Controller #1", "Xbox Series X Controller"):  # fmt: skip
+    for n in (
+        "Xbox 360 Controller",
+        "Xbox One S Controller",
+        "Microsoft X-Box 360 pad",
+        "XInput Controller #1",
+        "Xbox Series X Controller",
+    ):
         assert looks_like_xbox(n)
     for n in ("PS4 Controller", "Virtual Controller", "Logitech Dual Action"):
         assert not looks_like_xbox(n)

@@ -173,8 +173,9 @@ def test_intent_follows_the_expert_plan_and_restarts_it(blind_env_users):
     env = blind_env_users
     env.reset(seed=0)
     m = env.model
-    intent = ExpertIntent(env, person_expert_config(0.4, 0.25), m.site(S.TCP_SITE).id,
-                          joint_dofs(m, S.ARM_JOINTS))  # fmt: skip
+    intent = ExpertIntent(
+        env, person_expert_config(0.4, 0.25), m.site(S.TCP_SITE).id, joint_dofs(m, S.ARM_JOINTS)
+    )
     intent.start("open_drawer")
     first = intent.next(0.0)
     assert first.phase == "approach" and np.linalg.norm(first.twist[:3]) > 0

@@ -29,8 +29,9 @@ def test_simulated_user_opens_the_drawer_with_the_joystick(name):
     from assistron.experiments.harness import EpisodeSpec, run_episode
     from assistron.system import Models
 
-    result = run_episode(EpisodeSpec("direct", profile(name), 0, ("open_drawer",), time_limit_s=60),
-                         Models())  # fmt: skip
+    result = run_episode(
+        EpisodeSpec("direct", profile(name), 0, ("open_drawer",), time_limit_s=60), Models()
+    )
     assert result.completed and result.success == {"open_drawer": True}
     # the user drove for most of the episode (Direct joystick) and never spoke
     assert result.joystick_share > 0.5 and result.voice_share == 0.0
@@ -82,9 +83,11 @@ def test_user_moves_on_when_the_object_fell_off_the_table():
     env.data.qpos[a : a + 3], env.data.qpos[a + 3 : a + 7] = pos, quat
     mujoco.mj_forward(env.model, env.data)
     user = SimulatedUser(
-        env, profile("expert"), method="direct",
+        env,
+        profile("expert"),
+        method="direct",
         subtasks=("marker_in_red_cup", "toothpaste_in_blue_cup"),
-    )  # fmt: skip
+    )
     obs = env._obs()
     for k in range(5):
         out = user.read(obs, k / 15.0)  # no exception: the lost object is not a device fault

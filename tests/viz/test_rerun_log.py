@@ -66,9 +66,15 @@ def _loop(env) -> SharedAutonomyLoop:
     ik = TwistIK(env.model, S.ARM_JOINTS, IKConfig(site=S.TCP_SITE), method="dls")
     frames = [pad()] * 3 + [pad(left=(0.0, 1.0))] * 10 + [pad(pressed=("a",))] * 5
     cfg = LoopConfig(detector_every_step=False)  # p_it only when it can change the mode
-    loop = SharedAutonomyLoop(SimRobot(env), GaussianChunkPolicy(reach=0.2), ConstantDetector(),
-                              PersonInput(ScriptedTeleop(frames)), ik, config=cfg,
-                              prompt="open the drawer")  # fmt: skip
+    loop = SharedAutonomyLoop(
+        SimRobot(env),
+        GaussianChunkPolicy(reach=0.2),
+        ConstantDetector(),
+        PersonInput(ScriptedTeleop(frames)),
+        ik,
+        config=cfg,
+        prompt="open the drawer",
+    )
     loop.reset(seed=0)
     return loop
 
@@ -82,8 +88,10 @@ def recorded(env, tmp_path_factory):
     with RerunLogger.to_file(path) as log:
         log.attach(loop, env)
         logged_plan = loop.on_plan
-        loop.on_plan = lambda ev: (plans.append((ev, loop.obs["joint_position"].copy())),
-                                   logged_plan(ev))  # fmt: skip
+        loop.on_plan = lambda ev: (
+            plans.append((ev, loop.obs["joint_position"].copy())),
+            logged_plan(ev),
+        )
         for _ in range(TICKS):
             obs_seen.append({k: np.array(v) for k, v in loop.obs.items()})
             log.step(loop)
@@ -94,8 +102,16 @@ def test_every_tick_is_on_both_sim_timelines(recorded) -> None:
     path, records, obs_seen, _ = recorded
     rows, static, timelines = read_rrd(path)
     assert {tl for _, tl in timelines} == {("sim_time", "tick")}  # no wall-clock time line
-    every_tick = ["camera/exterior", "camera/wrist", "detector/threshold", "mode/code",
-                  "command/decided", "command/executed", "world/tcp", "world/objects"]  # fmt: skip
+    every_tick = [
+        "camera/exterior",
+        "camera/wrist",
+        "detector/threshold",
+        "mode/code",
+        "command/decided",
+        "command/executed",
+        "world/tcp",
+        "world/objects",
+    ]
     for entity in every_tick:
         assert [r["tick"] for r in rows[entity]] == list(range(TICKS)), entity
         times = [r["sim_time"].total_seconds() for r in rows[entity]]
@@ -144,8 +160,10 @@ def test_plans_are_hand_trajectories_from_the_current_tcp(recorded, env) -> None
     guided = [(ev, q) for ev, q in plans if ev.guidance is not None]
     auto = [(ev, q) for ev, q in plans if ev.guidance is None]
     assert guided and auto
-    strips = {e: [r for r in rows.get(e, []) if "LineStrips3D:strips" in r]
-              for e in ("world/plan/vla", "world/plan/guided", "world/plan/user")}  # fmt: skip
+    strips = {
+        e: [r for r in rows.get(e, []) if "LineStrips3D:strips" in r]
+        for e in ("world/plan/vla", "world/plan/guided", "world/plan/user")
+    }
     assert len(strips["world/plan/guided"]) == len(strips["world/plan/user"]) == len(guided)
     assert len(strips["world/plan/vla"]) == len(plans)  # AUTO chunks + the unguided ones
     clears = [r for r in rows["world/plan/guided"] if "Clear:is_recursive" in r]
@@ -157,12 +175,20 @@ def test_plans_are_hand_trajectories_from_the_current_tcp(recorded, env) -> None
         np.testing.assert_allclose(pts, kin.rollout(q, ev.chunk, 1 / 15), atol=1e-6)
         np.testing.assert_allclose(pts[0], tcp_at[row["tick"]], atol=1e-6)
         assert np.linalg.norm(pts[-1] - pts[0]) > 0.01  # it moves (the user pushes forward)
-    for (ev, q), row in zip(guided, [r for r in strips["world/plan/vla"]
-                                     if r["tick"] in {rr_["tick"] for rr_ in
-                                                      strips["world/plan/guided"]}],
-                            strict=True):  # fmt: skip
-        np.testing.assert_allclose(np.asarray(row["LineStrips3D:strips"][0]),
-                                   kin.rollout(q, ev.unguided, 1 / 15), atol=1e-6)  # fmt: skip
+    for (ev, q), row in zip(
+        guided,
+        [
+            r
+            for r in strips["world/plan/vla"]
+            if r["tick"] in {rr_["tick"] for rr_ in strips["world/plan/guided"]}
+        ],
+        strict=True,
+    ):
+        np.testing.assert_allclose(
+            np.asarray(row["LineStrips3D:strips"][0]),
+            kin.rollout(q, ev.unguided, 1 / 15),
+            atol=1e-6,
+        )
     path_rows = rows["world/tcp_path"]
     assert path_rows and len(path_rows[-1]["LineStrips3D:strips"][0]) == TICKS
 
@@ -173,7 +199,7 @@ def test_tcp_kinematics_matches_the_simulation(env) -> None:
     site = env.model.site(S.TCP_SITE).id
     np.testing.assert_allclose(
         kin.tcp(obs["joint_position"]), env.data.site_xpos[site], atol=1e-6
-    )  # fmt: skip  (the observation is float32)
+    )  # (the observation is float32)
     qd = np.tile([0.0, 0.3, 0.0, -0.2, 0.0, 0.1, 0.0], (5, 1))
     pts = kin.rollout(obs["joint_position"], qd, 0.1)
     np.testing.assert_allclose(pts[-1], kin.tcp(obs["joint_position"] + 0.5 * qd[0]), atol=1e-9)
@@ -235,8 +261,18 @@ def test_live_headless_serves_grpc_and_saves(tmp_path) -> None:
         port = s.getsockname()[1]
     log = RerunLogger.live(spawn=False, serve_port=port, save=tmp_path / "live.rrd")
     assert log.url is not None and f":{port}" in log.url
-    log.log_tick({"t": 0.0, "mode": "voice", "p_it": None, "prompt": "stop", "reason": "talk",
-                  "user_qd": None, "action": [0.0] * 8, "executed": [0.0] * 8})  # fmt: skip
+    log.log_tick(
+        {
+            "t": 0.0,
+            "mode": "voice",
+            "p_it": None,
+            "prompt": "stop",
+            "reason": "talk",
+            "user_qd": None,
+            "action": [0.0] * 8,
+            "executed": [0.0] * 8,
+        }
+    )
     log.close()
     rows, _, _ = read_rrd(tmp_path / "live.rrd")
     assert rows["mode/state"][0]["StateChange:state"] == ["VOICE"]

@@ -56,12 +56,27 @@ def test_models_lists_installed(capsys: pytest.CaptureFixture[str]) -> None:
 def test_say_then_transcribe_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     wav = tmp_path / "cmd.wav"
     silent = tmp_path / "silence.wav"
-    assert run(["voice", "say", "put", "the", "toothpaste", "in", "the", "blue", "cup",
-                "-o", str(wav)]) == 0  # fmt: skip
+    assert (
+        run(
+            ["voice", "say", "put", "the", "toothpaste", "in", "the", "blue", "cup", "-o", str(wav)]
+        )
+        == 0
+    )
     capture.write_wav(silent, np.zeros(16_000, dtype=np.float32))
     capsys.readouterr()
-    rc = run(["voice", "transcribe", str(wav), str(silent), "--asr-model", "tiny.en",
-              "--threads", "1", "--json"])  # fmt: skip
+    rc = run(
+        [
+            "voice",
+            "transcribe",
+            str(wav),
+            str(silent),
+            "--asr-model",
+            "tiny.en",
+            "--threads",
+            "1",
+            "--json",
+        ]
+    )
     lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
     assert rc == 1  # the silent file held no speech
     assert lines[0]["subtask"] == "toothpaste_in_blue_cup"

@@ -388,8 +388,9 @@ class InteractionDetector:
         for n in names:
             if n not in nets:
                 raise ConfigError(f"{path}: missing net {n!r} for a {config.variant} detector")
-            _check_resnet18(_strip_prefixes(_check_tensors(nets[n], f"{path} [{n}]")), 2,
-                            f"{path} [{n}]")  # fmt: skip
+            _check_resnet18(
+                _strip_prefixes(_check_tensors(nets[n], f"{path} [{n}]")), 2, f"{path} [{n}]"
+            )
         det = cls(config)
         for n in det.net_names():
             load_net_state(det.nets[n], nets[n], f"{path} [{n}]")

@@ -35,8 +35,9 @@ def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Per-blending completion time / trajectory length and the paper's statistics."""
     groups: dict[str, dict[str, list[float]]] = {}
     for r in results:
-        g = groups.setdefault(r["blending"], {"completion_time": [], "trajectory_length": [],
-                                              "partial_success": []})  # fmt: skip
+        g = groups.setdefault(
+            r["blending"], {"completion_time": [], "trajectory_length": [], "partial_success": []}
+        )
         for k in g:
             g[k].append(float(r[k]))
     order = [b for b in BLENDINGS if b in groups]
@@ -73,9 +74,13 @@ def smoothness(results: Sequence[dict[str, Any]], n_exec: int | None = None) -> 
     if min(len(c) for c in chunks.values()) < 2:
         return {"error": "fewer than 2 chunks for one of the methods; run the ablation first"}
     table = smoothness_table(
-        chunks["diffusion"], chunks["posterior"], names=("Diff. Assist", "Ours"),
-        n_exec=n_exec, episode_a=episodes["diffusion"], episode_b=episodes["posterior"],
-    )  # fmt: skip
+        chunks["diffusion"],
+        chunks["posterior"],
+        names=("Diff. Assist", "Ours"),
+        n_exec=n_exec,
+        episode_a=episodes["diffusion"],
+        episode_b=episodes["posterior"],
+    )
     return {
         "n_chunks": {k: len(v) for k, v in chunks.items()},
         "rows": [row.__dict__ for row in table.rows],
@@ -99,10 +104,15 @@ def report(results: Sequence[dict[str, Any]], out_dir: Path, n_exec: int | None 
             for b, s in summary["blendings"].items()
         }
         figs["blending"] = str(figures.plot_blending(data, path=out_dir / "blending.png"))
-    lines = ["# Blending ablation (simulated users)", "", f"Prompt: \"{PROMPT}\"; the robot "
-             "moves only while the user commands.", "",
-             "| blending | n | completion time s (mean / median) | trajectory length m "
-             "(mean / median) | success |", "|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "# Blending ablation (simulated users)",
+        "",
+        f'Prompt: "{PROMPT}"; the robot moves only while the user commands.',
+        "",
+        "| blending | n | completion time s (mean / median) | trajectory length m "
+        "(mean / median) | success |",
+        "|---|---|---|---|---|",
+    ]
     for b, s in summary["blendings"].items():
         lines.append(
             f"| {_label(b)} | {s['n']} | {s['completion_time_mean']:.1f} / "
@@ -111,12 +121,21 @@ def report(results: Sequence[dict[str, Any]], out_dir: Path, n_exec: int | None 
         )
     for key, t in summary["tests"].items():
         if "markdown" in t:
-            lines += ["", f"**{key}** (Kruskal-Wallis, then Mann-Whitney U, two-stage BH):", "",
-                      t["markdown"]]  # fmt: skip
+            lines += [
+                "",
+                f"**{key}** (Kruskal-Wallis, then Mann-Whitney U, two-stage BH):",
+                "",
+                t["markdown"],
+            ]
     if "markdown" in smooth:
-        lines += ["", "## Smoothness (Appendix table): diffusion assistance vs posterior", "",
-                  smooth["markdown"], "", "Paper ratios: velocity 1.4x, acceleration 4.1x, "
-                  "jerk 6.7x, jump 2.9x."]  # fmt: skip
+        lines += [
+            "",
+            "## Smoothness (Appendix table): diffusion assistance vs posterior",
+            "",
+            smooth["markdown"],
+            "",
+            "Paper ratios: velocity 1.4x, acceleration 4.1x, jerk 6.7x, jump 2.9x.",
+        ]
     md = "\n".join(lines) + "\n"
     (out_dir / "blending.md").write_text(md)
     write_json_atomic(

@@ -205,16 +205,23 @@ def _ratio(stats: list[SubtaskStats], num: str, den: str) -> float | None:
 def markdown(summary: dict[str, Any], labels: dict[str, str] | None = None) -> str:
     """Tables: failure causes per method (and per sub-task), and the control numbers."""
     labels = labels or {}
-    lines = ["| method | sub-tasks | " + " | ".join(CAUSES) + " | dominant |",
-             "|---|---|" + "---|" * len(CAUSES) + "---|"]  # fmt: skip
+    lines = [
+        "| method | sub-tasks | " + " | ".join(CAUSES) + " | dominant |",
+        "|---|---|" + "---|" * len(CAUSES) + "---|",
+    ]
     for m, s in summary.items():
         t = s["causes_total"]
-        lines.append(f"| {labels.get(m, m)} | {s['subtasks']} | "
-                     + " | ".join(str(t[c]) for c in CAUSES)
-                     + f" | {', '.join(s['dominant_causes'][:2]) or '-'} |")  # fmt: skip
-    lines += ["", "| method | AUTO / ASSIST / VOICE time | handovers/min | takeovers/min | "
-              "switches/min | AUTO undoing progress | ASSIST disagreeing |",
-              "|---|---|---|---|---|---|---|"]  # fmt: skip
+        lines.append(
+            f"| {labels.get(m, m)} | {s['subtasks']} | "
+            + " | ".join(str(t[c]) for c in CAUSES)
+            + f" | {', '.join(s['dominant_causes'][:2]) or '-'} |"
+        )
+    lines += [
+        "",
+        "| method | AUTO / ASSIST / VOICE time | handovers/min | takeovers/min | "
+        "switches/min | AUTO undoing progress | ASSIST disagreeing |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for m, s in summary.items():
         ms = s["mode_share"]
         dis = s["assist_disagree_share"]

@@ -12,48 +12,99 @@ from assistron.policies.registry import SPEC_HELP
 
 def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
     p.add_argument("--users", type=int, default=users, help=f"simulated users (default {users})")
-    p.add_argument("--profile", default=None,
-                   help="use one profile (expert, novice, impaired) for every user instead of "
-                        "the seeded population")  # fmt: skip
-    p.add_argument("--run-users", type=int, default=None, metavar="K",
-                   help="run only the first K users of the --users population now (the same "
-                        "users as in the full run; rerun without it to add the rest)")  # fmt: skip
+    p.add_argument(
+        "--profile",
+        default=None,
+        help="use one profile (expert, novice, impaired) for every user instead of "
+        "the seeded population",
+    )
+    p.add_argument(
+        "--run-users",
+        type=int,
+        default=None,
+        metavar="K",
+        help="run only the first K users of the --users population now (the same "
+        "users as in the full run; rerun without it to add the rest)",
+    )
     p.add_argument("--seed", type=int, default=0, help="first scene seed (user i gets seed+i)")
-    p.add_argument("--workers", type=int, default=2,
-                   help="parallel worker processes (--backend ray without --address: the local "
-                        "Ray's CPUs)")  # fmt: skip
-    p.add_argument("--backend", default="local",
-                   help="a sweep executor (assistron.experiments.sweep): local, a process pool "
-                        "on this machine; inline, in this process; ray, one Ray task per "
-                        "episode (docs/experiments.md)")  # fmt: skip
-    p.add_argument("--address", default=None, metavar="ADDR",
-                   help="with --backend ray: the cluster to join (auto, or HOST:6379 of `ray "
-                        "start --head`); default: a local Ray with --workers CPUs")  # fmt: skip
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=2,
+        help="parallel worker processes (--backend ray without --address: the local Ray's CPUs)",
+    )
+    p.add_argument(
+        "--backend",
+        default="local",
+        help="a sweep executor (assistron.experiments.sweep): local, a process pool "
+        "on this machine; inline, in this process; ray, one Ray task per "
+        "episode (docs/experiments.md)",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        metavar="ADDR",
+        help="with --backend ray: the cluster to join (auto, or HOST:6379 of `ray "
+        "start --head`); default: a local Ray with --workers CPUs",
+    )
     p.add_argument("--out", type=Path, default=Path(out), help="output folder (resumable)")
-    p.add_argument("--policy", default=None,
-                   help=SPEC_HELP + " (default: the shipped embedded policy)")  # fmt: skip
+    _variant_args(p)
+
+
+def _variant_args(p: argparse.ArgumentParser) -> None:
+    """The system every episode runs: models, cut, fusion, arbitration timers, execution."""
+    p.add_argument(
+        "--policy", default=None, help=SPEC_HELP + " (default: the shipped embedded policy)"
+    )
     p.add_argument("--detector", type=Path, default=None, help="interaction-detector weights")
     p.add_argument("--time-limit", type=float, default=420.0, help="seconds (paper: 420)")
-    p.add_argument("--sigma-u", type=float, default=None, metavar="VAR",
-                   help="Sigma_u of posterior guidance, (rad/s)^2 (default: LoopConfig's 0.005); "
-                        "write a variant to its own --out folder")  # fmt: skip
-    p.add_argument("--assist-hold", type=float, default=ASSIST_HOLD_S, metavar="S",
-                   help="stay in ASSIST S seconds after the user lets go (default %(default)s, "
-                        "the authors' code; 0 with --handover-cooldown 0: Algorithm 1 as "
-                        "written)")  # fmt: skip
-    p.add_argument("--delay", default=None, metavar="SPEC",
-                   help="an inference delay simulated in simulated time (seeded): seconds (0.1) "
-                        "or lognormal:MEDIAN,SIGMA; default: planning takes no time")  # fmt: skip
-    p.add_argument("--execution", choices=("sync", "async"), default="sync",
-                   help="sync: a planning tick stalls the loop (Algorithm 1 step by step, the "
-                        "default); async: real-time chunking")  # fmt: skip
-    p.add_argument("--handover-cooldown", type=float, default=HANDOVER_COOLDOWN_S, metavar="S",
-                   help="no automatic handover for S seconds after returning to AUTO "
-                        "(default %(default)s); a variant goes to its own --out")  # fmt: skip
-    p.add_argument("--assist-hold-rule", choices=("timer", "agree"), default="timer",
-                   help="timer: the hold lasts --assist-hold (default); agree: it also ends "
-                        "as soon as the detector sees no interaction and the prior's chunk "
-                        "goes the person's last way (docs/experiments.md)")  # fmt: skip
+    p.add_argument(
+        "--sigma-u",
+        type=float,
+        default=None,
+        metavar="VAR",
+        help="Sigma_u of posterior guidance, (rad/s)^2 (default: LoopConfig's 0.005); "
+        "write a variant to its own --out folder",
+    )
+    p.add_argument(
+        "--assist-hold",
+        type=float,
+        default=ASSIST_HOLD_S,
+        metavar="S",
+        help="stay in ASSIST S seconds after the user lets go (default %(default)s, "
+        "the authors' code; 0 with --handover-cooldown 0: Algorithm 1 as "
+        "written)",
+    )
+    p.add_argument(
+        "--delay",
+        default=None,
+        metavar="SPEC",
+        help="an inference delay simulated in simulated time (seeded): seconds (0.1) "
+        "or lognormal:MEDIAN,SIGMA; default: planning takes no time",
+    )
+    p.add_argument(
+        "--execution",
+        choices=("sync", "async"),
+        default="sync",
+        help="sync: a planning tick stalls the loop (Algorithm 1 step by step, the "
+        "default); async: real-time chunking",
+    )
+    p.add_argument(
+        "--handover-cooldown",
+        type=float,
+        default=HANDOVER_COOLDOWN_S,
+        metavar="S",
+        help="no automatic handover for S seconds after returning to AUTO "
+        "(default %(default)s); a variant goes to its own --out",
+    )
+    p.add_argument(
+        "--assist-hold-rule",
+        choices=("timer", "agree"),
+        default="timer",
+        help="timer: the hold lasts --assist-hold (default); agree: it also ends "
+        "as soon as the detector sees no interaction and the prior's chunk "
+        "goes the person's last way (docs/experiments.md)",
+    )
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -74,8 +125,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     bl.set_defaults(func=_blending)
 
     sm = s.add_parser("smoothness", help="Appendix: smoothness table from a blending run")
-    sm.add_argument("--from", dest="source", type=Path, default=Path("outputs/blending"),
-                    help="folder of a finished `assistron experiment blending` run")  # fmt: skip
+    sm.add_argument(
+        "--from",
+        dest="source",
+        type=Path,
+        default=Path("outputs/blending"),
+        help="folder of a finished `assistron experiment blending` run",
+    )
     sm.set_defaults(func=_smoothness)
 
     sv = s.add_parser("survey", help="NASA-TLX + satisfaction survey statistics from CSV")
@@ -107,10 +163,13 @@ def _backend(args: argparse.Namespace) -> dict[str, str | None]:
 def _variant(args: argparse.Namespace) -> dict:
     """The :func:`~assistron.experiments.harness.specs_for` keywords of the variant flags."""
     return {
-        "sigma_u_var": args.sigma_u, "assist_hold_s": args.assist_hold,
-        "handover_cooldown_s": args.handover_cooldown, "simulated_delay": args.delay,
-        "execution": args.execution, "assist_hold_rule": args.assist_hold_rule,
-    }  # fmt: skip
+        "sigma_u_var": args.sigma_u,
+        "assist_hold_s": args.assist_hold,
+        "handover_cooldown_s": args.handover_cooldown,
+        "simulated_delay": args.delay,
+        "execution": args.execution,
+        "assist_hold_rule": args.assist_hold_rule,
+    }
 
 
 def _items(text: str) -> tuple[str, ...]:
@@ -132,9 +191,13 @@ def _scene_recovery(args: argparse.Namespace) -> int:
     subtasks = check_names(_items(args.subtasks)) if args.subtasks else ()
     models = Models.resolve(args.policy, args.detector)
     specs = specs_for(
-        methods, _users(args), args.seed, subtasks, time_limit_s=args.time_limit,
+        methods,
+        _users(args),
+        args.seed,
+        subtasks,
+        time_limit_s=args.time_limit,
         **_variant(args),
-    )  # fmt: skip
+    )
     results = run_sweep(specs, models, args.out, workers=args.workers, **_backend(args))
     rep = scene_recovery.report(results, args.out)
     print(rep["markdown"])
@@ -152,10 +215,16 @@ def _blending(args: argparse.Namespace) -> int:
     blendings = tuple(get_blender(b).name for b in _items(args.blendings))
     models = Models.resolve(args.policy, args.detector)
     specs = specs_for(
-        ["assist_only"], _users(args), args.seed, ablation.SUBTASKS, blendings,
-        repeats=args.repeats, time_limit_s=args.time_limit, initial_prompt=ablation.PROMPT,
+        ["assist_only"],
+        _users(args),
+        args.seed,
+        ablation.SUBTASKS,
+        blendings,
+        repeats=args.repeats,
+        time_limit_s=args.time_limit,
+        initial_prompt=ablation.PROMPT,
         **_variant(args),
-    )  # fmt: skip
+    )
     results = run_sweep(
         specs, models, args.out, workers=args.workers, keep_chunks=True, **_backend(args)
     )

@@ -50,9 +50,13 @@ def check_training_states(states: Sequence[StartState]) -> None:
 
 
 def prior_states(
-    policy: Any, starts: Sequence[StartState], time_s: float = 10.0, every_s: float = 1.0,
-    seed: int = 0, progress: bool = True,
-) -> list[StartState]:  # fmt: skip
+    policy: Any,
+    starts: Sequence[StartState],
+    time_s: float = 10.0,
+    every_s: float = 1.0,
+    seed: int = 0,
+    progress: bool = True,
+) -> list[StartState]:
     """Where ``policy`` alone drives from each of ``starts`` (the sub-task's canonical prompt,
     the gripper its own): a state every ``every_s`` seconds for ``time_s`` seconds, until the
     sub-task holds or the episode ends."""
@@ -80,22 +84,35 @@ def prior_states(
                     break
                 if k % every == 0:
                     held = held_object(env)
-                    out.append(StartState(
-                        f"{st.key}__prior{k:04d}", st.key, "prior", st.user, st.scene_seed,
-                        st.t + k / 15, st.into_s + k / 15, st.subtask, "prior",
-                        held is not None and held in get_subtask(st.subtask).object,
-                        tuple(n for n, v in info["success"].items() if v),
-                        float(env.data.ctrl[7]), integration_state(env),
-                    ))  # fmt: skip
+                    out.append(
+                        StartState(
+                            f"{st.key}__prior{k:04d}",
+                            st.key,
+                            "prior",
+                            st.user,
+                            st.scene_seed,
+                            st.t + k / 15,
+                            st.into_s + k / 15,
+                            st.subtask,
+                            "prior",
+                            held is not None and held in get_subtask(st.subtask).object,
+                            tuple(n for n, v in info["success"].items() if v),
+                            float(env.data.ctrl[7]),
+                            integration_state(env),
+                        )
+                    )
     finally:
         env.close()
     return out
 
 
 def label_states(
-    states: Sequence[StartState], max_steps: int = 225, dart_noise: float = 0.05, seed: int = 0,
+    states: Sequence[StartState],
+    max_steps: int = 225,
+    dart_noise: float = 0.05,
+    seed: int = 0,
     progress: bool = True,
-) -> tuple[list[Any], dict[str, int]]:  # fmt: skip
+) -> tuple[list[Any], dict[str, int]]:
     """The scripted expert from each state (see the module docstring): the demonstrations of
     the runs that achieved their sub-task, and counts (``saved``, ``failed``, ``short``)."""
     from tqdm import tqdm
@@ -133,11 +150,18 @@ def label_states(
                 counts["failed"] += 1
                 continue
             counts["saved"] += 1
-            episodes.append(StateEpisode(
-                np.asarray(rows[0], np.float32), np.asarray(rows[1], np.float32),
-                np.asarray(rows[2], np.float32), get_subtask(st.subtask).prompt, st.subtask,
-                int(st.scene_seed), "dagger", float(dart_noise),
-            ))  # fmt: skip
+            episodes.append(
+                StateEpisode(
+                    np.asarray(rows[0], np.float32),
+                    np.asarray(rows[1], np.float32),
+                    np.asarray(rows[2], np.float32),
+                    get_subtask(st.subtask).prompt,
+                    st.subtask,
+                    int(st.scene_seed),
+                    "dagger",
+                    float(dart_noise),
+                )
+            )
     finally:
         env.close()
     return episodes, counts
@@ -160,9 +184,15 @@ def write_labels(root: str | Path, episodes: Sequence[Any]) -> list[Path]:
 
 
 def finetune(
-    init: str | Path, episodes: Sequence[Any], out_dir: str | Path, steps: int = 4000,
-    lr: float = 3e-4, batch_size: int = 256, max_minutes: float | None = None, seed: int = 0,
-) -> dict[str, Any]:  # fmt: skip
+    init: str | Path,
+    episodes: Sequence[Any],
+    out_dir: str | Path,
+    steps: int = 4000,
+    lr: float = 3e-4,
+    batch_size: int = 256,
+    max_minutes: float | None = None,
+    seed: int = 0,
+) -> dict[str, Any]:
     """Train the state prior at ``init`` further on ``episodes`` (its normalization kept), with
     warmup and cosine decay from ``lr`` over ``steps``; resumable in ``out_dir``."""
     import torch
@@ -172,9 +202,16 @@ def finetune(
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    tcfg = StateTrainConfig(steps=steps, lr=lr, batch_size=batch_size, warmup_steps=100,
-                            max_minutes=max_minutes, seed=seed, val_every=500,
-                            save_every=500)  # fmt: skip
+    tcfg = StateTrainConfig(
+        steps=steps,
+        lr=lr,
+        batch_size=batch_size,
+        warmup_steps=100,
+        max_minutes=max_minutes,
+        seed=seed,
+        val_every=500,
+        save_every=500,
+    )
     if not (out / "last.pt").exists():
         ckpt = load_state_checkpoint(init, expected_layout=None)
         policy = policy_from_checkpoint(ckpt, source=str(init))
@@ -182,13 +219,24 @@ def finetune(
         decay = [p for p in model.parameters() if p.ndim >= 2]
         no_decay = [p for p in model.parameters() if p.ndim < 2]
         opt = torch.optim.AdamW(
-            [{"params": decay, "weight_decay": tcfg.weight_decay},
-             {"params": no_decay, "weight_decay": 0.0}], lr=lr, betas=(0.9, 0.95),
-        )  # fmt: skip
+            [
+                {"params": decay, "weight_decay": tcfg.weight_decay},
+                {"params": no_decay, "weight_decay": 0.0},
+            ],
+            lr=lr,
+            betas=(0.9, 0.95),
+        )
         policy.metadata["init_from"] = str(init)
-        policy.save(out / "last.pt", {
-            "step": 0, "optimizer": opt.state_dict(),
-            "generator": torch.Generator().manual_seed(seed).get_state(), "history": [],
-            "train_config": {}, "initial_val_loss": None, "train_s": 0.0,
-        })  # fmt: skip
+        policy.save(
+            out / "last.pt",
+            {
+                "step": 0,
+                "optimizer": opt.state_dict(),
+                "generator": torch.Generator().manual_seed(seed).get_state(),
+                "history": [],
+                "train_config": {},
+                "initial_val_loss": None,
+                "train_s": 0.0,
+            },
+        )
     return train_state_prior(episodes, out, train_config=tcfg, resume=True)

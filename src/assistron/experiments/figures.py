@@ -438,9 +438,13 @@ def _mode_band(ax: Axes, t: NDArray[np.float64], modes: Sequence[str]) -> list:
 
 
 def _prompt_band(
-    ax: Axes, t: NDArray[np.float64], prompts: Sequence[str | None], prompt_ids: dict[str, int],
-    cmap: list[str], total: float,
-) -> None:  # fmt: skip
+    ax: Axes,
+    t: NDArray[np.float64],
+    prompts: Sequence[str | None],
+    prompt_ids: dict[str, int],
+    cmap: list[str],
+    total: float,
+) -> None:
     """The prompt band: each active prompt's stretch in its colour, labelled P1..Pn."""
     for s, e, pr in _segments(t, [p or "" for p in prompts]):
         if not pr:

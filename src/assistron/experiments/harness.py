@@ -82,12 +82,18 @@ class EpisodeSpec:
         )
         delay = "0" if self.execution == "async" and self.simulated_delay is None else None
         loop = LoopConfig(
-            method=method.name, blending=self.blending, seed=self.seed,
-            detector_every_step=False, arbitration=arbitration, execution=self.execution,
-            simulated_delay=self.simulated_delay or delay, **sigma,
-        )  # fmt: skip
-        config = SystemConfig(loop=loop, models=models, time_limit_s=self.time_limit_s,
-                              prompt=self.initial_prompt)  # fmt: skip
+            method=method.name,
+            blending=self.blending,
+            seed=self.seed,
+            detector_every_step=False,
+            arbitration=arbitration,
+            execution=self.execution,
+            simulated_delay=self.simulated_delay or delay,
+            **sigma,
+        )
+        config = SystemConfig(
+            loop=loop, models=models, time_limit_s=self.time_limit_s, prompt=self.initial_prompt
+        )
         if config.needs_policy and method.assist_only and not self.initial_prompt:
             raise ConfigError("the assist-only ablation needs an initial prompt for the VLA")
         return config
@@ -131,9 +137,12 @@ def build_episode(spec: EpisodeSpec, models: Models, keep_chunks: bool = False) 
 
     def user(robot: Any) -> SimulatedUser:  # the simulated table's robot: its env
         return SimulatedUser(
-            robot.env, spec.user, method=spec.method, subtasks=spec.subtasks or None,
+            robot.env,
+            spec.user,
+            method=spec.method,
+            subtasks=spec.subtasks or None,
             seed=spec.seed,
-        )  # fmt: skip
+        )
 
     system = build_system(spec.system_config(models), user)
     system.loop.keep_chunks = keep_chunks
@@ -146,9 +155,11 @@ Observer = Callable[[Any, Any, Any, float], None]
 
 
 def run_episode(
-    spec: EpisodeSpec, models: Models, keep_chunks: bool = False,
+    spec: EpisodeSpec,
+    models: Models,
+    keep_chunks: bool = False,
     observer: Observer | None = None,
-) -> EpisodeResult:  # fmt: skip
+) -> EpisodeResult:
     """Run one episode to success, the user giving up, or the time limit.
 
     ``observer`` (optional) sees the env, user and loop after each tick that does not end the
@@ -162,8 +173,18 @@ def run_episode(
         system.close()
 
 
-TIMELINE_KEYS = ("t", "mode", "prompt", "p_it", "subtask", "goal_dist", "i_user", "i_ia",
-                 "cos_user", "touch")  # fmt: skip
+TIMELINE_KEYS = (
+    "t",
+    "mode",
+    "prompt",
+    "p_it",
+    "subtask",
+    "goal_dist",
+    "i_user",
+    "i_ia",
+    "cos_user",
+    "touch",
+)
 MAX_TIMELINE = 20000
 
 
@@ -214,10 +235,18 @@ class Trace:
             want, got = jac @ np.asarray(rec.user_qd), jac @ np.asarray(rec.executed[:7])
             norm = float(np.linalg.norm(want) * np.linalg.norm(got))
             cos = round(float(want @ got) / norm, 3) if norm > 1e-12 else 0.0
-        for key, value in (("t", round(rec.t, 3)), ("mode", mode), ("prompt", rec.prompt),
-                           ("p_it", None if rec.p_it is None else round(rec.p_it, 3)),
-                           ("subtask", subtask), ("goal_dist", dist), ("i_user", rec.i_user),
-                           ("i_ia", rec.i_ia), ("cos_user", cos), ("touch", touch)):  # fmt: skip
+        for key, value in (
+            ("t", round(rec.t, 3)),
+            ("mode", mode),
+            ("prompt", rec.prompt),
+            ("p_it", None if rec.p_it is None else round(rec.p_it, 3)),
+            ("subtask", subtask),
+            ("goal_dist", dist),
+            ("i_user", rec.i_user),
+            ("i_ia", rec.i_ia),
+            ("cos_user", cos),
+            ("touch", touch),
+        ):
             tl[key].append(value)
 
 
@@ -278,8 +307,9 @@ def _execution(spec: EpisodeSpec, loop: Any) -> dict[str, Any]:
     from assistron.experiments.smoothness import boundary_jumps
 
     recs = loop.records
-    jumps = boundary_jumps([r.executed[:7] for r in recs], [r.replanned for r in recs],
-                           [r.mode.value for r in recs])  # fmt: skip
+    jumps = boundary_jumps(
+        [r.executed[:7] for r in recs], [r.replanned for r in recs], [r.mode.value for r in recs]
+    )
     stats = loop.async_stats
     return {
         "execution": spec.execution,
@@ -351,9 +381,19 @@ def specs_for(
             for method in methods:
                 for b in blendings if get_method(method).assist_only else ("posterior",):
                     spec = EpisodeSpec(
-                        method, user, s, subtasks, b, time_limit_s, initial_prompt, sigma_u_var,
-                        assist_hold_s, handover_cooldown_s, simulated_delay, execution,
+                        method,
+                        user,
+                        s,
+                        subtasks,
+                        b,
+                        time_limit_s,
+                        initial_prompt,
+                        sigma_u_var,
+                        assist_hold_s,
+                        handover_cooldown_s,
+                        simulated_delay,
+                        execution,
                         assist_hold_rule,
-                    )  # fmt: skip
+                    )
                     out.append(spec)
     return out

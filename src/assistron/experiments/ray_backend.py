@@ -159,13 +159,19 @@ def _put(path: Path) -> Blob:
             for p in sorted(path.rglob("*"))
             if p.is_file()
         }
-        blob = Blob(path.name, _folder_digest(entries), sum(map(len, entries.values())),
-                    ray.put(entries), folder=True)  # fmt: skip
+        blob = Blob(
+            path.name,
+            _folder_digest(entries),
+            sum(map(len, entries.values())),
+            ray.put(entries),
+            folder=True,
+        )
     else:
         data = path.read_bytes()
         blob = Blob(path.name, hashlib.sha256(data).hexdigest(), len(data), ray.put(data))
-    _log.info("shipping %s to the workers (%.1f MB, sha256 %s)", path, blob.size / 1e6,
-              blob.sha256[:12])  # fmt: skip
+    _log.info(
+        "shipping %s to the workers (%.1f MB, sha256 %s)", path, blob.size / 1e6, blob.sha256[:12]
+    )
     return blob
 
 
@@ -354,8 +360,16 @@ class RayExecutor:
     def run(self, todo: Sequence[EpisodeSpec], job: SweepJob, bar: Any) -> dict[str, str]:
         if job.capture is not None:  # its files would be written on the cluster's workers
             raise ConfigError("a sweep that captures per-episode files runs locally, not on Ray")
-        return run(todo, job.models, job.out_dir, job.workers, job.keep_chunks, job.threads, bar,
-                   self.address)  # fmt: skip
+        return run(
+            todo,
+            job.models,
+            job.out_dir,
+            job.workers,
+            job.keep_chunks,
+            job.threads,
+            bar,
+            self.address,
+        )
 
 
 def _record_failures(out_dir: Path, failures: dict[str, str]) -> None:

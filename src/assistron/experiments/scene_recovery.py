@@ -22,9 +22,14 @@ from assistron.methods import SCENE_METHODS, get_method
 PAPER = {
     "direct": {"partial_success": 0.963, "completion_time": 305.9},
     "vla": {"partial_success": 0.137, "completion_time": 420.0},
-    "assistron": {"partial_success": 0.913, "completion_time": 324.5, "active_share": 0.565,
-                  "joystick_share": 0.417, "voice_share": 0.148},
-}  # fmt: skip
+    "assistron": {
+        "partial_success": 0.913,
+        "completion_time": 324.5,
+        "active_share": 0.565,
+        "joystick_share": 0.417,
+        "voice_share": 0.148,
+    },
+}
 PEARSON_MIN_N = 10
 """Fewest paired users for the Direct-time vs improvement correlation (the paper had 17)."""
 
@@ -38,8 +43,10 @@ def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
     summary: dict[str, Any] = {"methods": {}, "paper": PAPER}
     for m in methods:
         rows = sorted(by_method[m], key=lambda r: (r["user"], r["seed"]))
-        arr = {k: np.array([r[k] for r in rows], float) for k in (
-            "completion_time", "partial_success", "joystick_share", "voice_share")}  # fmt: skip
+        arr = {
+            k: np.array([r[k] for r in rows], float)
+            for k in ("completion_time", "partial_success", "joystick_share", "voice_share")
+        }
         summary["methods"][m] = {
             "n": len(rows),
             "users": [r["user"] for r in rows],
@@ -90,22 +97,31 @@ def _tests(by_method: dict[str, list[dict]], methods: list[str]) -> dict[str, An
         improvement = direct - ours
         if len(order) < PEARSON_MIN_N:
             out["pearson_direct_time_vs_improvement"] = {
-                "r": None, "p": None, "n": len(order), "paper": {"r": 0.762, "p": 0.001},
+                "r": None,
+                "p": None,
+                "n": len(order),
+                "paper": {"r": 0.762, "p": 0.001},
                 "note": f"not computed: {len(order)} paired users (< {PEARSON_MIN_N}); with so "
-                        "few a correlation says nothing (n = 3 gave r = 0.999, p = 0.026)",
-            }  # fmt: skip
+                "few a correlation says nothing (n = 3 gave r = 0.999, p = 0.026)",
+            }
         elif np.std(direct) > 0 and np.std(ours) > 0:
             p = stats.pearson(direct, improvement)
             out["pearson_direct_time_vs_improvement"] = {
-                "r": p.r, "p": p.pvalue, "n": p.n, "paper": {"r": 0.762, "p": 0.001}
-            }  # fmt: skip
+                "r": p.r,
+                "p": p.pvalue,
+                "n": p.n,
+                "paper": {"r": 0.762, "p": 0.001},
+            }
         else:
             # improvement = direct - constant would correlate perfectly with direct: no evidence
             out["pearson_direct_time_vs_improvement"] = {
-                "r": None, "p": None, "n": len(order), "paper": {"r": 0.762, "p": 0.001},
+                "r": None,
+                "p": None,
+                "n": len(order),
+                "paper": {"r": 0.762, "p": 0.001},
                 "note": "not computed: every Assistron time is the same (e.g. all hit the cut), "
-                        "so the improvement is Direct time minus a constant",
-            }  # fmt: skip
+                "so the improvement is Direct time minus a constant",
+            }
     return out
 
 
@@ -118,15 +134,24 @@ def is_paper_protocol(subtasks: Sequence[str], time_limit_s: float) -> bool:
 
 
 def markdown(
-    summary: dict[str, Any], title: str = "Scene recovery (simulated users)", paper: bool = True,
+    summary: dict[str, Any],
+    title: str = "Scene recovery (simulated users)",
+    paper: bool = True,
     note: str | None = None,
-) -> str:  # fmt: skip
+) -> str:
     """The README-style table; the paper's numbers beside ours only when ``paper`` (a run of
     the paper's protocol, :func:`is_paper_protocol`); ``note`` says what the run is."""
-    head = ("| method | n | partial success (paper) | completion time s (paper) | "
-            "active input: joystick + voice (paper) | timed out |") if paper else (
+    head = (
+        (
+            "| method | n | partial success (paper) | completion time s (paper) | "
+            "active input: joystick + voice (paper) | timed out |"
+        )
+        if paper
+        else (
             "| method | n | partial success | completion time s | active input: joystick + "
-            "voice | timed out |")  # fmt: skip
+            "voice | timed out |"
+        )
+    )
     lines = [f"# {title}", ""] + ([note, ""] if note else []) + [head, "|---|---|---|---|---|---|"]
     for m, s in summary["methods"].items():
         p = PAPER.get(m, {}) if paper else {}
@@ -147,8 +172,12 @@ def markdown(
     rates = {m: s["success_rate_per_subtask"] for m, s in summary["methods"].items()}
     if rates:
         names = list(next(iter(rates.values())).keys())
-        lines += ["Success per sub-task:", "", "| method | " + " | ".join(names) + " |",
-                  "|---|" + "---|" * len(names)]  # fmt: skip
+        lines += [
+            "Success per sub-task:",
+            "",
+            "| method | " + " | ".join(names) + " |",
+            "|---|" + "---|" * len(names),
+        ]
         for m, r in rates.items():
             lines.append(
                 f"| {get_method(m).label} | " + " | ".join(f"{r[k]:.0%}" for k in names) + " |"
@@ -157,13 +186,19 @@ def markdown(
     tests = summary.get("tests", {})
     for key in ("completion_time", "partial_success"):
         if "markdown" in tests.get(key, {}):
-            lines += [f"**{key}** (Kruskal-Wallis, then Wilcoxon signed-rank with BH):", "",
-                      tests[key]["markdown"], ""]  # fmt: skip
+            lines += [
+                f"**{key}** (Kruskal-Wallis, then Wilcoxon signed-rank with BH):",
+                "",
+                tests[key]["markdown"],
+                "",
+            ]
     pr = tests.get("pearson_direct_time_vs_improvement")
     if pr and pr.get("r") is None:
         beside = "; paper: r = 0.762, p = 0.001" if paper else ""
-        lines.append(f"Pearson r between Direct-joystick time and Assistron's improvement: "
-                     f"{pr['note']} (n = {pr['n']}{beside}).")  # fmt: skip
+        lines.append(
+            f"Pearson r between Direct-joystick time and Assistron's improvement: "
+            f"{pr['note']} (n = {pr['n']}{beside})."
+        )
     elif pr:
         beside = " (paper: r = 0.762, p = 0.001)" if paper else ""
         lines.append(
@@ -174,9 +209,12 @@ def markdown(
 
 
 def report(
-    results: Sequence[dict[str, Any]], out_dir: Path, title: str | None = None,
-    paper: bool = True, note: str | None = None,
-) -> dict:  # fmt: skip
+    results: Sequence[dict[str, Any]],
+    out_dir: Path,
+    title: str | None = None,
+    paper: bool = True,
+    note: str | None = None,
+) -> dict:
     """Write ``scene_recovery.md``, ``scene_recovery.json`` and the figures into ``out_dir``;
     the paper's numbers beside ours only when ``paper`` (see :func:`markdown`)."""
     from assistron.experiments import figures
@@ -208,18 +246,24 @@ def report(
         p_it = p_it if np.all(np.isfinite(p_it)) else None
         figs["mode_timeline"] = str(
             figures.plot_mode_timeline(
-                tl["t"], tl["mode"], tl["prompt"], p_it=p_it,
+                tl["t"],
+                tl["mode"],
+                tl["prompt"],
+                p_it=p_it,
                 path=out_dir / "mode_timeline.png",
                 title=f"Assistron, {example['user']} (seed {example['seed']}): mode and prompt",
             )
-        )  # fmt: skip
+        )
     md = markdown(summary, title or "Scene recovery (simulated users)", paper, note)
     attribution = _attribution(results, out_dir, figs)
     if attribution is not None:
         md += "\n## Where each sub-task fails (experiments.attribution)\n\n" + attribution[1]
     (out_dir / "scene_recovery.md").write_text(md)
-    payload = {"summary": summary, "figures": figs,
-               "attribution": None if attribution is None else attribution[0]}  # fmt: skip
+    payload = {
+        "summary": summary,
+        "figures": figs,
+        "attribution": None if attribution is None else attribution[0],
+    }
     write_json_atomic(out_dir / "scene_recovery.json", payload)
     return {"summary": summary, "markdown": md, "figures": figs}
 

@@ -199,8 +199,9 @@ def smoothness_table(
     return SmoothnessTable(names, tuple(rows), "\n".join(lines) + "\n")
 
 
-def boundary_jumps(executed: Sequence[ArrayLike], new_chunk: Sequence[bool],
-                   mode: Sequence[str]) -> NDArray[np.float64]:  # fmt: skip
+def boundary_jumps(
+    executed: Sequence[ArrayLike], new_chunk: Sequence[bool], mode: Sequence[str]
+) -> NDArray[np.float64]:
     """The ``"boundary"`` jump measured on the executed command, for any execution schedule:
     ``||u_t - u_{t-1}||_2`` at every tick ``t`` whose command is a new chunk's first step
     (``new_chunk[t]``) while tick ``t-1`` ran in the same mode (the first chunk after a mode
@@ -208,6 +209,9 @@ def boundary_jumps(executed: Sequence[ArrayLike], new_chunk: Sequence[bool],
     with synchronous planning under a delay the robot side coasted to a stop in between, so the
     jump is the restart from rest; with real-time chunking it is the splice."""
     u = np.asarray(executed, dtype=np.float64)
-    out = [np.linalg.norm(u[t] - u[t - 1]) for t in range(1, len(u))
-           if new_chunk[t] and mode[t] == mode[t - 1]]  # fmt: skip
+    out = [
+        np.linalg.norm(u[t] - u[t - 1])
+        for t in range(1, len(u))
+        if new_chunk[t] and mode[t] == mode[t - 1]
+    ]
     return np.asarray(out, dtype=np.float64)

@@ -120,12 +120,21 @@ class _Recorder:
         key = f"{self.spec.key}__t{t:07.2f}"
         self.states.append(
             StartState(
-                key, self.spec.key, self.spec.method, self.spec.user.name, int(self.spec.seed),
-                round(float(t), 3), round(float(t - start), 3), name, str(user.phase),
+                key,
+                self.spec.key,
+                self.spec.method,
+                self.spec.user.name,
+                int(self.spec.seed),
+                round(float(t), 3),
+                round(float(t - start), 3),
+                name,
+                str(user.phase),
                 _holding(env, name, grip, loop.info.get("finger_contacts", ())),
-                tuple(k for k, v in success.items() if v), grip, integration_state(env),
+                tuple(k for k, v in success.items() if v),
+                grip,
+                integration_state(env),
             )
-        )  # fmt: skip
+        )
 
     def write(self, out_dir: Path) -> None:
         write_states(states_path(out_dir, self.spec.key), self.states)
@@ -200,9 +209,13 @@ def read_states(path: str | Path) -> list[StartState]:
 
 
 def run_capture_sweep(
-    specs: Sequence[Any], models: Any, out: str | Path, workers: int = 1, every_s: float = 1.0,
+    specs: Sequence[Any],
+    models: Any,
+    out: str | Path,
+    workers: int = 1,
+    every_s: float = 1.0,
     progress: bool = True,
-) -> list[dict[str, Any]]:  # fmt: skip
+) -> list[dict[str, Any]]:
     """Run every spec whose result or states are not in ``out`` yet, capturing states
     (resumable): :func:`assistron.experiments.sweep.run_sweep` with a :class:`StateCapture`,
     in this process for one worker, in worker processes for more.
@@ -212,9 +225,15 @@ def run_capture_sweep(
     """
     from assistron.experiments.sweep import run_sweep
 
-    return run_sweep(specs, models, Path(out), workers=workers, progress=progress,
-                     backend="inline" if workers <= 1 else "local",
-                     capture=StateCapture(every_s))  # fmt: skip
+    return run_sweep(
+        specs,
+        models,
+        Path(out),
+        workers=workers,
+        progress=progress,
+        backend="inline" if workers <= 1 else "local",
+        capture=StateCapture(every_s),
+    )
 
 
 def load_candidates(folders: Iterable[str | Path]) -> list[StartState]:
@@ -285,8 +304,9 @@ def scoring_env(render: bool = False) -> Any:
     """The scene env the states were captured in (the experiments' default scenes)."""
     from assistron.sim.env import EnvConfig, SceneRecoveryEnv
 
-    return SceneRecoveryEnv(EnvConfig(render_exterior=render, render_wrist=render,
-                                      max_episode_seconds=10_000.0))  # fmt: skip
+    return SceneRecoveryEnv(
+        EnvConfig(render_exterior=render, render_wrist=render, max_episode_seconds=10_000.0)
+    )
 
 
 def restore(env: Any, state: StartState) -> dict[str, Any]:
@@ -344,8 +364,9 @@ class PlanController:
         if not self.queue:
             keys = POLICY_OBS_KEYS + (("object_poses",) if self.privileged else ())
             visible = {k: obs[k] for k in keys}
-            chunk = self.policy.plan(ChunkRequest(visible, prompt, None, self.num_steps,
-                                                  generator=self.generator))  # fmt: skip
+            chunk = self.policy.plan(
+                ChunkRequest(visible, prompt, None, self.num_steps, generator=self.generator)
+            )
             self.queue = [np.asarray(a, np.float32) for a in chunk[: self.replan_steps]]
         return self.queue.pop(0)
 
@@ -366,10 +387,15 @@ class Outcome:
 
 
 def score_prior(
-    policy: Any, states: Sequence[StartState], time_s: float = 30.0, replan_steps: int = 8,
-    num_steps: int = 10, seed: int = 0, progress: bool = True,
+    policy: Any,
+    states: Sequence[StartState],
+    time_s: float = 30.0,
+    replan_steps: int = 8,
+    num_steps: int = 10,
+    seed: int = 0,
+    progress: bool = True,
     env_factory: Callable[[], Any] | None = None,
-) -> dict[str, Any]:  # fmt: skip
+) -> dict[str, Any]:
     """The prior alone from every state for ``time_s`` seconds (see the module docstring);
     ``{"per_subtask": ..., "per_source": ..., "outcomes": [...]}``. The noise of state ``i``
     is seeded with ``(seed, i)``."""
@@ -409,20 +435,36 @@ def score_prior(
             failure = classify_failure(ok, min_d, REACH_RADIUS_M, touched)
             if not ok and reason not in (None, "success", "time_limit"):
                 failure = reason
-            outcomes.append(Outcome(st.key, st.subtask, st.method, st.holding,
-                                    bool(touched or min_d <= REACH_RADIUS_M), ok, t_ok,
-                                    float(min_d), failure))  # fmt: skip
+            outcomes.append(
+                Outcome(
+                    st.key,
+                    st.subtask,
+                    st.method,
+                    st.holding,
+                    bool(touched or min_d <= REACH_RADIUS_M),
+                    ok,
+                    t_ok,
+                    float(min_d),
+                    failure,
+                )
+            )
     finally:
         env.close()
     return {
-        "protocol": {"time_s": time_s, "replan_steps": replan_steps, "num_steps": num_steps,
-                     "seed": seed, "reach_radius_m": REACH_RADIUS_M, "states": len(states)},
+        "protocol": {
+            "time_s": time_s,
+            "replan_steps": replan_steps,
+            "num_steps": num_steps,
+            "seed": seed,
+            "reach_radius_m": REACH_RADIUS_M,
+            "states": len(states),
+        },
         "per_subtask": summarize(outcomes, "subtask"),
         "per_source": summarize(outcomes, "method"),
         "holding": summarize(outcomes, "holding"),
         "overall": summarize(outcomes, None)["all"],
         "outcomes": [asdict(o) for o in outcomes],
-    }  # fmt: skip
+    }
 
 
 def summarize(outcomes: Sequence[Outcome], by: str | None) -> dict[str, dict[str, Any]]:

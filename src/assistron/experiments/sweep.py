@@ -166,8 +166,11 @@ class LocalExecutor:
                 failures[spec.key] = "the worker process died while running this episode"
         if failures:
             write_json_atomic(job.out_dir / "failures.json", failures)
-            _log.warning("%d episode(s) crashed their worker; see %s", len(failures),
-                         job.out_dir / "failures.json")  # fmt: skip
+            _log.warning(
+                "%d episode(s) crashed their worker; see %s",
+                len(failures),
+                job.out_dir / "failures.json",
+            )
         return failures
 
     @staticmethod
@@ -176,9 +179,12 @@ class LocalExecutor:
         from concurrent.futures.process import BrokenProcessPool
 
         done: set[str] = set()
-        with ProcessPoolExecutor(n, mp_context=mp.get_context("spawn"),
-                                 initializer=exit_with_parent,
-                                 initargs=(os.getpid(),)) as pool:  # fmt: skip
+        with ProcessPoolExecutor(
+            n,
+            mp_context=mp.get_context("spawn"),
+            initializer=exit_with_parent,
+            initargs=(os.getpid(),),
+        ) as pool:
             futures = {pool.submit(worker, s, job): s for s in batch}
             for fut in as_completed(futures):
                 try:
@@ -241,8 +247,14 @@ def run_sweep(
     if capture is not None:
         done &= capture.written(out_dir)
     todo = [s for s in specs if s.key not in done]
-    job = SweepJob(models, out_dir, max(1, min(workers, len(todo) or 1)), max(1, int(threads)),
-                   keep_chunks, capture)  # fmt: skip
+    job = SweepJob(
+        models,
+        out_dir,
+        max(1, min(workers, len(todo) or 1)),
+        max(1, int(threads)),
+        keep_chunks,
+        capture,
+    )
     bar = None
     if progress:
         from tqdm import tqdm

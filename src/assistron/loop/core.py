@@ -45,7 +45,7 @@ from assistron.interfaces import (
     UserInterface,
     check_chunk,
 )
-from assistron.loop.types import LoopConfig, PlanEvent, StepRecord, TickDecision, robot_time
+from assistron.loop.types import LoopConfig, PlanEvent, StepRecord, TickDecision
 from assistron.safety import SafetyFilter
 
 _log = logging.getLogger(__name__)
@@ -81,8 +81,12 @@ class SharedAutonomyLoop:
         cfg.check_parts(robot, policy, detector)
         self.dof = int(robot.spec.dof)
         self.robot, self.policy, self.detector, self.user, self.ik = (
-            robot, policy, detector, user, ik,
-        )  # fmt: skip
+            robot,
+            policy,
+            detector,
+            user,
+            ik,
+        )
         self.initial_prompt = prompt
         self.arbiter = Arbiter(cfg.arbitration, prompt=prompt)
         self.safety = SafetyFilter(cfg.safety, fk=tcp_fn)
@@ -104,8 +108,9 @@ class SharedAutonomyLoop:
         self._planner = self._make_planner() if cfg.execution == "async" else None
         self._sync_delay = (
             DelayModel.parse(cfg.simulated_delay)
-            if cfg.execution == "sync" and cfg.simulated_delay is not None else None
-        )  # fmt: skip
+            if cfg.execution == "sync" and cfg.simulated_delay is not None
+            else None
+        )
         self._delay_rng = np.random.default_rng(cfg.seed)
         self._clear_state(gripper=0.0)
 
@@ -182,8 +187,9 @@ class SharedAutonomyLoop:
             try:
                 self.robot.recover()
             except RobotError as exc:
-                self._event(f"the robot could not recover ({exc}); the e-stop stays latched",
-                            events)  # fmt: skip
+                self._event(
+                    f"the robot could not recover ({exc}); the e-stop stays latched", events
+                )
                 return
             self.safety.reset()
             self.arbiter.reset()
@@ -244,8 +250,15 @@ class SharedAutonomyLoop:
             self._event(f"robot: {fault}; holding the arm", events)
         self._chunk = None  # the chunk was planned for a view we no longer trust
         action = np.concatenate([np.zeros(self.dof), [self._gripper_cmd]])
-        return TickDecision(action, tick.mode, f"holding: {self.faults[0]}", p_it=tick.p_it,
-                            i_ia=tick.i_ia, i_user=tick.i_user, fresh=False)  # fmt: skip
+        return TickDecision(
+            action,
+            tick.mode,
+            f"holding: {self.faults[0]}",
+            p_it=tick.p_it,
+            i_ia=tick.i_ia,
+            i_user=tick.i_user,
+            fresh=False,
+        )
 
     def _stall_for_planning(self) -> bool:
         """Synchronous execution with a simulated delay: the tick that planned took that long,
@@ -328,22 +341,8 @@ class SharedAutonomyLoop:
             del self.events[:-keep]
 
     def _record(self, now, tick: TickDecision, qd_user, executed, violations, events) -> StepRecord:
-        return StepRecord(
-            t=now,
-            mode=tick.mode,
-            p_it=tick.p_it,
-            i_ia=tick.i_ia,
-            i_user=tick.i_user,
-            prompt=self.prompt,
-            reason=tick.reason,
-            user_qd=None if qd_user is None else qd_user.tolist(),
-            action=[float(x) for x in tick.action],
-            executed=executed.tolist(),
-            replanned=tick.replanned,
-            violations=[v.message for v in violations],
-            events=events,
-            success=dict(self.info.get("success", {})),
-            robot_time=robot_time(self.obs),
+        return StepRecord.of_tick(
+            now, tick, self.prompt, qd_user, executed, violations, events, self.info, self.obs
         )
 
     # ------------------------------------------------------------------ methods
@@ -367,8 +366,9 @@ class SharedAutonomyLoop:
             return None
         active = self.method.joystick and user_is_active(qd_user, user.gripper)
         cache = self.arbiter.cache_after(self._pending_intent)
-        matters = detector_can_matter(cache, q_grip, bool(user.talk or user.estop or active),
-                                      self.config.arbitration.eps)  # fmt: skip
+        matters = detector_can_matter(
+            cache, q_grip, bool(user.talk or user.estop or active), self.config.arbitration.eps
+        )
         if not (matters or self.config.detector_every_step):
             return None
         return self._predict(obs, q_grip, events, "no automatic handover this tick")
@@ -439,8 +439,9 @@ class SharedAutonomyLoop:
         if p_it is None and self.detector is not None:
             p_it = self._predict(obs, q_grip, events, "the ASSIST hold goes on")
         try:
-            request = ChunkRequest(obs, self.prompt, None, self.config.num_steps,
-                                   generator=self.generator)  # fmt: skip
+            request = ChunkRequest(
+                obs, self.prompt, None, self.config.num_steps, generator=self.generator
+            )
             chunk = self._plan(request)
         except (PolicyOutputError, PolicyUnavailableError) as exc:
             self._event(f"{exc}; the ASSIST hold goes on", events)
@@ -473,8 +474,9 @@ class SharedAutonomyLoop:
 
     def _guidance(self, qd_user: np.ndarray, start: int = 0) -> Guidance:
         cfg = self.config
-        return Guidance(qd_user, cfg.sigma_u_var, blender=cfg.blending, params=cfg.blend_params,
-                        start=start)  # fmt: skip
+        return Guidance(
+            qd_user, cfg.sigma_u_var, blender=cfg.blending, params=cfg.blend_params, start=start
+        )
 
     # ------------------------------------------------------------------ asynchronous execution
     def _act_async(self, d: ArbitrationDecision, obs, qd_user) -> tuple[np.ndarray, float, bool]:
@@ -496,10 +498,15 @@ class SharedAutonomyLoop:
             cfg = self.config
             guidance = None if command is None else self._guidance(command, start=delay)
             request = ChunkRequest(
-                materialize(obs), self.prompt, guidance, cfg.num_steps, generator=self.generator,
-                prefix=prefix, inference_delay=delay,
+                materialize(obs),
+                self.prompt,
+                guidance,
+                cfg.num_steps,
+                generator=self.generator,
+                prefix=prefix,
+                inference_delay=delay,
                 execution_horizon=cfg.schedule.execution_horizon,
-            )  # fmt: skip
+            )
             return self._plan, request
 
         step, replanned = chunks.step(mode, self.prompt, q, self.ticks, submit)
@@ -562,11 +569,13 @@ class SharedAutonomyLoop:
     def _notify_plan(self, request: ChunkRequest, mode: Mode) -> None:
         unguided = None
         if request.noise is not None:
-            plain = ChunkRequest(request.observation, request.prompt, None, request.num_steps,
-                                 noise=request.noise)  # fmt: skip
+            plain = ChunkRequest(
+                request.observation, request.prompt, None, request.num_steps, noise=request.noise
+            )
             unguided = self.policy.plan(plain)  # type: ignore[union-attr]
-        event = PlanEvent(self._time, mode, request.prompt, self._chunk.copy(),
-                          request.guidance, unguided)  # fmt: skip
+        event = PlanEvent(
+            self._time, mode, request.prompt, self._chunk.copy(), request.guidance, unguided
+        )
         self.on_plan(event)  # type: ignore[misc]
 
     def run(self, max_steps: int, progress: bool = False) -> list[StepRecord]:

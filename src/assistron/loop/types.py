@@ -164,6 +164,39 @@ class StepRecord:
     success: dict[str, bool] = field(default_factory=dict)
     robot_time: float | None = None  # a real arm's own clock when it was observed (s)
 
+    @classmethod
+    def of_tick(
+        cls,
+        now: float,
+        tick: TickDecision,
+        prompt: str,
+        qd_user: np.ndarray | None,
+        executed: np.ndarray,
+        violations: Any,
+        events: list[str],
+        info: Mapping[str, Any],
+        obs: Mapping[str, Any] | None,
+    ) -> StepRecord:
+        """The record of a tick: its decision, the command executed after safety (its
+        ``violations``), the episode's success flags and the arm's clock in ``obs``."""
+        return cls(
+            t=now,
+            mode=tick.mode,
+            p_it=tick.p_it,
+            i_ia=tick.i_ia,
+            i_user=tick.i_user,
+            prompt=prompt,
+            reason=tick.reason,
+            user_qd=None if qd_user is None else qd_user.tolist(),
+            action=[float(x) for x in tick.action],
+            executed=executed.tolist(),
+            replanned=tick.replanned,
+            violations=[v.message for v in violations],
+            events=events,
+            success=dict(info.get("success", {})),
+            robot_time=robot_time(obs),
+        )
+
     def to_dict(self) -> dict[str, Any]:
         d = dict(self.__dict__)
         d["mode"] = str(self.mode.value)

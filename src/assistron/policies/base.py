@@ -79,9 +79,13 @@ class FlowChunkPolicy:
             return velocity
         lay = self.layout
         target, weights = prefix_target(
-            request.prefix, lay.horizon, lay.action_dim, self.robot_normalizer(),
-            request.inference_delay, request.execution_horizon,
-        )  # fmt: skip
+            request.prefix,
+            lay.horizon,
+            lay.action_dim,
+            self.robot_normalizer(),
+            request.inference_delay,
+            request.execution_horizon,
+        )
         return prefix_guided_velocity(velocity, target, weights)
 
     def plan(self, request: ChunkRequest) -> np.ndarray:
@@ -139,4 +143,3 @@ def prefix_target(
     weights = torch.zeros(horizon, action_dim, dtype=torch.float64)
     weights[:, :dims] = steps[:, None]
     return full.to(dtype), weights.to(dtype)
-

@@ -212,9 +212,13 @@ def _import_openpi(args: argparse.Namespace) -> int:
     from assistron.policies.lerobot.openpi import import_openpi
 
     summary = import_openpi(
-        args.src, args.out, norm_stats=args.norm_stats, tokenizer=args.tokenizer,
-        speed=args.speed, overwrite=args.overwrite,
-    )  # fmt: skip
+        args.src,
+        args.out,
+        norm_stats=args.norm_stats,
+        tokenizer=args.tokenizer,
+        speed=args.speed,
+        overwrite=args.overwrite,
+    )
     print(json.dumps(summary, indent=2))
     return 0
 

@@ -52,7 +52,6 @@ def record_expert_demos(
     import assistron.sim  # registers the env id
     from assistron.sim import subtasks as sim_subtasks
     from assistron.sim.env import EnvConfig
-    from assistron.sim.expert import Expert, ObjectAbsent
     from assistron.sim.recording import EpisodeWriter, default_features
 
     names = (
@@ -64,51 +63,70 @@ def record_expert_demos(
     env = gym.make(assistron.sim.ENV_ID, config=EnvConfig(image_size=image_size)).unwrapped
     rng = np.random.default_rng(noise_seed)
     shape = (image_size, image_size, 3)
-    counts: dict[str, int] = dict.fromkeys(names, 0)
-    failed: dict[str, int] = dict.fromkeys(names, 0)
-    absent: dict[str, int] = dict.fromkeys(names, 0)
+    tally = {k: dict.fromkeys(names, 0) for k in ("saved", "failed", "absent")}
     with EpisodeWriter(root, fps=15, features=default_features(shape)) as writer:
         for seed in tqdm(list(seeds), desc="expert demos", disable=not progress):
             kind = scenes_for(int(seed))
             env.config.randomization = SCENE_DISTRIBUTIONS[kind]()
-            obs, info = env.reset(seed=int(seed))
-            expert = Expert(env)
-            stop = False
-            for name in names:
-                try:
-                    obs, info, stop = run_expert_subtask(
-                        env, expert, name, obs, info,
-                        lambda o, a: writer.add_frame(_frame(o, a)), rng, dart_noise,
-                    )  # fmt: skip
-                except ObjectAbsent:  # domain randomization left this object out
-                    writer.discard_episode()
-                    absent[name] += 1
-                    continue
-                if info["success"].get(name, False) and writer.num_buffered_frames > 0:
-                    writer.save_episode(
-                        sim_subtasks.get_subtask(name).prompt,
-                        extras={
-                            "seed": int(seed),
-                            "subtask": name,
-                            "scenes": kind,
-                            "dart_noise": float(dart_noise),
-                        },
-                    )
-                    counts[name] += 1
-                else:
-                    writer.discard_episode()
-                    failed[name] += 1
-                if stop:
-                    break
+            _record_seed(env, writer, names, int(seed), kind, rng, dart_noise, tally)
     env.close()
     return {
-        "saved": counts,
-        "failed": failed,
-        "absent": absent,
+        **tally,
         "root": str(root),
         "randomization": randomization,
         "dart_noise": float(dart_noise),
     }
+
+
+def _record_seed(
+    env: Any,
+    writer: Any,
+    names: Sequence[str],
+    seed: int,
+    kind: str,
+    rng: np.random.Generator,
+    dart_noise: float,
+    tally: dict[str, dict[str, int]],
+) -> None:
+    """One scene's sub-tasks in order, each a saved episode when the expert succeeds."""
+    from assistron.sim import subtasks as sim_subtasks
+    from assistron.sim.expert import Expert, ObjectAbsent
+
+    obs, info = env.reset(seed=seed)
+    expert = Expert(env)
+    stop = False
+    for name in names:
+        try:
+            obs, info, stop = run_expert_subtask(
+                env,
+                expert,
+                name,
+                obs,
+                info,
+                lambda o, a: writer.add_frame(_frame(o, a)),
+                rng,
+                dart_noise,
+            )
+        except ObjectAbsent:  # domain randomization left this object out
+            writer.discard_episode()
+            tally["absent"][name] += 1
+            continue
+        if info["success"].get(name, False) and writer.num_buffered_frames > 0:
+            writer.save_episode(
+                sim_subtasks.get_subtask(name).prompt,
+                extras={
+                    "seed": seed,
+                    "subtask": name,
+                    "scenes": kind,
+                    "dart_noise": float(dart_noise),
+                },
+            )
+            tally["saved"][name] += 1
+        else:
+            writer.discard_episode()
+            tally["failed"][name] += 1
+        if stop:
+            break
 
 
 def run_expert_subtask(

@@ -319,9 +319,16 @@ def _attempt(
     """:func:`run_subtask` with the evaluation's time limit, radius and prompt."""
     max_steps = round(cfg.max_subtask_seconds * 15.0)
     return run_subtask(
-        env, controller, name, obs, max_steps, cfg.approach_radius, seed,
-        settle_steps=settle_steps, prompt=_prompt(cfg, name, seed),
-    )  # fmt: skip
+        env,
+        controller,
+        name,
+        obs,
+        max_steps,
+        cfg.approach_radius,
+        seed,
+        settle_steps=settle_steps,
+        prompt=_prompt(cfg, name, seed),
+    )
 
 
 def _per_subtask(

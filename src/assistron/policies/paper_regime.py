@@ -162,8 +162,9 @@ class _Shadow:
         m = self.model
         self.arm = np.array([m.jnt_qposadr[m.joint(j).id] for j in scene.ARM_JOINTS])
         self.fingers = np.array([m.jnt_qposadr[m.joint(j).id] for j in scene.FINGER_JOINTS])
-        self.free = {n: int(m.jnt_qposadr[m.joint(f"{n}_free").id])
-                     for n in object_names(OBJECT, DISTRACTOR)}  # fmt: skip
+        self.free = {
+            n: int(m.jnt_qposadr[m.joint(f"{n}_free").id]) for n in object_names(OBJECT, DISTRACTOR)
+        }
         self.drawer = int(m.jnt_qposadr[m.joint(DRAWER_JOINT).id])
         ids = [m.joint(j).id for j in scene.ARM_JOINTS]
         self.q_low, self.q_high = m.jnt_range[ids, 0].copy(), m.jnt_range[ids, 1].copy()
@@ -253,8 +254,11 @@ class PaperRegimePrior(FlowChunkPolicy):
     ) -> tuple[Tensor, Tensor]:
         """The mean chunk (H, 32) in normalized units for this observation and prompt, and the
         spread of this chunk (per dim: ``contact_spread`` when it comes near contact)."""
-        missing = [k for k in ("joint_position", "gripper_position", "object_poses")
-                   if k not in observation]  # fmt: skip
+        missing = [
+            k
+            for k in ("joint_position", "gripper_position", "object_poses")
+            if k not in observation
+        ]
         if missing:
             raise ValueError(
                 f"observation lacks {missing}: the paper-regime control reads the simulator's "
@@ -325,21 +329,37 @@ def subtask_for_prompt(prompt: str) -> str | None:
         spec = sim_subtasks.get_subtask(name)
         if text in (spec.prompt, *spec.user_phrases, *spec.train_phrases):
             return name
-    keywords = (("grape", "grape_in_drawer"), ("avocado", "avocado_in_box"),
-                ("marker", "marker_in_red_cup"), ("pen", "marker_in_red_cup"),
-                ("toothpaste", "toothpaste_in_blue_cup"), ("drawer", "open_drawer"))  # fmt: skip
+    keywords = (
+        ("grape", "grape_in_drawer"),
+        ("avocado", "avocado_in_box"),
+        ("marker", "marker_in_red_cup"),
+        ("pen", "marker_in_red_cup"),
+        ("toothpaste", "toothpaste_in_blue_cup"),
+        ("drawer", "open_drawer"),
+    )
     for word, name in keywords:
         if word in text:
             return name
     return None
 
 
-_OBJECT = {"grape_in_drawer": "grape", "avocado_in_box": "avocado",
-           "marker_in_red_cup": "marker", "toothpaste_in_blue_cup": "toothpaste"}  # fmt: skip
-_RECEPTACLE = {"avocado_in_box": "box", "marker_in_red_cup": "red_cup",
-               "toothpaste_in_blue_cup": "blue_cup"}  # fmt: skip
-_RELEASE_Z = {"grape_in_drawer": 0.09, "avocado_in_box": 0.12, "marker_in_red_cup": 0.2,
-              "toothpaste_in_blue_cup": 0.2}  # fmt: skip
+_OBJECT = {
+    "grape_in_drawer": "grape",
+    "avocado_in_box": "avocado",
+    "marker_in_red_cup": "marker",
+    "toothpaste_in_blue_cup": "toothpaste",
+}
+_RECEPTACLE = {
+    "avocado_in_box": "box",
+    "marker_in_red_cup": "red_cup",
+    "toothpaste_in_blue_cup": "blue_cup",
+}
+_RELEASE_Z = {
+    "grape_in_drawer": 0.09,
+    "avocado_in_box": 0.12,
+    "marker_in_red_cup": 0.2,
+    "toothpaste_in_blue_cup": 0.2,
+}
 DRAWER_TARGET_M = 0.16
 """Opening the drawer is pulled to (the expert's)."""
 CONTACT_PHASES = frozenset({"descend", "grasp", "pull", "lower", "release"})

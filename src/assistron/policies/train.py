@@ -142,10 +142,13 @@ def make_optimizer(
     decay = [p for n, p in named if not no_decay(n, p)]
     rest = [p for n, p in named if no_decay(n, p)]
     return torch.optim.AdamW(
-        [{"params": decay, "weight_decay": tcfg.weight_decay},
-         {"params": rest, "weight_decay": 0.0}],
-        lr=tcfg.lr, betas=(0.9, 0.95),
-    )  # fmt: skip
+        [
+            {"params": decay, "weight_decay": tcfg.weight_decay},
+            {"params": rest, "weight_decay": 0.0},
+        ],
+        lr=tcfg.lr,
+        betas=(0.9, 0.95),
+    )
 
 
 def resume_progress(
@@ -158,9 +161,11 @@ def resume_progress(
     opt.load_state_dict(state["optimizer"])
     gen.set_state(state["generator"])
     return Progress(
-        int(state["step"]), list(state.get("history", [])),
-        state.get("initial_val_loss"), float(state.get("train_s", 0.0)),
-    )  # fmt: skip
+        int(state["step"]),
+        list(state.get("history", [])),
+        state.get("initial_val_loss"),
+        float(state.get("train_s", 0.0)),
+    )
 
 
 def train_state(
@@ -251,6 +256,30 @@ class StepLoop:
             f.write(json.dumps(rec) + "\n")
 
 
+def _write_start(
+    log_path: Path,
+    run: Any,
+    n_params: int,
+    train_data: Any,
+    val_data: Any,
+    tcfg: TrainConfig,
+    policy: Any,
+) -> None:
+    """The training log's first line: the run's data, sizes and configs."""
+    start = {
+        "event": "start",
+        "params": n_params,
+        "train_frames": len(train_data),
+        "val_frames": len(val_data) if val_data else 0,
+        "train_episodes": train_data.num_episodes,
+        "tasks": train_data.tasks,
+        "val_loss": run.initial_val,
+        "train_config": asdict(tcfg),
+        "policy_config": policy.config.to_dict(),
+    }
+    log_path.write_text(json.dumps(start) + "\n")
+
+
 def train(
     episodes: Sequence[Episode],
     out_dir: str | Path,
@@ -287,27 +316,31 @@ def train(
 
     if run.step == 0:
         run.initial_val = validate() if val_data else None
-        start = {"event": "start", "params": n_params, "train_frames": len(train_data),
-                 "val_frames": len(val_data) if val_data else 0,
-                 "train_episodes": train_data.num_episodes, "tasks": train_data.tasks,
-                 "val_loss": run.initial_val, "train_config": asdict(tcfg),
-                 "policy_config": policy.config.to_dict()}  # fmt: skip
-        log_path.write_text(json.dumps(start) + "\n")
+        _write_start(log_path, run, n_params, train_data, val_data, tcfg, policy)
 
     def save() -> None:
         policy.save(ckpt_path, train_state(run, opt, gen, tcfg))
 
-    bar = tqdm(total=tcfg.steps, initial=run.step, desc="policy train", disable=not progress,
-               dynamic_ncols=True)  # fmt: skip
+    bar = tqdm(total=tcfg.steps, initial=run.step, desc="policy train", disable=not progress)
     t0 = time.time()
     loop = StepLoop(
-        model, tcfg, opt, gen, len(train_data),
-        draw=lambda idx, g: train_data.batch(idx, tcfg.augment_shift, g,
-                                             augment_prompts=tcfg.paraphrases),
+        model,
+        tcfg,
+        opt,
+        gen,
+        len(train_data),
+        draw=lambda idx, g: train_data.batch(
+            idx, tcfg.augment_shift, g, augment_prompts=tcfg.paraphrases
+        ),
         loss=lambda batch, g: flow_matching_loss(model, batch, g, tcfg.time_beta),
-        lr=lambda step: lr_at(step, tcfg), validate=validate if val_data else None,
-        val_every=tcfg.save_every, log_path=log_path, save=save, save_last_step=True, bar=bar,
-    )  # fmt: skip
+        lr=lambda step: lr_at(step, tcfg),
+        validate=validate if val_data else None,
+        val_every=tcfg.save_every,
+        log_path=log_path,
+        save=save,
+        save_last_step=True,
+        bar=bar,
+    )
     stopped_early = loop.run(run, t0)
     bar.close()
     if stopped_early or not ckpt_path.exists():
@@ -319,9 +352,8 @@ def train(
         "checkpoint": str(ckpt_path),
         "stopped_early_by_time_budget": stopped_early,
         "wall_s": time.time() - t0,
+        **({} if val_data is None else {"val_action_error": action_error(model, val_data)}),
     }
-    if val_data is not None:
-        summary["val_action_error"] = action_error(model, val_data)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     model.eval().requires_grad_(False)
     return summary

@@ -80,8 +80,10 @@ def parse_camera(text: str) -> CameraSpec:
     kind, colon, rest = rest.partition(":")
     target, _, query = rest.partition("?")
     if not colon or kind not in KINDS or not target:
-        raise ConfigError(f"--camera {text!r}: SPEC must be one of {', '.join(KINDS)}:TARGET "
-                          "(e.g. exterior=opencv:0, wrist=file:wrist.mp4)")  # fmt: skip
+        raise ConfigError(
+            f"--camera {text!r}: SPEC must be one of {', '.join(KINDS)}:TARGET "
+            "(e.g. exterior=opencv:0, wrist=file:wrist.mp4)"
+        )
     try:
         raw = dict(parse_qsl(query, strict_parsing=bool(query)))
         options = {k: int(v) for k, v in raw.items()}
@@ -153,14 +155,16 @@ def open_camera(spec: CameraSpec) -> Any:
     size = {k: o[k] for k in ("fps", "width", "height") if k in o}
     if spec.kind == "realsense":
         rs = _lerobot("realsense")
-        cfg = rs.RealSenseCameraConfig(spec.target, color_mode=rgb, rotation=_rotation(spec),
-                                       **size)  # fmt: skip
+        cfg = rs.RealSenseCameraConfig(
+            spec.target, color_mode=rgb, rotation=_rotation(spec), **size
+        )
         camera = rs.RealSenseCamera(cfg)
     else:
         cv = _lerobot("opencv")
         where: int | Path = int(spec.target) if spec.target.isdigit() else Path(spec.target)
-        cfg = cv.OpenCVCameraConfig(where, color_mode=rgb, rotation=_rotation(spec),
-                                    warmup_s=0, **size)  # fmt: skip
+        cfg = cv.OpenCVCameraConfig(
+            where, color_mode=rgb, rotation=_rotation(spec), warmup_s=0, **size
+        )
         if spec.kind == "file":
             camera = _file_camera_class()(cfg, loop=bool(o.get("loop", 1)), frames=o.get("frames"))
         else:
@@ -180,8 +184,13 @@ class CameraSet:
     RGB, letterboxed to ``size``; a view whose newest frame is older than ``max_age_s`` (or
     whose camera stopped) is reported by :meth:`faults` and keeps its last good frame."""
 
-    def __init__(self, specs: Sequence[CameraSpec], size: int = 224, max_age_s: float = 0.2,
-                 wait_s: float = 5.0) -> None:  # fmt: skip
+    def __init__(
+        self,
+        specs: Sequence[CameraSpec],
+        size: int = 224,
+        max_age_s: float = 0.2,
+        wait_s: float = 5.0,
+    ) -> None:
         views = [s.view for s in specs]
         if len(set(views)) != len(views):
             raise ConfigError(f"two --camera flags for the same view: {views}")
@@ -217,13 +226,16 @@ class CameraSet:
             try:
                 raw = camera.read_latest(max_age_ms=1e3 * self.max_age_s)
             except TimeoutError:  # the newest frame is too old: the camera stalled
-                self._faults.append(f"camera {key.removesuffix('_image')}: no new frame for "
-                                    f"{self.max_age_s:g} s (stalled or unplugged)")  # fmt: skip
+                self._faults.append(
+                    f"camera {key.removesuffix('_image')}: no new frame for "
+                    f"{self.max_age_s:g} s (stalled or unplugged)"
+                )
                 continue
             except RuntimeError as exc:  # no frame yet, or its reader thread stopped
                 _log.debug("camera %s: %s", key, exc)
-                self._faults.append(f"camera {key.removesuffix('_image')} gives no frames "
-                                    "(stopped or unplugged)")  # fmt: skip
+                self._faults.append(
+                    f"camera {key.removesuffix('_image')} gives no frames (stopped or unplugged)"
+                )
                 continue
             image = np.asarray(raw)
             spec = next(s for s in self.specs if s.key == key)

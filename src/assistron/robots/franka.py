@@ -68,8 +68,10 @@ class FrankaOptions:
     def __post_init__(self) -> None:
         get_robot_spec(self.arm)  # a known arm, or the error lists them
         if not 0 < self.dynamics <= 1:
-            raise ConfigError(f"dynamics (franky's relative dynamics factor) must be in (0, 1]; "
-                              f"got {self.dynamics} (0.1-0.2 for first runs)")  # fmt: skip
+            raise ConfigError(
+                f"dynamics (franky's relative dynamics factor) must be in (0, 1]; "
+                f"got {self.dynamics} (0.1-0.2 for first runs)"
+            )
         if self.realtime not in ("ignore", "enforce"):
             raise ConfigError(f"realtime must be ignore or enforce; got {self.realtime!r}")
         for name in ("torque", "force", "grasp_force", "gripper_speed", "camera_age"):
@@ -102,8 +104,10 @@ def dynamics_spec(spec: RobotSpec, factor: float) -> RobotSpec:
     velocity, acceleration and jerk limits of every motion by it, so the loop's safety filter
     (which takes its limits from the robot's spec, then applies its own assistive half speed)
     never commands more than the arm will execute, and the log records what it did."""
-    scaled = {n: tuple(factor * x for x in getattr(spec, n))
-              for n in ("velocity_limits", "acceleration_limits", "jerk_limits")}  # fmt: skip
+    scaled = {
+        n: tuple(factor * x for x in getattr(spec, n))
+        for n in ("velocity_limits", "acceleration_limits", "jerk_limits")
+    }
     return replace(spec, **scaled, description=f"{spec.description}; dynamics factor {factor:g}")
 
 
@@ -111,8 +115,9 @@ def _franky() -> Any:
     try:
         import franky
     except ImportError as exc:  # pragma: no cover - a dependency of the project
-        raise ConfigError(f"the franka backend needs franky-control ({exc}): "
-                          "pip install franky-control") from exc  # fmt: skip
+        raise ConfigError(
+            f"the franka backend needs franky-control ({exc}): pip install franky-control"
+        ) from exc
     return franky
 
 
@@ -125,8 +130,9 @@ class _Hand:
     wanted state; the worker runs the newest one when the running one ends. The last width and
     the last error (of a read or a command) are kept."""
 
-    def __init__(self, gripper: Any, options: FrankaOptions, open_width: float,
-                 period_s: float = 0.05) -> None:  # fmt: skip
+    def __init__(
+        self, gripper: Any, options: FrankaOptions, open_width: float, period_s: float = 0.05
+    ) -> None:
         self.gripper, self.options, self.open_width = gripper, options, open_width
         self.period_s = period_s
         self.width = float(gripper.width)
@@ -136,9 +142,10 @@ class _Hand:
         self._done: bool | None = None
         self._wake = threading.Condition()
         self._stop = threading.Event()
-        self._threads = [threading.Thread(target=fn, name=name, daemon=True)
-                         for fn, name in ((self._read, "franka-gripper"),
-                                          (self._run, "franka-gripper-command"))]  # fmt: skip
+        self._threads = [
+            threading.Thread(target=fn, name=name, daemon=True)
+            for fn, name in ((self._read, "franka-gripper"), (self._run, "franka-gripper-command"))
+        ]
         for t in self._threads:
             t.start()
 
@@ -176,8 +183,9 @@ class _Hand:
     def _execute(self, closed: bool) -> None:
         o, width = self.options, self.open_width
         if closed:  # grasp whatever is between the fingers, at any width (False: nothing held)
-            self.gripper.grasp(0.0, o.gripper_speed, o.grasp_force, epsilon_inner=width,
-                               epsilon_outer=width)  # fmt: skip
+            self.gripper.grasp(
+                0.0, o.gripper_speed, o.grasp_force, epsilon_inner=width, epsilon_outer=width
+            )
         elif self.width < width - _OPEN_TOLERANCE_M:
             # (an opening of a hand already open is not sent: it does nothing, and franky-sim
             # 1.0.4 can settle such a move before it records the command, never answering it)
@@ -198,11 +206,13 @@ class FrankaRobot:
 
     realtime = True
 
-    def __init__(self, host: str, options: FrankaOptions | None = None,
-                 cameras: Any = None) -> None:  # fmt: skip
+    def __init__(
+        self, host: str, options: FrankaOptions | None = None, cameras: Any = None
+    ) -> None:
         self.host, self.options = host, options or FrankaOptions()
-        self.spec: RobotSpec = dynamics_spec(get_robot_spec(self.options.arm),
-                                             self.options.dynamics)  # fmt: skip
+        self.spec: RobotSpec = dynamics_spec(
+            get_robot_spec(self.options.arm), self.options.dynamics
+        )
         self._fr = _franky()
         self.cameras = cameras
         self._robot = self._connect()
@@ -220,8 +230,9 @@ class FrankaRobot:
             robot.relative_dynamics_factor = o.dynamics
             robot.set_collision_behavior(o.torque, o.force)
         except fr.RealtimeException as exc:
-            raise ConfigError(f"{exc}: run on a real-time kernel (docs/robots.md) or pass "
-                              "?realtime=ignore") from exc  # fmt: skip
+            raise ConfigError(
+                f"{exc}: run on a real-time kernel (docs/robots.md) or pass ?realtime=ignore"
+            ) from exc
         except fr.IncompatibleVersionException as exc:
             raise ConfigError(
                 f"the robot at {self.host} runs a controller this libfranka does not speak "
@@ -234,8 +245,10 @@ class FrankaRobot:
                 "franky-sim (`assistron robot sim`) for a simulated arm"
             ) from exc
         if robot.has_errors:
-            _log.warning("the Franka at %s reports errors at connect; press reset (START / C) "
-                         "to recover", self.host)  # fmt: skip
+            _log.warning(
+                "the Franka at %s reports errors at connect; press reset (START / C) to recover",
+                self.host,
+            )
         return robot
 
     def _connect_gripper(self) -> _Hand | None:
@@ -276,8 +289,9 @@ class FrankaRobot:
         in reflex has stopped itself and takes no motion."""
         if self._call(lambda: self._robot.has_errors):
             return
-        zero = self._fr.JointVelocityMotion(np.zeros(self.spec.dof),
-                                            duration=self._fr.Duration(200))  # fmt: skip
+        zero = self._fr.JointVelocityMotion(
+            np.zeros(self.spec.dof), duration=self._fr.Duration(200)
+        )
         self._call(lambda: self._robot.move(zero, asynchronous=True))
 
     def recover(self, attempts: int = 3) -> None:
@@ -350,8 +364,10 @@ def connect_franka(target: str | None, options: Mapping[str, str], context: Any)
     from assistron.robots.cameras import VIEWS, CameraSet, parse_camera
 
     if not target:
-        raise ConfigError("--robot franka needs the arm's address: franka:HOST (e.g. "
-                          "franka:172.16.0.2, or franka:127.0.0.1 for franky-sim)")  # fmt: skip
+        raise ConfigError(
+            "--robot franka needs the arm's address: franka:HOST (e.g. "
+            "franka:172.16.0.2, or franka:127.0.0.1 for franky-sim)"
+        )
     opts = FrankaOptions.parse(options)
     specs = [parse_camera(c) for c in context.cameras]
     given = {s.view for s in specs}
@@ -362,8 +378,9 @@ def connect_franka(target: str | None, options: Mapping[str, str], context: Any)
             f"recording read it): add --camera {missing[0]}=opencv:INDEX (or realsense:SERIAL, "
             "zed:INDEX, file:VIDEO.mp4), or --no-record with --method direct"
         )
-    cameras = CameraSet(specs, size=context.image_size, max_age_s=opts.camera_age) if specs \
-        else None  # fmt: skip
+    cameras = (
+        CameraSet(specs, size=context.image_size, max_age_s=opts.camera_age) if specs else None
+    )
     try:
         return FrankaRobot(target, opts, cameras)
     except BaseException:

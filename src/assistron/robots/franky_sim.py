@@ -44,8 +44,12 @@ class FrankySim:
     ``inject_reflex`` makes it report a reflex error.
     """
 
-    def __init__(self, host: str = "127.0.0.1", initial_q: Sequence[float] | None = None,
-                 timeout_s: float = 60.0) -> None:  # fmt: skip
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        initial_q: Sequence[float] | None = None,
+        timeout_s: float = 60.0,
+    ) -> None:
         from assistron.robot_specs import FR3
 
         self.host, self.timeout_s = host, timeout_s
@@ -53,10 +57,18 @@ class FrankySim:
         self.proc: subprocess.Popen | None = None
 
     def start(self) -> FrankySim:
-        cmd = [sys.executable, "-m", "assistron.robots.franky_sim", "--host", self.host,
-               "--q", ",".join(f"{x:.6f}" for x in self.initial_q)]  # fmt: skip
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True, start_new_session=True)  # fmt: skip
+        cmd = [
+            sys.executable,
+            "-m",
+            "assistron.robots.franky_sim",
+            "--host",
+            self.host,
+            "--q",
+            ",".join(f"{x:.6f}" for x in self.initial_q),
+        ]
+        self.proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
+        )
         atexit.register(self.kill)  # never leave a simulator holding the port
         deadline = time.monotonic() + self.timeout_s
         lines: list[str] = []
@@ -111,22 +123,35 @@ def _inject_reflexes(robot_server: Any) -> Any:
         if not state["reflex"]:
             return out
         flags = tuple(i == CARTESIAN_REFLEX for i in range(41))
-        return out.replace(robot_mode=proto.RobotMode.kReflex, errors=flags, reflex_reason=flags,
-                           current_errors=flags, last_motion_errors=flags)  # fmt: skip
+        return out.replace(
+            robot_mode=proto.RobotMode.kReflex,
+            errors=flags,
+            reflex_reason=flags,
+            current_errors=flags,
+            last_motion_errors=flags,
+        )
 
     def process_commands(self: Any) -> None:
         cls.process_commands(self)
         if state["pending"] and self.current_motion_id:  # a reflex strikes a moving arm
             state["pending"], state["reflex"] = False, True
-            proto.BaseCommand.send_response(self._tcp_socket, proto.RobotCommand.kMove,
-                                            self.current_motion_id,
-                                            proto.MoveStatus.kReflexAborted)  # fmt: skip
+            proto.BaseCommand.send_response(
+                self._tcp_socket,
+                proto.RobotCommand.kMove,
+                self.current_motion_id,
+                proto.MoveStatus.kReflexAborted,
+            )
             self.stop_motion(send_preemption_signal=False)
             self.reset_current_motion_id()
 
-    robot_server.__class__ = type("ReflexingRobotServer", (cls,), {
-        "robot_state": property(robot_state), "process_commands": process_commands,
-    })  # fmt: skip
+    robot_server.__class__ = type(
+        "ReflexingRobotServer",
+        (cls,),
+        {
+            "robot_state": property(robot_state),
+            "process_commands": process_commands,
+        },
+    )
     recover, move = proto.AutomaticErrorRecoveryCommand.handle, proto.MoveCommand.handle
 
     def handle_recovery(self: Any, server: Any) -> None:
@@ -167,8 +192,11 @@ def main(argv: Sequence[str] | None = None) -> None:
 
     p = argparse.ArgumentParser(description="franky-sim's FR3 on loopback (libfranka protocol)")
     p.add_argument("--host", default="127.0.0.1")
-    p.add_argument("--q", default=",".join(str(x) for x in FR3.home),
-                   help="initial joint positions, 7 comma-separated radians")  # fmt: skip
+    p.add_argument(
+        "--q",
+        default=",".join(str(x) for x in FR3.home),
+        help="initial joint positions, 7 comma-separated radians",
+    )
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     serve(args.host, [float(x) for x in args.q.split(",")])

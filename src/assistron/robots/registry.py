@@ -86,11 +86,13 @@ def _sim(target: str | None, options: Mapping[str, str], context: RobotContext) 
         raise ConfigError("--camera is for a real arm; the simulated table renders its own")
     env = SceneRecoveryEnv(
         EnvConfig(
-            render_exterior=context.render, render_wrist=context.render,
-            image_size=context.image_size, max_episode_seconds=context.time_limit_s,
+            render_exterior=context.render,
+            render_wrist=context.render,
+            image_size=context.image_size,
+            max_episode_seconds=context.time_limit_s,
             lazy_images=True,
         )
-    )  # fmt: skip
+    )
     return SimRobot(env)
 
 

@@ -81,11 +81,14 @@ class SafetyConfig:
         """The limits of ``spec``'s arm (joint ranges, velocity and acceleration limits, the
         workspace box, the control period), with ``overrides`` (e.g. ``velocity_scale``)."""
         base = cls(
-            velocity_limits=spec.velocity_limits, acceleration_limits=spec.acceleration_limits,
-            position_lower=spec.position_lower, position_upper=spec.position_upper,
-            workspace_lower=spec.workspace_lower, workspace_upper=spec.workspace_upper,
+            velocity_limits=spec.velocity_limits,
+            acceleration_limits=spec.acceleration_limits,
+            position_lower=spec.position_lower,
+            position_upper=spec.position_upper,
+            workspace_lower=spec.workspace_lower,
+            workspace_upper=spec.workspace_upper,
             dt=spec.dt,
-        )  # fmt: skip
+        )
         return replace(base, **overrides) if overrides else base
 
     @property

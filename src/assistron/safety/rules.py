@@ -294,8 +294,9 @@ class Workspace(Rule):
             if not math.isfinite(d_next):
                 outside = "forward kinematics returned non-finite TCP"
             elif d_next > 0.0:
-                d_now = _outside_distance(np.asarray(self.fk(state.q), dtype=float),
-                                          self.lower, self.upper)  # fmt: skip
+                d_now = _outside_distance(
+                    np.asarray(self.fk(state.q), dtype=float), self.lower, self.upper
+                )
                 if not d_next < d_now:
                     outside = f"predicted TCP {np.round(nxt, 3).tolist()} outside workspace box"
                 else:

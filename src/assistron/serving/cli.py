@@ -76,8 +76,11 @@ def _serve(args: argparse.Namespace) -> int:
     api_key = args.api_key if args.api_key is not None else os.environ.get(API_KEY_ENV) or None
     config = ServeConfig(args.host, args.port, api_key, args.max_message_mb, args.image_size)
     if config.host not in _LOOPBACK and api_key is None:
-        _log.warning("serving on %s without an API key: anyone who can reach this port can "
-                     "drive the policy; pass --api-key KEY", config.host)  # fmt: skip
+        _log.warning(
+            "serving on %s without an API key: anyone who can reach this port can "
+            "drive the policy; pass --api-key KEY",
+            config.host,
+        )
     if args.threads is not None:
         import torch
 

@@ -121,18 +121,28 @@ class PolicyServer:
         elif request.seed is not None:
             generator = torch.Generator().manual_seed(request.seed)
         return ChunkRequest(
-            request.observation, request.prompt, request.guidance, request.num_steps,
-            noise=noise, generator=generator, prefix=request.prefix,
-            inference_delay=request.inference_delay, execution_horizon=request.execution_horizon,
-        )  # fmt: skip
+            request.observation,
+            request.prompt,
+            request.guidance,
+            request.num_steps,
+            noise=noise,
+            generator=generator,
+            prefix=request.prefix,
+            inference_delay=request.inference_delay,
+            execution_horizon=request.execution_horizon,
+        )
 
     def warmup(self) -> float:
         """One unguided chunk on a blank observation (loads lazy parts such as the text
         encoder, so the first client does not time out); returns the seconds it took."""
         n = self.config.image_size
         blank = np.zeros((n, n, 3), np.uint8)
-        obs = {"exterior_image": blank, "wrist_image": blank.copy(),
-               "joint_position": np.zeros(7), "gripper_position": np.zeros(1)}  # fmt: skip
+        obs = {
+            "exterior_image": blank,
+            "wrist_image": blank.copy(),
+            "joint_position": np.zeros(7),
+            "gripper_position": np.zeros(1),
+        }
         t0 = time.perf_counter()
         self.infer(protocol.ServeRequest(obs, "warm up"))
         return time.perf_counter() - t0
@@ -206,15 +216,22 @@ class PolicyServer:
         cfg = self.config
         try:
             server_cm = serve(
-                self.handler, cfg.host, cfg.port, compression=None,
-                max_size=cfg.max_message_bytes, process_request=self.process_request,
-            )  # fmt: skip
+                self.handler,
+                cfg.host,
+                cfg.port,
+                compression=None,
+                max_size=cfg.max_message_bytes,
+                process_request=self.process_request,
+            )
             async with server_cm as server:
                 self.port = int(next(iter(server.sockets)).getsockname()[1])
                 logger.info(
-                    "serving %s on ws://%s:%d (%s)", self.spec or "a policy", cfg.host,
-                    self.port, "API key required" if cfg.api_key else "no API key",
-                )  # fmt: skip
+                    "serving %s on ws://%s:%d (%s)",
+                    self.spec or "a policy",
+                    cfg.host,
+                    self.port,
+                    "API key required" if cfg.api_key else "no API key",
+                )
                 if ready is not None:
                     ready(self.port)
                 await (stop.wait() if stop is not None else server.serve_forever())

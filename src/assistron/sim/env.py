@@ -327,13 +327,18 @@ class SceneRecoveryEnv(gym.Env):
             "object_poses": self.object_poses(),
         }
         n, cfg = self.config.image_size, self.config
-        cams = {"exterior_image": (scene.EXTERIOR_CAMERA, cfg.render_exterior),
-                "wrist_image": (scene.WRIST_CAMERA, cfg.render_wrist)}  # fmt: skip
+        cams = {
+            "exterior_image": (scene.EXTERIOR_CAMERA, cfg.render_exterior),
+            "wrist_image": (scene.WRIST_CAMERA, cfg.render_wrist),
+        }
         if not cfg.lazy_images:
             for key, (camera, on) in cams.items():
                 values[key] = self.render_camera(camera) if on else np.zeros((n, n, 3), np.uint8)
-            return {"exterior_image": values.pop("exterior_image"),
-                    "wrist_image": values.pop("wrist_image"), **values}  # fmt: skip
+            return {
+                "exterior_image": values.pop("exterior_image"),
+                "wrist_image": values.pop("wrist_image"),
+                **values,
+            }
         images = {}
         for key, (camera, on) in cams.items():
             if on:

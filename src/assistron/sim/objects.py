@@ -276,9 +276,12 @@ def _cabinet(cfg: SceneConfigLike) -> str:
         f'rgba="{wood}" class="fixture"/>',
     ]
     return (
-        f'<body name="cabinet" pos="{x} {y} 0">\n' + "\n".join(cab) + "\n" + _drawer(cfg, wood)
+        f'<body name="cabinet" pos="{x} {y} 0">\n'
+        + "\n".join(cab)
+        + "\n"
+        + _drawer(cfg, wood)
         + "\n</body>"
-    )  # fmt: skip
+    )
 
 
 def _drawer(cfg: SceneConfigLike, wood: str) -> str:
@@ -344,18 +347,26 @@ def free_body(name: str, pos: str, geoms: str) -> str:
 
 def _grape(cfg: SceneConfigLike) -> str:
     r = cfg.grape_radius
-    return free_body("grape", f"0.4 0.1 {r}", (
-        f'<geom name="grape" type="sphere" size="{r}" mass="0.007" rgba="0.42 0.12 0.45 1" '
-        'class="object" condim="6" friction="1.0 0.01 0.002"/>'
-    ))  # fmt: skip
+    return free_body(
+        "grape",
+        f"0.4 0.1 {r}",
+        (
+            f'<geom name="grape" type="sphere" size="{r}" mass="0.007" rgba="0.42 0.12 0.45 1" '
+            'class="object" condim="6" friction="1.0 0.01 0.002"/>'
+        ),
+    )
 
 
 def _avocado(cfg: SceneConfigLike) -> str:
     ax, ay, az = cfg.avocado_half
-    return free_body("avocado", f"0.4 -0.2 {az}", (
-        f'<geom name="avocado" type="ellipsoid" size="{ax} {ay} {az}" mass="0.17" '
-        'rgba="0.18 0.30 0.10 1" class="object"/>'
-    ))  # fmt: skip
+    return free_body(
+        "avocado",
+        f"0.4 -0.2 {az}",
+        (
+            f'<geom name="avocado" type="ellipsoid" size="{ax} {ay} {az}" mass="0.17" '
+            'rgba="0.18 0.30 0.10 1" class="object"/>'
+        ),
+    )
 
 
 def _cap(obj: str, size: str, y: float, mass: str, rgba: str, contact: str) -> str:
@@ -372,8 +383,14 @@ def _marker(cfg: SceneConfigLike) -> str:
         f'<geom name="marker" type="capsule" size="{r} {half}" euler="1.5708 0 0" mass="0.015" '
         'rgba="0.05 0.05 0.05 1" class="object"/>'
     )
-    cap = _cap("marker", f"{r + 0.0005} 0.02", half - 0.01, "0.002", "0.85 0.85 0.85 1",
-               'contype="0" conaffinity="0"')  # fmt: skip
+    cap = _cap(
+        "marker",
+        f"{r + 0.0005} 0.02",
+        half - 0.01,
+        "0.002",
+        "0.85 0.85 0.85 1",
+        'contype="0" conaffinity="0"',
+    )
     return free_body("marker", f"0.45 0.0 {r}", body + cap)
 
 
@@ -416,10 +433,14 @@ def _upright_in(cup: str, z: Callable[[SceneConfigLike], float]) -> GoalPose:
 
 # ----------------------------------------------------------------------------- distractors
 def _distractor_body(k: int, shape: str, size: str, cfg: SceneConfigLike) -> str:
-    return free_body(f"distractor{k}", f"{-2.0 - 0.15 * k} 2.6 -0.70", (
-        f'<geom name="distractor{k}" type="{shape}" size="{size}" mass="0.08" '
-        'rgba="0.8 0.6 0.2 1" class="object"/>'
-    ))  # fmt: skip
+    return free_body(
+        f"distractor{k}",
+        f"{-2.0 - 0.15 * k} 2.6 -0.70",
+        (
+            f'<geom name="distractor{k}" type="{shape}" size="{size}" mass="0.08" '
+            'rgba="0.8 0.6 0.2 1" class="object"/>'
+        ),
+    )
 
 
 def _distractor(k: int, shape: str, size: str, height: float) -> SceneObject:
@@ -432,33 +453,69 @@ def _cup_fixture(name: str, rgba: str, xy: tuple[float, float]) -> SceneObject:
 
 
 # ------------------------------------------------------------------ the paper's table (Fig. 4)
-register_object(SceneObject(
-    "cabinet", FIXTURE, _cabinet, 0.21, (0.67, 0.33, 0.0), parts=("drawer",),
-    reach=_handle_point, state_rows=(("drawer_handle", _handle_pose),),
-))  # fmt: skip
-register_object(SceneObject("box", FIXTURE, _box, 0.13, (0.60, -0.33, 0.0),
-                            color_geoms=("box_bottom",)))  # fmt: skip
+register_object(
+    SceneObject(
+        "cabinet",
+        FIXTURE,
+        _cabinet,
+        0.21,
+        (0.67, 0.33, 0.0),
+        parts=("drawer",),
+        reach=_handle_point,
+        state_rows=(("drawer_handle", _handle_pose),),
+    )
+)
+register_object(
+    SceneObject("box", FIXTURE, _box, 0.13, (0.60, -0.33, 0.0), color_geoms=("box_bottom",))
+)
 register_object(_cup_fixture("red_cup", "0.80 0.10 0.10 1", (0.76, 0.08)))
 register_object(_cup_fixture("blue_cup", "0.12 0.25 0.80 1", (0.76, -0.10)))
-register_object(SceneObject(
-    "grape", OBJECT, _grape, 0.02, (0.47, 0.12, 0.0),
-    rest_height=lambda sc: sc.grape_radius, goal=_grape_goal,
-))  # fmt: skip
-register_object(SceneObject(
-    "avocado", OBJECT, _avocado, 0.05, (0.41, -0.17, 0.3),
-    rest_height=lambda sc: sc.avocado_half[2], goal=_avocado_goal,
-))  # fmt: skip
-register_object(SceneObject(  # yaw 0: along world y (the marker's body y is its length)
-    "marker", OBJECT, _marker, 0.07, (0.55, -0.02, 0.0),
-    rest_height=lambda sc: sc.marker_radius,
-    goal=_upright_in("red_cup", lambda sc: 0.008 + sc.marker_half_length + sc.marker_radius
-                     + 0.002),
-))  # fmt: skip
-register_object(SceneObject(  # yaw 0: along world y, as the marker
-    "toothpaste", OBJECT, _toothpaste, 0.08, (0.35, -0.01, 0.0),
-    rest_height=lambda sc: sc.toothpaste_half[2],
-    goal=_upright_in("blue_cup", lambda sc: 0.008 + sc.toothpaste_half[0] + 0.002),
-))  # fmt: skip
+register_object(
+    SceneObject(
+        "grape",
+        OBJECT,
+        _grape,
+        0.02,
+        (0.47, 0.12, 0.0),
+        rest_height=lambda sc: sc.grape_radius,
+        goal=_grape_goal,
+    )
+)
+register_object(
+    SceneObject(
+        "avocado",
+        OBJECT,
+        _avocado,
+        0.05,
+        (0.41, -0.17, 0.3),
+        rest_height=lambda sc: sc.avocado_half[2],
+        goal=_avocado_goal,
+    )
+)
+register_object(
+    SceneObject(  # yaw 0: along world y (the marker's body y is its length)
+        "marker",
+        OBJECT,
+        _marker,
+        0.07,
+        (0.55, -0.02, 0.0),
+        rest_height=lambda sc: sc.marker_radius,
+        goal=_upright_in(
+            "red_cup", lambda sc: 0.008 + sc.marker_half_length + sc.marker_radius + 0.002
+        ),
+    )
+)
+register_object(
+    SceneObject(  # yaw 0: along world y, as the marker
+        "toothpaste",
+        OBJECT,
+        _toothpaste,
+        0.08,
+        (0.35, -0.01, 0.0),
+        rest_height=lambda sc: sc.toothpaste_half[2],
+        goal=_upright_in("blue_cup", lambda sc: 0.008 + sc.toothpaste_half[0] + 0.002),
+    )
+)
 register_object(_distractor(0, "box", "0.025 0.025 0.025", 0.025))
 register_object(_distractor(1, "cylinder", "0.025 0.04", 0.04))
 register_object(_distractor(2, "sphere", "0.03", 0.03))

@@ -43,22 +43,39 @@ class RandomizationConfig:
     def broad(cls) -> RandomizationConfig:
         """Around the paper's table: wider layout noise, object subsets, distractors, lighting,
         colours, camera jitter and a varied start pose, objects near their usual places."""
-        return cls(position_noise=0.05, yaw_noise=0.8, fixture_noise=0.02, object_keep_prob=0.9,
-                   camera_jitter=0.02, initial_drawer_open=(0.0, 0.03), resample_overlaps=True,
-                   **_VARIED_LOOK)  # fmt: skip
+        return cls(
+            position_noise=0.05,
+            yaw_noise=0.8,
+            fixture_noise=0.02,
+            object_keep_prob=0.9,
+            camera_jitter=0.02,
+            initial_drawer_open=(0.0, 0.03),
+            resample_overlaps=True,
+            **_VARIED_LOOK,
+        )
 
     @classmethod
     def domain_randomized(cls) -> RandomizationConfig:
         """A wide preset for training generalist policies on many scenes (objects anywhere in
         :data:`DR_TABLE_REGION`)."""
-        return cls(position_noise=0.03, yaw_noise=math.pi, fixture_noise=0.04,
-                   shuffle_objects=True, object_keep_prob=0.85, camera_jitter=0.03,
-                   initial_drawer_open=(0.0, 0.05), **_VARIED_LOOK)  # fmt: skip
+        return cls(
+            position_noise=0.03,
+            yaw_noise=math.pi,
+            fixture_noise=0.04,
+            shuffle_objects=True,
+            object_keep_prob=0.85,
+            camera_jitter=0.03,
+            initial_drawer_open=(0.0, 0.05),
+            **_VARIED_LOOK,
+        )
 
 
 _VARIED_LOOK: dict[str, float] = {
-    "max_distractors": 3, "light_jitter": 0.3, "color_jitter": 0.15, "arm_noise": 0.1,
-}  # fmt: skip
+    "max_distractors": 3,
+    "light_jitter": 0.3,
+    "color_jitter": 0.15,
+    "arm_noise": 0.1,
+}
 """What both wide presets vary alike: distractors, lighting, colours and the start pose."""
 
 

@@ -31,17 +31,32 @@ class Primitives(Protocol):
     gripper: float
     grasp_yaw: float
 
-    def move(self, subtask: str, phase: str, target: Any, rot: np.ndarray,
-             speed: float | None = None, tol: float | None = None,
-             timeout: int | None = None) -> Steps: ...  # fmt: skip
+    def move(
+        self,
+        subtask: str,
+        phase: str,
+        target: Any,
+        rot: np.ndarray,
+        speed: float | None = None,
+        tol: float | None = None,
+        timeout: int | None = None,
+    ) -> Steps: ...
     def hold_gripper(self, subtask: str, phase: str, value: float, rot: np.ndarray) -> Steps: ...
     def pose(self, name: str) -> tuple[np.ndarray, np.ndarray]: ...
     def clearest_yaw(self, name: str, candidates: tuple[float, ...]) -> float: ...
     def pick(self, subtask: str, name: str, yaw: float) -> Steps: ...
-    def place(self, subtask: str, target: np.ndarray, rot: np.ndarray,
-              release_z: float) -> Steps: ...  # fmt: skip
-    def insert_upright(self, subtask: str, name: str, cup: str, grip_offset: float, below: float,
-                       half_length: float) -> Steps: ...  # fmt: skip
+    def place(
+        self, subtask: str, target: np.ndarray, rot: np.ndarray, release_z: float
+    ) -> Steps: ...
+    def insert_upright(
+        self,
+        subtask: str,
+        name: str,
+        cup: str,
+        grip_offset: float,
+        below: float,
+        half_length: float,
+    ) -> Steps: ...
 
 
 DRAWER_OPENING = 0.16
@@ -59,8 +74,14 @@ def open_drawer_routine(
     ex.gripper = 0.0
     yield from ex.move(subtask, "approach", handle + up_by(c.hover), rot)
     ex.gripper = 0.0
-    yield from ex.move(subtask, "descend", lambda: d.site_xpos[hid] + up_by(0.005), rot,
-                       speed=c.slow_speed, tol=0.004)  # fmt: skip
+    yield from ex.move(
+        subtask,
+        "descend",
+        lambda: d.site_xpos[hid] + up_by(0.005),
+        rot,
+        speed=c.slow_speed,
+        tol=0.004,
+    )
     yield from ex.hold_gripper(subtask, "grasp", 1.0, rot)
     yield from pull_drawer(ex, subtask, opening)
 
@@ -116,8 +137,9 @@ def marker_in_red_cup_routine(ex: Primitives, subtask: str = "marker_in_red_cup"
     sc = ex.env.config.scene
     off = 0.035
     half = sc.marker_half_length + sc.marker_radius
-    yield from ex.insert_upright(subtask, "marker", "red_cup", off, below=half + off,
-                                 half_length=half)  # fmt: skip
+    yield from ex.insert_upright(
+        subtask, "marker", "red_cup", off, below=half + off, half_length=half
+    )
 
 
 def toothpaste_in_blue_cup_routine(ex: Primitives, subtask: str = "toothpaste_in_blue_cup"):
@@ -125,5 +147,6 @@ def toothpaste_in_blue_cup_routine(ex: Primitives, subtask: str = "toothpaste_in
     sc = ex.env.config.scene
     off = 0.04
     half = sc.toothpaste_half[0]
-    yield from ex.insert_upright(subtask, "toothpaste", "blue_cup", off, below=half + off,
-                                 half_length=half)  # fmt: skip
+    yield from ex.insert_upright(
+        subtask, "toothpaste", "blue_cup", off, below=half + off, half_length=half
+    )

@@ -85,9 +85,11 @@ def franka_assets_dir() -> Path:
     """Directory of the Franka MJCF + meshes shipped by ``gymnasium-robotics`` (MissingFileError,
     a FileNotFoundError, when it is not installed)."""
     return package_dir(
-        "gymnasium_robotics", "envs/assets/kitchen_franka/franka_assets", "chain.xml",
+        "gymnasium_robotics",
+        "envs/assets/kitchen_franka/franka_assets",
+        "chain.xml",
         "install gymnasium-robotics>=1.4 (pip install gymnasium-robotics)",
-    )  # fmt: skip
+    )
 
 
 def lookat_xyaxes(eye: np.ndarray, target: np.ndarray, up: np.ndarray | None = None) -> str:

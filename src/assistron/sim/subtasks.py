@@ -155,49 +155,114 @@ def partial_success(success: dict[str, bool]) -> float:
 
 
 # --------------------------------------------------------------------------- the five sub-tasks
-register_subtask(SubTask(
-    "open_drawer", "open the drawer", "drawer", tasks.open_drawer, routines.open_drawer_routine,
-    user_phrases=("open the drawer", "please pull the drawer open", "can you open the drawer",
-                  "open up the drawer for me"),
-    train_phrases=("pull out the drawer", "could you open the drawer", "slide the drawer open",
-                   "open the cabinet drawer", "get the drawer open"),
-))  # fmt: skip
-register_subtask(SubTask(
-    "grape_in_drawer", "put the grape in the drawer", "grape", tasks.grape_in_drawer,
-    routines.grape_in_drawer_routine,
-    user_phrases=("put the grape in the drawer", "place the grape inside the drawer",
-                  "move the grape into the drawer", "drop the grape in the drawer please"),
-    train_phrases=("put the grape into the open drawer", "could you place the grape in the drawer",
-                   "drop the grape into the drawer", "the grape goes in the drawer",
-                   "pick the grape up and put it in the drawer"),
-))  # fmt: skip
-register_subtask(SubTask(
-    "avocado_in_box", "put the avocado in the box", "avocado", tasks.avocado_in_box,
-    routines.avocado_in_box_routine,
-    user_phrases=("put the avocado in the box", "place the avocado into the box",
-                  "move the avocado to the box", "pick up the avocado and put it in the box"),
-    train_phrases=("put the avocado inside the box", "could you place the avocado in the box",
-                   "drop the avocado into the box", "the avocado goes in the box",
-                   "grab the avocado and put it in the box"),
-))  # fmt: skip
-register_subtask(SubTask(
-    "marker_in_red_cup", "put the marker pen in the red cup", "marker", tasks.marker_in_red_cup,
-    routines.marker_in_red_cup_routine,
-    user_phrases=("put the marker pen in the red cup", "insert the marker into the red cup",
-                  "place the pen in the red cup", "put the marker in the red cup please"),
-    train_phrases=("put the pen into the red cup", "could you place the marker in the red cup",
-                   "stick the marker pen in the red cup", "the marker goes in the red cup"),
-))  # fmt: skip
-register_subtask(SubTask(
-    "toothpaste_in_blue_cup", "put the toothpaste in the blue cup", "toothpaste",
-    tasks.toothpaste_in_blue_cup, routines.toothpaste_in_blue_cup_routine,
-    user_phrases=("put the toothpaste in the blue cup", "insert the toothpaste into the blue cup",
-                  "place the toothpaste tube in the blue cup",
-                  "put the toothpaste in the blue cup please"),
-    train_phrases=("put the toothpaste tube into the blue cup",
-                   "could you place the toothpaste in the blue cup",
-                   "stick the toothpaste in the blue cup", "the toothpaste goes in the blue cup"),
-))  # fmt: skip
+register_subtask(
+    SubTask(
+        "open_drawer",
+        "open the drawer",
+        "drawer",
+        tasks.open_drawer,
+        routines.open_drawer_routine,
+        user_phrases=(
+            "open the drawer",
+            "please pull the drawer open",
+            "can you open the drawer",
+            "open up the drawer for me",
+        ),
+        train_phrases=(
+            "pull out the drawer",
+            "could you open the drawer",
+            "slide the drawer open",
+            "open the cabinet drawer",
+            "get the drawer open",
+        ),
+    )
+)
+register_subtask(
+    SubTask(
+        "grape_in_drawer",
+        "put the grape in the drawer",
+        "grape",
+        tasks.grape_in_drawer,
+        routines.grape_in_drawer_routine,
+        user_phrases=(
+            "put the grape in the drawer",
+            "place the grape inside the drawer",
+            "move the grape into the drawer",
+            "drop the grape in the drawer please",
+        ),
+        train_phrases=(
+            "put the grape into the open drawer",
+            "could you place the grape in the drawer",
+            "drop the grape into the drawer",
+            "the grape goes in the drawer",
+            "pick the grape up and put it in the drawer",
+        ),
+    )
+)
+register_subtask(
+    SubTask(
+        "avocado_in_box",
+        "put the avocado in the box",
+        "avocado",
+        tasks.avocado_in_box,
+        routines.avocado_in_box_routine,
+        user_phrases=(
+            "put the avocado in the box",
+            "place the avocado into the box",
+            "move the avocado to the box",
+            "pick up the avocado and put it in the box",
+        ),
+        train_phrases=(
+            "put the avocado inside the box",
+            "could you place the avocado in the box",
+            "drop the avocado into the box",
+            "the avocado goes in the box",
+            "grab the avocado and put it in the box",
+        ),
+    )
+)
+register_subtask(
+    SubTask(
+        "marker_in_red_cup",
+        "put the marker pen in the red cup",
+        "marker",
+        tasks.marker_in_red_cup,
+        routines.marker_in_red_cup_routine,
+        user_phrases=(
+            "put the marker pen in the red cup",
+            "insert the marker into the red cup",
+            "place the pen in the red cup",
+            "put the marker in the red cup please",
+        ),
+        train_phrases=(
+            "put the pen into the red cup",
+            "could you place the marker in the red cup",
+            "stick the marker pen in the red cup",
+            "the marker goes in the red cup",
+        ),
+    )
+)
+register_subtask(
+    SubTask(
+        "toothpaste_in_blue_cup",
+        "put the toothpaste in the blue cup",
+        "toothpaste",
+        tasks.toothpaste_in_blue_cup,
+        routines.toothpaste_in_blue_cup_routine,
+        user_phrases=(
+            "put the toothpaste in the blue cup",
+            "insert the toothpaste into the blue cup",
+            "place the toothpaste tube in the blue cup",
+            "put the toothpaste in the blue cup please",
+        ),
+        train_phrases=(
+            "put the toothpaste tube into the blue cup",
+            "could you place the toothpaste in the blue cup",
+            "stick the toothpaste in the blue cup",
+            "the toothpaste goes in the blue cup",
+        ),
+    )
+)
 
 PAPER_SUBTASKS: tuple[str, ...] = subtask_names()
 """The paper's five sub-tasks, in its order."""

@@ -299,8 +299,15 @@ def frame_from_keys(
     def axis(pos: str, neg: str) -> float:
         return g * ((pos in keys) - (neg in keys))
 
-    keymap = (("e", "lb"), ("u", "rb"), ("g", "a"), ("r", "b"), ("space", "x"), ("p", "back"),
-              ("c", "start"))  # fmt: skip
+    keymap = (
+        ("e", "lb"),
+        ("u", "rb"),
+        ("g", "a"),
+        ("r", "b"),
+        ("space", "x"),
+        ("p", "back"),
+        ("c", "start"),
+    )
     buttons = [b for k, b in keymap if k in keys]
     axes, btns = axes_from_controls(
         left=(axis("d", "a"), axis("w", "s")),

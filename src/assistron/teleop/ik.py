@@ -129,9 +129,11 @@ class TwistIK:
         if method == "mink":
             self._conf = mink.Configuration(model)
             self._task = mink.FrameTask(
-                cfg.site, "site", position_cost=cfg.position_cost,
+                cfg.site,
+                "site",
+                position_cost=cfg.position_cost,
                 orientation_cost=cfg.orientation_cost,
-            )  # fmt: skip
+            )
             limits: list[mink.Limit] = []
             if cfg.joint_limits:
                 limits.append(mink.ConfigurationLimit(model))
@@ -189,9 +191,14 @@ class TwistIK:
         self._task.set_target(pose @ mink.SE3.exp(body * cfg.dt))
         try:
             v = mink.solve_ik(
-                self._conf, [self._task], cfg.dt, cfg.solver, damping=cfg.damping,
-                limits=self._limits, constraints=self._constraints,
-            )  # fmt: skip
+                self._conf,
+                [self._task],
+                cfg.dt,
+                cfg.solver,
+                damping=cfg.damping,
+                limits=self._limits,
+                constraints=self._constraints,
+            )
         except mink.NoSolutionFound:
             if not cfg.fallback_to_dls:
                 raise

@@ -37,8 +37,11 @@ class PersonInput:
                 audio = self.recorder.update(cmd.talk)
             except Exception as exc:  # stop the arm once; voice off, so reset can resume
                 self.recorder = None
-                return UserInput(estop=True, message=f"user input failed: {exc}; voice off: "
-                                 "press reset (START / C) to go on with the joystick")  # fmt: skip
+                return UserInput(
+                    estop=True,
+                    message=f"user input failed: {exc}; voice off: "
+                    "press reset (START / C) to go on with the joystick",
+                )
             if audio is not None:
                 heard = self.voice.hear(audio)
                 if heard.prompt is None:
@@ -48,8 +51,9 @@ class PersonInput:
                     message = f"heard: {heard.transcript.text!r} -> prompt {heard.prompt!r}"
         if cmd.estop:
             message = "e-stop pressed: arm held (press reset to resume)"
-        return UserInput(cmd.twist, cmd.gripper, cmd.talk, transcript, cmd.estop, message,
-                         reset=cmd.reset)  # fmt: skip
+        return UserInput(
+            cmd.twist, cmd.gripper, cmd.talk, transcript, cmd.estop, message, reset=cmd.reset
+        )
 
     def close(self) -> None:
         """Release the device."""

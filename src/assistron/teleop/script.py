@@ -57,8 +57,12 @@ def _controls(seg: Mapping[str, Any], where: str) -> dict[str, Any]:
 
 
 def _unit(x: Any) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) and \
-        -1.0 <= x <= 1.0  # fmt: skip
+    return (
+        isinstance(x, int | float)
+        and not isinstance(x, bool)
+        and math.isfinite(x)
+        and -1.0 <= x <= 1.0
+    )
 
 
 def script_frames(script: Mapping[str, Any], gmap: GamepadMap = DEFAULT_MAP) -> list[TeleopFrame]:

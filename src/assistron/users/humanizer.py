@@ -68,9 +68,14 @@ class Humanizer:
     """Delay line + heading noise + lag, one :meth:`step` per tick (draws from ``rng``)."""
 
     def __init__(
-        self, delay_steps: int, heading_noise_deg: float, lag_tau_s: float, gain: float, dt: float,
+        self,
+        delay_steps: int,
+        heading_noise_deg: float,
+        lag_tau_s: float,
+        gain: float,
+        dt: float,
         rng: np.random.Generator,
-    ) -> None:  # fmt: skip
+    ) -> None:
         self.line: deque = deque(maxlen=max(0, delay_steps) + 1)
         self.sigma = math.radians(heading_noise_deg)
         self.alpha = lag_alpha(dt, lag_tau_s)

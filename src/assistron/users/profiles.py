@@ -57,21 +57,45 @@ class UserProfile:
 #: Frozen before any other method ran with them; never tuned on Assistron's results.
 PROFILES: dict[str, UserProfile] = {
     "expert": UserProfile(
-        name="expert", reaction_delay_s=0.25, lag_tau_s=0.12, heading_noise_deg=5.0,
-        speed_fraction=0.6, both_sticks=True, patience_s=1.0, correct_s=1.0, speak_s=1.5,
-        prompt_style=0, gain=1.0,
+        name="expert",
+        reaction_delay_s=0.25,
+        lag_tau_s=0.12,
+        heading_noise_deg=5.0,
+        speed_fraction=0.6,
+        both_sticks=True,
+        patience_s=1.0,
+        correct_s=1.0,
+        speak_s=1.5,
+        prompt_style=0,
+        gain=1.0,
     ),
     "novice": UserProfile(
-        name="novice", reaction_delay_s=0.42, lag_tau_s=0.26, heading_noise_deg=10.0,
-        speed_fraction=0.42, both_sticks=False, patience_s=2.0, correct_s=1.5, speak_s=2.0,
-        prompt_style=1, gain=0.95,
+        name="novice",
+        reaction_delay_s=0.42,
+        lag_tau_s=0.26,
+        heading_noise_deg=10.0,
+        speed_fraction=0.42,
+        both_sticks=False,
+        patience_s=2.0,
+        correct_s=1.5,
+        speak_s=2.0,
+        prompt_style=1,
+        gain=0.95,
     ),
     "impaired": UserProfile(
-        name="impaired", reaction_delay_s=0.6, lag_tau_s=0.4, heading_noise_deg=15.0,
-        speed_fraction=0.25, both_sticks=False, patience_s=3.0, correct_s=2.5, speak_s=3.0,
-        prompt_style=2, gain=0.9,
+        name="impaired",
+        reaction_delay_s=0.6,
+        lag_tau_s=0.4,
+        heading_noise_deg=15.0,
+        speed_fraction=0.25,
+        both_sticks=False,
+        patience_s=3.0,
+        correct_s=2.5,
+        speak_s=3.0,
+        prompt_style=2,
+        gain=0.9,
     ),
-}  # fmt: skip
+}
 
 
 def profile(name: str) -> UserProfile:

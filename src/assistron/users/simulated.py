@@ -71,9 +71,11 @@ class SimulatedUser:
         )
         self.encoder = GamepadEncoder(gmap, user.speed_fraction, user.both_sticks)
         self.intent = ExpertIntent(
-            env, person_expert_config(user.reaction_delay_s, user.lag_tau_s), self._site,
+            env,
+            person_expert_config(user.reaction_delay_s, user.lag_tau_s),
+            self._site,
             self._dofs,
-        )  # fmt: skip
+        )
         self._task_i, self._task_start = 0, None
         self._speak_until, self._spoken_for, self._spoke_at = -1.0, -1, 0.0
         self._pending_transcript: str | None = None
@@ -113,8 +115,13 @@ class SimulatedUser:
             return
         if self._task_start is None:
             self._task_start = now
-        if drive.gives_up(now - self._task_start, self.user.give_up_s, self.intent.retries,
-                      self.max_retries, self.method.joystick):  # fmt: skip
+        if drive.gives_up(
+            now - self._task_start,
+            self.user.give_up_s,
+            self.intent.retries,
+            self.max_retries,
+            self.method.joystick,
+        ):
             self._next_subtask(now)
 
     # ------------------------------------------------------------------ acting

@@ -63,8 +63,9 @@ def _view(args: argparse.Namespace) -> int:
 
     log = _log_path(args.path)
     out = args.out or log.with_suffix(".rrd")
-    replay_episode(log, out, dataset=args.dataset, episode=args.episode,
-                   jpeg_quality=args.jpeg_quality)  # fmt: skip
+    replay_episode(
+        log, out, dataset=args.dataset, episode=args.episode, jpeg_quality=args.jpeg_quality
+    )
     print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB)")
     if args.no_viewer:
         return 0

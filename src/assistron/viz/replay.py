@@ -89,15 +89,21 @@ def replay_episode(
         reader = recording.EpisodeReader(root)
         index = episode if episode is not None else _pick_episode(reader, rows, seed)
         if index is None:
-            logger.warning("%s has no episode of %d frames: replaying without images",
-                           root, len(rows))  # fmt: skip
+            logger.warning(
+                "%s has no episode of %d frames: replaying without images", root, len(rows)
+            )
         else:
             ep = reader.episodes[index]
             if ep.length != len(rows):
-                raise DataError(f"episode {index} of {root} has {ep.length} frames, the log "
-                                 f"{len(rows)} rows; pass the matching --episode")  # fmt: skip
-            keys = [k for k in (recording.EXTERIOR_KEY, recording.WRIST_KEY, "observation.state")
-                    if k in reader.features]  # fmt: skip
+                raise DataError(
+                    f"episode {index} of {root} has {ep.length} frames, the log "
+                    f"{len(rows)} rows; pass the matching --episode"
+                )
+            keys = [
+                k
+                for k in (recording.EXTERIOR_KEY, recording.WRIST_KEY, "observation.state")
+                if k in reader.features
+            ]
             frames = reader.iter_frames(keys=keys, episodes=[index])
             kinematics = TcpKinematics.for_scene() if "observation.state" in keys else None
             fps = reader.fps
@@ -106,15 +112,18 @@ def replay_episode(
     if fps is None:
         ts = [float(r["t"]) for r in rows[:2]]
         fps = 1.0 / (ts[1] - ts[0]) if len(ts) == 2 and ts[1] > ts[0] else 15.0
-    log = RerunLogger.to_file(out_rrd, kinematics=kinematics, control_hz=fps,
-                              jpeg_quality=jpeg_quality)  # fmt: skip
+    log = RerunLogger.to_file(
+        out_rrd, kinematics=kinematics, control_hz=fps, jpeg_quality=jpeg_quality
+    )
     try:
         for row in rows:
             obs: dict[str, Any] = {}
             if frames is not None:
                 f = next(frames)
-                obs = {"exterior_image": f.get(recording.EXTERIOR_KEY),
-                       "wrist_image": f.get(recording.WRIST_KEY)}  # fmt: skip
+                obs = {
+                    "exterior_image": f.get(recording.EXTERIOR_KEY),
+                    "wrist_image": f.get(recording.WRIST_KEY),
+                }
                 if "observation.state" in f:
                     obs["joint_position"] = np.asarray(f["observation.state"])[:7]
             log.log_tick(row, obs)

@@ -73,9 +73,16 @@ PLAN_COLORS = {
 }
 MAX_PATH_POINTS = 500
 #: bodies drawn as labelled points under ``world/objects`` (when attached to a live env)
-SCENE_BODIES = {"drawer": (190, 130, 80), "box": (210, 170, 110), "red_cup": (220, 40, 40),
-                "blue_cup": (40, 80, 220), "grape": (120, 40, 140), "avocado": (60, 140, 40),
-                "marker": (30, 30, 30), "toothpaste": (230, 230, 230)}  # fmt: skip
+SCENE_BODIES = {
+    "drawer": (190, 130, 80),
+    "box": (210, 170, 110),
+    "red_cup": (220, 40, 40),
+    "blue_cup": (40, 80, 220),
+    "grape": (120, 40, 140),
+    "avocado": (60, 140, 40),
+    "marker": (30, 30, 30),
+    "toothpaste": (230, 230, 230),
+}
 
 
 def _rr():
@@ -126,8 +133,13 @@ class TcpKinematics:
     """Forward kinematics of the TCP site on a scratch ``MjData`` (the simulation is never
     touched): ``tcp(q)`` for 7 arm joint positions, ``rollout`` for a chunk of velocities."""
 
-    def __init__(self, model: Any, qpos: np.ndarray | None = None,
-                 joints: Sequence[str] | None = None, site: str | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        model: Any,
+        qpos: np.ndarray | None = None,
+        joints: Sequence[str] | None = None,
+        site: str | None = None,
+    ) -> None:
         import mujoco
 
         from assistron.sim import scene
@@ -192,9 +204,14 @@ def _spawn_viewer(url: str) -> Any:
         except subprocess.TimeoutExpired:
             return  # it is up; it outlives nothing but itself
         last = (err or b"").decode(errors="replace").strip().splitlines()[-1:] or ["no message"]
-        logger.warning("the Rerun viewer exited at once (status %s: %s); the recording is still "
-                       "served at %s: rerun --connect %s from a machine with a GPU",
-                       proc.returncode, last[0][-200:], url, url)  # fmt: skip
+        logger.warning(
+            "the Rerun viewer exited at once (status %s: %s); the recording is still "
+            "served at %s: rerun --connect %s from a machine with a GPU",
+            proc.returncode,
+            last[0][-200:],
+            url,
+            url,
+        )
 
     threading.Thread(target=watch, name="rerun-viewer-watch", daemon=True).start()
     return proc
@@ -265,13 +282,19 @@ class RerunLogger:
             ("command/executed", COMMAND_NAMES),
         ):
             self.rec.log(path, rr.SeriesLines(names=names), static=True)
-        self.rec.log("detector/p_it", rr.SeriesLines(names="p_it", colors=(230, 60, 60)),
-                     static=True)  # fmt: skip
-        self.rec.log("detector/threshold",
-                     rr.SeriesLines(names="threshold", colors=(150, 150, 150)),
-                     static=True)  # fmt: skip
-        self.rec.log("mode/code", rr.SeriesLines(names="mode (0 auto, 1 assist, 2 voice, 3 stop)"),
-                     static=True)  # fmt: skip
+        self.rec.log(
+            "detector/p_it", rr.SeriesLines(names="p_it", colors=(230, 60, 60)), static=True
+        )
+        self.rec.log(
+            "detector/threshold",
+            rr.SeriesLines(names="threshold", colors=(150, 150, 150)),
+            static=True,
+        )
+        self.rec.log(
+            "mode/code",
+            rr.SeriesLines(names="mode (0 auto, 1 assist, 2 voice, 3 stop)"),
+            static=True,
+        )
 
     # ----------------------------------------------------------------- constructors
     @classmethod
@@ -336,8 +359,9 @@ class RerunLogger:
             if spawn or (spawn is None and _can_spawn() and _rerun_executable()):
                 viewer = _spawn_viewer(url)
             else:
-                logger.info("no display: serving the recording at %s (rerun --connect %s)",
-                            url, url)  # fmt: skip
+                logger.info(
+                    "no display: serving the recording at %s (rerun --connect %s)", url, url
+                )
         if save is not None:
             Path(save).parent.mkdir(parents=True, exist_ok=True)
             sinks.append(rr.FileSink(str(save)))
@@ -348,8 +372,9 @@ class RerunLogger:
         return out
 
     # ----------------------------------------------------------------- wiring
-    def attach(self, loop: Any, env: Any, joints: Sequence[str] | None = None,
-               site: str | None = None) -> RerunLogger:  # fmt: skip
+    def attach(
+        self, loop: Any, env: Any, joints: Sequence[str] | None = None, site: str | None = None
+    ) -> RerunLogger:
         """Log every plan of ``loop`` (``loop.on_plan``, with ``loop.explain_plans = True`` so
         each guided chunk comes with the VLA's own); take the control rate and ``tau_it`` from
         its config and the robot model from ``env`` (anything with ``model`` and ``data``: the
@@ -383,8 +408,11 @@ class RerunLogger:
             g = model.geom("table")
         except KeyError:
             return
-        self.rec.log("world/table", rr.Boxes3D(centers=[g.pos], half_sizes=[g.size],
-                                               colors=(120, 110, 95, 90)), static=True)  # fmt: skip
+        self.rec.log(
+            "world/table",
+            rr.Boxes3D(centers=[g.pos], half_sizes=[g.size], colors=(120, 110, 95, 90)),
+            static=True,
+        )
 
     def step(self, loop: Any | None = None, user_twist: np.ndarray | None = None) -> Any:
         """``loop.step()`` and :meth:`log_tick` of its record and observation; returns it."""
@@ -439,8 +467,9 @@ class RerunLogger:
         self.rec.log("mode/code", rr.Scalars(float(MODE_CODES.get(mode, -1))))
         if mode != self._last_mode:
             self.rec.log("mode/state", rr.StateChange(state=mode.upper()))
-            self.rec.log("events", rr.TextLog(f"mode {mode.upper()}: {r.get('reason', '')}",
-                                              level="INFO"))  # fmt: skip
+            self.rec.log(
+                "events", rr.TextLog(f"mode {mode.upper()}: {r.get('reason', '')}", level="INFO")
+            )
             self._last_mode = mode
         prompt = str(r.get("prompt", ""))
         if prompt != self._last_prompt:
@@ -451,8 +480,7 @@ class RerunLogger:
         if r.get("user_qd") is not None:
             self.rec.log("user/qd", rr.Scalars(np.asarray(r["user_qd"], dtype=np.float64)))
         self.rec.log("command/decided", rr.Scalars(np.asarray(r["action"], dtype=np.float64)))
-        self.rec.log("command/executed",
-                     rr.Scalars(np.asarray(r["executed"], dtype=np.float64)))  # fmt: skip
+        self.rec.log("command/executed", rr.Scalars(np.asarray(r["executed"], dtype=np.float64)))
         for msg in r.get("violations") or ():
             self.rec.log("events", rr.TextLog(f"safety: {msg}", level="WARN"))
         for msg in r.get("events") or ():
@@ -464,8 +492,10 @@ class RerunLogger:
         q = obs.get("joint_position")
         if q is not None and self.kinematics is not None:
             tcp = self.kinematics.tcp(np.asarray(q, dtype=np.float64))
-            self.rec.log("world/tcp", rr.Points3D([tcp], radii=rr.Radius.ui_points(6.0),
-                                                 colors=(240, 240, 240)))  # fmt: skip
+            self.rec.log(
+                "world/tcp",
+                rr.Points3D([tcp], radii=rr.Radius.ui_points(6.0), colors=(240, 240, 240)),
+            )
             self._path.append(tcp)
             if len(self._path) % self.path_every == 1 or self.path_every == 1:
                 self._log_path()
@@ -476,10 +506,16 @@ class RerunLogger:
                 else np.asarray([self._data.xpos[i] for _, i in self._bodies])
             )
             self._xpos = None
-            self.rec.log("world/objects", rr.Points3D(
-                xpos, labels=[n for n, _ in self._bodies], radii=rr.Radius.ui_points(5.0),
-                colors=[SCENE_BODIES[n] for n, _ in self._bodies], show_labels=True,
-            ))  # fmt: skip
+            self.rec.log(
+                "world/objects",
+                rr.Points3D(
+                    xpos,
+                    labels=[n for n, _ in self._bodies],
+                    radii=rr.Radius.ui_points(5.0),
+                    colors=[SCENE_BODIES[n] for n, _ in self._bodies],
+                    show_labels=True,
+                ),
+            )
         self._ticks += 1
 
     def _log_path(self) -> None:
@@ -489,8 +525,10 @@ class RerunLogger:
         pts = np.asarray(self._path)
         if len(pts) > MAX_PATH_POINTS:
             pts = pts[np.linspace(0, len(pts) - 1, MAX_PATH_POINTS).round().astype(int)]
-        self.rec.log("world/tcp_path", rr.LineStrips3D([pts], radii=rr.Radius.ui_points(1.5),
-                                                       colors=(200, 200, 200)))  # fmt: skip
+        self.rec.log(
+            "world/tcp_path",
+            rr.LineStrips3D([pts], radii=rr.Radius.ui_points(1.5), colors=(200, 200, 200)),
+        )
 
     def log_plan(self, event: Any, q_now: np.ndarray) -> None:
         """Log a planned chunk (a :class:`~assistron.loop.PlanEvent`) as TCP trajectories from
@@ -498,8 +536,10 @@ class RerunLogger:
         rr = _rr()
         if self.kinematics is None:
             if not self._warned_no_fk:
-                logger.warning("RerunLogger: no robot model (attach(loop, env) or pass "
-                               "kinematics=TcpKinematics(model)); plans are not drawn")  # fmt: skip
+                logger.warning(
+                    "RerunLogger: no robot model (attach(loop, env) or pass "
+                    "kinematics=TcpKinematics(model)); plans are not drawn"
+                )
                 self._warned_no_fk = True
             return
         self._set_time(event.t)
@@ -521,8 +561,12 @@ class RerunLogger:
             if pts is None:
                 self.rec.log(entity, rr.Clear(recursive=False))
             else:
-                self.rec.log(entity, rr.LineStrips3D([pts], radii=rr.Radius.ui_points(3.0),
-                                                     colors=PLAN_COLORS[entity]))  # fmt: skip
+                self.rec.log(
+                    entity,
+                    rr.LineStrips3D(
+                        [pts], radii=rr.Radius.ui_points(3.0), colors=PLAN_COLORS[entity]
+                    ),
+                )
 
     def log_status(self, line: str) -> None:
         """The person's one-line status (:func:`assistron.ui.status`), on the current tick."""

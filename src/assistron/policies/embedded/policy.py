@@ -56,10 +56,18 @@ _TRAIN_HINT = (
 )
 
 _CONFIG_LIMITS: dict[str, int] = {
-    "state_dim": 1024, "image_size": 1024, "text_dim": 4096, "width": 8192, "depth": 64,
-    "heads": 256, "time_embed_dim": 8192, "vision_channels": 4096, "cameras": 16,
-    "horizon": 1024, "action_dim": 1024,
-}  # fmt: skip
+    "state_dim": 1024,
+    "image_size": 1024,
+    "text_dim": 4096,
+    "width": 8192,
+    "depth": 64,
+    "heads": 256,
+    "time_embed_dim": 8192,
+    "vision_channels": 4096,
+    "cameras": 16,
+    "horizon": 1024,
+    "action_dim": 1024,
+}
 """Largest sizes a checkpoint's config may declare (far above anything trained here): larger
 ones are refused before a network of that size is built (a crafted file must not exhaust
 memory or time)."""
@@ -266,16 +274,30 @@ def model_parameter_count(cfg: EmbeddedPolicyConfig) -> int:
     expert += w * hidden + hidden + hidden * w + w
     return (
         len(cfg.cameras) * (trunk + w)
-        + cfg.state_dim * w + w + w * w + w  # state_proj
-        + t * w + w  # text_proj
+        + cfg.state_dim * w
+        + w
+        + w * w
+        + w  # state_proj
+        + t * w
+        + w  # text_proj
         + prefix
-        + t * w + w + cfg.state_dim * w + w  # cond_text, cond_state
-        + cfg.time_embed_dim * w + w + w * w + w  # time_mlp
-        + lay.action_dim * w + w + lay.horizon * w  # action_in, action_pos
+        + t * w
+        + w
+        + cfg.state_dim * w
+        + w  # cond_text, cond_state
+        + cfg.time_embed_dim * w
+        + w
+        + w * w
+        + w  # time_mlp
+        + lay.action_dim * w
+        + w
+        + lay.horizon * w  # action_in, action_pos
         + cfg.depth * expert
-        + w * (6 * cfg.depth + 2) * w + (6 * cfg.depth + 2) * w  # modulation
-        + w * lay.action_dim + lay.action_dim  # action_out
-    )  # fmt: skip
+        + w * (6 * cfg.depth + 2) * w
+        + (6 * cfg.depth + 2) * w  # modulation
+        + w * lay.action_dim
+        + lay.action_dim  # action_out
+    )
 
 
 def policy_from_checkpoint(

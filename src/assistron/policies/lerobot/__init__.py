@@ -101,10 +101,14 @@ def load_lerobot_policy(
     space = action_space or side.action_space
     logger.info("loaded LeRobot %s from %s on %s (%s)", cfg.type, source, cfg.device, space)
     return LeRobotFlowPolicy(
-        policy, pre, post, features=features or side.features,
-        fps=side.fps if fps is None else fps, action_space=space,
+        policy,
+        pre,
+        post,
+        features=features or side.features,
+        fps=side.fps if fps is None else fps,
+        action_space=space,
         speed=side.speed if speed is None else speed,
-    )  # fmt: skip
+    )
 
 
 def _resolve(target: str) -> str:

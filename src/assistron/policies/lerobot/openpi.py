@@ -151,8 +151,11 @@ def _quantile_stats(entry: Any, where: str) -> QuantileStats:
             f"{where} lacks q01/q99: pi0.5 normalizes with quantiles (openpi's "
             "use_quantile_norm); recompute them with openpi's scripts/compute_norm_stats.py"
         )
-    arrays = {k: _vector(entry[k], f"{where}.{k}") for k in ("q01", "q99", "mean", "std")
-              if entry.get(k) is not None}  # fmt: skip
+    arrays = {
+        k: _vector(entry[k], f"{where}.{k}")
+        for k in ("q01", "q99", "mean", "std")
+        if entry.get(k) is not None
+    }
     sizes = {k: v.size for k, v in arrays.items()}
     if len(set(sizes.values())) != 1:
         raise DataError(f"{where}: the statistics differ in length ({sizes})")
@@ -182,8 +185,10 @@ def lerobot_stats(
     ``(x - q01) / (q99 - q01 + 1e-6)`` (see the module docstring).
     """
     out: dict[str, dict[str, np.ndarray]] = {}
-    for key, name, dim in (("state", "observation.state", state_dim),
-                           ("actions", "action", action_dim)):  # fmt: skip
+    for key, name, dim in (
+        ("state", "observation.state", state_dim),
+        ("actions", "action", action_dim),
+    ):
         s = stats[key]
         if s.q01.size < dim:
             raise DataError(
@@ -230,11 +235,13 @@ def read_source(src: str | Path, norm_stats: str | Path | None = None) -> Openpi
             "float32: convert again with --precision bfloat16"
         )
     return OpenpiSource(
-        folder, weights, stats,
+        folder,
+        weights,
+        stats,
         horizon=_positive(conf.get("action_horizon", PI05_DROID_HORIZON), "action_horizon", folder),
         action_dim=_positive(conf.get("action_dim", 32), "action_dim", folder),
         dtype=dtypes[precision],
-    )  # fmt: skip
+    )
 
 
 def _converter_config(folder: Path) -> dict[str, Any]:
@@ -271,15 +278,24 @@ def pi05_droid_config(
     from lerobot.policies.pi05 import PI05Config
 
     view = PolicyFeature(FeatureType.VISUAL, (3, IMAGE_SIZE, IMAGE_SIZE))
-    inputs = {BASE: view, LEFT_WRIST: view, RIGHT_WRIST: view,
-              "observation.state": PolicyFeature(FeatureType.STATE, (STATE_DIM,))}  # fmt: skip
+    inputs = {
+        BASE: view,
+        LEFT_WRIST: view,
+        RIGHT_WRIST: view,
+        "observation.state": PolicyFeature(FeatureType.STATE, (STATE_DIM,)),
+    }
     return PI05Config(
-        device=device, dtype=source.dtype, chunk_size=source.horizon,
-        n_action_steps=source.horizon, max_action_dim=source.action_dim,
-        image_resolution=(IMAGE_SIZE, IMAGE_SIZE), tokenizer_max_length=PROMPT_TOKENS,
-        text_tokenizer_name=str(tokenizer), input_features=inputs,
+        device=device,
+        dtype=source.dtype,
+        chunk_size=source.horizon,
+        n_action_steps=source.horizon,
+        max_action_dim=source.action_dim,
+        image_resolution=(IMAGE_SIZE, IMAGE_SIZE),
+        tokenizer_max_length=PROMPT_TOKENS,
+        text_tokenizer_name=str(tokenizer),
+        input_features=inputs,
         output_features={"action": PolicyFeature(FeatureType.ACTION, (ACTION_DIM,))},
-    )  # fmt: skip
+    )
 
 
 def weight_shapes(path: Path) -> dict[str, tuple[int, ...]]:
@@ -395,12 +411,18 @@ def import_openpi(
     cfg = pi05_droid_config(source, tokenizer)
     check_against(meta_policy(cfg), weight_shapes(source.weights), source.weights)
     sidecar = Sidecar(
-        action_space="droid", speed=speed, fps=15.0, features=DROID_FEATURES,
-        source={"importer": "assistron policy import-openpi", "openpi_config": "pi05_droid",
-                "weights": str(source.weights.resolve()),
-                "norm_stats": str(source.norm_stats.resolve()),
-                "q99_plus": OPENPI_EPSILON},
-    )  # fmt: skip
+        action_space="droid",
+        speed=speed,
+        fps=15.0,
+        features=DROID_FEATURES,
+        source={
+            "importer": "assistron policy import-openpi",
+            "openpi_config": "pi05_droid",
+            "weights": str(source.weights.resolve()),
+            "norm_stats": str(source.norm_stats.resolve()),
+            "q99_plus": OPENPI_EPSILON,
+        },
+    )
     try:
         pre, post = make_pi05_pre_post_processors(cfg, lerobot_stats(stats))
     except (OSError, ValueError) as exc:  # not found / offline; a malformed name
@@ -424,13 +446,23 @@ def import_openpi(
         os.replace(staging, target)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
-    logger.info("imported %s -> %s (pi05_droid, %d x %d)", source.folder, target,
-                source.horizon, source.action_dim)  # fmt: skip
+    logger.info(
+        "imported %s -> %s (pi05_droid, %d x %d)",
+        source.folder,
+        target,
+        source.horizon,
+        source.action_dim,
+    )
     return {
-        "out": str(target), "policy": f"lerobot:{target}", "chunk": source.horizon,
-        "action_dim": source.action_dim, "dtype": str(source.dtype).removeprefix("torch."),
-        "action_space": "droid", "speed": sidecar.speed, "norm_stats": str(source.norm_stats),
-    }  # fmt: skip
+        "out": str(target),
+        "policy": f"lerobot:{target}",
+        "chunk": source.horizon,
+        "action_dim": source.action_dim,
+        "dtype": str(source.dtype).removeprefix("torch."),
+        "action_space": "droid",
+        "speed": sidecar.speed,
+        "norm_stats": str(source.norm_stats),
+    }
 
 
 def _check_target(target: Path, src: Path, overwrite: bool) -> None:

@@ -330,8 +330,9 @@ class LeRobotFlowPolicy(FlowChunkPolicy):
             return None
         lay = self.layout
         k = min(len(request.prefix), lay.horizon)
-        target, _ = prefix_target(request.prefix, lay.horizon, lay.executed_dims,
-                                  self.robot_normalizer(), 0)  # fmt: skip
+        target, _ = prefix_target(
+            request.prefix, lay.horizon, lay.executed_dims, self.robot_normalizer(), 0
+        )
         prev = torch.zeros(1, k, lay.action_dim)
         prev[0, :, self._indices] = target[:k].to(prev)
         h_exec = min(k if request.execution_horizon is None else request.execution_horizon, k)
@@ -358,9 +359,14 @@ class LeRobotFlowPolicy(FlowChunkPolicy):
         return noise
 
     def _fuse(
-        self, batch: dict[str, Any], noise: Tensor, request: ChunkRequest, u: Tensor,
-        sigma: Tensor, prefix: tuple[Any, dict[str, Any]] | None = None,
-    ) -> Tensor:  # fmt: skip
+        self,
+        batch: dict[str, Any],
+        noise: Tensor,
+        request: ChunkRequest,
+        u: Tensor,
+        sigma: Tensor,
+        prefix: tuple[Any, dict[str, Any]] | None = None,
+    ) -> Tensor:
         g = request.guidance
         assert g is not None
         blender = make_blender(g.blender, g.params)

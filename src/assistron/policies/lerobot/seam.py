@@ -63,14 +63,24 @@ def real_time_chunking(execution_horizon: int, max_guidance_weight: float = 10.0
     from lerobot.policies.rtc.configuration_rtc import RTCConfig
     from lerobot.policies.rtc.modeling_rtc import RTCProcessor
 
-    cfg = RTCConfig(enabled=True, mode="guided", execution_horizon=int(execution_horizon),
-                    max_guidance_weight=max_guidance_weight,
-                    prefix_attention_schedule=RTCAttentionSchedule.LINEAR)  # fmt: skip
+    cfg = RTCConfig(
+        enabled=True,
+        mode="guided",
+        execution_horizon=int(execution_horizon),
+        max_guidance_weight=max_guidance_weight,
+        prefix_attention_schedule=RTCAttentionSchedule.LINEAR,
+    )
     return RTCProcessor(cfg)
 
 
-def _with_prefix(rtc: Any, partial: Partial, prev: Tensor | None, delay: int | None,
-                 time: float | Tensor, horizon: int | None) -> Partial:  # fmt: skip
+def _with_prefix(
+    rtc: Any,
+    partial: Partial,
+    prev: Tensor | None,
+    delay: int | None,
+    time: float | Tensor,
+    horizon: int | None,
+) -> Partial:
     """``partial`` wrapped in LeRobot's RTC prefix guidance when there is a previous chunk."""
     if rtc is None or prev is None:
         return partial
@@ -93,8 +103,14 @@ class PrefixDenoiser(_SeamProcessor):
         original_denoise_step_partial: Partial,
         execution_horizon: int | None = None,
     ) -> Tensor:
-        step = _with_prefix(self.rtc, original_denoise_step_partial, prev_chunk_left_over,
-                            inference_delay, time, execution_horizon)  # fmt: skip
+        step = _with_prefix(
+            self.rtc,
+            original_denoise_step_partial,
+            prev_chunk_left_over,
+            inference_delay,
+            time,
+            execution_horizon,
+        )
         return step(x_t)
 
 
@@ -125,9 +141,14 @@ class GuidedDenoiser(_SeamProcessor):
     ) -> Tensor:
         """The guided velocity in lerobot's convention (``time``: 1 = noise, 0 = actions); with a
         previous chunk, guided on top of LeRobot's RTC prefix guidance."""
-        self._partial = _with_prefix(self.rtc, original_denoise_step_partial,
-                                     prev_chunk_left_over, inference_delay, time,
-                                     execution_horizon)  # fmt: skip
+        self._partial = _with_prefix(
+            self.rtc,
+            original_denoise_step_partial,
+            prev_chunk_left_over,
+            inference_delay,
+            time,
+            execution_horizon,
+        )
         try:
             return self._guided_theirs(x_t, float(time))
         finally:

@@ -119,12 +119,18 @@ def _tiny_pi05_factories(image_size: int, patch: int = 8) -> Iterator[None]:
 
     def gemma(variant: str) -> Any:
         width = 64 if variant == "gemma_2b" else 32  # the VLM / the action expert
-        return modeling_pi05.GemmaConfig(width, depth=2, mlp_dim=2 * width, num_heads=2,
-                                         num_kv_heads=1, head_dim=16)  # fmt: skip
+        return modeling_pi05.GemmaConfig(
+            width, depth=2, mlp_dim=2 * width, num_heads=2, num_kv_heads=1, head_dim=16
+        )
 
     def paligemma() -> Any:
-        vision = {"model_type": "siglip_vision_model", "hidden_size": 32, "patch_size": patch,
-                  "num_hidden_layers": 1, "num_attention_heads": 2}  # fmt: skip
+        vision = {
+            "model_type": "siglip_vision_model",
+            "hidden_size": 32,
+            "patch_size": patch,
+            "num_hidden_layers": 1,
+            "num_attention_heads": 2,
+        }
         return PaliGemmaConfig(vision_config={**vision, "image_size": image_size})
 
     mapping = {"paligemma": paligemma, "gemma": modeling_pi05.CONFIG_MAPPING["gemma"]}
@@ -182,8 +188,12 @@ def openpi_norm_stats(seed: int = 0, dims: int = 8) -> dict[str, dict[str, list[
         q01, q99 = rng.uniform(*lo, dims), rng.uniform(*hi, dims)
         q01[dims - 1], q99[dims - 1] = 0.0, rng.uniform(0.8, 1.0)  # the gripper
         mean, std = (q01 + q99) / 2, (q99 - q01) / 4
-        out[key] = {"mean": mean.tolist(), "std": std.tolist(),
-                    "q01": q01.tolist(), "q99": q99.tolist()}  # fmt: skip
+        out[key] = {
+            "mean": mean.tolist(),
+            "std": std.tolist(),
+            "q01": q01.tolist(),
+            "q99": q99.tolist(),
+        }
     return {"norm_stats": out}
 
 
@@ -205,11 +215,16 @@ def write_openpi_checkpoint(
     (folder / "assets" / "droid").mkdir(parents=True, exist_ok=True)
     view = PolicyFeature(FeatureType.VISUAL, (3, 224, 224))
     cfg = PI05Config(
-        device="cpu", chunk_size=horizon, n_action_steps=horizon, text_tokenizer_name="unused",
-        input_features={"observation.images.base_0_rgb": view,
-                        "observation.state": PolicyFeature(FeatureType.STATE, (8,))},
+        device="cpu",
+        chunk_size=horizon,
+        n_action_steps=horizon,
+        text_tokenizer_name="unused",
+        input_features={
+            "observation.images.base_0_rgb": view,
+            "observation.state": PolicyFeature(FeatureType.STATE, (8,)),
+        },
         output_features={"action": PolicyFeature(FeatureType.ACTION, (8,))},
-    )  # fmt: skip
+    )
     with torch.random.fork_rng(devices=[]), tiny_pi05_architecture():
         torch.manual_seed(seed)
         policy = PI05Policy(cfg)
@@ -219,8 +234,13 @@ def write_openpi_checkpoint(
     vlm = policy.model.paligemma_with_expert.paligemma
     vlm.model.language_model.embed_tokens.weight = vlm.lm_head.weight
     save_model(policy.model, str(folder / "model.safetensors"))
-    converter = {"action_dim": 32, "action_horizon": horizon, "paligemma_variant": "gemma_2b",
-                 "action_expert_variant": "gemma_300m", "precision": "float32"}  # fmt: skip
+    converter = {
+        "action_dim": 32,
+        "action_horizon": horizon,
+        "paligemma_variant": "gemma_2b",
+        "action_expert_variant": "gemma_300m",
+        "precision": "float32",
+    }
     (folder / "config.json").write_text(json.dumps(converter, indent=2))
     stats = json.dumps(openpi_norm_stats(stats_seed), indent=2)
     (folder / "assets" / "droid" / "norm_stats.json").write_text(stats)
@@ -245,9 +265,13 @@ def tiny_pi05(
     with _folder(workdir, "pi05-tokenizer") as tok_dir, torch.random.fork_rng(devices=[]):
         _pi05_tokenizer().save_pretrained(tok_dir)
         cfg = PI05Config(
-            device=device, image_resolution=(image_size, image_size), tokenizer_max_length=48,
-            text_tokenizer_name=str(tok_dir), input_features=inputs, output_features=outputs,
-        )  # fmt: skip
+            device=device,
+            image_resolution=(image_size, image_size),
+            tokenizer_max_length=48,
+            text_tokenizer_name=str(tok_dir),
+            input_features=inputs,
+            output_features=outputs,
+        )
         torch.manual_seed(seed)
         with _tiny_pi05_factories(image_size):
             policy = PI05Policy(cfg)
@@ -270,9 +294,12 @@ def random_pi05(
     with _folder(None, "pi05-tokenizer") as tok_dir, torch.random.fork_rng(devices=[]):
         _pi05_tokenizer().save_pretrained(tok_dir)
         cfg = PI05Config(
-            device=device, dtype=dtype, text_tokenizer_name=str(tok_dir),
-            input_features=inputs, output_features=outputs,
-        )  # fmt: skip
+            device=device,
+            dtype=dtype,
+            text_tokenizer_name=str(tok_dir),
+            input_features=inputs,
+            output_features=outputs,
+        )
         torch.manual_seed(seed)
         with torch.device(device):
             policy = PI05Policy(cfg)
@@ -294,11 +321,24 @@ def _save_tiny_smolvlm(folder: Path, image_size: int) -> None:
     from transformers import SmolVLMConfig
 
     tok = _word_tokenizer(list(PROMPT_WORDS), "<pad>", "<unk>", **SMOLVLM_SPECIAL)
-    text = {"model_type": "llama", "hidden_size": 64, "intermediate_size": 128,
-            "num_hidden_layers": 2, "num_attention_heads": 4, "num_key_value_heads": 2,
-            "head_dim": 16, "vocab_size": 64}  # fmt: skip
-    vision = {"hidden_size": 32, "intermediate_size": 64, "num_hidden_layers": 1,
-              "num_attention_heads": 2, "image_size": image_size, "patch_size": 8}  # fmt: skip
+    text = {
+        "model_type": "llama",
+        "hidden_size": 64,
+        "intermediate_size": 128,
+        "num_hidden_layers": 2,
+        "num_attention_heads": 4,
+        "num_key_value_heads": 2,
+        "head_dim": 16,
+        "vocab_size": 64,
+    }
+    vision = {
+        "hidden_size": 32,
+        "intermediate_size": 64,
+        "num_hidden_layers": 1,
+        "num_attention_heads": 2,
+        "image_size": image_size,
+        "patch_size": 8,
+    }
     SmolVLMConfig(text_config=text, vision_config=vision, scale_factor=2).save_pretrained(folder)
     tok.save_pretrained(folder)
 
@@ -336,10 +376,13 @@ def tiny_smolvla(
     with _folder(workdir, "smolvlm") as vlm_dir, torch.random.fork_rng(devices=[]):
         _save_tiny_smolvlm(vlm_dir, image_size)
         cfg = SmolVLAConfig(
-            device=device, vlm_model_name=str(vlm_dir), load_vlm_weights=False,
-            resize_imgs_with_padding=(image_size, image_size), input_features=inputs,
+            device=device,
+            vlm_model_name=str(vlm_dir),
+            load_vlm_weights=False,
+            resize_imgs_with_padding=(image_size, image_size),
+            input_features=inputs,
             output_features=outputs,
-        )  # fmt: skip
+        )
         torch.manual_seed(seed)
         with offline_smolvlm_processor():
             policy = SmolVLAPolicy(cfg)

@@ -209,10 +209,15 @@ class RemotePolicy:
         headers = {"Authorization": f"Api-Key {key}"} if key else None
         try:
             ws = connect(
-                self.url, compression=None, max_size=self.max_message_bytes, proxy=None,
-                additional_headers=headers, open_timeout=max(deadline - time.monotonic(), 0.01),
-                close_timeout=0.2, legacy=True,
-            )  # fmt: skip
+                self.url,
+                compression=None,
+                max_size=self.max_message_bytes,
+                proxy=None,
+                additional_headers=headers,
+                open_timeout=max(deadline - time.monotonic(), 0.01),
+                close_timeout=0.2,
+                legacy=True,
+            )
         except InvalidStatus as exc:
             self._fail(_status_message(exc))
         except (TimeoutError, OSError, WebSocketException) as exc:
@@ -246,8 +251,10 @@ class RemotePolicy:
     def _check_units(self, layout: ActionLayout) -> None:
         """An Assistron server converts its model's actions itself: an ``?action_space=`` or
         ``?speed=`` here can only agree with its layout (else ConfigError, nothing converted)."""
-        for name, mine, theirs in (("action_space", self.action_space, layout.action_space),
-                                   ("speed", self.speed, layout.speed)):  # fmt: skip
+        for name, mine, theirs in (
+            ("action_space", self.action_space, layout.action_space),
+            ("speed", self.speed, layout.speed),
+        ):
             if mine is not None and mine != theirs:
                 raise ConfigError(
                     f"{self.url} is an Assistron server whose model speaks {name}="
@@ -267,9 +274,13 @@ class RemotePolicy:
             )
         speed = 1.0 if self.speed is None else self.speed
         return ActionLayout(
-            layout.horizon, layout.action_dim, layout.executed_dims, layout.fps,
-            action_space=self.action_space, speed=speed,
-        )  # fmt: skip
+            layout.horizon,
+            layout.action_dim,
+            layout.executed_dims,
+            layout.fps,
+            action_space=self.action_space,
+            speed=speed,
+        )
 
     def _fail(self, reason: str) -> None:
         """Drop the connection, back off, and raise PolicyUnavailableError."""

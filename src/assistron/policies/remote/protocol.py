@@ -146,9 +146,13 @@ def unpackb(data: bytes) -> Any:
     """Decode one msgpack message; anything malformed raises :class:`RequestError`."""
     try:
         return msgpack.unpackb(
-            data, object_hook=_object_hook, raw=False, strict_map_key=False,
-            max_array_len=MAX_CONTAINER, max_map_len=MAX_CONTAINER,
-        )  # fmt: skip
+            data,
+            object_hook=_object_hook,
+            raw=False,
+            strict_map_key=False,
+            max_array_len=MAX_CONTAINER,
+            max_map_len=MAX_CONTAINER,
+        )
     except RequestError:
         raise
     except Exception as exc:  # msgpack raises many kinds (ExtraData, FormatError, ValueError...)
@@ -214,8 +218,11 @@ def _rtc(obj: Mapping[str, Any], layout: ActionLayout) -> dict[str, Any]:
             raise RequestError(f"{given[0]} given without {CHUNK_PREFIX} (the executing chunk)")
         return {}
     prefix = _numeric(obj[CHUNK_PREFIX], CHUNK_PREFIX)
-    if prefix.ndim != 2 or not 1 <= len(prefix) <= layout.horizon or \
-            prefix.shape[1] != layout.executed_dims:  # fmt: skip
+    if (
+        prefix.ndim != 2
+        or not 1 <= len(prefix) <= layout.horizon
+        or prefix.shape[1] != layout.executed_dims
+    ):
         raise RequestError(
             f"{CHUNK_PREFIX} must be (k <= {layout.horizon}, {layout.executed_dims}) executed "
             f"actions; got {prefix.shape}"
@@ -224,9 +231,13 @@ def _rtc(obj: Mapping[str, Any], layout: ActionLayout) -> dict[str, Any]:
         raise RequestError(f"{CHUNK_PREFIX} holds NaN or Inf; send finite actions")
     delay = _steps(obj.get(DELAY, 0), DELAY, layout.horizon)
     horizon = obj.get(EXECUTION_HORIZON)
-    return {"prefix": prefix, "inference_delay": delay,
-            "execution_horizon": None if horizon is None else _steps(horizon, EXECUTION_HORIZON,
-                                                                     layout.horizon)}  # fmt: skip
+    return {
+        "prefix": prefix,
+        "inference_delay": delay,
+        "execution_horizon": None
+        if horizon is None
+        else _steps(horizon, EXECUTION_HORIZON, layout.horizon),
+    }
 
 
 def _steps(value: Any, key: str, horizon: int) -> int:

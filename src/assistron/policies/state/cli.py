@@ -40,8 +40,9 @@ def register_state(subparsers: argparse._SubParsersAction) -> None:
     rec.add_argument("--out", type=Path, required=True, help="folder (one .npz per seed)")
     rec.add_argument("--seeds", type=_seeds, required=True, help="e.g. 2000-2069")
     rec.add_argument("--subtasks", nargs="+", default=None, help="default: all five")
-    rec.add_argument("--randomization", choices=("default", "broad", "dr", "mixed"),
-                     default="default")  # fmt: skip
+    rec.add_argument(
+        "--randomization", choices=("default", "broad", "dr", "mixed"), default="default"
+    )
     rec.add_argument("--dart-noise", type=float, default=0.0, help="rad/s on executed joints")
     rec.set_defaults(func=_record)
 
@@ -69,8 +70,9 @@ def register_state(subparsers: argparse._SubParsersAction) -> None:
 def _record(args: argparse.Namespace) -> int:
     from assistron.policies.state.demos import record_state_demos
 
-    summary = record_state_demos(args.out, args.seeds, args.subtasks, args.randomization,
-                                 args.dart_noise, progress=True)  # fmt: skip
+    summary = record_state_demos(
+        args.out, args.seeds, args.subtasks, args.randomization, args.dart_noise, progress=True
+    )
     _log.info("%s", json.dumps(summary))
     return 0
 
@@ -83,9 +85,14 @@ def _train(args: argparse.Namespace) -> int:
         train_state_prior,
     )
 
-    tcfg = StateTrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
-                            max_minutes=args.max_minutes, num_threads=args.threads,
-                            seed=args.seed)  # fmt: skip
+    tcfg = StateTrainConfig(
+        steps=args.steps,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        max_minutes=args.max_minutes,
+        num_threads=args.threads,
+        seed=args.seed,
+    )
     summary = train_state_prior(read_state_demos(args.data), args.out, train_config=tcfg)
     if args.export is not None:
         export_checkpoint(args.out / "last.pt", args.export)
@@ -106,7 +113,12 @@ def _eval(args: argparse.Namespace) -> int:
     report = evaluate_state_prior(policy, cfg, progress=True)
     write_report(report, args.out)
     for name, row in report.per_subtask.items():
-        _log.info("%-24s success %.2f  approach %d  contact %d", name, row["success_rate"],
-                  row["approach_failures"], row["contact_failures"])  # fmt: skip
+        _log.info(
+            "%-24s success %.2f  approach %d  contact %d",
+            name,
+            row["success_rate"],
+            row["approach_failures"],
+            row["contact_failures"],
+        )
     _log.info("sequence mean partial success %s", report.sequence.get("mean_partial_success"))
     return 0

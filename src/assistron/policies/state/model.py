@@ -94,9 +94,11 @@ class StateFlowModel(nn.Module):
             if len(cache) > 4096:
                 cache.clear()
             cache[key] = sinusoidal_embedding(
-                t_vec.detach().float().reshape(1), cfg.time_embed_dim, cfg.min_period,
+                t_vec.detach().float().reshape(1),
+                cfg.time_embed_dim,
+                cfg.min_period,
                 cfg.max_period,
-            )  # fmt: skip
+            )
         return cache[key]
 
     def velocity(self, encoded: StateFeatures, a_t: Tensor, t: float | Tensor) -> Tensor:
@@ -113,8 +115,9 @@ class StateFlowModel(nn.Module):
         if temb.shape[0] != b:
             temb = temb.expand(b, -1)
         lin1, _, lin2 = self.time_mlp
-        h = F.linear(F.silu(F.linear(temb.to(a_t.dtype), lin1.weight, lin1.bias)),
-                     lin2.weight, lin2.bias)  # fmt: skip
+        h = F.linear(
+            F.silu(F.linear(temb.to(a_t.dtype), lin1.weight, lin1.bias)), lin2.weight, lin2.bias
+        )
         c = F.silu(h + f.cond)
         executed = a_t[..., : lay.executed_dims]
         x = F.linear(executed.reshape(b, -1), self.action_in.weight, self.action_in.bias)
@@ -149,9 +152,12 @@ def model_parameter_count(cfg: StatePriorConfig) -> int:
     block = lin(w, hidden) + lin(hidden, w) + lin(w, 3 * w)
     return (
         lin(cfg.text_dim, cfg.text_hidden)
-        + lin(cfg.feature_dim + cfg.text_hidden, w) + lin(w, w)
-        + lin(cfg.time_embed_dim, w) + lin(w, w)
+        + lin(cfg.feature_dim + cfg.text_hidden, w)
+        + lin(w, w)
+        + lin(cfg.time_embed_dim, w)
+        + lin(w, w)
         + lin(cfg.chunk_dim, w)
         + cfg.depth * block
-        + lin(w, 2 * w) + lin(w, cfg.chunk_dim)
-    )  # fmt: skip
+        + lin(w, 2 * w)
+        + lin(w, cfg.chunk_dim)
+    )

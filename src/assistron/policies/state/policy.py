@@ -49,9 +49,16 @@ _TRAIN_HINT = (
 )
 
 _CONFIG_LIMITS: dict[str, int] = {
-    "num_objects": 64, "text_dim": 4096, "text_hidden": 4096, "width": 8192, "depth": 64,
-    "time_embed_dim": 8192, "horizon": 1024, "action_dim": 1024, "executed_dims": 1024,
-}  # fmt: skip
+    "num_objects": 64,
+    "text_dim": 4096,
+    "text_hidden": 4096,
+    "width": 8192,
+    "depth": 64,
+    "time_embed_dim": 8192,
+    "horizon": 1024,
+    "action_dim": 1024,
+    "executed_dims": 1024,
+}
 """Largest sizes a checkpoint's config may declare (refused before a network is built)."""
 
 

@@ -221,6 +221,54 @@ def split_by_seed(
     return [e for e in episodes if e.seed not in val], [e for e in episodes if e.seed in val]
 
 
+def _start_policy(
+    ckpt_path: Path,
+    resume: bool,
+    tcfg: StateTrainConfig,
+    policy_config: StatePriorConfig | None,
+    text_encoder: Any,
+) -> tuple[StatePriorPolicy, dict[str, Any] | None]:
+    """The policy to train and its saved training state: resumed from ``ckpt_path`` if asked
+    and present, else a fresh one from ``policy_config`` (seeded)."""
+    if resume and ckpt_path.exists():
+        ckpt = load_state_checkpoint(ckpt_path, expected_layout=None)
+        return policy_from_checkpoint(ckpt, text_encoder, str(ckpt_path)), ckpt.get("train_state")
+    torch.manual_seed(tcfg.seed)
+    return StatePriorPolicy(policy_config or StatePriorConfig(), text_encoder=text_encoder), None
+
+
+def _write_start(
+    log_path: Path,
+    run: Progress,
+    n_params: int,
+    train_data: StateChunkDataset,
+    val_data: StateChunkDataset | None,
+    val_episodes: int,
+    data_s: float,
+    tcfg: StateTrainConfig,
+    policy: StatePriorPolicy,
+) -> None:
+    """The training log's first line (the run's data, sizes and configs), also logged."""
+    n_val = len(val_data) if val_data else 0
+    start = {
+        "event": "start",
+        "params": n_params,
+        "train_frames": len(train_data),
+        "val_frames": n_val,
+        "train_episodes": train_data.num_episodes,
+        "val_episodes": val_episodes,
+        "val_loss": run.initial_val,
+        "data_prep_s": data_s,
+        "train_config": asdict(tcfg),
+        "policy_config": policy.config.to_dict(),
+    }
+    log_path.write_text(json.dumps(start) + "\n")
+    _log.info(
+        "state prior: %d params, %d train / %d val frames, initial val loss %s",
+        *(n_params, len(train_data), n_val, run.initial_val),
+    )
+
+
 def train_state_prior(
     episodes: Sequence[StateEpisode],
     out_dir: str | Path,
@@ -236,14 +284,7 @@ def train_state_prior(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ckpt_path = out / "last.pt"
-    state: dict[str, Any] | None = None
-    if resume and ckpt_path.exists():
-        ckpt = load_state_checkpoint(ckpt_path, expected_layout=None)
-        policy = policy_from_checkpoint(ckpt, text_encoder, str(ckpt_path))
-        state = ckpt.get("train_state")
-    else:
-        torch.manual_seed(tcfg.seed)
-        policy = StatePriorPolicy(policy_config or StatePriorConfig(), text_encoder=text_encoder)
+    policy, state = _start_policy(ckpt_path, resume, tcfg, policy_config, text_encoder)
     train_eps, val_eps = split_by_seed(list(episodes), tcfg.val_fraction, tcfg.seed)
     t_data = time.time()
     train_data, val_data = _datasets(policy, train_eps, val_eps, tcfg, state is not None)
@@ -260,16 +301,8 @@ def train_state_prior(
 
     if run.step == 0:
         run.initial_val = validate() if val_data else None
-        n_val = len(val_data) if val_data else 0
-        start = {"event": "start", "params": n_params, "train_frames": len(train_data),
-                 "val_frames": n_val, "train_episodes": train_data.num_episodes,
-                 "val_episodes": len(val_eps), "val_loss": run.initial_val,
-                 "data_prep_s": data_s, "train_config": asdict(tcfg),
-                 "policy_config": policy.config.to_dict()}  # fmt: skip
-        log_path.write_text(json.dumps(start) + "\n")
-        _log.info(
-            "state prior: %d params, %d train / %d val frames, initial val loss %s",
-            *(n_params, len(train_data), n_val, run.initial_val),
+        _write_start(
+            log_path, run, n_params, train_data, val_data, len(val_eps), data_s, tcfg, policy
         )
     t0 = time.time() - run.spent_s
 
@@ -277,12 +310,19 @@ def train_state_prior(
         policy.save(ckpt_path, {**train_state(run, opt, gen, tcfg), "train_s": time.time() - t0})
 
     loop = StepLoop(
-        model, tcfg, opt, gen, len(train_data),
+        model,
+        tcfg,
+        opt,
+        gen,
+        len(train_data),
         draw=lambda idx, g: train_data.batch(idx, g, augment_prompts=tcfg.paraphrases),
         loss=lambda batch, g: state_flow_loss(model, batch, g, tcfg.time_beta),
-        lr=lambda step: lr_at(step, tcfg), validate=validate if val_data else None,
-        val_every=tcfg.val_every, log_path=log_path, save=save,
-    )  # fmt: skip
+        lr=lambda step: lr_at(step, tcfg),
+        validate=validate if val_data else None,
+        val_every=tcfg.val_every,
+        log_path=log_path,
+        save=save,
+    )
     stopped_early = loop.run(run, t0)
     save()
     train_s = time.time() - t0

@@ -247,8 +247,9 @@ class EpisodeReader(_EpisodeCounts):
             cols = [k for k in self.features if (k in keys or k in extra)]
             cols = [k for k in cols if k not in self.video_keys]
             data = _load_columns(self.root, ep, self.features, cols, self.fps)
-            videos = {k: _video_frames(self.root, ep, k, self.fps) for k in keys
-                      if k in self.video_keys}  # fmt: skip
+            videos = {
+                k: _video_frames(self.root, ep, k, self.fps) for k in keys if k in self.video_keys
+            }
             try:
                 for t in range(ep.length):
                     frame: dict[str, Any] = {k: v[t] for k, v in data.items()}

@@ -247,8 +247,9 @@ class EpisodeWriter(_EpisodeCounts):
         """Empty column buffers and one encoder a camera (temp names) for a new episode."""
         self._buffer = {
             k: [] if f.dtype == "string" else _Column(f.dtype)
-            for k, f in self.features.items() if k not in self.video_keys
-        }  # fmt: skip
+            for k, f in self.features.items()
+            if k not in self.video_keys
+        }
         loc = _chunk_file(len(self._committed), self.chunks_size)
         for k in self.video_keys:
             path = self.root / VIDEO_PATH.format(video_key=k, **loc)
@@ -298,8 +299,16 @@ class EpisodeWriter(_EpisodeCounts):
         stats_bytes = self._stats_bytes(history, hist, ep.stop)
         stats_sha = _sha256(stats_bytes)
         histograms = {k: enc.hist for k, enc in self._encoders.items()}
-        row = episode_row(ep, self.video_keys, self.fps, ep_stats, histograms, data_sha=data_sha,
-                          video_sha=video_sha, stats_sha=stats_sha)  # fmt: skip
+        row = episode_row(
+            ep,
+            self.video_keys,
+            self.fps,
+            ep_stats,
+            histograms,
+            data_sha=data_sha,
+            video_sha=video_sha,
+            stats_sha=stats_sha,
+        )
         ep_path = self.root / EPISODES_PATH.format(**ep.loc)
         _write_parquet(ep_path, pa.Table.from_pylist([row]))
         # 3. commit: files in place, episode row last; then tasks, info and stats
@@ -408,8 +417,9 @@ class EpisodeWriter(_EpisodeCounts):
         if self._stored_info is not None:  # fixed at creation; verified against the marker
             static = dict(self._stored_info)
         else:
-            static = static_info(self._all_features, self.video_config, self.fps,
-                                 self.robot_type, self.chunks_size)  # fmt: skip
+            static = static_info(
+                self._all_features, self.video_config, self.fps, self.robot_type, self.chunks_size
+            )
         info = info_json(static, len(self._committed), self.total_frames, len(self.tasks))
         atomic_write_bytes(self.root / INFO_PATH, _json_bytes(info))
         self._stored_info = _static_info(info)
