@@ -156,7 +156,7 @@ def test_delay_models_parse_and_draw_from_a_seed():
             DelayModel.parse(bad)
 
 
-def test_the_planner_thread_runs_below_the_control_thread():
+def test_the_planner_thread_can_run_below_the_control_thread():
     import os
     import threading
 
@@ -177,3 +177,8 @@ def test_the_planner_thread_runs_below_the_control_thread():
         assert priority() == main  # the control thread is unchanged
     finally:
         planner.close()
+    from assistron.chunking import AsyncConfig
+
+    assert AsyncConfig().planner_nice == 0  # the default: no starvation beside other work
+    with pytest.raises(ConfigError, match="planner_nice"):
+        AsyncConfig(planner_nice=20)

@@ -29,6 +29,7 @@ from assistron.system import load_policy
 from assistron.teleop.devices import ScriptedTeleop
 from assistron.teleop.mapping import axes_from_controls
 from assistron.teleop.person import PersonInput
+from run_helpers import pushing_run
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from fault_scenarios import FaultyDetector, FaultyPolicy, PlantTrace, make_system
@@ -228,35 +229,10 @@ def test_a_nan_velocity_in_the_simulation_ends_the_episode_and_the_loop_lives(sy
     assert_within_limits(recs, loop)
 
 
-CHILD = """
-import sys
-from assistron import cli, run
-from assistron.teleop.devices import ScriptedTeleop
-from assistron.teleop.mapping import axes_from_controls
-push = axes_from_controls(left=(0.0, 0.8))
-run._device = lambda args: ScriptedTeleop([push], on_end="hold")
-sys.exit(cli.main(sys.argv[1:]))
-"""
-
-
 def test_a_sigkilled_run_leaves_a_readable_log_and_a_dataset_that_reopens(tmp_path):
     from assistron.sim.recording import EpisodeReader, EpisodeWriter
 
-    cmd = [
-        sys.executable,
-        "-c",
-        CHILD,
-        "run",
-        "--method",
-        "direct",
-        "--no-voice",
-        "--viewer",
-        "off",
-        "--seconds",
-        "60",
-        "--out",
-        str(tmp_path),
-    ]
+    cmd = pushing_run(tmp_path, push=0.8)
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     log = tmp_path / "episode_seed0.jsonl"
     try:

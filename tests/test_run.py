@@ -7,7 +7,6 @@ import os
 import pathlib
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -17,6 +16,7 @@ from assistron import cli, run
 from assistron.sim.recording import EpisodeReader
 from assistron.teleop.devices import ScriptedTeleop
 from assistron.teleop.mapping import axes_from_controls
+from run_helpers import pushing_run
 
 
 def test_run_logs_every_tick_saves_the_episode_and_the_timeline(tmp_path, monkeypatch):
@@ -198,17 +198,6 @@ def test_a_disk_that_fills_only_for_the_timeline_figure_is_a_warning(tmp_path, m
     assert EpisodeReader(tmp_path / "dataset").num_episodes == 1
 
 
-CHILD = """
-import sys
-from assistron import cli, run
-from assistron.teleop.devices import ScriptedTeleop
-from assistron.teleop.mapping import axes_from_controls
-push = axes_from_controls(left=(0.0, 1.0))
-run._device = lambda args: ScriptedTeleop([push], on_end="hold")
-sys.exit(cli.main(sys.argv[1:]))
-"""
-
-
 @pytest.mark.parametrize(
     ("signum", "code", "name"),
     [
@@ -219,21 +208,7 @@ sys.exit(cli.main(sys.argv[1:]))
 def test_sigterm_or_ctrl_c_holds_the_arm_and_saves_the_log_and_the_episode(
     tmp_path, signum, code, name
 ):
-    cmd = [
-        sys.executable,
-        "-c",
-        CHILD,
-        "run",
-        "--method",
-        "direct",
-        "--no-voice",
-        "--viewer",
-        "off",
-        "--seconds",
-        "60",
-        "--out",
-        str(tmp_path),
-    ]
+    cmd = pushing_run(tmp_path)
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     log = tmp_path / "episode_seed0.jsonl"
     try:

@@ -62,6 +62,11 @@ class AsyncConfig:
     initial_delay: int = 3
     execution_horizon: int | None = None
     stale_tolerance: float = 0.05
+    # the planner thread's priority below the control thread, in nice steps (Linux: per
+    # thread); 0 by default: a niced planner serves the control tick first beside one busy
+    # process, but loses to every other busy process on the machine and can starve (see
+    # docs/architecture.md, "Asynchronous execution")
+    planner_nice: int = 0
 
     def __post_init__(self) -> None:
         for name in ("min_execution_steps", "assist_execution_steps", "delay_window"):
@@ -73,6 +78,8 @@ class AsyncConfig:
             raise ConfigError("AsyncConfig.execution_horizon must be >= 1 step (None: the prefix)")
         if not (math.isfinite(self.stale_tolerance) and self.stale_tolerance > 0):
             raise ConfigError("AsyncConfig.stale_tolerance must be a positive angle (rad)")
+        if not 0 <= self.planner_nice <= 19:
+            raise ConfigError("AsyncConfig.planner_nice must be 0-19 nice steps below the tick")
 
     def execution_steps(self, mode: Mode) -> int:
         return self.assist_execution_steps if mode is Mode.ASSIST else self.min_execution_steps
@@ -128,10 +135,6 @@ class Planner(Protocol):
     def close(self) -> None: ...
 
 
-PLANNER_NICE = 10
-"""How much lower than the control thread the planner thread is scheduled (``nice`` steps)."""
-
-
 def lower_thread_priority(steps: int) -> bool:
     """Lower the calling thread's scheduling priority by ``steps`` nice levels (Linux threads
     have their own); False where the OS does not allow it (then nothing changes)."""
@@ -153,7 +156,7 @@ class ThreadPlanner:
     where cores are few the control tick is served first and planning takes what is left, as
     a robot's control loop outranks its planner."""
 
-    def __init__(self, nice: int = PLANNER_NICE) -> None:
+    def __init__(self, nice: int = 0) -> None:
         self.nice = int(nice)
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)

@@ -8,38 +8,14 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 from assistron.sim.recording import EpisodeReader
-from robots.helpers import camera_flags
-
-ASSISTRON = str(Path(sys.executable).parent / "assistron")
+from robots.helpers import ASSISTRON, franka_run
 
 
 def _record(out: Path, videos, script: Path, seed: int) -> None:
-    cmd = [
-        ASSISTRON,
-        "run",
-        "--robot",
-        "franka:127.0.0.1",
-        "--method",
-        "direct",
-        "--device",
-        "scripted",
-        "--script",
-        str(script),
-        "--no-voice",
-        "--viewer",
-        "off",
-        "--seconds",
-        "11",
-        "--seed",
-        str(seed),
-        "--out",
-        str(out),
-        *camera_flags(videos),
-    ]
+    cmd = franka_run(out, videos, script, 11, "--method", "direct", "--seed", str(seed))
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
 

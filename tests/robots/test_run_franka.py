@@ -9,7 +9,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -18,9 +17,7 @@ import pytest
 
 from assistron.robots.franka import FrankaOptions, FrankaRobot
 from assistron.sim.recording import EpisodeReader
-from robots.helpers import camera_flags
-
-ASSISTRON = str(Path(sys.executable).parent / "assistron")
+from robots.helpers import franka_run
 
 
 def _script(path: Path, *segments: dict, after: str = "idle") -> Path:
@@ -29,25 +26,7 @@ def _script(path: Path, *segments: dict, after: str = "idle") -> Path:
 
 
 def _run(out: Path, videos, script: Path, seconds: float, *extra: str) -> subprocess.Popen:
-    cmd = [
-        ASSISTRON,
-        "run",
-        "--robot",
-        "franka:127.0.0.1",
-        "--device",
-        "scripted",
-        "--script",
-        str(script),
-        "--no-voice",
-        "--viewer",
-        "off",
-        "--seconds",
-        str(seconds),
-        "--out",
-        str(out),
-        *camera_flags(videos),
-        *extra,
-    ]
+    cmd = franka_run(out, videos, script, seconds, *extra)
     env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
     return subprocess.Popen(
         cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True

@@ -117,7 +117,7 @@ class SharedAutonomyLoop:
     def _make_planner(self) -> Any:
         cfg = self.config
         if cfg.simulated_delay is None:
-            return ThreadPlanner()
+            return ThreadPlanner(nice=cfg.schedule.planner_nice)
         return SimulatedPlanner(DelayModel.parse(cfg.simulated_delay), self.dt, seed=cfg.seed)
 
     @property
