@@ -277,3 +277,17 @@ def test_live_headless_serves_grpc_and_saves(tmp_path) -> None:
     rows, _, _ = read_rrd(tmp_path / "live.rrd")
     assert rows["mode/state"][0]["StateChange:state"] == ["VOICE"]
     assert "detector/p_it" not in rows and "camera/wrist" not in rows
+
+
+def test_a_taken_port_is_a_clear_error_not_a_crash():
+    import socket
+
+    from assistron.errors import ConfigError
+    from assistron.viz.rerun_log import RerunLogger
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        with pytest.raises(ConfigError, match=f"127.0.0.1:{port}.*--save-rrd"):
+            RerunLogger.live(spawn=False, serve_port=port)

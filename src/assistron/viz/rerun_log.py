@@ -365,7 +365,18 @@ class RerunLogger:
         if save is not None:
             Path(save).parent.mkdir(parents=True, exist_ok=True)
             sinks.append(rr.FileSink(str(save)))
-        rec.set_sinks(*sinks, default_blueprint=default_blueprint())
+        try:
+            rec.set_sinks(*sinks, default_blueprint=default_blueprint())
+        except RuntimeError as exc:
+            if viewer is not None:
+                viewer.terminate()
+            if "Address already in use" not in str(exc):
+                raise
+            raise ConfigError(
+                f"cannot serve the Rerun stream on {bind_ip}:{serve_port}: another process "
+                "(an earlier run or a Rerun viewer hosting its own server) listens there; stop "
+                "it, or record with --save-rrd alone"
+            ) from exc
         out = cls(rec, **kw)
         out.url, out.viewer = url, viewer
         out.path = None if save is None else Path(save)
