@@ -124,8 +124,7 @@ def test_score_prior_reports_reach_success_and_failures(captured):
 
 
 def test_the_shipped_data_set_covers_every_sub_task_and_restores():
-    if not SS.DATASET.is_file():
-        pytest.skip("no frozen data set yet")
+    assert SS.DATASET.is_file(), f"the frozen start states must ship at {SS.DATASET}"
     states = SS.load_dataset()
     assert {s.subtask for s in states} == {
         "open_drawer",
