@@ -3,12 +3,20 @@
 
 One home for the recorder (``sim.recording``) and the frame cache (``policies.data``); both
 also clean up ``*.tmp-*`` files that a killed process left, which is why the name is fixed.
+:func:`write_npz` / :func:`read_npz` are the plain-array files (no pickles) with a format name
+and version: the state demonstrations and the frozen start states.
 """
 
 from __future__ import annotations
 
+import io
 import os
+from collections.abc import Mapping
 from pathlib import Path
+
+import numpy as np
+
+from assistron.errors import DataError
 
 
 def tmp_name(path: Path) -> Path:
@@ -40,3 +48,32 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     tmp = tmp_name(path)
     fsync_write(tmp, data)
     os.replace(tmp, path)
+
+
+def write_npz(
+    path: Path, kind: str, version: int, arrays: Mapping[str, np.ndarray], compressed: bool = False
+) -> None:
+    """``arrays`` and their ``format`` (``kind``) and ``version`` as one ``.npz``, written
+    crash-safely (:func:`atomic_write_bytes`)."""
+    buffer = io.BytesIO()
+    save = np.savez_compressed if compressed else np.savez
+    save(buffer, format=np.array(kind), version=np.array(version), **arrays)
+    atomic_write_bytes(Path(path), buffer.getvalue())
+
+
+def read_npz(
+    path: Path, kind: str, version: int, what: str, fix: str = ""
+) -> dict[str, np.ndarray]:
+    """The arrays of a file :func:`write_npz` wrote as ``kind`` (never unpickling); a
+    :class:`DataError` naming ``what`` the file should be (and ``fix``, e.g. "; re-record it")
+    for an unreadable file, another format or a newer version."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except Exception as exc:
+        raise DataError(f"{path} is not a readable {what} file ({exc}){fix}") from exc
+    if str(data.get("format", "")) != kind:
+        raise DataError(f"{path} is not a {what} file (format {data.get('format')!r})")
+    if int(data["version"]) > version:
+        raise DataError(f"{path} has version {int(data['version'])}; upgrade assistron")
+    return data

@@ -23,7 +23,6 @@ actuator states, controls).
 
 from __future__ import annotations
 
-import io
 import json
 import logging
 from collections.abc import Callable, Iterable, Sequence
@@ -34,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from assistron.errors import DataError, MissingFileError
-from assistron.files import atomic_write_bytes
+from assistron.files import read_npz, write_npz
 
 _log = logging.getLogger(__name__)
 
@@ -170,18 +169,13 @@ def run_episode_capturing(spec: Any, models: Any, every_s: float = 1.0):
 
 def write_states(path: Path, states: Sequence[StartState]) -> Path:
     """Write states as a plain-array ``.npz`` (no pickles), crash-safely
-    (:func:`assistron.files.atomic_write_bytes`)."""
-    path = Path(path)
-    arrays: dict[str, np.ndarray] = {
-        "format": np.array(FORMAT),
-        "version": np.array(VERSION),
+    (:func:`assistron.files.write_npz`)."""
+    arrays = {
         "meta": np.array(json.dumps([s.meta() for s in states])),
         "state": np.stack([s.state for s in states]) if states else np.zeros((0, 0)),
     }
-    buffer = io.BytesIO()
-    np.savez_compressed(buffer, **arrays)
-    atomic_write_bytes(path, buffer.getvalue())
-    return path
+    write_npz(Path(path), FORMAT, VERSION, arrays, compressed=True)
+    return Path(path)
 
 
 def read_states(path: str | Path) -> list[StartState]:
@@ -189,15 +183,7 @@ def read_states(path: str | Path) -> list[StartState]:
     path = Path(path)
     if not path.is_file():
         raise MissingFileError(f"no start-state file at {path}")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except Exception as exc:
-        raise DataError(f"{path} is not a readable start-state file ({exc})") from exc
-    if str(data.get("format", "")) != FORMAT:
-        raise DataError(f"{path} is not a start-state file (format {data.get('format')!r})")
-    if int(data["version"]) > VERSION:
-        raise DataError(f"{path} has version {int(data['version'])}; upgrade assistron")
+    data = read_npz(path, FORMAT, VERSION, "start-state")
     meta = json.loads(str(data["meta"]))
     if len(meta) != len(data["state"]) and meta:
         raise DataError(f"{path}: {len(meta)} entries but {len(data['state'])} states")

@@ -16,7 +16,6 @@ evaluation seeds (:data:`HELD_OUT_SEEDS`) are refused.
 
 from __future__ import annotations
 
-import io
 import logging
 import re
 from collections.abc import Sequence
@@ -27,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from assistron.errors import DataError, MissingFileError
-from assistron.files import atomic_write_bytes
+from assistron.files import read_npz, write_npz
 
 _log = logging.getLogger(__name__)
 
@@ -238,8 +237,6 @@ def write_seed_file(
         return np.concatenate([getattr(e, key) for e in episodes]).astype(np.float32)
 
     arrays = {
-        "format": np.array(FILE_FORMAT),
-        "version": np.array(FILE_VERSION),
         "state": cat("state", (8,)),
         "object_poses": cat("object_poses", (5, 7)),
         "action": cat("action", (8,)),
@@ -252,22 +249,12 @@ def write_seed_file(
         "attempt_subtask": np.array([a[0] for a in attempts], dtype=np.str_).reshape(-1),
         "attempt_result": np.array([a[1] for a in attempts], dtype=np.str_).reshape(-1),
     }
-    buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
-    atomic_write_bytes(path, buffer.getvalue())
+    write_npz(path, FILE_FORMAT, FILE_VERSION, arrays)
     return path
 
 
 def _read_file(path: Path) -> tuple[list[StateEpisode], list[tuple[str, str]]]:
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except Exception as exc:
-        raise DataError(f"{path} is not a readable state-demo file ({exc}); re-record it") from exc
-    if str(data.get("format", "")) != FILE_FORMAT:
-        raise DataError(f"{path} is not a state-demo file (format {data.get('format')!r})")
-    if int(data["version"]) > FILE_VERSION:
-        raise DataError(f"{path} has version {int(data['version'])}; upgrade assistron")
+    data = read_npz(path, FILE_FORMAT, FILE_VERSION, "state-demo", "; re-record it")
     ends = np.cumsum(data["episode_length"])
     if len(ends) and ends[-1] != len(data["action"]):
         raise DataError(f"{path}: episode lengths do not add up to the frames; re-record it")
