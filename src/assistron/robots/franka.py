@@ -311,6 +311,9 @@ class FrankaRobot:
         raises (closing after a lost link is normal)."""
         try:
             self.hold()
+            # let the zero motion end before the client goes: franky's Robot destructor waits
+            # for a running motion's control thread, and was seen to hang right after a kill
+            self._robot.join_motion(timeout=1.0)
         except Exception as exc:  # a dead link raises franky's own RuntimeError here
             _log.debug("close: %s", exc)
         if self._hand is not None:
