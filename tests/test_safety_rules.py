@@ -118,6 +118,24 @@ def test_position_limit_per_joint_with_braking_report():
     assert ("position_over_acceleration", 3) in [(v.kind, v.joint) for v in fast.violations]
 
 
+def test_position_limit_brakes_a_servo_target_that_leads_the_joint():
+    """The arm's position-servo target past the margin while the measured joint is not: the
+    target is what the arm will reach, so motion toward that limit is refused; motion toward
+    the other limit is bounded by the measured joint, the nearer one on that side."""
+    q = Q_MID.copy()
+    q[3] = CFG.upper[3] - 3 * CFG.position_margin
+    target = q.copy()
+    target[3] = CFG.upper[3] - CFG.position_margin / 2
+    rule = PositionLimit(CFG.lower, CFG.upper, CFG.position_margin, CFG.vmax, CFG.amax, CFG.dt)
+    free = rule.apply(cmd(0.2), state(q=q, qd_prev=np.full(N, 0.2)))
+    assert free.command[3] == pytest.approx(0.2)  # on the measured joint alone: allowed
+    led = rule.apply(cmd(0.2), state(q=q, qd_prev=np.full(N, 0.2), q_target=target))
+    assert led.command[3] == pytest.approx(0.0, abs=1e-12)
+    assert [(v.kind, v.joint) for v in led.violations] == [("position", 3)]
+    back = rule.apply(cmd(-0.2), state(q=q, q_target=target))
+    assert back.command[3] == pytest.approx(-0.2) and not back.violations
+
+
 def test_workspace_with_tcp_next_and_with_fk_recovery():
     lo, hi = np.array([0.0, -0.5, 0.0]), np.array([1.0, 0.5, 1.0])
     rule = Workspace(lo, hi, dt=0.1)

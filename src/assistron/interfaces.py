@@ -362,14 +362,19 @@ class RobotStep:
     ``joint_position`` (dof,), ``gripper_position`` (1,), ``exterior_image`` / ``wrist_image``
     (H, W, 3) uint8 RGB; ``joint_velocity`` (dof,) where measured; the simulated table adds
     privileged ``object_poses``), whether the episode ended, ``info`` (the simulation's task
-    success, the end reason; empty on a real arm) and ``faults``: problems that must hold the
-    arm this tick without latching (a stale camera), each a sentence for the person."""
+    success, the end reason; empty on a real arm), ``faults``: problems that must hold the
+    arm this tick without latching (a stale camera), each a sentence for the person, and
+    ``position_target`` (dof,): where the arm's own position servo is driving the joints, when
+    it leads the measured position (the simulated table's integrated velocity target; None for
+    an arm that tracks the velocity command tightly): the safety filter's position limit
+    brakes the farther of the two."""
 
     observation: Mapping[str, Any]
     terminated: bool = False
     truncated: bool = False
     info: Mapping[str, Any] = field(default_factory=dict)
     faults: tuple[str, ...] = ()
+    position_target: np.ndarray | None = None
 
 
 @runtime_checkable

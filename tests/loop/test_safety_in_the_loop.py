@@ -202,3 +202,28 @@ def test_the_pads_estop_and_reset_buttons_latch_and_clear_through_the_loop(env):
     assert any("e-stop pressed" in e for e in recs[3].events)
     assert any("cleared by the person" in e for e in recs[8].events)
     assert all(joint_speed(r) > 0 for r in recs[9:])
+
+
+class PushJoint4(GaussianChunkPolicy):
+    """A VLA whose every chunk drives joint 4 up at full speed, into its upper limit."""
+
+    def plan(self, request):
+        chunk = np.zeros((self.layout.horizon, 8))
+        chunk[:, 3] = 2.0
+        return chunk
+
+
+def test_a_policy_driving_a_joint_into_its_limit_stops_short_of_the_models_range(env):
+    """The simulated arm's position servo target leads the measured joint by about a tenth of a
+    second of motion: braking on the measured position alone let the target reach the range
+    and the joint settle on it (or, loaded, past it). Braking on the farther of the two keeps
+    the joint out of the margin band."""
+    from assistron.sim.robot import SIM_PANDA
+
+    box = {"workspace_lower": (-9.0, -9.0, -9.0), "workspace_upper": (9.0, 9.0, 9.0)}
+    safety = SafetyConfig.for_robot(SIM_PANDA, **box)  # the joint limit alone
+    loop = make(env, Script([]), policy=PushJoint4(), method="vla", safety=safety)
+    upper = safety.upper[3]
+    worst = max((loop.step(), float(env.data.qpos[env._arm_qadr][3]))[1] for _ in range(60))
+    assert worst > upper - 2 * safety.position_margin  # it did reach the limit's band
+    assert worst <= upper - safety.position_margin / 2

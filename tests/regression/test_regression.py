@@ -1,111 +1,142 @@
-"""Behaviour fixture: fixed seeds through Direct, VLA, Assistron and the assist-only blendings.
+"""Behaviour fixture: fixed seeds through Direct, VLA, Assistron and the assist-only blendings,
+checked the same way on every CPU.
 
-``fixture_v1.json`` was recorded with the code before the architecture refactor
-(``record_v1.py``); the refactored system reproduced it within 1e-9. ``fixture_v2.json``
-(``record.py``) was re-recorded for one deliberate change: the simulated user's descent
-adjustment acts on the twist it already has instead of a Jacobian round trip (Direct differs
-from tick 225 by at most 1.9e-4 rad/s, Assistron from tick 100 by at most 4.6e-3 rad/s; modes
-and success unchanged). The system must reproduce every executed action within 1e-9, every
-mode and p_it, and the final success and state. ``fixture_v3.json``: the teleop IK pulls its
-null-space motion toward the home posture (``SystemConfig.ik_posture_gain = 0.5``): every
-joystick-driven case differs from tick 0 (Direct by up to 0.16 rad/s, the linear blend up to
-0.23), Assistron's modes from tick 90; VLA alone unchanged; final success unchanged.
-``fixture_v4.json``: the simulated population calibrated on Direct (users/profiles.py;
-docs/calibration.md): user00 is slower and steadier (Direct now opens the drawer within the
-300 ticks; every joystick-driven case differs from tick 0); VLA alone unchanged.
-``fixture_v5.json``: the arbitration timers on by default (1 s ASSIST hold, 2 s handover
-cooldown; docs/experiments.md): only Assistron changes, from tick 155 (its first return to AUTO);
-final success unchanged. ``fixture_v5_amd.json``: the same code (behaviour v5) recorded on an
-AMD EPYC (``cpu.py``): each fixture records its CPU, and the test checks the fixture of this
-CPU's vendor (the torch-free cases on any CPU). ``fixture_v6.json`` (recorded on an AMD EPYC;
-on other CPUs only the torch-free cases are checked until someone records there): the
-simulated user's handover rule (``users.drive.in_handover``) counts only a *switch* to ASSIST
-while the person was idle as a handover, not ASSIST that the hold keeps on after the person's
-own input (before, each such pause made the person drive on until their next gripper press):
-only Assistron changes, from tick 156; AUTO 85 instead of 50 of its 450 ticks, ASSIST 285
-instead of 320; final success unchanged; Direct, VLA and the blendings identical.
+**Teacher-forced replay** (``replay.py``): every tick starts from the env snapshot the fixture
+recorded before it, and that tick's decisions are compared: the mode, whether a chunk was
+planned, whether the detector ran, ``p_it`` and the executed action. A free-running replay
+cannot be held to this on another CPU: torch's float32 kernels differ in the last bits between
+micro-architectures (AVX2 / AVX-512, Intel / AMD, thread counts) and the contact-rich
+simulation amplifies a 1e-7 difference to 0.1 rad/s within a hundred ticks (measured: the same
+seeds free-running under ATen's portable kernels differ by up to 0.08 rad/s and in 24
+planning ticks of the Assistron case). Teacher-forced, a difference lasts one tick.
+
+**Tolerance** (:data:`TOLERANCE`): 1e-4 rad/s on each executed joint velocity and 1e-4 on
+``p_it``. ``record.py`` replays each new fixture under four other kernel paths (2 threads; ATen
+default kernels; oneDNN at SSE4.1; all three at once) and stores the deviations it measured
+(``verified`` in the fixture): for v7 at most 2.4e-6 rad/s and 5.4e-7 on ``p_it``, float32
+rounding of one chunk or one detector pass; a fixture is refused unless every variant stays
+below a tenth of the tolerance and makes the same decisions. A behaviour change is many orders
+larger: 1e-4 rad/s for one tick moves a joint 7e-6 rad, while the changes the test below makes
+(a threshold of the arbitration, a rule of the simulated user) change a decision or an action by
+1.6e-3 rad/s and more (``test_a_behaviour_change_is_caught``).
+
+History: v1 (``fixture_v1.json``, ``record_v1.py``) was recorded free-running before the
+architecture refactor; v2-v6 (free-running, bit-exact on the recording CPU only) were replaced
+by v7. ``fixture_v7``: the env recomputes the derived quantities (site poses, contacts) after
+stepping (``SceneRecoveryEnv._physics_step``), so an observation is a function of the state
+alone and a restored state observes exactly as the stepped one did (before, the user, the
+cameras and the predicates saw the state one physics substep, 1/240 s, earlier); and the safety
+filter's position limit brakes the simulated arm's servo target where it leads the joint (a
+joint could settle on, or under load past, the model's range).
 """
 
+from __future__ import annotations
+
 import json
-import math
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from regression.cpu import this_cpu
-from regression.replay import replay
+from regression.replay import (
+    TOLERANCE,
+    VARIANTS,
+    case_name,
+    first_difference,
+    load,
+    replay,
+    snapshots,
+)
 
 HERE = Path(__file__).parent
-TORCH_FREE = ("direct-posterior", "assist_only-direct")  # no policy, no detector: any CPU
 
 
-def _fixtures() -> tuple[int, list[dict]]:
-    """The newest behaviour version and its fixtures (one per CPU it was recorded on)."""
-    found: dict[int, list[dict]] = {}
+def _newest() -> tuple[int, Path]:
+    """The newest teacher-forced fixture (a ``fixture_vN.json`` with its ``.npz``)."""
+    found = {}
     for path in HERE.glob("fixture_v*.json"):
-        version = int(re.match(r"fixture_v(\d+)", path.name).group(1))  # type: ignore[union-attr]
-        data = json.loads(path.read_text())
-        if "cpu" in data:  # fixture_v1 (before the refactor) records no CPU: history only
-            found.setdefault(version, []).append(data | {"file": path.name})
+        match = re.fullmatch(r"fixture_v(\d+)\.json", path.name)
+        if match and path.with_suffix(".npz").exists():
+            found[int(match.group(1))] = path
     newest = max(found)
     return newest, found[newest]
 
 
-VERSION, FIXTURES = _fixtures()
-CPU = this_cpu()
-MINE = next((f for f in FIXTURES if f["cpu"]["vendor"] == CPU["vendor"]), None)
-FIXTURE = MINE or FIXTURES[0]
-CASES = {f"{c['method']}-{c['blending']}": c for c in FIXTURE["cases"]}
+VERSION, FIXTURE_PATH = _newest()
+FIXTURE, ARRAYS = load(FIXTURE_PATH)
+CASES = {case_name(c): c for c in FIXTURE["cases"]}
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
-def test_reproduces_fixture(name):
-    if MINE is None and name not in TORCH_FREE:
-        pytest.skip(
-            f"behaviour v{VERSION} was recorded on {[f['cpu']['model'] for f in FIXTURES]}; "
-            f"torch's float32 kernels differ on {CPU['model']} (tests/regression/cpu.py): "
-            f"record it here with tests/regression/record.py fixture_v{VERSION}_<vendor>.json"
-        )
+def test_teacher_forced_decisions_match_the_fixture(name):
     case = CASES[name]
-    rows, success, qpos = replay(case)
-    want = case["rows"]
-    assert len(rows) == len(want)
-    for i, (got, exp) in enumerate(zip(rows, want, strict=True)):
-        assert got["mode"] == exp["mode"], f"tick {i}: mode"
-        assert got["replanned"] == exp["replanned"], f"tick {i}: replanned"
-        np.testing.assert_allclose(
-            got["executed"],
-            exp["executed"],
-            rtol=0,
-            atol=1e-9,
-            err_msg=f"tick {i}: executed action",
-        )
-        p_exp = exp["p_it"]
-        if p_exp is None or (isinstance(p_exp, float) and math.isnan(p_exp)):
-            assert got["p_it"] is None, f"tick {i}: p_it was not evaluated"
-        else:
-            # p_it is a float32 network output: its last bits follow the convolution
-            # algorithm (the memory format, the CPU's kernels); the decisions it drives
-            # (mode, replanned) and the executed actions are held to 1e-9 above
-            assert got["p_it"] == pytest.approx(p_exp, abs=1e-6), f"tick {i}: p_it"
-    assert success == case["success"]
-    np.testing.assert_allclose(qpos, case["qpos"], rtol=0, atol=1e-9)
+    trace = replay(case, forced=snapshots(ARRAYS, name))
+    assert first_difference(trace.rows, case["rows"], TOLERANCE) is None
+    assert trace.success == case["success"]
 
 
-def test_the_cpu_independent_cases_agree_across_the_recorded_cpus():
-    for name in TORCH_FREE:
-        cases = [
-            next(c for c in f["cases"] if f"{c['method']}-{c['blending']}" == name)
-            for f in FIXTURES
-        ]
-        for other in cases[1:]:
-            assert other["rows"] == cases[0]["rows"], name
+def test_the_fixture_was_checked_under_other_kernels():
+    verified = FIXTURE["verified"]
+    assert set(verified) == set(VARIANTS)
+    for variant in verified.values():
+        assert set(variant) == set(CASES)
+        for dev in variant.values():
+            assert dev["difference"] is None
+            assert dev["executed"] <= TOLERANCE.executed / 10
+            assert dev["p_it"] <= TOLERANCE.p_it / 10
 
 
-def test_the_recorder_names_the_current_fixture_version():
+def test_teacher_forced_replay_holds_under_portable_kernels():
+    """Another CPU's kernels, emulated: ATen's portable (non-vectorized) kernels in a child."""
+    record = HERE / "record.py"
+    only = {"REGRESSION_CASES": "assistron-posterior"}
+    env = os.environ | VARIANTS["ATen default kernels"] | only
+    cmd = [sys.executable, str(record), "--verify", str(FIXTURE_PATH), "ATen default kernels"]
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    result = json.loads(done.stdout)
+    assert set(result) == {"assistron-posterior"}
+    for dev in result.values():
+        assert dev["difference"] is None, dev
+        assert dev["executed"] <= TOLERANCE.executed
+
+
+def _first_difference_with(monkeypatch, name: str, ticks: int, patch) -> str | None:
+    patch(monkeypatch)
+    case = CASES[name]
+    trace = replay(case, forced=snapshots(ARRAYS, name)[:ticks])
+    return first_difference(trace.rows, case["rows"][:ticks], TOLERANCE)
+
+
+def test_a_behaviour_change_is_caught(monkeypatch):
+    """A threshold of the arbitration (``tau_it`` 0.5 -> 0.7: the first handover, at p_it
+    0.64, does not happen) and a rule of the simulated user (the person lines up above the
+    grasp point within 1 cm instead of 1.5: the executed action differs by 1.6e-3 rad/s at
+    tick 172 of Direct) are each reported by the replay."""
+    from assistron import arbitration
+    from assistron.users import intent
+
+    def raise_tau(mp):
+        real = arbitration.intervention_indicator
+
+        def changed(p_it, cached, q_grip, active, tau_it=0.5, eps=0.5):
+            return real(p_it, cached, q_grip, active, 0.7, eps)
+
+        mp.setattr(arbitration, "intervention_indicator", changed)
+
+    found = _first_difference_with(monkeypatch, "assistron-posterior", 120, raise_tau)
+    assert found is not None and "mode" in found
+    monkeypatch.undo()
+    align = _first_difference_with(
+        monkeypatch, "direct-posterior", 200, lambda mp: mp.setattr(intent, "DESCEND_ALIGN_M", 0.01)
+    )
+    assert align is not None and "executed" in align
+
+
+def test_the_recorder_names_the_next_fixture_version():
     from regression import record
 
-    text = record.usage()
-    assert f"fixture_v{VERSION + 1}.json" in text and f"fixture_v{VERSION}_<vendor>.json" in text
+    assert f"fixture_v{VERSION + 1}.json" in record.usage()

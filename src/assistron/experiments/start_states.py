@@ -85,12 +85,7 @@ def _holding(env: Any, subtask: str, gripper_cmd: float, contacts: Sequence[str]
 
 def integration_state(env: Any) -> np.ndarray:
     """The env's MuJoCo integration state (what :func:`restore` puts back)."""
-    import mujoco
-
-    kind = mujoco.mjtState.mjSTATE_INTEGRATION
-    out = np.empty(mujoco.mj_stateSize(env.model, kind))
-    mujoco.mj_getState(env.model, env.data, out, kind)
-    return out
+    return env.snapshot().state
 
 
 class _Recorder:
@@ -297,25 +292,15 @@ def scoring_env(render: bool = False) -> Any:
 
 def restore(env: Any, state: StartState) -> dict[str, Any]:
     """Put ``env`` in ``state`` (its scene, then its integration state); the observation."""
-    import mujoco
-
-    from assistron.sim.subtasks import evaluate
-    from assistron.sim.tasks import finger_contacts
+    from assistron.sim.env import EnvSnapshot
 
     env.reset(seed=int(state.scene_seed))
-    kind = mujoco.mjtState.mjSTATE_INTEGRATION
-    if state.state.shape != (mujoco.mj_stateSize(env.model, kind),):
-        raise DataError(
-            f"start state {state.key} has {state.state.shape[0]} values but this scene model "
-            f"needs {mujoco.mj_stateSize(env.model, kind)}: the scene changed; re-capture"
-        )
-    env._restore(np.asarray(state.state, np.float64))
-    env._good_state = np.asarray(state.state, np.float64).copy()
-    env._steps = 0
-    env._success = evaluate(env.model, env.data, env.config.tasks)
-    env._gripper_closed = state.gripper >= 0.5
-    env._contacts = finger_contacts(env.model, env.data)
-    return env._obs()
+    snap = EnvSnapshot(np.asarray(state.state, np.float64), 0, state.gripper >= 0.5)
+    try:
+        obs, _ = env.restore(snap)
+    except ValueError as exc:
+        raise DataError(f"start state {state.key}: {exc}; the scene changed: re-capture") from exc
+    return obs
 
 
 class PlanController:

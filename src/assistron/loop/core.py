@@ -102,6 +102,7 @@ class SharedAutonomyLoop:
         self.on_plan: Callable[[PlanEvent], None] | None = None  # e.g. a Rerun logger
         self.explain_plans = False  # also plan the unguided chunk of every guided one
         self.obs: Mapping[str, Any] | None = None
+        self._q_target: np.ndarray | None = None  # the robot's position-servo target, if any
         self.info: dict[str, Any] = {}
         self.faults: tuple[str, ...] = ()
         self.done = False
@@ -148,7 +149,13 @@ class SharedAutonomyLoop:
 
     def _take(self, step: RobotStep) -> None:
         self.obs, self.info, self.faults = step.observation, dict(step.info), step.faults
+        self._q_target = step.position_target
         self.done = bool(step.terminated or step.truncated)
+
+    def observe(self, step: RobotStep) -> None:
+        """Take ``step`` as the robot's latest (the robot was put in a state from outside, e.g.
+        :meth:`assistron.sim.robot.SimRobot.restore`); the loop's own state is kept."""
+        self._take(step)
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> Mapping[str, Any]:
         """Reset the robot and the loop state; returns the first observation."""
@@ -242,7 +249,7 @@ class SharedAutonomyLoop:
             now, q = self._time, np.asarray(self.obs["joint_position"], dtype=np.float64)
         if tick.fresh:
             self.safety.heartbeat(now)
-        safe = self.safety.filter(tick.action, q, self._qd_prev, now)
+        safe = self.safety.filter(tick.action, q, self._qd_prev, now, q_target=self._q_target)
         return self._actuate(now, tick, qd_user, safe, events)
 
     def _held(self, tick: TickDecision, events: list[str]) -> TickDecision:
@@ -282,7 +289,7 @@ class SharedAutonomyLoop:
             now, events = self._time, [f"robot side: {why}, no fresh command"]
             q = np.asarray(self.obs["joint_position"], dtype=np.float64).reshape(-1)
             last = np.concatenate([self._qd_prev, [self._gripper_cmd]])  # (dof + 1,)
-            safe = self.safety.filter(last, q, self._qd_prev, now)
+            safe = self.safety.filter(last, q, self._qd_prev, now, q_target=self._q_target)
             mode = self.records[-1].mode if self.records else Mode.AUTO
             tick = TickDecision(last, mode, f"robot side holds ({why})", fresh=False)
             out.append(self._actuate(now, tick, None, safe, events))

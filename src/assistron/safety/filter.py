@@ -97,12 +97,15 @@ class SafetyFilter:
         now: float,
         tcp_next: np.ndarray | None = None,
         q_grip: float | None = None,
+        q_target: np.ndarray | None = None,
     ) -> SafeCommand:
         """Return the safe version of ``command`` (``dof`` velocities + gripper).
 
         ``q``: measured joint positions; ``qd_prev``: the previously *sent* velocity;
         ``now``: current time (s); ``tcp_next``: predicted next TCP position (base frame);
-        ``q_grip``: measured gripper state, used to hold the gripper before any command was sent.
+        ``q_grip``: measured gripper state, used to hold the gripper before any command was sent;
+        ``q_target``: the arm's position-servo target where it leads ``q``
+        (:attr:`assistron.interfaces.RobotStep.position_target`).
         """
         n = self.config.dof
         cmd = self._array("command", command, n + 1)
@@ -111,6 +114,7 @@ class SafetyFilter:
             qd_prev=self._array("qd_prev", qd_prev, n),
             now=self._time("now", now),
             tcp_next=None if tcp_next is None else self._array("tcp_next", tcp_next, 3),
+            q_target=None if q_target is None else self._array("q_target", q_target, n),
             estop_reason=self._estop_reason,
             last_fresh=self._last_fresh,
             held_gripper=self._held_gripper(

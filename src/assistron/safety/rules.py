@@ -66,11 +66,16 @@ def position_velocity_bounds(
     vmax: np.ndarray,
     amax: np.ndarray,
     dt: float,
+    target: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per-joint velocity interval ``[lo, hi]`` (contains 0) that keeps ``q + qd*dt`` out of the
-    margin band and within the braking envelope of both position limits."""
-    hi = np.minimum(vmax, braking_velocity(upper - margin - q, amax, dt))
-    lo = -np.minimum(vmax, braking_velocity(q - (lower + margin), amax, dt))
+    margin band and within the braking envelope of both position limits. ``target``: the
+    arm's position-servo target where it leads ``q``; each limit then brakes the one of the
+    two nearer to it (the arm ends where its servo drives it)."""
+    q_up = q if target is None else np.maximum(q, target)
+    q_down = q if target is None else np.minimum(q, target)
+    hi = np.minimum(vmax, braking_velocity(upper - margin - q_up, amax, dt))
+    lo = -np.minimum(vmax, braking_velocity(q_down - (lower + margin), amax, dt))
     return lo, hi
 
 
@@ -84,13 +89,15 @@ def _outside_distance(p: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
 @dataclass(frozen=True)
 class FilterInput:
     """What a rule may read: one call's validated inputs (float arrays) and the filter's state
-    at the call. ``held_gripper``: the gripper a stop keeps (the last command sent, else the
-    measured one clipped to [0, 1], else 0)."""
+    at the call. ``q_target``: the arm's position-servo target (``RobotStep.position_target``)
+    where it leads ``q``, else None. ``held_gripper``: the gripper a stop keeps (the last
+    command sent, else the measured one clipped to [0, 1], else 0)."""
 
     q: np.ndarray
     qd_prev: np.ndarray
     now: float
     tcp_next: np.ndarray | None = None
+    q_target: np.ndarray | None = None
     estop_reason: str | None = None
     last_fresh: float | None = None
     held_gripper: float = 0.0
@@ -245,7 +252,7 @@ class PositionLimit(Rule):
     def apply(self, command: np.ndarray, state: FilterInput) -> RuleResult:
         qd, q, qd_prev, amax, dt = command[:-1], state.q, state.qd_prev, self.amax, self.dt
         plo, phi = position_velocity_bounds(
-            q, self.lower, self.upper, self.margin, self.vmax, amax, dt
+            q, self.lower, self.upper, self.margin, self.vmax, amax, dt, state.q_target
         )
         clipped = np.clip(qd, plo, phi)
         out: list[Violation] = []

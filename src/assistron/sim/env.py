@@ -54,6 +54,17 @@ class EnvConfig:
     lazy_images: bool = False
 
 
+@dataclass(frozen=True)
+class EnvSnapshot:
+    """:meth:`SceneRecoveryEnv.snapshot`: the MuJoCo integration state
+    (``mjSTATE_INTEGRATION``), the control steps taken and whether the gripper is commanded
+    closed."""
+
+    state: np.ndarray
+    steps: int
+    gripper_closed: bool
+
+
 class LazyObservation(Mapping):
     """An observation whose camera images are rendered on first access.
 
@@ -274,8 +285,39 @@ class SceneRecoveryEnv(gym.Env):
         if self.config.warnings_end_episode and int(sum(w.number for w in d.warning)) > warn_before:
             self._restore(state)
             return "physics_warning"
+        # mj_step leaves the derived quantities (site poses, contacts, sensors: what the user,
+        # the cameras and the sub-task predicates read) at the state before its last substep;
+        # recompute them at the new state, so an observation is a function of the state alone
+        # (a restored state then observes exactly as the stepped one did).
+        mujoco.mj_forward(m, d)
         self._good_state = state
         return None
+
+    def snapshot(self) -> EnvSnapshot:
+        """Everything a step depends on besides the scene of the episode (``reset``'s layout):
+        the MuJoCo integration state, the step count and the gripper state."""
+        kind = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = np.empty(mujoco.mj_stateSize(self.model, kind))
+        mujoco.mj_getState(self.model, self.data, state, kind)
+        return EnvSnapshot(state, self._steps, self._gripper_closed)
+
+    def restore(self, snap: EnvSnapshot) -> tuple[dict[str, Any] | LazyObservation, dict]:
+        """Put back a :meth:`snapshot` of this episode's scene; the observation and info it
+        gives, the same as when the snapshot was taken (no events: nothing happened)."""
+        kind = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = np.asarray(snap.state, np.float64)
+        if state.shape != (mujoco.mj_stateSize(self.model, kind),):
+            raise ValueError(
+                f"snapshot has {state.shape} values but this scene model needs "
+                f"({mujoco.mj_stateSize(self.model, kind)},): it was taken of another scene"
+            )
+        self._restore(state)
+        self._good_state = state.copy()
+        self._steps = int(snap.steps)
+        self._gripper_closed = bool(snap.gripper_closed)
+        self._success = subtasks.evaluate(self.model, self.data, self.config.tasks)
+        self._contacts = tasks.finger_contacts(self.model, self.data)
+        return self._obs(), self._info(None, (), (), None)
 
     def _restore(self, state: np.ndarray) -> None:
         """Put back a finite state (the returned observation stays finite)."""
@@ -313,6 +355,11 @@ class SceneRecoveryEnv(gym.Env):
     def object_pose_dict(self) -> dict[str, np.ndarray]:
         """Privileged poses by name (``x y z qw qx qy qz``), same content as ``object_poses``."""
         return dict(zip(self.pose_row_names, self.object_poses(), strict=True))
+
+    def position_target(self) -> np.ndarray:
+        """(7,) the arm actuators' integrated position targets (rad): the joints servo toward
+        them and lag them by about a tenth of a second of motion."""
+        return self.data.act[:7].copy()
 
     def gripper_position(self) -> float:
         """Measured gripper closure, 0 open .. 1 closed."""

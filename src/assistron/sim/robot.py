@@ -59,13 +59,20 @@ class SimRobot:
 
     def reset(self, seed: int | None = None, options: Mapping[str, Any] | None = None) -> RobotStep:
         obs, info = self.env.reset(seed=seed, options=dict(options) if options else None)
-        return RobotStep(obs, info=info)
+        return RobotStep(obs, info=info, position_target=self.env.position_target())
 
     def act(self, command: np.ndarray, hold_s: float) -> RobotStep:
         """One control period of physics with ``command`` (the env holds it for exactly that
         period: ``hold_s`` is the real arm's watchdog, not needed here)."""
         obs, _, terminated, truncated, info = self.env.step(np.asarray(command).astype(np.float32))
-        return RobotStep(obs, bool(terminated), bool(truncated), info)
+        target = self.env.position_target()
+        return RobotStep(obs, bool(terminated), bool(truncated), info, position_target=target)
+
+    def restore(self, snap: Any) -> RobotStep:
+        """Put the table back in an :class:`~assistron.sim.env.EnvSnapshot` of this episode
+        (teacher-forced replay, a frozen start state); the step it observes."""
+        obs, info = self.env.restore(snap)
+        return RobotStep(obs, info=info, position_target=self.env.position_target())
 
     def hold(self) -> None:
         """Nothing to do: the simulation moves only when stepped."""
