@@ -229,6 +229,9 @@ def _run(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     log_path = args.out / f"episode_seed{args.seed}.jsonl"
     system.loop.reset(seed=args.seed)
+    warm = system.warm_up()
+    if warm is not None:
+        _log.warning("the policy or detector failed before the start (%s)", warm)
     _log.info(
         "%s on seed %d; prompt %r; log %s; Ctrl-C to stop",
         args.method,
@@ -381,8 +384,8 @@ def _drive(
                 )
             except RobotConnectionError as exc:  # the tick that found the robot gone is logged
                 lost, records = exc, loop.records[-1:]
-            for rec in records:
-                display.show(rec, obs, frame)
+            for i, rec in enumerate(records):  # robot-side periods repeat the tick's frame
+                display.show(rec, obs, frame if i == 0 else None)
             try:
                 for rec in records:
                     log.write(rec)

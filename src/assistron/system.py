@@ -229,6 +229,39 @@ class System:
             raise AttributeError(f"the robot {self.config.robot!r} is not a simulation")
         return env
 
+    def warm_up(self) -> str | None:
+        """One plan and one detector pass on the robot's current observation, before a control
+        clock starts, so that their one-time set-up (building the text encoder, the kernels'
+        first-call work, the cameras' first frames; 10x a plan's time on a CPU) is not paid on
+        the clock, where a loaded machine then starves the first chunk. The loop's own
+        generator and state are untouched. Returns why it failed (the loop then holds until the
+        policy answers, as on any failure), else None."""
+        import numpy as np
+        import torch
+
+        from assistron.chunking import materialize
+        from assistron.interfaces import ChunkRequest
+
+        obs, loop = self.loop.obs, self.loop
+        if obs is None:
+            raise RuntimeError("reset the loop before warm_up()")
+        obs = materialize(obs)
+        try:
+            if self.policy is not None:
+                request = ChunkRequest(
+                    obs,
+                    loop.prompt or "warm up",
+                    None,
+                    loop.config.num_steps,
+                    generator=torch.Generator().manual_seed(0),
+                )
+                self.policy.plan(request)
+            if self.detector is not None:
+                self.detector.predict(np.asarray(obs["wrist_image"]), True)
+        except Exception as exc:  # the loop's own checks report it on the clock
+            return f"{type(exc).__name__}: {exc}"
+        return None
+
     def close(self) -> None:
         """Release the planner thread, the robot (its GL renderers, connection, cameras) and
         the user's device."""
