@@ -142,6 +142,26 @@ def test_sigma_u_of_a_spec_reaches_the_loop():
     assert default.system_config(Models()).loop.sigma_u_var == LoopConfig().sigma_u_var
 
 
+def test_a_perturbed_episode_starts_nudged_and_is_kept_apart():
+    from assistron.experiments.harness import build_episode, perturb_start
+
+    (plain,) = specs_for(["direct"], [profile("expert")], 3, ("open_drawer",))
+    (nudged,) = specs_for(["direct"], [profile("expert")], 3, ("open_drawer",), perturb_rad=1e-9)
+    assert nudged.key == plain.key + "__perturb1e-09"
+    system = build_episode(nudged, Models())
+    try:
+        loop, env = system.loop, system.env
+        loop.reset(seed=3)
+        q0 = np.array(loop.obs["joint_position"], np.float64)
+        before = env.data.qpos[:].copy()
+        perturb_start(loop, env, 1e-6, 3)  # float32 observations resolve 1e-6, not 1e-9
+        moved = env.data.qpos[:] - before
+        assert np.count_nonzero(moved) == 7 and np.allclose(np.abs(moved[moved != 0]), 1e-6)
+        assert not np.array_equal(np.array(loop.obs["joint_position"], np.float64), q0)
+    finally:
+        system.close()
+
+
 def test_common_users_keeps_only_users_that_ran_every_method():
     from assistron.experiments.harness import common_users
 
@@ -209,6 +229,8 @@ def test_the_variant_flags_reach_every_spec(monkeypatch, tmp_path, command):
         "async",
         "--assist-hold-rule",
         "agree",
+        "--perturb",
+        "1e-9",
     ]
     assert cli.main(["experiment", command, "--users", "2", "--out", str(tmp_path), *flags]) == 0
     assert seen and {
@@ -219,6 +241,7 @@ def test_the_variant_flags_reach_every_spec(monkeypatch, tmp_path, command):
             s.simulated_delay,
             s.execution,
             s.assist_hold_rule,
+            s.perturb_rad,
         )
         for s in seen
-    } == {(0.01, 0.5, 1.5, "0.1", "async", "agree")}
+    } == {(0.01, 0.5, 1.5, "0.1", "async", "agree", 1e-9)}

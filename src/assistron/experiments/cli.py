@@ -105,6 +105,18 @@ def _variant_args(p: argparse.ArgumentParser) -> None:
         "as soon as the detector sees no interaction and the prior's chunk "
         "goes the person's last way (docs/experiments.md)",
     )
+    _perturb_arg(p)
+
+
+def _perturb_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--perturb",
+        type=float,
+        default=0.0,
+        metavar="RAD",
+        help="nudge each episode's start joints by RAD (e.g. 1e-9): how much do outcomes "
+        "depend on last-bit differences such as another CPU's? (docs/experiments.md)",
+    )
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -169,6 +181,7 @@ def _variant(args: argparse.Namespace) -> dict:
         "simulated_delay": args.delay,
         "execution": args.execution,
         "assist_hold_rule": args.assist_hold_rule,
+        "perturb_rad": args.perturb,
     }
 
 

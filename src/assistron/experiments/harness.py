@@ -54,6 +54,9 @@ class EpisodeSpec:
     simulated_delay: str | None = None
     execution: str = "sync"
     assist_hold_rule: str = "timer"  # "agree": the hold also ends when the prior agrees
+    # the arm's start joints moved by this much (rad, a seeded sign per joint): 1e-9 measures
+    # how much an episode's outcome depends on last-bit differences (docs/experiments.md)
+    perturb_rad: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "method", get_method(self.method).name)
@@ -66,7 +69,8 @@ class EpisodeSpec:
         tag = (
             f"{self.method}-{self.blending}" if get_method(self.method).assist_only else self.method
         )
-        return f"{tag}__{self.user.name}__seed{self.seed}"
+        nudge = f"__perturb{self.perturb_rad:g}" if self.perturb_rad else ""
+        return f"{tag}__{self.user.name}__seed{self.seed}{nudge}"
 
     def system_config(self, models: Models) -> SystemConfig:
         """The system this episode runs: cameras only where a model needs them, the detector
@@ -254,6 +258,8 @@ def _run_loop(
     spec: EpisodeSpec, env: Any, user: Any, loop: Any, observer: Observer | None = None
 ) -> EpisodeResult:
     loop.reset(seed=spec.seed)
+    if spec.perturb_rad:
+        perturb_start(loop, env, spec.perturb_rad, spec.seed)
     trace = Trace(env)
     max_steps = round(spec.time_limit_s * loop.config.control_hz)
     targets = spec.subtasks or tuple(loop.info.get("success", {}).keys())
@@ -272,6 +278,14 @@ def _run_loop(
         if observer is not None:
             observer(env, user, loop, rec.t + loop.dt)
     return _result(spec, loop, trace, targets, completion, max_steps)
+
+
+def perturb_start(loop: Any, env: Any, rad: float, seed: int) -> None:
+    """Nudge the arm's start joints by ``rad`` with a sign per joint drawn from ``seed`` (the
+    loop then observes the nudged state)."""
+    signs = np.random.default_rng([seed, 9]).choice([-1.0, 1.0], size=7)
+    env.shift_arm(rad * signs)
+    loop.observe(loop.robot.restore(env.snapshot()))
 
 
 def _result(spec, loop, trace: Trace, targets, completion, max_steps) -> EpisodeResult:
@@ -368,6 +382,7 @@ def specs_for(
     simulated_delay: str | None = None,
     execution: str = "sync",
     assist_hold_rule: str = "timer",
+    perturb_rad: float = 0.0,
 ) -> list[EpisodeSpec]:
     """The cross product methods x users (x blendings for assist-only methods) x repeats.
 
@@ -394,6 +409,7 @@ def specs_for(
                         simulated_delay,
                         execution,
                         assist_hold_rule,
+                        perturb_rad,
                     )
                     out.append(spec)
     return out

@@ -319,6 +319,14 @@ class SceneRecoveryEnv(gym.Env):
         self._contacts = tasks.finger_contacts(self.model, self.data)
         return self._obs(), self._info(None, (), (), None)
 
+    def shift_arm(self, delta: np.ndarray) -> None:
+        """Move the arm's joints (and their servo targets) by ``delta`` (7,) rad, then forward:
+        e.g. a 1e-9 rad nudge, to measure how far an episode depends on its last bits."""
+        d = self.data
+        d.qpos[self._arm_qadr] += np.asarray(delta, np.float64)
+        d.act[:7] += np.asarray(delta, np.float64)
+        mujoco.mj_forward(self.model, d)
+
     def _restore(self, state: np.ndarray) -> None:
         """Put back a finite state (the returned observation stays finite)."""
         mujoco.mj_setState(self.model, self.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
