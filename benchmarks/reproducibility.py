@@ -55,12 +55,17 @@ def _compare(base: list[dict], other: list[dict]) -> dict:
         for b, o in pairs
         if b["success"] != o["success"] or abs(b["completion_time"] - o["completion_time"]) > 1.0
     ]
+    subtasks = [b["user"] for b, o in pairs if b["success"] != o["success"]]
     diff = ps[:, 1] - ps[:, 0]
     p = float(wilcoxon(ps[:, 0], ps[:, 1]).pvalue) if np.any(diff != 0) else 1.0
     return {
         "episodes": len(base),
         "episodes_whose_outcome_changed": len(changed),
         "users_changed": changed,
+        "episodes_whose_subtask_outcomes_changed": len(subtasks),
+        "subtask_outcomes_changed": sum(
+            b["success"][k] != o["success"][k] for b, o in pairs for k in b["success"]
+        ),
         "partial_success_mean": [float(ps[:, 0].mean()), float(ps[:, 1].mean())],
         "partial_success_max_abs_diff": float(np.abs(diff).max()),
         "completion_time_median_s": [float(np.median(ts[:, 0])), float(np.median(ts[:, 1]))],
@@ -86,20 +91,24 @@ def main(argv: list[str] | None = None) -> int:
     doc = {
         "what": __doc__.split("\n\n")[0],
         "hardware": {"cpu": cpu_name(), "load_average_at_start": load0},
+        "note": "simulated outcomes do not depend on the load; only the wall time would",
         "protocol": {"method": args.method, "users": args.users, "seed": args.seed},
         "comparisons": {f"perturb {rad:g} rad": _compare(base, runs[rad]) for rad in NUDGES[1:]},
-        "wall_s": time.monotonic() - t0,
     }
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(doc, indent=1) + "\n")
-    print(f"{'comparison':22} {'changed':>8} {'mean PS':>15} {'max |dPS|':>10} {'Wilcoxon p':>10}")
+    print(
+        f"{'comparison':22} {'changed':>8} {'sub-tasks':>9} {'mean PS':>15} {'max |dPS|':>10} "
+        f"{'Wilcoxon p':>10}"
+    )
     for name, c in doc["comparisons"].items():
         mean = f"{c['partial_success_mean'][0]:.3f}/{c['partial_success_mean'][1]:.3f}"
         print(
-            f"{name:22} {c['episodes_whose_outcome_changed']:>3}/{c['episodes']:<4} {mean:>15} "
+            f"{name:22} {c['episodes_whose_outcome_changed']:>3}/{c['episodes']:<4} "
+            f"{c['subtask_outcomes_changed']:>9} {mean:>15} "
             f"{c['partial_success_max_abs_diff']:>10.2f} {c['wilcoxon_p_partial_success']:>10.3f}"
         )
-    print(f"wrote {args.json}")
+    print(f"wrote {args.json} ({time.monotonic() - t0:.0f} s; episodes resume from {args.out})")
     return 0
 
 

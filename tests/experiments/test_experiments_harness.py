@@ -231,6 +231,12 @@ def test_the_variant_flags_reach_every_spec(monkeypatch, tmp_path, command):
         "agree",
         "--perturb",
         "1e-9",
+        "--jacobian",
+        "vjp",
+        "--prior-std",
+        "0.06",
+        "--max-weight",
+        "8",
     ]
     assert cli.main(["experiment", command, "--users", "2", "--out", str(tmp_path), *flags]) == 0
     assert seen and {
@@ -245,3 +251,44 @@ def test_the_variant_flags_reach_every_spec(monkeypatch, tmp_path, command):
         )
         for s in seen
     } == {(0.01, 0.5, 1.5, "0.1", "async", "agree", 1e-9)}
+    fusion = {"jacobian": "vjp", "prior_std": 0.06, "max_weight": 8.0}
+    assert all(
+        s.blend_params == (fusion if s.blending == "posterior" else {})
+        and s.system_config(Models()).loop.blend_params == s.blend_params
+        for s in seen
+    )
+
+
+def test_a_bad_fusion_parameter_is_refused_before_any_episode(tmp_path):
+    from assistron import cli
+
+    code = cli.main(
+        [
+            "experiment",
+            "scene-recovery",
+            "--users",
+            "1",
+            "--out",
+            str(tmp_path),
+            "--max-weight",
+            "-1",
+        ]
+    )
+    assert code == 2
+
+
+def test_each_result_records_the_protocol_it_ran(tmp_path):
+    (spec,) = specs_for(
+        ["direct"],
+        [profile("expert")],
+        0,
+        ("open_drawer",),
+        time_limit_s=2.0,
+        sigma_u_var=0.001,
+        blend_params={"jacobian": "vjp"},
+    )
+    (res,) = run_sweep([spec], Models(), tmp_path, in_process=True, progress=False)
+    proto = res["protocol"]
+    assert proto["sigma_u_var"] == 0.001 and proto["blend_params"] == {"jacobian": "vjp"}
+    assert proto["method"] == "direct" and proto["time_limit_s"] == 2.0
+    assert proto["policy"] == "the shipped default" and proto["user"] == "expert"

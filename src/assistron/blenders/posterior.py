@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -12,6 +13,7 @@ from assistron.flow import Velocity
 from assistron.guidance import (
     Jacobian,
     Measurement,
+    guidance_weight,
     guided_sample,
     guided_velocity,
     resolve_max_weight,
@@ -33,7 +35,9 @@ class Posterior:
     def __post_init__(self) -> None:
         if self.jacobian not in ("identity", "vjp"):
             raise ValueError(f"jacobian must be 'identity' or 'vjp'; got {self.jacobian!r}")
-        resolve_max_weight(self.jacobian, self.max_weight)
+        guidance_weight(0.5, resolve_max_weight(self.jacobian, self.max_weight))  # > 0 or inf
+        if not (math.isfinite(self.prior_std) and self.prior_std > 0):
+            raise ValueError(f"prior_std must be a positive number; got {self.prior_std}")
 
     def fuse(
         self, velocity: Velocity, noise: Tensor, u: Tensor, sigma: Tensor, num_steps: int

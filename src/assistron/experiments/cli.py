@@ -106,6 +106,31 @@ def _variant_args(p: argparse.ArgumentParser) -> None:
         "goes the person's last way (docs/experiments.md)",
     )
     _perturb_arg(p)
+    _fusion_args(p)
+
+
+def _fusion_args(p: argparse.ArgumentParser) -> None:
+    """The posterior fusion's own parameters (``assistron.guidance``; docs/guidance.md)."""
+    p.add_argument(
+        "--jacobian",
+        choices=("identity", "vjp"),
+        default=None,
+        help="posterior guidance: identity (the paper's, default) or the exact vjp",
+    )
+    p.add_argument(
+        "--prior-std",
+        type=float,
+        default=None,
+        metavar="S",
+        help="the prior's std in the policy's normalized units, for r_t^2 (default 1, the paper)",
+    )
+    p.add_argument(
+        "--max-weight",
+        type=float,
+        default=None,
+        metavar="W",
+        help="clamp of the guidance weight (1-t)/t (default: 5 identity, none vjp)",
+    )
 
 
 def _perturb_arg(p: argparse.ArgumentParser) -> None:
@@ -182,7 +207,28 @@ def _variant(args: argparse.Namespace) -> dict:
         "execution": args.execution,
         "assist_hold_rule": args.assist_hold_rule,
         "perturb_rad": args.perturb,
+        "blend_params": _blend_params(args),
     }
+
+
+def _blend_params(args: argparse.Namespace) -> dict:
+    """The posterior fusion's parameters from ``--jacobian``, ``--prior-std``, ``--max-weight``
+    (checked here, so a bad value fails before any worker starts)."""
+    from assistron.blenders import make_blender
+
+    params: dict = {}
+    if args.jacobian is not None:
+        params["jacobian"] = args.jacobian
+    if args.prior_std is not None:
+        params["prior_std"] = args.prior_std
+    if args.max_weight is not None:
+        params["max_weight"] = args.max_weight
+    if params:
+        try:
+            make_blender("posterior", params)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"--jacobian / --prior-std / --max-weight: {exc}") from exc
+    return params
 
 
 def _items(text: str) -> tuple[str, ...]:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -57,11 +57,35 @@ class EpisodeSpec:
     # the arm's start joints moved by this much (rad, a seeded sign per joint): 1e-9 measures
     # how much an episode's outcome depends on last-bit differences (docs/experiments.md)
     perturb_rad: float = 0.0
+    # the fusion's own parameters (``blenders``: posterior's jacobian, prior_std, max_weight)
+    blend_params: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "method", get_method(self.method).name)
         if self.execution not in ("sync", "async"):
             raise ConfigError(f"execution must be sync or async; got {self.execution!r}")
+
+    def protocol(self, loop: LoopConfig) -> dict[str, Any]:
+        """What this episode ran, for its result file: the method and fusion with every
+        parameter as ``loop`` has it, the arbitration timers, the execution, the cut."""
+        arb = loop.arbitration
+        return {
+            "method": self.method,
+            "blending": loop.blending,
+            "blend_params": dict(loop.blend_params),
+            "sigma_u_var": loop.sigma_u_var,
+            "assist_hold_steps": arb.assist_hold_steps,
+            "handover_cooldown_steps": arb.handover_cooldown_steps,
+            "assist_hold_rule": arb.assist_hold_rule,
+            "tau_it": arb.tau_it,
+            "execution": loop.execution,
+            "simulated_delay": loop.simulated_delay,
+            "time_limit_s": self.time_limit_s,
+            "subtasks": list(self.subtasks),
+            "initial_prompt": self.initial_prompt,
+            "perturb_rad": self.perturb_rad,
+            "user": self.user.name,
+        }
 
     @property
     def key(self) -> str:
@@ -93,6 +117,7 @@ class EpisodeSpec:
             arbitration=arbitration,
             execution=self.execution,
             simulated_delay=self.simulated_delay or delay,
+            blend_params=dict(self.blend_params),
             **sigma,
         )
         config = SystemConfig(
@@ -130,6 +155,8 @@ class EpisodeResult:
     # the robot side coasted while a synchronous tick planned, ticks an async loop held for
     # want of a chunk, and the inter-chunk jumps (smoothness.boundary_jumps)
     execution: dict[str, Any] = field(default_factory=dict)
+    # what ran: the episode's variant as the loop got it (EpisodeSpec.protocol)
+    protocol: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -172,9 +199,12 @@ def run_episode(
     """
     system = build_episode(spec, models, keep_chunks)
     try:
-        return _run_loop(spec, system.env, system.user, system.loop, observer)
+        result = _run_loop(spec, system.env, system.user, system.loop, observer)
     finally:
         system.close()
+    shipped = "the shipped default"
+    result.protocol |= {"policy": models.policy or shipped, "detector": models.detector or shipped}
+    return result
 
 
 TIMELINE_KEYS = (
@@ -314,6 +344,7 @@ def _result(spec, loop, trace: Trace, targets, completion, max_steps) -> Episode
         timeline=trace.timeline,
         chunks=[c.tolist() for c in loop.chunks] if loop.keep_chunks else [],
         execution=_execution(spec, loop),
+        protocol=spec.protocol(loop.config),
     )
 
 
@@ -383,8 +414,10 @@ def specs_for(
     execution: str = "sync",
     assist_hold_rule: str = "timer",
     perturb_rad: float = 0.0,
+    blend_params: Mapping[str, Any] | None = None,
 ) -> list[EpisodeSpec]:
     """The cross product methods x users (x blendings for assist-only methods) x repeats.
+    ``blend_params`` are the posterior fusion's (the other blendings run with their own).
 
     User ``i`` sees scene seed ``seed + i`` (its repeats ``seed + i + 1000 r``), the same
     scene under every method, as the paper's participants saw the same table.
@@ -410,6 +443,7 @@ def specs_for(
                         execution,
                         assist_hold_rule,
                         perturb_rad,
+                        dict(blend_params or {}) if b == "posterior" else {},
                     )
                     out.append(spec)
     return out

@@ -157,6 +157,15 @@ class SharedAutonomyLoop:
         :meth:`assistron.sim.robot.SimRobot.restore`); the loop's own state is kept."""
         self._take(step)
 
+    def start_from(self, step: RobotStep, gripper: float) -> None:
+        """Begin an episode from a state the robot was put in (a frozen start state): its
+        observation, with ``gripper`` as the gripper command in force (the loop's and the
+        arbiter's; a grasp of a wide object reads below 0.5 on the fingers). Call after
+        :meth:`reset`."""
+        self._take(step)
+        self._gripper_cmd = float(gripper)
+        self.arbiter.cached_grip = 1.0 if gripper >= 0.5 else 0.0
+
     def reset(self, seed: int | None = None, options: dict | None = None) -> Mapping[str, Any]:
         """Reset the robot and the loop state; returns the first observation."""
         self._take(self.robot.reset(seed=seed, options=options))

@@ -319,6 +319,25 @@ class PaperRegimePrior(FlowChunkPolicy):
     def _plan(self, subtask: str | None, g_meas: float) -> _Plan:
         return _Plan(self, subtask, g_meas)
 
+    def contact_targets(
+        self, observation: Mapping[str, Any], prompt: str
+    ) -> tuple[str, np.ndarray, np.ndarray] | None:
+        """Where this control makes contact from ``observation`` and where it should: ``(kind,
+        wrong, right)``, kind ``grasp`` (the gripper closes ``grasp_error_m`` above the grasp
+        point) or ``release`` (``release_error_m`` short of the receptacle); None when the
+        sub-task has no such contact now (done, or pulling the drawer)."""
+        self._ensure()
+        self._shadow.sync(observation)
+        g_meas = float(np.asarray(observation["gripper_position"]).reshape(-1)[0])
+        plan = self._plan(subtask_for_prompt(prompt), g_meas)
+        if plan.done or (plan.mode == "drawer" and plan.holding):
+            return None
+        if not plan.holding:
+            wrong = plan.grasp + np.array([0.0, 0.0, self.config.grasp_error_m])
+            return "grasp", wrong, plan.grasp.copy()
+        wrong = np.array([*plan.target_xy, plan.release_z])
+        return "release", wrong, wrong + np.array([self.config.release_error_m, 0.0, 0.0])
+
 
 def subtask_for_prompt(prompt: str) -> str | None:
     """The sub-task a prompt asks for: an exact known phrase, else the object it names."""
