@@ -188,6 +188,7 @@ def _figure(doc: dict, path: Path) -> None:
             1.2e-6, 0.10 / doc["speed_mps"] * 1.05, "needed for the 10 cm release error", fontsize=8
         )
         ax.set_xscale("log")
+        ax.set_ylim(0, 8)
         ax.set_title(f"{blend} guidance")
         ax.set_xlabel("Sigma_u (rad/s)^2 (1e-6: full trust)")
     axes[0].set_ylabel(
