@@ -1,5 +1,8 @@
-"""The ``agree`` ASSIST hold (issue 22): it ends when the detector sees no interaction and the
-prior's chunk goes the person's last way; the authors' timer stays the default."""
+"""The ASSIST hold rules (arbitration.HOLD_RULES) and the detector's hysteresis, each on hand-made
+inputs: ``agree`` ends early when the detector sees no interaction and the prior's chunk goes
+the person's last way; ``until_agree`` ends only then (or at its cap); ``contact`` keeps a
+handover until the gripper changed and the detector sees no interaction; the authors' timer
+stays the default."""
 
 from __future__ import annotations
 
@@ -12,6 +15,7 @@ from assistron.arbitration import (
     ArbitrationConfig,
     ArbitrationInputs,
     Mode,
+    contact_over,
     hold_released,
 )
 
@@ -64,7 +68,7 @@ def test_agree_hold_goes_on_while_interacting_or_disagreeing_then_times_out():
 
 
 def test_the_timer_rule_ignores_the_prior_and_is_the_default():
-    assert ArbitrationConfig().assist_hold_rule == "timer" and HOLD_RULES == ("timer", "agree")
+    assert ArbitrationConfig().assist_hold_rule == "timer" and HOLD_RULES[:2] == ("timer", "agree")
     arb = _arbiter("timer", hold=2)
     modes = [arb.step(ArbitrationInputs(0.1, 0.0, prior_qd=SAME)).mode for _ in range(3)]
     assert modes == [Mode.ASSIST, Mode.ASSIST, Mode.AUTO]
@@ -78,9 +82,83 @@ def test_in_hold_is_only_the_idle_steps_of_the_hold():
 
 
 def test_config_checks_name_the_choices():
-    with pytest.raises(ValueError, match="timer, agree"):
+    with pytest.raises(ValueError, match="timer, agree, until_agree, contact"):
         ArbitrationConfig(assist_hold_rule="sometimes")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match=r"agree_min_cos must lie in \[-1, 1\]"):
         ArbitrationConfig(agree_min_cos=2.0)
     with pytest.raises(ValueError, match="prior_qd"):
         ArbitrationInputs(0.1, 0.0, prior_qd=np.array([np.nan] * 7))
+    with pytest.raises(ValueError, match=r"tau_it_release must lie in \[0, tau_it"):
+        ArbitrationConfig(tau_it_release=0.7)
+
+
+def test_until_agree_waits_past_the_timer_while_the_prior_disagrees_up_to_its_cap():
+    cfg = ArbitrationConfig(
+        assist_hold_steps=2,
+        handover_cooldown_steps=0,
+        assist_hold_rule="until_agree",
+        assist_hold_max_steps=4,
+    )
+    arb = Arbiter(cfg)
+    arb.step(ArbitrationInputs(0.1, 0.0, user_command=U))
+    assert arb.holds_past_timer() and arb.in_hold(user_active=False)
+    other = [arb.step(ArbitrationInputs(0.1, 0.0, prior_qd=OTHER)).mode for _ in range(5)]
+    assert other == [Mode.ASSIST] * 4 + [Mode.AUTO]  # the cap, not the 2-step timer
+    arb = Arbiter(cfg)
+    arb.step(ArbitrationInputs(0.1, 0.0, user_command=U))
+    assert arb.step(ArbitrationInputs(0.1, 0.0, prior_qd=SAME)).mode is Mode.AUTO
+
+
+def test_contact_over_needs_the_gripper_changed_and_no_interaction():
+    assert contact_over(0.0, 1.0, 0.2)  # grasped, the detector sees nothing left to do
+    assert not contact_over(0.0, 1.0, 0.9)  # grasped, but still at the interaction
+    assert not contact_over(0.0, 0.0, 0.1)  # nothing grasped yet
+    assert not contact_over(1.0, 1.0, 0.1)
+    assert contact_over(1.0, 0.0, 0.4)  # released
+    assert not contact_over(0.0, 1.0, None)  # not evaluated: keep the hold
+
+
+def _handed_over(rule: str, hold: int = 2, cap: int = 6) -> Arbiter:
+    cfg = ArbitrationConfig(
+        assist_hold_steps=hold,
+        handover_cooldown_steps=0,
+        assist_hold_rule=rule,
+        assist_hold_max_steps=cap,
+    )
+    arb = Arbiter(cfg)
+    arb.step(ArbitrationInputs(0.1, 0.0, vla_grip_intent=1.0))  # AUTO: the VLA wants to grasp
+    d = arb.step(ArbitrationInputs(0.9, 0.0))
+    assert d.mode is Mode.ASSIST and d.i_ia and not d.i_user  # the detector handed over
+    return arb
+
+
+def test_contact_hold_keeps_a_handover_until_the_grasp_is_done_and_seen():
+    arb = _handed_over("contact")
+    arb.step(ArbitrationInputs(0.9, 0.0, user_gripper=1.0))  # the person presses A
+    i = ArbitrationInputs
+    modes = [arb.step(s).mode for s in (i(0.9, 1.0), i(None, 1.0), i(0.9, 1.0), i(0.2, 1.0))]
+    # closed: |cache - q_grip| closes, so Algorithm 1 would return at once; the contact rule
+    # waits for the detector (past the 2-step timer), then lets go
+    assert modes == [Mode.ASSIST, Mode.ASSIST, Mode.ASSIST, Mode.AUTO]
+
+
+def test_contact_hold_ends_by_the_timer_after_a_takeover_and_by_the_cap_after_a_handover():
+    arb = _arbiter("contact", hold=2)  # the person took over: the timer
+    modes = [arb.step(ArbitrationInputs(0.9, 0.0)).mode for _ in range(3)]
+    assert modes == [Mode.ASSIST, Mode.ASSIST, Mode.AUTO]
+    arb = _handed_over("contact", cap=3)
+    arb.step(ArbitrationInputs(0.9, 0.0, user_gripper=1.0))
+    modes = [arb.step(ArbitrationInputs(0.9, 1.0)).mode for _ in range(5)]
+    assert modes[:3] == [Mode.ASSIST] * 3 and modes[-1] is Mode.AUTO
+
+
+def test_hysteresis_keeps_the_interaction_down_to_the_release_threshold():
+    cfg = ArbitrationConfig(assist_hold_steps=0, handover_cooldown_steps=0, tau_it_release=0.3)
+    arb = Arbiter(cfg)
+    arb.step(ArbitrationInputs(0.1, 0.0, vla_grip_intent=1.0))
+    i = ArbitrationInputs
+    modes = [arb.step(s).mode for s in (i(0.6, 0.0), i(0.45, 0.0), i(0.35, 0.0), i(0.25, 0.0))]
+    assert modes == [Mode.ASSIST, Mode.ASSIST, Mode.ASSIST, Mode.AUTO]
+    arb = Arbiter(cfg)
+    arb.step(ArbitrationInputs(0.1, 0.0, vla_grip_intent=1.0))
+    assert arb.step(ArbitrationInputs(0.45, 0.0)).mode is Mode.AUTO  # entering needs tau_it

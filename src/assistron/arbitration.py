@@ -65,6 +65,7 @@ __all__ = [
     "ArbitrationDecision",
     "ArbitrationInputs",
     "Mode",
+    "contact_over",
     "hold_released",
     "intervention_indicator",
     "user_is_active",
@@ -76,11 +77,16 @@ __all__ = [
 ASSIST_HOLD_S = 1.0
 HANDOVER_COOLDOWN_S = 2.0
 
-HOLD_RULES = ("timer", "agree")
+HOLD_RULES = ("timer", "agree", "until_agree", "contact")
 """How the ASSIST hold ends (``ArbitrationConfig.assist_hold_rule``): ``timer`` after
 ``assist_hold_steps`` idle steps (the authors' code); ``agree`` as soon as
 :func:`hold_released` says the prior may drive again, at the latest after
-``assist_hold_steps``."""
+``assist_hold_steps``; ``until_agree`` only when :func:`hold_released` says so (the arm
+waits, still, while the prior's fresh chunk would go elsewhere than the person went), at the
+latest after ``assist_hold_max_steps``; ``contact``: an ASSIST the detector handed over lasts
+until :func:`contact_over` (the gripper changed and the detector sees no interaction), at the
+latest ``assist_hold_max_steps`` after the person's last input; a takeover ends by the
+timer."""
 
 
 @dataclass(frozen=True)
@@ -109,8 +115,13 @@ class ArbitrationConfig:
     # ``agree`` (not the default): the hold also ends early, when the detector sees no
     # interaction and the prior's own chunk goes the way the person last pushed
     # (:func:`hold_released`; the loop then evaluates both on the hold's steps).
-    assist_hold_rule: Literal["timer", "agree"] = "timer"
+    assist_hold_rule: Literal["timer", "agree", "until_agree", "contact"] = "timer"
     agree_min_cos: float = 0.5
+    # the longest a hold rule other than ``timer`` keeps ASSIST after the person's last input
+    assist_hold_max_steps: int = round(10.0 * 15)
+    # hysteresis: once in ASSIST, the detector's interaction lasts while p_it > this (None:
+    # tau_it, no hysteresis); the handover itself needs p_it > tau_it
+    tau_it_release: float | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.tau_it) and 0.0 <= self.tau_it < 1.0):
@@ -128,7 +139,14 @@ class ArbitrationConfig:
             )
         if not (math.isfinite(self.agree_min_cos) and -1.0 <= self.agree_min_cos <= 1.0):
             raise ValueError(f"agree_min_cos must lie in [-1, 1], got {self.agree_min_cos}")
-        for name in ("voice_timeout_steps", "assist_hold_steps", "handover_cooldown_steps"):
+        if self.tau_it_release is not None and not (
+            math.isfinite(self.tau_it_release) and 0.0 <= self.tau_it_release <= self.tau_it
+        ):
+            raise ValueError(
+                f"tau_it_release must lie in [0, tau_it = {self.tau_it}], got {self.tau_it_release}"
+            )
+        names = ("voice_timeout_steps", "assist_hold_steps", "handover_cooldown_steps")
+        for name in (*names, "assist_hold_max_steps"):
             if int(getattr(self, name)) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
@@ -189,6 +207,16 @@ def hold_released(
     if a.shape != b.shape or norm <= 1e-12:
         return False
     return float(a @ b) / norm >= min_cos
+
+
+def contact_over(
+    grip_at_entry: float, q_grip: float, p_it: float | None, tau_it: float = 0.5
+) -> bool:
+    """The ``contact`` ASSIST hold ends: the gripper changed state since the handover (the
+    grasp or release it asked for was done: the binarized gripper differs) and the detector,
+    evaluated, sees no interaction (``p_it <= tau_it``). Not evaluated keeps the hold."""
+    changed = (grip_at_entry >= 0.5) != (q_grip >= 0.5)
+    return changed and p_it is not None and p_it <= tau_it
 
 
 def _finite_float(name: str, value: Any) -> float:
@@ -315,6 +343,8 @@ class Arbiter:
         self._since_user = 10**9  # steps since the user's last input
         self._since_exit = 10**9  # steps since the last ASSIST -> AUTO
         self._last_user_qd: np.ndarray | None = None  # the person's last non-zero command
+        self._handed_over = False  # the ASSIST in force began with the detector's handover
+        self._grip_at_entry = 0.0  # the gripper state when that ASSIST began
 
     @property
     def estopped(self) -> bool:
@@ -351,20 +381,30 @@ class Arbiter:
 
     def in_hold(self, user_active: bool) -> bool:
         """Whether this step, with the user active or not, falls in the ASSIST hold (the loop
-        evaluates the ``agree`` rule's inputs only then)."""
+        evaluates the hold rule's inputs only then)."""
         since = 0 if user_active else self._since_user + 1
-        return self.mode is Mode.ASSIST and 0 < since <= self.config.assist_hold_steps
+        cfg = self.config
+        last = cfg.assist_hold_max_steps if self.holds_past_timer() else cfg.assist_hold_steps
+        return self.mode is Mode.ASSIST and 0 < since <= last
 
     def _holds_assist(self, s: ArbitrationInputs | None = None) -> bool:
-        """Stay in ASSIST a little after the user let go (``assist_hold_steps``); the
-        ``agree`` rule lets go earlier when :func:`hold_released`."""
+        """Stay in ASSIST after the user let go, as ``assist_hold_rule`` says (HOLD_RULES)."""
         cfg = self.config
-        held = self.mode is Mode.ASSIST and self._since_user <= cfg.assist_hold_steps
-        if held and cfg.assist_hold_rule == "agree" and s is not None:
-            return not hold_released(
-                s.p_it, s.prior_qd, self._last_user_qd, cfg.tau_it, cfg.agree_min_cos
-            )
-        return held
+        if self.mode is not Mode.ASSIST:
+            return False
+        rule, timer = cfg.assist_hold_rule, self._since_user <= cfg.assist_hold_steps
+        capped = self._since_user <= cfg.assist_hold_max_steps
+        if rule == "timer" or s is None or (rule == "contact" and not self._handed_over):
+            return timer
+        if rule == "contact":
+            return capped and not contact_over(self._grip_at_entry, s.q_grip, s.p_it, cfg.tau_it)
+        agree = hold_released(s.p_it, s.prior_qd, self._last_user_qd, cfg.tau_it, cfg.agree_min_cos)
+        return (timer if rule == "agree" else capped) and not agree
+
+    def holds_past_timer(self) -> bool:
+        """Whether the hold rule may keep ASSIST beyond ``assist_hold_steps`` (the loop then
+        feeds it the detector and the prior's chunk on every hold step, not only the timer's)."""
+        return self.config.assist_hold_rule in ("until_agree", "contact")
 
     def _decide(
         self,
@@ -378,6 +418,9 @@ class Arbiter:
     ) -> ArbitrationDecision:
         if self.mode is Mode.ASSIST and mode is Mode.AUTO:
             self._since_exit = 0
+        if self.mode is not Mode.ASSIST and mode is Mode.ASSIST:
+            self._handed_over = ind[0] and not ind[1]
+            self._grip_at_entry = float(self._held_grip if self._held_grip is not None else 0.0)
         self.mode = mode
         self._held_grip = grip
         self._queried_vla = mode is Mode.AUTO
@@ -417,8 +460,11 @@ class Arbiter:
         active = user_is_active(s.user_command, s.user_gripper)
         if s.user_command is not None and np.any(np.asarray(s.user_command) != 0):
             self._last_user_qd = np.asarray(s.user_command, dtype=float).copy()
+        tau = cfg.tau_it
+        if self.mode is Mode.ASSIST and cfg.tau_it_release is not None:
+            tau = cfg.tau_it_release  # hysteresis: the interaction lasts down to the release
         ind = self._timers(
-            intervention_indicator(s.p_it, self.cached_grip, s.q_grip, active, cfg.tau_it, cfg.eps),
+            intervention_indicator(s.p_it, self.cached_grip, s.q_grip, active, tau, cfg.eps),
             active,
         )
         if s.estop:

@@ -58,3 +58,15 @@ def test_timer_hold_is_unchanged_by_an_agreeing_prior(env):
     modes, _ = _modes(env, "timer", +1.0)
     hold = ArbitrationConfig().assist_hold_steps
     assert modes[5 : 5 + hold] == ["assist"] * hold and modes[5 + hold] == "auto"
+
+
+def test_until_agree_hold_waits_past_the_timer_while_the_prior_would_go_elsewhere(env):
+    frames = [frame(left=(0.0, 1.0))] * 5 + [frame()] * 30
+    arb = ArbitrationConfig(assist_hold_rule="until_agree", assist_hold_max_steps=25)
+    loop = make_loop(
+        env, frames, _prior_along_the_stick(env, -1.0), ConstantDetector(0.1), arbitration=arb
+    )
+    modes = [loop.step().mode for _ in frames]
+    assert modes[5 : 5 + 25] == ["assist"] * 25  # past the 15-step timer: the prior disagrees
+    assert modes[5 + 25] == "auto"  # the cap
+    assert all(np.abs(r.executed[:7]).max() == 0 for r in loop.records[6:30])  # held still

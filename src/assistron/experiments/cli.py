@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from assistron.arbitration import ASSIST_HOLD_S, HANDOVER_COOLDOWN_S
+from assistron.arbitration import ASSIST_HOLD_S, HANDOVER_COOLDOWN_S, HOLD_RULES
 from assistron.errors import ConfigError, MissingFileError
 from assistron.policies.registry import SPEC_HELP
 
@@ -99,11 +99,30 @@ def _variant_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--assist-hold-rule",
-        choices=("timer", "agree"),
+        choices=HOLD_RULES,
         default="timer",
         help="timer: the hold lasts --assist-hold (default); agree: it also ends "
         "as soon as the detector sees no interaction and the prior's chunk "
-        "goes the person's last way (docs/experiments.md)",
+        "goes the person's last way; until_agree: it ends only then (at most "
+        "--assist-hold-max); contact: a handover lasts until the gripper changed and "
+        "the detector sees no interaction (at most --assist-hold-max) "
+        "(docs/experiments.md)",
+    )
+    p.add_argument(
+        "--assist-hold-max",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="the longest the until_agree and contact rules hold ASSIST after the "
+        "person's last input (default %(default)s)",
+    )
+    p.add_argument(
+        "--tau-release",
+        type=float,
+        default=None,
+        metavar="P",
+        help="hysteresis: in ASSIST the detector's interaction lasts while p_it > P "
+        "(default: tau_it, 0.5)",
     )
     _perturb_arg(p)
     _fusion_args(p)
@@ -206,6 +225,8 @@ def _variant(args: argparse.Namespace) -> dict:
         "simulated_delay": args.delay,
         "execution": args.execution,
         "assist_hold_rule": args.assist_hold_rule,
+        "assist_hold_max_s": args.assist_hold_max,
+        "tau_it_release": args.tau_release,
         "perturb_rad": args.perturb,
         "blend_params": _blend_params(args),
     }

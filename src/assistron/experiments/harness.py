@@ -53,12 +53,14 @@ class EpisodeSpec:
     # "sync": Algorithm 1 step by step, planning instantaneous
     simulated_delay: str | None = None
     execution: str = "sync"
-    assist_hold_rule: str = "timer"  # "agree": the hold also ends when the prior agrees
+    assist_hold_rule: str = "timer"  # arbitration.HOLD_RULES
     # the arm's start joints moved by this much (rad, a seeded sign per joint): 1e-9 measures
     # how much an episode's outcome depends on last-bit differences (docs/experiments.md)
     perturb_rad: float = 0.0
     # the fusion's own parameters (``blenders``: posterior's jacobian, prior_std, max_weight)
     blend_params: Mapping[str, Any] = field(default_factory=dict)
+    assist_hold_max_s: float = 10.0  # the longest the until_agree / contact holds last
+    tau_it_release: float | None = None  # hysteresis of the detector's interaction in ASSIST
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "method", get_method(self.method).name)
@@ -77,7 +79,9 @@ class EpisodeSpec:
             "assist_hold_steps": arb.assist_hold_steps,
             "handover_cooldown_steps": arb.handover_cooldown_steps,
             "assist_hold_rule": arb.assist_hold_rule,
+            "assist_hold_max_steps": arb.assist_hold_max_steps,
             "tau_it": arb.tau_it,
+            "tau_it_release": arb.tau_it_release,
             "execution": loop.execution,
             "simulated_delay": loop.simulated_delay,
             "time_limit_s": self.time_limit_s,
@@ -107,6 +111,8 @@ class EpisodeSpec:
             assist_hold_steps=round(self.assist_hold_s * hz),
             handover_cooldown_steps=round(self.handover_cooldown_s * hz),
             assist_hold_rule=self.assist_hold_rule,  # type: ignore[arg-type]
+            assist_hold_max_steps=round(self.assist_hold_max_s * hz),
+            tau_it_release=self.tau_it_release,
         )
         delay = "0" if self.execution == "async" and self.simulated_delay is None else None
         loop = LoopConfig(
@@ -415,6 +421,8 @@ def specs_for(
     assist_hold_rule: str = "timer",
     perturb_rad: float = 0.0,
     blend_params: Mapping[str, Any] | None = None,
+    assist_hold_max_s: float = 10.0,
+    tau_it_release: float | None = None,
 ) -> list[EpisodeSpec]:
     """The cross product methods x users (x blendings for assist-only methods) x repeats.
     ``blend_params`` are the posterior fusion's (the other blendings run with their own).
@@ -444,6 +452,8 @@ def specs_for(
                         assist_hold_rule,
                         perturb_rad,
                         dict(blend_params or {}) if b == "posterior" else {},
+                        assist_hold_max_s,
+                        tau_it_release,
                     )
                     out.append(spec)
     return out

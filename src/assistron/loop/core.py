@@ -412,7 +412,7 @@ class SharedAutonomyLoop:
         else:
             user_gripper = user.gripper
         prior_qd = None
-        if self.config.arbitration.assist_hold_rule == "agree":  # not the default
+        if self.config.arbitration.assist_hold_rule != "timer":  # not the default
             p_it, prior_qd = self._agree_inputs(obs, q_grip, p_it, qd_user, user, events)
         d = self.arbiter.step(
             ArbitrationInputs(
@@ -446,14 +446,17 @@ class SharedAutonomyLoop:
         return TickDecision(action, d.mode, d.reason, replanned, p_it, d.i_ia, d.i_user, fresh)
 
     def _agree_inputs(self, obs, q_grip, p_it, qd_user, user: UserInput, events):
-        """The ``agree`` ASSIST hold's inputs on a hold step: ``p_it`` (the detector run even
-        where it could not trigger a handover) and the prior's own unguided joint velocity
-        (mean of the steps a chunk executes); (p_it, None) on other steps."""
+        """A hold rule's inputs on a hold step (``arbitration.HOLD_RULES``): ``p_it`` (the
+        detector run even where it could not trigger a handover) and, for the ``agree`` rules,
+        the prior's own unguided joint velocity (mean of the steps a chunk executes); (p_it,
+        None) on other steps."""
         active = user_is_active(qd_user, user.gripper)
         if self.policy is None or user.talk or not self.arbiter.in_hold(active):
             return p_it, None
         if p_it is None and self.detector is not None:
             p_it = self._predict(obs, q_grip, events, "the ASSIST hold goes on")
+        if self.config.arbitration.assist_hold_rule == "contact":
+            return p_it, None
         try:
             request = ChunkRequest(
                 obs, self.prompt, None, self.config.num_steps, generator=self.generator
