@@ -48,12 +48,15 @@ __all__ = [
     "DROID_CONTROL_HZ",
     "DROID_MAX_JOINT_DELTA",
     "DROID_RAD_PER_S",
+    "DROID_REPLAN_STEPS",
+    "DROID_START_POSE",
     "GRIPPER_THRESHOLD",
     "ActionSpace",
     "action_space_names",
     "check_speed",
     "get_action_space",
     "measurement_gain",
+    "model_unit_caps",
     "register_action_space",
     "to_model_units",
     "to_robot_units",
@@ -71,6 +74,11 @@ DROID_RAD_PER_S = DROID_MAX_JOINT_DELTA * DROID_CONTROL_HZ
 GRIPPER_THRESHOLD = 0.5
 """openpi's DROID client closes the gripper (1.0) above this, else opens it (0.0)."""
 
+DROID_REPLAN_STEPS = 8
+"""openpi's DROID client (``examples/droid/main.py``) executes 8 steps of each chunk open loop."""
+DROID_START_POSE = (0.0, -math.pi / 5, 0.0, -4 * math.pi / 5, 0.0, 3 * math.pi / 5, 0.0)
+"""DROID's ``RobotEnv.reset_joints``: every DROID episode starts here (``droid/robot_env.py``)."""
+
 DEFAULT_ACTION_SPACE = "joint_velocity"
 MAX_SPEED = 1.0
 """The speed factor is a fraction of the trained scale: never faster than the data."""
@@ -86,6 +94,13 @@ class ActionSpace:
     used for the user's measurement). ``execute(actions, speed)``: ``(H, D >= 8)`` model
     actions -> robot units, dims past the gripper untouched. ``identity``: the rule is the
     identity at speed 1 (the chunk is returned as it came, bit for bit).
+
+    How a real arm executes these actions, as the data's robot did: ``execution`` is
+    ``velocity`` (a joint velocity per step) or ``position`` (DROID's: a joint position target,
+    the measured joints plus one step of the velocity; ``assistron.robots.franka_motion``).
+    ``replan_steps``: the steps of a chunk executed before the next is asked for, as the
+    model's own client does (None: the loop's default). ``start_pose``: the joints every
+    episode of the data started from (None: the arm's own home).
     """
 
     name: str
@@ -93,6 +108,9 @@ class ActionSpace:
     joint_gain: float
     execute: Converter
     identity: bool = False
+    execution: str = "velocity"
+    replan_steps: int | None = None
+    start_pose: tuple[float, ...] | None = None
 
 
 _SPACES: dict[str, ActionSpace] = {}
@@ -191,6 +209,9 @@ DROID = register_action_space(
         "gripper position binarized at 0.5 (openpi's pi05_droid)",
         joint_gain=DROID_RAD_PER_S,
         execute=_droid,
+        execution="position",
+        replan_steps=DROID_REPLAN_STEPS,
+        start_pose=DROID_START_POSE,
     )
 )
 
@@ -225,3 +246,11 @@ def to_model_units(
     var = np.broadcast_to(np.asarray(variance, dtype=np.float64), u.shape)
     gain = measurement_gain(action_space, speed, u.shape[-1])
     return u / gain, var / gain**2
+
+
+def model_unit_caps(action_space: str, speed: float, vmax: np.ndarray) -> np.ndarray:
+    """The largest |model action| per joint that executes unscaled under joint velocity caps
+    ``vmax`` (rad/s, the safety filter's): ``vmax / (joint_gain * speed)``. A chunk beyond
+    them is slowed (the safety filter scales every joint of a step by one factor)."""
+    space = get_action_space(action_space)
+    return np.asarray(vmax, dtype=np.float64) / (space.joint_gain * check_speed(speed))

@@ -111,7 +111,20 @@ def _system_args(p: argparse.ArgumentParser) -> None:
         default="dls",
         help="twist -> joint velocity solver (mink: QP with hard joint limits)",
     )
-    p.add_argument("--open-loop-steps", type=int, default=8, help="chunk steps before re-plan")
+    p.add_argument(
+        "--open-loop-steps",
+        type=int,
+        default=None,
+        help="chunk steps executed before the next plan, sync and async (default: the "
+        "policy's, e.g. 8 for DROID's; else 8 sync / 5 async)",
+    )
+    p.add_argument(
+        "--home",
+        action="store_true",
+        help="a real arm: move to the policy's start pose first (DROID's for DROID policies; "
+        "asks before it moves)",
+    )
+    p.add_argument("--yes", action="store_true", help="with --home: do not ask before moving")
     p.add_argument(
         "--execution",
         choices=("async", "sync"),
@@ -225,6 +238,8 @@ def _run(args: argparse.Namespace) -> int:
     system = build_system(config, lambda env: PersonInput(_device(args), voice, recorder))
     from assistron import ui
 
+    if args.home:
+        _home(system, args)
     print(ui.key_map(system.user.device), flush=True)  # the person's controls, once at start
     args.out.mkdir(parents=True, exist_ok=True)
     log_path = args.out / f"episode_seed{args.seed}.jsonl"
@@ -274,6 +289,18 @@ def _run(args: argparse.Namespace) -> int:
         _log.info("stopped by Ctrl-C; the arm is held, the log and the episode are saved")
     _timeline(system.loop, args, log_path)
     return 0
+
+
+def _home(system: Any, args: argparse.Namespace) -> None:
+    """``--home``: the arm to the policy's start pose, once the person says yes."""
+    from assistron.robots.home import confirm_and_home, policy_start_pose
+
+    space = None if system.policy is None else system.policy.layout.action_space
+    try:
+        confirm_and_home(system.robot, policy_start_pose(space), yes=args.yes)
+    except BaseException:
+        system.close()
+        raise
 
 
 _SIGNAL_NAMES = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}

@@ -18,6 +18,7 @@ or a simulation.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +36,7 @@ from assistron.interfaces import (
 from assistron.loop import LoopConfig, SharedAutonomyLoop
 from assistron.methods import get_method
 
+_log = logging.getLogger(__name__)
 PACKAGE = Path(__file__).resolve().parent
 DEFAULT_POLICY = PACKAGE / "policies" / "checkpoints" / "embedded.pt"
 DEFAULT_DETECTOR = PACKAGE / "detector" / "weights" / "dual_96.pt"
@@ -167,7 +169,9 @@ class RunOptions:
     the robot and its cameras, the execution, the scene. :meth:`system_config` is the one way
     from these options to a :class:`SystemConfig`. ``record``: render every camera (for the log
     and the dataset); off, cameras render only when a model needs them. ``keep_records``: the
-    loop's record window (None: every tick, ``assistron run`` keeps a minute)."""
+    loop's record window (None: every tick, ``assistron run`` keeps a minute).
+    ``open_loop_steps``: the chunk steps executed before the next plan, in both executions
+    (None: the policy's action space says, e.g. 8 for DROID's; else the loop's defaults)."""
 
     method: str = "assistron"
     policy: str | None = None
@@ -178,7 +182,7 @@ class RunOptions:
     seed: int = 0
     seconds: float = 420.0
     prompt: str = "open the drawer"
-    open_loop_steps: int = 8
+    open_loop_steps: int | None = None
     log_p_it: bool = False
     record: bool = True
     execution: str = "async"
@@ -187,9 +191,17 @@ class RunOptions:
 
     def system_config(self) -> SystemConfig:
         """The system these options describe (errors name the flag to fix)."""
+        from assistron.chunking import AsyncConfig
+
+        steps = {}
+        if self.open_loop_steps is not None:
+            steps = {
+                "open_loop_steps": self.open_loop_steps,
+                "schedule": AsyncConfig(min_execution_steps=self.open_loop_steps),
+            }
         loop = LoopConfig(
             method=self.method,
-            open_loop_steps=self.open_loop_steps,
+            **steps,
             seed=self.seed,
             detector_every_step=self.log_p_it,
             keep_records=self.keep_records,
@@ -311,9 +323,48 @@ def robot_safety(loop: LoopConfig, spec: RobotSpec) -> LoopConfig:
     return replace(loop, safety=replace(safety, **changes)) if changes else loop
 
 
-def build_robot(config: SystemConfig) -> Robot:
+def policy_schedule(loop: LoopConfig, layout: Any) -> LoopConfig:
+    """``loop`` with the re-plan schedule the policy's action space declares (DROID's: 8 steps
+    open loop, as openpi's DROID client), in sync (``open_loop_steps``) and async
+    (``min_execution_steps`` of AUTO), except where the caller set their own."""
+    from dataclasses import replace
+
+    from assistron.action_space import get_action_space
+    from assistron.chunking import AsyncConfig
+
+    steps = get_action_space(layout.action_space).replan_steps
+    if steps is None:
+        return loop
+    steps = min(steps, layout.horizon)
+    changes: dict[str, Any] = {}
+    if loop.open_loop_steps == LoopConfig.open_loop_steps:
+        changes["open_loop_steps"] = steps
+    if loop.schedule.min_execution_steps == AsyncConfig.min_execution_steps:
+        changes["schedule"] = replace(loop.schedule, min_execution_steps=steps)
+    return replace(loop, **changes) if changes else loop
+
+
+def speed_note(layout: Any, loop: LoopConfig, robot: str) -> str | None:
+    """A start-up line saying how far the safety filter's joint caps slow this policy's chunks
+    (None for a policy in rad/s): the largest model action per joint that runs unscaled."""
+    from assistron.action_space import get_action_space, model_unit_caps
+
+    space = get_action_space(layout.action_space)
+    if space.identity:
+        return None
+    caps = model_unit_caps(layout.action_space, layout.speed, loop.safety.vmax)
+    return (
+        f"{layout.action_space} actions at speed {layout.speed:g} on {robot}: the safety filter "
+        f"caps the joints at {loop.safety.vmax.min():.3f}-{loop.safety.vmax.max():.3f} rad/s, "
+        f"so a step whose |action| exceeds {caps.min():.3f}-{caps.max():.3f} (per joint) runs "
+        "slower than the model asked, scaled by cap / |action| with its direction kept; raise "
+        "the robot's dynamics factor or lower the speed to run such chunks as planned"
+    )
+
+
+def build_robot(config: SystemConfig, execution: str | None = None) -> Robot:
     """The robot ``config.robot`` names, with cameras where the method's models (or the caller)
-    need them."""
+    need them; ``execution``: how the policy's action space wants a real arm to execute."""
     from assistron.robots.registry import RobotContext, make_robot
 
     cams = config.render
@@ -324,6 +375,7 @@ def build_robot(config: SystemConfig) -> Robot:
         image_size=config.image_size,
         time_limit_s=config.time_limit_s,
         cameras=config.cameras,
+        execution=execution,
     )
     return make_robot(config.robot, context)
 
@@ -337,7 +389,14 @@ def build_system(config: SystemConfig, user: Callable[[Robot], UserInterface]) -
 
         policy = DelayedPolicy(policy, config.policy_delay, seed=config.loop.seed)
     detector = load_detector(config.models.detector) if config.needs_detector else None
-    robot = build_robot(config)
+    loop_config = config.loop
+    execution = None
+    if policy is not None:
+        from assistron.action_space import get_action_space
+
+        execution = get_action_space(policy.layout.action_space).execution
+        loop_config = policy_schedule(loop_config, policy.layout)
+    robot = build_robot(config, execution)
     try:
         kin = robot.spec.kinematics()
         ik = build_ik(kin, robot.spec, config.ik, config.ik_posture_gain)
@@ -349,7 +408,7 @@ def build_system(config: SystemConfig, user: Callable[[Robot], UserInterface]) -
             detector,
             person,
             ik,
-            config=robot_safety(config.loop, robot.spec),
+            config=robot_safety(loop_config, robot.spec),
             prompt=config.prompt,
             tcp_fn=tcp_fn,
         )
@@ -362,6 +421,9 @@ def build_system(config: SystemConfig, user: Callable[[Robot], UserInterface]) -
     except BaseException:
         robot.close()
         raise
+    note = None if policy is None else speed_note(policy.layout, loop.config, config.robot)
+    if note is not None:
+        _log.warning("%s", note)
     return System(config, robot, policy, detector, ik, person, loop, kin)
 
 

@@ -1,11 +1,30 @@
-"""``--robot franka:HOST``: a Franka Research 3 (or Panda) through franky-control.
+"""``--robot franka:HOST``: a Franka Research 3 through franky-control.
 
 franky-control is a Python binding of libfranka (0.21 bundled) with asynchronous motions: the
-robot's 1 kHz control loop runs in franky's own thread, and a new motion replaces the running
-one smoothly. Every control tick sends one :class:`franky.JointVelocityMotion` of the filtered
-command, asynchronously, lasting ``hold_s`` (two control periods): when commands stop -- a
-planner stall, a killed process, a pulled cable -- the motion ends and the arm brakes on its
-own. That is the robot-side stale-command watchdog, independent of the planner.
+robot's 1 kHz control loop runs in franky's own thread *inside this process*, and a new motion
+replaces the running one smoothly. Every control tick sends one motion of the filtered command
+(:mod:`.franka_motion`: a joint velocity lasting two control periods, or DROID's joint position
+target one period ahead), asynchronously.
+
+**What stops the arm** (``docs/robots.md`` has the table, measured on franky-sim):
+
+* *the planner or the loop stalls, the process alive* -- franky's control thread runs on: the
+  last velocity motion ends after its two periods and franky brakes (a position target is
+  reached and held). Assistron's own watchdog zeroes the command after two periods as well;
+* *the process is frozen (SIGSTOP, a debugger)* -- franky's control thread is frozen too, so
+  nothing on the PC stops the arm: a physical FR3 aborts the motion itself when its 1 kHz
+  commands stop (the ``communication_constraints_violation`` reflex; recover with the reset);
+  franky-sim has no such reflex and keeps executing the last 1 ms command (a velocity keeps
+  the arm moving until the process resumes; a position target holds it);
+* *the process is killed, or the cable pulled* -- the same on a physical arm (no commands:
+  the reflex). franky-sim freezes the arm where it is when the TCP connection closes (a
+  kill), but a pulled cable closes nothing: franky-sim keeps the last command until its TCP
+  keep-alive gives up (about 11 s);
+* *the controller or franky-sim dies* -- the state stops arriving: within ``state_age``
+  (default 0.1 s, two ticks at 15 Hz) this backend reports the frozen arm clock as a fault and
+  the loop holds the arm and says so; libfranka then raises after about a second, which ends
+  the run (:class:`~assistron.errors.RobotConnectionError`). A state read while no motion runs
+  blocks for that second instead (the arm is still then).
 
 Safety in depth: the loop's :class:`~assistron.safety.SafetyFilter` (limits, workspace box,
 watchdog, NaN) sits before every command; franky then rate-limits each motion with the arm's
@@ -17,10 +36,8 @@ A reflex or control error raises :class:`~assistron.errors.RobotError`: the loop
 e-stop and stops; only the person's reset calls ``recover_from_errors``. A lost connection raises
 :class:`~assistron.errors.RobotConnectionError`: the run ends, saving its log.
 
-The gripper (Franka Hand) is driven through :class:`franky.Gripper` from a thread of its own (a
-grasp or an opening never blocks a tick, even one sent while the last is under way), on the
-binarized command (closing above 0.5, as openpi's DROID client does); its width is read by
-another background thread. Cameras:
+The Franka Hand (:mod:`.franka_hand`) is homed at connect and driven from threads of its own on
+the binarized command (closing above 0.5, as openpi's DROID client does). Cameras:
 :mod:`assistron.robots.cameras`. ``realtime=enforce`` asks for a real-time kernel (libfranka's
 recommendation on a physical arm); ``ignore`` (default) runs without one, with more jitter in the
 1 kHz loop that franky owns; ``docs/robots.md`` says when to use which.
@@ -29,11 +46,8 @@ recommendation on a physical arm); ``ignore`` (default) runs without one, with m
 from __future__ import annotations
 
 import logging
-import math
-import threading
 import time
-from collections.abc import Mapping
-from dataclasses import dataclass, fields, replace
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -41,178 +55,41 @@ import numpy as np
 from assistron.errors import ConfigError, RobotConnectionError, RobotError
 from assistron.interfaces import RobotSpec, RobotStep
 from assistron.robot_specs import get_robot_spec
+from assistron.robots.franka_hand import FrankaHand
+from assistron.robots.franka_motion import get_execution
+from assistron.robots.franka_options import FrankaOptions, dynamics_spec
 
-__all__ = ["FrankaOptions", "FrankaRobot", "connect_franka"]
+__all__ = ["FrankaOptions", "FrankaRobot", "connect_franka", "dynamics_spec"]
 
 _log = logging.getLogger(__name__)
 _ZERO_MOTIONS = 8
 """Zero-velocity motions sent in a row before the arm is left to the controller's hold: 0.5 s,
 longer than franky needs to brake from the fastest command the safety filter allows."""
-_OPEN_TOLERANCE_M = 0.002  # a hand this close to its open width is open
-
-
-@dataclass(frozen=True)
-class FrankaOptions:
-    """The ``?key=value`` options of ``--robot franka:HOST`` (see :mod:`.registry`)."""
-
-    arm: str = "fr3"
-    dynamics: float = 0.2
-    realtime: str = "ignore"
-    gripper: bool = True
-    torque: float = 20.0
-    force: float = 30.0
-    grasp_force: float = 20.0
-    gripper_speed: float = 0.1
-    camera_age: float = 0.2
-
-    def __post_init__(self) -> None:
-        get_robot_spec(self.arm)  # a known arm, or the error lists them
-        if not 0 < self.dynamics <= 1:
-            raise ConfigError(
-                f"dynamics (franky's relative dynamics factor) must be in (0, 1]; "
-                f"got {self.dynamics} (0.1-0.2 for first runs)"
-            )
-        if self.realtime not in ("ignore", "enforce"):
-            raise ConfigError(f"realtime must be ignore or enforce; got {self.realtime!r}")
-        for name in ("torque", "force", "grasp_force", "gripper_speed", "camera_age"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ConfigError(f"franka option {name} must be > 0; got {value}")
-
-    @classmethod
-    def parse(cls, options: Mapping[str, str]) -> FrankaOptions:
-        known = {f.name: f.type for f in fields(cls)}
-        unknown = sorted(set(options) - set(known))
-        if unknown:
-            raise ConfigError(f"unknown franka option {unknown[0]!r}; use {', '.join(known)}")
-        values: dict[str, Any] = {}
-        for key, text in options.items():
-            try:
-                if key == "gripper":
-                    values[key] = {"on": True, "off": False, "1": True, "0": False}[text.lower()]
-                elif key in ("arm", "realtime"):
-                    values[key] = text
-                else:
-                    values[key] = float(text)
-            except (KeyError, ValueError):
-                raise ConfigError(f"franka option {key}={text!r} is not a valid value") from None
-        return cls(**values)
-
-
-def dynamics_spec(spec: RobotSpec, factor: float) -> RobotSpec:
-    """``spec`` as the arm moves under franky's relative dynamics ``factor``: franky scales the
-    velocity, acceleration and jerk limits of every motion by it, so the loop's safety filter
-    (which takes its limits from the robot's spec, then applies its own assistive half speed)
-    never commands more than the arm will execute, and the log records what it did."""
-    scaled = {
-        n: tuple(factor * x for x in getattr(spec, n))
-        for n in ("velocity_limits", "acceleration_limits", "jerk_limits")
-    }
-    return replace(spec, **scaled, description=f"{spec.description}; dynamics factor {factor:g}")
-
-
-def _franky() -> Any:
-    try:
-        import franky
-    except ImportError as exc:  # pragma: no cover - a dependency of the project
-        raise ConfigError(
-            f"the franka backend needs franky-control ({exc}): pip install franky-control"
-        ) from exc
-    return franky
-
-
-class _Hand:
-    """The Franka Hand, off the control thread: its width is read every ``period_s`` by one
-    thread (a read takes ~1.5 ms and must never hold up a tick), and the binary open / close
-    command runs on another. franky's ``*_async`` gripper calls are not enough: each one first
-    joins the previous command's future, so a close sent while an opening is still under way
-    (about a second) would block the tick that sent it. Here :meth:`command` only records the
-    wanted state; the worker runs the newest one when the running one ends. The last width and
-    the last error (of a read or a command) are kept."""
-
-    def __init__(
-        self, gripper: Any, options: FrankaOptions, open_width: float, period_s: float = 0.05
-    ) -> None:
-        self.gripper, self.options, self.open_width = gripper, options, open_width
-        self.period_s = period_s
-        self.width = float(gripper.width)
-        self.read_error: str | None = None
-        self.command_error: str | None = None
-        self._wanted: bool | None = None  # closed?
-        self._done: bool | None = None
-        self._wake = threading.Condition()
-        self._stop = threading.Event()
-        self._threads = [
-            threading.Thread(target=fn, name=name, daemon=True)
-            for fn, name in ((self._read, "franka-gripper"), (self._run, "franka-gripper-command"))
-        ]
-        for t in self._threads:
-            t.start()
-
-    def command(self, closed: bool) -> None:
-        """Ask for the hand closed (a grasp at any width) or open; never blocks."""
-        with self._wake:
-            self._wanted = closed
-            self._wake.notify()
-
-    @property
-    def error(self) -> str | None:
-        return self.read_error or self.command_error
-
-    def _read(self) -> None:
-        while not self._stop.wait(self.period_s):
-            try:
-                self.width = float(self.gripper.width)
-                self.read_error = None
-            except Exception as exc:  # a gripper that went away: report, keep the last width
-                self.read_error = f"reading the width: {exc}"
-
-    def _run(self) -> None:
-        while True:
-            with self._wake:
-                self._wake.wait_for(lambda: self._stop.is_set() or self._wanted != self._done)
-                if self._stop.is_set():
-                    return
-                closed = self._done = self._wanted
-            try:
-                self._execute(bool(closed))
-                self.command_error = None
-            except Exception as exc:  # reported as a fault: the loop holds the arm
-                self.command_error = f"{'grasp' if closed else 'opening'} failed: {exc}"
-
-    def _execute(self, closed: bool) -> None:
-        o, width = self.options, self.open_width
-        if closed:  # grasp whatever is between the fingers, at any width (False: nothing held)
-            self.gripper.grasp(
-                0.0, o.gripper_speed, o.grasp_force, epsilon_inner=width, epsilon_outer=width
-            )
-        elif self.width < width - _OPEN_TOLERANCE_M:
-            # (an opening of a hand already open is not sent: it does nothing, and franky-sim
-            # 1.0.4 can settle such a move before it records the command, never answering it)
-            self.gripper.move(width, o.gripper_speed)
-
-    def close(self) -> None:
-        self._stop.set()
-        with self._wake:
-            self._wake.notify()
-        for t in self._threads:
-            t.join(timeout=1.0)
+HOME_DYNAMICS = 0.5
+"""The homing motion's dynamics factor, on top of the arm's (0.5 x 0.2 = 10% of the limits)."""
 
 
 class FrankaRobot:
     """A Franka through franky (see the module docstring). ``cameras``: a
     :class:`~assistron.robots.cameras.CameraSet` or None (no images: Direct without a
-    recording)."""
+    recording). ``execution``: ``velocity`` or ``position`` (``auto`` options resolve to it
+    in :func:`connect_franka`; a FrankaRobot made directly with ``auto`` uses velocity)."""
 
     realtime = True
 
     def __init__(
-        self, host: str, options: FrankaOptions | None = None, cameras: Any = None
+        self,
+        host: str,
+        options: FrankaOptions | None = None,
+        cameras: Any = None,
+        execution: str | None = None,
     ) -> None:
         self.host, self.options = host, options or FrankaOptions()
-        self.spec: RobotSpec = dynamics_spec(
-            get_robot_spec(self.options.arm), self.options.dynamics
+        o = self.options
+        self.execution = get_execution(
+            execution or (o.execution if o.execution != "auto" else "velocity")
         )
+        self.spec: RobotSpec = dynamics_spec(get_robot_spec(o.arm), o.dynamics)
         self._fr = _franky()
         self.cameras = cameras
         self._robot = self._connect()
@@ -220,6 +97,8 @@ class FrankaRobot:
         self._zeros = 0  # consecutive zero-velocity commands
         self._q = np.zeros(self.spec.dof)
         self._dq = np.zeros(self.spec.dof)
+        self._clock: float | None = None  # the controller's clock, and when it last moved on
+        self._clock_moved = time.monotonic()
 
     # ---------------------------------------------------------------- connection
     def _connect(self) -> Any:
@@ -251,48 +130,75 @@ class FrankaRobot:
             )
         return robot
 
-    def _connect_gripper(self) -> _Hand | None:
-        if not self.options.gripper:
+    def _connect_gripper(self) -> FrankaHand | None:
+        o = self.options
+        if not o.gripper:
             return None
         try:
-            return _Hand(self._fr.Gripper(self.host), self.options, self.spec.gripper_width)
+            gripper = self._fr.Gripper(self.host)
+            return FrankaHand(gripper, o, self.spec.gripper_width, homing=o.homing)
         except Exception as exc:
             raise RobotConnectionError(
                 f"cannot connect to the Franka Hand at {self.host} ({exc}); pass ?gripper=off "
-                "if none is fitted"
+                "if none is fitted (or ?homing=off to skip its homing)"
             ) from exc
 
     # ---------------------------------------------------------------- Robot protocol
     def reset(self, seed: int | None = None, options: Mapping[str, Any] | None = None) -> RobotStep:
-        """The arm's state now (it is not moved: home it with Desk or franky first)."""
+        """The arm's state now (it is not moved: :meth:`home` moves it to a start pose)."""
         return self._step()
 
     def act(self, command: np.ndarray, hold_s: float) -> RobotStep:
-        """Send ``command`` as a motion lasting ``hold_s``. Zero velocity is sent until the arm
-        has braked (``_ZERO_MOTIONS`` ticks); after that no motion runs and the controller holds
-        the arm where it stopped (no velocity-mode creep while, e.g., the e-stop is latched)."""
+        """Send ``command`` as one motion of :attr:`execution`. Zero commands stop the arm
+        (``_ZERO_MOTIONS`` ticks of them at most); after that no motion runs and the controller
+        holds the arm where it stopped (no velocity-mode creep while, e.g., the e-stop is
+        latched)."""
         dof = self.spec.dof
         v = np.asarray(command[:dof], dtype=np.float64)
         self._call(self._robot.poll_motion)  # a reflex in the running motion surfaces here
         self._zeros = self._zeros + 1 if not np.any(v) else 0
         # an arm in reflex has stopped itself and starts nothing until it recovers
         if self._zeros <= _ZERO_MOTIONS and not self._call(lambda: self._robot.has_errors):
-            ms = max(1, round(1e3 * hold_s))
-            motion = self._fr.JointVelocityMotion(v, duration=self._fr.Duration(ms))
-            self._call(lambda: self._robot.move(motion, asynchronous=True))
+            motion = self._motion(v, hold_s)
+            if motion is not None:
+                self._call(lambda: self._robot.move(motion, asynchronous=True))
         if self._hand is not None:
             self._hand.command(float(command[dof]) >= 0.5)
         return self._step()
 
+    def _motion(self, v: np.ndarray, hold_s: float) -> Any:
+        """The motion of command ``v``: a zero velocity is one too (velocity execution, for
+        ``_ZERO_MOTIONS`` ticks); a position target's zero is one stop motion, then nothing."""
+        ex, fr = self.execution, self._fr
+        if self._zeros == 0 or ex.name == "velocity":
+            return ex.motion(fr, self._q, v, hold_s, self.spec.dt)
+        return ex.stop(fr, self.spec.dof) if self._zeros == 1 else None
+
     def hold(self) -> None:
-        """Stop now: a zero-velocity motion (franky brakes within the dynamics limits); an arm
-        in reflex has stopped itself and takes no motion."""
+        """Stop now (franky brakes within the dynamics limits); an arm in reflex has stopped
+        itself and takes no motion."""
         if self._call(lambda: self._robot.has_errors):
             return
-        zero = self._fr.JointVelocityMotion(
-            np.zeros(self.spec.dof), duration=self._fr.Duration(200)
-        )
-        self._call(lambda: self._robot.move(zero, asynchronous=True))
+        stop = self.execution.stop(self._fr, self.spec.dof)
+        self._call(lambda: self._robot.move(stop, asynchronous=True))
+
+    def home(self, pose: Sequence[float], dynamics: float = HOME_DYNAMICS) -> np.ndarray:
+        """Move to joint positions ``pose`` and wait until there (a position motion at
+        ``dynamics`` times the arm's factor); returns the joints reached. Only between runs:
+        it is refused while the arm is in reflex."""
+        target = np.asarray(pose, dtype=np.float64)
+        lo, hi = np.asarray(self.spec.position_lower), np.asarray(self.spec.position_upper)
+        if target.shape != (self.spec.dof,) or not np.all((target > lo) & (target < hi)):
+            raise ConfigError(
+                f"the start pose {np.round(target, 4).tolist()} is not {self.spec.dof} joint "
+                f"positions within the {self.spec.name}'s ranges {list(zip(lo, hi, strict=True))}"
+            )
+        if self._call(lambda: self._robot.has_errors):
+            raise RobotError("the arm reports an error: recover it (Desk or reset) before homing")
+        motion = self._fr.JointMotion(target, relative_dynamics_factor=dynamics)
+        self._call(lambda: self._robot.move(motion))  # blocking: returns at the pose
+        self._zeros = _ZERO_MOTIONS + 1  # at rest; the next zero command sends nothing
+        return np.asarray(self._call(lambda: self._robot.state).q, dtype=np.float64)
 
     def recover(self, attempts: int = 3) -> None:
         """franky's automatic error recovery (the person pressed reset). It reports success
@@ -311,7 +217,7 @@ class FrankaRobot:
         raises (closing after a lost link is normal)."""
         try:
             self.hold()
-            # let the zero motion end before the client goes: franky's Robot destructor waits
+            # let the stop motion end before the client goes: franky's Robot destructor waits
             # for a running motion's control thread, and was seen to hang right after a kill
             self._robot.join_motion(timeout=1.0)
         except Exception as exc:  # a dead link raises franky's own RuntimeError here
@@ -329,8 +235,9 @@ class FrankaRobot:
             return fn()
         except fr.NetworkException as exc:
             raise RobotConnectionError(
-                f"lost the connection to the Franka at {self.host} ({exc}); the arm's own "
-                "watchdog stopped it. Check the network and the controller, then run again"
+                f"lost the connection to the Franka at {self.host} ({exc}); a physical arm "
+                "stops itself when its commands stop (a communication reflex). Check the "
+                "network and the controller, then run again"
             ) from exc
         except (fr.ControlException, fr.CommandException, fr.InvalidOperationException) as exc:
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
@@ -340,30 +247,58 @@ class FrankaRobot:
         state = self._call(lambda: self._robot.state)
         self._q = np.asarray(state.q, dtype=np.float64)
         self._dq = np.asarray(state.dq, dtype=np.float64)
+        clock = float(state.time.to_sec())  # the controller's clock (s)
         obs: dict[str, Any] = {
             "joint_position": self._q.astype(np.float32),
             "joint_velocity": self._dq.astype(np.float32),
             "gripper_position": np.array([self._gripper_closure()], np.float32),
-            "robot_time": float(state.time.to_sec()),  # the controller's clock (s)
+            "robot_time": clock,
         }
         faults: tuple[str, ...] = ()
         if self.cameras is not None:
             obs.update(self.cameras.frames())
             faults = self.cameras.faults()
+        stale = self._frozen_clock(clock)
+        if stale is not None:
+            faults = (stale, *faults)
         if self._hand is not None and self._hand.error:
             faults = (*faults, f"gripper: {self._hand.error}")
         return RobotStep(obs, faults=faults)
 
+    def _frozen_clock(self, clock: float) -> str | None:
+        """A fault when the controller's clock has not moved on for ``state_age`` seconds (a
+        controller or link that stalled: the state is franky's last one, not the arm's)."""
+        now = time.monotonic()
+        if clock != self._clock:
+            self._clock, self._clock_moved = clock, now
+            return None
+        age = now - self._clock_moved
+        if age <= self.options.state_age:
+            return None
+        return (
+            f"arm state frozen: the controller's clock has stood at {clock:.3f} s for "
+            f"{age:.2f} s (the controller or the link stalled)"
+        )
+
     def _gripper_closure(self) -> float:
         """0 open .. 1 closed from the measured width (0 with no gripper)."""
-        if self._hand is None:
-            return 0.0
-        return float(np.clip(1.0 - self._hand.width / self.spec.gripper_width, 0.0, 1.0))
+        return 0.0 if self._hand is None else self._hand.closure()
+
+
+def _franky() -> Any:
+    try:
+        import franky
+    except ImportError as exc:  # pragma: no cover - a dependency of the project
+        raise ConfigError(
+            f"the franka backend needs franky-control ({exc}): pip install franky-control"
+        ) from exc
+    return franky
 
 
 def connect_franka(target: str | None, options: Mapping[str, str], context: Any) -> FrankaRobot:
     """The ``franka`` loader of the robot registry: ``franka:HOST?options`` + the system's
-    cameras. The cameras the models need must be given."""
+    cameras; ``?execution=auto`` takes the context's (the policy's action space). The cameras
+    the models need must be given."""
     from assistron.robots.cameras import VIEWS, CameraSet, parse_camera
 
     if not target:
@@ -381,11 +316,14 @@ def connect_franka(target: str | None, options: Mapping[str, str], context: Any)
             f"recording read it): add --camera {missing[0]}=opencv:INDEX (or realsense:SERIAL, "
             "zed:INDEX, file:VIDEO.mp4), or --no-record with --method direct"
         )
+    execution = opts.execution
+    if execution == "auto":
+        execution = getattr(context, "execution", None) or "velocity"
     cameras = (
         CameraSet(specs, size=context.image_size, max_age_s=opts.camera_age) if specs else None
     )
     try:
-        return FrankaRobot(target, opts, cameras)
+        return FrankaRobot(target, opts, cameras, execution=execution)
     except BaseException:
         if cameras is not None:
             cameras.close()

@@ -7,15 +7,18 @@
                                  protocol): a physical arm's FCI address, or franky-sim's
 
 Options of ``franka`` (``&``-separated, e.g. ``franka:172.16.0.2?arm=fr3&dynamics=0.1``):
-``arm`` (fr3 | panda), ``dynamics`` (franky's relative dynamics factor, 0 < f <= 1),
-``realtime`` (ignore | enforce: a real-time kernel, see ``docs/robots.md``), ``gripper``
-(on | off), ``torque`` / ``force`` (collision thresholds, Nm / N), ``grasp_force`` (N),
-``gripper_speed`` (m/s), ``camera_age`` (the oldest camera frame the loop may use, s).
+``arm`` (fr3; panda needs a franky built for the Panda's older robot server), ``dynamics``
+(franky's relative dynamics factor, 0 < f <= 1), ``realtime`` (ignore | enforce: a real-time
+kernel, see ``docs/robots.md``), ``execution`` (auto | velocity | position: DROID's joint
+position targets; auto = what the policy's action space declares), ``gripper`` (on | off),
+``homing`` (on | off: home the hand at connect), ``torque`` / ``force`` (collision thresholds,
+Nm / N), ``grasp_force`` (N), ``gripper_speed`` (m/s), ``camera_age`` (the oldest camera frame
+the loop may use, s), ``state_age`` (the longest the arm's clock may stand still, s).
 
 A backend is a loader ``(target, options, context) -> Robot``; the built-in ones are imported
 only when named (franky is needed only for ``franka``). A new robot: a module with its backend
-class, its spec registered in :mod:`assistron.robot_specs` (or beside it), one line in
-``_BACKENDS.add`` (or :func:`register_robot_backend` from outside); ``docs/robots.md``.
+class, its spec registered in :mod:`assistron.robot_specs` (or beside it), one
+``_BACKENDS.add`` line here (or :func:`register_robot_backend` from outside); ``docs/robots.md``.
 """
 
 from __future__ import annotations
@@ -39,8 +42,9 @@ __all__ = [
 ]
 
 ROBOT_HELP = (
-    "robot spec: sim (the simulated table, default) or franka:HOST[?arm=fr3|panda&dynamics=F"
-    "&realtime=ignore|enforce&gripper=on|off] (a Franka through franky-control; docs/robots.md)"
+    "robot spec: sim (the simulated table, default) or franka:HOST[?dynamics=F"
+    "&realtime=ignore|enforce&execution=auto|velocity|position&gripper=on|off] (a Franka FR3 "
+    "through franky-control; docs/robots.md)"
 )
 
 
@@ -49,12 +53,15 @@ class RobotContext:
     """What the system asks of any robot beyond its spec: ``render`` the cameras (the models or
     the recording read them), at ``image_size`` pixels (the policy's input, letterboxed),
     ``time_limit_s`` of an episode (the simulation ends it), ``cameras`` (``NAME=SPEC`` of
-    ``--camera``, real arms only)."""
+    ``--camera``, real arms only), ``execution``: how the policy's action space says a real arm
+    executes it (``velocity`` | ``position``: :mod:`assistron.robots.franka_motion`; None: no
+    policy, velocity)."""
 
     render: bool = True
     image_size: int = 224
     time_limit_s: float = 420.0
     cameras: tuple[str, ...] = ()
+    execution: str | None = None
 
 
 @dataclass(frozen=True)
