@@ -30,14 +30,20 @@ def test_bad_specs_name_the_fix(bad, fix):
 
 
 def test_franka_options_are_validated():
-    o = FrankaOptions.parse({"arm": "panda", "dynamics": "0.2", "gripper": "off"})
-    assert (o.arm, o.dynamics, o.gripper) == ("panda", 0.2, False)
+    o = FrankaOptions.parse(
+        {"arm": "fr3", "dynamics": "0.2", "gripper": "off", "homing": "off", "state_age": "0.2"}
+    )
+    assert (o.arm, o.dynamics, o.gripper, o.homing, o.state_age) == ("fr3", 0.2, False, False, 0.2)
+    assert FrankaOptions.parse({"execution": "position"}).execution == "position"
     for options, fix in [
         ({"speed": "1"}, "unknown franka option 'speed'"),
         ({"dynamics": "2"}, "in \\(0, 1\\]"),
         ({"arm": "ur5"}, "known arms"),
         ({"realtime": "yes"}, "ignore or enforce"),
         ({"torque": "nan"}, "must be > 0"),
+        ({"state_age": "0"}, "must be > 0"),
+        ({"execution": "torque"}, "auto, velocity, position"),
+        ({"homing": "maybe"}, "not a valid value"),
     ]:
         with pytest.raises(ConfigError, match=fix):
             FrankaOptions.parse(options)
@@ -60,3 +66,11 @@ def test_a_franka_run_that_needs_images_asks_for_its_cameras():
         make_robot("franka:127.0.0.1", RobotContext(render=True))
     with pytest.raises(ConfigError, match="needs the arm's address"):
         make_robot("franka", RobotContext(render=False))
+
+
+def test_a_panda_is_refused_by_an_fr3_only_libfranka_naming_the_fix():
+    """franky-control 2.x bundles libfranka 0.21: FR3 robot servers only (franky-sim is one)."""
+    with pytest.raises(ConfigError, match="FR3 robot servers only.*server version"):
+        FrankaOptions.parse({"arm": "panda"})
+    with pytest.raises(ConfigError, match="FR3 robot servers only"):
+        make_robot("franka:127.0.0.1?arm=panda", RobotContext(render=False))

@@ -143,7 +143,7 @@ def test_the_fr3_communication_reflex_stops_a_frozen_process_and_says_so(
     proc.send_signal(signal.SIGSTOP)
     time.sleep(1.0)
     wall, arm = still_after(traced.trace(), frozen)
-    assert arm < 0.3, (wall, arm)
+    assert arm < 0.5, (wall, arm)  # the reflex after 20 ms; the arm settles on its last target
     proc.send_signal(signal.SIGCONT)
     assert proc.wait(timeout=20) != 0
     err = (tmp_path / f"driver-{execution}.txt").read_text()

@@ -170,8 +170,12 @@ class FrankaRobot:
         """The motion of command ``v``: a zero velocity is one too (velocity execution, for
         ``_ZERO_MOTIONS`` ticks); a position target's zero is one stop motion, then nothing."""
         ex, fr = self.execution, self._fr
-        if self._zeros == 0 or ex.name == "velocity":
+        if ex.name == "velocity":
             return ex.motion(fr, self._q, v, hold_s, self.spec.dt)
+        if self._zeros == 0:  # the target from the joints now, as DROID reads them per step
+            state = self._call(lambda: self._robot.state)
+            base = state.q_d if self.options.target_from == "desired" else state.q
+            return ex.motion(fr, np.asarray(base, dtype=np.float64), v, hold_s, self.spec.dt)
         return ex.stop(fr, self.spec.dof) if self._zeros == 1 else None
 
     def hold(self) -> None:
@@ -196,9 +200,15 @@ class FrankaRobot:
         if self._call(lambda: self._robot.has_errors):
             raise RobotError("the arm reports an error: recover it (Desk or reset) before homing")
         motion = self._fr.JointMotion(target, relative_dynamics_factor=dynamics)
-        self._call(lambda: self._robot.move(motion))  # blocking: returns at the pose
+        self._call(lambda: self._robot.move(motion))  # blocking: the commanded pose reached
         self._zeros = _ZERO_MOTIONS + 1  # at rest; the next zero command sends nothing
-        return np.asarray(self._call(lambda: self._robot.state).q, dtype=np.float64)
+        deadline, q = time.monotonic() + 2.0, target
+        while time.monotonic() < deadline:  # the arm itself settles onto it (franky-sim trails)
+            q = np.asarray(self._call(lambda: self._robot.state).q, dtype=np.float64)
+            if np.max(np.abs(q - target)) < 2e-3:
+                break
+            time.sleep(0.02)
+        return q
 
     def recover(self, attempts: int = 3) -> None:
         """franky's automatic error recovery (the person pressed reset). It reports success

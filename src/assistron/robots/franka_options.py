@@ -20,7 +20,7 @@ EXECUTIONS = ("auto", "velocity", "position")
 joint position target, the measured joints + one step of the command), ``auto`` (the one the
 policy's action space declares; velocity without a policy)."""
 _SWITCHES = {"on": True, "off": False, "1": True, "0": False}
-_TEXT = ("arm", "realtime", "execution")
+_TEXT = ("arm", "realtime", "execution", "target_from")
 
 
 def franky_speaks_panda() -> bool:
@@ -37,7 +37,8 @@ def franky_speaks_panda() -> bool:
 class FrankaOptions:
     """The ``?key=value`` options of ``--robot franka:HOST`` (see :mod:`.registry`):
     ``state_age`` is the longest the controller's clock may stand still before the loop holds
-    the arm (s); ``homing`` homes the Franka Hand at connect."""
+    the arm (s); ``homing`` homes the Franka Hand at connect; ``target_from``: the joints a
+    position target starts from (:mod:`.franka_motion`)."""
 
     arm: str = "fr3"
     dynamics: float = 0.2
@@ -51,6 +52,7 @@ class FrankaOptions:
     camera_age: float = 0.2
     state_age: float = 0.1
     execution: str = "auto"
+    target_from: str = "desired"
 
     def __post_init__(self) -> None:
         get_robot_spec(self.arm)  # a known arm, or the error lists them
@@ -70,6 +72,11 @@ class FrankaOptions:
         if self.execution not in EXECUTIONS:
             raise ConfigError(
                 f"execution must be one of {', '.join(EXECUTIONS)}; got {self.execution!r}"
+            )
+        if self.target_from not in ("desired", "measured"):
+            raise ConfigError(
+                f"target_from must be desired (the joints the controller tracks) or measured "
+                f"(DROID's literal rule); got {self.target_from!r}"
             )
         for name in ("torque", "force", "grasp_force", "gripper_speed", "camera_age", "state_age"):
             value = getattr(self, name)
