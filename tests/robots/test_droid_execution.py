@@ -74,8 +74,8 @@ def _execution_of(execution: str | None) -> str:
 
 
 def test_the_start_up_note_says_how_far_the_safety_caps_slow_a_droid_chunk():
-    from assistron.robots.franka import dynamics_spec
     from assistron.robot_specs import FR3
+    from assistron.robots.franka import dynamics_spec
     from assistron.safety import SafetyConfig
 
     safety = SafetyConfig.for_robot(dynamics_spec(FR3, 0.2))

@@ -70,7 +70,7 @@ def test_a_franka_run_that_needs_images_asks_for_its_cameras():
 
 def test_a_panda_is_refused_by_an_fr3_only_libfranka_naming_the_fix():
     """franky-control 2.x bundles libfranka 0.21: FR3 robot servers only (franky-sim is one)."""
-    with pytest.raises(ConfigError, match="FR3 robot servers only.*server version"):
+    with pytest.raises(ConfigError, match=r"FR3 robot servers only.*server version"):
         FrankaOptions.parse({"arm": "panda"})
     with pytest.raises(ConfigError, match="FR3 robot servers only"):
         make_robot("franka:127.0.0.1?arm=panda", RobotContext(render=False))
