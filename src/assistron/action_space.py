@@ -44,6 +44,7 @@ import numpy as np
 from assistron.errors import ConfigError
 
 __all__ = [
+    "AUTHORS_SPEED",
     "DEFAULT_ACTION_SPACE",
     "DROID_CONTROL_HZ",
     "DROID_MAX_JOINT_DELTA",
@@ -78,6 +79,10 @@ DROID_REPLAN_STEPS = 8
 """openpi's DROID client (``examples/droid/main.py``) executes 8 steps of each chunk open loop."""
 DROID_START_POSE = (0.0, -math.pi / 5, 0.0, -4 * math.pi / 5, 0.0, 3 * math.pi / 5, 0.0)
 """DROID's ``RobotEnv.reset_joints``: every DROID episode starts here (``droid/robot_env.py``)."""
+
+AUTHORS_SPEED = 1 / 3
+"""The paper authors' deployment integrates a DROID action ``v`` as ``v`` rad/s: a third of
+DROID's scale. ``assistron policy import-openpi`` stores it as the checkpoint's default speed."""
 
 DEFAULT_ACTION_SPACE = "joint_velocity"
 MAX_SPEED = 1.0

@@ -50,7 +50,8 @@ def folders(tmp_path_factory):
     tok = save_pi05_tokenizer(root / "tokenizer")
     out = root / "imported"
     with tiny_pi05_architecture():
-        assert main(["policy", "import-openpi", str(src), str(out), "--tokenizer", str(tok)]) == 0
+        args = ["policy", "import-openpi", str(src), str(out), "--tokenizer", str(tok)]
+        assert main([*args, "--speed", "1"]) == 0
     return src, tok, out
 
 
@@ -133,6 +134,10 @@ def test_the_import_writes_lerobots_pi05_with_droids_layout(folders, imported):
     assert cfg["output_features"]["action"]["shape"] == [8]
     assert (out / "model.safetensors").read_bytes() == (src / "model.safetensors").read_bytes()
     assert (out / "tokenizer").is_dir()  # the tokenizer travels with the checkpoint
+    # and the folder names no path of the machine it was imported on (the --tokenizer folder)
+    assert cfg["text_tokenizer_name"] == "google/paligemma-3b-pt-224"
+    tok = folders[1]
+    assert not [f.name for f in out.rglob("*.json") if str(tok) in f.read_text()]
     side = json.loads((out / "assistron.json").read_text())
     assert side["action_space"] == "droid" and side["speed"] == 1.0
     assert side["features"]["cameras"] == {
@@ -330,3 +335,15 @@ def test_a_damaged_import_is_refused_at_load_instead_of_random_weights(folders, 
     save_file(weights, out / "model.safetensors")
     with tiny_pi05_architecture(), pytest.raises(ConfigError, match=r"missing model\.action_out"):
         make_policy(f"lerobot:{out}", device="cpu")
+
+
+def test_the_import_defaults_to_the_paper_authors_speed(folders, tmp_path):
+    """A third of DROID's scale (the authors' deployment): DROID's own 1.0 = 3 rad/s saturates
+    the safety filter's caps at the Franka backend's default dynamics factor (docs/lerobot.md)."""
+    from assistron.action_space import AUTHORS_SPEED
+
+    src, tok, _ = folders
+    with tiny_pi05_architecture():
+        summary = import_openpi(src, tmp_path / "o", tokenizer=str(tok))
+    assert summary["speed"] == AUTHORS_SPEED
+    assert json.loads((tmp_path / "o" / "assistron.json").read_text())["speed"] == AUTHORS_SPEED

@@ -43,6 +43,38 @@ def test_letterbox_keeps_the_aspect_and_pads_black():
     assert abs(int(out[112, 112, 0]) - 200) <= 1
 
 
+@pytest.mark.parametrize("shape", [(90, 160), (720, 1280), (376, 672), (224, 224), (300, 100)])
+def test_letterbox_is_openpi_s_resize_with_pad(shape):
+    """The same pixels as openpi_client's ``image_tools.resize_with_pad`` (a test-only
+    dependency: its metadata pins numpy < 2)."""
+    image_tools = pytest.importorskip("openpi_client.image_tools")
+    image = np.random.default_rng(0).integers(0, 256, (*shape, 3), dtype=np.uint8)
+    np.testing.assert_array_equal(
+        letterbox(image, 224), image_tools.resize_with_pad(image, 224, 224)
+    )
+
+
+def test_a_missing_pyrealsense2_is_one_line_naming_the_install(monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda n, *a: None if n == "pyrealsense2" else real(n, *a)
+    )
+    with pytest.raises(ConfigError, match="needs pyrealsense2: `pip install pyrealsense2`"):
+        CameraSet([parse_camera("wrist=realsense:123456789")])
+
+
+def test_a_zed_captures_its_hd720_pair_and_gives_the_left_eye():
+    from assistron.robots.cameras import ZED_SIZES, _capture_size
+
+    assert _capture_size(parse_camera("exterior=zed:0")) == {"width": 2560, "height": 720}
+    assert ZED_SIZES["HD720"] == (2560, 720)
+    given = _capture_size(parse_camera("exterior=zed:0?width=1344&height=376&fps=30"))
+    assert given == {"fps": 30, "width": 1344, "height": 376}
+    assert _capture_size(parse_camera("exterior=opencv:0")) == {}
+
+
 def test_recorded_videos_play_as_cameras_and_a_stopped_one_is_a_fault(recorded_videos):
     specs = [
         parse_camera(f"exterior=file:{recorded_videos['exterior']}"),

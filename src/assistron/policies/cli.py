@@ -200,9 +200,9 @@ def _add_import_openpi(sub: argparse._SubParsersAction) -> None:
     imp.add_argument(
         "--speed",
         type=float,
-        default=1.0,
-        help="fraction of DROID's trained speed to execute at, in (0, 1] (default 1; the "
-        "paper authors' deployment ran 1/3); `lerobot:OUT?speed=F` overrides it",
+        default=None,
+        help="fraction of DROID's trained speed to execute at, in (0, 1] (default 1/3, the "
+        "paper authors' deployment; 1 = DROID's own scale); `lerobot:OUT?speed=F` overrides it",
     )
     imp.add_argument("--overwrite", action="store_true", help="replace a non-empty OUT")
     imp.set_defaults(func=_import_openpi)
@@ -216,7 +216,7 @@ def _import_openpi(args: argparse.Namespace) -> int:
         args.out,
         norm_stats=args.norm_stats,
         tokenizer=args.tokenizer,
-        speed=args.speed,
+        **({} if args.speed is None else {"speed": args.speed}),
         overwrite=args.overwrite,
     )
     print(json.dumps(summary, indent=2))

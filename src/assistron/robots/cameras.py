@@ -5,7 +5,11 @@
     exterior=opencv:0                  an OpenCV device (index or /dev/videoN), e.g. a webcam
     wrist=realsense:SERIAL             an Intel RealSense (LeRobot's RealSenseCamera; pyrealsense2)
     exterior=zed:0                     a Stereolabs ZED as a UVC device through OpenCV: the left
-                                       image of its side-by-side pair (what DROID's models saw)
+                                       image of its side-by-side pair, captured at HD720 (the
+                                       left eye 1280 x 720, DROID's resolution) unless
+                                       ?width=&height= name another ZED mode (ZED_SIZES); not
+                                       rectified (that needs the ZED SDK's calibration), where
+                                       DROID's models saw the SDK's rectified left image
     wrist=file:PATH.mp4                a video file replayed at its own rate, looping (tests, demos)
 
 Options after ``?``: ``fps``, ``width``, ``height`` (what to ask the device for), ``rotate`` (0,
@@ -28,6 +32,7 @@ import-linter contract that keeps the embedded default free of it.
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import logging
 import time
 from collections.abc import Mapping, Sequence
@@ -102,11 +107,21 @@ def parse_camera(text: str) -> CameraSpec:
 
 
 def letterbox(image: np.ndarray, size: int) -> np.ndarray:
-    """``image`` resized to ``size`` x ``size`` keeping its aspect, padded with black (openpi's
-    ``resize_with_pad``, what its DROID client sends)."""
-    from openpi_client import image_tools
+    """``image`` (H, W, 3) uint8 resized to ``size`` x ``size`` keeping its aspect, padded with
+    black: openpi's ``image_tools.resize_with_pad`` (what its DROID client sends), the same
+    rule with PIL's bilinear resize (tested equal to openpi_client's; ``openpi-client`` itself
+    is not a dependency of the package: its metadata pins numpy < 2)."""
+    from PIL import Image
 
-    return image_tools.resize_with_pad(np.ascontiguousarray(image), size, size)
+    h, w = image.shape[:2]
+    if (h, w) == (size, size):
+        return np.ascontiguousarray(image)
+    ratio = max(w / size, h / size)
+    rw, rh = int(w / ratio), int(h / ratio)
+    resized = Image.fromarray(np.ascontiguousarray(image)).resize((rw, rh), Image.BILINEAR)
+    out = Image.new(resized.mode, (size, size), 0)
+    out.paste(resized, (max(0, int((size - rw) / 2)), max(0, int((size - rh) / 2))))
+    return np.asarray(out)
 
 
 def _lerobot(module: str) -> Any:
@@ -149,16 +164,45 @@ def _file_camera_class() -> type:
     return FileCamera
 
 
+ZED_SIZES = {"HD2K": (4416, 1242), "HD1080": (3840, 1080), "HD720": (2560, 720), "VGA": (1344, 376)}
+"""A ZED's side-by-side UVC modes (both eyes); DROID recorded its ZED 2 cameras at HD720."""
+
+
+def _realsense(spec: CameraSpec, rgb: Any, size: dict[str, int]) -> Any:
+    """LeRobot's RealSense camera; a one-line error naming the install when pyrealsense2 (or
+    its libusb) is missing."""
+    fix = (
+        f"camera {spec.view} (realsense:{spec.target}) needs pyrealsense2: `pip install "
+        "pyrealsense2` (wheels for Linux x86_64; scripts/setup.sh installs it) and the "
+        "libusb-1.0-0 package"
+    )
+    if importlib.util.find_spec("pyrealsense2") is None:
+        raise ConfigError(fix)
+    try:
+        rs = _lerobot("realsense")
+        importlib.import_module("pyrealsense2")
+    except ImportError as exc:  # e.g. libusb-1.0.so.0 missing
+        raise ConfigError(f"{fix} ({exc})") from exc
+    cfg = rs.RealSenseCameraConfig(spec.target, color_mode=rgb, rotation=_rotation(spec), **size)
+    return rs.RealSenseCamera(cfg)
+
+
+def _capture_size(spec: CameraSpec) -> dict[str, int]:
+    """What to ask the device for: ``fps`` / ``width`` / ``height`` as given; a ZED without
+    them captures its HD720 side-by-side pair (2560 x 720, the left eye 1280 x 720) at 15 fps."""
+    o = spec.options
+    size = {k: o[k] for k in ("fps", "width", "height") if k in o}
+    if spec.kind == "zed" and "width" not in size and "height" not in size:
+        size["width"], size["height"] = ZED_SIZES["HD720"]
+    return size
+
+
 def open_camera(spec: CameraSpec) -> Any:
     """A LeRobot camera for ``spec``, connected (its reader thread running)."""
     o, rgb = spec.options, _lerobot("configs").ColorMode.RGB
-    size = {k: o[k] for k in ("fps", "width", "height") if k in o}
+    size = _capture_size(spec)
     if spec.kind == "realsense":
-        rs = _lerobot("realsense")
-        cfg = rs.RealSenseCameraConfig(
-            spec.target, color_mode=rgb, rotation=_rotation(spec), **size
-        )
-        camera = rs.RealSenseCamera(cfg)
+        camera = _realsense(spec, rgb, size)
     else:
         cv = _lerobot("opencv")
         where: int | Path = int(spec.target) if spec.target.isdigit() else Path(spec.target)

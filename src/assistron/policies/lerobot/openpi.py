@@ -20,8 +20,8 @@ folder ``--policy lerobot:OUT`` loads as LeRobot's own ``PI05Policy``:
   is written);
 * the processors, with the quantile statistics exactly as openpi normalizes (below) and the
   tokenizer saved into the folder;
-* ``assistron.json`` (:mod:`.sidecar`): the ``droid`` action space, the speed factor and the
-  camera mapping (exterior -> ``base_0_rgb``, wrist -> ``left_wrist_0_rgb``).
+* ``assistron.json`` (:mod:`.sidecar`): the ``droid`` action space, the speed factor (default
+  1/3: the paper authors'; DROID's own scale is 1) and the camera mapping (exterior -> ``base_0_rgb``, wrist -> ``left_wrist_0_rgb``).
 
 **Quantile statistics.** openpi normalizes ``(x - q01) / (q99 - q01 + 1e-6) * 2 - 1`` and
 unnormalizes with the same ``+ 1e-6``; LeRobot's QUANTILES mode uses ``q99 - q01`` without
@@ -33,6 +33,7 @@ range *is* openpi's; what is left is LeRobot's float32 storage of the statistics
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import json
 import logging
@@ -46,7 +47,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from assistron.action_space import check_speed
+from assistron.action_space import AUTHORS_SPEED, check_speed
 from assistron.errors import ConfigError, DataError, MissingFileError
 from assistron.files import tmp_name
 from assistron.policies.lerobot.policy import ObservationMap
@@ -395,7 +396,7 @@ def import_openpi(
     *,
     norm_stats: str | Path | None = None,
     tokenizer: str = DEFAULT_TOKENIZER,
-    speed: float = 1.0,
+    speed: float = AUTHORS_SPEED,
     overwrite: bool = False,
 ) -> dict[str, Any]:
     """Write ``out`` from openpi's PyTorch folder ``src`` (see the module docstring); returns a
@@ -434,8 +435,11 @@ def import_openpi(
     staging = tmp_name(target)
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir(parents=True)
+    # the tokenizer is saved into OUT with the processors (what loading reads); the config names
+    # PaliGemma's hub id, never the --tokenizer folder of this machine
+    portable = dataclasses.replace(cfg, text_tokenizer_name=DEFAULT_TOKENIZER)
     try:
-        cfg.save_pretrained(staging)
+        portable.save_pretrained(staging)
         pre.save_pretrained(staging)
         post.save_pretrained(staging)
         shutil.copyfile(source.norm_stats, staging / f"openpi_{NORM_STATS}")
