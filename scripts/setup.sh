@@ -6,8 +6,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 # GL for offscreen MuJoCo (EGL and OSMesa), espeak-ng + sox for test speech, PortAudio for the mic,
-# a virtual X server and the X test extension's key sender for the desktop tests (tests/desktop).
-DEB_PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 espeak-ng sox libportaudio2 xvfb xdotool)
+# a virtual X server and the X test extension's key sender for the desktop tests (tests/desktop),
+# libusb for pyrealsense2 (the RealSense cameras of a real cell: --camera wrist=realsense:SERIAL).
+DEB_PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 espeak-ng sox libportaudio2 xvfb xdotool
+  libusb-1.0-0)
 
 missing=()
 for p in "${DEB_PACKAGES[@]}"; do

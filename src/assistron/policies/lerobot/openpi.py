@@ -21,7 +21,8 @@ folder ``--policy lerobot:OUT`` loads as LeRobot's own ``PI05Policy``:
 * the processors, with the quantile statistics exactly as openpi normalizes (below) and the
   tokenizer saved into the folder;
 * ``assistron.json`` (:mod:`.sidecar`): the ``droid`` action space, the speed factor (default
-  1/3: the paper authors'; DROID's own scale is 1) and the camera mapping (exterior -> ``base_0_rgb``, wrist -> ``left_wrist_0_rgb``).
+  1/3: the paper authors'; DROID's own scale is 1) and the camera mapping (exterior ->
+  ``base_0_rgb``, wrist -> ``left_wrist_0_rgb``).
 
 **Quantile statistics.** openpi normalizes ``(x - q01) / (q99 - q01 + 1e-6) * 2 - 1`` and
 unnormalizes with the same ``+ 1e-6``; LeRobot's QUANTILES mode uses ``q99 - q01`` without
