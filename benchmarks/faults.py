@@ -776,6 +776,48 @@ def _robot(kind: str):
     return scenario
 
 
+def robot_frozen_clock(tmp: Path, still: float) -> dict[str, Any]:
+    """franky-sim SIGSTOPped for 0.5 s while the person drives (a controller, or the link to
+    it, that stalls): franky hands the client its last state, so the arm's clock stands still.
+    The loop must hold the arm within 2 ticks of the first tick on a stopped clock (onset), say
+    why, and go on when the state flows again (SIGCONT before libfranka's 1 s timeout)."""
+    import os
+    import signal as sig
+
+    from assistron.robots.franky_sim import FrankySim
+
+    videos = _videos(tmp)
+    capture = capture_log()
+    with FrankySim() as sim:
+        system = make_franka_system(idle(15) + push(300), _cameras(videos))
+        sess = Session(system, tmp / "episode.jsonl", paced=True)
+        warm_up(sess.loop)
+        sess.run_until(40)
+        os.kill(sim.pid, sig.SIGSTOP)
+        sess.run_until(48)  # 8 ticks: 0.53 s
+        os.kill(sim.pid, sig.SIGCONT)
+        sess.run_until(120)
+        clock = [r.robot_time for r in sess.records]
+        onset = next((i for i in range(41, len(clock)) if clock[i] == clock[i - 1]), None)
+        said = [i for i, r in enumerate(sess.records) if "arm state frozen" in r.reason]
+        out = result(sess, onset, capture, still, robot="franky-sim FR3 (loopback), SIGSTOP")
+        stuck = [i for i in range(1, len(clock)) if clock[i] == clock[i - 1]]
+        moving = [i for i in stuck if max(abs(x) for x in sess.records[i].executed[:7]) > 0]
+        out.update(
+            {
+                "ticks_on_a_stopped_clock": len(stuck),
+                "held_and_said_at_period": said[0] if said else None,
+                "said_after_onset_periods": None if not said or onset is None else said[0] - onset,
+                "moving_commands_on_a_stopped_clock": len(moving),
+                "moving_again_after": next(
+                    (i for i in range(48, len(clock)) if i not in stuck and i not in said), None
+                ),
+            }
+        )
+        sess.close()
+    return out
+
+
 def _robot_onset(kind: str, records: list) -> int | None:
     text = {"reflex": "reflex", "stale_camera": "holding: camera", "disconnect": "lost the"}[kind]
     for i, r in enumerate(records):
@@ -785,17 +827,17 @@ def _robot_onset(kind: str, records: list) -> int | None:
 
 
 def robot_loop_sigkill(tmp: Path, still: float) -> dict[str, Any]:
-    """``assistron run --robot franka:...`` SIGKILLed while the person drives: a second client
-    measures, on the arm's own clock, how long the arm keeps moving (its watchdog: the last
-    motion lasts two periods, then franky brakes)."""
-    from assistron.robots.franka import FrankaOptions, FrankaRobot
-    from assistron.robots.franky_sim import FrankySim
+    """``assistron run --robot franka:...`` SIGKILLed while the person drives, timed from the
+    kill on franky-sim's own record of its arm (``FrankySim(trace=...)``): franky-sim freezes
+    the arm when the TCP connection closes; a physical FR3 aborts the motion with its
+    communication reflex instead (``docs/robots.md``)."""
+    from assistron.robots.franky_sim import FrankySim, speed_between, still_after
 
     videos = _videos(tmp)
     script = tmp / "pad.json"
     script.write_text(json.dumps({"segments": [{"from": 0.5, "to": 600, "left": [0, 0.8]}]}))
     out_dir = tmp / "out"
-    with FrankySim():
+    with FrankySim(trace=tmp / "arm.bin") as sim:
         cmd = [
             sys.executable,
             "-m",
@@ -828,37 +870,21 @@ def robot_loop_sigkill(tmp: Path, still: float) -> dict[str, Any]:
         killed = time.monotonic()
         proc.kill()
         proc.wait(timeout=30)
-        second = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False))
-        connected_after = time.monotonic() - killed
-        trace, still_at = [], None
-        try:
-            state = second._robot.state
-            t0, q_prev, t_prev = state.time.to_sec(), np.asarray(state.q), state.time.to_sec()
-            while t_prev - t0 < 2.0:
-                time.sleep(0.01)
-                state = second._robot.state
-                t, q = state.time.to_sec(), np.asarray(state.q)
-                if t - t_prev < 0.005:
-                    continue
-                speed = float(np.abs(q - q_prev).max() / (t - t_prev))
-                trace.append((round(t - t0, 3), round(speed, 4)))
-                if speed < still and still_at is None:
-                    still_at = t - t0
-                q_prev, t_prev = q, t
-        finally:
-            second.close()
+        time.sleep(2.0)
+        arm = sim.trace()
+    stop = still_after(arm, killed, still)
     return {
         "log": check_jsonl(log, None),
         "exit_code": proc.returncode,
         "speed_before_kill_rad_s": speed_before,
-        "second_client_connected_after_kill_s_wall": connected_after,
-        "arm_still_after_s_robot_clock": still_at,
-        "arm_speed_trace_after_kill": trace[:12],
+        "arm_speed_before_kill_rad_s": speed_between(arm, killed - 0.5, killed),
+        "arm_still_after_kill_s_wall": None if stop is None else stop[0],
+        "arm_still_after_kill_s_robot_clock": None if stop is None else stop[1],
+        "arm_speed_0.5_to_2_s_after_kill_rad_s": speed_between(arm, killed + 0.5, killed + 2.0),
         "alive": False,
         "killed_by_design": True,
-        "note": "arm_still_after_s_robot_clock: from the second client's first state, which "
-        "comes second_client_connected_after_kill_s_wall after the kill (libfranka takes one "
-        "client at a time); 'still' = max joint speed below --still-qvel",
+        "note": "timed from the kill on franky-sim's own record of its arm (no second client); "
+        "'still' = every joint below --still-qvel from positions 20 ms apart",
     }
 
 
@@ -950,6 +976,11 @@ SCENARIOS: tuple[Scenario, ...] = (
         "robot_disconnect",
         "franky-sim SIGKILLed mid-motion: the link is gone, paced",
         _robot("disconnect"),
+    ),
+    Scenario(
+        "robot_frozen_clock",
+        "franky-sim SIGSTOPped 0.5 s mid-motion: the arm's clock stands still, paced",
+        robot_frozen_clock,
     ),
     Scenario(
         "robot_loop_sigkill",

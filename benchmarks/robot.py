@@ -1,13 +1,15 @@
 """The Franka backend on franky-sim: what a tick's robot I/O costs, how steady a 15 Hz loop is
 alone and beside a busy process, how soon a command moves the arm, how soon it is still after
-the last command.
+the last command, what stops the arm after each failure (timed from the fault on franky-sim's
+own record of its arm), and a recorded DROID-scale chunk's commanded vs executed joint paths in
+both executions.
 
 franky-sim (a MuJoCo FR3 speaking libfranka's protocol) runs in its own process, driven by the
 real franky-control; every number here is from that pair on this machine (named in the JSON),
 not from a physical arm: the simulator's 1 kHz loop shares the CPUs with the control loop, and
 on a loaded machine it runs slower than the wall clock (its own clock is reported beside).
 
-    nice -n 0 .venv/bin/python benchmarks/robot.py [--seconds 20]
+    nice -n 0 .venv/bin/python benchmarks/robot.py [--seconds 20] [--only failures droid_paths]
 """
 
 from __future__ import annotations
@@ -161,6 +163,144 @@ def latency_and_stop(repeats: int) -> dict[str, Any]:
     }
 
 
+DRIVER = """
+import sys, time
+import numpy as np
+from assistron.robots.franka import FrankaOptions, FrankaRobot
+execution, speed = sys.argv[1], float(sys.argv[2])
+robot = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False), execution=execution)
+robot.reset()
+command = np.array([speed, 0, 0, 0, 0, 0, 0, 0.0])
+k = 0
+while True:
+    start = time.perf_counter()
+    step = robot.act(command, 2 / 15)
+    k += 1
+    if k == 15:
+        print("DRIVING", flush=True)
+    time.sleep(max(0.0, 1 / 15 - (time.perf_counter() - start)))
+"""
+"""A client process that drives joint 1 at ``speed`` rad/s through ``FrankaRobot`` at 15 Hz
+with ``execution`` until it is stopped or killed (``python -c DRIVER EXECUTION SPEED``); it
+prints ``DRIVING`` after its first second."""
+
+
+FAILURES = ("stall", "frozen", "killed", "cable", "sim_killed")
+"""The failures of ``docs/robots.md``'s table: the planner / loop stalls (the process lives),
+the process is frozen (SIGSTOP), killed (SIGKILL), the cable is pulled, franky-sim is killed."""
+
+
+def _drive(execution: str) -> subprocess.Popen:
+    proc = subprocess.Popen(
+        [sys.executable, "-c", DRIVER, execution, "0.2"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    assert proc.stdout is not None and proc.stdout.readline().startswith("DRIVING")
+    time.sleep(0.5)
+    return proc
+
+
+def _in_process(execution: str, inject: Any, stop_at: int | None = None) -> dict[str, Any]:
+    """Drive joint 1 in this process and ``inject`` the fault after 20 ticks (``stop_at``:
+    stop commanding there, the process alive); the ticks until the client reports a frozen arm
+    clock (from the first tick on a stopped clock) and until the link is lost."""
+    from assistron.errors import RobotConnectionError
+    from assistron.robots.franka import FrankaOptions, FrankaRobot
+
+    robot = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False), execution=execution)
+    clocks, fault, lost, t0 = [], None, None, None
+    try:
+        robot.reset()
+        for k in range(60 if stop_at is None else stop_at):
+            start = time.perf_counter()
+            if k == 20:
+                t0 = time.monotonic()
+                inject()
+            try:
+                step = robot.act(np.array([0.2] + [0.0] * 7), 2 * DT)
+            except RobotConnectionError:
+                lost = k
+                break
+            clocks.append(step.observation["robot_time"])
+            fault = k if fault is None and step.faults else fault
+            time.sleep(max(0.0, DT - (time.perf_counter() - start)))
+        t0 = time.monotonic() if stop_at is not None else t0
+        time.sleep(1.5 if stop_at is not None else 0.0)
+    finally:
+        robot.close()
+    stuck = next((k for k in range(1, len(clocks)) if clocks[k] == clocks[k - 1]), None)
+    return {
+        "t0": t0,
+        "client_reports_frozen_clock_after_ticks": None
+        if fault is None or stuck is None
+        else fault - stuck,
+        "client_loses_the_link_after_ticks": None if lost is None else lost - 20,
+    }
+
+
+def _process(kind: str, execution: str, reflex: int | None) -> dict[str, Any]:
+    """The client in a process of its own, frozen (SIGSTOP) or killed (SIGKILL)."""
+    import signal
+
+    proc = _drive(execution)
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGSTOP if kind == "frozen" else signal.SIGKILL)
+    time.sleep(1.5)
+    out: dict[str, Any] = {"t0": t0}
+    if kind == "frozen" and reflex is not None:  # resumed, it hears of the reflex and ends
+        proc.send_signal(signal.SIGCONT)
+        out["client_exit_after_resume"] = proc.wait(timeout=20)
+    proc.kill()  # (never resumed without the reflex: a resumed position motion runs away)
+    proc.wait()
+    return out
+
+
+def failure(kind: str, execution: str, reflex: int | None, tmp: Path) -> dict[str, Any]:
+    """One failure on franky-sim with its own record of the arm, timed from the fault: the
+    arm's speed before and 0.3-1.5 s after, when it was still, what the client saw."""
+    from assistron.robots.franky_sim import FrankySim, speed_between, still_after
+
+    trace = tmp / f"{kind}-{execution}-{reflex}.bin"
+    with FrankySim(trace=trace, communication_reflex_ms=reflex) as sim:
+        if kind in ("frozen", "killed"):
+            out = _process(kind, execution, reflex)
+        elif kind == "stall":
+            out = _in_process(execution, lambda: None, stop_at=20)
+        else:
+            out = _in_process(execution, sim.cut_cable if kind == "cable" else sim.kill)
+            time.sleep(1.0)
+        arm = sim.trace()
+    t0 = out.pop("t0")
+    stop = still_after(arm, t0)
+    return {
+        **out,
+        "arm_speed_before_rad_s": round(speed_between(arm, t0 - 0.4, t0), 4),
+        "arm_speed_0.3_to_1.5_s_after_rad_s": None
+        if kind == "sim_killed"
+        else round(speed_between(arm, t0 + 0.3, t0 + 1.5), 4),
+        "arm_still_after_s_wall": None if stop is None else round(stop[0], 3),
+        "arm_still_after_s_arm_clock": None if stop is None else round(stop[1], 3),
+    }
+
+
+def failures(tmp: Path) -> dict[str, Any]:
+    """Every failure in both executions, on franky-sim as published and with the FR3's
+    communication reflex emulated (20 ms)."""
+    from assistron.robots.franky_sim import FR3_MISSED_COMMANDS
+
+    out: dict[str, Any] = {}
+    for reflex in (None, FR3_MISSED_COMMANDS):
+        for kind in FAILURES:
+            for execution in ("velocity", "position"):
+                if kind == "sim_killed" and reflex is not None:
+                    continue  # nothing left to reflex
+                name = f"{kind}_{execution}" + ("" if reflex is None else "_fr3_reflex")
+                out[name] = failure(kind, execution, reflex, tmp)
+    return out
+
+
 CHUNK = ROOT / "benchmarks" / "data" / "droid_chunk.json"
 
 
@@ -241,22 +381,76 @@ def path_comparison(run: dict[str, np.ndarray]) -> dict[str, Any]:
     }
 
 
-def droid_paths(speeds: tuple[float, ...]) -> dict[str, Any]:
+def droid_paths_doc() -> dict[str, Any]:
+    """robot.json's ``droid_paths``: the chunk, the rule, and both executions at DROID's own
+    scale (speed 1), the authors' third, and 0.2 (no step slowed by the safety filter), plus
+    DROID's literal rule (targets from the measured joints) at the authors' speed."""
+    doc = json.loads(CHUNK.read_text())
+    out: dict[str, Any] = {
+        "chunk": doc["about"],
+        "chunk_max_abs_action": doc["max_abs_joint"],
+        "rule": "DROID action v -> v x 3 rad/s x speed (max-norm first), the safety filter of the "
+        "FR3 at dynamics 0.2 (caps 0.2175-0.261 rad/s), then FrankaRobot.act at 15 Hz: velocity "
+        "execution = a JointVelocityMotion per tick; position = a target one step ahead of the "
+        "joints the controller tracks, with the step's velocity as feed-forward",
+        "paths": "model = the start plus one step of each asked velocity (DROID's targets "
+        "chained); after_safety = the same with the filtered velocities; executed = measured",
+    }
+    out.update(droid_paths((1.0, 1 / 3, 0.2)))
+    out.update(droid_paths((1 / 3,), target_from="measured"))
+    return out
+
+
+def droid_paths(speeds: tuple[float, ...], target_from: str = "desired") -> dict[str, Any]:
     """The recorded DROID chunk on franky-sim in both executions at each speed factor, with the
     shipped dynamics factor (0.2) and the safety filter's half speed: commanded vs executed."""
     from assistron.robots.franka import FrankaOptions, FrankaRobot
     from assistron.robots.franky_sim import FrankySim
 
     actions, out = droid_chunk(), {}
-    for execution in ("velocity", "position"):
+    executions = ("velocity", "position") if target_from == "desired" else ("position",)
+    options = FrankaOptions(gripper=False, target_from=target_from)
+    for execution in executions:
         for speed in speeds:
             with FrankySim():
-                robot = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False), execution=execution)
+                robot = FrankaRobot("127.0.0.1", options, execution=execution)
                 try:
                     run = execute_chunk(robot, actions, speed)
                 finally:
                     robot.close()
-            out[f"{execution}_speed_{speed:.3g}"] = path_comparison(run)
+            suffix = "" if target_from == "desired" else "_targets_from_measured_joints"
+            out[f"{execution}_speed_{speed:.3g}{suffix}"] = path_comparison(run)
+    return out
+
+
+PARTS = ("io", "motion", "loop", "failures", "droid_paths")
+
+
+def measure(parts: tuple[str, ...], args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
+    """The named parts of the benchmark (``PARTS``), each on fresh franky-sims."""
+    from assistron.robots.franky_sim import FrankySim
+
+    out: dict[str, Any] = {}
+    if "io" in parts or "loop" in parts:
+        videos = _videos(tmp)
+        cams = [f"exterior=file:{videos['exterior']}", f"wrist=file:{videos['wrist']}"]
+    if "io" in parts:
+        with FrankySim():
+            out["io_no_cameras"] = io_cost(None, args.ticks)
+        with FrankySim():
+            out["io_two_file_cameras"] = io_cost(cams, args.ticks)
+    if "motion" in parts:
+        with FrankySim():
+            out["motion"] = latency_and_stop(args.repeats)
+    if "loop" in parts:
+        with FrankySim():
+            out["loop_alone"] = jitter(videos, args.seconds, busy=False)
+        with FrankySim():
+            out["loop_beside_one_busy_process"] = jitter(videos, args.seconds, busy=True)
+    if "failures" in parts:
+        out["failures"] = {"load_average_at_start": os.getloadavg(), **failures(tmp)}
+    if "droid_paths" in parts:
+        out["droid_paths"] = {"load_average_at_start": os.getloadavg(), **droid_paths_doc()}
     return out
 
 
@@ -265,59 +459,63 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=20.0, help="paced loop per condition")
     p.add_argument("--ticks", type=int, default=300, help="ticks of the I/O measurement")
     p.add_argument("--repeats", type=int, default=6)
+    p.add_argument("--only", nargs="*", choices=PARTS, default=None, help="parts to re-measure")
     p.add_argument("--out", type=Path, default=RESULTS)
     args = p.parse_args(argv)
     import torch
 
     from assistron.machine import cpu_name
-    from assistron.robots.franky_sim import FrankySim
 
     torch.set_num_threads(1)
     load0, t0 = os.getloadavg(), time.monotonic()
+    parts = tuple(args.only or PARTS)
     with tempfile.TemporaryDirectory(prefix="robot-bench-") as tmp:
-        videos = _videos(Path(tmp))
-        cams = [f"exterior=file:{videos['exterior']}", f"wrist=file:{videos['wrist']}"]
-        out: dict[str, Any] = {}
-        with FrankySim():
-            out["io_no_cameras"] = io_cost(None, args.ticks)
-        with FrankySim():
-            out["io_two_file_cameras"] = io_cost(cams, args.ticks)
-        with FrankySim():
-            out["motion"] = latency_and_stop(args.repeats)
-        with FrankySim():
-            out["loop_alone"] = jitter(videos, args.seconds, busy=False)
-        with FrankySim():
-            out["loop_beside_one_busy_process"] = jitter(videos, args.seconds, busy=True)
+        out = measure(parts, args, Path(tmp))
+    hardware = {
+        "cpu": cpu_name(),
+        "logical_cpus": os.cpu_count(),
+        "load_average_at_start": load0,
+        "load_average_at_end": os.getloadavg(),
+        "wall_s": time.monotonic() - t0,
+    }
     doc = {
-        "hardware": {
-            "cpu": cpu_name(),
-            "logical_cpus": os.cpu_count(),
-            "load_average_at_start": load0,
-            "load_average_at_end": os.getloadavg(),
-            "wall_s": time.monotonic() - t0,
-        },
+        "hardware": hardware,
         "setup": "franky-control 2.0.0 -> franky-sim 1.0.4 (MuJoCo FR3, own process, loopback), "
         "RealtimeConfig.Ignore, dynamics factor 0.2; the loop: Assistron with the shipped "
         "models, two file-backed cameras, a scripted pad",
         **out,
     }
+    if args.only and args.out.exists():  # a subset re-measured: keep the rest, say when
+        for part in out.values():
+            if isinstance(part, dict):
+                part["hardware"] = hardware
+        doc = {**json.loads(args.out.read_text()), **out}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=2))
-    print(f"{'measurement':40} {'p50':>9} {'p99':>9}")
-    for name in ("io_no_cameras", "io_two_file_cameras"):
-        d = out[name]["act_ms"]
-        print(f"{name + ' act (ms)':40} {d['p50']:9.2f} {d['p99']:9.2f}")
-    for name in ("loop_alone", "loop_beside_one_busy_process"):
-        d = out[name]["jitter_ms"]
-        print(
-            f"{name + ' jitter (ms)':40} {d['p50']:9.2f} {d['p99']:9.2f}  "
-            f"missed {out[name]['miss_rate']:.1%}"
-        )
-    for name in ("command_to_motion_s", "last_command_to_still_s"):
-        d = out["motion"][name]["arm_clock"]
-        print(f"{name + ' (arm clock)':40} {d['p50']:9.3f} {d['max']:9.3f}")
+    _print(out)
     print(f"wrote {args.out}")
     return 0
+
+
+def _print(out: dict[str, Any]) -> None:
+    print(f"{'measurement':40} {'p50':>9} {'p99':>9}")
+    for name in ("io_no_cameras", "io_two_file_cameras"):
+        if name in out:
+            d = out[name]["act_ms"]
+            print(f"{name + ' act (ms)':40} {d['p50']:9.2f} {d['p99']:9.2f}")
+    for name in ("loop_alone", "loop_beside_one_busy_process"):
+        if name in out:
+            d = out[name]["jitter_ms"]
+            print(
+                f"{name + ' jitter (ms)':40} {d['p50']:9.2f} {d['p99']:9.2f}  "
+                f"missed {out[name]['miss_rate']:.1%}"
+            )
+    for name, row in out.get("failures", {}).items():
+        if isinstance(row, dict):
+            print(f"{name:40} still after {row.get('arm_still_after_s_wall')} s (wall)")
+    for name, row in out.get("droid_paths", {}).items():
+        if isinstance(row, dict) and "executed_over_safety" in row:
+            print(f"{name:40} executed / after-safety {row['executed_over_safety']}")
 
 
 if __name__ == "__main__":

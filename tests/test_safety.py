@@ -349,3 +349,19 @@ def test_property_watchdog_and_estop_exactly_zero(command, late):
     f.estop()
     out = f.filter(command, Q_MID, ZERO, late)
     assert out.stopped and np.all(out.velocity == 0.0) and 0.0 <= out.gripper <= 1.0
+
+
+def test_a_hold_stops_one_call_at_once_without_latching():
+    """A robot fault (a stale camera, a frozen arm clock): zero velocity now, braking not
+    limited by the acceleration rule, the gripper held, and the next call unaffected."""
+    f = SafetyFilter(SafetyConfig())
+    f.heartbeat(0.0)
+    q, moving = np.zeros(7) + 0.1, np.full(7, 0.5)
+    cmd = np.concatenate([moving, [1.0]])
+    f.filter(cmd, q, moving, 0.0)  # the gripper last sent: closed
+    held = f.filter(cmd, q, moving, 0.01, hold="camera wrist: no frames")
+    assert held.stopped and np.all(held.command[:7] == 0) and held.command[7] == 1.0
+    assert [v.kind for v in held.violations] == ["hold"] and not f.estopped
+    f.heartbeat(0.02)
+    after = f.filter(cmd, q, moving, 0.02)
+    np.testing.assert_allclose(after.command[:7], moving)

@@ -227,3 +227,37 @@ def test_a_policy_driving_a_joint_into_its_limit_stops_short_of_the_models_range
     worst = max((loop.step(), float(env.data.qpos[env._arm_qadr][3]))[1] for _ in range(60))
     assert worst > upper - 2 * safety.position_margin  # it did reach the limit's band
     assert worst <= upper - safety.position_margin / 2
+
+
+class FaultingRobot:
+    """The MuJoCo table's robot, reporting a fault (as a real arm's frozen clock or stale
+    camera) on the ticks in ``faulty``."""
+
+    def __init__(self, robot, faulty):
+        self.robot, self.faulty, self.k = robot, set(faulty), 0
+
+    def __getattr__(self, name):
+        return getattr(self.robot, name)
+
+    def act(self, command, hold_s):
+        from dataclasses import replace
+
+        step = self.robot.act(command, hold_s)
+        self.k += 1
+        return replace(step, faults=("arm state frozen: test",)) if self.k in self.faulty else step
+
+
+def test_a_robot_fault_holds_the_arm_at_once_without_latching_and_motion_resumes(env):
+    """Mid-push, the robot reports a fault for ticks 20-24: the next command is zero at once
+    (not ramped down by the acceleration limit), the reason says why, the e-stop is not
+    latched, and the person's push moves the arm again once the faults stop."""
+    push = UserInput(twist=FORWARD)
+    loop = make(env, Script([push] * 40), method="direct")
+    loop.robot = FaultingRobot(loop.robot, range(20, 25))
+    records = [loop.step() for _ in range(40)]
+    assert joint_speed(records[19]) > 0.02  # pushing
+    held = [i for i, r in enumerate(records) if r.reason.startswith("holding: arm state frozen")]
+    assert held == list(range(20, 25))
+    assert all(joint_speed(records[i]) == 0 for i in held)  # zero at the first faulty tick
+    assert not loop.safety.estopped
+    assert joint_speed(records[-1]) > 0.02  # moving again

@@ -22,6 +22,18 @@ def franky_sim() -> Iterator[FrankySim]:
         sim.stop()
 
 
+@pytest.fixture
+def traced(tmp_path, request) -> Iterator[FrankySim]:
+    """franky-sim recording its own arm (``FrankySim(trace=...)``); an indirect parameter is
+    the emulated FR3 communication reflex in ms (None: franky-sim as published)."""
+    reflex = getattr(request, "param", None)
+    sim = FrankySim(trace=tmp_path / "arm.bin", communication_reflex_ms=reflex).start()
+    try:
+        yield sim
+    finally:
+        sim.stop()
+
+
 @pytest.fixture(scope="session")
 def recorded_videos(tmp_path_factory) -> dict[str, Path]:
     """``exterior`` / ``wrist`` mp4 files of a 2 s simulated run, as ``assistron run`` records

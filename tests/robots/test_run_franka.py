@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from assistron.robots.franka import FrankaOptions, FrankaRobot
+from assistron.robots.franky_sim import speed_between, still_after
 from assistron.sim.recording import EpisodeReader
 from robots.helpers import franka_run
 
@@ -99,31 +99,23 @@ def test_the_stack_drives_the_arm_guidance_acts_and_the_estop_latches(
     assert np.abs(q[resumed[-1]] - q[resumed[0]]).max() > 0.02
 
 
-def test_a_sigkilled_loop_leaves_the_arm_still(franky_sim, recorded_videos, tmp_path):
+def test_a_sigkilled_loop_leaves_the_arm_still(traced, recorded_videos, tmp_path):
+    """Timed from the kill on franky-sim's own record: franky-sim freezes the arm when the TCP
+    connection closes (a physical FR3 aborts the motion with its communication reflex)."""
     script = _script(tmp_path / "pad.json", {"from": 0.5, "to": 60.0, "left": [0, 1]})
     proc = _run(
         tmp_path / "run", recorded_videos, script, 60.0, "--method", "direct", "--no-record"
     )
     _wait_ticks(tmp_path / "run", 40, proc)
-    proc.send_signal(signal.SIGKILL)  # no handler, no hold: only the arm's own watchdog
+    killed = time.monotonic()
+    proc.send_signal(signal.SIGKILL)  # no handler, no hold
     proc.wait(timeout=10)
-    second = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False))  # a client right after
-    try:
-        state = second._robot.state
-        start, q_prev, t_prev = state.time.to_sec(), np.asarray(state.q), state.time.to_sec()
-        still_at = None
-        while state.time.to_sec() - start < 2.0:
-            time.sleep(0.02)
-            state = second._robot.state
-            t, q = state.time.to_sec(), np.asarray(state.q)
-            speed = np.abs(q - q_prev).max() / max(t - t_prev, 1e-9)
-            if speed < 0.01 and still_at is None:
-                still_at = t - start
-            q_prev, t_prev = q, t
-        assert still_at is not None and still_at < 0.5
-        assert speed < 0.01  # and it stays still
-    finally:
-        second.close()
+    time.sleep(1.0)
+    arm = traced.trace()
+    assert speed_between(arm, killed - 0.5, killed) > 0.05  # it was moving at the kill
+    wall, _ = still_after(arm, killed)
+    assert wall < 0.5
+    assert speed_between(arm, killed + 0.5, time.monotonic()) < 0.01  # and it stays still
 
 
 def test_a_simulator_killed_mid_run_is_a_clear_error_with_the_log_and_dataset_kept(

@@ -17,6 +17,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,22 +25,13 @@ import pytest
 from assistron.errors import RobotConnectionError
 from assistron.robots.franka import FrankaOptions, FrankaRobot
 from assistron.robots.franky_sim import FR3_MISSED_COMMANDS, FrankySim, speed_between, still_after
-from robots.helpers import DRIVER
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+from robot import DRIVER
 
 DT = 1 / 15
 SPEED = 0.2  # rad/s on joint 1
 EXECUTIONS = ("velocity", "position")
-
-
-@pytest.fixture
-def traced(tmp_path, request):
-    """franky-sim with its own record; ``request.param``: the emulated reflex (None: none)."""
-    reflex = getattr(request, "param", None)
-    sim = FrankySim(trace=tmp_path / "arm.bin", communication_reflex_ms=reflex).start()
-    try:
-        yield sim
-    finally:
-        sim.stop()
 
 
 def _driver(execution: str, tmp_path) -> subprocess.Popen:

@@ -249,7 +249,10 @@ class SharedAutonomyLoop:
             now, q = self._time, np.asarray(self.obs["joint_position"], dtype=np.float64)
         if tick.fresh:
             self.safety.heartbeat(now)
-        safe = self.safety.filter(tick.action, q, self._qd_prev, now, q_target=self._q_target)
+        hold = self.faults[0] if self.faults else None  # a robot fault stops at once
+        safe = self.safety.filter(
+            tick.action, q, self._qd_prev, now, q_target=self._q_target, hold=hold
+        )
         return self._actuate(now, tick, qd_user, safe, events)
 
     def _held(self, tick: TickDecision, events: list[str]) -> TickDecision:

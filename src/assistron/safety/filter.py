@@ -98,6 +98,7 @@ class SafetyFilter:
         tcp_next: np.ndarray | None = None,
         q_grip: float | None = None,
         q_target: np.ndarray | None = None,
+        hold: str | None = None,
     ) -> SafeCommand:
         """Return the safe version of ``command`` (``dof`` velocities + gripper).
 
@@ -105,7 +106,8 @@ class SafetyFilter:
         ``now``: current time (s); ``tcp_next``: predicted next TCP position (base frame);
         ``q_grip``: measured gripper state, used to hold the gripper before any command was sent;
         ``q_target``: the arm's position-servo target where it leads ``q``
-        (:attr:`assistron.interfaces.RobotStep.position_target`).
+        (:attr:`assistron.interfaces.RobotStep.position_target`); ``hold``: a reason to stop this
+        call (zero velocity at once, not latched).
         """
         n = self.config.dof
         cmd = self._array("command", command, n + 1)
@@ -120,6 +122,7 @@ class SafetyFilter:
             held_gripper=self._held_gripper(
                 None if q_grip is None else self._time("q_grip", q_grip)
             ),
+            hold_reason=None if hold is None else str(hold),
         )
         violations: list[Violation] = []
         stopped = False

@@ -91,7 +91,9 @@ class FilterInput:
     """What a rule may read: one call's validated inputs (float arrays) and the filter's state
     at the call. ``q_target``: the arm's position-servo target (``RobotStep.position_target``)
     where it leads ``q``, else None. ``held_gripper``: the gripper a stop keeps (the last
-    command sent, else the measured one clipped to [0, 1], else 0)."""
+    command sent, else the measured one clipped to [0, 1], else 0). ``hold_reason``: this one
+    call must stop (a robot fault such as a stale camera or a frozen arm clock), without
+    latching."""
 
     q: np.ndarray
     qd_prev: np.ndarray
@@ -101,6 +103,7 @@ class FilterInput:
     estop_reason: str | None = None
     last_fresh: float | None = None
     held_gripper: float = 0.0
+    hold_reason: str | None = None
 
 
 class RuleResult(NamedTuple):
@@ -130,13 +133,16 @@ def _with_velocity(command: np.ndarray, qd: np.ndarray) -> np.ndarray:
 
 
 class EStop(Rule):
-    """A latched e-stop: zero velocity until the filter is reset."""
+    """A latched e-stop: zero velocity until the filter is reset; a hold: zero velocity for
+    this call only (the robot reported a fault)."""
 
     def apply(self, command: np.ndarray, state: FilterInput) -> RuleResult:
-        if state.estop_reason is None:
-            return RuleResult(command)
-        msg = f"e-stop latched ({state.estop_reason}): zero velocity"
-        return _stop(command, state, "estop", msg)
+        if state.estop_reason is not None:
+            msg = f"e-stop latched ({state.estop_reason}): zero velocity"
+            return _stop(command, state, "estop", msg)
+        if state.hold_reason is not None:
+            return _stop(command, state, "hold", f"holding ({state.hold_reason}): zero velocity")
+        return RuleResult(command)
 
 
 class RejectNonFinite(Rule):
