@@ -356,7 +356,8 @@ def test_a_hold_stops_one_call_at_once_without_latching():
     limited by the acceleration rule, the gripper held, and the next call unaffected."""
     f = SafetyFilter(SafetyConfig())
     f.heartbeat(0.0)
-    q, moving = np.zeros(7) + 0.1, np.full(7, 0.5)
+    cfg = SafetyConfig()
+    q, moving = (cfg.lower + cfg.upper) / 2, np.full(7, 0.5)
     cmd = np.concatenate([moving, [1.0]])
     f.filter(cmd, q, moving, 0.0)  # the gripper last sent: closed
     held = f.filter(cmd, q, moving, 0.01, hold="camera wrist: no frames")
