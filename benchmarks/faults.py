@@ -763,12 +763,16 @@ def _robot(kind: str):
                 stop_expected=kind != "disconnect",
             )
             if kind == "disconnect":
-                out["detected_after_periods"] = None if onset is None else len(sess.records) - 40
+                lost = _robot_onset(kind, sess.records, "lost the")
+                out["held_after_periods"] = None if onset is None else onset - 40
+                out["detected_after_periods"] = None if lost is None else lost - 40
                 out["stopped_cleanly"] = "RobotConnectionError" in (sess.crash or "")
                 out["alive"] = out["stopped_cleanly"]  # the run ends with its message, by design
                 out["note"] = (
                     "the simulator is gone, so the arm's motion after the fault cannot be "
-                    "measured; robot_loop_sigkill measures the arm's own watchdog"
+                    "measured; held_after_periods: the kill (after period 40) to the loop "
+                    "holding the arm on its frozen clock; detected_after_periods: to the lost "
+                    "link (libfranka's 1 s UDP timeout)"
                 )
             sess.close()
         return out
@@ -818,8 +822,17 @@ def robot_frozen_clock(tmp: Path, still: float) -> dict[str, Any]:
     return out
 
 
-def _robot_onset(kind: str, records: list) -> int | None:
-    text = {"reflex": "reflex", "stale_camera": "holding: camera", "disconnect": "lost the"}[kind]
+def _robot_onset(kind: str, records: list, text: str | None = None) -> int | None:
+    """The first record that names the fault (a killed simulator: its frozen clock, which the
+    loop reports before libfranka gives up on the link)."""
+    text = (
+        text
+        or {
+            "reflex": "reflex",
+            "stale_camera": "holding: camera",
+            "disconnect": "arm state frozen",
+        }[kind]
+    )
     for i, r in enumerate(records):
         if text in r.reason or any(text in e for e in r.events):
             return i

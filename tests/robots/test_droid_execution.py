@@ -109,3 +109,19 @@ def test_homing_goes_to_droid_s_start_pose_after_a_yes(franky_sim):
             robot.home([0, 0, 0, 0, 0, 0, 0])  # joint 4 and 6 outside the FR3's ranges
     finally:
         robot.close()
+
+
+def test_robot_home_asks_first_and_moves_with_yes(franky_sim):
+    import subprocess
+
+    from robots.helpers import ASSISTRON
+
+    cmd = [ASSISTRON, "robot", "home", "franka:127.0.0.1?gripper=off"]
+    refused = subprocess.run(cmd, input="", capture_output=True, text=True, timeout=120)
+    assert refused.returncode == 2 and "not homed: the arm did not move" in refused.stderr
+    assert "Traceback" not in refused.stderr
+    done = subprocess.run([*cmd, "--yes"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "fr3: at droid" in done.stdout
+    bad = subprocess.run([*cmd, "--pose", "up"], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "--pose 'up'" in bad.stderr and "Traceback" not in bad.stderr

@@ -252,6 +252,14 @@ class FrankaRobot:
         except (fr.ControlException, fr.CommandException, fr.InvalidOperationException) as exc:
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
             raise RobotError(f"{type(exc).__name__}: {first}") from exc
+        except RuntimeError as exc:  # franky re-raises a motion thread's network error so
+            if "net" not in str(exc).lower():  # ("Net Exception"); anything else: a fault
+                raise RobotError(f"franky: {exc}") from exc
+            raise RobotConnectionError(
+                f"lost the connection to the Franka at {self.host} ({exc}); a physical arm "
+                "stops itself when its commands stop (a communication reflex). Check the "
+                "network and the controller, then run again"
+            ) from exc
 
     def _step(self) -> RobotStep:
         state = self._call(lambda: self._robot.state)
