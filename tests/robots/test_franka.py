@@ -91,9 +91,11 @@ def test_a_reflex_is_a_robot_error_and_recovery_resumes_motion(franky_sim):
 
 
 def test_the_gripper_closes_and_opens_without_blocking_a_tick(franky_sim):
-    robot = FrankaRobot("127.0.0.1", FrankaOptions())
+    robot = FrankaRobot("127.0.0.1", FrankaOptions())  # the hand is homed at connect
     try:
         robot.reset()
+        hand = robot._hand
+        assert hand.open_width == hand.gripper.max_width > 0.07  # the width the hand reports
         close = np.array([0.0] * 7 + [1.0])
         start = time.perf_counter()
         steps = _drive(robot, close, 20)

@@ -172,3 +172,20 @@ def test_a_reflex_latches_and_a_stale_camera_holds(fault, franky_sim, recorded_v
         assert held == list(range(held[0], len(rows)))  # from the camera's death to the end
         assert np.abs(executed[held]).max() == 0.0  # held, every tick after the camera died
         assert not any("e-stop latched" in e for e in events)  # not latched
+
+
+def test_run_home_moves_the_arm_to_the_start_pose_first(recorded_videos, tmp_path):
+    """``--home --yes``: before the first tick the arm goes to the policy's start pose (the
+    arm's home for a rad/s policy, Direct here), from wherever franky-sim started it."""
+    from assistron.action_space import DROID_START_POSE
+    from assistron.robot_specs import FR3
+    from assistron.robots.franky_sim import FrankySim
+
+    script = _script(tmp_path / "pad.json", {"from": 0.0, "to": 0.1, "pressed": []})
+    out = tmp_path / "run"
+    with FrankySim(initial_q=DROID_START_POSE):
+        proc = _run(out, recorded_videos, script, 1.0, "--method", "direct", "--home", "--yes")
+        output, _ = proc.communicate(timeout=180)
+    assert proc.returncode == 0, output[-3000:]
+    first = _states(out)[0]
+    np.testing.assert_allclose(first, FR3.home, atol=5e-3)
