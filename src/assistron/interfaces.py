@@ -383,7 +383,8 @@ class Robot(Protocol):
 
     ``act`` sends one command -- ``spec.dof`` joint velocities (rad/s, already through the
     safety filter) and a gripper target (0 open .. 1 closed) -- valid for ``hold_s`` seconds:
-    a real arm brakes on its own if no new command follows in time (the robot-side watchdog).
+    a real arm's motion ends if no new command follows in time while the client process lives
+    (a stalled loop; a frozen or killed process is the arm controller's to stop: docs/robots.md).
     It returns the next observation (the simulation steps one control period; a real arm
     returns its latest state). ``hold`` stops the arm now (zero velocity); ``recover`` clears
     a latched robot error (only on the person's reset); ``kinematic_state`` gives the
