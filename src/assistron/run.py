@@ -238,8 +238,10 @@ def _run(args: argparse.Namespace) -> int:
     system = build_system(config, lambda env: PersonInput(_device(args), voice, recorder))
     from assistron import ui
 
-    if args.home:
-        _home(system, args)
+    if args.home:  # the arm to the policy's start pose, once the person says yes
+        from assistron.robots.home import home_system
+
+        home_system(system, yes=args.yes)
     print(ui.key_map(system.user.device), flush=True)  # the person's controls, once at start
     args.out.mkdir(parents=True, exist_ok=True)
     log_path = args.out / f"episode_seed{args.seed}.jsonl"
@@ -289,18 +291,6 @@ def _run(args: argparse.Namespace) -> int:
         _log.info("stopped by Ctrl-C; the arm is held, the log and the episode are saved")
     _timeline(system.loop, args, log_path)
     return 0
-
-
-def _home(system: Any, args: argparse.Namespace) -> None:
-    """``--home``: the arm to the policy's start pose, once the person says yes."""
-    from assistron.robots.home import confirm_and_home, policy_start_pose
-
-    space = None if system.policy is None else system.policy.layout.action_space
-    try:
-        confirm_and_home(system.robot, policy_start_pose(space), yes=args.yes)
-    except BaseException:
-        system.close()
-        raise
 
 
 _SIGNAL_NAMES = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}

@@ -80,13 +80,8 @@ class SharedAutonomyLoop:
         self.blender = make_blender(cfg.blending, cfg.blend_params)
         cfg.check_parts(robot, policy, detector)
         self.dof = int(robot.spec.dof)
-        self.robot, self.policy, self.detector, self.user, self.ik = (
-            robot,
-            policy,
-            detector,
-            user,
-            ik,
-        )
+        self.robot, self.policy, self.detector, self.user = robot, policy, detector, user
+        self.ik = ik
         self.initial_prompt = prompt
         self.arbiter = Arbiter(cfg.arbitration, prompt=prompt)
         self.safety = SafetyFilter(cfg.safety, fk=tcp_fn)

@@ -281,7 +281,10 @@ class FrankaRobot:
             faults = (stale, *faults)
         if self._hand is not None and self._hand.error:
             faults = (*faults, f"gripper: {self._hand.error}")
-        return RobotStep(obs, faults=faults)
+        # the joints the controller is driving to (franky's q_d), which lead the measured ones
+        # on franky-sim by about 0.1 s of motion: the safety filter brakes the farther of the two
+        target = np.asarray(state.q_d, dtype=np.float64)
+        return RobotStep(obs, faults=faults, position_target=target)
 
     def _frozen_clock(self, clock: float) -> str | None:
         """A fault when the controller's clock has not moved on for ``state_age`` seconds (a

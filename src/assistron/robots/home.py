@@ -21,7 +21,7 @@ import numpy as np
 from assistron.action_space import DROID_START_POSE, get_action_space
 from assistron.errors import ConfigError, UserError
 
-__all__ = ["POSES", "confirm_and_home", "policy_start_pose", "start_pose"]
+__all__ = ["POSES", "confirm_and_home", "home_system", "policy_start_pose", "start_pose"]
 
 _log = logging.getLogger(__name__)
 POSES = ("droid", "home")
@@ -87,3 +87,16 @@ def confirm_and_home(
     reached = home(q_goal)
     _log.info("the arm is at %s: %s rad", label, np.round(reached, 4).tolist())
     return reached
+
+
+def home_system(system: Any, yes: bool = False) -> np.ndarray:
+    """``assistron run --home``: ``system``'s robot to the start pose its policy's action space
+    names (:func:`policy_start_pose`), after the person's yes; a refusal or a failure closes
+    the system before it is raised."""
+    policy = getattr(system, "policy", None)
+    space = None if policy is None else policy.layout.action_space
+    try:
+        return confirm_and_home(system.robot, policy_start_pose(space), yes=yes)
+    except BaseException:
+        system.close()
+        raise
