@@ -125,3 +125,20 @@ def test_robot_home_asks_first_and_moves_with_yes(franky_sim):
     assert "fr3: at droid" in done.stdout
     bad = subprocess.run([*cmd, "--pose", "up"], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "--pose 'up'" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_robot_check_reads_the_arm_and_the_hand(franky_sim):
+    """``robot check`` connects and reads the joints and the gripper (it asks the franka backend
+    for ``homing=off``: homing would move the fingers)."""
+    import subprocess
+
+    from robots.helpers import ASSISTRON
+
+    done = subprocess.run(
+        [ASSISTRON, "robot", "check", "franka:127.0.0.1"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.startswith("fr3: joints [") and "rad, gripper 0." in done.stdout

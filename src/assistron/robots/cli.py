@@ -68,9 +68,14 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from assistron.robots.registry import RobotContext, make_robot
+    from dataclasses import replace
 
-    robot = make_robot(args.robot, RobotContext(render=False))
+    from assistron.robots.registry import RobotContext, make_robot, parse_robot
+
+    target = parse_robot(args.robot)
+    if target.backend == "franka" and "homing" not in target.options:  # moves nothing: the
+        target = replace(target, options={**target.options, "homing": "off"})  # fingers too
+    robot = make_robot(target, RobotContext(render=False))
     try:
         obs = robot.reset().observation
         q = np.round(np.asarray(obs["joint_position"], dtype=float), 4).tolist()
