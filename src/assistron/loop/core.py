@@ -80,13 +80,8 @@ class SharedAutonomyLoop:
         self.blender = make_blender(cfg.blending, cfg.blend_params)
         cfg.check_parts(robot, policy, detector)
         self.dof = int(robot.spec.dof)
-        self.robot, self.policy, self.detector, self.user, self.ik = (
-            robot,
-            policy,
-            detector,
-            user,
-            ik,
-        )
+        self.robot, self.policy, self.detector, self.user = robot, policy, detector, user
+        self.ik = ik
         self.initial_prompt = prompt
         self.arbiter = Arbiter(cfg.arbitration, prompt=prompt)
         self.safety = SafetyFilter(cfg.safety, fk=tcp_fn)
@@ -258,7 +253,10 @@ class SharedAutonomyLoop:
             now, q = self._time, np.asarray(self.obs["joint_position"], dtype=np.float64)
         if tick.fresh:
             self.safety.heartbeat(now)
-        safe = self.safety.filter(tick.action, q, self._qd_prev, now, q_target=self._q_target)
+        hold = self.faults[0] if self.faults else None  # a robot fault stops at once
+        safe = self.safety.filter(
+            tick.action, q, self._qd_prev, now, q_target=self._q_target, hold=hold
+        )
         return self._actuate(now, tick, qd_user, safe, events)
 
     def _held(self, tick: TickDecision, events: list[str]) -> TickDecision:
