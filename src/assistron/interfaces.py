@@ -80,6 +80,14 @@ class ActionLayout:
     speed: float = 1.0
 
     def __post_init__(self) -> None:
+        for name in ("horizon", "action_dim", "executed_dims"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer):
+                raise ValueError(f"invalid action layout: {name} must be an integer, got {v!r}")
+        for name in ("fps", "speed"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
+                raise ValueError(f"invalid action layout: {name} must be a number, got {v!r}")
         if self.horizon < 1 or self.executed_dims < 1 or self.action_dim < self.executed_dims:
             raise ValueError(
                 f"invalid action layout {self}: need horizon >= 1 and "

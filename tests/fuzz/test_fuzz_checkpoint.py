@@ -342,6 +342,10 @@ def test_policy_findings(tmp_path: Path, policy_file) -> None:
         "huge_depth": lambda c: c["config"].__setitem__("depth", 10**9),
         "nan_period": lambda c: c["config"].__setitem__("min_period", math.nan),
         "other_text_encoder": lambda c: c.__setitem__("text_encoder", "bert-base-uncased"),
+        # a 0-d complex tensor for a layout number: it compared with NotImplementedError
+        "complex_fps": lambda c: c["config"]["layout"].__setitem__(
+            "fps", torch.full((), 1.0).to(torch.complex64)
+        ),
     }
     for name, edit in cases.items():
         c = copy.deepcopy(ckpt)
