@@ -208,9 +208,15 @@ def run_episode(
         result = _run_loop(spec, system.env, system.user, system.loop, observer)
     finally:
         system.close()
-    shipped = "the shipped default"
-    result.protocol |= {"policy": models.policy or shipped, "detector": models.detector or shipped}
+    result.protocol |= model_names(models)
     return result
+
+
+def model_names(models: Models) -> dict[str, str]:
+    """The protocol's names for the models: what the sweep was given (a worker that runs a
+    shipped copy names the driver's path, so results do not depend on where a worker ran)."""
+    shipped = "the shipped default"
+    return {"policy": models.policy or shipped, "detector": models.detector or shipped}
 
 
 TIMELINE_KEYS = (

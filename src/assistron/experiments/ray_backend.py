@@ -36,7 +36,13 @@ from pathlib import Path
 from typing import Any
 
 from assistron.errors import ConfigError, MissingFileError
-from assistron.experiments.harness import EpisodeSpec, result_path, run_episode, write_json_atomic
+from assistron.experiments.harness import (
+    EpisodeSpec,
+    model_names,
+    result_path,
+    run_episode,
+    write_json_atomic,
+)
 from assistron.experiments.sweep import SweepJob, register_executor
 from assistron.files import atomic_write_bytes
 from assistron.system import DEFAULT_DETECTOR, DEFAULT_POLICY, Models
@@ -258,7 +264,9 @@ def _episode(spec: EpisodeSpec, shipped: ShippedModels, keep_chunks: bool, threa
     import torch
 
     torch.set_num_threads(threads)
-    return run_episode(spec, shipped.materialize(), keep_chunks).to_dict()
+    result = run_episode(spec, shipped.materialize(), keep_chunks)
+    result.protocol |= model_names(shipped.models)  # the driver's names, not the cache's paths
+    return result.to_dict()
 
 
 def check_address(address: str) -> None:
