@@ -40,6 +40,51 @@ def test_drawer_threshold(blind_env):
     assert s["open_drawer"] and ST.partial_success(s) == pytest.approx(0.2)
 
 
+def test_one_open_enough_for_the_drawer_everywhere(blind_env):
+    from assistron.policies import paper_regime
+    from assistron.sim import resume
+
+    assert T.TaskConfig().drawer_open_threshold == T.DRAWER_OPEN_M  # the score
+    assert paper_regime.DRAWER_OPEN_M == T.DRAWER_OPEN_M  # rung (d) waits for it
+    assert resume.DRAWER_TARGET_M == paper_regime.DRAWER_TARGET_M == T.DRAWER_PULL_M
+    assert T.DRAWER_PULL_M > T.DRAWER_OPEN_M  # a pull aims past open enough
+    assert T.task_config(blind_env) is blind_env.config.tasks
+    assert T.task_config(object()) == T.TaskConfig()
+    layout = sample_layout(0)
+    for opening, opens_first in ((T.DRAWER_OPEN_M - 0.005, True), (T.DRAWER_OPEN_M, False)):
+        layout.drawer_opening = opening
+        _, info = blind_env.reset(options={"layout": layout})
+        assert info["success"]["open_drawer"] is not opens_first
+        assert _grape_plan_goes_for(blind_env) == ("drawer" if opens_first else "grape")
+
+
+def _grape_plan_goes_for(env) -> str:
+    """What the scripted expert's grape plan grasps first: the drawer handle or the grape."""
+    from assistron.sim.expert import solve
+
+    m, d = env.model, env.data
+    for step in solve(env, "grape_in_drawer"):
+        if step.phase == "grasp":
+            break
+        env.step(step.action)
+    tcp = d.site_xpos[m.site("tcp").id]
+    to_handle = np.linalg.norm(d.site_xpos[m.site("handle").id] - tcp)
+    to_grape = np.linalg.norm(d.xpos[m.body("grape").id] - tcp)
+    return "drawer" if to_handle < to_grape else "grape"
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_expert_places_the_grape_from_a_drawer_just_open_enough(blind_env, seed):
+    from assistron.sim.expert import solve
+
+    layout = sample_layout(seed)
+    layout.drawer_opening = T.DRAWER_OPEN_M
+    blind_env.reset(options={"layout": layout})
+    for step in solve(blind_env, "grape_in_drawer"):
+        blind_env.step(step.action)
+    assert T.grape_in_drawer(blind_env.model, blind_env.data)
+
+
 def test_avocado_in_and_next_to_box(blind_env):
     layout = sample_layout(0)
     box = np.array(layout.fixture_xy["box"])

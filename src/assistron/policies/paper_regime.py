@@ -51,6 +51,8 @@ from assistron.interfaces import ActionLayout
 from assistron.measurement import AffineNormalizer
 from assistron.policies.base import FlowChunkPolicy
 from assistron.policies.registry import register_backend
+from assistron.sim.tasks import DRAWER_OPEN_M as DRAWER_OPEN_ENOUGH_M
+from assistron.sim.tasks import DRAWER_PULL_M
 
 JOINT_HALF_RANGE = 0.5
 """rad/s: the prior's normalized action space is ``qd / 0.5`` (gripper ``2 g - 1``), about the
@@ -360,14 +362,14 @@ _RELEASE_Z = {
     "marker_in_red_cup": 0.2,
     "toothpaste_in_blue_cup": 0.2,
 }
-DRAWER_TARGET_M = 0.16
-"""Opening the drawer is pulled to (the expert's)."""
+DRAWER_TARGET_M = DRAWER_PULL_M
+"""Opening the drawer is pulled to (the expert's, ``sim.tasks.DRAWER_PULL_M``)."""
 CONTACT_PHASES = frozenset({"descend", "grasp", "pull", "lower", "release"})
 """The control's phases near contact (``contact_spread`` applies to a chunk that has one)."""
-DRAWER_OPEN_M = 0.125
-"""Below this opening the grape waits for the drawer (the scripted expert, and so the simulated
-person, opens it further below 0.13 when the grape's plan starts; a little lower here, since
-a released drawer settles a few mm back from the 0.16 it was pulled to)."""
+DRAWER_OPEN_M = DRAWER_OPEN_ENOUGH_M
+"""Below this opening the grape waits for the drawer: the one "open enough" of
+``sim.tasks.DRAWER_OPEN_M`` (the success threshold, by which the scripted expert and the
+simulated person judge it too)."""
 
 
 class _Plan:

@@ -24,7 +24,7 @@ from assistron.sim import objects, routines, tasks
 from assistron.sim.expert import Expert, ExpertConfig, ExpertStep, ObjectAbsent
 from assistron.sim.subtasks import get_subtask
 
-DRAWER_TARGET_M = routines.DRAWER_OPENING
+DRAWER_TARGET_M = tasks.DRAWER_PULL_M
 """The opening the expert pulls the drawer to (``routines.open_drawer_routine``)."""
 
 
@@ -72,7 +72,9 @@ def resume(env: Any, subtask: str, cfg: ExpertConfig | None = None) -> Iterator[
     env = getattr(env, "unwrapped", env)
     held = held_object(env)
     ex = ResumingExpert(env, cfg, held)
-    drawer_first = subtask == "grape_in_drawer" and tasks.drawer_opening(env.model, env.data) < 0.13
+    drawer_first = subtask == "grape_in_drawer" and not tasks.open_drawer(
+        env.model, env.data, tasks.task_config(env)
+    )
     if held == "drawer" and (subtask == "open_drawer" or drawer_first):
         ex.gripper = 1.0
         yield from routines.pull_drawer(ex, subtask, DRAWER_TARGET_M)

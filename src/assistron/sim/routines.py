@@ -59,12 +59,8 @@ class Primitives(Protocol):
     ) -> Steps: ...
 
 
-DRAWER_OPENING = 0.16
-"""The opening (m) the expert pulls the drawer to."""
-
-
 def open_drawer_routine(
-    ex: Primitives, subtask: str = "open_drawer", opening: float = DRAWER_OPENING
+    ex: Primitives, subtask: str = "open_drawer", opening: float = tasks.DRAWER_PULL_M
 ):
     """Grasp the handle from above (fingers straddling the bar) and pull along the slide."""
     m, d, c = ex.env.model, ex.env.data, ex.cfg
@@ -86,7 +82,7 @@ def open_drawer_routine(
     yield from pull_drawer(ex, subtask, opening)
 
 
-def pull_drawer(ex: Primitives, subtask: str, opening: float = DRAWER_OPENING):
+def pull_drawer(ex: Primitives, subtask: str, opening: float = tasks.DRAWER_PULL_M):
     """With the handle in the fingers: pull the drawer open to ``opening`` along its slide,
     let go and back away (the end of :func:`open_drawer_routine`)."""
     m, d = ex.env.model, ex.env.data
@@ -102,7 +98,7 @@ def pull_drawer(ex: Primitives, subtask: str, opening: float = DRAWER_OPENING):
 def grape_in_drawer_routine(ex: Primitives, subtask: str = "grape_in_drawer"):
     """Open the drawer if needed, pick the grape (a clear grasp yaw), drop it in the drawer."""
     m, d = ex.env.model, ex.env.data
-    if tasks.drawer_opening(m, d) < 0.13:
+    if not tasks.open_drawer(m, d, tasks.task_config(ex.env)):
         yield from open_drawer_routine(ex, subtask)
     # finger travel along x keeps the hand's width away from the (open) drawer's side wall;
     # turn it where that brings a fingertip onto a neighbouring object

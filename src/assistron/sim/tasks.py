@@ -8,17 +8,28 @@ expert routine, ...) are registered in :mod:`assistron.sim.subtasks`.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from assistron.sim import objects
+
+DRAWER_OPEN_M = 0.10
+"""Open enough (m): the drawer's success threshold, and the one opening every plan judges the
+drawer by (the scripted expert's and the simulated person's grape plan open it first below it,
+rung (d)'s prior waits for it). The scripted expert places the grape from this opening (12 of
+12 scenes, docs/calibration.md)."""
+
+DRAWER_PULL_M = 0.16
+"""The opening a pull aims at (m): open enough with a margin, since a released drawer settles a
+few millimetres back and a pull stops within a way-point's tolerance of its goal."""
 
 
 @dataclass(frozen=True)
 class TaskConfig:
     """Thresholds of the predicates (metres)."""
 
-    drawer_open_threshold: float = 0.10
+    drawer_open_threshold: float = DRAWER_OPEN_M
     rim_margin: float = 0.0  # object centre must be below the receptacle's rim + margin
     wall_margin: float = 0.0  # extra slack on the inner walls
 
@@ -33,8 +44,16 @@ def drawer_opening(model, data) -> float:
 
 
 def open_drawer(model, data, cfg: TaskConfig = TaskConfig()) -> bool:
-    """Drawer pulled out beyond ``drawer_open_threshold``."""
+    """Drawer pulled out beyond ``drawer_open_threshold`` (:data:`DRAWER_OPEN_M`): open enough,
+    for the score and for every plan that needs the drawer open."""
     return drawer_opening(model, data) >= cfg.drawer_open_threshold
+
+
+def task_config(env: Any) -> TaskConfig:
+    """The thresholds ``env`` scores with (its ``config.tasks``; the defaults without one), so
+    a plan judges "open enough" as the score does."""
+    cfg = getattr(getattr(env, "config", None), "tasks", None)
+    return cfg if isinstance(cfg, TaskConfig) else TaskConfig()
 
 
 def point_in_drawer(model, data, p: np.ndarray, cfg: TaskConfig = TaskConfig()) -> bool:
