@@ -82,3 +82,38 @@ def test_perturbed_expert_hesitates_aborts_and_still_solves_the_drawer():
     assert "abort" in phases and "hesitate" in phases
     assert phases.index("abort") < phases.index("grasp")  # the near-miss comes before contact
     assert info["success"]["open_drawer"]
+
+
+def _set_drawer(env, opening: float) -> None:
+    import mujoco
+
+    from assistron.sim import objects
+
+    m, d = env.model, env.data
+    d.qpos[m.jnt_qposadr[m.joint(objects.DRAWER_JOINT).id]] = opening
+    d.qvel[:] = 0.0
+    mujoco.mj_forward(m, d)
+
+
+@pytest.mark.parametrize("shut_in", ["lift", "transport"])
+def test_grape_plan_sets_the_grape_back_down_when_the_drawer_was_shut_meanwhile(blind_env, shut_in):
+    from assistron.sim import tasks
+
+    blind_env.reset(seed=0)
+    _set_drawer(blind_env, tasks.DRAWER_PULL_M)
+    m, d = blind_env.model, blind_env.data
+    start = d.xpos[m.body("grape").id].copy()
+    phases, shut = [], False
+    for step in E.solve(blind_env, "grape_in_drawer"):
+        if step.phase == shut_in and not shut:
+            _set_drawer(blind_env, 0.0)  # someone else pushes the drawer shut
+            shut = True
+        if shut:
+            phases.append(step.phase)
+        blind_env.step(step.action)
+    for _ in range(8):
+        blind_env.step(np.zeros(8))
+    grape = d.xpos[m.body("grape").id]
+    assert shut and phases[-2:] == ["retreat", "retreat"] and "release" in phases
+    assert np.linalg.norm(grape[:2] - start[:2]) < 0.03 and grape[2] < 0.06  # back on the table
+    assert not tasks.grape_in_drawer(m, d)

@@ -313,10 +313,19 @@ class Expert:
         yield from self.move(subtask, "lift", g + up_by(c.carry_z - g[2]), rot, speed=0.15)
 
     def place(self, subtask: str, target: np.ndarray, rot: np.ndarray, release_z: float):
-        """Transport above ``target``, lower to ``release_z``, release and retreat upward."""
-        c = self.cfg
-        above = np.array([target[0], target[1], c.carry_z])
+        """Transport above ``target``, lower to ``release_z``, release and retreat upward
+        (:meth:`carry_over`, then :meth:`lower_and_release`)."""
+        yield from self.carry_over(subtask, target, rot)
+        yield from self.lower_and_release(subtask, target, rot, release_z)
+
+    def carry_over(self, subtask: str, target: np.ndarray, rot: np.ndarray):
+        """Transport the held object to the carry height above ``target``."""
+        above = np.array([target[0], target[1], self.cfg.carry_z])
         yield from self.move(subtask, "transport", above, rot, timeout=200)
+
+    def lower_and_release(self, subtask: str, target: np.ndarray, rot: np.ndarray, release_z):
+        """From above ``target``: lower to ``release_z``, release and retreat upward."""
+        c = self.cfg
         yield from self.move(
             subtask, "insert", [target[0], target[1], release_z], rot, speed=c.slow_speed, tol=0.005
         )

@@ -48,6 +48,10 @@ class Primitives(Protocol):
     def place(
         self, subtask: str, target: np.ndarray, rot: np.ndarray, release_z: float
     ) -> Steps: ...
+    def carry_over(self, subtask: str, target: np.ndarray, rot: np.ndarray) -> Steps: ...
+    def lower_and_release(
+        self, subtask: str, target: np.ndarray, rot: np.ndarray, release_z: float
+    ) -> Steps: ...
     def insert_upright(
         self,
         subtask: str,
@@ -96,9 +100,16 @@ def pull_drawer(ex: Primitives, subtask: str, opening: float = tasks.DRAWER_PULL
 
 
 def grape_in_drawer_routine(ex: Primitives, subtask: str = "grape_in_drawer"):
-    """Open the drawer if needed, pick the grape (a clear grasp yaw), drop it in the drawer."""
+    """Open the drawer unless it is open enough, pick the grape (a clear grasp yaw), carry it
+    over the drawer and drop it in.
+
+    The drawer is judged again (:func:`tasks.open_drawer`) before the grape is carried over it
+    and before it goes down: a drawer shut meanwhile (by someone else) has the grape set back
+    down where it was picked, and the plan ends there (a person starts it over, drawer first).
+    """
     m, d = ex.env.model, ex.env.data
-    if not tasks.open_drawer(m, d, tasks.task_config(ex.env)):
+    cfg = tasks.task_config(ex.env)
+    if not tasks.open_drawer(m, d, cfg):
         yield from open_drawer_routine(ex, subtask)
     # finger travel along x keeps the hand's width away from the (open) drawer's side wall;
     # turn it where that brings a fingertip onto a neighbouring object
@@ -109,14 +120,26 @@ def grape_in_drawer_routine(ex: Primitives, subtask: str = "grape_in_drawer"):
         options = (*options, 0.0)
     yaw = ex.clearest_yaw("grape", options)
     yield from ex.pick(subtask, "grape", yaw)
-    front = d.xpos[m.body("drawer").id]
-    cab = d.xpos[m.body("cabinet").id]
-    exposed = (
-        front[0] + objects.DRAWER_WALL,
-        cab[0] - objects.CAB_DEPTH / 2,
-    )  # open part of the drawer
-    target = np.array([0.5 * sum(exposed), cab[1], 0.0])
-    yield from ex.place(subtask, target, top_down(ex.grasp_yaw), release_z=0.09)
+    rot = top_down(ex.grasp_yaw)
+    back = (grape, max(float(grape[2]), ex.cfg.grasp_z_min) + 0.01)  # where it was picked
+    if not tasks.open_drawer(m, d, cfg):
+        yield from ex.place(subtask, back[0], rot, release_z=back[1])
+        return
+    target = drawer_drop_point(m, d)
+    yield from ex.carry_over(subtask, target, rot)
+    if not tasks.open_drawer(m, d, cfg):
+        yield from ex.place(subtask, back[0], rot, release_z=back[1])
+        return
+    yield from ex.lower_and_release(subtask, drawer_drop_point(m, d), rot, release_z=0.09)
+
+
+def drawer_drop_point(model: Any, data: Any) -> np.ndarray:
+    """The middle of the drawer's open part (between its front wall and the cabinet's front),
+    on the drawer's centre line: where the grape is dropped."""
+    front = data.xpos[model.body("drawer").id]
+    cab = data.xpos[model.body("cabinet").id]
+    exposed = (front[0] + objects.DRAWER_WALL, cab[0] - objects.CAB_DEPTH / 2)
+    return np.array([0.5 * sum(exposed), cab[1], 0.0])
 
 
 def avocado_in_box_routine(ex: Primitives, subtask: str = "avocado_in_box"):
