@@ -191,6 +191,79 @@ def test_person_config_keeps_the_delayed_servo_stable():
     assert person_expert_config(0.0, 0.0).pos_gain == 4.0  # capped
 
 
+def test_a_person_gives_up_on_a_way_point_after_the_phase_timeout():
+    from assistron.users.intent import PHASE_TIMEOUT_S, person_expert_config
+
+    assert person_expert_config(0.4, 0.25).phase_timeout == round(PHASE_TIMEOUT_S * 15)
+    assert person_expert_config(0.4, 0.25, control_hz=30).phase_timeout == 2 * 15 * 30
+
+
+def test_a_retreat_is_done_once_the_hand_is_clear_of_where_it_let_go():
+    from assistron.users.intent import retreat_passed
+
+    let_go, waypoint = np.zeros(3), np.array([-0.04, 0.0, 0.12])
+    assert not retreat_passed(let_go, let_go, waypoint, 0.015)  # still at the handle
+    assert not retreat_passed(np.array([0, 0, 0.06]), let_go, waypoint, 0.015)  # half-way
+    assert retreat_passed(np.array([-0.03, 0, 0.11]), let_go, waypoint, 0.015)  # there
+    # someone else took the hand 25 cm away sideways: nothing to back away from any more
+    assert retreat_passed(np.array([0.2, -0.15, 0.0]), let_go, waypoint, 0.015)
+    assert not retreat_passed(np.array([0.2, -0.15, 0.0]), None, waypoint, 0.015)
+
+
+def _person_intent(env, subtask):
+    from assistron.kinematics import joint_dofs
+    from assistron.sim import scene as S
+    from assistron.users.intent import ExpertIntent, person_expert_config
+
+    m = env.model
+    site, dofs = m.site(S.TCP_SITE).id, joint_dofs(m, S.ARM_JOINTS)
+    intent = ExpertIntent(env, person_expert_config(0.25, 0.12), site, dofs)
+    intent.start(subtask)
+    return intent, site, dofs
+
+
+def _drive_until(env, intent, site, dofs, phase: str, grip: float = 0.0, limit: int = 3000):
+    """Step the env with the person's own intent (a perfect stick) until ``phase`` starts."""
+    from assistron.kinematics import dls, site_jacobian
+
+    for _ in range(limit):
+        it = intent.next(grip)
+        grip = it.gripper
+        if it.phase == phase:
+            return grip
+        jac = site_jacobian(env.model, env.data, site, dofs)
+        env.step(np.concatenate([dls(jac, it.twist, 0.05**2), [grip]]))
+    raise AssertionError(f"the plan never reached {phase!r}")
+
+
+def test_a_hand_moved_away_after_the_release_is_not_brought_back(blind_env_users):
+    from assistron.kinematics import dls, site_jacobian
+
+    env = blind_env_users
+    env.reset(seed=0)  # the drawer starts shut: the grape plan opens it first
+    intent, site, dofs = _person_intent(env, "grape_in_drawer")
+    _drive_until(env, intent, site, dofs, "retreat")
+    m, d = env.model, env.data
+    goal = d.xpos[m.body("grape").id] + np.array([0.0, 0.0, 0.2])
+    for _ in range(60):  # someone else (AUTO) takes the hand toward the grape
+        v = np.clip(3 * (goal - d.site_xpos[site]), -0.2, 0.2)
+        jac = site_jacobian(m, d, site, dofs)
+        env.step(np.concatenate([dls(jac, np.r_[v, 0, 0, 0], 0.05**2), [0.0]]))
+    assert intent.next(0.0).phase == "approach"  # on to the grape from where the hand is
+
+
+def test_a_retreat_the_robot_does_not_follow_ends_at_the_phase_timeout(blind_env_users):
+    from assistron.users.intent import PHASE_TIMEOUT_S
+
+    env = blind_env_users
+    env.reset(seed=0)
+    intent, site, dofs = _person_intent(env, "grape_in_drawer")
+    _drive_until(env, intent, site, dofs, "retreat")
+    phases = [intent.next(0.0).phase for _ in range(round(PHASE_TIMEOUT_S * 15) + 5)]
+    assert phases.count("retreat") == round(PHASE_TIMEOUT_S * 15) - 1  # the arm held still
+    assert phases[-1] == "approach"
+
+
 @pytest.fixture(scope="module")
 def blind_env_users():
     from assistron.sim.env import EnvConfig, SceneRecoveryEnv

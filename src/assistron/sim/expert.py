@@ -290,11 +290,6 @@ class Expert:
         bid = m.body(name).id
         return d.xpos[bid].copy(), d.xquat[bid].copy()
 
-    def _up(self, subtask: str, phase: str, rot: np.ndarray, z: float | None = None):
-        p, _ = self.ik.tcp()
-        target = np.array([p[0], p[1], self.cfg.carry_z if z is None else z])
-        yield from self.move(subtask, phase, target, rot)
-
     def pick(self, subtask: str, name: str, yaw: float, offset: np.ndarray | None = None):
         """Approach, descend, grasp and lift ``name`` with a top-down grasp of angle ``yaw``."""
         c = self.cfg
@@ -324,13 +319,14 @@ class Expert:
         yield from self.move(subtask, "transport", above, rot, timeout=200)
 
     def lower_and_release(self, subtask: str, target: np.ndarray, rot: np.ndarray, release_z):
-        """From above ``target``: lower to ``release_z``, release and retreat upward."""
+        """From above ``target``: lower to ``release_z``, release and retreat up to the carry
+        height above ``target`` (a way-point of the task, not of where the hand happens to be)."""
         c = self.cfg
         yield from self.move(
             subtask, "insert", [target[0], target[1], release_z], rot, speed=c.slow_speed, tol=0.005
         )
         yield from self.hold_gripper(subtask, "release", 0.0, rot)
-        yield from self._up(subtask, "retreat", rot)
+        yield from self.move(subtask, "retreat", [target[0], target[1], c.carry_z], rot)
 
     def insert_upright(
         self,

@@ -88,15 +88,36 @@ def open_drawer_routine(
 
 def pull_drawer(ex: Primitives, subtask: str, opening: float = tasks.DRAWER_PULL_M):
     """With the handle in the fingers: pull the drawer open to ``opening`` along its slide,
-    let go and back away (the end of :func:`open_drawer_routine`)."""
+    let go and back away (the end of :func:`open_drawer_routine`).
+
+    Both way-points are the drawer's, read when the hand goes there: the pull's goal is where
+    the handle sits at ``opening``, the retreat's a point 4 cm in front of the handle and
+    12.5 cm above it (so a hand or a drawer someone else moved leaves no stale goal)."""
     m, d = ex.env.model, ex.env.data
     rot = top_down(0.0)
-    start = d.site_xpos[m.site("handle").id].copy()
-    goal = start - np.array([opening - tasks.drawer_opening(m, d), 0.0, 0.0])
-    yield from ex.move(subtask, "pull", goal, rot, speed=0.1, tol=0.008, timeout=150)
+    hid = m.site("handle").id
+    yield from ex.move(
+        subtask,
+        "pull",
+        lambda: handle_at(m, d, hid, opening),
+        rot,
+        speed=0.1,
+        tol=0.008,
+        timeout=150,
+    )
     yield from ex.hold_gripper(subtask, "release", 0.0, rot)
-    p, _ = ex.ik.tcp()
-    yield from ex.move(subtask, "retreat", p + np.array([-0.04, 0.0, 0.12]), rot)
+    yield from ex.move(subtask, "retreat", lambda: d.site_xpos[hid] + RETREAT_FROM_HANDLE, rot)
+
+
+RETREAT_FROM_HANDLE = np.array([-0.04, 0.0, 0.125])
+"""Where a hand backs away to from a released drawer handle (m, world frame)."""
+
+
+def handle_at(model: Any, data: Any, site: int, opening: float) -> np.ndarray:
+    """Where the drawer's handle (site ``site``) is with the drawer at ``opening`` (m): along
+    the slide (world -x opens it) from where it is now."""
+    now = tasks.drawer_opening(model, data)
+    return data.site_xpos[site] - np.array([opening - now, 0.0, 0.0])
 
 
 def grape_in_drawer_routine(ex: Primitives, subtask: str = "grape_in_drawer"):

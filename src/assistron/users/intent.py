@@ -27,6 +27,11 @@ DESCEND_ALIGN_M = 0.015
 DESCEND_CLEARANCE_M = 0.04
 """Height above the grasp point (m) below which a person only descends when lined up."""
 
+PHASE_TIMEOUT_S = 30.0
+"""A person who has not reached a way-point of their plan in this long stops aiming at it and
+goes on with the plan's next step (about twice the longest way-point move of the slowest
+profile: 0.5 m across the table at 25% of the pad's 0.15 m/s is 13 s, plus the final approach)."""
+
 
 @dataclass(frozen=True)
 class Intent:
@@ -57,6 +62,20 @@ def descend_like_a_person(twist: np.ndarray, tcp: np.ndarray, goal: np.ndarray) 
     return out
 
 
+def retreat_passed(
+    tcp: np.ndarray, released_at: np.ndarray | None, waypoint: np.ndarray, tol: float
+) -> bool:
+    """Is a person backing away from what they let go at ``released_at`` done? Once the hand
+    is as far from that point as the retreat's ``waypoint`` is (less the way-point tolerance
+    ``tol``), wherever the hand is: a hand someone else already took away is not brought back.
+    Without a release to back away from (None) only the way-point itself ends the retreat."""
+    if released_at is None:
+        return False
+    return float(np.linalg.norm(tcp - released_at)) >= (
+        float(np.linalg.norm(waypoint - released_at)) - tol
+    )
+
+
 class CartesianExpert(expert.Expert):
     """The scripted expert, thinking in TCP poses only (as a person on a gamepad does).
 
@@ -67,12 +86,17 @@ class CartesianExpert(expert.Expert):
     so waiting for a joint-space tolerance would never end.
     """
 
+    released_at: np.ndarray | None = None
+    """Where the TCP was when the person last let go of something (a release)."""
+
     def move(self, subtask, phase, target, rot, speed=None, tol=None, timeout=None):
         """A person does not climb back to a hover way-point the robot already passed:
         an approach is done once the TCP is above the target (within 4 cm sideways),
-        lower than the way-point and roughly oriented. In a descent a person lines up
-        above the grasp point before going the last centimetres down, and backs up when
-        the fingers sit on something (``descent_goal`` tells :class:`ExpertIntent` to apply
+        lower than the way-point and roughly oriented. Nor do they go back to back away
+        from what they let go: a retreat is done once the hand is clear of the release
+        point (:func:`retreat_passed`). In a descent a person lines up above the grasp point
+        before going the last centimetres down, and backs up when the fingers sit on
+        something (``descent_goal`` tells :class:`ExpertIntent` to apply
         :func:`descend_like_a_person` to the step's twist)."""
         if phase == "descend":  # "close enough to grasp" for a person, not 4 mm
             tol = max(tol or 0.0, HUMAN_GRASP_TOL)
@@ -83,10 +107,26 @@ class CartesianExpert(expert.Expert):
                 yield step
             self.descent_goal = None
             return
-        if phase != "approach":
-            yield from inner
+        if phase == "approach":
+            yield from self.until_passed(inner, target, rot)
             return
-        yield from self.until_passed(inner, target, rot)
+        if phase == "retreat":
+            yield from self.until_clear(inner, target)
+            return
+        yield from inner
+
+    def until_clear(self, steps: Iterator[Any], target: Any) -> Iterator[Any]:
+        """``steps`` of a retreat to ``target`` until :func:`retreat_passed`."""
+        for step in steps:
+            goal = np.asarray(target() if callable(target) else target, float)
+            if retreat_passed(self.ik.tcp()[0], self.released_at, goal, self.cfg.pos_tol):
+                return
+            yield step
+
+    def hold_gripper(self, subtask, phase, value, rot):
+        if phase == "release":
+            self.released_at = self.ik.tcp()[0]
+        yield from super().hold_gripper(subtask, phase, value, rot)
 
     def move_joints(self, subtask, phase, q_goal, speed=0.8, tol=0.02, timeout=None):
         p, r = self.ik.fk(np.asarray(q_goal, float))
@@ -97,12 +137,20 @@ class CartesianExpert(expert.Expert):
         yield from self.hold_gripper(subtask, phase, value, r.copy())
 
 
-def person_expert_config(reaction_delay_s: float, lag_tau_s: float) -> expert.ExpertConfig:
-    """The expert's gains for a person: loose way-points, and a gentler loop the slower they
-    react (``gain * (delay + lag) <= 0.8`` keeps the delayed servo from oscillating)."""
+def person_expert_config(
+    reaction_delay_s: float, lag_tau_s: float, control_hz: float = 15.0
+) -> expert.ExpertConfig:
+    """The expert's gains for a person: loose way-points, a gentler loop the slower they
+    react (``gain * (delay + lag) <= 0.8`` keeps the delayed servo from oscillating), and
+    ``PHASE_TIMEOUT_S`` per way-point (in control steps at ``control_hz``) where the expert
+    itself sets none."""
     gain = min(4.0, 0.8 / max(reaction_delay_s + lag_tau_s, 1e-3))
     return expert.ExpertConfig(
-        phase_timeout=100000, pos_tol=0.015, rot_tol=0.12, pos_gain=gain, rot_gain=min(3.0, gain)
+        phase_timeout=max(1, round(PHASE_TIMEOUT_S * control_hz)),
+        pos_tol=0.015,
+        rot_tol=0.12,
+        pos_gain=gain,
+        rot_gain=min(3.0, gain),
     )
 
 

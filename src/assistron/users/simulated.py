@@ -72,7 +72,7 @@ class SimulatedUser:
         self.encoder = GamepadEncoder(gmap, user.speed_fraction, user.both_sticks)
         self.intent = ExpertIntent(
             env,
-            person_expert_config(user.reaction_delay_s, user.lag_tau_s),
+            person_expert_config(user.reaction_delay_s, user.lag_tau_s, control_hz),
             self._site,
             self._dofs,
         )
