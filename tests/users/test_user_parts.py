@@ -300,6 +300,48 @@ def test_a_robot_driving_away_from_the_goal_goes_astray():
     assert not D.prompt_due(1, 1, 1.0, D.REPROMPT_COOLOFF_S, repeats=True)
 
 
+def test_a_person_redoes_what_they_finished_and_someone_undid():
+    order = ("open_drawer", "grape_in_drawer", "avocado_in_box")
+    holds = {"open_drawer": True, "grape_in_drawer": True}
+    assert D.next_subtask(order, 2, {"open_drawer", "grape_in_drawer"}, holds) == 2
+    shut = holds | {"open_drawer": False}  # the drawer was pushed shut
+    assert D.next_subtask(order, 2, {"open_drawer", "grape_in_drawer"}, shut) == 0
+    assert D.next_subtask(order, 2, {"grape_in_drawer"}, shut) == 2  # given up: not redone
+    assert D.next_subtask(order, 3, set(), {}) == 3  # nothing left
+
+
+def test_a_drawer_pushed_shut_after_it_was_opened_is_opened_again(blind_env_users):
+    import mujoco
+
+    from assistron.sim import objects
+    from assistron.sim.randomization import yaw_quat
+    from assistron.users.profiles import profile
+    from assistron.users.simulated import SimulatedUser
+
+    env = blind_env_users
+    env.reset(seed=0)
+    m, d = env.model, env.data
+    drawer = m.jnt_qposadr[m.joint(objects.DRAWER_JOINT).id]
+    d.qpos[drawer] = 0.15
+    mujoco.mj_forward(m, d)
+    order = ("open_drawer", "avocado_in_box")
+    user = SimulatedUser(env, profile("expert"), method="direct", subtasks=order)
+    obs = env._obs()
+    user.read(obs, 0.0)
+    assert user.subtask == "avocado_in_box"  # the drawer was open: on to the avocado
+    d.qpos[drawer] = 0.0  # someone else pushes it shut ...
+    a = env._free_qadr["avocado"]  # ... and the avocado goes in the box
+    box = d.xpos[m.body("box").id]
+    d.qpos[a : a + 3], d.qpos[a + 3 : a + 7] = box + np.array([0, 0, 0.04]), yaw_quat(0.0)
+    mujoco.mj_forward(m, d)
+    user.read(obs, 1 / 15)
+    assert user.subtask == "open_drawer"  # the person re-checks and opens it again
+    d.qpos[drawer] = 0.15
+    mujoco.mj_forward(m, d)
+    user.read(obs, 2 / 15)
+    assert user.subtask is None  # everything holds: done
+
+
 def test_a_person_plans_before_each_new_subtask():
     assert D.deliberating(now=2.0, task_start=0.0, plan_s=5.0)
     assert not D.deliberating(now=5.0, task_start=0.0, plan_s=5.0)

@@ -9,7 +9,7 @@ them once per tick. Which rules apply depends on the method's ``user_drives``
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -87,6 +87,19 @@ def gives_up(
     """Move on to the next sub-task: over the time budget, or out of tries (a person who
     drives; a voice-only person's plan running out says nothing)."""
     return elapsed_s > give_up_s or (can_drive and retries > max_retries)
+
+
+def next_subtask(
+    order: Sequence[str], frontier: int, finished: Collection[str], holds: Mapping[str, bool]
+) -> int:
+    """The index in ``order`` of the sub-task a person works on next. A person re-checks what
+    they finished: the first sub-task in ``finished`` (seen done) that no longer ``holds``
+    (someone else undid it: a drawer pushed shut) is redone; else ``frontier``, the first
+    sub-task not yet worked on (``len(order)``: nothing left)."""
+    for i, name in enumerate(order[:frontier]):
+        if name in finished and not holds.get(name, False):
+            return i
+    return frontier
 
 
 ASTRAY_M, ASTRAY_S = 0.05, 3.0

@@ -77,6 +77,8 @@ class SimulatedUser:
             self._dofs,
         )
         self._task_i, self._task_start = 0, None
+        self._frontier = 0  # the first sub-task not yet worked on
+        self._finished: set[str] = set()  # seen done by the person (re-checked later)
         self._speak_until, self._spoken_for, self._spoke_at = -1.0, -1, 0.0
         self._pending_transcript: str | None = None
         self._last_grip_intent = 0.0
@@ -99,17 +101,26 @@ class SimulatedUser:
 
     # ----------------------------------------------------------------- progress
     def _next_subtask(self, now: float) -> None:
-        self._task_i += 1
+        """On to the next sub-task: one finished before and undone since (redone), else the
+        first not yet worked on (:func:`drive.next_subtask`)."""
+        if self._task_i == self._frontier:
+            self._frontier += 1
+        m, d = self.env.model, self.env.data
+        holds = {name: is_done(name, m, d) for name in self._finished}
+        self._task_i = drive.next_subtask(self.subtasks, self._frontier, self._finished, holds)
         self._task_start = now
         self.intent.start(self.subtask)
 
     def _progress(self, now: float) -> None:
         """Move on when the sub-task is done, its object fell off the table, or the person
-        gives up on it (time budget, retries)."""
+        gives up on it (time budget, retries); at each move on, re-check what was finished."""
         name = self.subtask
         if name is None:
             return
-        if is_done(name, self.env.model, self.env.data) or self.intent.lost:
+        done = is_done(name, self.env.model, self.env.data)
+        if done or self.intent.lost:
+            if done:
+                self._finished.add(name)
             self.intent.lost = False
             self._next_subtask(now)
             return
@@ -122,6 +133,7 @@ class SimulatedUser:
             self.max_retries,
             self.method.joystick,
         ):
+            self._finished.discard(name)  # given up on a redo: not redone again
             self._next_subtask(now)
 
     # ------------------------------------------------------------------ acting
