@@ -34,6 +34,69 @@ def test_undo_stretches_count_auto_moving_away_from_the_goal():
     assert sec == pytest.approx(2.0) and m == pytest.approx(0.10)  # only the first stretch
 
 
+def test_an_undo_stretch_ends_where_the_goal_changes():
+    modes = ["auto"] * 6
+    dist = [0.02, 0.03, 0.04, 0.30, 0.29, 0.28]  # the drawer done, on to the grape (farther)
+    aims = ["drawer"] * 3 + ["grape"] * 3
+    assert A.undo_stretches(modes, dist, 0.5) == pytest.approx((3.0, 0.26))  # one goal: undo
+    assert A.undo_stretches(modes, dist, 0.5, aims) == pytest.approx((0.0, 0.0))
+
+
+def test_tiny_commands_are_not_judged_for_disagreement():
+    import numpy as np
+
+    assert A.command_cosine(np.array([0.004, 0.0, 0.0]), np.array([-0.1, 0, 0])) is None
+    assert A.command_cosine(np.array([0.006, 0.0, 0.0]), np.array([-0.1, 0, 0])) == -1.0
+    assert A.command_cosine(np.array([0.0, 0.05, 0.0]), np.array([0.0, 0.1, 0.1])) == 0.707
+    assert A.command_cosine(np.array([0.0, 0.05, 0.0]), np.zeros(3)) == 0.0  # nothing moved
+
+
+def test_a_redone_subtask_counts_once():
+    first = stats(subtask="open_drawer", seconds=30.0, switches=2, min_goal_dist=0.01)
+    redo = stats(subtask="open_drawer", seconds=30.0, switches=1, min_goal_dist=0.2, success=True)
+    both = A.merged(first, redo)
+    assert both.seconds == 60.0 and both.switches == 3 and both.min_goal_dist == 0.01
+    assert both.success  # the sub-task's final outcome
+    n = 30
+    tl = {
+        "t": [i / 15 for i in range(n)],
+        "mode": ["assist"] * n,
+        "subtask": ["open_drawer"] * 10 + ["avocado_in_box"] * 10 + ["open_drawer"] * 10,
+        "goal_dist": [0.01] * n,
+        "i_user": [True] * n,
+        "cos_user": [None] * n,
+        "touch": [False] * n,
+    }
+    result = {"key": "k", "method": "direct", "timeline": tl, "success": {"open_drawer": True}}
+    drawer, avocado = A.episode_stats(result)
+    assert drawer.subtask == "open_drawer" and drawer.seconds == pytest.approx(20 / 15)
+    assert avocado.cause == "contact"
+
+
+def test_the_goal_is_what_the_person_works_toward(blind_env_attr):
+    import numpy as np
+
+    from assistron.sim.subtasks import aim_point, get_subtask
+
+    env = blind_env_attr
+    env.reset(seed=0)
+    m, d = env.model, env.data
+    handle = d.site_xpos[m.site("handle").id]
+    grape = get_subtask("grape_in_drawer").reach_point(m, d)
+    assert np.array_equal(aim_point("grape_in_drawer", "drawer", m, d), handle)
+    assert np.array_equal(aim_point("grape_in_drawer", "grape", m, d), grape)
+    assert np.array_equal(aim_point("grape_in_drawer", None, m, d), grape)
+
+
+@pytest.fixture(scope="module")
+def blind_env_attr():
+    from assistron.sim.env import EnvConfig, SceneRecoveryEnv
+
+    env = SceneRecoveryEnv(EnvConfig(render_exterior=False, render_wrist=False))
+    yield env
+    env.close()
+
+
 def test_episode_trace_becomes_per_subtask_stats():
     n = 30
     tl = {

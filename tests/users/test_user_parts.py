@@ -342,6 +342,25 @@ def test_a_drawer_pushed_shut_after_it_was_opened_is_opened_again(blind_env_user
     assert user.subtask is None  # everything holds: done
 
 
+def test_the_person_aims_at_the_drawer_while_the_grape_plan_opens_it(blind_env_users):
+    import mujoco
+
+    from assistron.sim import objects, tasks
+    from assistron.users.profiles import profile
+    from assistron.users.simulated import SimulatedUser
+
+    env = blind_env_users
+    m, d = env.model, env.data
+    for opening, aim in ((0.0, "drawer"), (tasks.DRAWER_PULL_M, "grape")):
+        env.reset(seed=0)
+        d.qpos[m.jnt_qposadr[m.joint(objects.DRAWER_JOINT).id]] = opening
+        mujoco.mj_forward(m, d)
+        user = SimulatedUser(env, profile("expert"), method="direct", subtasks=("grape_in_drawer",))
+        assert user.aim == "grape"  # before the plan ran: the sub-task's object
+        user.read(env._obs(), 0.0)
+        assert user.aim == aim
+
+
 def test_a_person_plans_before_each_new_subtask():
     assert D.deliberating(now=2.0, task_start=0.0, plan_s=5.0)
     assert not D.deliberating(now=5.0, task_start=0.0, plan_s=5.0)

@@ -1,13 +1,17 @@
 """Where shared autonomy helps and where it fails: per-episode, per-sub-task attribution.
 
 From the per-tick trace the harness keeps (``harness.Trace``) this computes, for every sub-task
-an episode worked on: the time in each mode, automatic handovers (AUTO -> ASSIST by ``I_ia``)
-and user takeovers, handovers per minute, AUTO stretches that undo the user's progress (the
-hand's distance to the sub-task's reach point growing while AUTO drives), the share of ASSIST
-time in which the executed hand motion disagrees with the user's command (cosine < 0.3), and,
-for a failed sub-task, its cause by the first rule that holds:
+an episode worked on (a sub-task redone later counts once, its stretches together): the time
+in each mode, automatic handovers (AUTO -> ASSIST by ``I_ia``) and user takeovers, handovers
+per minute, AUTO stretches that undo the user's progress (the hand's distance to the goal
+growing while AUTO drives), the share of ASSIST time in which the executed hand motion
+disagrees with the user's command (cosine < 0.3; only commands of at least
+``MIN_COMMAND_MPS`` in translation are judged), and, for a failed sub-task, its cause by the
+first rule that holds. The goal is what the person works toward at that tick (the harness's
+``Trace``: the drawer handle while the grape's plan opens the drawer, else the sub-task's
+reach point).
 
-1. ``never reached``: the hand never came within ``REACH_M`` of the reach point;
+1. ``never reached``: the hand never came within ``REACH_M`` of the goal;
 2. ``no handover``: (shared autonomy only) reached, but control never passed to the person (no
    automatic handover and no takeover);
 3. ``flapping``: at least ``FLAP_PER_MIN`` mode switches per minute;
@@ -30,6 +34,9 @@ import numpy as np
 REACH_M = 0.05
 UNDO_M = 0.02
 DISAGREE_COS = 0.3
+MIN_COMMAND_MPS = 0.005
+"""Commanded hand speed (m/s) below which a command's direction is not judged (a rotation-only
+or tiny command has no direction the executed motion could disagree with)."""
 FLAP_PER_MIN = 6.0
 CAUSES = ("never reached", "no handover", "flapping", "fighting the prior", "contact")
 
@@ -78,6 +85,40 @@ class SubtaskStats:
         return self.mode_s.get("assist", 0.0) / self.seconds if self.seconds > 0 else 0.0
 
 
+def command_cosine(want: np.ndarray, got: np.ndarray) -> float | None:
+    """Cosine between the commanded hand velocity ``want`` and the executed one ``got`` (m/s,
+    3-D), rounded to 3 decimals; None for a command under ``MIN_COMMAND_MPS`` (not judged),
+    0.0 for an executed motion of zero."""
+    norm_want = float(np.linalg.norm(want))
+    if norm_want < MIN_COMMAND_MPS:
+        return None
+    norm = norm_want * float(np.linalg.norm(got))
+    return round(float(want @ got) / norm, 3) if norm > 1e-12 else 0.0
+
+
+def merged(a: SubtaskStats, b: SubtaskStats) -> SubtaskStats:
+    """One sub-task's stats over two stretches of an episode (``b`` later: a redo)."""
+    mode_s = dict(a.mode_s)
+    for k, v in b.mode_s.items():
+        mode_s[k] = mode_s.get(k, 0.0) + v
+    dists = [x for x in (a.min_goal_dist, b.min_goal_dist) if x is not None]
+    return SubtaskStats(
+        a.subtask,
+        b.success,
+        a.seconds + b.seconds,
+        mode_s,
+        a.handovers + b.handovers,
+        a.takeovers + b.takeovers,
+        a.switches + b.switches,
+        min(dists) if dists else None,
+        a.touched or b.touched,
+        a.undo_s + b.undo_s,
+        a.undo_m + b.undo_m,
+        a.assist_cmd_ticks + b.assist_cmd_ticks,
+        a.disagree_ticks + b.disagree_ticks,
+    )
+
+
 def failure_cause(s: SubtaskStats, shared_autonomy: bool) -> str | None:
     """The first rule (module docstring) that explains a failed sub-task; None if it succeeded."""
     if s.success:
@@ -93,21 +134,35 @@ def failure_cause(s: SubtaskStats, shared_autonomy: bool) -> str | None:
     return "contact"
 
 
-def undo_stretches(modes: Sequence[str], dist: Sequence[float | None], dt: float):
+def undo_stretches(
+    modes: Sequence[str],
+    dist: Sequence[float | None],
+    dt: float,
+    aims: Sequence[str | None] | None = None,
+):
     """(seconds, metres) of AUTO stretches over which the distance to the goal grew by more
-    than ``UNDO_M``: the VLA undoing what the person (or it) had achieved."""
+    than ``UNDO_M``: the VLA undoing what the person (or it) had achieved. A stretch ends
+    where the goal changes (``aims``: what the person aimed at each tick; None: one goal)."""
     seconds = metres = 0.0
     start = None
     for i in range(len(modes) + 1):
         auto = i < len(modes) and modes[i] == "auto" and dist[i] is not None
+        if auto and start is not None and aims is not None and aims[i] != aims[start]:
+            seconds, metres = _add_undo(seconds, metres, dist, start, i, dt)
+            start = None
         if auto and start is None:
             start = i
         if not auto and start is not None:
-            grew = dist[i - 1] - dist[start]
-            if grew > UNDO_M:
-                seconds += (i - start) * dt
-                metres += grew
+            seconds, metres = _add_undo(seconds, metres, dist, start, i, dt)
             start = None
+    return seconds, metres
+
+
+def _add_undo(seconds, metres, dist, start: int, end: int, dt: float) -> tuple[float, float]:
+    """The running (seconds, metres) with the AUTO stretch ``start:end`` added if it undid."""
+    grew = dist[end - 1] - dist[start]
+    if grew > UNDO_M:
+        return seconds + (end - start) * dt, metres + grew
     return seconds, metres
 
 
@@ -124,7 +179,8 @@ def subtask_stats(tl: dict[str, list], lo: int, hi: int, name: str, ok: bool, dt
         if prev == "auto" and cur == "assist":
             s.takeovers += bool(tl["i_user"][i])
             s.handovers += not tl["i_user"][i]
-    s.undo_s, s.undo_m = undo_stretches(modes, dist, dt)
+    aims = tl["aim"][lo:hi] if "aim" in tl else None
+    s.undo_s, s.undo_m = undo_stretches(modes, dist, dt, aims)
     for i in range(lo, hi):
         if tl["mode"][i] == "assist" and tl["cos_user"][i] is not None:
             s.assist_cmd_ticks += 1
@@ -144,7 +200,8 @@ def episode_stats(result: dict[str, Any], dt: float = 1 / 15) -> list[SubtaskSta
             "existed): re-run it"
         )
     shared = result["method"] == "assistron"
-    out, names = [], tl["subtask"]
+    by_name: dict[str, SubtaskStats] = {}
+    names = tl["subtask"]
     i = 0
     while i < len(names):
         j = i
@@ -152,10 +209,12 @@ def episode_stats(result: dict[str, Any], dt: float = 1 / 15) -> list[SubtaskSta
             j += 1
         if names[i] is not None:
             s = subtask_stats(tl, i, j, names[i], bool(result["success"].get(names[i])), dt)
-            s.cause = failure_cause(s, shared)
-            out.append(s)
+            before = by_name.get(names[i])
+            by_name[names[i]] = s if before is None else merged(before, s)
         i = j
-    return out
+    for s in by_name.values():
+        s.cause = failure_cause(s, shared)
+    return list(by_name.values())
 
 
 def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:

@@ -184,6 +184,7 @@ TIMELINE_KEYS = (
     "p_it",
     "subtask",
     "goal_dist",
+    "aim",
     "i_user",
     "i_ia",
     "cos_user",
@@ -194,9 +195,11 @@ MAX_TIMELINE = 20000
 
 class Trace:
     """Per-tick facts an episode keeps for analysis (``experiments.attribution``): the mode,
-    prompt and ``p_it``; the sub-task the user works on and the hand's distance to its reach
-    point; who asked for control; the cosine between the user's commanded hand velocity and
-    the executed one (when the user commands); whether the fingers touch the sub-task's object.
+    prompt and ``p_it``; the sub-task the user works on and the hand's distance to what the
+    user aims at (``aim``: the user's body in work, e.g. the drawer while the grape's plan opens
+    it; None: the sub-task's reach point); who asked for control; the cosine between the
+    user's commanded hand velocity and the executed one (when the user commands at least
+    ``attribution.MIN_COMMAND_MPS``); whether the fingers touch the sub-task's object.
     """
 
     def __init__(self, env: Any) -> None:
@@ -211,7 +214,9 @@ class Trace:
         self.joystick = self.voice = 0
         self.timeline: dict[str, list] = {k: [] for k in TIMELINE_KEYS}
 
-    def add(self, rec: Any, subtask: str | None, info: dict[str, Any]) -> None:
+    def add(
+        self, rec: Any, subtask: str | None, info: dict[str, Any], aim: str | None = None
+    ) -> None:
         tcp = self.env.data.site_xpos[self.site]
         self.path += float(np.linalg.norm(tcp - self.last_tcp))
         self.last_tcp = tcp.copy()
@@ -222,23 +227,23 @@ class Trace:
         elif rec.i_user:
             self.joystick += 1
         if len(self.timeline["t"]) < MAX_TIMELINE:
-            self._row(rec, mode, subtask, tcp, info)
+            self._row(rec, mode, subtask, tcp, info, aim)
 
-    def _row(self, rec: Any, mode: str, subtask: str | None, tcp: np.ndarray, info) -> None:
+    def _row(self, rec: Any, mode: str, subtask: str | None, tcp: np.ndarray, info, aim) -> None:
+        from assistron.experiments.attribution import command_cosine
         from assistron.kinematics import site_jacobian
-        from assistron.sim.subtasks import get_subtask
+        from assistron.sim.subtasks import aim_point, get_subtask
 
         m, d, tl = self.env.model, self.env.data, self.timeline
         dist, touch, cos = None, False, None
         if subtask is not None:
             spec = get_subtask(subtask)
-            dist = round(float(np.linalg.norm(tcp - spec.reach_point(m, d))), 4)
+            dist = round(float(np.linalg.norm(tcp - aim_point(subtask, aim, m, d))), 4)
             touch = any(spec.object in c for c in info.get("finger_contacts", ()))
         if rec.user_qd is not None:
             jac = site_jacobian(m, d, self.site, self.dofs)[:3]
             want, got = jac @ np.asarray(rec.user_qd), jac @ np.asarray(rec.executed[:7])
-            norm = float(np.linalg.norm(want) * np.linalg.norm(got))
-            cos = round(float(want @ got) / norm, 3) if norm > 1e-12 else 0.0
+            cos = command_cosine(want, got)
         for key, value in (
             ("t", round(rec.t, 3)),
             ("mode", mode),
@@ -246,6 +251,7 @@ class Trace:
             ("p_it", None if rec.p_it is None else round(rec.p_it, 3)),
             ("subtask", subtask),
             ("goal_dist", dist),
+            ("aim", aim),
             ("i_user", rec.i_user),
             ("i_ia", rec.i_ia),
             ("cos_user", cos),
@@ -265,10 +271,10 @@ def _run_loop(
     targets = spec.subtasks or tuple(loop.info.get("success", {}).keys())
     completion = None
     while len(loop.records) < max_steps:
-        working_on, seen = user.subtask, len(loop.records)
+        working_on, aim, seen = user.subtask, getattr(user, "aim", None), len(loop.records)
         loop.step()
         for rec in loop.records[seen:]:  # with a sync stall: the coasted periods, then the tick
-            trace.add(rec, working_on, loop.info)
+            trace.add(rec, working_on, loop.info, aim)
         success = loop.info.get("success", {})
         if targets and all(success.get(k, False) for k in targets):
             completion = rec.t + loop.dt

@@ -168,6 +168,9 @@ class Expert:
         self.ik = DiffIK(self.env, self.cfg)
         self.gripper = 0.0
         self.grasp_yaw = 0.0
+        self.focus: str | None = None
+        """The body the routine works on now (set by :meth:`pick` and the drawer routine;
+        None before either ran)."""
 
     # ------------------------------------------------------------------ primitives
     def move(
@@ -293,6 +296,7 @@ class Expert:
     def pick(self, subtask: str, name: str, yaw: float, offset: np.ndarray | None = None):
         """Approach, descend, grasp and lift ``name`` with a top-down grasp of angle ``yaw``."""
         c = self.cfg
+        self.focus = name
         yaw = self.best_yaw(yaw)
         self.grasp_yaw = yaw
         rot = top_down(yaw)

@@ -30,6 +30,7 @@ class Primitives(Protocol):
     ik: Any
     gripper: float
     grasp_yaw: float
+    focus: str | None
 
     def move(
         self,
@@ -68,6 +69,7 @@ def open_drawer_routine(
 ):
     """Grasp the handle from above (fingers straddling the bar) and pull along the slide."""
     m, d, c = ex.env.model, ex.env.data, ex.cfg
+    ex.focus = "drawer"
     hid = m.site("handle").id
     rot = top_down(0.0)  # finger travel along world y, on either side of the vertical bar
     handle = d.site_xpos[hid].copy()

@@ -149,6 +149,16 @@ def is_done(name: str, model: Any, data: Any, cfg: tasks.TaskConfig | None = Non
     return bool(get_subtask(name).predicate(model, data, cfg or tasks.TaskConfig()))
 
 
+def aim_point(name: str, body: str | None, model: Any, data: Any) -> np.ndarray:
+    """Where the hand must get to for sub-task ``name`` while the work is on ``body`` (the
+    drawer while a grape plan opens it): that body's reach point; the sub-task's own
+    ``reach_point`` for its own object or None."""
+    spec = get_subtask(name)
+    if body is None or body == spec.object:
+        return spec.reach_point(model, data)
+    return objects.owner(body).reach_point(model, data)
+
+
 def partial_success(success: dict[str, bool]) -> float:
     """The paper's partial success: the share of sub-tasks done (0.2 each for five)."""
     return sum(bool(v) for v in success.values()) / max(1, len(success))

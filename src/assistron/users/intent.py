@@ -181,6 +181,12 @@ class ExpertIntent:
             self._expert.descent_goal = None
             self._gen = get_subtask(subtask).routine(self._expert, subtask)
 
+    @property
+    def focus(self) -> str | None:
+        """The body the plan works on now (the drawer while a grape plan opens it; None
+        before the plan reached a grasp or for no plan)."""
+        return None if self._expert is None or self._gen is None else self._expert.focus
+
     def next(self, last_gripper: float) -> Intent:
         """This tick's intent; ``last_gripper`` is kept when there is nothing to do."""
         for _ in range(2):

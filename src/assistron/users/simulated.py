@@ -30,7 +30,7 @@ from assistron.interfaces import Mode, UserInput
 from assistron.kinematics import joint_dofs, site_jacobian
 from assistron.methods import Method, get_method
 from assistron.sim.scene import ARM_JOINTS, TCP_SITE
-from assistron.sim.subtasks import check_names, get_subtask, is_done, subtask_names
+from assistron.sim.subtasks import aim_point, check_names, get_subtask, is_done, subtask_names
 from assistron.teleop.mapping import DEFAULT_MAP, GamepadMap
 from assistron.users import drive
 from assistron.users.gamepad import GamepadEncoder
@@ -90,6 +90,7 @@ class SimulatedUser:
         self._stuck_s, self._last_cmd = 0.0, np.zeros(6)
         self._astray_window = max(2, round(drive.ASTRAY_S / self.dt))
         self._auto_dist: deque[float] = deque(maxlen=self._astray_window)
+        self._watched_aim: str | None = None
         self.active_steps = self.talk_steps = 0
         self.phase = "start"
         self.intent.start(self.subtask)
@@ -98,6 +99,13 @@ class SimulatedUser:
     def subtask(self) -> str | None:
         """The sub-task the user is working on (None when all are done)."""
         return self.subtasks[self._task_i] if self._task_i < len(self.subtasks) else None
+
+    @property
+    def aim(self) -> str | None:
+        """The body the person works toward now: the sub-task's object, or the one its plan
+        is on (the drawer handle while the grape plan opens the drawer); None when done."""
+        name = self.subtask
+        return None if name is None else self.intent.focus or get_subtask(name).object
 
     # ----------------------------------------------------------------- progress
     def _next_subtask(self, now: float) -> None:
@@ -165,13 +173,16 @@ class SimulatedUser:
         return False, transcript
 
     def _watch_robot(self, mode: Mode | None) -> None:
-        """Remember how far the hand is from the goal while the robot drives (AUTO)."""
-        name = self.subtask
-        if mode != Mode.AUTO or name is None:
+        """Remember how far the hand is from what the person aims at while the robot drives
+        (AUTO); a new aim (the drawer done, on to the grape) starts the record afresh."""
+        name, aim = self.subtask, self.aim
+        if mode != Mode.AUTO or name is None or aim != self._watched_aim:
             self._auto_dist.clear()
+        self._watched_aim = aim
+        if mode != Mode.AUTO or name is None:
             return
         m, d = self.env.model, self.env.data
-        goal = get_subtask(name).reach_point(m, d)
+        goal = aim_point(name, aim, m, d)
         self._auto_dist.append(float(np.linalg.norm(d.site_xpos[self._site] - goal)))
 
     def _button(self, grip_intent: float, now: float) -> str | None:
