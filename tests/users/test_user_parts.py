@@ -5,6 +5,7 @@ These are the behaviour rules that decide every experimental result; each is a p
 """
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -18,15 +19,29 @@ from assistron.users import humanizer as H
 # ----------------------------------------------------------------------------- humanizer
 
 
-def test_push_through_ramps_the_floor_over_the_push_ramp():
-    twist = np.array([0.01, 0, 0, 0, 0, 0.0])
-    assert np.array_equal(H.push_through(twist, 0.2, 1.0, 0.8, 0.0), twist)  # robot follows
-    half = H.push_through(twist, 0.2, 1.0, 0.8, H.PUSH_RAMP_S / 2)
-    assert math.isclose(np.linalg.norm(half[:3]), 0.5 * 0.8 * 0.2)
-    full = H.push_through(twist, 0.2, 1.0, 0.8, 10 * H.PUSH_RAMP_S)
-    assert math.isclose(np.linalg.norm(full[:3]), 0.8 * 0.2) and full[1] == 0  # same direction
+def test_push_through_ramps_the_floor_to_full_deflection_over_the_push_ramp():
+    twist = np.array([0.01, 0, 0, 0, 0, 0.01])
+    assert np.array_equal(H.push_through(twist, 0.2, 1.0, 0.0), twist)  # robot follows
+    half = H.push_through(twist, 0.2, 1.0, H.PUSH_RAMP_S / 2)
+    assert math.isclose(np.linalg.norm(half[:3]), 0.5 * 0.2)
+    assert math.isclose(np.linalg.norm(half[3:]), 0.5 * 1.0)  # rotation too
+    full = H.push_through(twist, 0.2, 1.0, 10 * H.PUSH_RAMP_S)
+    assert math.isclose(np.linalg.norm(full[:3]), 0.2) and full[1] == 0  # full, same direction
     fast = np.array([0.3, 0, 0, 0, 0, 0.0])
-    assert np.array_equal(H.push_through(fast, 0.2, 1.0, 0.8, 10.0), fast)  # never slows down
+    assert np.array_equal(H.push_through(fast, 0.2, 1.0, 10.0), fast)  # never slows down
+
+
+def test_the_deflection_a_person_dares_rises_to_full_when_the_arm_does_not_follow():
+    assert H.push_fraction(0.25, 0.0) == 0.25  # the arm follows: the usual stick
+    assert H.push_fraction(0.25, H.PUSH_RAMP_S / 2) == pytest.approx(0.625)
+    assert H.push_fraction(0.25, 10 * H.PUSH_RAMP_S) == 1.0
+    assert H.push_fraction(0.25, -1.0) == 0.25
+    enc = G.GamepadEncoder(DEFAULT_MAP, speed_fraction=0.25, both_sticks=True)
+    want = np.array([1.0, 0, 0, 0, 0, 0])  # far more than the pad gives
+    usual = enc.encode(want, None, talk=False).twist[0]
+    pushed = enc.encode(want, None, talk=False, dare=1.0).twist[0]
+    assert usual == pytest.approx(0.25 * DEFAULT_MAP.max_linear_speed, rel=1e-3)
+    assert pushed == pytest.approx(DEFAULT_MAP.max_linear_speed, rel=1e-3)
 
 
 def test_heading_noise_is_a_persistent_rotation():
@@ -359,6 +374,90 @@ def test_the_person_aims_at_the_drawer_while_the_grape_plan_opens_it(blind_env_u
         assert user.aim == "grape"  # before the plan ran: the sub-task's object
         user.read(env._obs(), 0.0)
         assert user.aim == aim
+
+
+def test_a_contact_approach_stalled_near_the_goal_is_over():
+    from assistron.users.intent import STALL_NEAR_M, STALL_PROGRESS_M, stalled_near
+
+    window = 31  # 2 s at 15 Hz
+    stuck = [0.02] * window  # 2 cm short, not getting closer
+    assert stalled_near(stuck, window)
+    assert not stalled_near(stuck[:-1], window)  # not watched for 2 s yet
+    closing = [0.03 - 0.0005 * i for i in range(window)]  # 15 mm closer in 2 s
+    assert not stalled_near(closing, window)
+    creeping = [0.025 - (STALL_PROGRESS_M * 0.9) * i / (window - 1) for i in range(window)]
+    assert stalled_near(creeping, window)  # under 5 mm in 2 s: as good as stalled
+    far = [STALL_NEAR_M + 0.01] * window  # stalled, but not near: keep at it
+    assert not stalled_near(far, window)
+
+
+def test_a_descent_stalled_two_centimetres_short_tries_the_grasp(blind_env_users):
+    from assistron.kinematics import dls, site_jacobian
+    from assistron.users.intent import STALL_S
+
+    env = blind_env_users
+    env.reset(seed=0)
+    intent, site, dofs = _person_intent(env, "avocado_in_box")
+    _drive_until(env, intent, site, dofs, "descend")
+    m, d = env.model, env.data
+    for _ in range(600):  # descend until 2 cm short of the grasp point
+        it = intent.next(0.0)
+        goal = intent._expert.descent_goal
+        if goal is not None and np.linalg.norm(d.site_xpos[site] - goal) < 0.02:
+            break
+        jac = site_jacobian(m, d, site, dofs)
+        env.step(np.concatenate([dls(jac, it.twist, 0.05**2), [0.0]]))
+    assert it.phase == "descend"
+    phases = [intent.next(0.0).phase for _ in range(round(STALL_S * 15) + 2)]  # the arm stalls
+    assert phases[0] == "descend" and phases[-1] == "grasp"  # not a 1.2 cm arrival: a try
+
+
+def test_failures_count_failed_attempts_and_abandoned_way_points(blind_env_users):
+    from assistron.users.intent import PHASE_TIMEOUT_S
+
+    env = blind_env_users
+    env.reset(seed=0)
+    intent, *_ = _person_intent(env, "avocado_in_box")
+    assert intent.failures == 0
+    for _ in range(round(PHASE_TIMEOUT_S * 15) + 1):  # the arm never moves: approach given up
+        intent.next(0.0)
+    assert intent.failures == 1 and intent.retries == 0
+    intent.retries += 1  # as a plan that ran out: another attempt of the same sub-task
+    intent.start("avocado_in_box", reset_retries=False)
+    assert intent.failures == 2  # the earlier attempt's abandoned way-point still counts
+    intent.start("avocado_in_box")  # a new visit: from nothing
+    assert intent.failures == 0
+
+
+def test_after_repeated_failures_a_person_re_prompts_then_takes_over():
+    assert not D.reprompt_after_failure(0, 0, every=False)
+    assert D.reprompt_after_failure(1, 0, every=False)  # the first failure: say it again
+    assert not D.reprompt_after_failure(1, 1, every=False)  # already said since
+    assert not D.reprompt_after_failure(2, 1, every=False)  # the second: take over instead
+    assert D.reprompt_after_failure(2, 1, every=True)  # voice only: each failure
+    assert not D.takes_over_for_good(1) and D.takes_over_for_good(2)
+    assert D.takes_over(False, False, 5.0, 4.0, False, for_good=True)
+
+
+def test_a_shared_autonomy_user_re_prompts_then_drives_for_good(blind_env_users):
+    from assistron.users.intent import PHASE_TIMEOUT_S
+    from assistron.users.profiles import profile
+    from assistron.users.simulated import SimulatedUser
+
+    env = blind_env_users
+    env.reset(seed=0)
+    patient = replace(profile("expert"), patience_s=1e6)  # never takes over a wrong robot
+    user = SimulatedUser(env, patient, method="assistron", subtasks=("avocado_in_box",))
+    obs, hz = env._obs(), 15
+    timeout = round(PHASE_TIMEOUT_S * hz)
+    # the arm never moves (AUTO holds it): every way-point of the plan is given up in turn
+    inputs = [user.read(obs, k / hz, Mode.AUTO) for k in range(3 * timeout)]
+    talk = [u.talk for u in inputs]
+    assert talk[0] and not any(talk[hz * 3 : timeout])  # the first prompt, then silence
+    assert any(talk[timeout : timeout + 3 * hz])  # the first failure: said again at once
+    drove = [bool(np.any(u.twist)) or u.gripper is not None for u in inputs]
+    assert not any(drove[: 2 * timeout])  # waiting for the robot
+    assert all(drove[2 * timeout + hz :])  # the second failure (then a press): drives on
 
 
 def test_a_person_plans_before_each_new_subtask():

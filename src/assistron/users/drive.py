@@ -161,8 +161,34 @@ def press_state(press: ButtonPress | None, now: float, holds: bool) -> tuple[str
 
 
 def takes_over(
-    handover: bool, wrong: bool, now: float, active_until: float, pressing: bool
+    handover: bool,
+    wrong: bool,
+    now: float,
+    active_until: float,
+    pressing: bool,
+    for_good: bool = False,
 ) -> bool:
     """Shared autonomy: the person drives during a handover, when the robot went wrong, for
-    the rest of an intervention (``active_until``), and while pressing a gripper button."""
-    return handover or wrong or now < active_until or pressing
+    the rest of an intervention (``active_until``), while pressing a gripper button, and
+    every tick once they stopped waiting for the robot (``for_good``:
+    :func:`takes_over_for_good`)."""
+    return handover or wrong or now < active_until or pressing or for_good
+
+
+REPROMPT_AFTER_FAILURES, TAKE_OVER_AFTER_FAILURES = 1, 2
+"""Rule R3 (docs/calibration.md): the failure on a sub-task after which a person says the
+instruction again, and the count after which one who shares control drives the rest of it."""
+
+
+def reprompt_after_failure(failures: int, prompted_at: int, every: bool) -> bool:
+    """Rule R3: say the instruction again for a failure no prompt answered yet
+    (``prompted_at``: the sub-task's failure count at the last prompt): after its first
+    failure, or after each one for a person who has no other way to act (``every``: voice
+    only). The caller keeps the re-prompt cool-off."""
+    return failures > prompted_at and (every or failures == REPROMPT_AFTER_FAILURES)
+
+
+def takes_over_for_good(failures: int) -> bool:
+    """Rule R3: after ``TAKE_OVER_AFTER_FAILURES`` failures on a sub-task a person who shares
+    control stops waiting for the robot and drives the rest of the sub-task themselves."""
+    return failures >= TAKE_OVER_AFTER_FAILURES

@@ -64,11 +64,17 @@ class GamepadEncoder:
         self.gmap, self.speed_fraction, self.both_sticks = gmap, speed_fraction, both_sticks
         self.taps = [0.0, 0.0]
 
-    def encode(self, twist: np.ndarray, grip: str | None, talk: bool) -> UserInput:
-        """The pad's output for wanted ``twist``, a gripper button (``"a"``/``"b"``) and X."""
+    def encode(
+        self, twist: np.ndarray, grip: str | None, talk: bool, dare: float | None = None
+    ) -> UserInput:
+        """The pad's output for wanted ``twist``, a gripper button (``"a"``/``"b"``) and X.
+
+        ``dare``: the deflection cap this tick (``humanizer.push_fraction``, when the robot
+        does not follow); None: the person's usual ``speed_fraction``."""
         g = self.gmap
-        v = deflection(twist[:3], g.max_linear_speed, self.speed_fraction)
-        w = deflection(twist[3:], g.max_angular_speed, self.speed_fraction)
+        cap = self.speed_fraction if dare is None else dare
+        v = deflection(twist[:3], g.max_linear_speed, cap)
+        w = deflection(twist[3:], g.max_angular_speed, cap)
         if not self.both_sticks:
             v, w = one_stick(v, w)
         pressed = []

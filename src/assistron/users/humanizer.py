@@ -21,23 +21,38 @@ HEADING_MEMORY, HEADING_INNOVATION = 0.95, 0.05
 """The heading-noise process is AR(1): ``h <- 0.95 h + 0.05 draw`` each tick."""
 
 
+def push_level(stuck_s: float) -> float:
+    """How far a person has gone from their usual stick toward full deflection (0 .. 1) after
+    ``stuck_s`` of the robot not following: linear over ``PUSH_RAMP_S``."""
+    return min(1.0, max(0.0, stuck_s) / PUSH_RAMP_S)
+
+
+def push_fraction(speed_fraction: float, stuck_s: float) -> float:
+    """The stick deflection a person dares now (rule R1, docs/calibration.md): their usual
+    ``speed_fraction`` while the robot follows, rising to full deflection (1) over
+    ``PUSH_RAMP_S`` of it not following."""
+    return speed_fraction + push_level(stuck_s) * (1.0 - speed_fraction)
+
+
 def push_through(
-    twist: np.ndarray, max_linear: float, max_angular: float, speed_fraction: float, stuck_s: float
+    twist: np.ndarray, max_linear: float, max_angular: float, stuck_s: float
 ) -> np.ndarray:
-    """A person pushes the stick harder when the robot does not follow it.
+    """A person pushes the stick harder when the robot does not follow it (rule R1).
 
     ``stuck_s`` is how long the robot has moved at less than half the commanded speed (as
     under posterior blending, when a confident VLA prior resists the command). The wanted
     motion then gets a floor on its stick deflection that grows from nothing to full
-    deflection over ``PUSH_RAMP_S``; a robot that follows (Direct joystick) gets none.
+    deflection (``max_linear`` m/s, ``max_angular`` rad/s) over ``PUSH_RAMP_S``, in its own
+    direction; a robot that follows (Direct joystick) gets none. The deflection cap that goes
+    with it is :func:`push_fraction`.
     """
     out = np.array(twist, dtype=float)
-    level = min(1.0, stuck_s / PUSH_RAMP_S)
+    level = push_level(stuck_s)
     if level <= 0.0:
         return out
     for part, top in ((slice(0, 3), max_linear), (slice(3, 6), max_angular)):
         n = float(np.linalg.norm(out[part]))
-        floor = level * speed_fraction * top
+        floor = level * top
         if 1e-6 < n < floor:
             out[part] *= floor / n
     return out

@@ -34,7 +34,7 @@ from assistron.sim.subtasks import aim_point, check_names, get_subtask, is_done,
 from assistron.teleop.mapping import DEFAULT_MAP, GamepadMap
 from assistron.users import drive
 from assistron.users.gamepad import GamepadEncoder
-from assistron.users.humanizer import Humanizer, push_through
+from assistron.users.humanizer import Humanizer, push_fraction, push_through
 from assistron.users.intent import ExpertIntent, person_expert_config
 from assistron.users.profiles import UserProfile
 
@@ -75,12 +75,14 @@ class SimulatedUser:
             person_expert_config(user.reaction_delay_s, user.lag_tau_s, control_hz),
             self._site,
             self._dofs,
+            control_hz,
         )
         self._task_i, self._task_start = 0, None
         self._frontier = 0  # the first sub-task not yet worked on
         self._finished: set[str] = set()  # seen done by the person (re-checked later)
         self._speak_until, self._spoken_for, self._spoke_at = -1.0, -1, 0.0
         self._pending_transcript: str | None = None
+        self._prompted_failures = 0  # the sub-task's failure count at the last prompt (R3)
         self._last_grip_intent = 0.0
         self._press: drive.ButtonPress | None = None
         self._active_until, self._bad_since = -1.0, None
@@ -118,6 +120,7 @@ class SimulatedUser:
         self._task_i = drive.next_subtask(self.subtasks, self._frontier, self._finished, holds)
         self._task_start = now
         self.intent.start(self.subtask)
+        self._prompted_failures = 0
 
     def _progress(self, now: float) -> None:
         """Move on when the sub-task is done, its object fell off the table, or the person
@@ -156,13 +159,19 @@ class SimulatedUser:
         if not self.method.voice or name is None:
             return False, None
         since = now - self._spoke_at
-        if self.method.user_drives == "never":  # voice is the only way to act: say it again
+        voice_only = self.method.user_drives == "never"
+        if voice_only:  # voice is the only way to act: say it again
             repeats, wait = True, self.user.reprompt_s
         else:  # shared autonomy: say it again when the robot goes astray on its own
             repeats = drive.goes_astray(self._auto_dist, self._astray_window)
             wait = drive.REPROMPT_COOLOFF_S
-        if drive.prompt_due(self._spoken_for, self._task_i, since, wait, repeats):
+        failures = self.intent.failures
+        failed = since > drive.REPROMPT_COOLOFF_S and drive.reprompt_after_failure(
+            failures, self._prompted_failures, every=voice_only
+        )
+        if drive.prompt_due(self._spoken_for, self._task_i, since, wait, repeats) or failed:
             self._spoken_for, self._spoke_at = self._task_i, now
+            self._prompted_failures = failures
             self._speak_until = now + self.user.speak_s
             phrases = get_subtask(name).user_phrases
             text = phrases[self.user.prompt_style % len(phrases)]
@@ -210,7 +219,14 @@ class SimulatedUser:
         )
         if over:
             self._active_until = now + self.user.correct_s
-        return drive.takes_over(self._in_handover, over, now, self._active_until, grip is not None)
+        return drive.takes_over(
+            self._in_handover,
+            over,
+            now,
+            self._active_until,
+            grip is not None,
+            drive.takes_over_for_good(self.intent.failures),
+        )
 
     def read(
         self, observation: Mapping[str, Any], now: float, mode: Mode | None = None
@@ -226,9 +242,7 @@ class SimulatedUser:
         robot_v = self._tcp_velocity()
         self._stuck_s = drive.stuck_time(self._stuck_s, self._last_cmd, robot_v, self.dt)
         g, u = self.gmap, self.user
-        pushed = push_through(
-            intent.twist, g.max_linear_speed, g.max_angular_speed, u.speed_fraction, self._stuck_s
-        )
+        pushed = push_through(intent.twist, g.max_linear_speed, g.max_angular_speed, self._stuck_s)
         twist = self.humanizer.step(pushed)
         self._watch_robot(mode)
         talk, transcript = self._speech(now)
@@ -243,7 +257,9 @@ class SimulatedUser:
         if not driving:
             self._last_cmd = np.zeros(6)
             return UserInput(transcript=transcript)
-        out = self.encoder.encode(twist, grip, False)
+        out = self.encoder.encode(
+            twist, grip, False, push_fraction(u.speed_fraction, self._stuck_s)
+        )
         self._last_cmd = np.asarray(out.twist, dtype=float)
         if np.any(out.twist != 0) or out.gripper is not None:
             self.active_steps += 1
