@@ -460,6 +460,38 @@ def test_a_shared_autonomy_user_re_prompts_then_drives_for_good(blind_env_users)
     assert all(drove[2 * timeout + hz :])  # the second failure (then a press): drives on
 
 
+def test_a_person_lets_go_and_backs_away_before_moving_on():
+    assert D.finishing_in_hand(1.0, False, "pull")  # the drawer is open, the handle in hand
+    assert D.finishing_in_hand(0.0, True, "release")  # pressing B
+    assert D.finishing_in_hand(0.0, False, "retreat")  # backing away
+    assert not D.finishing_in_hand(0.0, False, "done")
+    assert not D.finishing_in_hand(0.0, False, "approach")  # the plan's next attempt began
+
+
+def test_the_drawer_stays_open_when_the_person_moves_on_to_the_grape():
+    from assistron.experiments.harness import EpisodeSpec, run_episode
+    from assistron.sim import tasks
+    from assistron.system import Models
+    from assistron.users.profiles import profile
+
+    seen: dict[str, float] = {}
+
+    def watch(env, user, loop, t):
+        if user.subtask == "grape_in_drawer":
+            opening = tasks.drawer_opening(env.model, env.data)
+            seen.setdefault("at_switch", opening)
+            seen["least"] = min(seen.get("least", 1.0), opening)
+            seen.setdefault("grip", float(env.data.ctrl[7]))
+
+    spec = EpisodeSpec(
+        "direct", profile("expert"), 0, ("open_drawer", "grape_in_drawer"), time_limit_s=25
+    )
+    run_episode(spec, Models(), observer=watch)
+    assert seen["grip"] < 0.5  # the handle was let go before the grape's plan began
+    assert seen["at_switch"] >= tasks.DRAWER_PULL_M - 0.02  # the pull was finished
+    assert seen["least"] >= tasks.DRAWER_OPEN_M  # and nobody dragged the drawer shut
+
+
 def test_a_person_plans_before_each_new_subtask():
     assert D.deliberating(now=2.0, task_start=0.0, plan_s=5.0)
     assert not D.deliberating(now=5.0, task_start=0.0, plan_s=5.0)

@@ -102,6 +102,15 @@ def next_subtask(
     return frontier
 
 
+def finishing_in_hand(grip_wanted: float, pressing: bool, phase: str) -> bool:
+    """Is a person whose sub-task now holds still finishing the manipulation in hand? While
+    they keep the gripper closed (``grip_wanted`` > 0.5), a button press is under way, or their
+    plan is releasing or backing away: a person lets go of the drawer handle and backs away
+    before reaching for the grape (moving on with the handle in the fingers dragged the drawer
+    shut). The sub-task is left once this is False."""
+    return grip_wanted > 0.5 or pressing or phase in ("release", "retreat")
+
+
 ASTRAY_M, ASTRAY_S = 0.05, 3.0
 """The robot "goes astray" when, driving on its own, it takes the hand this much farther from
 the sub-task's goal within this long."""

@@ -17,7 +17,7 @@ import numpy as np
 
 from assistron.kinematics import site_jacobian
 from assistron.sim import expert
-from assistron.sim.subtasks import get_subtask
+from assistron.sim.subtasks import get_subtask, is_done
 
 HUMAN_GRASP_TOL = 0.012
 """Distance (m) to the grasp point at which a simulated user presses A."""
@@ -217,8 +217,10 @@ class ExpertIntent:
     """The person's plan for one sub-task at a time (see the module docstring).
 
     When the plan for the sub-task runs out without success (the robot or the user fumbled),
-    the person starts it over (``retries`` counts that); an object knocked off the table sets
-    ``lost`` (a person gives that sub-task up, see :mod:`assistron.users.drive`).
+    or the sub-task comes undone after its plan ran out, the person starts it over
+    (``retries`` counts that; with the sub-task holding there is nothing to do: "done"); an
+    object knocked off the table sets ``lost`` (a person gives that sub-task up, see
+    :mod:`assistron.users.drive`).
     ``failures`` counts what the person saw go wrong on the sub-task since :meth:`start`
     (rule R3): the restarts and the way-points given up at the phase timeout.
     """
@@ -255,6 +257,12 @@ class ExpertIntent:
             self._expert = CartesianExpert(self.env, self.config, self.control_hz)
             self._gen = get_subtask(subtask).routine(self._expert, subtask)
 
+    def _undone(self) -> bool:
+        """A sub-task to work on that does not hold (its object still on the table)."""
+        if self.subtask is None or self.lost:
+            return False
+        return not is_done(self.subtask, self.env.model, self.env.data)
+
     @property
     def failures(self) -> int:
         """Failed attempts plus way-points given up, on this sub-task since :meth:`start`."""
@@ -270,13 +278,15 @@ class ExpertIntent:
     def next(self, last_gripper: float) -> Intent:
         """This tick's intent; ``last_gripper`` is kept when there is nothing to do."""
         for _ in range(2):
-            if self._gen is None:
-                break
-            try:
-                step = next(self._gen)
-            except StopIteration:
+            if self._gen is None:  # no plan: nothing to do, or another attempt
+                if not self._undone():
+                    break
                 self.retries += 1
                 self.start(self.subtask, reset_retries=False)
+            try:
+                step = next(self._gen)
+            except StopIteration:  # the plan ran out: done, or another attempt (above)
+                self._gen = None
                 continue
             except expert.ObjectAbsent:
                 self.lost = True

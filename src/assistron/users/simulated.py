@@ -123,12 +123,17 @@ class SimulatedUser:
         self._prompted_failures = 0
 
     def _progress(self, now: float) -> None:
-        """Move on when the sub-task is done, its object fell off the table, or the person
+        """Move on when the sub-task is done (and the person, at a pad, let go of what was in
+        hand: :func:`drive.finishing_in_hand`), its object fell off the table, or the person
         gives up on it (time budget, retries); at each move on, re-check what was finished."""
         name = self.subtask
         if name is None:
             return
         done = is_done(name, self.env.model, self.env.data)
+        pressing = self._press is not None
+        if done and self.method.joystick:
+            if drive.finishing_in_hand(self._last_grip_intent, pressing, self.phase):
+                return
         if done or self.intent.lost:
             if done:
                 self._finished.add(name)
