@@ -13,7 +13,7 @@ planning ticks of the Assistron case). Teacher-forced, a difference lasts one ti
 **Tolerance** (:data:`TOLERANCE`): 1e-4 rad/s on each executed joint velocity and 1e-4 on
 ``p_it``. ``record.py`` replays each new fixture under four other kernel paths (2 threads; ATen
 default kernels; oneDNN at SSE4.1; all three at once) and stores the deviations it measured
-(``verified`` in the fixture): for v7 at most 2.4e-6 rad/s and 5.4e-7 on ``p_it``, float32
+(``verified`` in the fixture): for v8 at most 2.3e-6 rad/s and 6.6e-7 on ``p_it``, float32
 rounding of one chunk or one detector pass; a fixture is refused unless every variant stays
 below a tenth of the tolerance and makes the same decisions. A behaviour change is many orders
 larger: 1e-4 rad/s for one tick moves a joint 7e-6 rad, while the changes the test below makes
@@ -27,7 +27,11 @@ stepping (``SceneRecoveryEnv._physics_step``), so an observation is a function o
 alone and a restored state observes exactly as the stepped one did (before, the user, the
 cameras and the predicates saw the state one physics substep, 1/240 s, earlier); and the safety
 filter's position limit brakes the simulated arm's servo target where it leads the joint (a
-joint could settle on, or under load past, the model's range).
+joint could settle on, or under load past, the model's range). ``fixture_v8``: the simulated
+users of issue 27 (docs/calibration.md: the five bug fixes, among them one "open enough" for
+the drawer and letting go before moving on, and the rules R1-R3); v7 replayed teacher-forced
+under them first differs at tick 200 of Direct, 192 of Assistron, 104 and 68 of the
+assist-only posterior and linear blendings; VLA and the other two blendings are unchanged.
 """
 
 from __future__ import annotations
