@@ -168,6 +168,9 @@ class Expert:
         self.ik = DiffIK(self.env, self.cfg)
         self.gripper = 0.0
         self.grasp_yaw = 0.0
+        self.focus: str | None = None
+        """The body the routine works on now (set by :meth:`pick` and the drawer routine;
+        None before either ran)."""
 
     # ------------------------------------------------------------------ primitives
     def move(
@@ -290,14 +293,10 @@ class Expert:
         bid = m.body(name).id
         return d.xpos[bid].copy(), d.xquat[bid].copy()
 
-    def _up(self, subtask: str, phase: str, rot: np.ndarray, z: float | None = None):
-        p, _ = self.ik.tcp()
-        target = np.array([p[0], p[1], self.cfg.carry_z if z is None else z])
-        yield from self.move(subtask, phase, target, rot)
-
     def pick(self, subtask: str, name: str, yaw: float, offset: np.ndarray | None = None):
         """Approach, descend, grasp and lift ``name`` with a top-down grasp of angle ``yaw``."""
         c = self.cfg
+        self.focus = name
         yaw = self.best_yaw(yaw)
         self.grasp_yaw = yaw
         rot = top_down(yaw)
@@ -313,15 +312,25 @@ class Expert:
         yield from self.move(subtask, "lift", g + up_by(c.carry_z - g[2]), rot, speed=0.15)
 
     def place(self, subtask: str, target: np.ndarray, rot: np.ndarray, release_z: float):
-        """Transport above ``target``, lower to ``release_z``, release and retreat upward."""
-        c = self.cfg
-        above = np.array([target[0], target[1], c.carry_z])
+        """Transport above ``target``, lower to ``release_z``, release and retreat upward
+        (:meth:`carry_over`, then :meth:`lower_and_release`)."""
+        yield from self.carry_over(subtask, target, rot)
+        yield from self.lower_and_release(subtask, target, rot, release_z)
+
+    def carry_over(self, subtask: str, target: np.ndarray, rot: np.ndarray):
+        """Transport the held object to the carry height above ``target``."""
+        above = np.array([target[0], target[1], self.cfg.carry_z])
         yield from self.move(subtask, "transport", above, rot, timeout=200)
+
+    def lower_and_release(self, subtask: str, target: np.ndarray, rot: np.ndarray, release_z):
+        """From above ``target``: lower to ``release_z``, release and retreat up to the carry
+        height above ``target`` (a way-point of the task, not of where the hand happens to be)."""
+        c = self.cfg
         yield from self.move(
             subtask, "insert", [target[0], target[1], release_z], rot, speed=c.slow_speed, tol=0.005
         )
         yield from self.hold_gripper(subtask, "release", 0.0, rot)
-        yield from self._up(subtask, "retreat", rot)
+        yield from self.move(subtask, "retreat", [target[0], target[1], c.carry_z], rot)
 
     def insert_upright(
         self,

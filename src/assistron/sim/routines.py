@@ -30,6 +30,7 @@ class Primitives(Protocol):
     ik: Any
     gripper: float
     grasp_yaw: float
+    focus: str | None
 
     def move(
         self,
@@ -48,6 +49,10 @@ class Primitives(Protocol):
     def place(
         self, subtask: str, target: np.ndarray, rot: np.ndarray, release_z: float
     ) -> Steps: ...
+    def carry_over(self, subtask: str, target: np.ndarray, rot: np.ndarray) -> Steps: ...
+    def lower_and_release(
+        self, subtask: str, target: np.ndarray, rot: np.ndarray, release_z: float
+    ) -> Steps: ...
     def insert_upright(
         self,
         subtask: str,
@@ -59,15 +64,12 @@ class Primitives(Protocol):
     ) -> Steps: ...
 
 
-DRAWER_OPENING = 0.16
-"""The opening (m) the expert pulls the drawer to."""
-
-
 def open_drawer_routine(
-    ex: Primitives, subtask: str = "open_drawer", opening: float = DRAWER_OPENING
+    ex: Primitives, subtask: str = "open_drawer", opening: float = tasks.DRAWER_PULL_M
 ):
     """Grasp the handle from above (fingers straddling the bar) and pull along the slide."""
     m, d, c = ex.env.model, ex.env.data, ex.cfg
+    ex.focus = "drawer"
     hid = m.site("handle").id
     rot = top_down(0.0)  # finger travel along world y, on either side of the vertical bar
     handle = d.site_xpos[hid].copy()
@@ -86,23 +88,51 @@ def open_drawer_routine(
     yield from pull_drawer(ex, subtask, opening)
 
 
-def pull_drawer(ex: Primitives, subtask: str, opening: float = DRAWER_OPENING):
+def pull_drawer(ex: Primitives, subtask: str, opening: float = tasks.DRAWER_PULL_M):
     """With the handle in the fingers: pull the drawer open to ``opening`` along its slide,
-    let go and back away (the end of :func:`open_drawer_routine`)."""
+    let go and back away (the end of :func:`open_drawer_routine`).
+
+    Both way-points are the drawer's, read when the hand goes there: the pull's goal is where
+    the handle sits at ``opening``, the retreat's a point 4 cm in front of the handle and
+    12.5 cm above it (so a hand or a drawer someone else moved leaves no stale goal)."""
     m, d = ex.env.model, ex.env.data
     rot = top_down(0.0)
-    start = d.site_xpos[m.site("handle").id].copy()
-    goal = start - np.array([opening - tasks.drawer_opening(m, d), 0.0, 0.0])
-    yield from ex.move(subtask, "pull", goal, rot, speed=0.1, tol=0.008, timeout=150)
+    hid = m.site("handle").id
+    yield from ex.move(
+        subtask,
+        "pull",
+        lambda: handle_at(m, d, hid, opening),
+        rot,
+        speed=0.1,
+        tol=0.008,
+        timeout=150,
+    )
     yield from ex.hold_gripper(subtask, "release", 0.0, rot)
-    p, _ = ex.ik.tcp()
-    yield from ex.move(subtask, "retreat", p + np.array([-0.04, 0.0, 0.12]), rot)
+    yield from ex.move(subtask, "retreat", lambda: d.site_xpos[hid] + RETREAT_FROM_HANDLE, rot)
+
+
+RETREAT_FROM_HANDLE = np.array([-0.04, 0.0, 0.125])
+"""Where a hand backs away to from a released drawer handle (m, world frame)."""
+
+
+def handle_at(model: Any, data: Any, site: int, opening: float) -> np.ndarray:
+    """Where the drawer's handle (site ``site``) is with the drawer at ``opening`` (m): along
+    the slide (world -x opens it) from where it is now."""
+    now = tasks.drawer_opening(model, data)
+    return data.site_xpos[site] - np.array([opening - now, 0.0, 0.0])
 
 
 def grape_in_drawer_routine(ex: Primitives, subtask: str = "grape_in_drawer"):
-    """Open the drawer if needed, pick the grape (a clear grasp yaw), drop it in the drawer."""
+    """Open the drawer unless it is open enough, pick the grape (a clear grasp yaw), carry it
+    over the drawer and drop it in.
+
+    The drawer is judged again (:func:`tasks.open_drawer`) before the grape is carried over it
+    and before it goes down: a drawer shut meanwhile (by someone else) has the grape set back
+    down where it was picked, and the plan ends there (a person starts it over, drawer first).
+    """
     m, d = ex.env.model, ex.env.data
-    if tasks.drawer_opening(m, d) < 0.13:
+    cfg = tasks.task_config(ex.env)
+    if not tasks.open_drawer(m, d, cfg):
         yield from open_drawer_routine(ex, subtask)
     # finger travel along x keeps the hand's width away from the (open) drawer's side wall;
     # turn it where that brings a fingertip onto a neighbouring object
@@ -113,14 +143,26 @@ def grape_in_drawer_routine(ex: Primitives, subtask: str = "grape_in_drawer"):
         options = (*options, 0.0)
     yaw = ex.clearest_yaw("grape", options)
     yield from ex.pick(subtask, "grape", yaw)
-    front = d.xpos[m.body("drawer").id]
-    cab = d.xpos[m.body("cabinet").id]
-    exposed = (
-        front[0] + objects.DRAWER_WALL,
-        cab[0] - objects.CAB_DEPTH / 2,
-    )  # open part of the drawer
-    target = np.array([0.5 * sum(exposed), cab[1], 0.0])
-    yield from ex.place(subtask, target, top_down(ex.grasp_yaw), release_z=0.09)
+    rot = top_down(ex.grasp_yaw)
+    back = (grape, max(float(grape[2]), ex.cfg.grasp_z_min) + 0.01)  # where it was picked
+    if not tasks.open_drawer(m, d, cfg):
+        yield from ex.place(subtask, back[0], rot, release_z=back[1])
+        return
+    target = drawer_drop_point(m, d)
+    yield from ex.carry_over(subtask, target, rot)
+    if not tasks.open_drawer(m, d, cfg):
+        yield from ex.place(subtask, back[0], rot, release_z=back[1])
+        return
+    yield from ex.lower_and_release(subtask, drawer_drop_point(m, d), rot, release_z=0.09)
+
+
+def drawer_drop_point(model: Any, data: Any) -> np.ndarray:
+    """The middle of the drawer's open part (between its front wall and the cabinet's front),
+    on the drawer's centre line: where the grape is dropped."""
+    front = data.xpos[model.body("drawer").id]
+    cab = data.xpos[model.body("cabinet").id]
+    exposed = (front[0] + objects.DRAWER_WALL, cab[0] - objects.CAB_DEPTH / 2)
+    return np.array([0.5 * sum(exposed), cab[1], 0.0])
 
 
 def avocado_in_box_routine(ex: Primitives, subtask: str = "avocado_in_box"):

@@ -9,7 +9,7 @@ them once per tick. Which rules apply depends on the method's ``user_drives``
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -89,6 +89,28 @@ def gives_up(
     return elapsed_s > give_up_s or (can_drive and retries > max_retries)
 
 
+def next_subtask(
+    order: Sequence[str], frontier: int, finished: Collection[str], holds: Mapping[str, bool]
+) -> int:
+    """The index in ``order`` of the sub-task a person works on next. A person re-checks what
+    they finished: the first sub-task in ``finished`` (seen done) that no longer ``holds``
+    (someone else undid it: a drawer pushed shut) is redone; else ``frontier``, the first
+    sub-task not yet worked on (``len(order)``: nothing left)."""
+    for i, name in enumerate(order[:frontier]):
+        if name in finished and not holds.get(name, False):
+            return i
+    return frontier
+
+
+def finishing_in_hand(grip_wanted: float, pressing: bool, phase: str) -> bool:
+    """Is a person whose sub-task now holds still finishing the manipulation in hand? While
+    they keep the gripper closed (``grip_wanted`` > 0.5), a button press is under way, or their
+    plan is releasing or backing away: a person lets go of the drawer handle and backs away
+    before reaching for the grape (moving on with the handle in the fingers dragged the drawer
+    shut). The sub-task is left once this is False."""
+    return grip_wanted > 0.5 or pressing or phase in ("release", "retreat")
+
+
 ASTRAY_M, ASTRAY_S = 0.05, 3.0
 """The robot "goes astray" when, driving on its own, it takes the hand this much farther from
 the sub-task's goal within this long."""
@@ -148,8 +170,34 @@ def press_state(press: ButtonPress | None, now: float, holds: bool) -> tuple[str
 
 
 def takes_over(
-    handover: bool, wrong: bool, now: float, active_until: float, pressing: bool
+    handover: bool,
+    wrong: bool,
+    now: float,
+    active_until: float,
+    pressing: bool,
+    for_good: bool = False,
 ) -> bool:
     """Shared autonomy: the person drives during a handover, when the robot went wrong, for
-    the rest of an intervention (``active_until``), and while pressing a gripper button."""
-    return handover or wrong or now < active_until or pressing
+    the rest of an intervention (``active_until``), while pressing a gripper button, and
+    every tick once they stopped waiting for the robot (``for_good``:
+    :func:`takes_over_for_good`)."""
+    return handover or wrong or now < active_until or pressing or for_good
+
+
+REPROMPT_AFTER_FAILURES, TAKE_OVER_AFTER_FAILURES = 1, 2
+"""Rule R3 (docs/calibration.md): the failure on a sub-task after which a person says the
+instruction again, and the count after which one who shares control drives the rest of it."""
+
+
+def reprompt_after_failure(failures: int, prompted_at: int, every: bool) -> bool:
+    """Rule R3: say the instruction again for a failure no prompt answered yet
+    (``prompted_at``: the sub-task's failure count at the last prompt): after its first
+    failure, or after each one for a person who has no other way to act (``every``: voice
+    only). The caller keeps the re-prompt cool-off."""
+    return failures > prompted_at and (every or failures == REPROMPT_AFTER_FAILURES)
+
+
+def takes_over_for_good(failures: int) -> bool:
+    """Rule R3: after ``TAKE_OVER_AFTER_FAILURES`` failures on a sub-task a person who shares
+    control stops waiting for the robot and drives the rest of the sub-task themselves."""
+    return failures >= TAKE_OVER_AFTER_FAILURES

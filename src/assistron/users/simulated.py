@@ -30,11 +30,11 @@ from assistron.interfaces import Mode, UserInput
 from assistron.kinematics import joint_dofs, site_jacobian
 from assistron.methods import Method, get_method
 from assistron.sim.scene import ARM_JOINTS, TCP_SITE
-from assistron.sim.subtasks import check_names, get_subtask, is_done, subtask_names
+from assistron.sim.subtasks import aim_point, check_names, get_subtask, is_done, subtask_names
 from assistron.teleop.mapping import DEFAULT_MAP, GamepadMap
 from assistron.users import drive
 from assistron.users.gamepad import GamepadEncoder
-from assistron.users.humanizer import Humanizer, push_through
+from assistron.users.humanizer import Humanizer, push_fraction, push_through
 from assistron.users.intent import ExpertIntent, person_expert_config
 from assistron.users.profiles import UserProfile
 
@@ -72,13 +72,17 @@ class SimulatedUser:
         self.encoder = GamepadEncoder(gmap, user.speed_fraction, user.both_sticks)
         self.intent = ExpertIntent(
             env,
-            person_expert_config(user.reaction_delay_s, user.lag_tau_s),
+            person_expert_config(user.reaction_delay_s, user.lag_tau_s, control_hz),
             self._site,
             self._dofs,
+            control_hz,
         )
         self._task_i, self._task_start = 0, None
+        self._frontier = 0  # the first sub-task not yet worked on
+        self._finished: set[str] = set()  # seen done by the person (re-checked later)
         self._speak_until, self._spoken_for, self._spoke_at = -1.0, -1, 0.0
         self._pending_transcript: str | None = None
+        self._prompted_failures = 0  # the sub-task's failure count at the last prompt (R3)
         self._last_grip_intent = 0.0
         self._press: drive.ButtonPress | None = None
         self._active_until, self._bad_since = -1.0, None
@@ -88,6 +92,7 @@ class SimulatedUser:
         self._stuck_s, self._last_cmd = 0.0, np.zeros(6)
         self._astray_window = max(2, round(drive.ASTRAY_S / self.dt))
         self._auto_dist: deque[float] = deque(maxlen=self._astray_window)
+        self._watched_aim: str | None = None
         self.active_steps = self.talk_steps = 0
         self.phase = "start"
         self.intent.start(self.subtask)
@@ -97,19 +102,41 @@ class SimulatedUser:
         """The sub-task the user is working on (None when all are done)."""
         return self.subtasks[self._task_i] if self._task_i < len(self.subtasks) else None
 
+    @property
+    def aim(self) -> str | None:
+        """The body the person works toward now: the sub-task's object, or the one its plan
+        is on (the drawer handle while the grape plan opens the drawer); None when done."""
+        name = self.subtask
+        return None if name is None else self.intent.focus or get_subtask(name).object
+
     # ----------------------------------------------------------------- progress
     def _next_subtask(self, now: float) -> None:
-        self._task_i += 1
+        """On to the next sub-task: one finished before and undone since (redone), else the
+        first not yet worked on (:func:`drive.next_subtask`)."""
+        if self._task_i == self._frontier:
+            self._frontier += 1
+        m, d = self.env.model, self.env.data
+        holds = {name: is_done(name, m, d) for name in self._finished}
+        self._task_i = drive.next_subtask(self.subtasks, self._frontier, self._finished, holds)
         self._task_start = now
         self.intent.start(self.subtask)
+        self._prompted_failures = 0
 
     def _progress(self, now: float) -> None:
-        """Move on when the sub-task is done, its object fell off the table, or the person
-        gives up on it (time budget, retries)."""
+        """Move on when the sub-task is done (and the person, at a pad, let go of what was in
+        hand: :func:`drive.finishing_in_hand`), its object fell off the table, or the person
+        gives up on it (time budget, retries); at each move on, re-check what was finished."""
         name = self.subtask
         if name is None:
             return
-        if is_done(name, self.env.model, self.env.data) or self.intent.lost:
+        done = is_done(name, self.env.model, self.env.data)
+        pressing = self._press is not None
+        if done and self.method.joystick:
+            if drive.finishing_in_hand(self._last_grip_intent, pressing, self.phase):
+                return
+        if done or self.intent.lost:
+            if done:
+                self._finished.add(name)
             self.intent.lost = False
             self._next_subtask(now)
             return
@@ -122,6 +149,7 @@ class SimulatedUser:
             self.max_retries,
             self.method.joystick,
         ):
+            self._finished.discard(name)  # given up on a redo: not redone again
             self._next_subtask(now)
 
     # ------------------------------------------------------------------ acting
@@ -136,13 +164,19 @@ class SimulatedUser:
         if not self.method.voice or name is None:
             return False, None
         since = now - self._spoke_at
-        if self.method.user_drives == "never":  # voice is the only way to act: say it again
+        voice_only = self.method.user_drives == "never"
+        if voice_only:  # voice is the only way to act: say it again
             repeats, wait = True, self.user.reprompt_s
         else:  # shared autonomy: say it again when the robot goes astray on its own
             repeats = drive.goes_astray(self._auto_dist, self._astray_window)
             wait = drive.REPROMPT_COOLOFF_S
-        if drive.prompt_due(self._spoken_for, self._task_i, since, wait, repeats):
+        failures = self.intent.failures
+        failed = since > drive.REPROMPT_COOLOFF_S and drive.reprompt_after_failure(
+            failures, self._prompted_failures, every=voice_only
+        )
+        if drive.prompt_due(self._spoken_for, self._task_i, since, wait, repeats) or failed:
             self._spoken_for, self._spoke_at = self._task_i, now
+            self._prompted_failures = failures
             self._speak_until = now + self.user.speak_s
             phrases = get_subtask(name).user_phrases
             text = phrases[self.user.prompt_style % len(phrases)]
@@ -153,13 +187,16 @@ class SimulatedUser:
         return False, transcript
 
     def _watch_robot(self, mode: Mode | None) -> None:
-        """Remember how far the hand is from the goal while the robot drives (AUTO)."""
-        name = self.subtask
-        if mode != Mode.AUTO or name is None:
+        """Remember how far the hand is from what the person aims at while the robot drives
+        (AUTO); a new aim (the drawer done, on to the grape) starts the record afresh."""
+        name, aim = self.subtask, self.aim
+        if mode != Mode.AUTO or name is None or aim != self._watched_aim:
             self._auto_dist.clear()
+        self._watched_aim = aim
+        if mode != Mode.AUTO or name is None:
             return
         m, d = self.env.model, self.env.data
-        goal = get_subtask(name).reach_point(m, d)
+        goal = aim_point(name, aim, m, d)
         self._auto_dist.append(float(np.linalg.norm(d.site_xpos[self._site] - goal)))
 
     def _button(self, grip_intent: float, now: float) -> str | None:
@@ -187,7 +224,14 @@ class SimulatedUser:
         )
         if over:
             self._active_until = now + self.user.correct_s
-        return drive.takes_over(self._in_handover, over, now, self._active_until, grip is not None)
+        return drive.takes_over(
+            self._in_handover,
+            over,
+            now,
+            self._active_until,
+            grip is not None,
+            drive.takes_over_for_good(self.intent.failures),
+        )
 
     def read(
         self, observation: Mapping[str, Any], now: float, mode: Mode | None = None
@@ -203,9 +247,7 @@ class SimulatedUser:
         robot_v = self._tcp_velocity()
         self._stuck_s = drive.stuck_time(self._stuck_s, self._last_cmd, robot_v, self.dt)
         g, u = self.gmap, self.user
-        pushed = push_through(
-            intent.twist, g.max_linear_speed, g.max_angular_speed, u.speed_fraction, self._stuck_s
-        )
+        pushed = push_through(intent.twist, g.max_linear_speed, g.max_angular_speed, self._stuck_s)
         twist = self.humanizer.step(pushed)
         self._watch_robot(mode)
         talk, transcript = self._speech(now)
@@ -220,7 +262,9 @@ class SimulatedUser:
         if not driving:
             self._last_cmd = np.zeros(6)
             return UserInput(transcript=transcript)
-        out = self.encoder.encode(twist, grip, False)
+        out = self.encoder.encode(
+            twist, grip, False, push_fraction(u.speed_fraction, self._stuck_s)
+        )
         self._last_cmd = np.asarray(out.twist, dtype=float)
         if np.any(out.twist != 0) or out.gripper is not None:
             self.active_steps += 1
