@@ -133,6 +133,12 @@ class SystemConfig:
     # extra inference delay added to every plan in wall time (a DelayModel spec: "0.1",
     # "lognormal:0.1,0.3"): try a deployment's latency before having its GPU
     policy_delay: str | None = None
+    # the simulated cameras' size: "full" (every camera at image_size, each consumer resizes)
+    # or "consumer" (each camera at the largest size a model of this system reads it at,
+    # times render_scale, capped at image_size: render_sizes); a camera no model reads renders
+    # at image_size if anything reads it
+    render_at: Literal["full", "consumer"] = "full"
+    render_scale: float = 2.0
 
     def __post_init__(self) -> None:
         from assistron.robots.registry import parse_robot
@@ -143,6 +149,13 @@ class SystemConfig:
             raise ConfigError("time_limit_s must be positive (seconds of simulated time)")
         object.__setattr__(self, "robot", str(parse_robot(self.robot)))
         object.__setattr__(self, "cameras", tuple(self.cameras))
+        if self.render_at not in ("full", "consumer"):
+            raise ConfigError(f"render_at must be 'full' or 'consumer'; got {self.render_at!r}")
+        if not (1.0 <= self.render_scale <= 8.0):
+            raise ConfigError(
+                f"render_scale must be 1..8 (times the consumer's input size); got "
+                f"{self.render_scale}"
+            )
         if self.policy_delay is not None:
             from assistron.chunking import DelayModel
 
@@ -278,19 +291,36 @@ def robot_safety(loop: LoopConfig, spec: RobotSpec) -> LoopConfig:
     return replace(loop, safety=replace(safety, **changes)) if changes else loop
 
 
-def build_robot(config: SystemConfig) -> Robot:
+def render_sizes(consumers: list[Any], image_size: int = 224, scale: float = 2.0) -> dict[str, int]:
+    """The size each camera renders at so that every consumer (a model with ``image_inputs``:
+    observation key -> the pixels it reads) gets at least ``scale`` times its input, capped at
+    ``image_size`` (a consumer then downsamples with its own antialiased filter, as it was
+    trained on 224-pixel frames downsampled)."""
+    sizes: dict[str, int] = {}
+    for model in consumers:
+        for key, n in dict(getattr(model, "image_inputs", None) or {}).items():
+            want = min(int(image_size), int(-(-int(n) * scale // 1)))
+            sizes[key] = max(sizes.get(key, 0), want)
+    return sizes
+
+
+def build_robot(config: SystemConfig, consumers: list[Any] | None = None) -> Robot:
     """The robot ``config.robot`` names, with cameras where the method's models (or the caller)
-    need them."""
+    need them; ``consumers``: the models that read the cameras (``render_at="consumer"``)."""
     from assistron.robots.registry import RobotContext, make_robot
 
     cams = config.render
     if cams is None:
         cams = config.needs_policy or config.needs_detector
+    sizes = {}
+    if config.render_at == "consumer":
+        sizes = render_sizes(list(consumers or ()), config.image_size, config.render_scale)
     context = RobotContext(
         render=bool(cams),
         image_size=config.image_size,
         time_limit_s=config.time_limit_s,
         cameras=config.cameras,
+        camera_sizes=tuple(sorted(sizes.items())),
     )
     return make_robot(config.robot, context)
 
@@ -304,7 +334,7 @@ def build_system(config: SystemConfig, user: Callable[[Robot], UserInterface]) -
 
         policy = DelayedPolicy(policy, config.policy_delay, seed=config.loop.seed)
     detector = load_detector(config.models.detector) if config.needs_detector else None
-    robot = build_robot(config)
+    robot = build_robot(config, [m for m in (policy, detector) if m is not None])
     try:
         kin = robot.spec.kinematics()
         ik = build_ik(kin, robot.spec, config.ik, config.ik_posture_gain)

@@ -295,6 +295,11 @@ class InteractionDetector:
             n: nets[n].eval().to(memory_format=torch.channels_last) for n in names
         }
 
+    @property
+    def image_inputs(self) -> dict[str, int]:
+        """What it reads: the wrist camera, at ``image_size`` pixels (other sizes are resized)."""
+        return {"wrist_image": int(self.config.image_size)}
+
     def net_names(self) -> tuple[str, ...]:
         return ("close", "open") if self.config.variant == "dual" else ("unified",)
 

@@ -54,11 +54,16 @@ class EpisodeSpec:
     simulated_delay: str | None = None
     execution: str = "sync"
     assist_hold_rule: str = "timer"  # "agree": the hold also ends when the prior agrees
+    # the cameras' size: "consumer" (each at what its models read, SystemConfig.render_at) or
+    # "full" (224 pixels, every consumer resizing: the path before lockstep, for comparisons)
+    render_at: str = "consumer"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "method", get_method(self.method).name)
         if self.execution not in ("sync", "async"):
             raise ConfigError(f"execution must be sync or async; got {self.execution!r}")
+        if self.render_at not in ("consumer", "full"):
+            raise ConfigError(f"render_at must be consumer or full; got {self.render_at!r}")
 
     @property
     def key(self) -> str:
@@ -92,7 +97,11 @@ class EpisodeSpec:
             **sigma,
         )
         config = SystemConfig(
-            loop=loop, models=models, time_limit_s=self.time_limit_s, prompt=self.initial_prompt
+            loop=loop,
+            models=models,
+            time_limit_s=self.time_limit_s,
+            prompt=self.initial_prompt,
+            render_at=self.render_at,  # type: ignore[arg-type]
         )
         if config.needs_policy and method.assist_only and not self.initial_prompt:
             raise ConfigError("the assist-only ablation needs an initial prompt for the VLA")
@@ -159,15 +168,20 @@ def run_episode(
     models: Models,
     keep_chunks: bool = False,
     observer: Observer | None = None,
+    attach: Callable[[System], None] | None = None,
 ) -> EpisodeResult:
     """Run one episode to success, the user giving up, or the time limit.
 
     ``observer`` (optional) sees the env, user and loop after each tick that does not end the
-    episode; it does not change the episode. The env (and its offscreen GL renderers) is
-    closed explicitly at the end.
+    episode; it does not change the episode. ``attach`` (optional) gets the built system
+    before the first tick (the lockstep worker puts its batching stand-ins for the policy and
+    the detector into the loop there). The env (and its offscreen GL renderers) is closed
+    explicitly at the end.
     """
     system = build_episode(spec, models, keep_chunks)
     try:
+        if attach is not None:
+            attach(system)
         return _run_loop(spec, system.env, system.user, system.loop, observer)
     finally:
         system.close()
@@ -314,6 +328,7 @@ def _execution(spec: EpisodeSpec, loop: Any) -> dict[str, Any]:
     return {
         "execution": spec.execution,
         "simulated_delay": spec.simulated_delay,
+        "render_at": spec.render_at,
         "chunks": sum(r.replanned for r in recs),
         "stalled_periods": sum(r.reason.startswith("robot side holds (planning") for r in recs),
         "starved_ticks": 0 if stats is None else stats.starved_ticks,

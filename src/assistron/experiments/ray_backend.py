@@ -1,4 +1,8 @@
-"""The Ray executor of :func:`~assistron.experiments.sweep.run_sweep`: one Ray task per episode.
+"""The Ray executor of :func:`~assistron.experiments.sweep.run_sweep`: one Ray task per group.
+
+A task runs one :class:`~assistron.experiments.sweep.Group` of episodes in lockstep (the same
+worker, :func:`~assistron.experiments.sweep.run_group`, as the local pool; a group of one with
+``lockstep=1``), so the same specs give the same results on either backend.
 
 ``run_sweep(..., backend="ray", address=None)`` (``assistron experiment ... --backend ray``)
 keeps the local pool's contract: only the episodes missing from ``OUT/episodes`` run; the
@@ -36,8 +40,8 @@ from pathlib import Path
 from typing import Any
 
 from assistron.errors import ConfigError, MissingFileError
-from assistron.experiments.harness import EpisodeSpec, result_path, run_episode, write_json_atomic
-from assistron.experiments.sweep import SweepJob, register_executor
+from assistron.experiments.harness import EpisodeSpec, result_path, write_json_atomic
+from assistron.experiments.sweep import Group, SweepJob, register_executor, run_group
 from assistron.files import atomic_write_bytes
 from assistron.system import DEFAULT_DETECTOR, DEFAULT_POLICY, Models
 
@@ -253,12 +257,16 @@ def _write_folder(final: Path, entries: Mapping[str, bytes]) -> None:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def _episode(spec: EpisodeSpec, shipped: ShippedModels, keep_chunks: bool, threads: int):
-    """One Ray task: materialize the models, run the episode, return its result dict."""
-    import torch
+def _group(group: Group, shipped: ShippedModels, keep_chunks: bool, threads: int):
+    """One Ray task: materialize the models, run the group, return ``{key: result dict}`` of
+    its episodes to write (an episode that raised: ``{key: "the episode raised ..."}``)."""
+    job = SweepJob(None, Path("."), threads=threads, keep_chunks=keep_chunks)
+    answers = run_group(group, job, shipped.materialize())
+    return {key: _raised(a) if isinstance(a, Exception) else a for key, a in answers.items()}
 
-    torch.set_num_threads(threads)
-    return run_episode(spec, shipped.materialize(), keep_chunks).to_dict()
+
+def _raised(exc: Exception) -> str:
+    return f"the episode raised {type(exc).__name__}: {str(exc).strip()[:500]}"
 
 
 def check_address(address: str) -> None:
@@ -301,7 +309,7 @@ def connect(address: str | None, workers: int) -> bool:
 
 
 def run(
-    todo: Sequence[EpisodeSpec],
+    todo: Sequence[Group],
     models: Models | ShippedModels,
     out_dir: Path,
     workers: int = 1,
@@ -310,8 +318,8 @@ def run(
     bar: Any = None,
     address: str | None = None,
 ) -> dict[str, str]:
-    """Run ``todo`` as Ray tasks; write each result as it arrives; return the failures
-    (``{key: reason}``, also written to ``out_dir/failures.json``)."""
+    """Run ``todo`` as Ray tasks (one per group); write each result as its group finishes;
+    return the failures (``{key: reason}``, also written to ``out_dir/failures.json``)."""
     out_dir = Path(out_dir)
     if not todo:
         _record_failures(out_dir, {})
@@ -319,25 +327,17 @@ def run(
     started = connect(address, workers)
     failures: dict[str, str] = {}
     try:
-        shipped = models if isinstance(models, ShippedModels) else ship(models, todo)
+        specs = [s for g in todo for s in g.specs]
+        shipped = models if isinstance(models, ShippedModels) else ship(models, specs)
         # max_retries: a dead worker is retried once, like the local pool's fresh process; an
         # exception is deterministic (same spec, same models) and is not retried.
-        task = ray.remote(num_cpus=threads, max_retries=1)(_episode)
-        pending = {task.remote(s, shipped, keep_chunks, threads): s.key for s in todo}
+        task = ray.remote(num_cpus=threads, max_retries=1)(_group)
+        pending = {task.remote(g, shipped, keep_chunks, threads): g for g in todo}
         try:
             while pending:
                 ready, _ = ray.wait(list(pending), num_returns=1)
                 for ref in ready:
-                    key = pending.pop(ref)
-                    try:
-                        result = ray.get(ref)
-                    except ray.exceptions.RayError as exc:
-                        failures[key] = _reason(exc)
-                        _log.warning("episode %s failed: %s", key, failures[key])
-                        continue
-                    write_json_atomic(result_path(out_dir, key), result)
-                    if bar:
-                        bar.update(1)
+                    _finish(pending.pop(ref), ref, out_dir, failures, bar)
         except BaseException:  # interrupted: stop the tasks not finished yet
             for ref in pending:
                 ray.cancel(ref, force=True)
@@ -349,6 +349,26 @@ def run(
     return failures
 
 
+def _finish(group: Group, ref: Any, out_dir: Path, failures: dict[str, str], bar: Any) -> None:
+    """Write a finished group's results; its failures (a raise, a dead worker) into
+    ``failures``."""
+    try:
+        answers = ray.get(ref)
+    except ray.exceptions.RayError as exc:
+        for key in sorted(group.write):
+            failures[key] = _reason(exc)
+            _log.warning("episode %s failed: %s", key, failures[key])
+        return
+    for key, answer in answers.items():
+        if isinstance(answer, str):
+            failures[key] = answer
+            _log.warning("episode %s failed: %s", key, answer)
+            continue
+        write_json_atomic(result_path(out_dir, key), answer)
+        if bar:
+            bar.update(1)
+
+
 @register_executor("ray")
 class RayExecutor:
     """:func:`run` behind the sweep's executor interface (``address``: a cluster, or None for a
@@ -357,7 +377,7 @@ class RayExecutor:
     def __init__(self, address: str | None = None) -> None:
         self.address = address
 
-    def run(self, todo: Sequence[EpisodeSpec], job: SweepJob, bar: Any) -> dict[str, str]:
+    def run(self, todo: Sequence[Group], job: SweepJob, bar: Any) -> dict[str, str]:
         if job.capture is not None:  # its files would be written on the cluster's workers
             raise ConfigError("a sweep that captures per-episode files runs locally, not on Ray")
         return run(

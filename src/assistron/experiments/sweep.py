@@ -14,7 +14,13 @@ Who runs the episodes is an executor, one per name (like the policy backends and
              when named)
 
 A new executor is a class with ``run(todo, job, bar) -> failures`` registered with
-:func:`register_executor`.
+:func:`register_executor`; ``todo`` is a list of :class:`Group`: episodes one worker runs
+together, in lockstep (:mod:`assistron.experiments.lockstep`: one batched policy call and one
+batched detector call for all of them that need one), one group per task. The groups are cut
+from the whole spec list (``lockstep`` episodes at most, balanced), so an episode is batched
+with the same others however many workers run, on every backend, and when a killed sweep
+resumes (a group with a missing result runs whole again; only the missing results are
+written). ``lockstep=1``: every episode alone (the path before lockstep).
 
 What an episode records beside its result (``start_states``' MuJoCo states) is an
 :class:`EpisodeCapture` on the job: each episode gets a fresh recorder from it, which watches the
@@ -81,11 +87,43 @@ class SweepJob:
     capture: EpisodeCapture | None = None
 
 
-class Executor(Protocol):
-    """Runs episodes and writes each result with :func:`write_result`; returns the failures
-    (``{key: reason}``) it recorded in ``failures.json``."""
+@dataclass(frozen=True)
+class Group:
+    """Episodes one worker runs together (in lockstep), in order; ``write``: the keys whose
+    results are to be written (the others' are on disk: they run again only so that the rest
+    is batched as before)."""
 
-    def run(self, todo: Sequence[EpisodeSpec], job: SweepJob, bar: Any) -> dict[str, str]: ...
+    specs: tuple[EpisodeSpec, ...]
+    write: frozenset[str]
+
+    @property
+    def keys(self) -> list[str]:
+        return [s.key for s in self.specs]
+
+    def alone(self) -> list[Group]:
+        """Each episode still to write, in a group of its own."""
+        return [Group((s,), frozenset({s.key})) for s in self.specs if s.key in self.write]
+
+
+def sweep_groups(specs: Sequence[EpisodeSpec], done: set[str], lockstep: int) -> list[Group]:
+    """The groups of ``specs`` (:func:`assistron.experiments.lockstep.groups`) with a result
+    still missing (``done``: the keys on disk)."""
+    from assistron.experiments.lockstep import groups
+
+    out = []
+    for g in groups(list(specs), lockstep):
+        missing = frozenset(s.key for s in g if s.key not in done)
+        if missing:
+            out.append(Group(tuple(g), missing))
+    return out
+
+
+class Executor(Protocol):
+    """Runs groups of episodes (:func:`worker`) and writes each result with
+    :func:`write_result`; returns the failures (``{key: reason}``) it recorded in
+    ``failures.json``."""
+
+    def run(self, todo: Sequence[Group], job: SweepJob, bar: Any) -> dict[str, str]: ...
 
 
 ExecutorFactory = Callable[..., Executor]
@@ -112,18 +150,56 @@ def write_result(job: SweepJob, key: str, result: dict[str, Any]) -> None:
     write_json_atomic(result_path(job.out_dir, key), result)
 
 
-def worker(spec: EpisodeSpec, job: SweepJob) -> str:
-    """One episode in this process (a worker's task): run it and write its capture (if the job
-    has one), then its result (so a result on disk means its capture is too)."""
+def run_group(group: Group, job: SweepJob, models: Any) -> dict[str, dict[str, Any] | Exception]:
+    """The group's episodes in this process (together, or alone for a group of one), with
+    ``job.threads`` torch threads; each result to write (its capture written first, so a
+    result on disk means its capture is too) or the exception that episode raised."""
     import torch
 
+    from assistron.experiments.lockstep import run_lockstep
+
     torch.set_num_threads(job.threads)
-    recorder = None if job.capture is None else job.capture.start(spec)
-    result = run_episode(spec, job.models, job.keep_chunks, observer=recorder)
-    if recorder is not None:
-        recorder.write(job.out_dir)
-    write_result(job, spec.key, result.to_dict())
-    return spec.key
+    recorders = [None if job.capture is None else job.capture.start(s) for s in group.specs]
+    if len(group.specs) == 1:
+        try:
+            spec, rec = group.specs[0], recorders[0]
+            outcomes: list[Any] = [run_episode(spec, models, job.keep_chunks, observer=rec)]
+        except Exception as exc:
+            outcomes = [exc]
+    else:
+        outcomes = run_lockstep(group.specs, models, job.keep_chunks, recorders)
+    answers: dict[str, dict[str, Any] | Exception] = {}
+    for spec, rec, outcome in zip(group.specs, recorders, outcomes, strict=True):
+        if spec.key not in group.write:
+            continue
+        if isinstance(outcome, BaseException):
+            if not isinstance(outcome, Exception):  # KeyboardInterrupt, SystemExit
+                raise outcome
+            answers[spec.key] = outcome
+            continue
+        if rec is not None:
+            rec.write(job.out_dir)
+        result = outcome.to_dict()
+        result["execution"]["lockstep"] = group.keys
+        answers[spec.key] = result
+    return answers
+
+
+def worker(group: Group, job: SweepJob) -> list[str]:
+    """One group in this process (a worker's task): run it, write the results of its
+    missing episodes; the first exception an episode raised is raised after the others are
+    written. Returns the keys written."""
+    answers = run_group(group, job, job.models)
+    written, errors = [], []
+    for key, answer in answers.items():
+        if isinstance(answer, Exception):
+            errors.append(answer)
+            continue
+        write_result(job, key, answer)
+        written.append(key)
+    if errors:
+        raise errors[0]
+    return written
 
 
 def _local_only(address: str | None) -> None:
@@ -138,11 +214,11 @@ class InlineExecutor:
     def __init__(self, address: str | None = None) -> None:
         _local_only(address)
 
-    def run(self, todo: Sequence[EpisodeSpec], job: SweepJob, bar: Any) -> dict[str, str]:
-        for spec in todo:
-            worker(spec, job)
+    def run(self, todo: Sequence[Group], job: SweepJob, bar: Any) -> dict[str, str]:
+        for group in todo:
+            written = worker(group, job)
             if bar:
-                bar.update(1)
+                bar.update(len(written))
         return {}
 
 
@@ -151,19 +227,20 @@ class LocalExecutor:
     """Spawned worker processes that survive a worker that dies (segfault, OOM kill).
 
     A crashed worker breaks the whole pool, and the pool cannot say which episode killed it.
-    The specs not finished yet then run one per fresh single-worker pool, so a crash is
-    attributed exactly: that episode is recorded in ``failures.json`` (and missing from the
+    The episodes not finished yet then run alone, one per fresh single-worker pool, so a crash
+    is attributed exactly: that episode is recorded in ``failures.json`` (and missing from the
     results) instead of stopping the sweep."""
 
     def __init__(self, address: str | None = None) -> None:
         _local_only(address)
 
-    def run(self, todo: Sequence[EpisodeSpec], job: SweepJob, bar: Any) -> dict[str, str]:
+    def run(self, todo: Sequence[Group], job: SweepJob, bar: Any) -> dict[str, str]:
         finished = self._batch(list(todo), job, job.workers, bar)
         failures = {}
-        for spec in [s for s in todo if s.key not in finished]:
-            if not self._batch([spec], job, 1, bar):
-                failures[spec.key] = "the worker process died while running this episode"
+        left = [g for group in todo for g in group.alone() if g.keys[0] not in finished]
+        for group in left:
+            if not self._batch([group], job, 1, bar):
+                failures[group.keys[0]] = "the worker process died while running this episode"
         if failures:
             write_json_atomic(job.out_dir / "failures.json", failures)
             _log.warning(
@@ -174,7 +251,7 @@ class LocalExecutor:
         return failures
 
     @staticmethod
-    def _batch(batch: list[EpisodeSpec], job: SweepJob, n: int, bar: Any) -> set[str]:
+    def _batch(batch: list[Group], job: SweepJob, n: int, bar: Any) -> set[str]:
         import multiprocessing as mp
         from concurrent.futures.process import BrokenProcessPool
 
@@ -188,12 +265,12 @@ class LocalExecutor:
             futures = {pool.submit(worker, s, job): s for s in batch}
             for fut in as_completed(futures):
                 try:
-                    fut.result()
+                    written = fut.result()
                 except BrokenProcessPool:
                     continue
-                done.add(futures[fut].key)
+                done.update(written)
                 if bar:
-                    bar.update(1)
+                    bar.update(len(written))
         return done
 
 
@@ -223,6 +300,7 @@ def run_sweep(
     backend: str = "local",
     address: str | None = None,
     capture: EpisodeCapture | None = None,
+    lockstep: int = 16,
 ) -> list[dict[str, Any]]:
     """Run every spec whose result (and capture) is not on disk yet; return all results of
     ``out_dir``.
@@ -232,7 +310,9 @@ def run_sweep(
     threads per process are often several times slower than one). ``address``: a Ray
     cluster (``backend="ray"`` only); ``models`` may be
     :func:`assistron.experiments.ray_backend.ship`'s result with Ray. ``capture``: what each
-    episode also writes (:class:`EpisodeCapture`; not on Ray).
+    episode also writes (:class:`EpisodeCapture`; not on Ray). ``lockstep``: at most this many
+    episodes per worker task, stepped together with batched model calls (:class:`Group`; 1:
+    each alone).
     """
     if in_process and backend not in ("local", "inline"):
         raise ConfigError(f"in_process runs episodes in this process: not with backend {backend!r}")
@@ -246,7 +326,8 @@ def run_sweep(
     done = {p.stem for p in (out_dir / "episodes").glob("*.json")}
     if capture is not None:
         done &= capture.written(out_dir)
-    todo = [s for s in specs if s.key not in done]
+    todo = sweep_groups(specs, done, lockstep)
+    missing = sum(len(g.write) for g in todo)
     job = SweepJob(
         models,
         out_dir,
@@ -259,7 +340,7 @@ def run_sweep(
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(specs), initial=len(specs) - len(todo), desc="episodes", unit="ep")
+        bar = tqdm(total=len(specs), initial=len(specs) - missing, desc="episodes", unit="ep")
     try:
         executor.run(todo, job, bar)
     finally:

@@ -12,7 +12,7 @@ identity, so nothing changes for the embedded and state policies).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -87,6 +87,48 @@ class FlowChunkPolicy:
             request.execution_horizon,
         )
         return prefix_guided_velocity(velocity, target, weights)
+
+    observation_keys: tuple[str, ...] | None = None
+    """The observation keys ``encode`` reads (None: it does not say); the lockstep worker
+    reads, and so renders, only these."""
+
+    def encode_batch(self, observations: Sequence[Mapping[str, Any]], prompts: list[str]) -> Any:
+        """Features of several observations at once: their :attr:`observation_keys` stacked
+        (:func:`assistron.policies.batch.stack_observations`), one prompt each."""
+        from assistron.policies.batch import stack_observations
+
+        keys = self.observation_keys or tuple(observations[0])
+        return self.encode(stack_observations(observations, keys), prompts)  # type: ignore[arg-type]
+
+    def with_prefix_batch(self, velocity: Any, requests: Sequence[ChunkRequest]) -> Any:
+        """:meth:`with_prefix` for a batch: each row's own prefix target and weights, zero
+        weights (exactly no prefix guidance) on rows without a prefix."""
+        if all(r.prefix is None for r in requests):
+            return velocity
+        lay = self.layout
+        targets = torch.zeros(len(requests), lay.horizon, lay.action_dim)
+        weights = torch.zeros_like(targets)
+        for i, r in enumerate(requests):
+            if r.prefix is not None:
+                targets[i], weights[i] = prefix_target(
+                    r.prefix,
+                    lay.horizon,
+                    lay.action_dim,
+                    self.robot_normalizer(),
+                    r.inference_delay,
+                    r.execution_horizon,
+                )
+        return prefix_guided_velocity(velocity, targets, weights)
+
+    def plan_batch(self, requests: Sequence[ChunkRequest]) -> list[np.ndarray]:
+        """:meth:`plan` for several requests in one encoder pass and one denoising loop
+        (:func:`assistron.policies.batch.plan_flow_batch`); each chunk is the request's own,
+        up to float rounding."""
+        if len(requests) == 1:
+            return [self.plan(requests[0])]
+        from assistron.policies.batch import plan_flow_batch
+
+        return plan_flow_batch(self, requests)
 
     def plan(self, request: ChunkRequest) -> np.ndarray:
         """Executed actions ``(horizon, executed_dims)`` in robot units (see ``ChunkPolicy``)."""

@@ -49,12 +49,15 @@ class RobotContext:
     """What the system asks of any robot beyond its spec: ``render`` the cameras (the models or
     the recording read them), at ``image_size`` pixels (the policy's input, letterboxed),
     ``time_limit_s`` of an episode (the simulation ends it), ``cameras`` (``NAME=SPEC`` of
-    ``--camera``, real arms only)."""
+    ``--camera``, real arms only), ``camera_sizes`` (observation key -> pixels: the simulated
+    table renders that camera at that size, the size its consumers read; others at
+    ``image_size``)."""
 
     render: bool = True
     image_size: int = 224
     time_limit_s: float = 420.0
     cameras: tuple[str, ...] = ()
+    camera_sizes: tuple[tuple[str, int], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -91,6 +94,7 @@ def _sim(target: str | None, options: Mapping[str, str], context: RobotContext) 
             image_size=context.image_size,
             max_episode_seconds=context.time_limit_s,
             lazy_images=True,
+            camera_sizes=dict(context.camera_sizes),
         )
     )
     return SimRobot(env)

@@ -2,7 +2,8 @@
 
 Observation (``dict``):
     ``exterior_image``, ``wrist_image``: (H, W, 3) uint8 from the cameras ``exterior`` and
-        ``wrist`` (224x224 by default). A camera switched off in :class:`EnvConfig` yields zeros.
+        ``wrist`` (224x224 by default; ``EnvConfig.camera_sizes`` sets one camera's own size).
+        A camera switched off in :class:`EnvConfig` yields zeros.
     ``joint_position``: (7,) float32 arm joint angles (rad).
     ``gripper_position``: (1,) float32, 0 open .. 1 closed (measured from the fingers).
     ``object_poses``: (N, 7) float32, PRIVILEGED (for scripted experts / simulated users only,
@@ -52,6 +53,26 @@ class EnvConfig:
     # render a camera only when its image is read (LazyObservation): the loop reads images only
     # on the ticks that plan a chunk or run the detector, so most ticks render nothing
     lazy_images: bool = False
+    # per observation key (``exterior_image``, ``wrist_image``): render that camera at this
+    # size instead of ``image_size`` (the size its consumers read it at; the system builder's
+    # ``render_at="consumer"``); a camera not named here renders at ``image_size``
+    camera_sizes: dict[str, int] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for key, n in self.camera_sizes.items():
+            if key not in CAMERA_KEYS:
+                names = ", ".join(CAMERA_KEYS)
+                raise ValueError(f"EnvConfig.camera_sizes names {key!r}; the cameras are {names}")
+            if not (isinstance(n, int) and 16 <= n <= 480):  # the offscreen buffer's height
+                raise ValueError(f"EnvConfig.camera_sizes[{key!r}] must be 16..480 pixels; got {n}")
+
+    def size_of(self, key: str) -> int:
+        """The size (pixels, square) the camera of observation key ``key`` renders at."""
+        return int(self.camera_sizes.get(key, self.image_size))
+
+
+CAMERA_KEYS = ("exterior_image", "wrist_image")
+"""The observation keys of the two cameras."""
 
 
 class LazyObservation(Mapping):
@@ -123,12 +144,16 @@ class SceneRecoveryEnv(gym.Env):
         self._base_body_pos = m.body_pos.copy()
         self._renderer: mujoco.Renderer | None = None
         self._big_renderer: mujoco.Renderer | None = None
-        n = self.config.image_size
-        img = spaces.Box(0, 255, (n, n, 3), np.uint8)
+        self._sized: dict[int, mujoco.Renderer] = {}  # one per size of EnvConfig.camera_sizes
+
+        def img(key: str) -> spaces.Box:
+            n = self.config.size_of(key)
+            return spaces.Box(0, 255, (n, n, 3), np.uint8)
+
         self.observation_space = spaces.Dict(
             {
-                "exterior_image": img,
-                "wrist_image": img,
+                "exterior_image": img("exterior_image"),
+                "wrist_image": img("wrist_image"),
                 "joint_position": spaces.Box(
                     self.q_low.astype(np.float32), self.q_high.astype(np.float32), dtype=np.float32
                 ),
@@ -289,6 +314,10 @@ class SceneRecoveryEnv(gym.Env):
             if self._renderer is None:
                 self._renderer = mujoco.Renderer(self.model, *size)
             return self._renderer
+        if size[0] == size[1] and size[0] in self.config.camera_sizes.values():
+            if size[0] not in self._sized:
+                self._sized[size[0]] = mujoco.Renderer(self.model, *size)
+            return self._sized[size[0]]
         big = self._big_renderer
         if big is None or (big.height, big.width) != size:
             if self._big_renderer is not None:
@@ -326,14 +355,17 @@ class SceneRecoveryEnv(gym.Env):
             "gripper_position": np.array([self.gripper_position()], np.float32),
             "object_poses": self.object_poses(),
         }
-        n, cfg = self.config.image_size, self.config
+        cfg = self.config
         cams = {
             "exterior_image": (scene.EXTERIOR_CAMERA, cfg.render_exterior),
             "wrist_image": (scene.WRIST_CAMERA, cfg.render_wrist),
         }
         if not cfg.lazy_images:
             for key, (camera, on) in cams.items():
-                values[key] = self.render_camera(camera) if on else np.zeros((n, n, 3), np.uint8)
+                n = cfg.size_of(key)
+                values[key] = (
+                    self.render_camera(camera, n, n) if on else np.zeros((n, n, 3), np.uint8)
+                )
             return {
                 "exterior_image": values.pop("exterior_image"),
                 "wrist_image": values.pop("wrist_image"),
@@ -341,8 +373,9 @@ class SceneRecoveryEnv(gym.Env):
             }
         images = {}
         for key, (camera, on) in cams.items():
+            n = cfg.size_of(key)
             if on:
-                images[key] = lambda camera=camera: self.render_camera(camera)
+                images[key] = lambda camera=camera, n=n: self.render_camera(camera, n, n)
             else:
                 values[key] = np.zeros((n, n, 3), np.uint8)
         generation = self._generation
@@ -367,7 +400,8 @@ class SceneRecoveryEnv(gym.Env):
         return None
 
     def close(self) -> None:
-        for r in (self._renderer, self._big_renderer):
+        for r in (self._renderer, self._big_renderer, *self._sized.values()):
             if r is not None:
                 r.close()
         self._renderer = self._big_renderer = None
+        self._sized = {}

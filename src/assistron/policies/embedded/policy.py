@@ -105,6 +105,17 @@ class EmbeddedPolicy(FlowPolicy):
         """The action statistics that map the user's command into the chunk space."""
         return self.processor.action_stats
 
+    @property
+    def observation_keys(self) -> tuple[str, ...]:  # type: ignore[override]
+        """What :meth:`encode` reads of an env observation: its cameras and the joints."""
+        return (*self.image_inputs, "joint_position", "gripper_position")
+
+    @property
+    def image_inputs(self) -> dict[str, int]:
+        """The camera images it reads and the size its network takes them at (pixels): a
+        simulated camera rendered at that size needs no resize."""
+        return {f"{c}_image": self.config.image_size for c in self.config.cameras}
+
     def encode(self, observation: Mapping[str, Any], prompt: str | None = None) -> ObsFeatures:
         """Cached prefix features of one observation (or a batch of them).
 

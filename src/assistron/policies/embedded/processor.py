@@ -172,11 +172,12 @@ class EmbeddedProcessor(FlowProcessor):
                 f"{name} must be an (H, W, 3) or (B, H, W, 3) RGB image; got shape "
                 f"{tuple(img.shape)} (pass the camera frame as height x width x 3 uint8)"
             )
-        if self.image_hw is not None and tuple(img.shape[1:3]) != self.image_hw:
+        if not self.accepts(tuple(img.shape[1:3])):
             raise ValueError(
                 f"{name} is {tuple(img.shape[1:3])} pixels but this policy was trained on "
                 f"{self.image_hw}; render the cameras at {self.image_hw[0]}x{self.image_hw[1]} "
-                "or re-train the policy on this resolution"
+                f"(or square, {self.config.image_size} to {min(self.image_hw)} pixels) or "
+                "re-train the policy on this resolution"
             )
         if img.dtype == torch.uint8:
             x = img.float() / 255.0
@@ -193,6 +194,15 @@ class EmbeddedProcessor(FlowProcessor):
                 x, size=(size, size), mode="bilinear", antialias=True, align_corners=False
             )
         return x * 2.0 - 1.0
+
+    def accepts(self, hw: tuple[int, ...]) -> bool:
+        """Whether frames of ``hw`` pixels can go in: the training frames' size, or a square
+        frame between the network's input size and it (a camera rendered for this consumer,
+        downsampled below like the training frames were)."""
+        if self.image_hw is None or tuple(hw) == self.image_hw:
+            return True
+        h, w = hw
+        return h == w and self.config.image_size <= h <= min(self.image_hw)
 
     def state_from_observation(self, observation: Mapping[str, Any]) -> Tensor:
         """(B, 8) raw state from ``joint_position`` (7) + ``gripper_position`` (1), or ``state``."""

@@ -182,6 +182,9 @@ class StatePriorPolicy(FlowPolicy):
         """The action statistics that map the user's command into the chunk space."""
         return self.processor.action_stats
 
+    observation_keys = ("joint_position", "gripper_position", "object_poses")
+    """What :meth:`encode` reads of an env observation (no camera)."""
+
     def encode(self, observation: Mapping[str, Any], prompt: str | None = None) -> StateFeatures:
         """Encoded observation (or batch): env keys ``joint_position`` (7,), ``gripper_position``
         (1,) and the privileged ``object_poses`` (5, 7); the instruction from ``prompt`` or
