@@ -131,3 +131,35 @@ def test_contact_spread_applies_to_chunks_near_contact(env):
             break
     _, near_std = prior.encode(obs, "put the avocado in the box")
     assert prior.last_contact and float(near_std[0]) == pytest.approx(0.3 / 0.5)
+
+
+def test_a_batch_rolls_the_servo_out_for_every_row_as_alone():
+    """The lockstep worker's one call for many episodes (assistron.policies.servo_batch): every
+    row's chunk is the solitary plan's, from the frozen start states (mid-task: carrying,
+    pulling the drawer, near contact), plain and guided rows mixed."""
+    from dataclasses import replace
+
+    from assistron.experiments.start_states import load_dataset, restore, scoring_env
+    from assistron.sim.subtasks import get_subtask
+
+    prior = make_policy("paper_regime:contact_spread=0.1")
+    scene = scoring_env(render=False)
+    try:
+        requests = []
+        for i, state in enumerate(load_dataset()[::15]):  # 8 states, every sub-task
+            obs = {k: np.array(v) for k, v in restore(scene, state).items()}
+            guidance = Guidance(np.full(7, 0.05), 0.005) if i % 2 else None
+            prompt = get_subtask(state.subtask).prompt
+            gen = torch.Generator().manual_seed(i)
+            requests.append(ChunkRequest(obs, prompt, guidance, 10, generator=gen))
+    finally:
+        scene.close()
+    alone = [
+        prior.plan(replace(r, generator=torch.Generator().manual_seed(i)))
+        for i, r in enumerate(requests)
+    ]
+    together = prior.plan_batch(requests)
+    for a, b in zip(alone, together, strict=True):
+        assert np.abs(a - b).max() < 1e-9  # measured: bit for bit
+    assert len({round(float(c[0, 0]), 6) for c in together}) == len(together)
+    assert prior.observation_keys == ("joint_position", "gripper_position", "object_poses")

@@ -177,9 +177,11 @@ def run_lockstep(
     models: Any,
     keep_chunks: bool = False,
     observers: Sequence[Observer | None] | None = None,
+    stats: dict[str, list[int]] | None = None,
 ) -> list[EpisodeResult | BaseException]:
     """Run ``specs`` together (module docstring); each episode's result, or the exception it
-    raised, in order. ``observers``: one harness observer per episode (or None)."""
+    raised, in order. ``observers``: one harness observer per episode (or None). ``stats``
+    (optional): gets the size of every batched call, ``{"plan": [...], "detect": [...]}``."""
     back = threading.Semaphore(0)
     episodes = [_Episode(i, s, back) for i, s in enumerate(specs)]
     watchers = list(observers) if observers is not None else [None] * len(specs)
@@ -201,14 +203,14 @@ def run_lockstep(
             ep.go.release()
             back.acquire()
         live = [ep for ep in live if not ep.finished]
-        _answer(live)
+        _answer(live, stats)
     for ep in episodes:
         assert ep.thread is not None
         ep.thread.join()
     return [ep.result if ep.error is None else ep.error for ep in episodes]  # type: ignore[misc]
 
 
-def _answer(live: list[_Episode]) -> None:
+def _answer(live: list[_Episode], stats: dict[str, list[int]] | None = None) -> None:
     """One batched call per model for every parked request (detectors first: their answers
     were asked for earlier in a tick than plans); each episode gets its answer."""
     parked: dict[tuple[str, int], list[_Episode]] = {}
@@ -219,6 +221,8 @@ def _answer(live: list[_Episode]) -> None:
         model = eps[0].call.model  # type: ignore[union-attr]
         payloads = [ep.call.payload for ep in eps]  # type: ignore[union-attr]
         answers = _detect_many(model, payloads) if kind == "detect" else plan_many(model, payloads)
+        if stats is not None:
+            stats.setdefault(kind, []).append(len(payloads))
         for ep, answer in zip(eps, answers, strict=True):
             ep.answer = _Raised(answer) if isinstance(answer, BaseException) else answer
             ep.call = None

@@ -148,15 +148,16 @@ def gaussian_velocity(
 
 
 class _Shadow:
-    """A kinematic copy of the nominal scene, set from an observation (for the servo)."""
+    """A kinematic copy of the nominal scene, set from an observation (for the servo);
+    ``model``: share one already built (shadows only read it)."""
 
-    def __init__(self) -> None:
+    def __init__(self, model: Any = None) -> None:
         import mujoco
 
         from assistron.sim import scene
         from assistron.sim.objects import DISTRACTOR, DRAWER_JOINT, OBJECT, object_names
 
-        self.model = scene.build_model(scene.SceneConfig())
+        self.model = scene.build_model(scene.SceneConfig()) if model is None else model
         self.data = mujoco.MjData(self.model)
         self.config = type("Cfg", (), {"scene": scene.SceneConfig()})()
         m = self.model
@@ -254,22 +255,22 @@ class PaperRegimePrior(FlowChunkPolicy):
     ) -> tuple[Tensor, Tensor]:
         """The mean chunk (H, 32) in normalized units for this observation and prompt, and the
         spread of this chunk (per dim: ``contact_spread`` when it comes near contact)."""
-        missing = [
-            k
-            for k in ("joint_position", "gripper_position", "object_poses")
-            if k not in observation
-        ]
-        if missing:
-            raise ValueError(
-                f"observation lacks {missing}: the paper-regime control reads the simulator's "
-                "object poses; it runs only in the simulated cell (assistron.sim)"
-            )
+        self._check_observation(observation)
         actions = self.mean_chunk(observation, prompt or "")
         lay = self.layout
         norm = self.measurement_normalizer.normalize(torch.as_tensor(actions, dtype=torch.float64))
         out = torch.zeros(lay.horizon, lay.action_dim)
         out[:, : lay.executed_dims] = norm.float()
         return out, (self._contact_std if self.last_contact else self._std)
+
+    @staticmethod
+    def _check_observation(observation: Mapping[str, Any]) -> None:
+        missing = [k for k in PaperRegimePrior.observation_keys if k not in observation]
+        if missing:
+            raise ValueError(
+                f"observation lacks {missing}: the paper-regime control reads the simulator's "
+                "object poses; it runs only in the simulated cell (assistron.sim)"
+            )
 
     def velocity_fn(self, features: tuple[Tensor, Tensor]) -> Callable[[Tensor, float], Tensor]:
         mean, std = features
@@ -317,7 +318,27 @@ class PaperRegimePrior(FlowChunkPolicy):
         return out
 
     def _plan(self, subtask: str | None, g_meas: float) -> _Plan:
-        return _Plan(self, subtask, g_meas)
+        return _Plan(self, subtask, g_meas, self._shadow, self._expert)
+
+    # ------------------------------------------------------------------ batches
+    observation_keys = ("joint_position", "gripper_position", "object_poses")
+    """What :meth:`encode` reads (no camera: nothing is rendered for it)."""
+
+    def encode_batch(self, observations: Any, prompts: list[str]) -> tuple[Tensor, Tensor]:
+        """:meth:`encode` of several observations, the servo rolled out for all of them at once
+        (:func:`assistron.policies.servo_batch.mean_chunks`): means (B, H, 32), spreads
+        (B, 1, 32)."""
+        from assistron.policies.servo_batch import mean_chunks
+
+        for obs in observations:
+            self._check_observation(obs)
+        actions, contact = mean_chunks(self, observations, prompts)
+        lay = self.layout
+        norm = self.measurement_normalizer.normalize(torch.as_tensor(actions, dtype=torch.float64))
+        out = torch.zeros(len(observations), lay.horizon, lay.action_dim)
+        out[..., : lay.executed_dims] = norm.float()
+        stds = [self._contact_std if c else self._std for c in contact]
+        return out, torch.stack(stds)[:, None]
 
 
 def subtask_for_prompt(prompt: str) -> str | None:
@@ -371,15 +392,17 @@ a released drawer settles a few mm back from the 0.16 it was pulled to)."""
 
 
 class _Plan:
-    """One chunk's phase logic: which target the servo goes to, step by step."""
+    """One chunk's phase logic: which target the servo goes to, step by step, on the shadow
+    ``sh`` with the expert ``ex`` that servos it."""
 
-    def __init__(self, prior: PaperRegimePrior, subtask: str | None, g_meas: float) -> None:
+    def __init__(
+        self, prior: PaperRegimePrior, subtask: str | None, g_meas: float, sh: _Shadow, ex: Any
+    ) -> None:
         from assistron.kinematics import top_down
         from assistron.sim import subtasks as sim_subtasks
         from assistron.sim import tasks
 
-        self.prior, self.cfg, self.ex = prior, prior.config, prior._expert
-        sh = prior._shadow
+        self.prior, self.cfg, self.ex, self.sh = prior, prior.config, ex, sh
         m, d = sh.model, sh.data
         self.subtask, self.carried, self.done = subtask, None, True
         self.phase = "done"
@@ -419,7 +442,7 @@ class _Plan:
     def _grasp_yaw(self, name: str) -> float:
         from assistron.kinematics import wrap_half_turn, yaw_of_quat
 
-        sh = self.prior._shadow
+        sh = self.sh
         quat = sh.data.xquat[sh.model.body(name).id]
         if name == "grape":
             yaw = math.pi / 2
@@ -432,7 +455,7 @@ class _Plan:
     def _release_xy(self, subtask: str) -> np.ndarray:
         from assistron.sim.objects import CAB_DEPTH, DRAWER_WALL
 
-        sh = self.prior._shadow
+        sh = self.sh
         m, d = sh.model, sh.data
         if subtask == "grape_in_drawer":
             front = d.xpos[m.body("drawer").id]

@@ -290,13 +290,13 @@ class SceneRecoveryEnv(gym.Env):
             self._steps += 1
             self._restore(self._good_state)
             return "physics_nan"
-        warn_before = int(sum(w.number for w in d.warning))
+        warn_before = int(d.warning.number.sum())  # one array read (not 7 wrappers)
         mujoco.mj_step(m, d, self.n_substeps)
         self._steps += 1
         if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             self._restore(state)
             return "physics_nan"
-        if self.config.warnings_end_episode and int(sum(w.number for w in d.warning)) > warn_before:
+        if self.config.warnings_end_episode and int(d.warning.number.sum()) > warn_before:
             self._restore(state)
             return "physics_warning"
         self._good_state = state
