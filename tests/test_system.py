@@ -133,3 +133,42 @@ def test_run_options_are_the_one_way_from_a_runs_flags_to_a_system():
     assert RunOptions().system_config().render is True  # recording renders every camera
     with pytest.raises(ValueError, match="execution"):
         RunOptions(execution="later").system_config()
+
+
+def test_consumer_render_sizes_cover_every_reader_at_the_render_scale():
+    from assistron.system import render_sizes
+
+    class Reader:
+        def __init__(self, inputs):
+            self.image_inputs = inputs
+
+    policy = Reader({"exterior_image": 64, "wrist_image": 64})
+    detector = Reader({"wrist_image": 96})
+    assert render_sizes([policy, detector], 224, 2.0) == {"exterior_image": 128, "wrist_image": 192}
+    assert render_sizes([policy], 224, 1.0) == {"exterior_image": 64, "wrist_image": 64}
+    assert render_sizes([detector], 160, 2.0) == {"wrist_image": 160}  # capped at the full size
+    assert render_sizes([object()], 224, 2.0) == {}  # a policy that reads no camera
+
+
+def test_an_assistron_system_renders_its_cameras_at_the_consumer_sizes():
+    from assistron.experiments.harness import EpisodeSpec, build_episode
+    from assistron.system import Models
+    from assistron.users.profiles import profile
+
+    spec = EpisodeSpec("assistron", profile("expert"), 0, time_limit_s=5.0)
+    system = build_episode(spec, Models())
+    try:
+        obs = system.loop.reset(seed=0)
+        assert obs["exterior_image"].shape == (128, 128, 3)
+        assert obs["wrist_image"].shape == (192, 192, 3)
+        env = system.env
+        assert env.observation_space["wrist_image"].shape == (192, 192, 3)
+    finally:
+        system.close()
+    from dataclasses import replace
+
+    system = build_episode(replace(spec, render_at="full"), Models())
+    try:
+        assert system.loop.reset(seed=0)["wrist_image"].shape == (224, 224, 3)
+    finally:
+        system.close()

@@ -1,15 +1,18 @@
 """``assistron demo``: the project's main job, runnable on a fresh machine with ``make demo``.
 
-1. A short scene-recovery comparison (paper Sec. 5.1) in simulation: a few simulated users
+1. A small scene-recovery comparison (paper Sec. 5.1) in simulation: three simulated users
    (expert, novice, impaired) each work the MuJoCo table with the Direct joystick, the VLA
-   alone (voice only) and Assistron, on the first sub-tasks, with the embedded default policy
-   and interaction detector shipped in the package. Report: markdown + JSON + figures.
+   alone (voice only) and Assistron, on all five sub-tasks with the paper's 7-minute cut, with
+   the embedded default policy and interaction detector shipped in the package; the episodes
+   run in lockstep (two groups, one per worker: :mod:`assistron.experiments.lockstep`).
+   Report: markdown + JSON + figures.
 2. The guidance demo: on a bimodal action prior (two ways to do the task) with a user command
    near one mode, posterior guidance against the exact posterior and the baselines.
 
-``assistron experiment scene-recovery`` runs the full version (17 users, all five sub-tasks).
-The paper's numbers are printed only beside a run of the paper's protocol (all five sub-tasks,
-the 7-minute cut): the short demo's table stands alone, with a line saying what it shows.
+``assistron experiment scene-recovery`` runs the full version (17 users). The paper's numbers
+are printed only beside a run of the paper's protocol (all five sub-tasks, the 7-minute cut):
+a shorter demo (``--subtasks``, ``--time-limit``) has its table stand alone, with a line saying
+what it shows.
 """
 
 from __future__ import annotations
@@ -23,7 +26,14 @@ from assistron.errors import ConfigError
 from assistron.policies.registry import SPEC_HELP
 
 DEFAULT_OUT = Path("outputs/demo")
-DEMO_SUBTASKS = ("open_drawer",)
+DEMO_SUBTASKS = (
+    "open_drawer",
+    "grape_in_drawer",
+    "avocado_in_box",
+    "marker_in_red_cup",
+    "toothpaste_in_blue_cup",
+)
+"""The whole scene (the paper's five sub-tasks, in order)."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,8 +44,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--users", default="expert,novice,impaired", help="profiles, one user each")
     p.add_argument("--subtasks", default=",".join(DEMO_SUBTASKS))
-    p.add_argument("--time-limit", type=float, default=60.0, help="seconds per episode")
+    p.add_argument(
+        "--time-limit", type=float, default=420.0, help="seconds per episode (paper: 420)"
+    )
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument(
+        "--lockstep",
+        type=int,
+        default=5,
+        metavar="N",
+        help="episodes a worker steps together (default 5: the 9 episodes in two groups)",
+    )
     p.add_argument(
         "--policy", default=None, help=SPEC_HELP + " (default: the shipped embedded policy)"
     )
@@ -75,7 +94,10 @@ def scene_recovery_demo(args: argparse.Namespace) -> dict:
     methods = ["direct", "vla", "assistron"]
     out = Path(args.out) / "scene_recovery"
     specs = specs_for(methods, users, args.seed, subtasks, time_limit_s=args.time_limit)
-    results = run_sweep(specs, models, out, workers=args.workers)
+    lockstep = int(getattr(args, "lockstep", 5))
+    if lockstep < 1:
+        raise ConfigError("--lockstep must be >= 1 (1: every episode alone)")
+    results = run_sweep(specs, models, out, workers=args.workers, lockstep=lockstep)
     paper = scene_recovery.is_paper_protocol(subtasks, args.time_limit)
     rep = scene_recovery.report(
         results,

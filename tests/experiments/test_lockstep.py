@@ -79,3 +79,25 @@ def test_groups_are_consecutive_and_balanced():
     assert groups([], 4) == []
     with pytest.raises(ValueError, match=">= 1"):
         groups(specs, 0)
+
+
+@pytest.mark.parametrize("command", ["scene-recovery", "blending"])
+def test_the_lockstep_and_render_flags_reach_the_sweep(monkeypatch, tmp_path, command):
+    from assistron import cli
+    from assistron.experiments import ablation, scene_recovery, sweep
+
+    seen: dict = {}
+
+    def fake_sweep(specs, *args, **kwargs):
+        seen.update(specs=list(specs), **kwargs)
+        return []
+
+    monkeypatch.setattr(sweep, "run_sweep", fake_sweep)
+    monkeypatch.setattr(scene_recovery, "report", lambda *a, **k: {"markdown": ""})
+    monkeypatch.setattr(ablation, "report", lambda *a, **k: {"markdown": ""})
+    base = ["experiment", command, "--users", "2", "--out", str(tmp_path)]
+    assert cli.main(base) == 0
+    assert seen["lockstep"] == 16 and {s.render_at for s in seen["specs"]} == {"consumer"}
+    assert cli.main([*base, "--lockstep", "1", "--render", "full"]) == 0
+    assert seen["lockstep"] == 1 and {s.render_at for s in seen["specs"]} == {"full"}
+    assert cli.main([*base, "--lockstep", "0"]) == 2  # a UserError: exit 2, naming the fix

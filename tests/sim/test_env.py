@@ -31,6 +31,28 @@ def test_registered_and_observation_layout():
     env.close()
 
 
+def test_a_camera_renders_at_its_own_size_when_asked_lazily_or_not():
+    sizes = {"exterior_image": 96, "wrist_image": 48}
+    for lazy in (False, True):
+        env = SceneRecoveryEnv(EnvConfig(camera_sizes=sizes, lazy_images=lazy))
+        obs, _ = env.reset(seed=1)
+        assert obs["exterior_image"].shape == (96, 96, 3) and obs["wrist_image"].shape == (
+            48,
+            48,
+            3,
+        )
+        assert obs["wrist_image"].std() > 5  # a real picture
+        assert env.observation_space["exterior_image"].shape == (96, 96, 3)
+        assert env.observation_space.contains(dict(obs))
+        full = env.render_camera(S.WRIST_CAMERA)  # the env's own size is still there
+        assert full.shape == (224, 224, 3)
+        env.close()
+    with pytest.raises(ValueError, match="the cameras are"):
+        EnvConfig(camera_sizes={"side_image": 64})
+    with pytest.raises(ValueError, match=r"16\.\.480 pixels"):
+        EnvConfig(camera_sizes={"wrist_image": 8})
+
+
 def test_cameras_off_give_zero_images(blind_env):
     obs, _ = blind_env.reset(seed=0)
     assert not obs["exterior_image"].any() and not obs["wrist_image"].any()

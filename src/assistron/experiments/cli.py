@@ -47,6 +47,16 @@ def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
         help="with --backend ray: the cluster to join (auto, or HOST:6379 of `ray "
         "start --head`); default: a local Ray with --workers CPUs",
     )
+    p.add_argument(
+        "--lockstep",
+        type=int,
+        default=16,
+        metavar="N",
+        help="episodes a worker steps together, with one batched policy and detector call "
+        "for all of them (default %(default)s; groups are cut from the episode list, so "
+        "results do not depend on --workers or the backend; 1: each episode alone). For a "
+        "small sweep pick about episodes / workers",
+    )
     p.add_argument("--out", type=Path, default=Path(out), help="output folder (resumable)")
     _variant_args(p)
 
@@ -96,6 +106,13 @@ def _variant_args(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help="no automatic handover for S seconds after returning to AUTO "
         "(default %(default)s); a variant goes to its own --out",
+    )
+    p.add_argument(
+        "--render",
+        choices=("consumer", "full"),
+        default="consumer",
+        help="consumer: each camera rendered at twice the size its models read (the "
+        "default; docs/experiments.md, Speed); full: 224 pixels, each model downsampling",
     )
     p.add_argument(
         "--assist-hold-rule",
@@ -156,8 +173,18 @@ def _users(args: argparse.Namespace):
     return population(args.users, seed=args.seed)[:k]
 
 
-def _backend(args: argparse.Namespace) -> dict[str, str | None]:
-    return {"backend": args.backend, "address": args.address}
+def _backend(args: argparse.Namespace) -> dict:
+    """The :func:`~assistron.experiments.sweep.run_sweep` keywords of who runs the episodes."""
+    if args.lockstep < 1:
+        raise ConfigError("--lockstep must be >= 1 (1: every episode alone)")
+    return {"backend": args.backend, "address": args.address, "lockstep": args.lockstep}
+
+
+def _rendered(specs: list, args: argparse.Namespace) -> list:
+    """``specs`` with the cameras' size of ``--render``."""
+    from dataclasses import replace
+
+    return [replace(s, render_at=args.render) for s in specs]
 
 
 def _variant(args: argparse.Namespace) -> dict:
@@ -198,6 +225,7 @@ def _scene_recovery(args: argparse.Namespace) -> int:
         time_limit_s=args.time_limit,
         **_variant(args),
     )
+    specs = _rendered(specs, args)
     results = run_sweep(specs, models, args.out, workers=args.workers, **_backend(args))
     rep = scene_recovery.report(results, args.out)
     print(rep["markdown"])
@@ -226,7 +254,12 @@ def _blending(args: argparse.Namespace) -> int:
         **_variant(args),
     )
     results = run_sweep(
-        specs, models, args.out, workers=args.workers, keep_chunks=True, **_backend(args)
+        _rendered(specs, args),
+        models,
+        args.out,
+        workers=args.workers,
+        keep_chunks=True,
+        **_backend(args),
     )
     rep = ablation.report(results, args.out)
     print(rep["markdown"])
