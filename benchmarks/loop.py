@@ -45,16 +45,57 @@ def timeit(fn, reps: int, warmup: int = 3) -> dict:
     }
 
 
+LOOP_CASES = (
+    # label, user twist scale, detector every tick, execution
+    ("auto (VLA, 8-step open loop, detector every tick)", 0.0, True, "sync"),
+    ("assist (posterior guidance, re-plan every 2 ticks)", 0.3, True, "sync"),
+    ("auto (detector only when it can change the mode)", 0.0, False, "sync"),
+    ("assist (detector only when it can change the mode)", 0.3, False, "sync"),
+    # what `assistron run` does: asynchronous execution (real-time chunking), the planner in
+    # its own thread beside the tick (its CPU time is not the tick's: ticks/s is the control
+    # thread's rate, unpaced, with the planner competing for the same two cores)
+    ("auto, async (assistron run)", 0.0, False, "async"),
+    ("assist, async (assistron run)", 0.3, False, "async"),
+)
+
+
+def loop_rate(env, policy, detector, user, ik, prompt, every, execution, args) -> dict:
+    """Ticks per second of the whole loop, unpaced, ``args.steps`` ticks after one warm tick;
+    async: the planner thread's chunks counted too (``chunks_per_s``)."""
+    from assistron.loop import LoopConfig, SharedAutonomyLoop
+    from assistron.sim.robot import SimRobot
+
+    env.reset(seed=1)
+    config = LoopConfig(detector_every_step=every, execution=execution)
+    loop = SharedAutonomyLoop(SimRobot(env), policy, detector, user, ik, config, prompt=prompt)
+    try:
+        loop.reset(seed=1)
+        loop.step()
+        plans = 0
+        t0 = time.perf_counter()
+        for _ in range(args.steps):
+            plans += bool(loop.step().replanned)
+            if loop.done:
+                loop.reset(seed=1)
+        dt = time.perf_counter() - t0
+    finally:
+        loop.close()
+    return {
+        "ticks_per_s": args.steps / dt,
+        "ms_per_tick": 1e3 * dt / args.steps,
+        "execution": execution,
+        "chunks_per_s": plans / dt,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     from assistron.flow import sample
     from assistron.guidance import Measurement, guided_sample
     from assistron.interfaces import UserInput
-    from assistron.loop import LoopConfig, SharedAutonomyLoop
     from assistron.measurement import user_measurement
     from assistron.safety import SafetyFilter
     from assistron.sim import scene as S
     from assistron.sim.env import EnvConfig, SceneRecoveryEnv
-    from assistron.sim.robot import SimRobot
     from assistron.system import load_detector, load_policy
     from assistron.teleop.ik import IKConfig, TwistIK
 
@@ -67,6 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/loop.json")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
+    load_before = " ".join(f"{x:.2f}" for x in os.getloadavg())
 
     policy = load_policy(args.policy)
     detector = load_detector(args.detector)
@@ -123,37 +165,24 @@ def main(argv: list[str] | None = None) -> int:
 
     class Still:
         def __init__(self, twist):
-            self.twist = twist
+            self.twist = np.asarray(twist, dtype=float)
 
         def read(self, observation, now, mode=None):
             return UserInput(twist=self.twist)
 
     rates = {}
-    for label, user_twist, every in (
-        ("auto (VLA, 8-step open loop, detector every tick)", np.zeros(6), True),
-        ("assist (posterior guidance, re-plan every 2 ticks)", twist * 0.3, True),
-        ("auto (detector only when it can change the mode)", np.zeros(6), False),
-        ("assist (detector only when it can change the mode)", twist * 0.3, False),
-    ):
-        env.reset(seed=1)
-        loop = SharedAutonomyLoop(
-            SimRobot(env),
+    for label, user_twist, every, execution in LOOP_CASES:
+        rates[label] = loop_rate(
+            env,
             policy,
             detector,
-            Still(user_twist),
+            Still(user_twist * twist),
             ik_mink,
-            LoopConfig(detector_every_step=every),
-            prompt=prompt,
+            prompt,
+            every,
+            execution,
+            args,
         )
-        loop.reset(seed=1)
-        loop.step()
-        t0 = time.perf_counter()
-        for _ in range(args.steps):
-            loop.step()
-            if loop.done:
-                loop.reset(seed=1)
-        dt = time.perf_counter() - t0
-        rates[label] = {"ticks_per_s": args.steps / dt, "ms_per_tick": 1e3 * dt / args.steps}
 
     print(f"\nLoop components on {args.threads} threads ({cpu_name()})")
     for k, v in comp.items():
@@ -177,6 +206,8 @@ def main(argv: list[str] | None = None) -> int:
         "components": comp,
         "loop": rates,
         "target_ticks_per_s": 60,
+        "load_average_before": load_before,
+        "env": "both cameras at 224 px rendered every tick (assistron run records by default)",
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
