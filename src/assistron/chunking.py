@@ -358,10 +358,12 @@ def expected_joints(tag: Tag, elapsed: int, dt: float) -> np.ndarray:
     return q + steps.sum(axis=0) * dt
 
 
-def materialize(observation: Mapping[str, Any]) -> dict[str, Any]:
+def materialize(observation: Mapping[str, Any], keys: Any = None) -> dict[str, Any]:
     """The observation as plain arrays, read now (a simulated camera renders on first access,
-    in this thread's GL context; the planner thread must not render)."""
-    return {k: np.array(observation[k], copy=True) for k in list(observation)}
+    in this thread's GL context; the planner thread must not render). ``keys``: only those
+    (what the policy reads, so no camera it does not read is rendered); None: every key."""
+    names = list(observation) if keys is None else [k for k in keys if k in observation]
+    return {k: np.array(observation[k], copy=True) for k in names}
 
 
 Submit = Callable[[np.ndarray | None, int], tuple[Callable[[ChunkRequest], Any], ChunkRequest]]

@@ -498,7 +498,7 @@ class SharedAutonomyLoop:
             cfg = self.config
             guidance = None if command is None else self._guidance(command, start=delay)
             request = ChunkRequest(
-                materialize(obs),
+                materialize(obs, getattr(self.policy, "observation_keys", None)),
                 self.prompt,
                 guidance,
                 cfg.num_steps,
