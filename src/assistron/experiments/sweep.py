@@ -180,7 +180,8 @@ def run_group(group: Group, job: SweepJob, models: Any) -> dict[str, dict[str, A
         if rec is not None:
             rec.write(job.out_dir)
         result = outcome.to_dict()
-        result["execution"]["lockstep"] = group.keys
+        if len(group.specs) > 1:  # whom it was batched with (alone: the harness's own result)
+            result["execution"]["lockstep"] = group.keys
         answers[spec.key] = result
     return answers
 
