@@ -91,6 +91,7 @@ class _Episode:
     result: EpisodeResult | None = None
     error: BaseException | None = None
     thread: threading.Thread | None = None
+    loop: Any = None  # the episode's loop, once built (for the ticks it ran)
 
     def ask(self, kind: str, model: Any, payload: Any) -> Any:
         """Park a request, hand the baton back, and wait for the answer (in this thread)."""
@@ -158,7 +159,7 @@ def _attach(episode: _Episode) -> Callable[[Any], None]:
     """The harness hook that swaps the loop's models for the lockstep stand-ins."""
 
     def attach(system: Any) -> None:
-        loop = system.loop
+        loop = episode.loop = system.loop
         if loop.policy is not None:
             if loop.config.execution == "async" and loop.config.simulated_delay is None:
                 raise ValueError(
@@ -178,10 +179,12 @@ def run_lockstep(
     keep_chunks: bool = False,
     observers: Sequence[Observer | None] | None = None,
     stats: dict[str, list[int]] | None = None,
+    progress: Callable[[int], None] | None = None,
 ) -> list[EpisodeResult | BaseException]:
     """Run ``specs`` together (module docstring); each episode's result, or the exception it
     raised, in order. ``observers``: one harness observer per episode (or None). ``stats``
-    (optional): gets the size of every batched call, ``{"plan": [...], "detect": [...]}``."""
+    (optional): gets the size of every batched call, ``{"plan": [...], "detect": [...]}``.
+    ``progress`` (optional): called after every round with the ticks the group has run."""
     back = threading.Semaphore(0)
     episodes = [_Episode(i, s, back) for i, s in enumerate(specs)]
     watchers = list(observers) if observers is not None else [None] * len(specs)
@@ -204,6 +207,8 @@ def run_lockstep(
             back.acquire()
         live = [ep for ep in live if not ep.finished]
         _answer(live, stats)
+        if progress is not None:
+            progress(sum(ep.loop.ticks for ep in episodes if ep.loop is not None))
     for ep in episodes:
         assert ep.thread is not None
         ep.thread.join()

@@ -260,7 +260,7 @@ def _write_folder(final: Path, entries: Mapping[str, bytes]) -> None:
 def _group(group: Group, shipped: ShippedModels, keep_chunks: bool, threads: int):
     """One Ray task: materialize the models, run the group, return ``{key: result dict}`` of
     its episodes to write (an episode that raised: ``{key: "the episode raised ..."}``)."""
-    job = SweepJob(None, Path("."), threads=threads, keep_chunks=keep_chunks)
+    job = SweepJob(None, Path("."), threads=threads, keep_chunks=keep_chunks, progress=False)
     answers = run_group(group, job, shipped.materialize())
     return {key: _raised(a) if isinstance(a, Exception) else a for key, a in answers.items()}
 

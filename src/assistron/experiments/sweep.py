@@ -85,6 +85,7 @@ class SweepJob:
     threads: int = 1
     keep_chunks: bool = False
     capture: EpisodeCapture | None = None
+    progress: bool = True  # write OUT/progress for the bar (not where OUT is not this disk)
 
 
 @dataclass(frozen=True)
@@ -167,7 +168,8 @@ def run_group(group: Group, job: SweepJob, models: Any) -> dict[str, dict[str, A
         except Exception as exc:
             outcomes = [exc]
     else:
-        outcomes = run_lockstep(group.specs, models, job.keep_chunks, recorders)
+        report = _progress_file(job.out_dir, group) if job.progress else None
+        outcomes = run_lockstep(group.specs, models, job.keep_chunks, recorders, progress=report)
     answers: dict[str, dict[str, Any] | Exception] = {}
     for spec, rec, outcome in zip(group.specs, recorders, outcomes, strict=True):
         if spec.key not in group.write:
@@ -184,6 +186,54 @@ def run_group(group: Group, job: SweepJob, models: Any) -> dict[str, dict[str, A
             result["execution"]["lockstep"] = group.keys
         answers[spec.key] = result
     return answers
+
+
+PROGRESS = "progress"
+"""``OUT/progress/<group>.json``: the ticks a running group has done (read by the bar)."""
+
+
+def _progress_file(out_dir: Path, group: Group, every_s: float = 2.0) -> Callable[[int], None]:
+    """A lockstep progress callback writing the group's ticks every ``every_s`` seconds."""
+    path = Path(out_dir) / PROGRESS / f"{group.keys[0]}.json"
+    last = [0.0]
+
+    def report(ticks: int) -> None:
+        now = time.monotonic()
+        if now - last[0] >= every_s:
+            last[0] = now
+            write_json_atomic(path, {"ticks": ticks})
+
+    return report
+
+
+def watch_progress(bar: Any, out_dir: Path, todo: Sequence[Group]) -> Callable[[], None]:
+    """Show the simulated minutes the running groups have done beside the episode count
+    (a thread reading ``OUT/progress``); returns the function that stops it."""
+    import json
+    import threading
+
+    hz = 15.0
+    total = sum(s.time_limit_s for g in todo for s in g.specs) / 60
+    stop = threading.Event()
+
+    def run() -> None:
+        while not stop.wait(2.0):
+            ticks = 0
+            for p in (Path(out_dir) / PROGRESS).glob("*.json"):
+                try:
+                    ticks += int(json.loads(p.read_text())["ticks"])
+                except (OSError, ValueError, KeyError):
+                    continue
+            bar.set_postfix_str(f"{ticks / hz / 60:.1f} of <= {total:.1f} simulated min")
+
+    thread = threading.Thread(target=run, name="sweep-progress", daemon=True)
+    thread.start()
+
+    def close() -> None:
+        stop.set()
+        thread.join(timeout=5.0)
+
+    return close
 
 
 def worker(group: Group, job: SweepJob) -> list[str]:
@@ -342,10 +392,16 @@ def run_sweep(
         from tqdm import tqdm
 
         bar = tqdm(total=len(specs), initial=len(specs) - missing, desc="episodes", unit="ep")
+    stop = watch_progress(bar, out_dir, todo) if bar else None
     try:
         executor.run(todo, job, bar)
     finally:
+        if stop is not None:
+            stop()
         if bar:
             bar.close()
+        import shutil
+
+        shutil.rmtree(out_dir / PROGRESS, ignore_errors=True)
     wanted = set(keys)
     return [r for r in load_results(out_dir) if r["key"] in wanted]
