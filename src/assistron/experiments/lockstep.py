@@ -10,9 +10,10 @@ worker runs a *group* of episodes (different users and scenes, any methods) toge
 * only one episode runs at a time (a baton): it runs until it needs the policy or the detector,
   parks its request and hands the baton back;
 * when every live episode is parked (or done), the worker makes **one** batched detector call
-  for all parked detector requests and **one** batched policy call for all parked plans
-  (:func:`assistron.policies.batch.plan_many`), hands each episode its answer and lets them run
-  on, one after another, in a fixed order.
+  for all parked detector requests, lets those episodes run on to their next request (a tick
+  that asked for ``p_it`` often asks for a chunk next), then makes **one** batched policy call
+  for all parked plans (:func:`assistron.policies.batch.plan_many`), hands each episode its
+  answer and lets them run on, one after another, in a fixed order.
 
 Synchronous and asynchronous execution work alike: with a simulated delay the episode's
 planner (:class:`~assistron.chunking.SimulatedPlanner`) calls the policy in the episode's
@@ -202,11 +203,15 @@ def run_lockstep(
         ep.thread.start()
     live = list(episodes)
     while live:
-        for ep in live:  # each runs until it parks a request or finishes
-            ep.go.release()
-            back.acquire()
+        # each episode not waiting for an answer runs until it parks a request or finishes
+        _resume([ep for ep in live if ep.call is None], back)
+        # the detector's answers first: an episode that asked for p_it may go on to ask for a
+        # chunk in the same tick, and that plan then joins this round's batch
+        asked = [ep for ep in live if not ep.finished and _kind(ep) == "detect"]
+        _answer(asked, stats)
+        _resume(asked, back)
         live = [ep for ep in live if not ep.finished]
-        _answer(live, stats)
+        _answer([ep for ep in live if _kind(ep) == "plan"], stats)
         if progress is not None:
             progress(sum(ep.loop.ticks for ep in episodes if ep.loop is not None))
     for ep in episodes:
@@ -215,9 +220,20 @@ def run_lockstep(
     return [ep.result if ep.error is None else ep.error for ep in episodes]  # type: ignore[misc]
 
 
+def _resume(episodes: list[_Episode], back: threading.Semaphore) -> None:
+    """Let each episode run, one after the other, until it parks its next request (or ends)."""
+    for ep in episodes:
+        ep.go.release()
+        back.acquire()
+
+
+def _kind(ep: _Episode) -> str | None:
+    return None if ep.call is None else ep.call.kind
+
+
 def _answer(live: list[_Episode], stats: dict[str, list[int]] | None = None) -> None:
-    """One batched call per model for every parked request (detectors first: their answers
-    were asked for earlier in a tick than plans); each episode gets its answer."""
+    """One batched call per model (and kind) for every parked request of ``live``; each episode
+    gets its answer."""
     parked: dict[tuple[str, int], list[_Episode]] = {}
     for ep in live:
         if ep.call is not None:
