@@ -12,7 +12,9 @@ Paths, each cell (method x path x round) in a fresh process with one torch threa
 * ``solitary``: this code with ``lockstep=1`` and ``render_at="full"`` (the old path in the new
   code: only the bit-for-bit changes, e.g. the warning count, differ from ``today``);
 * ``new``: this code as the experiments run it: the episodes in one lockstep group, cameras at
-  the consumers' sizes (render scale 2).
+  the consumers' sizes (render scale 2);
+* ``new_x1``: ``new`` with render scale 1 (each camera exactly at its consumers' size: the
+  policy's 64 px, the detector's 96; methods with a camera-reading model only).
 
 Each cell runs the same ``--users`` episodes of ``--seconds`` each (users of the seeded
 17-user population, scene seed 100 + i, all five sub-tasks), after a 1-second warm-up episode
@@ -39,7 +41,8 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 CACHE = Path(os.environ.get("ASSISTRON_BASELINE_CACHE", "/tmp/assistron-baseline"))
-PATHS = ("today", "solitary", "new")
+PATHS = ("today", "solitary", "new", "new_x1")
+CAMERA_PATHS = ("new_x1",)  # only for methods whose models read cameras
 POLICIES = {"direct": None, "vla": None, "assistron": None, "paper_regime": "paper_regime"}
 METHOD_OF = {"paper_regime": "assistron"}
 
@@ -70,9 +73,11 @@ def run_cell(method: str, path: str, users: int, seconds: float) -> dict[str, An
     run_episode(replace(specs[0], time_limit_s=1.0), models)  # warm-up: models, GL, encoder
     stats: dict[str, list[int]] = {}
     c0, w0 = time.process_time(), time.perf_counter()
-    if path == "new":
+    if path.startswith("new"):
         from assistron.experiments.lockstep import run_lockstep
 
+        if path == "new_x1":
+            specs = [replace(s, render_scale=1.0) for s in specs]
         results = run_lockstep(specs, models, stats=stats)
     else:
         if path == "solitary":
@@ -172,7 +177,7 @@ def summarize(cells: dict[str, dict], methods: list[str]) -> dict[str, Any]:
                 cells[f"{m}|{p}|{r}"]["ticks_per_core_s"] for r in rounds if f"{m}|{p}|{r}" in cells
             ]
             row[p] = statistics.median(rates) if rates else None
-        for p in ("solitary", "new"):
+        for p in PATHS[1:]:
             ratios = [
                 cells[f"{m}|{p}|{r}"]["ticks_per_core_s"]
                 / cells[f"{m}|today|{r}"]["ticks_per_core_s"]
@@ -186,8 +191,8 @@ def summarize(cells: dict[str, dict], methods: list[str]) -> dict[str, Any]:
 
 
 def print_table(table: dict[str, Any]) -> None:
-    head = f"{'method':14s} {'today':>9s} {'solitary':>9s} {'new':>9s}   new/today"
-    print(f"\n{head}  (simulated ticks per core-second)")
+    head = " ".join(f"{p:>9s}" for p in PATHS)
+    print(f"\n{'method':14s} {head}   new/today  (simulated ticks per core-second)")
     for m, row in table.items():
         vals = [f"{row[p]:9.1f}" if row[p] else f"{'-':>9s}" for p in PATHS]
         ratio = row["new_over_today"]
@@ -232,6 +237,7 @@ def main(argv: list[str] | None = None) -> int:
         for r in range(args.rounds)
         for m in methods
         for p in (paths if r % 2 == 0 else paths[::-1])
+        if not (p in CAMERA_PATHS and m in ("direct", "paper_regime"))
     ]
     for m, p, r in tqdm(todo, desc="cells", unit="cell"):
         key = f"{m}|{p}|{r}"
@@ -276,6 +282,7 @@ def write(args: argparse.Namespace, state: dict[str, Any], methods: list[str]) -
                 "today": "the baseline's code: each episode alone, cameras at 224 px",
                 "solitary": "this code, lockstep=1, render_at=full",
                 "new": "this code: one lockstep group, cameras at the consumers' sizes (x2)",
+                "new_x1": "new, cameras exactly at the consumers' sizes (render scale 1)",
             },
             "metric": "simulated ticks / CPU seconds of the process (all threads)",
         },

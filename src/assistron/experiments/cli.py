@@ -111,8 +111,17 @@ def _variant_args(p: argparse.ArgumentParser) -> None:
         "--render",
         choices=("consumer", "full"),
         default="consumer",
-        help="consumer: each camera rendered at twice the size its models read (the "
-        "default; docs/experiments.md, Speed); full: 224 pixels, each model downsampling",
+        help="consumer: each camera rendered at --render-scale times the size its models "
+        "read (the default; docs/experiments.md, Speed); full: 224 pixels, each model "
+        "downsampling",
+    )
+    p.add_argument(
+        "--render-scale",
+        type=float,
+        default=2.0,
+        metavar="X",
+        help="with --render consumer: X times the consumer's input size (default 2: 128 px "
+        "for the policy's 64, 192 for the detector's 96; 1: exactly their sizes)",
     )
     p.add_argument(
         "--assist-hold-rule",
@@ -184,7 +193,7 @@ def _rendered(specs: list, args: argparse.Namespace) -> list:
     """``specs`` with the cameras' size of ``--render``."""
     from dataclasses import replace
 
-    return [replace(s, render_at=args.render) for s in specs]
+    return [replace(s, render_at=args.render, render_scale=args.render_scale) for s in specs]
 
 
 def _variant(args: argparse.Namespace) -> dict:

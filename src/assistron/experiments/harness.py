@@ -57,6 +57,7 @@ class EpisodeSpec:
     # the cameras' size: "consumer" (each at what its models read, SystemConfig.render_at) or
     # "full" (224 pixels, every consumer resizing: the path before lockstep, for comparisons)
     render_at: str = "consumer"
+    render_scale: float = 2.0  # "consumer": times the largest size a model reads (1: exactly)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "method", get_method(self.method).name)
@@ -102,6 +103,7 @@ class EpisodeSpec:
             time_limit_s=self.time_limit_s,
             prompt=self.initial_prompt,
             render_at=self.render_at,  # type: ignore[arg-type]
+            render_scale=self.render_scale,
         )
         if config.needs_policy and method.assist_only and not self.initial_prompt:
             raise ConfigError("the assist-only ablation needs an initial prompt for the VLA")
@@ -329,6 +331,7 @@ def _execution(spec: EpisodeSpec, loop: Any) -> dict[str, Any]:
         "execution": spec.execution,
         "simulated_delay": spec.simulated_delay,
         "render_at": spec.render_at,
+        "render_scale": spec.render_scale,
         "chunks": sum(r.replanned for r in recs),
         "stalled_periods": sum(r.reason.startswith("robot side holds (planning") for r in recs),
         "starved_ticks": 0 if stats is None else stats.starved_ticks,
