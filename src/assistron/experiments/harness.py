@@ -61,11 +61,17 @@ class EpisodeSpec:
     blend_params: Mapping[str, Any] = field(default_factory=dict)
     assist_hold_max_s: float = 10.0  # the longest the until_agree / contact holds last
     tau_it_release: float | None = None  # hysteresis of the detector's interaction in ASSIST
+    # the cameras' size: "consumer" (each at what its models read, SystemConfig.render_at) or
+    # "full" (224 pixels, every consumer resizing: the path before lockstep, for comparisons)
+    render_at: str = "consumer"
+    render_scale: float = 2.0  # "consumer": times the largest size a model reads (1: exactly)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "method", get_method(self.method).name)
         if self.execution not in ("sync", "async"):
             raise ConfigError(f"execution must be sync or async; got {self.execution!r}")
+        if self.render_at not in ("consumer", "full"):
+            raise ConfigError(f"render_at must be consumer or full; got {self.render_at!r}")
 
     def protocol(self, loop: LoopConfig) -> dict[str, Any]:
         """What this episode ran, for its result file: the method and fusion with every
@@ -88,6 +94,8 @@ class EpisodeSpec:
             "subtasks": list(self.subtasks),
             "initial_prompt": self.initial_prompt,
             "perturb_rad": self.perturb_rad,
+            "render_at": self.render_at,
+            "render_scale": self.render_scale,
             "user": self.user.name,
         }
 
@@ -127,7 +135,12 @@ class EpisodeSpec:
             **sigma,
         )
         config = SystemConfig(
-            loop=loop, models=models, time_limit_s=self.time_limit_s, prompt=self.initial_prompt
+            loop=loop,
+            models=models,
+            time_limit_s=self.time_limit_s,
+            prompt=self.initial_prompt,
+            render_at=self.render_at,  # type: ignore[arg-type]
+            render_scale=self.render_scale,
         )
         if config.needs_policy and method.assist_only and not self.initial_prompt:
             raise ConfigError("the assist-only ablation needs an initial prompt for the VLA")
@@ -196,15 +209,20 @@ def run_episode(
     models: Models,
     keep_chunks: bool = False,
     observer: Observer | None = None,
+    attach: Callable[[System], None] | None = None,
 ) -> EpisodeResult:
     """Run one episode to success, the user giving up, or the time limit.
 
     ``observer`` (optional) sees the env, user and loop after each tick that does not end the
-    episode; it does not change the episode. The env (and its offscreen GL renderers) is
-    closed explicitly at the end.
+    episode; it does not change the episode. ``attach`` (optional) gets the built system
+    before the first tick (the lockstep worker puts its batching stand-ins for the policy and
+    the detector into the loop there). The env (and its offscreen GL renderers) is closed
+    explicitly at the end.
     """
     system = build_episode(spec, models, keep_chunks)
     try:
+        if attach is not None:
+            attach(system)
         result = _run_loop(spec, system.env, system.user, system.loop, observer)
     finally:
         system.close()
@@ -377,6 +395,8 @@ def _execution(spec: EpisodeSpec, loop: Any) -> dict[str, Any]:
     return {
         "execution": spec.execution,
         "simulated_delay": spec.simulated_delay,
+        "render_at": spec.render_at,
+        "render_scale": spec.render_scale,
         "chunks": sum(r.replanned for r in recs),
         "stalled_periods": sum(r.reason.startswith("robot side holds (planning") for r in recs),
         "starved_ticks": 0 if stats is None else stats.starved_ticks,

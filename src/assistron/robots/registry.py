@@ -55,13 +55,15 @@ class RobotContext:
     ``time_limit_s`` of an episode (the simulation ends it), ``cameras`` (``NAME=SPEC`` of
     ``--camera``, real arms only), ``execution``: how the policy's action space says a real arm
     executes it (``velocity`` | ``position``: :mod:`assistron.robots.franka_motion`; None: no
-    policy, velocity)."""
+    policy, velocity), ``camera_sizes`` (observation key -> pixels: the simulated table renders
+    that camera at that size, the size its consumers read; others at ``image_size``)."""
 
     render: bool = True
     image_size: int = 224
     time_limit_s: float = 420.0
     cameras: tuple[str, ...] = ()
     execution: str | None = None
+    camera_sizes: tuple[tuple[str, int], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -98,6 +100,7 @@ def _sim(target: str | None, options: Mapping[str, str], context: RobotContext) 
             image_size=context.image_size,
             max_episode_seconds=context.time_limit_s,
             lazy_images=True,
+            camera_sizes=dict(context.camera_sizes),
         )
     )
     return SimRobot(env)
