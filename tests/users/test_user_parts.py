@@ -117,6 +117,15 @@ def test_stuck_time_grows_while_the_robot_lags_and_decays_twice_as_fast():
     assert D.stuck_time(0.5, np.zeros(6), np.zeros(3), dt) == pytest.approx(0.3)  # no command
 
 
+def test_robot_wrong_is_judged_only_while_the_robot_drives_itself():
+    want, still = np.array([0.1, 0, 0, 0, 0, 0]), np.zeros(3)
+    assert D.robot_wrong(want, still, Mode.AUTO)  # AUTO standing still: wrong
+    assert D.robot_wrong(want, still, None)  # no mode shown: judged as before
+    assert not D.robot_wrong(want, still, Mode.ASSIST)  # the hold after letting go: no fault
+    assert not D.robot_wrong(want, np.array([0, 0.1, 0]), Mode.ASSIST)
+    assert not D.robot_wrong(want, np.array([0.08, 0, 0]), Mode.AUTO)  # AUTO going right
+
+
 def test_moving_wrong_judges_direction_and_speed():
     want = np.array([0.1, 0, 0, 0, 0, 0])
     assert not D.moving_wrong(want, np.array([0.08, 0.01, 0]))

@@ -46,6 +46,16 @@ def moving_wrong(intent: np.ndarray, robot_v: np.ndarray) -> bool:
     return cos < 0.3 or np.linalg.norm(robot_v) < 0.2 * speed
 
 
+def robot_wrong(intent: np.ndarray, robot_v: np.ndarray, mode: Mode | str | None) -> bool:
+    """Is the robot, driving itself, going wrong (:func:`moving_wrong`)? Judged only in AUTO
+    (or with no mode shown): in ASSIST the arm moves only as the person drives it, and stands
+    still in the hold after they let go, so a still arm there is no robot failing them (judged
+    there, the clock ran through the hold and AUTO was retaken the moment it came back)."""
+    if mode is not None and mode != Mode.AUTO:
+        return False
+    return moving_wrong(intent, robot_v)
+
+
 def patience_over(
     bad: bool, bad_since: float | None, now: float, patience_s: float
 ) -> tuple[bool, float | None]:

@@ -220,7 +220,7 @@ class SimulatedUser:
             self._in_handover, mode, self._drove_last, self._mode_before
         )
         over, self._bad_since = drive.patience_over(
-            drive.moving_wrong(intent, robot_v), self._bad_since, now, self.user.patience_s
+            drive.robot_wrong(intent, robot_v, mode), self._bad_since, now, self.user.patience_s
         )
         if over:
             self._active_until = now + self.user.correct_s
