@@ -32,6 +32,9 @@ users of issue 27 (docs/calibration.md: the five bug fixes, among them one "open
 the drawer and letting go before moving on, and the rules R1-R3); v7 replayed teacher-forced
 under them first differs at tick 200 of Direct, 192 of Assistron, 104 and 68 of the
 assist-only posterior and linear blendings; VLA and the other two blendings are unchanged.
+``fixture_v9``: cameras render at the size their models read (x2, issue 28: the policy's input
+changes from the first tick, 2e-3 rad/s at tick 0 of assist-only diffusion), and the simulated
+person judges the robot wrong only in AUTO (``users.drive.robot_wrong``).
 """
 
 from __future__ import annotations

@@ -123,6 +123,13 @@ def _variant_args(p: argparse.ArgumentParser) -> None:
         help="with --render consumer: X times the consumer's input size (default 2: 128 px "
         "for the policy's 64, 192 for the detector's 96; 1: exactly their sizes)",
     )
+    _arbitration_args(p)
+    _perturb_arg(p)
+    _fusion_args(p)
+
+
+def _arbitration_args(p: argparse.ArgumentParser) -> None:
+    """How a handover to ASSIST ends: the hold rule, its longest hold, the detector's hysteresis."""
     p.add_argument(
         "--assist-hold-rule",
         choices=HOLD_RULES,
@@ -150,8 +157,6 @@ def _variant_args(p: argparse.ArgumentParser) -> None:
         help="hysteresis: in ASSIST the detector's interaction lasts while p_it > P "
         "(default: tau_it, 0.5)",
     )
-    _perturb_arg(p)
-    _fusion_args(p)
 
 
 def _fusion_args(p: argparse.ArgumentParser) -> None:
