@@ -48,6 +48,11 @@ __all__ = [
 ]
 
 ARM_DOF = 7
+
+SIGMA_U_VAR = 5e-5
+"""The default Sigma_u, (rad/s)^2 per joint in physical units (std 0.007 rad/s): near the
+authors' full trust in u, chosen on the calibration population by the criterion in
+docs/calibration.md (5e-3 and 5e-4 left the person 60% of sub-tasks, 5e-5 72.5%)."""
 """Joint velocities at the front of every executed action (DROID); the gripper follows."""
 
 
@@ -139,7 +144,7 @@ class Guidance:
     """
 
     qd: np.ndarray
-    variance: float | np.ndarray = 0.005
+    variance: float | np.ndarray = SIGMA_U_VAR
     gripper: float | None = None
     gripper_variance: float = 0.01
     blender: str = "posterior"

@@ -294,7 +294,9 @@ def test_guidance_through_plan_moves_the_chunk_toward_the_user(shipped, env_obs,
     noise = torch.randn(15, 32, generator=torch.Generator().manual_seed(3))
     plain = shipped.plan(ChunkRequest(env_obs, PROMPT, noise=noise))
     guided = shipped.plan(
-        ChunkRequest(env_obs, PROMPT, Guidance(u, params={"jacobian": jacobian}), noise=noise)
+        ChunkRequest(
+            env_obs, PROMPT, Guidance(u, 0.005, params={"jacobian": jacobian}), noise=noise
+        )
     )
     before = np.abs(plain[:, :7] - u).mean()
     after = np.abs(guided[:, :7] - u).mean()

@@ -73,7 +73,7 @@ def _variant_args(p: argparse.ArgumentParser) -> None:
         type=float,
         default=None,
         metavar="VAR",
-        help="Sigma_u of posterior guidance, (rad/s)^2 (default: LoopConfig's 0.005); "
+        help="Sigma_u of posterior guidance, (rad/s)^2 (default: LoopConfig's 5e-5); "
         "write a variant to its own --out folder",
     )
     p.add_argument(

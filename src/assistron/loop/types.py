@@ -14,7 +14,7 @@ import numpy as np
 from assistron.arbitration import ArbitrationConfig
 from assistron.blenders import make_blender
 from assistron.chunking import AsyncConfig, DelayModel
-from assistron.interfaces import Guidance, Mode
+from assistron.interfaces import SIGMA_U_VAR, Guidance, Mode
 from assistron.methods import Method, get_method
 from assistron.safety import SafetyConfig
 
@@ -35,10 +35,9 @@ class LoopConfig:
     open_loop_steps: int = 8
     assist_replan_steps: int = 2
     num_steps: int = 10
-    # Sigma_u of the paper, (rad/s)^2 per joint in physical units. The authors' code has none (full
-    # trust in u); 0.005 (std 0.07 rad/s, about the jitter of a held stick through IK) keeps a
-    # Bayesian blend while letting the user move a confident VLA prior (docs/architecture.md).
-    sigma_u_var: float = 0.005
+    # Sigma_u of the paper, (rad/s)^2 per joint in physical units (interfaces.SIGMA_U_VAR: near
+    # the authors' full trust in u; docs/calibration.md says how it was chosen)
+    sigma_u_var: float = SIGMA_U_VAR
     control_hz: float = 15.0
     seed: int = 0
     # run the detector every tick (for the p_it log and plots) or only when it can matter:

@@ -22,7 +22,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from assistron.interfaces import ARM_DOF, ActionLayout, Guidance
+from assistron.interfaces import ARM_DOF, SIGMA_U_VAR, ActionLayout, Guidance
 
 PROTOCOL_VERSION = 1
 """Bumped when a request or reply key changes meaning."""
@@ -322,7 +322,7 @@ def _guidance(obj: Mapping[str, Any], layout: ActionLayout) -> Guidance | None:
             raise RequestError(f"{given[0]} given without {QD} (the user's joint velocity)")
         return None
     qd = _floats(obj[QD], QD, [(ARM_DOF,), (layout.horizon, ARM_DOF)])
-    variance = _floats(obj.get(VARIANCE, 0.005), VARIANCE, [(), (1,), (ARM_DOF,)])
+    variance = _floats(obj.get(VARIANCE, SIGMA_U_VAR), VARIANCE, [(), (1,), (ARM_DOF,)])
     if not np.all(variance > 0):
         raise RequestError(f"{VARIANCE} must be positive, in (rad/s)^2")
     gripper = obj.get(GRIPPER_CMD)
