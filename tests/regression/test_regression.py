@@ -34,7 +34,8 @@ under them first differs at tick 200 of Direct, 192 of Assistron, 104 and 68 of 
 assist-only posterior and linear blendings; VLA and the other two blendings are unchanged.
 ``fixture_v9``: cameras render at the size their models read (x2, issue 28: the policy's input
 changes from the first tick, 2e-3 rad/s at tick 0 of assist-only diffusion), and the simulated
-person judges the robot wrong only in AUTO (``users.drive.robot_wrong``).
+person judges the robot wrong only in AUTO (``users.drive.robot_wrong``). ``fixture_v10``: the
+default Sigma_u 5e-5 (was 0.005; ``interfaces.SIGMA_U_VAR``, docs/calibration.md).
 """
 
 from __future__ import annotations
