@@ -291,3 +291,13 @@ def test_a_taken_port_is_a_clear_error_not_a_crash():
         port = taken.getsockname()[1]
         with pytest.raises(ConfigError, match=f"127.0.0.1:{port}.*--save-rrd"):
             RerunLogger.live(spawn=False, serve_port=port)
+
+
+def test_the_spawned_viewer_connects_and_leaves_the_served_port_alone():
+    # given the URL alone the viewer hosts its own server on 9876, the port the run serves on;
+    # under load it bound first and the run failed with "address in use" (fresh-clone suite
+    # beside a busy process)
+    from assistron.viz.rerun_log import viewer_command
+
+    url = "rerun+http://127.0.0.1:9876/proxy"
+    assert viewer_command("rerun", url) == ["rerun", "--connect", url]

@@ -184,6 +184,13 @@ def _rerun_executable() -> str | None:
     return str(beside) if beside.exists() else shutil.which("rerun")
 
 
+def viewer_command(exe: str, url: str) -> list[str]:
+    """The native viewer's command line for a recording served at ``url``: ``--connect``, so
+    the viewer's own server takes a free port (given the URL alone it listens on 9876, the
+    port this process serves on, and under load it could bind first: "address in use")."""
+    return [exe, "--connect", url]
+
+
 def _spawn_viewer(url: str) -> Any:
     """Start the native Rerun viewer on ``url`` (a process of its own); a thread reports it if
     it exits at once (it could not open a window or lacks a GPU feature)."""
@@ -196,7 +203,9 @@ def _spawn_viewer(url: str) -> Any:
             "no `rerun` viewer executable found: install rerun-sdk (it ships one) or connect "
             "to a viewer elsewhere"
         )
-    proc = subprocess.Popen([exe, url], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        viewer_command(exe, url), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
 
     def watch() -> None:
         try:
@@ -356,20 +365,12 @@ class RerunLogger:
             server = rr.GrpcServerSink(bind_ip, serve_port)
             url = server.uri
             sinks.append(server)
-            if spawn or (spawn is None and _can_spawn() and _rerun_executable()):
-                viewer = _spawn_viewer(url)
-            else:
-                logger.info(
-                    "no display: serving the recording at %s (rerun --connect %s)", url, url
-                )
         if save is not None:
             Path(save).parent.mkdir(parents=True, exist_ok=True)
             sinks.append(rr.FileSink(str(save)))
-        try:
+        try:  # the server is bound before any viewer starts
             rec.set_sinks(*sinks, default_blueprint=default_blueprint())
         except RuntimeError as exc:
-            if viewer is not None:
-                viewer.terminate()
             if "Address already in use" not in str(exc):
                 raise
             raise ConfigError(
@@ -377,6 +378,13 @@ class RerunLogger:
                 "(an earlier run or a Rerun viewer hosting its own server) listens there; stop "
                 "it, or record with --save-rrd alone"
             ) from exc
+        if connect is None:
+            if spawn or (spawn is None and _can_spawn() and _rerun_executable()):
+                viewer = _spawn_viewer(url)
+            else:
+                logger.info(
+                    "no display: serving the recording at %s (rerun --connect %s)", url, url
+                )
         out = cls(rec, **kw)
         out.url, out.viewer = url, viewer
         out.path = None if save is None else Path(save)
