@@ -185,10 +185,7 @@ def _rerun_executable() -> str | None:
 
 
 def viewer_command(exe: str, url: str) -> list[str]:
-    """The native viewer's command line for a recording served at ``url``: ``--connect``, so
-    the viewer's own server takes a free port (given the URL alone it listens on 9876, the
-    port this process serves on, and under load it could bind first: "address in use")."""
-    return [exe, "--connect", url]
+    return [exe, "--connect", url]  # given the URL alone the viewer listens on 9876 itself
 
 
 def _spawn_viewer(url: str) -> Any:
@@ -357,8 +354,7 @@ class RerunLogger:
         rr = _rr()
         rec = rr.RecordingStream(application_id)
         sinks: list[Any] = []
-        url = connect
-        viewer = None
+        url, viewer = connect, None
         if connect is not None:
             sinks.append(rr.GrpcSink(connect))
         else:
@@ -378,13 +374,10 @@ class RerunLogger:
                 "(an earlier run or a Rerun viewer hosting its own server) listens there; stop "
                 "it, or record with --save-rrd alone"
             ) from exc
-        if connect is None:
-            if spawn or (spawn is None and _can_spawn() and _rerun_executable()):
-                viewer = _spawn_viewer(url)
-            else:
-                logger.info(
-                    "no display: serving the recording at %s (rerun --connect %s)", url, url
-                )
+        if connect is None and (spawn or (spawn is None and _can_spawn() and _rerun_executable())):
+            viewer = _spawn_viewer(url)
+        elif connect is None:
+            logger.info("no display: serving the recording at %s (rerun --connect %s)", url, url)
         out = cls(rec, **kw)
         out.url, out.viewer = url, viewer
         out.path = None if save is None else Path(save)
