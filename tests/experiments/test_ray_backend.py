@@ -78,7 +78,9 @@ def sweeps(session, tmp_path_factory):
     local = run_sweep(specs, models, tmp / "local", progress=False, in_process=True)
     shipped = ray_backend.ship(models, specs)
     shutil.rmtree(copy.parent)
-    remote = run_sweep(specs, shipped, tmp / "ray", workers=2, progress=False, backend="ray")
+    remote = run_sweep(
+        specs, shipped, tmp / "ray", workers=2, progress=False, backend="ray", record=tmp / "rec"
+    )
     return {
         "tmp": tmp,
         "specs": specs,
@@ -151,6 +153,15 @@ def test_a_rerun_runs_only_the_missing_episodes(sweeps):
     assert {f.name: f.stat().st_mtime_ns for f in files if f != gone} == {
         k: v for k, v in stamps.items() if k != gone.name
     }  # only that one
+
+
+def test_ray_results_land_in_the_record_as_they_finish(sweeps):
+    from assistron.experiments import records
+
+    rec = sweeps["tmp"] / "rec"
+    assert records.recorded(rec) == {r["key"] for r in sweeps["ray"]}
+    for r in sweeps["ray"]:
+        assert records.read(records.record_path(rec, r["key"])) == r
 
 
 def test_an_episode_that_raises_is_recorded_and_the_rest_finish(sweeps, tmp_path):

@@ -58,6 +58,15 @@ def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
         "small sweep pick about episodes / workers",
     )
     p.add_argument("--out", type=Path, default=Path(out), help="output folder (resumable)")
+    p.add_argument(
+        "--record",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="also keep each finished episode, gzip-compressed (~25 kB), under DIR/episodes "
+        "(e.g. benchmarks/results/NAME: commit it); a later run, on any clone, resumes "
+        "from it and refuses one recorded with other flags",
+    )
     _variant_args(p)
 
 
@@ -247,7 +256,12 @@ def _backend(args: argparse.Namespace) -> dict:
     """The :func:`~assistron.experiments.sweep.run_sweep` keywords of who runs the episodes."""
     if args.lockstep < 1:
         raise ConfigError("--lockstep must be >= 1 (1: every episode alone)")
-    return {"backend": args.backend, "address": args.address, "lockstep": args.lockstep}
+    return {
+        "backend": args.backend,
+        "address": args.address,
+        "lockstep": args.lockstep,
+        "record": args.record,
+    }
 
 
 def _rendered(specs: list, args: argparse.Namespace) -> list:

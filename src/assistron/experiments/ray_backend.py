@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from assistron.errors import ConfigError, MissingFileError
+from assistron.experiments import records
 from assistron.experiments.harness import EpisodeSpec, model_names, result_path, write_json_atomic
 from assistron.experiments.sweep import Group, SweepJob, register_executor, run_group
 from assistron.files import atomic_write_bytes
@@ -320,9 +321,11 @@ def run(
     threads: int = 1,
     bar: Any = None,
     address: str | None = None,
+    record: Path | None = None,
 ) -> dict[str, str]:
-    """Run ``todo`` as Ray tasks (one per group); write each result as its group finishes;
-    return the failures (``{key: reason}``, also written to ``out_dir/failures.json``)."""
+    """Run ``todo`` as Ray tasks (one per group); write each result as its group finishes
+    (into ``record`` too, if given: :mod:`assistron.experiments.records`); return the
+    failures (``{key: reason}``, also written to ``out_dir/failures.json``)."""
     out_dir = Path(out_dir)
     if not todo:
         _record_failures(out_dir, {})
@@ -340,7 +343,7 @@ def run(
             while pending:
                 ready, _ = ray.wait(list(pending), num_returns=1)
                 for ref in ready:
-                    _finish(pending.pop(ref), ref, out_dir, failures, bar)
+                    _finish(pending.pop(ref), ref, out_dir, failures, bar, record)
         except BaseException:  # interrupted: stop the tasks not finished yet
             for ref in pending:
                 ray.cancel(ref, force=True)
@@ -352,7 +355,14 @@ def run(
     return failures
 
 
-def _finish(group: Group, ref: Any, out_dir: Path, failures: dict[str, str], bar: Any) -> None:
+def _finish(
+    group: Group,
+    ref: Any,
+    out_dir: Path,
+    failures: dict[str, str],
+    bar: Any,
+    record: Path | None = None,
+) -> None:
     """Write a finished group's results; its failures (a raise, a dead worker) into
     ``failures``."""
     try:
@@ -368,6 +378,8 @@ def _finish(group: Group, ref: Any, out_dir: Path, failures: dict[str, str], bar
             _log.warning("episode %s failed: %s", key, answer)
             continue
         write_json_atomic(result_path(out_dir, key), answer)
+        if record is not None:
+            records.write(record, key, answer)
         if bar:
             bar.update(1)
 
@@ -392,6 +404,7 @@ class RayExecutor:
             job.threads,
             bar,
             self.address,
+            job.record,
         )
 
 

@@ -86,6 +86,7 @@ class SweepJob:
     keep_chunks: bool = False
     capture: EpisodeCapture | None = None
     progress: bool = True  # write OUT/progress for the bar (not where OUT is not this disk)
+    record: Path | None = None  # also keep each result there (experiments.records)
 
 
 @dataclass(frozen=True)
@@ -148,7 +149,13 @@ def make_executor(name: str, address: str | None = None) -> Executor:
 
 
 def write_result(job: SweepJob, key: str, result: dict[str, Any]) -> None:
+    """Episode ``key``'s result into the out folder, and into the record if the sweep keeps
+    one (:mod:`assistron.experiments.records`)."""
     write_json_atomic(result_path(job.out_dir, key), result)
+    if job.record is not None:
+        from assistron.experiments import records
+
+        records.write(job.record, key, result)
 
 
 def run_group(group: Group, job: SweepJob, models: Any) -> dict[str, dict[str, Any] | Exception]:
@@ -339,6 +346,25 @@ def exit_with_parent(parent: int, period_s: float = 2.0) -> None:
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
+def _restore(record: Path, out_dir: Path, specs: Sequence[EpisodeSpec], models: Any) -> None:
+    """Bring the record's episodes of ``specs`` into ``out_dir`` (each checked against the
+    protocol its spec runs now) and note this run in the record."""
+    from assistron.experiments import records
+    from assistron.experiments.harness import model_names
+
+    by_key = {s.key: s for s in specs}
+    names = model_names(models.models if not isinstance(models, Models) else models)
+
+    def expected(key: str) -> dict[str, Any]:
+        spec = by_key[key]
+        return spec.protocol(spec.system_config(Models()).loop) | names
+
+    n = records.restore(Path(record), out_dir, by_key, expected)
+    if n:
+        _log.warning("resumed %d episode(s) from the record %s", n, record)
+    records.note_run(Path(record), "start")
+
+
 def run_sweep(
     specs: Sequence[EpisodeSpec],
     models: Any,
@@ -352,6 +378,7 @@ def run_sweep(
     address: str | None = None,
     capture: EpisodeCapture | None = None,
     lockstep: int = 16,
+    record: Path | None = None,
 ) -> list[dict[str, Any]]:
     """Run every spec whose result (and capture) is not on disk yet; return all results of
     ``out_dir``.
@@ -363,7 +390,8 @@ def run_sweep(
     :func:`assistron.experiments.ray_backend.ship`'s result with Ray. ``capture``: what each
     episode also writes (:class:`EpisodeCapture`; not on Ray). ``lockstep``: at most this many
     episodes per worker task, stepped together with batched model calls (:class:`Group`; 1:
-    each alone).
+    each alone). ``record``: a folder (in the repository) that also keeps each finished
+    episode and that the sweep resumes from (:mod:`assistron.experiments.records`).
     """
     if in_process and backend not in ("local", "inline"):
         raise ConfigError(f"in_process runs episodes in this process: not with backend {backend!r}")
@@ -374,6 +402,8 @@ def run_sweep(
     keys = [s.key for s in specs]
     if len(set(keys)) != len(keys):
         raise ValueError("duplicate episode specs in the sweep (same method, user and seed)")
+    if record is not None:
+        _restore(record, out_dir, specs, models)
     done = {p.stem for p in (out_dir / "episodes").glob("*.json")}
     if capture is not None:
         done &= capture.written(out_dir)
@@ -386,6 +416,7 @@ def run_sweep(
         max(1, int(threads)),
         keep_chunks,
         capture,
+        record=None if record is None else Path(record),
     )
     bar = None
     if progress:
@@ -403,5 +434,9 @@ def run_sweep(
         import shutil
 
         shutil.rmtree(out_dir / PROGRESS, ignore_errors=True)
+        if record is not None:
+            from assistron.experiments import records
+
+            records.note_run(Path(record), "end")
     wanted = set(keys)
     return [r for r in load_results(out_dir) if r["key"] in wanted]
