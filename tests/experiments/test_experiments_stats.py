@@ -185,3 +185,18 @@ def test_format_helpers():
     assert stats.stars(0.0004) == "***" and stats.stars(0.2) == "ns"
     assert stats.stars(float("nan")) == "n/a"
     assert stats.format_p(0.0) == "<1e-300" and stats.format_p(2.5e-5) == "2.5e-05"
+
+
+def test_exact_mcnemar_is_the_binomial_test_on_the_discordant_pairs():
+    from math import comb
+
+    from assistron.experiments.stats import mcnemar_exact
+
+    a = [True] * 3 + [True] * 1 + [False] * 7 + [False] * 2  # both, only a, only b, neither
+    b = [True] * 3 + [False] * 1 + [True] * 7 + [False] * 2
+    res = mcnemar_exact(a, b)
+    assert (res["n"], res["only_a"], res["only_b"]) == (13, 1, 7)
+    closed = 2 * sum(comb(8, k) for k in range(2)) / 2**8  # two-sided binomial, n = 8, k <= 1
+    assert res["p"] == pytest.approx(closed)
+    with pytest.raises(ValueError, match="same, non-zero length"):
+        mcnemar_exact([True], [True, False])

@@ -141,3 +141,32 @@ def test_the_shipped_data_set_covers_every_sub_task_and_restores():
         assert np.array_equal(SS.integration_state(env), st.state)
     finally:
         env.close()
+
+
+def test_a_probe_episode_begins_in_its_frozen_state_with_its_person_and_sub_task():
+    from assistron.errors import ConfigError
+
+    st = next(s for s in SS.load_dataset() if s.holding and s.method == "direct")
+    (spec,) = SS.user_probe_specs(["direct"], [st.key], 1.0)
+    assert (spec.user.name, spec.seed, spec.subtasks) == (st.user, st.scene_seed, (st.subtask,))
+    env = SS.scoring_env()
+    try:
+        SS.restore(env, st)
+        tcp0 = env.data.site_xpos[env.model.site("tcp").id].copy()
+    finally:
+        env.close()
+    seen = []
+
+    def observe(env, user, loop, t):
+        seen.append((env.data.site_xpos[env.model.site("tcp").id].copy(), user.subtask))
+
+    result = run_episode(spec, Models(), observer=observe)
+    assert np.linalg.norm(seen[0][0] - tcp0) < 0.01  # one tick from the frozen hand
+    assert seen[0][1] == st.subtask and result.subtasks == [st.subtask]
+    first = result.timeline
+    assert first["subtask"][0] == st.subtask
+    assert result.protocol["start_state"] == st.key and result.key.endswith(f"__from-{st.key}")
+    with pytest.raises(ConfigError, match="is on scene"):
+        run_episode(dataclasses.replace(spec, seed=st.scene_seed + 1), Models())
+    with pytest.raises(ConfigError, match="no frozen start state"):
+        SS.user_probe_specs(["direct"], ["nowhere"], 1.0)

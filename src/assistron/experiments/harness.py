@@ -65,6 +65,9 @@ class EpisodeSpec:
     # "full" (224 pixels, every consumer resizing: the path before lockstep, for comparisons)
     render_at: str = "consumer"
     render_scale: float = 2.0  # "consumer": times the largest size a model reads (1: exactly)
+    # begin from a frozen start state (its key in experiments.start_states' shipped data set;
+    # seed and subtasks must be that state's): the start-state probe with users
+    start_state: str = ""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "method", get_method(self.method).name)
@@ -97,6 +100,7 @@ class EpisodeSpec:
             "render_at": self.render_at,
             "render_scale": self.render_scale,
             "user": self.user.name,
+            **({"start_state": self.start_state} if self.start_state else {}),
         }
 
     @property
@@ -106,7 +110,8 @@ class EpisodeSpec:
             f"{self.method}-{self.blending}" if get_method(self.method).assist_only else self.method
         )
         nudge = f"__perturb{self.perturb_rad:g}" if self.perturb_rad else ""
-        return f"{tag}__{self.user.name}__seed{self.seed}{nudge}"
+        start = f"__from-{self.start_state}" if self.start_state else ""
+        return f"{tag}__{self.user.name}__seed{self.seed}{nudge}{start}"
 
     def system_config(self, models: Models) -> SystemConfig:
         """The system this episode runs: cameras only where a model needs them, the detector
@@ -326,6 +331,10 @@ def _run_loop(
     loop.reset(seed=spec.seed)
     if spec.perturb_rad:
         perturb_start(loop, env, spec.perturb_rad, spec.seed)
+    if spec.start_state:
+        from assistron.experiments.start_states import start_at
+
+        start_at(loop, spec.start_state, spec.seed)
     trace = Trace(env)
     max_steps = round(spec.time_limit_s * loop.config.control_hz)
     targets = spec.subtasks or tuple(loop.info.get("success", {}).keys())

@@ -23,6 +23,7 @@ actuator states, controls).
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 from collections.abc import Callable, Iterable, Sequence
@@ -32,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from assistron.errors import DataError, MissingFileError
+from assistron.errors import ConfigError, DataError, MissingFileError
 from assistron.files import read_npz, write_npz
 
 _log = logging.getLogger(__name__)
@@ -278,6 +279,67 @@ def save_dataset(states: Sequence[StartState], path: str | Path = DATASET) -> Pa
 def load_dataset(path: str | Path | None = None) -> list[StartState]:
     """The frozen start states (default: the shipped :data:`DATASET`)."""
     return read_states(DATASET if path is None else path)
+
+
+@functools.cache
+def _shipped() -> dict[str, StartState]:
+    return {s.key: s for s in load_dataset()}
+
+
+def frozen_state(key: str) -> StartState:
+    """The shipped data set's state ``key``; a :class:`ConfigError` if there is none."""
+    states = _shipped()
+    if key not in states:
+        raise ConfigError(
+            f"no frozen start state {key!r} in {DATASET.name} ({len(states)} states; "
+            "`benchmarks/start_state_users.py list` lists them)"
+        )
+    return states[key]
+
+
+def start_at(loop: Any, key: str, seed: int) -> None:
+    """Begin ``loop``'s episode in frozen state ``key`` (after :meth:`reset` with ``seed``,
+    which must be the state's scene): its joints, objects and gripper command."""
+    from assistron.sim.env import EnvSnapshot
+
+    st = frozen_state(key)
+    if int(seed) != st.scene_seed:
+        raise ConfigError(f"start state {key} is on scene {st.scene_seed}; the episode's is {seed}")
+    snap = EnvSnapshot(np.asarray(st.state, np.float64), 0, st.gripper >= 0.5)
+    loop.start_from(loop.robot.restore(snap), st.gripper)
+
+
+def user_probe_specs(
+    methods: Sequence[str],
+    keys: Sequence[str],
+    time_limit_s: float,
+    population_seed: int = 100,
+    population_size: int = 17,
+    **variant: Any,
+) -> list[Any]:
+    """The start-state probe with users: for each frozen state, each method, the state's own
+    simulated person (user ``userNN`` of the population it was captured on) working on the
+    state's sub-task from there for ``time_limit_s``; ``variant``: EpisodeSpec fields."""
+    from assistron.experiments.harness import EpisodeSpec
+    from assistron.users.profiles import population
+
+    people = {u.name: u for u in population(population_size, seed=population_seed)}
+    specs = []
+    for key in keys:
+        st = frozen_state(key)
+        for method in methods:
+            specs.append(
+                EpisodeSpec(
+                    method,
+                    people[st.user],
+                    st.scene_seed,
+                    (st.subtask,),
+                    time_limit_s=time_limit_s,
+                    start_state=key,
+                    **variant,
+                )
+            )
+    return specs
 
 
 # ------------------------------------------------------------------------------ scoring

@@ -339,6 +339,19 @@ def pearson(x: ArrayLike, y: ArrayLike) -> PearsonResult:
     )
 
 
+def mcnemar_exact(a: Sequence[bool], b: Sequence[bool]) -> dict[str, Any]:
+    """Exact McNemar test (statsmodels) of paired binary outcomes ``a`` and ``b`` (the same
+    items under two conditions): the discordant counts and the two-sided p-value."""
+    from statsmodels.stats.contingency_tables import mcnemar
+
+    if len(a) != len(b) or not len(a):
+        raise ValueError(f"paired outcomes need the same, non-zero length: {len(a)} vs {len(b)}")
+    x, y = np.asarray(a, bool), np.asarray(b, bool)
+    table = [[int(np.sum(x & y)), int(np.sum(x & ~y))], [int(np.sum(~x & y)), int(np.sum(~x & ~y))]]
+    res = mcnemar(table, exact=True)
+    return {"n": int(x.size), "only_a": table[0][1], "only_b": table[1][0], "p": float(res.pvalue)}
+
+
 # ----------------------------------------------------------------------------- convenience
 
 
