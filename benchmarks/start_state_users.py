@@ -146,6 +146,7 @@ def _row(name: str, runs: dict[str, dict], keys: list[str], refs: dict) -> dict:
 
 def table(args: argparse.Namespace) -> int:
     from assistron.experiments.start_states import frozen_state
+    from assistron.files import atomic_write_bytes
     from assistron.machine import cpu_name
 
     runs = {n: _load(n) for n in CONDITIONS if (RECORDS / n).is_dir()}
@@ -168,7 +169,7 @@ def table(args: argparse.Namespace) -> int:
         },
         "conditions": rows,
     }
-    RESULT.write_text(json.dumps(out, indent=1) + "\n")
+    atomic_write_bytes(RESULT, (json.dumps(out, indent=1) + "\n").encode())
     print(f"wrote {RESULT.relative_to(ROOT)}")
     return 0
 

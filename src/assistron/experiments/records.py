@@ -10,7 +10,9 @@ refuses a record that ran another variant: mixing two protocols in one table wou
 ``DIR/sweep.json`` names the machine and its load at each run's start and end.
 
 The record keeps the result whole (timeline and executed chunks included): the attribution,
-the mode-timeline figures and the smoothness table all read them.
+the mode-timeline figures and the smoothness table all read them. A sweep that keeps its
+chunks (the blending ablation: ~0.4 MB an episode compressed, 29 MB for 68) makes a record too
+large for the repository; keep such a record elsewhere and commit its report.
 """
 
 from __future__ import annotations
