@@ -43,9 +43,15 @@ CONDITIONS: dict[str, tuple[str, str | None, dict]] = {
     "until_agree": ("assistron", None, {"assist_hold_rule": "until_agree"}),
     "contact_hold": ("assistron", None, {"assist_hold_rule": "contact"}),
     "hysteresis_0.3": ("assistron", None, {"tau_it_release": 0.3}),
+    "backoff": ("assistron", None, {"assist_hold_rule": "backoff"}),
     "vla": ("vla", None, {}),
     "rung_d": ("assistron", "paper_regime", {}),
     "rung_d_spread_0.3": ("assistron", "paper_regime:contact_spread=0.3", {}),
+    # rung (d) without its contact errors: a prior that reaches like the expert from anywhere
+    # and grasps and releases where the expert does (it still never turns a long object
+    # upright for the cups): is the switching the prior's failure or the arbitration's?
+    "rung_d_no_error": ("assistron", "paper_regime:grasp_error=0,release_error=0", {}),
+    "rung_d_no_error_vla": ("vla", "paper_regime:grasp_error=0,release_error=0", {}),
 }
 
 
@@ -118,21 +124,19 @@ def _nothing_to_do(r: dict) -> bool:
 
 
 def _row(name: str, runs: dict[str, dict], keys: list[str], refs: dict) -> dict:
+    from assistron.experiments import attribution
     from assistron.experiments.stats import mcnemar_exact
-    from assistron.experiments.switches import anatomy
 
     ok = [_ok(runs[k]) for k in keys]
-    minutes = sum(len(runs[k]["timeline"]["t"]) for k in keys) / 15 / 60
-    switches = sum(
-        anatomy(runs[k]["timeline"]).takeovers + anatomy(runs[k]["timeline"]).assist_exits
-        for k in keys
-    )
+    (why,) = attribution.summarize([runs[k] for k in keys]).values()
     row = {
         "states": len(keys),
         "success": sum(ok) / len(keys),
         "per_subtask": {},
         "active_input": sum(runs[k]["joystick_share"] for k in keys) / len(keys),
-        "switches_per_min": switches / minutes if minutes else 0.0,
+        "switches_per_min": why["switches_per_min"],  # as the scene-recovery tables count them
+        "failure_causes": why["causes_total"],
+        "mode_share": why["mode_share"],
         "protocol": runs[keys[0]]["protocol"],
     }
     for sub in sorted({runs[k]["subtasks"][0] for k in keys}):
@@ -177,15 +181,21 @@ def table(args: argparse.Namespace) -> int:
 def _print(rows: dict[str, dict]) -> None:
     subs = sorted({s for r in rows.values() for s in r["per_subtask"]})
     head = "| condition | states | success | " + " | ".join(subs)
-    print(head + " | active input | switches/min | vs Direct (only it / only Direct, p) |")
-    print("|---" * (len(subs) + 6) + "|")
+    print(
+        head + " | active input | switches/min | failures: flapping / never reached / other |"
+        " vs Direct (only it / only Direct, p) |"
+    )
+    print("|---" * (len(subs) + 7) + "|")
     for name, r in rows.items():
         vs = r.get("vs_direct")
         cmp = "-" if vs is None else f"{vs['only_a']} / {vs['only_b']}, p = {vs['p']:.3g}"
         per = " | ".join(f"{100 * r['per_subtask'].get(s, 0):.0f}%" for s in subs)
+        c = r["failure_causes"]
+        other = sum(c.values()) - c["flapping"] - c["never reached"]
         print(
             f"| {name} | {r['states']} | {100 * r['success']:.1f}% | {per} | "
-            f"{100 * r['active_input']:.0f}% | {r['switches_per_min']:.1f} | {cmp} |"
+            f"{100 * r['active_input']:.0f}% | {r['switches_per_min']:.1f} | "
+            f"{c['flapping']} / {c['never reached']} / {other} | {cmp} |"
         )
 
 

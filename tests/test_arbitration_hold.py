@@ -162,3 +162,54 @@ def test_hysteresis_keeps_the_interaction_down_to_the_release_threshold():
     arb = Arbiter(cfg)
     arb.step(ArbitrationInputs(0.1, 0.0, vla_grip_intent=1.0))
     assert arb.step(ArbitrationInputs(0.45, 0.0)).mode is Mode.AUTO  # entering needs tau_it
+
+
+def test_backoff_hold_doubles_per_retake_up_to_its_cap():
+    from assistron.arbitration import backoff_hold_steps
+
+    assert [backoff_hold_steps(15, k, 120) for k in range(5)] == [15, 30, 60, 120, 120]
+    assert backoff_hold_steps(15, 0, 5) == 15  # never below the timer
+    assert backoff_hold_steps(15, 10**6, 150) == 150
+
+
+def _idle_until(arb: Arbiter, mode: Mode, most: int = 500) -> int:
+    """Idle steps until the arbiter is in ``mode``."""
+    for k in range(1, most + 1):
+        if arb.step(ArbitrationInputs(0.1, 0.0)).mode is mode:
+            return k
+    raise AssertionError(f"never {mode}")
+
+
+def test_backoff_hold_grows_with_quick_retakes_and_starts_over_after_auto_drives():
+    cfg = ArbitrationConfig(
+        assist_hold_steps=5,
+        handover_cooldown_steps=0,
+        assist_hold_rule="backoff",
+        assist_hold_max_steps=18,
+    )
+    arb = Arbiter(cfg)
+    lengths = []
+    for _ in range(4):  # drive, let go, and take the arm back 2 steps after AUTO resumes
+        assert arb.step(ArbitrationInputs(0.1, 0.0, user_command=U)).mode is Mode.ASSIST
+        lengths.append(_idle_until(arb, Mode.AUTO))
+        arb.step(ArbitrationInputs(0.1, 0.0))
+    assert lengths == [6, 11, 19, 19]  # 5, 10, 18 (capped) idle steps held, then AUTO
+    # AUTO drives untouched for RETAKE_S: the next hold is the timer again
+    for _ in range(61):
+        assert arb.step(ArbitrationInputs(0.1, 0.0)).mode is Mode.AUTO
+    arb.step(ArbitrationInputs(0.1, 0.0, user_command=U))
+    assert _idle_until(arb, Mode.AUTO) == 6
+
+
+def test_backoff_hold_starts_over_with_a_new_prompt():
+    cfg = ArbitrationConfig(
+        assist_hold_steps=5, handover_cooldown_steps=0, assist_hold_rule="backoff"
+    )
+    arb = Arbiter(cfg)
+    for _ in range(2):
+        arb.step(ArbitrationInputs(0.1, 0.0, user_command=U))
+        _idle_until(arb, Mode.AUTO)
+    assert arb.timer_steps() == 10  # one retake so far (the first ASSIST was no retake)
+    arb.step(ArbitrationInputs(0.1, 0.0, talk_button=True))
+    arb.step(ArbitrationInputs(0.1, 0.0, transcript="put the marker in the red cup"))
+    assert arb.timer_steps() == 5

@@ -77,7 +77,7 @@ __all__ = [
 ASSIST_HOLD_S = 1.0
 HANDOVER_COOLDOWN_S = 2.0
 
-HOLD_RULES = ("timer", "agree", "until_agree", "contact")
+HOLD_RULES = ("timer", "agree", "until_agree", "contact", "backoff")
 """How the ASSIST hold ends (``ArbitrationConfig.assist_hold_rule``): ``timer`` after
 ``assist_hold_steps`` idle steps (the authors' code); ``agree`` as soon as
 :func:`hold_released` says the prior may drive again, at the latest after
@@ -86,7 +86,20 @@ waits, still, while the prior's fresh chunk would go elsewhere than the person w
 latest after ``assist_hold_max_steps``; ``contact``: an ASSIST the detector handed over lasts
 until :func:`contact_over` (the gripper changed and the detector sees no interaction), at the
 latest ``assist_hold_max_steps`` after the person's last input; a takeover ends by the
-timer."""
+timer; ``backoff``: the timer, doubled for each time in a row the person took the arm back
+within ``RETAKE_S`` of AUTO resuming (:func:`backoff_hold_steps`, at most
+``assist_hold_max_steps``; a new prompt, or AUTO driving ``RETAKE_S`` untouched, starts again
+at the timer)."""
+
+RETAKE_S = 4.0
+"""A takeover this soon after AUTO resumed is a *retake*: the person did not want the arm back
+(the ``backoff`` hold; ``experiments.switches`` counts them the same way)."""
+
+
+def backoff_hold_steps(base: int, retakes: int, cap: int) -> int:
+    """The ``backoff`` hold: ``base`` steps doubled for each retake in a row, at most ``cap``
+    (and never below ``base``)."""
+    return max(base, min(cap, base * 2 ** max(0, min(retakes, 30))))
 
 
 @dataclass(frozen=True)
@@ -345,6 +358,7 @@ class Arbiter:
         self._last_user_qd: np.ndarray | None = None  # the person's last non-zero command
         self._handed_over = False  # the ASSIST in force began with the detector's handover
         self._grip_at_entry = 0.0  # the gripper state when that ASSIST began
+        self._retakes = 0  # retakes in a row (the backoff hold)
 
     @property
     def estopped(self) -> bool:
@@ -384,17 +398,37 @@ class Arbiter:
         evaluates the hold rule's inputs only then)."""
         since = 0 if user_active else self._since_user + 1
         cfg = self.config
-        last = cfg.assist_hold_max_steps if self.holds_past_timer() else cfg.assist_hold_steps
+        last = cfg.assist_hold_max_steps if self.holds_past_timer() else self.timer_steps()
         return self.mode is Mode.ASSIST and 0 < since <= last
+
+    def timer_steps(self) -> int:
+        """The timer hold's length now: ``assist_hold_steps``, or the ``backoff`` rule's."""
+        cfg = self.config
+        if cfg.assist_hold_rule != "backoff":
+            return cfg.assist_hold_steps
+        return backoff_hold_steps(cfg.assist_hold_steps, self._retakes, cfg.assist_hold_max_steps)
+
+    def _count_retakes(self, mode: Mode, i_user: bool, prompt_changed: bool) -> None:
+        """The ``backoff`` hold's count: a takeover within ``RETAKE_S`` of an ASSIST exit adds
+        one; AUTO driving that long untouched, or a new prompt, clears it."""
+        window = round(RETAKE_S * 15)
+        if prompt_changed or (mode is Mode.AUTO and self._since_exit > window):
+            self._retakes = 0
+        elif self.mode is Mode.AUTO and mode is Mode.ASSIST and i_user:
+            self._retakes += self._since_exit <= window
 
     def _holds_assist(self, s: ArbitrationInputs | None = None) -> bool:
         """Stay in ASSIST after the user let go, as ``assist_hold_rule`` says (HOLD_RULES)."""
         cfg = self.config
         if self.mode is not Mode.ASSIST:
             return False
-        rule, timer = cfg.assist_hold_rule, self._since_user <= cfg.assist_hold_steps
+        rule, timer = cfg.assist_hold_rule, self._since_user <= self.timer_steps()
         capped = self._since_user <= cfg.assist_hold_max_steps
-        if rule == "timer" or s is None or (rule == "contact" and not self._handed_over):
+        if (
+            rule in ("timer", "backoff")
+            or s is None
+            or (rule == "contact" and not self._handed_over)
+        ):
             return timer
         if rule == "contact":
             return capped and not contact_over(self._grip_at_entry, s.q_grip, s.p_it, cfg.tau_it)
@@ -416,6 +450,7 @@ class Arbiter:
         record_audio: bool = False,
         prompt_changed: bool = False,
     ) -> ArbitrationDecision:
+        self._count_retakes(mode, ind[1], prompt_changed)
         if self.mode is Mode.ASSIST and mode is Mode.AUTO:
             self._since_exit = 0
         if self.mode is not Mode.ASSIST and mode is Mode.ASSIST:
@@ -522,7 +557,7 @@ class Arbiter:
             reason = _why(" and ".join(causes), notes)
             return self._decide(Mode.ASSIST, ind, delta, grip, reason, False, prompt_changed)
         if self._holds_assist(s):
-            text = f"assist hold: user idle {self._since_user} of {cfg.assist_hold_steps} steps"
+            text = f"assist hold: user idle {self._since_user} of {self.timer_steps()} steps"
             reason = _why(text, notes)
             return self._decide(Mode.ASSIST, ind, delta, hold_grip, reason, False, prompt_changed)
         reason = _why(_auto_reason(s.p_it, delta, cfg), notes)

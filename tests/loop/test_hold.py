@@ -70,3 +70,20 @@ def test_until_agree_hold_waits_past_the_timer_while_the_prior_would_go_elsewher
     assert modes[5 : 5 + 25] == ["assist"] * 25  # past the 15-step timer: the prior disagrees
     assert modes[5 + 25] == "auto"  # the cap
     assert all(np.abs(r.executed[:7]).max() == 0 for r in loop.records[6:30])  # held still
+
+
+def test_backoff_hold_through_the_loop_doubles_after_a_retake_and_holds_still(env):
+    drive, idle = [frame(left=(0.0, 1.0))] * 5, [frame()]
+    frames = drive + idle * 17 + drive + idle * 40  # let go; AUTO 2 steps; take it back
+    arb = ArbitrationConfig(assist_hold_rule="backoff")
+    loop = make_loop(
+        env, frames, _prior_along_the_stick(env, -1.0), ConstantDetector(0.1), arbitration=arb
+    )
+    modes = [loop.step().mode for _ in frames]
+    hold = ArbitrationConfig().assist_hold_steps
+    assert modes[5 : 5 + hold] == ["assist"] * hold and modes[5 + hold] == "auto"
+    back = 5 + 17 + 5  # the second let-go: a retake came 2 steps after AUTO resumed
+    assert modes[back : back + 2 * hold] == ["assist"] * (2 * hold)
+    assert modes[back + 2 * hold] == "auto"
+    held = loop.records[back + 1 : back + 2 * hold]
+    assert all(np.abs(r.executed[:7]).max() == 0 for r in held)  # the arm waits, still

@@ -147,8 +147,9 @@ def _arbitration_args(p: argparse.ArgumentParser) -> None:
         "as soon as the detector sees no interaction and the prior's chunk "
         "goes the person's last way; until_agree: it ends only then (at most "
         "--assist-hold-max); contact: a handover lasts until the gripper changed and "
-        "the detector sees no interaction (at most --assist-hold-max) "
-        "(docs/experiments.md)",
+        "the detector sees no interaction (at most --assist-hold-max); backoff: the "
+        "timer, doubled each time in a row the person takes the arm back within 4 s "
+        "of AUTO resuming (at most --assist-hold-max) (docs/experiments.md)",
     )
     p.add_argument(
         "--assist-hold-max",

@@ -368,7 +368,7 @@ class SharedAutonomyLoop(RobotSide):
         else:
             user_gripper = user.gripper
         prior_qd = None
-        if self.config.arbitration.assist_hold_rule != "timer":  # not the default
+        if self.config.arbitration.assist_hold_rule not in ("timer", "backoff"):  # need inputs
             p_it, prior_qd = self._agree_inputs(obs, q_grip, p_it, qd_user, user, events)
         d = self.arbiter.step(
             ArbitrationInputs(
