@@ -157,7 +157,11 @@ def table(args: argparse.Namespace) -> int:
     runs = {n: r for n, r in runs.items() if r}
     if "direct" not in runs:
         raise SystemExit("no Direct results recorded yet: run --conditions direct first")
-    keys = sorted(set.intersection(*(set(r) for r in runs.values())))
+    full = set(runs["direct"])
+    for name in [n for n, r in runs.items() if not full <= set(r)]:
+        print(f"{name}: {len(set(runs[name]) & full)} of {len(full)} states so far, left out")
+        del runs[name]
+    keys = sorted(full)
     empty = [k for k in keys if all(_nothing_to_do(r[k]) for r in runs.values())]
     keys = [k for k in keys if k not in empty]
     refs = {n: runs[n] for n in ("direct", "default") if n in runs}
