@@ -201,6 +201,22 @@ def test_backoff_hold_grows_with_quick_retakes_and_starts_over_after_auto_drives
     assert _idle_until(arb, Mode.AUTO) == 6
 
 
+def test_backoff_counts_a_retake_however_long_the_last_cycle_was():
+    # drive 50 steps, hold 15 (30 after one retake): a cycle longer than RETAKE_S (60 steps)
+    # must not clear the count when AUTO resumes
+    cfg = ArbitrationConfig(
+        assist_hold_steps=15, handover_cooldown_steps=0, assist_hold_rule="backoff"
+    )
+    arb = Arbiter(cfg)
+    holds = []
+    for _ in range(3):
+        for _ in range(50):
+            arb.step(ArbitrationInputs(0.1, 0.0, user_command=U))
+        holds.append(_idle_until(arb, Mode.AUTO) - 1)
+        arb.step(ArbitrationInputs(0.1, 0.0))
+    assert holds == [15, 30, 60]
+
+
 def test_backoff_hold_starts_over_with_a_new_prompt():
     cfg = ArbitrationConfig(
         assist_hold_steps=5, handover_cooldown_steps=0, assist_hold_rule="backoff"

@@ -412,7 +412,8 @@ class Arbiter:
         """The ``backoff`` hold's count: a takeover within ``RETAKE_S`` of an ASSIST exit adds
         one; AUTO driving that long untouched, or a new prompt, clears it."""
         window = round(RETAKE_S * 15)
-        if prompt_changed or (mode is Mode.AUTO and self._since_exit > window):
+        auto_drove = self.mode is Mode.AUTO and mode is Mode.AUTO and self._since_exit > window
+        if prompt_changed or auto_drove:
             self._retakes = 0
         elif self.mode is Mode.AUTO and mode is Mode.ASSIST and i_user:
             self._retakes += self._since_exit <= window
