@@ -44,6 +44,7 @@ CONDITIONS: dict[str, tuple[str, str | None, dict]] = {
     "contact_hold": ("assistron", None, {"assist_hold_rule": "contact"}),
     "hysteresis_0.3": ("assistron", None, {"tau_it_release": 0.3}),
     "backoff": ("assistron", None, {"assist_hold_rule": "backoff"}),
+    "intent_handover_2s": ("assistron", None, {"intent_handover_s": 2.0}),
     "vla": ("vla", None, {}),
     "rung_d": ("assistron", "paper_regime", {}),
     "rung_d_spread_0.3": ("assistron", "paper_regime:contact_spread=0.3", {}),
@@ -52,6 +53,11 @@ CONDITIONS: dict[str, tuple[str, str | None, dict]] = {
     # upright for the cups): is the switching the prior's failure or the arbitration's?
     "rung_d_no_error": ("assistron", "paper_regime:grasp_error=0,release_error=0", {}),
     "rung_d_no_error_vla": ("vla", "paper_regime:grasp_error=0,release_error=0", {}),
+    "rung_d_no_error_intent_2s": (
+        "assistron",
+        "paper_regime:grasp_error=0,release_error=0",
+        {"intent_handover_s": 2.0},
+    ),
 }
 
 

@@ -229,3 +229,28 @@ def test_backoff_hold_starts_over_with_a_new_prompt():
     arb.step(ArbitrationInputs(0.1, 0.0, talk_button=True))
     arb.step(ArbitrationInputs(0.1, 0.0, transcript="put the marker in the red cup"))
     assert arb.timer_steps() == 5
+
+
+def test_intent_unresolved_counts_auto_steps_with_the_gripper_intent_open():
+    from assistron.arbitration import intent_unresolved
+
+    assert intent_unresolved(3, 1.0, 0.5, 10) == 4
+    assert intent_unresolved(3, 0.2, 0.5, 10) == 0  # resolved: the gripper did it
+    assert intent_unresolved(3, 1.0, 0.5, None) == 0  # off (the paper's Algorithm 1)
+
+
+def test_an_unresolved_gripper_intent_hands_over_only_when_asked_to():
+    def modes(limit):
+        cfg = ArbitrationConfig(handover_cooldown_steps=0, intent_handover_steps=limit)
+        arb = Arbiter(cfg)
+        first = arb.step(ArbitrationInputs(0.1, 0.0, vla_grip_intent=1.0))
+        return [first] + [arb.step(ArbitrationInputs(0.1, 0.0)) for _ in range(8)]
+
+    assert all(d.mode is Mode.AUTO for d in modes(None))  # p_it 0.1: the paper never hands over
+    got = modes(5)
+    assert [d.mode for d in got[:4]] == [Mode.AUTO] * 4  # the 5th such step hands over
+    assert got[4].mode is Mode.ASSIST and got[4].i_ia and not got[4].i_user
+    assert "gripper intent unresolved for 5 steps" in got[4].reason
+    assert all(d.mode is Mode.ASSIST for d in got[5:])  # it lasts until someone resolves it
+    with pytest.raises(ValueError, match="intent_handover_steps must be >= 1"):
+        ArbitrationConfig(intent_handover_steps=0)

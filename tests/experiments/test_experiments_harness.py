@@ -237,6 +237,8 @@ def test_the_variant_flags_reach_every_spec(monkeypatch, tmp_path, command):
         "0.06",
         "--max-weight",
         "8",
+        "--intent-handover",
+        "2",
     ]
     assert cli.main(["experiment", command, "--users", "2", "--out", str(tmp_path), *flags]) == 0
     assert seen and {
@@ -251,6 +253,8 @@ def test_the_variant_flags_reach_every_spec(monkeypatch, tmp_path, command):
         )
         for s in seen
     } == {(0.01, 0.5, 1.5, "0.1", "async", "agree", 1e-9)}
+    arbitration = {s.system_config(Models()).loop.arbitration for s in seen}
+    assert {a.intent_handover_steps for a in arbitration} == {30}
     fusion = {"jacobian": "vjp", "prior_std": 0.06, "max_weight": 8.0}
     assert all(
         s.blend_params == (fusion if s.blending == "posterior" else {})

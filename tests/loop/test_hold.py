@@ -87,3 +87,17 @@ def test_backoff_hold_through_the_loop_doubles_after_a_retake_and_holds_still(en
     assert modes[back + 2 * hold] == "auto"
     held = loop.records[back + 1 : back + 2 * hold]
     assert all(np.abs(r.executed[:7]).max() == 0 for r in held)  # the arm waits, still
+
+
+def test_an_unresolved_gripper_intent_hands_over_through_the_loop_when_asked_to(env):
+    from loop_helpers import GaussianChunkPolicy as Prior
+
+    def modes(limit):
+        arb = ArbitrationConfig(handover_cooldown_steps=0, intent_handover_steps=limit)
+        frames = [frame()] * 20  # the person idle; the prior wants the gripper closed
+        loop = make_loop(env, frames, Prior(grip=1.0), ConstantDetector(0.1), arbitration=arb)
+        return [loop.step().mode for _ in frames]
+
+    assert modes(None) == ["auto"] * 20  # the detector never fires: the paper's loop waits
+    got = modes(10)  # the intent reaches the arbiter with the tick after the chunk
+    assert got[:10] == ["auto"] * 10 and got[10:] == ["assist"] * 10  # until someone grasps

@@ -152,6 +152,16 @@ def _arbitration_args(p: argparse.ArgumentParser) -> None:
         "of AUTO resuming (at most --assist-hold-max) (docs/experiments.md)",
     )
     p.add_argument(
+        "--intent-handover",
+        type=float,
+        default=None,
+        metavar="S",
+        help="beyond the paper (default off): also hand over when the VLA's gripper intent "
+        "has gone unresolved for S seconds in AUTO without the detector firing (the VLA "
+        "never actuates the gripper); the ASSIST lasts until the gripper resolves it, at most "
+        "--assist-hold-max",
+    )
+    p.add_argument(
         "--assist-hold-max",
         type=float,
         default=10.0,
@@ -283,6 +293,7 @@ def _variant(args: argparse.Namespace) -> dict:
         "assist_hold_rule": args.assist_hold_rule,
         "assist_hold_max_s": args.assist_hold_max,
         "tau_it_release": args.tau_release,
+        "intent_handover_s": args.intent_handover,
         "perturb_rad": args.perturb,
         "blend_params": _blend_params(args),
     }

@@ -61,6 +61,7 @@ class EpisodeSpec:
     blend_params: Mapping[str, Any] = field(default_factory=dict)
     assist_hold_max_s: float = 10.0  # the longest the until_agree / contact holds last
     tau_it_release: float | None = None  # hysteresis of the detector's interaction in ASSIST
+    intent_handover_s: float | None = None  # ArbitrationConfig.intent_handover_steps, in s
     # the cameras' size: "consumer" (each at what its models read, SystemConfig.render_at) or
     # "full" (224 pixels, every consumer resizing: the path before lockstep, for comparisons)
     render_at: str = "consumer"
@@ -91,6 +92,7 @@ class EpisodeSpec:
             "assist_hold_max_steps": arb.assist_hold_max_steps,
             "tau_it": arb.tau_it,
             "tau_it_release": arb.tau_it_release,
+            "intent_handover_steps": arb.intent_handover_steps,
             "execution": loop.execution,
             "simulated_delay": loop.simulated_delay,
             "time_limit_s": self.time_limit_s,
@@ -126,6 +128,9 @@ class EpisodeSpec:
             assist_hold_rule=self.assist_hold_rule,  # type: ignore[arg-type]
             assist_hold_max_steps=round(self.assist_hold_max_s * hz),
             tau_it_release=self.tau_it_release,
+            intent_handover_steps=None
+            if self.intent_handover_s is None
+            else max(1, round(self.intent_handover_s * hz)),
         )
         delay = "0" if self.execution == "async" and self.simulated_delay is None else None
         loop = LoopConfig(
@@ -464,6 +469,7 @@ def specs_for(
     blend_params: Mapping[str, Any] | None = None,
     assist_hold_max_s: float = 10.0,
     tau_it_release: float | None = None,
+    intent_handover_s: float | None = None,
 ) -> list[EpisodeSpec]:
     """The cross product methods x users (x blendings for assist-only methods) x repeats.
     ``blend_params`` are the posterior fusion's (the other blendings run with their own).
@@ -495,6 +501,7 @@ def specs_for(
                         dict(blend_params or {}) if b == "posterior" else {},
                         assist_hold_max_s,
                         tau_it_release,
+                        intent_handover_s=intent_handover_s,
                     )
                     out.append(spec)
     return out

@@ -1,50 +1,6 @@
-"""Arbitration between the VLA and the user: Algorithm 1 of the paper as a state machine.
-
-The system policy is ``pi_sys = (1 - I_int) pi_vla + I_int pi_shared`` (paper Eq. assistron) with
-
-* ``I_int = I_ia or I_user``                                  (Eq. intervention_logic)
-* ``I_ia  = (p_it > tau_it) and (|Δã_grip| > eps)``           (Eq. auto_trigger)
-* ``Δã_grip = ã_grip^cache - q_grip``                          (Algorithm 1)
-* ``I_user = (u != 0)``; a gripper-button press also counts as user activity.
-
-Modes (logged every step): ``AUTO`` (query ``pi_vla``), ``ASSIST`` (run ``pi_shared`` with the
-user's command), ``VOICE`` (push-to-talk held: hold still, record speech, then swap the prompt),
-``STOP`` (e-stop, latched until :meth:`Arbiter.reset`). Priority: STOP > VOICE > ASSIST > AUTO.
-
-Gripper authority. The VLA never actuates the gripper. Each VLA chunk's last-step gripper value
-is cached (``ã_grip^cache = ã_last,grip``) and only used to detect the VLA's *intent*; the
-executed gripper command is the user's (buttons: A grasp -> 1.0, B release -> 0.0) in ASSIST and
-a *hold* otherwise. By default the hold is the last gripper command issued (initialised from
-``q_grip``), not the measured ``q_grip`` that Algorithm 1 writes (``ã_grip <- q_grip``): when a
-position-controlled gripper is closing, or is closed on an object, the measured position lags or
-stops short of the target, and commanding it would stop the closing motion or slacken the grasp.
-``ArbitrationConfig(gripper_hold="state")`` gives the literal behaviour.
-
-Cache refresh (literal Algorithm 1). The cache is written only in the else-branch, i.e. only by
-chunks of ``pi_vla`` queried in AUTO. A ``vla_grip_intent`` passed on a step that follows a
-non-AUTO step is ignored (the chunk then came from ``pi_shared``, or from nowhere). Consequences:
-
-1. The intent that triggered a hand-over is frozen during ASSIST; the VLA cannot cancel it by
-   changing its mind. ASSIST ends only when the user closes the discrepancy with the gripper
-   buttons (grasp/release done), or when ``p_it`` falls to ``tau_it`` or below, and the user idles.
-2. Return to AUTO needs ``u == 0`` and (``|Δ| <= eps`` *or* ``p_it <= tau_it``). The paper's prose
-   asks for all three (``|Δ| <= eps``, ``u == 0``, ``p_it <= tau_it``); that is sufficient, but the
-   formula already returns control as soon as the grasp is complete and the user idles, even while
-   ``p_it`` is still high -- the behaviour of the drawer demo ("the VLA instantly regains
-   authority"). We implement the formula.
-3. A grasp the VLA did not intend (manual grasp during reaching, cache still 0) leaves
-   ``|Δ| > eps``; while ``p_it > tau_it`` the system then stays in ASSIST even with the user idle,
-   because the cache cannot refresh outside AUTO. It leaves ASSIST once ``p_it`` drops.
-4. After ASSIST the first AUTO step still uses the old cache until the next VLA chunk arrives.
-
-Gripper convention: ``0`` open .. ``1`` closed (DROID). With binary intents and states a full
-flip gives ``|Δ| ~ 1``; ``eps = 0.5`` is the threshold with the largest symmetric margin: it fires
-for a flip even when intent or state are off by up to 0.5 (soft VLA outputs, partial closure) and
-ignores noise below 0.5. Caveat: a gripper closed on a *wide* object reports a closedness that
-may stay below 0.5 (e.g. a 65 mm avocado in an 85 mm Robotiq: ~0.24); then ``|Δ|`` never closes
-by the gripper alone and control returns only when ``p_it`` drops. Callers with such objects
-should pass a grasp-aware ``q_grip`` (e.g. 1.0 when the gripper reports an object).
-"""
+"""The arbiter: :class:`Arbiter` applies the rules (:mod:`assistron.arbitration.rules`) once a
+step as Algorithm 1's state machine, with its config, inputs and decision (the package
+docstring has the semantics)."""
 
 from __future__ import annotations
 
@@ -54,52 +10,19 @@ from typing import Any, Literal
 
 import numpy as np
 
+from assistron.arbitration.rules import (
+    ASSIST_HOLD_S,
+    HANDOVER_COOLDOWN_S,
+    HOLD_RULES,
+    RETAKE_S,
+    backoff_hold_steps,
+    contact_over,
+    hold_released,
+    intent_unresolved,
+    intervention_indicator,
+    user_is_active,
+)
 from assistron.interfaces import Mode
-
-__all__ = [
-    "ASSIST_HOLD_S",
-    "HANDOVER_COOLDOWN_S",
-    "HOLD_RULES",
-    "Arbiter",
-    "ArbitrationConfig",
-    "ArbitrationDecision",
-    "ArbitrationInputs",
-    "Mode",
-    "contact_over",
-    "hold_released",
-    "intervention_indicator",
-    "user_is_active",
-]
-
-
-#: The arbitration timers' defaults in seconds (see ``ArbitrationConfig``); 0 and 0 give the
-#: paper's Algorithm 1 exactly.
-ASSIST_HOLD_S = 1.0
-HANDOVER_COOLDOWN_S = 2.0
-
-HOLD_RULES = ("timer", "agree", "until_agree", "contact", "backoff")
-"""How the ASSIST hold ends (``ArbitrationConfig.assist_hold_rule``): ``timer`` after
-``assist_hold_steps`` idle steps (the authors' code); ``agree`` as soon as
-:func:`hold_released` says the prior may drive again, at the latest after
-``assist_hold_steps``; ``until_agree`` only when :func:`hold_released` says so (the arm
-waits, still, while the prior's fresh chunk would go elsewhere than the person went), at the
-latest after ``assist_hold_max_steps``; ``contact``: an ASSIST the detector handed over lasts
-until :func:`contact_over` (the gripper changed and the detector sees no interaction), at the
-latest ``assist_hold_max_steps`` after the person's last input; a takeover ends by the
-timer; ``backoff``: the timer, doubled for each time in a row the person took the arm back
-within ``RETAKE_S`` of AUTO resuming (:func:`backoff_hold_steps`, at most
-``assist_hold_max_steps``; a new prompt, or AUTO driving ``RETAKE_S`` untouched, starts again
-at the timer)."""
-
-RETAKE_S = 4.0
-"""A takeover this soon after AUTO resumed is a *retake*: the person did not want the arm back
-(the ``backoff`` hold; ``experiments.switches`` counts them the same way)."""
-
-
-def backoff_hold_steps(base: int, retakes: int, cap: int) -> int:
-    """The ``backoff`` hold: ``base`` steps doubled for each retake in a row, at most ``cap``
-    (and never below ``base``)."""
-    return max(base, min(cap, base * 2 ** max(0, min(retakes, 30))))
 
 
 @dataclass(frozen=True)
@@ -135,6 +58,9 @@ class ArbitrationConfig:
     # hysteresis: once in ASSIST, the detector's interaction lasts while p_it > this (None:
     # tau_it, no hysteresis); the handover itself needs p_it > tau_it
     tau_it_release: float | None = None
+    # beyond the paper (None: off): hand over also after this many AUTO steps in a row with
+    # the VLA's gripper intent unresolved and no detector handover (:func:`intent_unresolved`)
+    intent_handover_steps: int | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.tau_it) and 0.0 <= self.tau_it < 1.0):
@@ -158,78 +84,13 @@ class ArbitrationConfig:
             raise ValueError(
                 f"tau_it_release must lie in [0, tau_it = {self.tau_it}], got {self.tau_it_release}"
             )
+        n = self.intent_handover_steps
+        if n is not None and int(n) < 1:
+            raise ValueError(f"intent_handover_steps must be >= 1 (or None: off), got {n}")
         names = ("voice_timeout_steps", "assist_hold_steps", "handover_cooldown_steps")
         for name in (*names, "assist_hold_max_steps"):
             if int(getattr(self, name)) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-
-
-def user_is_active(user_command: np.ndarray | None, user_gripper: float | None = None) -> bool:
-    """``I_user = I(u != 0)``; a gripper-button press (``user_gripper`` not None) also counts."""
-    if user_gripper is not None:
-        return True
-    if user_command is None:
-        return False
-    return bool(np.any(np.asarray(user_command) != 0))
-
-
-def intervention_indicator(
-    p_it: float | None,
-    cached_grip: float,
-    q_grip: float,
-    user_active: bool,
-    tau_it: float = 0.5,
-    eps: float = 0.5,
-) -> tuple[bool, bool, bool]:
-    """Return ``(I_ia, I_user, I_int)`` of Eq. auto_trigger and Eq. intervention_logic.
-
-    ``p_it = None`` (not evaluated) gives ``I_ia = 0``."""
-    delta = cached_grip - q_grip
-    i_ia = bool(p_it is not None and p_it > tau_it and abs(delta) > eps)
-    i_user = bool(user_active)
-    return i_ia, i_user, i_ia or i_user
-
-
-def detector_can_matter(
-    cached_grip: float, q_grip: float, user_decides: bool, eps: float = 0.5
-) -> bool:
-    """Whether ``p_it`` can change the mode this tick: it enters only through ``I_ia``, which
-    needs ``|cached_grip - q_grip| > eps``, and only when nothing else decides the mode
-    (``user_decides``: an active user, whose ``I_user = 1`` gives ``I_int = 1`` whatever
-    ``I_ia`` is; push-to-talk; an e-stop)."""
-    return abs(cached_grip - q_grip) > eps and not user_decides
-
-
-def hold_released(
-    p_it: float | None,
-    prior_qd: np.ndarray | None,
-    user_qd: np.ndarray | None,
-    tau_it: float = 0.5,
-    min_cos: float = 0.5,
-) -> bool:
-    """The ``agree`` ASSIST hold ends: the detector sees no interaction (``p_it`` evaluated
-    and ``<= tau_it``) and the prior's chunk agrees with the person's last direction (cosine
-    of its joint velocity with the person's last non-zero command ``>= min_cos``). Anything
-    not known (``p_it`` not evaluated, no prior chunk, no command yet, a zero vector) keeps
-    the hold."""
-    if p_it is None or p_it > tau_it or prior_qd is None or user_qd is None:
-        return False
-    a = np.asarray(prior_qd, dtype=float).reshape(-1)
-    b = np.asarray(user_qd, dtype=float).reshape(-1)
-    norm = float(np.linalg.norm(a) * np.linalg.norm(b))
-    if a.shape != b.shape or norm <= 1e-12:
-        return False
-    return float(a @ b) / norm >= min_cos
-
-
-def contact_over(
-    grip_at_entry: float, q_grip: float, p_it: float | None, tau_it: float = 0.5
-) -> bool:
-    """The ``contact`` ASSIST hold ends: the gripper changed state since the handover (the
-    grasp or release it asked for was done: the binarized gripper differs) and the detector,
-    evaluated, sees no interaction (``p_it <= tau_it``). Not evaluated keeps the hold."""
-    changed = (grip_at_entry >= 0.5) != (q_grip >= 0.5)
-    return changed and p_it is not None and p_it <= tau_it
 
 
 def _finite_float(name: str, value: Any) -> float:
@@ -359,6 +220,9 @@ class Arbiter:
         self._handed_over = False  # the ASSIST in force began with the detector's handover
         self._grip_at_entry = 0.0  # the gripper state when that ASSIST began
         self._retakes = 0  # retakes in a row (the backoff hold)
+        self._unresolved = 0  # steps in a row with the VLA's gripper intent unresolved
+        self._intent_fired = False  # this step's handover is the intent's (not the detector's)
+        self._intent_assist: int | None = None  # steps into the ASSIST the intent began
 
     @property
     def estopped(self) -> bool:
@@ -389,9 +253,28 @@ class Arbiter:
         self._since_user = 0 if active else self._since_user + 1
         self._since_exit += 1
         i_ia, i_user, _ = ind
+        self._intent_fired = self._intent_due(i_user) and not i_ia
+        i_ia = i_ia or self._intent_fired
         if i_ia and self.mode is not Mode.ASSIST:
             i_ia = self._since_exit > self.config.handover_cooldown_steps
         return i_ia, i_user, i_ia or i_user
+
+    def _intent_due(self, i_user: bool) -> bool:
+        """The intent handover (``intent_handover_steps``) is due: AUTO has waited that long
+        on an unresolved gripper intent; it lasts, in the ASSIST it started, while the intent
+        is unresolved, at most ``assist_hold_max_steps`` after its start or the last input."""
+        cfg, n = self.config, self.config.intent_handover_steps
+        if n is None or i_user or self._unresolved < n:
+            return False
+        if self.mode is Mode.AUTO:
+            return True
+        started = self._intent_assist
+        cap = cfg.assist_hold_max_steps
+        return (
+            self.mode is Mode.ASSIST
+            and started is not None
+            and min(self._since_user, started) <= cap
+        )
 
     def in_hold(self, user_active: bool) -> bool:
         """Whether this step, with the user active or not, falls in the ASSIST hold (the loop
@@ -452,6 +335,12 @@ class Arbiter:
         prompt_changed: bool = False,
     ) -> ArbitrationDecision:
         self._count_retakes(mode, ind[1], prompt_changed)
+        if mode is not Mode.ASSIST:
+            self._intent_assist = None
+        elif self.mode is not Mode.ASSIST:
+            self._intent_assist = 0 if self._intent_fired else None
+        elif self._intent_assist is not None:
+            self._intent_assist += 1
         if self.mode is Mode.ASSIST and mode is Mode.AUTO:
             self._since_exit = 0
         if self.mode is not Mode.ASSIST and mode is Mode.ASSIST:
@@ -493,6 +382,9 @@ class Arbiter:
                 notes.append(f"VLA intent ignored (previous mode {self.mode.value})")
 
         delta = self.cached_grip - float(s.q_grip)
+        on = self.mode in (Mode.AUTO, Mode.ASSIST)
+        limit = cfg.intent_handover_steps if on else None
+        self._unresolved = intent_unresolved(self._unresolved, delta, cfg.eps, limit)
         active = user_is_active(s.user_command, s.user_gripper)
         if s.user_command is not None and np.any(np.asarray(s.user_command) != 0):
             self._last_user_qd = np.asarray(s.user_command, dtype=float).copy()
@@ -550,7 +442,9 @@ class Arbiter:
             causes = []
             if i_user:
                 causes.append("user active")
-            if i_ia:
+            if i_ia and (s.p_it is None or s.p_it <= cfg.tau_it):
+                causes.append(f"gripper intent unresolved for {self._unresolved} steps")
+            elif i_ia:
                 causes.append(
                     f"interaction: p_it {s.p_it:.2f} > {cfg.tau_it:g} and "
                     f"|Δgrip| {abs(delta):.2f} > {cfg.eps:g}"
