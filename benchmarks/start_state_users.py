@@ -49,6 +49,8 @@ CONDITIONS: dict[str, tuple[str, str | None, dict]] = {
     "rung_d": ("assistron", "paper_regime", {}),
     "rung_d_spread_0.3": ("assistron", "paper_regime:contact_spread=0.3", {}),
     "rung_d_intent_2s": ("assistron", "paper_regime", {"intent_handover_s": 2.0}),
+    "rung_d_sigma_5e-3": ("assistron", "paper_regime", {"sigma_u_var": 5e-3}),
+    "rung_d_vjp": ("assistron", "paper_regime", {"blend_params": {"jacobian": "vjp"}}),
     # rung (d) without its contact errors: a prior that reaches like the expert from anywhere
     # and grasps and releases where the expert does (it still never turns a long object
     # upright for the cups): is the switching the prior's failure or the arbitration's?
