@@ -46,6 +46,9 @@ CONDITIONS: dict[str, tuple[str, str | None, dict]] = {
     "backoff": ("assistron", None, {"assist_hold_rule": "backoff"}),
     "intent_handover_2s": ("assistron", None, {"intent_handover_s": 2.0}),
     "vla": ("vla", None, {}),
+    # rung (c): the learned privileged-state prior (an upper bound on a learned prior, not a VLA)
+    "rung_c": ("assistron", "state:", {}),
+    "rung_c_vla": ("vla", "state:", {}),
     "rung_d": ("assistron", "paper_regime", {}),
     "rung_d_spread_0.3": ("assistron", "paper_regime:contact_spread=0.3", {}),
     "rung_d_intent_2s": ("assistron", "paper_regime", {"intent_handover_s": 2.0}),
