@@ -54,6 +54,7 @@ from assistron.arbitration.arbiter import (
 )
 from assistron.arbitration.rules import (
     ASSIST_HOLD_S,
+    CLOCK_HOLDS,
     HANDOVER_COOLDOWN_S,
     HOLD_RULES,
     RETAKE_S,
@@ -69,6 +70,7 @@ from assistron.interfaces import Mode
 
 __all__ = [
     "ASSIST_HOLD_S",
+    "CLOCK_HOLDS",
     "HANDOVER_COOLDOWN_S",
     "HOLD_RULES",
     "RETAKE_S",

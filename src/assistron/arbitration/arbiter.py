@@ -12,6 +12,7 @@ import numpy as np
 
 from assistron.arbitration.rules import (
     ASSIST_HOLD_S,
+    CLOCK_HOLDS,
     HANDOVER_COOLDOWN_S,
     HOLD_RULES,
     RETAKE_S,
@@ -51,7 +52,7 @@ class ArbitrationConfig:
     # ``agree`` (not the default): the hold also ends early, when the detector sees no
     # interaction and the prior's own chunk goes the way the person last pushed
     # (:func:`hold_released`; the loop then evaluates both on the hold's steps).
-    assist_hold_rule: Literal["timer", "agree", "until_agree", "contact"] = "timer"
+    assist_hold_rule: Literal["timer", "agree", "until_agree", "contact", "backoff"] = "timer"
     agree_min_cos: float = 0.5
     # the longest a hold rule other than ``timer`` keeps ASSIST after the person's last input
     assist_hold_max_steps: int = round(10.0 * 15)
@@ -308,11 +309,7 @@ class Arbiter:
             return False
         rule, timer = cfg.assist_hold_rule, self._since_user <= self.timer_steps()
         capped = self._since_user <= cfg.assist_hold_max_steps
-        if (
-            rule in ("timer", "backoff")
-            or s is None
-            or (rule == "contact" and not self._handed_over)
-        ):
+        if rule in CLOCK_HOLDS or s is None or (rule == "contact" and not self._handed_over):
             return timer
         if rule == "contact":
             return capped and not contact_over(self._grip_at_entry, s.q_grip, s.p_it, cfg.tau_it)

@@ -25,6 +25,10 @@ within ``RETAKE_S`` of AUTO resuming (:func:`backoff_hold_steps`, at most
 ``assist_hold_max_steps``; a new prompt, or AUTO driving ``RETAKE_S`` untouched, starts again
 at the timer)."""
 
+CLOCK_HOLDS = ("timer", "backoff")
+"""The hold rules that read nothing but the clock: the loop feeds the others (``agree``,
+``until_agree``, ``contact``) the detector and the prior's chunk on their hold steps."""
+
 RETAKE_S = 4.0
 """A takeover this soon after AUTO resumed is a *retake*: the person did not want the arm back
 (the ``backoff`` hold; ``experiments.switches`` counts them the same way)."""

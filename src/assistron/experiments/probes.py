@@ -215,7 +215,7 @@ def _push_system(state: Any, fusion: Fusion, policy_spec: str, speed: float):
     from dataclasses import replace
 
     from assistron.experiments.harness import EpisodeSpec
-    from assistron.sim.env import EnvSnapshot
+    from assistron.experiments.start_states import start_in
     from assistron.sim.subtasks import get_subtask
     from assistron.system import Models, build_system
     from assistron.users.profiles import profile
@@ -232,8 +232,7 @@ def _push_system(state: Any, fusion: Fusion, policy_spec: str, speed: float):
 
     system = build_system(config, make_user)
     system.loop.reset(seed=int(state.scene_seed))
-    snap = EnvSnapshot(np.asarray(state.state, np.float64), 0, state.gripper >= 0.5)
-    system.loop.start_from(system.robot.restore(snap), state.gripper)
+    start_in(system.loop, state)
     system.loop.arbiter.prompt = get_subtask(state.subtask).prompt
     return system, holder["user"]
 

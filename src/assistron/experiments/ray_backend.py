@@ -40,9 +40,14 @@ from pathlib import Path
 from typing import Any
 
 from assistron.errors import ConfigError, MissingFileError
-from assistron.experiments import records
-from assistron.experiments.harness import EpisodeSpec, model_names, result_path, write_json_atomic
-from assistron.experiments.sweep import Group, SweepJob, register_executor, run_group
+from assistron.experiments.harness import EpisodeSpec, model_names, write_json_atomic
+from assistron.experiments.sweep import (
+    Group,
+    SweepJob,
+    register_executor,
+    run_group,
+    store_result,
+)
 from assistron.files import atomic_write_bytes
 from assistron.system import DEFAULT_DETECTOR, DEFAULT_POLICY, Models
 
@@ -377,9 +382,7 @@ def _finish(
             failures[key] = answer
             _log.warning("episode %s failed: %s", key, answer)
             continue
-        write_json_atomic(result_path(out_dir, key), answer)
-        if record is not None:
-            records.write(record, key, answer)
+        store_result(out_dir, record, key, answer)
         if bar:
             bar.update(1)
 

@@ -297,16 +297,22 @@ def frozen_state(key: str) -> StartState:
     return states[key]
 
 
-def start_at(loop: Any, key: str, seed: int) -> None:
-    """Begin ``loop``'s episode in frozen state ``key`` (after :meth:`reset` with ``seed``,
-    which must be the state's scene): its joints, objects and gripper command."""
+def start_in(loop: Any, state: StartState) -> None:
+    """Begin ``loop``'s episode (after its reset on ``state``'s scene) in ``state``: its
+    joints, objects and gripper command."""
     from assistron.sim.env import EnvSnapshot
 
+    snap = EnvSnapshot(np.asarray(state.state, np.float64), 0, state.gripper >= 0.5)
+    loop.start_from(loop.robot.restore(snap), state.gripper)
+
+
+def start_at(loop: Any, key: str, seed: int) -> None:
+    """:func:`start_in` the shipped frozen state ``key``; ``seed``, the episode's scene, must
+    be the state's."""
     st = frozen_state(key)
     if int(seed) != st.scene_seed:
         raise ConfigError(f"start state {key} is on scene {st.scene_seed}; the episode's is {seed}")
-    snap = EnvSnapshot(np.asarray(st.state, np.float64), 0, st.gripper >= 0.5)
-    loop.start_from(loop.robot.restore(snap), st.gripper)
+    start_in(loop, st)
 
 
 def user_probe_specs(

@@ -148,14 +148,18 @@ def make_executor(name: str, address: str | None = None) -> Executor:
     return _EXECUTORS.get(name)(address=address)
 
 
-def write_result(job: SweepJob, key: str, result: dict[str, Any]) -> None:
-    """Episode ``key``'s result into the out folder, and into the record if the sweep keeps
-    one (:mod:`assistron.experiments.records`)."""
-    write_json_atomic(result_path(job.out_dir, key), result)
-    if job.record is not None:
+def store_result(out_dir: Path, record: Path | None, key: str, result: dict[str, Any]) -> None:
+    """Episode ``key``'s result into the out folder, and into ``record`` if the sweep keeps
+    one (:mod:`assistron.experiments.records`); every executor writes through it."""
+    write_json_atomic(result_path(out_dir, key), result)
+    if record is not None:
         from assistron.experiments import records
 
-        records.write(job.record, key, result)
+        records.write(record, key, result)
+
+
+def write_result(job: SweepJob, key: str, result: dict[str, Any]) -> None:
+    store_result(job.out_dir, job.record, key, result)
 
 
 def run_group(group: Group, job: SweepJob, models: Any) -> dict[str, dict[str, Any] | Exception]:

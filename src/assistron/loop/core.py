@@ -11,6 +11,7 @@ import numpy as np
 import torch
 
 from assistron.arbitration import (
+    CLOCK_HOLDS,
     Arbiter,
     ArbitrationDecision,
     ArbitrationInputs,
@@ -368,7 +369,7 @@ class SharedAutonomyLoop(RobotSide):
         else:
             user_gripper = user.gripper
         prior_qd = None
-        if self.config.arbitration.assist_hold_rule not in ("timer", "backoff"):  # need inputs
+        if self.config.arbitration.assist_hold_rule not in CLOCK_HOLDS:
             p_it, prior_qd = self._agree_inputs(obs, q_grip, p_it, qd_user, user, events)
         d = self.arbiter.step(
             ArbitrationInputs(
