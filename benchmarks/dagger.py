@@ -62,7 +62,9 @@ def run_round(args: argparse.Namespace) -> int:
             todo = users[:: args.user_every] + todo
         log["labelled_states"] = len(todo)
         t1 = time.time()
-        episodes, counts = D.label_states(todo, max_steps=args.max_steps, seed=args.n)
+        episodes, counts = D.label_states(
+            todo, max_steps=args.max_steps, seed=args.n, workers=args.workers
+        )
         log.update(label_counts=counts, label_s=round(time.time() - t1, 1))
         D.write_labels(labels_dir, episodes)
         (labels_dir / "done.json").write_text(json.dumps(log, indent=1))
@@ -110,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--prior-time", type=float, default=10.0)
     r.add_argument("--prior-every", type=int, default=1)
     r.add_argument("--max-steps", type=int, default=225)
+    r.add_argument("--workers", type=int, default=2, help="processes for the expert labels")
     r.add_argument("--steps", type=int, default=4000)
     r.add_argument("--lr", type=float, default=3e-4)
     r.add_argument("--max-minutes", type=float, default=None)

@@ -56,3 +56,13 @@ def test_prior_states_follow_the_prior(states):
     visited = D.prior_states(make_policy("state:"), states[:1], time_s=2.0, progress=False)
     assert 0 < len(visited) <= 2
     assert all(v.method == "prior" and v.source == states[0].key for v in visited)
+
+
+def test_two_workers_label_as_one(states):
+    import numpy as np
+
+    one, c1 = D.label_states(states[:4], max_steps=400, progress=False)
+    two, c2 = D.label_states(states[:4], max_steps=400, progress=False, workers=2)
+    assert one and c1 == c2 and len(one) == len(two)
+    for a, b in zip(one, two):
+        assert a.subtask == b.subtask and np.array_equal(a.action, b.action)

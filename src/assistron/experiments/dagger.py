@@ -112,23 +112,60 @@ def label_states(
     dart_noise: float = 0.05,
     seed: int = 0,
     progress: bool = True,
+    workers: int = 1,
 ) -> tuple[list[Any], dict[str, int]]:
     """The scripted expert from each state (see the module docstring): the demonstrations of
-    the runs that achieved their sub-task, and counts (``saved``, ``failed``, ``short``)."""
+    the runs that achieved their sub-task, and counts (``saved``, ``failed``, ``short``).
+
+    ``workers`` > 1 labels contiguous slices in that many processes; the result is the serial
+    one (each state's DART noise is drawn from ``(seed, its index)``), in the same order."""
+    check_training_states(states)
+    if workers <= 1 or len(states) < 2 * workers:
+        return _label_slice(list(states), 0, max_steps, dart_noise, seed, progress)
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    from tqdm import tqdm
+
+    bounds = np.linspace(0, len(states), workers + 1).astype(int)
+    slices = [(list(states[a:b]), int(a)) for a, b in zip(bounds[:-1], bounds[1:])]
+    episodes: list[Any] = []
+    counts = {"saved": 0, "failed": 0, "short": 0}
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+        futures = [
+            pool.submit(_label_slice, part, start, max_steps, dart_noise, seed, False)
+            for part, start in slices
+        ]
+        for fut in tqdm(futures, desc=f"expert labels ({workers} workers)", disable=not progress):
+            eps, c = fut.result()
+            episodes.extend(eps)
+            for k, v in c.items():
+                counts[k] += v
+    return episodes, counts
+
+
+def _label_slice(
+    states: list[StartState],
+    start: int,
+    max_steps: int,
+    dart_noise: float,
+    seed: int,
+    progress: bool,
+) -> tuple[list[Any], dict[str, int]]:
+    """:func:`label_states` on ``states``, the first being state number ``start`` of the run."""
     from tqdm import tqdm
 
     from assistron.policies.state.demos import StateEpisode
     from assistron.sim.resume import resume
     from assistron.sim.subtasks import get_subtask
 
-    check_training_states(states)
     env = scoring_env()
     episodes: list[StateEpisode] = []
     counts = {"saved": 0, "failed": 0, "short": 0}
     try:
-        for i, st in enumerate(tqdm(states, desc="expert labels", disable=not progress)):
+        for j, st in enumerate(tqdm(states, desc="expert labels", disable=not progress)):
             obs = restore(env, st)
-            rng = np.random.default_rng([seed, i])
+            rng = np.random.default_rng([seed, start + j])
             rows: tuple[list, list, list] = ([], [], [])
             info: dict[str, Any] = {"success": {}}
             for k, step in enumerate(resume(env, st.subtask)):
