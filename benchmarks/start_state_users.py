@@ -49,6 +49,12 @@ CONDITIONS: dict[str, tuple[str, str | None, dict]] = {
     # rung (c): the learned privileged-state prior (an upper bound on a learned prior, not a VLA)
     "rung_c": ("assistron", "state:", {}),
     "rung_c_vla": ("vla", "state:", {}),
+    # rung (c'): the state prior after DAgger rounds on training scenes 5000-5999
+    # (benchmarks/dagger.py round N ... --out outputs/dagger/rN; not shipped)
+    "rung_c_dagger_r1": ("assistron", "state:outputs/dagger/r1/prior.pt", {}),
+    "rung_c_dagger_r1_vla": ("vla", "state:outputs/dagger/r1/prior.pt", {}),
+    "rung_c_dagger_r2": ("assistron", "state:outputs/dagger/r2/prior.pt", {}),
+    "rung_c_dagger_r2_vla": ("vla", "state:outputs/dagger/r2/prior.pt", {}),
     "rung_d": ("assistron", "paper_regime", {}),
     "rung_d_spread_0.3": ("assistron", "paper_regime:contact_spread=0.3", {}),
     "rung_d_intent_2s": ("assistron", "paper_regime", {"intent_handover_s": 2.0}),
@@ -162,6 +168,7 @@ def _row(name: str, runs: dict[str, dict], keys: list[str], refs: dict) -> dict:
 
 def table(args: argparse.Namespace) -> int:
     from assistron.experiments.start_states import frozen_state
+    from assistron.experiments.stats import mcnemar_exact
     from assistron.files import atomic_write_bytes
     from assistron.machine import cpu_name
 
@@ -176,8 +183,13 @@ def table(args: argparse.Namespace) -> int:
     keys = sorted(full)
     empty = [k for k in keys if all(_nothing_to_do(r[k]) for r in runs.values())]
     keys = [k for k in keys if k not in empty]
-    refs = {n: runs[n] for n in ("direct", "default") if n in runs}
+    refs = {n: runs[n] for n in ("direct", "default", "rung_c") if n in runs}
     rows = {n: _row(n, r, keys, refs) for n, r in runs.items()}
+    for name, row in rows.items():  # shared against the same prior alone, where both ran
+        alone = runs.get(f"{name}_vla") or (runs.get("vla") if name == "default" else None)
+        if alone is not None:
+            shared = [_ok(runs[name][k]) for k in keys]
+            row["vs_prior_alone"] = mcnemar_exact(shared, [_ok(alone[k]) for k in keys])
     _print(rows)
     out = {
         "machine": {"cpu": cpu_name(), "cores": os.cpu_count(), "load": os.getloadavg()},

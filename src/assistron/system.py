@@ -60,11 +60,11 @@ class Models:
         from assistron.policies.registry import parse_policy
 
         spec = parse_policy(policy)
-        if spec.backend == "embedded" and spec.target is not None:
+        if spec.backend in _TRAINS and spec.target is not None:
             if not Path(spec.target).exists():
                 raise MissingFileError(
                     f"policy checkpoint {spec.target} not found; train one with "
-                    "`assistron policy train` or pass --policy embedded (the shipped one)"
+                    f"{_TRAINS[spec.backend]} or pass --policy {spec.backend} (the shipped one)"
                 )
         if detector is not None and not Path(detector).is_file():
             raise MissingFileError(
@@ -74,6 +74,12 @@ class Models:
             None if policy is None else str(spec), None if detector is None else str(detector)
         )
 
+
+_TRAINS = {
+    "embedded": "`assistron policy train`",
+    "state": "benchmarks/state_prior.py train (or benchmarks/dagger.py round)",
+}
+"""Backends whose target is a checkpoint file, and how to make one."""
 
 _CACHE: dict[tuple[str, str], Any] = {}
 
