@@ -64,5 +64,5 @@ def test_two_workers_label_as_one(states):
     one, c1 = D.label_states(states[:4], max_steps=400, progress=False)
     two, c2 = D.label_states(states[:4], max_steps=400, progress=False, workers=2)
     assert one and c1 == c2 and len(one) == len(two)
-    for a, b in zip(one, two):
+    for a, b in zip(one, two, strict=True):
         assert a.subtask == b.subtask and np.array_equal(a.action, b.action)

@@ -114,7 +114,7 @@ def test_methods_that_need_models_say_how_to_get_them(tmp_path):
         run_sweep([spec], missing, tmp_path, progress=False, in_process=True)
     with pytest.raises(FileNotFoundError, match="not found"):
         Models.resolve(policy=tmp_path / "missing.pt")
-    with pytest.raises(FileNotFoundError, match="dagger.py round"):
+    with pytest.raises(FileNotFoundError, match=r"dagger\.py round"):
         Models.resolve(policy=f"state:{tmp_path / 'missing.pt'}")
     with pytest.raises(ValueError, match="duplicate"):
         run_sweep([spec, spec], Models(), tmp_path, progress=False, in_process=True)

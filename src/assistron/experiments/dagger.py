@@ -18,6 +18,7 @@ One round:
 
 from __future__ import annotations
 
+import itertools
 import logging
 from collections.abc import Sequence
 from pathlib import Path
@@ -120,28 +121,89 @@ def label_states(
     ``workers`` > 1 labels contiguous slices in that many processes; the result is the serial
     one (each state's DART noise is drawn from ``(seed, its index)``), in the same order."""
     check_training_states(states)
+    parts = _in_slices(_label_slice, states, workers, progress, max_steps, dart_noise, seed)
+    return [e for eps, _ in parts for e in eps], _total([c for _, c in parts])
+
+
+def label_states_vision(
+    states: Sequence[StartState],
+    root: str | Path,
+    max_steps: int = 225,
+    dart_noise: float = 0.05,
+    seed: int = 0,
+    progress: bool = True,
+    workers: int = 1,
+) -> tuple[list[Path], dict[str, int]]:
+    """:func:`label_states` for the vision stand-in: each saved run is an episode of the
+    embedded policy's recording layout (both cameras at 224 px, the joints, the clean action;
+    as ``assistron policy record`` writes them), under ``root/part-K`` (one per worker).
+    Returns the recording roots and the counts."""
+    check_training_states(states)
+    root = Path(root)
+    parts = _in_slices(
+        _label_slice_vision, states, workers, progress, max_steps, dart_noise, seed, root
+    )
+    return [r for r, _ in parts if r is not None], _total([c for _, c in parts])
+
+
+def _in_slices(fn: Any, states: Sequence[StartState], workers: int, progress: bool, *args: Any):
+    """``fn(slice, first_index, *args, progress)`` over ``workers`` contiguous slices of
+    ``states`` (in spawned processes when more than one), results in order."""
     if workers <= 1 or len(states) < 2 * workers:
-        return _label_slice(list(states), 0, max_steps, dart_noise, seed, progress)
+        return [fn(list(states), 0, *args, progress)]
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
     from tqdm import tqdm
 
     bounds = np.linspace(0, len(states), workers + 1).astype(int)
-    slices = [(list(states[a:b]), int(a)) for a, b in zip(bounds[:-1], bounds[1:])]
-    episodes: list[Any] = []
-    counts = {"saved": 0, "failed": 0, "short": 0}
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
         futures = [
-            pool.submit(_label_slice, part, start, max_steps, dart_noise, seed, False)
-            for part, start in slices
+            pool.submit(fn, list(states[a:b]), int(a), *args, False)
+            for a, b in itertools.pairwise(bounds)
         ]
-        for fut in tqdm(futures, desc=f"expert labels ({workers} workers)", disable=not progress):
-            eps, c = fut.result()
-            episodes.extend(eps)
-            for k, v in c.items():
-                counts[k] += v
-    return episodes, counts
+        desc = f"expert labels ({workers} workers)"
+        return [f.result() for f in tqdm(futures, desc=desc, disable=not progress)]
+
+
+def _total(counts: Sequence[dict[str, int]]) -> dict[str, int]:
+    out = {"saved": 0, "failed": 0, "short": 0}
+    for c in counts:
+        for k, v in c.items():
+            out[k] += v
+    return out
+
+
+def expert_from(
+    env: Any,
+    obs: dict[str, Any],
+    subtask: str,
+    record: Any,
+    max_steps: int,
+    dart_noise: float,
+    rng: np.random.Generator,
+) -> str:
+    """The scripted expert resumed in ``env`` (observation ``obs``) on ``subtask`` for at most
+    ``max_steps``: ``record(obs, clean_action)`` each step while the executed action carries
+    DART noise. Returns ``saved`` (the sub-task holds), ``failed`` or ``short`` (< 1 s)."""
+    from assistron.sim.resume import resume
+
+    info: dict[str, Any] = {"success": {}}
+    n = 0
+    for n, step in enumerate(resume(env, subtask), start=1):
+        if n > max_steps:
+            n -= 1
+            break
+        record(obs, np.asarray(step.action, np.float32))
+        executed = step.action.copy()
+        if dart_noise > 0:
+            executed[:7] += rng.normal(0.0, dart_noise, 7).astype(np.float32)
+        obs, _, term, trunc, info = env.step(executed)
+        if term or trunc:
+            break
+    if n < 15:
+        return "short"
+    return "saved" if info["success"].get(subtask, False) else "failed"
 
 
 def _label_slice(
@@ -156,7 +218,6 @@ def _label_slice(
     from tqdm import tqdm
 
     from assistron.policies.state.demos import StateEpisode
-    from assistron.sim.resume import resume
     from assistron.sim.subtasks import get_subtask
 
     env = scoring_env()
@@ -165,43 +226,69 @@ def _label_slice(
     try:
         for j, st in enumerate(tqdm(states, desc="expert labels", disable=not progress)):
             obs = restore(env, st)
+            rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+
+            def keep(o: dict[str, Any], a: np.ndarray, rows: list = rows) -> None:
+                q = np.concatenate([o["joint_position"], o["gripper_position"]])
+                rows.append((q, o["object_poses"], a))
+
             rng = np.random.default_rng([seed, start + j])
-            rows: tuple[list, list, list] = ([], [], [])
-            info: dict[str, Any] = {"success": {}}
-            for k, step in enumerate(resume(env, st.subtask)):
-                if k >= max_steps:
-                    break
-                rows[0].append(np.concatenate([obs["joint_position"], obs["gripper_position"]]))
-                rows[1].append(obs["object_poses"])
-                rows[2].append(np.asarray(step.action, np.float32))
-                executed = step.action.copy()
-                if dart_noise > 0:
-                    executed[:7] += rng.normal(0.0, dart_noise, 7).astype(np.float32)
-                obs, _, term, trunc, info = env.step(executed)
-                if term or trunc:
-                    break
-            if len(rows[2]) < 15:
-                counts["short"] += 1
+            outcome = expert_from(env, obs, st.subtask, keep, max_steps, dart_noise, rng)
+            counts[outcome] += 1
+            if outcome != "saved":
                 continue
-            if not info["success"].get(st.subtask, False):
-                counts["failed"] += 1
-                continue
-            counts["saved"] += 1
+            q, poses, act = (np.asarray(c, np.float32) for c in zip(*rows, strict=True))
+            prompt = get_subtask(st.subtask).prompt
             episodes.append(
                 StateEpisode(
-                    np.asarray(rows[0], np.float32),
-                    np.asarray(rows[1], np.float32),
-                    np.asarray(rows[2], np.float32),
-                    get_subtask(st.subtask).prompt,
-                    st.subtask,
-                    int(st.scene_seed),
-                    "dagger",
-                    float(dart_noise),
+                    q, poses, act, prompt, st.subtask, int(st.scene_seed), "dagger", dart_noise
                 )
             )
     finally:
         env.close()
     return episodes, counts
+
+
+def _label_slice_vision(
+    states: list[StartState],
+    start: int,
+    max_steps: int,
+    dart_noise: float,
+    seed: int,
+    root: Path,
+    progress: bool,
+) -> tuple[Path | None, dict[str, int]]:
+    """:func:`label_states_vision` on ``states`` into ``root/part-<start>``."""
+    from tqdm import tqdm
+
+    from assistron.policies.demos import demo_frame
+    from assistron.sim.recording import EpisodeWriter, default_features
+    from assistron.sim.subtasks import get_subtask
+
+    env = scoring_env(render=True)
+    counts = {"saved": 0, "failed": 0, "short": 0}
+    out = root / f"part-{start:06d}"
+    size = env.config.image_size
+    try:
+        with EpisodeWriter(out, fps=15, features=default_features((size, size, 3))) as writer:
+            for j, st in enumerate(tqdm(states, desc="expert labels", disable=not progress)):
+                obs = restore(env, st)
+                rng = np.random.default_rng([seed, start + j])
+
+                def keep(o: dict[str, Any], a: np.ndarray) -> None:
+                    writer.add_frame(demo_frame(o, a))
+
+                outcome = expert_from(env, obs, st.subtask, keep, max_steps, dart_noise, rng)
+                counts[outcome] += 1
+                if outcome == "saved":
+                    extras = {"seed": int(st.scene_seed), "subtask": st.subtask}
+                    extras |= {"scenes": "dagger", "dart_noise": float(dart_noise)}
+                    writer.save_episode(get_subtask(st.subtask).prompt, extras=extras)
+                else:
+                    writer.discard_episode()
+    finally:
+        env.close()
+    return (out if counts["saved"] else None), counts
 
 
 def write_labels(root: str | Path, episodes: Sequence[Any]) -> list[Path]:

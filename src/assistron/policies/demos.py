@@ -103,7 +103,7 @@ def _record_seed(
                 name,
                 obs,
                 info,
-                lambda o, a: writer.add_frame(_frame(o, a)),
+                lambda o, a: writer.add_frame(demo_frame(o, a)),
                 rng,
                 dart_noise,
             )
@@ -159,7 +159,7 @@ def run_expert_subtask(
     return obs, info, stop
 
 
-def _frame(obs: dict[str, np.ndarray], action: np.ndarray) -> dict[str, Any]:
+def demo_frame(obs: dict[str, np.ndarray], action: np.ndarray) -> dict[str, Any]:
     """One recorded frame: the observation before the step and the (clean) expert action."""
     return {
         "observation.images.exterior": obs["exterior_image"],
