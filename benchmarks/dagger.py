@@ -11,6 +11,16 @@
     .venv/bin/python benchmarks/dagger.py round 2 --init outputs/dagger/r1/prior.pt \
         --previous outputs/dagger/r1/labels ... --out outputs/dagger/r2
 
+    # the vision stand-in (rung b'): the same rounds with camera frames, fine-tuning the
+    # embedded policy on a replay of its base demonstrations plus the labels
+    .venv/bin/python -m assistron.cli policy record --out outputs/dagger_vision/base \
+        --seeds 2000-2019 --randomization mixed --dart-noise 0.05
+    .venv/bin/python -m assistron.cli policy record --out outputs/dagger_vision/base_table \
+        --seeds 1000-1009
+    .venv/bin/python benchmarks/dagger.py vision-round 1 \
+        --init src/assistron/policies/checkpoints/embedded_v3.pt \
+        --users outputs/dagger/users_5000 --out outputs/dagger_vision/r1
+
 Each round labels (a) every ``--user-every``-th user state (round 1 only; later rounds reuse
 them) and (b) the states the ``--init`` prior reaches alone from ``--prior-starts`` of them;
 fine-tunes ``--init`` on the base demonstrations plus the labels of every round so far; exports
@@ -30,10 +40,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = [ROOT / "outputs/state_prior" / g for g in ("demos_a", "demos_b", "demos_c")]
+VISION_BASE = [ROOT / "outputs/dagger_vision" / g for g in ("base", "base_table")]
 
 
 def run_round(args: argparse.Namespace) -> int:
-    import numpy as np
 
     from assistron.experiments import dagger as D
     from assistron.experiments import start_states as SS
@@ -47,20 +57,10 @@ def run_round(args: argparse.Namespace) -> int:
     t0 = time.time()
     users = SS.load_candidates(args.users)
     D.check_training_states(users)
-    rng = np.random.default_rng(args.n)
     labels_dir = out / "labels"
     if not (labels_dir / "done.json").is_file():
-        prior = StatePriorPolicy.load(args.init)
-        picked = list(
-            rng.choice(len(users), size=min(args.prior_starts, len(users)), replace=False)
-        )
-        starts = [users[i] for i in sorted(picked)]
-        visited = D.prior_states(prior, starts, time_s=args.prior_time, seed=args.n)
-        log["prior_states"] = len(visited)
-        todo = visited[:: args.prior_every]
-        if args.n == 1:
-            todo = users[:: args.user_every] + todo
-        log["labelled_states"] = len(todo)
+        todo, counts = _todo(args, StatePriorPolicy.load(args.init), users)
+        log.update(counts)
         t1 = time.time()
         episodes, counts = D.label_states(
             todo, max_steps=args.max_steps, seed=args.n, workers=args.workers
@@ -92,6 +92,86 @@ def run_round(args: argparse.Namespace) -> int:
     return 0
 
 
+def _todo(args: argparse.Namespace, prior, users) -> tuple[list, dict]:
+    """The states a round labels: where ``prior`` drives itself from ``--prior-starts`` of the
+    users' states (every ``--prior-every``-th), and in round 1 every ``--user-every``-th user
+    state."""
+    import numpy as np
+
+    from assistron.experiments import dagger as D
+
+    rng = np.random.default_rng(args.n)
+    picked = rng.choice(len(users), size=min(args.prior_starts, len(users)), replace=False)
+    starts = [users[i] for i in sorted(picked)]
+    visited = D.prior_states(prior, starts, time_s=args.prior_time, seed=args.n)
+    todo = visited[:: args.prior_every]
+    if args.n == 1:
+        todo = users[:: args.user_every] + todo
+    return todo, {"prior_states": len(visited), "labelled_states": len(todo)}
+
+
+def run_vision_round(args: argparse.Namespace) -> int:
+    from assistron.experiments import dagger as D
+    from assistron.experiments import start_states as SS
+    from assistron.policies.data import read_episodes
+    from assistron.policies.embedded.policy import EmbeddedPolicy
+    from assistron.policies.train import TrainConfig, train
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    log: dict = {"round": args.n, "init": str(args.init), "started": time.strftime("%H:%M:%S")}
+    t0 = time.time()
+    users = SS.load_candidates(args.users)
+    D.check_training_states(users)
+    labels = out / "labels"
+    if not (labels / "done.json").is_file():
+        todo, counts = _todo(args, EmbeddedPolicy.load(args.init), users)
+        log.update(counts)
+        t1 = time.time()
+        _, c = D.label_states_vision(
+            todo, labels, args.max_steps, seed=args.n, workers=args.workers
+        )
+        log.update(label_counts=c, label_s=round(time.time() - t1, 1))
+        (labels / "done.json").write_text(json.dumps(log, indent=1))
+    else:
+        log.update(json.loads((labels / "done.json").read_text()))
+    missing = [str(r) for r in args.base if not (r / "meta").is_dir()]
+    if missing:
+        raise SystemExit(f"no base recording at {missing}: record them first (module docstring)")
+    roots = [*args.base, *(Path(p) for p in args.previous), labels]
+    parts = [
+        r
+        for root in roots
+        for r in ([root] if (root / "meta").is_dir() else sorted(root.glob("part-*")))
+    ]
+    episodes = [e for r in parts for e in read_episodes(r, image_size=64)]
+    log["train_episodes"] = len(episodes)
+    tcfg = TrainConfig(
+        steps=args.steps,
+        batch_size=32,
+        lr=args.lr,
+        warmup_steps=200,
+        save_every=500,
+        num_threads=2,
+        max_minutes=args.max_minutes,
+        paraphrases=True,
+        init_from=str(args.init),
+    )
+    t2 = time.time()
+    summary = train(episodes, out / "run", train_config=tcfg)
+    log.update(train=summary, train_wall_s=round(time.time() - t2, 1))
+    EmbeddedPolicy.load(out / "run" / "last.pt", expected_layout=None).save(out / "prior.pt")
+    log["wall_s"] = round(time.time() - t0, 1)
+    (out / "round.json").write_text(json.dumps(log, indent=1, default=str) + "\n")
+    print(json.dumps({k: v for k, v in log.items() if k != "train"}, indent=1, default=str))
+    if args.score:
+        from start_states import main as score_main
+
+        spec = f"embedded:{out / 'prior.pt'}"
+        return score_main(["score", "--policy", spec, "--label", f"b_dagger_r{args.n}"])
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -118,6 +198,26 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--max-minutes", type=float, default=None)
     r.add_argument("--no-score", dest="score", action="store_false")
     r.set_defaults(func=run_round)
+    v = sub.add_parser("vision-round", help="a round for the vision stand-in (rung b')")
+    v.add_argument("n", type=int)
+    v.add_argument("--init", type=Path, required=True, help="the previous round's checkpoint")
+    v.add_argument("--users", type=Path, nargs="+", required=True)
+    v.add_argument("--previous", nargs="*", default=[], help="earlier rounds' labels folders")
+    v.add_argument("--out", type=Path, required=True)
+    v.add_argument(
+        "--base", type=Path, nargs="+", default=VISION_BASE, help="base recordings to replay"
+    )
+    v.add_argument("--user-every", type=int, default=6)
+    v.add_argument("--prior-starts", type=int, default=100)
+    v.add_argument("--prior-time", type=float, default=10.0)
+    v.add_argument("--prior-every", type=int, default=2)
+    v.add_argument("--max-steps", type=int, default=225)
+    v.add_argument("--workers", type=int, default=2, help="processes for the expert labels")
+    v.add_argument("--steps", type=int, default=3000)
+    v.add_argument("--lr", type=float, default=1e-4)
+    v.add_argument("--max-minutes", type=float, default=None)
+    v.add_argument("--no-score", dest="score", action="store_false")
+    v.set_defaults(func=run_vision_round)
     args = ap.parse_args(argv)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     sys.path.insert(0, str(Path(__file__).parent))
