@@ -55,6 +55,12 @@ CONDITIONS: dict[str, tuple[str, str | None, dict]] = {
     "rung_c_dagger_r1_vla": ("vla", "state:outputs/dagger/r1/prior.pt", {}),
     "rung_c_dagger_r2": ("assistron", "state:outputs/dagger/r2/prior.pt", {}),
     "rung_c_dagger_r2_vla": ("vla", "state:outputs/dagger/r2/prior.pt", {}),
+    # rung (b): the vision stand-in v3; (b'): v3 after DAgger rounds (benchmarks/dagger.py
+    # vision-round N ... --out outputs/dagger_vision/rN; not shipped)
+    "rung_b": ("assistron", "embedded:src/assistron/policies/checkpoints/embedded_v3.pt", {}),
+    "rung_b_vla": ("vla", "embedded:src/assistron/policies/checkpoints/embedded_v3.pt", {}),
+    "rung_b_dagger_r1": ("assistron", "embedded:outputs/dagger_vision/r1/prior.pt", {}),
+    "rung_b_dagger_r1_vla": ("vla", "embedded:outputs/dagger_vision/r1/prior.pt", {}),
     "rung_d": ("assistron", "paper_regime", {}),
     "rung_d_spread_0.3": ("assistron", "paper_regime:contact_spread=0.3", {}),
     "rung_d_intent_2s": ("assistron", "paper_regime", {"intent_handover_s": 2.0}),
@@ -183,7 +189,7 @@ def table(args: argparse.Namespace) -> int:
     keys = sorted(full)
     empty = [k for k in keys if all(_nothing_to_do(r[k]) for r in runs.values())]
     keys = [k for k in keys if k not in empty]
-    refs = {n: runs[n] for n in ("direct", "default", "rung_c") if n in runs}
+    refs = {n: runs[n] for n in ("direct", "default", "rung_b", "rung_c") if n in runs}
     rows = {n: _row(n, r, keys, refs) for n, r in runs.items()}
     for name, row in rows.items():  # shared against the same prior alone, where both ran
         alone = runs.get(f"{name}_vla") or (runs.get("vla") if name == "default" else None)
