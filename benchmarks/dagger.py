@@ -43,53 +43,26 @@ BASE = [ROOT / "outputs/state_prior" / g for g in ("demos_a", "demos_b", "demos_
 VISION_BASE = [ROOT / "outputs/dagger_vision" / g for g in ("base", "base_table")]
 
 
-def run_round(args: argparse.Namespace) -> int:
-
+def _labelled_once(args: argparse.Namespace, out: Path, load_prior, label) -> tuple[dict, Path]:
+    """The round's log so far and its labels folder ``out/labels``: the states of
+    :func:`_todo` labelled by ``label(states, folder) -> counts`` the first time, read back
+    from ``done.json`` on a rerun."""
     from assistron.experiments import dagger as D
     from assistron.experiments import start_states as SS
-    from assistron.policies.state.demos import read_state_demos
-    from assistron.policies.state.policy import StatePriorPolicy
-    from assistron.policies.state.train import export_checkpoint
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     log: dict = {"round": args.n, "init": str(args.init), "started": time.strftime("%H:%M:%S")}
-    t0 = time.time()
     users = SS.load_candidates(args.users)
     D.check_training_states(users)
-    labels_dir = out / "labels"
-    if not (labels_dir / "done.json").is_file():
-        todo, counts = _todo(args, StatePriorPolicy.load(args.init), users)
-        log.update(counts)
-        t1 = time.time()
-        episodes, counts = D.label_states(
-            todo, max_steps=args.max_steps, seed=args.n, workers=args.workers
-        )
-        log.update(label_counts=counts, label_s=round(time.time() - t1, 1))
-        D.write_labels(labels_dir, episodes)
-        (labels_dir / "done.json").write_text(json.dumps(log, indent=1))
-    else:
-        log.update(json.loads((labels_dir / "done.json").read_text()))
-    all_labels = [Path(p) for p in args.previous] + [labels_dir]
-    episodes = read_state_demos([*BASE, *all_labels])
-    log["train_episodes"] = len(episodes)
-    log["label_frames"] = int(sum(len(e) for e in episodes if e.scenes == "dagger"))
-    t2 = time.time()
-    summary = D.finetune(
-        args.init, episodes, out / "run", steps=args.steps, lr=args.lr, max_minutes=args.max_minutes
-    )
-    log.update(train=summary, train_wall_s=round(time.time() - t2, 1))
-    export_checkpoint(out / "run" / "last.pt", out / "prior.pt")
-    log["wall_s"] = round(time.time() - t0, 1)
-    (out / "round.json").write_text(json.dumps(log, indent=1, default=str) + "\n")
-    print(json.dumps({k: v for k, v in log.items() if k != "train"}, indent=1, default=str))
-    if args.score:
-        from start_states import main as score_main
-
-        return score_main(
-            ["score", "--policy", f"state:{out / 'prior.pt'}", "--label", f"c_dagger_r{args.n}"]
-        )
-    return 0
+    labels = out / "labels"
+    if (labels / "done.json").is_file():
+        log.update(json.loads((labels / "done.json").read_text()))
+        return log, labels
+    todo, counts = _todo(args, load_prior(args.init), users)
+    log.update(counts)
+    t1 = time.time()
+    log.update(label_counts=label(todo, labels), label_s=round(time.time() - t1, 1))
+    (labels / "done.json").write_text(json.dumps(log, indent=1))
+    return log, labels
 
 
 def _todo(args: argparse.Namespace, prior, users) -> tuple[list, dict]:
@@ -110,31 +83,64 @@ def _todo(args: argparse.Namespace, prior, users) -> tuple[list, dict]:
     return todo, {"prior_states": len(visited), "labelled_states": len(todo)}
 
 
+def _finish(args: argparse.Namespace, out: Path, log: dict, t0: float, spec: str, label: str):
+    """Write ``out/round.json``, print it, and score ``spec`` from the frozen start states as
+    ``label`` (unless ``--no-score``)."""
+    log["wall_s"] = round(time.time() - t0, 1)
+    (out / "round.json").write_text(json.dumps(log, indent=1, default=str) + "\n")
+    print(json.dumps({k: v for k, v in log.items() if k != "train"}, indent=1, default=str))
+    if not args.score:
+        return 0
+    from start_states import main as score_main
+
+    return score_main(["score", "--policy", spec, "--label", label])
+
+
+def run_round(args: argparse.Namespace) -> int:
+    from assistron.experiments import dagger as D
+    from assistron.policies.state.demos import read_state_demos
+    from assistron.policies.state.policy import StatePriorPolicy
+    from assistron.policies.state.train import export_checkpoint
+
+    def label(todo: list, folder: Path) -> dict:
+        episodes, counts = D.label_states(
+            todo, max_steps=args.max_steps, seed=args.n, workers=args.workers
+        )
+        D.write_labels(folder, episodes)
+        return counts
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    log, labels_dir = _labelled_once(args, out, StatePriorPolicy.load, label)
+    all_labels = [Path(p) for p in args.previous] + [labels_dir]
+    episodes = read_state_demos([*BASE, *all_labels])
+    log["train_episodes"] = len(episodes)
+    log["label_frames"] = int(sum(len(e) for e in episodes if e.scenes == "dagger"))
+    t2 = time.time()
+    summary = D.finetune(
+        args.init, episodes, out / "run", steps=args.steps, lr=args.lr, max_minutes=args.max_minutes
+    )
+    log.update(train=summary, train_wall_s=round(time.time() - t2, 1))
+    export_checkpoint(out / "run" / "last.pt", out / "prior.pt")
+    return _finish(args, out, log, t0, f"state:{out / 'prior.pt'}", f"c_dagger_r{args.n}")
+
+
 def run_vision_round(args: argparse.Namespace) -> int:
     from assistron.experiments import dagger as D
-    from assistron.experiments import start_states as SS
     from assistron.policies.data import read_episodes
     from assistron.policies.embedded.policy import EmbeddedPolicy
     from assistron.policies.train import TrainConfig, train
 
+    def label(todo: list, folder: Path) -> dict:
+        return D.label_states_vision(
+            todo, folder, args.max_steps, seed=args.n, workers=args.workers
+        )[1]
+
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    log: dict = {"round": args.n, "init": str(args.init), "started": time.strftime("%H:%M:%S")}
     t0 = time.time()
-    users = SS.load_candidates(args.users)
-    D.check_training_states(users)
-    labels = out / "labels"
-    if not (labels / "done.json").is_file():
-        todo, counts = _todo(args, EmbeddedPolicy.load(args.init), users)
-        log.update(counts)
-        t1 = time.time()
-        _, c = D.label_states_vision(
-            todo, labels, args.max_steps, seed=args.n, workers=args.workers
-        )
-        log.update(label_counts=c, label_s=round(time.time() - t1, 1))
-        (labels / "done.json").write_text(json.dumps(log, indent=1))
-    else:
-        log.update(json.loads((labels / "done.json").read_text()))
+    log, labels = _labelled_once(args, out, EmbeddedPolicy.load, label)
     missing = [str(r) for r in args.base if not (r / "meta").is_dir()]
     if missing:
         raise SystemExit(f"no base recording at {missing}: record them first (module docstring)")
@@ -161,15 +167,8 @@ def run_vision_round(args: argparse.Namespace) -> int:
     summary = train(episodes, out / "run", train_config=tcfg)
     log.update(train=summary, train_wall_s=round(time.time() - t2, 1))
     EmbeddedPolicy.load(out / "run" / "last.pt", expected_layout=None).save(out / "prior.pt")
-    log["wall_s"] = round(time.time() - t0, 1)
-    (out / "round.json").write_text(json.dumps(log, indent=1, default=str) + "\n")
-    print(json.dumps({k: v for k, v in log.items() if k != "train"}, indent=1, default=str))
-    if args.score:
-        from start_states import main as score_main
-
-        spec = f"embedded:{out / 'prior.pt'}"
-        return score_main(["score", "--policy", spec, "--label", f"b_dagger_r{args.n}"])
-    return 0
+    spec = f"embedded:{out / 'prior.pt'}"
+    return _finish(args, out, log, t0, spec, f"b_dagger_r{args.n}")
 
 
 def main(argv: list[str] | None = None) -> int:
