@@ -5,7 +5,8 @@ Two parts, each synchronous vs asynchronous (``LoopConfig.execution``) at every 
 **Wall time** (``loop``): the system `assistron run` builds (Assistron, the shipped embedded
 policy and detector, 1 torch thread, the detector only when it can change the mode, recording
 off so that the loop's own costs are what is timed) with a scripted gamepad, paced to 15 Hz by
-:class:`assistron.realtime.RealtimeRunner` for ``--seconds`` of control. The delay is added to
+:class:`assistron.assembly.realtime.RealtimeRunner` for ``--seconds`` of control. The delay is
+added to
 every plan in wall time (:class:`assistron.policies.delayed.DelayedPolicy`: 0, 50, 100, 200 ms
 on top of the policy's own compute), plus the policy behind `assistron serve` on loopback (a
 subprocess, 1 thread). Per run: missed deadlines (all, and those on a tick that planned, or, in
@@ -54,9 +55,9 @@ def wall_run(seconds: float, execution: str, delay: float, policy: str | None) -
     """One paced run of `assistron run`'s system; see the module docstring."""
     import torch
 
+    from assistron.assembly.realtime import RealtimeRunner
+    from assistron.assembly.system import RunOptions, build_system
     from assistron.experiments.smoothness import boundary_jumps
-    from assistron.realtime import RealtimeRunner
-    from assistron.system import RunOptions, build_system
     from assistron.teleop.devices import ScriptedTeleop
     from assistron.teleop.person import PersonInput
     from realtime import scripted_frames
@@ -161,9 +162,9 @@ def _print(r: dict) -> None:
 
 
 def experiments_part(users: int, workers: int, time_limit: float) -> list[dict]:
+    from assistron.assembly.system import Models
     from assistron.experiments.harness import specs_for
     from assistron.experiments.sweep import run_sweep
-    from assistron.system import Models
     from assistron.users.profiles import population
 
     people = population(17, seed=100)[:users]  # the README's protocol: seed 100, scene 100 + i
@@ -241,7 +242,7 @@ def targets(loop: list[dict], exps: list[dict]) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from assistron.machine import cpu_name
+    from assistron.util.machine import cpu_name
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=float, default=30.0, help="paced seconds per wall-time run")

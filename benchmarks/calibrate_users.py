@@ -67,9 +67,9 @@ def apply(name: str) -> None:
 
 def run(name: str, out: Path, workers: int) -> None:
     """Direct only, 17 users, seed 100 (each spec carries its drawn profile to the worker)."""
+    from assistron.assembly.system import Models
     from assistron.experiments.harness import specs_for
     from assistron.experiments.sweep import run_sweep
-    from assistron.system import Models
     from assistron.users.profiles import population
 
     apply(name)
@@ -104,7 +104,7 @@ def summarize(out: Path) -> dict:
 
 
 def table(pairs: list[str]) -> dict:
-    from assistron.machine import cpu_name
+    from assistron.util.machine import cpu_name
 
     rows = {}
     for pair in pairs:

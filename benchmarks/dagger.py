@@ -13,9 +13,9 @@
 
     # the vision stand-in (rung b'): the same rounds with camera frames, fine-tuning the
     # embedded policy on a replay of its base demonstrations plus the labels
-    .venv/bin/python -m assistron.cli policy record --out outputs/dagger_vision/base \
+    .venv/bin/python -m assistron.app.cli policy record --out outputs/dagger_vision/base \
         --seeds 2000-2019 --randomization mixed --dart-noise 0.05
-    .venv/bin/python -m assistron.cli policy record --out outputs/dagger_vision/base_table \
+    .venv/bin/python -m assistron.app.cli policy record --out outputs/dagger_vision/base_table \
         --seeds 1000-1009
     .venv/bin/python benchmarks/dagger.py vision-round 1 \
         --init src/assistron/policies/checkpoints/embedded_v3.pt \

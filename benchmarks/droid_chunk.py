@@ -22,7 +22,7 @@ SUBTASK = "avocado_in_box"
 
 
 def record(seed: int = 0) -> dict:
-    from assistron.action_space import DROID_RAD_PER_S
+    from assistron.core.action_space import DROID_RAD_PER_S
     from assistron.sim.env import EnvConfig, SceneRecoveryEnv
     from assistron.sim.expert import solve
 

@@ -18,13 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
+from assistron.assembly.system import DEFAULT_DETECTOR, DEFAULT_POLICY
 from assistron.experiments import ablation, scene_recovery
 from assistron.experiments.harness import (
     common_users,
     load_results,
 )
-from assistron.machine import cpu_name
-from assistron.system import DEFAULT_DETECTOR, DEFAULT_POLICY
+from assistron.util.machine import cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -107,8 +107,8 @@ def warm_up(loop: Any) -> None:
     """One plan and one detector call before a paced run (the first ones are slow)."""
     import torch
 
+    from assistron.core.interfaces import ChunkRequest
     from assistron.errors import PolicyUnavailableError
-    from assistron.interfaces import ChunkRequest
 
     gen = torch.Generator().manual_seed(1)
     for _ in range(10):  # a remote server's first replies can miss the 1 s timeout under load
@@ -126,8 +126,8 @@ class Session:
     records and the plant trace, and the exception if one escaped the loop."""
 
     def __init__(self, system: Any, log_path: Path, paced: bool = False) -> None:
-        from assistron import run
-        from assistron.realtime import RealtimeRunner
+        from assistron.app import run
+        from assistron.assembly.realtime import RealtimeRunner
 
         self.system, self.loop, self.paced = system, system.loop, paced
         self.trace = (

@@ -1,7 +1,8 @@
-"""The parts of the fault scenarios that ``benchmarks/faults.py`` and ``tests/test_faults.py``
+"""The parts of the fault scenarios that ``benchmarks/faults.py`` and ``tests/app/test_faults.py``
 share: the scripted person, the plant trace, the injectors (a faulty policy, detector or
 recorder around the real one), the system ``assistron run`` builds (through
-:class:`assistron.system.RunOptions`), and :class:`Scenario`, one row of the fault table."""
+:class:`assistron.assembly.system.RunOptions`), and :class:`Scenario`, one row of the fault
+table."""
 
 from __future__ import annotations
 
@@ -65,8 +66,8 @@ class PlantTrace:
 def run_options(**overrides: Any) -> Any:
     """The options ``assistron run`` gives the system, as the fault runs use them: no
     recording, synchronous execution, the run's record window; ``overrides`` on top."""
-    from assistron.run import RECORDS_KEPT
-    from assistron.system import RunOptions
+    from assistron.app.run import RECORDS_KEPT
+    from assistron.assembly.system import RunOptions
 
     base = dict(record=False, execution="sync", keep_records=RECORDS_KEPT, prompt=PROMPT)
     return RunOptions(**{**base, **overrides})
@@ -81,7 +82,7 @@ def make_system(
 ) -> Any:
     """The system ``assistron run`` builds (:func:`run_options` with ``options``), with a
     scripted pad; reset on seed 0."""
-    from assistron.system import build_system
+    from assistron.assembly.system import build_system
     from assistron.teleop.devices import ScriptedTeleop
     from assistron.teleop.person import PersonInput
 

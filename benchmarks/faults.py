@@ -1,13 +1,14 @@
 """Faults injected into the real loop on the simulated table: does the arm stop, within the
 limits, with a readable log, and does the process live?
 
-Every scenario runs the system ``assistron run`` builds (:func:`assistron.system.build_system`
+Every scenario runs the system ``assistron run`` builds
+(:func:`assistron.assembly.system.build_system`
 with the shipped embedded policy and interaction detector, DLS IK, the cell's safety box,
 1 torch thread) with a scripted gamepad (``PersonInput(ScriptedTeleop(frames))``), logging each
 tick with ``assistron run``'s own JSON-lines writer. Where timing matters (a stalled policy, a
-remote server) the loop is paced by :class:`assistron.realtime.RealtimeRunner` on the real clock;
-elsewhere it is stepped as fast as it goes (same loop, same ticks). A fault is injected into the
-real part: the policy's or detector's output (a wrapper around the shipped model), the scripted
+remote server) the loop is paced by :class:`assistron.assembly.realtime.RealtimeRunner` on the real
+clock; elsewhere it is stepped as fast as it goes (same loop, same ticks). A fault is injected into
+the real part: the policy's or detector's output (a wrapper around the shipped model), the scripted
 pad, the microphone/recorder, ``assistron serve`` in a subprocess (SIGKILL, SIGSTOP), the MuJoCo
 state (``env.data.qvel``/``qpos``), the disk (a real tmpfs of a few hundred kB in a private
 mount namespace, where root and ``unshare`` allow it; else a file that fails with ENOSPC), and
@@ -19,13 +20,13 @@ arm is still, the periods until the command is zero, the periods until the arm i
 (command 0 and measured arm ``|qvel|`` below ``--still-qvel``), whether the e-stop latched, the
 messages the person sees (the loop's events, the log lines), whether the JSONL is complete and
 strict JSON, whether the process stayed alive; and, over the whole scenario, every executed
-command against :class:`~assistron.safety.SafetyConfig` (velocity, acceleration outside a stop,
-joint range). Scenarios run in worker processes; one that kills its worker is recorded as a
+command against :class:`~assistron.control.safety.SafetyConfig` (velocity, acceleration outside a
+stop, joint range). Scenarios run in worker processes; one that kills its worker is recorded as a
 crash and the rest go on in a fresh worker.
 
 The table is :data:`SCENARIOS`, one :class:`fault_scenarios.Scenario` (name, what is injected,
-the run) per fault. The parts ``tests/test_faults.py`` shares (the scripted person, the plant
-trace, the injectors, the system through :class:`assistron.system.RunOptions`) are in
+the run) per fault. The parts ``tests/app/test_faults.py`` shares (the scripted person, the plant
+trace, the injectors, the system through :class:`assistron.assembly.system.RunOptions`) are in
 ``benchmarks/fault_scenarios.py``; the measurements and the stepped or paced session in
 ``benchmarks/fault_measure.py``; the scenarios, their table and the orchestration here.
 
@@ -170,7 +171,7 @@ def gamepad_disconnect(tmp: Path, still: float) -> dict[str, Any]:
 
 def _voice_at_start(case: str):
     def scenario(tmp: Path, still: float) -> dict[str, Any]:
-        from assistron import run
+        from assistron.app import run
         from assistron.voice import capture as voice_capture
 
         capture = capture_log()
@@ -434,7 +435,7 @@ def child_result(
     still: float,
     **extra: Any,
 ) -> dict[str, Any]:
-    from assistron.safety import SafetyConfig
+    from assistron.control.safety import SafetyConfig
     from assistron.sim import scene
 
     out: dict[str, Any] = {"exit_code": proc.returncode, **checks, **extra}
@@ -518,7 +519,7 @@ def _disk_full(record: bool):
                 stderr=subprocess.PIPE,
                 text=True,
             )
-        else:  # the log's file fails with ENOSPC after ``room`` bytes (as tests/test_run.py)
+        else:  # the log's file fails with ENOSPC after ``room`` bytes (as tests/app/test_run.py)
             proc = run_child(
                 out_dir / "out", [*extra, "--no-record"], trace, env_extra={ROOM_ENV: "160000"}
             )
@@ -597,22 +598,22 @@ def child_run(argv: list[str]) -> int:
     parent where ``$ASSISTRON_FAULTS_TRACE`` says."""
     import torch
 
-    import assistron.system
-    from assistron import cli, run
+    import assistron.assembly.system
+    from assistron.app import cli, run
     from assistron.teleop.devices import ScriptedTeleop
 
     torch.set_num_threads(1)
     frames = child_frames()
     run._device = lambda a: ScriptedTeleop(frames, on_end="loop")
     trace_path, built = os.environ.get(TRACE_ENV), []
-    real = assistron.system.build_system
+    real = assistron.assembly.system.build_system
 
     def build(*a: Any, **kw: Any) -> Any:
         s = real(*a, **kw)
         built.append((s, PlantTrace(s.env)))
         return s
 
-    assistron.system.build_system = build
+    assistron.assembly.system.build_system = build
     room = os.environ.get(ROOM_ENV)
     if room:
         _log_fails_after(int(room))
@@ -676,7 +677,7 @@ def spawn_server(port: int, log: Path) -> subprocess.Popen:
     cmd = [
         sys.executable,
         "-m",
-        "assistron.cli",
+        "assistron.app.cli",
         "serve",
         "--policy",
         "embedded",
@@ -697,7 +698,7 @@ def _videos(tmp: Path) -> dict[str, Path]:
     cmd = [
         sys.executable,
         "-m",
-        "assistron.cli",
+        "assistron.app.cli",
         "run",
         "--method",
         "direct",
@@ -854,7 +855,7 @@ def robot_loop_sigkill(tmp: Path, still: float) -> dict[str, Any]:
         cmd = [
             sys.executable,
             "-m",
-            "assistron.cli",
+            "assistron.app.cli",
             "run",
             "--robot",
             "franka:127.0.0.1",
@@ -1157,8 +1158,8 @@ def main(argv: list[str] | None = None) -> int:
         for sc in SCENARIOS:
             print(f"{sc.name:36} {sc.description}")
         return 0
-    from assistron.machine import cpu_name
-    from assistron.safety import SafetyConfig
+    from assistron.control.safety import SafetyConfig
+    from assistron.util.machine import cpu_name
 
     names = args.only or list(BY_NAME)
     unknown = [n for n in names if n not in BY_NAME]

@@ -578,7 +578,7 @@ NOTES = [
     "The first version of the checkpoint checks built the config's network on "
     "torch.device('meta') to compare shapes; its first use imported torch._dynamo and triton "
     "(1.4 s, 150 MB) at every policy load, and would have crashed a process that loads a policy "
-    "after its first EGL context (assistron.gl). Found by the without-fix soak "
+    "after its first EGL context (assistron.util.gl). Found by the without-fix soak "
     "(benchmarks/soak_episodes.py), which stopped crashing; replaced by an exact parameter count "
     "(tests/policies/test_policy_checkpoint.py::test_loading_does_not_import_triton).",
     "A detector config whose num_classes or variant was a tensor made the new validation code "

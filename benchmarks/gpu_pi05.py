@@ -28,10 +28,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from assistron.guidance import Measurement
-from assistron.interfaces import ChunkRequest, Guidance
-from assistron.machine import cpu_name
+from assistron.core.guidance import Measurement
+from assistron.core.interfaces import ChunkRequest, Guidance
 from assistron.policies.lerobot import PosteriorDenoiser, random_pi05, tiny_pi05
+from assistron.util.machine import cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]
 PROMPT = "open the drawer"

@@ -23,10 +23,10 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from assistron import guidance
+from assistron.core import guidance
+from assistron.core.priors import bimodal_prior, gaussian_prior
 from assistron.experiments.fidelity import MethodConfig, fidelity, mode_shares, run_methods
-from assistron.machine import cpu_name
-from assistron.priors import bimodal_prior, gaussian_prior
+from assistron.util.machine import cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPONENT_STD = 0.35

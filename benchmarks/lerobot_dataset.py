@@ -382,7 +382,7 @@ def main() -> int:
     args = ap.parse_args()
     import lerobot
 
-    from assistron.machine import cpu_name
+    from assistron.util.machine import cpu_name
 
     result = {
         "lerobot": lerobot.__version__,

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from assistron.machine import cpu_name
+from assistron.util.machine import cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -62,7 +62,7 @@ LOOP_CASES = (
 def loop_rate(env, policy, detector, user, ik, prompt, every, execution, args) -> dict:
     """Ticks per second of the whole loop, unpaced, ``args.steps`` ticks after one warm tick;
     async: the planner thread's chunks counted too (``chunks_per_s``)."""
-    from assistron.loop import LoopConfig, SharedAutonomyLoop
+    from assistron.control.loop import LoopConfig, SharedAutonomyLoop
     from assistron.sim.robot import SimRobot
 
     env.reset(seed=1)
@@ -89,14 +89,14 @@ def loop_rate(env, policy, detector, user, ik, prompt, every, execution, args) -
 
 
 def main(argv: list[str] | None = None) -> int:
-    from assistron.flow import sample
-    from assistron.guidance import Measurement, guided_sample
-    from assistron.interfaces import UserInput
-    from assistron.measurement import user_measurement
-    from assistron.safety import SafetyFilter
+    from assistron.assembly.system import load_detector, load_policy
+    from assistron.control.safety import SafetyFilter
+    from assistron.core.flow import sample
+    from assistron.core.guidance import Measurement, guided_sample
+    from assistron.core.interfaces import UserInput
+    from assistron.core.measurement import user_measurement
     from assistron.sim import scene as S
     from assistron.sim.env import EnvConfig, SceneRecoveryEnv
-    from assistron.system import load_detector, load_policy
     from assistron.teleop.ik import IKConfig, TwistIK
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -1,8 +1,9 @@
 """CPU latency of the embedded policy: prefix encoding and one 10-step chunk, unguided and guided.
 
 Measures, per intra-op thread count: ``encode`` (images + state + cached prompt -> prefix
-cache), one 10-step Euler chunk unguided (:func:`assistron.flow.sample`), with the paper's
-identity-Jacobian guidance and with exact-VJP guidance (:func:`assistron.guidance.guided_sample`).
+cache), one 10-step Euler chunk unguided (:func:`assistron.core.flow.sample`), with the paper's
+identity-Jacobian guidance and with exact-VJP guidance
+(:func:`assistron.core.guidance.guided_sample`).
 Target (task brief): <= 30 ms for one 10-step chunk on 2 cores. Prints a table and writes
 ``benchmarks/results/policy_latency.json``.
 
@@ -23,8 +24,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from assistron.flow import sample
-from assistron.guidance import guided_sample
+from assistron.core.flow import sample
+from assistron.core.guidance import guided_sample
 from assistron.policies.embedded import (
     DEFAULT_CHECKPOINT,
     EmbeddedPolicy,

@@ -36,9 +36,9 @@ SIGMAS = (5e-2, 5e-3, 5e-4, 5e-5)
 
 def collect_states(policy_spec: str | None, max_states: int) -> list[dict]:
     """Run the isolated case; keep (observation, prompt, u) at commanding ASSIST ticks."""
+    from assistron.assembly.system import Models
+    from assistron.core.interfaces import Mode
     from assistron.experiments.harness import EpisodeSpec, build_episode
-    from assistron.interfaces import Mode
-    from assistron.system import Models
     from assistron.users.profiles import population
 
     user = population(17, seed=100)[0]
@@ -82,7 +82,7 @@ def collect_states(policy_spec: str | None, max_states: int) -> list[dict]:
 
 def draws_of(policy, state: dict, guidance, n: int, seed: int) -> np.ndarray:
     """``n`` chunks (normalized space is not exposed by ``plan``; robot units here)."""
-    from assistron.interfaces import ChunkRequest
+    from assistron.core.interfaces import ChunkRequest
 
     gen = torch.Generator().manual_seed(seed)
     return np.stack(
@@ -94,7 +94,7 @@ def draws_of(policy, state: dict, guidance, n: int, seed: int) -> np.ndarray:
 
 
 def analyse(policy, state: dict, draws: int) -> dict:
-    from assistron.interfaces import Guidance
+    from assistron.core.interfaces import Guidance
 
     scale = np.asarray(policy.measurement_normalizer.scale, dtype=float)[:7]
     prior = draws_of(policy, state, None, draws, 0)[:, :, :7]  # (n, H, 7) rad/s
@@ -160,8 +160,8 @@ def plot(paths: list[Path], out: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from assistron.machine import cpu_name
-    from assistron.system import load_policy
+    from assistron.assembly.system import load_policy
+    from assistron.util.machine import cpu_name
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--policy", default=None, help="policy spec (default: the shipped embedded)")

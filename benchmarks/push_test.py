@@ -200,7 +200,7 @@ def _figure(doc: dict, path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from assistron.machine import cpu_name
+    from assistron.util.machine import cpu_name
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--states", type=int, default=6, help="grasp states and release states each")

@@ -78,9 +78,9 @@ def main() -> int:
     os.environ["ASSISTRON_RAY_CACHE"] = str(scratch / "models")
     import ray
 
+    from assistron.assembly.system import Models
     from assistron.experiments.sweep import run_sweep
-    from assistron.machine import cpu_name
-    from assistron.system import Models
+    from assistron.util.machine import cpu_name
 
     specs, models, n = _specs(args.episodes), Models(), args.episodes
     runs: dict[str, list[float]] = {"local": [], "ray": [], "ray_warm": []}

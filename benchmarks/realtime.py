@@ -5,8 +5,8 @@ For each load (0, 1, 2 busy-looping processes) and each execution (asynchronous:
 chunking, `assistron run`'s default; synchronous, side by side): the system `assistron run`
 builds (Assistron, shipped policy and detector, recording on, 1 torch thread, detector only
 when it can change the mode) with a scripted gamepad, paced by
-:class:`assistron.realtime.RealtimeRunner` for ``--seconds`` of simulated time: achieved tick
-rate, deadline-miss rate at 15 Hz, p50/p99 tick time. Then a short sweep (``--episodes``
+:class:`assistron.assembly.realtime.RealtimeRunner` for ``--seconds`` of simulated time: achieved
+tick rate, deadline-miss rate at 15 Hz, p50/p99 tick time. Then a short sweep (``--episodes``
 Assistron episodes, 1 worker) alone and beside one load: episode throughput and the slowdown
 ratio. Writes ``benchmarks/results/realtime.json``.
 
@@ -66,9 +66,9 @@ def scripted_frames(seconds: float) -> list:
 def run_loop(seconds: float, out: Path, execution: str = "async") -> dict:
     import torch
 
-    from assistron import run
-    from assistron.realtime import RealtimeRunner
-    from assistron.system import RunOptions, build_system
+    from assistron.app import run
+    from assistron.assembly.realtime import RealtimeRunner
+    from assistron.assembly.system import RunOptions, build_system
     from assistron.teleop.devices import ScriptedTeleop
     from assistron.teleop.person import PersonInput
 
@@ -97,9 +97,9 @@ def run_loop(seconds: float, out: Path, execution: str = "async") -> dict:
 
 
 def run_sweep_once(episodes: int, out: Path) -> dict:
+    from assistron.assembly.system import Models
     from assistron.experiments.harness import specs_for
     from assistron.experiments.sweep import run_sweep
-    from assistron.system import Models
     from assistron.users.profiles import population
 
     specs = specs_for(
@@ -112,7 +112,7 @@ def run_sweep_once(episodes: int, out: Path) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from assistron.machine import cpu_name
+    from assistron.util.machine import cpu_name
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=float, default=60.0)

@@ -4,7 +4,7 @@ detector's decisions on the frozen start states, and what a render costs at each
     .venv/bin/python benchmarks/render_fidelity.py [--scales 1,1.5,2] [--states 120]
 
 For each render scale (each camera at ``scale`` times the largest size a model reads it at,
-capped at 224: :func:`assistron.system.render_sizes`) every start state is restored and the
+capped at 224: :func:`assistron.assembly.system.render_sizes`) every start state is restored and the
 shipped policy's chunk (same noise) and the shipped detector's ``p_it`` compared between
 224-pixel frames (what each consumer downsampled before) and the consumer sizes
 (:mod:`assistron.experiments.render_check`). Then the CPU time of one render per size (the
@@ -57,10 +57,10 @@ def render_costs(sizes=(64, 96, 128, 144, 192, 224), rounds: int = 8) -> dict[st
 def main(argv: list[str] | None = None) -> int:
     import torch
 
+    from assistron.assembly.system import load_detector, load_policy
     from assistron.experiments.render_check import check_states, summarize
     from assistron.experiments.start_states import load_dataset
-    from assistron.machine import cpu_name
-    from assistron.system import load_detector, load_policy
+    from assistron.util.machine import cpu_name
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scales", default="1,1.5,2")

@@ -30,9 +30,9 @@ NUDGES = (0.0, 1e-9, 2e-9)  # 2e-9: a second, independent draw of the same size
 
 
 def _run(method: str, users: int, seed: int, workers: int, out: Path) -> dict[float, list]:
+    from assistron.assembly.system import Models
     from assistron.experiments.harness import specs_for
     from assistron.experiments.sweep import run_sweep
-    from assistron.system import Models
     from assistron.users.profiles import population
 
     pop = population(users, seed=seed)
@@ -75,7 +75,7 @@ def _compare(base: list[dict], other: list[dict]) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from assistron.machine import cpu_name
+    from assistron.util.machine import cpu_name
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--method", default="direct")

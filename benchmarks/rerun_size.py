@@ -52,12 +52,12 @@ def _user_frames():
 
 def _policy(name: str):
     if name == "embedded":
-        from assistron.system import load_detector, load_policy
+        from assistron.assembly.system import load_detector, load_policy
 
         return load_policy("embedded"), load_detector(None)
-    from assistron.interfaces import ActionLayout
+    from assistron.core.interfaces import ActionLayout
+    from assistron.core.priors import gaussian_prior
     from assistron.policies.base import FlowChunkPolicy
-    from assistron.priors import gaussian_prior
 
     class GaussianPolicy(FlowChunkPolicy):
         layout = ActionLayout(horizon=15, action_dim=32, executed_dims=8)
@@ -87,7 +87,7 @@ def _policy(name: str):
 
 
 def record(seconds: float, policy_name: str, out_dir: Path) -> dict:
-    from assistron.loop import LoopConfig, SharedAutonomyLoop
+    from assistron.control.loop import LoopConfig, SharedAutonomyLoop
     from assistron.sim import scene as S
     from assistron.sim.env import EnvConfig, SceneRecoveryEnv
     from assistron.sim.robot import SimRobot
@@ -211,7 +211,7 @@ def main() -> int:
     torch.set_num_threads(1)
     import rerun as rr
 
-    from assistron.machine import cpu_name
+    from assistron.util.machine import cpu_name
 
     out_dir = args.keep or Path(tempfile.mkdtemp(prefix="rerun_size_"))
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -74,7 +74,7 @@ def jitter(videos: dict[str, Path], seconds: float, busy: bool) -> dict[str, Any
     """The whole system (Assistron, the shipped models, file cameras, a scripted pad that
     drives) paced by RealtimeRunner for ``seconds``: tick start intervals against 66.7 ms."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
-    from assistron.realtime import RealtimeRunner
+    from assistron.assembly.realtime import RealtimeRunner
     from faults import idle, make_franka_system, push, warm_up
 
     load = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None
@@ -314,8 +314,8 @@ def execute_chunk(robot: Any, actions: np.ndarray, speed: float) -> dict[str, np
     the safety filter of the robot's spec, ``robot.act`` at 15 Hz) and then 0.5 s of zero
     command. Returns, per step: ``asked`` (the model's rad/s), ``sent`` (after safety), the
     measured joints ``q`` before each step and after the last, and the arm's clock."""
-    from assistron.action_space import to_robot_units
-    from assistron.safety import SafetyConfig, SafetyFilter
+    from assistron.control.safety import SafetyConfig, SafetyFilter
+    from assistron.core.action_space import to_robot_units
 
     safety = SafetyFilter(SafetyConfig.for_robot(robot.spec))
     asked = to_robot_units(actions, "droid", speed)
@@ -464,7 +464,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     import torch
 
-    from assistron.machine import cpu_name
+    from assistron.util.machine import cpu_name
 
     torch.set_num_threads(1)
     load0, t0 = os.getloadavg(), time.monotonic()

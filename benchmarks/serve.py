@@ -30,8 +30,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from assistron.machine import cpu_name
 from assistron.policies.remote.client import wait_healthy
+from assistron.util.machine import cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]
 PROMPT = "open the drawer"
@@ -60,7 +60,7 @@ def observation(seed: int) -> dict:
 
 
 def request(seed: int):
-    from assistron.interfaces import ChunkRequest
+    from assistron.core.interfaces import ChunkRequest
 
     gen = torch.Generator().manual_seed(seed)
     return ChunkRequest(observation(seed % 8), PROMPT, None, 10, generator=gen)
@@ -78,7 +78,7 @@ def start_server(policy: str, threads: int) -> tuple[subprocess.Popen, str]:
     cmd = [
         sys.executable,
         "-m",
-        "assistron.cli",
+        "assistron.app.cli",
         "serve",
         "--policy",
         str(policy),
@@ -98,7 +98,7 @@ class ZeroWorkPolicy:
     """Answers every chunk with zeros at once: what is left is the protocol's own cost."""
 
     def __init__(self) -> None:
-        from assistron.interfaces import ActionLayout
+        from assistron.core.interfaces import ActionLayout
 
         self.layout = ActionLayout()
 

@@ -25,10 +25,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
 
-from assistron.machine import cpu_name
 from assistron.sim.env import EnvConfig, SceneRecoveryEnv
 from assistron.sim.expert import rollout
 from assistron.sim.subtasks import PAPER_SUBTASKS as SUBTASKS
+from assistron.util.machine import cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,12 +1,12 @@
 """Soak: ``assistron run`` for an hour with a scripted gamepad; memory, tick rate and the log,
 minute by minute. On demand, not in CI.
 
-The command's own code runs (``assistron.cli.main(["run", ...])`` in this process): the system
-:func:`assistron.system.build_system` makes (Assistron, the shipped embedded policy and
+The command's own code runs (``assistron.app.cli.main(["run", ...])`` in this process): the system
+:func:`assistron.assembly.system.build_system` makes (Assistron, the shipped embedded policy and
 detector, DLS IK, safety, recording on, 1 torch thread, the detector only when it can change the
-mode), paced to 15 Hz by :class:`assistron.realtime.RealtimeRunner` (``--fast``: the same number
-of control periods, unpaced), the JSON-lines log and the LeRobot-layout dataset. The gamepad is
-a :class:`~assistron.teleop.devices.ScriptedTeleop` looping a person who lets the robot work,
+mode), paced to 15 Hz by :class:`assistron.assembly.realtime.RealtimeRunner` (``--fast``: the same
+number of control periods, unpaced), the JSON-lines log and the LeRobot-layout dataset. The gamepad
+is a :class:`~assistron.teleop.devices.ScriptedTeleop` looping a person who lets the robot work,
 nudges the stick forward and back, grasps and releases (``run._device`` replaced, as the tests
 do). The episode cut is the soak's length, so it is one episode of ``--minutes``.
 
@@ -73,9 +73,9 @@ def retention(ticks: int = 1500) -> dict[str, Any]:
 
     import torch
 
-    from assistron import run
-    from assistron.realtime import RealtimeRunner
-    from assistron.system import RunOptions, build_system
+    from assistron.app import run
+    from assistron.assembly.realtime import RealtimeRunner
+    from assistron.assembly.system import RunOptions, build_system
     from assistron.teleop.devices import ScriptedTeleop
     from assistron.teleop.person import PersonInput
 
@@ -170,7 +170,7 @@ class Monitor(threading.Thread):
 
 
 class Capture(logging.Handler):
-    """Keeps ``assistron.run``'s messages: the real-time summary and a count of the rest."""
+    """Keeps ``assistron.app.run``'s messages: the real-time summary and a count of the rest."""
 
     def __init__(self) -> None:
         super().__init__(logging.INFO)
@@ -213,8 +213,8 @@ def check_log(path: Path, records: list, ticks: int) -> dict[str, Any]:
 def soak(args: argparse.Namespace, out: Path) -> dict[str, Any]:
     import torch
 
-    import assistron.system
-    from assistron import cli, run
+    import assistron.assembly.system
+    from assistron.app import cli, run
     from assistron.sim.recording import EpisodeReader
     from assistron.teleop.devices import ScriptedTeleop
 
@@ -222,17 +222,17 @@ def soak(args: argparse.Namespace, out: Path) -> dict[str, Any]:
     frames = scripted_frames()
     run._device = lambda a: ScriptedTeleop(frames, on_end="loop")
     monitor, built, writers = Monitor(args.every), [], []
-    real_build, real_writer = assistron.system.build_system, run._episode_writer
+    real_build, real_writer = assistron.assembly.system.build_system, run._episode_writer
 
     def build(*a: Any, **kw: Any) -> Any:  # observe the system the command builds
         built.append(real_build(*a, **kw))
         monitor.loop = built[-1].loop
         return built[-1]
 
-    assistron.system.build_system = build
+    assistron.assembly.system.build_system = build
     run._episode_writer = lambda root: writers.append(real_writer(root)) or writers[-1]
     capture = Capture()
-    logging.getLogger("assistron.run").addHandler(capture)
+    logging.getLogger("assistron.app.run").addHandler(capture)
     argv = [
         "run",
         "--method",
@@ -382,7 +382,7 @@ def report(s: dict[str, Any], r: dict[str, Any], targets: dict[str, Any], cpu: s
 
 
 def main(argv: list[str] | None = None) -> int:
-    from assistron.machine import cpu_name
+    from assistron.util.machine import cpu_name
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--minutes", type=float, default=60.0)

@@ -3,7 +3,7 @@
 Long sweeps died with a segmentation fault in an Assistron episode that followed other episodes
 in the same worker: once a MuJoCo EGL context exists, importing ``triton`` (which torchvision,
 ``torch._dynamo`` and ``torch.compile`` import lazily) crashes the process; the fix,
-:func:`assistron.gl.before_gl_context`, imports triton before the first renderer.
+:func:`assistron.util.gl.before_gl_context`, imports triton before the first renderer.
 
 This script runs ``--episodes`` episodes (default 200) of the experiment harness
 (:func:`assistron.experiments.harness.run_episode` with the shipped models) in one worker
@@ -93,16 +93,16 @@ def worker(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(args.threads)
     if args.without_fix:
-        import assistron.gl as gl
         import assistron.sim.env as env_module
+        import assistron.util.gl as gl
 
         def no_op() -> None:
             return None
 
         gl.before_gl_context = no_op  # the env calls the name it imported:
         env_module.before_gl_context = no_op
+    from assistron.assembly.system import Models
     from assistron.experiments.harness import EpisodeSpec, run_episode
-    from assistron.system import Models
     from assistron.users.profiles import population
 
     users = population(17, seed=100)

@@ -97,9 +97,9 @@ def chosen_states(n: int, seed: int = 27) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from assistron.assembly.system import Models
     from assistron.experiments.start_states import user_probe_specs
     from assistron.experiments.sweep import run_sweep
-    from assistron.system import Models
 
     keys = chosen_states(args.states)
     for name in _names(args.conditions):
@@ -175,8 +175,8 @@ def _row(name: str, runs: dict[str, dict], keys: list[str], refs: dict) -> dict:
 def table(args: argparse.Namespace) -> int:
     from assistron.experiments.start_states import frozen_state
     from assistron.experiments.stats import mcnemar_exact
-    from assistron.files import atomic_write_bytes
-    from assistron.machine import cpu_name
+    from assistron.util.files import atomic_write_bytes
+    from assistron.util.machine import cpu_name
 
     runs = {n: _load(n) for n in CONDITIONS if (RECORDS / n).is_dir()}
     runs = {n: r for n, r in runs.items() if r}

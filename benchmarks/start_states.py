@@ -28,9 +28,9 @@ RESULTS = ROOT / "benchmarks/results/start_states.json"
 
 
 def capture(args: argparse.Namespace) -> int:
+    from assistron.assembly.system import Models
     from assistron.experiments import start_states as SS
     from assistron.experiments.harness import specs_for
-    from assistron.system import Models
     from assistron.users.profiles import population
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -69,8 +69,8 @@ def freeze(args: argparse.Namespace) -> int:
 
 def score(args: argparse.Namespace) -> int:
     from assistron.experiments import start_states as SS
-    from assistron.machine import cpu_name
     from assistron.policies.registry import make_policy
+    from assistron.util.machine import cpu_name
 
     states = SS.load_dataset(args.states)
     policy = make_policy(args.policy)

@@ -151,7 +151,7 @@ def latency(repeats: int = 50) -> dict[str, Any]:
     import torch
 
     import assistron.sim
-    from assistron.interfaces import ChunkRequest, Guidance
+    from assistron.core.interfaces import ChunkRequest, Guidance
     from assistron.policies.state import StatePriorPolicy
     from assistron.sim.env import EnvConfig
 
@@ -226,8 +226,8 @@ def _notes(ev: dict[str, Any], emb: dict[str, Any]) -> list[str]:
 
 def report(work: Path, lat: dict[str, Any] | None, wall: dict[str, float]) -> dict[str, Any]:
     """Assemble ``benchmarks/results/state_prior.json``."""
-    from assistron.machine import cpu_name
     from assistron.policies.state import StatePriorPolicy
+    from assistron.util.machine import cpu_name
 
     records = {n: json.loads((work / f"record_{n}.json").read_text()) for n in GROUPS}
     log = [json.loads(x) for x in (work / "run" / "train_log.jsonl").read_text().splitlines()]

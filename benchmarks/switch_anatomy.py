@@ -16,8 +16,8 @@ import os
 from pathlib import Path
 
 from assistron.experiments.switches import summarize
-from assistron.files import atomic_write_bytes
-from assistron.machine import cpu_name
+from assistron.util.files import atomic_write_bytes
+from assistron.util.machine import cpu_name
 
 RESULTS = Path(__file__).parent / "results"
 

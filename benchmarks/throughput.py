@@ -62,8 +62,8 @@ def run_cell(method: str, path: str, users: int, seconds: float) -> dict[str, An
     torch.set_num_threads(1)
     from dataclasses import replace
 
+    from assistron.assembly.system import Models
     from assistron.experiments.harness import EpisodeSpec, run_episode
-    from assistron.system import Models
     from assistron.users.profiles import population
 
     people = population(17, seed=100)
@@ -141,7 +141,7 @@ def run_condition(args: argparse.Namespace) -> dict[str, Any]:
         "import json,sys,time,tempfile;"
         "from assistron.experiments.harness import specs_for;"
         "from assistron.experiments.sweep import run_sweep;"
-        "from assistron.system import Models;"
+        "from assistron.assembly.system import Models;"
         "from assistron.users.profiles import population;"
         "specs=specs_for(['assistron'],population(17,seed=100),100);"
         "t=time.perf_counter();"
@@ -258,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
 def write(args: argparse.Namespace, state: dict[str, Any], methods: list[str]) -> None:
     import torch
 
-    from assistron.machine import cpu_name
+    from assistron.util.machine import cpu_name
 
     table = summarize(state["cells"], methods)
     print_table(table)

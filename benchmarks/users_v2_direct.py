@@ -67,7 +67,7 @@ def paired(base: dict[str, dict], other: dict[str, dict]) -> dict:
 
 
 def build(pairs: list[str], loads: dict[str, str]) -> dict:
-    from assistron.machine import cpu_name
+    from assistron.util.machine import cpu_name
 
     versions: dict[str, dict] = {}
     users: dict[str, dict] = {}

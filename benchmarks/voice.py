@@ -22,7 +22,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from assistron.machine import cpu_name
+from assistron.util.machine import cpu_name
 from assistron.voice import models as asr_models
 from assistron.voice import tts
 from assistron.voice.asr import Transcriber

@@ -56,8 +56,8 @@ def read_log(out: Path, seed: int = 0) -> list[dict]:
 
 def tcp_positions(states: np.ndarray) -> np.ndarray:
     """TCP positions (T, 3) of the scene's Franka for joint states ``(T, >= 7)``."""
+    from assistron.assembly.system import tcp_position_fn
     from assistron.sim.robot import SIM_PANDA
-    from assistron.system import tcp_position_fn
 
     kin = SIM_PANDA.kinematics()
     fk = tcp_position_fn(kin, lambda: kin.model.qpos0)

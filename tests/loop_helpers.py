@@ -9,10 +9,10 @@ from pathlib import Path
 
 import torch
 
-from assistron.interfaces import ActionLayout
-from assistron.loop import LoopConfig, SharedAutonomyLoop
+from assistron.control.loop import LoopConfig, SharedAutonomyLoop
+from assistron.core.interfaces import ActionLayout
+from assistron.core.priors import gaussian_prior
 from assistron.policies.base import FlowChunkPolicy
-from assistron.priors import gaussian_prior
 from assistron.sim import scene as S
 from assistron.sim.robot import SimRobot
 from assistron.teleop.devices import ScriptedTeleop

@@ -9,7 +9,8 @@ from pathlib import Path
 
 _CHILD = """
 import sys
-from assistron import cli, run
+from assistron.app import cli
+from assistron.app import run
 from assistron.teleop.devices import ScriptedTeleop
 from assistron.teleop.mapping import axes_from_controls
 push = axes_from_controls(left=(0.0, {push}))

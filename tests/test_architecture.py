@@ -39,7 +39,7 @@ def test_no_source_file_is_a_monolith():
 
 
 def test_the_guard_sees_all_of_src():
-    assert SRC / "loop" / "core.py" in SOURCES and len(SOURCES) > 100
+    assert SRC / "control" / "loop" / "core.py" in SOURCES and len(SOURCES) > 100
 
 
 def test_tests_import_homes_not_entry_points():
@@ -47,11 +47,11 @@ def test_tests_import_homes_not_entry_points():
     for path in TESTS.rglob("*.py"):
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom) and node.module == "assistron.run":
+            if isinstance(node, ast.ImportFrom) and node.module == "assistron.app.run":
                 if path.name != "test_run.py":
-                    bad.append(f"{path.name}: from assistron.run import ...")
-            if isinstance(node, ast.ImportFrom) and node.module == "assistron.cli":
+                    bad.append(f"{path.name}: from assistron.app.run import ...")
+            if isinstance(node, ast.ImportFrom) and node.module == "assistron.app.cli":
                 names = {a.name for a in node.names} - {"main", "build_parser"}
                 if names:
-                    bad.append(f"{path.name}: from assistron.cli import {sorted(names)}")
+                    bad.append(f"{path.name}: from assistron.app.cli import {sorted(names)}")
     assert not bad, bad

@@ -1,7 +1,7 @@
 """Assistron: Bayesian shared autonomy with off-the-shelf flow-matching VLA models.
 
 The paper's time convention is used throughout (``t=0`` noise, ``t=1`` data); see
-:mod:`assistron.flow` and ``docs/`` for the conventions shared by all modules.
+:mod:`assistron.core.flow` and ``docs/`` for the conventions shared by all modules.
 """
 
 import os as _os

@@ -2,7 +2,7 @@
 
 Only :class:`UserError` (and its subclasses) is a *user* mistake: the CLI prints its message and
 exits with status 2, without a traceback. Every other exception is a bug or a fault and keeps its
-traceback (``assistron.cli.main``).
+traceback (``assistron.app.cli.main``).
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: helpers
 
-from assistron import cli
+from assistron.app import cli
 from assistron.teleop.devices import init_pygame
 from assistron.teleop.mapping import axes_from_controls, neutral_frame
 from desktop_helpers import driven_ticks

@@ -1,5 +1,5 @@
 """SDL's window GL probe against MuJoCo's EGL context, on a real X server, in subprocesses
-(:func:`assistron.gl.before_sdl_window`): the cause of the keyboard device's first-frame crash,
+(:func:`assistron.util.gl.before_sdl_window`): the cause of the keyboard device's first-frame crash,
 shown, and the fix, shown."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from desktop_helpers import desktop_env
 WINDOW_THEN_RENDER = """
 import os, sys
 if sys.argv[1] == "fixed":
-    from assistron.gl import before_sdl_window
+    from assistron.util.gl import before_sdl_window
     before_sdl_window()
 import pygame
 pygame.display.init()

@@ -1,6 +1,6 @@
 """``assistron run`` on a real X server, as a person starts it on a desktop: every device beside
 the MuJoCo viewer, the offscreen cameras, the recording and Rerun (issue: the keyboard window
-made the first camera frame crash with ``EGL_BAD_ACCESS``; :mod:`assistron.gl`).
+made the first camera frame crash with ``EGL_BAD_ACCESS``; :mod:`assistron.util.gl`).
 
 Each run is a real process paced to 15 Hz: keys reach the pygame window through the X test
 extension, the terminal device reads a pseudo-terminal, the gamepad is an SDL virtual pad

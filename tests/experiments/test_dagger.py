@@ -3,10 +3,10 @@ states, and fine-tuning that keeps the prior's normalization."""
 
 import pytest
 
+from assistron.assembly.system import Models
 from assistron.experiments import dagger as D
 from assistron.experiments import start_states as SS
 from assistron.experiments.harness import EpisodeSpec
-from assistron.system import Models
 from assistron.users.profiles import population
 
 

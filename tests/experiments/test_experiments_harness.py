@@ -5,10 +5,10 @@ import json
 import numpy as np
 import pytest
 
+from assistron.assembly.system import Models
 from assistron.experiments import ablation, scene_recovery
 from assistron.experiments.harness import EpisodeSpec, specs_for
 from assistron.experiments.sweep import run_sweep
-from assistron.system import Models
 from assistron.users.profiles import profile
 
 
@@ -121,7 +121,7 @@ def test_methods_that_need_models_say_how_to_get_them(tmp_path):
 
 
 def test_run_users_takes_the_first_users_of_the_full_population():
-    from assistron import cli
+    from assistron.app import cli
     from assistron.experiments.cli import _users
     from assistron.users.profiles import population
 
@@ -134,7 +134,7 @@ def test_run_users_takes_the_first_users_of_the_full_population():
 
 
 def test_sigma_u_of_a_spec_reaches_the_loop():
-    from assistron.loop import LoopConfig
+    from assistron.control.loop import LoopConfig
 
     (spec,) = specs_for(
         ["direct"], [profile("expert")], subtasks=("open_drawer",), sigma_u_var=0.001
@@ -211,7 +211,7 @@ def test_a_simulated_delay_gives_the_same_episode_on_any_machine_sync_and_async(
 
 @pytest.mark.parametrize("command", ["scene-recovery", "blending"])
 def test_the_variant_flags_reach_every_spec(monkeypatch, tmp_path, command):
-    from assistron import cli
+    from assistron.app import cli
     from assistron.experiments import sweep
 
     seen = []
@@ -266,7 +266,7 @@ def test_the_variant_flags_reach_every_spec(monkeypatch, tmp_path, command):
 
 
 def test_a_bad_fusion_parameter_is_refused_before_any_episode(tmp_path):
-    from assistron import cli
+    from assistron.app import cli
 
     code = cli.main(
         [

@@ -5,9 +5,9 @@ alike; an episode that fails fails alone; groups are cut balanced from the spec 
 import numpy as np
 import pytest
 
+from assistron.assembly.system import Models
 from assistron.experiments.harness import EpisodeSpec, run_episode
 from assistron.experiments.lockstep import groups, run_lockstep
-from assistron.system import Models
 from assistron.users.profiles import population
 
 USERS = population(17, seed=100)
@@ -83,7 +83,7 @@ def test_groups_are_consecutive_and_balanced():
 
 @pytest.mark.parametrize("command", ["scene-recovery", "blending"])
 def test_the_lockstep_and_render_flags_reach_the_sweep(monkeypatch, tmp_path, command):
-    from assistron import cli
+    from assistron.app import cli
     from assistron.experiments import ablation, scene_recovery, sweep
 
     seen: dict = {}

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from assistron.core.guidance import guided_sample
 from assistron.experiments.probes import (
     Fusion,
     PushUser,
@@ -14,7 +15,6 @@ from assistron.experiments.probes import (
     push_from,
     settle_kappa,
 )
-from assistron.guidance import guided_sample
 from assistron.policies.paper_regime import gaussian_velocity
 
 

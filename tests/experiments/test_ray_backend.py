@@ -14,11 +14,11 @@ from pathlib import Path
 import pytest
 import ray
 
+from assistron.assembly.system import DEFAULT_POLICY, Models
 from assistron.errors import ConfigError
 from assistron.experiments import ray_backend
 from assistron.experiments.harness import specs_for
 from assistron.experiments.sweep import run_sweep
-from assistron.system import DEFAULT_POLICY, Models
 from assistron.users.profiles import profile
 
 USERS = [profile("expert"), profile("novice")]
@@ -207,7 +207,7 @@ def test_a_sweep_that_captures_files_is_refused_on_ray(tmp_path):
 
 
 def test_the_cli_flags_reach_the_sweep():
-    from assistron import cli
+    from assistron.app import cli
 
     parser = cli.build_parser()
     args = parser.parse_args(["experiment", "blending", "--backend", "ray", "--address", "auto"])
@@ -218,7 +218,7 @@ def test_the_cli_flags_reach_the_sweep():
 
 def test_ray_is_imported_only_for_the_ray_backend():
     code = (
-        "import sys, assistron, assistron.cli, assistron.experiments.cli, "
+        "import sys, assistron, assistron.app.cli, assistron.experiments.cli, "
         "assistron.experiments.harness; assert 'ray' not in sys.modules, 'ray imported'"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)

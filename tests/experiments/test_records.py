@@ -5,11 +5,11 @@ import json
 
 import pytest
 
+from assistron.assembly.system import Models
 from assistron.errors import ConfigError, DataError
 from assistron.experiments import harness, records
 from assistron.experiments.harness import specs_for
 from assistron.experiments.sweep import run_sweep
-from assistron.system import Models
 from assistron.users.profiles import profile
 
 

@@ -2,9 +2,9 @@
 experiments' default) moves the policy's chunks and the detector's p_it on the frozen start
 states by no more than the stated tolerances, and no detector decision flips."""
 
+from assistron.assembly.system import load_detector, load_policy
 from assistron.experiments.render_check import check_states, summarize
 from assistron.experiments.start_states import load_dataset
-from assistron.system import load_detector, load_policy
 
 # Tolerances, from benchmarks/results/render_fidelity.json (all 120 frozen states, render scale
 # 2, this project's AMD EPYC): chunk difference median 0.0014 rad/s, max 0.055 rad/s (the

@@ -6,10 +6,10 @@ import dataclasses
 import numpy as np
 import pytest
 
+from assistron.assembly.system import Models
 from assistron.errors import DataError
 from assistron.experiments import start_states as SS
 from assistron.experiments.harness import EpisodeSpec, run_episode
-from assistron.system import Models
 from assistron.users.profiles import population
 
 
@@ -105,7 +105,7 @@ def test_states_round_trip_and_bad_files_are_refused(tmp_path, captured):
 class _Still:
     """A policy that holds the arm still with the gripper open."""
 
-    from assistron.interfaces import ActionLayout
+    from assistron.core.interfaces import ActionLayout
 
     layout = ActionLayout()
     privileged = True

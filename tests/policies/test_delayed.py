@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
+from assistron.core.interfaces import ChunkRequest
 from assistron.errors import ConfigError
-from assistron.interfaces import ChunkRequest
 from assistron.policies.delayed import DelayedPolicy
 from loop_helpers import GaussianChunkPolicy
 
@@ -38,8 +38,8 @@ def test_a_random_delay_is_seeded_and_a_bad_spec_is_named():
 
 
 def test_the_system_config_wraps_the_policy():
-    from assistron.loop import LoopConfig
-    from assistron.system import SystemConfig, build_system
+    from assistron.assembly.system import SystemConfig, build_system
+    from assistron.control.loop import LoopConfig
     from assistron.teleop.devices import ScriptedTeleop
     from assistron.teleop.person import PersonInput
 

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 import torch
 
+from assistron.core.flow import sample
+from assistron.core.guidance import Measurement, guided_sample
+from assistron.core.interfaces import ChunkRequest, Guidance, Mode
 from assistron.errors import ConfigError, MissingFileError
-from assistron.flow import sample
-from assistron.guidance import Measurement, guided_sample
-from assistron.interfaces import ChunkRequest, Guidance, Mode
 from assistron.policies.lerobot import (
     LeRobotFlowPolicy,
     ObservationMap,
@@ -149,7 +149,7 @@ def test_rtc_prefix_and_guidance_in_lerobots_loop_are_the_core_s(policy, guided)
     prev_chunk_left_over (its RTCProcessor inpaints it) and the person's command, placed after
     the delay, adds posterior guidance in the same Euler step; the chunk equals the core's
     prefix-guided (and guided) sampler on lerobot's exported velocity field."""
-    from assistron.guidance import guided_velocity, prefix_guided_velocity
+    from assistron.core.guidance import guided_velocity, prefix_guided_velocity
     from assistron.policies.base import prefix_target
 
     obs, eps, delay = observation(), noise(), 3
@@ -255,7 +255,7 @@ def test_missing_observation_keys_and_cameras_name_the_fix(pi05):
 
 # ------------------------------------------------------------------ (c) the loop
 def test_pi05_chunks_run_through_the_loops_auto_and_assist_ticks(pi05):
-    from assistron.loop import LoopConfig, SharedAutonomyLoop
+    from assistron.control.loop import LoopConfig, SharedAutonomyLoop
     from assistron.sim import scene as S
     from assistron.sim.env import EnvConfig, SceneRecoveryEnv
     from assistron.teleop.devices import ScriptedTeleop

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 import torch
 
-from assistron.action_space import DROID_RAD_PER_S
-from assistron.cli import main
+from assistron.app.cli import main
+from assistron.core.action_space import DROID_RAD_PER_S
+from assistron.core.interfaces import ActionLayout, ChunkRequest, Guidance
 from assistron.errors import ConfigError, DataError, MissingFileError
-from assistron.interfaces import ActionLayout, ChunkRequest, Guidance
 from assistron.policies.lerobot import LeRobotFlowPolicy
 from assistron.policies.lerobot.openpi import import_openpi, read_norm_stats, weight_shapes
 from assistron.policies.lerobot.tiny import (
@@ -340,7 +340,7 @@ def test_a_damaged_import_is_refused_at_load_instead_of_random_weights(folders, 
 def test_the_import_defaults_to_the_paper_authors_speed(folders, tmp_path):
     """A third of DROID's scale (the authors' deployment): DROID's own 1.0 = 3 rad/s saturates
     the safety filter's caps at the Franka backend's default dynamics factor (docs/lerobot.md)."""
-    from assistron.action_space import AUTHORS_SPEED
+    from assistron.core.action_space import AUTHORS_SPEED
 
     src, tok, _ = folders
     with tiny_pi05_architecture():

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import torch
 
+from assistron.core.flow import sample
+from assistron.core.interfaces import ChunkRequest, Guidance
 from assistron.errors import ConfigError
-from assistron.flow import sample
-from assistron.interfaces import ChunkRequest, Guidance
 from assistron.policies.paper_regime import (
     PaperRegimeConfig,
     PaperRegimePrior,

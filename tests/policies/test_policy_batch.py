@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from assistron.interfaces import ChunkRequest, Guidance
+from assistron.assembly.system import load_policy
+from assistron.core.interfaces import ChunkRequest, Guidance
 from assistron.policies.batch import fusion_groups, plan_many, select_rows
-from assistron.system import load_policy
 
 # The batched float32 kernels round differently from a batch of one: measured on the AMD EPYC
 # of this project at most 5e-7 rad/s (vision stand-in) and 3e-6 (state prior) on these

@@ -232,7 +232,7 @@ def test_oversized_config_is_refused_before_building(policy, tmp_path: Path) -> 
 
 
 def test_loading_does_not_import_triton() -> None:
-    """Importing triton after an EGL context segfaults (assistron.gl); a policy load must not
+    """Importing triton after an EGL context segfaults (assistron.util.gl); a policy load must not
     import it (torch.device('meta') would, through torch._dynamo)."""
     import subprocess
     import sys

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from assistron.flow import sample
-from assistron.guidance import guided_sample
+from assistron.core.flow import sample
+from assistron.core.guidance import guided_sample
 from assistron.policies.embedded import count_parameters
 
 

@@ -12,8 +12,8 @@ import pytest
 import torch
 
 import assistron.sim
+from assistron.core.interfaces import ActionLayout, ChunkPolicy, ChunkRequest, Guidance
 from assistron.errors import ConfigError, MissingFileError
-from assistron.interfaces import ActionLayout, ChunkPolicy, ChunkRequest, Guidance
 from assistron.policies.embedded import tiny_config
 from assistron.policies.embedded.policy import EmbeddedPolicy
 from assistron.policies.embedded.processor import QuantileStats
@@ -264,7 +264,7 @@ def test_recording_and_smoke_training_lower_the_loss(text_encoder, env, tmp_path
 def shipped():
     if not DEFAULT_CHECKPOINT.is_file():
         pytest.fail(f"the shipped state prior {DEFAULT_CHECKPOINT} is missing")
-    from assistron.system import load_policy
+    from assistron.assembly.system import load_policy
 
     return load_policy("state")  # the backend's default: the shipped checkpoint
 

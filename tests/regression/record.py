@@ -47,7 +47,7 @@ from replay import (
     snapshots,
 )
 
-from assistron.files import atomic_write_bytes, write_npz
+from assistron.util.files import atomic_write_bytes, write_npz
 
 HERE = Path(__file__).parent
 

@@ -5,7 +5,7 @@ import sys
 from pathlib import Path
 
 import torch
-import triton  # noqa: F401  (load before any EGL context: see assistron.gl)
+import triton  # noqa: F401  (load before any EGL context: see assistron.util.gl)
 
 from assistron.experiments.harness import EpisodeSpec, Models, build_loop
 from assistron.users.simulated import population

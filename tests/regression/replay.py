@@ -18,11 +18,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from assistron.assembly.system import Models
 from assistron.experiments.harness import EpisodeSpec, build_episode
-from assistron.files import read_npz
 from assistron.sim.env import EnvSnapshot
-from assistron.system import Models
 from assistron.users.profiles import population
+from assistron.util.files import read_npz
 
 SEED, USER = 100, "user00"
 CASES = [

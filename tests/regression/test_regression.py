@@ -124,7 +124,7 @@ def test_a_behaviour_change_is_caught(monkeypatch):
     0.64, does not happen) and a rule of the simulated user (the person lines up above the
     grasp point within 1 cm instead of 1.5: the executed action differs by 1.6e-3 rad/s at
     tick 172 of Direct) are each reported by the replay."""
-    from assistron.arbitration import arbiter
+    from assistron.control.arbitration import arbiter
     from assistron.users import intent
 
     def raise_tau(mp):

@@ -13,14 +13,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from assistron.action_space import DROID_START_POSE, get_action_space
+from assistron.assembly.system import policy_schedule, speed_note
+from assistron.control.loop import LoopConfig
+from assistron.core.action_space import DROID_START_POSE, get_action_space
+from assistron.core.interfaces import ActionLayout
 from assistron.errors import ConfigError, UserError
-from assistron.interfaces import ActionLayout
-from assistron.loop import LoopConfig
 from assistron.robots.franka import FrankaOptions, FrankaRobot
 from assistron.robots.home import confirm_and_home, policy_start_pose
 from assistron.robots.registry import RobotContext, make_robot
-from assistron.system import policy_schedule, speed_note
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 from robot import droid_chunk, execute_chunk, path_comparison
@@ -74,9 +74,9 @@ def _execution_of(execution: str | None) -> str:
 
 
 def test_the_start_up_note_says_how_far_the_safety_caps_slow_a_droid_chunk():
-    from assistron.robot_specs import FR3
+    from assistron.control.safety import SafetyConfig
+    from assistron.core.robot_specs import FR3
     from assistron.robots.franka import dynamics_spec
-    from assistron.safety import SafetyConfig
 
     safety = SafetyConfig.for_robot(dynamics_spec(FR3, 0.2))
     note = speed_note(

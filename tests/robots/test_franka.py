@@ -8,8 +8,8 @@ import time
 import numpy as np
 import pytest
 
+from assistron.core.robot_specs import FR3
 from assistron.errors import RobotConnectionError, RobotError
-from assistron.robot_specs import FR3
 from assistron.robots.franka import FrankaOptions, FrankaRobot
 
 DT = 1 / 15

@@ -177,8 +177,8 @@ def test_a_reflex_latches_and_a_stale_camera_holds(fault, franky_sim, recorded_v
 def test_run_home_moves_the_arm_to_the_start_pose_first(recorded_videos, tmp_path):
     """``--home --yes``: before the first tick the arm goes to the policy's start pose (the
     arm's home for a rad/s policy, Direct here), from wherever franky-sim started it."""
-    from assistron.action_space import DROID_START_POSE
-    from assistron.robot_specs import FR3
+    from assistron.core.action_space import DROID_START_POSE
+    from assistron.core.robot_specs import FR3
     from assistron.robots.franky_sim import FrankySim
 
     script = _script(tmp_path / "pad.json", {"from": 0.0, "to": 0.1, "pressed": []})

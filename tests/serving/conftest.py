@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from assistron.interfaces import ChunkRequest
+from assistron.core.interfaces import ChunkRequest
 from assistron.policies.registry import make_policy
 from assistron.policies.remote.client import wait_healthy
 from assistron.serving.server import PolicyServer, ServeConfig, ServerThread

@@ -15,8 +15,8 @@ import pytest
 import torch
 from websockets.sync.server import serve as sync_serve
 
+from assistron.core.interfaces import ChunkPolicy, ChunkRequest, Guidance
 from assistron.errors import ConfigError, PolicyUnavailableError
-from assistron.interfaces import ChunkPolicy, ChunkRequest, Guidance
 from assistron.policies.registry import make_policy
 from assistron.policies.remote import protocol as P
 from assistron.policies.remote.client import RemotePolicy, RemoteRequestError, parse_url
@@ -149,7 +149,7 @@ def _spawn_cli_server(port: int) -> subprocess.Popen:
     cmd = [
         sys.executable,
         "-m",
-        "assistron.cli",
+        "assistron.app.cli",
         "serve",
         "--policy",
         "embedded",
@@ -198,8 +198,8 @@ def _plan_when_back(remote: RemotePolicy, req: ChunkRequest, within_s: float = 1
 
 
 def test_loop_holds_still_while_the_server_is_gone_and_resumes(policy, helpers):
-    from assistron.loop import LoopConfig
-    from assistron.system import Models, SystemConfig, build_system
+    from assistron.assembly.system import Models, SystemConfig, build_system
+    from assistron.control.loop import LoopConfig
     from assistron.teleop.devices import ScriptedTeleop
     from assistron.teleop.mapping import axes_from_controls
     from assistron.teleop.person import PersonInput

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from assistron.interfaces import ChunkRequest, Guidance
+from assistron.core.interfaces import ChunkRequest, Guidance
 from assistron.policies.remote.client import RemotePolicy
 from assistron.serving.server import PolicyServer, ServeConfig, ServerThread
 

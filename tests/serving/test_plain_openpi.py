@@ -17,9 +17,9 @@ import torch
 from openpi_client import msgpack_numpy
 from websockets.sync.server import serve as sync_serve
 
-from assistron.action_space import DROID_RAD_PER_S
+from assistron.core.action_space import DROID_RAD_PER_S
+from assistron.core.interfaces import ChunkRequest, Guidance
 from assistron.errors import ConfigError
-from assistron.interfaces import ChunkRequest, Guidance
 from assistron.policies.registry import make_policy
 from assistron.policies.remote.client import RemotePolicy, RemoteRequestError
 from assistron.serving.server import PolicyServer, ServeConfig, ServerThread

@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from openpi_client import msgpack_numpy
 
-from assistron.interfaces import ActionLayout, Guidance
+from assistron.core.interfaces import ActionLayout, Guidance
 from assistron.policies.remote import protocol as P
 
 LAYOUT = ActionLayout()

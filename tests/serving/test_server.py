@@ -12,7 +12,7 @@ from openpi_client import msgpack_numpy
 from openpi_client.websocket_client_policy import WebsocketClientPolicy
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 
-from assistron.interfaces import ChunkRequest, Guidance
+from assistron.core.interfaces import ChunkRequest, Guidance
 from assistron.serving.server import PolicyServer, ServeConfig, ServerThread
 
 # openpi_client 0.1.2 calls websockets' connect() outside a `with` block (its own code)
@@ -70,7 +70,9 @@ def test_blender_params_gripper_and_per_step_command_reach_the_policy(server, ob
             "assistron/guidance/qd": qd,
             "assistron/guidance/gripper": 1.0,
             "assistron/guidance/blender": "linear",
-            "assistron/guidance/params": {"alpha": 1.0},  # alpha = 1: the command replaces the VLA
+            "assistron/guidance/params": {
+                "alpha": 1.0
+            },  # alpha = 1: the command replaces the VLA
             "assistron/num_steps": 4,
         }
     )
@@ -163,24 +165,41 @@ def _bad_messages(obs, helpers):
         ("empty prompt", pack(prompt=""), "prompt"),
         (
             "unknown blender",
-            pack(**{"assistron/guidance/qd": np.ones(7), "assistron/guidance/blender": "magic"}),
+            pack(
+                **{
+                    "assistron/guidance/qd": np.ones(7),
+                    "assistron/guidance/blender": "magic",
+                }
+            ),
             "blender",
         ),
         (
             "unknown jacobian",
-            pack(**{"assistron/guidance/qd": np.ones(7), "assistron/guidance/jacobian": "exact"}),
+            pack(
+                **{
+                    "assistron/guidance/qd": np.ones(7),
+                    "assistron/guidance/jacobian": "exact",
+                }
+            ),
             "jacobian",
         ),
         ("guidance without qd", pack(**{"assistron/guidance/variance": 0.1}), "without"),
         (
             "negative variance",
-            pack(**{"assistron/guidance/qd": np.ones(7), "assistron/guidance/variance": -1.0}),
+            pack(
+                **{
+                    "assistron/guidance/qd": np.ones(7),
+                    "assistron/guidance/variance": -1.0,
+                }
+            ),
             "variance",
         ),
         ("NaN command", pack(**{"assistron/guidance/qd": np.full(7, np.inf)}), "NaN or Inf"),
         (
             "gripper > 1",
-            pack(**{"assistron/guidance/qd": np.ones(7), "assistron/guidance/gripper": 3.0}),
+            pack(
+                **{"assistron/guidance/qd": np.ones(7), "assistron/guidance/gripper": 3.0}
+            ),
             "gripper",
         ),
         ("zero steps", pack(**{"assistron/num_steps": 0}), "num_steps"),
@@ -258,7 +277,7 @@ def test_unexpected_exception_sends_the_traceback_and_closes_1011(policy, obs):
 
 
 def test_serve_command_on_a_busy_port_exits_2_naming_the_fix(server, capsys):
-    from assistron.cli import main
+    from assistron.app.cli import main
 
     code = main(["serve", "--port", str(server.port), "--no-warmup", "--threads", "1"])
     assert code == 2

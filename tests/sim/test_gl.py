@@ -1,4 +1,4 @@
-"""The triton-after-EGL segfault and its fix (:mod:`assistron.gl`), in subprocesses.
+"""The triton-after-EGL segfault and its fix (:mod:`assistron.util.gl`), in subprocesses.
 
 Once a MuJoCo EGL context exists, importing ``triton`` (which ``torchvision``,
 ``torch._dynamo`` and ``torch.compile`` import lazily) kills the process with SIGSEGV when the
@@ -106,7 +106,7 @@ print("RESULT " + json.dumps(dict(shape=list(img.shape), std=float(img.std()), p
 def test_before_gl_context_imports_triton_once() -> None:
     code = """
 import sys, time
-from assistron.gl import before_gl_context
+from assistron.util.gl import before_gl_context
 assert "triton" not in sys.modules
 before_gl_context()
 loaded = "triton" in sys.modules

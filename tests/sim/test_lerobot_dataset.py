@@ -105,8 +105,8 @@ def _record_policy_demos(root: Path) -> None:
 
 def _record_run(root: Path) -> None:
     """``assistron run``'s writer and frame builder, fed by a real shared-autonomy loop."""
-    from assistron import run
-    from assistron.loop import LoopConfig, SharedAutonomyLoop
+    from assistron.app import run
+    from assistron.control.loop import LoopConfig, SharedAutonomyLoop
     from assistron.sim import scene
     from assistron.sim.env import EnvConfig, SceneRecoveryEnv
     from assistron.teleop.devices import ScriptedTeleop

@@ -11,8 +11,8 @@ import sys
 import numpy as np
 import pytest
 
+from assistron.core.kinematics import top_down
 from assistron.errors import ConfigError
-from assistron.kinematics import top_down
 from assistron.sim import objects as O
 from assistron.sim import scene as S
 from assistron.sim import subtasks as ST

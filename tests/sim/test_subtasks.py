@@ -9,7 +9,7 @@ file.
 import numpy as np
 import pytest
 
-from assistron.kinematics import top_down
+from assistron.core.kinematics import top_down
 from assistron.sim import routines as R
 from assistron.sim import subtasks as ST
 from assistron.sim import tasks as T
@@ -40,9 +40,9 @@ GRAPE_IN_BOX = ST.SubTask(
 
 
 def test_a_new_subtask_runs_through_env_expert_voice_evaluation_and_a_user(blind_env):
+    from assistron.assembly.system import Models
     from assistron.experiments.harness import EpisodeSpec, run_episode
     from assistron.sim.expert import rollout
-    from assistron.system import Models
     from assistron.users.profiles import profile
     from assistron.voice.prompts import PromptMatcher
 

@@ -10,7 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from assistron.interfaces import Mode
+from assistron.core.interfaces import Mode
 from assistron.teleop.mapping import DEFAULT_MAP, twist_from_axes
 from assistron.users import drive as D
 from assistron.users import gamepad as G
@@ -190,7 +190,7 @@ def test_takes_over_for_any_reason():
 
 
 def test_intent_follows_the_expert_plan_and_restarts_it(blind_env_users):
-    from assistron.kinematics import joint_dofs
+    from assistron.core.kinematics import joint_dofs
     from assistron.sim import scene as S
     from assistron.users.intent import ExpertIntent, person_expert_config
 
@@ -235,7 +235,7 @@ def test_a_retreat_is_done_once_the_hand_is_clear_of_where_it_let_go():
 
 
 def _person_intent(env, subtask):
-    from assistron.kinematics import joint_dofs
+    from assistron.core.kinematics import joint_dofs
     from assistron.sim import scene as S
     from assistron.users.intent import ExpertIntent, person_expert_config
 
@@ -248,7 +248,7 @@ def _person_intent(env, subtask):
 
 def _drive_until(env, intent, site, dofs, phase: str, grip: float = 0.0, limit: int = 3000):
     """Step the env with the person's own intent (a perfect stick) until ``phase`` starts."""
-    from assistron.kinematics import dls, site_jacobian
+    from assistron.core.kinematics import dls, site_jacobian
 
     for _ in range(limit):
         it = intent.next(grip)
@@ -261,7 +261,7 @@ def _drive_until(env, intent, site, dofs, phase: str, grip: float = 0.0, limit: 
 
 
 def test_a_hand_moved_away_after_the_release_is_not_brought_back(blind_env_users):
-    from assistron.kinematics import dls, site_jacobian
+    from assistron.core.kinematics import dls, site_jacobian
 
     env = blind_env_users
     env.reset(seed=0)  # the drawer starts shut: the grape plan opens it first
@@ -401,7 +401,7 @@ def test_a_contact_approach_stalled_near_the_goal_is_over():
 
 
 def test_a_descent_stalled_two_centimetres_short_tries_the_grasp(blind_env_users):
-    from assistron.kinematics import dls, site_jacobian
+    from assistron.core.kinematics import dls, site_jacobian
     from assistron.users.intent import STALL_S
 
     env = blind_env_users
@@ -478,9 +478,9 @@ def test_a_person_lets_go_and_backs_away_before_moving_on():
 
 
 def test_the_drawer_stays_open_when_the_person_moves_on_to_the_grape():
+    from assistron.assembly.system import Models
     from assistron.experiments.harness import EpisodeSpec, run_episode
     from assistron.sim import tasks
-    from assistron.system import Models
     from assistron.users.profiles import profile
 
     seen: dict[str, float] = {}

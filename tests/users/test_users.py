@@ -26,8 +26,8 @@ def test_unknown_profile_and_bad_parameters_are_clear_errors():
 
 @pytest.mark.parametrize("name", ["expert", "novice"])
 def test_simulated_user_opens_the_drawer_with_the_joystick(name):
+    from assistron.assembly.system import Models
     from assistron.experiments.harness import EpisodeSpec, run_episode
-    from assistron.system import Models
 
     result = run_episode(
         EpisodeSpec("direct", profile(name), 0, ("open_drawer",), time_limit_s=60), Models()
@@ -39,8 +39,8 @@ def test_simulated_user_opens_the_drawer_with_the_joystick(name):
 
 
 def test_slower_users_take_longer():
+    from assistron.assembly.system import Models
     from assistron.experiments.harness import EpisodeSpec, run_episode
-    from assistron.system import Models
 
     times = [
         run_episode(

@@ -16,7 +16,7 @@ import rerun as rr
 import torch
 from PIL import Image
 
-from assistron.loop import LoopConfig, SharedAutonomyLoop
+from assistron.control.loop import LoopConfig, SharedAutonomyLoop
 from assistron.sim import scene as S
 from assistron.sim.env import EnvConfig, SceneRecoveryEnv
 from assistron.sim.robot import SimRobot
@@ -207,7 +207,7 @@ def test_tcp_kinematics_matches_the_simulation(env) -> None:
 
 def _write_run_output(env, out: Path, ticks: int = 20) -> list:
     """What `assistron run` leaves in --out: the JSON-lines log and the dataset episode."""
-    from assistron import run
+    from assistron.app import run
 
     loop = _loop(env)
     writer = run._episode_writer(out / "dataset")
@@ -244,7 +244,7 @@ def test_replay_episode_from_a_run_folder(env, tmp_path) -> None:
 
 
 def test_episode_view_command(env, tmp_path, capsys) -> None:
-    from assistron import cli
+    from assistron.app import cli
 
     _write_run_output(env, tmp_path, ticks=6)
     assert cli.main(["episode", "view", str(tmp_path), "--no-viewer"]) == 0

@@ -23,7 +23,7 @@ import torch
 from torch import nn
 
 from assistron.errors import ConfigError, MissingFileError
-from assistron.weights import read_torch_file
+from assistron.util.weights import read_torch_file
 
 IMAGENET_MEAN: tuple[float, float, float] = (0.485, 0.456, 0.406)
 IMAGENET_STD: tuple[float, float, float] = (0.229, 0.224, 0.225)
@@ -102,7 +102,7 @@ MAX_IMAGE_SIZE = 1024
 
 
 def _read_weights(path: Path, fix: str) -> Any:
-    """:func:`assistron.weights.read_torch_file` for a detector weights file."""
+    """:func:`assistron.util.weights.read_torch_file` for a detector weights file."""
     return read_torch_file(path, fix, what="weights file")
 
 

@@ -16,12 +16,12 @@ from typing import Any
 
 import numpy as np
 
-from assistron.blenders import get_blender
+from assistron.control.blenders import get_blender
 from assistron.experiments import stats
 from assistron.experiments.harness import write_json_atomic
 
 BLENDINGS = ("direct", "linear", "posterior", "diffusion")
-"""The paper's order of the blendings (each a registered :mod:`assistron.blenders` name)."""
+"""The paper's order of the blendings (each a registered :mod:`assistron.control.blenders` name)."""
 PROMPT = "open the drawer, and put the grape in the drawer"
 SUBTASKS = ("grape_in_drawer",)
 PAPER_SMOOTHNESS = {"vel_rms": 1.4, "acc_rms": 4.1, "jerk_rms": 6.7, "jump": 2.9}

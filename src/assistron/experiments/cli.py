@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from assistron.arbitration import ASSIST_HOLD_S, HANDOVER_COOLDOWN_S, HOLD_RULES
+from assistron.control.arbitration import ASSIST_HOLD_S, HANDOVER_COOLDOWN_S, HOLD_RULES
 from assistron.errors import ConfigError, MissingFileError
 from assistron.policies.registry import SPEC_HELP
 
@@ -180,7 +180,7 @@ def _arbitration_args(p: argparse.ArgumentParser) -> None:
 
 
 def _fusion_args(p: argparse.ArgumentParser) -> None:
-    """The posterior fusion's own parameters (``assistron.guidance``; docs/guidance.md)."""
+    """The posterior fusion's own parameters (``assistron.core.guidance``; docs/guidance.md)."""
     p.add_argument(
         "--jacobian",
         choices=("identity", "vjp"),
@@ -302,7 +302,7 @@ def _variant(args: argparse.Namespace) -> dict:
 def _blend_params(args: argparse.Namespace) -> dict:
     """The posterior fusion's parameters from ``--jacobian``, ``--prior-std``, ``--max-weight``
     (checked here, so a bad value fails before any worker starts)."""
-    from assistron.blenders import make_blender
+    from assistron.control.blenders import make_blender
 
     params: dict = {}
     if args.jacobian is not None:
@@ -324,12 +324,12 @@ def _items(text: str) -> tuple[str, ...]:
 
 
 def _scene_recovery(args: argparse.Namespace) -> int:
+    from assistron.assembly.system import Models
+    from assistron.control.methods import SCENE_METHODS, get_method
     from assistron.experiments import scene_recovery
     from assistron.experiments.harness import specs_for
     from assistron.experiments.sweep import run_sweep
-    from assistron.methods import SCENE_METHODS, get_method
     from assistron.sim.subtasks import check_names
-    from assistron.system import Models
 
     methods = tuple(get_method(m).name for m in _items(args.methods))
     bad = [m for m in methods if m not in SCENE_METHODS]
@@ -354,11 +354,11 @@ def _scene_recovery(args: argparse.Namespace) -> int:
 
 
 def _blending(args: argparse.Namespace) -> int:
-    from assistron.blenders import get_blender
+    from assistron.assembly.system import Models
+    from assistron.control.blenders import get_blender
     from assistron.experiments import ablation
     from assistron.experiments.harness import specs_for
     from assistron.experiments.sweep import run_sweep
-    from assistron.system import Models
 
     blendings = tuple(get_blender(b).name for b in _items(args.blendings))
     models = Models.resolve(args.policy, args.detector)

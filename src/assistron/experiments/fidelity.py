@@ -11,8 +11,9 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from assistron import blending, flow, guidance
-from assistron.priors import GaussianMixturePrior
+from assistron.control.blenders import blending
+from assistron.core import flow, guidance
+from assistron.core.priors import GaussianMixturePrior
 
 METHODS: tuple[str, ...] = ("identity", "vjp", "linear", "diffusion")
 

@@ -2,7 +2,7 @@
 
 An :class:`EpisodeSpec` names the method (Sec. 5.1: ``direct`` joystick, ``vla`` voice only,
 ``assistron``; Sec. 5.2: ``assist_only`` with a blending), the simulated user and the scene
-seed. :func:`run_episode` builds the system with :func:`assistron.system.build_system` (the
+seed. :func:`run_episode` builds the system with :func:`assistron.assembly.system.build_system` (the
 MuJoCo table, the IK, the policy and detector when the method needs them, the simulated user,
 the loop), runs it to success or the 7-minute cut, and returns an :class:`EpisodeResult`.
 :mod:`assistron.experiments.sweep` runs many (resumable; in this process, worker processes or
@@ -20,14 +20,14 @@ from typing import Any
 
 import numpy as np
 
-from assistron.arbitration import ASSIST_HOLD_S, HANDOVER_COOLDOWN_S, ArbitrationConfig
+from assistron.assembly.system import Models, System, SystemConfig, build_system
+from assistron.control.arbitration import ASSIST_HOLD_S, HANDOVER_COOLDOWN_S, ArbitrationConfig
+from assistron.control.loop import LoopConfig
+from assistron.control.methods import get_method
+from assistron.core.interfaces import Mode
 from assistron.errors import ConfigError
-from assistron.files import atomic_write_bytes
-from assistron.interfaces import Mode
-from assistron.loop import LoopConfig
-from assistron.methods import get_method
-from assistron.system import Models, System, SystemConfig, build_system
 from assistron.users.profiles import UserProfile
+from assistron.util.files import atomic_write_bytes
 
 _log = logging.getLogger(__name__)
 TIME_LIMIT_S = 420.0  # the paper's 7-minute cut
@@ -273,7 +273,7 @@ class Trace:
     """
 
     def __init__(self, env: Any) -> None:
-        from assistron.kinematics import joint_dofs
+        from assistron.core.kinematics import joint_dofs
         from assistron.sim.scene import ARM_JOINTS, TCP_SITE
 
         self.env, self.site = env, env.model.site(TCP_SITE).id
@@ -300,8 +300,8 @@ class Trace:
             self._row(rec, mode, subtask, tcp, info, aim)
 
     def _row(self, rec: Any, mode: str, subtask: str | None, tcp: np.ndarray, info, aim) -> None:
+        from assistron.core.kinematics import site_jacobian
         from assistron.experiments.attribution import command_cosine
-        from assistron.kinematics import site_jacobian
         from assistron.sim.subtasks import aim_point, get_subtask
 
         m, d, tl = self.env.model, self.env.data, self.timeline
@@ -420,7 +420,7 @@ def _execution(spec: EpisodeSpec, loop: Any) -> dict[str, Any]:
 
 
 def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
-    """Write JSON to ``path`` crash-safely (:func:`assistron.files.atomic_write_bytes`)."""
+    """Write JSON to ``path`` crash-safely (:func:`assistron.util.files.atomic_write_bytes`)."""
     atomic_write_bytes(Path(path), json.dumps(payload).encode())
 
 

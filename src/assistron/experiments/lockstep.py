@@ -16,7 +16,7 @@ worker runs a *group* of episodes (different users and scenes, any methods) toge
   answer and lets them run on, one after another, in a fixed order.
 
 Synchronous and asynchronous execution work alike: with a simulated delay the episode's
-planner (:class:`~assistron.chunking.SimulatedPlanner`) calls the policy in the episode's
+planner (:class:`~assistron.control.execution.SimulatedPlanner`) calls the policy in the episode's
 thread, which parks like any other call (a wall-time planner thread would not, and is refused).
 Each camera image a model reads is read (and so rendered, in that episode's own GL context)
 in the episode's thread before it parks.
@@ -39,8 +39,8 @@ from typing import Any
 
 import numpy as np
 
+from assistron.core.interfaces import ChunkRequest
 from assistron.experiments.harness import EpisodeResult, EpisodeSpec, Observer, run_episode
-from assistron.interfaces import ChunkRequest
 from assistron.policies.batch import observation_keys, plan_many
 
 __all__ = ["groups", "run_lockstep"]

@@ -33,8 +33,8 @@ from typing import Any
 
 import numpy as np
 
-from assistron.guidance import DEFAULT_MAX_WEIGHT, posterior_variance
-from assistron.interfaces import UserInput
+from assistron.core.guidance import DEFAULT_MAX_WEIGHT, posterior_variance
+from assistron.core.interfaces import UserInput
 
 
 @dataclass(frozen=True)
@@ -125,7 +125,7 @@ REACHED_M = 0.005
 
 class PushUser:
     """A person who holds the stick so the hand goes at ``speed`` m/s toward ``target`` (base
-    frame), no rotation, no buttons (a :class:`~assistron.interfaces.UserInterface`)."""
+    frame), no rotation, no buttons (a :class:`~assistron.core.interfaces.UserInterface`)."""
 
     def __init__(self, env: Any, target: np.ndarray, speed: float) -> None:
         from assistron.sim.scene import TCP_SITE
@@ -214,10 +214,10 @@ def push_from(
 def _push_system(state: Any, fusion: Fusion, policy_spec: str, speed: float):
     from dataclasses import replace
 
+    from assistron.assembly.system import Models, build_system
     from assistron.experiments.harness import EpisodeSpec
     from assistron.experiments.start_states import start_in
     from assistron.sim.subtasks import get_subtask
-    from assistron.system import Models, build_system
     from assistron.users.profiles import profile
 
     spec = EpisodeSpec("assistron", profile("expert"), int(state.scene_seed))

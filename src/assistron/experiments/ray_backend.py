@@ -39,6 +39,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from assistron.assembly.system import DEFAULT_DETECTOR, DEFAULT_POLICY, Models
 from assistron.errors import ConfigError, MissingFileError
 from assistron.experiments.harness import EpisodeSpec, model_names, write_json_atomic
 from assistron.experiments.sweep import (
@@ -48,8 +49,7 @@ from assistron.experiments.sweep import (
     run_group,
     store_result,
 )
-from assistron.files import atomic_write_bytes
-from assistron.system import DEFAULT_DETECTOR, DEFAULT_POLICY, Models
+from assistron.util.files import atomic_write_bytes
 
 try:
     import ray
@@ -89,7 +89,7 @@ class Blob:
 
 @dataclass(frozen=True)
 class ShippedModels:
-    """:class:`~assistron.system.Models` whose local files are in the object store.
+    """:class:`~assistron.assembly.system.Models` whose local files are in the object store.
 
     ``policy`` / ``detector``: the shipped file (None: the spec passes through unchanged, or
     the sweep does not need that model). ``policy_backend``: the policy spec's backend, so the

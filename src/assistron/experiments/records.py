@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from assistron.errors import ConfigError, DataError
-from assistron.files import atomic_write_bytes
+from assistron.util.files import atomic_write_bytes
 
 SUFFIX = ".json.gz"
 
@@ -99,7 +99,7 @@ def check_protocol(key: str, got: dict[str, Any], want: dict[str, Any], record: 
 def note_run(record: Path, phase: str, argv: list[str] | None = None) -> None:
     """Append this run's ``phase`` (start / end) with the machine, its load and the command to
     ``record/sweep.json``."""
-    from assistron.machine import cpu_name
+    from assistron.util.machine import cpu_name
 
     path = Path(record) / "sweep.json"
     try:

@@ -1,8 +1,8 @@
 """How much rendering each camera at the size its consumers read changes what they decide.
 
 The experiments render each camera at the size its models read it (times
-``SystemConfig.render_scale``; :func:`assistron.system.render_sizes`) instead of at 224 pixels
-with every consumer downsampling. The pixels differ (a 128-pixel render is not a 224-pixel
+``SystemConfig.render_scale``; :func:`assistron.assembly.system.render_sizes`) instead of at 224
+pixels with every consumer downsampling. The pixels differ (a 128-pixel render is not a 224-pixel
 render downsampled), so the policy's chunks and the detector's ``p_it`` differ too. This module
 measures by how much on the frozen start states (:mod:`assistron.experiments.start_states`):
 per state, the policy's chunk from the same noise (max over steps and arm joints, rad/s) and
@@ -42,7 +42,7 @@ class StateCheck:
 def _chunk(policy: Any, obs: Mapping[str, Any], prompt: str, seed: int) -> np.ndarray:
     import torch
 
-    from assistron.interfaces import ChunkRequest
+    from assistron.core.interfaces import ChunkRequest
 
     request = ChunkRequest(obs, prompt, None, 10, generator=torch.Generator().manual_seed(seed))
     return policy.plan(request)[:, :7]
@@ -78,8 +78,8 @@ def check_states(
     states: Sequence[Any], policy: Any, detector: Any, scale: float = 2.0, tau: float = 0.5
 ) -> tuple[dict[str, int], list[StateCheck]]:
     """The consumer sizes at ``scale`` and the :class:`StateCheck` of every state."""
+    from assistron.assembly.system import render_sizes
     from assistron.experiments.start_states import scoring_env
-    from assistron.system import render_sizes
 
     sizes = render_sizes([policy, detector], 224, scale)
     env = scoring_env(render=True)

@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
+from assistron.control.methods import SCENE_METHODS, get_method
 from assistron.experiments import stats
 from assistron.experiments.harness import write_json_atomic
-from assistron.methods import SCENE_METHODS, get_method
 
 PAPER = {
     "direct": {"partial_success": 0.963, "completion_time": 305.9},

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from assistron.errors import ConfigError, DataError, MissingFileError
-from assistron.files import read_npz, write_npz
+from assistron.util.files import read_npz, write_npz
 
 _log = logging.getLogger(__name__)
 
@@ -165,7 +165,7 @@ def run_episode_capturing(spec: Any, models: Any, every_s: float = 1.0):
 
 def write_states(path: Path, states: Sequence[StartState]) -> Path:
     """Write states as a plain-array ``.npz`` (no pickles), crash-safely
-    (:func:`assistron.files.write_npz`)."""
+    (:func:`assistron.util.files.write_npz`)."""
     arrays = {
         "meta": np.array(json.dumps([s.meta() for s in states])),
         "state": np.stack([s.state for s in states]) if states else np.zeros((0, 0)),
@@ -372,7 +372,7 @@ def restore(env: Any, state: StartState) -> dict[str, Any]:
 
 
 class PlanController:
-    """A :class:`~assistron.interfaces.ChunkPolicy` alone: plan, execute ``replan_steps`` of
+    """A :class:`~assistron.core.interfaces.ChunkPolicy` alone: plan, execute ``replan_steps`` of
     the chunk (gripper included, as the VLA-alone baseline does), plan again. A policy that is
     not ``privileged`` sees only the cameras and the joints."""
 
@@ -397,7 +397,7 @@ class PlanController:
         return not self.queue
 
     def act(self, obs: Any, prompt: str) -> np.ndarray:
-        from assistron.interfaces import ChunkRequest
+        from assistron.core.interfaces import ChunkRequest
         from assistron.policies.evaluate import POLICY_OBS_KEYS
 
         if not self.queue:

@@ -21,7 +21,7 @@ byte-order mark, as spreadsheet programs write it, is allowed); lines end in ``\
 or ``\r``, and a quoted field cannot span lines. ``score`` is written in ASCII digits.
 ``method`` must be one of the study's methods (default ``Direct``,
 ``VLA``, ``Assistron``), in any case or as the CLI names them (``direct``, ``vla``,
-``assistron``; :mod:`assistron.methods`); a ``methods`` argument may spell them either way
+``assistron``; :mod:`assistron.control.methods`); a ``methods`` argument may spell them either way
 too (:func:`study_methods`). Loading collects every problem (missing columns,
 unknown method / instrument / item, non-integer or out-of-range score, duplicate
 (participant, method, instrument, item)) and raises one :class:`SurveyError` naming each
@@ -126,9 +126,9 @@ class SurveyAnalysis:
 
 def study_method(value: str, methods: Sequence[str]) -> str | None:
     """The study method a CSV value names: the same text in any case, or the same registered
-    method (its name or its label, :func:`assistron.methods.get_method`), so ``vla``, ``VLA``
-    and ``Direct joystick`` / ``direct`` are accepted as the CLI spells them."""
-    from assistron.methods import get_method
+    method (its name or its label, :func:`assistron.control.methods.get_method`), so ``vla``,
+    ``VLA`` and ``Direct joystick`` / ``direct`` are accepted as the CLI spells them."""
+    from assistron.control.methods import get_method
 
     def canonical(text: str) -> str:
         try:

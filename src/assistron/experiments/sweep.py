@@ -38,6 +38,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+from assistron.assembly.system import Models
 from assistron.errors import ConfigError
 from assistron.experiments.harness import (
     EpisodeSpec,
@@ -46,8 +47,7 @@ from assistron.experiments.harness import (
     run_episode,
     write_json_atomic,
 )
-from assistron.registry import Registry
-from assistron.system import Models
+from assistron.util.registry import Registry
 
 _log = logging.getLogger(__name__)
 

@@ -2,10 +2,10 @@
 
 A backend that exposes its velocity field in the paper's time convention (``encode``,
 ``velocity_fn``, ``sample_noise``, ``unnormalize`` and a ``measurement_normalizer``) gets the
-:class:`~assistron.interfaces.ChunkPolicy` call by inheriting this mixin: the user's command is
+:class:`~assistron.core.interfaces.ChunkPolicy` call by inheriting this mixin: the user's command is
 normalized with the backend's own statistics (padded dims unmeasured), fused by the requested
-blender (:mod:`assistron.blenders`), and the chunk is checked before it leaves. Both go
-through the layout's action space (:mod:`assistron.action_space`): the chunk from model units
+blender (:mod:`assistron.control.blenders`), and the chunk is checked before it leaves. Both go
+through the layout's action space (:mod:`assistron.core.action_space`): the chunk from model units
 to robot units, the command from robot units to model units, by the same gain (rad/s: the
 identity, so nothing changes for the embedded and state policies).
 """
@@ -18,12 +18,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from assistron.action_space import to_robot_units
-from assistron.blenders import make_blender
-from assistron.flow import sample
-from assistron.guidance import prefix_guided_velocity, prefix_weights
-from assistron.interfaces import ActionLayout, ChunkRequest, check_chunk
-from assistron.measurement import (
+from assistron.control.blenders import make_blender
+from assistron.core.action_space import to_robot_units
+from assistron.core.flow import sample
+from assistron.core.guidance import prefix_guided_velocity, prefix_weights
+from assistron.core.interfaces import ActionLayout, ChunkRequest, check_chunk
+from assistron.core.measurement import (
     ActionNormalizer,
     guidance_measurement,
     normalized_measurement,
@@ -34,7 +34,7 @@ from assistron.measurement import (
 class FlowChunkPolicy:
     """Mixin: ``plan(request)`` from a velocity field. Subclasses set ``layout`` and provide the
     four methods below plus ``measurement_normalizer`` (gain convention of
-    :class:`assistron.measurement.ActionNormalizer`, ``None`` = identity)."""
+    :class:`assistron.core.measurement.ActionNormalizer`, ``None`` = identity)."""
 
     layout: ActionLayout
     measurement_normalizer: ActionNormalizer | None = None
@@ -73,7 +73,7 @@ class FlowChunkPolicy:
 
     def with_prefix(self, velocity: Any, request: ChunkRequest) -> Any:
         """``velocity`` with real-time chunking's prefix guidance when the request carries the
-        executing chunk's rest (:func:`assistron.guidance.prefix_guided_velocity`; the user's
+        executing chunk's rest (:func:`assistron.core.guidance.prefix_guided_velocity`; the user's
         measurement, placed after the delay, then adds to it in the same Euler step)."""
         if request.prefix is None:
             return velocity
@@ -157,7 +157,7 @@ def executed(actions: np.ndarray, layout: ActionLayout) -> np.ndarray:
 
 def check_actions(actions: np.ndarray, layout: ActionLayout) -> np.ndarray:
     """``actions`` if it is a finite ``(horizon, executed_dims)`` chunk, else PolicyOutputError
-    (:func:`assistron.interfaces.check_chunk`)."""
+    (:func:`assistron.core.interfaces.check_chunk`)."""
     return check_chunk(actions, layout)
 
 
@@ -173,7 +173,7 @@ def prefix_target(
     """Real-time chunking's target and weights for a policy's chunk: the frozen ``prefix``
     (``(k, dims)`` robot units, the executing chunk's rest) normalized like the user's command
     (:func:`normalized_measurement`) and padded to ``(horizon, action_dim)``, and the soft
-    weights (:func:`assistron.guidance.prefix_weights`) on the prefix's dims, 0 elsewhere."""
+    weights (:func:`assistron.core.guidance.prefix_weights`) on the prefix's dims, 0 elsewhere."""
     p = torch.as_tensor(np.asarray(prefix, dtype=np.float64))[:horizon]
     k, dims = p.shape
     ones = torch.ones_like(p)

@@ -1,4 +1,4 @@
-"""Batched planning: many :class:`~assistron.interfaces.ChunkRequest` in one policy call.
+"""Batched planning: many :class:`~assistron.core.interfaces.ChunkRequest` in one policy call.
 
 The lockstep worker (:mod:`assistron.experiments.lockstep`) steps several episodes together and
 asks the policy once for every episode that needs a chunk. :func:`plan_many` is that call for
@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from assistron.interfaces import ChunkRequest
+from assistron.core.interfaces import ChunkRequest
 
 __all__ = [
     "fusion_groups",
@@ -149,8 +149,8 @@ def plan_flow_batch(policy: Any, requests: Sequence[ChunkRequest]) -> list[np.nd
 def _denoise(
     policy: Any, key: Any, velocity: Any, noise: torch.Tensor, group: list[ChunkRequest], steps
 ) -> torch.Tensor:
-    from assistron.blenders import make_blender
-    from assistron.flow import sample
+    from assistron.control.blenders import make_blender
+    from assistron.core.flow import sample
 
     if key is None:
         with torch.no_grad():

@@ -35,9 +35,9 @@ import torch
 from torch import Tensor
 
 from assistron.errors import DataError
-from assistron.files import atomic_write_bytes, fsync_path, tmp_name
 from assistron.policies.embedded.config import EmbeddedPolicyConfig
 from assistron.policies.embedded.processor import EmbeddedProcessor, QuantileStats
+from assistron.util.files import atomic_write_bytes, fsync_path, tmp_name
 
 CAMERA_KEYS = {"exterior": "observation.images.exterior", "wrist": "observation.images.wrist"}
 

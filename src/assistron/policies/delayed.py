@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from assistron.chunking import DelayModel
-from assistron.interfaces import ChunkPolicy, ChunkRequest
+from assistron.control.execution import DelayModel
+from assistron.core.interfaces import ChunkPolicy, ChunkRequest
 
 
 class DelayedPolicy:

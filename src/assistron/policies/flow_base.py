@@ -24,12 +24,12 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from assistron.core.flow import sample
+from assistron.core.interfaces import ActionLayout
 from assistron.errors import ConfigError, MissingFileError
-from assistron.files import atomic_write_bytes
-from assistron.flow import sample
-from assistron.interfaces import ActionLayout
 from assistron.policies.base import FlowChunkPolicy
-from assistron.weights import read_torch_file
+from assistron.util.files import atomic_write_bytes
+from assistron.util.weights import read_torch_file
 
 if TYPE_CHECKING:
     from assistron.policies.embedded.text import TextEncoder
@@ -150,7 +150,7 @@ class FlowProcessor:
 class FlowPolicy(FlowChunkPolicy):
     """A flow-matching chunk policy built from a config, a processor, a network and the shared
     instruction encoder (all-MiniLM-L6-v2, loaded on the first prompt); a
-    :class:`~assistron.interfaces.ChunkPolicy` through
+    :class:`~assistron.core.interfaces.ChunkPolicy` through
     :class:`~assistron.policies.base.FlowChunkPolicy`, the user's command normalized with the
     processor's action statistics.
 
@@ -329,7 +329,7 @@ class FlowPolicy(FlowChunkPolicy):
         """Read and validate a checkpoint of this class (dict); errors name the fix.
 
         Read with ``torch.load(weights_only=True)`` (tensors and plain containers only, never
-        code; zip entries CRC-checked, :func:`assistron.weights.read_torch_file`); the format,
+        code; zip entries CRC-checked, :func:`assistron.util.weights.read_torch_file`); the format,
         version, config, layout, statistics and weights are checked before the network is
         built. ``expected_layout``: the layout the caller executes (None accepts any).
 
@@ -399,7 +399,7 @@ class FlowPolicy(FlowChunkPolicy):
 
 def save_checkpoint(path: str | Path, ckpt: Mapping[str, Any]) -> Path:
     """``torch.save`` to ``path`` through a temporary file and a rename
-    (:func:`assistron.files.atomic_write_bytes`), so a crash never leaves half a file."""
+    (:func:`assistron.util.files.atomic_write_bytes`), so a crash never leaves half a file."""
     path = Path(path)
     buffer = io.BytesIO()
     torch.save(dict(ckpt), buffer)

@@ -46,9 +46,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from assistron.core.interfaces import ActionLayout
+from assistron.core.measurement import AffineNormalizer
 from assistron.errors import ConfigError
-from assistron.interfaces import ActionLayout
-from assistron.measurement import AffineNormalizer
 from assistron.policies.base import FlowChunkPolicy
 from assistron.policies.registry import register_backend
 from assistron.sim.tasks import DRAWER_OPEN_M as DRAWER_OPEN_ENOUGH_M
@@ -419,7 +419,7 @@ class _Plan:
     def __init__(
         self, prior: PaperRegimePrior, subtask: str | None, g_meas: float, sh: _Shadow, ex: Any
     ) -> None:
-        from assistron.kinematics import top_down
+        from assistron.core.kinematics import top_down
         from assistron.sim import subtasks as sim_subtasks
         from assistron.sim import tasks
 
@@ -461,7 +461,7 @@ class _Plan:
         self.grasp = g
 
     def _grasp_yaw(self, name: str) -> float:
-        from assistron.kinematics import wrap_half_turn, yaw_of_quat
+        from assistron.core.kinematics import wrap_half_turn, yaw_of_quat
 
         sh = self.sh
         quat = sh.data.xquat[sh.model.body(name).id]

@@ -24,9 +24,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from assistron.core.interfaces import ChunkPolicy
 from assistron.errors import ConfigError
-from assistron.interfaces import ChunkPolicy
-from assistron.registry import Registry
+from assistron.util.registry import Registry
 
 Loader = Callable[..., ChunkPolicy]
 """``loader(target, **options) -> ChunkPolicy``; ``target`` is the part after ``backend:``."""

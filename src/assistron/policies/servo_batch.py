@@ -72,7 +72,7 @@ def dls_velocities(ik: Any, iks: Sequence[Any], targets: Sequence[tuple]) -> np.
     """:meth:`assistron.sim.expert.DiffIK.velocity` of every row at once: ``iks`` (one per row,
     on its own kinematic copy) toward ``targets`` ``(position, orientation, speed)``; ``ik``
     gives the gains and limits (the same config for all). Returns (B, 7) joint velocities."""
-    from assistron.kinematics import rotation_error
+    from assistron.core.kinematics import rotation_error
     from assistron.sim import scene
 
     c, env = ik.cfg, ik.env

@@ -20,7 +20,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from assistron.flow import conditional_path
+from assistron.core.flow import conditional_path
 from assistron.policies.data import ChunkDataset, Episode, split_episodes
 from assistron.policies.embedded.config import EmbeddedPolicyConfig
 from assistron.policies.embedded.model import EmbeddedFlowModel, count_parameters
@@ -446,7 +446,7 @@ def action_error(
     ``executed_steps`` steps with the expert's: mean absolute joint-velocity error (rad/s), the
     same for a zero-velocity baseline, and the gripper command agreement (threshold 0.5).
     """
-    from assistron.flow import sample
+    from assistron.core.flow import sample
 
     model.eval()
     gen = torch.Generator().manual_seed(seed)

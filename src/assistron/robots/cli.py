@@ -57,7 +57,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _info(args: argparse.Namespace) -> int:
     import assistron.sim.robot  # noqa: F401  (registers the simulated table's arm)
-    from assistron.robot_specs import get_robot_spec, robot_spec_names
+    from assistron.core.robot_specs import get_robot_spec, robot_spec_names
 
     names = [args.name] if args.name else list(robot_spec_names())
     for name in names:
@@ -91,7 +91,7 @@ def _home(args: argparse.Namespace) -> int:
     from assistron.robots.registry import RobotContext, make_robot, parse_robot
 
     if parse_robot(args.robot).backend == "sim":
-        from assistron.robot_specs import FR3
+        from assistron.core.robot_specs import FR3
 
         start_pose(args.pose, FR3)  # a bad pose is named before the error about the table
     robot = make_robot(args.robot, RobotContext(render=False, execution="position"))
@@ -104,7 +104,7 @@ def _home(args: argparse.Namespace) -> int:
 
 
 def _sim(args: argparse.Namespace) -> int:
-    from assistron.robot_specs import FR3
+    from assistron.core.robot_specs import FR3
     from assistron.robots.franky_sim import communication_reflex_ms_arg, serve
 
     reflex = communication_reflex_ms_arg(args.communication_reflex)

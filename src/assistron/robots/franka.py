@@ -26,7 +26,7 @@ target one period ahead), asynchronously.
   the run (:class:`~assistron.errors.RobotConnectionError`). A state read while no motion runs
   blocks for that second instead (the arm is still then).
 
-Safety in depth: the loop's :class:`~assistron.safety.SafetyFilter` (limits, workspace box,
+Safety in depth: the loop's :class:`~assistron.control.safety.SafetyFilter` (limits, workspace box,
 watchdog, NaN) sits before every command; franky then rate-limits each motion with the arm's
 own velocity / acceleration / jerk limits scaled by the *relative dynamics factor* (default 0.2
 here: conservative for first runs; the robot's spec carries the scaled limits, so the safety
@@ -52,9 +52,9 @@ from typing import Any
 
 import numpy as np
 
+from assistron.core.interfaces import RobotSpec, RobotStep
+from assistron.core.robot_specs import get_robot_spec
 from assistron.errors import ConfigError, RobotConnectionError, RobotError
-from assistron.interfaces import RobotSpec, RobotStep
-from assistron.robot_specs import get_robot_spec
 from assistron.robots.franka_hand import FrankaHand
 from assistron.robots.franka_motion import get_execution
 from assistron.robots.franka_options import FrankaOptions, dynamics_spec

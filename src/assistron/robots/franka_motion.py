@@ -7,7 +7,7 @@
 * ``position`` -- DROID's execution (``droid/franka/robot.py`` ``update_joints`` with
   ``velocity=True``): the command becomes a joint *position target* one control period of it
   ahead, ``q + v * dt``; for a DROID action at speed 1 that is DROID's ``q + 0.2 * v`` (``v``
-  after DROID's max-norm rule, :mod:`assistron.action_space`). franky reaches the target with
+  after DROID's max-norm rule, :mod:`assistron.core.action_space`). franky reaches the target with
   a :class:`franky.JointWaypointMotion` that arrives there moving at ``v`` (the step's velocity
   as feed-forward, so consecutive targets join into one motion) and then holds it; the next
   tick's target replaces it. When commands stop, the arm stops at the last target (after an

@@ -9,9 +9,9 @@ from dataclasses import dataclass, fields, replace
 from importlib import metadata
 from typing import Any
 
+from assistron.core.interfaces import RobotSpec
+from assistron.core.robot_specs import get_robot_spec
 from assistron.errors import ConfigError
-from assistron.interfaces import RobotSpec
-from assistron.robot_specs import get_robot_spec
 
 __all__ = ["EXECUTIONS", "FrankaOptions", "dynamics_spec", "franky_speaks_panda"]
 

@@ -76,7 +76,7 @@ class FrankySim:
         trace: str | os.PathLike | None = None,
         communication_reflex_ms: int | None = None,
     ) -> None:
-        from assistron.robot_specs import FR3
+        from assistron.core.robot_specs import FR3
 
         self.host, self.timeout_s = host, timeout_s
         self.initial_q = tuple(FR3.home if initial_q is None else initial_q)
@@ -322,7 +322,7 @@ def serve(
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    from assistron.robot_specs import FR3
+    from assistron.core.robot_specs import FR3
 
     p = argparse.ArgumentParser(description="franky-sim's FR3 on loopback (libfranka protocol)")
     p.add_argument("--host", default="127.0.0.1")

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from assistron.action_space import DROID_START_POSE, get_action_space
+from assistron.core.action_space import DROID_START_POSE, get_action_space
 from assistron.errors import ConfigError, UserError
 
 __all__ = ["POSES", "confirm_and_home", "home_system", "policy_start_pose", "start_pose"]

@@ -17,7 +17,7 @@ the loop may use, s), ``state_age`` (the longest the arm's clock may stand still
 
 A backend is a loader ``(target, options, context) -> Robot``; the built-in ones are imported
 only when named (franky is needed only for ``franka``). A new robot: a module with its backend
-class, its spec registered in :mod:`assistron.robot_specs` (or beside it), one
+class, its spec registered in :mod:`assistron.core.robot_specs` (or beside it), one
 ``_BACKENDS.add`` line here (or :func:`register_robot_backend` from outside); ``docs/robots.md``.
 """
 
@@ -27,9 +27,9 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from urllib.parse import parse_qsl
 
+from assistron.core.interfaces import Robot
 from assistron.errors import ConfigError
-from assistron.interfaces import Robot
-from assistron.registry import Registry
+from assistron.util.registry import Registry
 
 __all__ = [
     "ROBOT_HELP",

@@ -70,8 +70,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _serve(args: argparse.Namespace) -> int:
     import asyncio
 
+    from assistron.assembly.system import load_policy
     from assistron.serving.server import PolicyServer, ServeConfig, bind_error
-    from assistron.system import load_policy
 
     api_key = args.api_key if args.api_key is not None else os.environ.get(API_KEY_ENV) or None
     config = ServeConfig(args.host, args.port, api_key, args.max_message_mb, args.image_size)

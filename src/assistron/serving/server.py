@@ -1,4 +1,4 @@
-"""``assistron serve``: a :class:`~assistron.interfaces.ChunkPolicy` behind openpi's websocket
+"""``assistron serve``: a :class:`~assistron.core.interfaces.ChunkPolicy` behind openpi's websocket
 protocol (``openpi/serving/websocket_policy_server.py``), so openpi's own client works unchanged.
 
 On connect the server sends its metadata; then each binary frame is one msgpack observation
@@ -33,8 +33,8 @@ from websockets.asyncio.server import Request, Response, ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
 from websockets.frames import CloseCode
 
+from assistron.core.interfaces import ChunkPolicy, ChunkRequest
 from assistron.errors import ConfigError
-from assistron.interfaces import ChunkPolicy, ChunkRequest
 from assistron.policies.remote import protocol
 
 logger = logging.getLogger(__name__)
@@ -82,7 +82,7 @@ class PolicyServer:
 
     def metadata(self) -> dict[str, Any]:
         """Sent to every client on connect (msgpack), before any request."""
-        from assistron.blenders import blender_names
+        from assistron.control.blenders import blender_names
 
         return {
             "server": "assistron",

@@ -31,9 +31,9 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from assistron.gl import before_gl_context
 from assistron.sim import objects, scene, subtasks, tasks
 from assistron.sim.randomization import Layout, RandomizationConfig, goal_layout, sample_layout
+from assistron.util.gl import before_gl_context
 
 
 @dataclass

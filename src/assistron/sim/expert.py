@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from assistron.kinematics import (
+from assistron.core.kinematics import (
     axis_angle,
     dls,
     joint_dofs,

@@ -1,13 +1,14 @@
-"""The simulated table as a :class:`~assistron.interfaces.Robot`: ``--robot sim`` (the default).
+"""The simulated table as a :class:`~assistron.core.interfaces.Robot`: ``--robot sim`` (the
+default).
 
 :class:`SimRobot` wraps :class:`~assistron.sim.env.SceneRecoveryEnv`: ``act`` steps the physics
 one control period with the command (the env clips it to the arm's velocity and position
 limits once more) and returns the next observation, the task success and the end reason. The
 simulation moves only when commanded (``realtime = False``): a late tick is made up by the
-robot-side stand-in of :class:`assistron.realtime.RealtimeRunner`.
+robot-side stand-in of :class:`assistron.assembly.realtime.RealtimeRunner`.
 
 :data:`SIM_PANDA` is the table's arm: the Panda's velocity, acceleration and jerk limits
-(:data:`assistron.robot_specs.PANDA`), the joint ranges of the simulated model (the
+(:data:`assistron.core.robot_specs.PANDA`), the joint ranges of the simulated model (the
 gymnasium-robotics ``kitchen_franka`` chain has joint 4 up to -0.4 rad and joint 6 offset to
 [-1.6573, 2.1127]: the datasheet's ranges would block it), the cell's workspace box and the
 scene's own model for IK and forward kinematics.
@@ -22,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from assistron.interfaces import KinematicModel, RobotSpec, RobotStep
-from assistron.robot_specs import PANDA, register_robot_spec
+from assistron.core.interfaces import KinematicModel, RobotSpec, RobotStep
+from assistron.core.robot_specs import PANDA, register_robot_spec
 from assistron.sim import scene
 
 

@@ -15,7 +15,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from assistron.kinematics import top_down, up_by, wrap_half_turn, yaw_of_quat
+from assistron.core.kinematics import top_down, up_by, wrap_half_turn, yaw_of_quat
 from assistron.sim import objects, tasks
 
 Steps = Iterator[Any]

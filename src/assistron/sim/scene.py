@@ -22,12 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
-from assistron.robot_specs import PANDA, package_dir
+from assistron.core.robot_specs import PANDA, package_dir
 from assistron.sim import objects
 
 #: The TCP workspace box of the simulated cell (robot base frame, metres): over the table top
 #: (x -0.14..1.10, y -0.75..0.75, top at z = 0), away from the robot's own base. The safety
-#: filter of every system built on this scene uses it (assistron.system.build_system).
+#: filter of every system built on this scene uses it (assistron.assembly.system.build_system).
 WORKSPACE_LOWER: tuple[float, float, float] = (0.05, -0.75, 0.01)
 WORKSPACE_UPPER: tuple[float, float, float] = (1.05, 0.75, 0.9)
 #: Arm joint names (7) in actuator order.
@@ -40,7 +40,7 @@ OVERVIEW_CAMERA = "overview"
 #: Site at the tool centre point, between the fingertip pads.
 TCP_SITE = "tcp"
 
-#: Franka Panda joint velocity limits (rad/s): :data:`assistron.robot_specs.PANDA`'s.
+#: Franka Panda joint velocity limits (rad/s): :data:`assistron.core.robot_specs.PANDA`'s.
 JOINT_VELOCITY_LIMITS = np.array(PANDA.velocity_limits)
 #: Finger travel (m) per finger: 0.04 open .. 0 closed.
 FINGER_TRAVEL = 0.04

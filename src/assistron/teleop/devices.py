@@ -110,9 +110,9 @@ def init_pygame(headless: bool = True) -> ModuleType:
     needed to read a gamepad). Joystick events are allowed while no window has focus
     (``SDL_JOYSTICK_ALLOW_BACKGROUND_EVENTS=1``): the operator is usually looking at a viewer.
     Environment variables already set by the user win, except the one that would let a window
-    probe GL and break the offscreen cameras (:func:`assistron.gl.before_sdl_window`).
+    probe GL and break the offscreen cameras (:func:`assistron.util.gl.before_sdl_window`).
     """
-    from assistron.gl import before_sdl_window
+    from assistron.util.gl import before_sdl_window
 
     before_sdl_window()  # a window's GL probe would break offscreen EGL rendering (gl.py)
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
@@ -358,7 +358,7 @@ class KeyboardTeleop:
             # the window's X class (read when SDL's video starts), for task bars and tools
             os.environ.setdefault("SDL_VIDEO_X11_WMCLASS", "assistron-keyboard")
             pg = self._pg = init_pygame(headless=headless)
-            from assistron.gl import before_gl_context
+            from assistron.util.gl import before_gl_context
 
             before_gl_context()  # a window may load Mesa: triton first (see gl.py)
             self._screen = pg.display.set_mode((360, 80))

@@ -31,8 +31,8 @@ import mink
 import mujoco
 import numpy as np
 
-from assistron.kinematics import dls, nullspace, site_jacobian
-from assistron.robot_specs import PANDA
+from assistron.core.kinematics import dls, nullspace, site_jacobian
+from assistron.core.robot_specs import PANDA
 
 IKSolver = Literal["mink", "dls"]  # (not methods.Method: the experimental condition)
 _log = logging.getLogger(__name__)

@@ -15,7 +15,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from assistron.robot_specs import PANDA
+from assistron.core.robot_specs import PANDA
 
 PANDA_ARM_JOINTS: tuple[str, ...] = tuple(f"robot:panda0_joint{i}" for i in range(1, 8))
 """Arm joint names in the gymnasium-robotics Panda MJCF."""
@@ -24,7 +24,7 @@ PANDA_HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
 """A comfortable, non-singular arm configuration (rad), within the MJCF's joint ranges."""
 
 PANDA_VELOCITY_LIMITS = np.array(PANDA.velocity_limits)
-"""Franka joint velocity limits (rad/s): :data:`assistron.robot_specs.PANDA`'s."""
+"""Franka joint velocity limits (rad/s): :data:`assistron.core.robot_specs.PANDA`'s."""
 
 
 def franka_assets_dir() -> Path:

@@ -12,8 +12,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from assistron.core.interfaces import Mode, UserInput
 from assistron.errors import ConfigError
-from assistron.interfaces import Mode, UserInput
 
 DEVICES: tuple[str, ...] = ("gamepad", "keyboard", "terminal", "scripted")
 

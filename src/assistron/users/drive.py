@@ -3,8 +3,8 @@
 Each rule is a small pure function of what the person can see (the robot's hand velocity, the
 mode on the screen, the clock) and a little remembered state; :class:`SimulatedUser` applies
 them once per tick. Which rules apply depends on the method's ``user_drives``
-(:mod:`assistron.methods`): never (voice only), always (the joystick baselines) or when needed
-(shared autonomy: take the stick when the robot goes wrong, stalls or hands over).
+(:mod:`assistron.control.methods`): never (voice only), always (the joystick baselines) or when
+needed (shared autonomy: take the stick when the robot goes wrong, stalls or hands over).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from assistron.interfaces import Mode
+from assistron.core.interfaces import Mode
 
 GRIP_PRESS_S = 0.7
 """How long a simulated user holds A / B (the gripper needs ~0.5 s to close)."""

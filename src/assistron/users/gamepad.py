@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from assistron.interfaces import UserInput
+from assistron.core.interfaces import UserInput
 from assistron.teleop.mapping import GamepadMap, axes_from_controls, twist_from_axes
 
 

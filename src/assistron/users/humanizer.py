@@ -12,7 +12,7 @@ from collections import deque
 
 import numpy as np
 
-from assistron.kinematics import axis_angle
+from assistron.core.kinematics import axis_angle
 
 PUSH_RAMP_S = 3.0
 """Seconds of a robot not following before a simulated user pushes the stick fully."""

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from assistron.kinematics import site_jacobian
+from assistron.core.kinematics import site_jacobian
 from assistron.sim import expert
 from assistron.sim.subtasks import get_subtask, is_done
 

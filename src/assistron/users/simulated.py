@@ -14,7 +14,7 @@ A :class:`SimulatedUser` is four parts, each in its own module and unit-tested o
 Active-control time is an outcome, not an input: with shared autonomy the user only takes the
 stick when the robot goes wrong (moves away from the intent or stalls longer than its
 patience) or hands over (ASSIST); with the voice-only VLA it only speaks; with the joystick
-baselines it drives all the time (the method's ``user_drives``, :mod:`assistron.methods`).
+baselines it drives all the time (the method's ``user_drives``, :mod:`assistron.control.methods`).
 """
 
 from __future__ import annotations
@@ -26,9 +26,9 @@ from typing import Any
 
 import numpy as np
 
-from assistron.interfaces import Mode, UserInput
-from assistron.kinematics import joint_dofs, site_jacobian
-from assistron.methods import Method, get_method
+from assistron.control.methods import Method, get_method
+from assistron.core.interfaces import Mode, UserInput
+from assistron.core.kinematics import joint_dofs, site_jacobian
 from assistron.sim.scene import ARM_JOINTS, TCP_SITE
 from assistron.sim.subtasks import aim_point, check_names, get_subtask, is_done, subtask_names
 from assistron.teleop.mapping import DEFAULT_MAP, GamepadMap
@@ -43,7 +43,7 @@ class SimulatedUser:
     """A person at the gamepad and microphone, simulated (see the module docstring).
 
     ``env``: the unwrapped :class:`~assistron.sim.env.SceneRecoveryEnv` (privileged state).
-    ``method``: a :class:`~assistron.methods.Method` or its name. ``hear``: optional
+    ``method``: a :class:`~assistron.control.methods.Method` or its name. ``hear``: optional
     ``text -> transcript`` (e.g. espeak-ng + Whisper); default: the exact text.
     """
 

@@ -462,7 +462,7 @@ class RerunLogger:
         observation: Mapping[str, Any] | None = None,
         user_twist: np.ndarray | Sequence[float] | None = None,
     ) -> None:
-        """Log one control tick: ``record`` (a :class:`~assistron.loop.StepRecord` or its
+        """Log one control tick: ``record`` (a :class:`~assistron.control.loop.StepRecord` or its
         ``to_dict()``), the ``observation`` the loop acted on (cameras, joint positions) and
         the user's raw twist if known."""
         rr = _rr()
@@ -543,8 +543,8 @@ class RerunLogger:
         )
 
     def log_plan(self, event: Any, q_now: np.ndarray) -> None:
-        """Log a planned chunk (a :class:`~assistron.loop.PlanEvent`) as TCP trajectories from
-        the joint positions ``q_now`` (7,) it was planned at."""
+        """Log a planned chunk (a :class:`~assistron.control.loop.PlanEvent`) as TCP trajectories
+        from the joint positions ``q_now`` (7,) it was planned at."""
         rr = _rr()
         if self.kinematics is None:
             if not self._warned_no_fk:
@@ -581,7 +581,7 @@ class RerunLogger:
                 )
 
     def log_status(self, line: str) -> None:
-        """The person's one-line status (:func:`assistron.ui.status`), on the current tick."""
+        """The person's one-line status (:func:`assistron.app.ui.status`), on the current tick."""
         if line != getattr(self, "_status", None):
             self.rec.log("status", _rr().TextDocument(line))
             self._status = line

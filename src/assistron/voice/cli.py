@@ -1,6 +1,6 @@
 """``assistron voice ...``: transcribe, record (push-to-talk), match, say, models.
 
-Add ``"assistron.voice.cli"`` to ``COMMAND_MODULES`` in ``assistron/cli.py``. Heavy imports
+Add ``"assistron.voice.cli"`` to ``COMMAND_MODULES`` in ``assistron/app/cli.py``. Heavy imports
 (faster-whisper, sounddevice, pygame) happen inside the handlers.
 """
 

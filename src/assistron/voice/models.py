@@ -28,7 +28,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from assistron.files import atomic_write_bytes
+from assistron.util.files import atomic_write_bytes
 from assistron.voice.errors import AsrModelCorruptError, AsrModelNotFoundError
 
 MODEL_FILE = "model.bin"

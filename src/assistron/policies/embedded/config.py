@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from assistron.interfaces import ActionLayout
+from assistron.core.interfaces import ActionLayout
 from assistron.policies.flow_base import FlowConfigMixin
 
 PadMode = Literal["zeros", "latent"]

@@ -76,7 +76,7 @@ memory or time)."""
 class EmbeddedPolicy(FlowPolicy):
     """Small language+vision flow-matching action-chunk policy, the default stand-in for pi0.5.
 
-    A :class:`~assistron.interfaces.ChunkPolicy` (``plan``, ``layout``) through
+    A :class:`~assistron.core.interfaces.ChunkPolicy` (``plan``, ``layout``) through
     :class:`~assistron.policies.flow_base.FlowPolicy`; the user's command is normalized with the
     checkpoint's own action statistics.
 
@@ -269,7 +269,7 @@ def model_parameter_count(cfg: EmbeddedPolicyConfig) -> int:
     Lets a loader refuse a config whose network would not fit in memory before building it
     (``torch.device("meta")`` would avoid the allocation too, but its first use imports
     ``torch._dynamo`` and triton: 1.4 s, 150 MB, and the EGL ordering hazard of
-    :mod:`assistron.gl`). ``tests/policies/test_policy_checkpoint.py`` checks it against
+    :mod:`assistron.util.gl`). ``tests/policies/test_policy_checkpoint.py`` checks it against
     the real model, so a change of the network that is not reflected here fails there.
     """
     w, lay, t = cfg.width, cfg.layout, cfg.text_dim

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from assistron.measurement import normalized_measurement
+from assistron.core.measurement import normalized_measurement
 from assistron.policies.embedded.config import ActionLayout, EmbeddedPolicyConfig
 from assistron.policies.flow_base import FlowProcessor
 
@@ -146,7 +146,7 @@ class EmbeddedProcessor(FlowProcessor):
         ``u``: (8,) one command repeated over the horizon (paper Sec. 4) or (H, 8).
         ``sigma_u``: scalar, (8,) or (H, 8) variances in (robot units)^2, ``inf`` = unmeasured.
         Returns ``(u_n, sigma_n)`` of shape (H, D): ``sigma_n = sigma_u * scale^2``, padded dims
-        ``inf``, so :func:`assistron.guidance.guided_sample` can use them directly.
+        ``inf``, so :func:`assistron.core.guidance.guided_sample` can use them directly.
         """
         h, d, e = self.layout.horizon, self.layout.action_dim, self.layout.executed_dims
         u_t = _to_tensor(u, "u").float()

@@ -4,7 +4,7 @@ first; pi0 and SmolVLA too).
 The paper's posterior guidance runs inside LeRobot's own denoising loop through its RTC hook
 (:mod:`.seam`), so every LeRobot policy built on ``euler_integrate`` gets Bayesian shared
 autonomy without a fork. :class:`LeRobotFlowPolicy` is the
-:class:`~assistron.interfaces.ChunkPolicy`; :func:`load_backend` builds it from a checkpoint
+:class:`~assistron.core.interfaces.ChunkPolicy`; :func:`load_backend` builds it from a checkpoint
 (``docs/lerobot.md``). ``tiny_pi05`` / ``tiny_smolvla`` (:mod:`.tiny`) are random, tiny models
 for tests and benchmarks only.
 
@@ -82,7 +82,7 @@ def load_lerobot_policy(
 
     ``device``: "cuda", "cpu", ... (default: cuda when available). ``features``, ``fps``,
     ``action_space``, ``speed``: how the observation and the executed dims map onto the
-    checkpoint, its control rate, the unit of its actions (:mod:`assistron.action_space`) and
+    checkpoint, its control rate, the unit of its actions (:mod:`assistron.core.action_space`) and
     the fraction of its trained speed; each defaults to the folder's ``assistron.json``
     (:mod:`.sidecar`, written by ``assistron policy import-openpi``), else DROID-dataset
     names, 15 Hz, ``joint_velocity`` (rad/s) at speed 1.

@@ -48,11 +48,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from assistron.action_space import AUTHORS_SPEED, check_speed
+from assistron.core.action_space import AUTHORS_SPEED, check_speed
 from assistron.errors import ConfigError, DataError, MissingFileError
-from assistron.files import tmp_name
 from assistron.policies.lerobot.policy import ObservationMap
 from assistron.policies.lerobot.sidecar import Sidecar, write_sidecar
+from assistron.util.files import tmp_name
 
 logger = logging.getLogger(__name__)
 

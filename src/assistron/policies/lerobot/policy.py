@@ -1,4 +1,4 @@
-"""A LeRobot flow-matching policy as an Assistron :class:`~assistron.interfaces.ChunkPolicy`.
+"""A LeRobot flow-matching policy as an Assistron :class:`~assistron.core.interfaces.ChunkPolicy`.
 
 ``plan(request)`` turns the Assistron observation into lerobot's batch (its own preprocessor:
 normalization, tokenizer), draws the initial noise from ``request.generator`` and
@@ -6,14 +6,14 @@ normalization, tokenizer), draws the initial noise from ``request.generator`` an
 * unguided (no guidance, or an idle command): ``policy.predict_action_chunk(batch, noise=...)``
   exactly as lerobot runs it;
 * a blender with in-loop guidance (posterior guidance: ``Blender.denoiser``, through
-  :func:`~assistron.blenders.loop_guide`): the same call with :class:`~.seam.GuidedDenoiser`
+  :func:`~assistron.control.blenders.loop_guide`): the same call with :class:`~.seam.GuidedDenoiser`
   installed in lerobot's RTC hook, so the guidance acts inside lerobot's own Euler loop;
 * the other blenders (linear, diffusion, direct): ``make_blender(...).fuse`` on the policy's
   velocity field taken through the same hook (:func:`~.seam.capture_velocity`).
 
 The chunk is unnormalized with the checkpoint's postprocessor, the executed dims are taken
 (``ObservationMap.action_indices``) and converted from the model's action space to robot units
-(:mod:`assistron.action_space`: rad/s as they are; DROID's 1.0 = 3 rad/s). The user's command
+(:mod:`assistron.core.action_space`: rad/s as they are; DROID's 1.0 = 3 rad/s). The user's command
 goes the other way: robot units -> the model's action space -> the checkpoint's own action
 statistics (``measurement_normalizer``, the two composed); padded dims are never guided.
 """
@@ -29,16 +29,16 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from assistron.action_space import DEFAULT_ACTION_SPACE
-from assistron.blenders import loop_guide, make_blender
-from assistron.errors import ConfigError
-from assistron.flow import Velocity
-from assistron.interfaces import ActionLayout, ChunkRequest
-from assistron.measurement import (
+from assistron.control.blenders import loop_guide, make_blender
+from assistron.core.action_space import DEFAULT_ACTION_SPACE
+from assistron.core.flow import Velocity
+from assistron.core.interfaces import ActionLayout, ChunkRequest
+from assistron.core.measurement import (
     AffineNormalizer,
     guidance_measurement,
     robot_unit_normalizer,
 )
+from assistron.errors import ConfigError
 from assistron.policies.base import FlowChunkPolicy, check_actions, executed, prefix_target
 from assistron.policies.lerobot.seam import (
     GuidedDenoiser,
@@ -149,7 +149,7 @@ class LeRobotFlowPolicy(FlowChunkPolicy):
     eval mode, no parameter gradients). ``preprocessor`` / ``postprocessor``: the checkpoint's
     pipelines (normalization statistics, tokenizer). ``fps``: the chunk's control rate.
     ``action_space`` / ``speed``: the unit of the checkpoint's actions and the fraction of its
-    trained speed to run at (:mod:`assistron.action_space`; ``droid`` for openpi's pi05_droid).
+    trained speed to run at (:mod:`assistron.core.action_space`; ``droid`` for openpi's pi05_droid).
     """
 
     def __init__(

@@ -6,7 +6,8 @@ step asks ``rtc_processor.denoise_step(x_t=..., time=..., original_denoise_step_
 for its velocity, where ``original_denoise_step_partial(x)`` is the policy's own velocity at
 that step's time. That call is where Assistron's posterior guidance goes: a stand-in for
 lerobot's ``RTCProcessor`` converts the velocity to the paper's time convention
-(:mod:`assistron.flow`), adds the guidance term (:func:`assistron.guidance.guided_velocity`)
+(:mod:`assistron.core.flow`), adds the guidance term
+(:func:`assistron.core.guidance.guided_velocity`)
 and converts back. LeRobot's loop, network and caches stay untouched. Asynchronous execution
 passes the executing chunk's rest as LeRobot's ``prev_chunk_left_over``: LeRobot's own
 ``RTCProcessor`` inpaints it (:func:`real_time_chunking`), and the posterior guidance is added
@@ -29,8 +30,8 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from assistron.flow import Velocity, velocity_from_openpi, velocity_to_openpi
-from assistron.guidance import Jacobian, Measurement, guided_velocity
+from assistron.core.flow import Velocity, velocity_from_openpi, velocity_to_openpi
+from assistron.core.guidance import Jacobian, Measurement, guided_velocity
 
 Partial = Callable[..., Tensor]
 """lerobot's ``original_denoise_step_partial``: ``x_t -> v_theirs`` at one step's time."""
@@ -115,8 +116,9 @@ class PrefixDenoiser(_SeamProcessor):
 
 
 class GuidedDenoiser(_SeamProcessor):
-    """A blender's in-loop guidance (:meth:`assistron.blenders.Blender.denoiser`) as lerobot's
-    RTC ``denoise_step``: ``guide`` maps the policy's velocity field (paper convention) to the
+    """A blender's in-loop guidance (:meth:`assistron.control.blenders.Blender.denoiser`) as
+    lerobot's RTC ``denoise_step``: ``guide`` maps the policy's velocity field (paper convention)
+    to the
     guided one; ``rtc``: LeRobot's own ``RTCProcessor`` for a previous chunk's rest, or None."""
 
     def __init__(self, guide: Callable[[Velocity], Velocity], rtc: Any = None) -> None:
@@ -160,7 +162,7 @@ class PosteriorDenoiser(GuidedDenoiser):
 
     ``measurement``: the user's ``u`` and ``Sigma_u`` in the policy's normalized chunk space,
     shape ``(chunk_size, max_action_dim)`` (``inf`` = unmeasured, e.g. padded dims). The rest
-    are the parameters of :func:`assistron.guidance.guided_velocity`.
+    are the parameters of :func:`assistron.core.guidance.guided_velocity`.
     """
 
     def __init__(

@@ -27,10 +27,10 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qsl
 
-from assistron.action_space import DEFAULT_ACTION_SPACE, check_speed, get_action_space
+from assistron.core.action_space import DEFAULT_ACTION_SPACE, check_speed, get_action_space
 from assistron.errors import ConfigError
-from assistron.files import atomic_write_bytes
 from assistron.policies.lerobot.policy import ObservationMap
+from assistron.util.files import atomic_write_bytes
 
 SIDECAR = "assistron.json"
 FORMAT = "assistron-lerobot/1"

@@ -1,4 +1,4 @@
-"""``ws://HOST:PORT``: a :class:`~assistron.interfaces.ChunkPolicy` on a remote policy server.
+"""``ws://HOST:PORT``: a :class:`~assistron.core.interfaces.ChunkPolicy` on a remote policy server.
 
 :class:`RemotePolicy` speaks openpi's websocket protocol to ``assistron serve`` (guidance,
 initial noise and Euler steps ride in the ``assistron/...`` request keys) or to a plain openpi
@@ -18,7 +18,7 @@ metadata's layout names the action space its model speaks, which the server conv
 nothing is converted here, and an ``?action_space=`` that contradicts the server's is refused.
 A plain openpi server (openpi's own ``serve_policy``) sends its model's actions as they are
 and does not say in which unit: ``?action_space=droid`` (pi05_droid: 1.0 = 3 rad/s, gripper
-binarized; :mod:`assistron.action_space`) or ``?action_space=joint_velocity`` (rad/s) says,
+binarized; :mod:`assistron.core.action_space`) or ``?action_space=joint_velocity`` (rad/s) says,
 and ``?speed=`` scales them; without it the client refuses to drive the robot with them.
 """
 
@@ -40,9 +40,9 @@ from websockets.exceptions import ConnectionClosed, InvalidStatus, WebSocketExce
 from websockets.protocol import State
 from websockets.sync.client import ClientConnection, connect
 
-from assistron.action_space import check_speed, get_action_space, to_robot_units
+from assistron.core.action_space import check_speed, get_action_space, to_robot_units
+from assistron.core.interfaces import ActionLayout, ChunkRequest
 from assistron.errors import ConfigError, PolicyOutputError, PolicyUnavailableError
-from assistron.interfaces import ActionLayout, ChunkRequest
 from assistron.policies.base import check_actions
 from assistron.policies.registry import register_backend
 from assistron.policies.remote import protocol

@@ -22,7 +22,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from assistron.interfaces import ARM_DOF, SIGMA_U_VAR, ActionLayout, Guidance
+from assistron.core.interfaces import ARM_DOF, SIGMA_U_VAR, ActionLayout, Guidance
 
 PROTOCOL_VERSION = 1
 """Bumped when a request or reply key changes meaning."""
@@ -342,7 +342,7 @@ def _guidance(obj: Mapping[str, Any], layout: ActionLayout) -> Guidance | None:
 
 
 def _blender(obj: Mapping[str, Any]) -> tuple[str, dict[str, Any]]:
-    from assistron.blenders import blender_names, make_blender
+    from assistron.control.blenders import blender_names, make_blender
 
     name = obj.get(BLENDER, "posterior")
     if not isinstance(name, str) or name not in blender_names():

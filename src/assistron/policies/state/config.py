@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from assistron.interfaces import ActionLayout
+from assistron.core.interfaces import ActionLayout
 from assistron.policies.flow_base import FlowConfigMixin
 from assistron.sim.objects import state_row_names
 

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from assistron.errors import DataError, MissingFileError
-from assistron.files import read_npz, write_npz
+from assistron.util.files import read_npz, write_npz
 
 _log = logging.getLogger(__name__)
 

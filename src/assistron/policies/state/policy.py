@@ -8,7 +8,7 @@ where ``object_poses`` is in the observation (the simulated cell)::
     policy = StatePriorPolicy.load()                 # the shipped checkpoint
     chunk = policy.plan(ChunkRequest(obs, "open the drawer"))   # (15, 8) rad/s + gripper
 
-It is a :class:`~assistron.interfaces.ChunkPolicy` through
+It is a :class:`~assistron.core.interfaces.ChunkPolicy` through
 :class:`~assistron.policies.flow_base.FlowPolicy` (what it shares with the embedded policy),
 with the embedded policy's action layout (15 x 32, 8 executed, zeros in the padded dims), so
 the loop, every blender and the experiments use it unchanged (``--policy state`` or
@@ -25,8 +25,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from assistron.core.interfaces import ActionLayout
 from assistron.errors import ConfigError
-from assistron.interfaces import ActionLayout
 from assistron.policies import flow_base
 from assistron.policies.embedded.processor import QuantileStats
 from assistron.policies.embedded.text import TEXT_EMBED_DIM, TEXT_ENCODER_NAME, TextEncoder

@@ -1,9 +1,9 @@
 """Flow-matching training of the privileged-state prior (CPU, one thread, resumable).
 
 Same objective and time convention as the embedded policy (:mod:`assistron.policies.train`):
-``a_t = t a1 + (1 - t) eps`` (:func:`assistron.flow.conditional_path`), target ``v = a1 - eps``,
-``t`` from pi0's Beta(1.5, 1) noise-level distribution; the loss is the mean squared error over
-the executed part of the (H, 8) chunk (the padded dims have their exact velocity, nothing to
+``a_t = t a1 + (1 - t) eps`` (:func:`assistron.core.flow.conditional_path`), target ``v = a1 -
+eps``, ``t`` from pi0's Beta(1.5, 1) noise-level distribution; the loss is the mean squared error
+over the executed part of the (H, 8) chunk (the padded dims have their exact velocity, nothing to
 learn). Chunks past an episode's end hold still with the last gripper command
 (:func:`assistron.policies.data.action_chunks`). Prompts are augmented with each sub-task's
 training paraphrases, as the shipped embedded policy was.
@@ -24,8 +24,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from assistron.core.flow import conditional_path, sample
 from assistron.errors import DataError
-from assistron.flow import conditional_path, sample
 from assistron.policies.data import action_chunks
 from assistron.policies.state.config import StatePriorConfig
 from assistron.policies.state.demos import StateEpisode

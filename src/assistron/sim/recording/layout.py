@@ -15,7 +15,6 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from assistron.files import fsync_write, tmp_name
 from assistron.sim.recording.schema import (
     _ARROW,
     _CODEC_NAMES,
@@ -38,6 +37,7 @@ from assistron.sim.recording.schema import (
     video_sha_key,
 )
 from assistron.sim.recording.stats import _row_stat
+from assistron.util.files import fsync_write, tmp_name
 
 
 def _write_parquet(path: Path, table: pa.Table) -> str:

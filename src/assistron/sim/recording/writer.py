@@ -16,7 +16,6 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from assistron.files import atomic_write_bytes, fsync_path, tmp_name
 from assistron.sim.recording.integrity import (
     _parse_features,
     _read_episode_rows,
@@ -65,6 +64,7 @@ from assistron.sim.recording.schema import (
 )
 from assistron.sim.recording.stats import _histogram_stats, _numeric_stats, dataset_stats_bytes
 from assistron.sim.recording.video import _VideoEncoder
+from assistron.util.files import atomic_write_bytes, fsync_path, tmp_name
 
 logger = logging.getLogger(__name__)
 

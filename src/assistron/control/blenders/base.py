@@ -1,0 +1,81 @@
+"""The :class:`Blender` protocol and its registry."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any, ClassVar, Protocol
+
+from torch import Tensor
+
+from assistron.core.flow import Velocity
+from assistron.errors import ConfigError
+
+Guide = Callable[[Velocity], Velocity]
+"""A velocity field (paper convention) -> the guided velocity field, for any denoising loop."""
+
+
+class Blender(Protocol):
+    """Fuses a normalized user measurement ``u`` (``sigma`` its variance, ``inf`` = unmeasured)
+    with the policy's velocity field into one normalized chunk.
+
+    ``uses_policy``: False for a blender that ignores the VLA (Direct): the loop then executes the
+    user's command without asking the policy. ``label``: how figures and tables name it.
+    Optional, ``denoiser(u, sigma)``: the blender's guidance for a backend that runs its own
+    denoising loop (LeRobot's), a map from the policy's velocity field to the guided one
+    (:func:`loop_guide`); a blender without it fuses outside the loop, by ``fuse`` on the
+    policy's velocity field.
+    """
+
+    name: ClassVar[str]
+    label: ClassVar[str]
+    uses_policy: ClassVar[bool]
+
+    def fuse(
+        self, velocity: Velocity, noise: Tensor, u: Tensor, sigma: Tensor, num_steps: int
+    ) -> Tensor: ...
+
+
+BLENDERS: dict[str, type] = {}
+"""name -> Blender class (filled by :func:`register_blender`)."""
+
+
+def register_blender(cls: type) -> type:
+    """Class decorator: make ``cls`` available as ``make_blender(cls.name, ...)``."""
+    name = getattr(cls, "name", None)
+    if not isinstance(name, str) or not name:
+        raise TypeError(f"{cls.__name__} needs a class attribute `name`")
+    if name in BLENDERS and BLENDERS[name] is not cls:
+        raise ValueError(f"a blender named {name!r} is already registered ({BLENDERS[name]})")
+    BLENDERS[name] = cls
+    return cls
+
+
+def blender_names() -> tuple[str, ...]:
+    """Registered blender names, in registration order."""
+    return tuple(BLENDERS)
+
+
+def get_blender(name: str) -> type:
+    """The registered class for ``name``; an unknown name raises ValueError listing the known."""
+    key = str(name).strip().lower()
+    if key not in BLENDERS:
+        raise ConfigError(f"unknown blending {name!r}; choose from {', '.join(BLENDERS)}")
+    return BLENDERS[key]
+
+
+def loop_guide(blender: Blender, u: Tensor, sigma: Tensor) -> Guide | None:
+    """``blender.denoiser(u, sigma)``, the guidance it puts inside a backend's own denoising
+    loop, or None when it has none (it fuses with ``fuse``)."""
+    denoiser = getattr(blender, "denoiser", None)
+    return None if denoiser is None else denoiser(u, sigma)
+
+
+def make_blender(name: str, params: Mapping[str, Any] | None = None) -> Blender:
+    """An instance of the blender ``name`` with its parameters (unknown ones raise ValueError)."""
+    cls: Callable[..., Blender] = get_blender(name)
+    try:
+        return cls(**dict(params or {}))
+    except TypeError as exc:
+        raise ConfigError(
+            f"bad parameters {dict(params or {})} for blending {name!r}: {exc}"
+        ) from exc
