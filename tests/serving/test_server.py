@@ -70,9 +70,7 @@ def test_blender_params_gripper_and_per_step_command_reach_the_policy(server, ob
             "assistron/guidance/qd": qd,
             "assistron/guidance/gripper": 1.0,
             "assistron/guidance/blender": "linear",
-            "assistron/guidance/params": {
-                "alpha": 1.0
-            },  # alpha = 1: the command replaces the VLA
+            "assistron/guidance/params": {"alpha": 1.0},  # alpha = 1: the command replaces the VLA
             "assistron/num_steps": 4,
         }
     )
@@ -197,9 +195,7 @@ def _bad_messages(obs, helpers):
         ("NaN command", pack(**{"assistron/guidance/qd": np.full(7, np.inf)}), "NaN or Inf"),
         (
             "gripper > 1",
-            pack(
-                **{"assistron/guidance/qd": np.ones(7), "assistron/guidance/gripper": 3.0}
-            ),
+            pack(**{"assistron/guidance/qd": np.ones(7), "assistron/guidance/gripper": 3.0}),
             "gripper",
         ),
         ("zero steps", pack(**{"assistron/num_steps": 0}), "num_steps"),
