@@ -31,7 +31,7 @@ from assistron.teleop.mapping import axes_from_controls
 from assistron.teleop.person import PersonInput
 from run_helpers import pushing_run
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 from fault_scenarios import FaultyDetector, FaultyPolicy, PlantTrace, make_system
 
 IDLE = axes_from_controls()
