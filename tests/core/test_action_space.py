@@ -114,7 +114,7 @@ def test_bad_names_and_values_name_the_choices():
         with pytest.raises(ConfigError, match=r"\(0, 1\]"):
             check_speed(bad)
     assert check_speed("0.5") == 0.5
-    with pytest.raises(ConfigError, match="choose one of"):
+    with pytest.raises(ConfigError, match="use one of"):
         to_robot_units(np.zeros((1, 8)), "radians")
     with pytest.raises(ValueError, match="7 joints \\+ gripper"):
         to_robot_units(np.zeros((1, 7)), "droid")

@@ -77,7 +77,7 @@ def test_a_spec_with_bad_numbers_names_the_problem():
         RobotSpec(**{**base, "position_upper": PANDA.position_lower})
     with pytest.raises(ValueError, match="workspace box is empty"):
         RobotSpec(**{**base, "workspace_upper": (0.0, 0.0, 0.0)})
-    with pytest.raises(ConfigError, match="known arms"):
+    with pytest.raises(ConfigError, match="unknown robot spec 'ur5'; use one of"):
         get_robot_spec("ur5")
 
 

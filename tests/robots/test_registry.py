@@ -38,11 +38,11 @@ def test_franka_options_are_validated():
     for options, fix in [
         ({"speed": "1"}, "unknown franka option 'speed'"),
         ({"dynamics": "2"}, "in \\(0, 1\\]"),
-        ({"arm": "ur5"}, "known arms"),
-        ({"realtime": "yes"}, "ignore or enforce"),
+        ({"arm": "ur5"}, "unknown robot spec 'ur5'; use one of"),
+        ({"realtime": "yes"}, "not a valid value \\(ignore\\|enforce\\)"),
         ({"torque": "nan"}, "must be > 0"),
         ({"state_age": "0"}, "must be > 0"),
-        ({"execution": "torque"}, "auto, velocity, position"),
+        ({"execution": "torque"}, "auto\\|velocity\\|position"),
         ({"homing": "maybe"}, "not a valid value"),
     ]:
         with pytest.raises(ConfigError, match=fix):

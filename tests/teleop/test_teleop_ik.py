@@ -194,10 +194,10 @@ def test_infeasible_qp_falls_back_to_dls(model: mujoco.MjModel, caplog) -> None:
     q = PANDA_HOME.copy()
     q[3] = -0.2
     xi = np.array([0.05, 0, 0, 0, 0, 0])
-    strict = TwistIK(model, PANDA_ARM_JOINTS, IKConfig(fallback_to_dls=False))
+    strict = TwistIK(model, PANDA_ARM_JOINTS, IKConfig(fallback_to_dls=False), method="mink")
     with pytest.raises(mink.NoSolutionFound):
         strict.solve(q, xi)
-    ik = TwistIK(model, PANDA_ARM_JOINTS)
+    ik = TwistIK(model, PANDA_ARM_JOINTS, method="mink")
     with caplog.at_level("WARNING"):
         qd = ik.solve(q, xi)
     assert ik.fallbacks == 1 and "infeasible" in caplog.text

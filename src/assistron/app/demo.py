@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from assistron.errors import ConfigError
-from assistron.policies.registry import SPEC_HELP
+from assistron.policies.registry import policy_help
 
 DEFAULT_OUT = Path("outputs/demo")
 DEMO_SUBTASKS = (
@@ -55,9 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="N",
         help="episodes a worker steps together (default 5: the 9 episodes in two groups)",
     )
-    p.add_argument(
-        "--policy", default=None, help=SPEC_HELP + " (default: the shipped embedded policy)"
-    )
+    p.add_argument("--policy", default=None, help=policy_help())
     p.add_argument("--detector", type=Path, default=None, help="interaction-detector weights")
     p.add_argument("--skip-scene", action="store_true", help="only the guidance demo")
     p.set_defaults(func=_run)

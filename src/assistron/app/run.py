@@ -34,10 +34,12 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from assistron.control.methods import METHODS
 from assistron.errors import RobotConnectionError, UserError
-from assistron.policies.registry import SPEC_HELP
-from assistron.robots.cameras import CAMERA_HELP
-from assistron.robots.registry import ROBOT_HELP
+from assistron.policies.registry import policy_help
+from assistron.robots.cameras import camera_help
+from assistron.robots.registry import robot_help
+from assistron.teleop.ik import DEFAULT_IK, IK_SOLVERS
 from assistron.teleop.person import DEVICES
 
 _log = logging.getLogger("assistron.app.run")
@@ -68,10 +70,9 @@ def _person_args(p: argparse.ArgumentParser) -> None:
     """The person: their device, its map and buzz, their voice and first instruction."""
     p.add_argument(
         "--device",
-        choices=DEVICES,
+        choices=DEVICES.names(),
         default="gamepad",
-        help="gamepad (Xbox map), keyboard (pygame window), terminal keys or scripted "
-        "(--script FILE: assistron.teleop.script; none: nobody touches the pad)",
+        help=DEVICES.help_text(default="gamepad"),
     )
     p.add_argument("--script", type=Path, default=None, help="gamepad script for --device scripted")
     p.add_argument("--gamepad-map", type=Path, default=None, help="TOML remap file")
@@ -92,24 +93,27 @@ def _person_args(p: argparse.ArgumentParser) -> None:
 
 def _system_args(p: argparse.ArgumentParser) -> None:
     """The system: the robot and its cameras, the method, the models, how it executes."""
-    p.add_argument("--robot", default="sim", help=ROBOT_HELP)
+    p.add_argument("--robot", default="sim", help=robot_help())
     p.add_argument(
         "--camera",
         action="append",
         default=[],
         metavar="VIEW=SPEC",
-        help=CAMERA_HELP + " (a real arm's cameras)",
+        help=camera_help() + " (a real arm's cameras)",
     )
-    p.add_argument("--method", choices=("assistron", "direct", "vla"), default="assistron")
     p.add_argument(
-        "--policy", default=None, help=SPEC_HELP + " (default: the shipped embedded policy)"
+        "--method",
+        choices=METHODS.names(),
+        default="assistron",
+        help=METHODS.help_text(default="assistron"),
     )
+    p.add_argument("--policy", default=None, help=policy_help())
     p.add_argument("--detector", type=Path, default=None, help="interaction-detector weights")
     p.add_argument(
         "--ik",
-        choices=("dls", "mink"),
-        default="dls",
-        help="twist -> joint velocity solver (mink: QP with hard joint limits)",
+        choices=IK_SOLVERS.names(),
+        default=DEFAULT_IK,
+        help=IK_SOLVERS.help_text(default=DEFAULT_IK),
     )
     p.add_argument(
         "--open-loop-steps",

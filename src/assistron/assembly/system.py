@@ -35,12 +35,12 @@ from assistron.core.interfaces import (
     UserInterface,
 )
 from assistron.errors import ConfigError, MissingFileError, PolicyUnavailableError
+from assistron.teleop.ik import DEFAULT_IK, IK_SOLVERS, IKSolver
 
 _log = logging.getLogger(__name__)
 PACKAGE = Path(__file__).resolve().parent.parent
 DEFAULT_POLICY = PACKAGE / "policies" / "checkpoints" / "embedded.pt"
 DEFAULT_DETECTOR = PACKAGE / "detector" / "weights" / "dual_96.pt"
-IK_SOLVERS: tuple[str, ...] = ("dls", "mink")
 
 
 @dataclass(frozen=True)
@@ -131,7 +131,7 @@ class SystemConfig:
     models: Models = field(default_factory=Models)
     robot: str = "sim"
     cameras: tuple[str, ...] = ()
-    ik: Literal["dls", "mink"] = "dls"
+    ik: IKSolver = DEFAULT_IK
     render: bool | None = None
     time_limit_s: float = 420.0
     prompt: str = ""
@@ -152,7 +152,7 @@ class SystemConfig:
         from assistron.robots.registry import parse_robot
 
         if self.ik not in IK_SOLVERS:
-            raise ConfigError(f"unknown IK solver {self.ik!r}; choose from {', '.join(IK_SOLVERS)}")
+            raise IK_SOLVERS.unknown(self.ik)
         if not self.time_limit_s > 0:
             raise ConfigError("time_limit_s must be positive (seconds of simulated time)")
         object.__setattr__(self, "robot", str(parse_robot(self.robot)))
@@ -197,7 +197,7 @@ class RunOptions:
     detector: str | None = None
     robot: str = "sim"
     cameras: tuple[str, ...] = ()
-    ik: Literal["dls", "mink"] = "dls"
+    ik: IKSolver = DEFAULT_IK
     seed: int = 0
     seconds: float = 420.0
     prompt: str = "open the drawer"
@@ -304,7 +304,7 @@ class System:
 
 
 def build_ik(
-    kinematics: KinematicModel, spec: RobotSpec, solver: str = "dls", posture_gain: float = 0.0
+    kinematics: KinematicModel, spec: RobotSpec, solver: str = DEFAULT_IK, posture_gain: float = 0.0
 ) -> Any:
     """Twist -> joint velocity at the robot's TCP (``dls`` or ``mink``) within its velocity
     limits; ``posture_gain`` pulls the redundant motion toward the robot's home posture (DLS)."""

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from assistron.errors import ConfigError
+from assistron.util.registry import Registry
 
 Drive = Literal["never", "always", "when_needed"]
 
@@ -45,17 +45,15 @@ class Method:
         return blender_uses_policy or not self.assist_only
 
 
-METHODS: dict[str, Method] = {}
+METHODS: Registry[Method] = Registry("method")
+"""Every method by name (``--method``, the experiments' ``--methods``)."""
 
 
 def register_method(method: Method) -> Method:
     """Add ``method`` to :data:`METHODS` (names are unique, lower case)."""
     if method.name != method.name.lower() or not method.name:
         raise ValueError(f"method names are lower case and non-empty; got {method.name!r}")
-    if method.name in METHODS and METHODS[method.name] != method:
-        raise ValueError(f"a method named {method.name!r} is already registered")
-    METHODS[method.name] = method
-    return method
+    return METHODS.add(method.name, method, method.label)
 
 
 DIRECT = register_method(
@@ -112,12 +110,12 @@ def get_method(name: str | Method) -> Method:
     if isinstance(name, Method):
         return name
     key = str(name).strip().lower()
-    for m in METHODS.values():
+    for _, m in METHODS.items():
         if key in (m.name, m.label.lower()):
             return m
-    raise ConfigError(f"unknown method {name!r}; choose from {', '.join(METHODS)}")
+    raise METHODS.unknown(name)
 
 
 def method_names(methods: tuple[str, ...] | None = None) -> tuple[str, ...]:
     """Canonical names of ``methods`` (default: every registered method)."""
-    return tuple(get_method(m).name for m in (methods or tuple(METHODS)))
+    return tuple(get_method(m).name for m in (methods or METHODS.names()))

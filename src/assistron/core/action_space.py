@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from assistron.errors import ConfigError
+from assistron.util.registry import Registry
 
 __all__ = [
     "AUTHORS_SPEED",
@@ -118,33 +119,27 @@ class ActionSpace:
     start_pose: tuple[float, ...] | None = None
 
 
-_SPACES: dict[str, ActionSpace] = {}
+ACTION_SPACES: Registry[ActionSpace] = Registry("action space")
+"""Every action space a policy may declare, by name."""
 
 
 def register_action_space(space: ActionSpace) -> ActionSpace:
     """Add ``space`` to the registry (a second space of the same name is refused)."""
-    if space.name in _SPACES and _SPACES[space.name] is not space:
-        raise ValueError(f"an action space named {space.name!r} is already registered")
     if not (math.isfinite(space.joint_gain) and space.joint_gain > 0):
         raise ValueError(f"action space {space.name!r}: joint_gain must be positive")
-    _SPACES[space.name] = space
-    return space
+    return ACTION_SPACES.add(space.name, space, space.summary)
 
 
 def action_space_names() -> tuple[str, ...]:
     """Every registered action space."""
-    return tuple(_SPACES)
+    return ACTION_SPACES.names()
 
 
 def get_action_space(name: str) -> ActionSpace:
     """The registered space ``name``, else a :class:`ConfigError` naming the choices."""
-    space = _SPACES.get(name) if isinstance(name, str) else None
-    if space is None:
-        raise ConfigError(
-            f"unknown action space {name!r}; choose one of {', '.join(action_space_names())} "
-            "(joint_velocity: rad/s; droid: openpi's pi05_droid, 1.0 = 3 rad/s)"
-        )
-    return space
+    if not isinstance(name, str) or name not in ACTION_SPACES:
+        raise ACTION_SPACES.unknown(name, f" ({ACTION_SPACES.help_text()})")
+    return ACTION_SPACES.get(name)
 
 
 def check_speed(speed: float) -> float:

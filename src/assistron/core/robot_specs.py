@@ -28,11 +28,13 @@ from collections.abc import Callable
 from pathlib import Path
 
 from assistron.core.interfaces import KinematicModel, RobotSpec
-from assistron.errors import ConfigError, MissingFileError
+from assistron.errors import MissingFileError
+from assistron.util.registry import Registry
 
 __all__ = [
     "FR3",
     "PANDA",
+    "ROBOT_SPECS",
     "fr3_kinematics",
     "get_robot_spec",
     "package_dir",
@@ -46,28 +48,22 @@ FRANKA_HAND_TCP = 0.1034
 
 FR3_JOINTS: tuple[str, ...] = tuple(f"fr3_joint{i}" for i in range(1, 8))
 
-_SPECS: dict[str, RobotSpec] = {}
+ROBOT_SPECS: Registry[RobotSpec] = Registry("robot spec")
+"""Every arm's numbers by name (``--robot BACKEND:HOST?arm=NAME``)."""
 
 
 def register_robot_spec(spec: RobotSpec) -> RobotSpec:
     """Make ``spec`` known by its name (``--robot BACKEND:HOST?arm=NAME``)."""
-    if spec.name in _SPECS and _SPECS[spec.name] != spec:
-        raise ValueError(f"a robot spec named {spec.name!r} is already registered")
-    _SPECS[spec.name] = spec
-    return spec
+    return ROBOT_SPECS.add(spec.name, spec, spec.description or f"{spec.dof} joints")
 
 
 def get_robot_spec(name: str) -> RobotSpec:
     """The registered spec ``name`` (the error lists the known ones)."""
-    try:
-        return _SPECS[name]
-    except KeyError:
-        known = ", ".join(robot_spec_names())
-        raise ConfigError(f"unknown robot {name!r}; known arms: {known}") from None
+    return ROBOT_SPECS.get(name)
 
 
 def robot_spec_names() -> tuple[str, ...]:
-    return tuple(sorted(_SPECS))
+    return tuple(sorted(ROBOT_SPECS.names()))
 
 
 def package_dir(package: str, subpath: str, marker: str, fix: str) -> Path:

@@ -6,8 +6,12 @@ import argparse
 from pathlib import Path
 
 from assistron.control.arbitration import ASSIST_HOLD_S, HANDOVER_COOLDOWN_S, HOLD_RULES
+from assistron.control.blenders import BLENDERS
+from assistron.control.methods import METHODS
 from assistron.errors import ConfigError, MissingFileError
-from assistron.policies.registry import SPEC_HELP
+from assistron.experiments.sweep import executor_help
+from assistron.policies.registry import policy_help
+from assistron.sim.subtasks import SUBTASKS
 
 
 def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
@@ -36,9 +40,7 @@ def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
     p.add_argument(
         "--backend",
         default="local",
-        help="a sweep executor (assistron.experiments.sweep): local, a process pool "
-        "on this machine; inline, in this process; ray, one Ray task per "
-        "episode (docs/experiments.md)",
+        help=executor_help(),
     )
     p.add_argument(
         "--address",
@@ -72,9 +74,7 @@ def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
 
 def _variant_args(p: argparse.ArgumentParser) -> None:
     """The system every episode runs: models, cut, fusion, arbitration timers, execution."""
-    p.add_argument(
-        "--policy", default=None, help=SPEC_HELP + " (default: the shipped embedded policy)"
-    )
+    p.add_argument("--policy", default=None, help=policy_help())
     p.add_argument("--detector", type=Path, default=None, help="interaction-detector weights")
     p.add_argument("--time-limit", type=float, default=420.0, help="seconds (paper: 420)")
     p.add_argument(
@@ -221,14 +221,20 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     sr = s.add_parser("scene-recovery", help="Sec. 5.1: Direct joystick vs VLA vs Assistron")
     _common(sr, "outputs/scene_recovery", 17)
-    sr.add_argument("--methods", default="direct,vla,assistron")
-    sr.add_argument("--subtasks", default="", help="comma-separated subset (default: all five)")
+    sr.add_argument("--methods", default="direct,vla,assistron", help=METHODS.help_text())
+    sr.add_argument(
+        "--subtasks",
+        default="",
+        help=f"comma-separated subset, default all; {SUBTASKS.help_text()}",
+    )
     sr.set_defaults(func=_scene_recovery)
 
     bl = s.add_parser("blending", help="Sec. 5.2: Direct / Linear / Posterior / Diffusion")
     _common(bl, "outputs/blending", 17)
     bl.add_argument("--repeats", type=int, default=2, help="runs per user and method (paper 2)")
-    bl.add_argument("--blendings", default="direct,linear,posterior,diffusion")
+    bl.add_argument(
+        "--blendings", default="direct,linear,posterior,diffusion", help=BLENDERS.help_text()
+    )
     bl.set_defaults(func=_blending)
 
     sm = s.add_parser("smoothness", help="Appendix: smoothness table from a blending run")

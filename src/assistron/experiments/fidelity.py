@@ -6,6 +6,7 @@ noise on a prior whose exact posterior is known, and score how close each lands.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -14,8 +15,7 @@ from torch import Tensor
 from assistron.control.blenders import blending
 from assistron.core import flow, guidance
 from assistron.core.priors import GaussianMixturePrior
-
-METHODS: tuple[str, ...] = ("identity", "vjp", "linear", "diffusion")
+from assistron.util.registry import Registry
 
 
 @dataclass(frozen=True)
@@ -35,42 +35,63 @@ class MethodConfig:
     prior_std: float | Tensor | None = None
 
 
+Run = Callable[[GaussianMixturePrior, Tensor, Tensor, Tensor, MethodConfig], Tensor]
+"""``run(prior, u, sigma, noise, config) -> samples``: one method on a closed-form prior."""
+
+FIDELITY_METHODS: Registry[Run] = Registry("fidelity method")
+"""Every method :func:`run_methods` compares, by name (in the paper's order)."""
+
+
+@FIDELITY_METHODS.register("identity", "posterior guidance, identity Jacobian (the paper's)")
+def _identity(prior, u, sigma, noise, config: MethodConfig) -> Tensor:
+    return guidance.guided_sample(
+        prior.velocity, noise, u, sigma, config.num_steps, "identity", config.max_weight
+    )
+
+
+@FIDELITY_METHODS.register("vjp", "posterior guidance, exact vector-Jacobian product")
+def _vjp(prior, u, sigma, noise, config: MethodConfig) -> Tensor:
+    std = prior.std().to(noise.dtype)
+    prior_std = std if config.prior_std is None else config.prior_std
+    return guidance.guided_sample(
+        prior.velocity, noise, u, sigma, config.num_steps, "vjp", None, prior_std
+    )
+
+
+@FIDELITY_METHODS.register("linear", "linear blending of an unguided sample")
+def _linear(prior, u, sigma, noise, config: MethodConfig) -> Tensor:
+    std = prior.std().to(noise.dtype)
+    vla = flow.sample(prior.velocity, noise, config.num_steps)
+    if config.linear_alpha is None:
+        alpha = std**2 / (std**2 + sigma)
+    else:
+        alpha = torch.full_like(sigma, config.linear_alpha)
+    return (1 - alpha) * vla + alpha * u
+
+
+@FIDELITY_METHODS.register("diffusion", "diffusion assist from a partial noising of u")
+def _diffusion(prior, u, sigma, noise, config: MethodConfig) -> Tensor:
+    return blending.diffusion_assist(
+        prior.velocity, noise, u, config.gamma, config.num_steps, torch.isfinite(sigma)
+    )
+
+
+METHODS: tuple[str, ...] = FIDELITY_METHODS.names()
+
+
 def run_methods(
     prior: GaussianMixturePrior,
     u: Tensor,
     sigma_u: float | Tensor,
     noise: Tensor,
     config: MethodConfig = MethodConfig(),
-    methods: tuple[str, ...] = METHODS,
+    methods: tuple[str, ...] | None = None,
 ) -> dict[str, Tensor]:
-    """Samples of each method in ``methods`` from the same ``noise`` (``(N, *prior.shape)``)."""
-    std = prior.std().to(noise.dtype)
+    """Samples of each method in ``methods`` (default: every registered one) from the same
+    ``noise`` (``(N, *prior.shape)``)."""
     sigma = torch.as_tensor(sigma_u, dtype=noise.dtype).expand(prior.shape)
-    out: dict[str, Tensor] = {}
-    for name in methods:
-        if name == "identity":
-            out[name] = guidance.guided_sample(
-                prior.velocity, noise, u, sigma, config.num_steps, "identity", config.max_weight
-            )
-        elif name == "vjp":
-            prior_std = std if config.prior_std is None else config.prior_std
-            out[name] = guidance.guided_sample(
-                prior.velocity, noise, u, sigma, config.num_steps, "vjp", None, prior_std
-            )
-        elif name == "linear":
-            vla = flow.sample(prior.velocity, noise, config.num_steps)
-            if config.linear_alpha is None:
-                alpha = std**2 / (std**2 + sigma)
-            else:
-                alpha = torch.full_like(sigma, config.linear_alpha)
-            out[name] = (1 - alpha) * vla + alpha * u
-        elif name == "diffusion":
-            out[name] = blending.diffusion_assist(
-                prior.velocity, noise, u, config.gamma, config.num_steps, torch.isfinite(sigma)
-            )
-        else:
-            raise ValueError(f"unknown method {name!r}; choose from {METHODS}")
-    return out
+    names = FIDELITY_METHODS.names() if methods is None else methods
+    return {n: FIDELITY_METHODS.get(n)(prior, u, sigma, noise, config) for n in names}
 
 
 def fidelity(samples: Tensor, posterior: GaussianMixturePrior) -> dict[str, float]:

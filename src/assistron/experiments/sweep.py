@@ -130,7 +130,8 @@ class Executor(Protocol):
 
 ExecutorFactory = Callable[..., Executor]
 _EXECUTORS: Registry[ExecutorFactory] = Registry(
-    "sweep backend", {"ray": "assistron.experiments.ray_backend"}
+    "sweep backend",
+    {"ray": ("assistron.experiments.ray_backend", "one Ray task per episode, docs/experiments.md")},
 )
 
 
@@ -141,6 +142,11 @@ def register_executor(name: str) -> Callable[[ExecutorFactory], ExecutorFactory]
 
 def executor_names() -> tuple[str, ...]:
     return _EXECUTORS.names()
+
+
+def executor_help() -> str:
+    """The ``--backend`` help, generated from the registered executors."""
+    return _EXECUTORS.help_text(default="local")
 
 
 def make_executor(name: str, address: str | None = None) -> Executor:

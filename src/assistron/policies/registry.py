@@ -34,20 +34,21 @@ Loader = Callable[..., ChunkPolicy]
 _BACKENDS: Registry[Loader] = Registry(
     "policy backend",
     {
-        "embedded": "assistron.policies.embedded.policy",
-        "lerobot": "assistron.policies.lerobot",
-        "state": "assistron.policies.state",
-        "paper_regime": "assistron.policies.paper_regime",
-        "remote": "assistron.policies.remote.client",
+        "embedded": ("assistron.policies.embedded.policy", "embedded[:PATH]: the vision stand-in"),
+        "lerobot": ("assistron.policies.lerobot", "lerobot:PATH_OR_ID: pi0.5, pi0, SmolVLA"),
+        "state": ("assistron.policies.state", "state[:PATH]: the privileged-state prior"),
+        "paper_regime": (
+            "assistron.policies.paper_regime",
+            "paper_regime[:K=V,...]: rung (d), the paper's regime as a labelled control",
+        ),
+        "remote": ("assistron.policies.remote.client", "ws://HOST:PORT: an openpi server"),
     },
 )
 
-SPEC_HELP = (
-    "policy spec: embedded[:PATH] (the shipped vision stand-in), state[:PATH] (the "
-    "privileged-state prior: an upper bound, not a VLA), lerobot:PATH_OR_ID (pi0.5, SmolVLA), "
-    "ws://HOST:PORT (an openpi-protocol server)"
-)
-"""The ``--policy`` help of every entry point."""
+
+def policy_help(default: str = "the shipped embedded policy") -> str:
+    """The ``--policy`` help of every entry point, generated from the registered backends."""
+    return f"{_BACKENDS.help_text()} (default: {default})"
 
 
 def register_backend(name: str) -> Callable[[Loader], Loader]:

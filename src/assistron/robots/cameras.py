@@ -35,7 +35,7 @@ import importlib
 import importlib.util
 import logging
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,21 +44,38 @@ from urllib.parse import parse_qsl
 import numpy as np
 
 from assistron.errors import ConfigError, MissingFileError
+from assistron.util.registry import Registry
 
-__all__ = ["CAMERA_HELP", "VIEWS", "CameraSet", "CameraSpec", "letterbox", "parse_camera"]
+__all__ = [
+    "CAMERAS",
+    "VIEWS",
+    "CameraSet",
+    "CameraSpec",
+    "camera_help",
+    "letterbox",
+    "parse_camera",
+]
 
 _log = logging.getLogger(__name__)
 
 VIEWS: dict[str, str] = {"exterior": "exterior_image", "wrist": "wrist_image"}
 """``--camera`` view name -> the observation key a policy reads (DROID's two views)."""
 
-KINDS = ("opencv", "realsense", "zed", "file")
 _OPTIONS = {"fps", "width", "height", "rotate", "loop", "frames"}
 
-CAMERA_HELP = (
-    "VIEW=SPEC, VIEW exterior|wrist, SPEC opencv:INDEX_OR_DEVICE | realsense:SERIAL | zed:INDEX "
-    "| file:VIDEO.mp4, options ?fps=&width=&height=&rotate= (repeat the flag per camera)"
-)
+Opener = Callable[["CameraSpec", Any, dict[str, int]], Any]
+"""``opener(spec, color_mode, capture_size) -> camera``: a LeRobot camera, not yet connected."""
+
+CAMERAS: Registry[Opener] = Registry("camera kind")
+"""Every kind of ``--camera`` device (``KIND:TARGET``), by name."""
+
+
+def camera_help() -> str:
+    """The ``--camera`` help, generated from the registered kinds."""
+    return (
+        f"VIEW=KIND:TARGET[?fps=&width=&height=&rotate=], VIEW one of {'|'.join(VIEWS)}; "
+        f"{CAMERAS.help_text()} (repeat the flag per camera)"
+    )
 
 
 @dataclass(frozen=True)
@@ -84,9 +101,9 @@ def parse_camera(text: str) -> CameraSpec:
         raise ConfigError(f"--camera {text!r}: write VIEW=SPEC with VIEW one of {list(VIEWS)}")
     kind, colon, rest = rest.partition(":")
     target, _, query = rest.partition("?")
-    if not colon or kind not in KINDS or not target:
+    if not colon or kind not in CAMERAS or not target:
         raise ConfigError(
-            f"--camera {text!r}: SPEC must be one of {', '.join(KINDS)}:TARGET "
+            f"--camera {text!r}: SPEC must be one of {', '.join(CAMERAS.names())}:TARGET "
             "(e.g. exterior=opencv:0, wrist=file:wrist.mp4)"
         )
     try:
@@ -197,22 +214,27 @@ def _capture_size(spec: CameraSpec) -> dict[str, int]:
     return size
 
 
+def _opencv(spec: CameraSpec, rgb: Any, size: dict[str, int]) -> Any:
+    """LeRobot's OpenCV camera on a device index or path (or a video file: ``file``)."""
+    cv = _lerobot("opencv")
+    where: int | Path = int(spec.target) if spec.target.isdigit() else Path(spec.target)
+    cfg = cv.OpenCVCameraConfig(where, color_mode=rgb, rotation=_rotation(spec), warmup_s=0, **size)
+    if spec.kind == "file":
+        o = spec.options
+        return _file_camera_class()(cfg, loop=bool(o.get("loop", 1)), frames=o.get("frames"))
+    return cv.OpenCVCamera(cfg)
+
+
+CAMERAS.add("opencv", _opencv, "opencv:INDEX_OR_DEVICE, a USB / V4L2 camera")
+CAMERAS.add("realsense", _realsense, "realsense:SERIAL, an Intel RealSense")
+CAMERAS.add("zed", _opencv, "zed:INDEX, a ZED's side-by-side UVC stream, the left eye")
+CAMERAS.add("file", _opencv, "file:VIDEO.mp4, a recorded video, paced and looping")
+
+
 def open_camera(spec: CameraSpec) -> Any:
     """A LeRobot camera for ``spec``, connected (its reader thread running)."""
-    o, rgb = spec.options, _lerobot("configs").ColorMode.RGB
-    size = _capture_size(spec)
-    if spec.kind == "realsense":
-        camera = _realsense(spec, rgb, size)
-    else:
-        cv = _lerobot("opencv")
-        where: int | Path = int(spec.target) if spec.target.isdigit() else Path(spec.target)
-        cfg = cv.OpenCVCameraConfig(
-            where, color_mode=rgb, rotation=_rotation(spec), warmup_s=0, **size
-        )
-        if spec.kind == "file":
-            camera = _file_camera_class()(cfg, loop=bool(o.get("loop", 1)), frames=o.get("frames"))
-        else:
-            camera = cv.OpenCVCamera(cfg)
+    rgb = _lerobot("configs").ColorMode.RGB
+    camera = CAMERAS.get(spec.kind)(spec, rgb, _capture_size(spec))
     try:
         camera.connect()
     except (ConnectionError, RuntimeError, ImportError, OSError) as exc:

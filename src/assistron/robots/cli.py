@@ -16,22 +16,29 @@ import logging
 
 import numpy as np
 
-from assistron.robots.registry import ROBOT_HELP
+from assistron.robots.registry import robot_help
 
 _log = logging.getLogger(__name__)
+
+
+def _spec_help() -> str:
+    import assistron.sim.robot  # noqa: F401  (registers the simulated table's spec)
+    from assistron.core.robot_specs import ROBOT_SPECS
+
+    return ROBOT_SPECS.help_text()
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("robot", help="robot specs, a connection check, franky-sim")
     s = p.add_subparsers(dest="robot_command", metavar="COMMAND", required=True)
     info = s.add_parser("info", help="a robot spec's numbers (default: every arm)")
-    info.add_argument("name", nargs="?", default=None, help="sim, panda or fr3")
+    info.add_argument("name", nargs="?", default=None, help=_spec_help())
     info.set_defaults(func=_info)
     check = s.add_parser("check", help="connect to an arm and read its state (moves nothing)")
-    check.add_argument("robot", help=ROBOT_HELP)
+    check.add_argument("robot", help=robot_help())
     check.set_defaults(func=_check)
     home = s.add_parser("home", help="move an arm to a start pose (asks first)")
-    home.add_argument("robot", help=ROBOT_HELP)
+    home.add_argument("robot", help=robot_help())
     home.add_argument(
         "--pose",
         default="droid",

@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from importlib import metadata
-from typing import Any
+from typing import Literal
 
 from assistron.core.interfaces import RobotSpec
 from assistron.core.robot_specs import get_robot_spec
 from assistron.errors import ConfigError
+from assistron.util.options import parse_options
 
 __all__ = ["EXECUTIONS", "FrankaOptions", "dynamics_spec", "franky_speaks_panda"]
 
@@ -19,8 +20,6 @@ EXECUTIONS = ("auto", "velocity", "position")
 """``?execution=``: ``velocity`` (a joint velocity motion per tick), ``position`` (DROID's: a
 joint position target, the measured joints + one step of the command), ``auto`` (the one the
 policy's action space declares; velocity without a policy)."""
-_SWITCHES = {"on": True, "off": False, "1": True, "0": False}
-_TEXT = ("arm", "realtime", "execution", "target_from")
 
 
 def franky_speaks_panda() -> bool:
@@ -42,7 +41,7 @@ class FrankaOptions:
 
     arm: str = "fr3"
     dynamics: float = 0.2
-    realtime: str = "ignore"
+    realtime: Literal["ignore", "enforce"] = "ignore"
     gripper: bool = True
     homing: bool = True
     torque: float = 20.0
@@ -51,8 +50,8 @@ class FrankaOptions:
     gripper_speed: float = 0.1
     camera_age: float = 0.2
     state_age: float = 0.1
-    execution: str = "auto"
-    target_from: str = "desired"
+    execution: Literal["auto", "velocity", "position"] = "auto"
+    target_from: Literal["desired", "measured"] = "desired"
 
     def __post_init__(self) -> None:
         get_robot_spec(self.arm)  # a known arm, or the error lists them
@@ -85,22 +84,8 @@ class FrankaOptions:
 
     @classmethod
     def parse(cls, options: Mapping[str, str]) -> FrankaOptions:
-        known = {f.name: f.type for f in fields(cls)}
-        unknown = sorted(set(options) - set(known))
-        if unknown:
-            raise ConfigError(f"unknown franka option {unknown[0]!r}; use {', '.join(known)}")
-        values: dict[str, Any] = {}
-        for key, text in options.items():
-            try:
-                if key in ("gripper", "homing"):
-                    values[key] = _SWITCHES[text.lower()]
-                elif key in _TEXT:
-                    values[key] = text
-                else:
-                    values[key] = float(text)
-            except (KeyError, ValueError):
-                raise ConfigError(f"franka option {key}={text!r} is not a valid value") from None
-        return cls(**values)
+        """The options of a ``franka:HOST?...`` spec, by the fields' types."""
+        return parse_options(cls, options, "franka option")
 
 
 def dynamics_spec(spec: RobotSpec, factor: float) -> RobotSpec:

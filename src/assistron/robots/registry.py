@@ -29,23 +29,18 @@ from urllib.parse import parse_qsl
 
 from assistron.core.interfaces import Robot
 from assistron.errors import ConfigError
+from assistron.util.options import options_help
 from assistron.util.registry import Registry
 
 __all__ = [
-    "ROBOT_HELP",
     "RobotContext",
     "RobotTarget",
     "make_robot",
     "parse_robot",
     "register_robot_backend",
     "robot_backend_names",
+    "robot_help",
 ]
-
-ROBOT_HELP = (
-    "robot spec: sim (the simulated table, default) or franka:HOST[?dynamics=F"
-    "&realtime=ignore|enforce&execution=auto|velocity|position&gripper=on|off] (a Franka FR3 "
-    "through franky-control; docs/robots.md)"
-)
 
 
 @dataclass(frozen=True)
@@ -112,8 +107,16 @@ def _franka(target: str | None, options: Mapping[str, str], context: RobotContex
     return connect_franka(target, options, context)
 
 
-_BACKENDS.add("sim", _sim)
-_BACKENDS.add("franka", _franka)
+_BACKENDS.add("sim", _sim, "the simulated table")
+_BACKENDS.add("franka", _franka, "franka:HOST[?K=V&...]: a Franka FR3 through franky-control")
+
+
+def robot_help() -> str:
+    """The ``--robot`` help of every entry point, generated from the backends and the
+    options' dataclass (``docs/robots.md`` has more)."""
+    from assistron.robots.franka_options import FrankaOptions
+
+    return f"{_BACKENDS.help_text(default='sim')}; franka options: {options_help(FrankaOptions)}"
 
 
 def register_robot_backend(name: str) -> Callable[[Loader], Loader]:

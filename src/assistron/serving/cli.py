@@ -10,7 +10,7 @@ import argparse
 import logging
 import os
 
-from assistron.policies.registry import SPEC_HELP
+from assistron.policies.registry import policy_help
 
 API_KEY_ENV = "ASSISTRON_API_KEY"
 _LOOPBACK = ("127.0.0.1", "localhost", "::1")
@@ -28,7 +28,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--policy",
         default="embedded",
-        help=SPEC_HELP + " (default: embedded; a ws:// spec would serve a server)",
+        help=policy_help("embedded; a ws:// spec would serve a server"),
     )
     p.add_argument(
         "--host",

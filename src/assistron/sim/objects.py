@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from assistron.errors import ConfigError
+from assistron.util.registry import Registry
 
 SceneConfigLike = Any
 """An :class:`assistron.sim.scene.SceneConfig` (not imported: the scene imports this module)."""
@@ -142,40 +143,38 @@ class SceneObject:
         return (self.reach or body_point(self.name))(model, data)
 
 
-_REGISTRY: dict[str, SceneObject] = {}
+OBJECTS: Registry[SceneObject] = Registry("object")
+"""Every object of the scene by name, in registration order."""
 
 
 def register_object(obj: SceneObject) -> SceneObject:
     """Add ``obj``; a clashing name (or ``object_poses`` row name) raises ConfigError."""
-    if _REGISTRY.get(obj.name) is obj:
+    if obj.name in OBJECTS and OBJECTS.get(obj.name) is obj:
         return obj
-    if obj.name in _REGISTRY:
+    if obj.name in OBJECTS:
         raise ConfigError(f"an object named {obj.name!r} is already registered")
     taken = state_row_names()
     clash = [row for row, _ in obj.state_rows or () if row in taken]
     if clash:
         raise ConfigError(f"object {obj.name!r}: object_poses rows {clash} are already taken")
-    _REGISTRY[obj.name] = obj
-    return obj
+    return OBJECTS.add(obj.name, obj, obj.kind)
 
 
 def unregister_object(name: str) -> None:
     """Remove a registered object (tests and plugins; ``subtasks.registered(subtask, *objects)``
     registers a sub-task with its new objects for a ``with`` block)."""
-    _REGISTRY.pop(name, None)
+    OBJECTS.remove(name)
 
 
 def get_object(name: str) -> SceneObject:
     """The object ``name``; an unknown name raises ConfigError listing the known ones."""
-    if name not in _REGISTRY:
-        raise ConfigError(f"unknown object {name!r}; choose from {', '.join(_REGISTRY)}")
-    return _REGISTRY[name]
+    return OBJECTS.get(name)
 
 
 def of_kind(*kinds: str) -> tuple[SceneObject, ...]:
     """The registered objects of ``kinds`` (every kind when none), grouped in that order, each
     group in registration order."""
-    return tuple(o for kind in kinds or KINDS for o in _REGISTRY.values() if o.kind == kind)
+    return tuple(o for kind in kinds or KINDS for _, o in OBJECTS.items() if o.kind == kind)
 
 
 def object_names(*kinds: str) -> tuple[str, ...]:
@@ -185,12 +184,12 @@ def object_names(*kinds: str) -> tuple[str, ...]:
 
 def owner(body: str) -> SceneObject:
     """The object named ``body`` or holding it as a part (the cabinet holds the drawer)."""
-    for o in _REGISTRY.values():
+    for _, o in OBJECTS.items():
         if body == o.name or body in o.parts:
             return o
     raise ConfigError(
         f"no registered object is or holds a body {body!r}; register its SceneObject "
-        f"(assistron.sim.objects.register_object) first; known: {', '.join(_REGISTRY)}"
+        f"(assistron.sim.objects.register_object) first; known: {', '.join(OBJECTS.names())}"
     )
 
 

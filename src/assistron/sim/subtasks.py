@@ -25,6 +25,7 @@ import numpy as np
 
 from assistron.errors import ConfigError
 from assistron.sim import objects, routines, tasks
+from assistron.util.registry import Registry
 
 Predicate = Callable[[Any, Any, tasks.TaskConfig], bool]
 Routine = Callable[[routines.Primitives, str], routines.Steps]
@@ -67,22 +68,22 @@ def _reach(body: str, model: Any, data: Any) -> np.ndarray:
     return objects.owner(body).reach_point(model, data)
 
 
-_REGISTRY: dict[str, SubTask] = {}
+SUBTASKS: Registry[SubTask] = Registry("sub-task")
+"""Every sub-task by name, in the paper's order of registration."""
 
 
 def register_subtask(subtask: SubTask) -> SubTask:
     """Add ``subtask`` (in the paper's order of registration); a clashing name raises, and so
     does an object that no registered :class:`~assistron.sim.objects.SceneObject` is or holds."""
-    if subtask.name in _REGISTRY and _REGISTRY[subtask.name] is not subtask:
+    if subtask.name in SUBTASKS and SUBTASKS.get(subtask.name) is not subtask:
         raise ValueError(f"a sub-task named {subtask.name!r} is already registered")
     objects.owner(subtask.object)
-    _REGISTRY[subtask.name] = subtask
-    return subtask
+    return SUBTASKS.add(subtask.name, subtask, repr(subtask.prompt))
 
 
 def unregister_subtask(name: str) -> None:
     """Remove a registered sub-task (tests and plugins)."""
-    _REGISTRY.pop(name, None)
+    SUBTASKS.remove(name)
 
 
 @contextlib.contextmanager
@@ -109,39 +110,37 @@ def registered(subtask: SubTask, *new_objects: objects.SceneObject) -> Iterator[
 
 def subtask_names() -> tuple[str, ...]:
     """Every registered sub-task, in order (the paper's five first)."""
-    return tuple(_REGISTRY)
+    return SUBTASKS.names()
 
 
 def get_subtask(name: str) -> SubTask:
     """The sub-task ``name``; an unknown name raises ValueError listing the known ones."""
-    if name not in _REGISTRY:
-        raise ConfigError(f"unknown sub-task {name!r}; choose from {', '.join(_REGISTRY)}")
-    return _REGISTRY[name]
+    return SUBTASKS.get(name)
 
 
 def check_names(names: Any, what: str = "sub-task") -> tuple[str, ...]:
     """``names`` as a tuple after checking each is registered (ValueError names the bad ones)."""
     names = tuple(names)
-    bad = [n for n in names if n not in _REGISTRY]
+    bad = [n for n in names if n not in SUBTASKS]
     if bad:
-        raise ConfigError(f"unknown {what}(s) {bad}; choose from {', '.join(_REGISTRY)}")
+        raise ConfigError(f"unknown {what}(s) {bad}; choose from {', '.join(SUBTASKS.names())}")
     return names
 
 
 def prompts() -> dict[str, str]:
     """name -> canonical prompt, for prompt matching and the policy's instructions."""
-    return {n: s.prompt for n, s in _REGISTRY.items()}
+    return {n: s.prompt for n, s in SUBTASKS.items()}
 
 
 def by_prompt(prompt: str) -> SubTask | None:
     """The sub-task whose canonical prompt is ``prompt`` (None if none)."""
-    return next((s for s in _REGISTRY.values() if s.prompt == prompt), None)
+    return next((s for _, s in SUBTASKS.items() if s.prompt == prompt), None)
 
 
 def evaluate(model: Any, data: Any, cfg: tasks.TaskConfig | None = None) -> dict[str, bool]:
     """Success of every registered sub-task on the current state."""
     cfg = cfg or tasks.TaskConfig()
-    return {name: bool(s.predicate(model, data, cfg)) for name, s in _REGISTRY.items()}
+    return {name: bool(s.predicate(model, data, cfg)) for name, s in SUBTASKS.items()}
 
 
 def is_done(name: str, model: Any, data: Any, cfg: tasks.TaskConfig | None = None) -> bool:

@@ -3,13 +3,13 @@
 Paper Sec. 4: the joystick measurement ``u`` is "the proposed joint velocity translated from the
 instantaneous user's joystick commands via inverse kinematics". Two solvers, same interface:
 
-* ``method="mink"`` (default): one QP per step with :func:`mink.solve_ik` (daqp): a
+* ``method="mink"``: one QP per step with :func:`mink.solve_ik` (daqp): a
   :class:`mink.FrameTask` on the site whose target is the current pose advanced by the commanded
   twist over ``dt``, Levenberg-Marquardt ``damping``, joint position limits
   (:class:`mink.ConfigurationLimit`) and joint velocity limits (:class:`mink.VelocityLimit`) as
   hard constraints; every DoF that is not one of the arm joints (fingers, objects' free joints,
   the drawer, ...) is frozen by an exact :class:`mink.DofFreezingTask` constraint.
-* ``method="dls"``: damped least squares on ``mj_jacSite`` (no QP):
+* ``method="dls"`` (:data:`DEFAULT_IK`): damped least squares on ``mj_jacSite`` (no QP):
   ``qd = J^T (J J^T + damping I)^-1 xi``, then scaled down uniformly if a joint exceeds its
   velocity limit (the direction of the motion is kept). No joint position limits.
 
@@ -33,8 +33,16 @@ import numpy as np
 
 from assistron.core.kinematics import dls, nullspace, site_jacobian
 from assistron.core.robot_specs import PANDA
+from assistron.util.registry import Registry
 
 IKSolver = Literal["mink", "dls"]  # (not methods.Method: the experimental condition)
+
+IK_SOLVERS: Registry[str] = Registry("IK solver")
+"""Every twist -> joint velocity solver by name (``--ik``): the :class:`TwistIK` method."""
+IK_SOLVERS.add("dls", "_solve_dls", "damped least squares on the site Jacobian")
+IK_SOLVERS.add("mink", "_solve_mink", "mink's QP with hard joint limits")
+DEFAULT_IK: IKSolver = "dls"
+"""The solver every entry point uses unless told otherwise."""
 _log = logging.getLogger(__name__)
 
 
@@ -92,13 +100,12 @@ class TwistIK:
         model: mujoco.MjModel,
         joint_names: Sequence[str],
         config: IKConfig | None = None,
-        method: IKSolver = "mink",
+        method: IKSolver = DEFAULT_IK,
     ) -> None:
         self.model = model
         self.config = cfg = config or IKConfig()
         self.method: IKSolver = method
-        if method not in ("mink", "dls"):
-            raise ValueError(f"method must be 'mink' or 'dls', got {method!r}")
+        IK_SOLVERS.get(method)  # a known solver, or the error lists them
         self.joint_names = tuple(joint_names)
         jids = []
         for name in self.joint_names:
@@ -175,7 +182,7 @@ class TwistIK:
         if not np.any(xi):
             return np.zeros(len(self.joint_names))
         q = self._full_qpos(qpos)
-        return self._solve_mink(q, xi) if self.method == "mink" else self._solve_dls(q, xi)
+        return getattr(self, IK_SOLVERS.get(self.method))(q, xi)
 
     def _solve_mink(self, q: np.ndarray, xi: np.ndarray) -> np.ndarray:
         cfg = self.config

@@ -8,14 +8,19 @@ turns a finished utterance into a prompt.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 from assistron.core.interfaces import Mode, UserInput
 from assistron.errors import ConfigError
+from assistron.util.registry import Registry
 
-DEVICES: tuple[str, ...] = ("gamepad", "keyboard", "terminal", "scripted")
+DeviceFactory = Callable[[Any, "Path | None"], Any]
+"""``factory(gamepad_map_or_None, script_or_None) -> device`` (a teleop device)."""
+
+DEVICES: Registry[DeviceFactory] = Registry("device")
+"""Every ``--device`` by name."""
 
 
 class PersonInput:
@@ -65,24 +70,46 @@ class PersonInput:
 def make_device(name: str, gamepad_map: Path | None = None, script: Path | None = None) -> Any:
     """The teleop device called ``name`` (see :data:`DEVICES`), with an optional TOML remap;
     ``scripted`` replays ``script`` (none: a pad nobody touches)."""
-    from assistron.teleop import devices
-    from assistron.teleop.mapping import DEFAULT_MAP, load_gamepad_map
+    from assistron.teleop.mapping import load_gamepad_map
 
-    if name not in DEVICES:
-        raise ConfigError(f"unknown device {name!r}; choose from {', '.join(DEVICES)}")
+    factory = DEVICES.get(name)
     if script is not None and name != "scripted":
         raise ConfigError("--script is for --device scripted")
-    gmap = load_gamepad_map(gamepad_map) if gamepad_map else None
-    if name == "scripted":
-        from assistron.teleop.script import load_script
+    return factory(load_gamepad_map(gamepad_map) if gamepad_map else None, script)
 
-        if script is None:
-            return devices.ScriptedTeleop([], gmap=gmap or DEFAULT_MAP)
-        return load_script(script, gmap or DEFAULT_MAP)
-    if name == "gamepad":
-        try:
-            return devices.Gamepad(gmap=gmap)
-        except devices.GamepadNotFound as exc:
-            raise ConfigError(f"{exc} (or run with --device keyboard / terminal)") from exc
-    backend = "pygame" if name == "keyboard" else "terminal"
-    return devices.KeyboardTeleop(gmap=gmap or DEFAULT_MAP, backend=backend)
+
+@DEVICES.register("gamepad", "an Xbox-layout gamepad")
+def _gamepad(gmap: Any, script: Path | None) -> Any:
+    from assistron.teleop import devices
+
+    try:
+        return devices.Gamepad(gmap=gmap)
+    except devices.GamepadNotFound as exc:
+        raise ConfigError(f"{exc} (or run with --device keyboard / terminal)") from exc
+
+
+@DEVICES.register("keyboard", "keys in a pygame window")
+def _keyboard(gmap: Any, script: Path | None) -> Any:
+    from assistron.teleop import devices
+    from assistron.teleop.mapping import DEFAULT_MAP
+
+    return devices.KeyboardTeleop(gmap=gmap or DEFAULT_MAP, backend="pygame")
+
+
+@DEVICES.register("terminal", "keys in this terminal")
+def _terminal(gmap: Any, script: Path | None) -> Any:
+    from assistron.teleop import devices
+    from assistron.teleop.mapping import DEFAULT_MAP
+
+    return devices.KeyboardTeleop(gmap=gmap or DEFAULT_MAP, backend="terminal")
+
+
+@DEVICES.register("scripted", "a gamepad script, --script FILE; none: nobody touches the pad")
+def _scripted(gmap: Any, script: Path | None) -> Any:
+    from assistron.teleop import devices
+    from assistron.teleop.mapping import DEFAULT_MAP
+    from assistron.teleop.script import load_script
+
+    if script is None:
+        return devices.ScriptedTeleop([], gmap=gmap or DEFAULT_MAP)
+    return load_script(script, gmap or DEFAULT_MAP)

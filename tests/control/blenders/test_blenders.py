@@ -34,7 +34,7 @@ def field():
 def test_registry_lists_the_four_built_in_blenders():
     assert set(blender_names()) == {"posterior", "linear", "diffusion", "direct"}
     assert get_blender("Posterior").name == "posterior"  # any case
-    with pytest.raises(ValueError, match="unknown blending 'mean'; choose from"):
+    with pytest.raises(ValueError, match="unknown blending 'mean'; use one of"):
         get_blender("mean")
     with pytest.raises(ValueError, match="bad parameters"):
         make_blender("linear", {"beta": 1.0})
@@ -115,7 +115,7 @@ def test_adding_a_blender_is_one_file_plus_its_registration(tmp_path, field):
         assert cfg.blending == "halfway"
         _run_assist_only_loop(cfg)
     finally:
-        BLENDERS.pop("halfway", None)
+        BLENDERS.remove("halfway")
         sys.modules.pop("halfway_blender", None)
 
 

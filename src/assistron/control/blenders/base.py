@@ -9,6 +9,7 @@ from torch import Tensor
 
 from assistron.core.flow import Velocity
 from assistron.errors import ConfigError
+from assistron.util.registry import Registry
 
 Guide = Callable[[Velocity], Velocity]
 """A velocity field (paper convention) -> the guided velocity field, for any denoising loop."""
@@ -35,7 +36,7 @@ class Blender(Protocol):
     ) -> Tensor: ...
 
 
-BLENDERS: dict[str, type] = {}
+BLENDERS: Registry[type] = Registry("blending")
 """name -> Blender class (filled by :func:`register_blender`)."""
 
 
@@ -44,23 +45,20 @@ def register_blender(cls: type) -> type:
     name = getattr(cls, "name", None)
     if not isinstance(name, str) or not name:
         raise TypeError(f"{cls.__name__} needs a class attribute `name`")
-    if name in BLENDERS and BLENDERS[name] is not cls:
-        raise ValueError(f"a blender named {name!r} is already registered ({BLENDERS[name]})")
-    BLENDERS[name] = cls
-    return cls
+    return BLENDERS.add(name, cls, getattr(cls, "label", None))
 
 
 def blender_names() -> tuple[str, ...]:
     """Registered blender names, in registration order."""
-    return tuple(BLENDERS)
+    return BLENDERS.names()
 
 
 def get_blender(name: str) -> type:
     """The registered class for ``name``; an unknown name raises ValueError listing the known."""
     key = str(name).strip().lower()
     if key not in BLENDERS:
-        raise ConfigError(f"unknown blending {name!r}; choose from {', '.join(BLENDERS)}")
-    return BLENDERS[key]
+        raise BLENDERS.unknown(name)
+    return BLENDERS.get(key)
 
 
 def loop_guide(blender: Blender, u: Tensor, sigma: Tensor) -> Guide | None:
