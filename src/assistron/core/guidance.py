@@ -1,37 +1,15 @@
 """Posterior guidance: fold the user's command into the VLA's flow-matching denoising.
 
-Paper Sec. 4 and Appendix "Derivation of the Flow Matching Guidance". The user's command is a
-measurement ``u ~ N(a1, Sigma_u)`` of the intended chunk ``a1``. Adding
-
-    g(a_t, u) = sigma_t^2 d ln(alpha_t/sigma_t)/dt * grad_{a_t} ln p(u | a_t)      (Eq. guidance)
-
-to the VLA's velocity turns samples of the prior ``p(a1)`` into samples of ``p(a1 | u)``. With
-``p(a1 | a_t) ~ N(a1_hat, r_t^2 I)`` this becomes (Eq. guidance2)
-
-    g = w(t) * (u - a1_hat)^T (r_t^2 I + Sigma_u)^{-1} d a1_hat / d a_t,
-    w(t) = (1 - t) / t,   r_t^2 = (1 - t)^2 / ((1 - t)^2 + t^2),
-
-and the paper drops the Jacobian (``d a1_hat / d a_t ~ I``, Eq. guidance3/guidance4).
-
-Conventions (``docs/guidance.md`` has the measurements behind them):
-
-* ``sigma_u`` is the diagonal of ``Sigma_u``, i.e. a *variance* per chunk element, in the
-  policy's normalized action space. ``sigma_u = inf`` means "not measured" and gives exactly
-  zero guidance there (gripper, pi0.5's padded dims 8..31, unmeasured steps).
-* ``prior_std`` is the per-dimension scale ``s`` of the action prior used in ``r_t^2``:
-  ``r_t^2 = s^2 (1-t)^2 / ((1-t)^2 + s^2 t^2)`` -- the exact posterior variance of ``a1``
-  given ``a_t`` under a Gaussian prior of std ``s``. ``s = 1`` is the paper's assumption.
-* ``w(t) = (1-t)/t`` diverges at ``t -> 0`` and its integral over [0, 1] is infinite, so with
-  the identity Jacobian the result depends on the step count and on a clamp. ``max_weight``
-  bounds it: ``w = min((1-t)/t, max_weight)``; the clamp is the only deviation from the formula.
-  The identity default 5.0 is the clamp of the authors' code; at the default 10 Euler steps it
-  keeps every guidance step contractive: the gain ``dt * w / (r_t^2 + Sigma_u)`` is at most
-  0.51 for t <= 0.8 and 0.91 at t = 0.9, even with ``Sigma_u = 0`` (without the clamp the
-  first step would be infinite).
-* ``jacobian="vjp"`` computes the exact vector-Jacobian product ``J^T r`` through autograd
-  (beyond the paper). With the right ``prior_std`` it is the exact conditional velocity of a
-  Gaussian prior, and Euler samples converge to the exact posterior as ``num_steps`` grows. Its
-  default is no clamp (see :func:`resolve_max_weight` for why, and for the ``t = 0`` step).
+Paper Sec. 4 and Appendix "Derivation of the Flow Matching Guidance": with the command a
+measurement ``u ~ N(a1, Sigma_u)`` of the intended chunk, the term added to the VLA's velocity is
+``g = w(t) * (u - a1_hat)^T (r_t^2 I + Sigma_u)^{-1} d a1_hat / d a_t``, ``w(t) = min((1 - t) / t,
+max_weight)``, ``r_t^2 = s^2 (1-t)^2 / ((1-t)^2 + s^2 t^2)``, time as in :mod:`assistron.core.flow`.
+Conventions: ``sigma_u`` is the diagonal of ``Sigma_u`` (a variance per chunk element in the
+policy's normalized action space; ``inf`` = not measured, exactly zero guidance there);
+``prior_std`` is ``s`` (``1`` is the paper's assumption); ``jacobian="identity"`` is the paper's
+``d a1_hat / d a_t ~ I``, ``jacobian="vjp"`` the exact vector-Jacobian product through autograd
+(default: no clamp, :func:`resolve_max_weight`). The derivation and the clamp's defaults are in
+``docs/decisions.md``; ``docs/guidance.md`` has the measurements behind them.
 """
 
 from __future__ import annotations

@@ -1,37 +1,16 @@
 """Statistics of the paper's experiments (Sec. 5.1 and 5.2), as thin wrappers of SciPy/statsmodels.
 
-* Omnibus: Kruskal-Wallis H-test (:func:`kruskal_wallis`), as in Sec. 5.1 and 5.2. For
-  within-subject designs the Friedman test is offered too (:func:`friedman`); the paper uses KW.
-* Post-hoc, between subjects (Sec. 5.2, blending ablation): two-sided Mann-Whitney U for every
-  pair, p-values corrected with statsmodels' two-stage Benjamini-Hochberg
-  (``multipletests(method="fdr_tsbh")``) -- :func:`pairwise_mannwhitney`.
-* Post-hoc, within subjects (Sec. 5.1, surveys): Wilcoxon signed-rank for every pair with
-  Benjamini-Hochberg (``"fdr_bh"``) -- :func:`pairwise_wilcoxon`.
-* Correlation (Sec. 5.1, r=0.762, p=0.001): :func:`pearson`.
+* Omnibus: Kruskal-Wallis (:func:`kruskal_wallis`, the paper's); Friedman (:func:`friedman`).
+* Post-hoc between subjects (Sec. 5.2): two-sided Mann-Whitney U per pair with two-stage
+  Benjamini-Hochberg (``fdr_tsbh``; its adjusted p-values depend on ``alpha``) --
+  :func:`pairwise_mannwhitney`; within subjects (Sec. 5.1): Wilcoxon signed-rank per pair with
+  ``fdr_bh`` -- :func:`pairwise_wilcoxon`. Correlation: :func:`pearson`.
 * :func:`compare_methods` runs the omnibus test then the post-hoc and renders a tidy table.
 
-Ties and zero differences (the SciPy options chosen, all overridable):
-
-* ``scipy.stats.kruskal`` always applies the tie correction to H. If *all* values are equal H is
-  undefined; we return ``statistic=nan, pvalue=nan`` with a ``note`` instead of a warning.
-* ``scipy.stats.mannwhitneyu(..., alternative="two-sided", method="auto", use_continuity=True)``:
-  the exact null distribution when one sample has <= 8 values and there are no ties, else the
-  normal approximation with tie correction and continuity correction.
-* ``scipy.stats.wilcoxon(..., zero_method="wilcox", correction=False, method="auto")``:
-  zero differences are dropped (the classic Wilcoxon convention, SciPy's and R's default;
-  ``"pratt"``/``"zsplit"`` keep them in the ranking). ``method="auto"`` is exact for <= 50 pairs
-  without ties/zeros, an exhaustive permutation test for <= 13 pairs with ties/zeros, else the
-  tie-corrected normal approximation (what 17 participants' Likert answers get). If *every*
-  difference is zero the test is undefined: ``pvalue=nan`` with a ``note``, and the pair is left
-  out of the multiple-comparison correction (its adjusted p-value is nan, ``reject=False``).
-
-Effect sizes: rank-biserial ``r_rb = 2 U_a / (n_a n_b) - 1`` for Mann-Whitney (positive: ``a``
-tends to be larger) and ``r = z / sqrt(n)`` for Wilcoxon, ``z`` the signed normal-approximation
-statistic of ``sum of positive ranks`` of ``a - b`` and ``n`` the number of pairs that enter the
-ranking (non-zero pairs for ``zero_method="wilcox"``).
-
-Note: the two-stage corrections' adjusted p-values depend on ``alpha`` (the first stage estimates
-the number of true nulls at that level), so ``alpha`` is a real parameter of ``fdr_tsbh``.
+An undefined test (all values equal, every difference zero) gives ``nan`` with a ``note``, and
+such a pair is left out of the correction. Effect sizes: rank-biserial
+``r_rb = 2 U_a / (n_a n_b) - 1`` (Mann-Whitney), ``r = z / sqrt(n)`` (Wilcoxon). The SciPy
+options for ties and zeros (all overridable) and why: ``docs/decisions.md``.
 """
 
 from __future__ import annotations

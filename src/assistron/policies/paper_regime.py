@@ -1,38 +1,15 @@
 """Rung (d): the paper's regime as a labelled CONTROL prior (``--policy paper_regime``).
 
-NOT A VLA, and not a learned model. It is the control that asks: if the prior were what the
-paper assumes of pi0.5 -- it *reaches* well from wherever the arm is and *fails at contact*
-(grasp, release, insertion) -- would this implementation of the detector, the arbitration and
-the fusion give the paper's numbers? It reads PRIVILEGED simulator state (``object_poses``,
-the joints, the gripper) and the nominal table of the experiments' scenes (receptacles where
-the default randomization puts them), so it runs only in the simulated cell.
-
-What it does, from each observation (stateless: a function of the observation and prompt):
-
-* **reaching like the scripted expert**: the expert's damped-least-squares servo
-  (:class:`assistron.sim.expert.DiffIK`, its speeds, hover and carry heights) toward the
-  hover point above the sub-task's object, then down toward it; with the object in the
-  fingers, up to the carry height and over the receptacle; with the drawer handle in the
-  fingers, along the slide;
-* **failing at contact**, as the paper reports pi0.5 does: it closes the gripper
-  ``grasp_error_m`` above the grasp point (the fingers close over the object, not on it) and
-  releases ``release_error_m`` short of the receptacle (toward the robot), and never turns a
-  long object upright for the cups. Alone (the VLA-alone baseline) it therefore fails nearly
-  every sub-task; with a person who does the contact it can succeed.
-
-Each plan rolls the servo out for the chunk's 15 steps on a kinematic copy of the scene (the
-object carried along when held) and returns that chunk as the **mean of a Gaussian action
-prior** with standard deviation ``spread`` (rad/s, per joint and step; the gripper's is a
-tenth of it), so it is a flow-matching prior with an exact velocity field and every blender
-(posterior identity / VJP, linear, diffusion) fuses the person's command into it unchanged.
-``spread`` against ``sqrt(Sigma_u)`` is the knob of how much the fusion lets the person move
-it: an exact Gaussian posterior gives the person the weight
-``spread^2 / (spread^2 + Sigma_u)`` (:func:`user_weight`).
-
-Spec: ``paper_regime`` or ``paper_regime:spread=0.1,grasp_error=0.03,release_error=0.1``. The
-default spread, 0.03 rad/s (0.06 in the normalized units), is about the learned vision stand-in's
-own chunk spread (0.044 normalized, ``benchmarks/results/prior_confidence.json``); a wider one
-is noisier in AUTO and easier to move.
+NOT A VLA, and not a learned model: a prior that *reaches* well from wherever the arm is and
+*fails at contact*, as the paper assumes of pi0.5. It reads PRIVILEGED simulator state
+(``object_poses``, the joints, the gripper) and the nominal table of the experiments' scenes, so
+it runs only in the simulated cell. Stateless: each plan rolls the scripted expert's servo
+(:class:`assistron.sim.expert.DiffIK`) out for the chunk's 15 steps on a kinematic copy of the
+scene, closing the gripper ``grasp_error_m`` above the grasp point and releasing
+``release_error_m`` short of the receptacle, and returns it as the mean of a Gaussian action
+prior of std ``spread`` (rad/s; the gripper's a tenth), which every blender fuses unchanged; the
+person's weight is :func:`user_weight`. Spec: ``paper_regime`` or
+``paper_regime:spread=0.1,grasp_error=0.03,release_error=0.1``. Why: ``docs/decisions.md``.
 """
 
 from __future__ import annotations

@@ -1,46 +1,14 @@
 """``--robot franka:HOST``: a Franka Research 3 through franky-control.
 
-franky-control is a Python binding of libfranka (0.21 bundled) with asynchronous motions: the
-robot's 1 kHz control loop runs in franky's own thread *inside this process*, and a new motion
-replaces the running one smoothly. Every control tick sends one motion of the filtered command
-(:mod:`.franka_motion`: a joint velocity lasting two control periods, or DROID's joint position
-target one period ahead), asynchronously.
-
-**What stops the arm** (``docs/robots.md`` has the table, measured on franky-sim):
-
-* *the planner or the loop stalls, the process alive* -- franky's control thread runs on: the
-  last velocity motion ends after its two periods and franky brakes (a position target is
-  reached and held). Assistron's own watchdog zeroes the command after two periods as well;
-* *the process is frozen (SIGSTOP, a debugger)* -- franky's control thread is frozen too, so
-  nothing on the PC stops the arm: a physical FR3 aborts the motion itself when its 1 kHz
-  commands stop (the ``communication_constraints_violation`` reflex; recover with the reset);
-  franky-sim has no such reflex and keeps executing the last 1 ms command (a velocity keeps
-  the arm moving until the process resumes; a position target holds it);
-* *the process is killed, or the cable pulled* -- the same on a physical arm (no commands:
-  the reflex). franky-sim freezes the arm where it is when the TCP connection closes (a
-  kill), but a pulled cable closes nothing: franky-sim keeps the last command until its TCP
-  keep-alive gives up (about 11 s);
-* *the controller or franky-sim dies* -- the state stops arriving: within ``state_age``
-  (default 0.1 s, two ticks at 15 Hz) this backend reports the frozen arm clock as a fault and
-  the loop holds the arm and says so; libfranka then raises after about a second, which ends
-  the run (:class:`~assistron.errors.RobotConnectionError`). A state read while no motion runs
-  blocks for that second instead (the arm is still then).
-
-Safety in depth: the loop's :class:`~assistron.control.safety.SafetyFilter` (limits, workspace box,
-watchdog, NaN) sits before every command; franky then rate-limits each motion with the arm's
-own velocity / acceleration / jerk limits scaled by the *relative dynamics factor* (default 0.2
-here: conservative for first runs; the robot's spec carries the scaled limits, so the safety
-filter, and its assistive half speed on top, never asks for more than the arm executes); the
-controller's collision thresholds (default 20 Nm / 30 N, franky's) stop the arm with a reflex.
-A reflex or control error raises :class:`~assistron.errors.RobotError`: the loop latches its
-e-stop and stops; only the person's reset calls ``recover_from_errors``. A lost connection raises
-:class:`~assistron.errors.RobotConnectionError`: the run ends, saving its log.
-
-The Franka Hand (:mod:`.franka_hand`) is homed at connect and driven from threads of its own on
-the binarized command (closing above 0.5, as openpi's DROID client does). Cameras:
-:mod:`assistron.robots.cameras`. ``realtime=enforce`` asks for a real-time kernel (libfranka's
-recommendation on a physical arm); ``ignore`` (default) runs without one, with more jitter in the
-1 kHz loop that franky owns; ``docs/robots.md`` says when to use which.
+franky-control is a Python binding of libfranka (0.21 bundled) whose 1 kHz control loop runs in
+franky's own thread inside this process. Every control tick sends one motion of the filtered
+command (:mod:`.franka_motion`), asynchronously. A reflex or control error raises
+:class:`~assistron.errors.RobotError` (the loop latches its e-stop; only the person's reset calls
+``recover_from_errors``); a lost connection raises :class:`~assistron.errors.RobotConnectionError`
+(the run ends, saving its log); a state older than ``state_age`` is reported as a fault. The
+Franka Hand: :mod:`.franka_hand`; cameras: :mod:`assistron.robots.cameras`; ``realtime=enforce``
+or ``ignore`` (default). What stops the arm in each failure (``docs/robots.md`` has the table)
+and the layers of safety are in ``docs/decisions.md``.
 """
 
 from __future__ import annotations

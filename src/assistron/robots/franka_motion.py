@@ -2,33 +2,15 @@
 ``--robot franka:HOST`` (``?execution=``), chosen by the policy's declared action space.
 
 * ``velocity`` -- a :class:`franky.JointVelocityMotion` of the command (rad/s) lasting
-  ``hold_s`` (two control periods): when no new command replaces it, the motion ends and franky
-  brakes within the dynamics limits. The arm moves at the commanded velocity.
-* ``position`` -- DROID's execution (``droid/franka/robot.py`` ``update_joints`` with
-  ``velocity=True``): the command becomes a joint *position target* one control period of it
-  ahead, ``q + v * dt``; for a DROID action at speed 1 that is DROID's ``q + 0.2 * v`` (``v``
-  after DROID's max-norm rule, :mod:`assistron.core.action_space`). franky reaches the target with
-  a :class:`franky.JointWaypointMotion` that arrives there moving at ``v`` (the step's velocity
-  as feed-forward, so consecutive targets join into one motion) and then holds it; the next
-  tick's target replaces it. When commands stop, the arm stops at the last target (after an
-  overshoot of at most ``v^2 / 2a``, within the dynamics limits), whatever stalled.
+  ``hold_s`` (two control periods); when no new command replaces it, franky brakes.
+* ``position`` -- DROID's execution: the command becomes a joint position target ``q + v * dt``
+  (one control period ahead), reached by a :class:`franky.JointWaypointMotion` arriving at ``v``
+  and then held; ``q`` is the tracked ``q_d`` (``?target_from=desired``, default) or the
+  measured joints (``?target_from=measured``, DROID's literal rule).
 
-  ``q`` is, by default (``?target_from=desired``), the joint position the arm's controller is
-  tracking (franky's ``q_d``); ``?target_from=measured`` takes the measured joints, DROID's
-  literal rule (Polymetis' ``get_joint_positions``). On a physical FR3 the two differ by the
-  internal controller's tracking error. On franky-sim they do not: its joint position
-  controller (a PD without velocity feed-forward) trails the commanded position by about 0.1 s
-  of the arm's speed, more than a DROID step, so targets from the measured joints moved the
-  recorded DROID chunk 15-26% of the way (``benchmarks/results/robot.json``). DROID itself
-  tracks the target with a Polymetis joint + Cartesian impedance controller; franky's
-  ``JointImpedanceTrackingMotion`` with DROID's gains barely moves franky-sim's arm (its joint
-  friction exceeds DROID's spring force at one step's error), and a torque motion is not
-  rate-limited by the dynamics factor, so the controller here is the FR3's joint position
-  interface.
-
-Zero commands are a stop motion in both (franky brakes within the dynamics limits); the type of
-motion never changes within a run (franky refuses a velocity motion while a position motion
-runs, and the reverse).
+Zero commands are a stop motion in both; the type of motion never changes within a run (franky
+refuses a velocity motion while a position motion runs, and the reverse). Why, with the
+measurements on franky-sim: ``docs/decisions.md``.
 """
 
 from __future__ import annotations

@@ -1,44 +1,14 @@
 """Rerun recordings of the shared-autonomy loop (live viewer, gRPC server or ``.rrd`` file).
 
 Everything is logged on the simulation's clock: the timeline ``sim_time`` (seconds, a Rerun
-duration) and the sequence ``tick`` (control ticks, ``round(t * control_hz)``). Per tick
-(:meth:`RerunLogger.log_tick`):
-
-==========================  =======================================================  ==========
-entity                      what                                                     when
-==========================  =======================================================  ==========
-``camera/exterior``         exterior camera (JPEG ``EncodedImage``; raw ``Image``    every tick
-``camera/wrist``            when ``jpeg_quality=None``)
-``detector/p_it``           interaction probability ``p_it`` (``Scalars``)           evaluated
-``detector/threshold``      ``tau_it`` (``Scalars``)                                 every tick
-``mode/state``              AUTO / ASSIST / VOICE / STOP (``StateChange``)           on change
-``mode/code``               the mode as 0 / 1 / 2 / 3 (``Scalars``)                  every tick
-``prompt``                  the instruction in force (``TextDocument``)              on change
-``status``                  the person's status line (``assistron run``)             on change
-``user/twist``              the user's twist, 6 values (``Scalars``)                 if given
-``user/qd``                 the twist through IK, 7 joint velocities (``Scalars``)   user active
-``command/decided``         the method's command before safety, 8 values             every tick
-``command/executed``        what the robot executed (after the safety filter)        every tick
-``events``                  loop events (INFO), safety violations (WARN), mode       when any
-                            changes and their reason, sub-task successes (``TextLog``)
-``world/tcp``               the TCP position by forward kinematics (``Points3D``)    every tick
-``world/tcp_path``          the TCP path so far (``LineStrips3D``, <= 500 points)    1 Hz
-``world/objects``           the scene's objects and fixtures (labelled ``Points3D``;  attached
-                            before the step with :meth:`step`)
-``world/table``             the table top (``Boxes3D``, static)                      attached
-==========================  =======================================================  ==========
-
-Per planned chunk (:meth:`RerunLogger.log_plan`, wired to ``loop.on_plan`` by :meth:`attach`),
-hand trajectories in 3D: the chunk's joint velocities integrated from the current joint
-positions with the control period, the TCP of each step by MuJoCo forward kinematics on a
-scratch ``MjData`` (:class:`TcpKinematics`): ``world/plan/vla`` (the VLA's own chunk: the
-executed one in AUTO, the unguided one from the same noise in ASSIST when
-``loop.explain_plans``), ``world/plan/guided`` (the chunk fused with the user's command) and
-``world/plan/user`` (the user's command held over the horizon). Entries that do not apply to
-a plan are cleared, so the 3D view never shows a stale chunk.
-
-:func:`assistron.viz.replay.replay_episode` turns an ``assistron run`` episode (its JSON-lines
-log, plus the LeRobotDataset episode beside it for images and joint positions) into an ``.rrd``.
+duration) and the sequence ``tick`` (control ticks, ``round(t * control_hz)``).
+:meth:`RerunLogger.log_tick` logs per tick the cameras, ``detector/*``, ``mode/*``, ``prompt``,
+``status``, ``user/*``, ``command/*``, ``events`` and ``world/*``; :meth:`RerunLogger.log_plan`
+(wired to ``loop.on_plan`` by :meth:`attach`) logs each planned chunk as TCP trajectories
+``world/plan/vla``, ``world/plan/guided``, ``world/plan/user`` (by MuJoCo forward kinematics on a
+scratch ``MjData``, :class:`TcpKinematics`), clearing those that do not apply.
+``docs/rerun.md`` has the table of entities, types and rates.
+:func:`assistron.viz.replay.replay_episode` turns an ``assistron run`` episode into an ``.rrd``.
 """
 
 from __future__ import annotations
