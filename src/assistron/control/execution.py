@@ -1,26 +1,15 @@
 """Asynchronous execution of action chunks: real-time chunking (RTC) for every policy backend.
 
-The control tick never waits for the planner. It executes the next step of the chunk it has;
-planning runs beside it (:class:`ThreadPlanner`: a worker thread, wall time; or
-:class:`SimulatedPlanner`: the experiments' delay in simulated time, seeded, so results do not
-depend on the machine's load), and a new chunk is spliced in at the step the robot has reached.
-The schedule is the authors' deployment (and Black et al.'s RTC): a request after at least
-``min_execution_steps`` executed steps of the current chunk (``assist_execution_steps`` in
-ASSIST, where the person's command moves), the inference delay ``d`` estimated as the largest of
-the last ``delay_window`` observed delays, the not-yet-executed rest of the chunk sent as the
-frozen prefix (its first ``d`` steps inpainted, :func:`assistron.core.guidance.prefix_weights`), the
-person's command placed after ``d``, and a check at the hand-off: a chunk planned for a state the
-robot has left by more than ``stale_tolerance`` is discarded and counted.
-
-Mode changes (AUTO <-> ASSIST, VOICE / STOP, a new prompt) invalidate the executing and the
-pending chunk at once: a chunk that was planned for another mode or prompt never executes.
-
-Why not LeRobot's ``RTCInferenceEngine`` / ``ChunkRuntime``: they drive a LeRobot
-``PreTrainedPolicy`` with its processors and a LeRobot robot wrapper, while this loop drives any
-:class:`~assistron.core.interfaces.ChunkPolicy` (the embedded stand-in, the state prior, a remote
-server) and must not import lerobot; the schedule here is theirs in a few lines, and the prefix
-guidance itself *is* LeRobot's (``RTCProcessor`` for lerobot policies, its formula in
-:mod:`assistron.core.guidance` for the others, tested equal).
+The control tick never waits for the planner: it executes the next step of the chunk it has
+while planning runs beside it (:class:`ThreadPlanner`: a worker thread, wall time;
+:class:`SimulatedPlanner`: the experiments' seeded delay in simulated time), and a new chunk is
+spliced in at the step the robot has reached. A request follows at least ``min_execution_steps``
+executed steps (``assist_execution_steps`` in ASSIST); the delay ``d`` is the largest of the last
+``delay_window`` observed delays; the unexecuted rest of the chunk is the frozen prefix (first
+``d`` steps inpainted, :func:`assistron.core.guidance.prefix_weights`), the person's command
+placed after ``d``; a chunk planned for a state left by more than ``stale_tolerance`` is discarded
+and counted. Mode changes (AUTO <-> ASSIST, VOICE / STOP, a new prompt) invalidate the executing
+and the pending chunk at once. Why not LeRobot's own RTC runtime: ``docs/decisions.md``.
 """
 
 from __future__ import annotations

@@ -1,26 +1,16 @@
 """Where shared autonomy helps and where it fails: per-episode, per-sub-task attribution.
 
-From the per-tick trace the harness keeps (``harness.Trace``) this computes, for every sub-task
-an episode worked on (a sub-task redone later counts once, its stretches together): the time
-in each mode, automatic handovers (AUTO -> ASSIST by ``I_ia``) and user takeovers, handovers
-per minute, AUTO stretches that undo the user's progress (the hand's distance to the goal
-growing while AUTO drives), the share of ASSIST time in which the executed hand motion
-disagrees with the user's command (cosine < 0.3; only commands of at least
-``MIN_COMMAND_MPS`` in translation are judged), and, for a failed sub-task, its cause by the
-first rule that holds. The goal is what the person works toward at that tick (the harness's
-``Trace``: the drawer handle while the grape's plan opens the drawer, else the sub-task's
-reach point).
-
-1. ``never reached``: the hand never came within ``REACH_M`` of the goal;
-2. ``no handover``: (shared autonomy only) reached, but control never passed to the person (no
-   automatic handover and no takeover);
-3. ``flapping``: at least ``FLAP_PER_MIN`` mode switches per minute;
-4. ``fighting the prior``: ASSIST for >= 30% of the time, and the motion disagreed with the
-   user's command in >= 30% of the commanding ASSIST ticks;
-5. ``contact``: reached and in the person's hands, but the grasp / insertion failed.
-
-Each rule is a pure function of the per-sub-task numbers (tested in
-``tests/experiments/test_attribution.py``).
+From the harness's per-tick trace (``harness.Trace``) this computes, for every sub-task an
+episode worked on (a sub-task redone later counts once): the time in each mode, automatic
+handovers (AUTO -> ASSIST by ``I_ia``) and user takeovers, handovers per minute, AUTO stretches
+that undo the user's progress (the hand's distance to the goal growing), the share of ASSIST time
+in which the executed motion disagrees with the user's command (cosine < 0.3, commands of at
+least ``MIN_COMMAND_MPS``), and for a failed sub-task its cause by the first rule that holds:
+``never reached`` (never within ``REACH_M``), ``no handover`` (shared autonomy only),
+``flapping`` (>= ``FLAP_PER_MIN`` switches a minute), ``fighting the prior`` (ASSIST >= 30% of the
+time and disagreement in >= 30% of commanding ASSIST ticks), ``contact``. The goal is the
+harness's per tick (the drawer handle while the grape's plan opens the drawer, else the reach
+point). Each rule is a pure function (``tests/experiments/test_attribution.py``).
 """
 
 from __future__ import annotations

@@ -1,33 +1,15 @@
 """Episodes in lockstep: one worker steps several episodes and batches their model calls.
 
-A solitary episode (:func:`assistron.experiments.harness.run_episode`) calls the policy and
-the detector one sample at a time and pays each network call's whole per-call cost. Here a
-worker runs a *group* of episodes (different users and scenes, any methods) together:
-
-* each episode runs the harness's own episode loop, in its own thread, with its own env,
-  simulated user, arbiter and **safety filter** (nothing of the loop changes: the policy and the
-  detector it holds are stand-ins that forward the call);
-* only one episode runs at a time (a baton): it runs until it needs the policy or the detector,
-  parks its request and hands the baton back;
-* when every live episode is parked (or done), the worker makes **one** batched detector call
-  for all parked detector requests, lets those episodes run on to their next request (a tick
-  that asked for ``p_it`` often asks for a chunk next), then makes **one** batched policy call
-  for all parked plans (:func:`assistron.policies.batch.plan_many`), hands each episode its
-  answer and lets them run on, one after another, in a fixed order.
-
-Synchronous and asynchronous execution work alike: with a simulated delay the episode's
-planner (:class:`~assistron.control.execution.SimulatedPlanner`) calls the policy in the episode's
-thread, which parks like any other call (a wall-time planner thread would not, and is refused).
-Each camera image a model reads is read (and so rendered, in that episode's own GL context)
-in the episode's thread before it parks.
-
-What this changes in an episode's numbers: only the float rounding of batched kernels (a batch
-of 8 and a batch of 1 round differently in the last bits); the noise, the order of every
-episode's own random draws and every decision are its own. The simulation is chaotic, so over
-minutes two runs that differ in the last bits drift apart (``tests/experiments/
-test_lockstep.py`` checks the equivalence over a few ticks, sync and async). Batch sizes depend
-on the group, so an episode's result is a function of its spec, its group and the models; the
-sweep forms the groups from the spec list (:func:`groups`) and records them in the results.
+A worker runs a *group* of episodes (different users and scenes, any methods) together: each runs
+the harness's own episode loop (:func:`assistron.experiments.harness.run_episode`) in its own
+thread, with its own env, simulated user, arbiter and safety filter; the policy and detector it
+holds are stand-ins that forward the call. One episode runs at a time (a baton) until it needs a
+model, then parks its request; when every live episode is parked or done, the worker makes one
+batched detector call, lets those episodes run on, then one batched policy call
+(:func:`assistron.policies.batch.plan_many`), in a fixed order. A simulated delay
+(:class:`~assistron.control.execution.SimulatedPlanner`) works alike; a wall-time planner thread is
+refused. An episode's result is a function of its spec, its group (:func:`groups`) and the models;
+why batching changes only float rounding: ``docs/decisions.md``.
 """
 
 from __future__ import annotations

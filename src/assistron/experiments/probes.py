@@ -1,27 +1,15 @@
-"""Cheap probes of the fusion at contact (issue 27): where does a hand settle when a person
-pushes against a prior that is confidently wrong there?
+"""Cheap probes of the fusion at contact: where does a hand settle when a person pushes against
+a prior that is confidently wrong there?
 
-**Closed form.** With a Gaussian chunk prior (rung (d), ``policies.paper_regime``: per joint
-and step std ``s``, any two steps correlated by ``rho``) and the person's command ``u``
-repeated over the chunk, the expected guided chunk is, per eigendirection of the prior's
-covariance, ``(1 - alpha) m + alpha u``: ``alpha_c`` on the chunk's common part (the mean over
-its steps, the only part ``u`` has) and ``alpha_s`` on its within-chunk shape (which ``u`` pulls
-toward flat). :func:`fusion_gains` computes both by running the sampler's Euler steps on the
-mean (the dynamics are affine, so the mean follows them from ``E[noise] = 0``). The prior's
-servo toward its wrong point ``p*`` plans steps ``gain e (1 - gain dt)^k`` (``e = p* - p``); an
-ASSIST tick executes the first ``executed`` steps of each chunk. Setting the executed velocity
-to zero gives the hand's rest point ``d = kappa |u|`` past ``p*`` toward the person's target:
-
-    kappa = alpha_c / (gain [(1 - alpha_c) c + (1 - alpha_s) (e_x - c)])
-
-with ``c`` the servo profile's mean over the chunk and ``e_x`` its mean over the executed
-steps (:func:`settle_kappa`). A person pushing at ``|u|`` reaches a target ``err`` away only
-if ``kappa |u| >= err``.
-
-**Push test** (:func:`push_from`): from a frozen start state, a :class:`PushUser` holds a
-constant hand speed toward the true contact point while the loop fuses it into the control
-prior's chunks (ASSIST, the real loop, safety and physics); the hand's rest point is measured
-along the push and compared with the closed form.
+**Closed form**: with a Gaussian chunk prior (rung (d), ``policies.paper_regime``: per joint and
+step std ``s``, any two steps correlated by ``rho``) and the person's command ``u`` repeated over
+the chunk, :func:`fusion_gains` gives the gains ``alpha_c`` (the chunk's common part) and
+``alpha_s`` (its within-chunk shape) by running the sampler's Euler steps on the mean, and
+:func:`settle_kappa` the ``kappa`` of the hand's rest point ``d = kappa |u|`` past the prior's
+wrong point. **Push test** (:func:`push_from`): from a frozen start state a :class:`PushUser`
+holds a constant hand speed toward the true contact point through the real loop (ASSIST,
+safety, physics); the rest point is measured along the push and compared with the closed form.
+The derivation is in ``docs/decisions.md``.
 """
 
 from __future__ import annotations

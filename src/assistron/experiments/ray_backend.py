@@ -1,28 +1,15 @@
 """The Ray executor of :func:`~assistron.experiments.sweep.run_sweep`: one Ray task per group.
 
-A task runs one :class:`~assistron.experiments.sweep.Group` of episodes in lockstep (the same
-worker, :func:`~assistron.experiments.sweep.run_group`, as the local pool; a group of one with
-``lockstep=1``), so the same specs give the same results on either backend.
-
-``run_sweep(..., backend="ray", address=None)`` (``assistron experiment ... --backend ray``)
-keeps the local pool's contract: only the episodes missing from ``OUT/episodes`` run; the
-driver writes each result atomically as soon as its task finishes; an episode whose task
-raises or whose worker dies is recorded in ``OUT/failures.json`` and the sweep goes on.
-
-No shared file system is assumed. Every model the sweep needs that is a local file or folder
-on the driver (the embedded checkpoint, the detector weights, a local LeRobot folder; the
-shipped defaults included) is read once by the driver and ``ray.put`` into the object store
-(:func:`ship`); a worker materializes it into a local cache keyed by its sha256
-(:func:`materialize`, the bytes checked on arrival) and builds the system from there. Hub ids
-and ``ws://`` policy specs pass through unchanged.
-
-Each task asks for ``num_cpus=threads`` (1 by default) and runs torch with that many threads.
-``address``: an existing cluster (``ray start --head``; ``"auto"`` or ``HOST:6379``); without
-it a fresh local Ray with ``num_cpus=workers`` is started and shut down at the end. When the
-caller has already called ``ray.init`` that session is used as it is.
-
-This module imports ray; :mod:`assistron.experiments.sweep` imports it only for
-``backend="ray"``.
+A task runs one :class:`~assistron.experiments.sweep.Group` of episodes in lockstep with the local
+pool's worker (:func:`~assistron.experiments.sweep.run_group`), and ``run_sweep(...,
+backend="ray", address=None)`` keeps the local pool's contract (only missing episodes run, each
+result written atomically when its task finishes, failures in ``OUT/failures.json``). No shared
+file system: local model files are shipped through the object store (:func:`ship`) and cached by
+sha256 on the worker (:func:`materialize`); hub ids and ``ws://`` specs pass through. Each task
+asks for ``num_cpus=threads`` (1 by default) and runs torch with that many threads. ``address``:
+an existing cluster (``"auto"`` or ``HOST:6379``); without it a local Ray with
+``num_cpus=workers`` is started and shut down; an existing ``ray.init`` session is used as it is.
+This module imports ray; :mod:`assistron.experiments.sweep` imports it only for ``backend="ray"``.
 """
 
 from __future__ import annotations

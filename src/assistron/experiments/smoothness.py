@@ -1,28 +1,15 @@
 """Smoothness of action chunks (paper Appendix "Discussion on Diffusion Assistance", Table
 tab:smoothness).
 
-Each chunk is an ``(H, D)`` array of joint velocities (rad/s) at the controller rate (15 Hz,
-``dt = 1/15`` s); only the first ``n_joints=7`` columns are used (DROID chunks carry the gripper
-position in column 8). Per chunk:
-
-* velocity magnitude RMS  ``sqrt(mean_t ||a_t||^2)``                        (rad/s, H terms)
-* acceleration RMS        ``sqrt(mean_t ||(a_{t+1} - a_t)/dt||^2)``          (rad/s^2, H-1 terms)
-* jerk RMS                ``sqrt(mean_t ||(a_{t+2} - 2a_{t+1} + a_t)/dt^2||^2)`` (rad/s^3, H-2)
-
-Inter-chunk jump (rad/s), one value per pair of consecutive chunks ``k -> k+1`` of the same
-episode. The paper only says "the l2 difference between consecutive chunks"; we make the choice
-explicit with ``jump``:
-
-* ``"boundary"`` (default): ``||c_{k+1}[0] - c_k[n_exec - 1]||_2`` -- the step change the robot's
-  command actually undergoes when execution switches from chunk k (its last executed step) to
-  chunk k+1 (its first step): the "execution jitter at the boundaries" the paper describes.
-  ``n_exec=None`` means every step of the chunk was executed, i.e. ``c_k[-1]``.
-* ``"same_time"``: ``||c_{k+1}[0] - c_k[n_exec]||_2`` -- how much the new plan disagrees with what
-  the old plan had scheduled for the same control tick (needs ``n_exec < H``).
-
-:func:`smoothness_table` compares two methods with medians, the ratio ``median_a / median_b`` and
-a two-sided Mann-Whitney U test per metric (``scipy.stats.mannwhitneyu``, asymptotic with tie and
-continuity correction at these sample sizes).
+Each chunk is an ``(H, D)`` array of joint velocities (rad/s) at 15 Hz (``dt = 1/15`` s); only the
+first ``n_joints=7`` columns are used (DROID chunks carry the gripper in column 8). Per chunk:
+velocity RMS ``sqrt(mean_t ||a_t||^2)`` (rad/s), acceleration RMS of ``(a_{t+1} - a_t)/dt``
+(rad/s^2) and jerk RMS of ``(a_{t+2} - 2a_{t+1} + a_t)/dt^2`` (rad/s^3). Inter-chunk jump (rad/s),
+per pair of consecutive chunks of an episode: ``jump="boundary"`` (default)
+``||c_{k+1}[0] - c_k[n_exec - 1]||_2`` (``n_exec=None``: ``c_k[-1]``), ``jump="same_time"``
+``||c_{k+1}[0] - c_k[n_exec]||_2`` (needs ``n_exec < H``). :func:`smoothness_table` compares two
+methods: medians, ``median_a / median_b`` and a two-sided Mann-Whitney U per metric
+(``scipy.stats.mannwhitneyu``). Why these jump definitions: ``docs/decisions.md``.
 """
 
 from __future__ import annotations

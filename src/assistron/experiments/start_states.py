@@ -1,24 +1,16 @@
 """Start states "from where people leave it": capture, a frozen data set, and a scorer.
 
-A prior (a VLA, the vision stand-in, the privileged-state prior, the paper-regime control) is
-usually evaluated alone from a reset scene. With users it has to drive from the states people
-leave it in: mid-sequence, the arm wherever the person let go, a grasp half done, the drawer
-already open, objects moved. This module
+* **capture** (:func:`run_capture_sweep`): the episodes and result files of
+  :func:`assistron.experiments.harness.run_sweep`, plus the full MuJoCo state every ``every_s``
+  seconds with the sub-task the user was on, its intent phase and whether the object was held;
+* **freeze** a stratified sample as a data set (:func:`select`, :func:`save_dataset`; the shipped
+  one is :data:`DATASET`, read with :func:`load_dataset`);
+* **score** any prior alone from each state (:func:`score_prior`): the sub-task's canonical
+  prompt and the gripper for ``time_s`` seconds; per sub-task reached (TCP within 3 cm of the
+  object or a finger on it), succeeded (the predicate held) and the time to success.
 
-* **captures** such states during scene-recovery episodes of simulated users
-  (:func:`run_capture_sweep`: the same episodes as :func:`assistron.experiments.harness.run_sweep`,
-  the same result files, plus the full MuJoCo state every ``every_s`` seconds, with the sub-task
-  the user was working on, its intent phase and whether the object was in the fingers);
-* **freezes** a stratified sample of them as a data set (:func:`select`, :func:`save_dataset`;
-  the shipped one is :data:`DATASET`, read with :func:`load_dataset`);
-* **scores** any prior alone from each state (:func:`score_prior`): the prior gets the
-  sub-task's canonical prompt and the gripper (as the VLA alone does) for ``time_s`` seconds;
-  per sub-task it reports reached (TCP within 3 cm of the object or a finger on it), succeeded
-  (the sub-task's predicate held) and the time to success.
-
-A state is restored exactly: the scene of its seed (the experiments' default randomization)
-and then the integration state (``mjSTATE_INTEGRATION``: time, positions, velocities,
-actuator states, controls).
+A state is restored exactly: the scene of its seed (the default randomization), then the
+integration state (``mjSTATE_INTEGRATION``). Why such states: ``docs/decisions.md``.
 """
 
 from __future__ import annotations

@@ -2,29 +2,14 @@
 
 :func:`run_sweep` runs every :class:`~assistron.experiments.harness.EpisodeSpec` whose result
 is not on disk yet and returns all results of the folder. Each finished episode is written
-atomically as ``OUT/episodes/<key>.json`` the moment it is done, so a killed sweep continues
-where it stopped; an episode that crashes its worker (or raises, on Ray) is recorded in
-``OUT/failures.json`` and the sweep goes on.
-
-Who runs the episodes is an executor, one per name (like the policy backends and blenders):
-
-    inline   in this process, one after another (tests, debugging)
-    local    worker processes of the standard library (``concurrent.futures``, spawned)
-    ray      one Ray task per episode (:mod:`assistron.experiments.ray_backend`, imported only
-             when named)
-
-A new executor is a class with ``run(todo, job, bar) -> failures`` registered with
-:func:`register_executor`; ``todo`` is a list of :class:`Group`: episodes one worker runs
-together, in lockstep (:mod:`assistron.experiments.lockstep`: one batched policy call and one
-batched detector call for all of them that need one), one group per task. The groups are cut
-from the whole spec list (``lockstep`` episodes at most, balanced), so an episode is batched
-with the same others however many workers run, on every backend, and when a killed sweep
-resumes (a group with a missing result runs whole again; only the missing results are
-written). ``lockstep=1``: every episode alone (the path before lockstep).
-
-What an episode records beside its result (``start_states``' MuJoCo states) is an
-:class:`EpisodeCapture` on the job: each episode gets a fresh recorder from it, which watches the
-episode's ticks and writes its file before the result is written.
+atomically as ``OUT/episodes/<key>.json`` the moment it is done; an episode that crashes its
+worker (or raises, on Ray) is recorded in ``OUT/failures.json`` and the sweep goes on. Executors,
+one per name: ``inline`` (this process), ``local`` (spawned ``concurrent.futures`` workers),
+``ray`` (:mod:`assistron.experiments.ray_backend`, imported only when named); a new one is a class
+with ``run(todo, job, bar) -> failures`` registered with :func:`register_executor`, ``todo`` a
+list of :class:`Group` (episodes run in lockstep, :mod:`assistron.experiments.lockstep`; cut from
+the whole spec list, ``lockstep`` at most; ``lockstep=1``: every episode alone). What an episode
+records beside its result is an :class:`EpisodeCapture` on the job. Why: ``docs/decisions.md``.
 """
 
 from __future__ import annotations

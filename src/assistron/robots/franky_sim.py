@@ -1,28 +1,15 @@
 """franky-sim on loopback: a MuJoCo FR3 that speaks libfranka's network protocol, in a process
 of its own (its 1 kHz loop must not share a GIL with the control loop), for tests, benchmarks
-and trying ``--robot franka:127.0.0.1`` without an arm::
+and ``--robot franka:127.0.0.1`` without an arm (``assistron robot sim`` serves one until Ctrl-C).
 
-    assistron robot sim                       # serves an FR3 on 127.0.0.1 until Ctrl-C
-    assistron run --robot franka:127.0.0.1 --camera exterior=file:ext.mp4 --camera wrist=...
-
-:class:`FrankySim` starts and stops it from Python. franky-sim simulates no error states; to test
-how Assistron handles a reflex, ``SIGUSR1`` makes this server report one the way the controller
-does, as soon as the arm moves: the running Move command is answered ``kReflexAborted``, the
-robot mode becomes
-``kReflex`` and the ``cartesian_reflex`` error flag is set, and new Move commands are rejected,
-until the client asks for automatic error recovery (:func:`_inject_reflexes`).
-
-A pulled cable: ``SIGUSR2`` makes this server drop every packet both ways (no state sent,
-nothing read) while the simulation steps on with the last command it received, as franky-sim
-would behind a cut cable until its TCP keep-alive gives up (:func:`_inject_reflexes`);
-:meth:`FrankySim.cut_cable`.
-
-The arm's own record: ``FrankySim(trace=PATH)`` has the server append, every 5 ms of simulated
-time, the wall clock (``time.monotonic``, one clock for every process of the machine), its own
-clock and the arm's joint positions and velocities to ``PATH`` (:data:`TRACE_FIELDS`), read
-back with :meth:`FrankySim.trace`. A test times a fault from the moment it injects it to the
-moment this record shows the arm still, without a client of its own (libfranka takes one
-client at a time, and a second one would only connect after the first is gone).
+:class:`FrankySim` starts and stops it from Python. Fault injection: ``SIGUSR1`` makes the server
+report a reflex as the controller does once the arm moves (Move answered ``kReflexAborted``, mode
+``kReflex``, ``cartesian_reflex`` set, new Moves rejected until automatic error recovery);
+``SIGUSR2`` (:meth:`FrankySim.cut_cable`) drops every packet both ways while the simulation steps
+on with the last command (:func:`_inject_reflexes`). ``FrankySim(trace=PATH)`` appends, every 5 ms
+of simulated time, the wall clock (``time.monotonic``), the server's clock and the arm's joint
+positions and velocities (:data:`TRACE_FIELDS`), read back with :meth:`FrankySim.trace`; why
+these exist: ``docs/decisions.md``.
 """
 
 from __future__ import annotations

@@ -1,33 +1,15 @@
 """Gamepad layout and the pure map from stick/trigger/button readings to a twist.
 
-Paper, Appendix "The Setup of Scene Recovery Experiment": an Xbox gamepad; the left stick, left
-trigger and left bumper control translation, the right stick, right trigger and right bumper
-control rotation; "A" grasps, "B" releases, holding "X" activates voice commands.
-
-Default indices are those of pygame 2 / SDL2's *joystick* API (not the GameController API) for
-an Xbox 360 pad, as listed in pygame's own reference (``pygame/docs/.../ref/joystick.rst``,
-section "XBox 360 Controller (pygame 2.x)"): left stick axes 0 (left->right) and 1
-(up->down), left trigger axis 2, right stick axes 3 and 4, right trigger axis 5; buttons A=0,
-B=1, X=2, Y=3, LB=4, RB=5 (Back 6, Start 7, stick clicks 8/9, Guide 10). Stick axes read -1..1
-with *up = -1*; triggers read -1 (released) .. +1 (fully pressed). Other pads and drivers
-differ (XInput on Windows puts the triggers on axes 4/5): remap them with a TOML file, see
-``default_map.toml`` and :func:`load_gamepad_map`.
-
-Twist convention (chosen here): ``twist = [vx, vy, vz, wx, wy, wz]`` in the robot *base* frame
-(x forward, away from the robot's base; y to the robot's left; z up), linear velocity of the TCP
-point in m/s and angular velocity about the base axes in rad/s (right-hand rule), i.e. the
-"mixed" / world-aligned twist that ``mj_jacSite`` relates to joint velocities. With the default
-``view_yaw_deg = 0`` the operator stands behind the robot looking along +x:
-
-* left stick up -> +vx (forward), left stick right -> -vy (to the robot's right);
-* left bumper -> +vz (up), left trigger -> -vz (down, proportional to the trigger);
-* right stick right -> +wx (roll right about the forward axis), right stick up -> +wy
-  (pitch about the left axis: the tool's forward side tips down, like pushing an aircraft stick);
-* right bumper -> +wz (yaw counter-clockwise seen from above), right trigger -> -wz.
-
-``view_yaw_deg`` rotates the stick directions about z for an operator standing elsewhere
-(180: facing the robot). Per-axis signs flip individual stick axes for pads that report them
-inverted. The IK (:mod:`assistron.teleop.ik`) can instead interpret the twist in the TCP frame.
+Layout (paper Appendix "The Setup of Scene Recovery Experiment", an Xbox gamepad): the left stick,
+left trigger and left bumper translate, the right stick, right trigger and right bumper rotate;
+"A" grasps, "B" releases, holding "X" activates voice commands. Default indices are those of
+pygame 2 / SDL2's joystick API for an Xbox 360 pad; other pads remap with a TOML file
+(``default_map.toml``, :func:`load_gamepad_map`). Output: ``twist = [vx, vy, vz, wx, wy, wz]`` in
+the robot *base* frame (x forward, y left, z up), m/s and rad/s about the base axes (right-hand
+rule), the world-aligned twist ``mj_jacSite`` relates to joint velocities; ``view_yaw_deg``
+rotates the stick directions about z for the operator's stance, per-axis signs flip inverted
+axes. :mod:`assistron.teleop.ik` can instead read the twist in the TCP frame. The indices, their
+source and the stick-to-twist directions are in ``docs/decisions.md``.
 """
 
 from __future__ import annotations

@@ -1,26 +1,12 @@
 """The GL rules of a process that renders offscreen with EGL and also runs PyTorch or opens an
-SDL window. Both are causes found here and fixed where they arise.
+SDL window.
 
-**Triton before the first GL context** (:func:`before_gl_context`). Python 3.12, torch 2.14.1
-with triton 3.8.0, Mesa EGL: once a MuJoCo EGL context exists, importing ``triton`` (which
-``torchvision``, ``torch._dynamo`` and ``torch.compile`` do lazily) kills the process with a
-segmentation fault inside the dynamic loader; in the opposite order both work. Mesa's llvmpipe
-and triton each carry an LLVM, and the second one to load crashes on the first one's global
-state. This was the "segfault in libc" of long sweeps. ``tests/sim/test_gl.py`` reproduces the
-crash in a subprocess and shows the order fixes it.
+* :func:`before_gl_context`: import ``triton`` before the first MuJoCo EGL context exists.
+* :func:`before_sdl_window`: keep SDL from probing GL for a plain window
+  (``SDL_FRAMEBUFFER_ACCELERATION=0``), so the thread can still make MuJoCo's EGL context current.
 
-**No GL probe from an SDL window** (:func:`before_sdl_window`). On Linux, SDL 2's
-``SDL_GetWindowSurface`` (what ``pygame.display.set_mode`` uses for a plain window, e.g. the
-keyboard teleop window) decides between a software framebuffer and an accelerated one by
-creating a hidden OpenGL *test window* and making a **GLX** context current on the calling
-thread (``ShouldUseTextureFramebuffer`` in SDL's ``SDL_video.c``; it picks acceleration only for
-ATI / NVIDIA vendors). Through libglvnd (Debian's libGL / libEGL) a thread that has had a GLX
-context current can no longer make MuJoCo's **EGL** context current: ``eglMakeCurrent`` fails
-with ``EGL_BAD_ACCESS``, and a GLX ``MakeCurrent`` after an EGL one is a fatal X ``BadAccess``.
-That was ``assistron run --device keyboard`` crashing on its first camera frame on a desktop.
-``SDL_FRAMEBUFFER_ACCELERATION=0`` makes SDL use its X11 (MIT-SHM) framebuffer directly, with
-no GL at all in the window, so the offscreen cameras, the policy's images and the MuJoCo viewer
-(GLFW, in its own thread) all keep working. ``tests/desktop`` runs every device under Xvfb.
+``tests/sim/test_gl.py`` and ``tests/desktop`` check both; the crashes they prevent and their
+causes are in ``docs/decisions.md``.
 """
 
 from __future__ import annotations

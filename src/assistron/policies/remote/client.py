@@ -3,23 +3,14 @@
 :class:`RemotePolicy` speaks openpi's websocket protocol to ``assistron serve`` (guidance,
 initial noise and Euler steps ride in the ``assistron/...`` request keys) or to a plain openpi
 server (unguided only). It connects on first use; the layout comes from the server's metadata.
-
 A slow server (no reply within ``timeout_s``), a dead one or a dropped connection raises
-:class:`~assistron.errors.PolicyUnavailableError` -- the loop holds the arm still and carries
-on -- and the next call reconnects, after a short backoff (0.2 s doubling to 2 s) so that a
-dead server does not stall every control tick. The backoff resets on the first good reply.
-
-Spec: ``ws://HOST:PORT[?timeout=SECONDS][&action_space=NAME][&speed=F]``; the API key comes
-from the ``api_key`` option or the ``ASSISTRON_API_KEY`` environment variable (never the URL,
-which ends up in logs).
-
-**Units.** An Assistron server's chunks are robot units already (rad/s + gripper 0..1; its
-metadata's layout names the action space its model speaks, which the server converted from):
-nothing is converted here, and an ``?action_space=`` that contradicts the server's is refused.
-A plain openpi server (openpi's own ``serve_policy``) sends its model's actions as they are
-and does not say in which unit: ``?action_space=droid`` (pi05_droid: 1.0 = 3 rad/s, gripper
-binarized; :mod:`assistron.core.action_space`) or ``?action_space=joint_velocity`` (rad/s) says,
-and ``?speed=`` scales them; without it the client refuses to drive the robot with them.
+:class:`~assistron.errors.PolicyUnavailableError` (the loop holds the arm); the next call
+reconnects after a backoff (0.2 s doubling to 2 s, reset by a good reply). Spec:
+``ws://HOST:PORT[?timeout=SECONDS][&action_space=NAME][&speed=F]``; the API key comes from the
+``api_key`` option or ``ASSISTRON_API_KEY`` (never the URL). Units: an Assistron server's chunks
+are robot units already (a contradicting ``?action_space=`` is refused); a plain openpi server's
+need ``?action_space=droid`` or ``joint_velocity`` (and ``?speed=``), else they are refused.
+Why: ``docs/decisions.md``.
 """
 
 from __future__ import annotations
