@@ -3,16 +3,11 @@ Details of Interaction Detector").
 
 Frames within a 2 s window *before* a gripper-state change (open -> closed: a grasp, closed ->
 open: a release) are positive interaction samples; all other frames are negative. The window is
-counted in frames at each episode's own rate (2 s at 15 fps = 30 frames).
-
-Conventions (DROID): ``gripper`` is the gripper position in [0, 1], 0 = open, 1 = closed. The
-binary state uses a threshold of 0.5 with hysteresis, so sensor jitter around the threshold does
-not create spurious changes.
-
-The positive window of a change is clipped at the previous change: a frame is positive when the
-*next* change after it happens within the window. Hence a positive frame always anticipates the
-change out of its own gripper state (open -> ``close``, closed -> ``open``), which is exactly the
-routing of the dual detectors (close-detector while open, open-detector while closed).
+counted in frames at each episode's own rate (2 s at 15 fps = 30 frames) and clipped at the
+previous change: a frame is positive when the *next* change after it happens within the window.
+Conventions (DROID): ``gripper`` is the gripper position in [0, 1], 0 = open, 1 = closed; the
+binary state uses a threshold of 0.5 with hysteresis. Why the hysteresis and the clipping:
+``docs/decisions.md``.
 """
 
 from __future__ import annotations

@@ -1,19 +1,15 @@
-"""DAgger for the privileged-state prior (rung c', issue 22): states where users and the prior
-take the arm, labelled by the scripted expert from each of them, and retraining.
+"""DAgger for the privileged-state prior (rung c'): states where users and the prior take the
+arm, labelled by the scripted expert from each of them, and retraining.
 
-One round:
-
-1. **states** (:class:`~assistron.experiments.start_states.StartState`): where simulated users
-   leave the arm (captured scene-recovery episodes on *training* scenes, never the evaluation
-   scenes) and where the current prior drives itself from there (:func:`prior_states`);
-2. **labels** (:func:`label_states`): from each state the scripted expert, resuming from
-   where things are (:func:`assistron.sim.resume.resume`), runs the sub-task on for up to
-   ``max_steps``; a successful run becomes a demonstration (state, object poses, clean action),
-   exactly like the base demonstrations (DART noise on the executed action);
-3. **retrain** (:func:`finetune`): the previous round's prior trained further on the base
-   demonstrations plus every round's labels (the DAgger aggregate);
-4. **score** it alone from the frozen start states of the calibration population
-   (:func:`assistron.experiments.start_states.score_prior`).
+One round: 1. **states** (:class:`~assistron.experiments.start_states.StartState`): where
+simulated users leave the arm (captured on *training* scenes, never the evaluation scenes) and
+where the current prior drives itself from there (:func:`prior_states`); 2. **labels**
+(:func:`label_states`): from each state the scripted expert, resuming from where things are
+(:func:`assistron.sim.resume.resume`), runs the sub-task on for up to ``max_steps``; a success
+becomes a demonstration like the base ones (DART noise on the executed action); 3. **retrain**
+(:func:`finetune`) the previous round's prior on the base demonstrations plus every round's labels
+(the DAgger aggregate); 4. **score** it alone from the frozen start states of the calibration
+population (:func:`assistron.experiments.start_states.score_prior`).
 """
 
 from __future__ import annotations

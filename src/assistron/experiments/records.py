@@ -1,18 +1,12 @@
 """A sweep's record in the repository: each finished episode, small, as it completes.
 
-A sweep's ``--out`` folder holds every episode's full result (~0.5-0.8 MB of JSON for a 420 s
-scene). ``--record DIR`` (e.g. ``benchmarks/results/NAME``) also keeps each one the moment it
-is written, gzip-compressed (~20-30 kB), as ``DIR/episodes/<key>.json.gz``: commit the folder
-and a later run, on a fresh clone or after a crash, resumes the sweep from it. Before a sweep
-starts, :func:`restore` copies each recorded episode whose result the out folder lacks back
-into it (so resuming, the report and the figures work as they do from a full out folder), and
-refuses a record that ran another variant: mixing two protocols in one table would be silent.
-``DIR/sweep.json`` names the machine and its load at each run's start and end.
-
-The record keeps the result whole (timeline and executed chunks included): the attribution,
-the mode-timeline figures and the smoothness table all read them. A sweep that keeps its
-chunks (the blending ablation: ~0.4 MB an episode compressed, 29 MB for 68) makes a record too
-large for the repository; keep such a record elsewhere and commit its report.
+``--record DIR`` (e.g. ``benchmarks/results/NAME``) keeps each episode's result, whole
+(timeline and executed chunks included), the moment it is written, gzip-compressed, as
+``DIR/episodes/<key>.json.gz``; a later run, on a fresh clone or after a crash, resumes the
+sweep from it. Before a sweep starts, :func:`restore` copies each recorded episode whose result
+the ``--out`` folder lacks back into it, and refuses a record that ran another variant.
+``DIR/sweep.json`` names the machine and its load at each run's start and end. Sizes, and why
+sweeps that keep their chunks are not recorded in the repository: ``docs/decisions.md``.
 """
 
 from __future__ import annotations

@@ -1,17 +1,13 @@
 """Batched planning: many :class:`~assistron.core.interfaces.ChunkRequest` in one policy call.
 
-The lockstep worker (:mod:`assistron.experiments.lockstep`) steps several episodes together and
-asks the policy once for every episode that needs a chunk. :func:`plan_many` is that call for
-any backend: an in-process flow policy (:class:`~assistron.policies.base.FlowChunkPolicy`)
-plans the whole batch at once (:func:`plan_flow_batch`: one encoder pass, one denoising loop),
-any other backend (a LeRobot policy, a remote server) plans the requests one after another.
-Each request's answer is its own: the chunk, or the exception planning it alone would raise.
-
-Per request the batched chunk is the solitary one up to float rounding: each request's noise is
-drawn from its own generator in the same order, a row without a prefix or a measurement gets
-zero weights (exactly no guidance: ``v + 0``), and every operation is per row; only the
-float32 kernels of a batch differ from those of one sample in the last bits
-(``tests/policies/test_policy_batch.py`` bounds the difference).
+The lockstep worker (:mod:`assistron.experiments.lockstep`) asks the policy once for every
+episode that needs a chunk. :func:`plan_many` is that call for any backend: an in-process flow
+policy (:class:`~assistron.policies.base.FlowChunkPolicy`) plans the whole batch at once
+(:func:`plan_flow_batch`: one encoder pass, one denoising loop), any other backend plans the
+requests one after another. Each request's answer is its own: the chunk, or the exception
+planning it alone would raise. Per request the batched chunk is the solitary one up to float
+rounding (``tests/policies/test_policy_batch.py`` bounds the difference; why:
+``docs/decisions.md``).
 """
 
 from __future__ import annotations

@@ -5,17 +5,11 @@ LeRobotDataset-v3-like layout: ``observation.images.exterior``, ``observation.im
 ``observation.state`` (8), ``action`` (8), one ``task`` prompt per episode) or from anything that
 follows :class:`EpisodeSource` -- e.g. :func:`synthetic_episodes` for tests. Only camera frames,
 the proprioceptive state, the actions and the prompt are read: never privileged object poses.
-
-Frame cache: decoding the H.264 videos dominates loading (~11 min for 140k frames of two
-cameras on a 2-core CPU). :func:`read_episodes` with ``image_size`` therefore writes the decoded,
-downscaled frames once beside the recording (``<root>/cache/frames_<size>.<camera>.npy``, uint8
-``(frames, size, size, 3)``, plus the manifest ``frames_<size>.json``) and memory-maps them on
-later calls. The manifest -- written last, so it is the commit marker -- pins the recording it
-was made from (a digest of every committed episode's index, task, length and video digests, or
-video sizes and mtimes for recordings without digests), the episode lengths and a SHA-256 of
-every cached array; a cache that does not match in any of these (the recording grew, a file is
-truncated or altered) is logged, rebuilt from the videos and never used as is. Files are written
-under temp names and moved in place with ``os.replace``.
+:func:`read_episodes` with ``image_size`` caches the decoded, downscaled frames beside the
+recording (``<root>/cache/frames_<size>.<camera>.npy``, uint8 ``(frames, size, size, 3)``, and
+the manifest ``frames_<size>.json``, the commit marker) and memory-maps them later; a cache that
+does not match its recording is logged, rebuilt and never used as is. Why and how it is checked:
+``docs/decisions.md``.
 """
 
 from __future__ import annotations

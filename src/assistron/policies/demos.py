@@ -1,23 +1,14 @@
 """Record scripted-expert demonstrations for training the embedded policy.
 
 Runs the simulator's scripted expert (:mod:`assistron.sim.expert`, which alone reads privileged
-object poses) through the whole scene-recovery sequence for each seed and saves every sub-task
-as its own episode with its canonical prompt, in the LeRobot-v3-like layout of
+object poses) through the whole scene-recovery sequence for each seed and saves every completed
+sub-task as its own episode with its canonical prompt, in the layout of
 :mod:`assistron.sim.recording`. Frame ``k`` pairs the observation *before* step ``k`` with the
-action applied at step ``k``. Only sub-tasks the expert actually completed are kept.
-
-Two options broaden the data beyond the paper's table, as a generalist VLA's training set is
-broad:
-
-* ``randomization`` picks the scene distribution per seed: ``"default"`` (the paper's table),
-  ``"broad"`` (:meth:`RandomizationConfig.broad`: layout noise, object subsets, distractors,
-  lighting, colours, camera jitter), ``"dr"`` (the wide preset, objects shuffled anywhere) or
-  ``"mixed"`` (every third seed ``"dr"``, the others ``"broad"``).
-* ``dart_noise`` (rad/s) is DART-style recovery data (Laskey et al., CoRL 2017): the env
-  executes the expert's joint velocities plus Gaussian noise while the *clean* expert action is
-  recorded as the label; the expert servos from the state it finds, so the demonstrations show
-  how to come back to the nominal path from small deviations, the states a learned policy drifts
-  into in closed loop.
+action applied at step ``k``. ``randomization`` picks the scene distribution per seed:
+``"default"`` (the paper's table), ``"broad"`` (:meth:`RandomizationConfig.broad`), ``"dr"`` (the
+wide preset) or ``"mixed"`` (every third seed ``"dr"``, the others ``"broad"``); ``dart_noise``
+(rad/s) adds Gaussian noise to the executed joint velocities while the clean expert action is
+recorded as the label. Why (DART, broad data): ``docs/decisions.md``.
 """
 
 from __future__ import annotations

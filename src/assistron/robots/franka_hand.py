@@ -1,16 +1,11 @@
 """The Franka Hand of ``--robot franka:HOST``, off the control thread (:class:`FrankaHand`).
 
-Its width is read every ``period_s`` by one thread (a read takes ~1.5 ms and must never hold up
-a tick) and the binary open / close command runs on another. franky's ``*_async`` gripper calls
-are not enough: each one first joins the previous command's future, so a close sent while an
-opening is still under way (about a second) would block the tick that sent it. Here
-:meth:`FrankaHand.command` only records the wanted state; the worker runs the newest one when
-the running one ends. The last width and the last error (of a read or a command) are kept.
-
-At start the hand is *homed* (``homing``, franky's ``Gripper.homing``: the fingers open fully
-and the hand measures its own travel, as Franka Desk does after power-on) unless the caller
-says not to, and its open width is the one the hand reports (``Gripper.max_width``), not a
-number written here: a hand with other fingers reports its own.
+Its width is read every ``period_s`` by one thread and the binary open / close command runs on
+another; :meth:`FrankaHand.command` only records the wanted state, and the worker runs the newest
+one when the running one ends. The last width and the last error (of a read or a command) are
+kept. At start the hand is *homed* (``homing``, franky's ``Gripper.homing``) unless the caller
+says not to, and its open width is the one the hand reports (``Gripper.max_width``). Why the
+threads and the homing: ``docs/decisions.md``.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The scripted expert started from any state (DAgger labels, issue 22).
+"""The scripted expert started from any state (DAgger labels).
 
 :func:`assistron.sim.expert.solve` plans a sub-task from its beginning: from a state a person
 left half done it would first open the gripper and go back to the hover point. A

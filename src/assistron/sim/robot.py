@@ -5,13 +5,10 @@ default).
 one control period with the command (the env clips it to the arm's velocity and position
 limits once more) and returns the next observation, the task success and the end reason. The
 simulation moves only when commanded (``realtime = False``): a late tick is made up by the
-robot-side stand-in of :class:`assistron.assembly.realtime.RealtimeRunner`.
-
-:data:`SIM_PANDA` is the table's arm: the Panda's velocity, acceleration and jerk limits
-(:data:`assistron.core.robot_specs.PANDA`), the joint ranges of the simulated model (the
-gymnasium-robotics ``kitchen_franka`` chain has joint 4 up to -0.4 rad and joint 6 offset to
-[-1.6573, 2.1127]: the datasheet's ranges would block it), the cell's workspace box and the
-scene's own model for IK and forward kinematics.
+robot-side stand-in of :class:`assistron.assembly.realtime.RealtimeRunner`. :data:`SIM_PANDA` is
+the table's arm: the Panda's velocity, acceleration and jerk limits
+(:data:`assistron.core.robot_specs.PANDA`), the simulated model's joint ranges, the cell's
+workspace box and the scene's own model for IK and forward kinematics (``docs/decisions.md``).
 """
 
 from __future__ import annotations

@@ -1,20 +1,14 @@
 """Goal-directed simulated users that drive the same interfaces a person does.
 
 A :class:`SimulatedUser` is four parts, each in its own module and unit-tested on its own:
-
-* **intent** (:mod:`assistron.users.intent`): where the person wants the hand to go, from the
-  goal scene, planned like the scripted expert but in TCP poses only;
-* **humanizer** (:mod:`assistron.users.humanizer`): reaction delay, heading noise, stick lag,
-  pushing harder when the robot resists;
-* **gamepad encoder** (:mod:`assistron.users.gamepad`): the twist as stick deflections through
-  the real Xbox map (speed caps, deadzones, one stick at a time, tapped bumpers, buttons);
-* **drive policy** (:mod:`assistron.users.drive`): when to wait, take over, press A/B, speak a
-  prompt in the person's own words, or give up on a sub-task.
-
-Active-control time is an outcome, not an input: with shared autonomy the user only takes the
-stick when the robot goes wrong (moves away from the intent or stalls longer than its
-patience) or hands over (ASSIST); with the voice-only VLA it only speaks; with the joystick
-baselines it drives all the time (the method's ``user_drives``, :mod:`assistron.control.methods`).
+**intent** (:mod:`assistron.users.intent`: where the person wants the hand to go, planned like
+the scripted expert but in TCP poses only), **humanizer** (:mod:`assistron.users.humanizer`:
+reaction delay, heading noise, stick lag, pushing harder when the robot resists), **gamepad
+encoder** (:mod:`assistron.users.gamepad`: the twist as stick deflections through the real Xbox
+map) and **drive policy** (:mod:`assistron.users.drive`: when to wait, take over, press A/B,
+speak a prompt in the person's own words, or give up on a sub-task). Whether the user drives all
+the time comes from the method's ``user_drives`` (:mod:`assistron.control.methods`); active-control
+time is an outcome, not an input (``docs/decisions.md``).
 """
 
 from __future__ import annotations

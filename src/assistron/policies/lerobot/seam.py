@@ -1,23 +1,15 @@
 """The seam into LeRobot's denoising loop: its real-time-chunking (RTC) hook.
 
-LeRobot's flow-matching policies (pi0, pi0.5, SmolVLA, ...) integrate with the shared
-``lerobot.policies.common.flow_matching.euler_integrate``. When RTC is enabled, every Euler
-step asks ``rtc_processor.denoise_step(x_t=..., time=..., original_denoise_step_partial=...)``
-for its velocity, where ``original_denoise_step_partial(x)`` is the policy's own velocity at
-that step's time. That call is where Assistron's posterior guidance goes: a stand-in for
-lerobot's ``RTCProcessor`` converts the velocity to the paper's time convention
-(:mod:`assistron.core.flow`), adds the guidance term
-(:func:`assistron.core.guidance.guided_velocity`)
-and converts back. LeRobot's loop, network and caches stay untouched. Asynchronous execution
-passes the executing chunk's rest as LeRobot's ``prev_chunk_left_over``: LeRobot's own
-``RTCProcessor`` inpaints it (:func:`real_time_chunking`), and the posterior guidance is added
-to that prefix-guided velocity, in the same Euler step.
-
-The same hook also hands out the velocity field itself (:func:`capture_velocity`), for the
-blenders that run their own sampler (linear, diffusion) and for tests.
-
-Nothing here imports lerobot at module import; :func:`lerobot_seam` imports its ``RTCConfig``
-when it runs.
+LeRobot's flow-matching policies (pi0, pi0.5, SmolVLA, ...) integrate with
+``lerobot.policies.common.flow_matching.euler_integrate``; with RTC enabled each Euler step asks
+``rtc_processor.denoise_step(x_t=..., time=..., original_denoise_step_partial=...)`` for its
+velocity. A stand-in for lerobot's ``RTCProcessor`` converts that velocity to the paper's time
+convention (:mod:`assistron.core.flow`), adds :func:`assistron.core.guidance.guided_velocity` and
+converts back; LeRobot's loop, network and caches stay untouched. The executing chunk's rest goes
+in as ``prev_chunk_left_over`` (LeRobot's ``RTCProcessor`` inpaints it, :func:`real_time_chunking`)
+in the same Euler step. :func:`capture_velocity` hands out the velocity field itself (linear and
+diffusion blenders, tests). Nothing here imports lerobot at module import; :func:`lerobot_seam`
+imports its ``RTCConfig`` when it runs.
 """
 
 from __future__ import annotations

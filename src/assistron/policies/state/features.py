@@ -1,18 +1,13 @@
 """Observation features of the privileged-state prior: proprioception, TCP pose, object poses.
 
 PRIVILEGED: the object poses come from the simulator (the env's ``object_poses``), which a
-real VLA never sees. The features are chosen to be invariant where the task is: each object's
-position is given relative to the TCP (what a grasp needs) as well as in the base frame (the
-world frame of the scene: robot base at the origin, where the receptacles are), its
-orientation as the first two columns of its rotation matrix (yaw as cos/sin, tilt, no
-quaternion sign ambiguity). The TCP pose comes from forward kinematics of the joint angles on
-the scene's own MuJoCo model, so nothing but the env observation is needed at inference.
-
-Layout of the raw vector (:data:`FEATURE_NAMES`): proprio (7 joints + gripper), TCP position
-(3) and rotation columns (6), then per object ``present``, ``pos`` (3), ``rel`` (3), ``rot``
-(6). An object the scene does not hold (parked under the floor by domain randomization, or
-knocked off the table) has ``present = 0`` and its other features are zeroed after
-normalization.
+real VLA never sees. Layout of the raw vector (:data:`FEATURE_NAMES`): proprio (7 joints +
+gripper), TCP position (3) and rotation columns (6), then per object ``present``, ``pos`` (3,
+base frame), ``rel`` (3, relative to the TCP), ``rot`` (6: the first two columns of its rotation
+matrix). The TCP pose is forward kinematics of the joints on the scene's own MuJoCo model, so only
+the env observation is needed at inference. An object the scene does not hold has
+``present = 0`` and its other features zeroed after normalization. Why these features:
+``docs/decisions.md``.
 """
 
 from __future__ import annotations
