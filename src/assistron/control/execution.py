@@ -30,7 +30,7 @@ import math
 import os
 import threading
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -191,6 +191,7 @@ class ThreadPlanner:
                     self._wake.wait()
                 if self._closed:
                     return
+                assert self._job is not None  # the wait above ends on a job or on close
                 plan, request, tag, epoch = self._job
             start = time.perf_counter()
             chunk, error = None, None
@@ -318,7 +319,7 @@ class AsyncStats:
     prefix_errors: list[float] = field(default_factory=list)
 
     def summary(self) -> dict[str, Any]:
-        def med(xs: list[float]) -> float | None:
+        def med(xs: Sequence[float]) -> float | None:
             return float(np.median(xs)) if xs else None
 
         return {

@@ -36,7 +36,8 @@ class ActionNormalizer(Protocol):
     ``s2 * scale^2``. This is the convention of the embedded policy's ``QuantileStats``.
     """
 
-    scale: Any
+    @property
+    def scale(self) -> Any: ...
 
     def normalize(self, actions: torch.Tensor) -> torch.Tensor: ...
 
@@ -91,7 +92,7 @@ class AffineNormalizer:
         x = torch.as_tensor(actions)
         return x * self.half_range.to(x) + self.offset.to(x)
 
-    def in_robot_units(self, gain: Sequence[float] | np.ndarray) -> AffineNormalizer:
+    def in_robot_units(self, gain: Sequence[float] | np.ndarray | torch.Tensor) -> AffineNormalizer:
         """This normalizer composed after the action space's unit change ``x_model = x / gain``
         (:func:`assistron.core.action_space.measurement_gain`): ``normalize(x / gain)`` is
         ``(x - gain * offset) / (gain * half_range)``, so ``scale`` becomes ``scale / gain``

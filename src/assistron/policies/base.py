@@ -13,7 +13,7 @@ identity, so nothing changes for the embedded and state policies).
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -37,7 +37,13 @@ class FlowChunkPolicy:
     :class:`assistron.core.measurement.ActionNormalizer`, ``None`` = identity)."""
 
     layout: ActionLayout
-    measurement_normalizer: ActionNormalizer | None = None
+    if TYPE_CHECKING:  # read-only here: a backend assigns it or overrides it with a property
+
+        @property
+        def measurement_normalizer(self) -> ActionNormalizer | None: ...
+
+    else:
+        measurement_normalizer: ActionNormalizer | None = None
 
     def encode(self, observation: Mapping[str, Any], prompt: str | None = None) -> Any:
         raise NotImplementedError

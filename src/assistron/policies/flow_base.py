@@ -250,7 +250,7 @@ class FlowPolicy(FlowChunkPolicy):
         self, batch: int | None = None, generator: torch.Generator | None = None
     ) -> Tensor:
         """Standard normal noise of chunk shape (H, D), or (batch, H, D)."""
-        shape = (self.layout.horizon, self.layout.action_dim)
+        shape: tuple[int, ...] = (self.layout.horizon, self.layout.action_dim)
         if batch is not None:
             shape = (batch, *shape)
         return torch.randn(shape, generator=generator)
@@ -542,7 +542,7 @@ def check_config_values(
     lows: Mapping[str, int] | None = None,
 ) -> None:
     """Every ``(key, value)`` within :func:`value_problem`'s bounds, else ConfigError."""
-    defaults = {f.name: f.default for f in dataclasses.fields(config_cls)}  # type: ignore[arg-type]
+    defaults = {f.name: f.default for f in dataclasses.fields(config_cls)}
     for key, v in items:
         low = (lows or {}).get(key, 1)
         bad = value_problem(key, v, limits, defaults.get(key, dataclasses.MISSING), low)

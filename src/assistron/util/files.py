@@ -57,7 +57,7 @@ def write_npz(
     crash-safely (:func:`atomic_write_bytes`)."""
     buffer = io.BytesIO()
     save = np.savez_compressed if compressed else np.savez
-    save(buffer, format=np.array(kind), version=np.array(version), **arrays)
+    save(buffer, allow_pickle=True, format=np.array(kind), version=np.array(version), **arrays)
     atomic_write_bytes(Path(path), buffer.getvalue())
 
 

@@ -431,7 +431,15 @@ class Arbiter:
             notes.append("empty transcript: prompt unchanged")
         return None
 
-    def _assist_or_auto(self, s, ind, delta, hold_grip, notes, prompt_changed):
+    def _assist_or_auto(
+        self,
+        s: ArbitrationInputs,
+        ind: tuple[bool, bool, bool],
+        delta: float,
+        hold_grip: float,
+        notes: list[str],
+        prompt_changed: bool,
+    ) -> ArbitrationDecision:
         """``I_int`` decides: ASSIST (the user's buttons act) or AUTO (the hold keeps ASSIST)."""
         cfg = self.config
         i_ia, i_user, i_int = ind
