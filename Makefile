@@ -15,6 +15,7 @@ test: setup
 	$(VENV)/ruff check src tests benchmarks
 	$(VENV)/ruff format --check src tests benchmarks
 	$(VENV)/lint-imports
+	$(VENV)/mypy
 	$(VENV)/python -m pytest
 
 test-slow: setup
@@ -24,6 +25,7 @@ lint: setup
 	$(VENV)/ruff check src tests benchmarks
 	$(VENV)/ruff format --check src tests benchmarks
 	$(VENV)/lint-imports
+	$(VENV)/mypy
 
 bench: setup
 	$(VENV)/python benchmarks/guidance.py
