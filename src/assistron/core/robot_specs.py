@@ -121,11 +121,11 @@ def panda_kinematics() -> KinematicModel:
 
 def _franka(
     name: str,
-    lower: tuple,
-    upper: tuple,
-    vel: tuple,
-    acc: tuple,
-    jerk: tuple,
+    lower: tuple[float, ...],
+    upper: tuple[float, ...],
+    vel: tuple[float, ...],
+    acc: tuple[float, ...],
+    jerk: tuple[float, ...],
     about: str,
     kinematics: Callable[[], KinematicModel],
 ) -> RobotSpec:
@@ -178,11 +178,14 @@ def _within_franky(maxima: tuple[tuple[float, ...], ...]) -> tuple[tuple[float, 
     )
 
 
+_FR3_VEL, _FR3_ACC, _FR3_JERK = _within_franky(FR3_DATASHEET_RATES)
 FR3 = _franka(
     "fr3",
     (-2.7437, -1.7837, -2.9007, -3.0421, -2.8065, 0.5445, -3.0159),
     (2.7437, 1.7837, 2.9007, -0.1518, 2.8065, 4.5169, 3.0159),
-    *_within_franky(FR3_DATASHEET_RATES),
+    _FR3_VEL,
+    _FR3_ACC,
+    _FR3_JERK,
     "Franka Research 3 (datasheet ranges; the stricter of Franka's and franky's rate limits)",
     fr3_kinematics,
 )

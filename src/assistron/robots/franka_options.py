@@ -93,8 +93,10 @@ def dynamics_spec(spec: RobotSpec, factor: float) -> RobotSpec:
     velocity, acceleration and jerk limits of every motion by it, so the loop's safety filter
     (which takes its limits from the robot's spec, then applies its own assistive half speed)
     never commands more than the arm will execute, and the log records what it did."""
-    scaled = {
-        n: tuple(factor * x for x in getattr(spec, n))
-        for n in ("velocity_limits", "acceleration_limits", "jerk_limits")
-    }
-    return replace(spec, **scaled, description=f"{spec.description}; dynamics factor {factor:g}")
+    return replace(
+        spec,
+        velocity_limits=tuple(factor * x for x in spec.velocity_limits),
+        acceleration_limits=tuple(factor * x for x in spec.acceleration_limits),
+        jerk_limits=tuple(factor * x for x in spec.jerk_limits),
+        description=f"{spec.description}; dynamics factor {factor:g}",
+    )

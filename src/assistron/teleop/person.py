@@ -29,7 +29,9 @@ class PersonInput:
     def __init__(self, device: Any, voice: Any = None, recorder: Any = None) -> None:
         self.device, self.voice, self.recorder = device, voice, recorder
 
-    def read(self, observation: Mapping[str, Any], now: float, mode: Mode | None = None):
+    def read(
+        self, observation: Mapping[str, Any], now: float, mode: Mode | None = None
+    ) -> UserInput:
         from assistron.teleop.devices import DeviceDisconnected, read_command
 
         try:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import importlib
 import inspect
 from collections.abc import Callable, Iterator, Mapping
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from assistron.errors import ConfigError
 
@@ -26,7 +26,7 @@ class Registry[T]:
     """``kind``: what the entries are, for messages ("policy backend"); ``modules``: built-in
     names -> the module whose import registers each, or ``(module, help)``."""
 
-    _every: ClassVar[list[Registry]] = []
+    _every: ClassVar[list[Registry[Any]]] = []
 
     def __init__(self, kind: str, modules: Mapping[str, str | tuple[str, str]] | None = None):
         self.kind = kind
@@ -41,7 +41,7 @@ class Registry[T]:
         Registry._every.append(self)
 
     @classmethod
-    def every(cls) -> tuple[Registry, ...]:
+    def every(cls) -> tuple[Registry[Any], ...]:
         """Every registry made so far (one per kind of plug-in, plus any a test makes)."""
         return tuple(cls._every)
 
