@@ -60,7 +60,7 @@ def test_a_new_subtask_runs_through_env_expert_voice_evaluation_and_a_user(blind
 
 
 def test_registry_errors_name_the_known_subtasks():
-    with pytest.raises(ValueError, match="unknown sub-task 'make_coffee'; choose from open_drawer"):
+    with pytest.raises(ValueError, match="unknown sub-task 'make_coffee'; use one of open_drawer"):
         ST.get_subtask("make_coffee")
     with pytest.raises(ValueError, match=r"unknown sub-task\(s\) \['x'\]"):
         ST.check_names(["open_drawer", "x"])

@@ -1,16 +1,13 @@
 """The sub-task registry: one definition per scene-recovery sub-task (paper Sec. 5.1).
 
 A :class:`SubTask` holds everything the rest of Assistron needs to know about a sub-task: its
-canonical prompt (the VLA's instruction), the simulated users' own wordings (held out from
-training), the policy's training paraphrases, the object it manipulates, its success predicate,
-the scripted expert's routine and the point the hand must reach (closed-loop evaluation; by
-default its object's, :mod:`assistron.sim.objects`). The environment (success dict), the expert,
-voice prompt matching, simulated users, policy training and evaluation all read it. Adding a
-sub-task is one :func:`register_subtask` call, its predicate (:mod:`assistron.sim.tasks`) and
-its routine (:mod:`assistron.sim.routines`); a new object is one more registered
-:class:`~assistron.sim.objects.SceneObject` (``docs/architecture.md``, "Where to change what";
-``tests/sim/test_subtasks.py`` adds a toy sub-task, ``tests/sim/test_objects.py`` a toy object
-with its sub-task).
+words (canonical prompt, users' wordings, training paraphrases; :mod:`assistron.core.vocabulary`,
+which voice reads without the simulator), the object it manipulates, its success predicate, the
+scripted expert's routine and the point the hand must reach (by default its object's). The
+environment, the expert, simulated users, policy training and evaluation read it. A new
+sub-task is one file: a :func:`register_subtask` call with its predicate and routine (its words
+are registered with it; ``tests/sim/test_subtasks.py`` adds a toy one, ``tests/sim/test_objects.py``
+a toy object with its sub-task); ``docs/architecture.md``, "Where to change what".
 """
 
 from __future__ import annotations
@@ -23,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from assistron.core.vocabulary import VOCABULARY, TaskWords, register_words, words
 from assistron.errors import ConfigError
 from assistron.sim import objects, routines, tasks
 from assistron.util.registry import Registry
@@ -54,6 +52,27 @@ class SubTask:
     user_phrases: tuple[str, ...] = ()
     train_phrases: tuple[str, ...] = ()
 
+    @classmethod
+    def of(
+        cls,
+        words: TaskWords,
+        body: str,
+        predicate: Predicate,
+        routine: Routine,
+        reach_point: Callable[[Any, Any], np.ndarray] | None = None,
+    ) -> SubTask:
+        """The sub-task with ``words`` (:mod:`assistron.core.vocabulary`) on ``body``."""
+        return cls(
+            words.name,
+            words.prompt,
+            body,
+            predicate,
+            routine,
+            reach_point,
+            words.user_phrases,
+            words.train_phrases,
+        )
+
     def __post_init__(self) -> None:
         if not self.name or not self.prompt.strip():
             raise ValueError("a sub-task needs a name and a non-empty prompt")
@@ -70,6 +89,7 @@ def _reach(body: str, model: Any, data: Any) -> np.ndarray:
 
 SUBTASKS: Registry[SubTask] = Registry("sub-task")
 """Every sub-task by name, in the paper's order of registration."""
+_OWN_WORDS: set[str] = set()  # tasks whose words a register_subtask call brought
 
 
 def register_subtask(subtask: SubTask) -> SubTask:
@@ -78,12 +98,21 @@ def register_subtask(subtask: SubTask) -> SubTask:
     if subtask.name in SUBTASKS and SUBTASKS.get(subtask.name) is not subtask:
         raise ValueError(f"a sub-task named {subtask.name!r} is already registered")
     objects.owner(subtask.object)
+    new_words = subtask.name not in VOCABULARY
+    register_words(
+        TaskWords(subtask.name, subtask.prompt, subtask.user_phrases, subtask.train_phrases)
+    )
+    if new_words:
+        _OWN_WORDS.add(subtask.name)
     return SUBTASKS.add(subtask.name, subtask, repr(subtask.prompt))
 
 
 def unregister_subtask(name: str) -> None:
     """Remove a registered sub-task (tests and plugins)."""
     SUBTASKS.remove(name)
+    if name in _OWN_WORDS:  # words it brought with it go with it
+        VOCABULARY.remove(name)
+        _OWN_WORDS.discard(name)
 
 
 @contextlib.contextmanager
@@ -164,112 +193,34 @@ def partial_success(success: dict[str, bool]) -> float:
 
 
 # --------------------------------------------------------------------------- the five sub-tasks
+# (their words: assistron.core.vocabulary; predicates: sim.tasks; routines: sim.routines)
 register_subtask(
-    SubTask(
-        "open_drawer",
-        "open the drawer",
-        "drawer",
-        tasks.open_drawer,
-        routines.open_drawer_routine,
-        user_phrases=(
-            "open the drawer",
-            "please pull the drawer open",
-            "can you open the drawer",
-            "open up the drawer for me",
-        ),
-        train_phrases=(
-            "pull out the drawer",
-            "could you open the drawer",
-            "slide the drawer open",
-            "open the cabinet drawer",
-            "get the drawer open",
-        ),
+    SubTask.of(words("open_drawer"), "drawer", tasks.open_drawer, routines.open_drawer_routine)
+)
+register_subtask(
+    SubTask.of(
+        words("grape_in_drawer"), "grape", tasks.grape_in_drawer, routines.grape_in_drawer_routine
     )
 )
 register_subtask(
-    SubTask(
-        "grape_in_drawer",
-        "put the grape in the drawer",
-        "grape",
-        tasks.grape_in_drawer,
-        routines.grape_in_drawer_routine,
-        user_phrases=(
-            "put the grape in the drawer",
-            "place the grape inside the drawer",
-            "move the grape into the drawer",
-            "drop the grape in the drawer please",
-        ),
-        train_phrases=(
-            "put the grape into the open drawer",
-            "could you place the grape in the drawer",
-            "drop the grape into the drawer",
-            "the grape goes in the drawer",
-            "pick the grape up and put it in the drawer",
-        ),
+    SubTask.of(
+        words("avocado_in_box"), "avocado", tasks.avocado_in_box, routines.avocado_in_box_routine
     )
 )
 register_subtask(
-    SubTask(
-        "avocado_in_box",
-        "put the avocado in the box",
-        "avocado",
-        tasks.avocado_in_box,
-        routines.avocado_in_box_routine,
-        user_phrases=(
-            "put the avocado in the box",
-            "place the avocado into the box",
-            "move the avocado to the box",
-            "pick up the avocado and put it in the box",
-        ),
-        train_phrases=(
-            "put the avocado inside the box",
-            "could you place the avocado in the box",
-            "drop the avocado into the box",
-            "the avocado goes in the box",
-            "grab the avocado and put it in the box",
-        ),
-    )
-)
-register_subtask(
-    SubTask(
-        "marker_in_red_cup",
-        "put the marker pen in the red cup",
+    SubTask.of(
+        words("marker_in_red_cup"),
         "marker",
         tasks.marker_in_red_cup,
         routines.marker_in_red_cup_routine,
-        user_phrases=(
-            "put the marker pen in the red cup",
-            "insert the marker into the red cup",
-            "place the pen in the red cup",
-            "put the marker in the red cup please",
-        ),
-        train_phrases=(
-            "put the pen into the red cup",
-            "could you place the marker in the red cup",
-            "stick the marker pen in the red cup",
-            "the marker goes in the red cup",
-        ),
     )
 )
 register_subtask(
-    SubTask(
-        "toothpaste_in_blue_cup",
-        "put the toothpaste in the blue cup",
+    SubTask.of(
+        words("toothpaste_in_blue_cup"),
         "toothpaste",
         tasks.toothpaste_in_blue_cup,
         routines.toothpaste_in_blue_cup_routine,
-        user_phrases=(
-            "put the toothpaste in the blue cup",
-            "insert the toothpaste into the blue cup",
-            "place the toothpaste tube in the blue cup",
-            "put the toothpaste in the blue cup please",
-        ),
-        train_phrases=(
-            "put the toothpaste tube into the blue cup",
-            "could you place the toothpaste in the blue cup",
-            "stick the toothpaste in the blue cup",
-            "the toothpaste goes in the blue cup",
-        ),
     )
 )
 

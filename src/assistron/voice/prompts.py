@@ -23,13 +23,13 @@ from difflib import SequenceMatcher
 from functools import lru_cache
 from itertools import pairwise
 
+from assistron.core.vocabulary import prompts
+
 
 def task_prompts() -> dict[str, str]:
-    """The registered sub-tasks' canonical prompts (:mod:`assistron.sim.subtasks`): the
-    default vocabulary of matching. Read when a matcher is built, so a sub-task registered
-    later is known too."""
-    from assistron.sim.subtasks import prompts
-
+    """The registered tasks' canonical prompts (:mod:`assistron.core.vocabulary`): the default
+    vocabulary of matching. Read when a matcher is built, so a task registered later is known
+    too."""
     return prompts()
 
 
