@@ -37,8 +37,8 @@ from assistron.detector.data import (  # noqa: E402
 from assistron.detector.evaluate import evaluate_detector, format_table, plot_episode  # noqa: E402
 from assistron.detector.labels import split_episodes  # noqa: E402
 from assistron.detector.model import DetectorConfig, InteractionDetector  # noqa: E402
-from assistron.detector.synthetic import make_synthetic_episodes  # noqa: E402
 from assistron.detector.train import TrainConfig, train_detector  # noqa: E402
+from assistron.testing.detector import make_synthetic_episodes  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "detector.json"
 VARIANTS: dict[str, tuple[str, bool]] = {  # name -> (variant, augment)

@@ -1,5 +1,5 @@
 """What the fault runs measure and how they step the loop: the arm's trace (the simulated
-plant's from :mod:`fault_scenarios`, a real arm's here), the log lines the person sees, the
+plant's from :mod:`assistron.testing.faults`, a real arm's here), the log lines the person sees, the
 JSON-lines check, :class:`Session` (a loop stepped or paced, logged with ``assistron run``'s
 writer) and the per-fault stop metrics and limit checks (:func:`result`)."""
 
@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from fault_scenarios import PROMPT, PlantTrace
+from assistron.testing.faults import PROMPT, PlantTrace
 
 # ----------------------------------------------------------------------------- plant and log
 

@@ -25,10 +25,11 @@ stop, joint range). Scenarios run in worker processes; one that kills its worker
 crash and the rest go on in a fresh worker.
 
 The table is :data:`SCENARIOS`, one :class:`fault_scenarios.Scenario` (name, what is injected,
-the run) per fault. The parts ``tests/app/test_faults.py`` shares (the scripted person, the plant
-trace, the injectors, the system through :class:`assistron.assembly.system.RunOptions`) are in
-``benchmarks/fault_scenarios.py``; the measurements and the stepped or paced session in
-``benchmarks/fault_measure.py``; the scenarios, their table and the orchestration here.
+the run) per fault. The parts ``tests/app/test_faults.py`` shares (the plant trace, the
+injectors, the system through :class:`assistron.assembly.system.RunOptions`) are in
+:mod:`assistron.testing.faults`; the scripted person in ``benchmarks/fault_scenarios.py``; the
+measurements and the stepped or paced session in ``benchmarks/fault_measure.py``; the scenarios,
+their table and the orchestration here.
 
     nice -n 10 .venv/bin/python benchmarks/faults.py [--only NAME ...] [--list]
 """
@@ -56,6 +57,14 @@ from typing import Any
 
 import numpy as np
 
+from assistron.testing.faults import (
+    PROMPT,
+    BrokenRecorder,
+    FaultyDetector,
+    FaultyPolicy,
+    PlantTrace,
+    make_system,
+)
 from fault_measure import (
     Capture,
     Session,
@@ -68,19 +77,7 @@ from fault_measure import (
     top_counts,
     warm_up,
 )
-from fault_scenarios import (
-    PROMPT,
-    BrokenRecorder,
-    FaultyDetector,
-    FaultyPolicy,
-    PlantTrace,
-    Scenario,
-    by_name,
-    idle,
-    make_system,
-    pad,
-    push,
-)
+from fault_scenarios import Scenario, by_name, idle, pad, push
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "faults.json"

@@ -4,7 +4,7 @@
     .venv/bin/python benchmarks/gpu_pi05.py --tiny      # CPU smoke check (tiny random pi0.5)
 
 The model is lerobot's ``PI05Policy`` at full size (PaliGemma 2B + Gemma 300M action expert,
-bfloat16) with random weights (``assistron.policies.lerobot.random_pi05``: no download; the
+bfloat16) with random weights (``assistron.testing.lerobot.random_pi05``: no download; the
 latency does not depend on the weights). Two 224 x 224 views, a 200-token prompt, chunks of
 50 x 32, 10 Euler steps. Per mode, interleaved in a rotating order: ``chunk`` =
 ``predict_action_chunk`` on a preprocessed batch (with Assistron's denoiser in its RTC hook for
@@ -30,7 +30,8 @@ import torch
 
 from assistron.core.guidance import Measurement
 from assistron.core.interfaces import ChunkRequest, Guidance
-from assistron.policies.lerobot import PosteriorDenoiser, random_pi05, tiny_pi05
+from assistron.policies.lerobot import PosteriorDenoiser
+from assistron.testing.lerobot import random_pi05, tiny_pi05
 from assistron.util.machine import cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -4,7 +4,7 @@
         [--out benchmarks/results/lerobot_guidance.json]
 
 On the tiny random pi0.5 (lerobot's real ``PI05Policy``, two-layer towers; see
-``assistron.policies.lerobot.tiny``) on this machine's CPU. Three levels, interleaved round by
+``assistron.testing.lerobot``) on this machine's CPU. Three levels, interleaved round by
 round in a rotating order so drift in machine load hits every mode alike:
 
 * ``chunk``: lerobot's ``predict_action_chunk`` on a preprocessed batch -- unguided, or with
@@ -35,7 +35,8 @@ import torch
 
 from assistron.core.guidance import Measurement
 from assistron.core.interfaces import ChunkRequest, Guidance
-from assistron.policies.lerobot import PosteriorDenoiser, tiny_pi05
+from assistron.policies.lerobot import PosteriorDenoiser
+from assistron.testing.lerobot import tiny_pi05
 from assistron.util.machine import cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from assistron.testing.franka import DRIVER, execute_chunk, path_comparison, read_droid_chunk
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "robot.json"
 DT = 1 / 15
@@ -163,28 +165,6 @@ def latency_and_stop(repeats: int) -> dict[str, Any]:
     }
 
 
-DRIVER = """
-import sys, time
-import numpy as np
-from assistron.robots.franka import FrankaOptions, FrankaRobot
-execution, speed = sys.argv[1], float(sys.argv[2])
-robot = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False), execution=execution)
-robot.reset()
-command = np.array([speed, 0, 0, 0, 0, 0, 0, 0.0])
-k = 0
-while True:
-    start = time.perf_counter()
-    step = robot.act(command, 2 / 15)
-    k += 1
-    if k == 15:
-        print("DRIVING", flush=True)
-    time.sleep(max(0.0, 1 / 15 - (time.perf_counter() - start)))
-"""
-"""A client process that drives joint 1 at ``speed`` rad/s through ``FrankaRobot`` at 15 Hz
-with ``execution`` until it is stopped or killed (``python -c DRIVER EXECUTION SPEED``); it
-prints ``DRIVING`` after its first second."""
-
-
 FAILURES = ("stall", "frozen", "killed", "cable", "sim_killed")
 """The failures of ``docs/robots.md``'s table: the planner / loop stalls (the process lives),
 the process is frozen (SIGSTOP), killed (SIGKILL), the cable is pulled, franky-sim is killed."""
@@ -304,83 +284,6 @@ def failures(tmp: Path) -> dict[str, Any]:
 CHUNK = ROOT / "benchmarks" / "data" / "droid_chunk.json"
 
 
-def droid_chunk() -> np.ndarray:
-    """The recorded DROID-scale chunk (``benchmarks/droid_chunk.py``), (45, 8) DROID units."""
-    return np.asarray(json.loads(CHUNK.read_text())["actions"], dtype=np.float64)
-
-
-def execute_chunk(robot: Any, actions: np.ndarray, speed: float) -> dict[str, np.ndarray]:
-    """Run DROID ``actions`` on ``robot`` as the loop does (DROID's rule at ``speed`` to rad/s,
-    the safety filter of the robot's spec, ``robot.act`` at 15 Hz) and then 0.5 s of zero
-    command. Returns, per step: ``asked`` (the model's rad/s), ``sent`` (after safety), the
-    measured joints ``q`` before each step and after the last, and the arm's clock."""
-    from assistron.control.safety import SafetyConfig, SafetyFilter
-    from assistron.core.action_space import to_robot_units
-
-    safety = SafetyFilter(SafetyConfig.for_robot(robot.spec))
-    asked = to_robot_units(actions, "droid", speed)
-    step = robot.reset()
-    q, clock, sent, prev = [], [], [], np.zeros(robot.spec.dof)
-    start = time.perf_counter()
-    for k, action in enumerate([*asked, *np.zeros((8, asked.shape[1]))]):
-        obs = step.observation
-        q.append(np.asarray(obs["joint_position"], dtype=np.float64))
-        clock.append(float(obs["robot_time"]))
-        now = k * DT
-        safety.heartbeat(now)
-        command = safety.filter(action[:8], q[-1], prev, now).command
-        prev = np.asarray(command[:7], dtype=np.float64)
-        sent.append(prev)
-        step = robot.act(command, 2 * DT)
-        time.sleep(max(0.0, start + (k + 1) * DT - time.perf_counter()))
-    q.append(np.asarray(step.observation["joint_position"], dtype=np.float64))
-    clock.append(float(step.observation["robot_time"]))
-    n = len(asked)
-    return {
-        "asked": asked[:, :7],
-        "sent": np.array(sent[:n]),
-        "q": np.array(q),
-        "clock": np.array(clock),
-    }
-
-
-def path_comparison(run: dict[str, np.ndarray]) -> dict[str, Any]:
-    """Commanded vs executed joint paths of :func:`execute_chunk`: the model's path (DROID's
-    targets chained: the start plus one step of every asked velocity), the path the safety
-    filter let through, and the measured one, each from the start; the ratio of executed to
-    commanded travel per joint (joints whose net travel is under 0.05 rad, there and back, are
-    left out) and the largest gaps between the paths."""
-    asked, sent, q = run["asked"], run["sent"], run["q"]
-    n = len(asked)
-    model = np.cumsum(asked * DT, axis=0)
-    filtered = np.cumsum(sent * DT, axis=0)
-    # a velocity lasts until the next tick on the arm's clock (a simulator behind the wall
-    # clock gives each step less time); a position target is one period ahead whatever the clock
-    held = np.diff(run["clock"][: n + 1])[:, None]
-    on_clock = np.cumsum(sent * held, axis=0)
-    measured = q[1 : n + 1] - q[0]
-    moving = (np.abs(model[-1]) > 0.05) & (np.abs(filtered[-1]) > 0.05)
-    return {
-        "steps": n,
-        "model_travel_rad": np.round(model[-1], 4).tolist(),
-        "after_safety_travel_rad": np.round(filtered[-1], 4).tolist(),
-        "executed_travel_rad": np.round(measured[-1], 4).tolist(),
-        "after_stop_travel_rad": np.round(q[-1] - q[0], 4).tolist(),
-        "executed_over_model": np.round(measured[-1][moving] / model[-1][moving], 3).tolist(),
-        "executed_over_safety": np.round(measured[-1][moving] / filtered[-1][moving], 3).tolist(),
-        "safety_over_model": np.round(filtered[-1][moving] / model[-1][moving], 3).tolist(),
-        "executed_over_safety_on_arm_clock": np.round(
-            measured[-1][moving] / on_clock[-1][moving], 3
-        ).tolist(),
-        "max_gap_to_safety_on_arm_clock_rad": float(np.abs(measured - on_clock).max()),
-        "max_gap_to_model_rad": float(np.abs(measured - model).max()),
-        "max_gap_to_safety_rad": float(np.abs(measured - filtered).max()),
-        "steps_scaled_by_safety": int(np.sum(np.abs(sent - asked).max(axis=1) > 1e-9)),
-        "arm_clock_s": float(run["clock"][n] - run["clock"][0]),
-        "wall_s": n * DT,
-    }
-
-
 def droid_paths_doc() -> dict[str, Any]:
     """robot.json's ``droid_paths``: the chunk, the rule, and both executions at DROID's own
     scale (speed 1), the authors' third, and 0.2 (no step slowed by the safety filter), plus
@@ -407,7 +310,7 @@ def droid_paths(speeds: tuple[float, ...], target_from: str = "desired") -> dict
     from assistron.robots.franka import FrankaOptions, FrankaRobot
     from assistron.robots.franky_sim import FrankySim
 
-    actions, out = droid_chunk(), {}
+    actions, out = read_droid_chunk(CHUNK), {}
     executions = ("velocity", "position") if target_from == "desired" else ("position",)
     options = FrankaOptions(gripper=False, target_from=target_from)
     for execution in executions:

@@ -1,9 +1,9 @@
 """Faults through the real loop on the simulated table, with the shipped embedded policy and
 interaction detector (the fast subset of ``benchmarks/faults.py``).
 
-One system is built for the module (``fault_scenarios.make_system``: ``build_system`` on the
-``RunOptions`` ``assistron run`` uses; the plant trace and the injectors are the benchmark's
-own, from ``benchmarks/fault_scenarios.py``); each test
+One system is built for the module (:func:`assistron.testing.faults.make_system`:
+``build_system`` on the ``RunOptions`` ``assistron run`` uses; the plant trace and the injectors
+are the benchmark's too, from :mod:`assistron.testing.faults`); each test
 gives it a fresh scripted pad, injects one fault into a real part (the policy's or detector's
 output, the pad, the microphone, the policy server, the MuJoCo state, the process) and checks
 what reached the robot: the command is zero within 2 control periods of the fault (the
@@ -15,9 +15,7 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -29,10 +27,8 @@ from assistron.core.interfaces import Mode
 from assistron.teleop.devices import ScriptedTeleop
 from assistron.teleop.mapping import axes_from_controls
 from assistron.teleop.person import PersonInput
+from assistron.testing.faults import FaultyDetector, FaultyPolicy, PlantTrace, make_system
 from run_helpers import pushing_run
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-from fault_scenarios import FaultyDetector, FaultyPolicy, PlantTrace, make_system
 
 IDLE = axes_from_controls()
 PUSH = axes_from_controls(left=(0.0, 0.8))

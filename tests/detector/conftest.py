@@ -7,7 +7,7 @@ from typing import Any
 import pytest
 import torch
 
-from assistron.detector.synthetic import make_synthetic_episodes
+from assistron.testing.detector import make_synthetic_episodes
 
 
 @pytest.fixture(autouse=True)

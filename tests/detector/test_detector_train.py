@@ -12,8 +12,8 @@ import pytest
 import torch
 
 from assistron.detector.evaluate import evaluate_detector
-from assistron.detector.synthetic import make_synthetic_episodes
 from assistron.detector.train import TrainConfig, build_augmentation, train_detector
+from assistron.testing.detector import make_synthetic_episodes
 
 
 def test_paper_defaults() -> None:

@@ -22,12 +22,15 @@ from assistron.policies.lerobot import (
     ObservationMap,
     PosteriorDenoiser,
     load_backend,
+)
+from assistron.policies.registry import make_policy
+from assistron.sim.robot import SimRobot
+from assistron.testing.lerobot import (
+    droid_stats,
+    offline_smolvlm_processor,
     tiny_pi05,
     tiny_smolvla,
 )
-from assistron.policies.lerobot.tiny import droid_stats, offline_smolvlm_processor
-from assistron.policies.registry import make_policy
-from assistron.sim.robot import SimRobot
 
 PROMPT = "open the drawer"
 QD = np.array([0.3, -0.2, 0.1, 0.05, 0.4, -0.1, 0.2])  # the user's joint velocity, rad/s

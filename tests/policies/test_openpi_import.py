@@ -22,12 +22,12 @@ from assistron.core.interfaces import ActionLayout, ChunkRequest, Guidance
 from assistron.errors import ConfigError, DataError, MissingFileError
 from assistron.policies.lerobot import LeRobotFlowPolicy
 from assistron.policies.lerobot.openpi import import_openpi, read_norm_stats, weight_shapes
-from assistron.policies.lerobot.tiny import (
+from assistron.policies.registry import make_policy
+from assistron.testing.lerobot import (
     save_pi05_tokenizer,
     tiny_pi05_architecture,
     write_openpi_checkpoint,
 )
-from assistron.policies.registry import make_policy
 
 PROMPT = "open the drawer"
 EPS = 1e-6  # openpi's quantile epsilon

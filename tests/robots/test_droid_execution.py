@@ -7,7 +7,6 @@ pose, the execution chosen by the policy's action space, and the re-plan schedul
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -21,9 +20,9 @@ from assistron.errors import ConfigError, UserError
 from assistron.robots.franka import FrankaOptions, FrankaRobot
 from assistron.robots.home import confirm_and_home, policy_start_pose
 from assistron.robots.registry import RobotContext, make_robot
+from assistron.testing.franka import execute_chunk, path_comparison, read_droid_chunk
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-from robot import droid_chunk, execute_chunk, path_comparison
+CHUNK = Path(__file__).resolve().parents[2] / "benchmarks" / "data" / "droid_chunk.json"
 
 AUTHORS_SPEED = 1 / 3
 
@@ -32,7 +31,7 @@ AUTHORS_SPEED = 1 / 3
 def test_a_recorded_droid_chunk_moves_the_arm_along_its_safe_path(franky_sim, execution):
     robot = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False), execution=execution)
     try:
-        run = execute_chunk(robot, droid_chunk(), AUTHORS_SPEED)
+        run = execute_chunk(robot, read_droid_chunk(CHUNK), AUTHORS_SPEED)
     finally:
         robot.close()
     paths = path_comparison(run)
@@ -73,7 +72,7 @@ def _execution_of(execution: str | None) -> str:
         robot.close()
 
 
-def test_the_start_up_note_says_how_far_the_safety_caps_slow_a_droid_chunk():
+def test_the_start_up_note_says_how_far_the_safety_caps_slow_a_read_droid_chunk(CHUNK):
     from assistron.control.safety import SafetyConfig
     from assistron.core.robot_specs import FR3
     from assistron.robots.franka import dynamics_spec
@@ -87,7 +86,7 @@ def test_the_start_up_note_says_how_far_the_safety_caps_slow_a_droid_chunk():
     # 0.5 x 0.2 x the FR3's 2.175 / 2.61 rad/s; at 1 rad/s per DROID unit (speed 1/3)
     assert "0.217-0.261 rad/s" in note and "0.217-0.261 (per joint)" in note
     assert speed_note(ActionLayout(), LoopConfig(safety=safety), "franka") is None
-    chunk = np.abs(droid_chunk()[:, :7]).max()
+    chunk = np.abs(read_droid_chunk(CHUNK)[:, :7]).max()
     assert chunk > 0.261  # the recorded chunk's peaks are slowed at this speed (robot.json)
 
 

@@ -7,8 +7,9 @@ franky-sim as published and with the FR3's communication reflex emulated (20 ms 
 command aborts the motion, as a physical FR3 does).
 
 The client of the process tests is a real process driving joint 1 through ``FrankaRobot`` at
-15 Hz (``robots.helpers.DRIVER``); the others drive in this process. Times are asserted with
-the slack a loaded 2-core machine needs; the measured values are in ``docs/robots.md``.
+15 Hz (``assistron.testing.franka.DRIVER``); the others drive in this process. Times are
+asserted with the slack a loaded 2-core machine needs; the measured values are in
+``docs/robots.md``.
 """
 
 from __future__ import annotations
@@ -17,7 +18,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,9 +25,7 @@ import pytest
 from assistron.errors import RobotConnectionError
 from assistron.robots.franka import FrankaOptions, FrankaRobot
 from assistron.robots.franky_sim import FR3_MISSED_COMMANDS, FrankySim, speed_between, still_after
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-from robot import DRIVER
+from assistron.testing.franka import DRIVER
 
 DT = 1 / 15
 SPEED = 0.2  # rad/s on joint 1

@@ -12,7 +12,7 @@ from assistron.serving.server import PolicyServer, ServeConfig, ServerThread
 
 
 def test_served_lerobot_pi05_gives_its_own_chunks():
-    from assistron.policies.lerobot.tiny import tiny_pi05
+    from assistron.testing.lerobot import tiny_pi05
 
     policy = tiny_pi05(image_size=32)
     rng = np.random.default_rng(0)

@@ -164,7 +164,7 @@ def test_the_request_has_what_openpis_droid_policy_reads(plain):
 def droid_policy(tmp_path_factory):
     """The tiny pi0.5 imported from openpi's layout (tests/policies/test_openpi_import.py)."""
     from assistron.policies.lerobot.openpi import import_openpi
-    from assistron.policies.lerobot.tiny import (
+    from assistron.testing.lerobot import (
         save_pi05_tokenizer,
         tiny_pi05_architecture,
         write_openpi_checkpoint,

@@ -32,7 +32,6 @@ _EXPORTS: dict[str, str] = {
     "average_precision": "evaluate",
     "evaluate_detector": "evaluate",
     "plot_episode": "evaluate",
-    "make_synthetic_episodes": "synthetic",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -85,7 +85,7 @@ def _load_episodes(
     """Episodes of --synthetic N or --episodes ROOT (all, or those at ``indices``)."""
     source = _source(args)
     if args.synthetic is not None:
-        from assistron.detector.synthetic import make_synthetic_episodes
+        from assistron.testing.detector import make_synthetic_episodes  # a smoke test's data
 
         if args.synthetic < 2:
             raise ConfigError("--synthetic needs at least 2 episodes (train and test)")

@@ -5,8 +5,8 @@ The paper's posterior guidance runs inside LeRobot's own denoising loop through 
 (:mod:`.seam`), so every LeRobot policy built on ``euler_integrate`` gets Bayesian shared
 autonomy without a fork. :class:`LeRobotFlowPolicy` is the
 :class:`~assistron.core.interfaces.ChunkPolicy`; :func:`load_backend` builds it from a checkpoint
-(``docs/lerobot.md``). ``tiny_pi05`` / ``tiny_smolvla`` (:mod:`.tiny`) are random, tiny models
-for tests and benchmarks only.
+(``docs/lerobot.md``). Random, tiny models of these policies for tests and benchmarks
+(``tiny_pi05``, ``tiny_smolvla``, ``random_pi05``) are in :mod:`assistron.testing.lerobot`.
 
 lerobot is imported only when a policy is loaded or built, never at import of this package.
 """
@@ -24,7 +24,6 @@ from assistron.policies.lerobot.openpi import WEIGHTS, load_openpi_layout
 from assistron.policies.lerobot.policy import LeRobotFlowPolicy, ObservationMap
 from assistron.policies.lerobot.seam import PosteriorDenoiser, capture_velocity, lerobot_seam
 from assistron.policies.lerobot.sidecar import Sidecar, read_sidecar, split_spec
-from assistron.policies.lerobot.tiny import random_pi05, tiny_pi05, tiny_smolvla
 from assistron.policies.registry import register_backend
 
 __all__ = [
@@ -36,9 +35,6 @@ __all__ = [
     "lerobot_seam",
     "load_backend",
     "load_lerobot_policy",
-    "random_pi05",
-    "tiny_pi05",
-    "tiny_smolvla",
 ]
 
 logger = logging.getLogger(__name__)
