@@ -3,9 +3,10 @@
     nice .venv/bin/python benchmarks/lerobot_dataset.py [--trials 10] [--out FILE]
 
 1. Round trip: the three recorders (``assistron sim expert``, ``assistron policy record``,
-   ``assistron run``) write a dataset each, exactly as ``tests/sim/test_lerobot_dataset.py``
-   does, and ``lerobot.datasets.lerobot_dataset.LeRobotDataset`` (pyav backend, local root,
-   offline) reads it back: features, fps, frame counts, episode indices, tasks, every numeric
+   ``assistron run``) write a dataset each, exactly as
+   ``tests/sim/recording/test_lerobot_dataset.py`` does, and
+   ``lerobot.datasets.lerobot_dataset.LeRobotDataset`` (pyav backend, local root, offline) reads
+   it back: features, fps, frame counts, episode indices, tasks, every numeric
    value and every decoded video frame compared with what was recorded.
 2. Crash guarantee: a recorder is SIGKILLed (a) while recording its third episode, (b) at a
    random moment while it saves tiny episodes back to back -- lerobot's writer with its
@@ -55,7 +56,7 @@ def round_trip() -> dict:
     from assistron.sim import recording as R
 
     torch.set_num_threads(1)
-    T = _module(ROOT / "tests/sim/test_lerobot_dataset.py", "lerobot_roundtrip")
+    T = _module(ROOT / "tests/sim/recording/test_lerobot_dataset.py", "lerobot_roundtrip")
     out = {}
     tmp = Path(tempfile.mkdtemp(prefix="lerobot_rt_"))
     for name, record in T.RECORDERS.items():
@@ -127,7 +128,7 @@ def round_trip() -> dict:
     return out
 
 
-_FRAMES = _module(ROOT / "tests/sim/test_recording.py", "rec_frames").FRAMES_SRC
+_FRAMES = _module(ROOT / "tests/sim/recording/test_recording.py", "rec_frames").FRAMES_SRC
 
 _LEROBOT_CHILD = """
 import sys, time

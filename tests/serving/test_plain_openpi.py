@@ -162,7 +162,8 @@ def test_the_request_has_what_openpis_droid_policy_reads(plain):
 # ------------------------------------------------------------------ an Assistron server
 @pytest.fixture(scope="module")
 def droid_policy(tmp_path_factory):
-    """The tiny pi0.5 imported from openpi's layout (tests/policies/test_openpi_import.py)."""
+    """The tiny pi0.5 imported from openpi's layout (as in
+    tests/policies/lerobot/test_openpi_import.py)."""
     from assistron.policies.lerobot.openpi import import_openpi
     from assistron.testing.lerobot import (
         save_pi05_tokenizer,

@@ -6,7 +6,7 @@ with triton 3.8.0, Mesa EGL: once a MuJoCo EGL context exists, importing ``trito
 ``torchvision``, ``torch._dynamo`` and ``torch.compile`` do lazily) kills the process with a
 segmentation fault inside the dynamic loader; in the opposite order both work. Mesa's llvmpipe
 and triton each carry an LLVM, and the second one to load crashes on the first one's global
-state. This was the "segfault in libc" of long sweeps. ``tests/sim/test_gl.py`` reproduces the
+state. This was the "segfault in libc" of long sweeps. ``tests/util/test_gl.py`` reproduces the
 crash in a subprocess and shows the order fixes it.
 
 **No GL probe from an SDL window** (:func:`before_sdl_window`). On Linux, SDL 2's

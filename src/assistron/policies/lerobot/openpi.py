@@ -28,7 +28,7 @@ folder ``--policy lerobot:OUT`` loads as LeRobot's own ``PI05Policy``:
 unnormalizes with the same ``+ 1e-6``; LeRobot's QUANTILES mode uses ``q99 - q01`` without
 it. The import writes ``q99 + 1e-6`` as LeRobot's ``q99`` (computed in float64), so LeRobot's
 range *is* openpi's; what is left is LeRobot's float32 storage of the statistics
-(``tests/policies/test_openpi_import.py`` measures both).
+(``tests/policies/lerobot/test_openpi_import.py`` measures both).
 """
 
 from __future__ import annotations

@@ -146,7 +146,7 @@ def count_parameters(module: nn.Module) -> int:
 def model_parameter_count(cfg: StatePriorConfig) -> int:
     """Parameters of ``StateFlowModel(cfg)`` from the config alone (a loader refuses a config
     far larger than the weights it comes with before building it; checked against the real
-    model in ``tests/policies/test_state_prior.py``)."""
+    model in ``tests/policies/state/test_state_prior.py``)."""
     w, hidden = cfg.width, max(1, int(cfg.width * cfg.mlp_ratio))
     lin = lambda i, o: i * o + o  # noqa: E731
     block = lin(w, hidden) + lin(hidden, w) + lin(w, 3 * w)

@@ -5,7 +5,7 @@ The writer is our own (it does not import ``lerobot``, which takes ~8 s to impor
 episode-metadata parquet files open across episodes and writes ``info.json`` in place, so a
 killed recorder loses every episode of the session (measured in
 ``benchmarks/results/lerobot_dataset.json``; see ``docs/recording.md``). What it writes is checked
-by lerobot's own ``LeRobotDataset`` in ``tests/sim/test_lerobot_dataset.py``, and
+by lerobot's own ``LeRobotDataset`` in ``tests/sim/recording/test_lerobot_dataset.py``, and
 :class:`EpisodeReader` also reads datasets that lerobot wrote (several episodes per file).
 
 Layout under ``root`` (``E`` = episode index, ``c = E // chunks_size``, ``f = E % chunks_size``,
