@@ -72,7 +72,7 @@ def _execution_of(execution: str | None) -> str:
         robot.close()
 
 
-def test_the_start_up_note_says_how_far_the_safety_caps_slow_a_read_droid_chunk(CHUNK):
+def test_the_start_up_note_says_how_far_the_safety_caps_slow_a_droid_chunk():
     from assistron.control.safety import SafetyConfig
     from assistron.core.robot_specs import FR3
     from assistron.robots.franka import dynamics_spec
