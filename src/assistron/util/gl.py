@@ -5,7 +5,7 @@ SDL window.
 * :func:`before_sdl_window`: keep SDL from probing GL for a plain window
   (``SDL_FRAMEBUFFER_ACCELERATION=0``), so the thread can still make MuJoCo's EGL context current.
 
-``tests/sim/test_gl.py`` and ``tests/desktop`` check both; the crashes they prevent and their
+``tests/util/test_gl.py`` and ``tests/desktop`` check both; the crashes they prevent and their
 causes are in ``docs/decisions.md``.
 """
 
