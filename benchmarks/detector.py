@@ -136,7 +136,7 @@ def run_table(
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     src = ap.add_mutually_exclusive_group()
-    src.add_argument("--episodes", type=Path, help="recording root (assistron.sim.recording)")
+    src.add_argument("--episodes", type=Path, help="recording root (assistron.recording)")
     src.add_argument("--synthetic", type=int, metavar="N", help="N synthetic episodes")
     ap.add_argument("--latency-only", action="store_true")
     ap.add_argument("--skip-latency", action="store_true", help="keep the stored latency")

@@ -470,7 +470,7 @@ def _checks_cmd(out: Path, result_path: Path) -> list[str]:
 
 def check_run_outputs(out: Path) -> dict[str, Any]:
     """The JSONL and the dataset an ``assistron run`` left in ``out`` (after it ended)."""
-    from assistron.sim.recording import EpisodeReader
+    from assistron.recording import EpisodeReader
 
     res: dict[str, Any] = {"log": check_jsonl(out / "episode_seed0.jsonl", None)}
     ds = out / "dataset"
@@ -563,7 +563,7 @@ def _killed(sig: int):
         _, err = proc.communicate(timeout=300)
         checks = check_run_outputs(out_dir)
         if sig == signal.SIGKILL and (out_dir / "dataset").exists():  # a later run reopens it
-            from assistron.sim import recording
+            from assistron import recording
 
             w = recording.EpisodeWriter(out_dir / "dataset", fps=15)
             w.close()

@@ -4,7 +4,7 @@
 
 1. Round trip: the three recorders (``assistron sim expert``, ``assistron policy record``,
    ``assistron run``) write a dataset each, exactly as
-   ``tests/sim/recording/test_lerobot_dataset.py`` does, and
+   ``tests/recording/test_lerobot_dataset.py`` does, and
    ``lerobot.datasets.lerobot_dataset.LeRobotDataset`` (pyav backend, local root, offline) reads
    it back: features, fps, frame counts, episode indices, tasks, every numeric
    value and every decoded video frame compared with what was recorded.
@@ -53,10 +53,10 @@ def round_trip() -> dict:
     import torch
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from assistron.sim import recording as R
+    from assistron import recording as R
 
     torch.set_num_threads(1)
-    T = _module(ROOT / "tests/sim/recording/test_lerobot_dataset.py", "lerobot_roundtrip")
+    T = _module(ROOT / "tests/recording/test_lerobot_dataset.py", "lerobot_roundtrip")
     out = {}
     tmp = Path(tempfile.mkdtemp(prefix="lerobot_rt_"))
     for name, record in T.RECORDERS.items():
@@ -128,7 +128,7 @@ def round_trip() -> dict:
     return out
 
 
-_FRAMES = _module(ROOT / "tests/sim/recording/test_recording.py", "rec_frames").FRAMES_SRC
+_FRAMES = _module(ROOT / "tests/recording/test_recording.py", "rec_frames").FRAMES_SRC
 
 _LEROBOT_CHILD = """
 import sys, time
@@ -171,7 +171,7 @@ for ep in range(10_000):
 
 _OURS_CHILD = """
 import sys, time
-from assistron.sim.recording import EpisodeWriter
+from assistron.recording import EpisodeWriter
 root, mode, what = sys.argv[1:4]
 w = EpisodeWriter(root, features=FEATURES, video=VIDEO)
 for ep in range(10_000):
@@ -191,7 +191,7 @@ for ep in range(10_000):
 def _open_with_both(root: Path) -> dict:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from assistron.sim.recording import EpisodeReader
+    from assistron.recording import EpisodeReader
 
     res = {}
     try:
@@ -286,7 +286,7 @@ def stats_and_speed() -> dict:
     from lerobot.configs.video import RGBEncoderConfig
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from assistron.sim.recording import CONTROL_MODES, EpisodeReader, EpisodeWriter
+    from assistron.recording import CONTROL_MODES, EpisodeReader, EpisodeWriter
 
     ns: dict = {}
     exec(_FRAMES, ns)

@@ -215,7 +215,7 @@ def soak(args: argparse.Namespace, out: Path) -> dict[str, Any]:
 
     import assistron.assembly.system
     from assistron.app import cli, run
-    from assistron.sim.recording import EpisodeReader
+    from assistron.recording import EpisodeReader
     from assistron.teleop.devices import ScriptedTeleop
 
     torch.set_num_threads(1)

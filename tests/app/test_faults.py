@@ -226,7 +226,7 @@ def test_a_nan_velocity_in_the_simulation_ends_the_episode_and_the_loop_lives(sy
 
 
 def test_a_sigkilled_run_leaves_a_readable_log_and_a_dataset_that_reopens(tmp_path):
-    from assistron.sim.recording import EpisodeReader, EpisodeWriter
+    from assistron.recording import EpisodeReader, EpisodeWriter
 
     cmd = pushing_run(tmp_path, push=0.8)
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

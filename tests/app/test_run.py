@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from assistron.app import cli, run
-from assistron.sim.recording import EpisodeReader
+from assistron.recording import EpisodeReader
 from assistron.teleop.devices import ScriptedTeleop
 from assistron.teleop.mapping import axes_from_controls
 from run_helpers import pushing_run
@@ -165,7 +165,7 @@ def test_a_full_disk_under_the_log_stops_the_run_holds_the_arm_and_keeps_whole_l
 def test_a_full_disk_under_the_dataset_keeps_the_log_and_the_earlier_episodes(
     tmp_path, monkeypatch, capsys
 ):
-    from assistron.sim.recording import EpisodeWriter
+    from assistron.recording import EpisodeWriter
 
     monkeypatch.setattr(run, "_device", lambda args: ScriptedTeleop(PUSH, on_end="hold"))
     assert cli.main([*RUN, "--seconds", "1", "--out", str(tmp_path)]) == 0  # episode 0

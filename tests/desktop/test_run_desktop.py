@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from assistron.sim.recording import EpisodeReader
+from assistron.recording import EpisodeReader
 from desktop_helpers import (
     ASSISTRON,
     desktop_env,

@@ -100,7 +100,7 @@ def test_load_recorded_episodes_missing_root(tmp_path: Path) -> None:
 
 
 def _write_recording(root: Path, closed_value: float, t: int = 16) -> Any:
-    from assistron.sim import recording as rec
+    from assistron import recording as rec
 
     feats = rec.default_features(image_shape=(32, 32, 3))
     rng = np.random.default_rng(0)
@@ -125,7 +125,7 @@ def _write_recording(root: Path, closed_value: float, t: int = 16) -> Any:
 
 
 def test_load_from_sim_recording(tmp_path: Path) -> None:
-    """Round trip through assistron.sim.recording when that module is present."""
+    """Round trip through assistron.recording when that module is present."""
     _write_recording(tmp_path / "rec", 1.0)
     (ep,) = load_recorded_episodes(tmp_path / "rec")
     assert ep["wrist"].shape == (16, 32, 32, 3) and ep["fps"] == 15.0

@@ -1,6 +1,6 @@
 """Write in-memory episodes (``policies.data.Episode``) as a real recording, for the tests."""
 
-from assistron.sim.recording import EpisodeWriter, default_features
+from assistron.recording import EpisodeWriter, default_features
 
 
 def add_episodes(writer: EpisodeWriter, episodes) -> None:

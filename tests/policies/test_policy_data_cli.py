@@ -1,4 +1,4 @@
-"""Reading LeRobot-v3 recordings of assistron.sim.recording, and the `policy` CLI on them."""
+"""Reading LeRobot-v3 recordings of assistron.recording, and the `policy` CLI on them."""
 
 from __future__ import annotations
 

@@ -16,7 +16,7 @@ from assistron.policies.data import (
     synthetic_episodes,
 )
 from assistron.policies.embedded import tiny_config
-from assistron.sim.recording import EpisodeWriter, RecordingError
+from assistron.recording import EpisodeWriter, RecordingError
 from policies.recording_helpers import add_episodes, write_recording
 
 SIZE = 32

@@ -10,7 +10,7 @@ import json
 import subprocess
 from pathlib import Path
 
-from assistron.sim.recording import EpisodeReader
+from assistron.recording import EpisodeReader
 from robots.helpers import ASSISTRON, franka_run
 
 

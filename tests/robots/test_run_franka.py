@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from assistron.recording import EpisodeReader
 from assistron.robots.franky_sim import speed_between, still_after
-from assistron.sim.recording import EpisodeReader
 from robots.helpers import franka_run
 
 

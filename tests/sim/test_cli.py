@@ -33,7 +33,7 @@ def test_render_writes_initial_and_goal_pngs(tmp_path):
 
 
 def test_expert_records_dataset(tmp_path):
-    from assistron.sim.recording import load_episode
+    from assistron.recording import load_episode
 
     args = _parser().parse_args(
         [
@@ -64,7 +64,7 @@ def test_bad_subtask_is_a_user_error(tmp_path):
 
 
 def test_expert_sequence_chains_subtasks_in_one_scene(tmp_path):
-    from assistron.sim.recording import load_episode
+    from assistron.recording import load_episode
 
     args = _parser().parse_args(
         [

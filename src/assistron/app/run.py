@@ -548,7 +548,7 @@ def _timeline(loop: Any, args: argparse.Namespace, log_path: Path) -> None:
 
 def _episode_writer(root: Path) -> Any:
     """LeRobotDataset-layout writer for the run, with the loop's p_it and prompt per frame."""
-    from assistron.sim import recording as R
+    from assistron import recording as R
 
     extras = {
         "p_it": R.Feature("float32", (1,)),  # -1: the detector was not evaluated this tick
@@ -565,7 +565,7 @@ def _frame_images(obs: Mapping[str, Any]) -> dict[str, Any]:
 def _frame(obs: Mapping[str, Any], images: dict[str, Any], rec: Any) -> dict[str, Any]:
     import numpy as np
 
-    from assistron.sim import recording as R
+    from assistron import recording as R
 
     state = np.concatenate([obs["joint_position"], obs["gripper_position"]]).astype(np.float32)
     mode = rec.mode.value.upper()

@@ -23,7 +23,7 @@ def register(subparsers: Any) -> None:
 
     def data_args(q: argparse.ArgumentParser) -> None:
         src = q.add_mutually_exclusive_group()
-        src.add_argument("--episodes", type=Path, help="recording root (assistron.sim.recording)")
+        src.add_argument("--episodes", type=Path, help="recording root (assistron.recording)")
         src.add_argument(
             "--synthetic", type=int, metavar="N", help="use N synthetic episodes (smoke test)"
         )
@@ -96,7 +96,7 @@ def _load_episodes(
             eps = [eps[i] for i in indices]
         return eps, source
     from assistron.detector.data import load_recorded_episodes
-    from assistron.sim.recording import EpisodeReader
+    from assistron.recording import EpisodeReader
 
     if indices is not None and Path(args.episodes).exists():
         n = EpisodeReader(args.episodes).num_episodes

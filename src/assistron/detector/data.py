@@ -8,7 +8,7 @@ An *episode* is any mapping with
 
 Episodes of any origin are accepted (expert, perturbed expert with hesitations / aborted
 approaches, teleoperation). :func:`from_recording` adapts the dicts of
-``assistron.sim.recording`` (LeRobotDataset-v3-like keys) to this protocol.
+``assistron.recording`` (LeRobotDataset-v3-like keys) to this protocol.
 """
 
 from __future__ import annotations
@@ -84,14 +84,14 @@ def validate_episode(episode: Mapping[str, Any], name: str = "episode") -> dict[
 def _as_mapping(record: Any) -> tuple[Mapping[str, Any], float | None]:
     """A recording's per-frame arrays as a mapping, and its fps if it carries one."""
     frames = getattr(record, "frames", None)
-    if isinstance(frames, Mapping):  # assistron.sim.recording.Episode
+    if isinstance(frames, Mapping):  # assistron.recording.Episode
         fps = getattr(record, "fps", None)
         return frames, None if fps is None else float(fps)
     if isinstance(record, Mapping):
         fps = record.get("fps")
         return record, None if fps is None else float(fps)
     raise DataError(
-        f"expected a recorded episode (mapping or assistron.sim.recording.Episode); got "
+        f"expected a recorded episode (mapping or assistron.recording.Episode); got "
         f"{type(record).__name__}"
     )
 
@@ -102,7 +102,7 @@ def from_recording(
     gripper_key: str | None = None,
     image_size: int | None = None,
 ) -> dict[str, Any]:
-    """Adapt one recorded episode (``assistron.sim.recording.Episode`` or a LeRobot-like dict)
+    """Adapt one recorded episode (``assistron.recording.Episode`` or a LeRobot-like dict)
     to the detector protocol. The gripper comes from ``gripper_key`` when given, else the first
     gripper key found, else the last dim of ``observation.state``; channel-first frames are
     transposed; with ``image_size`` the frames are resized on load (saves memory)."""
@@ -154,7 +154,7 @@ def load_recorded_episodes(
     progress: bool = False,
 ) -> list[dict[str, Any]]:
     """Load (wrist frames, gripper, fps; plus index, task, extras) of episodes written by
-    ``assistron.sim.recording``; only the wrist video and gripper columns are decoded. For
+    ``assistron.recording``; only the wrist video and gripper columns are decoded. For
     scripted-expert data pass ``gripper_key="action"`` (the commanded gripper): the measured
     closure of a large grasped object may never cross 0.5."""
     root = Path(root)
@@ -163,10 +163,10 @@ def load_recorded_episodes(
             f"no recording at {root}; record episodes first (e.g. `assistron sim expert`)"
         )
     try:
-        from assistron.sim.recording import EpisodeReader
+        from assistron.recording import EpisodeReader
     except ImportError as exc:  # pragma: no cover - depends on the sim package
         raise DataError(
-            "assistron.sim.recording is not available; pass episodes as dicts with 'wrist', "
+            "assistron.recording is not available; pass episodes as dicts with 'wrist', "
             "'gripper', 'fps' instead"
         ) from exc
     from tqdm.auto import tqdm

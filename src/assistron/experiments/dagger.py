@@ -258,7 +258,7 @@ def _label_slice_vision(
     from tqdm import tqdm
 
     from assistron.policies.demos import demo_frame
-    from assistron.sim.recording import EpisodeWriter, default_features
+    from assistron.recording import EpisodeWriter, default_features
     from assistron.sim.subtasks import get_subtask
 
     env = scoring_env(render=True)

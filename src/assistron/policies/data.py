@@ -1,6 +1,6 @@
 """Demonstration data for the embedded policy: an episode protocol, readers, chunked batches.
 
-Episodes come from the scripted expert's recordings (``assistron.sim.recording``, a
+Episodes come from the scripted expert's recordings (``assistron.recording``, a
 LeRobotDataset-v3-like layout: ``observation.images.exterior``, ``observation.images.wrist``,
 ``observation.state`` (8), ``action`` (8), one ``task`` prompt per episode) or from anything that
 follows :class:`EpisodeSource` -- e.g. :func:`synthetic_episodes` for tests. Only camera frames,
@@ -130,7 +130,7 @@ def read_episodes(
     tasks: Sequence[str] | None = None,
     cache: bool = True,
 ) -> list[Episode]:
-    """Episodes under ``root`` via ``assistron.sim.recording.EpisodeReader``.
+    """Episodes under ``root`` via ``assistron.recording.EpisodeReader``.
 
     ``image_size`` downscales frames while loading (keeps memory small; the recorded resolution
     is kept in :attr:`Episode.source_hw`); ``tasks`` keeps only those prompts.
@@ -146,7 +146,7 @@ def read_episodes(
             f"no recording at {root} (meta/info.json missing): record expert demonstrations "
             "first (`assistron policy record --out DIR`) or pass --data pointing at a recording"
         )
-    from assistron.sim.recording import EpisodeReader
+    from assistron.recording import EpisodeReader
 
     reader = EpisodeReader(root)
     selected = [

@@ -3,7 +3,7 @@
 Runs the simulator's scripted expert (:mod:`assistron.sim.expert`, which alone reads privileged
 object poses) through the whole scene-recovery sequence for each seed and saves every completed
 sub-task as its own episode with its canonical prompt, in the layout of
-:mod:`assistron.sim.recording`. Frame ``k`` pairs the observation *before* step ``k`` with the
+:mod:`assistron.recording`. Frame ``k`` pairs the observation *before* step ``k`` with the
 action applied at step ``k``. ``randomization`` picks the scene distribution per seed:
 ``"default"`` (the paper's table), ``"broad"`` (:meth:`RandomizationConfig.broad`), ``"dr"`` (the
 wide preset) or ``"mixed"`` (every third seed ``"dr"``, the others ``"broad"``); ``dart_noise``
@@ -41,9 +41,9 @@ def record_expert_demos(
     from tqdm import tqdm
 
     import assistron.sim  # registers the env id
+    from assistron.recording import EpisodeWriter, default_features
     from assistron.sim import subtasks as sim_subtasks
     from assistron.sim.env import EnvConfig
-    from assistron.sim.recording import EpisodeWriter, default_features
 
     names = (
         sim_subtasks.check_names(subtasks) if subtasks is not None else sim_subtasks.subtask_names()

@@ -112,7 +112,7 @@ def _record_episode(env, writer, subtask: str, obs, info, seed: int, args) -> tu
     failure only with ``--keep-failures``). Returns (success, saved, obs, info, env ended)."""
     import numpy as np
 
-    from assistron.sim import recording
+    from assistron import recording
     from assistron.sim.expert import PerturbConfig, perturbed, solve
     from assistron.sim.subtasks import get_subtask
 
@@ -152,7 +152,7 @@ def _record_episode(env, writer, subtask: str, obs, info, seed: int, args) -> tu
 def _expert(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from assistron.sim import recording
+    from assistron import recording
     from assistron.sim.env import EnvConfig, SceneRecoveryEnv
 
     if args.episodes < 1:

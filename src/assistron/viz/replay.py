@@ -84,7 +84,7 @@ def replay_episode(
     kinematics = None
     fps = None
     if (root / "meta" / "info.json").exists():
-        from assistron.sim import recording
+        from assistron import recording
 
         reader = recording.EpisodeReader(root)
         index = episode if episode is not None else _pick_episode(reader, rows, seed)

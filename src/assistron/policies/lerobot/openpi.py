@@ -1,7 +1,6 @@
 """openpi's pi0.5-DROID as a LeRobot checkpoint: ``assistron policy import-openpi SRC OUT``.
 
 ``SRC`` is what openpi's own JAX -> PyTorch converter writes
-<<<<<<< HEAD
 (``examples/convert_jax_model_to_pytorch.py --config_name pi05_droid``): ``model.safetensors`` in
 openpi's ``PI0Pytorch`` key layout, the converter's ``config.json`` and the checkpoint's
 ``assets/droid/norm_stats.json`` (or a ``norm_stats.json`` beside the weights). ``OUT`` is a folder
@@ -10,36 +9,6 @@ openpi's ``PI0Pytorch`` key layout, the converter's ``config.json`` and the chec
 shape checked first), the processors (quantile statistics as openpi normalizes, the tokenizer) and
 ``assistron.json`` (:mod:`.sidecar`: the ``droid`` action space, the speed factor, default
 1/3, and the camera mapping). ``docs/decisions.md`` has the layout and the ``+ 1e-6``.
-=======
-(``examples/convert_jax_model_to_pytorch.py --config_name pi05_droid``, run in openpi's
-environment): ``model.safetensors`` in openpi's ``PI0Pytorch`` key layout, the converter's
-``config.json`` (``action_horizon``, ``action_dim``, ``precision``) and the checkpoint's
-``assets/droid/norm_stats.json`` (or a ``norm_stats.json`` beside the weights). ``OUT`` is a
-folder ``--policy lerobot:OUT`` loads as LeRobot's own ``PI05Policy``:
-
-* ``config.json``: pi0.5 with openpi's ``pi05_droid`` layout -- chunks of 15 (``chunk_size`` =
-  ``n_action_steps`` = the converter's ``action_horizon``) x 32 model dims, 8-dim state
-  (7 joints + gripper) and 8 executed action dims (7 DROID joint velocities + gripper
-  position), 224 x 224 views ``base_0_rgb`` / ``left_wrist_0_rgb`` / ``right_wrist_0_rgb``
-  (the right wrist is never fed: LeRobot then gives it a masked empty image, as openpi's
-  ``DroidInputs`` does), prompts of 200 tokens with the state in the prompt (openpi's
-  ``discrete_state_input``);
-* ``model.safetensors``: a copy of the converter's file, byte for byte (LeRobot's
-  ``PI05Policy`` maps openpi's key names when it loads; the import first checks every key
-  and shape against the model on the meta device, so a wrong file is refused before anything
-  is written);
-* the processors, with the quantile statistics exactly as openpi normalizes (below) and the
-  tokenizer saved into the folder;
-* ``assistron.json`` (:mod:`.sidecar`): the ``droid`` action space, the speed factor (default
-  1/3: the paper authors'; DROID's own scale is 1) and the camera mapping (exterior ->
-  ``base_0_rgb``, wrist -> ``left_wrist_0_rgb``).
-
-**Quantile statistics.** openpi normalizes ``(x - q01) / (q99 - q01 + 1e-6) * 2 - 1`` and
-unnormalizes with the same ``+ 1e-6``; LeRobot's QUANTILES mode uses ``q99 - q01`` without
-it. The import writes ``q99 + 1e-6`` as LeRobot's ``q99`` (computed in float64), so LeRobot's
-range *is* openpi's; what is left is LeRobot's float32 storage of the statistics
-(``tests/policies/lerobot/test_openpi_import.py`` measures both).
->>>>>>> arch3-testing
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from assistron.sim.recording.integrity import (
+from assistron.recording.integrity import (
     _parse_features,
     _read_episode_rows,
     _read_info,
@@ -25,7 +25,7 @@ from assistron.sim.recording.integrity import (
     _static_info,
     _tasks_from_rows,
 )
-from assistron.sim.recording.layout import (
+from assistron.recording.layout import (
     PendingEpisode,
     _atomic_write_parquet,
     _tasks_table,
@@ -36,8 +36,8 @@ from assistron.sim.recording.layout import (
     marker_json,
     static_info,
 )
-from assistron.sim.recording.reader import _load_columns
-from assistron.sim.recording.schema import (
+from assistron.recording.reader import _load_columns
+from assistron.recording.schema import (
     _NUMERIC,
     CHUNKS_SIZE,
     DATA_PATH,
@@ -62,8 +62,8 @@ from assistron.sim.recording.schema import (
     _validate,
     default_features,
 )
-from assistron.sim.recording.stats import _histogram_stats, _numeric_stats, dataset_stats_bytes
-from assistron.sim.recording.video import _VideoEncoder
+from assistron.recording.stats import _histogram_stats, _numeric_stats, dataset_stats_bytes
+from assistron.recording.video import _VideoEncoder
 from assistron.util.files import atomic_write_bytes, fsync_path, tmp_name
 
 logger = logging.getLogger(__name__)

@@ -1,4 +1,4 @@
-"""Tests for assistron.sim.recording (LeRobotDataset v3 style episode recording)."""
+"""Tests for assistron.recording (LeRobotDataset v3 style episode recording)."""
 
 from __future__ import annotations
 
@@ -16,8 +16,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from assistron.sim import recording
-from assistron.sim.recording import (
+from assistron import recording
+from assistron.recording import (
     CONTROL_MODES,
     EXTERIOR_KEY,
     WRIST_KEY,
@@ -29,12 +29,12 @@ from assistron.sim.recording import (
     load_episode,
 )
 
-SRC = Path(recording.__file__).resolve().parents[3]  # src/ (recording is a package)
+SRC = Path(recording.__file__).resolve().parents[2]  # src/ (recording is a package)
 
 # Shared by the tests and the crash subprocesses: a deterministic, smooth test episode.
 FRAMES_SRC = """
 import numpy as np
-from assistron.sim.recording import Feature, VideoConfig, default_features
+from assistron.recording import Feature, VideoConfig, default_features
 
 MODES = ("AUTO", "ASSIST", "VOICE", "STOP", "EXPERT")
 FEATURES = default_features(
@@ -390,7 +390,7 @@ def test_sigkill_mid_episode_keeps_completed_episodes(tmp_path: Path) -> None:
     proc = _spawn(
         """
         import sys, time
-        from assistron.sim.recording import EpisodeWriter
+        from assistron.recording import EpisodeWriter
         w = EpisodeWriter(sys.argv[1], features=FEATURES, video=VIDEO)
         for ep in range(3):
             for t in range(episode_length(ep) if ep < 2 else 60):
@@ -432,7 +432,7 @@ def test_sigkill_at_random_moment_while_saving(tmp_path: Path) -> None:
     proc = _spawn(
         """
         import sys
-        from assistron.sim.recording import EpisodeWriter
+        from assistron.recording import EpisodeWriter
         w = EpisodeWriter(sys.argv[1], features=FEATURES, video=VIDEO)
         for ep in range(10_000):
             for t in range(2):

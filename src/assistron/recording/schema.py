@@ -1,6 +1,6 @@
 """What a recording is made of: the layout's constants and paths, :class:`Feature` and its
 validation, :class:`VideoConfig`, :class:`EpisodeInfo` and the digests every file is checked
-against (the package docstring of :mod:`assistron.sim.recording` describes the layout)."""
+against (the package docstring of :mod:`assistron.recording` describes the layout)."""
 
 from __future__ import annotations
 

@@ -12,8 +12,8 @@ from pathlib import Path
 import av
 import numpy as np
 
-from assistron.sim.recording.integrity import _read_bytes
-from assistron.sim.recording.schema import _FIX, RecordingError, VideoConfig, _sha256
+from assistron.recording.integrity import _read_bytes
+from assistron.recording.schema import _FIX, RecordingError, VideoConfig, _sha256
 
 
 class _VideoEncoder:

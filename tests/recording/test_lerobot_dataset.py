@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 import torch
 
-from assistron.sim import recording
-from assistron.sim.recording.schema import INDEX_KEYS, _validate
+from assistron import recording
+from assistron.recording.schema import INDEX_KEYS, _validate
 from assistron.sim.robot import SimRobot
 
 torch.set_num_threads(1)

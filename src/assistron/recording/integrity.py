@@ -14,7 +14,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from assistron.sim.recording.schema import (
+from assistron.recording.schema import (
     _FIX,
     _HIST_PREFIX,
     CODEBASE_VERSION,

@@ -18,7 +18,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from assistron.sim.recording import (
+from assistron.recording import (
     EpisodeReader,
     EpisodeWriter,
     Feature,

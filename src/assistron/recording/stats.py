@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from assistron.sim.recording.schema import QUANTILES, _json_bytes
+from assistron.recording.schema import QUANTILES, _json_bytes
 
 
 def _numeric_stats(x: np.ndarray) -> dict[str, np.ndarray]:

@@ -15,7 +15,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from assistron.sim.recording.schema import (
+from assistron.recording.schema import (
     _ARROW,
     _CODEC_NAMES,
     _HIST_PREFIX,
@@ -36,7 +36,7 @@ from assistron.sim.recording.schema import (
     _sha256,
     video_sha_key,
 )
-from assistron.sim.recording.stats import _row_stat
+from assistron.recording.stats import _row_stat
 from assistron.util.files import fsync_write, tmp_name
 
 
@@ -179,7 +179,7 @@ def marker_json(first_verified: int, video: VideoConfig, static: Mapping[str, An
     fixed part and the first episode whose row carries digests; self-hashed."""
     body = {
         "layout_version": LAYOUT_VERSION,
-        "writer": "assistron.sim.recording.EpisodeWriter",
+        "writer": "assistron.recording.EpisodeWriter",
         "files_per_episode": 1,
         "file_index": "chunk_index = episode // chunks_size, "
         "file_index = episode % chunks_size; one episode per data/video/meta file",

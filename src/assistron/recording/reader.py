@@ -14,7 +14,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from assistron.errors import MissingFileError
-from assistron.sim.recording.integrity import (
+from assistron.recording.integrity import (
     _check_sha,
     _parse_features,
     _parse_parquet,
@@ -24,7 +24,7 @@ from assistron.sim.recording.integrity import (
     _read_marker,
     _resolve_tasks,
 )
-from assistron.sim.recording.schema import (
+from assistron.recording.schema import (
     _ARROW,
     _FIX,
     INDEX_KEYS,
@@ -37,7 +37,7 @@ from assistron.sim.recording.schema import (
     _EpisodeCounts,
     _sha256,
 )
-from assistron.sim.recording.video import _iter_video_bytes
+from assistron.recording.video import _iter_video_bytes
 
 
 def _type_ok(actual: pa.DataType, ft: Feature) -> bool:
