@@ -6,7 +6,8 @@ import math
 import pytest
 import torch
 
-from assistron.control.blenders import blending
+from assistron.control.blenders.diffusion import diffusion_assist
+from assistron.control.blenders.linear import linear_blend
 from assistron.core import flow, guidance
 from assistron.core.priors import bimodal_prior, gaussian_prior, smooth_chunk_prior
 
@@ -159,7 +160,7 @@ def test_bimodal_posterior_keeps_the_users_mode_linear_blend_lands_between(jacob
         prior_std=0.35 if jacobian == "vjp" else 1.0,
     )
     vla = flow.sample(prior.velocity, noise, 10)
-    lin = blending.linear_blend(vla, u, alpha=0.5)
+    lin = linear_blend(vla, u, alpha=0.5)
     # measured: guidance 100% in the mode; linear blending ~50% between the modes
     assert in_mode(post, +1) >= 0.9
     assert between(post) < 0.05
@@ -183,7 +184,7 @@ def test_diffusion_assist_with_noise_filled_latents_is_rougher_than_posterior():
     sigma = guidance.chunk_sigma_u(horizon, dims, 0.05, measured_dims=2)
     commanded = torch.isfinite(sigma)
     posterior = guidance.guided_sample(prior.velocity, noise, u, sigma, 10)
-    diffusion = blending.diffusion_assist(prior.velocity, noise, u, gamma=0.3, mask=commanded)
+    diffusion = diffusion_assist(prior.velocity, noise, u, gamma=0.3, mask=commanded)
     # measured: median jerk 54 (posterior) vs 146 (diffusion assistance)
     assert jerk_rms(diffusion).median() > 1.5 * jerk_rms(posterior).median()
 

@@ -134,6 +134,7 @@ def guidance_demo(out_dir: Path, num_samples: int = 3000, seed: int = 0) -> dict
     from assistron.core.flow import sample
     from assistron.core.priors import bimodal_prior
     from assistron.experiments.fidelity import (
+        FIDELITY_METHODS,
         MethodConfig,
         fidelity,
         mode_shares,
@@ -161,7 +162,7 @@ def guidance_demo(out_dir: Path, num_samples: int = 3000, seed: int = 0) -> dict
     }
     config = MethodConfig(prior_std=component_std, linear_alpha=0.5)
     runs = run_methods(prior, u, sigma_u, noise, config)
-    panels.update({names[k]: v for k, v in runs.items()})
+    panels.update({names.get(k) or FIDELITY_METHODS.describe(k) or k: v for k, v in runs.items()})
 
     rows = []
     for title, x in panels.items():
@@ -197,8 +198,12 @@ def _guidance_figure(panels: dict, rows: list[dict], u: Any, sigma_u: float, fig
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 3, figsize=(13, 8), sharex=True, sharey=True)
-    for ax, (title, x), row in zip(axes.flat, panels.items(), rows, strict=True):
+    cols = 3
+    nrows = -(-len(panels) // cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(13, 4 * nrows), sharex=True, sharey=True)
+    for ax in axes.flat[len(panels) :]:
+        ax.set_axis_off()
+    for ax, (title, x), row in zip(axes.flat, panels.items(), rows, strict=False):
         ax.scatter(x[:, 0], x[:, 1], s=3, alpha=0.35, color="tab:blue", rasterized=True)
         ax.scatter([u[0]], [u[1]], marker="*", s=250, color="tab:red", label="user command u")
         ax.axvspan(-1, 1, color="0.9", zorder=-1)

@@ -40,7 +40,7 @@ def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
         )
         for k in g:
             g[k].append(float(r[k]))
-    order = [b for b in BLENDINGS if b in groups]
+    order = [b for b in BLENDINGS if b in groups] + [b for b in groups if b not in BLENDINGS]
     summary: dict[str, Any] = {"blendings": {}, "tests": {}}
     for b in order:
         g = groups[b]

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from assistron.control.blenders import blending
+from assistron.control.blenders.diffusion import diffusion_assist
 from assistron.core import flow, guidance
 from assistron.core.priors import GaussianMixturePrior
 from assistron.util.registry import Registry
@@ -71,7 +71,7 @@ def _linear(prior, u, sigma, noise, config: MethodConfig) -> Tensor:
 
 @FIDELITY_METHODS.register("diffusion", "diffusion assist from a partial noising of u")
 def _diffusion(prior, u, sigma, noise, config: MethodConfig) -> Tensor:
-    return blending.diffusion_assist(
+    return diffusion_assist(
         prior.velocity, noise, u, config.gamma, config.num_steps, torch.isfinite(sigma)
     )
 

@@ -26,17 +26,15 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 from numpy.typing import ArrayLike, NDArray
 
+from assistron.control.blenders import BLENDERS
 from assistron.experiments import stats
 
 METHOD_COLORS: dict[str, str] = {
-    "Direct": "#4C72B0",
     "Direct joystick": "#4C72B0",
     "VLA": "#DD8452",
     "Assistron": "#55A868",
-    "Linear": "#8172B3",
-    "Posterior": "#55A868",
-    "Diffusion": "#C44E52",
 }
+"""The methods' colours by label; a blending's comes from its class (``Blender.color``)."""
 MODE_COLORS: dict[str, str] = {
     "Auto": "#55A868",
     "Assist": "#DD8452",
@@ -54,8 +52,12 @@ def default_path(path: str | Path | None, name: str) -> Path:
     return p
 
 
-def _color(name: str, i: int) -> str:
-    return METHOD_COLORS.get(name, f"C{i % 10}")
+def color_of(name: str, i: int) -> str:
+    """The colour of the method or blending labelled ``name`` (else matplotlib's ``Ci``)."""
+    if name in METHOD_COLORS:
+        return METHOD_COLORS[name]
+    by_label = {getattr(c, "label", n): getattr(c, "color", None) for n, c in BLENDERS.items()}
+    return by_label.get(name) or f"C{i % 10}"
 
 
 def _vec(name: str, v: ArrayLike) -> NDArray[np.float64]:
@@ -111,7 +113,7 @@ def _strip(ax: Axes, pos: float, values: NDArray[np.float64], color: str, seed: 
 
 def _boxes(ax: Axes, data: Sequence[NDArray[np.float64]], names: Sequence[str]) -> None:
     for i, (v, n) in enumerate(zip(data, names, strict=True)):
-        c = _color(n, i)
+        c = color_of(n, i)
         ax.boxplot(
             [v],
             positions=[i],
@@ -250,12 +252,12 @@ def plot_blending(
             capsize=4,
             width=0.6,
             alpha=0.55,
-            color=[_color(n, i) for i, n in enumerate(names)],
+            color=[color_of(n, i) for i, n in enumerate(names)],
             edgecolor="black",
             lw=0.6,
         )
         for i, v in enumerate(vals):
-            _strip(ax, i, v, _color(names[i], i), seed=10 * k + i)
+            _strip(ax, i, v, color_of(names[i], i), seed=10 * k + i)
         ymax = max(float(v.max()) for v in vals)
         step = 0.08 * ymax
         n_sig = significance_brackets(

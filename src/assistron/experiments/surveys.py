@@ -51,7 +51,7 @@ from numpy.typing import NDArray
 
 from assistron.errors import ConfigError, MissingFileError
 from assistron.experiments import stats
-from assistron.experiments.figures import METHOD_COLORS, default_path, significance_brackets
+from assistron.experiments.figures import color_of, default_path, significance_brackets
 
 COLUMNS: tuple[str, ...] = ("participant", "method", "instrument", "item", "score")
 DEFAULT_METHODS: tuple[str, ...] = ("Direct", "VLA", "Assistron")
@@ -451,7 +451,7 @@ def plot_survey(
     for j, m in enumerate(methods):
         pos = [i + (j - (k - 1) / 2) * width for i in range(len(items))]
         vals = [paired_scores(data, instrument, it, True)[1][m] for it, _ in items]
-        color = METHOD_COLORS.get(m, f"C{j}")
+        color = color_of(m, j)
         ax.boxplot(
             vals,
             positions=pos,
@@ -486,9 +486,7 @@ def plot_survey(
     ax.set_title(
         title or f"{name}: Wilcoxon signed-rank + BH (* p<.05, ** p<.01, *** p<.001)", fontsize=10
     )
-    handles = [
-        Patch(facecolor=METHOD_COLORS.get(m, f"C{j}"), alpha=0.55) for j, m in enumerate(methods)
-    ]
+    handles = [Patch(facecolor=color_of(m, j), alpha=0.55) for j, m in enumerate(methods)]
     handles.append(Line2D([], [], marker="D", color="grey", mec="black", ls="", ms=4))
     ax.legend(
         handles,

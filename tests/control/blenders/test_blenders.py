@@ -16,7 +16,8 @@ from assistron.control.blenders import (
     loop_guide,
     make_blender,
 )
-from assistron.control.blenders.blending import diffusion_assist, linear_blend
+from assistron.control.blenders.diffusion import diffusion_assist
+from assistron.control.blenders.linear import linear_blend
 from assistron.core.guidance import guided_sample, guided_velocity
 from assistron.core.priors import gaussian_prior
 
@@ -87,6 +88,7 @@ from assistron.core.flow import sample
 class Halfway:
     name: ClassVar[str] = "halfway"
     label: ClassVar[str] = "Halfway"
+    color: ClassVar[str] = "#123456"
     uses_policy: ClassVar[bool] = True
 
     def fuse(self, velocity, noise, u, sigma, num_steps):
@@ -114,9 +116,26 @@ def test_adding_a_blender_is_one_file_plus_its_registration(tmp_path, field):
         cfg = LoopConfig(method="assist_only", blending="halfway")
         assert cfg.blending == "halfway"
         _run_assist_only_loop(cfg)
+        _the_ablation_and_the_figures_take_it()
     finally:
         BLENDERS.remove("halfway")
         sys.modules.pop("halfway_blender", None)
+
+
+def _the_ablation_and_the_figures_take_it():
+    """The ablation's summary and statistics include it; the figures draw it in its colour."""
+    from assistron.experiments.ablation import summarize
+    from assistron.experiments.figures import color_of
+
+    rows = [
+        {"blending": b, "completion_time": t, "trajectory_length": 1.0 + t, "partial_success": 1}
+        for b in ("posterior", "halfway")
+        for t in (10.0, 12.0, 14.0, 16.0)
+    ]
+    summary = summarize(rows)
+    assert list(summary["blendings"]) == ["posterior", "halfway"]
+    assert "Halfway" in summary["tests"]["completion_time"]["markdown"]
+    assert color_of("Halfway", 0) == "#123456" and color_of("Posterior", 1) == "#55A868"
 
 
 def _run_assist_only_loop(cfg):

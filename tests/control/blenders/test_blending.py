@@ -1,31 +1,33 @@
-"""assistron.control.blenders.blending: the paper's baselines."""
+"""The blenders' math: direct, linear_blend and diffusion_assist (the paper's baselines)."""
 
 import pytest
 import torch
 
-from assistron.control.blenders import blending
+from assistron.control.blenders.diffusion import diffusion_assist
+from assistron.control.blenders.direct import direct
+from assistron.control.blenders.linear import linear_blend
 from assistron.core.priors import gaussian_prior
 
 
 def test_direct_executes_u():
     u = torch.randn(15, 8)
-    out = blending.direct(u)
+    out = direct(u)
     assert torch.equal(out, u) and out is not u
     with pytest.raises(ValueError, match="NaN"):
-        blending.direct(torch.tensor([float("nan")]))
+        direct(torch.tensor([float("nan")]))
 
 
 def test_linear_blend_formula_and_mask():
     a, u = torch.zeros(15, 8), torch.ones(15, 8)
-    assert torch.allclose(blending.linear_blend(a, u, 0.25), torch.full((15, 8), 0.25))
+    assert torch.allclose(linear_blend(a, u, 0.25), torch.full((15, 8), 0.25))
     mask = torch.zeros(15, 8, dtype=torch.bool)
     mask[:, :7] = True
-    out = blending.linear_blend(a, u, 0.5, mask=mask)
+    out = linear_blend(a, u, 0.5, mask=mask)
     assert torch.all(out[:, :7] == 0.5) and torch.all(out[:, 7] == 0)
     with pytest.raises(ValueError, match="alpha"):
-        blending.linear_blend(a, u, 1.5)
+        linear_blend(a, u, 1.5)
     with pytest.raises(ValueError, match="u has shape"):
-        blending.linear_blend(a, torch.ones(15, 7), 0.5)
+        linear_blend(a, torch.ones(15, 7), 0.5)
 
 
 def test_diffusion_assist_starts_from_noised_command_and_pure_noise_elsewhere():
@@ -39,7 +41,7 @@ def test_diffusion_assist_starts_from_noised_command_and_pure_noise_elsewhere():
     u = torch.ones(15, 32)
     mask = torch.zeros(15, 32, dtype=torch.bool)
     mask[:, :8] = True
-    out = blending.diffusion_assist(recorder, noise, u, gamma=0.3, num_steps=10, mask=mask)
+    out = diffusion_assist(recorder, noise, u, gamma=0.3, num_steps=10, mask=mask)
     start, t0 = seen["first"]
     assert t0 == pytest.approx(0.7)
     assert torch.allclose(start[:, :8], 0.7 * u[:, :8] + 0.3 * noise[:, :8])
@@ -52,10 +54,10 @@ def test_diffusion_assist_with_gamma_one_is_the_unguided_sampler():
     noise = torch.randn(10, 4, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
     from assistron.core.flow import sample
 
-    out = blending.diffusion_assist(prior.velocity, noise, torch.zeros(4), gamma=1.0)
+    out = diffusion_assist(prior.velocity, noise, torch.zeros(4), gamma=1.0)
     assert torch.equal(out, sample(prior.velocity, noise, 10))
 
 
 def test_diffusion_assist_rejects_bad_gamma():
     with pytest.raises(ValueError, match="gamma"):
-        blending.diffusion_assist(lambda a, t: a, torch.zeros(3), torch.zeros(3), gamma=1.2)
+        diffusion_assist(lambda a, t: a, torch.zeros(3), torch.zeros(3), gamma=1.2)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any, ClassVar, Protocol
 
+import torch
 from torch import Tensor
 
 from assistron.core.flow import Velocity
@@ -20,7 +21,8 @@ class Blender(Protocol):
     with the policy's velocity field into one normalized chunk.
 
     ``uses_policy``: False for a blender that ignores the VLA (Direct): the loop then executes the
-    user's command without asking the policy. ``label``: how figures and tables name it.
+    user's command without asking the policy. ``label``: how figures and tables name it;
+    ``color``: its colour in the figures.
     Optional, ``denoiser(u, sigma)``: the blender's guidance for a backend that runs its own
     denoising loop (LeRobot's), a map from the policy's velocity field to the guided one
     (:func:`loop_guide`); a blender without it fuses outside the loop, by ``fuse`` on the
@@ -29,6 +31,7 @@ class Blender(Protocol):
 
     name: ClassVar[str]
     label: ClassVar[str]
+    color: ClassVar[str]
     uses_policy: ClassVar[bool]
 
     def fuse(
@@ -77,3 +80,28 @@ def make_blender(name: str, params: Mapping[str, Any] | None = None) -> Blender:
         raise ConfigError(
             f"bad parameters {dict(params or {})} for blending {name!r}: {exc}"
         ) from exc
+
+
+def check_command(a: Tensor, u: Tensor, name_a: str) -> Tensor:
+    """``u`` as a tensor like ``a`` (one value per chunk element, finite); else ValueError."""
+    u = torch.as_tensor(u, dtype=a.dtype, device=a.device)
+    if u.shape != a.shape and u.shape != a.shape[1:]:
+        raise ValueError(
+            f"u has shape {tuple(u.shape)} but {name_a} has shape {tuple(a.shape)}; "
+            "pass one value per chunk element"
+        )
+    if not torch.isfinite(u).all():
+        raise ValueError("u contains NaN or Inf; use a mask for elements without a command")
+    return u
+
+
+def check_mask(mask: Tensor | None, ref: Tensor) -> Tensor:
+    """``mask`` as a bool tensor of the chunk's shape (None: every element commanded)."""
+    if mask is None:
+        return torch.ones(ref.shape, dtype=torch.bool, device=ref.device)
+    mask = torch.as_tensor(mask, dtype=torch.bool, device=ref.device)
+    if mask.shape != ref.shape and mask.shape != ref.shape[1:]:
+        raise ValueError(
+            f"mask has shape {tuple(mask.shape)} but the chunk has shape {tuple(ref.shape)}"
+        )
+    return mask

@@ -1,4 +1,5 @@
-"""Direct: the user's command is executed as is; the VLA is not asked (pure teleoperation)."""
+"""Direct, the user's command executed as is and the VLA not asked (pure teleoperation):
+:func:`direct` (the math) and :class:`Direct` (the blender)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,14 @@ from assistron.control.blenders.base import register_blender
 from assistron.core.flow import Velocity
 
 
+def direct(u: Tensor) -> Tensor:
+    """Pure teleoperation: execute the user's command as is (the paper's *Direct*)."""
+    u = torch.as_tensor(u)
+    if not torch.isfinite(u).all():
+        raise ValueError("u contains NaN or Inf")
+    return u.clone()
+
+
 @register_blender
 @dataclass(frozen=True)
 class Direct:
@@ -20,6 +29,7 @@ class Direct:
 
     name: ClassVar[str] = "direct"
     label: ClassVar[str] = "Direct"
+    color: ClassVar[str] = "#4C72B0"
     uses_policy: ClassVar[bool] = False
 
     def fuse(

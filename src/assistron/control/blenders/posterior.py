@@ -27,6 +27,7 @@ class Posterior:
 
     name: ClassVar[str] = "posterior"
     label: ClassVar[str] = "Posterior"
+    color: ClassVar[str] = "#55A868"
     uses_policy: ClassVar[bool] = True
     jacobian: Jacobian = "identity"
     max_weight: float | None = None
