@@ -55,24 +55,20 @@ def wall_run(seconds: float, execution: str, delay: float, policy: str | None) -
     """One paced run of `assistron run`'s system; see the module docstring."""
     import torch
 
+    from assistron.app.run import system_config_of
     from assistron.assembly.realtime import RealtimeRunner
-    from assistron.assembly.system import RunOptions, build_system
+    from assistron.assembly.system import build_system
     from assistron.experiments.smoothness import boundary_jumps
     from assistron.teleop.devices import ScriptedTeleop
     from assistron.teleop.person import PersonInput
     from realtime import scripted_frames
 
     torch.set_num_threads(1)
-    options = RunOptions(
-        method="assistron",
-        policy=policy,
-        seconds=seconds,
-        record=False,
-        execution=execution,
-        policy_delay=str(delay) if delay else None,
-    )
+    argv = ["--seconds", str(seconds), "--no-record", "--execution", execution]
+    argv += ["--policy", policy] if policy else []
+    argv += ["--policy-delay", str(delay)] if delay else []
     frames = scripted_frames(seconds)
-    system = build_system(options.system_config(), lambda env: PersonInput(ScriptedTeleop(frames)))
+    system = build_system(system_config_of(argv), lambda env: PersonInput(ScriptedTeleop(frames)))
     loop, planning_misses, recs = system.loop, 0, []
     try:
         loop.reset(seed=0)

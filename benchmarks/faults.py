@@ -26,7 +26,7 @@ crash and the rest go on in a fresh worker.
 
 The table is :data:`SCENARIOS`, one :class:`fault_scenarios.Scenario` (name, what is injected,
 the run) per fault. The parts ``tests/app/test_faults.py`` shares (the plant trace, the
-injectors, the system through :class:`assistron.assembly.system.RunOptions`) are in
+injectors, the system through :func:`assistron.app.run.system_config_of`) are in
 :mod:`assistron.testing.faults`; the scripted person in ``benchmarks/fault_scenarios.py``; the
 measurements and the stepped or paced session in ``benchmarks/fault_measure.py``; the scenarios,
 their table and the orchestration here.
@@ -724,7 +724,7 @@ def _cameras(videos: dict[str, Path], wrist_frames: int | None = None) -> list[s
 
 def make_franka_system(frames: list, cameras: list[str]) -> Any:
     """:func:`make_system` on franky-sim (``--robot franka:127.0.0.1``) with file cameras."""
-    return make_system(frames, on_end="hold", robot="franka:127.0.0.1", cameras=tuple(cameras))
+    return make_system(frames, on_end="hold", robot="franka:127.0.0.1", camera=tuple(cameras))
 
 
 def _robot(kind: str):

@@ -68,13 +68,12 @@ def run_loop(seconds: float, out: Path, execution: str = "async") -> dict:
 
     from assistron.app import run
     from assistron.assembly.realtime import RealtimeRunner
-    from assistron.assembly.system import RunOptions, build_system
+    from assistron.assembly.system import build_system
     from assistron.teleop.devices import ScriptedTeleop
     from assistron.teleop.person import PersonInput
 
     torch.set_num_threads(1)
-    options = RunOptions(method="assistron", seconds=seconds, execution=execution)
-    config = options.system_config()
+    config = run.system_config_of(["--seconds", str(seconds), "--execution", execution])
     frames = scripted_frames(seconds)
     system = build_system(config, lambda env: PersonInput(ScriptedTeleop(frames)))
     writer = run._episode_writer(out / "dataset")
@@ -89,7 +88,7 @@ def run_loop(seconds: float, out: Path, execution: str = "async") -> dict:
             for rec in runner.tick():
                 writer.add_frame(run._frame(obs, images, rec))
                 modes[rec.mode.value] = modes.get(rec.mode.value, 0) + 1
-        writer.save_episode(task=options.prompt)
+        writer.save_episode(task=config.prompt)
     finally:
         writer.close()
         system.close()

@@ -75,15 +75,15 @@ def retention(ticks: int = 1500) -> dict[str, Any]:
 
     from assistron.app import run
     from assistron.assembly.realtime import RealtimeRunner
-    from assistron.assembly.system import RunOptions, build_system
+    from assistron.assembly.system import build_system
     from assistron.teleop.devices import ScriptedTeleop
     from assistron.teleop.person import PersonInput
 
     torch.set_num_threads(1)
-    options = RunOptions(method="assistron", seconds=3600.0, keep_records=run.RECORDS_KEPT)
+    config = run.system_config_of(["--seconds", "3600"])
     frames = scripted_frames()
     pad = ScriptedTeleop(frames, on_end="loop")
-    system = build_system(options.system_config(), lambda env: PersonInput(pad))
+    system = build_system(config, lambda env: PersonInput(pad))
     loop = system.loop
     loop.reset(seed=0)
     with tempfile.TemporaryDirectory(prefix="assistron-retention-") as tmp:

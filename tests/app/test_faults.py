@@ -2,7 +2,7 @@
 interaction detector (the fast subset of ``benchmarks/faults.py``).
 
 One system is built for the module (:func:`assistron.testing.faults.make_system`:
-``build_system`` on the ``RunOptions`` ``assistron run`` uses; the plant trace and the injectors
+``build_system`` on the config ``assistron run`` builds; the plant trace and the injectors
 are the benchmark's too, from :mod:`assistron.testing.faults`); each test
 gives it a fresh scripted pad, injects one fault into a real part (the policy's or detector's
 output, the pad, the microphone, the policy server, the MuJoCo state, the process) and checks
@@ -38,7 +38,7 @@ STILL = 0.1  # rad/s, measured arm speed two periods after a zero command
 @pytest.fixture(scope="module")
 def system():
     torch.set_num_threads(1)
-    s = make_system([])  # as assistron run builds it: RunOptions, no recording, sync
+    s = make_system([])  # as assistron run builds it: no recording, sync
     s.plant = PlantTrace(s.env)
     s.base_policy, s.base_detector = s.loop.policy, s.loop.detector
     yield s

@@ -4,6 +4,7 @@ import pytest
 
 from assistron.assembly.system import Models, SystemConfig, build_system, load_policy
 from assistron.control.loop import LoopConfig
+from assistron.errors import ConfigError
 from assistron.policies.registry import PolicySpec, parse_policy
 
 
@@ -95,44 +96,24 @@ def test_the_cell_safety_uses_the_robot_models_joint_ranges_and_the_cell_box():
         system.close()
 
 
-def test_run_options_are_the_one_way_from_a_runs_flags_to_a_system():
-    import argparse
-
+def test_a_runs_flags_set_the_system_configs_fields():
     from assistron.app import run
-    from assistron.assembly.system import RunOptions
 
-    parser = argparse.ArgumentParser()
-    run.register(parser.add_subparsers())
-    args = parser.parse_args(
-        [
-            "run",
-            "--method",
-            "vla",
-            "--execution",
-            "sync",
-            "--no-record",
-            "--policy-delay",
-            "0.05",
-            "--seed",
-            "3",
-        ]
-    )
-    options = run.run_options(args)
-    assert options == RunOptions(
-        method="vla",
-        execution="sync",
-        record=False,
-        seed=3,
-        policy_delay="0.05",
-        keep_records=run.RECORDS_KEPT,
-    )
-    config = options.system_config()
+    argv = ["--method", "vla", "--execution", "sync", "--no-record", "--policy-delay", "0.05"]
+    config = run.system_config_of([*argv, "--seed", "3", "--open-loop-steps", "6"])
     assert config.loop.method == "vla" and config.loop.execution == "sync"
-    assert config.loop.keep_records == run.RECORDS_KEPT and config.render is None
+    assert config.loop.seed == 3 and config.render is None
+    assert config.loop.open_loop_steps == 6 and config.loop.schedule.min_execution_steps == 6
+    assert config.loop.keep_records == run.RECORDS_KEPT and not config.loop.detector_every_step
     assert config.policy_delay == "0.05" and config.time_limit_s == 420.0
-    assert RunOptions().system_config().render is True  # recording renders every camera
-    with pytest.raises(ValueError, match="execution"):
-        RunOptions(execution="later").system_config()
+    assert config.prompt == "open the drawer" and config.models == Models()
+    default = run.system_config_of([])
+    assert default.render is True and default.loop.execution == "async"  # a recording renders
+    assert default.loop.open_loop_steps == LoopConfig().open_loop_steps  # not given: the field's
+    with pytest.raises(SystemExit):  # argparse's one-line error, from the field's Literal type
+        run.system_config_of(["--execution", "later"])
+    with pytest.raises(ConfigError, match="unknown method 'teleport'"):
+        run.system_config_of(["--method", "teleport"])
 
 
 def test_consumer_render_sizes_cover_every_reader_at_the_render_scale():

@@ -12,6 +12,7 @@ from assistron.control.blenders import BLENDERS
 from assistron.control.methods import METHODS
 from assistron.core.action_space import ACTION_SPACES
 from assistron.core.robot_specs import ROBOT_SPECS
+from assistron.core.vocabulary import VOCABULARY
 from assistron.errors import ConfigError
 from assistron.experiments.fidelity import FIDELITY_METHODS
 from assistron.experiments.sweep import _EXECUTORS
@@ -40,6 +41,7 @@ KINDS = [
     (ACTION_SPACES, None),
     (OBJECTS, None),
     (FIDELITY_METHODS, None),
+    (VOCABULARY, None),
 ]
 
 

@@ -34,6 +34,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from assistron.assembly.system import Models, SystemConfig
 from assistron.control.methods import METHODS
 from assistron.errors import RobotConnectionError, UserError
 from assistron.policies.registry import policy_help
@@ -41,6 +42,7 @@ from assistron.robots.cameras import camera_help
 from assistron.robots.registry import robot_help
 from assistron.teleop.ik import DEFAULT_IK, IK_SOLVERS
 from assistron.teleop.person import DEVICES
+from assistron.util.flags import Flag, add_flags, build, flag_values
 
 _log = logging.getLogger("assistron.app.run")
 _DISK_FULL = (errno.ENOSPC, errno.EDQUOT)
@@ -88,40 +90,59 @@ def _person_args(p: argparse.ArgumentParser) -> None:
         help="CTranslate2 Whisper folder (default: the model a PyPI package ships)",
     )
     p.add_argument("--no-voice", action="store_true", help="no microphone; use --prompt")
-    p.add_argument("--prompt", default="open the drawer", help="instruction at the start")
+    add_flags(p, SystemConfig, _PERSON_FLAGS)
+
+
+_PERSON_FLAGS = (Flag("--prompt", "prompt", "instruction at the start", "open the drawer"),)
+
+
+def _system_flags() -> tuple[Flag, ...]:
+    """``assistron run``'s flags that set a :class:`SystemConfig` field (typed by the field);
+    their help is generated now, so every registered entry is listed."""
+    return (
+        Flag("--robot", "robot", robot_help()),
+        Flag("--camera", "cameras", camera_help() + " (a real arm's cameras)", metavar="VIEW=SPEC"),
+        Flag("--method", "loop.method", METHODS.help_text(default="assistron"), "assistron"),
+        Flag("--ik", "ik", IK_SOLVERS.help_text(default=DEFAULT_IK)),
+        Flag(
+            "--open-loop-steps",
+            "loop.open_loop_steps",
+            "chunk steps executed before the next plan, sync and async (default: the "
+            "policy's, e.g. 8 for DROID's; else 8 sync / 5 async)",
+            None,
+            also=("loop.schedule.min_execution_steps",),
+        ),
+        Flag(
+            "--execution",
+            "loop.execution",
+            "async: real-time chunking, the tick never waits for the policy (a worker thread "
+            "plans); sync: each re-plan inside its tick",
+            "async",
+        ),
+        Flag(
+            "--policy-delay",
+            "policy_delay",
+            "add this inference delay to every plan (0.1, lognormal:0.1,0.3): "
+            "a GPU server's latency, before you have one",
+            metavar="SECONDS",
+        ),
+        Flag(
+            "--log-p-it",
+            "loop.detector_every_step",
+            "run the detector every tick to log p_it (default: only when it can "
+            "change the mode, which keeps real time on a loaded machine)",
+            False,
+        ),
+        Flag("--seed", "loop.seed", "scene seed"),
+        Flag("--seconds", "time_limit_s", "episode cut (paper: 420 s)"),
+    )
 
 
 def _system_args(p: argparse.ArgumentParser) -> None:
     """The system: the robot and its cameras, the method, the models, how it executes."""
-    p.add_argument("--robot", default="sim", help=robot_help())
-    p.add_argument(
-        "--camera",
-        action="append",
-        default=[],
-        metavar="VIEW=SPEC",
-        help=camera_help() + " (a real arm's cameras)",
-    )
-    p.add_argument(
-        "--method",
-        choices=METHODS.names(),
-        default="assistron",
-        help=METHODS.help_text(default="assistron"),
-    )
+    add_flags(p, SystemConfig, _system_flags())
     p.add_argument("--policy", default=None, help=policy_help())
     p.add_argument("--detector", type=Path, default=None, help="interaction-detector weights")
-    p.add_argument(
-        "--ik",
-        choices=IK_SOLVERS.names(),
-        default=DEFAULT_IK,
-        help=IK_SOLVERS.help_text(default=DEFAULT_IK),
-    )
-    p.add_argument(
-        "--open-loop-steps",
-        type=int,
-        default=None,
-        help="chunk steps executed before the next plan, sync and async (default: the "
-        "policy's, e.g. 8 for DROID's; else 8 sync / 5 async)",
-    )
     p.add_argument(
         "--home",
         action="store_true",
@@ -130,33 +151,11 @@ def _system_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--yes", action="store_true", help="with --home: do not ask before moving")
     p.add_argument(
-        "--execution",
-        choices=("async", "sync"),
-        default="async",
-        help="async: real-time chunking, the tick never waits for the policy (a "
-        "worker thread plans); sync: each re-plan inside its tick",
-    )
-    p.add_argument(
-        "--policy-delay",
-        default=None,
-        metavar="SECONDS",
-        help="add this inference delay to every plan (0.1, lognormal:0.1,0.3): "
-        "a GPU server's latency, before you have one",
-    )
-    p.add_argument(
         "--threads",
         type=int,
         default=1,
         help="torch threads (1: fastest beside other work on a small machine)",
     )
-    p.add_argument(
-        "--log-p-it",
-        action="store_true",
-        help="run the detector every tick to log p_it (default: only when it can "
-        "change the mode, which keeps real time on a loaded machine)",
-    )
-    p.add_argument("--seed", type=int, default=0, help="scene seed")
-    p.add_argument("--seconds", type=float, default=420.0, help="episode cut (paper: 420 s)")
 
 
 def _output_args(p: argparse.ArgumentParser) -> None:
@@ -206,28 +205,22 @@ def _voice(args: argparse.Namespace) -> tuple[Any, Any]:
     return pipeline, PushToTalkRecorder()
 
 
-def run_options(args: argparse.Namespace) -> Any:
-    """The :class:`~assistron.assembly.system.RunOptions` of these command-line arguments (the only
-    place that reads the system's options from argparse)."""
-    from assistron.assembly.system import RunOptions
+def system_config(args: argparse.Namespace) -> SystemConfig:
+    """The :class:`SystemConfig` of ``assistron run``'s arguments: the one place that maps them
+    (the typed flags by their fields; the models checked now; ``--no-record``: cameras render
+    only when a model needs them; the loop keeps a minute of records)."""
+    values = flag_values(args, (*_PERSON_FLAGS, *_system_flags()))
+    values |= {"loop.keep_records": RECORDS_KEPT, "render": None if args.no_record else True}
+    values["models"] = Models.resolve(args.policy, args.detector)
+    return build(SystemConfig, values)
 
-    return RunOptions(
-        method=args.method,
-        policy=args.policy,
-        detector=args.detector,
-        robot=args.robot,
-        cameras=tuple(args.camera),
-        ik=args.ik,
-        seed=args.seed,
-        seconds=args.seconds,
-        prompt=args.prompt,
-        open_loop_steps=args.open_loop_steps,
-        log_p_it=args.log_p_it,
-        record=not args.no_record,
-        execution=args.execution,
-        policy_delay=args.policy_delay,
-        keep_records=RECORDS_KEPT,
-    )
+
+def system_config_of(argv: list[str]) -> SystemConfig:
+    """The system ``assistron run ARGV`` builds (benchmarks and tests start from it)."""
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers()
+    register(sub)
+    return system_config(parser.parse_args(["run", *argv]))
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -237,7 +230,7 @@ def _run(args: argparse.Namespace) -> int:
     from assistron.teleop.person import PersonInput
 
     torch.set_num_threads(max(1, args.threads))
-    config = run_options(args).system_config()
+    config = system_config(args)
     voice, recorder = _voice(args)
     system = build_system(config, lambda env: PersonInput(_device(args), voice, recorder))
     from assistron.app import ui

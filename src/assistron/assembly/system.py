@@ -35,7 +35,7 @@ from assistron.core.interfaces import (
     UserInterface,
 )
 from assistron.errors import ConfigError, MissingFileError, PolicyUnavailableError
-from assistron.teleop.ik import DEFAULT_IK, IK_SOLVERS, IKSolver
+from assistron.teleop.ik import DEFAULT_IK, IK_SOLVERS
 
 _log = logging.getLogger(__name__)
 PACKAGE = Path(__file__).resolve().parent.parent
@@ -131,7 +131,7 @@ class SystemConfig:
     models: Models = field(default_factory=Models)
     robot: str = "sim"
     cameras: tuple[str, ...] = ()
-    ik: IKSolver = DEFAULT_IK
+    ik: str = DEFAULT_IK
     render: bool | None = None
     time_limit_s: float = 420.0
     prompt: str = ""
@@ -179,64 +179,6 @@ class SystemConfig:
     @property
     def needs_detector(self) -> bool:
         return get_method(self.loop.method).detector
-
-
-@dataclass(frozen=True)
-class RunOptions:
-    """What a person's run is made of, flat, as ``assistron run``'s flags say it (the CLI builds
-    one from its arguments; benchmarks and tests build one directly): the method, the models,
-    the robot and its cameras, the execution, the scene. :meth:`system_config` is the one way
-    from these options to a :class:`SystemConfig`. ``record``: render every camera (for the log
-    and the dataset); off, cameras render only when a model needs them. ``keep_records``: the
-    loop's record window (None: every tick, ``assistron run`` keeps a minute).
-    ``open_loop_steps``: the chunk steps executed before the next plan, in both executions
-    (None: the policy's action space says, e.g. 8 for DROID's; else the loop's defaults)."""
-
-    method: str = "assistron"
-    policy: str | None = None
-    detector: str | None = None
-    robot: str = "sim"
-    cameras: tuple[str, ...] = ()
-    ik: IKSolver = DEFAULT_IK
-    seed: int = 0
-    seconds: float = 420.0
-    prompt: str = "open the drawer"
-    open_loop_steps: int | None = None
-    log_p_it: bool = False
-    record: bool = True
-    execution: str = "async"
-    policy_delay: str | None = None
-    keep_records: int | None = None
-
-    def system_config(self) -> SystemConfig:
-        """The system these options describe (errors name the flag to fix)."""
-        from assistron.control.execution import AsyncConfig
-
-        steps = {}
-        if self.open_loop_steps is not None:
-            steps = {
-                "open_loop_steps": self.open_loop_steps,
-                "schedule": AsyncConfig(min_execution_steps=self.open_loop_steps),
-            }
-        loop = LoopConfig(
-            method=self.method,
-            **steps,
-            seed=self.seed,
-            detector_every_step=self.log_p_it,
-            keep_records=self.keep_records,
-            execution=self.execution,
-        )
-        return SystemConfig(
-            loop=loop,
-            models=Models.resolve(self.policy, self.detector),
-            ik=self.ik,
-            render=True if self.record else None,
-            time_limit_s=self.seconds,
-            prompt=self.prompt,
-            robot=self.robot,
-            cameras=tuple(self.cameras),
-            policy_delay=self.policy_delay,
-        )
 
 
 @dataclass

@@ -1,5 +1,5 @@
 """Faults to inject into a real system, and the system to inject them into: the system
-``assistron run`` builds (through :class:`assistron.assembly.system.RunOptions`) with a scripted
+``assistron run`` builds (through :func:`assistron.app.run.system_config_of`) with a scripted
 pad, a trace of the simulated arm's measured motion, and injectors (a faulty policy, detector or
 recorder around the real one). ``tests/app/test_faults.py`` and ``benchmarks/faults.py`` share
 them; the benchmark's scenario table and measurements are its own
@@ -45,14 +45,21 @@ class PlantTrace:
 # ----------------------------------------------------------------------------- building
 
 
-def run_options(**overrides: Any) -> Any:
-    """The options ``assistron run`` gives the system, as the fault runs use them: no
-    recording, synchronous execution, the run's record window; ``overrides`` on top."""
-    from assistron.app.run import RECORDS_KEPT
-    from assistron.assembly.system import RunOptions
-
-    base = dict(record=False, execution="sync", keep_records=RECORDS_KEPT, prompt=PROMPT)
-    return RunOptions(**{**base, **overrides})
+def run_args(**options: Any) -> list[str]:
+    """``assistron run``'s arguments as the fault runs use them (no recording, synchronous
+    execution, the fault prompt), then ``options`` as flags: ``log_p_it=True`` ->
+    ``--log-p-it``, ``policy="ws://..."`` -> ``--policy ws://...``, ``camera=(A, B)`` ->
+    ``--camera A --camera B``."""
+    argv = ["--no-record", "--execution", "sync", "--prompt", PROMPT]
+    for key, value in options.items():
+        flag = "--" + key.replace("_", "-")
+        if value is True:
+            argv.append(flag)
+        elif isinstance(value, (tuple, list)):
+            argv += [x for v in value for x in (flag, str(v))]
+        elif value not in (False, None):
+            argv += [flag, str(value)]
+    return argv
 
 
 def make_system(
@@ -62,14 +69,15 @@ def make_system(
     recorder: Any = None,
     **options: Any,
 ) -> Any:
-    """The system ``assistron run`` builds (:func:`run_options` with ``options``), with a
+    """The system ``assistron run`` builds (with :func:`run_args` of ``options``), with a
     scripted pad; reset on seed 0."""
+    from assistron.app.run import system_config_of
     from assistron.assembly.system import build_system
     from assistron.teleop.devices import ScriptedTeleop
     from assistron.teleop.person import PersonInput
 
     device = ScriptedTeleop(frames, on_end=on_end)
-    config = run_options(**options).system_config()
+    config = system_config_of(run_args(**options))
     system = build_system(config, lambda env: PersonInput(device, voice, recorder))
     system.loop.reset(seed=0)
     return system

@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -52,7 +52,7 @@ class LoopConfig:
     # not depend on the machine): async, the chunk arrives that many periods later; sync, the
     # tick that plans stalls and the robot side coasts meanwhile. None: async plans in a worker
     # thread (wall time), sync plans instantly in simulated time.
-    execution: str = "sync"
+    execution: Literal["sync", "async"] = "sync"
     schedule: AsyncConfig = field(default_factory=AsyncConfig)
     simulated_delay: str | None = None
     # how many of the latest tick records ``loop.records`` keeps (None: all, for the
