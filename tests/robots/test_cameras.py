@@ -24,9 +24,9 @@ def test_camera_specs_parse_and_bad_ones_name_the_fix(tmp_path):
     cases = [
         ("top=opencv:0", "VIEW one of"),
         ("wrist=gopro:1", "SPEC must be one of"),
-        ("wrist=opencv:0?fps=fast", "INTEGER"),
+        ("wrist=opencv:0?fps=fast", r"fps='fast' is not a valid value \(int\)"),
         ("wrist=opencv:0?iso=1", "option 'iso'"),
-        ("wrist=opencv:0?rotate=45", "rotate must be"),
+        ("wrist=opencv:0?rotate=45", r"rotate='45' is not a valid value \(0\|90\|180\|270\)"),
     ]
     for bad, fix in cases:
         with pytest.raises(ConfigError, match=fix):

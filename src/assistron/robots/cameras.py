@@ -38,12 +38,13 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 from urllib.parse import parse_qsl
 
 import numpy as np
 
 from assistron.errors import ConfigError, MissingFileError
+from assistron.util.options import options_help, parse_options
 from assistron.util.registry import Registry
 
 __all__ = [
@@ -61,7 +62,20 @@ _log = logging.getLogger(__name__)
 VIEWS: dict[str, str] = {"exterior": "exterior_image", "wrist": "wrist_image"}
 """``--camera`` view name -> the observation key a policy reads (DROID's two views)."""
 
-_OPTIONS = {"fps", "width", "height", "rotate", "loop", "frames"}
+
+@dataclass(frozen=True)
+class CameraOptions:
+    """The ``?key=value`` options of a ``--camera`` spec: the capture ``fps`` / ``width`` /
+    ``height`` (None: the device's), ``rotate`` (degrees), and for ``file`` videos ``loop``
+    and ``frames`` (stop after that many; None: never)."""
+
+    fps: int | None = None
+    width: int | None = None
+    height: int | None = None
+    rotate: Literal[0, 90, 180, 270] = 0
+    loop: bool = True
+    frames: int | None = None
+
 
 Opener = Callable[["CameraSpec", Any, dict[str, int]], Any]
 """``opener(spec, color_mode, capture_size) -> camera``: a LeRobot camera, not yet connected."""
@@ -73,8 +87,8 @@ CAMERAS: Registry[Opener] = Registry("camera kind")
 def camera_help() -> str:
     """The ``--camera`` help, generated from the registered kinds."""
     return (
-        f"VIEW=KIND:TARGET[?fps=&width=&height=&rotate=], VIEW one of {'|'.join(VIEWS)}; "
-        f"{CAMERAS.help_text()} (repeat the flag per camera)"
+        f"VIEW=KIND:TARGET[?K=V&...], VIEW one of {'|'.join(VIEWS)}; {CAMERAS.help_text()}; "
+        f"options: {options_help(CameraOptions)} (repeat the flag per camera)"
     )
 
 
@@ -108,16 +122,10 @@ def parse_camera(text: str) -> CameraSpec:
         )
     try:
         raw = dict(parse_qsl(query, strict_parsing=bool(query)))
-        options = {k: int(v) for k, v in raw.items()}
     except ValueError as exc:
-        raise ConfigError(f"--camera {text!r}: options are ?key=INTEGER&...") from exc
-    unknown = sorted(set(options) - _OPTIONS)
-    if unknown:
-        raise ConfigError(
-            f"--camera {text!r}: unknown option {unknown[0]!r}; use {sorted(_OPTIONS)}"
-        )
-    if options.get("rotate", 0) not in (0, 90, 180, 270):
-        raise ConfigError(f"--camera {text!r}: rotate must be 0, 90, 180 or 270")
+        raise ConfigError(f"--camera {text!r}: options are ?key=value&...") from exc
+    parsed = parse_options(CameraOptions, raw, f"--camera {text!r} option")
+    options = {k: getattr(parsed, k) for k in raw}
     if kind == "file" and not Path(target).is_file():
         raise MissingFileError(f"--camera {text!r}: no video file at {target}")
     return CameraSpec(view, kind, target, options)
