@@ -91,3 +91,31 @@ def test_package_dir_finds_a_packages_folder_or_names_the_fix():
         package_dir("assistron", "sim", "marker.xml", "pip install it")
     with pytest.raises(MissingFileError, match=r"chain\.xml not found in /nonexistent/assets: fix"):
         package_dir("no_such_package_here", "assets", "chain.xml", "fix")
+
+
+def test_adding_a_robot_spec_is_one_registration(capsys):
+    """A new arm: one ``register_robot_spec`` call; its name then reaches ``?arm=``, the safety
+    filter's limits, ``assistron robot info`` and its help."""
+    from dataclasses import replace
+
+    from assistron.app.cli import main
+    from assistron.control.safety import SafetyConfig
+    from assistron.core.robot_specs import ROBOT_SPECS, register_robot_spec
+    from assistron.robots.franka_options import FrankaOptions
+
+    slow = replace(
+        PANDA,
+        name="slow_panda",
+        velocity_limits=tuple(0.5 * v for v in PANDA.velocity_limits),
+        description="a Panda at half speed",
+    )
+    register_robot_spec(slow)
+    try:
+        assert FrankaOptions.parse({"arm": "slow_panda"}).arm == "slow_panda"
+        half = np.asarray(SafetyConfig.for_robot(PANDA).velocity_limits) * 0.5
+        np.testing.assert_allclose(SafetyConfig.for_robot(slow).velocity_limits, half)
+        assert main(["robot", "info", "slow_panda"]) == 0
+        assert '"name": "slow_panda"' in capsys.readouterr().out
+        assert "slow_panda (a Panda at half speed)" in ROBOT_SPECS.help_text()
+    finally:
+        ROBOT_SPECS.remove("slow_panda")

@@ -97,3 +97,34 @@ def test_two_cameras_for_one_view_are_refused(recorded_videos):
     spec = parse_camera(f"wrist=file:{recorded_videos['wrist']}")
     with pytest.raises(ConfigError, match="same view"):
         CameraSet([spec, spec])
+
+
+def test_adding_a_camera_kind_is_one_registration():
+    """A new kind of camera: one ``CAMERAS.add`` with its opener; ``--camera`` parses it, the
+    help lists it and :class:`CameraSet` reads it like LeRobot's cameras."""
+    from assistron.robots.cameras import CAMERAS, camera_help
+
+    class Flat:  # LeRobot's camera interface: connect, read_latest, disconnect
+        def __init__(self, value):
+            self.value, self.connected = value, False
+
+        def connect(self):
+            self.connected = True
+
+        def read_latest(self, max_age_ms):
+            return np.full((48, 64, 3), self.value, np.uint8)
+
+        def disconnect(self):
+            self.connected = False
+
+    CAMERAS.add("flat", lambda spec, rgb, size: Flat(int(spec.target)), "flat:VALUE, one grey")
+    try:
+        assert "flat (flat:VALUE, one grey)" in camera_help()
+        cams = CameraSet([parse_camera("wrist=flat:7?fps=30")], size=32)
+        try:
+            frame = cams.frames()["wrist_image"]
+            assert frame.shape == (32, 32, 3) and frame[16, 16, 0] == 7 and not cams.faults()
+        finally:
+            cams.close()
+    finally:
+        CAMERAS.remove("flat")
