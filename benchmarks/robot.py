@@ -172,7 +172,7 @@ the process is frozen (SIGSTOP), killed (SIGKILL), the cable is pulled, franky-s
 
 def _drive(execution: str) -> subprocess.Popen:
     proc = subprocess.Popen(
-        [sys.executable, "-c", DRIVER, execution, "0.2"],
+        [sys.executable, "-c", DRIVER, execution, "0.2", "127.0.0.1"],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,

@@ -11,11 +11,12 @@ from pathlib import Path
 import pytest
 
 from assistron.robots.franky_sim import FrankySim
+from robots.helpers import HOST
 
 
 @pytest.fixture
 def franky_sim() -> Iterator[FrankySim]:
-    sim = FrankySim().start()
+    sim = FrankySim(host=HOST).start()
     try:
         yield sim
     finally:
@@ -27,7 +28,7 @@ def traced(tmp_path, request) -> Iterator[FrankySim]:
     """franky-sim recording its own arm (``FrankySim(trace=...)``); an indirect parameter is
     the emulated FR3 communication reflex in ms (None: franky-sim as published)."""
     reflex = getattr(request, "param", None)
-    sim = FrankySim(trace=tmp_path / "arm.bin", communication_reflex_ms=reflex).start()
+    sim = FrankySim(host=HOST, trace=tmp_path / "arm.bin", communication_reflex_ms=reflex).start()
     try:
         yield sim
     finally:

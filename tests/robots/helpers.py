@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
 ASSISTRON = str(Path(sys.executable).parent / "assistron")
+
+_PID = os.getpid()
+HOST = f"127.{(_PID >> 16) % 250 + 2}.{(_PID >> 8) & 255}.{_PID % 250 + 2}"
+"""The loopback address this test process's franky-sims serve on (libfranka's port is fixed,
+1337): its own, so two test runs on one machine never meet each other's simulator."""
 
 
 def camera_flags(videos: dict[str, Path], **options: str) -> list[str]:
@@ -24,7 +30,7 @@ def franka_run(
         ASSISTRON,
         "run",
         "--robot",
-        "franka:127.0.0.1",
+        f"franka:{HOST}",
         "--device",
         "scripted",
         "--script",

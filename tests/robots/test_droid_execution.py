@@ -21,6 +21,7 @@ from assistron.robots.franka import FrankaOptions, FrankaRobot
 from assistron.robots.home import confirm_and_home, policy_start_pose
 from assistron.robots.registry import RobotContext, make_robot
 from assistron.testing.franka import execute_chunk, path_comparison, read_droid_chunk
+from robots.helpers import HOST
 
 CHUNK = Path(__file__).resolve().parents[2] / "benchmarks" / "data" / "droid_chunk.json"
 
@@ -29,7 +30,7 @@ AUTHORS_SPEED = 1 / 3
 
 @pytest.mark.parametrize("execution", ["velocity", "position"])
 def test_a_recorded_droid_chunk_moves_the_arm_along_its_safe_path(franky_sim, execution):
-    robot = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False), execution=execution)
+    robot = FrankaRobot(HOST, FrankaOptions(gripper=False), execution=execution)
     try:
         run = execute_chunk(robot, read_droid_chunk(CHUNK), AUTHORS_SPEED)
     finally:
@@ -65,7 +66,7 @@ def test_the_policy_s_action_space_picks_the_execution_and_the_schedule(franky_s
 def _execution_of(execution: str | None) -> str:
     """The execution a franka robot built for a policy that declares ``execution`` uses (the
     robot is gone when this returns: libfranka serves one client at a time)."""
-    robot = make_robot("franka:127.0.0.1?gripper=off", RobotContext(False, execution=execution))
+    robot = make_robot(f"franka:{HOST}?gripper=off", RobotContext(False, execution=execution))
     try:
         return robot.execution.name
     finally:
@@ -91,7 +92,7 @@ def test_the_start_up_note_says_how_far_the_safety_caps_slow_a_droid_chunk():
 
 
 def test_homing_goes_to_droid_s_start_pose_after_a_yes(franky_sim):
-    robot = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False), execution="position")
+    robot = FrankaRobot(HOST, FrankaOptions(gripper=False), execution="position")
     try:
         q0 = robot.reset().observation["joint_position"].astype(float)
         asked = []
@@ -115,7 +116,7 @@ def test_robot_home_asks_first_and_moves_with_yes(franky_sim):
 
     from robots.helpers import ASSISTRON
 
-    cmd = [ASSISTRON, "robot", "home", "franka:127.0.0.1?gripper=off"]
+    cmd = [ASSISTRON, "robot", "home", f"franka:{HOST}?gripper=off"]
     refused = subprocess.run(cmd, input="", capture_output=True, text=True, timeout=120)
     assert refused.returncode == 2 and "not homed: the arm did not move" in refused.stderr
     assert "Traceback" not in refused.stderr
@@ -134,7 +135,7 @@ def test_robot_check_reads_the_arm_and_the_hand(franky_sim):
     from robots.helpers import ASSISTRON
 
     done = subprocess.run(
-        [ASSISTRON, "robot", "check", "franka:127.0.0.1"],
+        [ASSISTRON, "robot", "check", f"franka:{HOST}"],
         capture_output=True,
         text=True,
         timeout=120,

@@ -11,6 +11,7 @@ import pytest
 from assistron.core.robot_specs import FR3
 from assistron.errors import RobotConnectionError, RobotError
 from assistron.robots.franka import FrankaOptions, FrankaRobot
+from robots.helpers import HOST
 
 DT = 1 / 15
 
@@ -43,7 +44,7 @@ def _still_after(robot: FrankaRobot, limit_s: float) -> float:
 
 
 def test_the_arm_follows_joint_velocity_commands_and_brakes_when_they_stop(franky_sim):
-    robot = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False))
+    robot = FrankaRobot(HOST, FrankaOptions(gripper=False))
     try:
         first = robot.reset().observation
         q0 = first["joint_position"].astype(float)
@@ -75,7 +76,7 @@ def test_the_arm_follows_joint_velocity_commands_and_brakes_when_they_stop(frank
 
 
 def test_a_reflex_is_a_robot_error_and_recovery_resumes_motion(franky_sim):
-    robot = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False))
+    robot = FrankaRobot(HOST, FrankaOptions(gripper=False))
     try:
         robot.reset()
         command = np.array([0.15, 0, 0, 0, 0, 0, 0, 0.0])
@@ -91,7 +92,7 @@ def test_a_reflex_is_a_robot_error_and_recovery_resumes_motion(franky_sim):
 
 
 def test_the_gripper_closes_and_opens_without_blocking_a_tick(franky_sim):
-    robot = FrankaRobot("127.0.0.1", FrankaOptions())  # the hand is homed at connect
+    robot = FrankaRobot(HOST, FrankaOptions())  # the hand is homed at connect
     try:
         robot.reset()
         hand = robot._hand
@@ -110,7 +111,7 @@ def test_the_gripper_closes_and_opens_without_blocking_a_tick(franky_sim):
 def test_a_gripper_command_sent_while_the_last_runs_never_blocks_the_tick(franky_sim):
     """Close, open and close again on three ticks in a row: franky's own async calls would join
     the running command first (about a second each); the hand's thread takes the newest."""
-    robot = FrankaRobot("127.0.0.1", FrankaOptions())
+    robot = FrankaRobot(HOST, FrankaOptions())
     try:
         robot.reset()
         closed, still = np.array([0.0] * 7 + [1.0]), np.zeros(8)
@@ -128,7 +129,7 @@ def test_a_gripper_command_sent_while_the_last_runs_never_blocks_the_tick(franky
 
 
 def test_a_simulator_killed_mid_motion_is_a_lost_connection(franky_sim):
-    robot = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False))
+    robot = FrankaRobot(HOST, FrankaOptions(gripper=False))
     try:
         robot.reset()
         _drive(robot, np.array([0.1] + [0.0] * 7), 5)

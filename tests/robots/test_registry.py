@@ -6,6 +6,7 @@ from assistron.errors import ConfigError
 from assistron.robots.franka import FrankaOptions
 from assistron.robots.registry import RobotContext, make_robot, parse_robot
 from assistron.sim.robot import SimRobot
+from robots.helpers import HOST
 
 
 def test_specs_parse_into_backend_host_and_options():
@@ -63,7 +64,7 @@ def test_the_simulated_table_is_the_default_robot():
 
 def test_a_franka_run_that_needs_images_asks_for_its_cameras():
     with pytest.raises(ConfigError, match="--camera exterior=opencv"):
-        make_robot("franka:127.0.0.1", RobotContext(render=True))
+        make_robot(f"franka:{HOST}", RobotContext(render=True))
     with pytest.raises(ConfigError, match="needs the arm's address"):
         make_robot("franka", RobotContext(render=False))
 
@@ -73,4 +74,4 @@ def test_a_panda_is_refused_by_an_fr3_only_libfranka_naming_the_fix():
     with pytest.raises(ConfigError, match=r"FR3 robot servers only.*server version"):
         FrankaOptions.parse({"arm": "panda"})
     with pytest.raises(ConfigError, match="FR3 robot servers only"):
-        make_robot("franka:127.0.0.1?arm=panda", RobotContext(render=False))
+        make_robot(f"franka:{HOST}?arm=panda", RobotContext(render=False))

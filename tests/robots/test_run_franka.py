@@ -17,7 +17,7 @@ import pytest
 
 from assistron.recording import EpisodeReader
 from assistron.robots.franky_sim import speed_between, still_after
-from robots.helpers import franka_run
+from robots.helpers import HOST, franka_run
 
 
 def _script(path: Path, *segments: dict, after: str = "idle") -> Path:
@@ -128,7 +128,7 @@ def test_a_simulator_killed_mid_run_is_a_clear_error_with_the_log_and_dataset_ke
     franky_sim.kill()
     output, _ = proc.communicate(timeout=60)
     assert proc.returncode == 2, output[-3000:]  # a clear error, no traceback
-    assert "lost the connection to the Franka at 127.0.0.1" in output
+    assert f"lost the connection to the Franka at {HOST}" in output
     assert "Traceback" not in output
     rows = _rows(out)  # every line a whole tick, the last one says what happened
     assert len(rows) >= 30 and any("lost the connection" in e for e in rows[-1]["events"])
@@ -183,7 +183,7 @@ def test_run_home_moves_the_arm_to_the_start_pose_first(recorded_videos, tmp_pat
 
     script = _script(tmp_path / "pad.json", {"from": 0.0, "to": 0.1, "pressed": []})
     out = tmp_path / "run"
-    with FrankySim(initial_q=DROID_START_POSE):
+    with FrankySim(host=HOST, initial_q=DROID_START_POSE):
         proc = _run(out, recorded_videos, script, 1.0, "--method", "direct", "--home", "--yes")
         output, _ = proc.communicate(timeout=180)
     assert proc.returncode == 0, output[-3000:]

@@ -26,6 +26,7 @@ from assistron.errors import RobotConnectionError
 from assistron.robots.franka import FrankaOptions, FrankaRobot
 from assistron.robots.franky_sim import FR3_MISSED_COMMANDS, FrankySim, speed_between, still_after
 from assistron.testing.franka import DRIVER
+from robots.helpers import HOST
 
 DT = 1 / 15
 SPEED = 0.2  # rad/s on joint 1
@@ -35,7 +36,7 @@ EXECUTIONS = ("velocity", "position")
 def _driver(execution: str, tmp_path) -> subprocess.Popen:
     err = (tmp_path / f"driver-{execution}.txt").open("w")
     proc = subprocess.Popen(
-        [sys.executable, "-c", DRIVER, execution, str(SPEED)],
+        [sys.executable, "-c", DRIVER, execution, str(SPEED), HOST],
         stdout=subprocess.PIPE,
         stderr=err,
         text=True,
@@ -61,7 +62,7 @@ def _end(proc: subprocess.Popen) -> None:
 def test_a_stalled_planner_stops_the_arm_on_its_own(traced, execution):
     """The process lives, commands stop: the velocity motion ends after its two periods and
     franky brakes; the position target is reached and held."""
-    robot = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False), execution=execution)
+    robot = FrankaRobot(HOST, FrankaOptions(gripper=False), execution=execution)
     try:
         robot.reset()
         for _ in range(20):
@@ -175,7 +176,7 @@ def test_a_pulled_cable_is_a_frozen_arm_clock_within_two_ticks(traced, execution
     """franky-sim drops every packet both ways: the client's state stops (franky returns its
     last one): the fault is reported within 2 ticks and libfranka gives up after about 1 s.
     franky-sim itself keeps the last command: a velocity keeps the arm moving."""
-    robot = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False), execution=execution)
+    robot = FrankaRobot(HOST, FrankaOptions(gripper=False), execution=execution)
     try:
         robot.reset()
         cut = []
@@ -194,7 +195,7 @@ def test_a_pulled_cable_is_a_frozen_arm_clock_within_two_ticks(traced, execution
 
 @pytest.mark.parametrize("traced", [FR3_MISSED_COMMANDS], indirect=True)
 def test_a_pulled_cable_trips_the_emulated_fr3_reflex(traced):
-    robot = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False), execution="velocity")
+    robot = FrankaRobot(HOST, FrankaOptions(gripper=False), execution="velocity")
     try:
         robot.reset()
         cut = []
@@ -206,7 +207,7 @@ def test_a_pulled_cable_trips_the_emulated_fr3_reflex(traced):
 
 
 def test_franky_sim_killed_is_a_frozen_clock_within_two_ticks_then_a_lost_connection(traced):
-    robot = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False))
+    robot = FrankaRobot(HOST, FrankaOptions(gripper=False))
     try:
         robot.reset()
         faulted, message, lost = _drive_until_fault(robot, 20, traced.kill)

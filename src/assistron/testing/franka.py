@@ -28,8 +28,8 @@ DRIVER = """
 import sys, time
 import numpy as np
 from assistron.robots.franka import FrankaOptions, FrankaRobot
-execution, speed = sys.argv[1], float(sys.argv[2])
-robot = FrankaRobot("127.0.0.1", FrankaOptions(gripper=False), execution=execution)
+execution, speed, host = sys.argv[1], float(sys.argv[2]), sys.argv[3]
+robot = FrankaRobot(host, FrankaOptions(gripper=False), execution=execution)
 robot.reset()
 command = np.array([speed, 0, 0, 0, 0, 0, 0, 0.0])
 k = 0
@@ -42,7 +42,7 @@ while True:
     time.sleep(max(0.0, 1 / 15 - (time.perf_counter() - start)))
 """
 """A client process that drives joint 1 at ``speed`` rad/s through ``FrankaRobot`` at 15 Hz
-with ``execution`` until it is stopped or killed (``python -c DRIVER EXECUTION SPEED``); it
+with ``execution`` until it is stopped or killed (``python -c DRIVER EXECUTION SPEED HOST``); it
 prints ``DRIVING`` after its first second."""
 
 
