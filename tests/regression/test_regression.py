@@ -124,16 +124,16 @@ def test_a_behaviour_change_is_caught(monkeypatch):
     0.64, does not happen) and a rule of the simulated user (the person lines up above the
     grasp point within 1 cm instead of 1.5: the executed action differs by 1.6e-3 rad/s at
     tick 172 of Direct) are each reported by the replay."""
-    from assistron.control.arbitration import arbiter
+    from assistron.control.arbitration import rules
     from assistron.users import intent
 
     def raise_tau(mp):
-        real = arbiter.intervention_indicator
+        real = rules.intervention_indicator
 
         def changed(p_it, cached, q_grip, active, tau_it=0.5, eps=0.5):
             return real(p_it, cached, q_grip, active, 0.7, eps)
 
-        mp.setattr(arbiter, "intervention_indicator", changed)  # where the arbiter reads it
+        mp.setattr(rules, "intervention_indicator", changed)  # where the arbiter reads it
 
     found = _first_difference_with(monkeypatch, "assistron-posterior", 120, raise_tau)
     assert found is not None and "mode" in found

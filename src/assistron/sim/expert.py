@@ -25,7 +25,6 @@ import mujoco
 import numpy as np
 
 from assistron.core.kinematics import (
-    axis_angle,
     dls,
     joint_dofs,
     nullspace,
@@ -33,7 +32,6 @@ from assistron.core.kinematics import (
     site_jacobian,
     top_down,
     up_by,
-    yaw_of_quat,
 )
 from assistron.sim import objects, scene
 from assistron.sim.subtasks import get_subtask, subtask_names
@@ -171,6 +169,9 @@ class Expert:
         self.focus: str | None = None
         """The body the routine works on now (set by :meth:`pick` and the drawer routine;
         None before either ran)."""
+        self.last_ik_residual = 0.0
+        """The largest residual of the joint-space way-points' IK so far
+        (:func:`assistron.sim.routines.insert_upright`)."""
 
     # ------------------------------------------------------------------ primitives
     def move(
@@ -331,80 +332,6 @@ class Expert:
         )
         yield from self.hold_gripper(subtask, "release", 0.0, rot)
         yield from self.move(subtask, "retreat", [target[0], target[1], c.carry_z], rot)
-
-    def insert_upright(
-        self,
-        subtask: str,
-        name: str,
-        cup: str,
-        grip_offset: float,
-        below: float,
-        half_length: float,
-    ):
-        """Grasp a long object off-centre, turn it upright over ``cup`` and lower it in.
-
-        Top-down grasp across the long axis, lift, yaw so the short end points away from the
-        robot, pitch the hand by 90 degrees about the finger-travel axis (the short end goes up,
-        the approach axis points outward), then descend into the cup and release.
-        """
-        c = self.cfg
-        _, quat = self.pose(name)
-        psi = yaw_of_quat(quat)
-        axis = np.array([-math.sin(psi), math.cos(psi), 0.0])  # long axis (body y)
-        yaw0 = self.best_yaw(psi + math.pi / 2)  # close across the long axis
-        x0 = top_down(yaw0)[:, 0]
-        cup_pos = self.pose(cup)[0]
-        u = np.array([cup_pos[0], cup_pos[1], 0.0])
-        u /= np.linalg.norm(u)  # outward (away from the robot base) at the cup
-        _, r_now = self.ik.tcp()
-        d0 = yaw0 - math.atan2(r_now[1, 0], r_now[0, 0])
-        q7_grasp = float(self.env.data.qpos[self.ik.qadr][6]) - d0
-        best = None
-        for sgn in (1.0, -1.0):  # grasp offset toward +axis or -axis: that end stays short/up
-            s = 1.0 if x0 @ (sgn * axis) > 0 else -1.0
-            yaw1 = math.atan2(s * u[1], s * u[0])
-            delta = (yaw1 - yaw0 + math.pi) % (2 * math.pi) - math.pi
-            score = abs(q7_grasp - delta)  # keep joint 7 mid-range through the turn
-            if best is None or score < best[0]:
-                best = (score, delta, sgn)
-        _, delta, sgn = best
-        s_end = 1.0 if x0 @ (sgn * axis) > 0 else -1.0  # short end along +-tcp x
-        yaw1 = yaw0 + delta
-        r1 = top_down(yaw1)
-        # pitch about the finger-travel axis, signed so that the approach axis tilts outward
-        theta = c.upright_pitch * float(np.sign(np.cross(r1[:, 1], r1[:, 2]) @ u) or 1.0)
-        r_final = axis_angle(r1[:, 1], theta) @ r1
-        x_f = s_end * r_final[:, 0]  # object axis toward its short end (tilted up)
-        yield from self.pick(subtask, name, yaw0, offset=sgn * grip_offset * axis)
-        p, _ = self.ik.tcp()
-        yield from self.move(
-            subtask, "transport", [p[0], p[1], c.carry_z], r1, speed=0.15, timeout=150
-        )
-        pre = cup_pos - 0.08 * u
-        yield from self.move(subtask, "transport", [pre[0], pre[1], 0.28], r1, timeout=200)
-        # The tilted hand works near joint 6's limit, where the Cartesian servo drifts: go through
-        # limit-respecting IK waypoints in joint space instead.
-        tcp_xy = cup_pos[:2] + (below - half_length) * x_f[:2]  # object's middle over the cup
-        release_z = 0.008 + c.insert_clearance + below * x_f[2]
-        seed = self.env.data.qpos[self.ik.qadr].copy()
-        seed[5] += abs(theta)  # the outward pitch is mostly joint 6
-        waypoints = [("transport", np.array([pre[0], pre[1], 0.28]))]
-        for z in np.linspace(0.26, release_z, 4):
-            phase = "transport" if z == 0.26 else "insert"
-            waypoints.append((phase, np.array([tcp_xy[0], tcp_xy[1], z])))
-        qs = []
-        for phase, point in waypoints:
-            q_goal, res = self.ik.solve_pose(point, r_final, seed)
-            self.last_ik_residual = max(getattr(self, "last_ik_residual", 0.0), res)
-            qs.append(q_goal)
-            seed = q_goal
-            yield from self.move_joints(
-                subtask, phase, q_goal, speed=0.6 if phase == "insert" else 0.8, timeout=150
-            )
-        yield from self.hold_gripper_joint(subtask, "release", 0.0, qs[-1])
-        for q_goal in reversed(qs[:-1]):
-            yield from self.move_joints(subtask, "retreat", q_goal, timeout=100)
-        yield from self.move(subtask, "retreat", [pre[0] - 0.1, pre[1], 0.3], r1, timeout=150)
 
     def home(self, subtask: str = "home"):
         """Return to a neutral pose above the table centre."""

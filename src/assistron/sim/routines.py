@@ -15,7 +15,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from assistron.core.kinematics import top_down, up_by, wrap_half_turn, yaw_of_quat
+from assistron.core.kinematics import axis_angle, top_down, up_by, wrap_half_turn, yaw_of_quat
 from assistron.sim import objects, tasks
 
 Steps = Iterator[Any]
@@ -31,6 +31,7 @@ class Primitives(Protocol):
     gripper: float
     grasp_yaw: float
     focus: str | None
+    last_ik_residual: float
 
     def move(
         self,
@@ -42,25 +43,25 @@ class Primitives(Protocol):
         tol: float | None = None,
         timeout: int | None = None,
     ) -> Steps: ...
+    def move_joints(
+        self, subtask: str, phase: str, q_goal: np.ndarray, *, speed: float = ..., timeout: int
+    ) -> Steps: ...
     def hold_gripper(self, subtask: str, phase: str, value: float, rot: np.ndarray) -> Steps: ...
+    def hold_gripper_joint(
+        self, subtask: str, phase: str, value: float, q: np.ndarray
+    ) -> Steps: ...
+    def best_yaw(self, yaw: float) -> float: ...
     def pose(self, name: str) -> tuple[np.ndarray, np.ndarray]: ...
     def clearest_yaw(self, name: str, candidates: tuple[float, ...]) -> float: ...
-    def pick(self, subtask: str, name: str, yaw: float) -> Steps: ...
+    def pick(
+        self, subtask: str, name: str, yaw: float, offset: np.ndarray | None = None
+    ) -> Steps: ...
     def place(
         self, subtask: str, target: np.ndarray, rot: np.ndarray, release_z: float
     ) -> Steps: ...
     def carry_over(self, subtask: str, target: np.ndarray, rot: np.ndarray) -> Steps: ...
     def lower_and_release(
         self, subtask: str, target: np.ndarray, rot: np.ndarray, release_z: float
-    ) -> Steps: ...
-    def insert_upright(
-        self,
-        subtask: str,
-        name: str,
-        cup: str,
-        grip_offset: float,
-        below: float,
-        half_length: float,
     ) -> Steps: ...
 
 
@@ -174,13 +175,86 @@ def avocado_in_box_routine(ex: Primitives, subtask: str = "avocado_in_box"):
     yield from ex.place(subtask, box, top_down(ex.grasp_yaw), release_z=0.12)
 
 
+def insert_upright(
+    ex: Primitives,
+    subtask: str,
+    name: str,
+    cup: str,
+    grip_offset: float,
+    below: float,
+    half_length: float,
+) -> Steps:
+    """Grasp a long object off-centre, turn it upright over ``cup`` and lower it in.
+
+    Top-down grasp across the long axis, lift, yaw so the short end points away from the
+    robot, pitch the hand by 90 degrees about the finger-travel axis (the short end goes up,
+    the approach axis points outward), then descend into the cup and release.
+    """
+    c = ex.cfg
+    _, quat = ex.pose(name)
+    psi = yaw_of_quat(quat)
+    axis = np.array([-math.sin(psi), math.cos(psi), 0.0])  # long axis (body y)
+    yaw0 = ex.best_yaw(psi + math.pi / 2)  # close across the long axis
+    x0 = top_down(yaw0)[:, 0]
+    cup_pos = ex.pose(cup)[0]
+    u = np.array([cup_pos[0], cup_pos[1], 0.0])
+    u /= np.linalg.norm(u)  # outward (away from the robot base) at the cup
+    _, r_now = ex.ik.tcp()
+    d0 = yaw0 - math.atan2(r_now[1, 0], r_now[0, 0])
+    q7_grasp = float(ex.env.data.qpos[ex.ik.qadr][6]) - d0
+    best = None
+    for sgn in (1.0, -1.0):  # grasp offset toward +axis or -axis: that end stays short/up
+        s = 1.0 if x0 @ (sgn * axis) > 0 else -1.0
+        yaw1 = math.atan2(s * u[1], s * u[0])
+        delta = (yaw1 - yaw0 + math.pi) % (2 * math.pi) - math.pi
+        score = abs(q7_grasp - delta)  # keep joint 7 mid-range through the turn
+        if best is None or score < best[0]:
+            best = (score, delta, sgn)
+    _, delta, sgn = best
+    s_end = 1.0 if x0 @ (sgn * axis) > 0 else -1.0  # short end along +-tcp x
+    yaw1 = yaw0 + delta
+    r1 = top_down(yaw1)
+    # pitch about the finger-travel axis, signed so that the approach axis tilts outward
+    theta = c.upright_pitch * float(np.sign(np.cross(r1[:, 1], r1[:, 2]) @ u) or 1.0)
+    r_final = axis_angle(r1[:, 1], theta) @ r1
+    x_f = s_end * r_final[:, 0]  # object axis toward its short end (tilted up)
+    yield from ex.pick(subtask, name, yaw0, offset=sgn * grip_offset * axis)
+    p, _ = ex.ik.tcp()
+    yield from ex.move(subtask, "transport", [p[0], p[1], c.carry_z], r1, speed=0.15, timeout=150)
+    pre = cup_pos - 0.08 * u
+    yield from ex.move(subtask, "transport", [pre[0], pre[1], 0.28], r1, timeout=200)
+    # The tilted hand works near joint 6's limit, where the Cartesian servo drifts: go through
+    # limit-respecting IK waypoints in joint space instead.
+    tcp_xy = cup_pos[:2] + (below - half_length) * x_f[:2]  # object's middle over the cup
+    release_z = 0.008 + c.insert_clearance + below * x_f[2]
+    seed = ex.env.data.qpos[ex.ik.qadr].copy()
+    seed[5] += abs(theta)  # the outward pitch is mostly joint 6
+    waypoints = [("transport", np.array([pre[0], pre[1], 0.28]))]
+    for z in np.linspace(0.26, release_z, 4):
+        phase = "transport" if z == 0.26 else "insert"
+        waypoints.append((phase, np.array([tcp_xy[0], tcp_xy[1], z])))
+    qs = []
+    for phase, point in waypoints:
+        q_goal, res = ex.ik.solve_pose(point, r_final, seed)
+        ex.last_ik_residual = max(ex.last_ik_residual, res)
+        qs.append(q_goal)
+        seed = q_goal
+        yield from ex.move_joints(
+            subtask, phase, q_goal, speed=0.6 if phase == "insert" else 0.8, timeout=150
+        )
+    yield from ex.hold_gripper_joint(subtask, "release", 0.0, qs[-1])
+    for q_goal in reversed(qs[:-1]):
+        yield from ex.move_joints(subtask, "retreat", q_goal, timeout=100)
+    yield from ex.move(subtask, "retreat", [pre[0] - 0.1, pre[1], 0.3], r1, timeout=150)
+
+
 def marker_in_red_cup_routine(ex: Primitives, subtask: str = "marker_in_red_cup"):
     """Grasp the marker off-centre, turn it upright over the red cup, lower it in."""
     sc = ex.env.config.scene
     off = 0.035
     half = sc.marker_half_length + sc.marker_radius
-    yield from ex.insert_upright(
-        subtask, "marker", "red_cup", off, below=half + off, half_length=half
+    yield from insert_upright(
+        ex, subtask, "marker", "red_cup", off, below=half + off, half_length=half
     )
 
 
@@ -189,6 +263,6 @@ def toothpaste_in_blue_cup_routine(ex: Primitives, subtask: str = "toothpaste_in
     sc = ex.env.config.scene
     off = 0.04
     half = sc.toothpaste_half[0]
-    yield from ex.insert_upright(
-        subtask, "toothpaste", "blue_cup", off, below=half + off, half_length=half
+    yield from insert_upright(
+        ex, subtask, "toothpaste", "blue_cup", off, below=half + off, half_length=half
     )

@@ -11,19 +11,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from assistron.control.arbitration.rules import (
-    ASSIST_HOLD_S,
-    CLOCK_HOLDS,
-    HANDOVER_COOLDOWN_S,
-    HOLD_RULES,
-    RETAKE_S,
-    backoff_hold_steps,
-    contact_over,
-    hold_released,
-    intent_unresolved,
-    intervention_indicator,
-    user_is_active,
-)
+from assistron.control.arbitration import rules
 from assistron.core.interfaces import Mode
 
 
@@ -48,8 +36,8 @@ class ArbitrationConfig:
     # authors' 1 s / 2 s (15 Hz), chosen from the data (docs/experiments.md, "Arbitration
     # timers"): with them, 17 simulated users reached 70.6% vs 36.5% partial success (paired
     # Wilcoxon p = 0.001) with 2.5 instead of 15.2 mode switches per minute.
-    assist_hold_steps: int = round(ASSIST_HOLD_S * 15)
-    handover_cooldown_steps: int = round(HANDOVER_COOLDOWN_S * 15)
+    assist_hold_steps: int = round(rules.ASSIST_HOLD_S * 15)
+    handover_cooldown_steps: int = round(rules.HANDOVER_COOLDOWN_S * 15)
     # ``agree`` (not the default): the hold also ends early, when the detector sees no
     # interaction and the prior's own chunk goes the way the person last pushed
     # (:func:`hold_released`; the loop then evaluates both on the hold's steps).
@@ -73,9 +61,9 @@ class ArbitrationConfig:
             raise ValueError(
                 f"gripper_hold must be 'last_command' or 'state', got {self.gripper_hold!r}"
             )
-        if self.assist_hold_rule not in HOLD_RULES:
+        if self.assist_hold_rule not in rules.HOLD_RULES:
             raise ValueError(
-                f"assist_hold_rule must be one of {', '.join(HOLD_RULES)}, got "
+                f"assist_hold_rule must be one of {', '.join(rules.HOLD_RULES)}, got "
                 f"{self.assist_hold_rule!r}"
             )
         if not (math.isfinite(self.agree_min_cos) and -1.0 <= self.agree_min_cos <= 1.0):
@@ -291,12 +279,14 @@ class Arbiter:
         cfg = self.config
         if cfg.assist_hold_rule != "backoff":
             return cfg.assist_hold_steps
-        return backoff_hold_steps(cfg.assist_hold_steps, self._retakes, cfg.assist_hold_max_steps)
+        return rules.backoff_hold_steps(
+            cfg.assist_hold_steps, self._retakes, cfg.assist_hold_max_steps
+        )
 
     def _count_retakes(self, mode: Mode, i_user: bool, prompt_changed: bool) -> None:
         """The ``backoff`` hold's count: a takeover within ``RETAKE_S`` of an ASSIST exit adds
         one; AUTO driving that long untouched, or a new prompt, clears it."""
-        window = round(RETAKE_S * 15)
+        window = round(rules.RETAKE_S * 15)
         auto_drove = self.mode is Mode.AUTO and mode is Mode.AUTO and self._since_exit > window
         if prompt_changed or auto_drove:
             self._retakes = 0
@@ -310,11 +300,15 @@ class Arbiter:
             return False
         rule, timer = cfg.assist_hold_rule, self._since_user <= self.timer_steps()
         capped = self._since_user <= cfg.assist_hold_max_steps
-        if rule in CLOCK_HOLDS or s is None or (rule == "contact" and not self._handed_over):
+        if rule in rules.CLOCK_HOLDS or s is None or (rule == "contact" and not self._handed_over):
             return timer
         if rule == "contact":
-            return capped and not contact_over(self._grip_at_entry, s.q_grip, s.p_it, cfg.tau_it)
-        agree = hold_released(s.p_it, s.prior_qd, self._last_user_qd, cfg.tau_it, cfg.agree_min_cos)
+            return capped and not rules.contact_over(
+                self._grip_at_entry, s.q_grip, s.p_it, cfg.tau_it
+            )
+        agree = rules.hold_released(
+            s.p_it, s.prior_qd, self._last_user_qd, cfg.tau_it, cfg.agree_min_cos
+        )
         return (timer if rule == "agree" else capped) and not agree
 
     def holds_past_timer(self) -> bool:
@@ -382,15 +376,15 @@ class Arbiter:
         delta = self.cached_grip - float(s.q_grip)
         on = self.mode in (Mode.AUTO, Mode.ASSIST)
         limit = cfg.intent_handover_steps if on else None
-        self._unresolved = intent_unresolved(self._unresolved, delta, cfg.eps, limit)
-        active = user_is_active(s.user_command, s.user_gripper)
+        self._unresolved = rules.intent_unresolved(self._unresolved, delta, cfg.eps, limit)
+        active = rules.user_is_active(s.user_command, s.user_gripper)
         if s.user_command is not None and np.any(np.asarray(s.user_command) != 0):
             self._last_user_qd = np.asarray(s.user_command, dtype=float).copy()
         tau = cfg.tau_it
         if self.mode is Mode.ASSIST and cfg.tau_it_release is not None:
             tau = cfg.tau_it_release  # hysteresis: the interaction lasts down to the release
         ind = self._timers(
-            intervention_indicator(s.p_it, self.cached_grip, s.q_grip, active, tau, cfg.eps),
+            rules.intervention_indicator(s.p_it, self.cached_grip, s.q_grip, active, tau, cfg.eps),
             active,
         )
         if s.estop:
