@@ -25,13 +25,14 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from assistron.core.action_space import DEFAULT_ACTION_SPACE, check_speed, get_action_space
+from assistron.core.action_space import ARM_DOF, DEFAULT_ACTION_SPACE, check_speed, get_action_space
 from assistron.errors import ConfigError, PolicyOutputError
 
 if TYPE_CHECKING:  # pragma: no cover
     import torch
 
 __all__ = [
+    "ARM_DOF",
     "ActionLayout",
     "ChunkPolicy",
     "ChunkRequest",
@@ -47,13 +48,10 @@ __all__ = [
     "check_chunk",
 ]
 
-ARM_DOF = 7
-
 SIGMA_U_VAR = 5e-5
 """The default Sigma_u, (rad/s)^2 per joint in physical units (std 0.007 rad/s): near the
 authors' full trust in u, chosen on the calibration population by the criterion in
 docs/calibration.md (5e-3 and 5e-4 left the person 60% of sub-tasks, 5e-5 72.5%)."""
-"""Joint velocities at the front of every executed action (DROID); the gripper follows."""
 
 
 class Mode(enum.StrEnum):

@@ -22,10 +22,10 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from assistron.core.action_space import get_action_space, measurement_gain
+from assistron.core.action_space import ARM_DOF, get_action_space, measurement_gain
 
-ARM_DIMS = 7
-GRIPPER_DIM = 7
+GRIPPER_DIM = ARM_DOF
+"""The gripper's dim: right after the arm's joint velocities."""
 
 
 class ActionNormalizer(Protocol):
@@ -167,31 +167,31 @@ def user_measurement(
     """
     q = torch.as_tensor(np.asarray(qd, dtype=np.float64) if not torch.is_tensor(qd) else qd)
     q = q.to(torch.float64).reshape(-1)
-    if q.shape != (ARM_DIMS,):
-        raise ValueError(f"qd must have {ARM_DIMS} joint velocities, got shape {tuple(q.shape)}")
+    if q.shape != (ARM_DOF,):
+        raise ValueError(f"qd must have {ARM_DOF} joint velocities, got shape {tuple(q.shape)}")
     if not torch.all(torch.isfinite(q)):
         raise ValueError("qd must be finite")
     if horizon < 1:
         raise ValueError("horizon must be >= 1")
-    n_meas = ARM_DIMS + int(gripper_measured)
-    if action_dim < max(n_meas, ARM_DIMS + 1):
-        raise ValueError(f"action_dim must be >= {ARM_DIMS + 1} (7 joints + gripper)")
+    n_meas = ARM_DOF + int(gripper_measured)
+    if action_dim < max(n_meas, ARM_DOF + 1):
+        raise ValueError(f"action_dim must be >= {ARM_DOF + 1} (7 joints + gripper)")
     if gripper_measured and gripper_value is None:
         raise ValueError("gripper_measured=True needs gripper_value")
     if not torch.any(q != 0):
         return None
 
     var = torch.as_tensor(np.asarray(sigma_u_var, dtype=np.float64))
-    if var.numel() not in (1, ARM_DIMS):
-        raise ValueError(f"sigma_u_var must be a scalar or {ARM_DIMS} values, got {var.numel()}")
-    var = torch.broadcast_to(var.reshape(-1), (ARM_DIMS,)).clone()
+    if var.numel() not in (1, ARM_DOF):
+        raise ValueError(f"sigma_u_var must be a scalar or {ARM_DOF} values, got {var.numel()}")
+    var = torch.broadcast_to(var.reshape(-1), (ARM_DOF,)).clone()
     if gripper_measured:
         var = torch.cat([var, torch.tensor([float(gripper_var)], dtype=torch.float64)])
     if not torch.all(torch.isfinite(var) & (var > 0)):
         raise ValueError("measurement variances must be positive and finite")
 
     phys = torch.zeros(n_meas, dtype=torch.float64)
-    phys[:ARM_DIMS] = q
+    phys[:ARM_DOF] = q
     if gripper_measured:
         phys[GRIPPER_DIM] = float(gripper_value)  # type: ignore[arg-type]
     u, sigma = normalized_measurement(phys, var, normalizer, action_dim)
@@ -295,19 +295,19 @@ def _measurement(
             guidance.gripper_variance,
             dtype,
         )
-    if qd.shape != (horizon, ARM_DIMS):
+    if qd.shape != (horizon, ARM_DOF):
         raise ValueError(
-            f"a per-step measurement must have shape ({horizon}, {ARM_DIMS}) for this policy's "
+            f"a per-step measurement must have shape ({horizon}, {ARM_DOF}) for this policy's "
             f"horizon; got {qd.shape}"
         )
     if not np.any(qd != 0):
         return None
-    var = np.broadcast_to(np.asarray(guidance.variance, dtype=np.float64).reshape(-1), (ARM_DIMS,))
-    n = ARM_DIMS + int(grip is not None)
+    var = np.broadcast_to(np.asarray(guidance.variance, dtype=np.float64).reshape(-1), (ARM_DOF,))
+    n = ARM_DOF + int(grip is not None)
     phys = np.zeros((horizon, n))
-    phys[:, :ARM_DIMS] = qd
+    phys[:, :ARM_DOF] = qd
     variances = np.empty((horizon, n))
-    variances[:, :ARM_DIMS] = var
+    variances[:, :ARM_DOF] = var
     if grip is not None:
         phys[:, GRIPPER_DIM] = grip
         variances[:, GRIPPER_DIM] = guidance.gripper_variance

@@ -22,6 +22,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats as sps
 
+from assistron.core.action_space import ARM_DOF
+
 CONTROL_HZ = 15.0
 JUMPS: tuple[str, ...] = ("boundary", "same_time")
 METRICS: tuple[tuple[str, str, str], ...] = (
@@ -96,7 +98,7 @@ def chunk_metrics(
     n_exec: int | None = None,
     jump: Literal["boundary", "same_time"] = "boundary",
     episode: Sequence[object] | None = None,
-    n_joints: int = 7,
+    n_joints: int = ARM_DOF,
 ) -> ChunkMetrics:
     """Velocity/acceleration/jerk RMS per chunk and inter-chunk jumps (Appendix, smoothness).
 
@@ -148,7 +150,7 @@ def smoothness_table(
     jump: Literal["boundary", "same_time"] = "boundary",
     episode_a: Sequence[object] | None = None,
     episode_b: Sequence[object] | None = None,
-    n_joints: int = 7,
+    n_joints: int = ARM_DOF,
 ) -> SmoothnessTable:
     """Medians, ratio a/b and two-sided Mann-Whitney U p per metric (Table tab:smoothness)."""
     ma = chunk_metrics(chunks_a, dt, n_exec, jump, episode_a, n_joints)
