@@ -34,13 +34,17 @@ from assistron.core.interfaces import (
     RobotSpec,
     UserInterface,
 )
+from assistron.detector.model import SHIPPED_WEIGHTS
 from assistron.errors import ConfigError, MissingFileError, PolicyUnavailableError
+from assistron.policies.embedded.policy import DEFAULT_CHECKPOINT
 from assistron.teleop.ik import DEFAULT_IK, IK_SOLVERS, IKSolver
 
 _log = logging.getLogger(__name__)
-PACKAGE = Path(__file__).resolve().parent.parent
-DEFAULT_POLICY = PACKAGE / "policies" / "checkpoints" / "embedded.pt"
-DEFAULT_DETECTOR = PACKAGE / "detector" / "weights" / "dual_96.pt"
+DEFAULT_POLICY = DEFAULT_CHECKPOINT
+"""The shipped embedded checkpoint
+(:data:`assistron.policies.embedded.policy.DEFAULT_CHECKPOINT`, its backend owns the file)."""
+DEFAULT_DETECTOR = SHIPPED_WEIGHTS
+"""The shipped detector weights (:data:`assistron.detector.model.SHIPPED_WEIGHTS`)."""
 
 
 @dataclass(frozen=True)
