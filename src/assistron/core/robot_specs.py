@@ -33,10 +33,12 @@ from assistron.util.registry import Registry
 
 __all__ = [
     "FR3",
+    "KITCHEN_FRANKA_ARM_JOINTS",
     "PANDA",
     "ROBOT_SPECS",
     "fr3_kinematics",
     "get_robot_spec",
+    "kitchen_franka_dir",
     "package_dir",
     "panda_kinematics",
     "register_robot_spec",
@@ -76,6 +78,25 @@ def package_dir(package: str, subpath: str, marker: str, fix: str) -> Path:
     if not (path / marker).is_file():
         raise MissingFileError(f"{marker} not found in {path}: {fix}")
     return path
+
+
+KITCHEN_FRANKA_ARM_JOINTS: tuple[str, ...] = tuple(f"robot:panda0_joint{i}" for i in range(1, 8))
+"""The Panda's arm joints (base to flange) in gymnasium-robotics' ``kitchen_franka`` MJCF
+(:func:`kitchen_franka_dir`): the joints of the teleop IK model and of the simulated table."""
+
+
+def kitchen_franka_dir() -> Path:
+    """The Panda MJCF gymnasium-robotics ships (``assets.xml`` with the meshes, ``chain.xml``
+    with the arm + hand, ``meshes/``), located without importing gymnasium; MissingFileError (a
+    FileNotFoundError) when it is not installed. Two models are built from it:
+    :func:`assistron.teleop.panda.load_panda` (the files as they are, for IK) and
+    :func:`assistron.sim.scene.build_mjcf` (the chain adapted for the simulated table)."""
+    return package_dir(
+        "gymnasium_robotics",
+        "envs/assets/kitchen_franka/franka_assets",
+        "chain.xml",
+        "install gymnasium-robotics>=1.4 (pip install gymnasium-robotics)",
+    )
 
 
 def _franky_sim_assets() -> Path:

@@ -18,11 +18,10 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from assistron.core.robot_specs import PANDA, package_dir
+from assistron.core.robot_specs import KITCHEN_FRANKA_ARM_JOINTS, PANDA, kitchen_franka_dir
 from assistron.sim import objects
 
 #: The TCP workspace box of the simulated cell (robot base frame, metres): over the table top
@@ -31,7 +30,7 @@ from assistron.sim import objects
 WORKSPACE_LOWER: tuple[float, float, float] = (0.05, -0.75, 0.01)
 WORKSPACE_UPPER: tuple[float, float, float] = (1.05, 0.75, 0.9)
 #: Arm joint names (7) in actuator order.
-ARM_JOINTS: tuple[str, ...] = tuple(f"robot:panda0_joint{i}" for i in range(1, 8))
+ARM_JOINTS = KITCHEN_FRANKA_ARM_JOINTS
 FINGER_JOINTS: tuple[str, ...] = ("robot:panda0_finger_joint1", "robot:panda0_finger_joint2")
 #: Camera names: the fixed exterior ("left") camera and the hand-mounted wrist camera.
 EXTERIOR_CAMERA = "exterior"
@@ -81,15 +80,8 @@ class SceneConfig:
         return 1.0 / (self.control_hz * self.substeps)
 
 
-def franka_assets_dir() -> Path:
-    """Directory of the Franka MJCF + meshes shipped by ``gymnasium-robotics`` (MissingFileError,
-    a FileNotFoundError, when it is not installed)."""
-    return package_dir(
-        "gymnasium_robotics",
-        "envs/assets/kitchen_franka/franka_assets",
-        "chain.xml",
-        "install gymnasium-robotics>=1.4 (pip install gymnasium-robotics)",
-    )
+franka_assets_dir = kitchen_franka_dir
+"""The Franka MJCF + meshes: :func:`assistron.core.robot_specs.kitchen_franka_dir`."""
 
 
 def lookat_xyaxes(eye: np.ndarray, target: np.ndarray, up: np.ndarray | None = None) -> str:
@@ -104,7 +96,12 @@ def lookat_xyaxes(eye: np.ndarray, target: np.ndarray, up: np.ndarray | None = N
 
 
 def _arm_chain(cfg: SceneConfig) -> str:
-    """The gymnasium-robotics Panda chain with gravity compensation, a tcp site, wrist camera."""
+    """The gymnasium-robotics Panda chain with gravity compensation, a tcp site, wrist camera.
+
+    The same files and joints as the teleop IK model (:func:`assistron.teleop.panda.load_panda`,
+    which includes them unmodified with its tcp at the file's ``end_effector``, 0.21 m); here
+    the chain is adapted for the table: gravcomp, flat fingertip pads, the tcp 0.225 m along the
+    flange (between the pads), the wrist camera and its housing."""
     text = (franka_assets_dir() / "chain.xml").read_text()
     start = text.index("<mujocoinclude>") + len("<mujocoinclude>")
     text = text[start : text.index("</mujocoinclude>")]

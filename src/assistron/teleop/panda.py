@@ -1,24 +1,25 @@
 """A minimal Franka Panda model for IK tests and benchmarks (the MJCF gymnasium-robotics ships).
 
 The full scene lives in :mod:`assistron.sim`; this is only the arm + hand of
-``gymnasium_robotics/envs/assets/kitchen_franka/franka_assets`` (``assets.xml`` + ``chain.xml``),
-located through the installed package (no import of gymnasium), with a ``tcp`` site added to the
-last link between the fingers: at the pose of the file's own ``end_effector`` site (0.21 m along
-the flange axis, yawed -45 deg so that its axes line up with the hand).
+``gymnasium_robotics/envs/assets/kitchen_franka/franka_assets`` (``assets.xml`` + ``chain.xml``,
+found by :func:`assistron.core.robot_specs.kitchen_franka_dir`, no import of gymnasium),
+included as the files define them, with a ``tcp`` site added to the last link between the
+fingers: at the pose of the file's own ``end_effector`` site (0.21 m along the flange axis,
+yawed -45 deg so that its axes line up with the hand). The simulated table
+(:func:`assistron.sim.scene.build_mjcf`) builds its Panda from the same files and joints but
+adapts the chain (gravity compensation, flat fingertip pads, its tcp 0.225 m along the flange,
+a wrist camera, actuators); this model has none of that, on purpose: IK needs only the chain.
 """
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import mujoco
 import numpy as np
 
-from assistron.core.robot_specs import PANDA
+from assistron.core.robot_specs import KITCHEN_FRANKA_ARM_JOINTS, PANDA, kitchen_franka_dir
 
-PANDA_ARM_JOINTS: tuple[str, ...] = tuple(f"robot:panda0_joint{i}" for i in range(1, 8))
-"""Arm joint names in the gymnasium-robotics Panda MJCF."""
+PANDA_ARM_JOINTS = KITCHEN_FRANKA_ARM_JOINTS
+"""Arm joint names in the gymnasium-robotics Panda MJCF (the simulated table's too)."""
 
 PANDA_HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
 """A comfortable, non-singular arm configuration (rad), within the MJCF's joint ranges."""
@@ -27,21 +28,9 @@ PANDA_VELOCITY_LIMITS = np.array(PANDA.velocity_limits)
 """Franka joint velocity limits (rad/s): :data:`assistron.core.robot_specs.PANDA`'s."""
 
 
-def franka_assets_dir() -> Path:
-    """Directory of the Franka MJCF shipped by gymnasium-robotics."""
-    spec = importlib.util.find_spec("gymnasium_robotics")
-    if spec is None or not spec.submodule_search_locations:
-        raise FileNotFoundError("gymnasium-robotics is not installed (it ships the Panda MJCF)")
-    d = Path(next(iter(spec.submodule_search_locations)))
-    d = d / "envs" / "assets" / "kitchen_franka" / "franka_assets"
-    if not (d / "chain.xml").is_file():
-        raise FileNotFoundError(f"no chain.xml under {d}")
-    return d
-
-
 def load_panda(tcp_site: str = "tcp", tcp_offset: float = 0.21) -> mujoco.MjModel:
     """Compile arm + hand with a ``tcp_site`` ``tcp_offset`` m along the flange (link7) axis."""
-    d = franka_assets_dir()
+    d = kitchen_franka_dir()
     xml = f"""<mujoco model="assistron_teleop_panda">
   <include file="{d / "assets.xml"}"/>
   <compiler meshdir="{d / "meshes"}"/>
