@@ -98,9 +98,9 @@ def _finish(args: argparse.Namespace, out: Path, log: dict, t0: float, spec: str
 
 def run_round(args: argparse.Namespace) -> int:
     from assistron.experiments import dagger as D
-    from assistron.policies.state.demos import read_state_demos
     from assistron.policies.state.policy import StatePriorPolicy
-    from assistron.policies.state.train import export_checkpoint
+    from assistron.policies.training.state.demos import read_state_demos
+    from assistron.policies.training.state.train import export_checkpoint
 
     def label(todo: list, folder: Path) -> dict:
         episodes, counts = D.label_states(
@@ -128,9 +128,9 @@ def run_round(args: argparse.Namespace) -> int:
 
 def run_vision_round(args: argparse.Namespace) -> int:
     from assistron.experiments import dagger as D
-    from assistron.policies.data import read_episodes
     from assistron.policies.embedded.policy import EmbeddedPolicy
-    from assistron.policies.train import TrainConfig, train
+    from assistron.policies.training.data import read_episodes
+    from assistron.policies.training.train import TrainConfig, train
 
     def label(todo: list, folder: Path) -> dict:
         return D.label_states_vision(

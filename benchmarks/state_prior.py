@@ -11,11 +11,12 @@ script reproduces ``src/assistron/policies/checkpoints/state_prior.pt`` and
    (drawer, grape, avocado). Resumable (one file per seed); held-out seeds are refused.
 2. ``train``: flow matching on one torch thread (``--steps``, ``--max-minutes``), then export
    the inference checkpoint (no optimizer state).
-3. ``eval``: :func:`assistron.policies.evaluate.evaluate_policy` with the ``EvalConfig`` of the
-   shipped policy's ``benchmarks/results/policy.json`` (seeds 0-19, 20 s per sub-task,
-   canonical prompts, the whole sequence from reset). The evaluator shows a policy only
-   :data:`~assistron.policies.evaluate.POLICY_OBS_KEYS` (cameras and proprioception); for this
-   privileged prior ``object_poses`` is added to that tuple for the run, nothing else differs.
+3. ``eval``: :func:`assistron.policies.training.evaluate.evaluate_policy` with the
+   ``EvalConfig`` of the shipped policy's ``benchmarks/results/policy.json`` (seeds 0-19, 20 s
+   per sub-task, canonical prompts, the whole sequence from reset). The evaluator shows a policy
+   only :data:`~assistron.policies.training.evaluate.POLICY_OBS_KEYS` (cameras and
+   proprioception); for this privileged prior ``object_poses`` is added to that tuple for the
+   run, nothing else differs.
 4. ``report``: ``benchmarks/results/state_prior.json`` (config, data counts, training log,
    eval table beside the embedded policy's, chunk latency, hardware, wall times).
 
@@ -72,7 +73,7 @@ _log = logging.getLogger("state_prior")
 
 
 def _record_group(name: str, work: str) -> dict[str, Any]:
-    from assistron.policies.state.demos import record_state_demos
+    from assistron.policies.training.state.demos import record_state_demos
 
     g = GROUPS[name]
     lo, hi = g["seeds"]
@@ -112,8 +113,8 @@ def train(
 ) -> dict[str, Any]:
     """Train on every group and export the inference checkpoint (default: the shipped one)."""
     from assistron.policies.state import StatePriorConfig
-    from assistron.policies.state.demos import read_state_demos
-    from assistron.policies.state.train import (
+    from assistron.policies.training.state.demos import read_state_demos
+    from assistron.policies.training.state.train import (
         StateTrainConfig,
         export_checkpoint,
         train_state_prior,
@@ -131,9 +132,9 @@ def evaluate(work: Path) -> dict[str, Any]:
     """Closed-loop evaluation alone, the shipped embedded policy's protocol."""
     import torch
 
-    from assistron.policies.evaluate import EvalConfig, write_report
     from assistron.policies.state import StatePriorPolicy
-    from assistron.policies.state.evaluate import evaluate_state_prior
+    from assistron.policies.training.evaluate import EvalConfig, write_report
+    from assistron.policies.training.state.evaluate import evaluate_state_prior
 
     torch.set_num_threads(1)
     shipped = json.loads(EMBEDDED_RESULTS.read_text())["meta"]["config"]
@@ -272,9 +273,9 @@ def report(work: Path, lat: dict[str, Any] | None, wall: dict[str, float]) -> di
             "same seeds, scene distributions (mixed = every third seed the wide DR preset, the "
             "others RandomizationConfig.broad) and DART noise as the shipped embedded policy "
             "(benchmarks/results/policy_train.json), recorded without cameras by "
-            "assistron.policies.state.demos.record_state_demos with today's scripted expert, so "
-            "the counts differ a little from the embedded policy's recording; held-out seeds "
-            "0-19, 100-116, 200-216 are refused by the recorder"
+            "assistron.policies.training.state.demos.record_state_demos with today's scripted "
+            "expert, so the counts differ a little from the embedded policy's recording; held-out "
+            "seeds 0-19, 100-116, 200-216 are refused by the recorder"
         ),
         "train_config": log[0]["train_config"],
         "train": {
@@ -303,7 +304,7 @@ def report(work: Path, lat: dict[str, Any] | None, wall: dict[str, float]) -> di
         },
         "eval_config": ev["meta"]["config"],
         "eval_protocol_note": (
-            "assistron.policies.evaluate.evaluate_policy with the EvalConfig of "
+            "assistron.policies.training.evaluate.evaluate_policy with the EvalConfig of "
             "benchmarks/results/policy.json; the evaluator's POLICY_OBS_KEYS gains "
             "'object_poses' for this run (the prior needs it), nothing else differs"
         ),

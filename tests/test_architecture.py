@@ -55,3 +55,30 @@ def test_tests_import_homes_not_entry_points():
                 if names:
                     bad.append(f"{path.name}: from assistron.app.cli import {sorted(names)}")
     assert not bad, bad
+
+
+def test_the_policy_runtime_contract_covers_every_runtime_module():
+    """The runtime/training contract lists the runtime modules of ``assistron.policies`` by name
+    (import-linter cannot exclude a subpackage): a new runtime module must join the list."""
+    import tomllib
+
+    config = tomllib.loads((SRC.parents[1] / "pyproject.toml").read_text())
+    (contract,) = [
+        c
+        for c in config["tool"]["importlinter"]["contracts"]
+        if c["name"].startswith("Policies split into runtime and training")
+    ]
+    listed = set(contract["source_modules"])
+    root = SRC / "policies"
+    missing = []
+    for path in sorted(root.rglob("*.py")):
+        parts = path.relative_to(SRC.parent).with_suffix("").parts
+        parts = parts[:-1] if parts[-1] == "__init__" else parts
+        if len(parts) > 2 and parts[2] == "training":
+            continue
+        name = ".".join(parts)
+        packages = {".".join(parts[:k]) + ".**" for k in range(3, len(parts))}
+        if name not in listed and not packages & listed:
+            missing.append(name)
+    assert not missing, f"runtime policy modules outside the contract's source_modules: {missing}"
+    assert "assistron.policies.training.**" in contract["forbidden_modules"]

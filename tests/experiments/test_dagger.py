@@ -33,7 +33,7 @@ def test_labels_are_expert_demonstrations_from_the_states(states, tmp_path):
     e = eps[0]
     assert e.scenes == "dagger" and e.state.shape[1] == 8 and e.object_poses.shape[1:] == (5, 7)
     paths = D.write_labels(tmp_path / "labels", eps)
-    from assistron.policies.state.demos import read_state_demos
+    from assistron.policies.training.state.demos import read_state_demos
 
     assert len(read_state_demos(tmp_path / "labels")) == len(eps) and paths
 

@@ -1,10 +1,8 @@
-"""assistron.policies.flow_base: the base both flow-matching policies share, and the training
-step loop both trainers run (assistron.policies.train.StepLoop)."""
+"""assistron.policies.flow_base: the base both flow-matching policies share (the training step
+loop both trainers run is tests/policies/training/test_step_loop.py)."""
 
 from __future__ import annotations
 
-import json
-import time
 from pathlib import Path
 
 import pytest
@@ -16,7 +14,6 @@ from assistron.policies.embedded import EmbeddedPolicy, EmbeddedPolicyConfig, ti
 from assistron.policies.embedded.model import ObsFeatures
 from assistron.policies.state import StatePriorConfig, StatePriorPolicy, tiny_state_config
 from assistron.policies.state.model import StateFeatures
-from assistron.policies.train import Progress, StepLoop, TrainConfig, make_optimizer
 
 
 def test_both_policies_are_flow_policies_with_their_own_formats():
@@ -88,41 +85,3 @@ def test_a_state_checkpoint_read_as_embedded_is_refused_by_name(tmp_path):
     with pytest.raises(ConfigError, match="is not an embedded-policy checkpoint"):
         EmbeddedPolicy.read_checkpoint(path)
     assert not list(tmp_path.glob("*.tmp*"))  # the atomic write left no temporary file
-
-
-def _loop(tmp_path, tcfg, saves, validate=None):
-    torch.manual_seed(0)
-    model = torch.nn.Linear(3, 1)
-    x, y = torch.randn(64, 3), torch.randn(64, 1)
-    opt = make_optimizer(model, tcfg, lambda n, p: p.ndim < 2)
-    return StepLoop(
-        model,
-        tcfg,
-        opt,
-        torch.Generator().manual_seed(0),
-        len(x),
-        draw=lambda idx, g: (x[idx], y[idx]),
-        loss=lambda b, g: torch.mean((model(b[0]) - b[1]) ** 2),
-        lr=lambda step: tcfg.lr,
-        validate=validate,
-        val_every=2,
-        log_path=tmp_path / "log.jsonl",
-        save=lambda: saves.append(1),
-        save_last_step=True,
-    )
-
-
-def test_step_loop_logs_validates_saves_and_keeps_to_its_budget(tmp_path):
-    tcfg = TrainConfig(steps=5, batch_size=8, lr=0.05, log_every=2, save_every=2)
-    saves: list[int] = []
-    loop = _loop(tmp_path, tcfg, saves, validate=lambda: 0.5)
-    assert [g["weight_decay"] for g in loop.opt.param_groups] == [tcfg.weight_decay, 0.0]
-    progress = Progress()
-    assert loop.run(progress, time.time()) is False
-    assert progress.step == 5 and len(saves) == 3  # steps 2 and 4, and the last
-    logged = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
-    assert [r["step"] for r in logged] == [1, 2, 4, 5] == [r["step"] for r in progress.history]
-    assert [r.get("val_loss") for r in logged] == [None, 0.5, 0.5, 0.5]
-    spent = TrainConfig(steps=5, max_minutes=1.0)
-    out = Progress()
-    assert _loop(tmp_path, spent, []).run(out, time.time() - 120.0) is True and out.step == 0

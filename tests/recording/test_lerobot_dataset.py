@@ -95,7 +95,7 @@ def _record_sim_expert(root: Path) -> None:
 
 
 def _record_policy_demos(root: Path) -> None:
-    from assistron.policies.demos import record_expert_demos
+    from assistron.policies.training.demos import record_expert_demos
 
     out = record_expert_demos(
         root, seeds=[4], subtasks=["open_drawer"], progress=False, image_size=64

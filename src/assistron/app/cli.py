@@ -26,7 +26,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "assistron.experiments.cli",
     "assistron.voice.cli",
     "assistron.detector.cli",
-    "assistron.policies.cli",
+    "assistron.policies.training.cli",
     "assistron.serving.cli",
     "assistron.viz.cli",
     "assistron.robots.cli",

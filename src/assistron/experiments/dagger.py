@@ -59,7 +59,7 @@ def prior_states(
     sub-task holds or the episode ends."""
     from tqdm import tqdm
 
-    from assistron.policies.evaluate import with_images
+    from assistron.policies.training.evaluate import with_images
     from assistron.sim.resume import held_object
     from assistron.sim.subtasks import get_subtask
 
@@ -213,7 +213,7 @@ def _label_slice(
     """:func:`label_states` on ``states``, the first being state number ``start`` of the run."""
     from tqdm import tqdm
 
-    from assistron.policies.state.demos import StateEpisode
+    from assistron.policies.training.state.demos import StateEpisode
     from assistron.sim.subtasks import get_subtask
 
     env = scoring_env()
@@ -257,7 +257,7 @@ def _label_slice_vision(
     """:func:`label_states_vision` on ``states`` into ``root/part-<start>``."""
     from tqdm import tqdm
 
-    from assistron.policies.demos import demo_frame
+    from assistron.policies.training.demos import demo_frame
     from assistron.recording import EpisodeWriter, default_features
     from assistron.sim.subtasks import get_subtask
 
@@ -289,7 +289,7 @@ def _label_slice_vision(
 
 def write_labels(root: str | Path, episodes: Sequence[Any]) -> list[Path]:
     """Write label episodes as state-demo files (one per scene seed) under ``root``."""
-    from assistron.policies.state.demos import seed_file, write_seed_file
+    from assistron.policies.training.state.demos import seed_file, write_seed_file
 
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
@@ -318,7 +318,7 @@ def finetune(
     import torch
 
     from assistron.policies.state.policy import load_state_checkpoint, policy_from_checkpoint
-    from assistron.policies.state.train import StateTrainConfig, train_state_prior
+    from assistron.policies.training.state.train import StateTrainConfig, train_state_prior
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -390,7 +390,7 @@ class PlanController:
 
     def act(self, obs: Any, prompt: str) -> np.ndarray:
         from assistron.core.interfaces import ChunkRequest
-        from assistron.policies.evaluate import POLICY_OBS_KEYS
+        from assistron.policies.training.evaluate import POLICY_OBS_KEYS
 
         if not self.queue:
             keys = POLICY_OBS_KEYS + (("object_poses",) if self.privileged else ())
@@ -432,7 +432,7 @@ def score_prior(
     is seeded with ``(seed, i)``."""
     from tqdm import tqdm
 
-    from assistron.policies.evaluate import classify_failure, with_images
+    from assistron.policies.training.evaluate import classify_failure, with_images
     from assistron.sim.subtasks import get_subtask
 
     privileged = bool(getattr(policy, "privileged", False))

@@ -264,7 +264,7 @@ class FlowPolicy(FlowChunkPolicy):
         generator: torch.Generator | None = None,
     ) -> Tensor:
         """Unguided chunk (H, D) in normalized space: Euler from ``noise`` (t=0) to t=1
-        (what :class:`assistron.policies.evaluate.PolicyController` calls)."""
+        (what :class:`assistron.policies.training.evaluate.PolicyController` calls)."""
         features = self.encode(observation, prompt)
         if noise is None:
             noise = self.sample_noise(features.batch if features.batch > 1 else None, generator)

@@ -1,7 +1,7 @@
 """Crash-safe file writes: a temporary ``<name>.tmp-<pid>`` beside the target, fsync, then
 ``os.replace``, so a reader sees the old file or the whole new one, never a torn one.
 
-One home for the recorder (``recording``) and the frame cache (``policies.data``); both
+One home for the recorder (``recording``) and the frame cache (``policies.training.data``); both
 also clean up ``*.tmp-*`` files that a killed process left, which is why the name is fixed.
 :func:`write_npz` / :func:`read_npz` are the plain-array files (no pickles) with a format name
 and version: the state demonstrations and the frozen start states.

@@ -6,8 +6,8 @@ never a vision-language-action model. Same action layout as the embedded stand-i
 8 executed, zeros in the padded dims), so ``--policy state`` works wherever a policy spec does.
 
 :mod:`.config` (dataclass), :mod:`.features` (forward kinematics + pose features),
-:mod:`.model` (network), :mod:`.policy` (processor, policy, checkpoints, the ``state`` backend),
-:mod:`.demos` (image-free expert demonstrations), :mod:`.train` (flow-matching training).
+:mod:`.model` (network), :mod:`.policy` (processor, policy, checkpoints, the ``state`` backend).
+Its demonstrations, training and evaluation are :mod:`assistron.policies.training.state`.
 """
 
 from assistron.policies.state.config import StatePriorConfig, tiny_state_config

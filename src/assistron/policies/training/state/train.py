@@ -1,12 +1,13 @@
 """Flow-matching training of the privileged-state prior (CPU, one thread, resumable).
 
-Same objective and time convention as the embedded policy (:mod:`assistron.policies.train`):
-``a_t = t a1 + (1 - t) eps`` (:func:`assistron.core.flow.conditional_path`), target ``v = a1 -
-eps``, ``t`` from pi0's Beta(1.5, 1) noise-level distribution; the loss is the mean squared error
-over the executed part of the (H, 8) chunk (the padded dims have their exact velocity, nothing to
-learn). Chunks past an episode's end hold still with the last gripper command
-(:func:`assistron.policies.data.action_chunks`). Prompts are augmented with each sub-task's
-training paraphrases, as the shipped embedded policy was.
+Same objective and time convention as the embedded policy
+(:mod:`assistron.policies.training.train`): ``a_t = t a1 + (1 - t) eps``
+(:func:`assistron.core.flow.conditional_path`), target ``v = a1 - eps``, ``t`` from pi0's
+Beta(1.5, 1) noise-level distribution; the loss is the mean squared error over the executed part
+of the (H, 8) chunk (the padded dims have their exact velocity, nothing to learn). Chunks past an
+episode's end hold still with the last gripper command
+(:func:`assistron.policies.training.data.action_chunks`). Prompts are augmented with each
+sub-task's training paraphrases, as the shipped embedded policy was.
 """
 
 from __future__ import annotations
@@ -26,9 +27,7 @@ from torch import Tensor
 
 from assistron.core.flow import conditional_path, sample
 from assistron.errors import DataError
-from assistron.policies.data import action_chunks
 from assistron.policies.state.config import StatePriorConfig
-from assistron.policies.state.demos import StateEpisode
 from assistron.policies.state.features import raw_features
 from assistron.policies.state.model import StateFlowModel, count_parameters
 from assistron.policies.state.policy import (
@@ -37,7 +36,9 @@ from assistron.policies.state.policy import (
     load_state_checkpoint,
     policy_from_checkpoint,
 )
-from assistron.policies.train import (
+from assistron.policies.training.data import action_chunks
+from assistron.policies.training.state.demos import StateEpisode
+from assistron.policies.training.train import (
     Progress,
     StepLoop,
     make_optimizer,
@@ -190,7 +191,7 @@ def action_error(
 ) -> dict[str, float]:
     """Offline error of sampled chunks against the expert's, in robot units: joint-velocity
     MAE over the first ``executed_steps`` steps (and a zero-velocity baseline's), gripper
-    agreement at 0.5 (as :func:`assistron.policies.train.action_error` reports)."""
+    agreement at 0.5 (as :func:`assistron.policies.training.train.action_error` reports)."""
     model.eval()
     gen = torch.Generator().manual_seed(seed)
     frames = torch.linspace(0, len(data) - 1, min(len(data), max_frames)).round().long()

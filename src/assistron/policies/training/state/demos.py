@@ -1,7 +1,7 @@
 """Image-free expert demonstrations for the privileged-state prior (no rendering, fast).
 
 The scripted expert (:mod:`assistron.sim.expert`) runs through the scene-recovery sequence on
-seeded scenes, exactly as :func:`assistron.policies.demos.record_expert_demos` does for the
+seeded scenes, exactly as :func:`assistron.policies.training.demos.record_expert_demos` does for the
 embedded policy (same scene distributions ``default | broad | dr | mixed``, same DART recovery
 noise on the executed joint velocities with the clean expert action as the label, only
 sub-tasks the expert completed are kept), but with both cameras switched off. Per frame it
@@ -34,7 +34,7 @@ HELD_OUT_SEEDS: frozenset[int] = frozenset([*range(20), *range(100, 117), *range
 """Seeds never recorded for training: closed-loop evaluation (0-19) and the experiments'
 scenes (100-116, 200-216)."""
 
-FILE_FORMAT = "assistron.policies.state.demos"
+FILE_FORMAT = "assistron.policies.training.state.demos"
 FILE_VERSION = 1
 
 
@@ -110,14 +110,15 @@ def record_state_demos(
     (``saved``, ``failed``: the expert did not complete it, ``absent``: randomization left the
     object out) plus ``frames`` and ``skipped_existing``.
 
-    ``randomization`` and ``dart_noise`` as in :func:`assistron.policies.demos.record_expert_demos`
-    (the DART noise of seed ``s`` is drawn from ``default_rng([noise_seed, s])``).
+    ``randomization`` and ``dart_noise`` as in
+    :func:`assistron.policies.training.demos.record_expert_demos` (the DART noise of seed ``s``
+    is drawn from ``default_rng([noise_seed, s])``).
     """
     import gymnasium as gym
     from tqdm import tqdm
 
     import assistron.sim  # registers the env id
-    from assistron.policies.demos import SCENE_DISTRIBUTIONS, scene_distribution
+    from assistron.policies.training.demos import SCENE_DISTRIBUTIONS, scene_distribution
     from assistron.sim import subtasks as sim_subtasks
     from assistron.sim.env import EnvConfig
 
@@ -186,7 +187,7 @@ def _record_seed(
     rng: np.random.Generator,
 ) -> tuple[list[StateEpisode], list[tuple[str, str]]]:
     """The episodes of one seed and what happened to each sub-task attempt."""
-    from assistron.policies.demos import run_expert_subtask
+    from assistron.policies.training.demos import run_expert_subtask
     from assistron.sim import subtasks as sim_subtasks
     from assistron.sim.expert import Expert, ObjectAbsent
 

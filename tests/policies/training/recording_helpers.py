@@ -1,4 +1,5 @@
-"""Write in-memory episodes (``policies.data.Episode``) as a real recording, for the tests."""
+"""Write in-memory episodes (``policies.training.data.Episode``) as a real recording, for the
+tests."""
 
 from assistron.recording import EpisodeWriter, default_features
 

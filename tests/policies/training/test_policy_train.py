@@ -7,9 +7,9 @@ import json
 import numpy as np
 import torch
 
-from assistron.policies.data import ChunkDataset, action_chunks, synthetic_episodes
 from assistron.policies.embedded import EmbeddedPolicy, tiny_config
-from assistron.policies.train import (
+from assistron.policies.training.data import ChunkDataset, action_chunks, synthetic_episodes
+from assistron.policies.training.train import (
     TrainConfig,
     action_error,
     evaluate_loss,

@@ -21,7 +21,6 @@ import torch
 from torch import Tensor
 
 from assistron.core.flow import conditional_path
-from assistron.policies.data import ChunkDataset, Episode, split_episodes
 from assistron.policies.embedded.config import EmbeddedPolicyConfig
 from assistron.policies.embedded.model import EmbeddedFlowModel, count_parameters
 from assistron.policies.embedded.policy import (
@@ -29,6 +28,7 @@ from assistron.policies.embedded.policy import (
     load_checkpoint,
     policy_from_checkpoint,
 )
+from assistron.policies.training.data import ChunkDataset, Episode, split_episodes
 
 _log = logging.getLogger(__name__)
 

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from assistron.policies.embedded import EmbeddedPolicy, EmbeddedProcessor, tiny_config
-from assistron.policies.evaluate import (
+from assistron.policies.training.evaluate import (
     EvalConfig,
     SubtaskOutcome,
     classify_failure,

@@ -39,7 +39,7 @@ def _seed_list(text: str) -> list[int]:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``policy`` command group (record / train / eval)."""
-    from assistron.policies.state.cli import register_state
+    from assistron.policies.training.state.cli import register_state
 
     p = subparsers.add_parser("policy", help="embedded flow-matching policy (stand-in for pi0.5)")
     sub = p.add_subparsers(dest="policy_command", metavar="ACTION")
@@ -224,7 +224,7 @@ def _import_openpi(args: argparse.Namespace) -> int:
 
 
 def _record(args: argparse.Namespace) -> int:
-    from assistron.policies.demos import record_expert_demos
+    from assistron.policies.training.demos import record_expert_demos
 
     result = record_expert_demos(
         args.out,
@@ -241,9 +241,9 @@ def _record(args: argparse.Namespace) -> int:
 def _train(args: argparse.Namespace) -> int:
     import torch
 
-    from assistron.policies.data import read_episodes
     from assistron.policies.embedded.config import EmbeddedPolicyConfig
-    from assistron.policies.train import TrainConfig, train
+    from assistron.policies.training.data import read_episodes
+    from assistron.policies.training.train import TrainConfig, train
 
     if args.steps < 1 or args.batch_size < 1:
         raise ConfigError("--steps and --batch-size must be >= 1")
@@ -286,7 +286,7 @@ def _eval(args: argparse.Namespace) -> int:
     import torch
 
     from assistron.policies.embedded.policy import EmbeddedPolicy
-    from assistron.policies.evaluate import EvalConfig, evaluate_policy, write_report
+    from assistron.policies.training.evaluate import EvalConfig, evaluate_policy, write_report
     from assistron.sim import subtasks as sim_subtasks
 
     torch.set_num_threads(args.threads)
@@ -324,7 +324,7 @@ def _eval(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry (``python -m assistron.policies.cli policy train ...``)."""
+    """Stand-alone entry (``python -m assistron.policies.training.cli policy train ...``)."""
     import sys
 
     parser = argparse.ArgumentParser(prog="assistron")

@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 import torch
 
-from assistron.policies.data import (
+from assistron.policies.embedded import tiny_config
+from assistron.policies.training.data import (
     ChunkDataset,
     frame_cache_paths,
     read_episodes,
     synthetic_episodes,
 )
-from assistron.policies.embedded import tiny_config
 from assistron.recording import EpisodeWriter, RecordingError
-from policies.recording_helpers import add_episodes, write_recording
+from policies.training.recording_helpers import add_episodes, write_recording
 
 SIZE = 32
 
@@ -102,7 +102,7 @@ def test_grown_recording_rebuilds_the_cache(recording, caplog):
     read_episodes(recording, image_size=SIZE)
     with EpisodeWriter(recording) as w:  # reopen and append one episode
         add_episodes(w, synthetic_episodes(1, 7, image_hw=(48, 48), seed=9))
-    with caplog.at_level(logging.WARNING, logger="assistron.policies.data"):
+    with caplog.at_level(logging.WARNING, logger="assistron.policies.training.data"):
         got = read_episodes(recording, image_size=SIZE)
     assert "stale" in caplog.text
     assert len(got) == 5 and len(got[-1]) == 7
@@ -130,13 +130,13 @@ def test_corrupt_cache_is_rebuilt_not_trusted(recording, caplog, damage):
         manifest.write_text('{"format": ')
     else:
         files["wrist"].unlink()
-    with caplog.at_level(logging.WARNING, logger="assistron.policies.data"):
+    with caplog.at_level(logging.WARNING, logger="assistron.policies.training.data"):
         got = read_episodes(recording, image_size=SIZE)
     assert "corrupt" in caplog.text
     _assert_same_episodes(decoded, got)
     # rebuilt: the next read is clean again
     caplog.clear()
-    with caplog.at_level(logging.WARNING, logger="assistron.policies.data"):
+    with caplog.at_level(logging.WARNING, logger="assistron.policies.training.data"):
         again = read_episodes(recording, image_size=SIZE)
     assert caplog.text == ""
     _assert_same_episodes(decoded, again)

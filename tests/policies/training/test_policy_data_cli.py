@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from assistron.policies import cli
-from assistron.policies.data import read_episodes, synthetic_episodes
-from policies.recording_helpers import write_recording
+from assistron.policies.training.data import read_episodes, synthetic_episodes
+from policies.training.recording_helpers import write_recording
 
 
 @pytest.fixture()

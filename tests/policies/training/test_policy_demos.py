@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from assistron.policies.data import read_episodes
-from assistron.policies.demos import record_expert_demos
+from assistron.policies.training.data import read_episodes
+from assistron.policies.training.demos import record_expert_demos
 
 
 def test_record_expert_demo_open_drawer(tmp_path):
@@ -53,7 +53,7 @@ def test_dart_noise_executes_noisy_actions_and_records_clean_labels(tmp_path, mo
 
 
 def test_scene_distributions_and_bad_arguments(tmp_path):
-    from assistron.policies.demos import scene_distribution
+    from assistron.policies.training.demos import scene_distribution
 
     mixed = scene_distribution("mixed")
     assert [mixed(s) for s in (0, 1, 2, 3)] == ["dr", "broad", "broad", "dr"]

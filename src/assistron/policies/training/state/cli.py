@@ -68,7 +68,7 @@ def register_state(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _record(args: argparse.Namespace) -> int:
-    from assistron.policies.state.demos import record_state_demos
+    from assistron.policies.training.state.demos import record_state_demos
 
     summary = record_state_demos(
         args.out, args.seeds, args.subtasks, args.randomization, args.dart_noise, progress=True
@@ -78,8 +78,8 @@ def _record(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from assistron.policies.state.demos import read_state_demos
-    from assistron.policies.state.train import (
+    from assistron.policies.training.state.demos import read_state_demos
+    from assistron.policies.training.state.train import (
         StateTrainConfig,
         export_checkpoint,
         train_state_prior,
@@ -103,9 +103,9 @@ def _train(args: argparse.Namespace) -> int:
 def _eval(args: argparse.Namespace) -> int:
     import torch
 
-    from assistron.policies.evaluate import EvalConfig, write_report
-    from assistron.policies.state.evaluate import evaluate_state_prior
     from assistron.policies.state.policy import StatePriorPolicy
+    from assistron.policies.training.evaluate import EvalConfig, write_report
+    from assistron.policies.training.state.evaluate import evaluate_state_prior
 
     torch.set_num_threads(args.threads)
     policy = StatePriorPolicy.load(args.checkpoint)
