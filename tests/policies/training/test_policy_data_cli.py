@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from assistron.policies import cli
+from assistron.policies.training import cli
 from assistron.policies.training.data import read_episodes, synthetic_episodes
 from policies.training.recording_helpers import write_recording
 
