@@ -79,8 +79,11 @@ def test_spec_options_and_errors_name_the_fix(monkeypatch):
     assert make_policy("ws://127.0.0.1:1").api_key == "from-env"
     assert make_policy("ws://127.0.0.1:1", api_key="given", timeout_s=0.3).timeout_s == 0.3
     for bad, words in [
-        ("ws://host:8000?timeout=soon", "seconds"),
-        ("ws://host:8000?retries=3", "unknown option"),
+        ("ws://host:8000?timeout=soon", r"timeout='soon' is not a valid value \(float"),
+        (
+            "ws://host:8000?retries=3",
+            "unknown option .* 'retries'; use timeout, action_space, speed",
+        ),
         ("ws://host:8000?action_space=radians", "unknown action space"),
         ("ws://host:8000?speed=0", r"\(0, 1\]"),
         ("ws://host:8000?timeout=-1", "> 0"),

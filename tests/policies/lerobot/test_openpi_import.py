@@ -271,7 +271,7 @@ def test_spec_options_override_the_checkpoints_action_space(folders):
     assert (slow.layout.action_space, slow.layout.speed) == ("droid", 0.333)
     assert (raw.layout.action_space, raw.layout.speed) == ("joint_velocity", 1.0)
     for bad, words in [
-        ("?sped=0.5", "options are action_space, speed"),
+        ("?sped=0.5", "'sped'; use action_space, speed"),
         ("?action_space=cartesian", "unknown action space"),
         ("?speed=3", r"\(0, 1\]"),
         ("?speed=0.5&speed=0.4", "twice"),

@@ -22,7 +22,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qsl
@@ -31,10 +31,28 @@ from assistron.core.action_space import DEFAULT_ACTION_SPACE, check_speed, get_a
 from assistron.errors import ConfigError
 from assistron.policies.lerobot.policy import ObservationMap
 from assistron.util.files import atomic_write_bytes
+from assistron.util.options import parse_options
 
 SIDECAR = "assistron.json"
 FORMAT = "assistron-lerobot/1"
-SPEC_OPTIONS = ("action_space", "speed")
+
+
+@dataclass(frozen=True)
+class SpecOptions:
+    """What ``lerobot:DIR_OR_ID?...`` accepts: ``action_space`` (the model's action unit:
+    droid | joint_velocity) and ``speed`` (the factor on it, 0 < f <= 1)."""
+
+    action_space: str | None = None
+    speed: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.action_space is not None:
+            get_action_space(self.action_space)
+        if self.speed is not None:
+            object.__setattr__(self, "speed", check_speed(self.speed))
+
+
+SPEC_OPTIONS = tuple(f.name for f in fields(SpecOptions))
 """What ``lerobot:DIR?...`` accepts."""
 
 
@@ -121,17 +139,7 @@ def split_spec(target: str) -> tuple[str, dict[str, Any]]:
             f"bad options {query!r} in lerobot:{target}: write ?action_space=droid&speed=0.5"
         ) from exc
     names = [k for k, _ in pairs]
-    unknown = sorted(set(names) - set(SPEC_OPTIONS))
-    if unknown:
-        raise ConfigError(
-            f"unknown option {unknown[0]!r} in lerobot:{target}; the options are "
-            f"{', '.join(SPEC_OPTIONS)} (e.g. ?action_space=droid&speed=0.333)"
-        )
     if len(set(names)) != len(names):
         raise ConfigError(f"an option is given twice in lerobot:{target}; give each once")
-    options: dict[str, Any] = dict(pairs)
-    if "action_space" in options:
-        get_action_space(options["action_space"])
-    if "speed" in options:
-        options["speed"] = check_speed(options["speed"])
-    return path, options
+    parsed = parse_options(SpecOptions, dict(pairs), f"option of lerobot:{target}")
+    return path, {k: getattr(parsed, k) for k in names}

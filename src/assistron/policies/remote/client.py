@@ -21,7 +21,7 @@ import math
 import os
 import subprocess
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 from urllib.parse import parse_qsl, urlsplit, urlunsplit
 
@@ -37,6 +37,7 @@ from assistron.errors import ConfigError, PolicyOutputError, PolicyUnavailableEr
 from assistron.policies.base import check_actions
 from assistron.policies.registry import register_backend
 from assistron.policies.remote import protocol
+from assistron.util.options import parse_options
 
 logger = logging.getLogger(__name__)
 
@@ -327,8 +328,23 @@ def wait_healthy(
     raise TimeoutError(f"no server answered /healthz on {host}:{port} within {timeout_s} s")
 
 
-URL_OPTIONS = ("timeout", "action_space", "speed")
-"""What ``ws://HOST:PORT?...`` accepts."""
+@dataclass(frozen=True)
+class RemoteOptions:
+    """What ``ws://HOST:PORT?...`` accepts: ``timeout`` (seconds a plan may take),
+    ``action_space`` (a plain openpi server's unit: droid | joint_velocity) and ``speed``."""
+
+    timeout: float | None = None
+    action_space: str | None = None
+    speed: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.action_space is not None:
+            get_action_space(self.action_space)
+        if self.speed is not None:
+            object.__setattr__(self, "speed", check_speed(self.speed))
+
+
+URL_OPTIONS = tuple(f.name for f in fields(RemoteOptions))
 
 
 @dataclass(frozen=True)
@@ -352,24 +368,9 @@ def parse_spec(url: str) -> RemoteSpec:
         query = dict(parse_qsl(parts.query, strict_parsing=bool(parts.query)))
     except ValueError as exc:
         raise ConfigError(f"bad remote policy URL {url!r}: {exc}") from exc
-    unknown = sorted(set(query) - set(URL_OPTIONS))
-    if unknown:
-        raise ConfigError(
-            f"unknown option {unknown[0]!r} in {url!r}; the options are ?timeout=S, "
-            "?action_space=NAME (a plain openpi server's unit: droid | joint_velocity) and ?speed=F"
-        )
-    timeout = None
-    if "timeout" in query:
-        try:
-            timeout = float(query["timeout"])
-        except ValueError as exc:
-            raise ConfigError(f"?timeout= must be seconds (e.g. 0.5); got {url!r}") from exc
-    space = query.get("action_space")
-    if space is not None:
-        get_action_space(space)
-    speed = check_speed(query["speed"]) if "speed" in query else None
+    opts = parse_options(RemoteOptions, query, f"option of {url!r}")
     bare = urlunsplit((parts.scheme, parts.netloc, parts.path, "", ""))
-    return RemoteSpec(bare, timeout, space, speed)
+    return RemoteSpec(bare, opts.timeout, opts.action_space, opts.speed)
 
 
 def parse_url(url: str) -> tuple[str, float | None]:
