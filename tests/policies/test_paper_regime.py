@@ -35,7 +35,11 @@ def test_spec_options_parse_and_errors_name_the_keys():
     assert "not a VLA" in prior.label
     assert make_policy("paper_regime").config == PaperRegimeConfig()
     with pytest.raises(ConfigError, match="KEY=VALUE with KEY one of"):
+        PaperRegimeConfig.parse("spread")
+    with pytest.raises(ConfigError, match="unknown paper_regime option 'confidence'; use spread"):
         PaperRegimeConfig.parse("confidence=3")
+    with pytest.raises(ConfigError, match=r"spread='wide' is not a valid value \(float\)"):
+        PaperRegimeConfig.parse("spread=wide")
     with pytest.raises(ConfigError, match="spread must be > 0"):
         PaperRegimeConfig(spread=0.0)
 

@@ -30,6 +30,7 @@ from assistron.policies.base import FlowChunkPolicy
 from assistron.policies.registry import register_backend
 from assistron.sim.tasks import DRAWER_OPEN_M as DRAWER_OPEN_ENOUGH_M
 from assistron.sim.tasks import DRAWER_PULL_M
+from assistron.util.options import parse_options
 
 JOINT_HALF_RANGE = 0.5
 """rad/s: the prior's normalized action space is ``qd / 0.5`` (gripper ``2 g - 1``), about the
@@ -78,20 +79,16 @@ class PaperRegimeConfig:
             return cls()
         names = {f.name: f.name for f in fields(cls)}
         names.update({n[:-2]: n for n in list(names) if n.endswith("_m")})
-        values: dict[str, float] = {}
+        raw: dict[str, str] = {}
         for item in target.split(","):
             key, sep, val = item.partition("=")
-            key = key.strip()
-            if not sep or key not in names:
+            if not sep:
                 raise ConfigError(
                     f"paper_regime option {item!r}: write KEY=VALUE with KEY one of "
                     f"{', '.join(sorted(names))} (e.g. paper_regime:spread=0.1)"
                 )
-            try:
-                values[names[key]] = float(val)
-            except ValueError as exc:
-                raise ConfigError(f"paper_regime option {item!r}: {val!r} is not a number") from exc
-        return cls(**values)
+            raw[names.get(key.strip(), key.strip())] = val
+        return parse_options(cls, raw, "paper_regime option")
 
 
 def user_weight(spread: float, sigma_u_var: float) -> float:
