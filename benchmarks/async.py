@@ -40,6 +40,8 @@ from typing import Any
 
 import numpy as np
 
+from assistron.util.files import atomic_write_text
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 DELAYS = (0.0, 0.05, 0.1, 0.2)
@@ -274,7 +276,7 @@ def main(argv: list[str] | None = None) -> int:
         "delays_s": list(DELAYS),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2))
+    atomic_write_text(args.out, json.dumps(result, indent=2))
     print(json.dumps(result["targets"], indent=2))
     print(f"wrote {args.out}")
     return 0

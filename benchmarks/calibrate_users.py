@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from assistron.util.files import atomic_write_text
+
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = {"partial_success": 0.963, "completion_time_s": 305.9}
 TARGET = {"partial_success_min": 0.90, "completion_time_s": (250.0, 370.0)}
@@ -144,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
         run(args.candidate, args.out, args.workers)
         return 0
     result = table(args.pairs)
-    args.json.write_text(json.dumps(result, indent=2) + "\n")
+    atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.json}")
     return 0
 

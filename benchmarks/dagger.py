@@ -38,6 +38,8 @@ import sys
 import time
 from pathlib import Path
 
+from assistron.util.files import atomic_write_text
+
 ROOT = Path(__file__).resolve().parents[1]
 BASE = [ROOT / "outputs/state_prior" / g for g in ("demos_a", "demos_b", "demos_c")]
 VISION_BASE = [ROOT / "outputs/dagger_vision" / g for g in ("base", "base_table")]
@@ -61,7 +63,7 @@ def _labelled_once(args: argparse.Namespace, out: Path, load_prior, label) -> tu
     log.update(counts)
     t1 = time.time()
     log.update(label_counts=label(todo, labels), label_s=round(time.time() - t1, 1))
-    (labels / "done.json").write_text(json.dumps(log, indent=1))
+    atomic_write_text((labels / "done.json"), json.dumps(log, indent=1))
     return log, labels
 
 
@@ -87,7 +89,7 @@ def _finish(args: argparse.Namespace, out: Path, log: dict, t0: float, spec: str
     """Write ``out/round.json``, print it, and score ``spec`` from the frozen start states as
     ``label`` (unless ``--no-score``)."""
     log["wall_s"] = round(time.time() - t0, 1)
-    (out / "round.json").write_text(json.dumps(log, indent=1, default=str) + "\n")
+    atomic_write_text((out / "round.json"), json.dumps(log, indent=1, default=str) + "\n")
     print(json.dumps({k: v for k, v in log.items() if k != "train"}, indent=1, default=str))
     if not args.score:
         return 0

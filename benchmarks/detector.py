@@ -39,6 +39,7 @@ from assistron.detector.labels import split_episodes  # noqa: E402
 from assistron.detector.model import DetectorConfig, InteractionDetector  # noqa: E402
 from assistron.detector.train import TrainConfig, train_detector  # noqa: E402
 from assistron.testing.detector import make_synthetic_episodes  # noqa: E402
+from assistron.util.files import atomic_write_text  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "detector.json"
 VARIANTS: dict[str, tuple[str, bool]] = {  # name -> (variant, augment)
@@ -228,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
         results[key]["gripper_key"] = args.gripper_key
         results[key]["group_by"] = args.group_by
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=2) + "\n")
+    atomic_write_text(args.out, json.dumps(results, indent=2) + "\n")
     print(f"wrote {args.out}", flush=True)
     return 0
 

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from assistron.util.files import atomic_write_text
+
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "data" / "droid_chunk.json"
 STEPS = 45
@@ -54,7 +56,7 @@ def record(seed: int = 0) -> dict:
 def main() -> int:
     doc = record()
     OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text(json.dumps(doc, indent=1) + "\n")
+    atomic_write_text(OUT, json.dumps(doc, indent=1) + "\n")
     print(f"wrote {OUT}: {len(doc['actions'])} steps, max |v| {doc['max_abs_joint']:.3f}")
     return 0
 

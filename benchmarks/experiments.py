@@ -24,6 +24,7 @@ from assistron.experiments.harness import (
     common_users,
     load_results,
 )
+from assistron.util.files import atomic_write_text
 from assistron.util.machine import cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -293,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
         print("no finished episodes found; run `assistron experiment ...` first", file=sys.stderr)
         return 1
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=1, default=float))
+    atomic_write_text(args.out, json.dumps(out, indent=1, default=float))
     print(f"wrote {args.out}")
     return 0
 

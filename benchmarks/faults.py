@@ -65,6 +65,7 @@ from assistron.testing.faults import (
     PlantTrace,
     make_system,
 )
+from assistron.util.files import atomic_write_text
 from fault_measure import (
     Capture,
     Session,
@@ -846,7 +847,9 @@ def robot_loop_sigkill(tmp: Path, still: float) -> dict[str, Any]:
 
     videos = _videos(tmp)
     script = tmp / "pad.json"
-    script.write_text(json.dumps({"segments": [{"from": 0.5, "to": 600, "left": [0, 0.8]}]}))
+    atomic_write_text(
+        script, json.dumps({"segments": [{"from": 0.5, "to": 600, "left": [0, 0.8]}]})
+    )
     out_dir = tmp / "out"
     with FrankySim(trace=tmp / "arm.bin") as sim:
         cmd = [
@@ -1149,7 +1152,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.worker:
         return worker(args.worker.split(","), args.results, args.still_qvel)
     if args.check_run:
-        args.check_result.write_text(json.dumps(check_run_outputs(args.check_run)))
+        atomic_write_text(args.check_result, json.dumps(check_run_outputs(args.check_run)))
         return 0
     if args.list:
         for sc in SCENARIOS:
@@ -1213,7 +1216,7 @@ def main(argv: list[str] | None = None) -> int:
         doc = {**old, "results": {**old.get("results", {}), **results}}
         doc["misses"] = misses(doc["results"])
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(doc, indent=2, default=_jsonable))
+    atomic_write_text(args.out, json.dumps(doc, indent=2, default=_jsonable))
     print(table(results))
     print(f"wrote {args.out}")
     return 0

@@ -38,6 +38,8 @@ import traceback
 from pathlib import Path
 from typing import Any
 
+from assistron.util.files import atomic_write_text
+
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results" / "fuzz.json"
 SCRATCH = Path("/dev/shm") if Path("/dev/shm").is_dir() else Path(tempfile.gettempdir())
@@ -727,7 +729,7 @@ def main(argv: list[str] | None = None) -> int:
     def save() -> None:
         out["wall_s"] = round(time.perf_counter() - t0, 1)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(out, indent=1, ensure_ascii=False) + "\n")
+        atomic_write_text(path, json.dumps(out, indent=1, ensure_ascii=False) + "\n")
 
     counts = {
         "gamepad_map": args.examples_map,

@@ -32,6 +32,7 @@ from assistron.core.guidance import Measurement
 from assistron.core.interfaces import ChunkRequest, Guidance
 from assistron.policies.lerobot import PosteriorDenoiser
 from assistron.testing.lerobot import random_pi05, tiny_pi05
+from assistron.util.files import atomic_write_text
 from assistron.util.machine import cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -224,7 +225,7 @@ def main(argv: list[str] | None = None) -> int:
     path = args.out or (None if args.tiny else ROOT / "benchmarks/results/gpu_pi05.json")
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(out, indent=2))
+        atomic_write_text(path, json.dumps(out, indent=2))
         log(f"\nwrote {path}")
     return 0
 

@@ -26,6 +26,7 @@ from torch import nn
 from assistron.core import guidance
 from assistron.core.priors import bimodal_prior, gaussian_prior
 from assistron.experiments.fidelity import MethodConfig, fidelity, mode_shares, run_methods
+from assistron.util.files import atomic_write_text
 from assistron.util.machine import cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -233,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
         "step_cost": cost,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2))
+    atomic_write_text(args.out, json.dumps(result, indent=2))
     print(f"\nwrote {args.out}")
     return 0
 

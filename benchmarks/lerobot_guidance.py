@@ -37,6 +37,7 @@ from assistron.core.guidance import Measurement
 from assistron.core.interfaces import ChunkRequest, Guidance
 from assistron.policies.lerobot import PosteriorDenoiser
 from assistron.testing.lerobot import tiny_pi05
+from assistron.util.files import atomic_write_text
 from assistron.util.machine import cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -207,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"LeRobot pi0.5 (tiny, random) on {args.threads} CPU thread(s) of {cpu_name()}")
     print_table(out)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=2))
+    atomic_write_text(args.out, json.dumps(out, indent=2))
     print(f"\nwrote {args.out}")
     return 0
 

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from assistron.util.files import atomic_write_text
 from assistron.util.machine import cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -210,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
         "env": "both cameras at 224 px rendered every tick (assistron run records by default)",
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2))
+    atomic_write_text(args.out, json.dumps(result, indent=2))
     print(f"wrote {args.out}")
     return 0
 

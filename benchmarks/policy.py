@@ -32,6 +32,7 @@ from assistron.policies.embedded import (
     EmbeddedPolicyConfig,
     count_parameters,
 )
+from assistron.util.files import atomic_write_text
 
 RESULTS = Path(__file__).resolve().parent / "results" / "policy_latency.json"
 
@@ -151,7 +152,7 @@ def main() -> None:
         ]
         print(f"{r['threads']:>7} " + " ".join(text))
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=2) + "\n")
+    atomic_write_text(args.out, json.dumps(out, indent=2) + "\n")
     print(f"wrote {args.out}")
 
 

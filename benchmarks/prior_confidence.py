@@ -30,6 +30,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from assistron.util.files import atomic_write_text
+
 ROOT = Path(__file__).resolve().parents[1]
 SIGMAS = (5e-2, 5e-3, 5e-4, 5e-5)
 
@@ -201,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
         "wall_s": time.time() - t0,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2))
+    atomic_write_text(args.out, json.dumps(result, indent=2))
     print(json.dumps(summary, indent=2))
     print(f"wrote {args.out}")
     return 0

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from assistron.util.files import atomic_write_text
+
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results"
 RUNS = OUT / "push_test" / "runs.jsonl"
@@ -216,7 +218,7 @@ def main(argv: list[str] | None = None) -> int:
         "wall_s": time.monotonic() - t0,
         **summarize(args.speed),
     }
-    (OUT / "push_test.json").write_text(json.dumps(doc, indent=1) + "\n")
+    atomic_write_text((OUT / "push_test.json"), json.dumps(doc, indent=1) + "\n")
     _figure(doc, OUT / "push_test.png")
     print(_table(doc))
     print(f"wrote {OUT / 'push_test.json'} and push_test.png")

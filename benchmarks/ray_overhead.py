@@ -30,6 +30,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from assistron.util.files import atomic_write_text
+
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results" / "ray_overhead.json"
 
@@ -186,7 +188,7 @@ def main() -> int:
         "per_run_load": loads,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=1) + "\n")
+    atomic_write_text(args.out, json.dumps(report, indent=1) + "\n")
     print(json.dumps({k: report[k] for k in ("wall", "overhead_per_episode_s", "ratio")}))
     print(f"wrote {args.out}")
     return 0 if identical else 1

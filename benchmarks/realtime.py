@@ -24,6 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from assistron.util.files import atomic_write_text
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -161,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     result["hardware"]["load_average_1min_at_end"] = os.getloadavg()[0]
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2))
+    atomic_write_text(args.out, json.dumps(result, indent=2))
     print(f"wrote {args.out}")
     return 0
 

@@ -21,6 +21,8 @@ import sys
 import time
 from pathlib import Path
 
+from assistron.util.files import atomic_write_text
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -107,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
         "render_cpu_ms": costs,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2))
+    atomic_write_text(args.out, json.dumps(result, indent=2))
     print(f"wrote {args.out}")
     return 0
 

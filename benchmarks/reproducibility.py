@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from assistron.util.files import atomic_write_text
+
 ROOT = Path(__file__).resolve().parents[1]
 NUDGES = (0.0, 1e-9, 2e-9)  # 2e-9: a second, independent draw of the same size
 
@@ -96,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
         "comparisons": {f"perturb {rad:g} rad": _compare(base, runs[rad]) for rad in NUDGES[1:]},
     }
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(doc, indent=1) + "\n")
+    atomic_write_text(args.json, json.dumps(doc, indent=1) + "\n")
     print(
         f"{'comparison':22} {'changed':>8} {'sub-tasks':>9} {'mean PS':>15} {'max |dPS|':>10} "
         f"{'Wilcoxon p':>10}"

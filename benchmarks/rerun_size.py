@@ -30,6 +30,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 import torch
 
+from assistron.util.files import atomic_write_text
+
 ROOT = Path(__file__).resolve().parents[1]
 VARIANTS = {"raw": None, "jpeg95": 95, "jpeg85": 85, "jpeg75": 75, "no_images": 85}
 
@@ -235,7 +237,7 @@ def main() -> int:
         result["screenshot"] = screenshot(out_dir / "jpeg85.rrd", args.screenshot, args.tick)
         print(f"wrote {args.screenshot} ({result['screenshot']['bytes'] / 1e3:.0f} kB)")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    atomic_write_text(args.out, json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out}")
     return 0
 

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from assistron.testing.franka import DRIVER, execute_chunk, path_comparison, read_droid_chunk
+from assistron.util.files import atomic_write_text
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "robot.json"
@@ -394,7 +395,7 @@ def main(argv: list[str] | None = None) -> int:
                 part["hardware"] = hardware
         doc = {**json.loads(args.out.read_text()), **out}
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(doc, indent=2))
+    atomic_write_text(args.out, json.dumps(doc, indent=2))
     _print(out)
     print(f"wrote {args.out}")
     return 0

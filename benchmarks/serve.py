@@ -31,6 +31,7 @@ import numpy as np
 import torch
 
 from assistron.policies.remote.client import wait_healthy
+from assistron.util.files import atomic_write_text
 from assistron.util.machine import cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -384,7 +385,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     print_table(result)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    atomic_write_text(args.out, json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out}")
     return 0
 

@@ -28,6 +28,7 @@ import numpy as np
 from assistron.sim.env import EnvConfig, SceneRecoveryEnv
 from assistron.sim.expert import rollout
 from assistron.sim.subtasks import PAPER_SUBTASKS as SUBTASKS
+from assistron.util.files import atomic_write_text
 from assistron.util.machine import cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -188,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
             result["expert_domain_randomized"] = expert_domain_randomized(dr)
     if not args.quick:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(result, indent=2) + "\n")
+        atomic_write_text(args.out, json.dumps(result, indent=2) + "\n")
         print(f"wrote {args.out}")
     return 0
 

@@ -40,6 +40,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from assistron.util.files import atomic_write_text
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "soak.json"
 
@@ -431,7 +433,7 @@ def main(argv: list[str] | None = None) -> int:
         "samples": r["samples"],
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2))
+    atomic_write_text(args.out, json.dumps(result, indent=2))
     report(s, r, targets, hardware["cpu"])
     print(f"wrote {args.out}")
     return 0
@@ -453,7 +455,7 @@ def post(args: argparse.Namespace) -> int:
             "retention_per_period_bytes measured with tracemalloc (soak.retention)",
         }
     )
-    args.out.write_text(json.dumps(doc, indent=2))
+    atomic_write_text(args.out, json.dumps(doc, indent=2))
     report(s, doc, doc["targets"], doc["hardware"]["cpu"])
     print(f"updated {args.out}")
     return 0

@@ -23,6 +23,8 @@ import sys
 import time
 from pathlib import Path
 
+from assistron.util.files import atomic_write_text
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks/results/start_states.json"
 
@@ -100,7 +102,7 @@ def score(args: argparse.Namespace) -> int:
         "logical_cpus": os.cpu_count(),
         "load_average_at_end": os.getloadavg(),
     }
-    args.json.write_text(json.dumps(results, indent=1) + "\n")
+    atomic_write_text(args.json, json.dumps(results, indent=1) + "\n")
     print(f"wrote {args.json}")
     return 0
 

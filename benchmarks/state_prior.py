@@ -37,6 +37,8 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from assistron.util.files import atomic_write_text
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -87,7 +89,7 @@ def _record_group(name: str, work: str) -> dict[str, Any]:
     )
     summary["wall_s"] = time.time() - t0
     summary["seeds_range"] = f"{lo}-{hi}"
-    (Path(work) / f"record_{name}.json").write_text(json.dumps(summary, indent=2) + "\n")
+    atomic_write_text((Path(work) / f"record_{name}.json"), json.dumps(summary, indent=2) + "\n")
     return summary
 
 
@@ -338,7 +340,7 @@ def report(work: Path, lat: dict[str, Any] | None, wall: dict[str, float]) -> di
         ],
         "notes": _notes(ev, emb),
     }
-    RESULTS.write_text(json.dumps(out, indent=2, default=float) + "\n")
+    atomic_write_text(RESULTS, json.dumps(out, indent=2, default=float) + "\n")
     return out
 
 
@@ -378,14 +380,14 @@ def main(argv: list[str] | None = None) -> int:
             if stage == "eval":
                 evaluate(args.work)
             lat = latency()
-            (args.work / "latency.json").write_text(json.dumps(lat, indent=2) + "\n")
+            atomic_write_text((args.work / "latency.json"), json.dumps(lat, indent=2) + "\n")
         else:
             if lat is None and (args.work / "latency.json").exists():
                 lat = json.loads((args.work / "latency.json").read_text())
             report(args.work, lat, wall)
         if stage not in ("report", "latency"):
             wall[f"{stage}_s"] = time.time() - t0
-            wall_path.write_text(json.dumps(wall, indent=2) + "\n")
+            atomic_write_text(wall_path, json.dumps(wall, indent=2) + "\n")
     return 0
 
 

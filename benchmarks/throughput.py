@@ -38,6 +38,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from assistron.util.files import atomic_write_text
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 CACHE = Path(os.environ.get("ASSISTRON_BASELINE_CACHE", "/tmp/assistron-baseline"))
@@ -246,11 +248,11 @@ def main(argv: list[str] | None = None) -> int:
         cells[key] = cell_in_subprocess(m, p, args)
         rate, load = cells[key]["ticks_per_core_s"], cells[key]["load_before"]
         tqdm.write(f"{key}: {rate:.1f} ticks per core-s (load {load})")
-        partial.write_text(json.dumps(state, indent=1))
+        atomic_write_text(partial, json.dumps(state, indent=1))
     if args.condition == "new" and "condition" not in state:
         print("the 17-user condition (2 workers, 420 s episodes) ...", flush=True)
         state["condition"] = run_condition(args)
-        partial.write_text(json.dumps(state, indent=1))
+        atomic_write_text(partial, json.dumps(state, indent=1))
     write(args, state, methods)
     return 0
 
@@ -292,7 +294,7 @@ def write(args: argparse.Namespace, state: dict[str, Any], methods: list[str]) -
         "targets": {"assistron_ratio": 4.0, "direct_ratio": 2.0, "condition_wall_min": 5.0},
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2))
+    atomic_write_text(args.out, json.dumps(result, indent=2))
     print(f"wrote {args.out}")
 
 

@@ -27,6 +27,8 @@ import os
 import sys
 from pathlib import Path
 
+from assistron.util.files import atomic_write_text
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
@@ -106,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
             f"mean {mean:.1f} s  unfinished {v['unfinished']}  "
             + " / ".join(f"{x:.0%}" for x in v["subtask_success"].values())
         )
-    args.json.write_text(json.dumps(result, indent=2) + "\n")
+    atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.json}")
     return 0
 

@@ -22,6 +22,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from assistron.util.files import atomic_write_text
 from assistron.util.machine import cpu_name
 from assistron.voice import models as asr_models
 from assistron.voice import tts
@@ -254,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{s['real_time_factor']:5.2f} {s['cpu_seconds_mean']:6.3f}"
         )
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=1) + "\n")
+    atomic_write_text(args.out, json.dumps(results, indent=1) + "\n")
     print(
         "\nWER: corpus word error rate vs. the words spoken (WERcan: canonical prompts only); acc:"
         " matched sub-task == intended (accCan/accPar: canonical/paraphrases); wrong: matched a"

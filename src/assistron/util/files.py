@@ -50,6 +50,11 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
+def atomic_write_text(path: Path, text: str) -> None:
+    """:func:`atomic_write_bytes` of ``text`` in UTF-8 (a benchmark's JSON, a report)."""
+    atomic_write_bytes(Path(path), text.encode("utf-8"))
+
+
 def write_npz(
     path: Path, kind: str, version: int, arrays: Mapping[str, np.ndarray], compressed: bool = False
 ) -> None:
