@@ -22,6 +22,7 @@ import torch
 from torch import Tensor
 
 from assistron.core.flow import Velocity, check_time, one_step_estimate, sample
+from assistron.errors import ConfigError
 
 Jacobian = Literal["identity", "vjp"]
 
@@ -33,10 +34,10 @@ def guidance_weight(t: float, max_weight: float = DEFAULT_MAX_WEIGHT) -> float:
     """``w(t) = sigma_t^2 d ln(alpha_t/sigma_t)/dt = (1-t)/t``, clamped at ``max_weight``."""
     t = check_time(t)
     if not max_weight > 0:  # rejects NaN and non-positive values
-        raise ValueError(f"max_weight must be positive (or inf); got {max_weight}")
+        raise ConfigError(f"max_weight must be positive (or inf); got {max_weight}")
     if t == 0.0:
         if math.isinf(max_weight):
-            raise ValueError(
+            raise ConfigError(
                 "the guidance weight (1-t)/t is infinite at t=0; pass a finite max_weight"
             )
         return float(max_weight)
@@ -179,7 +180,7 @@ def guided_velocity(
     default clamp (:func:`resolve_max_weight`). ``u`` may be a prepared :class:`Measurement`.
     """
     if jacobian not in ("identity", "vjp"):
-        raise ValueError(f"jacobian must be 'identity' or 'vjp'; got {jacobian!r}")
+        raise ConfigError(f"jacobian must be 'identity' or 'vjp'; got {jacobian!r}")
     clamp = resolve_max_weight(jacobian, max_weight)
     guidance_weight(0.5, clamp)  # validate the clamp once, up front
     if isinstance(u, Measurement):

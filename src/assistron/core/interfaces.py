@@ -88,23 +88,23 @@ class ActionLayout:
         for name in ("horizon", "action_dim", "executed_dims"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | np.integer):
-                raise ValueError(f"invalid action layout: {name} must be an integer, got {v!r}")
+                raise ConfigError(f"invalid action layout: {name} must be an integer, got {v!r}")
         for name in ("fps", "speed"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
-                raise ValueError(f"invalid action layout: {name} must be a number, got {v!r}")
+                raise ConfigError(f"invalid action layout: {name} must be a number, got {v!r}")
         if self.horizon < 1 or self.executed_dims < 1 or self.action_dim < self.executed_dims:
-            raise ValueError(
+            raise ConfigError(
                 f"invalid action layout {self}: need horizon >= 1 and "
                 "1 <= executed_dims <= action_dim"
             )
         if self.executed_dims < ARM_DOF + 1:
-            raise ValueError(
+            raise ConfigError(
                 f"invalid action layout {self}: Assistron executes {ARM_DOF} joint velocities "
                 "and a gripper, so executed_dims must be >= 8"
             )
         if not (math.isfinite(self.fps) and self.fps > 0):
-            raise ValueError(f"invalid action layout {self}: fps must be positive")
+            raise ConfigError(f"invalid action layout {self}: fps must be positive")
         get_action_space(self.action_space)  # a ConfigError naming the choices
         object.__setattr__(self, "speed", check_speed(self.speed))
         if self.action_space == "droid" and self.executed_dims != ARM_DOF + 1:
@@ -303,9 +303,9 @@ class KinematicModel:
 def _floats(name: str, values: Any, n: int | None = None) -> tuple[float, ...]:
     out = tuple(float(v) for v in values)
     if n is not None and len(out) != n:
-        raise ValueError(f"RobotSpec.{name} must have {n} entries (dof), got {len(out)}")
+        raise ConfigError(f"RobotSpec.{name} must have {n} entries (dof), got {len(out)}")
     if not all(math.isfinite(v) for v in out):
-        raise ValueError(f"RobotSpec.{name} must be finite; got {out}")
+        raise ConfigError(f"RobotSpec.{name} must be finite; got {out}")
     return out
 
 
@@ -336,7 +336,7 @@ class RobotSpec:
 
     def __post_init__(self) -> None:
         if int(self.dof) != self.dof or self.dof < 1:
-            raise ValueError(f"RobotSpec.dof must be a positive integer; got {self.dof}")
+            raise ConfigError(f"RobotSpec.dof must be a positive integer; got {self.dof}")
         for name in (
             "position_lower",
             "position_upper",
@@ -350,18 +350,21 @@ class RobotSpec:
             object.__setattr__(self, name, _floats(name, getattr(self, name), 3))
         lo, hi = np.asarray(self.position_lower), np.asarray(self.position_upper)
         if not np.all(hi > lo):
-            raise ValueError(f"RobotSpec {self.name}: position_upper must exceed position_lower")
+            raise ConfigError(f"RobotSpec {self.name}: position_upper must exceed position_lower")
         for name in ("velocity_limits", "acceleration_limits", "jerk_limits"):
             if min(getattr(self, name)) <= 0:
-                raise ValueError(f"RobotSpec {self.name}: {name} must be > 0")
+                raise ConfigError(f"RobotSpec {self.name}: {name} must be > 0")
         if not np.all(np.asarray(self.workspace_upper) > np.asarray(self.workspace_lower)):
-            raise ValueError(f"RobotSpec {self.name}: the workspace box is empty (upper <= lower)")
+            raise ConfigError(f"RobotSpec {self.name}: the workspace box is empty (upper <= lower)")
         if not (math.isfinite(self.control_hz) and self.control_hz > 0):
-            raise ValueError(f"RobotSpec {self.name}: control_hz must be positive")
+            raise ConfigError(f"RobotSpec {self.name}: control_hz must be positive")
         if not (math.isfinite(self.gripper_width) and self.gripper_width > 0):
-            raise ValueError(f"RobotSpec {self.name}: gripper_width must be positive (m)")
+            raise ConfigError(f"RobotSpec {self.name}: gripper_width must be positive (m)")
         if not callable(self.kinematics):
-            raise ValueError(f"RobotSpec {self.name}: kinematics must build a KinematicModel")
+            raise ConfigError(
+                f"RobotSpec {self.name}: kinematics must build a KinematicModel (pass a "
+                "callable that returns one)"
+            )
 
     @property
     def dt(self) -> float:
