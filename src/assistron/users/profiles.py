@@ -45,9 +45,9 @@ class UserProfile:
             "plan_s",
         ):
             if getattr(self, name) < 0 or not math.isfinite(getattr(self, name)):
-                raise ValueError(f"UserProfile.{name} must be finite and >= 0")
+                raise ConfigError(f"UserProfile.{name} must be finite and >= 0")
         if not 0.05 <= self.speed_fraction <= 1.0:
-            raise ValueError("UserProfile.speed_fraction must lie in [0.05, 1]")
+            raise ConfigError("UserProfile.speed_fraction must lie in [0.05, 1]")
 
 
 #: The population's end points and a midpoint, calibrated on the Direct joystick alone to the

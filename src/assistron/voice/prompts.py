@@ -24,6 +24,7 @@ from functools import lru_cache
 from itertools import pairwise
 
 from assistron.core.vocabulary import prompts
+from assistron.errors import ConfigError
 
 
 def task_prompts() -> dict[str, str]:
@@ -172,7 +173,10 @@ class PromptMatcher:
     ) -> None:
         self.prompts = dict(task_prompts() if prompts is None else prompts)
         if not self.prompts:
-            raise ValueError("PromptMatcher needs at least one known prompt")
+            raise ConfigError(
+                "PromptMatcher needs at least one known prompt: pass prompts={task: prompt} "
+                "(or None for the registered tasks)"
+            )
         self.config = config or MatcherConfig()
         self._tokens = {k: self._content(normalize(v)) for k, v in self.prompts.items()}
         n = len(self._tokens)

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from assistron.errors import ConfigError
 from assistron.voice.capture import SAMPLE_RATE, read_wav
 from assistron.voice.errors import TtsUnavailableError
 
@@ -62,7 +63,7 @@ def synthesize_to_wav(
 ) -> Path:
     """Speak ``text`` into a 16 kHz mono 16-bit WAV file at ``out_path``."""
     if not text.strip():
-        raise ValueError("nothing to synthesize: empty text")
+        raise ConfigError("nothing to synthesize: empty text; pass the words to say")
     espeak, sox = _require_tools()
     out = Path(out_path)
     with tempfile.TemporaryDirectory(prefix="assistron-tts-") as tmp:
