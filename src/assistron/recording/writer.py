@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
+from assistron.errors import ConfigError
 from assistron.recording.integrity import (
     _parse_features,
     _read_episode_rows,
@@ -139,16 +140,22 @@ class EpisodeWriter(_EpisodeCounts):
         marker = _read_marker(self.root, info)
         stored = {k: v for k, v in _parse_features(info, self.root).items() if k not in INDEX_KEYS}
         if int(info["fps"]) != fps:
-            raise ValueError(f"fps {fps} != stored fps {info['fps']} in {self.root}")
+            raise ConfigError(
+                f"fps {fps} != stored fps {info['fps']} in {self.root}: record at "
+                f"{info['fps']} fps or into a new folder"
+            )
         if feats is not None and _strip(feats) != _strip(stored):
-            raise ValueError(f"features differ from those stored in {self.root}")
+            raise ConfigError(
+                f"features differ from those stored in {self.root}: pass features=None (the "
+                "stored ones) or record into a new folder"
+            )
         self.robot_type = info.get("robot_type")
         self.chunks_size = int(info.get("chunks_size", CHUNKS_SIZE))
         if marker is not None:
             self._stored_info = _static_info(info)
             kept = VideoConfig(**marker["video"])
             if video is not None and video.stored() != kept.stored():
-                raise ValueError(
+                raise ConfigError(
                     f"video settings {video.stored()} differ from those stored in "
                     f"{self.root / MARKER_PATH} ({kept.stored()}); pass video=None"
                 )
