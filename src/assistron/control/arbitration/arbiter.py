@@ -25,6 +25,7 @@ from assistron.control.arbitration.rules import (
     user_is_active,
 )
 from assistron.core.interfaces import Mode
+from assistron.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -66,33 +67,33 @@ class ArbitrationConfig:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.tau_it) and 0.0 <= self.tau_it < 1.0):
-            raise ValueError(f"tau_it must be in [0, 1), got {self.tau_it}")
+            raise ConfigError(f"tau_it must be in [0, 1), got {self.tau_it}")
         if not (math.isfinite(self.eps) and 0.0 <= self.eps < 1.0):
-            raise ValueError(f"eps must be in [0, 1), got {self.eps}")
+            raise ConfigError(f"eps must be in [0, 1), got {self.eps}")
         if self.gripper_hold not in ("last_command", "state"):
-            raise ValueError(
+            raise ConfigError(
                 f"gripper_hold must be 'last_command' or 'state', got {self.gripper_hold!r}"
             )
         if self.assist_hold_rule not in HOLD_RULES:
-            raise ValueError(
+            raise ConfigError(
                 f"assist_hold_rule must be one of {', '.join(HOLD_RULES)}, got "
                 f"{self.assist_hold_rule!r}"
             )
         if not (math.isfinite(self.agree_min_cos) and -1.0 <= self.agree_min_cos <= 1.0):
-            raise ValueError(f"agree_min_cos must lie in [-1, 1], got {self.agree_min_cos}")
+            raise ConfigError(f"agree_min_cos must lie in [-1, 1], got {self.agree_min_cos}")
         if self.tau_it_release is not None and not (
             math.isfinite(self.tau_it_release) and 0.0 <= self.tau_it_release <= self.tau_it
         ):
-            raise ValueError(
+            raise ConfigError(
                 f"tau_it_release must lie in [0, tau_it = {self.tau_it}], got {self.tau_it_release}"
             )
         n = self.intent_handover_steps
         if n is not None and int(n) < 1:
-            raise ValueError(f"intent_handover_steps must be >= 1 (or None: off), got {n}")
+            raise ConfigError(f"intent_handover_steps must be >= 1 (or None: off), got {n}")
         names = ("voice_timeout_steps", "assist_hold_steps", "handover_cooldown_steps")
         for name in (*names, "assist_hold_max_steps"):
             if int(getattr(self, name)) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+                raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
 
 
 def _finite_float(name: str, value: Any) -> float:

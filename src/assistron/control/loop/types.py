@@ -17,6 +17,7 @@ from assistron.control.execution import AsyncConfig, DelayModel
 from assistron.control.methods import Method, get_method
 from assistron.control.safety import SafetyConfig
 from assistron.core.interfaces import SIGMA_U_VAR, Guidance, Mode
+from assistron.errors import ConfigError
 
 __all__ = ["LoopConfig", "PlanEvent", "StepRecord", "TickDecision", "robot_time"]
 
@@ -65,38 +66,38 @@ class LoopConfig:
         self.blending = make_blender(self.blending, self.blend_params).name
         for name in ("open_loop_steps", "assist_replan_steps", "num_steps"):
             if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be >= 1")
+                raise ConfigError(f"{name} must be >= 1")
         if not (self.sigma_u_var > 0 and math.isfinite(self.sigma_u_var)):
-            raise ValueError("sigma_u_var must be positive and finite (rad/s)^2")
+            raise ConfigError("sigma_u_var must be positive and finite (rad/s)^2")
         if self.execution not in ("sync", "async"):
-            raise ValueError(f"execution must be 'sync' or 'async'; got {self.execution!r}")
+            raise ConfigError(f"execution must be 'sync' or 'async'; got {self.execution!r}")
         if self.simulated_delay is not None:
             self.simulated_delay = str(DelayModel.parse(self.simulated_delay))
         if self.keep_records is not None and int(self.keep_records) < 1:
-            raise ValueError("keep_records must be >= 1 (or None to keep every tick's record)")
+            raise ConfigError("keep_records must be >= 1 (or None to keep every tick's record)")
 
     def check_parts(self, robot: Any, policy: Any, detector: Any) -> None:
         """Raise ValueError (naming the fix) when the parts cannot run this configuration."""
         uses_policy = make_blender(self.blending, self.blend_params).uses_policy
         if self.method_spec.needs_policy(uses_policy) and policy is None:
-            raise ValueError(f"method {self.method!r} needs a policy (pass --policy ...)")
+            raise ConfigError(f"method {self.method!r} needs a policy (pass --policy ...)")
         if self.method_spec.detector and detector is None:
-            raise ValueError(
+            raise ConfigError(
                 f"method {self.method!r} needs an interaction detector (--detector PATH)"
             )
         if policy is not None and self.open_loop_steps > policy.layout.horizon:
-            raise ValueError(
+            raise ConfigError(
                 f"open_loop_steps {self.open_loop_steps} exceeds the policy's chunk horizon "
                 f"{policy.layout.horizon}; lower --open-loop-steps"
             )
         dof = int(robot.spec.dof)
         if self.safety.dof != dof:
-            raise ValueError(
+            raise ConfigError(
                 f"the safety limits are for {self.safety.dof} joints but the robot "
                 f"{robot.spec.name!r} has {dof}; build them with SafetyConfig.for_robot"
             )
         if policy is not None and policy.layout.executed_dims < dof + 1:
-            raise ValueError(
+            raise ConfigError(
                 f"the policy executes {policy.layout.executed_dims} dims; the robot "
                 f"{robot.spec.name!r} needs {dof} joint velocities and a gripper"
             )

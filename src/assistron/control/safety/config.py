@@ -11,12 +11,13 @@ import numpy as np
 
 from assistron.core.interfaces import RobotSpec
 from assistron.core.robot_specs import PANDA
+from assistron.errors import ConfigError
 
 
 def _vec(name: str, value: Any) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.ndim != 1:
-        raise ValueError(f"{name} must be 1-D, got shape {arr.shape}")
+        raise ConfigError(f"{name} must be 1-D, got shape {arr.shape}")
     return arr
 
 
@@ -52,29 +53,31 @@ class SafetyConfig:
             ("position_upper", hi),
         ):
             if arr.size != n:
-                raise ValueError(f"{name} must have {n} entries (dof), got {arr.size}")
+                raise ConfigError(f"{name} must have {n} entries (dof), got {arr.size}")
         if n == 0:
-            raise ValueError("velocity_limits must not be empty")
+            raise ConfigError("velocity_limits must not be empty")
         if not (np.all(np.isfinite(vel)) and np.all(vel > 0)):
-            raise ValueError("velocity_limits must be finite and > 0")
+            raise ConfigError("velocity_limits must be finite and > 0")
         if not (np.all(np.isfinite(acc)) and np.all(acc > 0)):
-            raise ValueError("acceleration_limits must be finite and > 0")
+            raise ConfigError("acceleration_limits must be finite and > 0")
         if not (0 < self.velocity_scale <= 1):
-            raise ValueError(f"velocity_scale must be in (0, 1], got {self.velocity_scale}")
+            raise ConfigError(f"velocity_scale must be in (0, 1], got {self.velocity_scale}")
         if not (0 < self.acceleration_scale <= 1):
-            raise ValueError(f"acceleration_scale must be in (0, 1], got {self.acceleration_scale}")
+            raise ConfigError(
+                f"acceleration_scale must be in (0, 1], got {self.acceleration_scale}"
+            )
         if not (math.isfinite(self.position_margin) and self.position_margin >= 0):
-            raise ValueError(f"position_margin must be >= 0, got {self.position_margin}")
+            raise ConfigError(f"position_margin must be >= 0, got {self.position_margin}")
         if not np.all(hi - lo > 2 * self.position_margin):
-            raise ValueError("position_upper - position_lower must exceed 2 * position_margin")
+            raise ConfigError("position_upper - position_lower must exceed 2 * position_margin")
         wlo = _vec("workspace_lower", self.workspace_lower)
         whi = _vec("workspace_upper", self.workspace_upper)
         if wlo.size != 3 or whi.size != 3 or not np.all(whi > wlo):
-            raise ValueError("workspace_lower/upper must be 3-vectors with lower < upper")
+            raise ConfigError("workspace_lower/upper must be 3-vectors with lower < upper")
         if not (math.isfinite(self.dt) and self.dt > 0):
-            raise ValueError(f"dt must be > 0, got {self.dt}")
+            raise ConfigError(f"dt must be > 0, got {self.dt}")
         if not (self.watchdog_periods > 0):
-            raise ValueError(f"watchdog_periods must be > 0, got {self.watchdog_periods}")
+            raise ConfigError(f"watchdog_periods must be > 0, got {self.watchdog_periods}")
 
     @classmethod
     def for_robot(cls, spec: RobotSpec, **overrides: Any) -> SafetyConfig:
