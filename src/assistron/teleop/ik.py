@@ -33,6 +33,7 @@ import numpy as np
 
 from assistron.core.kinematics import dls, nullspace, site_jacobian
 from assistron.core.robot_specs import PANDA
+from assistron.errors import ConfigError
 from assistron.util.registry import Registry
 
 IKSolver = Literal["mink", "dls"]  # (not methods.Method: the experimental condition)
@@ -76,15 +77,15 @@ class IKConfig:
 
     def __post_init__(self) -> None:
         if self.frame not in ("base", "tcp"):
-            raise ValueError(f"frame must be 'base' or 'tcp', got {self.frame!r}")
+            raise ConfigError(f"frame must be 'base' or 'tcp', got {self.frame!r}")
         if not self.dt > 0.0:
-            raise ValueError("dt must be positive")
+            raise ConfigError("dt must be positive")
         if not self.damping >= 0.0:
-            raise ValueError("damping must be >= 0")
+            raise ConfigError("damping must be >= 0")
         if not self.posture_gain >= 0.0:
-            raise ValueError("posture_gain must be >= 0 (1/s)")
+            raise ConfigError("posture_gain must be >= 0 (1/s)")
         if self.posture_gain > 0 and self.posture is None:
-            raise ValueError("posture_gain > 0 needs a posture (arm joint positions, rad)")
+            raise ConfigError("posture_gain > 0 needs a posture (arm joint positions, rad)")
 
 
 class TwistIK:

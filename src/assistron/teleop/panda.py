@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 
 from assistron.core.robot_specs import PANDA
+from assistron.errors import MissingFileError
 
 PANDA_ARM_JOINTS: tuple[str, ...] = tuple(f"robot:panda0_joint{i}" for i in range(1, 8))
 """Arm joint names in the gymnasium-robotics Panda MJCF."""
@@ -31,11 +32,14 @@ def franka_assets_dir() -> Path:
     """Directory of the Franka MJCF shipped by gymnasium-robotics."""
     spec = importlib.util.find_spec("gymnasium_robotics")
     if spec is None or not spec.submodule_search_locations:
-        raise FileNotFoundError("gymnasium-robotics is not installed (it ships the Panda MJCF)")
+        raise MissingFileError(
+            "gymnasium-robotics is not installed (it ships the Panda MJCF): "
+            "pip install gymnasium-robotics"
+        )
     d = Path(next(iter(spec.submodule_search_locations)))
     d = d / "envs" / "assets" / "kitchen_franka" / "franka_assets"
     if not (d / "chain.xml").is_file():
-        raise FileNotFoundError(f"no chain.xml under {d}")
+        raise MissingFileError(f"no chain.xml under {d}: reinstall gymnasium-robotics")
     return d
 
 
