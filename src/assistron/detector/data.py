@@ -24,7 +24,7 @@ import torch
 from torch.utils.data import Dataset
 
 from assistron.detector.labels import LabelConfig, label_episode
-from assistron.errors import DataError
+from assistron.errors import DataError, MissingFileError
 
 Subset = Literal["all", "close", "open"]
 
@@ -159,7 +159,7 @@ def load_recorded_episodes(
     closure of a large grasped object may never cross 0.5."""
     root = Path(root)
     if not root.exists():
-        raise FileNotFoundError(
+        raise MissingFileError(
             f"no recording at {root}; record episodes first (e.g. `assistron sim expert`)"
         )
     try:

@@ -13,6 +13,7 @@ import torch
 from assistron.detector.data import WristFrameDataset, validate_episode
 from assistron.detector.labels import CLOSE, LabelConfig, label_episode
 from assistron.detector.model import InteractionDetector
+from assistron.errors import DataError
 
 
 def average_precision(
@@ -26,12 +27,12 @@ def average_precision(
     if y.shape != s.shape:
         raise ValueError(f"y_true and scores differ in length: {y.shape} vs {s.shape}")
     if y.size == 0:
-        raise ValueError("average precision of an empty set: evaluate on at least one frame")
+        raise DataError("average precision of an empty set: evaluate on at least one frame")
     if not np.all(np.isfinite(s)):
         raise ValueError("scores contain NaN/Inf")
     n_pos = int(y.sum())
     if n_pos == 0:
-        raise ValueError(
+        raise DataError(
             "average precision is undefined without positive frames: evaluate on episodes "
             "that contain gripper changes"
         )

@@ -283,7 +283,7 @@ class InteractionDetector:
     ) -> None:
         self.config = config or DetectorConfig()
         if self.config.variant not in ("dual", "unified"):
-            raise ValueError(f"variant must be 'dual' or 'unified'; got {self.config.variant!r}")
+            raise ConfigError(f"variant must be 'dual' or 'unified'; got {self.config.variant!r}")
         names = self.net_names()
         if nets is None:
             nets = {n: self._new_net() for n in names}

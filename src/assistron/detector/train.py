@@ -23,6 +23,7 @@ from assistron.detector.model import (
     Variant,
     load_imagenet_weights,
 )
+from assistron.errors import ConfigError
 
 
 @dataclass
@@ -43,7 +44,7 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         if self.lr <= 0 or self.batch_size < 1 or self.epochs < 1 or self.image_size < 32:
-            raise ValueError(
+            raise ConfigError(
                 "need lr > 0, batch_size >= 1, epochs >= 1 and image_size >= 32; got "
                 f"lr={self.lr}, batch_size={self.batch_size}, epochs={self.epochs}, "
                 f"image_size={self.image_size}"
@@ -160,7 +161,7 @@ def train_detector(
     """
     cfg = config or TrainConfig()
     if variant not in ("dual", "unified"):
-        raise ValueError(f"variant must be 'dual' or 'unified'; got {variant!r}")
+        raise ConfigError(f"variant must be 'dual' or 'unified'; got {variant!r}")
     log_file = Path(log_path) if log_path is not None else None
     if log_file is not None:
         log_file.parent.mkdir(parents=True, exist_ok=True)
