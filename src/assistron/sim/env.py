@@ -31,6 +31,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from assistron.errors import ConfigError
 from assistron.sim import objects, scene, subtasks, tasks
 from assistron.sim.randomization import Layout, RandomizationConfig, goal_layout, sample_layout
 from assistron.util.gl import before_gl_context
@@ -62,9 +63,11 @@ class EnvConfig:
         for key, n in self.camera_sizes.items():
             if key not in CAMERA_KEYS:
                 names = ", ".join(CAMERA_KEYS)
-                raise ValueError(f"EnvConfig.camera_sizes names {key!r}; the cameras are {names}")
+                raise ConfigError(f"EnvConfig.camera_sizes names {key!r}; the cameras are {names}")
             if not (isinstance(n, int) and 16 <= n <= 480):  # the offscreen buffer's height
-                raise ValueError(f"EnvConfig.camera_sizes[{key!r}] must be 16..480 pixels; got {n}")
+                raise ConfigError(
+                    f"EnvConfig.camera_sizes[{key!r}] must be 16..480 pixels; got {n}"
+                )
 
     def size_of(self, key: str) -> int:
         """The size (pixels, square) the camera of observation key ``key`` renders at."""
@@ -125,7 +128,7 @@ class SceneRecoveryEnv(gym.Env):
     def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None, **kw):
         self.config = config or EnvConfig(**kw)
         if self.config.image_size < 16:
-            raise ValueError("EnvConfig.image_size must be >= 16 pixels")
+            raise ConfigError("EnvConfig.image_size must be >= 16 pixels")
         self.render_mode = render_mode
         self.model = scene.build_model(self.config.scene)
         self.data = mujoco.MjData(self.model)

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from assistron.core.robot_specs import PANDA, package_dir
+from assistron.errors import ConfigError
 from assistron.sim import objects
 
 #: The TCP workspace box of the simulated cell (robot base frame, metres): over the table top
@@ -258,7 +259,7 @@ def build_mjcf(cfg: SceneConfig | None = None) -> str:
     cfg = cfg or SceneConfig()
     mesh_dir = franka_assets_dir() / "meshes"
     if cfg.render_meshes not in ("collision", "visual"):
-        raise ValueError("SceneConfig.render_meshes must be 'collision' or 'visual'")
+        raise ConfigError("SceneConfig.render_meshes must be 'collision' or 'visual'")
     shadow = "2048" if cfg.shadows else "0"
     return f"""<mujoco model="assistron_scene_recovery">
 <compiler angle="radian" meshdir="{mesh_dir}" autolimits="true"/>
