@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from assistron.errors import DataError
+
 REACH_M = 0.05
 UNDO_M = 0.02
 DISAGREE_COS = 0.3
@@ -185,7 +187,7 @@ def episode_stats(result: dict[str, Any], dt: float = 1 / 15) -> list[SubtaskSta
     """Per-sub-task stats of one episode result (the harness's dict)."""
     tl = result.get("timeline") or {}
     if "subtask" not in tl:
-        raise ValueError(
+        raise DataError(
             f"episode {result.get('key')} has no per-tick trace (recorded before attribution "
             "existed): re-run it"
         )

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from assistron.errors import DataError
 from assistron.experiments.start_states import (
     PlanController,
     StartState,
@@ -40,9 +41,10 @@ def check_training_states(states: Sequence[StartState]) -> None:
     """Refuse states from scenes outside :data:`TRAINING_SCENES` (ValueError names them)."""
     bad = sorted({s.scene_seed for s in states if s.scene_seed not in TRAINING_SCENES})
     if bad:
-        raise ValueError(
+        raise DataError(
             f"states from scene seeds {bad[:5]} are not training scenes (5000-5999): DAgger "
-            "must not see the evaluation, calibration or held-out scenes"
+            "must not see the evaluation, calibration or held-out scenes; capture its start "
+            "states from training scenes"
         )
 
 

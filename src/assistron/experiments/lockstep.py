@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from assistron.core.interfaces import ChunkRequest
+from assistron.errors import ConfigError
 from assistron.experiments.harness import EpisodeResult, EpisodeSpec, Observer, run_episode
 from assistron.policies.batch import observation_keys, plan_many
 
@@ -32,7 +33,7 @@ def groups(specs: Sequence[EpisodeSpec], size: int) -> list[list[EpisodeSpec]]:
     """``specs`` cut into consecutive groups of at most ``size`` (the last ones balanced: no
     group has two more episodes than another)."""
     if size < 1:
-        raise ValueError(f"the lockstep group size must be >= 1; got {size}")
+        raise ConfigError(f"the lockstep group size must be >= 1; got {size}")
     n = len(specs)
     count = -(-n // size) if n else 0
     out, start = [], 0
@@ -145,7 +146,7 @@ def _attach(episode: _Episode) -> Callable[[Any], None]:
         loop = episode.loop = system.loop
         if loop.policy is not None:
             if loop.config.execution == "async" and loop.config.simulated_delay is None:
-                raise ValueError(
+                raise ConfigError(
                     "lockstep needs a simulated delay with asynchronous execution (a planner "
                     "thread would call the policy outside the episode's turn)"
                 )

@@ -22,6 +22,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats as sps
 
+from assistron.errors import ConfigError
+
 CONTROL_HZ = 15.0
 JUMPS: tuple[str, ...] = ("boundary", "same_time")
 METRICS: tuple[tuple[str, str, str], ...] = (
@@ -103,17 +105,17 @@ def chunk_metrics(
     ``chunks`` in execution order; ``episode`` (one id per chunk) stops jumps across episodes.
     """
     if jump not in JUMPS:
-        raise ValueError(f"unknown jump definition {jump!r}; choose one of {list(JUMPS)}")
+        raise ConfigError(f"unknown jump definition {jump!r}; choose one of {list(JUMPS)}")
     if not dt > 0:
-        raise ValueError(f"dt must be > 0, got {dt}")
+        raise ConfigError(f"dt must be > 0, got {dt}")
     a = _stack(chunks, n_joints)
     n, h = a.shape[:2]
     if n_exec is None:
         n_exec = h
     if not 1 <= n_exec <= h:
-        raise ValueError(f"n_exec must be in 1..H={h}, got {n_exec}")
+        raise ConfigError(f"n_exec must be in 1..H={h}, got {n_exec}")
     if jump == "same_time" and n_exec >= h:
-        raise ValueError("jump='same_time' needs n_exec < H (chunk k must extend past the switch)")
+        raise ConfigError("jump='same_time' needs n_exec < H (chunk k must extend past the switch)")
     ep = np.zeros(n, dtype=int) if episode is None else np.asarray(episode, dtype=object)
     if ep.shape != (n,):
         raise ValueError(f"episode needs one id per chunk ({n}), got shape {ep.shape}")

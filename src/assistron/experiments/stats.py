@@ -26,6 +26,8 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import stats as sps
 from statsmodels.stats.multitest import multipletests
 
+from assistron.errors import ConfigError, DataError
+
 CORRECTIONS: tuple[str, ...] = (
     "none",
     "bonferroni",
@@ -106,16 +108,16 @@ def _as_sample(name: str, values: ArrayLike, min_n: int = 2) -> NDArray[np.float
     try:
         x = np.asarray(values, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name}: values must be numeric ({exc})") from exc
+        raise DataError(f"{name}: values must be numeric ({exc})") from exc
     if x.ndim != 1:
-        raise ValueError(f"{name}: expected a 1-D array, got shape {x.shape}")
+        raise DataError(f"{name}: expected a 1-D array, got shape {x.shape}")
     if np.isnan(x).any():
         idx = np.flatnonzero(np.isnan(x)).tolist()
-        raise ValueError(f"{name}: NaN at positions {idx}; drop or impute them first")
+        raise DataError(f"{name}: NaN at positions {idx}; drop or impute them first")
     if not np.isfinite(x).all():
-        raise ValueError(f"{name}: infinite values are not allowed")
+        raise DataError(f"{name}: infinite values are not allowed; drop them first")
     if x.size < min_n:
-        raise ValueError(f"{name}: needs at least {min_n} observations, got {x.size}")
+        raise DataError(f"{name}: needs at least {min_n} observations, got {x.size}")
     return x
 
 
@@ -123,7 +125,7 @@ def _as_groups(groups: Mapping[str, ArrayLike], min_groups: int = 2) -> dict[str
     if not isinstance(groups, Mapping):
         raise ValueError("groups must be a mapping {name: values}")
     if len(groups) < min_groups:
-        raise ValueError(f"need at least {min_groups} groups, got {len(groups)}")
+        raise DataError(f"need at least {min_groups} groups, got {len(groups)}")
     return {str(k): _as_sample(f"group {str(k)!r}", v) for k, v in groups.items()}
 
 
@@ -131,7 +133,7 @@ def _as_paired(paired: Mapping[str, ArrayLike]) -> dict[str, NDArray]:
     out = _as_groups(paired)
     sizes = {k: v.size for k, v in out.items()}
     if len(set(sizes.values())) != 1:
-        raise ValueError(
+        raise DataError(
             f"paired groups must have one value per subject, in the same order; sizes {sizes}"
         )
     return out
@@ -139,7 +141,7 @@ def _as_paired(paired: Mapping[str, ArrayLike]) -> dict[str, NDArray]:
 
 def _check_choice(name: str, value: str, options: Sequence[str]) -> None:
     if value not in options:
-        raise ValueError(f"unknown {name} {value!r}; choose one of {list(options)}")
+        raise ConfigError(f"unknown {name} {value!r}; choose one of {list(options)}")
 
 
 # ----------------------------------------------------------------------------- tests
@@ -160,7 +162,7 @@ def friedman(paired: Mapping[str, ArrayLike]) -> OmnibusResult:
     """Friedman test for within-subject designs (alternative to KW; needs >= 3 conditions)."""
     g = _as_paired(paired)
     if len(g) < 3:
-        raise ValueError("the Friedman test needs at least 3 conditions")
+        raise DataError("the Friedman test needs at least 3 conditions")
     mat = np.column_stack(list(g.values()))
     k, n = len(g), mat.shape[0]
     if np.all(mat == mat[:, :1]):
@@ -307,10 +309,10 @@ def pearson(x: ArrayLike, y: ArrayLike) -> PearsonResult:
     """Pearson correlation with two-sided p-value (Sec. 5.1: r=0.762, p=0.001)."""
     xa, ya = _as_sample("x", x, 3), _as_sample("y", y, 3)
     if xa.size != ya.size:
-        raise ValueError(f"x and y must have the same length, got {xa.size} and {ya.size}")
+        raise DataError(f"x and y must have the same length, got {xa.size} and {ya.size}")
     for name, v in (("x", xa), ("y", ya)):
         if np.all(v == v[0]):
-            raise ValueError(f"{name} is constant; the correlation is undefined")
+            raise DataError(f"{name} is constant; the correlation is undefined")
     res = sps.pearsonr(xa, ya)
     ci = res.confidence_interval(0.95)
     return PearsonResult(
@@ -324,7 +326,7 @@ def mcnemar_exact(a: Sequence[bool], b: Sequence[bool]) -> dict[str, Any]:
     from statsmodels.stats.contingency_tables import mcnemar
 
     if len(a) != len(b) or not len(a):
-        raise ValueError(f"paired outcomes need the same, non-zero length: {len(a)} vs {len(b)}")
+        raise DataError(f"paired outcomes need the same, non-zero length: {len(a)} vs {len(b)}")
     x, y = np.asarray(a, bool), np.asarray(b, bool)
     table = [[int(np.sum(x & y)), int(np.sum(x & ~y))], [int(np.sum(~x & y)), int(np.sum(~x & ~y))]]
     res = mcnemar(table, exact=True)

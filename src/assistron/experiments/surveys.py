@@ -49,7 +49,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from numpy.typing import NDArray
 
-from assistron.errors import ConfigError, MissingFileError
+from assistron.errors import ConfigError, DataError, MissingFileError
 from assistron.experiments import stats
 from assistron.experiments.figures import METHOD_COLORS, default_path, significance_brackets
 
@@ -299,7 +299,7 @@ def write_survey_csv(data: SurveyData, path: str | Path, comment: str = "") -> P
         row = (r.participant, r.method, r.instrument, r.item, r.score)
         for v in row[:4]:
             if _LINE_BREAK.search(v) or v != v.strip():
-                raise ValueError(
+                raise DataError(
                     f"survey field {v!r} has a line break or surrounding whitespace and could "
                     "not be read back; clean it first"
                 )
@@ -329,7 +329,7 @@ def synthetic_survey(
     methods = study_methods(methods)
     unknown = [m for m in methods if m not in _SYN_MEANS]
     if unknown:
-        raise ValueError(f"no synthetic means for methods {unknown}; use {list(_SYN_MEANS)}")
+        raise ConfigError(f"no synthetic means for methods {unknown}; use {list(_SYN_MEANS)}")
     rng = np.random.default_rng(seed)
     out = []
     for i in range(n_participants):
@@ -362,7 +362,7 @@ def paired_scores(
     }
     if missing and not drop_incomplete:
         desc = "; ".join(f"{p}: {ms}" for p, ms in sorted(missing.items()))
-        raise ValueError(
+        raise DataError(
             f"{instrument} item {item!r}: participants without an answer for every method "
             f"({desc}); add the answers or pass drop_incomplete=True"
         )
@@ -389,7 +389,7 @@ def analyze_survey(
     md: list[str] = []
     for inst in instruments:
         if inst not in INSTRUMENTS:
-            raise ValueError(f"unknown instrument {inst!r}; use one of {list(INSTRUMENTS)}")
+            raise ConfigError(f"unknown instrument {inst!r}; use one of {list(INSTRUMENTS)}")
         md.append(f"### {inst}\n")
         for item, label in INSTRUMENTS[inst].items():
             if not any(r.instrument == inst and r.item == item for r in data.responses):
@@ -432,14 +432,14 @@ def plot_survey(
 ) -> Path:
     """Grouped box plots per item (methods side by side) with BH-significant brackets (PNG)."""
     if instrument not in INSTRUMENTS:
-        raise ValueError(f"unknown instrument {instrument!r}; use one of {list(INSTRUMENTS)}")
+        raise ConfigError(f"unknown instrument {instrument!r}; use one of {list(INSTRUMENTS)}")
     items = [
         (it, lab)
         for it, lab in INSTRUMENTS[instrument].items()
         if any(r.instrument == instrument and r.item == it for r in data.responses)
     ]
     if not items:
-        raise ValueError(f"no {instrument} answers in the data")
+        raise DataError(f"no {instrument} answers in the data; pass a survey that has them")
     if analysis is None:
         analysis = analyze_survey(data, (instrument,), alpha=alpha, drop_incomplete=True)
     out = default_path(path, f"survey_{instrument}.png")

@@ -396,7 +396,10 @@ def run_sweep(
     out_dir = Path(out_dir)
     keys = [s.key for s in specs]
     if len(set(keys)) != len(keys):
-        raise ValueError("duplicate episode specs in the sweep (same method, user and seed)")
+        raise ConfigError(
+            "duplicate episode specs in the sweep (same method, user and seed): list each "
+            "method, user and seed once"
+        )
     if record is not None:
         _restore(record, out_dir, specs, models)
     done = {p.stem for p in (out_dir / "episodes").glob("*.json")}
