@@ -26,7 +26,7 @@ from torch import Tensor
 
 from assistron.core.flow import sample
 from assistron.core.interfaces import ActionLayout
-from assistron.errors import ConfigError, MissingFileError
+from assistron.errors import ConfigError, DataError, MissingFileError
 from assistron.policies.base import FlowChunkPolicy
 from assistron.util.files import atomic_write_bytes
 from assistron.util.weights import read_torch_file
@@ -80,11 +80,11 @@ class FlowConfigMixin:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> Any:
-        """Inverse of :meth:`to_dict`; unknown keys raise ValueError."""
+        """Inverse of :meth:`to_dict`; unknown keys raise DataError (a newer checkpoint)."""
         known = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
         unknown = set(d) - known
         if unknown:
-            raise ValueError(
+            raise DataError(
                 f"unknown {cls._kind} config keys {sorted(unknown)}: the checkpoint was written "
                 "by a newer assistron; upgrade assistron or re-train the checkpoint"
             )

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from assistron.core.robot_specs import KITCHEN_FRANKA_ARM_JOINTS, PANDA, kitchen_franka_dir
+from assistron.errors import ConfigError
 from assistron.sim import objects
 
 #: The TCP workspace box of the simulated cell (robot base frame, metres): over the table top
@@ -255,7 +256,7 @@ def build_mjcf(cfg: SceneConfig | None = None) -> str:
     cfg = cfg or SceneConfig()
     mesh_dir = franka_assets_dir() / "meshes"
     if cfg.render_meshes not in ("collision", "visual"):
-        raise ValueError("SceneConfig.render_meshes must be 'collision' or 'visual'")
+        raise ConfigError("SceneConfig.render_meshes must be 'collision' or 'visual'")
     shadow = "2048" if cfg.shadows else "0"
     return f"""<mujoco model="assistron_scene_recovery">
 <compiler angle="radian" meshdir="{mesh_dir}" autolimits="true"/>

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from assistron.core.interfaces import ActionLayout
+from assistron.errors import ConfigError
 from assistron.policies.flow_base import FlowConfigMixin
 
 PadMode = Literal["zeros", "latent"]
@@ -52,17 +53,17 @@ class EmbeddedPolicyConfig(FlowConfigMixin):
 
     def __post_init__(self) -> None:
         if self.image_size % 16 != 0 or self.image_size < 32:
-            raise ValueError(
+            raise ConfigError(
                 f"image_size must be a multiple of 16 and >= 32; got {self.image_size}"
             )
         if len(self.vision_channels) != 4:
-            raise ValueError("vision_channels must list the 4 stride-2 stages of the conv trunk")
+            raise ConfigError("vision_channels must list the 4 stride-2 stages of the conv trunk")
         if self.width % self.heads != 0:
-            raise ValueError(f"width {self.width} must be divisible by heads {self.heads}")
+            raise ConfigError(f"width {self.width} must be divisible by heads {self.heads}")
         if self.pad_mode not in ("zeros", "latent"):
-            raise ValueError(f"pad_mode must be 'zeros' or 'latent'; got {self.pad_mode!r}")
+            raise ConfigError(f"pad_mode must be 'zeros' or 'latent'; got {self.pad_mode!r}")
         if not self.cameras:
-            raise ValueError("at least one camera is needed")
+            raise ConfigError("at least one camera is needed")
 
     @property
     def tokens_per_camera(self) -> int:

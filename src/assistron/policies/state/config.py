@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from assistron.core.interfaces import ActionLayout
+from assistron.errors import ConfigError
 from assistron.policies.flow_base import FlowConfigMixin
 from assistron.sim.objects import state_row_names
 
@@ -61,17 +62,17 @@ class StatePriorConfig(FlowConfigMixin):
 
     def __post_init__(self) -> None:
         if self.num_objects != NUM_OBJECTS:
-            raise ValueError(
+            raise ConfigError(
                 f"num_objects must be {NUM_OBJECTS} (the env's object_poses rows); got "
                 f"{self.num_objects}"
             )
         for name in ("text_dim", "text_hidden", "width", "depth", "time_embed_dim"):
             if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1; got {getattr(self, name)}")
+                raise ConfigError(f"{name} must be >= 1; got {getattr(self, name)}")
         if self.time_embed_dim % 2:
-            raise ValueError(f"time_embed_dim must be even; got {self.time_embed_dim}")
+            raise ConfigError(f"time_embed_dim must be even; got {self.time_embed_dim}")
         if not (self.mlp_ratio > 0 and self.feature_clip > 0):
-            raise ValueError("mlp_ratio and feature_clip must be positive")
+            raise ConfigError("mlp_ratio and feature_clip must be positive")
 
     @property
     def feature_dim(self) -> int:
