@@ -142,6 +142,14 @@ def get_action_space(name: str) -> ActionSpace:
     return ACTION_SPACES.get(name)
 
 
+def check_unit(action_space: str | None, speed: float | None) -> float | None:
+    """A spec's unit options (``?action_space=NAME&speed=F``, either may be absent) checked:
+    a known action space, a speed in (0, 1]; returns the speed as a float (None if absent)."""
+    if action_space is not None:
+        get_action_space(action_space)
+    return None if speed is None else check_speed(speed)
+
+
 def check_speed(speed: float) -> float:
     """``speed`` as a float if it lies in (0, 1], else a :class:`ConfigError`."""
     try:

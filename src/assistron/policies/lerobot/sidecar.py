@@ -27,7 +27,12 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qsl
 
-from assistron.core.action_space import DEFAULT_ACTION_SPACE, check_speed, get_action_space
+from assistron.core.action_space import (
+    DEFAULT_ACTION_SPACE,
+    check_speed,
+    check_unit,
+    get_action_space,
+)
 from assistron.errors import ConfigError
 from assistron.policies.lerobot.policy import ObservationMap
 from assistron.util.files import atomic_write_bytes
@@ -46,10 +51,7 @@ class SpecOptions:
     speed: float | None = None
 
     def __post_init__(self) -> None:
-        if self.action_space is not None:
-            get_action_space(self.action_space)
-        if self.speed is not None:
-            object.__setattr__(self, "speed", check_speed(self.speed))
+        object.__setattr__(self, "speed", check_unit(self.action_space, self.speed))
 
 
 SPEC_OPTIONS = tuple(f.name for f in fields(SpecOptions))

@@ -31,7 +31,7 @@ from websockets.exceptions import ConnectionClosed, InvalidStatus, WebSocketExce
 from websockets.protocol import State
 from websockets.sync.client import ClientConnection, connect
 
-from assistron.core.action_space import check_speed, get_action_space, to_robot_units
+from assistron.core.action_space import check_speed, check_unit, get_action_space, to_robot_units
 from assistron.core.interfaces import ActionLayout, ChunkRequest
 from assistron.errors import ConfigError, PolicyOutputError, PolicyUnavailableError
 from assistron.policies.base import check_actions
@@ -338,10 +338,7 @@ class RemoteOptions:
     speed: float | None = None
 
     def __post_init__(self) -> None:
-        if self.action_space is not None:
-            get_action_space(self.action_space)
-        if self.speed is not None:
-            object.__setattr__(self, "speed", check_speed(self.speed))
+        object.__setattr__(self, "speed", check_unit(self.action_space, self.speed))
 
 
 URL_OPTIONS = tuple(f.name for f in fields(RemoteOptions))
