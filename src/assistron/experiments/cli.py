@@ -5,13 +5,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from assistron.control.arbitration import ASSIST_HOLD_S, HANDOVER_COOLDOWN_S, HOLD_RULES
+from assistron.control.arbitration import HOLD_RULES
 from assistron.control.blenders import BLENDERS
 from assistron.control.methods import METHODS
 from assistron.errors import ConfigError, MissingFileError
 from assistron.experiments.sweep import executor_help
 from assistron.policies.registry import policy_help
 from assistron.sim.subtasks import SUBTASKS
+from assistron.util.flags import Flag, add_flags, flag_values
 
 
 def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
@@ -74,109 +75,112 @@ def _common(p: argparse.ArgumentParser, out: str, users: int) -> None:
 
 def _variant_args(p: argparse.ArgumentParser) -> None:
     """The system every episode runs: models, cut, fusion, arbitration timers, execution."""
+    from assistron.experiments.harness import EpisodeSpec
+
     p.add_argument("--policy", default=None, help=policy_help())
     p.add_argument("--detector", type=Path, default=None, help="interaction-detector weights")
-    p.add_argument("--time-limit", type=float, default=420.0, help="seconds (paper: 420)")
-    p.add_argument(
-        "--sigma-u",
-        type=float,
-        default=None,
-        metavar="VAR",
-        help="Sigma_u of posterior guidance, (rad/s)^2 (default: LoopConfig's 5e-5); "
-        "write a variant to its own --out folder",
-    )
-    p.add_argument(
-        "--assist-hold",
-        type=float,
-        default=ASSIST_HOLD_S,
-        metavar="S",
-        help="stay in ASSIST S seconds after the user lets go (default %(default)s, "
-        "the authors' code; 0 with --handover-cooldown 0: Algorithm 1 as "
-        "written)",
-    )
-    p.add_argument(
-        "--delay",
-        default=None,
-        metavar="SPEC",
-        help="an inference delay simulated in simulated time (seeded): seconds (0.1) "
-        "or lognormal:MEDIAN,SIGMA; default: planning takes no time",
-    )
-    p.add_argument(
-        "--execution",
-        choices=("sync", "async"),
-        default="sync",
-        help="sync: a planning tick stalls the loop (Algorithm 1 step by step, the "
-        "default); async: real-time chunking",
-    )
-    p.add_argument(
-        "--handover-cooldown",
-        type=float,
-        default=HANDOVER_COOLDOWN_S,
-        metavar="S",
-        help="no automatic handover for S seconds after returning to AUTO "
-        "(default %(default)s); a variant goes to its own --out",
-    )
-    p.add_argument(
-        "--render",
-        choices=("consumer", "full"),
-        default="consumer",
-        help="consumer: each camera rendered at --render-scale times the size its models "
-        "read (the default; docs/experiments.md, Speed); full: 224 pixels, each model "
-        "downsampling",
-    )
-    p.add_argument(
-        "--render-scale",
-        type=float,
-        default=2.0,
-        metavar="X",
-        help="with --render consumer: X times the consumer's input size (default 2: 128 px "
-        "for the policy's 64, 192 for the detector's 96; 1: exactly their sizes)",
-    )
-    _arbitration_args(p)
-    _perturb_arg(p)
+    add_flags(p, EpisodeSpec, (*_SPEC_FLAGS, *_RENDER_FLAGS))
     _fusion_args(p)
 
 
-def _arbitration_args(p: argparse.ArgumentParser) -> None:
-    """How a handover to ASSIST ends: the hold rule, its longest hold, the detector's hysteresis."""
-    p.add_argument(
+_SPEC_FLAGS = (
+    Flag("--time-limit", "time_limit_s", "seconds (paper: 420)"),
+    Flag(
+        "--sigma-u",
+        "sigma_u_var",
+        "Sigma_u of posterior guidance, (rad/s)^2 (default: LoopConfig's 5e-5); "
+        "write a variant to its own --out folder",
+        metavar="VAR",
+    ),
+    Flag(
+        "--assist-hold",
+        "assist_hold_s",
+        "stay in ASSIST S seconds after the user lets go (default %(default)s, the authors' "
+        "code; 0 with --handover-cooldown 0: Algorithm 1 as written)",
+        metavar="S",
+    ),
+    Flag(
+        "--delay",
+        "simulated_delay",
+        "an inference delay simulated in simulated time (seeded): seconds (0.1) "
+        "or lognormal:MEDIAN,SIGMA; default: planning takes no time",
+        metavar="SPEC",
+    ),
+    Flag(
+        "--execution",
+        "execution",
+        "sync: a planning tick stalls the loop (Algorithm 1 step by step, the "
+        "default); async: real-time chunking",
+    ),
+    Flag(
+        "--handover-cooldown",
+        "handover_cooldown_s",
+        "no automatic handover for S seconds after returning to AUTO "
+        "(default %(default)s); a variant goes to its own --out",
+        metavar="S",
+    ),
+    Flag(
         "--assist-hold-rule",
-        choices=HOLD_RULES,
-        default="timer",
-        help="timer: the hold lasts --assist-hold (default); agree: it also ends "
+        "assist_hold_rule",
+        "timer: the hold lasts --assist-hold (default); agree: it also ends "
         "as soon as the detector sees no interaction and the prior's chunk "
         "goes the person's last way; until_agree: it ends only then (at most "
         "--assist-hold-max); contact: a handover lasts until the gripper changed and "
         "the detector sees no interaction (at most --assist-hold-max); backoff: the "
         "timer, doubled each time in a row the person takes the arm back within 4 s "
         "of AUTO resuming (at most --assist-hold-max) (docs/experiments.md)",
-    )
-    p.add_argument(
+        choices=HOLD_RULES,
+    ),
+    Flag(
         "--intent-handover",
-        type=float,
-        default=None,
-        metavar="S",
-        help="beyond the paper (default off): also hand over when the VLA's gripper intent "
+        "intent_handover_s",
+        "beyond the paper (default off): also hand over when the VLA's gripper intent "
         "has gone unresolved for S seconds in AUTO without the detector firing (the VLA "
         "never actuates the gripper); the ASSIST lasts until the gripper resolves it, at most "
         "--assist-hold-max",
-    )
-    p.add_argument(
-        "--assist-hold-max",
-        type=float,
-        default=10.0,
         metavar="S",
-        help="the longest the until_agree and contact rules hold ASSIST after the "
+    ),
+    Flag(
+        "--assist-hold-max",
+        "assist_hold_max_s",
+        "the longest the until_agree and contact rules hold ASSIST after the "
         "person's last input (default %(default)s)",
-    )
-    p.add_argument(
+        metavar="S",
+    ),
+    Flag(
         "--tau-release",
-        type=float,
-        default=None,
-        metavar="P",
-        help="hysteresis: in ASSIST the detector's interaction lasts while p_it > P "
+        "tau_it_release",
+        "hysteresis: in ASSIST the detector's interaction lasts while p_it > P "
         "(default: tau_it, 0.5)",
-    )
+        metavar="P",
+    ),
+    Flag(
+        "--perturb",
+        "perturb_rad",
+        "nudge each episode's start joints by RAD (e.g. 1e-9): how much do outcomes "
+        "depend on last-bit differences such as another CPU's? (docs/experiments.md)",
+        metavar="RAD",
+    ),
+)
+"""The variant flags: each sets the :class:`EpisodeSpec` field of its name (``specs_for``)."""
+
+_RENDER_FLAGS = (
+    Flag(
+        "--render",
+        "render_at",
+        "consumer: each camera rendered at --render-scale times the size its models "
+        "read (the default; docs/experiments.md, Speed); full: 224 pixels, each model "
+        "downsampling",
+    ),
+    Flag(
+        "--render-scale",
+        "render_scale",
+        "with --render consumer: X times the consumer's input size (default 2: 128 px "
+        "for the policy's 64, 192 for the detector's 96; 1: exactly their sizes)",
+        metavar="X",
+    ),
+)
+"""The cameras' size, set on every spec after ``specs_for``."""
 
 
 def _fusion_args(p: argparse.ArgumentParser) -> None:
@@ -200,17 +204,6 @@ def _fusion_args(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="W",
         help="clamp of the guidance weight (1-t)/t (default: 5 identity, none vjp)",
-    )
-
-
-def _perturb_arg(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--perturb",
-        type=float,
-        default=0.0,
-        metavar="RAD",
-        help="nudge each episode's start joints by RAD (e.g. 1e-9): how much do outcomes "
-        "depend on last-bit differences such as another CPU's? (docs/experiments.md)",
     )
 
 
@@ -285,24 +278,12 @@ def _rendered(specs: list, args: argparse.Namespace) -> list:
     """``specs`` with the cameras' size of ``--render``."""
     from dataclasses import replace
 
-    return [replace(s, render_at=args.render, render_scale=args.render_scale) for s in specs]
+    return [replace(s, **flag_values(args, _RENDER_FLAGS)) for s in specs]
 
 
 def _variant(args: argparse.Namespace) -> dict:
     """The :func:`~assistron.experiments.harness.specs_for` keywords of the variant flags."""
-    return {
-        "sigma_u_var": args.sigma_u,
-        "assist_hold_s": args.assist_hold,
-        "handover_cooldown_s": args.handover_cooldown,
-        "simulated_delay": args.delay,
-        "execution": args.execution,
-        "assist_hold_rule": args.assist_hold_rule,
-        "assist_hold_max_s": args.assist_hold_max,
-        "tau_it_release": args.tau_release,
-        "intent_handover_s": args.intent_handover,
-        "perturb_rad": args.perturb,
-        "blend_params": _blend_params(args),
-    }
+    return {**flag_values(args, _SPEC_FLAGS), "blend_params": _blend_params(args)}
 
 
 def _blend_params(args: argparse.Namespace) -> dict:
@@ -348,7 +329,6 @@ def _scene_recovery(args: argparse.Namespace) -> int:
         _users(args),
         args.seed,
         subtasks,
-        time_limit_s=args.time_limit,
         **_variant(args),
     )
     specs = _rendered(specs, args)
@@ -375,7 +355,6 @@ def _blending(args: argparse.Namespace) -> int:
         ablation.SUBTASKS,
         blendings,
         repeats=args.repeats,
-        time_limit_s=args.time_limit,
         initial_prompt=ablation.PROMPT,
         **_variant(args),
     )

@@ -16,7 +16,7 @@ import logging
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -52,7 +52,7 @@ class EpisodeSpec:
     # stalls the loop: the robot side coasts) or asynchronous (real-time chunking); None and
     # "sync": Algorithm 1 step by step, planning instantaneous
     simulated_delay: str | None = None
-    execution: str = "sync"
+    execution: Literal["sync", "async"] = "sync"
     assist_hold_rule: str = "timer"  # arbitration.HOLD_RULES
     # the arm's start joints moved by this much (rad, a seeded sign per joint): 1e-9 measures
     # how much an episode's outcome depends on last-bit differences (docs/experiments.md)
@@ -64,7 +64,7 @@ class EpisodeSpec:
     intent_handover_s: float | None = None  # ArbitrationConfig.intent_handover_steps, in s
     # the cameras' size: "consumer" (each at what its models read, SystemConfig.render_at) or
     # "full" (224 pixels, every consumer resizing: the path before lockstep, for comparisons)
-    render_at: str = "consumer"
+    render_at: Literal["consumer", "full"] = "consumer"
     render_scale: float = 2.0  # "consumer": times the largest size a model reads (1: exactly)
     # begin from a frozen start state (its key in experiments.start_states' shipped data set;
     # seed and subtasks must be that state's): the start-state probe with users

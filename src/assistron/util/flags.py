@@ -29,13 +29,15 @@ _FIELD: Any = object()  # "the field's own default"
 class Flag:
     """``flag`` (``--seed``) sets the field at dotted ``path`` (``loop.seed``); ``help`` is its
     help; ``default`` the entry point's default if it differs from the field's; ``also`` more
-    fields the same value sets; ``metavar`` as argparse's."""
+    fields the same value sets; ``choices`` the accepted values when the field's type does not
+    list them (a ``str`` checked against a registry or a tuple); ``metavar`` as argparse's."""
 
     flag: str
     path: str
     help: str
     default: Any = _FIELD
     also: tuple[str, ...] = ()
+    choices: tuple[Any, ...] | None = None
     metavar: str | None = None
 
     @property
@@ -73,7 +75,9 @@ def _argument(flag: Flag, kind: Any, default: Any) -> dict[str, Any]:
         out["default"] = default if flag.default is _FIELD else flag.default
         return out
     out["default"] = default if flag.default is _FIELD else flag.default
-    if typing.get_origin(kind) is typing.Literal:
+    if flag.choices is not None:
+        out.update(choices=flag.choices, type=kind if kind in (int, float, str) else None)
+    elif typing.get_origin(kind) is typing.Literal:
         out["choices"] = typing.get_args(kind)
     elif typing.get_origin(kind) is tuple:
         out.update(action="append", default=list(out["default"] or ()))
