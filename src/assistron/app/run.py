@@ -140,7 +140,9 @@ def _system_flags() -> tuple[Flag, ...]:
 
 def _system_args(p: argparse.ArgumentParser) -> None:
     """The system: the robot and its cameras, the method, the models, how it executes."""
-    add_flags(p, SystemConfig, _system_flags())
+    flags = _system_flags()
+    add_flags(p, SystemConfig, flags)
+    p.set_defaults(config_flags=(*_PERSON_FLAGS, *flags))  # what system_config reads back
     p.add_argument("--policy", default=None, help=policy_help())
     p.add_argument("--detector", type=Path, default=None, help="interaction-detector weights")
     p.add_argument(
@@ -209,7 +211,7 @@ def system_config(args: argparse.Namespace) -> SystemConfig:
     """The :class:`SystemConfig` of ``assistron run``'s arguments: the one place that maps them
     (the typed flags by their fields; the models checked now; ``--no-record``: cameras render
     only when a model needs them; the loop keeps a minute of records)."""
-    values = flag_values(args, (*_PERSON_FLAGS, *_system_flags()))
+    values = flag_values(args, args.config_flags)
     values |= {"loop.keep_records": RECORDS_KEPT, "render": None if args.no_record else True}
     values["models"] = Models.resolve(args.policy, args.detector)
     return build(SystemConfig, values)

@@ -222,21 +222,31 @@ def _capture_size(spec: CameraSpec) -> dict[str, int]:
     return size
 
 
-def _opencv(spec: CameraSpec, rgb: Any, size: dict[str, int]) -> Any:
-    """LeRobot's OpenCV camera on a device index or path (or a video file: ``file``)."""
+def _opencv_config(spec: CameraSpec, rgb: Any, size: dict[str, int]) -> Any:
+    """LeRobot's OpenCV camera config for ``spec``: a device index, a device path or a file."""
     cv = _lerobot("opencv")
     where: int | Path = int(spec.target) if spec.target.isdigit() else Path(spec.target)
-    cfg = cv.OpenCVCameraConfig(where, color_mode=rgb, rotation=_rotation(spec), warmup_s=0, **size)
-    if spec.kind == "file":
-        o = spec.options
-        return _file_camera_class()(cfg, loop=bool(o.get("loop", 1)), frames=o.get("frames"))
-    return cv.OpenCVCamera(cfg)
+    return cv.OpenCVCameraConfig(
+        where, color_mode=rgb, rotation=_rotation(spec), warmup_s=0, **size
+    )
+
+
+def _opencv(spec: CameraSpec, rgb: Any, size: dict[str, int]) -> Any:
+    """LeRobot's OpenCV camera on a device index or path."""
+    return _lerobot("opencv").OpenCVCamera(_opencv_config(spec, rgb, size))
+
+
+def _file(spec: CameraSpec, rgb: Any, size: dict[str, int]) -> Any:
+    """A video file read as a camera, paced to its frame rate (``loop``, ``frames``)."""
+    o = spec.options
+    cfg = _opencv_config(spec, rgb, size)
+    return _file_camera_class()(cfg, loop=bool(o.get("loop", 1)), frames=o.get("frames"))
 
 
 CAMERAS.add("opencv", _opencv, "opencv:INDEX_OR_DEVICE, a USB / V4L2 camera")
 CAMERAS.add("realsense", _realsense, "realsense:SERIAL, an Intel RealSense")
 CAMERAS.add("zed", _opencv, "zed:INDEX, a ZED's side-by-side UVC stream, the left eye")
-CAMERAS.add("file", _opencv, "file:VIDEO.mp4, a recorded video, paced and looping")
+CAMERAS.add("file", _file, "file:VIDEO.mp4, a recorded video, paced and looping")
 
 
 def open_camera(spec: CameraSpec) -> Any:

@@ -70,11 +70,10 @@ def _argument(flag: Flag, kind: Any, default: Any) -> dict[str, Any]:
     """argparse's keyword arguments for ``flag`` on a field of type ``kind``."""
     kind = _inner(kind)
     out: dict[str, Any] = {"dest": flag.dest, "help": flag.help}
+    out["default"] = default if flag.default is _FIELD else flag.default
     if kind is bool:
         out["action"] = "store_true"
-        out["default"] = default if flag.default is _FIELD else flag.default
         return out
-    out["default"] = default if flag.default is _FIELD else flag.default
     if flag.choices is not None:
         out.update(choices=flag.choices, type=kind if kind in (int, float, str) else None)
     elif typing.get_origin(kind) is typing.Literal:

@@ -13,6 +13,13 @@ from assistron.control.blenders.base import check_command, check_mask, register_
 from assistron.core.flow import Velocity, sample
 
 
+def check_alpha(alpha: float) -> float:
+    """``alpha`` as a float if it lies in [0, 1] (the user's share), else ValueError."""
+    if not 0.0 <= float(alpha) <= 1.0:
+        raise ValueError(f"alpha must lie in [0, 1]; got {alpha}")
+    return float(alpha)
+
+
 def linear_blend(
     a_vla: Tensor, u: Tensor, alpha: float = 0.5, mask: Tensor | None = None
 ) -> Tensor:
@@ -21,8 +28,7 @@ def linear_blend(
     ``alpha`` in [0, 1] is the user's share of authority. Where ``mask`` is False (no user
     command) the VLA action is kept unchanged.
     """
-    if not 0.0 <= float(alpha) <= 1.0:
-        raise ValueError(f"alpha must lie in [0, 1]; got {alpha}")
+    check_alpha(alpha)
     u = check_command(a_vla, u, "a_vla")
     keep = check_mask(mask, a_vla)
     blended = (1.0 - alpha) * a_vla + alpha * u
@@ -41,8 +47,7 @@ class Linear:
     alpha: float = 0.5
 
     def __post_init__(self) -> None:
-        if not 0.0 <= float(self.alpha) <= 1.0:
-            raise ValueError(f"alpha must lie in [0, 1]; got {self.alpha}")
+        check_alpha(self.alpha)
 
     def fuse(
         self, velocity: Velocity, noise: Tensor, u: Tensor, sigma: Tensor, num_steps: int
